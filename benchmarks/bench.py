@@ -1,7 +1,7 @@
 """Benchmarks of issue #4 (``make bench``): the paper's S1 closed loop, side by side.
 
 (a) python-control ``NonlinearIOSystem`` with a discrete-time update (the NumPy reference step
-    inside), (b) the plain NumPy reference loop, (c) the compiled engine, single run,
+    inside), (b) the plain NumPy reference loop, (c) the compiled engine, single run (the generated one-lane kernel, and the scalar kernel),
 (d) the engine, batch of 1000 runs (the simd lane engine, and the scalar batch beside it), (e) the real-time stepper's latency per call from Python.
 (a), (b), (c) are first checked to agree on the trajectories.  The floor is the kernel's own
 multiply-add count divided by the machine's measured FMA throughput.  Writes
@@ -37,6 +37,15 @@ def kernel_macs(n, m, p, q, d) -> int:
     algorithm = m * n + n * n + n * m + (n * n + n * m + n * p) + p * (n + d + p) + q + p
     plant = n * n + n * m
     return measure + process + algorithm + plant + N  # + the Euler updates
+
+
+def generated_multiplies(I, shared, lanes) -> int:
+    """Multiplications per step in the generated kernel's step bodies (after the batch's
+    structural zeros and ones are compiled out); sin/tanh internals are not counted."""
+    from forklift_ftc.runtime import batch_kernel as BK
+
+    g = BK._Gen(np.asarray(I), lanes, dict(shared))
+    return sum(g.body(fn, 3)[1].count(" * ") for fn in (g.theta_body, g.phase_a, g.phase_b))
 
 
 def fma_throughput() -> float:
@@ -144,9 +153,16 @@ def main():
     if not (err_np <= 1e-9 * max(1.0, x_scale) and err_pc <= 1e-9 * max(1.0, x_scale)):
         raise SystemExit(f"the paths disagree (numpy {err_np:.3g}, python-control {err_pc:.3g}); not timing them")
 
-    # --- (c) engine, single run ------------------------------------------------------------------
-    t_single = time_it(lambda: ff.simulate(scn, observer=obs, controller=ctrl, log_every=100))
+    # --- (c) engine, single run: the generated one-lane kernel, and the scalar kernel beside it -----
+    one = ff.simulate(scn, observer=obs, controller=ctrl, log_every=100, engine="simd")      # compile
+    ref_run = ff.simulate(scn, observer=obs, controller=ctrl, log_every=100)
+    err_one = float(np.abs(one.x - ref_run.x).max())
+    if not err_one <= 1e-12:
+        raise SystemExit(f"the simd single run disagrees with the scalar kernel ({err_one:.3g}); not timing it")
+    t_single = time_it(lambda: ff.simulate(scn, observer=obs, controller=ctrl, log_every=100, engine="simd"), repeat=5)
     ns_single = t_single / scn.n_steps * 1e9
+    t_single_scalar = time_it(lambda: ff.simulate(scn, observer=obs, controller=ctrl, log_every=100))
+    ns_single_scalar = t_single_scalar / scn.n_steps * 1e9
 
     # --- (d) engine, batch of 1000: the lane (SIMD-across-runs) engine, the scalar batch beside it --
     N = 200 if quick else 1000
@@ -189,17 +205,29 @@ def main():
     rt_med, rt_p99 = float(np.median(lat) - overhead), float(np.percentile(lat, 99) - overhead)
 
     # --- floor ----------------------------------------------------------------------------------------
+    from forklift_ftc.runtime.layout import record_columns
+
+    width = record_columns(dims["n"], dims["m"], dims["p"], dims["q"])["_width"]
     macs = kernel_macs(**dims)
     fma = fma_throughput()
     floor_single = macs / fma * 1e9
     floor_batch = floor_single / cores
+    from forklift_ftc.runtime import batch_kernel as BK
+    from forklift_ftc.sim.simulate import pack_run
+
+    Ps = np.stack([pack_run(s, obs, ctrl).P for s in scns])
+    lay = pack_run(scns[0], obs, ctrl).layout
+    muls = generated_multiplies(lay.I, BK.batch_structure(Ps), LANES)
+    floor_exec = muls / fma * 1e9 / cores
 
     ns_np = t_np / k_short * 1e9
     ns_pc = t_pc / k_short * 1e9
     rows = [
         ("(a) python-control NonlinearIOSystem (discrete update)", ns_pc, f"{k_short} steps"),
         ("(b) NumPy fixed-step reference", ns_np, f"{k_short} steps"),
-        ("(c) engine, single run", ns_single, f"{scn.n_steps} steps (20 s)"),
+        ("(c) engine, single run, generated kernel (`engine=\"simd\"`, one lane)", ns_single,
+         f"{scn.n_steps} steps (20 s)"),
+        ("(c') engine, single run, scalar kernel (`engine=\"scalar\"`)", ns_single_scalar, f"{scn.n_steps} steps (20 s)"),
         (f"(d) engine, batch of {N}, {cores} cores, simd lanes (per scenario-step)", ns_batch,
          f"{N} x {int(horizon / DT)} steps, {LANES} lanes"),
         (f"(d') engine, batch of {N}, {cores} cores, scalar per run (per scenario-step)", ns_batch_scalar,
@@ -219,19 +247,25 @@ def main():
         rtf = DT * 1e9 / ns
         lines.append(f"| {name} | {ns:,.0f} | {rtf:,.0f}x | {note} |")
     lines += ["", "Ratios (same run, same machine):", "",
-              f"- engine single vs python-control: **{ns_pc / ns_single:,.0f}x** faster (target >= 1000x)",
-              f"- engine single vs NumPy loop: **{ns_np / ns_single:,.0f}x** faster (target >= 300x)",
-              f"- batch (simd) vs floor: **{ns_batch / floor_batch:.1f}x** the floor (target <= 2x); "
+              f"- engine single vs python-control: **{ns_pc / ns_single:,.0f}x** faster (target >= 1000x); "
+              f"scalar kernel {ns_pc / ns_single_scalar:,.0f}x",
+              f"- engine single vs NumPy loop: **{ns_np / ns_single:,.0f}x** faster (target >= 300x); "
+              f"scalar kernel {ns_np / ns_single_scalar:,.0f}x",
+              f"- batch (simd) vs floor: **{ns_batch / floor_batch:.1f}x** the dense floor (target <= 2x), "
+              f"{ns_batch / floor_exec:.1f}x the floor of the multiplications the generated kernel executes; "
               f"scalar batch {ns_batch_scalar / floor_batch:.1f}x; simd vs scalar batch **{ns_batch_scalar / ns_batch:.1f}x** faster",
               f"- real-time step median: **{rt_med / 1000:.2f} us** (target <= 1.5 us), p99 {rt_p99 / 1000:.2f} us", "",
               f"Floor: the kernel does {macs} multiply-adds per step (counted loop by loop in `kernel_macs`, dense "
               f"blocks); measured peak multiply-add rate (single-thread dgemm) {fma / 1e9:.2f} G/s per core -> {floor_single:.1f} ns per step on one core, "
-              f"{floor_batch:.1f} ns per scenario-step on {cores} cores.  The kernel also evaluates 3 tanh, 1 sin and 2 sqrt "
-              "per step, which the floor leaves out.", "",
+              f"{floor_batch:.1f} ns per scenario-step on {cores} cores.  The generated batch kernel compiles out the "
+              f"structural zeros and ones the runs share (C = I, C^-1 = I, sparse A, H, ...) and executes {muls} "
+              f"multiplications per step: {floor_exec:.1f} ns per scenario-step on {cores} cores.  The kernel also "
+              "evaluates 3 tanh, 1 sin, 3 divisions and 2 sqrt per step, which both floors leave out.", "",
               f"Campaign extrapolation: 10,000 runs x 20 s at dt = 1e-4 = 2e9 scenario-steps x {ns_batch:.0f} ns = "
-              f"{2e9 * ns_batch / 1e9 / 60:.1f} min on {cores} cores (target <= 5 min); memory with 100-step "
-              f"decimation: per run 2000 rows x 50 columns x 8 B = 0.8 MB, so chunks of 1000 runs = 0.8 GB "
-              f"(keep metrics, drop logs, to stay under 1 GB)."]
+              f"{2e9 * ns_batch / 1e9 / 60:.1f} min on {cores} cores for the engine alone (target <= 5 min); memory "
+              f"with 100-step decimation: per run 2000 rows x {width} columns x 8 B = {2000 * width * 8 / 1e6:.2f} MB, "
+              f"so a batch of 1000 runs logs {2000 * width * 8 / 1e3:.0f} MB (a campaign keeps the metrics and drops "
+              "the logs batch by batch).  The measured 10,000-run campaign is in docs/campaigns.md."]
     text = "\n".join(lines) + "\n"
     args.out.write_text(text)
     print(text)

@@ -10,8 +10,10 @@ group's distribution leaves the other groups' draws unchanged.  Whether run ``i`
 is fixed by its index (``floor((i + 1) s) > floor(i s)`` for the share ``s``), which gives exactly
 ``floor(N s)`` fault-free runs spread evenly.
 
-Per draw, one batch holds the fault-free baseline (same plant, uncertainty, theta, reference and
-sensor noise; no fault; FTC off, spec §6) and one run per compared controller; observers and
+Per draw, the fault-free baseline (same plant, uncertainty, theta, reference and sensor noise;
+no fault; FTC off, spec §6) and one run per compared controller.  The baselines of a batch of
+draws run as one engine batch without the observer (with FTC off their plant trajectory does not
+use it: ``simulate(observe=False)``), the controllers' runs as another; observers and
 controllers are designed once per distinct design (plant, options, J) and cached per process.
 
 Per-run metrics (:func:`reduce_run`; times in s, fault quantities in the sensor's unit)
@@ -359,8 +361,6 @@ def prepare_run(spec: CampaignSpec, draw: RunDraw) -> PreparedRun:
         sims["baseline"] = (Scenario(faults=fault_table(spec, draw, baseline=True), controller="noftc",
                                      name=f"run{draw.run_id}-baseline", **common), obs, ctrl)
         for v in spec.controllers:
-            if draw.fault_free and v == "noftc":
-                continue                           # identical to the baseline: reuse it
             o, c = designs_for(spec, dkey, draw.J, v)
             sims[v] = (Scenario(faults=faults, controller=v, name=f"run{draw.run_id}-{v}", **common), o, c)
         return PreparedRun(draw, sims)
@@ -612,23 +612,93 @@ def noise_on_log(noise_faults, sensor: str, K: int, log_every: int) -> np.ndarra
 # chunks
 # =============================================================================================
 
-def _engine_kw(engine: str) -> dict:
-    """``engine=...`` for :func:`simulate_batch` (engines without the keyword are scalar-only)."""
-    import inspect
-
-    from ..sim.batch import simulate_batch
-
-    if "engine" in inspect.signature(simulate_batch).parameters:
-        return {"engine": engine}
-    if engine != "scalar":
-        raise ParameterError(f"this simulate_batch has no engine {engine!r}; set engine = \"scalar\"")
-    return {}
+def _engine_kw(engine: str, spec: CampaignSpec, role: str) -> dict:
+    """``engine=...``, and for the simd engine the role's fixed ``structure``, for
+    :func:`simulate_batch`."""
+    if engine == "simd":
+        return {"engine": engine, "structure": campaign_structure(spec, role)}
+    return {"engine": engine}
 
 
 def _per_sim_bytes(spec: CampaignSpec) -> int:
     n_steps = int(round(spec.horizon / spec.dt))
     rows = -(-n_steps // spec.log_every)
     return rows * _LOG_WIDTH_6 * 8
+
+
+#: parameter blocks fixed by the design (the design plant, observer and controller gains)
+_DESIGN_BLOCKS = ("C", "H", "An", "Bn", "L", "Dt", "Wf", "op", "K0", "K", "N0", "As", "Bs", "Ss", "SsBi",
+                  "SsAbk", "Cinv", "cp")
+_STRUCTURES: dict = {}
+
+
+def campaign_structure(spec: CampaignSpec, role: str) -> dict:
+    """What every simulation of a role shares, for the simd engine's ``structure``.
+
+    Parameters
+    ----------
+    spec : CampaignSpec
+    role : {"baseline", "runs"}
+        The fault-free baselines (run without the observer) or the compared controllers' runs;
+        each role is simulated as its own batch.
+
+    Fixed by construction, so the same for every batch (chunk size, worker, resume): the design
+    blocks when the design plant is the same for every draw (paper plant, or one design point),
+    restricted to the entries equal across the role's controllers (the threshold J only when it
+    is fixed); and the fault-table fields that :func:`fault_table` fixes (noise columns; kind,
+    sensor and window of the measurement-noise rows; the baseline's neutral rows whole).  A
+    wrong entry would be caught by ``simulate_batch``, which checks that the runs share it.
+
+    Returns
+    -------
+    dict  ``{block: indices within the block}`` (see :func:`..sim.batch.simulate_batch`)
+    """
+    if role not in ("baseline", "runs"):
+        raise ParameterError(f"role must be 'baseline' or 'runs', got {role!r}")
+    key = (id(spec), role)
+    with _CACHE_LOCK:
+        if key in _STRUCTURES and _STRUCTURES[key][0] is spec:
+            return _STRUCTURES[key][1]
+    from ..runtime import kernel as K
+    from ..sim.simulate import pack_run
+
+    out: dict = {}
+    prep = None
+    for i in range(min(spec.runs, 64)):
+        p = prepare_run(spec, draw_run(spec, i))
+        if not p.invalid:
+            prep = p
+            break
+    if prep is not None:
+        sims = [v for r, v in prep.sims.items() if (r == "baseline") == (role == "baseline")]
+        specs = [pack_run(scn, o, c, observe=role != "baseline") for scn, o, c in sims]
+        lay = specs[0].layout
+        fixed_design = spec.plant.model in ("paper", "paper-phys") or spec.plant.design != "operating-point"
+        if fixed_design:
+            Ps = np.stack([sp.P for sp in specs])
+            for block in _DESIGN_BLOCKS:
+                sl = lay.P_slices[block]
+                same = np.flatnonzero(np.all(Ps[:, sl] == Ps[0, sl], axis=0))
+                if block == "op" and not isinstance(spec.detection.J, Fixed):
+                    same = same[same != K.OP_J]
+                if same.size:
+                    out[block] = same.tolist()
+        elif role == "baseline":
+            out["op"] = [K.OP_OBS]                           # no observer in any baseline
+        nf = lay.dims["nf"]
+        r_noise = 1 + ("noise" in spec.fault_types)
+        if role == "baseline":                               # neutral rows: a zero bias, a zero-sd noise
+            ft = list(range(6 * r_noise))
+        else:
+            ft = [0 * 6 + 5]                                 # the fault row: no noise column (-1)
+            if "noise" in spec.fault_types:
+                ft += [1 * 6 + 0, 1 * 6 + 5]                 # the fault-noise row: kind Noise, column 0
+        for r in range(r_noise, nf):                         # measurement noise: all but the sd
+            ft += [r * 6 + 0, r * 6 + 1, r * 6 + 2, r * 6 + 3, r * 6 + 5]
+        out["ftab"] = [j for j in ft if j < 6 * nf]
+    with _CACHE_LOCK:
+        _STRUCTURES[key] = (spec, out)
+    return out
 
 
 def run_chunk(spec: CampaignSpec, start: int, stop: int, *, threads: int | None = None,
@@ -663,19 +733,24 @@ def run_chunk(spec: CampaignSpec, start: int, stop: int, *, threads: int | None 
     def flush():
         if not batch:
             return
-        sims = [s for p in batch for s in p.sims.values()]
+        bases = [p.sims["baseline"] for p in batch]
+        sims = [s for p in batch for r, s in p.sims.items() if r != "baseline"]
         with _ENGINE_LOCK:
+            # the baselines without the observer (FTC off: their plant trajectory does not use it)
+            base_res = simulate_batch([s[0] for s in bases], observers=[s[1] for s in bases],
+                                      controllers=[s[2] for s in bases], log_every=spec.log_every,
+                                      threads=threads, observe=False, **_engine_kw(spec.engine, spec, "baseline"))
             results = simulate_batch([s[0] for s in sims], observers=[s[1] for s in sims],
                                      controllers=[s[2] for s in sims], log_every=spec.log_every, threads=threads,
-                                     **_engine_kw(spec.engine))
+                                     **_engine_kw(spec.engine, spec, "runs")) if sims else []
         k = 0
-        for p in batch:
-            res = dict(zip(p.sims, results[k:k + len(p.sims)]))
-            k += len(p.sims)
-            base = res["baseline"]
+        for p, base in zip(batch, base_res):
+            roles = [r for r in p.sims if r != "baseline"]
+            res = dict(zip(roles, results[k:k + len(roles)]))
+            k += len(roles)
             noise = sensor_noise(spec, p.draw)
             for v in spec.controllers:
-                rows.append(reduce_run(res.get(v, base), base, p.draw, v, ctx, noise))
+                rows.append(reduce_run(res[v], base, p.draw, v, ctx, noise))
         if on_progress is not None:
             on_progress(len(batch))
         batch.clear()

@@ -66,7 +66,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 3
+GENERATOR_VERSION = 5
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks
@@ -179,11 +179,22 @@ def lane_sin(x):
 
 
 # ---- code generation -----------------------------------------------------------------------------
+def _is_literal(expr: str) -> bool:
+    """Whether a generated operand is a compiled-in number (a parameter the batch shares)."""
+    try:
+        float(expr)
+    except ValueError:
+        return False
+    return True
+
+
 class _Gen:
     """Emit the unrolled lane-loop bodies for one layout (see the module docstring)."""
 
-    def __init__(self, I: np.ndarray, lanes: int):
+    def __init__(self, I: np.ndarray, lanes: int, shared=None):
         I = [int(v) for v in I]
+        self.shared = dict(shared or {})
+        self.tree = lanes == 1
         self.I = I
         self.L = lanes
         self.n, self.m, self.p, self.q, self.d, self.nf, self.ns, self.nn = I[:K.OFF_P]
@@ -202,6 +213,7 @@ class _Gen:
         self.DIV = self.ACT + 1
         self.NB = self.DIV + 1
         self.lines: list[str] = []
+        self.hoist: dict = {}
         self.ind = 0
         self.tmp = 0
 
@@ -223,7 +235,21 @@ class _Gen:
         return self.ld(self.WR + self.oW[field] + i)
 
     def P(self, field, i=0):
-        return self.ld(self.PR + self.oP[field] + i)
+        """A parameter: per lane, or, when every run of the batch has the same value (``shared``),
+        that value as a literal (small integers: 0/1 structure, kinds, channels, modes) or one
+        load of lane 0's copy (a broadcast, the same for every lane)."""
+        j = self.oP[field] + i
+        if j in self.shared:
+            v = self.shared[j]
+            if v is not None:
+                return repr(float(v))
+            if self.L == 1:                  # one lane: read where used (nothing to broadcast)
+                return self.ld(self.PR + j)
+            name = self.hoist.get(j)
+            if name is None:                 # loaded once before the lane loop (a broadcast)
+                name = self.hoist[j] = f"sh{j}"
+            return name
+        return self.ld(self.PR + j)
 
     def old(self, field, i=0, prefix="v"):
         """A state entry that a select may keep (``select(c, old, new)`` stored back): loaded
@@ -237,18 +263,38 @@ class _Gen:
     def sW(self, field, i, expr):
         self.e(f"{self.W(field, i)} = {expr}")
 
+    def val(self, expr, prefix="v"):
+        """``expr`` itself when it is a literal (so that later code can fold it), else a new name."""
+        return expr if _is_literal(expr) else self.let(expr, prefix)
+
     def let(self, expr, prefix="v"):
         name = self.new(prefix)
         self.e(f"{name} = {expr}")
         return name
 
     def dot(self, terms, start=None):
-        """Sequential sum ``start + t0 + t1 + ...`` of products (a, b) as the scalar kernel's loop
-        ``v = start; for ...: v += a * b`` (start None: v = 0.0)."""
+        """Sum ``start + t0 + t1 + ...`` of products (a, b): sequential, as the scalar kernel's loop
+        ``v = start; for ...: v += a * b`` (start None: v = 0.0), or, for a one-lane kernel
+        (``tree``), as a balanced tree of the products, whose dependency chain is log2 as long
+        (a single run has no other lanes to overlap the chains with)."""
+        if self.tree:
+            return self._tree_dot(terms, start)
         v = None
         if start is not None:
             v = self.let(start)
         for a, b in terms:
+            if a == "0.0":                   # a structural zero shared by the whole batch
+                continue
+            if a == "1.0":
+                a, b = b, None
+            if b is None:
+                if v is None:
+                    v = self.let(a)
+                else:
+                    v2 = self.new()
+                    self.e(f"{v2} = {v} + {a}")
+                    v = v2
+                continue
             if v is None:
                 v = self.let(f"{a} * {b}")
             else:
@@ -257,9 +303,58 @@ class _Gen:
                 v = v2
         return v if v is not None else self.let("0.0")
 
+    def _tree_dot(self, terms, start):
+        parts = [] if start is None else [self.let(start)]
+        for a, b in terms:
+            if a == "0.0":
+                continue
+            parts.append(self.let(b if a == "1.0" else f"{a} * {b}"))
+        if not parts:
+            return self.let("0.0")
+        while len(parts) > 1:
+            nxt = [self.let(f"{parts[k]} + {parts[k + 1]}") for k in range(0, len(parts) - 1, 2)]
+            if len(parts) % 2:
+                nxt.append(parts[-1])
+            parts = nxt
+        return parts[0]
+
     def sel(self, cond, a, b):
         """``a if cond else b`` of two already computed values (a flat select)."""
         return self.let(f"select({cond}, {a}, {b})")
+
+    def _fault_value(self, kind, t0, p4, nz, rd, hth):
+        """The reading ``rd`` (without H theta ``hth``) under a fault row of kind ``kind``
+        (kernel.measure); only that kind's expression when the batch shares the kind."""
+        if _is_literal(kind):
+            k = int(float(kind))
+            if k == K._GAIN:
+                return self.let(f"{p4} * {rd}")
+            if k == K._STUCK:
+                return p4
+            if k == K._BIAS:
+                return self.let(f"{rd} + {p4}")
+            if k == K._DRIFT:
+                return self.let(f"{rd} + {p4} * (t - {t0})")
+            if k == K._NOISE:
+                return self.let(f"{rd} + {p4} * {nz}")
+            if k == K._DROPOUT:
+                return "NAN"
+        v = self.let(f"{p4} * {rd}")                                 # gain
+        v = self.sel(f"{kind} == {float(K._STUCK)}", p4, v)
+        c2 = self.let(f"{rd} + {p4}")
+        v = self.sel(f"{kind} == {float(K._BIAS)}", c2, v)
+        c3 = self.let(f"{rd} + {p4} * (t - {t0})")
+        v = self.sel(f"{kind} == {float(K._DRIFT)}", c3, v)
+        if self.nn:
+            c4 = self.let(f"{rd} + {p4} * {nz}")
+            v = self.sel(f"{kind} == {float(K._NOISE)}", c4, v)
+        v = self.sel(f"{kind} == {float(K._DROPOUT)}", "NAN", v)
+        raw = self.let(f"{rd} + {hth}")
+        lo = self.let(f"-{p4}")
+        r1 = self.sel(f"{raw} < {lo}", lo, raw)
+        r2 = self.sel(f"{raw} > {p4}", p4, r1)
+        c5 = self.let(f"{r2} - {hth}")
+        return self.sel(f"{kind} == {float(K._SAT)}", c5, v)
 
     # -- the step --
     def theta_body(self):
@@ -283,48 +378,56 @@ class _Gen:
         rows = []
         for r in range(nf):
             b = 6 * r
-            kind = self.let(self.P("ftab", b), "fk")
-            ch = self.let(self.P("ftab", b + 1), "fch")
-            t0 = self.let(self.P("ftab", b + 2), "ft0")
-            t1 = self.let(self.P("ftab", b + 3), "ft1")
-            p4 = self.let(self.P("ftab", b + 4), "fp")
+            kind = self.val(self.P("ftab", b), "fk")
+            ch = self.val(self.P("ftab", b + 1), "fch")
+            t0 = self.val(self.P("ftab", b + 2), "ft0")
+            t1 = self.val(self.P("ftab", b + 3), "ft1")
+            p4 = self.val(self.P("ftab", b + 4), "fp")
             act = self.let(f"({t0} <= t) & (t < {t1})", "fact")
             nz = "0.0"
-            if nn:
-                col = self.let(self.P("ftab", b + 5), "fcol")
-                nz = self.let("0.0", "nz")
-                for j in range(nn):
-                    cand = self.let(f"nzc[U((kk * {nn} + {j}) * {self.L} + l)]", "nzj")
-                    nz = self.sel(f"{col} == {float(j)}", cand, nz)
+            noisy = not _is_literal(kind) or int(float(kind)) == K._NOISE
+            if nn and noisy:
+                col = self.val(self.P("ftab", b + 5), "fcol")
+                if _is_literal(col):
+                    j = int(float(col))
+                    if 0 <= j < nn:
+                        nz = self.let(f"nzc[U((kk * {nn} + {j}) * {self.L} + l)]", "nzj")
+                else:
+                    nz = self.let("0.0", "nz")
+                    for j in range(nn):
+                        cand = self.let(f"nzc[U((kk * {nn} + {j}) * {self.L} + l)]", "nzj")
+                        nz = self.sel(f"{col} == {float(j)}", cand, nz)
             rows.append((kind, ch, t0, p4, act, nz))
+        # the readings c = C x and H theta, then each fault row in order on its sensor: a row whose
+        # sensor the batch shares acts on that sensor only; otherwise it reads its lane's sensor
+        # (a select over the sensors), acts once and writes back (rows on different sensors commute,
+        # so this is the scalar kernel's per-sensor order)
+        cs = [self.dot([(self.P("C", i * n + jj), x[jj]) for jj in range(n)]) for i in range(p)]
+        hs = [self.dot([(self.P("H", i * d + j), th[j]) for j in range(d)]) for i in range(p)]
+        rds = list(cs)
+        for kind, ch, t0, p4, act, nz in rows:
+            if kind in ("-1.0", "-2.0"):
+                continue                                     # an inactive (padding) row in every run
+            valid = f"({kind} >= 0.0) & ({kind} <= {float(K._SAT)})"
+            if _is_literal(ch):
+                i = int(float(ch))
+                if 0 <= i < p:
+                    v = self._fault_value(kind, t0, p4, nz, rds[i], hs[i])
+                    rds[i] = self.sel(f"{act} & {valid}", v, rds[i])
+                continue
+            cur, hcur = rds[0], hs[0]
+            for i in range(1, p):
+                cur = self.sel(f"{ch} == {float(i)}", rds[i], cur)
+                hcur = self.sel(f"{ch} == {float(i)}", hs[i], hcur)
+            v = self._fault_value(kind, t0, p4, nz, cur, hcur)
+            hit = self.let(f"{act} & {valid}", "hit")
+            for i in range(p):
+                rds[i] = self.sel(f"{hit} & ({ch} == {float(i)})", v, rds[i])
         self.clean = []
         ys = []
         for i in range(p):
-            c = self.dot([(self.P("C", i * n + jj), x[jj]) for jj in range(n)])
-            hth = self.dot([(self.P("H", i * d + j), th[j]) for j in range(d)])
-            rd = c
-            for kind, ch, t0, p4, act, nz in rows:
-                v = self.let(f"{p4} * {rd}")                                 # gain
-                v = self.sel(f"{kind} == {float(K._STUCK)}", p4, v)
-                c2 = self.let(f"{rd} + {p4}")
-                v = self.sel(f"{kind} == {float(K._BIAS)}", c2, v)
-                c3 = self.let(f"{rd} + {p4} * (t - {t0})")
-                v = self.sel(f"{kind} == {float(K._DRIFT)}", c3, v)
-                if nn:
-                    c4 = self.let(f"{rd} + {p4} * {nz}")
-                    v = self.sel(f"{kind} == {float(K._NOISE)}", c4, v)
-                v = self.sel(f"{kind} == {float(K._DROPOUT)}", "NAN", v)
-                raw = self.let(f"{rd} + {hth}")
-                lo = self.let(f"-{p4}")
-                r1 = self.sel(f"{raw} < {lo}", lo, raw)
-                r2 = self.sel(f"{raw} > {p4}", p4, r1)
-                c5 = self.let(f"{r2} - {hth}")
-                v = self.sel(f"{kind} == {float(K._SAT)}", c5, v)
-                hit = self.let(f"{act} & ({ch} == {float(i)})", "hit")
-                v = self.sel(f"{hit} & ({kind} >= 0.0) & ({kind} <= {float(K._SAT)})", v, rd)
-                rd = v
-            y = self.let(f"{rd} + {hth}", "y")
-            cl = self.let(f"{c} + {hth}", "cl")
+            y = self.let(f"{rds[i]} + {hs[i]}", "y")
+            cl = self.let(f"{cs[i]} + {hs[i]}", "cl")
             self.sW("y", i, y)
             ys.append(y)
             self.clean.append(cl)
@@ -349,21 +452,29 @@ class _Gen:
             v = self.let(f"{self.X('z', i)} - {self.X('xh', n + i)}", "ey")
             self.sW("e_y", i, v)
             ey.append(v)
+        obs = self.val(self.P("op", K.OP_OBS), "obs")
+        off = obs == "0.0"                   # no run of the batch evaluates the observer
+        obsb = None if _is_literal(obs) else self.let(f"{obs} > 0.5", "obsb")
         s_, nu_, fh = [], [], []
         for i in range(q):
-            si = self.dot([(self.P("Dt", i * p + j), ey[j]) for j in range(p)])
-            fi = self.dot([(self.P("Wf", i * p + j), ey[j]) for j in range(p)])
+            if off:
+                si = nui = fi = "0.0"
+            else:
+                si = self.dot([(self.P("Dt", i * p + j), ey[j]) for j in range(p)])
+                fi = self.dot([(self.P("Wf", i * p + j), ey[j]) for j in range(p)])
+                nui = self.let(f"{self.X('rho', i)} * {si} / (abs({si}) + {delta})", "nu")
+                a = self.let(f"{nui} + {fi}")
+                fi = self.sel(full, a, nui)
+                g = fi
+                for j in range(d):
+                    g2 = self.new()
+                    self.e(f"{g2} = {g} - {self.P('H', oS[i] * d + j)} * {th[j]}")
+                    g = g2
+                fi = self.sel(f"{thm} == 1.0", g, fi)
+                if obsb is not None:
+                    si, nui, fi = (self.sel(obsb, v, "0.0") for v in (si, nui, fi))
             self.sW("s", i, si)
-            nui = self.let(f"{self.X('rho', i)} * {si} / (abs({si}) + {delta})", "nu")
             self.sW("nu", i, nui)
-            a = self.let(f"{nui} + {fi}")
-            fi = self.sel(full, a, nui)
-            g = fi
-            for j in range(d):
-                g2 = self.new()
-                self.e(f"{g2} = {g} - {self.P('H', oS[i] * d + j)} * {th[j]}")
-                g = g2
-            fi = self.sel(f"{thm} == 1.0", g, fi)
             self.sW("f_hat", i, fi)
             s_.append(si)
             nu_.append(nui)
@@ -375,6 +486,9 @@ class _Gen:
         ds = []
         for i in range(q):
             d0 = self.old("dstate", i, "ds")
+            if off:
+                ds.append(d0)
+                continue
             tex = self.old("dstate", q + i, "tex")
             ftm = self.old("dstate", 2 * q + i, "ftm")
             nl = self.let(f"not ({d0} > 0.5)", "nl")
@@ -388,6 +502,8 @@ class _Gen:
             tex2 = self.sel(coth, "-1.0", tex1)
             dn = self.sel(fire, "1.0", d0)
             fn = self.sel(fire, "t", ftm)
+            if obsb is not None:
+                dn, tex2, fn = self.sel(obsb, dn, d0), self.sel(obsb, tex2, tex), self.sel(obsb, fn, ftm)
             self.sX("dstate", i, dn)
             self.sX("dstate", q + i, tex2)
             self.sX("dstate", 2 * q + i, fn)
@@ -510,8 +626,39 @@ class _Gen:
         for i in range(n):
             a = self.let(f"{xs[i]} + {dt} * {dxs[i]}")
             self.sX("xs", i, self.sel(on, a, xs[i]))
+        bad = self.let("False", "bad")
+        obs = self.val(self.P("op", K.OP_OBS), "obs")
+        if obs != "0.0":                     # some run of the batch evaluates the observer
+            bad = self._observer_update(obs, ey, uu, th, bad)
+        # plant
+        x = [self.let(self.X("x", i), "x") for i in range(n)]
+        dx = []
+        for i in range(n):
+            dx.append(self.dot([(self.P("Ap", i * n + jj), x[jj]) for jj in range(n)]
+                               + [(self.P("Bp", i * m + j), uu[j]) for j in range(m)]))
+        for i in range(n):
+            v = self.let(f"{x[i]} + {dt} * {dx[i]}", "xn")
+            self.sX("x", i, v)
+            bad = self.let(f"{bad} | (not (abs({v}) < DIVERGENCE_LIMIT))", "bad")
+        dv = self.sel(bad, "1.0", "0.0")
+        self.e(f"{self.ld(self.DIV)} = {dv}")
+        self.e(f"ndiv += {dv} * {self.ld(self.ACT)}")
+
+    def _observer_update(self, obs, ey, uu, th, bad):
+        """Observer, adaptive gains and output filter (kernel.advance_algorithm); a lane whose run
+        does not evaluate the observer (``obs`` 0) keeps these states.  Returns the divergence flag."""
+        n, p, q, d, m = self.n, self.p, self.q, self.d, self.m
+        N = n + p
+        dt = "dt"
+        obsb = None if _is_literal(obs) else self.let(f"{obs} > 0.5", "obsb")
+
+        def keep(new, old):
+            return new if obsb is None else self.sel(obsb, new, old)
+
+        def load(field, i, prefix):              # a state a select may keep: see ``old``
+            return self.let(self.X(field, i), prefix) if obsb is None else self.old(field, i, prefix)
         # observer
-        xh = [self.let(self.X("xh", i), "xh") for i in range(N)]
+        xh = [load("xh", i, "xh") for i in range(N)]
         a_f = self.let(self.P("op", K.OP_AF), "af")
         thm = self.let(self.P("op", K.OP_THMODE), "thm")
         dxh = []
@@ -534,9 +681,8 @@ class _Gen:
             v = self.let(f"{v} * {a_f}")
             v = self.dot([(self.P("L", (n + r) * p + j), ey[j]) for j in range(p)], start=v)
             dxh.append(v)
-        bad = self.let("False", "bad")
         for i in range(N):
-            v = self.let(f"{xh[i]} + {dt} * {dxh[i]}", "xhn")
+            v = keep(self.let(f"{xh[i]} + {dt} * {dxh[i]}", "xhn"), xh[i])
             self.sX("xh", i, v)
             bad = self.let(f"{bad} | (not (abs({v}) < DIVERGENCE_LIMIT))", "bad")
         # adaptive gains
@@ -551,27 +697,16 @@ class _Gen:
             sgn = self.sel(f"{a} < {lam}", "-1.0", "0.0")
             sgn = self.sel(f"{a} > {lam}", "1.0", sgn)
             sw = self.sel(f"{epsl} > 0.0", tz, sgn)
-            ri = self.let(f"{self.X('rho', i)} + {dt} * {eta} * {a} * {sw}", "ri")
+            rho_old = load("rho", i, "rho")
+            ri = self.let(f"{rho_old} + {dt} * {eta} * {a} * {sw}", "ri")
             c1 = self.sel(f"{ri} > {rmax}", rmax, ri)
             c2 = self.sel(f"{ri} < {rmin}", rmin, c1)
-            self.sX("rho", i, c2)
+            self.sX("rho", i, keep(c2, rho_old))
         # output filter
         for i in range(p):
-            z = self.let(self.X("z", i), "z")
-            self.sX("z", i, f"{z} + {dt} * {a_f} * ({self.W('y_used', i)} - {z})")
-        # plant
-        x = [self.let(self.X("x", i), "x") for i in range(n)]
-        dx = []
-        for i in range(n):
-            dx.append(self.dot([(self.P("Ap", i * n + jj), x[jj]) for jj in range(n)]
-                               + [(self.P("Bp", i * m + j), uu[j]) for j in range(m)]))
-        for i in range(n):
-            v = self.let(f"{x[i]} + {dt} * {dx[i]}", "xn")
-            self.sX("x", i, v)
-            bad = self.let(f"{bad} | (not (abs({v}) < DIVERGENCE_LIMIT))", "bad")
-        dv = self.sel(bad, "1.0", "0.0")
-        self.e(f"{self.ld(self.DIV)} = {dv}")
-        self.e(f"ndiv += {dv} * {self.ld(self.ACT)}")
+            z = load("z", i, "z")
+            self.sX("z", i, keep(self.let(f"{z} + {dt} * {a_f} * ({self.W('y_used', i)} - {z})"), z))
+        return bad
 
     def record_rows(self):
         """B rows of the record columns after t: x, y, f, f_hat, flags, rho, u, r, xs, sigma, nu."""
@@ -585,16 +720,21 @@ class _Gen:
         return rows
 
     def body(self, method, indent):
+        """``(pre, body)``: the hoisted loads of shared parameters (at ``indent - 1``, before the
+        lane loop) and the lane-loop body (at ``indent``)."""
         self.lines = []
+        self.hoist = {}
         self.ind = indent
         method()
-        return "\n".join(self.lines)
+        pre = ["    " * (indent - 1) + f"{name} = Bc[U({(self.PR + j) * self.L})]" for j, name in self.hoist.items()]
+        return "\n".join(pre), "\n".join(self.lines)
 
 
 _TEMPLATE = '''"""Generated by forklift_ftc.runtime.batch_kernel (version {version}) for one layout; do not edit.
 
 I = {I}
 LANES = {L}
+shared parameters (index, literal or None = read from lane 0): {shared}
 """
 import math
 
@@ -639,6 +779,7 @@ def chunk_run(kn0, k1, dt, Bc, nzc, runs, log_every, recs, rows, status, kend, X
         t = k * dt
         kk = k - kn0
         nbig = 0.0
+{theta_pre}
         for l in range(LANES):
 {theta}
         if nbig > 0.0:
@@ -648,6 +789,7 @@ def chunk_run(kn0, k1, dt, Bc, nzc, runs, log_every, recs, rows, status, kend, X
                     arg = Bc[(b + 2) * LANES + l] * t + Bc[(b + 3) * LANES + l]
                     if abs(arg) > SIN_LIMIT:
                         Bc[TH_ROWS[4 * j + 1] * LANES + l] = Bc[b * LANES + l] + Bc[(b + 1) * LANES + l] * math.sin(arg)
+{phase_a_pre}
         for l in range(LANES):
 {phase_a}
         if k % log_every == 0:
@@ -661,6 +803,7 @@ def chunk_run(kn0, k1, dt, Bc, nzc, runs, log_every, recs, rows, status, kend, X
                             recs[r, w, c + 1] = Bc[REC[c] * LANES + l]
                         rows[r] = w + 1
         ndiv = 0.0
+{phase_b_pre}
         for l in range(LANES):
 {phase_b}
         k += 1
@@ -696,18 +839,50 @@ def run_chunks(kn0, k1, dt, B, noise, runs, log_every, recs, rows, status, kend,
 '''
 
 
-def generate_source(I: np.ndarray, lanes: int = LANES) -> str:
-    """The Python source of the lane kernel for the layout ``I`` (int64 offsets) and ``lanes``."""
-    g = _Gen(np.asarray(I), lanes)
-    theta = g.body(g.theta_body, 3) or "            pass"
-    pa = g.body(g.phase_a, 3)
-    pb = g.body(g.phase_b, 3)
+#: shared parameters whose value is an integer of at most this magnitude are compiled in as
+#: literals (structure: zeros and ones of the matrices, fault kinds, channels, modes)
+LITERAL_MAX = 8
+
+
+def batch_structure(Ps: np.ndarray) -> tuple:
+    """What the runs of a batch share, for :func:`kernel_for`.
+
+    Parameters
+    ----------
+    Ps : ndarray (N, nP)   the runs' parameter vectors
+
+    Returns
+    -------
+    tuple of (j, literal)   for every parameter index j with the same value in every run:
+        ``literal`` is that value when it is an integer with ``|v| <= LITERAL_MAX`` (compiled in),
+        else None (read once per step for all lanes).
+    """
+    Ps = np.asarray(Ps, dtype=float)
+    if Ps.ndim != 2 or Ps.shape[0] < 1:
+        raise ParameterError(f"Ps must be an (N, nP) array with N >= 1, got shape {Ps.shape}")
+    same = np.all(Ps == Ps[0], axis=0)
+    out = []
+    for j in np.flatnonzero(same):
+        v = float(Ps[0, j])
+        lit = v if (math.isfinite(v) and v == round(v) and abs(v) <= LITERAL_MAX) else None
+        out.append((int(j), None if lit is None else lit + 0.0))   # + 0.0: -0.0 -> 0.0
+    return tuple(out)
+
+
+def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
+    """The Python source of the lane kernel for the layout ``I`` (int64 offsets), ``lanes`` and the
+    batch's shared parameters ``shared`` (:func:`batch_structure`; empty: nothing shared)."""
+    g = _Gen(np.asarray(I), lanes, dict(shared))
+    theta_pre, theta = g.body(g.theta_body, 3)
+    theta = theta or "            pass"
+    pa_pre, pa = g.body(g.phase_a, 3)
+    pb_pre, pb = g.body(g.phase_b, 3)
     throws = []
     for j in range(g.d):
         throws += [g.PR + g.oP["th"] + 4 * j, g.WR + g.oW["theta"] + j, 0, 0]
-    return _TEMPLATE.format(version=GENERATOR_VERSION, I=[int(v) for v in I], L=lanes, nX=g.nX, NB=g.NB,
+    return _TEMPLATE.format(version=GENERATOR_VERSION, I=[int(v) for v in I], L=lanes, shared=list(shared), nX=g.nX, NB=g.NB,
                             ACT=g.ACT, DIV=g.DIV, rec=g.record_rows(), throws=throws, theta=theta,
-                            phase_a=pa, phase_b=pb, divlim=K.DIVERGENCE_LIMIT)
+                            theta_pre=theta_pre, phase_a=pa, phase_a_pre=pa_pre, phase_b=pb, phase_b_pre=pb_pre, divlim=K.DIVERGENCE_LIMIT)
 
 
 def buffer_rows(I: np.ndarray) -> dict:
@@ -730,20 +905,22 @@ _LOADED: dict = {}
 _LOCK = threading.Lock()
 
 
-def kernel_for(I: np.ndarray, lanes: int = LANES):
-    """The compiled lane kernel module for layout ``I`` (generated and imported on first use).
+def kernel_for(I: np.ndarray, lanes: int = LANES, shared=()):
+    """The compiled lane kernel module for layout ``I`` and the batch structure ``shared``
+    (:func:`batch_structure`), generated and imported on first use.
 
     Returns the module; its ``run_chunks`` is the entry point (see :func:`run_lanes`).
     """
     lanes = int(lanes)
     if lanes < 1:
         raise ParameterError(f"lanes must be >= 1, got {lanes}")
-    key = (tuple(int(v) for v in I), lanes)
+    shared = tuple(shared)
+    key = (tuple(int(v) for v in I), lanes, shared)
     with _LOCK:
         mod = _LOADED.get(key)
         if mod is not None:
             return mod
-        src = generate_source(np.asarray(I), lanes)
+        src = generate_source(np.asarray(I), lanes, shared)
         digest = hashlib.sha256(src.encode()).hexdigest()[:20]
         name = f"_ftc_lanes_v{GENERATOR_VERSION}_{digest}"
         path = None

@@ -35,8 +35,8 @@ U = np.uint64
 _GAIN, _STUCK, _BIAS, _DRIFT, _NOISE, _DROPOUT, _SAT = 0, 1, 2, 3, 4, 5, 6
 
 # observer parameter vector layout (block "op")
-OP_AF, OP_DELTA, OP_LAM, OP_EPSL, OP_ETA, OP_RHOMIN, OP_RHOMAX, OP_J, OP_TD, OP_THMODE, OP_FHMODE = range(11)
-N_OP = 11
+OP_AF, OP_DELTA, OP_LAM, OP_EPSL, OP_ETA, OP_RHOMIN, OP_RHOMAX, OP_J, OP_TD, OP_THMODE, OP_FHMODE, OP_OBS = range(12)
+N_OP = 12
 # controller parameter vector layout (block "cp")
 CP_ON, CP_TAU, CP_KTH, CP_KF, CP_KAPF, CP_SIG0, CP_TR, CP_USESW, CP_FTC, CP_THKNOWN = range(10)
 N_CP = 10
@@ -166,9 +166,15 @@ def process(t, dt, X, P, I, W):
     delta = P[U(o_op + OP_DELTA)]
     thmode = int(P[U(o_op + OP_THMODE)])
     full = P[U(o_op + OP_FHMODE)] < 0.5
+    observe = P[U(o_op + OP_OBS)] > 0.5      # off: no observer (s = nu = f_hat = 0, no flags)
     for i in range(p):
         W[U(w_ey + i)] = X[U(x_z + i)] - X[U(x_xh + n + i)]
     for i in range(q):
+        if not observe:
+            W[U(w_s + i)] = 0.0
+            W[U(w_nu + i)] = 0.0
+            W[U(w_fh + i)] = 0.0
+            continue
         si = 0.0
         fi = 0.0
         for j in range(p):
@@ -186,7 +192,7 @@ def process(t, dt, X, P, I, W):
     J = P[U(o_op + OP_J)]
     T_d = P[U(o_op + OP_TD)]
     for i in range(q):
-        if X[U(x_ds + i)] > 0.5:
+        if X[U(x_ds + i)] > 0.5 or not observe:
             continue
         if W[U(w_inv + I[U(oS + i)])] > 0.5:
             X[U(x_ds + i)] = 1.0
@@ -299,6 +305,8 @@ def advance_algorithm(dt, X, P, I, W):
             W[U(w_dxh + i)] = v                 # scratch: dxs
         for i in range(n):
             X[U(x_xs + i)] += dt * W[U(w_dxh + i)]
+    if P[U(o_op + OP_OBS)] < 0.5:
+        return                               # no observer: its states, rho and z stay as they are
     # observer (§4.1): xh' = Ab xh + Bb u + [mode 0] Hb theta + L e_y + Fb nu, Ab etc. by blocks
     for i in range(n):
         v = 0.0

@@ -5,6 +5,7 @@ Design time only: everything here validates, allocates and copies; the kernel th
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -44,7 +45,14 @@ def _slices(fields, sizes):
 
 
 def make_layout(*, n, m, p, q, d, nf, ns, nn, monitored) -> Layout:
-    """The layout for the given sizes and monitored sensor indices (length q)."""
+    """The layout for the given sizes and monitored sensor indices (length q); layouts are
+    immutable, so equal requests share one object."""
+    return _make_layout(int(n), int(m), int(p), int(q), int(d), int(nf), int(ns), int(nn),
+                        tuple(int(i) for i in monitored))
+
+
+@functools.lru_cache(maxsize=256)
+def _make_layout(n, m, p, q, d, nf, ns, nn, monitored) -> Layout:
     N = n + p
     psz = {"Ap": n * n, "Bp": n * m, "C": p * n, "H": p * d, "th": 4 * d, "An": n * n, "Bn": n * m,
            "L": N * p, "Dt": q * p, "Wf": q * p, "op": K.N_OP, "K0": m * n, "K": m * n, "N0": m * m,
@@ -71,7 +79,8 @@ def make_layout(*, n, m, p, q, d, nf, ns, nn, monitored) -> Layout:
     return Layout(dims, I, Ps, Xs, Ws, nP, nX, nW)
 
 
-def pack_parameters(layout: Layout, *, Ap, Bp, plant, theta_table, observer, controller, sig_tab, ftab) -> np.ndarray:
+def pack_parameters(layout: Layout, *, Ap, Bp, plant, theta_table, observer, controller, sig_tab, ftab,
+                    observe: bool = True) -> np.ndarray:
     """Fill P for one run.
 
     Parameters
@@ -84,6 +93,8 @@ def pack_parameters(layout: Layout, *, Ap, Bp, plant, theta_table, observer, con
     controller : ControllerDesign or None (open loop: ``sig_tab`` is the input)
     sig_tab : ndarray (ns', 4) with ns' <= ns (padded with inactive rows)
     ftab : ndarray (nf', 6) with nf' <= nf (padded with inactive rows)
+    observe : bool
+        False: the run does not evaluate the observer (f_hat = 0, no flags; see ``simulate``).
     """
     S = layout.P_slices
     dims = layout.dims
@@ -107,6 +118,7 @@ def pack_parameters(layout: Layout, *, Ap, Bp, plant, theta_table, observer, con
     op[K.OP_ETA], op[K.OP_RHOMIN], op[K.OP_RHOMAX] = observer.eta, observer.rho_min, observer.rho_max
     op[K.OP_J], op[K.OP_TD], op[K.OP_THMODE] = observer.J, observer.T_d, observer.theta_mode
     op[K.OP_FHMODE] = 1.0 if observer.fhat_mode == "nu" else 0.0
+    op[K.OP_OBS] = 1.0 if observe else 0.0
     put("op", op)
     cp = np.zeros(K.N_CP)
     if controller is not None:

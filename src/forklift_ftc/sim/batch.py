@@ -30,6 +30,7 @@ from ..runtime.layout import record_columns
 from .scenario import Scenario, steps_table
 from .simulate import (
     MAX_LOG_ENTRIES,
+    check_observe,
     SimState,
     log_rows,
     pack_run,
@@ -51,7 +52,8 @@ ENGINES = ("scalar", "simd")
 
 
 def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: int = 100,
-                   threads: int | None = None, engine: str = "scalar") -> list:
+                   threads: int | None = None, engine: str = "scalar", structure="auto",
+                   observe=True, lanes: int | None = None) -> list:
     """Simulate N scenarios in one compiled, parallel call (spec §6 for each run).
 
     Parameters
@@ -69,7 +71,23 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
         ``"scalar"`` (default): one scalar kernel call per run (equal to single runs to the bit);
         ``"simd"``: the step vectorised across runs (about 4x faster; equal to single runs to
         <= 1e-12, flags and flag times exactly).  The first simd call for a new layout compiles
-        its kernel (about 20 s; cached on disk after).
+        its kernel (about 10-20 s; cached on disk after).
+    structure : "auto", "none" or dict, simd engine only
+        What the simd kernel may compile in (:func:`..runtime.batch_kernel.batch_structure`):
+        parameters that every run of the batch shares are read once for all lanes, and those that
+        are small integers (the zeros and ones of C, sparse matrices, fault kinds, channels,
+        modes) become literals, so that their terms vanish.  ``"auto"`` (default): every
+        parameter the runs of this batch share; ``"none"``: nothing; a dict ``{block: None |
+        indices}`` (blocks of :data:`..runtime.kernel.P_FIELDS`, indices within the block, None:
+        the whole block): only those, which must then be equal in every run (checked).  Results
+        agree with single runs to <= 1e-12 whatever the structure; a fixed dict makes them the
+        same to the bit for every batch made of runs of the same kind (a campaign's chunks).
+    observe : bool or sequence of bool
+        Per run (or for all): False skips the observer (see :func:`simulate`; only for open-loop
+        or ``"noftc"`` runs).  A simd batch in which no run observes compiles without it.
+    lanes : int, optional, simd engine only
+        Runs per lane chunk (default :data:`..runtime.batch_kernel.LANES`); 1 gives the one-lane
+        kernel that ``simulate(engine="simd")`` uses.  Results depend on it only to rounding.
 
     Returns
     -------
@@ -87,6 +105,7 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
     if engine not in ENGINES:
         raise ParameterError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
     N = len(scenarios)
+    L = BK.LANES if lanes is None else as_int("lanes", lanes, low=1)
     for name, seq in (("observers", observers), ("controllers", controllers)):
         if seq is not None and len(seq) != N:
             raise ParameterError(f"{name} must hold one design per scenario ({N}), got {len(seq)}")
@@ -111,7 +130,16 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
     nf = max(compile_faults(s.faults, s.plant, 0)[0].shape[0] for s in scenarios)
     ns = max(steps_table(s.reference, s.plant.n_inputs).shape[0] for s in scenarios)
     nn = max(sum(isinstance(f, Noise) for f in s.faults) for s in scenarios)
-    specs = [pack_run(s, od, cd, nf=nf, ns=ns, nn=nn) for s, (od, cd) in zip(scenarios, designs)]
+    if isinstance(observe, (bool, np.bool_)):
+        observe = [bool(observe)] * N
+    else:
+        observe = list(observe)
+        if len(observe) != N:
+            raise ParameterError(f"observe must be a bool or hold one bool per scenario ({N}), got {len(observe)}")
+    for s, (od, cd), ob in zip(scenarios, designs, observe):
+        check_observe(ob, s, cd)
+    specs = [pack_run(s, od, cd, nf=nf, ns=ns, nn=nn, observe=ob)
+             for s, (od, cd), ob in zip(scenarios, designs, observe)]
     dims0 = specs[0].layout.dims
     core = ("n", "m", "p", "q", "d")
     for i, sp in enumerate(specs):
@@ -130,7 +158,7 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
                              f"({N * n_rows * width * 8 / 1e9:.1f} GB); raise log_every or split the batch")
     Xs = np.stack([initial_state_vector(lay, od.rho0) for od, _ in designs])
     Ps = np.ascontiguousarray(np.stack([sp.P for sp in specs]))
-    recs = np.full((N, n_rows, width), np.nan)
+    recs = np.empty((N, n_rows, width))   # every logged row is written whole; results see rows[:count]
     rows = np.zeros(N, dtype=np.int64)
     status = np.zeros(N, dtype=np.int64)
     kend = np.zeros(N, dtype=np.int64)
@@ -144,7 +172,8 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     try:
         if engine == "simd":
-            Xs = _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend)
+            shared = _structure(lay, Ps, structure)
+            Xs = _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend, shared, L)
         else:
             _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend)
     finally:
@@ -177,14 +206,45 @@ def _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, sta
         kcur = kend.copy()
 
 
-def _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend) -> np.ndarray:
+def _structure(lay, Ps: np.ndarray, structure) -> tuple:
+    """The shared parameters of a simd batch (see ``simulate_batch``'s ``structure``)."""
+    if isinstance(structure, str):
+        if structure == "auto":
+            return BK.batch_structure(Ps)
+        if structure == "none":
+            return ()
+        raise ParameterError(f"structure must be 'auto', 'none' or a dict of blocks, got {structure!r}")
+    if not isinstance(structure, dict):
+        raise ArgumentTypeError(f"structure must be 'auto', 'none' or a dict, got {type(structure).__name__}")
+    idx = []
+    for block, sel in structure.items():
+        if block not in lay.P_slices:
+            raise ParameterError(f"structure: unknown parameter block {block!r}; known: {', '.join(K.P_FIELDS)}")
+        sl = lay.P_slices[block]
+        size = sl.stop - sl.start
+        local = np.arange(size) if sel is None else np.asarray(sel, dtype=np.int64).ravel()
+        if local.size and (local.min() < 0 or local.max() >= size):
+            raise ParameterError(f"structure: indices of block {block!r} must lie in [0, {size}), got {sel!r}")
+        cols = sl.start + local
+        bad = ~np.all(Ps[:, cols] == Ps[0, cols], axis=0)
+        if bad.any():
+            raise ParameterError(f"structure: block {block!r} entries {local[bad][:5].tolist()} differ between "
+                                 "the runs of the batch; they cannot be shared")
+        idx.append(cols)
+    if not idx:
+        return ()
+    cols = np.unique(np.concatenate(idx))
+    full = dict(BK.batch_structure(Ps[:, cols]))
+    return tuple((int(c), full[k]) for k, c in enumerate(cols))
+
+
+def _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend, shared, L) -> np.ndarray:
     """The lane engine (:mod:`..runtime.batch_kernel`); returns the final states (N, nX).
 
     Runs are sorted by horizon (stable) before they are cut into lane chunks, so that a chunk's
     lanes end together; records and states are written per run in the original order.
     """
-    L = BK.LANES
-    mod = BK.kernel_for(lay.I, L)
+    mod = BK.kernel_for(lay.I, L, shared)
     order = np.argsort(-k1s, kind="stable")
     B, lane_pos = BK.pack_lanes(lay.I, Xs[order], Ps[order], L)
     runs = np.where(lane_pos >= 0, order[np.maximum(lane_pos, 0)], -1).astype(np.int64)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -178,8 +179,9 @@ class Scenario:
         return out
 
 
-def _check_options(observer_options, controller_options) -> None:
-    """Option dicts must be dicts whose keys are keyword options of the design functions."""
+@functools.lru_cache(maxsize=1)
+def _design_options() -> dict:
+    """The keyword options of the design functions that a scenario's option dicts may set."""
     import inspect
 
     from ..design.controller import design_controller
@@ -187,11 +189,18 @@ def _check_options(observer_options, controller_options) -> None:
 
     reserved = {"observer_options": {"plant", "monitored", "dt"},
                 "controller_options": {"plant", "monitored", "T_r", "variant"}}
-    for key, opts, fn in (("observer_options", observer_options, design_observer),
-                          ("controller_options", controller_options, design_controller)):
+    return {key: (frozenset(inspect.signature(fn).parameters) - reserved[key], frozenset(reserved[key]))
+            for key, fn in (("observer_options", design_observer), ("controller_options", design_controller))}
+
+
+def _check_options(observer_options, controller_options) -> None:
+    """Option dicts must be dicts whose keys are keyword options of the design functions."""
+    known = _design_options()
+    for key, opts in (("observer_options", observer_options), ("controller_options", controller_options)):
         if not isinstance(opts, dict):
             raise ArgumentTypeError(f"{key} must be a dict, got {type(opts).__name__}")
-        allowed = set(inspect.signature(fn).parameters) - reserved[key]
+        allowed, reserved = known[key]
+        reserved = {key: reserved}
         bad = sorted(set(opts) - allowed)
         if bad:
             taken = [b for b in bad if b in reserved[key]]

@@ -160,7 +160,7 @@ class RunSpec:
 
 
 def pack_run(scenario: Scenario, observer: ObserverDesign, controller: ControllerDesign | None, *,
-             nf: int | None = None, ns: int | None = None, nn: int | None = None) -> RunSpec:
+             nf: int | None = None, ns: int | None = None, nn: int | None = None, observe: bool = True) -> RunSpec:
     """Pack one run for the kernel; the table sizes may be padded up (for batches)."""
     plant = scenario.plant
     n, m, p, q, d = plant.n_states, plant.n_inputs, plant.n_sensors, len(observer.monitored), plant.n_disturbances
@@ -176,7 +176,7 @@ def pack_run(scenario: Scenario, observer: ObserverDesign, controller: Controlle
     Bp = plant.B + (unc.dB if unc is not None else 0.0)
     th = scenario.theta.table(d) if scenario.theta is not None else np.zeros((d, 4))
     P = pack_parameters(layout, Ap=Ap, Bp=Bp, plant=plant, theta_table=th, observer=observer,
-                        controller=controller, sig_tab=sig_tab, ftab=ftab)
+                        controller=controller, sig_tab=sig_tab, ftab=ftab, observe=observe)
     return RunSpec(layout, P, noise_faults, observer.rho0)
 
 
@@ -222,6 +222,15 @@ def resolve_designs(scenario: Scenario, observer, controller):
     return observer, controller
 
 
+def check_observe(observe, scenario: Scenario, controller) -> None:
+    """Validate ``observe``: a bool, and False only where the loop does not use the observer."""
+    if not isinstance(observe, (bool, np.bool_)):
+        raise ArgumentTypeError(f"observe must be a bool, got {type(observe).__name__}")
+    if not observe and controller is not None and controller.variant != "noftc":
+        raise ParameterError(f"observe=False needs a loop that does not use the observer (open loop or "
+                             f"controller 'noftc'); scenario {scenario.name!r} runs {controller.variant!r}")
+
+
 #: Largest log a single call may allocate [float64 entries] (8 GB); beyond it, decimate.
 MAX_LOG_ENTRIES = 1_000_000_000
 
@@ -250,7 +259,8 @@ def result_from_record(scenario, observer, controller, rec, final: SimState, log
 
 def simulate(scenario: Scenario, *, observer: ObserverDesign | None = None,
              controller: ControllerDesign | None = None, log_every: int = 1,
-             t_end: float | None = None, initial_state: SimState | None = None) -> SimResult:
+             t_end: float | None = None, initial_state: SimState | None = None,
+             observe: bool = True, engine: str = "scalar") -> SimResult:
     """Simulate a scenario with fixed-step forward Euler (spec §6).
 
     Parameters
@@ -268,6 +278,18 @@ def simulate(scenario: Scenario, *, observer: ObserverDesign | None = None,
         Stop at this time instead of the horizon (for split runs).
     initial_state : SimState, optional
         Continue from a previous run's ``final_state``.
+    observe : bool
+        False: do not evaluate the observer (``f_hat`` and ``nu`` are 0, no flag latches, the
+        observer states and gains stay at their initial values).  Only for runs whose loop does not use it -- open loop, or ``"noftc"`` -- e.g.
+        fault-free reference trajectories, which it gives at a fraction of the cost; the plant
+        trajectory is then the same as with the observer.
+    engine : {"scalar", "simd"}
+        ``"scalar"`` (default): the kernel of :mod:`..runtime.kernel`.  ``"simd"``: the kernel
+        generated for this run's layout and parameters (:mod:`..runtime.batch_kernel` with one
+        lane: dimensions unrolled, the structural zeros and ones of the matrices compiled in),
+        about 3x faster per step; equal to the scalar engine to rounding (<= 1e-12), flags and
+        flag times exactly.  Its first use for a new structure compiles the kernel (about 10 s,
+        cached on disk).  Whole runs only (no ``t_end`` / ``initial_state``).
 
     Returns
     -------
@@ -276,12 +298,22 @@ def simulate(scenario: Scenario, *, observer: ObserverDesign | None = None,
     if not isinstance(scenario, Scenario):
         raise ArgumentTypeError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     log_every = as_int("log_every", log_every, low=1)
+    if not isinstance(engine, str) or engine not in ("scalar", "simd"):
+        raise ParameterError(f"engine must be 'scalar' or 'simd', got {engine!r}")
     observer, controller = resolve_designs(scenario, observer, controller)
+    check_observe(observe, scenario, controller)
+    if engine == "simd":
+        if t_end is not None or initial_state is not None:
+            raise ParameterError("engine='simd' runs whole runs; t_end and initial_state need engine='scalar'")
+        from .batch import simulate_batch
+
+        return simulate_batch([scenario], observers=[observer], controllers=[controller], log_every=log_every,
+                              engine="simd", observe=observe, lanes=1)[0]
     dt = scenario.dt
     if t_end is not None:
         t_end = as_float("t_end", t_end, low=0.0)
     k1 = scenario.n_steps if t_end is None else int(round(min(t_end, scenario.horizon) / dt))
-    spec = pack_run(scenario, observer, controller)
+    spec = pack_run(scenario, observer, controller, observe=observe)
     lay = spec.layout
     dims = tuple(lay.dims[k] for k in ("n", "m", "p", "q"))
     if initial_state is None:

@@ -1,0 +1,119 @@
+"""The generated kernels' specialisation (issue #4): shared parameters compiled in, the one-lane
+single-run engine, and runs without the observer.
+
+Contracts: whatever is compiled in, a run equals the scalar kernel's run to <= 1e-12 (flags and
+flag times exactly); ``observe=False`` leaves the plant trajectory of a loop that does not use the
+observer unchanged (to the bit in the scalar kernel) and zeroes the observer outputs.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+import forklift_ftc as ff
+from forklift_ftc.errors import ArgumentTypeError, ParameterError
+from forklift_ftc.faults import Bias, Gain
+from forklift_ftc.runtime import batch_kernel as BK
+from forklift_ftc.sim.batch import simulate_batch
+
+DT = 1e-3
+TOL = 1e-12
+FIELDS = ("x", "f_hat", "u", "rho", "y", "f", "sigma", "nu", "xs")
+
+
+def _close(a, b):
+    for name in FIELDS:
+        va, vb = getattr(a, name), getattr(b, name)
+        assert va.shape == vb.shape, name
+        both_nan = np.isnan(va) & np.isnan(vb)
+        assert np.all(both_nan | (np.abs(va - vb) <= TOL * np.maximum(1.0, np.abs(vb)))), name
+    np.testing.assert_array_equal(a.flags, b.flags)
+    np.testing.assert_array_equal(a.flag_times, b.flag_times)
+    assert a.status == b.status
+
+
+def test_batch_structure_by_hand():
+    Ps = np.array([[0.0, 1.0, 2.5, math.inf, 3.0, -0.0, 9.0, -2.0],
+                   [0.0, 1.0, 2.5, math.inf, 4.0, 0.0, 9.0, -2.0]])
+    # shared: 0 (literal 0), 1 (literal 1), 2 (not an integer: read once), 3 (inf: read once),
+    # 5 (-0.0 == 0.0: literal 0), 6 (9 > LITERAL_MAX: read once), 7 (literal -2); 4 differs
+    assert BK.batch_structure(Ps) == ((0, 0.0), (1, 1.0), (2, None), (3, None), (5, 0.0), (6, None), (7, -2.0))
+    assert BK.batch_structure(Ps[:1])[4] == (4, 3.0)
+    with pytest.raises(ParameterError, match="Ps must be"):
+        BK.batch_structure(np.zeros(3))
+
+
+def test_structural_zeros_vanish_from_the_source():
+    scn = ff.paper_scenario("S1", dt=DT, horizon=0.5)
+    from forklift_ftc.sim.simulate import pack_run, resolve_designs
+
+    od, cd = resolve_designs(scn, None, None)
+    sp = pack_run(scn, od, cd)
+    full = BK.generate_source(sp.layout.I, 16)
+    spec = BK.generate_source(sp.layout.I, 16, BK.batch_structure(sp.P[None, :]))
+    # C = I and Cinv = I: their 60 zero entries are gone and the ones are plain copies
+    assert spec.count(" * ") < full.count(" * ") - 100
+    assert "shared parameters" in spec
+
+
+def test_same_sensor_batch_and_single_run_engine_equal_scalar():
+    """All runs fault the same sensor (the fault row's sensor is compiled in) and the one-lane
+    single-run engine: both equal the scalar kernel."""
+    base = ff.paper_scenario("S1", dt=DT, horizon=2.0)
+    scns = [base.replace(faults=(Bias("gamma", b, start=0.6),)) for b in (0.05, -0.08, 0.01)]
+    scns.append(base.replace(faults=(Gain("gamma", gain=0.4, start=0.6), Bias("gamma", 0.03, start=1.1))))
+    batch = simulate_batch(scns, log_every=3, engine="simd")
+    for s, b in zip(scns, batch):
+        _close(b, ff.simulate(s, log_every=3))
+    one = ff.simulate(scns[0], log_every=3, engine="simd")
+    _close(one, ff.simulate(scns[0], log_every=3))
+    assert np.isfinite(one.flag_times[0])                # the bias on gamma is flagged
+
+
+def test_observe_false_keeps_the_plant_trajectory():
+    scn = ff.paper_scenario("S3", dt=DT, horizon=3.0, controller="noftc").replace(faults=())
+    on = ff.simulate(scn, log_every=5)
+    off = ff.simulate(scn, log_every=5, observe=False)
+    np.testing.assert_array_equal(off.x, on.x)          # FTC off: the loop does not use the observer
+    np.testing.assert_array_equal(off.u, on.u)
+    assert np.abs(on.f_hat).max() > 0.0
+    assert not off.f_hat.any() and not off.nu.any() and not off.flags.any()
+    assert np.all(off.rho == on.rho[0])                  # the adaptive gains stay at rho0
+    # simd: a batch mixing runs with and without the observer, and one without only
+    faulty = ff.paper_scenario("S3", dt=DT, horizon=3.0, controller="noftc")
+    mixed = simulate_batch([scn, scn, faulty], log_every=5, engine="simd", observe=[False, True, True])
+    _close(mixed[0], off)
+    _close(mixed[1], on)
+    _close(mixed[2], ff.simulate(faulty, log_every=5))
+    alone = simulate_batch([scn, scn], log_every=5, engine="simd", observe=False)
+    _close(alone[0], off)
+
+
+def test_observe_and_engine_errors():
+    scn = ff.paper_scenario("S1", dt=DT, horizon=0.5)
+    with pytest.raises(ParameterError, match="observe=False needs"):
+        ff.simulate(scn, observe=False)                  # ISMC uses the observer
+    with pytest.raises(ArgumentTypeError, match="observe must be a bool"):
+        ff.simulate(scn, observe="no")
+    with pytest.raises(ParameterError, match="one bool per scenario"):
+        simulate_batch([scn, scn], observe=[True])
+    with pytest.raises(ParameterError, match="engine must be"):
+        ff.simulate(scn, engine="gpu")
+    with pytest.raises(ParameterError, match="whole runs"):
+        ff.simulate(scn, engine="simd", t_end=0.2)
+
+
+def test_structure_dict_is_checked():
+    a = ff.paper_scenario("S1", dt=DT, horizon=0.2)
+    b = a.replace(faults=(Gain("p", gain=0.5, start=0.1),))
+    with pytest.raises(ParameterError, match="unknown parameter block 'Q'"):
+        simulate_batch([a, b], engine="simd", structure={"Q": None})
+    with pytest.raises(ParameterError, match="indices of block 'C' must lie in"):
+        simulate_batch([a, b], engine="simd", structure={"C": [36]})
+    with pytest.raises(ParameterError, match="block 'ftab' entries \\[1\\] differ"):
+        simulate_batch([a, b], engine="simd", structure={"ftab": [1]})   # the fault's sensor differs
+    with pytest.raises(ParameterError, match="structure must be"):
+        simulate_batch([a, b], engine="simd", structure="all")
+    with pytest.raises(ArgumentTypeError, match="structure must be"):
+        simulate_batch([a, b], engine="simd", structure=3)
