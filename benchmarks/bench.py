@@ -166,7 +166,7 @@ def main():
 
     # --- (d) engine, batch of 1000: the lane (SIMD-across-runs) engine, the scalar batch beside it --
     N = 200 if quick else 1000
-    horizon = 1.0 if quick else 2.0
+    horizon = 1.0 if quick else 20.0           # the runs: 20 s, 200,000 steps
     rng = np.random.default_rng(0)
     scns = [scn.replace(horizon=horizon, faults=(ff.faults.Gain("gamma", gain=float(g), start=0.5),))
             for g in rng.uniform(0.2, 0.9, N)]
