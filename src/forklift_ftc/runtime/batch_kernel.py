@@ -139,12 +139,17 @@ _TANH_SMALL = 0.5493061443340549
 @njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
 def lane_exp(y):
     """exp(y) for moderate y (|y| < 700), branch-free: y = k ln2 + r, Taylor to r^13 on
-    |r| <= ln2/2, times 2**k built from its bits."""
+    |r| <= ln2/2 (evaluated by Estrin's scheme), times 2**k built from its bits."""
     big = y * _INV_LN2 + _ROUND
     kf = big - _ROUND
     r = (y - kf * _LN2_HI) - kf * _LN2_LO
-    p = ((((((((((((_F13 * r + _F12) * r + _F11) * r + _F10) * r + _F9) * r + _F8) * r + _F7) * r + _F6) * r
-              + _F5) * r + _F4) * r + _F3) * r + _F2) * r + 1.0) * r + 1.0
+    # Estrin's scheme: the same polynomial in 4 levels of multiply-adds instead of Horner's 13
+    # (the chain's latency, not the arithmetic, limits a vector step)
+    r2 = r * r
+    r4 = r2 * r2
+    r8 = r4 * r4
+    p = (((1.0 + r) + r2 * (_F2 + _F3 * r)) + r4 * ((_F4 + _F5 * r) + r2 * (_F6 + _F7 * r))) \
+        + r8 * (((_F8 + _F9 * r) + r2 * (_F10 + _F11 * r)) + r4 * (_F12 + _F13 * r))
     k = _f64_to_bits(big) - _ROUND_BITS
     return p * _bits_to_f64((k + 1023) << 52)
 
@@ -685,6 +690,27 @@ class _Gen:
             v = keep(self.let(f"{xh[i]} + {dt} * {dxh[i]}", "xhn"), xh[i])
             self.sX("xh", i, v)
             bad = self.let(f"{bad} | (not (abs({v}) < DIVERGENCE_LIMIT))", "bad")
+        # output filter
+        for i in range(p):
+            z = load("z", i, "z")
+            self.sX("z", i, keep(self.let(f"{z} + {dt} * {a_f} * ({self.W('y_used', i)} - {z})"), z))
+        return bad
+
+    def gains_body(self):
+        """The adaptive gains (kernel.advance_algorithm, §4.4) in a lane loop of their own: their
+        tanh then runs without the register pressure of the observer and plant updates."""
+        q = self.q
+        dt = "dt"
+        obs = self.val(self.P("op", K.OP_OBS), "obs")
+        if obs == "0.0":
+            return
+        obsb = None if _is_literal(obs) else self.let(f"{obs} > 0.5", "obsb")
+
+        def keep(new, old):
+            return new if obsb is None else self.sel(obsb, new, old)
+
+        def load(field, i, prefix):
+            return self.let(self.X(field, i), prefix) if obsb is None else self.old(field, i, prefix)
         # adaptive gains
         lam = self.let(self.P("op", K.OP_LAM), "lam")
         epsl = self.let(self.P("op", K.OP_EPSL), "epsl")
@@ -702,11 +728,6 @@ class _Gen:
             c1 = self.sel(f"{ri} > {rmax}", rmax, ri)
             c2 = self.sel(f"{ri} < {rmin}", rmin, c1)
             self.sX("rho", i, keep(c2, rho_old))
-        # output filter
-        for i in range(p):
-            z = load("z", i, "z")
-            self.sX("z", i, keep(self.let(f"{z} + {dt} * {a_f} * ({self.W('y_used', i)} - {z})"), z))
-        return bad
 
     def record_rows(self):
         """B rows of the record columns after t: x, y, f, f_hat, flags, rho, u, r, xs, sigma, nu."""
@@ -806,6 +827,9 @@ def chunk_run(kn0, k1, dt, Bc, nzc, runs, log_every, recs, rows, status, kend, X
 {phase_b_pre}
         for l in range(LANES):
 {phase_b}
+{phase_c_pre}
+        for l in range(LANES):
+{phase_c}
         k += 1
         if ndiv > 0.0 or k == nxt:
             kstop = k
@@ -877,12 +901,14 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
     theta = theta or "            pass"
     pa_pre, pa = g.body(g.phase_a, 3)
     pb_pre, pb = g.body(g.phase_b, 3)
+    pc_pre, pc = g.body(g.gains_body, 3)
+    pc = pc or "            pass"
     throws = []
     for j in range(g.d):
         throws += [g.PR + g.oP["th"] + 4 * j, g.WR + g.oW["theta"] + j, 0, 0]
     return _TEMPLATE.format(version=GENERATOR_VERSION, I=[int(v) for v in I], L=lanes, shared=list(shared), nX=g.nX, NB=g.NB,
                             ACT=g.ACT, DIV=g.DIV, rec=g.record_rows(), throws=throws, theta=theta,
-                            theta_pre=theta_pre, phase_a=pa, phase_a_pre=pa_pre, phase_b=pb, phase_b_pre=pb_pre, divlim=K.DIVERGENCE_LIMIT)
+                            theta_pre=theta_pre, phase_a=pa, phase_a_pre=pa_pre, phase_b=pb, phase_b_pre=pb_pre, phase_c=pc, phase_c_pre=pc_pre, divlim=K.DIVERGENCE_LIMIT)
 
 
 def buffer_rows(I: np.ndarray) -> dict:

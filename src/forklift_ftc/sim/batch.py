@@ -198,12 +198,40 @@ def _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, sta
         c1 = min(kmax, c0 + chunk)
         noises = np.zeros((N, c1 - c0 if nn else 1, nn))
         if nn:
-            for r in range(N):
-                for j, g in enumerate(gens[r]):
-                    noises[r, :, j] = g.standard_normal(c1 - c0)
+            slots = [[(r, j) if j < len(gens[r]) else None for j in range(nn)] for r in range(N)]
+            _draw_noise(gens, slots, c1 - c0, noises)
         ends = np.minimum(k1s, c1)   # a run ends at its own horizon
         K.run_batch(kcur, ends, dt, Xs, Ps, lay.I, Ws, noises, c0, log_every, recs, rows, status, kend)
         kcur = kend.copy()
+
+
+def _draw_noise(gens, slots, n: int, dst: np.ndarray) -> None:
+    """The next ``n`` samples of every noise stream into ``dst`` (G, n, W).
+
+    ``gens[r][j]`` is run r's j-th noise generator; ``slots[g][w]`` names the ``(r, j)`` stream of
+    column w of group g (None: zeros).  The streams are drawn in parallel threads (NumPy releases
+    the GIL while it fills an array), each exactly as ``gens[r][j].standard_normal(n)``, then put
+    into place by one compiled pass.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    streams = sorted({sl for row in slots for sl in row if sl is not None})
+    at = {sl: i for i, sl in enumerate(streams)}
+    src = np.empty((len(streams), n))
+
+    def fill(i):
+        r, j = streams[i]
+        gens[r][j].standard_normal(out=src[i])
+
+    workers = max(1, min(len(streams), default_threads()))
+    if workers == 1:
+        for i in range(len(streams)):
+            fill(i)
+    else:
+        with ThreadPoolExecutor(max_workers=workers) as ex:
+            list(ex.map(fill, range(len(streams))))
+    idx = np.array([[-1 if sl is None else at[sl] for sl in row] for row in slots], dtype=np.int64)
+    K.scatter_streams(src, idx.reshape(dst.shape[0], dst.shape[2]), dst)
 
 
 def _structure(lay, Ps: np.ndarray, structure) -> tuple:
@@ -255,12 +283,9 @@ def _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, statu
         c1 = min(kmax, c0 + chunk)
         noise = np.zeros((C, c1 - c0 if nn else 1, nn, L))
         if nn:
-            for c in range(C):
-                for l in range(L):
-                    r = runs[c, l]
-                    if r >= 0:
-                        for j, g in enumerate(gens[r]):
-                            noise[c, :, j, l] = g.standard_normal(c1 - c0)
+            slots = [[(runs[c, l], j) if runs[c, l] >= 0 and j < len(gens[runs[c, l]]) else None
+                      for j in range(nn) for l in range(L)] for c in range(C)]
+            _draw_noise(gens, slots, c1 - c0, noise.reshape(C, c1 - c0, nn * L))
         ends = np.minimum(k1s, c1)   # a run ends at its own horizon
         BK.run_lanes(mod, c0, ends, dt, B, noise.reshape(C, -1), runs, log_every, recs, rows, status, kend, Xout)
     return Xout
