@@ -228,6 +228,40 @@ def test_simd_engine_results_do_not_depend_on_the_batch(tmp_path):
     assert_same(whole[whole["run_id"].isin([0, 5, 11])], ones)
 
 
+def test_simd_and_scalar_engines_give_the_same_rows():
+    """The simd campaign (baselines without the observer, spec-fixed kernel structure) against the
+    scalar engine on the same draws, noise included: flags and detection exactly, the rest to
+    rounding."""
+    import dataclasses
+
+    spec = small_spec()
+    simd = run_chunk(dataclasses.replace(spec, engine="simd"), 0, 8).to_pandas()
+    scal = run_chunk(spec, 0, 8).to_pandas()
+    assert spec.engine == "scalar" and (simd["status"] == "ok").all()
+    for col in ("status", "detected", "missed", "isolated", "false_alarm", "n_false_flags", "first_flag"):
+        assert simd[col].equals(scal[col]), col
+    for col in ("t_detect", "detection_delay", "flag_t_gamma", "flag_t_p", "flag_t_delta"):
+        np.testing.assert_array_equal(simd[col].to_numpy(), scal[col].to_numpy())
+    for col in ("recon_nrmse", "peak_dev_rel", "max_false_fhat", "fa_level", "peak_u"):
+        np.testing.assert_allclose(simd[col].to_numpy(float), scal[col].to_numpy(float), rtol=1e-9, atol=1e-12)
+    t1, t2 = simd["t_rec"].to_numpy(float), scal["t_rec"].to_numpy(float)
+    assert np.array_equal(np.isinf(t1), np.isinf(t2))
+    np.testing.assert_allclose(t1[np.isfinite(t1)], t2[np.isfinite(t2)], atol=spec.dt * spec.log_every + 1e-12)
+
+
+def test_campaign_structure_is_fixed_by_the_spec():
+    from forklift_ftc.campaign.runner import campaign_structure
+
+    spec = small_spec()
+    base, runs = campaign_structure(spec, "baseline"), campaign_structure(spec, "runs")
+    assert base["ftab"][:12] == list(range(12))         # the neutral bias and noise rows, whole
+    assert 5 in runs["ftab"] and 1 not in runs["ftab"]    # the fault's sensor varies, its noise column not
+    assert len(runs["L"]) == 12 * 6                       # one design: the observer gain is shared
+    assert len(runs.get("cp", [])) < 10                   # ismc, smc and noftc differ in their flags
+    with pytest.raises(ParameterError, match="role"):
+        campaign_structure(spec, "all")
+
+
 # ---------------------------------------------------------------------------------------------
 # per-run metrics
 # ---------------------------------------------------------------------------------------------

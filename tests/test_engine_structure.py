@@ -117,3 +117,13 @@ def test_structure_dict_is_checked():
         simulate_batch([a, b], engine="simd", structure="all")
     with pytest.raises(ArgumentTypeError, match="structure must be"):
         simulate_batch([a, b], engine="simd", structure=3)
+
+
+def test_run_case_and_cli_engine_option():
+    from forklift_ftc.cli import main
+    from forklift_ftc.experiment import run_case
+
+    scn = ff.paper_scenario("S1", dt=DT, horizon=0.2)
+    with pytest.raises(ParameterError, match="engine must be"):
+        run_case(scn, engine="gpu")
+    assert main(["simulate", "--config", "examples/s1_gain_fault.toml", "--engine", "gpu"]) == 2

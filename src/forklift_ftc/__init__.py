@@ -20,6 +20,7 @@ Public API (spec section in brackets):
 - ``check_existence``    every existence condition with verdict, numbers, reason and remedy [§4.2]
 - ``design_bank``, ``run_bank``, ``isolation_study``   observer banks for isolation
 - ``forklift_params``, ``family_plant``, ``design_schedule``   the forklift over speed and load
+- ``campaign``           Monte Carlo robustness campaigns (``forklift_ftc.campaign``, imported on use)
 - ``DesignError`` and the other errors in ``forklift_ftc.errors``
 """
 
@@ -40,6 +41,15 @@ from .sim import (Diagnosis, Scenario, SimResult, SimState, Step, Theta, diagnos
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name):
+    """``forklift_ftc.campaign`` on first use (it imports pyarrow and the report's plotting)."""
+    if name == "campaign":
+        import importlib
+
+        return importlib.import_module(".campaign", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 __all__ = ["faults", "LinearPlant", "Uncertainty", "ForkliftParams", "forklift_plant", "lateral_model",
            "paper_plant", "paper_uncertainty", "design_observer", "design_controller", "ObserverDesign",
            "ControllerDesign", "DesignReport", "Scenario", "Step", "Theta", "paper_scenario", "simulate",
@@ -47,4 +57,4 @@ __all__ = ["faults", "LinearPlant", "Uncertainty", "ForkliftParams", "forklift_p
            "ParameterError", "NonFiniteError", "UnknownNameError", "ConfigError", "simulate_batch", "RealtimeFTC",
            "diagnose", "Diagnosis", "check_existence", "check_per_sensor_module", "design_bank", "ObserverBank",
            "run_bank", "isolation_study", "forklift_params", "family_plant", "forklift_family", "design_schedule",
-           "ScheduledDesign"]
+           "ScheduledDesign", "campaign"]

@@ -61,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--log-every", type=int, default=None, metavar="K",
                    help="log every K-th step for figures/CSV (default: 1 ms); 1 gives logs that "
                         "'diagnose' replays exactly")
+    s.add_argument("--engine", choices=("scalar", "simd"), default="scalar",
+                   help="single-run engine: the scalar kernel (default) or the kernel generated for the "
+                        "scenario (faster per step; compiles once per structure, about 10 s)")
 
     d = sub.add_parser("design", help="print the observer and controller design reports")
     src = d.add_mutually_exclusive_group()
@@ -184,7 +187,7 @@ def _cmd_simulate(args) -> int:
     if args.log_every is not None and args.log_every < 1:
         raise ParameterError(f"--log-every must be >= 1, got {args.log_every}")
     every = args.log_every if args.log_every is not None else max(1, int(round(1e-3 / scn.dt)))
-    case = run_case(scn, plot_every=every)
+    case = run_case(scn, plot_every=every, engine=args.engine)
     cases = {scn.name: case}
     write_case_outputs(case, args.out, csv=args.csv)
     return _write(cases, args, dt=scn.dt, table=lambda c: metrics_table(c, reference=None), doc=metrics_document,

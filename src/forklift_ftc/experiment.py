@@ -49,7 +49,7 @@ class CaseResult:
         return next(iter(self.runs))
 
 
-def run_case(scenario: Scenario, *, variants=None, plot_every: int = 10) -> CaseResult:
+def run_case(scenario: Scenario, *, variants=None, plot_every: int = 10, engine: str = "scalar") -> CaseResult:
     """Simulate ``scenario`` for each FTC variant and the fault-free baseline, with metrics.
 
     Parameters
@@ -60,6 +60,8 @@ def run_case(scenario: Scenario, *, variants=None, plot_every: int = 10) -> Case
         Variants to compare (default: the scenario's own, then the other two).
     plot_every : int
         Decimation of the kept trajectories (metrics use every step).
+    engine : {"scalar", "simd"}
+        The single-run engine of :func:`simulate`.
     """
     if scenario.controller is None:
         variants = [None]
@@ -77,11 +79,12 @@ def run_case(scenario: Scenario, *, variants=None, plot_every: int = 10) -> Case
         opts.update(scenario.controller_options)
         ctrl = design_controller(scenario.plant, **opts)
     base_scn = scenario.fault_free()
-    base = simulate(base_scn, observer=obs, controller=None if ctrl is None else ctrl.with_variant("noftc"))
+    base = simulate(base_scn, observer=obs, controller=None if ctrl is None else ctrl.with_variant("noftc"),
+                    engine=engine)
     runs, metrics = {}, {}
     for v in variants:
         scn_v = scenario if v is None else scenario.replace(controller=v)
-        res = simulate(scn_v, observer=obs, controller=None if ctrl is None else ctrl.with_variant(v))
+        res = simulate(scn_v, observer=obs, controller=None if ctrl is None else ctrl.with_variant(v), engine=engine)
         key = v or "open-loop"
         metrics[key] = evaluate(res, base)
         runs[key] = decimate(res, plot_every)
