@@ -39,13 +39,18 @@ def kernel_macs(n, m, p, q, d) -> int:
     return measure + process + algorithm + plant + N  # + the Euler updates
 
 
-def generated_multiplies(I, shared, lanes) -> int:
-    """Multiplications per step in the generated kernel's step bodies (after the batch's
-    structural zeros and ones are compiled out); sin/tanh internals are not counted."""
+def _step_bodies(I, shared, lanes) -> list:
+    """The generated kernel's step bodies (theta, phases a, b and the gains), as source text."""
     from forklift_ftc.runtime import batch_kernel as BK
 
     g = BK._Gen(np.asarray(I), lanes, dict(shared))
-    return sum(g.body(fn, 3)[1].count(" * ") for fn in (g.theta_body, g.phase_a, g.phase_b))
+    return [g.body(fn, 3)[1] for fn in (g.theta_body, g.phase_a, g.phase_b, g.gains_body)]
+
+
+def generated_multiplies(I, shared, lanes) -> int:
+    """Multiplications per step in the generated kernel's step bodies (after the batch's
+    structural zeros and ones are compiled out); sin/tanh internals are not counted."""
+    return sum(b.count(" * ") for b in _step_bodies(I, shared, lanes))
 
 
 def fma_throughput() -> float:
@@ -219,6 +224,7 @@ def main():
     lay = pack_run(scns[0], obs, ctrl).layout
     muls = generated_multiplies(lay.I, BK.batch_structure(Ps), LANES)
     floor_exec = muls / fma * 1e9 / cores
+
 
     ns_np = t_np / k_short * 1e9
     ns_pc = t_pc / k_short * 1e9
