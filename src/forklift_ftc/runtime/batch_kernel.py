@@ -34,6 +34,17 @@ on/off, theta mode, divergence -- become per-lane selects) and compiles it with 
 (``cache=True``: a layout compiles once per machine).  Generated modules live in
 ``$FORKLIFT_FTC_KERNEL_DIR`` (default ``$XDG_CACHE_HOME/forklift_ftc/lane_kernels``).
 
+It is also specialised to what the runs of a batch share (``shared``, from
+:func:`batch_structure` or a caller's fixed choice): a shared parameter that is a small integer
+is compiled in as a literal, so the structural zeros of C, C^-1, A, H and the gains vanish from
+the dot products, ones become copies, and shared fault kinds, sensors, controller and observer
+modes fold their selects away (a fault row whose sensor differs between runs reads its lane's
+sensor once instead of being applied to every sensor); any other shared parameter is loaded
+once before the lane loop (a broadcast) instead of once per lane.  With one lane
+(``simulate(engine="simd")``) the dot products are summed as balanced trees (a single run has
+no other lanes to overlap the dependency chains with) and parameters are read where used.  The
+adaptive gains (with their tanh) run in a lane loop of their own.
+
 Elementary functions: ``math.sin`` and ``math.tanh`` are library calls that do not vectorise;
 :func:`lane_sin` and :func:`lane_tanh` are branch-free versions (within 2 ulp of the C library,
 checked in the tests) compiled without ``reassoc`` so that their argument reductions are kept.
@@ -66,7 +77,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 5
+GENERATOR_VERSION = 6
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks

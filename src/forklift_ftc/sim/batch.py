@@ -6,7 +6,8 @@ changes nothing: padded rows are never active).  Two engines advance them:
 * ``"scalar"`` (default): the scalar ``kernel.run`` per run, parallel over runs; each run equals
   the same run simulated alone to the bit;
 * ``"simd"``: :mod:`..runtime.batch_kernel`, the same step vectorised across runs (one SIMD lane
-  per run, chunks of ``batch_kernel.LANES`` runs, parallel over the chunks), about 4x faster;
+  per run, chunks of ``batch_kernel.LANES`` runs, parallel over the chunks) and specialised to
+  what the runs share (``structure``), about 8x faster;
   each run equals the same run simulated alone to rounding (<= 1e-12; flags and flag times
   exactly): its sin/tanh and sums are within a few ulp of the scalar kernel's, so it is not the
   default, which keeps batch == single run to the bit.
@@ -69,7 +70,7 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
         Worker threads (default: numba's, i.e. all cores).
     engine : {"scalar", "simd"}
         ``"scalar"`` (default): one scalar kernel call per run (equal to single runs to the bit);
-        ``"simd"``: the step vectorised across runs (about 4x faster; equal to single runs to
+        ``"simd"``: the step vectorised across runs (about 8x faster; equal to single runs to
         <= 1e-12, flags and flag times exactly).  The first simd call for a new layout compiles
         its kernel (about 10-20 s; cached on disk after).
     structure : "auto", "none" or dict, simd engine only
@@ -173,9 +174,10 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
     try:
         if engine == "simd":
             shared = _structure(lay, Ps, structure)
-            Xs = _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend, shared, L)
+            Xs = _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend, shared, L,
+                           threads)
         else:
-            _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend)
+            _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend, threads)
     finally:
         if old_threads is not None:
             import numba
@@ -188,7 +190,7 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
     return out
 
 
-def _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend) -> None:
+def _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend, threads=None) -> None:
     """The scalar engine: ``kernel.run_batch`` over chunks of steps (noise drawn per chunk)."""
     N = Xs.shape[0]
     Ws = np.zeros((N, lay.nW))
@@ -199,13 +201,13 @@ def _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, sta
         noises = np.zeros((N, c1 - c0 if nn else 1, nn))
         if nn:
             slots = [[(r, j) if j < len(gens[r]) else None for j in range(nn)] for r in range(N)]
-            _draw_noise(gens, slots, c1 - c0, noises)
+            _draw_noise(gens, slots, c1 - c0, noises, threads)
         ends = np.minimum(k1s, c1)   # a run ends at its own horizon
         K.run_batch(kcur, ends, dt, Xs, Ps, lay.I, Ws, noises, c0, log_every, recs, rows, status, kend)
         kcur = kend.copy()
 
 
-def _draw_noise(gens, slots, n: int, dst: np.ndarray) -> None:
+def _draw_noise(gens, slots, n: int, dst: np.ndarray, threads: int | None = None) -> None:
     """The next ``n`` samples of every noise stream into ``dst`` (G, n, W).
 
     ``gens[r][j]`` is run r's j-th noise generator; ``slots[g][w]`` names the ``(r, j)`` stream of
@@ -223,7 +225,7 @@ def _draw_noise(gens, slots, n: int, dst: np.ndarray) -> None:
         r, j = streams[i]
         gens[r][j].standard_normal(out=src[i])
 
-    workers = max(1, min(len(streams), default_threads()))
+    workers = max(1, min(len(streams), threads or default_threads()))
     if workers == 1:
         for i in range(len(streams)):
             fill(i)
@@ -266,7 +268,8 @@ def _structure(lay, Ps: np.ndarray, structure) -> tuple:
     return tuple((int(c), full[k]) for k, c in enumerate(cols))
 
 
-def _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend, shared, L) -> np.ndarray:
+def _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend, shared, L,
+              threads=None) -> np.ndarray:
     """The lane engine (:mod:`..runtime.batch_kernel`); returns the final states (N, nX).
 
     Runs are sorted by horizon (stable) before they are cut into lane chunks, so that a chunk's
@@ -285,7 +288,7 @@ def _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, statu
         if nn:
             slots = [[(runs[c, l], j) if runs[c, l] >= 0 and j < len(gens[runs[c, l]]) else None
                       for j in range(nn) for l in range(L)] for c in range(C)]
-            _draw_noise(gens, slots, c1 - c0, noise.reshape(C, c1 - c0, nn * L))
+            _draw_noise(gens, slots, c1 - c0, noise.reshape(C, c1 - c0, nn * L), threads)
         ends = np.minimum(k1s, c1)   # a run ends at its own horizon
         BK.run_lanes(mod, c0, ends, dt, B, noise.reshape(C, -1), runs, log_every, recs, rows, status, kend, Xout)
     return Xout
