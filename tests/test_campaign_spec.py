@@ -32,7 +32,8 @@ def write(tmp_path: Path, text: str) -> Path:
     return p
 
 
-@pytest.mark.parametrize("name", ["campaign_paper.toml", "campaign_family.toml", "campaign_smoke.toml"])
+@pytest.mark.parametrize("name", ["campaign_paper.toml", "campaign_paper_10k.toml", "campaign_family.toml",
+                                  "campaign_smoke.toml"])
 def test_examples_load(name):
     spec = load_campaign_spec(EXAMPLES / name)
     assert spec.runs >= 1 and spec.controllers[0] == "ismc"
@@ -48,6 +49,17 @@ def test_paper_example_values():
     assert isinstance(spec.faults.duration, Choice) and spec.faults.duration.values == (math.inf, 3.0)
     assert spec.uncertainty.model == "ball" and spec.uncertainty.dA_rows == ("gamma", "beta", "p", "delta_dot")
     assert isinstance(spec.faults.magnitude["drift"], LogUniform)
+    assert spec.engine == "simd"
+
+
+def test_10k_example_is_the_engine_target():
+    """Issue #4's campaign: 10,000 runs x 20 s at dt = 1e-4, 100-step log decimation, no noise."""
+    spec = load_campaign_spec(EXAMPLES / "campaign_paper_10k.toml")
+    assert (spec.runs, spec.dt, spec.horizon, spec.log_every, spec.controllers) == (10000, 1e-4, 20.0, 100, ("ismc",))
+    from forklift_ftc.campaign.runner import draw_run, sensor_noise
+
+    assert spec.engine == "simd" and "noise" not in spec.fault_types
+    assert sensor_noise(spec, draw_run(spec, 0)) == ()           # no measurement-noise streams
 
 
 # ---------------------------------------------------------------------------------------------
