@@ -127,3 +127,28 @@ def test_run_case_and_cli_engine_option():
     with pytest.raises(ParameterError, match="engine must be"):
         run_case(scn, engine="gpu")
     assert main(["simulate", "--config", "examples/s1_gain_fault.toml", "--engine", "gpu"]) == 2
+
+
+def test_times_and_magnitudes_are_not_compiled_in():
+    """Runs that differ only in fault times, magnitudes or gains share one generated kernel (no
+    recompilation); the structure (zeros and ones of the matrices, kinds, sensors) is compiled in."""
+    from forklift_ftc.sim.simulate import pack_run, resolve_designs
+
+    def source(scn):
+        od, cd = resolve_designs(scn, None, None)
+        sp = pack_run(scn, od, cd)
+        cls = BK.literal_classes(sp.layout.I)
+        st = dict(BK.batch_structure(sp.P[None, :], cls))
+        return sp, st, BK.generate_source(sp.layout.I, 1, tuple(st.items()))
+
+    a = ff.paper_scenario("S1", dt=DT, horizon=1.0).replace(faults=(Gain("gamma", gain=0.0, start=4.0, end=7.0),))
+    b = a.replace(faults=(Gain("gamma", gain=1.0, start=2.0, end=3.0),), T_r=5.0)
+    sa, st, src_a = source(a)
+    assert source(b)[2] == src_a
+    S = sa.layout.P_slices
+    ftab = S["ftab"].start
+    assert st[ftab + 0] == float(ff.faults.GAIN) and st[ftab + 1] == 0.0       # kind and sensor: literals
+    assert st[ftab + 2] is None and st[ftab + 4] is None                       # start time and gain: not
+    C = sa.P[S["C"]]
+    assert all(st[S["C"].start + k] == C[k] for k in range(C.size))            # C = I: literal
+    assert st[S["cp"].start + 5] is None                                       # sigma0 (a gain)

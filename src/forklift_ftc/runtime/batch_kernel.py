@@ -879,28 +879,68 @@ def run_chunks(kn0, k1, dt, B, noise, runs, log_every, recs, rows, status, kend,
 LITERAL_MAX = 8
 
 
-def batch_structure(Ps: np.ndarray) -> tuple:
+#: literal classes of the parameters (:func:`literal_classes`)
+LIT_NEVER, LIT_UNIT, LIT_INT = 0, 1, 2
+#: matrix blocks: only their zeros and (minus) ones are structure worth a compiled kernel
+_MATRIX_BLOCKS = ("Ap", "Bp", "C", "H", "An", "Bn", "L", "Dt", "Wf", "K0", "K", "N0", "As", "Bs", "Ss", "SsBi",
+                  "SsAbk", "Cinv")
+
+
+def literal_classes(I: np.ndarray) -> np.ndarray:
+    """Which shared parameters of layout ``I`` may be compiled in, shape (nP,) int8.
+
+    ``LIT_UNIT`` for the matrix entries (compiled in when 0, 1 or -1: the structure of the
+    plant, design and gains), ``LIT_INT`` for the discrete fields (observer and controller modes,
+    fault kinds, sensors and noise columns, reference channels: compiled in when a small
+    integer), ``LIT_NEVER`` for times, magnitudes and gains, which stay run-time values whatever
+    their value, so that a batch with other fault times or magnitudes reuses the same kernel.
+    """
+    g = _Gen(np.asarray(I), 1)
+    out = np.full(g.nP, LIT_NEVER, dtype=np.int8)
+    sizes = {f: (g.oP[K.P_FIELDS[k + 1]] if k + 1 < len(K.P_FIELDS) else g.nP) - g.oP[f]
+             for k, f in enumerate(K.P_FIELDS)}
+    for f in _MATRIX_BLOCKS:
+        out[g.oP[f]:g.oP[f] + sizes[f]] = LIT_UNIT
+    for j in (K.OP_THMODE, K.OP_FHMODE, K.OP_OBS):
+        out[g.oP["op"] + j] = LIT_INT
+    for j in (K.CP_ON, K.CP_USESW, K.CP_FTC, K.CP_THKNOWN):
+        out[g.oP["cp"] + j] = LIT_INT
+    for r in range(g.nf):
+        for c in (0, 1, 5):                                  # kind, sensor, noise column
+            out[g.oP["ftab"] + 6 * r + c] = LIT_INT
+    for r in range(g.ns):
+        out[g.oP["sig"] + 4 * r + 2] = LIT_INT               # the input a reference step drives
+    return out
+
+
+def batch_structure(Ps: np.ndarray, classes: np.ndarray | None = None) -> tuple:
     """What the runs of a batch share, for :func:`kernel_for`.
 
     Parameters
     ----------
     Ps : ndarray (N, nP)   the runs' parameter vectors
+    classes : ndarray (nP,), optional
+        :func:`literal_classes` of the layout (default: every small integer may be compiled in).
 
     Returns
     -------
     tuple of (j, literal)   for every parameter index j with the same value in every run:
-        ``literal`` is that value when it is an integer with ``|v| <= LITERAL_MAX`` (compiled in),
-        else None (read once per step for all lanes).
+        ``literal`` is that value when its class allows it (an integer with ``|v| <= LITERAL_MAX``,
+        or 0/1/-1 for matrix entries; compiled in), else None (read once per step for all lanes).
     """
     Ps = np.asarray(Ps, dtype=float)
     if Ps.ndim != 2 or Ps.shape[0] < 1:
         raise ParameterError(f"Ps must be an (N, nP) array with N >= 1, got shape {Ps.shape}")
+    if classes is not None and np.shape(classes) != (Ps.shape[1],):
+        raise ParameterError(f"classes must have shape ({Ps.shape[1]},), got {np.shape(classes)}")
     same = np.all(Ps == Ps[0], axis=0)
     out = []
     for j in np.flatnonzero(same):
         v = float(Ps[0, j])
-        lit = v if (math.isfinite(v) and v == round(v) and abs(v) <= LITERAL_MAX) else None
-        out.append((int(j), None if lit is None else lit + 0.0))   # + 0.0: -0.0 -> 0.0
+        cls = LIT_INT if classes is None else int(classes[j])
+        ok = math.isfinite(v) and v == round(v) and (
+            (cls == LIT_INT and abs(v) <= LITERAL_MAX) or (cls == LIT_UNIT and abs(v) <= 1.0))
+        out.append((int(j), v + 0.0 if ok else None))        # + 0.0: -0.0 -> 0.0
     return tuple(out)
 
 

@@ -240,7 +240,7 @@ def _structure(lay, Ps: np.ndarray, structure) -> tuple:
     """The shared parameters of a simd batch (see ``simulate_batch``'s ``structure``)."""
     if isinstance(structure, str):
         if structure == "auto":
-            return BK.batch_structure(Ps)
+            return BK.batch_structure(Ps, BK.literal_classes(lay.I))
         if structure == "none":
             return ()
         raise ParameterError(f"structure must be 'auto', 'none' or a dict of blocks, got {structure!r}")
@@ -264,7 +264,7 @@ def _structure(lay, Ps: np.ndarray, structure) -> tuple:
     if not idx:
         return ()
     cols = np.unique(np.concatenate(idx))
-    full = dict(BK.batch_structure(Ps[:, cols]))
+    full = dict(BK.batch_structure(Ps[:, cols], BK.literal_classes(lay.I)[cols]))
     return tuple((int(c), full[k]) for k, c in enumerate(cols))
 
 
