@@ -30,13 +30,28 @@ DT = 1e-4
 
 
 def kernel_macs(n, m, p, q, d) -> int:
-    """Multiply-adds per step of the dense kernel (runtime/kernel.py), counted loop by loop."""
+    """Multiply-adds per step of the dense kernel (runtime/kernel.py), counted loop by loop for
+    a closed loop after T_r with theta mode 0 (each product, and each dt * rate of an Euler
+    update, is one multiply-add; a division counts as one)."""
     N = n + p
-    measure = p * n + p * d
-    process = 2 * q * p + q * d + p * d + n * p + 2 * m * n + m * m + m * m + q
-    algorithm = m * n + n * n + n * m + (n * n + n * m + n * p) + p * (n + d + p) + q + p
-    plant = n * n + n * m
-    return measure + process + algorithm + plant + N  # + the Euler updates
+    theta = 2 * d                                   # omega t + phase, bias + amplitude sin
+    measure = p * (n + d)                           # C x + H theta
+    process = (2 * q * p                            # s = Dt e_y, Wf e_y
+               + q                                  # nu = rho s / (|s| + delta)
+               + p * d                              # y - H theta (theta known)
+               + n * p                              # x_c = C^-1 y_m
+               + m * n + m                          # sigma = Ss e_t - ..., ||sigma||
+               + q + 1                              # ||f_hat||, k_f ||f_hat||
+               + m * (2 * n + 2 * m))               # u = -K0 x_c - K e_t + N0 r - (Ss B)^-1 gain sigma / den
+    algorithm = (m * n + m                          # surface integral and its Euler update
+                 + n * (n + m) + n                  # reference model and its Euler update
+                 + n * (n + m + p)                  # observer rows of the plant: A xh + B u + L e_y
+                 + p * (n + d + 2 + p)              # filter rows: a_f (C xh + H theta - z + nu) + L e_y
+                 + N                                # observer Euler update
+                 + 3 * q                            # rho += dt eta |s| tanh(...)
+                 + 2 * p)                           # z += dt a_f (y - z)
+    plant = n * (n + m) + n                         # x += dt ((A + dA) x + (B + dB) u)
+    return theta + measure + process + algorithm + plant
 
 
 def _step_bodies(I, shared, lanes) -> list:
@@ -262,7 +277,7 @@ def main():
               f"scalar batch {ns_batch_scalar / floor_batch:.1f}x; simd vs scalar batch **{ns_batch_scalar / ns_batch:.1f}x** faster",
               f"- real-time step median: **{rt_med / 1000:.2f} us** (target <= 1.5 us), p99 {rt_p99 / 1000:.2f} us", "",
               f"Floor: the kernel does {macs} multiply-adds per step (counted loop by loop in `kernel_macs`, dense "
-              f"blocks); measured peak multiply-add rate (single-thread dgemm) {fma / 1e9:.2f} G/s per core -> {floor_single:.1f} ns per step on one core, "
+              f"blocks, Euler updates included); measured peak multiply-add rate (single-thread dgemm) {fma / 1e9:.2f} G/s per core -> {floor_single:.1f} ns per step on one core, "
               f"{floor_batch:.1f} ns per scenario-step on {cores} cores.  The generated batch kernel compiles out the "
               f"structural zeros and ones the runs share (C = I, C^-1 = I, sparse A, H, ...) and executes {muls} "
               f"multiplications per step: {floor_exec:.1f} ns per scenario-step on {cores} cores.  The kernel also "
