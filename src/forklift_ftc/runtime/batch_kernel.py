@@ -46,7 +46,7 @@ no other lanes to overlap the dependency chains with) and parameters are read wh
 adaptive gains (with their tanh) run in a lane loop of their own.
 
 Elementary functions: ``math.sin`` and ``math.tanh`` are library calls that do not vectorise;
-:func:`lane_sin` and :func:`lane_tanh` are branch-free versions (within 2 ulp of the C library,
+:func:`lane_sin` and :func:`lane_tanh` are branch-free versions (within 2 and 3 ulp of the C library,
 checked in the tests) compiled without ``reassoc`` so that their argument reductions are kept.
 A theta argument beyond ``SIN_LIMIT`` falls back to ``math.sin`` for that lane.
 """
@@ -77,7 +77,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 6
+GENERATOR_VERSION = 7
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks
@@ -142,42 +142,29 @@ _ROUND = 6755399441055744.0
 _ROUND_BITS = 0x4338000000000000
 _F = [1.0 / math.factorial(k) for k in range(19)]
 (_F2, _F3, _F4, _F5, _F6, _F7, _F8, _F9, _F10, _F11, _F12, _F13, _F14, _F15, _F16, _F17, _F18) = _F[2:19]
-# tanh(x) = x + x z S(z) / Q(z), z = x^2, |x| <= ln(3)/2: the [7/8] Pade approximant (Lambert's
-# continued fraction to depth 7, integer coefficients; truncation error < 1e-18)
-_TANH_SMALL = 0.5493061443340549
-
-
-@njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
-def lane_exp(y):
-    """exp(y) for moderate y (|y| < 700), branch-free: y = k ln2 + r, Taylor to r^13 on
-    |r| <= ln2/2 (evaluated by Estrin's scheme), times 2**k built from its bits."""
-    big = y * _INV_LN2 + _ROUND
-    kf = big - _ROUND
-    r = (y - kf * _LN2_HI) - kf * _LN2_LO
-    # Estrin's scheme: the same polynomial in 4 levels of multiply-adds instead of Horner's 13
-    # (the chain's latency, not the arithmetic, limits a vector step)
-    r2 = r * r
-    r4 = r2 * r2
-    r8 = r4 * r4
-    p = (((1.0 + r) + r2 * (_F2 + _F3 * r)) + r4 * ((_F4 + _F5 * r) + r2 * (_F6 + _F7 * r))) \
-        + r8 * (((_F8 + _F9 * r) + r2 * (_F10 + _F11 * r)) + r4 * (_F12 + _F13 * r))
-    k = _f64_to_bits(big) - _ROUND_BITS
-    return p * _bits_to_f64((k + 1023) << 52)
 
 
 @njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
 def lane_tanh(x):
-    """tanh(x), branch-free (vectorises), within 2 ulp of the C library's tanh."""
+    """tanh(x), branch-free (vectorises), within 3 ulp of the C library's tanh.
+
+    With y = 2 |x| = k ln2 + r (|r| <= ln2/2) and exp(r) = P(r)/P(-r), P the [6/6] Pade
+    approximant (relative error < 1e-18 on that range; P = E + O with E, O its even and odd
+    parts, integer coefficients), ``tanh |x| = (e^y - 1)/(e^y + 1)
+    = ((s - 1) E + (s + 1) O) / ((s + 1) E + (s - 1) O)``, s = 2^k: one division and no
+    cancellation near 0 (k = 0 gives O/E).  |x| is clipped at 20 (tanh(20) = 1 in double).
+    """
     a = abs(x)
-    z = a * a
-    qz = (((z + 630.0) * z + 51975.0) * z + 945945.0) * z + 2027025.0
-    sz = ((z + 594.0) * z + 45045.0) * z + 675675.0
-    y = 2.0 * select(a > 20.0, 20.0, a)          # tanh(20) = 1 in double precision
-    e1 = lane_exp(y) + 1.0
-    small = a < _TANH_SMALL
-    fr = select(small, a * z * sz, 2.0) / select(small, qz, e1)
-    r = select(small, a, 1.0) - fr               # a - a z S/Q  or  1 - 2/(exp(2a) + 1)
-    return select(x < 0.0, -r, r)
+    y = 2.0 * select(a > 20.0, 20.0, a)
+    big = y * _INV_LN2 + _ROUND                  # k = round(y / ln2), in the low mantissa bits
+    kf = big - _ROUND
+    r = (y - kf * _LN2_HI) - kf * _LN2_LO
+    z = r * r
+    E = ((z + 840.0) * z + 75600.0) * z + 665280.0
+    O = r * ((42.0 * z + 10080.0) * z + 332640.0)
+    s = _bits_to_f64((_f64_to_bits(big) - _ROUND_BITS + 1023) << 52)
+    t = ((s - 1.0) * E + (s + 1.0) * O) / ((s + 1.0) * E + (s - 1.0) * O)
+    return select(x < 0.0, -t, t)
 
 
 @njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
