@@ -77,7 +77,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 7
+GENERATOR_VERSION = 8
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks
@@ -276,50 +276,22 @@ class _Gen:
         return name
 
     def dot(self, terms, start=None):
-        """Sum ``start + t0 + t1 + ...`` of products (a, b): sequential, as the scalar kernel's loop
+        """Sum ``start + t0 + t1 + ...`` of products (a, b), the structural zeros the batch shares
+        left out and its ones as copies: sequential, as the scalar kernel's loop
         ``v = start; for ...: v += a * b`` (start None: v = 0.0), or, for a one-lane kernel
         (``tree``), as a balanced tree of the products, whose dependency chain is log2 as long
         (a single run has no other lanes to overlap the chains with)."""
+        prods = [b if a == "1.0" else f"{a} * {b}" for a, b in terms if a != "0.0"]
         if self.tree:
-            return self._tree_dot(terms, start)
-        v = None
-        if start is not None:
-            v = self.let(start)
-        for a, b in terms:
-            if a == "0.0":                   # a structural zero shared by the whole batch
-                continue
-            if a == "1.0":
-                a, b = b, None
-            if b is None:
-                if v is None:
-                    v = self.let(a)
-                else:
-                    v2 = self.new()
-                    self.e(f"{v2} = {v} + {a}")
-                    v = v2
-                continue
-            if v is None:
-                v = self.let(f"{a} * {b}")
-            else:
-                v2 = self.new()
-                self.e(f"{v2} = {v} + {a} * {b}")
-                v = v2
+            parts = ([] if start is None else [self.let(start)]) + [self.let(pr) for pr in prods]
+            while len(parts) > 1:
+                nxt = [self.let(f"{parts[k]} + {parts[k + 1]}") for k in range(0, len(parts) - 1, 2)]
+                parts = nxt + parts[len(nxt) * 2:]
+            return parts[0] if parts else self.let("0.0")
+        v = None if start is None else self.let(start)
+        for pr in prods:
+            v = self.let(pr if v is None else f"{v} + {pr}")
         return v if v is not None else self.let("0.0")
-
-    def _tree_dot(self, terms, start):
-        parts = [] if start is None else [self.let(start)]
-        for a, b in terms:
-            if a == "0.0":
-                continue
-            parts.append(self.let(b if a == "1.0" else f"{a} * {b}"))
-        if not parts:
-            return self.let("0.0")
-        while len(parts) > 1:
-            nxt = [self.let(f"{parts[k]} + {parts[k + 1]}") for k in range(0, len(parts) - 1, 2)]
-            if len(parts) % 2:
-                nxt.append(parts[-1])
-            parts = nxt
-        return parts[0]
 
     def sel(self, cond, a, b):
         """``a if cond else b`` of two already computed values (a flat select)."""
@@ -327,37 +299,31 @@ class _Gen:
 
     def _fault_value(self, kind, t0, p4, nz, rd, hth):
         """The reading ``rd`` (without H theta ``hth``) under a fault row of kind ``kind``
-        (kernel.measure); only that kind's expression when the batch shares the kind."""
+        (kernel.measure): that kind's expression when the batch shares the kind, else every
+        kind's, selected per lane."""
+        def saturation():
+            raw = self.let(f"{rd} + {hth}")
+            lo = self.let(f"-{p4}")
+            r1 = self.sel(f"{raw} < {lo}", lo, raw)
+            r2 = self.sel(f"{raw} > {p4}", p4, r1)
+            return self.let(f"{r2} - {hth}")
+
+        value = {K._GAIN: lambda: self.let(f"{p4} * {rd}"),
+                 K._STUCK: lambda: p4,
+                 K._BIAS: lambda: self.let(f"{rd} + {p4}"),
+                 K._DRIFT: lambda: self.let(f"{rd} + {p4} * (t - {t0})"),
+                 K._NOISE: lambda: self.let(f"{rd} + {p4} * {nz}"),
+                 K._DROPOUT: lambda: "NAN",
+                 K._SAT: saturation}
         if _is_literal(kind):
             k = int(float(kind))
-            if k == K._GAIN:
-                return self.let(f"{p4} * {rd}")
-            if k == K._STUCK:
-                return p4
-            if k == K._BIAS:
-                return self.let(f"{rd} + {p4}")
-            if k == K._DRIFT:
-                return self.let(f"{rd} + {p4} * (t - {t0})")
-            if k == K._NOISE:
-                return self.let(f"{rd} + {p4} * {nz}")
-            if k == K._DROPOUT:
-                return "NAN"
-        v = self.let(f"{p4} * {rd}")                                 # gain
-        v = self.sel(f"{kind} == {float(K._STUCK)}", p4, v)
-        c2 = self.let(f"{rd} + {p4}")
-        v = self.sel(f"{kind} == {float(K._BIAS)}", c2, v)
-        c3 = self.let(f"{rd} + {p4} * (t - {t0})")
-        v = self.sel(f"{kind} == {float(K._DRIFT)}", c3, v)
-        if self.nn:
-            c4 = self.let(f"{rd} + {p4} * {nz}")
-            v = self.sel(f"{kind} == {float(K._NOISE)}", c4, v)
-        v = self.sel(f"{kind} == {float(K._DROPOUT)}", "NAN", v)
-        raw = self.let(f"{rd} + {hth}")
-        lo = self.let(f"-{p4}")
-        r1 = self.sel(f"{raw} < {lo}", lo, raw)
-        r2 = self.sel(f"{raw} > {p4}", p4, r1)
-        c5 = self.let(f"{r2} - {hth}")
-        return self.sel(f"{kind} == {float(K._SAT)}", c5, v)
+            return value[k]() if k in value else rd
+        if not self.nn:
+            del value[K._NOISE]                  # no noise stream in the batch: never a noise row
+        v = value.pop(K._GAIN)()
+        for k, expr in value.items():
+            v = self.sel(f"{kind} == {float(k)}", expr(), v)
+        return v
 
     # -- the step --
     def theta_body(self):
@@ -647,6 +613,14 @@ class _Gen:
         self.e(f"{self.ld(self.DIV)} = {dv}")
         self.e(f"ndiv += {dv} * {self.ld(self.ACT)}")
 
+    def _observed_states(self, obsb):
+        """``(keep, load)`` for the states of the observer: ``keep(new, old)`` is the update, or a
+        per-lane select on ``obsb`` (the lane's run evaluates the observer) when the batch mixes
+        runs with and without it; ``load`` reads a state, as ``old`` where a select may keep it."""
+        if obsb is None:
+            return (lambda new, old: new), (lambda field, i, prefix: self.let(self.X(field, i), prefix))
+        return (lambda new, old: self.sel(obsb, new, old)), self.old
+
     def _observer_update(self, obs, ey, uu, th, bad):
         """Observer, adaptive gains and output filter (kernel.advance_algorithm); a lane whose run
         does not evaluate the observer (``obs`` 0) keeps these states.  Returns the divergence flag."""
@@ -654,12 +628,7 @@ class _Gen:
         N = n + p
         dt = "dt"
         obsb = None if _is_literal(obs) else self.let(f"{obs} > 0.5", "obsb")
-
-        def keep(new, old):
-            return new if obsb is None else self.sel(obsb, new, old)
-
-        def load(field, i, prefix):              # a state a select may keep: see ``old``
-            return self.let(self.X(field, i), prefix) if obsb is None else self.old(field, i, prefix)
+        keep, load = self._observed_states(obsb)
         # observer
         xh = [load("xh", i, "xh") for i in range(N)]
         a_f = self.let(self.P("op", K.OP_AF), "af")
@@ -703,12 +672,7 @@ class _Gen:
         if obs == "0.0":
             return
         obsb = None if _is_literal(obs) else self.let(f"{obs} > 0.5", "obsb")
-
-        def keep(new, old):
-            return new if obsb is None else self.sel(obsb, new, old)
-
-        def load(field, i, prefix):
-            return self.let(self.X(field, i), prefix) if obsb is None else self.old(field, i, prefix)
+        keep, load = self._observed_states(obsb)
         # adaptive gains
         lam = self.let(self.P("op", K.OP_LAM), "lam")
         epsl = self.let(self.P("op", K.OP_EPSL), "epsl")
