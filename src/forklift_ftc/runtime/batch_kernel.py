@@ -77,7 +77,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 8
+GENERATOR_VERSION = 9
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks
@@ -263,8 +263,15 @@ class _Gen:
     def sX(self, field, i, expr):
         self.e(f"{self.X(field, i)} = {expr}")
 
+    # workspace fields that a later lane loop of the step reads (the rest are stored only for
+    # the record, or not at all: x_c; e_y is recomputed from z and xh in phase b)
+    READ_LATER = frozenset({"y_used", "nu", "s", "e_t", "u", "r", "theta"})
+    recorded = frozenset({"y", "f", "f_hat", "u", "r", "sigma", "nu"})   # W fields of record_rows
+
     def sW(self, field, i, expr):
-        self.e(f"{self.W(field, i)} = {expr}")
+        """Store workspace entry ``field[i]``, unless no later loop reads it and no record holds it."""
+        if field in self.READ_LATER or field in self.recorded:
+            self.e(f"{self.W(field, i)} = {expr}")
 
     def val(self, expr, prefix="v"):
         """``expr`` itself when it is a literal (so that later code can fold it), else a new name."""
@@ -326,10 +333,33 @@ class _Gen:
         return v
 
     # -- the step --
-    def theta_body(self):
-        """theta_j(t) = bias + amplitude sin(omega t + phase) into W[theta]; counts the lanes whose
-        argument is beyond SIN_LIMIT (fixed afterwards with math.sin)."""
+    def theta_shared(self, j):
+        """Whether all four parameters of theta_j are shared by the batch (then theta_j(t) is one
+        value per step, computed before the lane loops: no per-lane sin, store and reload)."""
+        return self.L > 1 and all(self.oP["th"] + 4 * j + c in self.shared for c in range(4))
+
+    def theta_step(self):
+        """The shared theta_j(t), once per step (scalar code before the lane loops): lane_sin, or
+        math.sin beyond SIN_LIMIT, as the lane loop and its fix-up compute it per lane."""
+        self.thv = {}
         for j in range(self.d):
+            if self.theta_shared(j):
+                b = 4 * j
+                arg = self.let(f"{self.P('th', b + 2)} * t + {self.P('th', b + 3)}", "arg")
+                s = self.let(f"math.sin({arg}) if abs({arg}) > SIN_LIMIT else lane_sin({arg})", "sn")
+                self.thv[j] = self.let(f"{self.P('th', b)} + {self.P('th', b + 1)} * {s}", "thv")
+
+    def theta_loads(self):
+        """theta_j for the current lane: the shared step value, or the lane's W[theta] row."""
+        return [self.thv[j] if j in self.thv else self.let(self.W("theta", j), "th") for j in range(self.d)]
+
+    def theta_body(self):
+        """theta_j(t) = bias + amplitude sin(omega t + phase) into W[theta] for the theta_j that
+        differ between lanes; counts the lanes whose argument is beyond SIN_LIMIT (fixed
+        afterwards with math.sin)."""
+        for j in range(self.d):
+            if j in self.thv:
+                continue
             b = 4 * j
             arg = self.let(f"{self.P('th', b + 2)} * t + {self.P('th', b + 3)}", "arg")
             s = self.let(f"lane_sin({arg})", "sn")
@@ -340,7 +370,7 @@ class _Gen:
         """measure -> process (dropout hold, e_y, s, nu, f_hat, flags, controller) -> f."""
         n, m, p, q, d, nf, ns, nn = self.n, self.m, self.p, self.q, self.d, self.nf, self.ns, self.nn
         oS = self.S
-        th = [self.let(self.W("theta", j), "th") for j in range(d)]
+        th = self.theta_loads()
         x = [self.let(self.X("x", j), "x") for j in range(n)]
         # ---- measure (kernel.measure) ----
         self.e("# measure")
@@ -540,7 +570,8 @@ class _Gen:
             v = self.dot([(self.P("Ss", j * n + i), et[i]) for i in range(n)], start=f"-{off[j]} - {integ[j]}")
             sg.append(v)
         sn = self.dot([(v, v) for v in sg])
-        snorm = self.let(f"math.sqrt({sn})", "snorm")
+        # |sigma|: for one input sqrt(s * s) is |s| (exact in IEEE arithmetic barring underflow)
+        snorm = self.let(f"abs({sg[0]})" if m == 1 else f"math.sqrt({sn})", "snorm")
         gain = self.let(f"{self.P('cp', K.CP_TAU)} + {self.P('cp', K.CP_KTH)}", "gain")
         fn = self.dot([(v, v) for v in fh])
         g2 = self.let(f"{gain} + ({self.P('cp', K.CP_KF)} * math.sqrt({fn}) + {self.P('cp', K.CP_KAPF)})", "gain")
@@ -579,8 +610,10 @@ class _Gen:
         et = [self.let(self.W("e_t", i), "et") for i in range(n)]
         rr = [self.let(self.W("r", j), "r") for j in range(m)]
         uu = [self.let(self.W("u", j), "u") for j in range(m)]
-        ey = [self.let(self.W("e_y", j), "ey") for j in range(p)]
-        th = [self.let(self.W("theta", j), "th") for j in range(d)]
+        # e_y = z - Cb xh recomputed from the states, which phase a left unchanged (the same
+        # operation on the same operands as there: the same value, without a store and a load)
+        ey = [self.let(f"{self.X('z', j)} - {self.X('xh', n + j)}", "ey") for j in range(p)]
+        th = self.theta_loads()
         # surface integral and reference model (only with the controller on)
         for j in range(m):
             v = self.dot([(self.P("SsAbk", j * n + i), et[i]) for i in range(n)])
@@ -703,14 +736,21 @@ class _Gen:
         return rows
 
     def body(self, method, indent):
-        """``(pre, body)``: the hoisted loads of shared parameters (at ``indent - 1``, before the
-        lane loop) and the lane-loop body (at ``indent``)."""
+        """``(hoisted, body)``: the shared parameters the lane-loop body (at ``indent``) reads,
+        as {index: name}, and the body."""
         self.lines = []
         self.hoist = {}
         self.ind = indent
         method()
-        pre = ["    " * (indent - 1) + f"{name} = Bc[U({(self.PR + j) * self.L})]" for j, name in self.hoist.items()]
-        return "\n".join(pre), "\n".join(self.lines)
+        return dict(self.hoist), "\n".join(self.lines)
+
+    def hoisted_loads(self, *hoists, indent=1):
+        """The loads of the shared parameters, once per kernel call before the step loop (they are
+        constant over a run: loading them every step cost a broadcast and a spill each, 7 %)."""
+        seen = {}
+        for h in hoists:
+            seen.update(h)
+        return "\n".join("    " * indent + f"{name} = Bc[U({(self.PR + j) * self.L})]" for j, name in sorted(seen.items()))
 
 
 _TEMPLATE = '''"""Generated by forklift_ftc.runtime.batch_kernel (version {version}) for one layout; do not edit.
@@ -757,12 +797,13 @@ def chunk_run(kn0, k1, dt, Bc, nzc, runs, log_every, recs, rows, status, kend, X
             kstop = max(kstop, k1[r])
             nxt = k1[r] if first else min(nxt, k1[r])
             first = False
+{pre}
     k = kn0
     while k < kstop:
         t = k * dt
         kk = k - kn0
         nbig = 0.0
-{theta_pre}
+{theta_step}
         for l in range(LANES):
 {theta}
         if nbig > 0.0:
@@ -772,7 +813,6 @@ def chunk_run(kn0, k1, dt, Bc, nzc, runs, log_every, recs, rows, status, kend, X
                     arg = Bc[(b + 2) * LANES + l] * t + Bc[(b + 3) * LANES + l]
                     if abs(arg) > SIN_LIMIT:
                         Bc[TH_ROWS[4 * j + 1] * LANES + l] = Bc[b * LANES + l] + Bc[(b + 1) * LANES + l] * math.sin(arg)
-{phase_a_pre}
         for l in range(LANES):
 {phase_a}
         if k % log_every == 0:
@@ -786,10 +826,8 @@ def chunk_run(kn0, k1, dt, Bc, nzc, runs, log_every, recs, rows, status, kend, X
                             recs[r, w, c + 1] = Bc[REC[c] * LANES + l]
                         rows[r] = w + 1
         ndiv = 0.0
-{phase_b_pre}
         for l in range(LANES):
 {phase_b}
-{phase_c_pre}
         for l in range(LANES):
 {phase_c}
         k += 1
@@ -899,18 +937,22 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
     """The Python source of the lane kernel for the layout ``I`` (int64 offsets), ``lanes`` and the
     batch's shared parameters ``shared`` (:func:`batch_structure`; empty: nothing shared)."""
     g = _Gen(np.asarray(I), lanes, dict(shared))
-    theta_pre, theta = g.body(g.theta_body, 3)
+    h_s, theta_step = g.body(g.theta_step, 2)
+    theta_step = theta_step or "        pass"
+    h_t, theta = g.body(g.theta_body, 3)
     theta = theta or "            pass"
-    pa_pre, pa = g.body(g.phase_a, 3)
-    pb_pre, pb = g.body(g.phase_b, 3)
-    pc_pre, pc = g.body(g.gains_body, 3)
+    h_a, pa = g.body(g.phase_a, 3)
+    h_b, pb = g.body(g.phase_b, 3)
+    h_c, pc = g.body(g.gains_body, 3)
     pc = pc or "            pass"
+    pre = g.hoisted_loads(h_s, h_t, h_a, h_b, h_c)
     throws = []
     for j in range(g.d):
-        throws += [g.PR + g.oP["th"] + 4 * j, g.WR + g.oW["theta"] + j, 0, 0]
+        if j not in g.thv:
+            throws += [g.PR + g.oP["th"] + 4 * j, g.WR + g.oW["theta"] + j, 0, 0]
     return _TEMPLATE.format(version=GENERATOR_VERSION, I=[int(v) for v in I], L=lanes, shared=list(shared), nX=g.nX, NB=g.NB,
                             ACT=g.ACT, DIV=g.DIV, rec=g.record_rows(), throws=throws, theta=theta,
-                            theta_pre=theta_pre, phase_a=pa, phase_a_pre=pa_pre, phase_b=pb, phase_b_pre=pb_pre, phase_c=pc, phase_c_pre=pc_pre, divlim=K.DIVERGENCE_LIMIT)
+                            theta_step=theta_step, pre=pre, phase_a=pa, phase_b=pb, phase_c=pc, divlim=K.DIVERGENCE_LIMIT)
 
 
 def buffer_rows(I: np.ndarray) -> dict:
