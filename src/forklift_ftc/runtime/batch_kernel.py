@@ -264,13 +264,17 @@ class _Gen:
         self.e(f"{self.X(field, i)} = {expr}")
 
     # workspace fields that a later lane loop of the step reads (the rest are stored only for
-    # the record, or not at all: x_c; e_y is recomputed from z and xh in phase b)
-    READ_LATER = frozenset({"y_used", "nu", "s", "e_t", "u", "r", "theta"})
+    # the record, or not at all: x_c; phase b recomputes e_y from z and xh, and reads y_used
+    # as the dropout-hold state yhold, which phase a sets to it)
+    READ_LATER = frozenset({"nu", "s", "e_t", "u", "r", "theta"})
     recorded = frozenset({"y", "f", "f_hat", "u", "r", "sigma", "nu"})   # W fields of record_rows
 
+    logging = True                       # whether the body being generated serves a logged step
+
     def sW(self, field, i, expr):
-        """Store workspace entry ``field[i]``, unless no later loop reads it and no record holds it."""
-        if field in self.READ_LATER or field in self.recorded:
+        """Store workspace entry ``field[i]``, unless no later loop reads it and, on a step that is
+        not logged (``logging`` False), no record holds it."""
+        if field in self.READ_LATER or (self.logging and field in self.recorded):
             self.e(f"{self.W(field, i)} = {expr}")
 
     def val(self, expr, prefix="v"):
@@ -693,7 +697,8 @@ class _Gen:
         # output filter
         for i in range(p):
             z = load("z", i, "z")
-            self.sX("z", i, keep(self.let(f"{z} + {dt} * {a_f} * ({self.W('y_used', i)} - {z})"), z))
+            # y_used: the hold state, which phase a set to this step's used reading
+            self.sX("z", i, keep(self.let(f"{z} + {dt} * {a_f} * ({self.X('yhold', i)} - {z})"), z))
         return bad
 
     def gains_body(self):
@@ -813,9 +818,9 @@ def chunk_run(kn0, k1, dt, Bc, nzc, runs, log_every, recs, rows, status, kend, X
                     arg = Bc[(b + 2) * LANES + l] * t + Bc[(b + 3) * LANES + l]
                     if abs(arg) > SIN_LIMIT:
                         Bc[TH_ROWS[4 * j + 1] * LANES + l] = Bc[b * LANES + l] + Bc[(b + 1) * LANES + l] * math.sin(arg)
-        for l in range(LANES):
-{phase_a}
         if k % log_every == 0:
+            for l in range(LANES):
+{phase_a_log}
             for l in range(LANES):
                 if act[l]:
                     r = runs[l]
@@ -825,6 +830,9 @@ def chunk_run(kn0, k1, dt, Bc, nzc, runs, log_every, recs, rows, status, kend, X
                         for c in range(REC.shape[0]):
                             recs[r, w, c + 1] = Bc[REC[c] * LANES + l]
                         rows[r] = w + 1
+        else:                            # the same step without the stores only the record reads
+            for l in range(LANES):
+{phase_a}
         ndiv = 0.0
         for l in range(LANES):
 {phase_b}
@@ -941,7 +949,10 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
     theta_step = theta_step or "        pass"
     h_t, theta = g.body(g.theta_body, 3)
     theta = theta or "            pass"
-    h_a, pa = g.body(g.phase_a, 3)
+    h_a, pa_log = g.body(g.phase_a, 4)
+    g.logging = False
+    _, pa = g.body(g.phase_a, 4)
+    g.logging = True
     h_b, pb = g.body(g.phase_b, 3)
     h_c, pc = g.body(g.gains_body, 3)
     pc = pc or "            pass"
@@ -952,7 +963,7 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
             throws += [g.PR + g.oP["th"] + 4 * j, g.WR + g.oW["theta"] + j, 0, 0]
     return _TEMPLATE.format(version=GENERATOR_VERSION, I=[int(v) for v in I], L=lanes, shared=list(shared), nX=g.nX, NB=g.NB,
                             ACT=g.ACT, DIV=g.DIV, rec=g.record_rows(), throws=throws, theta=theta,
-                            theta_step=theta_step, pre=pre, phase_a=pa, phase_b=pb, phase_c=pc, divlim=K.DIVERGENCE_LIMIT)
+                            theta_step=theta_step, pre=pre, phase_a=pa, phase_a_log=pa_log, phase_b=pb, phase_c=pc, divlim=K.DIVERGENCE_LIMIT)
 
 
 def buffer_rows(I: np.ndarray) -> dict:
