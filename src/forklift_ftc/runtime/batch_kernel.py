@@ -264,9 +264,10 @@ class _Gen:
         self.e(f"{self.X(field, i)} = {expr}")
 
     # workspace fields that a later lane loop of the step reads (the rest are stored only for
-    # the record, or not at all: x_c; phase b recomputes e_y from z and xh, and reads y_used
-    # as the dropout-hold state yhold, which phase a sets to it)
-    READ_LATER = frozenset({"nu", "s", "e_t", "u", "r", "theta"})
+    # the record, or not at all: x_c and e_t, which phase a uses for the surface integral
+    # itself; phase b recomputes e_y from z and xh, and reads y_used as the dropout-hold state
+    # yhold, which phase a sets to it)
+    READ_LATER = frozenset({"nu", "s", "u", "r", "theta"})
     recorded = frozenset({"y", "f", "f_hat", "u", "r", "sigma", "nu"})   # W fields of record_rows
 
     logging = True                       # whether the body being generated serves a logged step
@@ -564,7 +565,10 @@ class _Gen:
             o_new = self.sel(changed, v, o_old)
             i_new = self.sel(changed, "0.0", i_old)
             self.sX("sig_off", j, self.sel(on, o_new, o_old))
-            self.sX("integ", j, self.sel(on, i_new, i_old))
+            # the Euler step of the surface integral (kernel.advance_algorithm) here, where e_t
+            # is at hand: the value phase b would compute from the stored e_t and integ
+            rate = self.dot([(self.P("SsAbk", j * n + i), et[i]) for i in range(n)])
+            self.sX("integ", j, self.sel(on, f"{i_new} + dt * {rate}", i_old))
             off.append(o_new)
             integ.append(i_new)
         ini1 = self.sel(changed, "1.0", init0)
@@ -611,18 +615,13 @@ class _Gen:
         N = n + p
         dt = "dt"
         on = self.let(f"not ({self.P('cp', K.CP_ON)} < 0.5)", "on")
-        et = [self.let(self.W("e_t", i), "et") for i in range(n)]
         rr = [self.let(self.W("r", j), "r") for j in range(m)]
         uu = [self.let(self.W("u", j), "u") for j in range(m)]
         # e_y = z - Cb xh recomputed from the states, which phase a left unchanged (the same
         # operation on the same operands as there: the same value, without a store and a load)
         ey = [self.let(f"{self.X('z', j)} - {self.X('xh', n + j)}", "ey") for j in range(p)]
         th = self.theta_loads()
-        # surface integral and reference model (only with the controller on)
-        for j in range(m):
-            v = self.dot([(self.P("SsAbk", j * n + i), et[i]) for i in range(n)])
-            old = self.old("integ", j, "itg")
-            self.sX("integ", j, self.sel(on, f"{old} + {dt} * {v}", old))
+        # reference model (only with the controller on; phase a advanced the surface integral)
         xs = [self.old("xs", i, "xs") for i in range(n)]
         dxs = []
         for i in range(n):
