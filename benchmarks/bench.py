@@ -283,7 +283,9 @@ def main():
               f"{floor_batch:.1f} ns per scenario-step on {cores} cores.  The generated batch kernel compiles out the "
               f"structural zeros and ones the runs share (C = I, C^-1 = I, sparse A, H, ...) and executes {muls} "
               f"multiplications per step: {floor_exec:.1f} ns per scenario-step on {cores} cores.  The kernel also "
-              "evaluates 3 tanh, 1 sin, 3 divisions and 2 sqrt per step, which both floors leave out.", "",
+              "evaluates per step 3 tanh (one division each), 7 more divisions (3 in nu, 3 tanh arguments, the "
+              "switching term), 1 square root (|f_hat|) and theta's sin (once per step for all lanes when the runs "
+              "share theta), which both floors leave out.", "",
               f"Campaign extrapolation: 10,000 runs x 20 s at dt = 1e-4 = 2e9 scenario-steps x {ns_batch:.0f} ns = "
               f"{2e9 * ns_batch / 1e9 / 60:.1f} min on {cores} cores for the engine alone (target <= 5 min); memory "
               f"with 100-step decimation: per run 2000 rows x {width} columns x 8 B = {2000 * width * 8 / 1e6:.2f} MB, "

@@ -71,6 +71,24 @@ def test_same_sensor_batch_and_single_run_engine_equal_scalar():
     assert np.isfinite(one.flag_times[0])                # the bias on gamma is flagged
 
 
+@pytest.mark.parametrize("phase", [0.3, 2.0e6])          # 2e6: beyond SIN_LIMIT, math.sin instead
+def test_shared_theta_once_per_step_equals_scalar(phase):
+    """Runs that share theta get it computed once per step, before the lane loops (no per-lane
+    sin, store and reload), on both sides of SIN_LIMIT; every run still equals the scalar
+    kernel, on logged and on unlogged steps (log_every 3)."""
+    base = ff.paper_scenario("S1", dt=DT, horizon=1.5).replace(theta=ff.Theta(amplitude=0.7, omega=3.0, phase=phase))
+    assert abs(3.0 * 1.5 + phase) > BK.SIN_LIMIT or phase < 1.0
+    scns = [base.replace(faults=(Gain("gamma", gain=g, start=0.4),)) for g in (0.3, 0.6, 0.9)]
+    from forklift_ftc.sim.simulate import pack_run, resolve_designs
+
+    Ps = np.stack([pack_run(s, *resolve_designs(s, None, None)).P for s in scns])
+    I = pack_run(scns[0], *resolve_designs(scns[0], None, None)).layout.I
+    src = BK.generate_source(I, 16, BK.batch_structure(Ps, BK.literal_classes(I)))
+    assert "thv" in src and "TH_ROWS = np.array([]" in src           # no per-lane theta rows left
+    for s, b in zip(scns, simulate_batch(scns, log_every=3, engine="simd")):
+        _close(b, ff.simulate(s, log_every=3))
+
+
 def test_observe_false_keeps_the_plant_trajectory():
     scn = ff.paper_scenario("S3", dt=DT, horizon=3.0, controller="noftc").replace(faults=())
     on = ff.simulate(scn, log_every=5)
