@@ -145,6 +145,12 @@ def test_run_case_and_cli_engine_option():
     with pytest.raises(ParameterError, match="engine must be"):
         run_case(scn, engine="gpu")
     assert main(["simulate", "--config", "examples/s1_gain_fault.toml", "--engine", "gpu"]) == 2
+    # reproduce hands its engine to run_case (a bad one is refused there, before any simulation)
+    from forklift_ftc.experiment import reproduce
+
+    with pytest.raises(ParameterError, match="engine must be"):
+        reproduce(["S1"], dt=DT, engine="gpu")
+    assert main(["reproduce", "--scenario", "S1", "--engine", "gpu"]) == 2
 
 
 def test_times_and_magnitudes_are_not_compiled_in():

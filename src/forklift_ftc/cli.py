@@ -52,6 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--observer-preset", default="default",
                    help="observer option set: " + ", ".join(OBSERVER_PRESETS) + " (spec §8 rows; lmi = Algorithm B)")
     r.add_argument("--json", action="store_true", help="print metrics.json to stdout instead of the table")
+    r.add_argument("--engine", choices=("scalar", "simd"), default="scalar",
+                   help="single-run engine (as for simulate; simd compiles once per scenario structure)")
 
     s = sub.add_parser("simulate", help="simulate a user scenario from a TOML file")
     s.add_argument("--config", type=Path, required=True, help="scenario file (see examples/*.toml)")
@@ -63,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "'diagnose' replays exactly")
     s.add_argument("--engine", choices=("scalar", "simd"), default="scalar",
                    help="single-run engine: the scalar kernel (default) or the kernel generated for the "
-                        "scenario (faster per step; compiles once per structure, about 10 s)")
+                        "scenario (faster per step; compiles once per structure, about 13 s)")
 
     d = sub.add_parser("design", help="print the observer and controller design reports")
     src = d.add_mutually_exclusive_group()
@@ -157,7 +159,7 @@ def _cmd_reproduce(args) -> int:
 
     names = args.scenario or ["all"]
     cases = reproduce(names, dt=args.dt, physical=args.physical, uncertainty=not args.no_uncertainty,
-                      observer_options=observer_options(args.observer_preset))
+                      observer_options=observer_options(args.observer_preset), engine=args.engine)
     return _write(cases, args, dt=args.dt, table=metrics_table, doc=metrics_document, write=write_metrics_json)
 
 

@@ -10,7 +10,7 @@ from .design.observer import design_observer
 from .errors import ParameterError
 from .metrics import Metrics, evaluate
 from .sim.scenario import PAPER_SCENARIOS, Scenario, paper_scenario
-from .sim.simulate import SimResult, simulate
+from .sim.simulate import SimResult, check_engine, simulate
 
 #: Acceptance figures of spec §8 (printed A, dA/dB on, theta known, dt = 1e-4), as
 #: (RMS error per window, T_rec [s], detection time [s] or None).  Source: spec.md §8 table.
@@ -63,6 +63,7 @@ def run_case(scenario: Scenario, *, variants=None, plot_every: int = 10, engine:
     engine : {"scalar", "simd"}
         The single-run engine of :func:`simulate`.
     """
+    check_engine(engine)
     if scenario.controller is None:
         variants = [None]
     elif variants is None:
@@ -103,7 +104,7 @@ def decimate(result: SimResult, every: int) -> SimResult:
 
 
 def reproduce(scenarios=("all",), *, dt: float = 1e-4, variants=None, plot_every: int | None = None,
-              **scenario_changes) -> dict:
+              engine: str = "scalar", **scenario_changes) -> dict:
     """Run the paper's scenarios (spec §8).
 
     Parameters
@@ -115,6 +116,9 @@ def reproduce(scenarios=("all",), *, dt: float = 1e-4, variants=None, plot_every
         FTC variants compared (default ismc, smc, noftc).
     plot_every : int, optional
         Decimation of the kept trajectories (default: a 1 ms log).
+    engine : {"scalar", "simd"}
+        The single-run engine (:func:`run_case`): ``"simd"`` compiles a kernel per scenario and
+        variant structure the first time (about 13 s each, cached on disk), then runs faster.
     **scenario_changes
         Passed to :func:`paper_scenario` (e.g. ``physical=True``, ``uncertainty=False``).
 
@@ -122,6 +126,7 @@ def reproduce(scenarios=("all",), *, dt: float = 1e-4, variants=None, plot_every
     -------
     dict[str, CaseResult]
     """
+    check_engine(engine)                   # say so before running anything
     names = []
     for s in scenarios:
         names.extend(PAPER_SCENARIOS if str(s).lower() == "all" else [str(s).upper()])
@@ -131,7 +136,7 @@ def reproduce(scenarios=("all",), *, dt: float = 1e-4, variants=None, plot_every
     if plot_every is None:
         plot_every = max(1, int(round(1e-3 / dt)))
     return {name: run_case(paper_scenario(name, dt=dt, **scenario_changes), variants=variants,
-                           plot_every=plot_every) for name in names}
+                           plot_every=plot_every, engine=engine) for name in names}
 
 
 def metrics_document(cases: dict, *, dt: float) -> dict:

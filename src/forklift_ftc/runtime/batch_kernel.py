@@ -40,10 +40,22 @@ is compiled in as a literal, so the structural zeros of C, C^-1, A, H and the ga
 the dot products, ones become copies, and shared fault kinds, sensors, controller and observer
 modes fold their selects away (a fault row whose sensor differs between runs reads its lane's
 sensor once instead of being applied to every sensor); any other shared parameter is loaded
-once before the lane loop (a broadcast) instead of once per lane.  With one lane
+once per kernel call, before the step loop (a broadcast), instead of once per lane, and a theta
+whose parameters the runs share is computed once per step, before the lane loops.  With one lane
 (``simulate(engine="simd")``) the dot products are summed as balanced trees (a single run has
 no other lanes to overlap the dependency chains with) and parameters are read where used.  The
 adaptive gains (with their tanh) run in a lane loop of their own.
+
+Stores
+------
+On the 2-core Zen 1 machine this was tuned on, a 256-bit store costs two store-data slots, and
+the stores (with the spills) bound the step more than its multiplications do: removing 16 of
+them per lane-step saved 8 %.  So the workspace is only written where something reads it: a
+later lane loop (nu, s, u, r, theta) or the record.  A step that is not logged runs a copy of
+phase a without the record-only stores (y, f, f_hat, sigma).  Phase a advances the surface
+integral itself, where e_t is at hand.  Phase b recomputes e_y from z and xh and reads y_used as
+the dropout-hold state.  Each of these computes the same operations on the same operands as
+before: the results do not change.
 
 Elementary functions: ``math.sin`` and ``math.tanh`` are library calls that do not vectorise;
 :func:`lane_sin` and :func:`lane_tanh` are branch-free versions (within 2 and 3 ulp of the C library,
@@ -922,7 +934,7 @@ def batch_structure(Ps: np.ndarray, classes: np.ndarray | None = None) -> tuple:
     -------
     tuple of (j, literal)   for every parameter index j with the same value in every run:
         ``literal`` is that value when its class allows it (an integer with ``|v| <= LITERAL_MAX``,
-        or 0/1/-1 for matrix entries; compiled in), else None (read once per step for all lanes).
+        or 0/1/-1 for matrix entries; compiled in), else None (read once per kernel call for all lanes).
     """
     Ps = np.asarray(Ps, dtype=float)
     if Ps.ndim != 2 or Ps.shape[0] < 1:

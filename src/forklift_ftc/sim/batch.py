@@ -72,12 +72,12 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
         ``"scalar"`` (default): one scalar kernel call per run (equal to single runs to the bit);
         ``"simd"``: the step vectorised across runs (about 8x faster; equal to single runs to
         <= 1e-12, flags and flag times exactly).  The first simd call for a new layout compiles
-        its kernel (about 10-20 s; cached on disk after).
+        its kernel (about 13-25 s; cached on disk after).
     structure : "auto", "none" or dict, simd engine only
         What the simd kernel may compile in (:func:`..runtime.batch_kernel.batch_structure`):
-        parameters that every run of the batch shares are read once for all lanes, and those that
-        are small integers (the zeros and ones of C, sparse matrices, fault kinds, channels,
-        modes) become literals, so that their terms vanish.  ``"auto"`` (default): every
+        parameters that every run of the batch shares are read once per call for all lanes, and
+        those that are small integers (the zeros and ones of C, sparse matrices, fault kinds,
+        channels, modes) become literals, so that their terms vanish.  ``"auto"`` (default): every
         parameter the runs of this batch share; ``"none"``: nothing; a dict ``{block: None |
         indices}`` (blocks of :data:`..runtime.kernel.P_FIELDS`, indices within the block, None:
         the whole block): only those, which must then be equal in every run (checked).  Results

@@ -257,6 +257,13 @@ def result_from_record(scenario, observer, controller, rec, final: SimState, log
                      final_state=final, log_every=log_every)
 
 
+def check_engine(engine) -> str:
+    """``engine`` if it names a single-run engine ("scalar" or "simd"), else ParameterError."""
+    if not isinstance(engine, str) or engine not in ("scalar", "simd"):
+        raise ParameterError(f"engine must be 'scalar' or 'simd', got {engine!r}")
+    return engine
+
+
 def simulate(scenario: Scenario, *, observer: ObserverDesign | None = None,
              controller: ControllerDesign | None = None, log_every: int = 1,
              t_end: float | None = None, initial_state: SimState | None = None,
@@ -298,8 +305,7 @@ def simulate(scenario: Scenario, *, observer: ObserverDesign | None = None,
     if not isinstance(scenario, Scenario):
         raise ArgumentTypeError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     log_every = as_int("log_every", log_every, low=1)
-    if not isinstance(engine, str) or engine not in ("scalar", "simd"):
-        raise ParameterError(f"engine must be 'scalar' or 'simd', got {engine!r}")
+    check_engine(engine)
     observer, controller = resolve_designs(scenario, observer, controller)
     check_observe(observe, scenario, controller)
     if engine == "simd":
