@@ -89,6 +89,52 @@ def test_shared_theta_once_per_step_equals_scalar(phase):
         _close(b, ff.simulate(s, log_every=3))
 
 
+def _quadruple_tank():
+    """Johansson's quadruple tank at P- (2 pumps, 4 levels), with an output disturbance on h1 and h3."""
+    T, Ar = (62.0, 90.0, 23.0, 30.0), (28.0, 32.0, 28.0, 32.0)
+    g1, g2, k1, k2 = 0.70, 0.60, 3.33, 3.35
+    A = np.array([[-1 / T[0], 0, Ar[2] / (Ar[0] * T[2]), 0], [0, -1 / T[1], 0, Ar[3] / (Ar[1] * T[3])],
+                  [0, 0, -1 / T[2], 0], [0, 0, 0, -1 / T[3]]])
+    B = np.array([[g1 * k1 / Ar[0], 0], [0, g2 * k2 / Ar[1]], [0, (1 - g2) * k2 / Ar[2]], [(1 - g1) * k1 / Ar[3], 0]])
+    pl = ff.LinearPlant(A=A, B=B, C=np.eye(4), H=[[0.1], [0.0], [0.05], [0.0]], state_names=["h1", "h2", "h3", "h4"],
+                        input_names=["v1", "v2"],
+                        sensor_names=["h1", "h2", "h3", "h4"])
+    ctrl = ff.design_controller(pl, monitored=["h3"], reference_poles=(-0.1, -0.12, -0.14, -0.16),
+                                error_poles=(-0.3, -0.35, -0.4, -0.45), tracked=("h1", "h2"), T_r=30.0,
+                                tau=0.05, kappa_th=0.01)
+    obs = ff.design_observer(pl, ["h3"], dt=1e-2, poles=(-1.0, -1.1, -1.2, -1.3), kappa=5.0)
+    return pl, obs, ctrl
+
+
+def test_two_input_plant_batch_and_one_lane_equal_scalar():
+    """A plant with two inputs (||sigma|| a square root, two surface integrals) and a shared
+    theta through H: the simd batch and the one-lane engine equal the scalar kernel to rounding,
+    relative to max(1, |v|).  This loop amplifies rounding more than the paper's (see
+    ``simulate``'s ``engine``): measured 9e-12 in x and 1.2e-10 in u, whose switching term
+    multiplies sigma's rounding (4e-15) by about ||(Ss B)^-1|| gain / sigma0, some 1e4 here; the
+    NumPy reference differs from the scalar kernel by 1.5e-12 in x on the same run."""
+    pl, obs, ctrl = _quadruple_tank()
+    base = ff.Scenario(plant=pl, monitored=["h3"], controller="ismc", theta=ff.Theta(amplitude=0.2, omega=0.05),
+                       horizon=60.0, dt=1e-2, T_r=30.0,
+                       reference=(ff.Step(5.0, 60.0, 1.0, 0), ff.Step(5.0, 60.0, 0.5, 1)))
+    scns = [base.replace(faults=(Bias("h3", v, start=20.0),)) for v in (0.5, -0.3, 0.2)]
+    tol = {name: 1e-10 for name in FIELDS} | {"u": 1e-9}
+
+    def close(a, b):
+        for name in FIELDS:
+            va, vb = getattr(a, name), getattr(b, name)
+            assert np.all(np.abs(va - vb) <= tol[name] * np.maximum(1.0, np.abs(va))), name
+
+    for s, b in zip(scns, simulate_batch(scns, observers=[obs] * 3, controllers=[ctrl] * 3, log_every=3,
+                                         engine="simd")):
+        a = ff.simulate(s, observer=obs, controller=ctrl, log_every=3)
+        close(a, b)
+        np.testing.assert_array_equal(a.flag_times, b.flag_times)
+        assert a.flag_times[0] == pytest.approx(20.0, abs=0.5)         # the bias on h3 is flagged
+    close(ff.simulate(scns[0], observer=obs, controller=ctrl, log_every=3),
+          ff.simulate(scns[0], observer=obs, controller=ctrl, log_every=3, engine="simd"))
+
+
 def test_observe_false_keeps_the_plant_trajectory():
     scn = ff.paper_scenario("S3", dt=DT, horizon=3.0, controller="noftc").replace(faults=())
     on = ff.simulate(scn, log_every=5)

@@ -8,9 +8,11 @@ changes nothing: padded rows are never active).  Two engines advance them:
 * ``"simd"``: :mod:`..runtime.batch_kernel`, the same step vectorised across runs (one SIMD lane
   per run, chunks of ``batch_kernel.LANES`` runs, parallel over the chunks) and specialised to
   what the runs share (``structure``), about 8x faster;
-  each run equals the same run simulated alone to rounding (<= 1e-12; flags and flag times
-  exactly): its sin/tanh and sums are within a few ulp of the scalar kernel's, so it is not the
-  default, which keeps batch == single run to the bit.
+  each run equals the same run simulated alone to rounding (<= 1e-12 relative on the paper's
+  plant over 20 s; more on long horizons of loops that amplify rounding, see
+  :func:`.simulate.simulate`'s ``engine``; flags and flag times equal unless f_hat meets its
+  threshold within that rounding): its sin/tanh and sums are within a few ulp of the scalar
+  kernel's, so it is not the default, which keeps batch == single run to the bit.
 
 A run that diverges is flagged in its status and stops; the others finish.
 """
@@ -70,8 +72,8 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
         Worker threads (default: numba's, i.e. all cores).
     engine : {"scalar", "simd"}
         ``"scalar"`` (default): one scalar kernel call per run (equal to single runs to the bit);
-        ``"simd"``: the step vectorised across runs (about 8x faster; equal to single runs to
-        <= 1e-12, flags and flag times exactly).  The first simd call for a new layout compiles
+        ``"simd"``: the step vectorised across runs (about 10x faster; equal to single runs to
+        rounding, as above).  The first simd call for a new layout compiles
         its kernel (about 13-25 s; cached on disk after).
     structure : "auto", "none" or dict, simd engine only
         What the simd kernel may compile in (:func:`..runtime.batch_kernel.batch_structure`):
@@ -81,7 +83,7 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
         parameter the runs of this batch share; ``"none"``: nothing; a dict ``{block: None |
         indices}`` (blocks of :data:`..runtime.kernel.P_FIELDS`, indices within the block, None:
         the whole block): only those, which must then be equal in every run (checked).  Results
-        agree with single runs to <= 1e-12 whatever the structure; a fixed dict makes them the
+        agree with single runs to rounding whatever the structure; a fixed dict makes them the
         same to the bit for every batch made of runs of the same kind (a campaign's chunks).
     observe : bool or sequence of bool
         Per run (or for all): False skips the observer (see :func:`simulate`; only for open-loop
