@@ -297,8 +297,8 @@ def simulate(scenario: Scenario, *, observer: ObserverDesign | None = None,
         about 4x faster per step; equal to the scalar engine to rounding (the same equations,
         summed in another order: <= 1e-12 relative on the paper's plant over 20 s; the
         difference grows with the horizon and the loop's sensitivity to rounding, e.g. 4e-11 in
-        u on a 2-input quadruple tank over 30,000 steps, where the NumPy reference and the
-        scalar kernel differ by as much), flags and flag times equal unless f_hat meets its
+        u and 3e-12 in x on a 2-input quadruple tank over 30,000 steps, where the NumPy reference
+        and the scalar kernel differ by 1.5e-12 in x), flags and flag times equal unless f_hat meets its
         threshold within that rounding.  Its first use for a new structure compiles the kernel
         (about 13 s, cached on disk).  Whole runs only (no ``t_end`` / ``initial_state``).
 
