@@ -280,7 +280,11 @@ class _Gen:
     # itself; phase b recomputes e_y from z and xh, and reads y_used as the dropout-hold state
     # yhold, which phase a sets to it)
     READ_LATER = frozenset({"nu", "s", "u", "r", "theta"})
-    recorded = frozenset({"y", "f", "f_hat", "u", "r", "sigma", "nu"})   # W fields of record_rows
+    #: the record columns after t, in order: (block X or W, field, its size as a dimension name)
+    RECORD = (("X", "x", "n"), ("W", "y", "p"), ("W", "f", "p"), ("W", "f_hat", "q"), ("X", "dstate", "q"),
+              ("X", "rho", "q"), ("W", "u", "m"), ("W", "r", "m"), ("X", "xs", "n"), ("W", "sigma", "m"),
+              ("W", "nu", "q"))
+    recorded = frozenset(f for blk, f, _ in RECORD if blk == "W")
 
     logging = True                       # whether the body being generated serves a logged step
 
@@ -350,32 +354,36 @@ class _Gen:
         return v
 
     # -- the step --
+    def output_errors(self):
+        """e_y = z - Cb xh (Cb = [0 I]), from the states: phase a and phase b (which recomputes
+        it rather than storing and reloading it) both read it before the observer advances."""
+        return [self.let(f"{self.X('z', j)} - {self.X('xh', self.n + j)}", "ey") for j in range(self.p)]
+
     def theta_shared(self, j):
         """Whether all four parameters of theta_j are shared by the batch (then theta_j(t) is one
         value per step, computed before the lane loops: no per-lane sin, store and reload)."""
         return self.L > 1 and all(self.oP["th"] + 4 * j + c in self.shared for c in range(4))
 
     def theta_step(self):
-        """The shared theta_j(t), once per step (scalar code before the lane loops): lane_sin, or
-        math.sin beyond SIN_LIMIT, as the lane loop and its fix-up compute it per lane."""
-        self.thv = {}
+        """The shared theta_j(t) as ``thv{j}``, once per step (scalar code before the lane loops):
+        lane_sin, or math.sin beyond SIN_LIMIT, as the lane loop and its fix-up compute it per lane."""
         for j in range(self.d):
             if self.theta_shared(j):
                 b = 4 * j
                 arg = self.let(f"{self.P('th', b + 2)} * t + {self.P('th', b + 3)}", "arg")
                 s = self.let(f"math.sin({arg}) if abs({arg}) > SIN_LIMIT else lane_sin({arg})", "sn")
-                self.thv[j] = self.let(f"{self.P('th', b)} + {self.P('th', b + 1)} * {s}", "thv")
+                self.e(f"thv{j} = {self.P('th', b)} + {self.P('th', b + 1)} * {s}")
 
     def theta_loads(self):
         """theta_j for the current lane: the shared step value, or the lane's W[theta] row."""
-        return [self.thv[j] if j in self.thv else self.let(self.W("theta", j), "th") for j in range(self.d)]
+        return [f"thv{j}" if self.theta_shared(j) else self.let(self.W("theta", j), "th") for j in range(self.d)]
 
     def theta_body(self):
         """theta_j(t) = bias + amplitude sin(omega t + phase) into W[theta] for the theta_j that
         differ between lanes; counts the lanes whose argument is beyond SIN_LIMIT (fixed
         afterwards with math.sin)."""
         for j in range(self.d):
-            if j in self.thv:
+            if self.theta_shared(j):
                 continue
             b = 4 * j
             arg = self.let(f"{self.P('th', b + 2)} * t + {self.P('th', b + 3)}", "arg")
@@ -463,11 +471,7 @@ class _Gen:
         delta = self.let(self.P("op", K.OP_DELTA), "delta")
         thm = self.let(self.P("op", K.OP_THMODE), "thm")
         full = self.let(f"{self.P('op', K.OP_FHMODE)} < 0.5", "full")
-        ey = []
-        for i in range(p):
-            v = self.let(f"{self.X('z', i)} - {self.X('xh', n + i)}", "ey")
-            self.sW("e_y", i, v)
-            ey.append(v)
+        ey = self.output_errors()
         obs = self.val(self.P("op", K.OP_OBS), "obs")
         off = obs == "0.0"                   # no run of the batch evaluates the observer
         obsb = None if _is_literal(obs) else self.let(f"{obs} > 0.5", "obsb")
@@ -623,15 +627,12 @@ class _Gen:
 
     def phase_b(self):
         """advance_algorithm, then advance_plant; DIV row and the count of diverged active lanes."""
-        n, m, p, q, d = self.n, self.m, self.p, self.q, self.d
-        N = n + p
+        n, m = self.n, self.m
         dt = "dt"
         on = self.let(f"not ({self.P('cp', K.CP_ON)} < 0.5)", "on")
         rr = [self.let(self.W("r", j), "r") for j in range(m)]
         uu = [self.let(self.W("u", j), "u") for j in range(m)]
-        # e_y = z - Cb xh recomputed from the states, which phase a left unchanged (the same
-        # operation on the same operands as there: the same value, without a store and a load)
-        ey = [self.let(f"{self.X('z', j)} - {self.X('xh', n + j)}", "ey") for j in range(p)]
+        ey = self.output_errors()                 # phase a left z and xh unchanged: the same value
         th = self.theta_loads()
         # reference model (only with the controller on; phase a advanced the surface integral)
         xs = [self.old("xs", i, "xs") for i in range(n)]
@@ -672,7 +673,7 @@ class _Gen:
     def _observer_update(self, obs, ey, uu, th, bad):
         """Observer, adaptive gains and output filter (kernel.advance_algorithm); a lane whose run
         does not evaluate the observer (``obs`` 0) keeps these states.  Returns the divergence flag."""
-        n, p, q, d, m = self.n, self.p, self.q, self.d, self.m
+        n, p, d, m = self.n, self.p, self.d, self.m
         N = n + p
         dt = "dt"
         obsb = None if _is_literal(obs) else self.let(f"{obs} > 0.5", "obsb")
@@ -741,15 +742,10 @@ class _Gen:
             self.sX("rho", i, keep(c2, rho_old))
 
     def record_rows(self):
-        """B rows of the record columns after t: x, y, f, f_hat, flags, rho, u, r, xs, sigma, nu."""
-        n, m, p, q = self.n, self.m, self.p, self.q
-        X = lambda f, k: self.XR + self.oX[f] + k
-        W = lambda f, k: self.WR + self.oW[f] + k
-        rows = ([X("x", i) for i in range(n)] + [W("y", i) for i in range(p)] + [W("f", i) for i in range(p)]
-                + [W("f_hat", i) for i in range(q)] + [X("dstate", i) for i in range(q)]
-                + [X("rho", i) for i in range(q)] + [W("u", j) for j in range(m)] + [W("r", j) for j in range(m)]
-                + [X("xs", i) for i in range(n)] + [W("sigma", j) for j in range(m)] + [W("nu", i) for i in range(q)])
-        return rows
+        """B rows of the record columns after t (:attr:`RECORD`): x, y, f, f_hat, flags, rho, u, r,
+        xs, sigma, nu."""
+        base = {"X": (self.XR, self.oX), "W": (self.WR, self.oW)}
+        return [base[blk][0] + base[blk][1][f] + k for blk, f, size in self.RECORD for k in range(getattr(self, size))]
 
     def body(self, method, indent):
         """``(hoisted, body)``: the shared parameters the lane-loop body (at ``indent``) reads,
@@ -970,7 +966,7 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
     pre = g.hoisted_loads(h_s, h_t, h_a, h_b, h_c)
     throws = []
     for j in range(g.d):
-        if j not in g.thv:
+        if not g.theta_shared(j):
             throws += [g.PR + g.oP["th"] + 4 * j, g.WR + g.oW["theta"] + j, 0, 0]
     return _TEMPLATE.format(version=GENERATOR_VERSION, I=[int(v) for v in I], L=lanes, shared=list(shared), nX=g.nX, NB=g.NB,
                             ACT=g.ACT, DIV=g.DIV, rec=g.record_rows(), throws=throws, theta=theta,
