@@ -42,6 +42,26 @@ def toy():
                           sensor_names=["y1", "y2", "y3"], name="toy")
 
 
+def _dc_by_equilibrium(member):
+    """DC gain (q, len(CAND)) of a member from the sliding equilibrium, solved as one square system."""
+    o = member.observer
+    aug, n, p = o.aug, o.plant.n_states, o.plant.n_sensors
+    N, q = n + p, aug.Fb.shape[1]
+    Ao = aug.Ab - o.L @ aug.Cb
+    Eb = np.vstack([np.zeros((n, p)), aug.a_f * np.eye(p)])
+    K = np.block([[Ao, aug.Fb], [o.Dt @ aug.Cb, np.zeros((q, q))]])
+    out = np.zeros((q, len(CAND)))
+    for j, c in enumerate(CAND):
+        if c not in member.sensors:
+            continue
+        f = np.zeros(p)
+        f[member.plant.sensor_index(c)] = 1.0
+        sol = np.linalg.solve(K, np.concatenate([-Eb @ f, np.zeros(q)]))
+        e, W = sol[:N], sol[N:]
+        out[:, j] = -W + o.Wf @ aug.Cb @ e
+    return out
+
+
 # ----------------------------------------------------------------------------------------------
 # existence of the members
 # ----------------------------------------------------------------------------------------------
@@ -153,9 +173,10 @@ def test_sensitivity_structure(banks):
         for j in range(3):
             if j != i:
                 assert m.peak_gain[0, j] > 1e-2          # cross-coupling through the healthy set
-    # DC cross gains of the default forklift design (DOS[p] is very sensitive to gamma, delta)
-    np.testing.assert_allclose([dos[1].dc_gain[0, 0], dos[1].dc_gain[0, 2]], [4.03, -9.68], atol=0.01)
-    np.testing.assert_allclose([dos[0].dc_gain[0, 1], dos[2].dc_gain[0, 1]], [0.029, -0.032], atol=0.001)
+    # DC gains against an independent derivation from the member's own matrices: the ideal
+    # sliding equilibrium  Ao e + Fb W + Eb f = 0,  Dt Cb e = 0,  f_hat = -W + Wf Cb e
+    for m in banks["dedicated"].members + banks["generalised"].members + banks["joint"].members:
+        np.testing.assert_allclose(m.dc_gain, _dc_by_equilibrium(m), rtol=1e-9, atol=1e-9)
     # fault_sensitivity: the monitored columns are the identity
     dc, peak = fault_sensitivity(joint.observer)
     np.testing.assert_allclose(dc[:, [0, 3, 4]], np.eye(3), atol=1e-9)
@@ -201,15 +222,26 @@ def test_signature_table_joint(banks):
 def test_dc_isolation_ranges(banks):
     """DOS isolates a p fault only for J < |f_p| < J / 0.032; gamma and delta faults never (cross gain > 1)."""
     dos = banks["dedicated"]
-    (lo, hi), = dos.single_fault_range("p")
-    assert lo == pytest.approx(0.02) and hi == pytest.approx(0.02 / 0.0318, rel=0.01)
+    J = 0.02
+    # a DOS decides "c" while only DOS[c] fires: from J up to J / (largest cross gain from c)
+    for j, c in enumerate(CAND):
+        cross = max(abs(m.dc_gain[0, j]) for i, m in enumerate(dos.members) if i != j)
+        if cross < 1.0:
+            (lo, hi), = dos.single_fault_range(c)
+            assert lo == pytest.approx(J) and hi == pytest.approx(J / cross, rel=1e-9)
+        else:
+            assert dos.single_fault_range(c) == []
+    # on the forklift, DOS[p] sees gamma and delta faults more strongly than their own members
+    assert abs(dos.members[1].dc_gain[0, 0]) > 2 and abs(dos.members[1].dc_gain[0, 2]) > 2
     assert dos.single_fault_range("gamma") == [] and dos.single_fault_range("delta") == []
+    assert len(dos.single_fault_range("p")) == 1
     for scheme in ("joint", "generalised"):
         for c in CAND:
             assert banks[scheme].single_fault_range(c) == [(pytest.approx(0.02), math.inf)]
     pat, fh = dos.predict({"delta": 0.09}, level="member")
     assert pat == (True, True, True)
-    np.testing.assert_allclose([x[0] for x in fh], [-0.187, -0.871, 0.09], atol=2e-3)
+    np.testing.assert_allclose([x[0] for x in fh], [m.dc_gain[0, 2] * 0.09 for m in dos.members], rtol=1e-12)
+    assert fh[2][0] == pytest.approx(0.09, rel=1e-9)             # its own member reconstructs it exactly
     with pytest.raises(ParameterError, match="not a candidate"):
         dos.predict({"beta": 0.1})
 

@@ -5,12 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import place_poles
 
 from .._validate import as_float, as_matrix
 from ..errors import ArgumentTypeError, DesignError, ParameterError
 from ..models.plant import LinearPlant
 from .augment import resolve_monitored
+from .placement import place
 from .report import Check, DesignReport
 
 DEFAULT_REFERENCE_POLES = (-2.5, -3.0, -3.5, -3 + 4j, -3 - 4j, -25.0)
@@ -74,8 +74,8 @@ class ControllerDesign:
 
 def _place(name: str, A, B, poles) -> np.ndarray:
     try:
-        return place_poles(A, B, poles, method="YT").gain_matrix
-    except (ValueError, np.linalg.LinAlgError) as exc:
+        return place(A, B, poles, name=f"{name} pole placement").K
+    except DesignError as exc:
         raise DesignError(f"{name} pole placement failed for {np.asarray(poles).tolist()}: {exc}",
                           condition=f"{name} pole placement") from None
 

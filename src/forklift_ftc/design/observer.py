@@ -10,13 +10,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
-from scipy.signal import place_poles
 
 from .._validate import as_float
 from ..errors import ArgumentTypeError, DesignError, ParameterError
 from ..models.plant import LinearPlant
 from .augment import AugmentedSystem, augment
 from .checks import smo_existence_checks
+from .placement import place
 from .report import Check, DesignReport
 
 #: Default observer poles Lambda_o (spec §4.3): {-8, ..., -13}, one per plant state.
@@ -217,12 +217,12 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, a_f: float = 10
                               condition=c.name, details={"value": c.value})
 
     # --- Algorithm A (§4.3) -----------------------------------------------------------------
-    try:
-        res = place_poles(plant.A.T, a_f * C_h.T, poles, method="YT")  # step 2
-    except (ValueError, np.linalg.LinAlgError) as exc:
+    try:                                                      # step 2 (canonical placement)
+        res = place(plant.A.T, a_f * C_h.T, poles, name="observer pole placement")
+    except DesignError as exc:
         raise DesignError(f"observer pole placement failed for poles {poles.tolist()}: {exc}",
                           condition="pole placement") from None
-    Lo = -res.gain_matrix.T                                   # (n, |Hs|)
+    Lo = -res.K.T                                             # (n, |Hs|)
     L_ES = np.zeros((n, p))                                   # step 3
     L_ES[:, list(aug.healthy)] = Lo
     T = np.block([[np.eye(n), L_ES], [np.zeros((p, n)), np.eye(p)]])
