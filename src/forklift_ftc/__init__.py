@@ -1,6 +1,6 @@
 """forklift-ftc: sensor fault diagnosis and fault-tolerant control based on sliding mode theory.
 
-Public API (spec section in brackets):
+Public API (section of docs/theory.md in brackets):
 
 - ``LinearPlant``        frozen LTI plant (A, B, C, H) with signal names [§1]
 - ``ForkliftParams``     physical forklift parameters with units [§1.2]

@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--physical", action="store_true", help="use A_phys (restoring aligning torque)")
     r.add_argument("--no-uncertainty", action="store_true", help="simulate without dA, dB")
     r.add_argument("--observer-preset", default="default",
-                   help="observer option set: " + ", ".join(OBSERVER_PRESETS) + " (spec §8 rows; lmi = Algorithm B)")
+                   help="observer option set: " + ", ".join(OBSERVER_PRESETS) + " (theory §8 rows; lmi = Algorithm B)")
     r.add_argument("--json", action="store_true", help="print metrics.json to stdout instead of the table")
     r.add_argument("--engine", choices=("scalar", "simd"), default="scalar",
                    help="single-run engine (as for simulate; simd compiles once per scenario structure)")
@@ -112,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_campaign_parser(sub) -> None:
-    """``campaign run`` / ``campaign report`` (issue #5)."""
+    """``campaign run`` / ``campaign report``."""
     cp = sub.add_parser("campaign", help="Monte Carlo robustness campaigns (run, resume, report)")
     csub = cp.add_subparsers(dest="campaign_command", required=True, parser_class=_Parser)
     cr = csub.add_parser("run", help="run a campaign spec (TOML) into --out; --resume completes an interrupted one")

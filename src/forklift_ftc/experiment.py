@@ -1,5 +1,5 @@
 """The paper's experiment and user scenarios: runs every FTC variant plus the fault-free
-baseline and computes the metrics (spec §6, §8).  No file I/O here (see ``io`` and ``plots``)."""
+baseline and computes the metrics (theory §6, §8).  No file I/O here (see ``io`` and ``plots``)."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from .metrics import Metrics, evaluate
 from .sim.scenario import PAPER_SCENARIOS, Scenario, paper_scenario
 from .sim.simulate import SimResult, check_engine, simulate
 
-#: Acceptance figures of spec §8 (printed A, dA/dB on, theta known, dt = 1e-4), as
-#: (RMS error per window, T_rec [s], detection time [s] or None).  Source: spec.md §8 table.
+#: Acceptance figures of theory §8 (printed A, dA/dB on, theta known, dt = 1e-4), as
+#: (RMS error per window, T_rec [s], detection time [s] or None).  Source: the table of docs/theory.md §8.
 SPEC_REFERENCE = {
     "S1": {"rms_error": [0.0066], "t_recover_s": 1.24, "t_detect_s": 4.02},
     "S2": {"rms_error": [0.0014], "t_recover_s": 1.28, "t_detect_s": 4.02},
@@ -105,7 +105,7 @@ def decimate(result: SimResult, every: int) -> SimResult:
 
 def reproduce(scenarios=("all",), *, dt: float = 1e-4, variants=None, plot_every: int | None = None,
               engine: str = "scalar", **scenario_changes) -> dict:
-    """Run the paper's scenarios (spec §8).
+    """Run the paper's scenarios (theory §8).
 
     Parameters
     ----------
@@ -152,9 +152,9 @@ def metrics_document(cases: dict, *, dt: float) -> dict:
 
 
 def metrics_table(cases: dict, *, reference: dict | None = SPEC_REFERENCE) -> str:
-    """A text table like spec §8 (main variant), with the spec's values where known."""
+    """A text table like theory §8 (main variant), with its reference values where known."""
     head = (f"{'scn':<5}{'t_detect':>9}{'t_conv':>15}{'RMS err (RMS f)':>33}{'max false':>10}{'T_rec':>7}"
-            f"{'T_rec10':>8}{'peak u':>8}{'chatter u':>10}{'  T_rec smc/noftc':>18}   spec RMS / T_rec")
+            f"{'T_rec10':>8}{'peak u':>8}{'chatter u':>10}{'  T_rec smc/noftc':>18}   §8 RMS / T_rec")
     lines = [head, "-" * len(head)]
     for name, case in cases.items():
         m: Metrics = case.metrics[case.main]

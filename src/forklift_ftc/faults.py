@@ -1,4 +1,4 @@
-"""Sensor fault models (spec §2).
+"""Sensor fault models (theory §2).
 
 A fault is frozen data: the sensor it acts on (name or index), its active window and its
 parameters.  The simulation kernel evaluates them from a compiled table (:func:`compile_faults`).

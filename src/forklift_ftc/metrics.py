@@ -1,4 +1,4 @@
-"""Metrics of a run against its fault-free baseline (spec §6).
+"""Metrics of a run against its fault-free baseline (theory §6).
 
 All times in seconds; fault quantities in the sensor's unit.
 """
@@ -28,7 +28,7 @@ class WindowMetrics:
 
 @dataclass(frozen=True)
 class Metrics:
-    """Metrics of one scenario run (schema of ``metrics.json``, spec §6, issue #2).
+    """Metrics of one scenario run (schema of ``metrics.json``, theory §6).
 
     ``t_detect_s``: first latched flag on a faulty monitored sensor; ``windows``: per fault
     window; ``max_false_fhat``: max |f_hat| on channels without a fault (where every channel
@@ -106,7 +106,7 @@ def convergence_time(t: np.ndarray, err: np.ndarray, thr: float, t0: float) -> f
 
 
 def chattering_pp(t: np.ndarray, sig: np.ndarray, window: tuple[float, float], *, avg_s: float = 5e-3) -> float:
-    """Peak-to-peak of ``sig - moving_average(sig, avg_s)`` over ``window`` (spec §6)."""
+    """Peak-to-peak of ``sig - moving_average(sig, avg_s)`` over ``window`` (theory §6)."""
     if t.size < 2:
         return math.nan
     dtl = float(t[1] - t[0])
@@ -123,7 +123,7 @@ def chattering_pp(t: np.ndarray, sig: np.ndarray, window: tuple[float, float], *
 
 def evaluate(result: SimResult, baseline: SimResult, *, chatter_window=(13.0, 15.5), settle_s: float = 0.5,
              tol_fraction: float = 0.05) -> Metrics:
-    """Metrics of ``result`` against the fault-free ``baseline`` (spec §6).
+    """Metrics of ``result`` against the fault-free ``baseline`` (theory §6).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Real-time stepper: the observer and FTC controller one sensor sample at a time (issue #4).
+"""Real-time stepper: the observer and FTC controller one sensor sample at a time.
 
 ``RealtimeFTC.step(y, t)`` runs the same compiled ``process`` / ``advance_algorithm`` code as the
 simulation kernel on preallocated arrays: after construction nothing is allocated per call.

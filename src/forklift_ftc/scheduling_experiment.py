@@ -1,8 +1,8 @@
-"""Fixed paper design against the gain-scheduled design on the loaded truck (issue #3).
+"""Fixed paper design against the gain-scheduled design on the loaded truck.
 
-:func:`compare_fixed_vs_scheduled` runs the paper's scenarios (spec §2, §6) on the *true*
+:func:`compare_fixed_vs_scheduled` runs the paper's scenarios (theory §2, §6) on the *true*
 plant of the model family at ``(v, load_kg)`` — the 6-state model from
-:func:`~forklift_ftc.models.family.forklift_params` plus the spec's ΔA, ΔB (§1.4) and theta —
+:func:`~forklift_ftc.models.family.forklift_params` plus the ΔA, ΔB of theory §1.4 and theta —
 with two designs:
 
 * **fixed**: :func:`design_observer` / :func:`design_controller` on :func:`paper_plant` (the
@@ -14,7 +14,7 @@ How a design X runs on a truth Y: the kernel builds the observer (and ``S_s(A_s 
 is ``Scenario(plant=X, uncertainty=Uncertainty(dA=(Y.A - X.A) + dA_spec, dB=(Y.B - X.B) + dB_spec))``
 with the designs made for X.  Both designs see exactly the same truth, faults, theta and
 reference.  The fault-free baseline of each design is the same run without faults and with FTC
-off (spec §6), as in :func:`~forklift_ftc.experiment.run_case`.
+off (theory §6), as in :func:`~forklift_ftc.experiment.run_case`.
 
 A run that diverges (the kernel stops when the state blows up) is evaluated on the samples it
 produced, and its status says ``"diverged"``; its recovery time is then ``None``.
@@ -44,7 +44,7 @@ from .sim.simulate import SimResult, simulate
 __all__ = ["compare_fixed_vs_scheduled", "Comparison", "ComparisonCase", "DesignRun", "run_design_on_truth",
            "faulty_loop_margins", "MONITORED", "DEFAULT_CONTROLLER_OPTIONS"]
 
-#: Monitored sensors of the paper (spec §2).
+#: Monitored sensors of the paper (theory §2).
 MONITORED = ("gamma", "p", "delta")
 #: Default controller options of the comparison: the §5.5 faulty-loop check is reported, not
 #: enforced (with the default error poles it fails on the loaded truck for the lost wheel-angle
@@ -61,16 +61,16 @@ class DesignRun:
     design : str                  "fixed" or "scheduled"
     method : str                  "paper", or the schedule's "grid" / "bilinear" / "nearest"
     note : str                    fallback note of the schedule ("" otherwise)
-    metrics : Metrics             spec §6 metrics against this design's own fault-free baseline
+    metrics : Metrics             theory §6 metrics against this design's own fault-free baseline
     status : str                  "ok", or "diverged" (faulty run or baseline blew up)
     t_end_s : float               last simulated time of the faulty run [s] (< horizon if diverged)
     model_error_rows : tuple of float, shape (6,)
         ``||(Y.A - X.A)[i, :]||`` per state row: the model error of the design's nominal A
-        against the truth's, without the spec ΔA (rows gamma, beta, psi, p, delta, delta_dot).
+        against the truth's, without the ΔA of theory §1.4 (rows gamma, beta, psi, p, delta, delta_dot).
     model_error_B : float         ``||Y.B - X.B||``
     faulty_loop_margins : dict[str, float]
         ``max Re eig(Ap - Bp K_tot M)`` on the truth (``Ap = Y.A + dA``, ``Bp = Y.B + dB``) for the
-        nominal loop (``"nominal"``) and each monitored sensor at gain 0 and 0.3 (spec §5.5);
+        nominal loop (``"nominal"``) and each monitored sensor at gain 0 and 0.3 (theory §5.5);
         negative = stable [1/s].
     """
 
@@ -86,7 +86,7 @@ class DesignRun:
 
     @property
     def rms_error(self) -> list:
-        """Reconstruction RMS ``f_hat - f`` per fault window [sensor unit] (spec §6)."""
+        """Reconstruction RMS ``f_hat - f`` per fault window [sensor unit] (theory §6)."""
         return [w["rms_error"] for w in self.metrics.windows]
 
     @property
@@ -184,7 +184,7 @@ def _truncate(result: SimResult, k: int) -> SimResult:
 
 def faulty_loop_margins(Ap: np.ndarray, Bp: np.ndarray, controller: ControllerDesign, plant: LinearPlant,
                         monitored=MONITORED, gains=(0.0, 0.3)) -> dict:
-    """``max Re eig(Ap - Bp K_tot C^-1 M C)`` for the nominal loop and each faulty sensor (spec §5.5).
+    """``max Re eig(Ap - Bp K_tot C^-1 M C)`` for the nominal loop and each faulty sensor (theory §5.5).
 
     Parameters
     ----------
@@ -213,13 +213,13 @@ def faulty_loop_margins(Ap: np.ndarray, Bp: np.ndarray, controller: ControllerDe
 def run_design_on_truth(name: str, design_plant: LinearPlant, truth: LinearPlant, observer: ObserverDesign,
                         controller: ControllerDesign, *, dt: float, design: str, method: str,
                         note: str = "") -> DesignRun:
-    """Run paper scenario ``name`` with designs made for ``design_plant`` on ``truth`` (+ spec ΔA, ΔB).
+    """Run paper scenario ``name`` with designs made for ``design_plant`` on ``truth`` (+ the ΔA, ΔB of theory §1.4).
 
     Parameters
     ----------
     name : {"S1", ..., "S8"}
     design_plant : LinearPlant     X, the nominal model of ``observer`` and ``controller``
-    truth : LinearPlant            Y, the true plant before the spec's ΔA, ΔB
+    truth : LinearPlant            Y, the true plant before the ΔA, ΔB of theory §1.4
     observer, controller           designs for X (observer designed for ``dt``)
     dt : float                     Euler step [s]
     design, method, note : str     labels copied into the result
@@ -261,7 +261,7 @@ def compare_fixed_vs_scheduled(scenarios=("S1", "S2", "S3"), speeds=(1.5, 4.0), 
     Parameters
     ----------
     scenarios : sequence of {"S1", ..., "S8"}
-        Paper scenarios (spec §2).
+        Paper scenarios (theory §2).
     speeds : sequence of float
         Operating speeds [m/s] (within the schedule's grid).
     load_kg : float

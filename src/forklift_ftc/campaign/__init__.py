@@ -1,4 +1,4 @@
-"""Monte Carlo robustness campaigns over faults, loads, speeds and noise (issue #5).
+"""Monte Carlo robustness campaigns over faults, loads, speeds and noise.
 
 - :func:`load_campaign_spec` / :func:`campaign_from_dict`: the validated :class:`CampaignSpec`
 - :func:`run_campaign`: run or resume a campaign into a directory (local or Dask)

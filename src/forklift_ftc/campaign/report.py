@@ -352,7 +352,7 @@ def write_report(root, html_path=None) -> Path:
             for r in summary["comparison"]]
     parts.append(f"<h2>ISMC vs regular SMC vs no FTC</h2><p class=note>Faulty runs whose fault is still present at "
                  f"T_r = {T_r} s, the same draws for every controller. T_rec is counted from max(T_r, onset) with "
-                 "tol = 5 % of the fault-free peak per monitored output (spec §6), ∞ = not recovered by the horizon "
+                 "tol = 5 % of the fault-free peak per monitored output (theory §6), ∞ = not recovered by the horizon "
                  "(medians may be ∞).</p>" +
                  _table(["controller", "n", "recovered", "T_rec", "T_rec10", "peak dev (rel)", "nRMSE",
                          "false flag"], crow))

@@ -11,7 +11,7 @@ is fixed by its index (``floor((i + 1) s) > floor(i s)`` for the share ``s``), w
 ``floor(N s)`` fault-free runs spread evenly.
 
 Per draw, the fault-free baseline (same plant, uncertainty, theta, reference and sensor noise;
-no fault; FTC off, spec §6) and one run per compared controller.  The baselines of a batch of
+no fault; FTC off, theory §6) and one run per compared controller.  The baselines of a batch of
 draws run as one engine batch without the observer (with FTC off their plant trajectory does not
 use it: ``simulate(observe=False)``), the controllers' runs as another; observers and
 controllers are designed once per distinct design (plant, options, J) and cached per process.
@@ -28,14 +28,14 @@ healthy channel (at any time), or on the faulty channel before its onset.
 ``fault_active``: the fault changes the reading (peak ``|f| > 1e-9``, or a dropout); an inactive
 fault (e.g. a saturation limit above the signal) has nothing to detect and is left out of the
 detection statistics.
-``t_rec``: spec §6 recovery time, counted from ``max(T_r, onset)`` to the horizon with
+``t_rec``: theory §6 recovery time, counted from ``max(T_r, onset)`` to the horizon with
 ``tol_j = 0.05 max |x_ff,j|`` (``inf``: not recovered); ``peak_dev_rel = max_j max_{t >= onset}
 |x_j - x_ff,j| / max |x_ff,j|`` over the monitored outputs.
 
 ROC statistics (re-thresholding from the log)
 ---------------------------------------------
 The persistent level ``m(t) = min |f_hat| over [t - T_d, t]`` (``inf`` where the channel's sample
-is NaN) is computed from the ``log_dt`` log: the detector of spec §4.6 with threshold J flags at
+is NaN) is computed from the ``log_dt`` log: the detector of theory §4.6 with threshold J flags at
 the first t with ``m(t) > J``.  Stored per run: ``hl_<sensor>`` = max of m over the channel's
 healthy time (whole run; the faulty channel before its onset), ``fa_level`` = their maximum (a
 false alarm at J iff ``fa_level > J``), and ``det_delay_grid`` = the detection delay at each

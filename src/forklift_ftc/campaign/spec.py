@@ -1,4 +1,4 @@
-"""Campaign specification: distributions, dataclasses and the TOML loader (issue #5).
+"""Campaign specification: distributions, dataclasses and the TOML loader.
 
 A campaign file (``forklift-ftc campaign run SPEC --out DIR``) describes N Monte Carlo runs.
 Every random quantity is a *distribution*, written in TOML either as a plain value (fixed) or as
@@ -34,14 +34,14 @@ Layout (every table and key optional except ``runs`` and ``seed``; units in brac
     model = "paper"              # "paper", "paper-phys" or "family" (speed and load below)
     speed = 2.7778               # family: [m/s], a distribution
     load = {dist = "uniform", low = 0.0, high = 3500.0}   # family: cargo [kg]
-    aligning_sign = 1            # family: +1 printed, -1 physical (spec §1.3)
+    aligning_sign = 1            # family: +1 printed, -1 physical (theory §1.3)
     design = "nominal"           # family: "nominal" (design at design_speed/design_load) or
                                  #         "operating-point" (design at each drawn point)
     design_speed = 2.7778        # [m/s]
     design_load = 0.0            # [kg]
 
     [uncertainty]                # model error of the truth (the design uses the nominal plant)
-    model = "ball"               # "none", "paper" (spec §1.4 times scale) or "ball"
+    model = "ball"               # "none", "paper" (theory §1.4 times scale) or "ball"
     scale = 0.1                  # paper: a distribution
     dA_radius = 0.1              # ball: bound on ||dA||
     dB_radius = 0.1              # ball: bound on ||dB||
@@ -114,13 +114,13 @@ from ..errors import ConfigError, ForkliftFTCError
 
 #: Distribution names accepted in ``dist = ...``.
 DIST_NAMES = ("choice", "fixed", "loguniform", "normal", "uniform")
-#: Fault types a campaign can draw (spec §2; "combined" = several faults is not drawn).
+#: Fault types a campaign can draw (theory §2; "combined" = several faults is not drawn).
 CAMPAIGN_FAULT_TYPES = ("gain", "stuck", "bias", "drift", "noise", "dropout", "saturation")
 #: Fault types whose parameter carries a sign (``faults.sign``).
 SIGNED_TYPES = ("stuck", "bias", "drift")
 PLANT_MODELS = ("paper", "paper-phys", "family")
 UNCERTAINTY_MODELS = ("none", "paper", "ball")
-#: Default magnitude per fault type (spec §2 values lie inside).
+#: Default magnitude per fault type (theory §2 values lie inside).
 DEFAULT_MAGNITUDES = {
     "gain": {"dist": "uniform", "low": 0.2, "high": 1.0},
     "stuck": {"dist": "uniform", "low": 0.0, "high": 0.1},

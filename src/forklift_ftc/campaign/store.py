@@ -1,4 +1,4 @@
-"""Resumable campaign storage: Parquet chunk files plus a JSON manifest (issue #5).
+"""Resumable campaign storage: Parquet chunk files plus a JSON manifest.
 
 Directory layout::
 

@@ -1,4 +1,4 @@
-"""Design time: augmentation, observer and controller synthesis, existence checks (spec §3-§5)."""
+"""Design time: augmentation, observer and controller synthesis, existence checks (theory §3-§5)."""
 
 from .augment import AugmentedSystem, augment
 from .checks import invariant_zeros, obsv_rank, smo_existence_checks, unobservable_modes

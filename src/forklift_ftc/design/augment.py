@@ -1,4 +1,4 @@
-"""Low-pass filter augmentation: sensor faults become pseudo-actuator faults (spec §3)."""
+"""Low-pass filter augmentation: sensor faults become pseudo-actuator faults (theory §3)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from ..models.plant import LinearPlant
 
 @dataclass(frozen=True, eq=False)
 class AugmentedSystem:
-    """``xb' = Ab xb + Bb u + Hb theta + Fb f_S``, ``yb = Cb xb = z`` (spec §3).
+    """``xb' = Ab xb + Bb u + Hb theta + Fb f_S``, ``yb = Cb xb = z`` (theory §3).
 
     Attributes
     ----------

@@ -1,7 +1,7 @@
 """Observer banks for sensor-fault isolation: joint, dedicated (DOS) and generalised (GOS) schemes.
 
 Every member of a bank is a joint adaptive SMO (:func:`~forklift_ftc.design.observer.design_observer`,
-spec §4) designed for a chosen set of fault channels; the sensors without a fault channel are
+theory §4) designed for a chosen set of fault channels; the sensors without a fault channel are
 *assumed healthy* by that member and carry the information it reconstructs the faults from.
 
 =============  ==========================================  ======================================
@@ -16,7 +16,7 @@ generalised    channels = every candidate except i         every sensor except c
 Isolation logic
 ---------------
 For a hypothesis ``H`` (a set of faulty candidate sensors) the *signature* gives, for every
-member and fault channel ``c``, what its latched flag does (spec §4.6):
+member and fault channel ``c``, what its latched flag does (theory §4.6):
 
 * ``1``: it must fire; ``0``: it must stay silent; ``None``: it may fire (magnitude dependent).
 

@@ -1,4 +1,4 @@
-"""Existence checks for fault-reconstructing sliding mode observers (spec §4.2)."""
+"""Existence checks for fault-reconstructing sliding mode observers (theory §4.2)."""
 
 from __future__ import annotations
 
@@ -121,7 +121,7 @@ def uncontrollable_modes(A: np.ndarray, B: np.ndarray, *, tol: float = 1e-8) -> 
 def check_existence(plant, monitored, *, a_f: float = 10.0):
     """Every existence condition of the fault-reconstructing SMO and its FTC, with verdicts.
 
-    Conditions (spec §4.2, §4.3, §5): rank(Cb Fb) = rank(Fb) = q; invariant zeros of (Ab, Fb, Cb)
+    Conditions (theory §4.2, §4.3, §5): rank(Cb Fb) = rank(Fb) = q; invariant zeros of (Ab, Fb, Cb)
     stable (Rosenbrock pencil); (A, C_healthy) observable (Algorithm A); (A, B) controllable
     (pole placement of K0, K).  Each check carries the numbers and, when it fails, the reason and
     a remedy.  Nothing is raised for a failed condition: the report says which fail.
@@ -166,7 +166,7 @@ def check_per_sensor_module(plant, sensor, *, a_f: float = 10.0):
     """The paper-literal per-sensor module (eqs 9-10): observer i sees only its own filtered output.
 
     Augmented ``Ab = [[A, 0], [a_f C_i, -a_f]]``, ``Fb = [0; a_f]``, ``Cb = [0 1]``.  Its invariant
-    zeros are eig(A) (spec §4.2): the module is infeasible whenever A has an eigenvalue with
+    zeros are eig(A) (theory §4.2): the module is infeasible whenever A has an eigenvalue with
     Re >= 0 (+0.625 on the printed model), and even for a Hurwitz A its sliding motion is open loop.
 
     Returns

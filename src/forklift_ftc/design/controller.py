@@ -1,4 +1,4 @@
-"""Integral sliding mode fault-tolerant controller design (spec §5)."""
+"""Integral sliding mode fault-tolerant controller design (theory §5)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from .report import Check, DesignReport
 
 DEFAULT_REFERENCE_POLES = (-2.5, -3.0, -3.5, -3 + 4j, -3 - 4j, -25.0)
 DEFAULT_ERROR_POLES = (-6.0, -7.0, -8.0, -6 + 4j, -6 - 4j, -40.0)
-#: controller variants compared in the paper (spec §5, §8)
+#: controller variants compared in the paper (theory §5, §8)
 VARIANTS = ("ismc", "smc", "noftc")
 
 
@@ -86,7 +86,7 @@ def design_controller(plant: LinearPlant, *, monitored, reference_poles=DEFAULT_
                       k_f: float = 1.0, kappa_f: float = 0.1, sigma0: float = 0.01, T_r: float = 8.0,
                       variant: str = "ismc", check_faulty_loops: bool = True, reference_lqr=None,
                       error_lqr=None) -> ControllerDesign:
-    """Design the integral SMC of spec §5 by pole placement and run the faulty-loop check.
+    """Design the integral SMC of theory §5 by pole placement and run the faulty-loop check.
 
     Parameters
     ----------
@@ -103,7 +103,7 @@ def design_controller(plant: LinearPlant, *, monitored, reference_poles=DEFAULT_
         else the first m states.
     monitored : sequence of sensor names/indices (required)
         The monitored sensors (S): before T_r the loop runs on their faulty signals, so the
-        robustness check fails each of them in turn (spec §5.5).
+        robustness check fails each of them in turn (theory §5.5).
     fault_gains : sequence of float
         Sensor gains tried in the faulty-loop check (0 = signal lost, 0.3 = Table-1 gain).
     tau, kappa_th, k_f, kappa_f, sigma0 : float
@@ -138,7 +138,7 @@ def design_controller(plant: LinearPlant, *, monitored, reference_poles=DEFAULT_
     if ctrb_rank(A, B) < n:
         um = uncontrollable_modes(A, B)
         raise DesignError(f"(A, B) is not controllable: mode(s) {np.round(um, 4).tolist()} cannot be moved by the "
-                          "input, so the reference-model and error poles cannot be placed (spec §5.5)",
+                          "input, so the reference-model and error poles cannot be placed (theory §5.5)",
                           condition="(A, B) controllable", details={"uncontrollable_modes": um})
     tau = as_float("tau", tau, low=0.0)
     kappa_th = as_float("kappa_th", kappa_th, low=0.0)
@@ -218,7 +218,7 @@ def design_controller(plant: LinearPlant, *, monitored, reference_poles=DEFAULT_
                           condition=checks[1].name)
     if bad and check_faulty_loops:
         raise DesignError("controller design: faulty loop before T_r is not Hurwitz: " + checks[-1].detail +
-                          " (spec §5.5); choose faster error poles or pass check_faulty_loops=False",
+                          " (theory §5.5); choose faster error poles or pass check_faulty_loops=False",
                           condition=checks[-1].name, details={"cases": bad})
     report = DesignReport(
         title=f"Integral SMC design for {plant.name} ({variant})", checks=tuple(checks),

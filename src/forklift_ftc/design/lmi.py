@@ -1,6 +1,6 @@
-"""Observer gain synthesis by LMI, Algorithm B (spec §4.3), and the A/B comparison.
+"""Observer gain synthesis by LMI, Algorithm B (theory §4.3), and the A/B comparison.
 
-The LMI of spec §4.3, Algorithm B, in the augmented coordinates of §3 (``N = n + p``)::
+The LMI of theory §4.3, Algorithm B, in the augmented coordinates of §3 (``N = n + p``)::
 
     find      P = P^T (N x N), Y (N x p), D (q x p), t
     minimise  t
@@ -32,7 +32,7 @@ from .._validate import as_float, as_matrix
 from ..errors import ArgumentTypeError, DesignError, DimensionError, ParameterError
 from .report import Check, DesignReport
 
-#: Solvers tried in order (spec §4.3: an open solver; Clarabel, SCS as fallback).
+#: Solvers tried in order (theory §4.3: an open solver; Clarabel, SCS as fallback).
 LMI_SOLVERS = ("CLARABEL", "SCS")
 #: Option sets tried per solver, in order.  Clarabel: its defaults, then (only if that attempt
 #: errors or its answer fails the contract) a stronger static regularisation, which cures the
@@ -52,7 +52,7 @@ DECAY_RTOL = 1e-2       # max Re eig(Ab - L Cb) <= -alpha (1 - DECAY_RTOL)
 
 @dataclass(frozen=True, eq=False)
 class LMISolution:
-    """A verified solution of the Algorithm-B LMI (spec §4.3).
+    """A verified solution of the Algorithm-B LMI (theory §4.3).
 
     Attributes
     ----------
@@ -155,7 +155,7 @@ def _solve_once(problem, solver: str, options: dict) -> None:
 
 def solve_observer_lmi(Ab, Fb, Cb, *, alpha: float, eps: float = 1e-6, solvers=LMI_SOLVERS,
                        zeros=None) -> LMISolution:
-    """Solve the Algorithm-B LMI (spec §4.3) and verify the answer.
+    """Solve the Algorithm-B LMI (theory §4.3) and verify the answer.
 
     Parameters
     ----------
@@ -276,7 +276,7 @@ def solve_observer_lmi(Ab, Fb, Cb, *, alpha: float, eps: float = 1e-6, solvers=L
 
 def _infeasible_message(alpha: float, attempts, zeros) -> str:
     verdicts = "; ".join(f"{s}: {o}" for s, o in attempts)
-    msg = (f"observer design (Algorithm B): the LMI of spec §4.3 has no verified solution for "
+    msg = (f"observer design (Algorithm B): the LMI of theory §4.3 has no verified solution for "
            f"alpha = {alpha:g} (solver verdicts -- {verdicts}). ")
     zeros = np.asarray([] if zeros is None else zeros, dtype=complex)
     if zeros.size and np.all(zeros.real < 0) and alpha >= -zeros.real.max():

@@ -1,7 +1,7 @@
-"""Adaptive-gain sliding mode observer design, Algorithms A and B (spec §4.1, §4.3-§4.6).
+"""Adaptive-gain sliding mode observer design, Algorithms A and B (theory §4.1, §4.3-§4.6).
 
 Algorithm A (default, ``method="A"``) is constructive; Algorithm B (``method="B"``) solves the
-LMI of spec §4.3 with decay rate ``alpha`` and minimum ``||Y||`` (see :mod:`.lmi`).
+LMI of theory §4.3 with decay rate ``alpha`` and minimum ``||Y||`` (see :mod:`.lmi`).
 """
 
 from __future__ import annotations
@@ -19,12 +19,12 @@ from .checks import smo_existence_checks
 from .placement import place
 from .report import Check, DesignReport
 
-#: Default observer poles Lambda_o (spec §4.3): {-8, ..., -13}, one per plant state.
+#: Default observer poles Lambda_o (theory §4.3): {-8, ..., -13}, one per plant state.
 DEFAULT_OBSERVER_POLES = (-8.0, -9.0, -10.0, -11.0, -12.0, -13.0)
 THETA_MODES = {0: "known: fed to the observer (default)", 1: "paper-literal: subtract F_S^T H theta from f_hat",
                2: "unknown: f_hat estimates f + F_S^T H theta"}
 FHAT_MODES = ("full", "dc", "nu")
-#: Gain-design methods: "A" constructive (spec §4.3, default), "B" LMI (spec §4.3, optional).
+#: Gain-design methods: "A" constructive (theory §4.3, default), "B" LMI (theory §4.3, optional).
 METHODS = {"A": "constructive (Edwards-Spurgeon canonical form)", "B": "LMI (decay rate alpha, minimum ||Y||)"}
 
 
@@ -101,7 +101,7 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, a_f: float = 10
                     rho0: float | None = None, rho_min: float = 0.05, rho_max: float | None = None,
                     J: float = 0.02, T_d: float = 0.02, theta_mode: int = 0,
                     fhat_mode: str | None = None, method: str = "A", alpha: float = 2.0) -> ObserverDesign:
-    """Design the joint adaptive SMO by Algorithm A or B (spec §4.3) and verify its contract.
+    """Design the joint adaptive SMO by Algorithm A or B (theory §4.3) and verify its contract.
 
     Parameters
     ----------
@@ -137,7 +137,7 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, a_f: float = 10
         ``Wf = G^+`` with ``G = -Cb (Ab - L Cb)^-1 Fb``, the DC gain from ``f - nu`` to ``e_y``,
         exact in steady state for any L; ``"nu"``: eq. (19) literal, ``f_hat = nu``.  Default:
         "full" for method A, "dc" for method B (the §4.5 form leaves a bias proportional to
-        delta with the LMI gain, spec §8's "B reconstructs worse").
+        delta with the LMI gain, theory §8's "B reconstructs worse").
         ``"full"``: equivalent output injection (§4.5); ``"nu"``: eq. (19) literal.
     method : {"A", "B"}
         ``"A"``: constructive design (default); ``"B"``: LMI design (Clarabel, SCS fallback).
@@ -281,7 +281,7 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, a_f: float = 10
 
 def _design_observer_B(plant: LinearPlant, aug: AugmentedSystem, *, dt, alpha, delta, lam, eps_l, eta, rho0,
                        rho_min, rho_max, J, T_d, theta_mode, fhat_mode) -> ObserverDesign:
-    """Algorithm B of spec §4.3 (LMI), with the same existence checks, Dt, Wf and loop-gain rule as A.
+    """Algorithm B of theory §4.3 (LMI), with the same existence checks, Dt, Wf and loop-gain rule as A.
 
     The scalar arguments are already validated (except ``rho_max`` / ``rho0``); see
     :func:`design_observer`.
@@ -317,7 +317,7 @@ def _design_observer_B(plant: LinearPlant, aug: AugmentedSystem, *, dt, alpha, d
     gdiag = np.diag(Gam).copy()
     if np.any(gdiag <= 0):
         raise DesignError(f"observer design (Algorithm B): Gamma = D Cb Fb must have a positive diagonal to "
-                          f"normalise the switching function (spec §4.3 step 7), got diag(Gamma) = "
+                          f"normalise the switching function (theory §4.3 step 7), got diag(Gamma) = "
                           f"{np.round(gdiag, 6).tolist()}", condition="diag(D Cb Fb) > 0",
                           details={"value": gdiag})
     Dt = a_f * np.diag(1.0 / gdiag) @ D
@@ -434,7 +434,7 @@ def _short(v) -> str:
     return f"{v:.4g}" if isinstance(v, (float, np.floating)) else str(v)
 
 
-#: Named option sets for :func:`design_observer` (spec §8 sensitivity rows).
+#: Named option sets for :func:`design_observer` (theory §8 sensitivity rows).
 OBSERVER_PRESETS = {
     "default": {},
     # eq. (19) literal: f_hat = nu (biased by the boundary layer)

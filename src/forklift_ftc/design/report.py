@@ -1,4 +1,4 @@
-"""Design reports: every check with its verdict, the numbers and the spec section."""
+"""Design reports: every check with its verdict, the numbers and the section of docs/theory.md."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ class Check:
     passed : bool         verdict
     value : object        the measured number(s)
     requirement : str     what was required
-    section : str         spec section, e.g. ``"§4.2"``
+    section : str         section of docs/theory.md, e.g. ``"§4.2"``
     detail : str          plain-language reason/remedy when it fails
     """
 

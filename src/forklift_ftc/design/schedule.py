@@ -1,7 +1,7 @@
-"""Gain-scheduled observer/controller over the forklift family (issue #3).
+"""Gain-scheduled observer/controller over the forklift family.
 
-:func:`design_schedule` designs the joint SMO (Algorithm A, spec §4.3) and the integral SMC
-(spec §5) at every point of a grid of speeds x loads of the model family
+:func:`design_schedule` designs the joint SMO (Algorithm A, theory §4.3) and the integral SMC
+(theory §5) at every point of a grid of speeds x loads of the model family
 (:mod:`forklift_ftc.models.family`).  :meth:`ScheduledDesign.at` returns the designs for an
 operating point ``(v, load_kg)``:
 
@@ -13,7 +13,7 @@ operating point ``(v, load_kg)``:
     physical parameters, :func:`~forklift_ftc.models.family.family_plant`), and the design
     freedoms are interpolated bilinearly between the (up to) four surrounding grid designs:
 
-    * observer: the healthy-sensor gain ``Lo`` (n x |Hs|, spec §4.3 step 2); everything derived
+    * observer: the healthy-sensor gain ``Lo`` (n x |Hs|, theory §4.3 step 2); everything derived
       from it is recomputed on the point's own A by steps 3-7 of Algorithm A (``L_ES``, ``L``,
       ``P``, ``D``, ``Dt``, ``Wf = (Cb Fb)^+ Cb (L - Ab Cb^T)``).  ``Dt = F_S^T`` and
       ``D = (a_f / 2 kappa) F_S^T`` do not depend on the point.  The contract is re-verified:
@@ -22,7 +22,7 @@ operating point ``(v, load_kg)``:
     * controller: ``K0`` and ``K``; :func:`~forklift_ftc.design.controller.design_controller`
       is then called with these explicit gains on the point's plant, which recomputes
       ``A_s = A - B K0``, ``N0`` (unit DC gain to delta on the point's model), ``B_s`` and
-      re-runs every check of spec §5 (A_s and A_s - B K Hurwitz, faulty loops).
+      re-runs every check of theory §5 (A_s and A_s - B K Hurwitz, faulty loops).
 
     If any check fails, :meth:`~ScheduledDesign.at` falls back to the nearest grid design and
     says so in :attr:`ScheduledPoint.note` (and in the report's failed check).  The same happens
@@ -114,7 +114,7 @@ class ScheduledDesign:
     loads : tuple of float, shape (nl,)      grid loads [kg], increasing
     monitored : tuple                        monitored sensors (names or indices, as given)
     dt : float                               step the observers were designed for [s]
-    aligning_sign : float                    +1 printed / -1 physical steering row (spec §1.3)
+    aligning_sign : float                    +1 printed / -1 physical steering row (theory §1.3)
     family_options : dict                    keyword options of ``forklift_params``
     observer_options, controller_options : dict   options used at every grid point
     plants : tuple of tuple of LinearPlant, [i][j] = (speeds[i], loads[j])
@@ -240,7 +240,7 @@ class ScheduledDesign:
                 f"to the nearest grid design (v = {self.speeds[near[0]]:g} m/s, "
                 f"load = {self.loads[near[1]]:g} kg)")
         fb = Check("bilinear interpolation meets the design contract", False, fail, "every check passes",
-                   "issue #3", note)
+                   "§4.3, §5", note)
         rep = DesignReport(title=f"nearest grid design (fallback) for v = {v:g} m/s, load = {load_kg:g} kg",
                            checks=(fb,) + tuple(base.report.checks),
                            quantities={"corners": weights, "nearest": (self.speeds[near[0]], self.loads[near[1]])})
@@ -250,7 +250,7 @@ class ScheduledDesign:
     def failed_checks(self) -> list[tuple[float, float, str]]:
         """``(v, load_kg, check name)`` of every grid check that did not pass.
 
-        Only checks that do not raise can appear (e.g. the faulty-loop check of spec §5.5 when
+        Only checks that do not raise can appear (e.g. the faulty-loop check of theory §5.5 when
         ``controller_options`` holds ``check_faulty_loops=False``).
         """
         out = []
@@ -287,7 +287,7 @@ def _locate(name: str, x: float, grid: tuple, unit: str) -> tuple[int, float]:
 
 
 def observer_from_gain(plant: LinearPlant, Lo, template: ObserverDesign, *, title: str = "Observer"):
-    """Algorithm A steps 3-7 (spec §4.3) for a given healthy-sensor gain ``Lo``, with its checks.
+    """Algorithm A steps 3-7 (theory §4.3) for a given healthy-sensor gain ``Lo``, with its checks.
 
     Parameters
     ----------
@@ -405,17 +405,17 @@ def design_schedule(speeds=DEFAULT_SCHEDULE_SPEEDS, loads=DEFAULT_SCHEDULE_LOADS
     loads : sequence of float, shape (nl,)
         Grid loads [kg], strictly increasing, in [0, 3500] (default 0 to 3500 in steps of 875).
     monitored : sequence of str or int
-        Monitored sensors S (spec §2), e.g. ``("gamma", "p", "delta")``.
+        Monitored sensors S (theory §2), e.g. ``("gamma", "p", "delta")``.
     dt : float
-        Simulation step [s] the observers are designed for (loop-gain check, spec §4.4).
+        Simulation step [s] the observers are designed for (loop-gain check, theory §4.4).
     observer_options : dict, optional
-        Keyword options of :func:`design_observer` used at every point (default: spec §7).
+        Keyword options of :func:`design_observer` used at every point (default: theory §7).
     controller_options : dict, optional
-        Keyword options of :func:`design_controller` used at every point (default: spec §7,
+        Keyword options of :func:`design_controller` used at every point (default: theory §7,
         with the mandatory faulty-loop check; pass ``check_faulty_loops=False`` to record a
         failing §5.5 check in the reports instead of raising).
     aligning_sign : {+1, -1}
-        Aligning-torque sign of the steering row (spec §1.3).
+        Aligning-torque sign of the steering row (theory §1.3).
     family_options : dict, optional
         Keyword options of ``forklift_params`` (load geometry, tyre exponent, ...).
 

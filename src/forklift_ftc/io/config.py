@@ -9,7 +9,7 @@ Layout (every key optional except where noted; see ``examples/*.toml``)::
     T_r = 8.0                # FTC switch-on [s]
     controller = "ismc"      # "ismc", "smc", "noftc" or "none" (open loop: [[reference]] is u)
     monitored = ["gamma", "p", "delta"]
-    uncertainty = 0.1        # scale of the spec §1.4 dA/dB realisation (paper plants), 0/false: off
+    uncertainty = 0.1        # scale of the theory §1.4 dA/dB realisation (paper plants), 0/false: off
     recovery_end = 20.0
 
     [theta]                  # output disturbance theta = bias + amplitude sin(omega t + phase)
@@ -130,7 +130,7 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
         if not isinstance(unc, (int, float)):
             raise ConfigError(f"must be a number (scale) or true/false, got {unc!r}")
         if unc and not isinstance(spec, str):
-            raise ConfigError("a scale applies only to the forklift presets (the dA/dB realisation of spec §1.4)")
+            raise ConfigError("a scale applies only to the forklift presets (the dA/dB realisation of theory §1.4)")
         uncertainty = paper_uncertainty(unc) if unc else None
         key = "theta"
         th = d.get("theta", {})

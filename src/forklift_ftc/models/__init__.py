@@ -1,4 +1,4 @@
-"""Plant models: the generic :class:`LinearPlant` and the forklift builders (spec §1)."""
+"""Plant models: the generic :class:`LinearPlant` and the forklift builders (theory §1)."""
 
 from .forklift import (PAPER_A, PAPER_B, PAPER_H, SBW_STATES, ForkliftParams, forklift_plant,
                        lateral_matrices, lateral_model, paper_plant, paper_uncertainty)

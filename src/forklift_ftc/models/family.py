@@ -1,12 +1,12 @@
-"""The forklift model family: the paper's truck across speed and cargo load (issue #3).
+"""The forklift model family: the paper's truck across speed and cargo load.
 
 :func:`forklift_params` maps an operating point ``(v, load_kg)`` to :class:`ForkliftParams`;
-:func:`forklift_family` builds the 6-state steer-by-wire plants (spec §1.3) on a grid of points.
-The base truck is the identified paper truck (spec §1.2): ``forklift_params(10/3.6, 0)`` equals
+:func:`forklift_family` builds the 6-state steer-by-wire plants (theory §1.3) on a grid of points.
+The base truck is the identified paper truck (theory §1.2): ``forklift_params(10/3.6, 0)`` equals
 ``ForkliftParams()`` exactly, so ``forklift_plant(forklift_params(10/3.6, 0))`` reproduces
 ``forklift_plant(ForkliftParams())`` (and the printed A to 1e-4).
 
-Frame and sign conventions are those of spec §1.1: x forward, z up; the steered axle is the
+Frame and sign conventions are those of theory §1.1: x forward, z up; the steered axle is the
 front axle, at ``a`` ahead of the CG (the paper's "front wheel steering"; a real counterbalance
 truck steers its rear axle, but the identified model, a = 2 b, is the paper's), the other axle
 at ``b`` behind it.
@@ -42,7 +42,7 @@ With ``x_L = a + load_ahead`` (load position ahead of the base CG) and ``M' = M 
     the CG moves forward by ``x_c = m_L x_L / M'``: ``a - x_c`` and ``b + x_c`` (wheelbase kept)
 ``Ix`` [kg m^2]
     ``Ix + m_L (h_L^2 + r_g^2)``.  Ix is the roll inertia about the roll axis: the roll row of
-    M1 (spec §1.1) has no separate ``Ms h^2`` term.  (About the sprung CG plus ``Ms h^2`` gives
+    M1 (theory §1.1) has no separate ``Ms h^2`` term.  (About the sprung CG plus ``Ms h^2`` gives
     the same update.)
 ``Iz`` [kg m^2]
     ``Iz + (M m_L / M') x_L^2 + m_L r_g^2``: parallel-axis theorem to the new CG
@@ -68,7 +68,7 @@ truck), the CG stays between the axles (``a' > 0``: forward tip-over), static ro
 and ``v`` below the critical speed of an oversteering truck.  The speed check uses the 4-state
 lateral/roll model (its eigenvalues must have negative real part) and reports the bicycle-model
 critical speed ``v_crit = sqrt(-l / K_us)``; at zero load ``K_us = -0.0715 rad/(m/s^2)`` and
-``v_crit = 5.0 m/s`` (spec §1.2), while load moves the CG forward and makes the truck understeer
+``v_crit = 5.0 m/s`` (theory §1.2), while load moves the CG forward and makes the truck understeer
 (``K_us = +0.097`` at 3500 kg).  With roll steer and roll the 4-state model loses stability at
 4.98 m/s at zero load (:func:`critical_speed`); ``allow_unstable=True`` turns the speed check
 into a warning.
@@ -94,7 +94,7 @@ __all__ = ["forklift_params", "forklift_family", "family_plant", "LoadGeometry",
 #: Operating range of the family.
 V_MAX = 6.0            # [m/s] highest speed accepted (about 21.6 km/h)
 LOAD_MAX = 3500.0      # [kg] rated capacity assumed for the 5 t base truck
-#: The base point of the identified truck (spec §1.2): v = 10 km/h, no load.
+#: The base point of the identified truck (theory §1.2): v = 10 km/h, no load.
 BASE_SPEED = 10.0 / 3.6
 #: Default load geometry [m] (see the module docstring for the sources and assumptions).
 DEFAULT_LOAD_AHEAD = 0.95
@@ -133,7 +133,7 @@ class LoadGeometry:
 def understeer_gradient(params: ForkliftParams) -> float:
     """Bicycle-model understeer gradient ``K_us = (M / l) (b / k1 - a / k2)`` [rad/(m/s^2)].
 
-    ``l = a + b``; the steered axle is at ``a``.  Negative: oversteer (spec §1.2: -0.0715).
+    ``l = a + b``; the steered axle is at ``a``.  Negative: oversteer (theory §1.2: -0.0715).
     """
     _check_params(params)
     l = params.a + params.b
@@ -151,7 +151,7 @@ def _lateral_abscissa(params: ForkliftParams, v: float) -> float:
 
 
 def critical_speed(params: ForkliftParams, *, v_max: float = 50.0, tol: float = 1e-4) -> float:
-    """Lowest speed [m/s] at which the 4-state lateral/roll model (spec §1.1) becomes unstable.
+    """Lowest speed [m/s] at which the 4-state lateral/roll model (theory §1.1) becomes unstable.
 
     Scans ``v`` in steps of 0.25 m/s up to ``v_max`` and bisects the first crossing of
     ``max Re eig(A4) = 0`` to ``tol``; ``inf`` when it stays stable up to ``v_max``.  Includes roll
@@ -201,7 +201,7 @@ def forklift_params(v: float, load_kg: float, *, base: ForkliftParams | None = N
     load_kg : float
         Cargo mass on the forks [kg], ``0 <= load_kg <= 3500``.
     base : ForkliftParams, optional
-        The unloaded truck (default: the identified paper truck, spec §1.2).  Its ``v`` is
+        The unloaded truck (default: the identified paper truck, theory §1.2).  Its ``v`` is
         replaced by ``v``.
     load_ahead : float
         Load CG ahead of the steered (front) axle [m] (default 0.95: 0.45 m load distance,
@@ -296,7 +296,7 @@ def _check_params(params) -> None:
 
 
 def family_plant(v: float, load_kg: float, *, aligning_sign: float = 1.0, H=PAPER_H, **options) -> LinearPlant:
-    """The 6-state plant (spec §1.3) at one operating point.
+    """The 6-state plant (theory §1.3) at one operating point.
 
     ``forklift_plant(forklift_params(v, load_kg, **options), aligning_sign=aligning_sign, H=H)``,
     renamed ``"forklift v=<v> m/s load=<load> kg"``.
@@ -305,7 +305,7 @@ def family_plant(v: float, load_kg: float, *, aligning_sign: float = 1.0, H=PAPE
     ----------
     v : float            speed [m/s]
     load_kg : float      cargo [kg]
-    aligning_sign : {+1, -1}   +1 printed (destabilising), -1 physical (spec §1.3)
+    aligning_sign : {+1, -1}   +1 printed (destabilising), -1 physical (theory §1.3)
     H : array_like (6, d), optional   output disturbance (default the paper's)
     **options            keyword options of :func:`forklift_params`
 
@@ -329,7 +329,7 @@ def forklift_family(speeds, loads, *, aligning_sign: float = 1.0, H=PAPER_H, **o
     loads : sequence of float, shape (nl,)
         Cargo masses [kg], each in [0, 3500].
     aligning_sign : {+1, -1}
-        Aligning-torque sign of the steering row (spec §1.3).
+        Aligning-torque sign of the steering row (theory §1.3).
     H : array_like (6, d), optional
         Output disturbance (default the paper's).
     **options

@@ -1,4 +1,4 @@
-"""Forklift lateral / yaw / roll models and the paper's steer-by-wire preset (spec §1).
+"""Forklift lateral / yaw / roll models and the paper's steer-by-wire preset (theory §1).
 
 Three builders:
 
@@ -49,7 +49,7 @@ PAPER_H.setflags(write=False)
 
 @dataclass(frozen=True)
 class ForkliftParams:
-    """Physical parameters of the forklift (spec §1.2).
+    """Physical parameters of the forklift (theory §1.2).
 
     Defaults are identified from the printed A by ``scripts/identify_forklift_params.py``
     (least squares, residual 5.1e-5 = the rounding of the printed digits) with M, Ms and v
@@ -112,7 +112,7 @@ class ForkliftParams:
 
 
 def lateral_matrices(params: ForkliftParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The matrices ``M1, M2, M3`` of ``M1 x' = M2 x + M3 delta`` (spec §1.1, corrected M2(2,1)).
+    """The matrices ``M1, M2, M3`` of ``M1 x' = M2 x + M3 delta`` (theory §1.1, corrected M2(2,1)).
 
     Returns
     -------
@@ -136,7 +136,7 @@ def lateral_matrices(params: ForkliftParams) -> tuple[np.ndarray, np.ndarray, np
 
 
 def lateral_model(params: ForkliftParams | None = None) -> LinearPlant:
-    """4-state lateral/yaw/roll model ``A4 = M1^-1 M2``, ``B4 = M1^-1 M3`` (spec §1.1).
+    """4-state lateral/yaw/roll model ``A4 = M1^-1 M2``, ``B4 = M1^-1 M3`` (theory §1.1).
 
     States ``[gamma, beta, psi, p]`` (rad/s, rad, rad, rad/s), input ``delta`` [rad], C = I4.
     """
@@ -150,7 +150,7 @@ def lateral_model(params: ForkliftParams | None = None) -> LinearPlant:
 
 def forklift_plant(params: ForkliftParams | None = None, *, aligning_sign: float = 1.0,
                    H=PAPER_H) -> LinearPlant:
-    """6-state steer-by-wire model from physical parameters (spec §1.3).
+    """6-state steer-by-wire model from physical parameters (theory §1.3).
 
     Rows 1-4 are ``[A4 | B4]``; row 5 is ``delta' = delta_dot``; row 6 the steering actuator
     ``delta'' = -steer_damping delta' + s aligning_gain (delta - beta - (a/v) gamma) + motor_gain u``.
@@ -189,7 +189,7 @@ def forklift_plant(params: ForkliftParams | None = None, *, aligning_sign: float
 
 
 def paper_plant(*, physical: bool = False, H=PAPER_H) -> LinearPlant:
-    """The paper's printed 6-state model exactly (spec §1.3), with H of §1.4.
+    """The paper's printed 6-state model exactly (theory §1.3), with H of §1.4.
 
     Parameters
     ----------
@@ -208,7 +208,7 @@ def paper_plant(*, physical: bool = False, H=PAPER_H) -> LinearPlant:
 
 
 def paper_uncertainty(scale: float = 0.1) -> Uncertainty:
-    """ΔA = scale diag(1,-1,0,1,0,0), ΔB = scale e6 (spec §1.4; ||ΔA|| = ||ΔB|| = scale)."""
+    """ΔA = scale diag(1,-1,0,1,0,0), ΔB = scale e6 (theory §1.4; ||ΔA|| = ||ΔB|| = scale)."""
     scale = as_float("scale", scale)
     return Uncertainty(dA=scale * np.diag([1.0, -1.0, 0.0, 1.0, 0.0, 0.0]),
                        dB=scale * np.array([[0.0], [0.0], [0.0], [0.0], [0.0], [1.0]]))

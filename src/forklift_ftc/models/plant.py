@@ -1,4 +1,4 @@
-"""Frozen linear plant description (spec §1, §2)."""
+"""Frozen linear plant description (theory §1, §2)."""
 
 from __future__ import annotations
 
@@ -155,7 +155,7 @@ class LinearPlant:
 
 @dataclass(frozen=True, eq=False)
 class Uncertainty:
-    """Model error of the simulated truth: the plant runs with ``A + dA``, ``B + dB`` (spec §1.4).
+    """Model error of the simulated truth: the plant runs with ``A + dA``, ``B + dB`` (theory §1.4).
 
     Parameters
     ----------

@@ -1,8 +1,8 @@
-"""The closed loop of spec §6 in plain NumPy, one equation per line (no numba).
+"""The closed loop of theory §6 in plain NumPy, one equation per line (no numba).
 
 This is the reference path of the compiled kernel: ``tests/test_reference.py`` checks that both
 give the same trajectories, and ``benchmarks/bench.py`` times it (and wraps it in a
-python-control ``NonlinearIOSystem``) as the baselines of issue #4.  It supports the faults,
+python-control ``NonlinearIOSystem``) as the performance baselines.  It supports the faults,
 theta modes, dropout hold, latched detection and the ISMC of the kernel.
 """
 

@@ -1,4 +1,4 @@
-"""The step kernel (spec §6) vectorised ACROSS RUNS: one SIMD lane per run (issue #4).
+"""The step kernel (theory §6) vectorised ACROSS RUNS: one SIMD lane per run.
 
 The scalar kernel (:mod:`.kernel`) runs one run at a time; with runtime dimensions its short,
 dependent dot products leave the floating-point units idle.  Here a *lane chunk* of ``LANES``

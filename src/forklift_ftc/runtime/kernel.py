@@ -1,4 +1,4 @@
-"""The step kernel (spec §6), written once over flat float64 arrays and compiled with numba.
+"""The step kernel (theory §6), written once over flat float64 arrays and compiled with numba.
 
 One kernel, many uses: the single run, the batch (``run_batch``, parallel over runs) and the
 real-time stepper (``rt_step``) all call the same ``process`` / ``advance_*`` functions, so they

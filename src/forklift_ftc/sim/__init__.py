@@ -1,4 +1,4 @@
-"""Simulation: scenarios, single runs, batches, log replay and observer banks (spec §6)."""
+"""Simulation: scenarios, single runs, batches, log replay and observer banks (theory §6)."""
 
 from .banks import STUDY_PATTERNS, BankRun, IsolationStudy, forklift_scenario, isolation_study, run_bank
 from .batch import simulate_batch

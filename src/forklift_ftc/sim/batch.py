@@ -1,4 +1,4 @@
-"""Batch simulation: N runs in one compiled call, in parallel over the cores (issue #4).
+"""Batch simulation: N runs in one compiled call, in parallel over the cores.
 
 Every run is packed exactly as :func:`simulate` packs it (padded to common table sizes, which
 changes nothing: padded rows are never active).  Two engines advance them:
@@ -57,7 +57,7 @@ ENGINES = ("scalar", "simd")
 def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: int = 100,
                    threads: int | None = None, engine: str = "scalar", structure="auto",
                    observe=True, lanes: int | None = None) -> list:
-    """Simulate N scenarios in one compiled, parallel call (spec §6 for each run).
+    """Simulate N scenarios in one compiled, parallel call (theory §6 for each run).
 
     Parameters
     ----------

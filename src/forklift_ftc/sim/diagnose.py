@@ -1,4 +1,4 @@
-"""Diagnosis of recorded logs: run a designed observer over measured (y, u) data (spec §4)."""
+"""Diagnosis of recorded logs: run a designed observer over measured (y, u) data (theory §4)."""
 
 from __future__ import annotations
 

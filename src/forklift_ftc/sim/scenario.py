@@ -1,4 +1,4 @@
-"""Scenarios: plant, faults, disturbance, uncertainty, reference and options (spec §2, §6, §8)."""
+"""Scenarios: plant, faults, disturbance, uncertainty, reference and options (theory §2, §6, §8)."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from ..models.plant import LinearPlant, Uncertainty
 
 @dataclass(frozen=True)
 class Theta:
-    """Output disturbance ``theta_j(t) = bias + amplitude sin(omega t + phase)`` (spec §1.4).
+    """Output disturbance ``theta_j(t) = bias + amplitude sin(omega t + phase)`` (theory §1.4).
 
     Scalars apply to every column of H.  Default: ``sin 2t``.
     """
@@ -98,7 +98,7 @@ class Scenario:
         Keyword options for :func:`design_observer` / :func:`design_controller`.
     name, description : str
     recovery_end : float or None
-        End of the recovery-time window (spec §6: 10 s in S3, S8); default the horizon.
+        End of the recovery-time window (theory §6: 10 s in S3, S8); default the horizon.
     """
 
     plant: LinearPlant
@@ -223,7 +223,7 @@ PAPER_SCENARIOS = {
 
 def paper_scenario(name: str, *, dt: float = 1e-4, physical: bool = False, uncertainty: bool = True,
                    theta: bool = True, controller: str | None = "ismc", **changes) -> Scenario:
-    """One of the paper's scenarios S1-S8 (spec §2, §8) with the default design of §7.
+    """One of the paper's scenarios S1-S8 (theory §2, §8) with the default design of §7.
 
     Parameters
     ----------

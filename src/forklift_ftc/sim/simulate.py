@@ -123,7 +123,7 @@ class SimResult:
         return target
 
     def plot(self, **kw):
-        """Measured vs true outputs and faults vs reconstructions (a matplotlib Figure, spec Figs 4-6)."""
+        """Measured vs true outputs and faults vs reconstructions (a matplotlib Figure, the paper's Figs 4-6)."""
         from ..plots.figures import plot_reconstruction
 
         return plot_reconstruction(self, **kw)
@@ -268,7 +268,7 @@ def simulate(scenario: Scenario, *, observer: ObserverDesign | None = None,
              controller: ControllerDesign | None = None, log_every: int = 1,
              t_end: float | None = None, initial_state: SimState | None = None,
              observe: bool = True, engine: str = "scalar") -> SimResult:
-    """Simulate a scenario with fixed-step forward Euler (spec §6).
+    """Simulate a scenario with fixed-step forward Euler (theory §6).
 
     Parameters
     ----------
