@@ -9,33 +9,33 @@ import pytest
 
 import forklift_ftc as ff
 
-#: the monitored set S = {1, 4, 5} of spec §2
+#: the monitored set S = {1, 4, 5} of theory §2
 MONITORED = ("gamma", "p", "delta")
-#: step used by the simulation tests (spec §8: S1-S3 numbers change by <= 1e-4 at dt = 1e-3)
+#: step used by the simulation tests (theory §8: S1-S3 numbers change by <= 1e-4 at dt = 1e-3)
 DT = 1e-3
 
 
 @pytest.fixture(scope="session")
 def paper():
-    """The printed 6-state model (spec §1.3)."""
+    """The printed 6-state model (theory §1.3)."""
     return ff.paper_plant()
 
 
 @pytest.fixture(scope="session")
 def paper_phys():
-    """A_phys: the printed model with the restoring aligning sign (spec §1.3)."""
+    """A_phys: the printed model with the restoring aligning sign (theory §1.3)."""
     return ff.paper_plant(physical=True)
 
 
 @pytest.fixture(scope="session")
 def observer(paper):
-    """Default joint SMO at the acceptance step dt = 1e-4 (spec §4.3, §7)."""
+    """Default joint SMO at the acceptance step dt = 1e-4 (theory §4.3, §7)."""
     return ff.design_observer(paper, MONITORED, dt=1e-4)
 
 
 @pytest.fixture(scope="session")
 def controller(paper):
-    """Default integral SMC, faulty-loop check on the monitored sensors (spec §5.5)."""
+    """Default integral SMC, faulty-loop check on the monitored sensors (theory §5.5)."""
     return ff.design_controller(paper, monitored=MONITORED)
 
 

@@ -1,7 +1,7 @@
-"""Acceptance of issue #2 against spec §8 at the acceptance step dt = 1e-4 (the whole S1-S8 set).
+"""Acceptance against theory §8 at the acceptance step dt = 1e-4 (the whole S1-S8 set).
 
-Reference values: ``forklift_ftc.experiment.SPEC_REFERENCE`` (copied from spec.md §8, produced by
-the spec's independent reference simulation).
+Reference values: ``forklift_ftc.experiment.SPEC_REFERENCE`` (copied from docs/theory.md §8, produced by
+the independent reference simulation of theory §8).
 """
 
 import pytest

@@ -1,4 +1,4 @@
-"""Observer banks for sensor-fault isolation (issue #3): joint, dedicated (DOS) and generalised (GOS).
+"""Observer banks for sensor-fault isolation: joint, dedicated (DOS) and generalised (GOS).
 
 Existence of every member, the signature tables against the theory of design/banks.py, the
 isolation logic on hand-made patterns, and the simulated isolation on the forklift at dt = 1e-3

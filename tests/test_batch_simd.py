@@ -1,4 +1,4 @@
-"""The lane-vectorised batch engine (issue #4): every run of a ``engine="simd"`` batch equals the
+"""The lane-vectorised batch engine: every run of a ``engine="simd"`` batch equals the
 same run from ``forklift_ftc.simulate`` to <= 1e-12 (flags and flag times exactly), with fault
 kinds, controller variants, open loop, horizons, theta, uncertainty, observer modes and a
 diverging run mixed in one batch whose size is not a multiple of the lane count.

@@ -1,4 +1,4 @@
-"""Campaign report and CLI (issue #5): self-contained HTML, summary numbers equal to the rows,
+"""Campaign report and CLI: self-contained HTML, summary numbers equal to the rows,
 ``forklift-ftc campaign run|report`` exit codes and one-line errors, the progress bar."""
 
 from __future__ import annotations

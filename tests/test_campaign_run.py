@@ -1,4 +1,4 @@
-"""Campaign execution and storage (issue #5): identical results across chunk sizes, thread counts,
+"""Campaign execution and storage: identical results across chunk sizes, thread counts,
 resume histories (SIGKILL included) and Dask vs local; crash debris is never read; per-run
 metrics agree with :func:`forklift_ftc.metrics.evaluate`."""
 
@@ -285,7 +285,7 @@ def test_fixed_draw_reproduces_paper_s1_metrics():
     assert row["t_rec10"] == pytest.approx(m.t_recover10_s, abs=1e-12)
     assert row["recon_rmse"] == pytest.approx(m.windows[0]["rms_error"], rel=1e-9)
     assert row["max_false_fhat"] == pytest.approx(m.max_false_fhat, rel=1e-12)
-    assert row["t_rec"] == pytest.approx(1.24, abs=0.03)              # spec §8
+    assert row["t_rec"] == pytest.approx(1.24, abs=0.03)              # theory §8
     assert row["detection_delay"] == pytest.approx(0.02, abs=0.005)   # flagged at 4.02 s
     assert row["det_delay_rethr"] == pytest.approx(row["detection_delay"], abs=1.5e-3)
 

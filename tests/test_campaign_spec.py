@@ -1,4 +1,4 @@
-"""Campaign specs (issue #5): TOML loading, distributions, validation errors, per-run draws."""
+"""Campaign specs: TOML loading, distributions, validation errors, per-run draws."""
 
 from __future__ import annotations
 

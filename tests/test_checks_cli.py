@@ -1,4 +1,4 @@
-"""Existence checks (issue #3 item 2), log replay ('diagnose'), plant files and LQR gains."""
+"""Existence checks, log replay ('diagnose'), plant files and LQR gains."""
 
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ def test_existence_checks_pass_on_the_paper_plant():
 
 
 def test_paper_literal_per_sensor_module_is_infeasible_with_reason():
-    """spec §4.2: the zeros of the per-sensor module are eig(A), which includes +0.625."""
+    """theory §4.2: the zeros of the per-sensor module are eig(A), which includes +0.625."""
     plant = ff.paper_plant()
     for s in MON:
         rep = check_per_sensor_module(plant, s)

@@ -1,4 +1,4 @@
-"""Design time (spec §3-§5): the observer of Algorithm A and the integral SMC meet their
+"""Design time (theory §3-§5): the observer of Algorithm A and the integral SMC meet their
 contracts, the existence conditions are enforced, and infeasible designs raise DesignError."""
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from forklift_ftc.design.observer import DEFAULT_OBSERVER_POLES
 from forklift_ftc.errors import DesignError, ParameterError
 
 MON = ("gamma", "p", "delta")
-PRINTED_K = np.array([-6.0, 20.0, 5.0, 7.0, -24.0, 9.0])     # the paper's printed K (spec §5.5)
+PRINTED_K = np.array([-6.0, 20.0, 5.0, 7.0, -24.0, 9.0])     # the paper's printed K (theory §5.5)
 
 
 def match(got, want):
@@ -30,7 +30,7 @@ def match(got, want):
 
 
 # ----------------------------------------------------------------------------------------------
-# augmentation (spec §3)
+# augmentation (theory §3)
 # ----------------------------------------------------------------------------------------------
 
 def test_augmentation_blocks(paper):
@@ -54,7 +54,7 @@ def test_augmentation_blocks(paper):
 
 
 # ----------------------------------------------------------------------------------------------
-# observer, Algorithm A (spec §4.3)
+# observer, Algorithm A (theory §4.3)
 # ----------------------------------------------------------------------------------------------
 
 def test_observer_poles(observer):
@@ -68,34 +68,34 @@ def test_observer_poles(observer):
 def test_observer_certificate(observer):
     aug, P, D = observer.aug, observer.P, observer.D
     np.testing.assert_allclose(P, P.T, atol=1e-12 * np.abs(P).max())
-    # P Fb = Cb^T D^T exactly (spec §4.3 step 6)
+    # P Fb = Cb^T D^T exactly (theory §4.3 step 6)
     assert np.linalg.norm(P @ aug.Fb - aug.Cb.T @ D.T) <= 1e-9 * np.linalg.norm(P)
     # P > 0 and (Ab - L Cb)^T P + P (Ab - L Cb) < 0
     assert np.linalg.eigvalsh(P).min() > 0
     Ao = aug.Ab - observer.L @ aug.Cb
     Q = Ao.T @ P + P @ Ao
     assert np.linalg.eigvalsh(0.5 * (Q + Q.T)).max() < 0
-    # spec §4.3 step 6: D = (a_f / (2 kappa)) F_S^T, step 7: Dt = F_S^T
+    # theory §4.3 step 6: D = (a_f / (2 kappa)) F_S^T, step 7: Dt = F_S^T
     np.testing.assert_allclose(D, aug.a_f / (2 * observer.kappa) * aug.FS.T, atol=1e-9)
     np.testing.assert_allclose(observer.Dt, aug.FS.T, atol=1e-9)
 
 
 def test_observer_reference_numbers(observer):
     q = observer.report.quantities
-    # spec §4.3 "Computed results": ||L|| = 1907, lambda_min(Q) = 6.9e-4
+    # theory §4.3 "Computed results": ||L|| = 1907, lambda_min(Q) = 6.9e-4
     assert q["norm_L"] == pytest.approx(1907, rel=0.01)
     assert q["lambda_min_Q"] == pytest.approx(6.9e-4, rel=0.05)
 
 
 def test_observer_healthy_gain_places_Lambda_o(observer, paper):
-    # spec §4.3 step 2: eig(A + a_f Lo C_h) = Lambda_o
+    # theory §4.3 step 2: eig(A + a_f Lo C_h) = Lambda_o
     Lo = observer.report.quantities["Lo_columns_healthy"]
     C_h = paper.C[[1, 2, 5], :]
     assert match(np.linalg.eigvals(paper.A + 10.0 * Lo @ C_h), DEFAULT_OBSERVER_POLES) <= 1e-6 * 13
 
 
 def test_equivalent_injection_weight(observer):
-    # spec §4.5: f_hat = nu + (1/a_f) F_S^T (L_z + a_f I6) e_y, L_z = rows 7..12 of L
+    # theory §4.5: f_hat = nu + (1/a_f) F_S^T (L_z + a_f I6) e_y, L_z = rows 7..12 of L
     a_f = observer.aug.a_f
     Lz = observer.L[6:, :]
     np.testing.assert_allclose(observer.Wf, observer.aug.FS.T @ (Lz + a_f * np.eye(6)) / a_f,
@@ -103,7 +103,7 @@ def test_equivalent_injection_weight(observer):
 
 
 def test_observer_defaults_and_loop_gain(observer):
-    # spec §4.4 defaults and g = dt (kappa + a_f rho_max / delta) = 1.005
+    # theory §4.4 defaults and g = dt (kappa + a_f rho_max / delta) = 1.005
     assert (observer.delta, observer.lam, observer.eps_l, observer.eta) == (0.01, 0.005, 0.002, 200.0)
     assert (observer.rho0, observer.rho_min, observer.rho_max) == (1.0, 0.05, 10.0)
     assert (observer.J, observer.T_d, observer.theta_mode, observer.fhat_mode) == (0.02, 0.02, 0, "full")
@@ -141,7 +141,7 @@ def test_unobservable_healthy_set_raises_stable_zero():
     pl = ff.LinearPlant(A=np.diag([-1.0, -2.0]), B=[[1.0], [1.0]], C=np.eye(2))
     aug = augment(pl, [0])
     z = invariant_zeros(aug.Ab, aug.Fb, aug.Cb)
-    assert match(z, [-1.0]) < 1e-6                 # spec §4.2: zeros = unobservable modes of (A, C_Hs)
+    assert match(z, [-1.0]) < 1e-6                 # theory §4.2: zeros = unobservable modes of (A, C_Hs)
     with pytest.raises(DesignError, match="observ") as info:
         ff.design_observer(pl, [0], dt=1e-4, poles=(-3.0, -4.0))
     assert "-1" in str(info.value)                # names the unobservable mode
@@ -156,7 +156,7 @@ def test_unobservable_unstable_mode_raises_invariant_zero():
 
 def test_paper_plant_has_no_invariant_zeros(observer, paper):
     aug = observer.aug
-    # spec §4.2: (A, C_Hs) observable on the printed model, so (Ab, Fb, Cb) has no zeros
+    # theory §4.2: (A, C_Hs) observable on the printed model, so (Ab, Fb, Cb) has no zeros
     assert obsv_rank(paper.A, paper.C[[1, 2, 5], :]) == 6
     assert unobservable_modes(paper.A, paper.C[[1, 2, 5], :]).size == 0
     assert invariant_zeros(aug.Ab, aug.Fb, aug.Cb).size == 0
@@ -172,7 +172,7 @@ def test_physical_plant_designs(paper_phys):
 
 
 def test_low_gain_observer_set(paper):
-    # spec §4.3: lower-gain set {-3, -3.5, ..., -5.5}, kappa = 20, ||L|| = 115
+    # theory §4.3: lower-gain set {-3, -3.5, ..., -5.5}, kappa = 20, ||L|| = 115
     obs = ff.design_observer(paper, MON, dt=1e-4, poles=(-3, -3.5, -4, -4.5, -5, -5.5), kappa=20.0)
     assert obs.report.quantities["norm_L"] == pytest.approx(115, rel=0.02)
     np.testing.assert_allclose(obs.Dt, obs.aug.FS.T, atol=1e-9)
@@ -186,7 +186,7 @@ def test_observer_report_json(observer):
 
 
 # ----------------------------------------------------------------------------------------------
-# invariant zeros (spec §4.2)
+# invariant zeros (theory §4.2)
 # ----------------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("num, den, zeros", [
@@ -206,7 +206,7 @@ def test_invariant_zeros_siso(num, den, zeros):
 
 
 def test_paper_literal_per_sensor_module_zeros_are_eig_A(paper):
-    # spec §4.2: observer i seeing only its own z_i has invariant zeros = eig(A), incl. +0.625
+    # theory §4.2: observer i seeing only its own z_i has invariant zeros = eig(A), incl. +0.625
     A, a_f = paper.A, 10.0
     eigA = np.linalg.eigvals(A)
     for i in (0, 3, 4):
@@ -221,7 +221,7 @@ def test_paper_literal_per_sensor_module_zeros_are_eig_A(paper):
 
 
 # ----------------------------------------------------------------------------------------------
-# controller (spec §5)
+# controller (theory §5)
 # ----------------------------------------------------------------------------------------------
 
 def test_controller_pole_placement(controller, paper):
@@ -241,7 +241,7 @@ def test_controller_unit_dc_gain_to_delta(controller):
 
 
 def test_controller_reference_numbers(controller):
-    # single-input placement is unique: spec §5.5 prints K0, N0, K_tot to 5-6 digits
+    # single-input placement is unique: theory §5.5 prints K0, N0, K_tot to 5-6 digits
     np.testing.assert_allclose(controller.K0.ravel(),
                                [0.26757, -0.15332, -1.34168, -0.04474, -0.07513, 0.11415], atol=1e-5)
     assert controller.N0[0, 0] == pytest.approx(0.102960, abs=1e-6)
@@ -261,7 +261,7 @@ def test_faulty_loop_check_passes_for_defaults(controller, paper):
     chk = [c for c in controller.report.checks if c.name.startswith("faulty loops")]
     assert len(chk) == 1 and chk[0].passed
     assert controller.report.passed
-    # spec §5.5: A - B K_tot M Hurwitz, max Re = -2.77, -2.50, -0.49, -0.52
+    # theory §5.5: A - B K_tot M Hurwitz, max Re = -2.77, -2.50, -0.49, -0.52
     A, B = paper.A, paper.B
     for diag, want in [((0.3, 1, 1, 1, 1, 1), -2.77), ((0, 1, 1, 1, 1, 1), -2.50),
                        ((1, 1, 1, 0, 1, 1), -0.49), ((1, 1, 1, 1, 0, 1), -0.52)]:
@@ -271,7 +271,7 @@ def test_faulty_loop_check_passes_for_defaults(controller, paper):
 
 
 def test_design_controller_needs_the_monitored_set(paper):
-    """The faulty-loop check of spec §5.5 is about the monitored sensors, so they must be named;
+    """The faulty-loop check of theory §5.5 is about the monitored sensors, so they must be named;
     with them, every other option at its default passes."""
     with pytest.raises(TypeError, match="monitored"):
         ff.design_controller(paper)
@@ -283,7 +283,7 @@ def test_design_controller_needs_the_monitored_set(paper):
 
 def test_printed_K_is_rejected(paper):
     A, B = paper.A, paper.B
-    # spec §5.5: eig(A - B K) contains +3.01 and eig(A + B K) contains +885
+    # theory §5.5: eig(A - B K) contains +3.01 and eig(A + B K) contains +885
     eig_m = np.linalg.eigvals(A - B @ PRINTED_K[None, :])
     eig_p = np.linalg.eigvals(A + B @ PRINTED_K[None, :])
     assert np.min(np.abs(eig_m - 3.01)) < 0.01
@@ -298,7 +298,7 @@ def test_printed_K_is_rejected(paper):
 
 
 def test_zero_error_gain_fails_faulty_loop_check(paper):
-    # spec §5.5: K = 0 is unstable under the S1 fault (+1.92)
+    # theory §5.5: K = 0 is unstable under the S1 fault (+1.92)
     with pytest.raises(DesignError, match="faulty loop") as info:
         ff.design_controller(paper, monitored=MON, K=np.zeros(6))
     assert "1.920" in str(info.value)

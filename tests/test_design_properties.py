@@ -1,4 +1,4 @@
-"""Property tests of the observer designs (spec §4.2-§4.5) over random plants, stable and
+"""Property tests of the observer designs (theory §4.2-§4.5) over random plants, stable and
 unstable (hypothesis, deterministic profile).
 
 * When the existence checks of §4.2 pass (and (A, C_healthy) is observable), Algorithm A meets

@@ -1,4 +1,4 @@
-"""Batch engine and real-time stepper (issue #4): batch == single runs, stepper == kernel,
+"""Batch engine and real-time stepper: batch == single runs, stepper == kernel,
 no allocation per real-time call, a diverging run flagged without stopping the others."""
 
 import tracemalloc

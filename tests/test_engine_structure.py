@@ -1,4 +1,4 @@
-"""The generated kernels' specialisation (issue #4): shared parameters compiled in, the one-lane
+"""The generated kernels' specialisation: shared parameters compiled in, the one-lane
 single-run engine, and runs without the observer.
 
 Contracts: whatever is compiled in, a run equals the scalar kernel's run to <= 1e-12 (flags and

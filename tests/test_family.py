@@ -1,4 +1,4 @@
-"""Forklift model family across speed and load, the gain schedule, and fixed vs scheduled (issue #3)."""
+"""Forklift model family across speed and load, the gain schedule, and fixed vs scheduled."""
 
 from __future__ import annotations
 
@@ -83,7 +83,7 @@ def test_tyre_load_scaling_keeps_the_understeer_gradient():
 
 def test_critical_speed_and_stability_check():
     empty, full = forklift_params(1.0, 0.0), forklift_params(1.0, 3500.0)
-    assert understeer_gradient(empty) == pytest.approx(-0.0715, abs=5e-4)        # spec §1.2
+    assert understeer_gradient(empty) == pytest.approx(-0.0715, abs=5e-4)        # theory §1.2
     assert bicycle_critical_speed(empty) == pytest.approx(5.0, abs=0.03)
     vc = critical_speed(empty)
     assert 4.9 < vc < bicycle_critical_speed(empty)

@@ -1,4 +1,4 @@
-"""Sensor fault library (spec §2): every fault type produces its documented reading in a
+"""Sensor fault library (theory §2): every fault type produces its documented reading in a
 simulation, and malformed fault inputs raise ForkliftFTC errors.
 
 The signal tests run the Hurwitz A_phys open loop (``controller=None``, a Step input) with the
@@ -40,7 +40,7 @@ def run(faults, *, horizon=3.0, u=0.005, controller=None, **kw):
 
 
 def hth(res, i):
-    """H_i theta(t) of the run (theta = sin 2t, spec §1.4)."""
+    """H_i theta(t) of the run (theta = sin 2t, theory §1.4)."""
     return res.scenario.plant.H[i, 0] * np.sin(2.0 * res.t)
 
 
@@ -84,7 +84,7 @@ def test_stuck_fault():
     res = run([Stuck("p", value=0.04, start=1.0)])
     i = IDX["p"]
     win = res.t >= 1.0
-    # the reading is the constant; the output disturbance is added afterwards (spec §2)
+    # the reading is the constant; the output disturbance is added afterwards (theory §2)
     np.testing.assert_allclose(res.y[win, i] - hth(res, i)[win], 0.04, atol=TOL)
     np.testing.assert_allclose(res.f[win, i], 0.04 - res.x[win, i], atol=TOL)
     assert zero(res.f[~win, i])
@@ -158,7 +158,7 @@ def test_dropout_nan_hold_and_immediate_flag():
     held = res.y[k_on - 1, i]
     conditioned = res.f[win, i] + res.x[win, i] + hth(res, i)[win]
     np.testing.assert_allclose(conditioned, held, atol=TOL)
-    # flagged at once, at the onset sample, and latched afterwards (spec §4.6)
+    # flagged at once, at the onset sample, and latched afterwards (theory §4.6)
     assert res.flag_times[j] == pytest.approx(t0, abs=1e-12)
     assert res.flags[k_on, j] == 1 and res.flags[k_on - 1, j] == 0
     assert np.all(res.flags[k_on:, j] == 1)

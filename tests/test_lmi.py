@@ -1,4 +1,4 @@
-"""Algorithm B (spec §4.3): the LMI observer design, its verified contract, solver fallback,
+"""Algorithm B (theory §4.3): the LMI observer design, its verified contract, solver fallback,
 infeasibility as DesignError, method selection and the A/B comparison report."""
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from forklift_ftc.design.lmi import DECAY_RTOL, lmi_contract
 from forklift_ftc.errors import ArgumentTypeError, DesignError, DimensionError, NonFiniteError, ParameterError
 
 MON = ("gamma", "p", "delta")
-#: spec §4.3: ||L|| of the minimum-norm solution on the printed model
+#: theory §4.3: ||L|| of the minimum-norm solution on the printed model
 SPEC_NORM_L = {1.0: 2.4, 2.0: 3.8, 3.0: 57.0}
 
 
@@ -33,7 +33,7 @@ def small():
 
 
 def assert_B_contract(obs, alpha):
-    """The contract of spec §4.3 Algorithm B, measured independently of the design code."""
+    """The contract of theory §4.3 Algorithm B, measured independently of the design code."""
     aug, P, L, D = obs.aug, obs.P, obs.L, obs.D
     N, p = aug.Ab.shape[0], aug.Cb.shape[0]
     q = aug.Fb.shape[1]
@@ -75,7 +75,7 @@ def test_paper_plant_contract(lmi_designs, alpha):
 
 @pytest.mark.parametrize("alpha", sorted(SPEC_NORM_L))
 def test_paper_plant_norm_L_matches_spec(lmi_designs, alpha):
-    # spec §4.3: ||L|| = 2.4 / 3.8 / 57 for alpha = 1 / 2 / 3 (reference numbers from CLARABEL)
+    # theory §4.3: ||L|| = 2.4 / 3.8 / 57 for alpha = 1 / 2 / 3 (reference numbers from CLARABEL)
     q = lmi_designs[alpha].report.quantities
     assert q["norm_L"] == pytest.approx(SPEC_NORM_L[alpha], rel=0.05)
     assert q["norm_L"] <= q["lmi_t"] * (1 + 1e-3)           # ||L|| <= ||Y|| <= t because P >= I (to solver accuracy)
@@ -142,7 +142,7 @@ def test_huge_alpha_is_infeasible(paper):
 
 
 def test_stable_invariant_zero_bounds_the_decay_rate():
-    # x1 (eigenvalue -1) is not seen by the healthy sensor: invariant zero at -1 (spec §4.2).
+    # x1 (eigenvalue -1) is not seen by the healthy sensor: invariant zero at -1 (theory §4.2).
     # Algorithm A needs (A, C_h) observable; B only a stable zero, and then alpha < 1.
     pl = ff.LinearPlant(A=np.diag([-1.0, -2.0]), B=[[1.0], [1.0]], C=np.eye(2))
     with pytest.raises(DesignError) as info:
@@ -326,7 +326,7 @@ def test_scenario_observer_options_select_B(paper):
 
 
 def test_S1_closed_loop_with_B_is_worse(paper):
-    # spec §4.3/§8: the minimum-norm alpha = 2 design reconstructs worse in closed loop (S1 RMS 0.039,
+    # theory §4.3/§8: the minimum-norm alpha = 2 design reconstructs worse in closed loop (S1 RMS 0.039,
     # with the §4.5 injection "full"); the steady-state exact injection "dc" (B's default) halves
     # most of that gap but A stays best
     from forklift_ftc.experiment import run_case
@@ -373,7 +373,7 @@ def test_compare_on_the_printed_model(paper):
     assert q["B.norm_L"] == pytest.approx(3.8, rel=0.05)
     assert q["A.slowest_pole"] == pytest.approx(-8.0, abs=1e-6)
     assert -2.0 * (1 + 0.2) <= np.real(q["B.slowest_pole"]) <= -2.0 * (1 - DECAY_RTOL)
-    assert q["A.lambda_min_Q"] == pytest.approx(6.9e-4, rel=0.02)     # spec §4.3
+    assert q["A.lambda_min_Q"] == pytest.approx(6.9e-4, rel=0.02)     # theory §4.3
     assert q["B.lambda_min_Q"] > 0 and q["B.lambda_min_Q_over_norm_P"] > 0
     assert q["A.kappa"] == 50.0 and q["B.kappa"] > 0
     assert q["A.loop_gain_g"] == pytest.approx(1.005) and q["B.loop_gain_g"] <= 2
@@ -390,7 +390,7 @@ def test_compare_passes_options_and_reports_a_failed_design(paper):
                                    poles=(-3, -3.5, -4, -4.5, -5, -5.5))
     assert not rep.passed
     a, b = rep.checks
-    assert a.passed and rep.quantities["A.norm_L"] == pytest.approx(115, rel=0.02)   # low-gain set, spec §4.3
+    assert a.passed and rep.quantities["A.norm_L"] == pytest.approx(115, rel=0.02)   # low-gain set, theory §4.3
     assert not b.passed and b.value == "LMI feasibility" and "infeasible" in b.detail
     assert "B.norm_L" not in rep.quantities and "failed" in rep.quantities["table"]
     json.loads(rep.to_json())

@@ -1,4 +1,4 @@
-"""Metrics (spec §6): hand-computable cases of the building blocks and the schema of evaluate()."""
+"""Metrics (theory §6): hand-computable cases of the building blocks and the schema of evaluate()."""
 
 from __future__ import annotations
 
@@ -126,7 +126,7 @@ def test_evaluate_schema_types(s1_metrics):
     m = s1_metrics
     assert isinstance(m, Metrics)
     assert isinstance(m.t_detect_s, float)
-    assert m.t_detect_s == pytest.approx(4.02, abs=0.05)          # spec §8
+    assert m.t_detect_s == pytest.approx(4.02, abs=0.05)          # theory §8
     assert isinstance(m.windows, list) and len(m.windows) == 1
     w = m.windows[0]
     assert set(w) == {"sensor", "t0", "t1", "t_conv_s", "rms_error", "rms_fault"}
@@ -135,7 +135,7 @@ def test_evaluate_schema_types(s1_metrics):
     for k in ("t0", "t1", "rms_error", "rms_fault"):
         assert isinstance(w[k], float) and math.isfinite(w[k])
     assert _num_or_none(w["t_conv_s"])
-    assert w["t_conv_s"] <= 0.05                                   # spec §8: 0.004 s
+    assert w["t_conv_s"] <= 0.05                                   # theory §8: 0.004 s
     for k in ("max_false_fhat", "chatter_u_pp", "peak_u"):
         assert isinstance(getattr(m, k), float) and math.isfinite(getattr(m, k))
     assert _num_or_none(m.t_recover_s) and _num_or_none(m.t_recover10_s)
@@ -146,13 +146,13 @@ def test_evaluate_schema_types(s1_metrics):
 
 def test_evaluate_reference_values(s1_metrics):
     m = s1_metrics
-    # spec §6: tol_j = 0.05 max|x_ff,j| = [0.0114, 0.0014, 0.0050]
+    # theory §6: tol_j = 0.05 max|x_ff,j| = [0.0114, 0.0014, 0.0050]
     np.testing.assert_allclose(m.tolerances, [0.0114, 0.0014, 0.0050], rtol=0.05)
-    # spec §8, S1: RMS 0.0066 (RMS f 0.127); peak dev 4-8 s 0.070, 0.033, 0.032; T_rec 1.24
+    # theory §8, S1: RMS 0.0066 (RMS f 0.127); peak dev 4-8 s 0.070, 0.033, 0.032; T_rec 1.24
     assert m.windows[0]["rms_fault"] == pytest.approx(0.127, rel=0.05)
     np.testing.assert_allclose(m.peak_dev_4_8, [0.070, 0.033, 0.032], rtol=0.1)
     assert m.t_recover_s == pytest.approx(1.24, abs=0.05)
-    # spec §9: no chattering with g <= 2
+    # theory §9: no chattering with g <= 2
     assert m.chatter_u_pp < 1e-6
 
 
@@ -181,7 +181,7 @@ def test_evaluate_S3_windows():
     # the zero-valued window [10, 12) is not a fault window; the last one is clipped at 20 s
     assert [(w["t0"], w["t1"]) for w in m.windows] == [(4.0, 10.0), (12.0, 20.0)]
     assert all(w["sensor"] == "delta" for w in m.windows)
-    # spec §8: RMS f 0.06 / 0.09; t_conv 0.002 / 0.078
+    # theory §8: RMS f 0.06 / 0.09; t_conv 0.002 / 0.078
     np.testing.assert_allclose([w["rms_fault"] for w in m.windows], [0.06, 0.09], rtol=1e-9)
     assert m.windows[1]["t_conv_s"] == pytest.approx(0.078, abs=0.02)
 

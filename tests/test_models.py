@@ -1,4 +1,4 @@
-"""Plant models (spec §1): the physical builders reproduce the printed matrices, LinearPlant
+"""Plant models (theory §1): the physical builders reproduce the printed matrices, LinearPlant
 validates its input with specific errors, and python-control interop round-trips."""
 
 from __future__ import annotations
@@ -29,9 +29,9 @@ def _match_eigs(got, want):
 
 def test_forklift_plant_reproduces_printed_A_and_B(paper):
     fp = ff.forklift_plant(ff.ForkliftParams())
-    # spec §1.1: the printed A is reproduced to 5e-5 (the rounding of its printed digits)
+    # theory §1.1: the printed A is reproduced to 5e-5 (the rounding of its printed digits)
     assert np.max(np.abs(fp.A - paper.A)) <= 1e-4
-    assert np.array_equal(fp.B, paper.B)          # B = 98.8506 e6 exactly (spec §1.3)
+    assert np.array_equal(fp.B, paper.B)          # B = 98.8506 e6 exactly (theory §1.3)
     assert np.array_equal(fp.C, np.eye(6))
     assert fp.state_names == paper.state_names == ("gamma", "beta", "psi", "p", "delta", "delta_dot")
 
@@ -41,7 +41,7 @@ def test_physical_aligning_sign_gives_hurwitz_A_phys(paper_phys):
     assert np.max(np.abs(fp.A - paper_phys.A)) <= 1e-4
     assert np.linalg.eigvals(fp.A).real.max() < 0
     assert np.linalg.eigvals(paper_phys.A).real.max() < 0
-    # spec §1.3: eig(A_phys) = -21.52, -3.25, -1.14 +/- 5.07j, -0.83 +/- 0.74j (2 decimals)
+    # theory §1.3: eig(A_phys) = -21.52, -3.25, -1.14 +/- 5.07j, -0.83 +/- 0.74j (2 decimals)
     want = [-21.52, -3.25, -1.14 + 5.07j, -1.14 - 5.07j, -0.83 + 0.74j, -0.83 - 0.74j]
     assert _match_eigs(np.linalg.eigvals(paper_phys.A), want) < 0.01
 
@@ -56,7 +56,7 @@ def test_physical_variant_only_flips_row6_aligning_terms(paper, paper_phys):
 
 def test_printed_A_has_unstable_eigenvalue_0625(paper):
     eig = np.linalg.eigvals(paper.A)
-    # spec §1.3: the printed sign s = +1 gives the open-loop eigenvalue +0.625
+    # theory §1.3: the printed sign s = +1 gives the open-loop eigenvalue +0.625
     assert np.min(np.abs(eig - 0.625)) < 5e-4
     assert np.sum(eig.real > 0) == 1
 
@@ -74,9 +74,9 @@ def test_lateral_model_solves_M1_A4_equals_M2():
 
 def test_lateral_model_checks_of_spec_1_2():
     lat = ff.lateral_model()
-    # spec §1.2: eig(A4) = {-21.89, -2.70, -1.17 +/- 5.10j}
+    # theory §1.2: eig(A4) = {-21.89, -2.70, -1.17 +/- 5.10j}
     assert _match_eigs(np.linalg.eigvals(lat.A), [-21.89, -2.70, -1.17 + 5.10j, -1.17 - 5.10j]) < 0.01
-    # spec §1.2: DC gains per rad of delta: gamma 2.238, beta -0.157, psi 0.321
+    # theory §1.2: DC gains per rad of delta: gamma 2.238, beta -0.157, psi 0.321
     dc = -np.linalg.solve(lat.A, lat.B).ravel()
     np.testing.assert_allclose(dc[:3], [2.238, -0.157, 0.321], atol=1.5e-3)
 
@@ -109,7 +109,7 @@ def test_forklift_params_validation():
 
 def test_paper_uncertainty_realisation():
     unc = ff.paper_uncertainty()
-    # spec §1.4: ||dA|| = ||dB|| = 0.1, kinematic rows 3 and 5 unperturbed
+    # theory §1.4: ||dA|| = ||dB|| = 0.1, kinematic rows 3 and 5 unperturbed
     assert np.linalg.norm(unc.dA, 2) == pytest.approx(0.1)
     assert np.linalg.norm(unc.dB, 2) == pytest.approx(0.1)
     assert np.all(unc.dA[[2, 4]] == 0) and np.all(unc.dB[[2, 4]] == 0)
@@ -117,7 +117,7 @@ def test_paper_uncertainty_realisation():
 
 
 def test_paper_H_is_the_output_disturbance(paper):
-    np.testing.assert_array_equal(paper.H.ravel(), [0.2, 0.02, 0, 0.04, 0.3, 0])   # spec §1.4
+    np.testing.assert_array_equal(paper.H.ravel(), [0.2, 0.02, 0, 0.04, 0.3, 0])   # theory §1.4
     assert paper.n_disturbances == 1
     assert ff.paper_plant(H=None).n_disturbances == 0
 

@@ -1,8 +1,8 @@
-"""Simulation (spec §4-§6, §8): determinism of split and decimated runs, fault reconstruction
+"""Simulation (theory §4-§6, §8): determinism of split and decimated runs, fault reconstruction
 in closed and open loop (also on a second plant), the paper scenarios S1-S3 against the
-reference numbers of spec §8, divergence handling and the pure-Python kernel.
+reference numbers of theory §8, divergence handling and the pure-Python kernel.
 
-All runs use dt = 1e-3 (spec §8: S1-S3 numbers change by <= 1e-4 / 0.01 s against 1e-4).
+All runs use dt = 1e-3 (theory §8: S1-S3 numbers change by <= 1e-4 / 0.01 s against 1e-4).
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ def test_constant_bias_reconstructed(bias_runs):
     fh = res.f_hat[late]
     assert np.abs(fh[:, 1] - 0.1).max() <= 0.01 * 0.1          # within 1 % of the bias
     assert np.abs(fh[:, [0, 2]]).max() < 1e-6                   # healthy channels: no false estimate
-    # detection of p only; spec §4.6: |f_hat| > J for T_d
+    # detection of p only; theory §4.6: |f_hat| > J for T_d
     assert np.isnan(res.flag_times[[0, 2]]).all()
     assert 1.0 < res.flag_times[1] < 1.1
 
@@ -128,8 +128,8 @@ def test_small_bias_reconstructed_with_dA_dB_off(paper):
 
 
 def test_adaptive_gain_settles_on_the_band(bias_runs):
-    """Plestan law (spec §4.4): rho is stationary only where |s| = lambda; rho settles below
-    |f|(1 + delta/lambda) (the spec's 'about' value, reached when nu carries all of f)."""
+    """Plestan law (theory §4.4): rho is stationary only where |s| = lambda; rho settles below
+    |f|(1 + delta/lambda) (the 'about' value of theory §4.4, reached when nu carries all of f)."""
     res = bias_runs["full"]
     obs = res.observer
     late = res.t >= 6.0
@@ -141,7 +141,7 @@ def test_adaptive_gain_settles_on_the_band(bias_runs):
 
 
 def test_fhat_nu_mode_has_boundary_layer_bias(bias_runs):
-    # spec §4.5: f_hat = nu alone leaves a bias of about kappa * lambda / a_f = 0.025
+    # theory §4.5: f_hat = nu alone leaves a bias of about kappa * lambda / a_f = 0.025
     res = bias_runs["nu"]
     obs = res.observer
     late = res.t >= 6.0
@@ -159,7 +159,7 @@ def test_fhat_nu_mode_worse_on_S1(s1_runs):
     assert nu.observer.fhat_mode == "nu"
     m_full = ff.evaluate(full, base).windows[0]["rms_error"]
     m_nu = ff.evaluate(nu, ff.simulate(nu.scenario.fault_free())).windows[0]["rms_error"]
-    # spec §8 sensitivity: f_hat = nu gives 0.027 in S1 against 0.0066
+    # theory §8 sensitivity: f_hat = nu gives 0.027 in S1 against 0.0066
     assert m_nu > 0.02
     assert m_nu > 3 * m_full
 
@@ -213,10 +213,10 @@ def test_open_loop_observer_on_second_plant(make, sensor, poles, bias, u):
 
 
 # ----------------------------------------------------------------------------------------------
-# paper scenarios S1-S3 against spec §8
+# paper scenarios S1-S3 against theory §8
 # ----------------------------------------------------------------------------------------------
 
-# spec §8: RMS(f_hat - f) per window, max false f_hat, T_rec
+# theory §8: RMS(f_hat - f) per window, max false f_hat, T_rec
 REFERENCE = {"S1": ([0.0066], 0.0036, 1.24, 0), "S2": ([0.0014], 0.0087, 1.28, 1),
              "S3": ([0.0020, 0.0026], 0.0095, 1.50, 2)}
 
@@ -235,7 +235,7 @@ def test_paper_scenarios_detect_isolate_reconstruct(paper_runs, name):
     res, base = paper_runs[name]
     rms_ref, false_ref, trec_ref, channel = REFERENCE[name]
     assert res.status == base.status == "ok"
-    # spec §8: detection at 4.02 s, isolation of the faulty channel only
+    # theory §8: detection at 4.02 s, isolation of the faulty channel only
     assert res.flag_times[channel] == pytest.approx(4.02, abs=0.05)
     others = [j for j in range(3) if j != channel]
     assert np.isnan(res.flag_times[others]).all()
@@ -249,9 +249,9 @@ def test_paper_scenarios_detect_isolate_reconstruct(paper_runs, name):
     for w, ref in zip(m.windows, rms_ref):
         assert w["sensor"] == MON[channel]
         assert abs(w["rms_error"] - ref) <= max(0.25 * ref, 0.002), (w, ref)
-    assert m.max_false_fhat < res.observer.J                   # spec §4.6: below J
+    assert m.max_false_fhat < res.observer.J                   # theory §4.6: below J
     assert abs(m.max_false_fhat - false_ref) <= max(0.25 * false_ref, 0.002)
-    # spec §8: T_rec changes by <= 0.01 s at dt = 1e-3
+    # theory §8: T_rec changes by <= 0.01 s at dt = 1e-3
     assert m.t_recover_s == pytest.approx(trec_ref, abs=0.05)
     assert m.false_flags == []
 
@@ -261,7 +261,7 @@ def test_fault_free_baseline(s1_runs):
     assert base.scenario.faults == () and base.controller.variant == "noftc"
     assert np.isnan(base.flag_times).all()
     assert np.abs(base.f).max() <= 1e-15
-    # spec §4.6: false-estimate level from the model uncertainty stays below J
+    # theory §4.6: false-estimate level from the model uncertainty stays below J
     assert np.abs(base.f_hat).max() < base.observer.J
 
 
@@ -270,7 +270,7 @@ def test_reference_signal_and_model(s1_runs):
     on = (res.t >= 2.0) & (res.t < 16.0)
     np.testing.assert_array_equal(res.r[on, 0], 0.1)
     np.testing.assert_array_equal(res.r[~on, 0], 0.0)
-    # reference model has unit DC gain to delta (spec §5.2): settled at 16 s
+    # reference model has unit DC gain to delta (theory §5.2): settled at 16 s
     k = np.searchsorted(res.t, 16.0 - DT)
     assert res.xs[k, 4] == pytest.approx(0.1, abs=1e-4)
     assert np.abs(res.xs[:int(2.0 / DT)]).max() == 0
