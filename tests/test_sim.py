@@ -285,6 +285,22 @@ def test_explicit_designs_equal_default_designs(s1_runs):
     assert_same_run({n: getattr(res, n) for n in FIELDS}, again, atol=0)
 
 
+def test_simulate_refuses_a_controller_designed_for_another_run(s1_runs):
+    """One source of truth: the scenario's T_r and variant must be the design's (refused before any step)."""
+    res, _ = s1_runs
+    scn = res.scenario
+    obs = ff.design_observer(scn.plant, scn.monitored, dt=scn.dt)
+    ctrl = ff.design_controller(scn.plant, monitored=scn.monitored, T_r=scn.T_r)
+    with pytest.raises(ff.ParameterError, match=r"designed with T_r = 8.0 s, scenario .* has T_r = 5.0 s"):
+        ff.simulate(scn.replace(T_r=5.0), observer=obs, controller=ctrl)
+    with pytest.raises(ff.ParameterError, match=r"designed as variant 'ismc', scenario .* runs 'smc'"):
+        ff.simulate(scn.replace(controller="smc"), observer=obs, controller=ctrl)
+    with pytest.raises(ff.ParameterError, match="variant 'smc'"):
+        ff.simulate_batch([scn], observers=[obs], controllers=[ctrl.with_variant("smc")])
+    # "noftc" never switches, so its T_r does not matter
+    ff.simulate(scn.fault_free().replace(T_r=5.0), observer=obs, controller=ctrl.with_variant("noftc"), t_end=0.01)
+
+
 # ----------------------------------------------------------------------------------------------
 # divergence, dataframe
 # ----------------------------------------------------------------------------------------------

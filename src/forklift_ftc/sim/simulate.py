@@ -219,6 +219,16 @@ def resolve_designs(scenario: Scenario, observer, controller):
         opts = dict(monitored=scenario.monitored, T_r=scenario.T_r, variant=scenario.controller)
         opts.update(scenario.controller_options)
         controller = design_controller(plant, **opts)
+    else:
+        if controller.variant != scenario.controller:
+            raise ParameterError(f"controller was designed as variant {controller.variant!r}, scenario "
+                                 f"{scenario.name!r} runs {scenario.controller!r}; pass "
+                                 f"controller.with_variant({scenario.controller!r}) or set the scenario's controller")
+        same_T_r = controller.T_r == scenario.T_r or math.isclose(controller.T_r, scenario.T_r, rel_tol=1e-12)
+        if controller.variant != "noftc" and not same_T_r:          # "noftc" never switches
+            raise ParameterError(f"controller was designed with T_r = {controller.T_r} s, scenario "
+                                 f"{scenario.name!r} has T_r = {scenario.T_r} s (the metrics measure recovery "
+                                 "from the scenario's T_r); design the controller with the scenario's T_r")
     return observer, controller
 
 
