@@ -361,7 +361,8 @@ def test_simulate_unwritable_out(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x", encoding="utf-8")
     cfg = fast_copy(EXAMPLES / "s1_gain_fault.toml", tmp_path)
-    cfg.write_text(cfg.read_text(encoding="utf-8").replace("horizon = 20.0", "horizon = 1.0"), encoding="utf-8")
+    text = cfg.read_text(encoding="utf-8").replace("horizon = 20.0", "horizon = 1.0").replace("T_r = 8.0", "T_r = 0.5")
+    cfg.write_text(text, encoding="utf-8")      # (a T_r written beyond the horizon is an error of its own)
     code, out, err = run_cli(["simulate", "--config", cfg, "--out", blocker / "sub", "--no-figures"], capsys)
     assert_one_line_error(code, out, err, r"file|directory", "simulate")
 

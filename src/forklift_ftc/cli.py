@@ -148,7 +148,7 @@ def _plant_and_monitored(args):
     if args.monitored:
         mon = tuple(s.strip() for s in args.monitored.split(",") if s.strip())
     if not mon:
-        raise ParameterError("no monitored sensors: give --monitored or a 'monitored' list in the plant file")
+        raise ParameterError("no monitored sensors: give --monitored or a non-empty 'monitored' list in the file")
     return plant, mon, scn
 
 

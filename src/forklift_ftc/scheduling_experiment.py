@@ -33,7 +33,7 @@ import numpy as np
 from ._validate import as_float
 from .design.controller import ControllerDesign, design_controller
 from .design.observer import ObserverDesign, design_observer
-from .design.schedule import DEFAULT_SCHEDULE_LOADS, DEFAULT_SCHEDULE_SPEEDS, ScheduledDesign, design_schedule
+from .design.schedule import DEFAULT_SCHEDULE_LOADS, DEFAULT_SCHEDULE_SPEEDS, ScheduledDesign, _locate, design_schedule
 from .errors import ArgumentTypeError, ParameterError
 from .metrics import Metrics, evaluate
 from .models.forklift import paper_plant, paper_uncertainty
@@ -298,6 +298,9 @@ def compare_fixed_vs_scheduled(scenarios=("S1", "S2", "S3"), speeds=(1.5, 4.0), 
     oopts = dict(observer_options or {})
     copts = dict(DEFAULT_CONTROLLER_OPTIONS if controller_options is None else controller_options)
     if schedule is None:
+        for v in vs:               # off the default grid: fail before designing the grid
+            _locate("v", v, tuple(DEFAULT_SCHEDULE_SPEEDS), "m/s")
+        _locate("load_kg", load_kg, tuple(DEFAULT_SCHEDULE_LOADS), "kg")
         schedule = design_schedule(DEFAULT_SCHEDULE_SPEEDS, DEFAULT_SCHEDULE_LOADS, monitored=MONITORED, dt=dt,
                                    observer_options=oopts, controller_options=copts, aligning_sign=aligning_sign,
                                    family_options=family_options)

@@ -627,12 +627,10 @@ def load_campaign_spec(path) -> CampaignSpec:
         File unreadable or not TOML, unknown key, invalid value or distribution (the message
         names the file and the key).
     """
+    from ..io.config import read_text
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read campaign spec: {exc.strerror or exc}") from None
-    return campaign_from_toml(text, source=str(path))
+    return campaign_from_toml(read_text(path, "campaign spec"), source=str(path))
 
 
 def campaign_from_toml(text: str, *, source: str = "campaign") -> CampaignSpec:
@@ -723,10 +721,18 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
     if not isinstance(ctrls, list) or not ctrls:
         raise ctx.err("controllers", f"must be a non-empty list of {', '.join(VARIANTS)}, got {ctrls!r}")
     for c in ctrls:
-        if c not in VARIANTS:
+        if not isinstance(c, str) or c not in VARIANTS:
             raise ctx.err("controllers", f"unknown controller {c!r}; known: {', '.join(VARIANTS)}")
     if len(set(ctrls)) != len(ctrls):
         raise ctx.err("controllers", f"duplicated controller(s) in {ctrls!r}")
+    if "T_r" in d:             # as in scenario files: the default 8 s is left alone
+        from ..sim.scenario import check_switch_time
+
+        try:
+            for c in ctrls:
+                check_switch_time(T_r, horizon, c)
+        except ForkliftFTCError as exc:
+            raise ctx.err("T_r", str(exc)) from None
     sensors = tuple(SBW_STATES)
     monitored = _names(d.get("monitored", ["gamma", "p", "delta"]), "monitored", ctx, sensors)
 
@@ -823,7 +829,8 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
     ftype = parse_distribution(ft.get("type", {"dist": "choice", "values": ["gain", "stuck", "bias", "drift"]}),
                                ctx=ctx, key="faults.type", kind="str", allowed=CAMPAIGN_FAULT_TYPES)
     fsensor = ft.get("sensor", {"dist": "choice", "values": list(monitored)})
-    for v in (fsensor.get("values", [fsensor.get("value")]) if isinstance(fsensor, dict) else [fsensor]):
+    named = fsensor.get("values", [fsensor.get("value")]) if isinstance(fsensor, dict) else [fsensor]
+    for v in (named if isinstance(named, list) else []):      # a non-array: parse_distribution says so
         if isinstance(v, str) and v not in sensors:
             raise ctx.err("faults.sensor", f"unknown sensor {v!r}; known: {', '.join(sensors)}")
         if isinstance(v, str) and v not in monitored:
@@ -893,6 +900,8 @@ def _observer_options(obs: dict, ctx: _Ctx) -> dict:
         if k in obs:
             raise ctx.err(f"observer.{k}", f"give {k} in [detection], not in [observer]")
     preset = obs.pop("preset", "default")
+    if not isinstance(preset, str):
+        raise ctx.err("observer.preset", f"must be a preset name (a string), got {preset!r}")
     try:
         opts = observer_options(preset, **obs)
     except ForkliftFTCError as exc:

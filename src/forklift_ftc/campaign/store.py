@@ -162,10 +162,12 @@ class CampaignStore:
             manifest = json.loads(mpath.read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise ParameterError(f"{root} holds no campaign (no {MANIFEST})") from None
-        except (OSError, json.JSONDecodeError) as exc:
+        except (OSError, ValueError) as exc:          # ValueError: not UTF-8 or not JSON
             raise ParameterError(f"{mpath}: unreadable manifest: {exc}") from None
-        if manifest.get("format") != FORMAT:
-            raise ParameterError(f"{mpath}: not a forklift-ftc campaign manifest (format {manifest.get('format')!r})")
+        if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+            given = manifest.get("format") if isinstance(manifest, dict) else f"a JSON {type(manifest).__name__}"
+            raise ParameterError(f"{mpath}: not a forklift-ftc campaign manifest (expected format {FORMAT!r}, "
+                                 f"got {given!r})")
         return cls(root, manifest)
 
     # -- state -----------------------------------------------------------------------------

@@ -6,7 +6,7 @@ Layout (every key optional except where noted; see ``examples/*.toml``)::
     plant = "paper"          # "paper", "paper-phys", "forklift" (from [forklift]) or a [plant] table
     dt = 1e-4                # [s]
     horizon = 20.0           # [s]
-    T_r = 8.0                # FTC switch-on [s]
+    T_r = 8.0                # FTC switch-on [s]; given, it must lie before the horizon (inf: never)
     controller = "ismc"      # "ismc", "smc", "noftc" or "none" (open loop: [[reference]] is u)
     monitored = ["gamma", "p", "delta"]
     uncertainty = 0.1        # scale of the theory §1.4 dA/dB realisation (paper plants), 0/false: off
@@ -33,6 +33,12 @@ Layout (every key optional except where noted; see ``examples/*.toml``)::
     [controller_design]      # keyword options of design_controller (reference_poles, error_poles, tau, ...)
     [forklift]               # ForkliftParams overrides and aligning_sign, for plant = "forklift"
     [plant]                  # A, B, C, H (nested lists), state_names, input_names, sensor_names, name
+
+Files are UTF-8 (:func:`read_text`).  Every malformed value is a :class:`ConfigError` naming the
+file and the key, e.g. ``case.toml: [faults] must be an array of tables ([[faults]] sections), got
+a number (3)``.  A fault that starts after the horizon is accepted (it never acts); so is the
+default ``T_r`` of 8 s with a shorter horizon, but a ``T_r`` written at or beyond the horizon is
+an error for the "ismc" and "smc" controllers (:func:`~forklift_ftc.sim.scenario.check_switch_time`).
 """
 
 from __future__ import annotations
@@ -44,17 +50,68 @@ from pathlib import Path
 import numpy as np
 
 
+from .._validate import as_float
 from ..errors import ConfigError, ForkliftFTCError
 from ..design.observer import observer_options
 from ..faults import fault_from_dict
 from ..models.forklift import ForkliftParams, forklift_plant, paper_plant, paper_uncertainty
 from ..models.plant import LinearPlant
-from ..sim.scenario import Scenario, Step, Theta
+from ..sim.scenario import Scenario, Step, Theta, check_switch_time
 
 TOP_KEYS = {"name", "description", "plant", "dt", "horizon", "T_r", "controller", "monitored", "uncertainty",
             "recovery_end", "theta", "reference", "faults", "observer", "controller_design", "forklift"}
 THETA_KEYS = {"enabled", "amplitude", "omega", "phase", "bias"}
 PLANT_KEYS = {"A", "B", "C", "H", "state_names", "input_names", "sensor_names", "name"}
+STEP_KEYS = {"start", "end", "value", "channel"}
+
+
+def read_text(path, what: str = "file") -> str:
+    """The text of an input file, read as UTF-8 (a UTF-8 byte-order mark is dropped).
+
+    The one place the file readers (scenario and plant files, logs, campaign specs) open a file.
+
+    Raises
+    ------
+    ConfigError
+        The file cannot be read, or is not UTF-8 text (the message names the file, the offset
+        of the first bad byte and, for a UTF-16 file, says so).
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read {what}: {exc.strerror or exc}") from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        bom = data[:2] in (b"\xff\xfe", b"\xfe\xff")
+        given = "UTF-16 text (it starts with a UTF-16 byte-order mark)" if bom else \
+            f"the byte 0x{data[exc.start]:02x} at offset {exc.start}, which is not UTF-8 (Latin-1 text or binary?)"
+        raise ConfigError(f"{path}: cannot read {what}: expected UTF-8 text, got {given}; save it as UTF-8") from None
+
+
+def read_toml(path, what: str = "file") -> dict:
+    """The parsed TOML of a UTF-8 file (:func:`read_text`); ConfigError naming the file otherwise."""
+    text = read_text(path, what)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+
+
+def _kind(v) -> str:
+    """The TOML name of a parsed value's type (for messages)."""
+    if isinstance(v, bool):
+        return "a boolean"
+    if isinstance(v, (int, float)):
+        return f"a number ({v!r})"
+    if isinstance(v, str):
+        return f"a string ({v!r})"
+    if isinstance(v, list):
+        return "an array"
+    if isinstance(v, dict):
+        return "a table"
+    return type(v).__name__
 
 
 def load_config(path) -> Scenario:
@@ -67,15 +124,7 @@ def load_config(path) -> Scenario:
         file and the key).
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read config file: {exc.strerror or exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    return scenario_from_dict(data, source=str(path))
+    return scenario_from_dict(read_toml(path, "config file"), source=str(path))
 
 
 def _err(source: str, key: str, msg: str) -> ConfigError:
@@ -107,9 +156,29 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
     unknown = set(d) - TOP_KEYS
     if unknown:
         raise ConfigError(f"{source}: unknown key(s) {sorted(unknown)}; known: {sorted(TOP_KEYS)}")
-    key = "plant"
+    key = "name"
     try:
+        for key in ("name", "description"):
+            if key in d and not isinstance(d[key], str):
+                raise ConfigError(f"must be a string, got {_kind(d[key])}")
+        for key in ("theta", "observer", "controller_design", "forklift"):
+            if not isinstance(d.get(key, {}), dict):
+                raise ConfigError(f"must be a table, got {_kind(d[key])}")
+        for key in ("reference", "faults"):
+            v = d.get(key, [])
+            if not isinstance(v, list):
+                raise ConfigError(f"must be an array of tables ([[{key}]] sections), got {_kind(v)}")
+            for i, e in enumerate(v):
+                if not isinstance(e, dict):
+                    raise ConfigError(f"entry {i + 1} must be a table (a [[{key}]] section), got {_kind(e)}")
+        key = "plant"
         spec = d.get("plant", "paper")
+        if not isinstance(spec, (str, dict)):
+            raise ConfigError(f"must be 'paper', 'paper-phys', 'forklift' or a [plant] table, got {_kind(spec)}")
+        if "forklift" in d and spec != "forklift":
+            key = "forklift"
+            given = f"plant = {spec!r}" if isinstance(spec, str) else "a [plant] table"
+            raise ConfigError(f"applies only to plant = 'forklift', got {given}")
         fk = dict(d.get("forklift", {}))
         if isinstance(spec, str):
             if spec == "paper":
@@ -134,22 +203,22 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
         uncertainty = paper_uncertainty(unc) if unc else None
         key = "theta"
         th = d.get("theta", {})
-        if not isinstance(th, dict):
-            raise ConfigError(f"must be a table, got {type(th).__name__}")
         bad = set(th) - THETA_KEYS
         if bad:
             raise ConfigError(f"unknown key(s) {sorted(bad)}; known: {sorted(THETA_KEYS)}")
+        if not isinstance(th.get("enabled", True), bool):
+            raise ConfigError(f"enabled must be true or false, got {_kind(th['enabled'])}")
         theta = Theta(**{k: v for k, v in th.items() if k != "enabled"}) if th.get("enabled", True) else None
         key = "reference"
         ref = d.get("reference", [{"start": 2.0, "end": 16.0, "value": 0.1}] if "reference" not in d else [])
-        if not isinstance(ref, list):
-            raise ConfigError("must be an array of tables [[reference]] with start, end, value")
+        for i, r in enumerate(ref):
+            bad = set(r) - STEP_KEYS
+            if bad:
+                raise ConfigError(f"entry {i + 1}: unknown key(s) {sorted(bad)}; known: {sorted(STEP_KEYS)}")
         steps = tuple(Step(start=r.get("start", 0.0), end=r.get("end", math.inf), value=r["value"],
                            channel=r.get("channel", 0)) for r in ref)
         key = "faults"
         fl = d.get("faults", [])
-        if not isinstance(fl, list):
-            raise ConfigError("must be an array of tables [[faults]]")
         faults = tuple(fault_from_dict(f) for f in fl)
         for f in faults:
             plant.sensor_index(f.sensor)
@@ -163,18 +232,33 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
             plant.sensor_index(sname)
         key = "controller"
         ctrl = d.get("controller", "ismc")
+        if not isinstance(ctrl, str):
+            raise ConfigError(f"must be 'ismc', 'smc', 'noftc' or 'none' (open loop), got {_kind(ctrl)}")
         ctrl = None if ctrl in ("none", "off", "open-loop") else ctrl
         key = "observer"
         obs = dict(d.get("observer", {}))
-        obs = observer_options(obs.pop("preset", "default"), **obs)
+        preset = obs.pop("preset", "default")
+        if not isinstance(preset, str):
+            raise ConfigError(f"preset must be a preset name (a string), got {_kind(preset)}")
+        obs = observer_options(preset, **obs)
         key = "controller_design"
         cd = dict(d.get("controller_design", {}))
+        key = "horizon"
+        horizon = as_float("horizon", d.get("horizon", 20.0), low=0.0, low_open=True)
+        key = "dt"
+        dt = as_float("dt", d.get("dt", 1e-4), low=0.0, low_open=True)
+        key = "recovery_end"
+        rec_end = None if d.get("recovery_end") is None else as_float("recovery_end", d["recovery_end"], low=0.0)
+        key = "T_r"
+        T_r = as_float("T_r", d.get("T_r", 8.0), low=0.0, allow_inf=True)
+        if "T_r" in d:         # the default 8 s is left alone with a shorter horizon (a quick look)
+            check_switch_time(T_r, horizon, ctrl)
         key = "scenario"
         return Scenario(plant=plant, faults=faults, monitored=tuple(monitored),
-                        horizon=d.get("horizon", 20.0), dt=d.get("dt", 1e-4), uncertainty=uncertainty, theta=theta,
-                        reference=steps, controller=ctrl, T_r=d.get("T_r", 8.0), observer_options=obs,
-                        controller_options=cd, name=str(d.get("name", Path(source).stem)),
-                        description=str(d.get("description", "")), recovery_end=d.get("recovery_end"))
+                        horizon=horizon, dt=dt, uncertainty=uncertainty, theta=theta,
+                        reference=steps, controller=ctrl, T_r=T_r, observer_options=obs,
+                        controller_options=cd, name=d.get("name", Path(source).stem),
+                        description=d.get("description", ""), recovery_end=rec_end)
     except ConfigError as exc:
         if str(exc).startswith(source):
             raise
@@ -201,12 +285,7 @@ def load_plant_file(path) -> tuple[LinearPlant, tuple | None]:
         monitored = ["speed"]
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read plant file: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    data = read_toml(path, "plant file")
     unknown = set(data) - PLANT_FILE_KEYS
     if unknown:
         raise ConfigError(f"{path}: unknown key(s) {sorted(unknown)}; known: {sorted(PLANT_FILE_KEYS)}")
@@ -232,30 +311,61 @@ def load_log_csv(path, plant: LinearPlant) -> tuple[np.ndarray, np.ndarray, np.n
     ``u_<input>`` for every input (the layout ``SimResult.to_dataframe().to_csv`` writes).
 
     Returns ``(t (K,), y (K, p), u (K, m))``; empty cells / NaN in y mark dropouts.
+
+    Raises
+    ------
+    ConfigError
+        Unreadable or not UTF-8, not CSV, a missing column, a non-numeric cell, t not uniformly
+        sampled, increasing and >= 0, an Inf in y or a missing/non-finite u (the message names the
+        file, the column and the row).
     """
+    import io
+    import warnings
+
     import pandas as pd
 
     path = Path(path)
+    text = read_text(path, "log")
     try:
-        df = pd.read_csv(path)
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read log: {exc.strerror or exc}") from None
-    except (ValueError, pd.errors.ParserError) as exc:
-        raise ConfigError(f"{path}: not a CSV log: {exc}") from None
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", pd.errors.ParserWarning)   # a row longer than the header
+            df = pd.read_csv(io.StringIO(text), index_col=False)
+    except (ValueError, pd.errors.ParserError, pd.errors.ParserWarning) as exc:
+        raise ConfigError(f"{path}: not a CSV log: {' '.join(str(exc).split())}") from None
     need = ["t"] + [f"y_{s}" for s in plant.sensor_names] + [f"u_{s}" for s in plant.input_names]
     missing = [c for c in need if c not in df.columns]
     if missing:
         raise ConfigError(f"{path}: missing column(s) {missing}; a log needs {need}")
-    try:
-        t = df["t"].to_numpy(dtype=float)
-        y = df[need[1:1 + plant.n_sensors]].to_numpy(dtype=float)
-        u = df[need[1 + plant.n_sensors:]].to_numpy(dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{path}: non-numeric values: {exc}") from None
-    if t.size < 2:
-        raise ConfigError(f"{path}: a log needs at least 2 samples, got {t.size}")
+    if len(df) < 2:
+        raise ConfigError(f"{path}: a log needs at least 2 samples, got {len(df)}")
+    cols = {}
+    for c in need:             # line numbers count the header as line 1
+        col = df[c]
+        if pd.api.types.is_bool_dtype(col) or not pd.api.types.is_numeric_dtype(col):
+            bad = col.index if pd.api.types.is_bool_dtype(col) else \
+                col.index[pd.to_numeric(col, errors="coerce").isna() & col.notna()]
+            r = int(bad[0]) if len(bad) else 0
+            raise ConfigError(f"{path}: column {c}, line {r + 2}: expected a number, got {str(col.iloc[r])!r}")
+        cols[c] = col.to_numpy(dtype=float)
+    t = cols["t"]
+    y = np.column_stack([cols[c] for c in need[1:1 + plant.n_sensors]])
+    u = np.column_stack([cols[c] for c in need[1 + plant.n_sensors:]])
+    if not np.all(np.isfinite(t)):
+        r = int(np.argmax(~np.isfinite(t)))
+        raise ConfigError(f"{path}: column t, line {r + 2}: expected a finite time, got {t[r]}")
+    if t[0] < 0:
+        raise ConfigError(f"{path}: column t, line 2: expected times >= 0, got {t[0]:g}")
     dts = np.diff(t)
-    if not np.all(np.isfinite(t)) or dts.min() <= 0 or (dts.max() - dts.min()) > 1e-6 * dts.mean():
-        raise ConfigError(f"{path}: column t must be uniformly sampled and increasing "
-                          f"(steps from {dts.min():.6g} to {dts.max():.6g} s)")
+    if dts.min() <= 0 or (dts.max() - dts.min()) > 1e-6 * dts.mean():
+        med = float(np.median(dts))
+        odd = (dts <= 0) if dts.min() <= 0 else (np.abs(dts - med) > 1e-6 * abs(med))
+        r = int(np.argmax(odd)) + 1
+        raise ConfigError(f"{path}: column t, line {r + 2}: expected uniformly sampled, increasing times, got "
+                          f"t = {t[r]:.6g} after {t[r - 1]:.6g} (steps from {dts.min():.6g} to {dts.max():.6g} s)")
+    for name, arr, ok, expect in (("y", y, ~np.isinf(y), "a number or an empty cell (dropout), not Inf"),
+                                  ("u", u, np.isfinite(u), "a finite number")):
+        if not ok.all():
+            r, j = (int(v) for v in np.argwhere(~ok)[0])
+            c = need[1 + j] if name == "y" else need[1 + plant.n_sensors + j]
+            raise ConfigError(f"{path}: column {c}, line {r + 2}: expected {expect}, got {arr[r, j]}")
     return t, y, u

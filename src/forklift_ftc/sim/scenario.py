@@ -93,7 +93,10 @@ class Scenario:
     controller : {"ismc", "smc", "noftc"} or None
         FTC variant, or None to run open loop with ``reference`` as the input.
     T_r : float
-        FTC switch-on time [s].
+        FTC switch-on time [s]; ``inf``: never.  A Scenario accepts ``T_r >= horizon`` (a run
+        cut short before the switch-on, e.g. the first 0.5 s of a paper scenario, is the same as
+        ``T_r = inf``); the file readers reject a ``T_r`` written at or beyond the horizon
+        (:func:`check_switch_time`), where it is a typo rather than a truncated run.
     observer_options, controller_options : dict
         Keyword options for :func:`design_observer` / :func:`design_controller`.
     name, description : str
@@ -177,6 +180,21 @@ class Scenario:
                 if t0 < self.horizon:
                     out.append((i, t0, min(t1, self.horizon)))
         return out
+
+
+def check_switch_time(T_r: float, horizon: float, controller: str | None) -> None:
+    """Raise :class:`ParameterError` if the FTC of a closed-loop ``controller`` ("ismc", "smc")
+    would never engage: a finite switch-on time ``T_r`` at or after the ``horizon``.
+
+    ``T_r = inf`` says "never" on purpose and passes; so does any ``T_r`` with ``controller``
+    "noftc" or None (open loop), which ignore it.  The kernel switches at ``t >= T_r`` and the
+    last step starts at ``horizon - dt``, so ``T_r == horizon`` never engages either.  Used by
+    the TOML readers (scenario files, campaign specs), which name the file and the key.
+    """
+    if controller in ("ismc", "smc") and math.isfinite(T_r) and T_r >= horizon:
+        where = "beyond" if T_r > horizon else "at"
+        raise ParameterError(f"T_r = {T_r:g} s is {where} the horizon {horizon:g} s: the FTC would never engage "
+                             f"(give T_r < horizon, or T_r = inf for no switch-on)")
 
 
 @functools.lru_cache(maxsize=1)
