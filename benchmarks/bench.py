@@ -151,7 +151,7 @@ def main():
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("results.md"))
     args = ap.parse_args()
     quick = args.quick
-    scn = ff.paper_scenario("S1", dt=DT)
+    scn = ff.paper.paper_scenario("S1", dt=DT)
     obs = ff.design_observer(scn.plant, scn.monitored, dt=DT)
     ctrl = ff.design_controller(scn.plant, monitored=scn.monitored)
     dims = dict(n=6, m=1, p=6, q=3, d=1)

@@ -18,13 +18,13 @@ DT = 1e-3
 @pytest.fixture(scope="session")
 def paper():
     """The printed 6-state model (theory §1.3)."""
-    return ff.paper_plant()
+    return ff.paper.paper_plant()
 
 
 @pytest.fixture(scope="session")
 def paper_phys():
     """A_phys: the printed model with the restoring aligning sign (theory §1.3)."""
-    return ff.paper_plant(physical=True)
+    return ff.paper.paper_plant(physical=True)
 
 
 @pytest.fixture(scope="session")
@@ -42,5 +42,5 @@ def controller(paper):
 @pytest.fixture(scope="session")
 def s1_runs():
     """(result, baseline) of paper scenario S1 at dt = 1e-3."""
-    scn = ff.paper_scenario("S1", dt=DT)
+    scn = ff.paper.paper_scenario("S1", dt=DT)
     return ff.simulate(scn), ff.simulate(scn.fault_free())

@@ -6,8 +6,9 @@ the independent reference simulation of theory §8).
 
 import pytest
 
-from forklift_ftc.experiment import SPEC_REFERENCE, run_case
-from forklift_ftc.sim import paper_scenario
+from forklift_ftc.comparison import run_case
+from forklift_ftc.paper import SPEC_REFERENCE
+from forklift_ftc.paper import paper_scenario
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,8 @@ import pytest
 import forklift_ftc as ff
 from forklift_ftc.design.banks import UNEXPLAINED, design_bank, fault_sensitivity
 from forklift_ftc.errors import ArgumentTypeError, DesignError, DimensionError, ParameterError
-from forklift_ftc.sim.banks import STUDY_PATTERNS, forklift_scenario, isolation_study, run_bank, study_faults
+from forklift_ftc.paper.isolation import STUDY_PATTERNS, forklift_scenario, isolation_study, study_faults
+from forklift_ftc.sim.banks import run_bank
 from forklift_ftc.sim.diagnose import diagnose
 
 DT = 1e-3

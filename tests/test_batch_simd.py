@@ -23,13 +23,13 @@ FIELDS = ("x", "f_hat", "u", "rho", "y", "f", "sigma", "nu", "xs", "r")
 
 
 def _scenarios():
-    s1 = ff.paper_scenario("S1", dt=DT, horizon=3.0)
+    s1 = ff.paper.paper_scenario("S1", dt=DT, horizon=3.0)
     plain = s1.replace(faults=(), uncertainty=None, theta=None)
     unstable = ff.Uncertainty(dA=50.0 * np.eye(6), dB=np.zeros((6, 1)))
     return [
         s1,                                                                   # gain on gamma, ismc
-        ff.paper_scenario("S2", dt=DT, horizon=2.5),                          # paper S2
-        ff.paper_scenario("S3", dt=DT, horizon=3.0, controller="noftc"),      # noftc
+        ff.paper.paper_scenario("S2", dt=DT, horizon=2.5),                          # paper S2
+        ff.paper.paper_scenario("S3", dt=DT, horizon=3.0, controller="noftc"),      # noftc
         s1.replace(faults=(Stuck("p", value=0.04, start=1.0), Noise("delta", sd=0.002, start=0.5, seed=3))),
         s1.replace(faults=(Bias("gamma", windows=((0.5, 1.0, 0.05), (1.5, 2.2, -0.03))),), horizon=2.7),
         s1.replace(faults=(Drift("delta", rate=0.02, start=0.8),), controller="smc"),
@@ -45,7 +45,7 @@ def _scenarios():
         s1.replace(observer_options={"theta_mode": 2}, faults=(Drift("p", rate=-0.01, start=0.2),)),
         s1.replace(observer_options={"fhat_mode": "nu", "eps_l": 0.0}),
         s1.replace(T_r=1.0, faults=(Noise("p", sd=0.003, start=0.0, seed=11), Gain("delta", gain=0.6, start=0.7))),
-        ff.paper_scenario("S8", dt=DT, horizon=1.3),                           # several faults at once
+        ff.paper.paper_scenario("S8", dt=DT, horizon=1.3),                           # several faults at once
     ]
 
 
@@ -123,7 +123,7 @@ def test_simd_batch_is_independent_of_thread_count(scenarios, batch7):
 
 
 def test_engine_validation():
-    s1 = ff.paper_scenario("S1", dt=DT, horizon=0.1)
+    s1 = ff.paper.paper_scenario("S1", dt=DT, horizon=0.1)
     with pytest.raises(ParameterError, match="engine"):
         simulate_batch([s1], engine="gpu")
     with pytest.raises(ArgumentTypeError, match="engine"):
@@ -149,7 +149,7 @@ def test_lane_elementary_functions_are_within_3_ulp():
 
 
 def test_generated_source_is_deterministic_and_checked():
-    scn = ff.paper_scenario("S1", dt=DT, horizon=0.1)
+    scn = ff.paper.paper_scenario("S1", dt=DT, horizon=0.1)
     from forklift_ftc.sim.simulate import pack_run, resolve_designs
     sp = pack_run(scn, *resolve_designs(scn, None, None))
     a = BK.generate_source(sp.layout.I, 8)

@@ -275,7 +275,7 @@ def test_fixed_draw_reproduces_paper_s1_metrics():
     """A campaign whose every quantity is fixed at S1 gives the metrics of evaluate() on S1."""
     spec = campaign_from_dict(S1_CAMPAIGN)
     row = run_chunk(spec, 0, 1).to_pandas().iloc[0]
-    scn = ff.paper_scenario("S1", dt=1e-3)
+    scn = ff.paper.paper_scenario("S1", dt=1e-3)
     res = ff.simulate(scn, log_every=1)
     base = ff.simulate(scn.fault_free(), log_every=1)
     m = ff.evaluate(res, base)

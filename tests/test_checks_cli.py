@@ -26,7 +26,7 @@ monitored = ["speed"]
 
 
 def test_existence_checks_pass_on_the_paper_plant():
-    rep = check_existence(ff.paper_plant(), MON)
+    rep = check_existence(ff.paper.paper_plant(), MON)
     assert rep.passed
     assert [c.name for c in rep.checks] == ["rank(Cb Fb) = rank(Fb) = q", "invariant zeros of (Ab, Fb, Cb) stable",
                                             "(A, C_healthy) observable", "(A, B) controllable"]
@@ -34,7 +34,7 @@ def test_existence_checks_pass_on_the_paper_plant():
 
 def test_paper_literal_per_sensor_module_is_infeasible_with_reason():
     """theory §4.2: the zeros of the per-sensor module are eig(A), which includes +0.625."""
-    plant = ff.paper_plant()
+    plant = ff.paper.paper_plant()
     for s in MON:
         rep = check_per_sensor_module(plant, s)
         assert not rep.passed
@@ -45,7 +45,7 @@ def test_paper_literal_per_sensor_module_is_infeasible_with_reason():
 
 
 def test_all_sensors_monitored_fails_with_remedy():
-    rep = check_existence(ff.paper_plant(), ff.paper_plant().sensor_names)
+    rep = check_existence(ff.paper.paper_plant(), ff.paper.paper_plant().sensor_names)
     assert not rep.passed
     assert any("leave at least one sensor" in c.detail for c in rep.failed())
 
@@ -77,7 +77,7 @@ def test_unobservable_by_healthy_sensors_names_the_mode():
 def test_lqr_gains_satisfy_the_riccati_contract():
     import scipy.linalg as sla
 
-    plant = ff.paper_plant()
+    plant = ff.paper.paper_plant()
     Q, R = np.eye(6) * 10.0, np.array([[0.01]])
     c = ff.design_controller(plant, monitored=MON, error_lqr=(Q, R))
     X = sla.solve_continuous_are(c.As, plant.B, Q, R)
@@ -88,14 +88,14 @@ def test_lqr_gains_satisfy_the_riccati_contract():
 
 
 def test_faulty_loop_failure_names_sensor_and_mode():
-    plant = ff.paper_plant()
+    plant = ff.paper.paper_plant()
     with pytest.raises(DesignError, match="delta_dot at gain 0") as info:
         ff.design_controller(plant, monitored=plant.sensor_names)
     assert "+1.680" in str(info.value)
 
 
 def test_replay_of_a_full_resolution_log_equals_the_simulation():
-    scn = ff.paper_scenario("S3", dt=1e-3)
+    scn = ff.paper.paper_scenario("S3", dt=1e-3)
     res = ff.simulate(scn)
     d = diagnose(res.observer, res.y, res.u, theta=scn.theta)
     np.testing.assert_allclose(d.f_hat, res.f_hat, rtol=0, atol=1e-12)
@@ -104,7 +104,7 @@ def test_replay_of_a_full_resolution_log_equals_the_simulation():
 
 
 def test_replay_validates_shapes():
-    obs = ff.design_observer(ff.paper_plant(), MON, dt=1e-3)
+    obs = ff.design_observer(ff.paper.paper_plant(), MON, dt=1e-3)
     with pytest.raises(DimensionError, match="y has shape"):
         diagnose(obs, np.zeros((10, 5)), np.zeros((10, 1)))
     with pytest.raises(DimensionError, match="u has shape"):
@@ -231,6 +231,6 @@ def test_multi_input_ismc_on_a_literature_plant():
 
 
 def test_simresult_plot_returns_a_figure():
-    res = ff.simulate(ff.paper_scenario("S2", dt=1e-3, horizon=6.0), log_every=10)
+    res = ff.simulate(ff.paper.paper_scenario("S2", dt=1e-3, horizon=6.0), log_every=10)
     fig = res.plot(title="S2")
     assert len(fig.axes) == 6 and fig._suptitle.get_text() == "S2"

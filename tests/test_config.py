@@ -17,7 +17,8 @@ from forklift_ftc.design.observer import OBSERVER_PRESETS, observer_options
 from forklift_ftc.errors import ConfigError, ForkliftFTCError
 from forklift_ftc.faults import Bias, Drift, Dropout, Gain, Noise, Saturation, Stuck
 from forklift_ftc.io.config import load_config, scenario_from_dict
-from forklift_ftc.models.forklift import ForkliftParams, forklift_plant, paper_plant, paper_uncertainty
+from forklift_ftc.forklift import ForkliftParams, forklift_plant
+from forklift_ftc.paper import paper_plant, paper_uncertainty
 from forklift_ftc.sim.scenario import Step, Theta
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

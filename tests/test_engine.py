@@ -16,12 +16,12 @@ DT = 1e-3
 
 
 def _batch_scenarios():
-    base = ff.paper_scenario("S1", dt=DT, horizon=6.0)
+    base = ff.paper.paper_scenario("S1", dt=DT, horizon=6.0)
     return [base,
             base.replace(faults=(Stuck("p", value=0.04, start=4.0), Noise("delta", sd=0.002, start=1.0, seed=3))),
             base.replace(faults=(Gain("gamma", gain=0.5, start=3.0),), horizon=4.5),
             base.replace(faults=(), uncertainty=None, theta=None, controller="smc"),
-            ff.paper_scenario("S3", dt=DT, horizon=6.0, controller="noftc")]
+            ff.paper.paper_scenario("S3", dt=DT, horizon=6.0, controller="noftc")]
 
 
 def test_batch_equals_single_runs_to_the_bit():
@@ -63,7 +63,7 @@ def test_diverging_run_is_flagged_and_the_others_finish():
 def test_batch_validation():
     with pytest.raises(ParameterError, match="at least one"):
         simulate_batch([])
-    s1 = ff.paper_scenario("S1", dt=1e-3, horizon=1.0)
+    s1 = ff.paper.paper_scenario("S1", dt=1e-3, horizon=1.0)
     with pytest.raises(ParameterError, match="share dt"):
         simulate_batch([s1, s1.replace(dt=5e-4)])
     with pytest.raises(ParameterError, match="monitored"):
@@ -71,7 +71,7 @@ def test_batch_validation():
 
 
 def test_realtime_stepper_equals_the_kernel_at_every_step():
-    scn = ff.paper_scenario("S8", dt=DT)
+    scn = ff.paper.paper_scenario("S8", dt=DT)
     res = ff.simulate(scn)
     rt = RealtimeFTC.from_scenario(scn, res.observer, res.controller)
     Y = np.ascontiguousarray(res.y)
@@ -86,7 +86,7 @@ def test_realtime_stepper_equals_the_kernel_at_every_step():
 
 
 def test_realtime_step_allocates_nothing():
-    scn = ff.paper_scenario("S1", dt=DT)
+    scn = ff.paper.paper_scenario("S1", dt=DT)
     obs = ff.design_observer(scn.plant, scn.monitored, dt=DT)
     ctrl = ff.design_controller(scn.plant, monitored=scn.monitored)
     rt = RealtimeFTC.from_scenario(scn, obs, ctrl)
@@ -109,7 +109,7 @@ def test_realtime_step_allocates_nothing():
 
 
 def test_realtime_reset_and_latches():
-    scn = ff.paper_scenario("S2", dt=DT, horizon=6.0)
+    scn = ff.paper.paper_scenario("S2", dt=DT, horizon=6.0)
     res = ff.simulate(scn)
     rt = RealtimeFTC.from_scenario(scn, res.observer, res.controller)
     Y = np.ascontiguousarray(res.y)

@@ -45,7 +45,7 @@ def test_batch_structure_by_hand():
 
 
 def test_structural_zeros_vanish_from_the_source():
-    scn = ff.paper_scenario("S1", dt=DT, horizon=0.5)
+    scn = ff.paper.paper_scenario("S1", dt=DT, horizon=0.5)
     from forklift_ftc.sim.simulate import pack_run, resolve_designs
 
     od, cd = resolve_designs(scn, None, None)
@@ -60,7 +60,7 @@ def test_structural_zeros_vanish_from_the_source():
 def test_same_sensor_batch_and_single_run_engine_equal_scalar():
     """All runs fault the same sensor (the fault row's sensor is compiled in) and the one-lane
     single-run engine: both equal the scalar kernel."""
-    base = ff.paper_scenario("S1", dt=DT, horizon=2.0)
+    base = ff.paper.paper_scenario("S1", dt=DT, horizon=2.0)
     scns = [base.replace(faults=(Bias("gamma", b, start=0.6),)) for b in (0.05, -0.08, 0.01)]
     scns.append(base.replace(faults=(Gain("gamma", gain=0.4, start=0.6), Bias("gamma", 0.03, start=1.1))))
     batch = simulate_batch(scns, log_every=3, engine="simd")
@@ -76,7 +76,7 @@ def test_shared_theta_once_per_step_equals_scalar(phase):
     """Runs that share theta get it computed once per step, before the lane loops (no per-lane
     sin, store and reload), on both sides of SIN_LIMIT; every run still equals the scalar
     kernel, on logged and on unlogged steps (log_every 3)."""
-    base = ff.paper_scenario("S1", dt=DT, horizon=1.5).replace(theta=ff.Theta(amplitude=0.7, omega=3.0, phase=phase))
+    base = ff.paper.paper_scenario("S1", dt=DT, horizon=1.5).replace(theta=ff.Theta(amplitude=0.7, omega=3.0, phase=phase))
     assert abs(3.0 * 1.5 + phase) > BK.SIN_LIMIT or phase < 1.0
     scns = [base.replace(faults=(Gain("gamma", gain=g, start=0.4),)) for g in (0.3, 0.6, 0.9)]
     from forklift_ftc.sim.simulate import pack_run, resolve_designs
@@ -136,7 +136,7 @@ def test_two_input_plant_batch_and_one_lane_equal_scalar():
 
 
 def test_observe_false_keeps_the_plant_trajectory():
-    scn = ff.paper_scenario("S3", dt=DT, horizon=3.0, controller="noftc").replace(faults=())
+    scn = ff.paper.paper_scenario("S3", dt=DT, horizon=3.0, controller="noftc").replace(faults=())
     on = ff.simulate(scn, log_every=5)
     off = ff.simulate(scn, log_every=5, observe=False)
     np.testing.assert_array_equal(off.x, on.x)          # FTC off: the loop does not use the observer
@@ -145,7 +145,7 @@ def test_observe_false_keeps_the_plant_trajectory():
     assert not off.f_hat.any() and not off.nu.any() and not off.flags.any()
     assert np.all(off.rho == on.rho[0])                  # the adaptive gains stay at rho0
     # simd: a batch mixing runs with and without the observer, and one without only
-    faulty = ff.paper_scenario("S3", dt=DT, horizon=3.0, controller="noftc")
+    faulty = ff.paper.paper_scenario("S3", dt=DT, horizon=3.0, controller="noftc")
     mixed = simulate_batch([scn, scn, faulty], log_every=5, engine="simd", observe=[False, True, True])
     _close(mixed[0], off)
     _close(mixed[1], on)
@@ -155,7 +155,7 @@ def test_observe_false_keeps_the_plant_trajectory():
 
 
 def test_observe_and_engine_errors():
-    scn = ff.paper_scenario("S1", dt=DT, horizon=0.5)
+    scn = ff.paper.paper_scenario("S1", dt=DT, horizon=0.5)
     with pytest.raises(ParameterError, match="observe=False needs"):
         ff.simulate(scn, observe=False)                  # ISMC uses the observer
     with pytest.raises(ArgumentTypeError, match="observe must be a bool"):
@@ -169,7 +169,7 @@ def test_observe_and_engine_errors():
 
 
 def test_structure_dict_is_checked():
-    a = ff.paper_scenario("S1", dt=DT, horizon=0.2)
+    a = ff.paper.paper_scenario("S1", dt=DT, horizon=0.2)
     b = a.replace(faults=(Gain("p", gain=0.5, start=0.1),))
     with pytest.raises(ParameterError, match="unknown parameter block 'Q'"):
         simulate_batch([a, b], engine="simd", structure={"Q": None})
@@ -185,14 +185,14 @@ def test_structure_dict_is_checked():
 
 def test_run_case_and_cli_engine_option():
     from forklift_ftc.cli import main
-    from forklift_ftc.experiment import run_case
+    from forklift_ftc.comparison import run_case
 
-    scn = ff.paper_scenario("S1", dt=DT, horizon=0.2)
+    scn = ff.paper.paper_scenario("S1", dt=DT, horizon=0.2)
     with pytest.raises(ParameterError, match="engine must be"):
         run_case(scn, engine="gpu")
     assert main(["simulate", "--config", "examples/s1_gain_fault.toml", "--engine", "gpu"]) == 2
     # reproduce hands its engine to run_case (a bad one is refused there, before any simulation)
-    from forklift_ftc.experiment import reproduce
+    from forklift_ftc.paper import reproduce
 
     with pytest.raises(ParameterError, match="engine must be"):
         reproduce(["S1"], dt=DT, engine="gpu")
@@ -211,7 +211,7 @@ def test_times_and_magnitudes_are_not_compiled_in():
         st = dict(BK.batch_structure(sp.P[None, :], cls))
         return sp, st, BK.generate_source(sp.layout.I, 1, tuple(st.items()))
 
-    a = ff.paper_scenario("S1", dt=DT, horizon=1.0).replace(faults=(Gain("gamma", gain=0.0, start=4.0, end=7.0),))
+    a = ff.paper.paper_scenario("S1", dt=DT, horizon=1.0).replace(faults=(Gain("gamma", gain=0.0, start=4.0, end=7.0),))
     b = a.replace(faults=(Gain("gamma", gain=1.0, start=2.0, end=3.0),), T_r=5.0)
     sa, st, src_a = source(a)
     assert source(b)[2] == src_a

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 import forklift_ftc as ff
-from forklift_ftc.design.schedule import ScheduledDesign, design_schedule, observer_from_gain
+from forklift_ftc.forklift.schedule import ScheduledDesign, design_schedule, observer_from_gain
 from forklift_ftc.errors import ArgumentTypeError, DesignError, ParameterError
-from forklift_ftc.models.family import (LOAD_MAX, UnstableOperatingPointWarning, axle_loads, bicycle_critical_speed,
+from forklift_ftc.forklift.family import (LOAD_MAX, UnstableOperatingPointWarning, axle_loads, bicycle_critical_speed,
                                         critical_speed, family_plant, forklift_family, forklift_params,
                                         understeer_gradient)
-from forklift_ftc.scheduling_experiment import MONITORED, compare_fixed_vs_scheduled
+from forklift_ftc.paper.scheduling import MONITORED, compare_fixed_vs_scheduled
 
 BASE_V = 10.0 / 3.6
 NO_FAULTY_LOOP_CHECK = {"check_faulty_loops": False}
@@ -41,13 +41,13 @@ def schedule():
 
 def test_base_point_reproduces_identified_truck_exactly():
     p = forklift_params(BASE_V, 0.0)
-    assert p == ff.ForkliftParams()
+    assert p == ff.forklift.ForkliftParams()
     fam = family_plant(BASE_V, 0.0)
-    ref = ff.forklift_plant(ff.ForkliftParams())
+    ref = ff.forklift.forklift_plant(ff.forklift.ForkliftParams())
     assert np.array_equal(fam.A, ref.A) and np.array_equal(fam.B, ref.B) and np.array_equal(fam.H, ref.H)
-    assert np.max(np.abs(fam.A - ff.paper_plant().A)) <= 1e-4
+    assert np.max(np.abs(fam.A - ff.paper.paper_plant().A)) <= 1e-4
     phys = family_plant(BASE_V, 0.0, aligning_sign=-1)
-    assert np.array_equal(phys.A, ff.forklift_plant(aligning_sign=-1).A)
+    assert np.array_equal(phys.A, ff.forklift.forklift_plant(aligning_sign=-1).A)
 
 
 def test_load_changes_mass_cg_and_inertia_as_documented():
@@ -97,7 +97,7 @@ def test_critical_speed_and_stability_check():
     forklift_params(6.0, 3500.0)                              # the loaded truck understeers
     for v in np.linspace(1.0, 4.0, 7):                        # the 4-state model is stable on the family range
         for lk in (0.0, 1750.0, 3500.0):
-            assert np.linalg.eigvals(ff.lateral_model(forklift_params(float(v), lk)).A).real.max() < 0
+            assert np.linalg.eigvals(ff.forklift.lateral_model(forklift_params(float(v), lk)).A).real.max() < 0
 
 
 @pytest.mark.parametrize("load", [0.0, 3500.0])
@@ -118,7 +118,7 @@ def test_family_grid():
     fam = forklift_family((1.5, 4.0), (0, 3500))
     assert list(fam) == [(1.5, 0.0), (1.5, 3500.0), (4.0, 0.0), (4.0, 3500.0)]
     assert all(isinstance(p, ff.LinearPlant) and p.A.shape == (6, 6) for p in fam.values())
-    np.testing.assert_array_equal(fam[(4.0, 3500.0)].A, ff.forklift_plant(forklift_params(4.0, 3500.0)).A)
+    np.testing.assert_array_equal(fam[(4.0, 3500.0)].A, ff.forklift.forklift_plant(forklift_params(4.0, 3500.0)).A)
     # row 6 carries -s k_al a / v for the point's own a and v
     p = forklift_params(4.0, 3500.0)
     assert fam[(4.0, 3500.0)].A[5, 0] == pytest.approx(-p.aligning_gain * p.a / 4.0)

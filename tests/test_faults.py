@@ -30,7 +30,7 @@ def zero(a):
 
 
 def run(faults, *, horizon=3.0, u=0.005, controller=None, **kw):
-    plant = kw.pop("plant", ff.paper_plant(physical=True))
+    plant = kw.pop("plant", ff.paper.paper_plant(physical=True))
     scn = ff.Scenario(plant=plant, faults=tuple(faults), monitored=MON, dt=DT, horizon=horizon,
                       theta=ff.Theta(), uncertainty=None, reference=(ff.Step(0.0, math.inf, u),),
                       controller=controller, **kw)

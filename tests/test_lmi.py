@@ -318,7 +318,7 @@ def test_B_ignores_the_A_options(paper, lmi_designs):
 
 
 def test_scenario_observer_options_select_B(paper):
-    scn = ff.paper_scenario("S1", dt=1e-3, observer_options={"method": "B", "alpha": 2.0})
+    scn = ff.paper.paper_scenario("S1", dt=1e-3, observer_options={"method": "B", "alpha": 2.0})
     res = ff.simulate(scn, log_every=50)
     assert res.status == "ok" and res.observer.method == "B"
     from forklift_ftc.design.observer import observer_options
@@ -329,12 +329,12 @@ def test_S1_closed_loop_with_B_is_worse(paper):
     # theory §4.3/§8: the minimum-norm alpha = 2 design reconstructs worse in closed loop (S1 RMS 0.039,
     # with the §4.5 injection "full"); the steady-state exact injection "dc" (B's default) halves
     # most of that gap but A stays best
-    from forklift_ftc.experiment import run_case
+    from forklift_ftc.comparison import run_case
 
     rms = {}
     for key, opts in (("A", {"method": "A"}), ("B-full", {"method": "B", "alpha": 2.0, "fhat_mode": "full"}),
                       ("B-dc", {"method": "B", "alpha": 2.0})):
-        case = run_case(ff.paper_scenario("S1", dt=1e-4, observer_options=opts), variants=["ismc"])
+        case = run_case(ff.paper.paper_scenario("S1", dt=1e-4, observer_options=opts), variants=["ismc"])
         rms[key] = case.metrics["ismc"].windows[0]["rms_error"]
     assert rms["A"] == pytest.approx(0.0066, abs=1e-3)
     assert rms["B-full"] == pytest.approx(0.039, rel=0.1)

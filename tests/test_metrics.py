@@ -115,7 +115,7 @@ def test_chattering_degenerate_inputs():
 @pytest.fixture(scope="module")
 def s1_metrics(s1_runs):
     res, base = s1_runs
-    return ff.evaluate(res, base)
+    return ff.evaluate(res, base, windows=ff.paper.paper_windows(res.scenario))
 
 
 def _num_or_none(v):
@@ -176,7 +176,7 @@ def test_metrics_to_dict_is_strict_json(s1_metrics):
 
 
 def test_evaluate_S3_windows():
-    scn = ff.paper_scenario("S3", dt=DT)
+    scn = ff.paper.paper_scenario("S3", dt=DT)
     m = ff.evaluate(ff.simulate(scn), ff.simulate(scn.fault_free()))
     # the zero-valued window [10, 12) is not a fault window; the last one is clipped at 20 s
     assert [(w["t0"], w["t1"]) for w in m.windows] == [(4.0, 10.0), (12.0, 20.0)]
@@ -191,3 +191,25 @@ def test_evaluate_rejects_mismatched_baseline(s1_runs):
     coarse = ff.simulate(base.scenario, log_every=10)
     with pytest.raises(ParameterError, match="same times"):
         ff.evaluate(res, coarse)
+
+
+def test_metric_windows_are_arguments(s1_runs):
+    """The window-bound quantities follow MetricWindows; the defaults know nothing of the paper."""
+    res, base = s1_runs
+    generic = ff.evaluate(res, base)
+    assert generic.rms_dev_late is None                              # late window: not asked for
+    dev = np.abs((res.x - base.x) @ res.scenario.plant.C[[0, 3, 4]].T)
+    np.testing.assert_allclose(generic.peak_dev_4_8, dev.max(axis=0), rtol=1e-12)   # whole run
+    w = ff.MetricWindows(chatter=(13.0, 15.5), peak=(5.0, 6.0), late_from=15.0)
+    m = ff.evaluate(res, base, windows=w)
+    sel = (res.t >= 5.0) & (res.t < 6.0)
+    np.testing.assert_allclose(m.peak_dev_4_8, dev[sel].max(axis=0), rtol=1e-12)
+    late = (res.x - base.x)[res.t >= 15.0] @ res.scenario.plant.C[0]
+    assert m.rms_dev_late == pytest.approx(float(np.sqrt(np.mean(late ** 2))), rel=1e-12)
+    # the paper's windows are its protocol's (theory §6)
+    assert ff.paper.PAPER_WINDOWS.chatter == (13.0, 15.5) and ff.paper.PAPER_WINDOWS.peak == (4.0, 8.0)
+    for bad in ({"chatter": (3.0, 1.0)}, {"peak": (1.0,)}, {"late_from": -1.0}, {"tol_fraction": 0.0}):
+        with pytest.raises(ParameterError):
+            ff.MetricWindows(**bad)
+    with pytest.raises(ff.errors.ArgumentTypeError, match="MetricWindows"):
+        ff.evaluate(res, base, windows=(13.0, 15.5))

@@ -9,7 +9,7 @@ import pytest
 import forklift_ftc as ff
 from forklift_ftc.errors import (ArgumentTypeError, DimensionError, ForkliftFTCError, NonFiniteError,
                                  ParameterError, UnknownNameError)
-from forklift_ftc.models import lateral_matrices
+from forklift_ftc.forklift import lateral_matrices
 
 
 def _match_eigs(got, want):
@@ -28,7 +28,7 @@ def _match_eigs(got, want):
 # ----------------------------------------------------------------------------------------------
 
 def test_forklift_plant_reproduces_printed_A_and_B(paper):
-    fp = ff.forklift_plant(ff.ForkliftParams())
+    fp = ff.forklift.forklift_plant(ff.forklift.ForkliftParams())
     # theory §1.1: the printed A is reproduced to 5e-5 (the rounding of its printed digits)
     assert np.max(np.abs(fp.A - paper.A)) <= 1e-4
     assert np.array_equal(fp.B, paper.B)          # B = 98.8506 e6 exactly (theory §1.3)
@@ -37,7 +37,7 @@ def test_forklift_plant_reproduces_printed_A_and_B(paper):
 
 
 def test_physical_aligning_sign_gives_hurwitz_A_phys(paper_phys):
-    fp = ff.forklift_plant(aligning_sign=-1)
+    fp = ff.forklift.forklift_plant(aligning_sign=-1)
     assert np.max(np.abs(fp.A - paper_phys.A)) <= 1e-4
     assert np.linalg.eigvals(fp.A).real.max() < 0
     assert np.linalg.eigvals(paper_phys.A).real.max() < 0
@@ -62,9 +62,9 @@ def test_printed_A_has_unstable_eigenvalue_0625(paper):
 
 
 def test_lateral_model_solves_M1_A4_equals_M2():
-    params = ff.ForkliftParams()
+    params = ff.forklift.ForkliftParams()
     M1, M2, M3 = lateral_matrices(params)
-    lat = ff.lateral_model(params)
+    lat = ff.forklift.lateral_model(params)
     assert lat.A.shape == (4, 4) and lat.B.shape == (4, 1)
     np.testing.assert_allclose(M1 @ lat.A, M2, rtol=0, atol=1e-9 * np.abs(M2).max())
     np.testing.assert_allclose(M1 @ lat.B, M3, rtol=0, atol=1e-9 * np.abs(M3).max())
@@ -73,7 +73,7 @@ def test_lateral_model_solves_M1_A4_equals_M2():
 
 
 def test_lateral_model_checks_of_spec_1_2():
-    lat = ff.lateral_model()
+    lat = ff.forklift.lateral_model()
     # theory §1.2: eig(A4) = {-21.89, -2.70, -1.17 +/- 5.10j}
     assert _match_eigs(np.linalg.eigvals(lat.A), [-21.89, -2.70, -1.17 + 5.10j, -1.17 - 5.10j]) < 0.01
     # theory §1.2: DC gains per rad of delta: gamma 2.238, beta -0.157, psi 0.321
@@ -82,9 +82,9 @@ def test_lateral_model_checks_of_spec_1_2():
 
 
 def test_forklift_plant_rows_1_to_4_are_the_lateral_model():
-    params = ff.ForkliftParams()
-    lat = ff.lateral_model(params)
-    fp = ff.forklift_plant(params)
+    params = ff.forklift.ForkliftParams()
+    lat = ff.forklift.lateral_model(params)
+    fp = ff.forklift.forklift_plant(params)
     np.testing.assert_allclose(fp.A[:4, :4], lat.A, atol=1e-12)
     np.testing.assert_allclose(fp.A[:4, 4], lat.B[:, 0], atol=1e-12)
     assert fp.A[4, 5] == 1.0 and np.count_nonzero(fp.A[4]) == 1
@@ -92,23 +92,23 @@ def test_forklift_plant_rows_1_to_4_are_the_lateral_model():
 
 def test_forklift_plant_rejects_bad_aligning_sign():
     with pytest.raises(ParameterError, match="aligning_sign"):
-        ff.forklift_plant(aligning_sign=0.5)
+        ff.forklift.forklift_plant(aligning_sign=0.5)
 
 
 def test_forklift_params_validation():
     with pytest.raises(ParameterError, match="M"):
-        ff.ForkliftParams(M=-1.0)
+        ff.forklift.ForkliftParams(M=-1.0)
     with pytest.raises(ParameterError, match="Ms"):
-        ff.ForkliftParams(Ms=6000.0)         # Ms > M
+        ff.forklift.ForkliftParams(Ms=6000.0)         # Ms > M
     with pytest.raises(ParameterError, match="wheelbase"):
-        ff.ForkliftParams().replace(wheelbase=2.0)
+        ff.forklift.ForkliftParams().replace(wheelbase=2.0)
     with pytest.raises(NonFiniteError, match="v"):
-        ff.ForkliftParams(v=float("nan"))
-    assert ff.ForkliftParams().replace(v=3.0).v == 3.0
+        ff.forklift.ForkliftParams(v=float("nan"))
+    assert ff.forklift.ForkliftParams().replace(v=3.0).v == 3.0
 
 
 def test_paper_uncertainty_realisation():
-    unc = ff.paper_uncertainty()
+    unc = ff.paper.paper_uncertainty()
     # theory §1.4: ||dA|| = ||dB|| = 0.1, kinematic rows 3 and 5 unperturbed
     assert np.linalg.norm(unc.dA, 2) == pytest.approx(0.1)
     assert np.linalg.norm(unc.dB, 2) == pytest.approx(0.1)
@@ -119,7 +119,7 @@ def test_paper_uncertainty_realisation():
 def test_paper_H_is_the_output_disturbance(paper):
     np.testing.assert_array_equal(paper.H.ravel(), [0.2, 0.02, 0, 0.04, 0.3, 0])   # theory §1.4
     assert paper.n_disturbances == 1
-    assert ff.paper_plant(H=None).n_disturbances == 0
+    assert ff.paper.paper_plant(H=None).n_disturbances == 0
 
 
 # ----------------------------------------------------------------------------------------------

@@ -41,7 +41,7 @@ def concat(*runs):
 
 @pytest.mark.parametrize("name", ["S1", "S5", "S6"])
 def test_split_run_equals_whole_run(name):
-    scn = ff.paper_scenario(name, dt=DT)
+    scn = ff.paper.paper_scenario(name, dt=DT)
     whole = ff.simulate(scn)
     a = ff.simulate(scn, t_end=7.0)
     assert a.t[-1] == pytest.approx(7.0 - DT) and a.final_state.k == 7000
@@ -60,7 +60,7 @@ def test_split_run_equals_whole_run(name):
 
 
 def test_initial_state_is_not_consumed():
-    scn = ff.paper_scenario("S1", dt=DT, horizon=3.0)
+    scn = ff.paper.paper_scenario("S1", dt=DT, horizon=3.0)
     a = ff.simulate(scn, t_end=1.5)
     snapshot = {k: a.final_state.view(k) for k in STATE_FIELDS}
     b1 = ff.simulate(scn, initial_state=a.final_state)
@@ -155,7 +155,7 @@ def test_fhat_nu_mode_has_boundary_layer_bias(bias_runs):
 
 def test_fhat_nu_mode_worse_on_S1(s1_runs):
     full, base = s1_runs
-    nu = ff.simulate(ff.paper_scenario("S1", dt=DT, observer_options={"fhat_mode": "nu"}))
+    nu = ff.simulate(ff.paper.paper_scenario("S1", dt=DT, observer_options={"fhat_mode": "nu"}))
     assert nu.observer.fhat_mode == "nu"
     m_full = ff.evaluate(full, base).windows[0]["rms_error"]
     m_nu = ff.evaluate(nu, ff.simulate(nu.scenario.fault_free())).windows[0]["rms_error"]
@@ -225,7 +225,7 @@ REFERENCE = {"S1": ([0.0066], 0.0036, 1.24, 0), "S2": ([0.0014], 0.0087, 1.28, 1
 def paper_runs(s1_runs):
     out = {"S1": s1_runs}
     for name in ("S2", "S3"):
-        scn = ff.paper_scenario(name, dt=DT)
+        scn = ff.paper.paper_scenario(name, dt=DT)
         out[name] = (ff.simulate(scn), ff.simulate(scn.fault_free()))
     return out
 
@@ -338,7 +338,7 @@ SCENARIO_CODE = textwrap.dedent("""
     import numpy as np
     import forklift_ftc as ff
     from forklift_ftc.faults import Stuck, Noise, Dropout, Bias
-    scn = ff.paper_scenario("S1", dt=1e-3, horizon=1.0, T_r=0.6, reference=(ff.Step(0.05, 16.0, 0.1),),
+    scn = ff.paper.paper_scenario("S1", dt=1e-3, horizon=1.0, T_r=0.6, reference=(ff.Step(0.05, 16.0, 0.1),),
                             faults=(Stuck("gamma", value=0.05, start=0.3), Noise("p", sd=0.005, start=0.2, seed=3),
                                     Dropout("delta", start=0.5, end=0.55), Bias("delta", 0.05, start=0.7)))
     res = ff.simulate(scn)

@@ -14,7 +14,7 @@ from forklift_ftc.errors import (ArgumentTypeError, DesignError, DimensionError,
 from forklift_ftc.faults import Gain
 
 MON = ("gamma", "p", "delta")
-P = ff.paper_plant()
+P = ff.paper.paper_plant()
 
 
 def scenario(**kw):
@@ -37,14 +37,14 @@ CASES = {
     "duplicate sensor names": (lambda: P.replace(sensor_names=("a",) * 6), ParameterError, "unique"),
     "Uncertainty shape": (lambda: scenario(uncertainty=ff.Uncertainty(np.eye(2), np.ones((2, 1)))),
                           DimensionError, "dA"),
-    "forklift parameter": (lambda: ff.ForkliftParams(k1=-1.0), ParameterError, "k1"),
+    "forklift parameter": (lambda: ff.forklift.ForkliftParams(k1=-1.0), ParameterError, "k1"),
     # names
     "unknown monitored sensor": (lambda: ff.design_observer(P, ["gamma", "gyro"], dt=1e-4), UnknownNameError, "gyro"),
     "unknown fault sensor": (lambda: scenario(faults=(Gain("yaw", gain=0.3),)), UnknownNameError, "yaw"),
     "unknown scenario monitored": (lambda: scenario(monitored=("gamma", "roll")), UnknownNameError, "roll"),
     "monitored twice": (lambda: ff.design_observer(P, ["gamma", "gamma"], dt=1e-4), ParameterError, "twice"),
     "monitored empty": (lambda: ff.design_observer(P, [], dt=1e-4), ParameterError, "monitored"),
-    "unknown paper scenario": (lambda: ff.paper_scenario("S9"), ParameterError, "S9"),
+    "unknown paper scenario": (lambda: ff.paper.paper_scenario("S9"), ParameterError, "S9"),
     # scenario / simulation options
     "negative dt": (lambda: scenario(dt=-1e-3), ParameterError, "dt"),
     "zero dt": (lambda: scenario(dt=0.0), ParameterError, "dt"),
@@ -108,7 +108,7 @@ def test_at_least_ten_distinct_cases():
 
 def test_errors_are_catchable_as_builtins():
     with pytest.raises(ValueError):
-        ff.paper_scenario("S9")
+        ff.paper.paper_scenario("S9")
     with pytest.raises(TypeError):
         ff.simulate("S1")
     with pytest.raises(KeyError):
@@ -144,7 +144,7 @@ def test_unknown_observer_option_is_a_package_error():
 def test_initial_state_of_another_layout_is_rejected():
     """A final_state from a run with q = 3 monitored sensors must not be accepted by a run with
     q = 2 (the compiled kernel does no bounds checking, so the arrays must be checked first)."""
-    scn3 = ff.paper_scenario("S1", dt=1e-3, horizon=2.0)
+    scn3 = ff.paper.paper_scenario("S1", dt=1e-3, horizon=2.0)
     state = ff.simulate(scn3, t_end=1.0).final_state
     scn2 = scn3.replace(monitored=("gamma", "p"))
     with pytest.raises(ForkliftFTCError):
@@ -159,7 +159,7 @@ def test_smaller_initial_state_does_not_corrupt_memory(tmp_path):
 
     code = (
         "import forklift_ftc as ff\n"
-        "s3 = ff.paper_scenario('S1', dt=1e-3, horizon=2.0)\n"
+        "s3 = ff.paper.paper_scenario('S1', dt=1e-3, horizon=2.0)\n"
         "st = ff.simulate(s3.replace(monitored=('gamma', 'p')), t_end=1.0).final_state\n"
         "try:\n"
         "    ff.simulate(s3, initial_state=st)\n"

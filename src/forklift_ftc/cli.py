@@ -137,7 +137,7 @@ def _plant_and_monitored(args):
     """(plant, monitored, scenario or None) from --config / --plant / --monitored (default: paper)."""
     from .errors import ParameterError
     from .io.config import load_config, load_plant_file
-    from .sim.scenario import paper_scenario
+    from .paper.scenarios import paper_scenario
 
     scn = None
     if getattr(args, "plant", None) is not None:
@@ -154,13 +154,14 @@ def _plant_and_monitored(args):
 
 def _cmd_reproduce(args) -> int:
     from .design.observer import observer_options
-    from .experiment import metrics_document, metrics_table, reproduce
+    from .comparison import metrics_document
+    from .paper.reproduce import paper_metrics_table, reproduce
     from .io.results import write_metrics_json
 
     names = args.scenario or ["all"]
     cases = reproduce(names, dt=args.dt, physical=args.physical, uncertainty=not args.no_uncertainty,
                       observer_options=observer_options(args.observer_preset), engine=args.engine)
-    return _write(cases, args, dt=args.dt, table=metrics_table, doc=metrics_document, write=write_metrics_json)
+    return _write(cases, args, dt=args.dt, table=paper_metrics_table, doc=metrics_document, write=write_metrics_json)
 
 
 def _write(cases, args, *, dt, table, doc, write) -> int:
@@ -181,7 +182,7 @@ def _write(cases, args, *, dt, table, doc, write) -> int:
 
 def _cmd_simulate(args) -> int:
     from .errors import ParameterError
-    from .experiment import metrics_document, metrics_table, run_case
+    from .comparison import metrics_document, metrics_table, run_case
     from .io.config import load_config
     from .io.results import write_case_outputs, write_metrics_json
 
@@ -192,7 +193,7 @@ def _cmd_simulate(args) -> int:
     case = run_case(scn, plot_every=every, engine=args.engine)
     cases = {scn.name: case}
     write_case_outputs(case, args.out, csv=args.csv)
-    return _write(cases, args, dt=scn.dt, table=lambda c: metrics_table(c, reference=None), doc=metrics_document,
+    return _write(cases, args, dt=scn.dt, table=metrics_table, doc=metrics_document,
                   write=write_metrics_json)
 
 
@@ -288,7 +289,7 @@ def _cmd_diagnose(args) -> int:
 
 
 def _cmd_isolate(args) -> int:
-    from .sim.banks import isolation_study
+    from .paper.isolation import isolation_study
 
     study = isolation_study(dt=args.dt)
     if args.json:
@@ -299,7 +300,7 @@ def _cmd_isolate(args) -> int:
 
 
 def _cmd_schedule(args) -> int:
-    from .scheduling_experiment import compare_fixed_vs_scheduled
+    from .paper.scheduling import compare_fixed_vs_scheduled
 
     comp = compare_fixed_vs_scheduled(scenarios=tuple(args.scenario or ("S1", "S2", "S3")),
                                       speeds=tuple(args.speed or (1.5, 4.0)), load_kg=args.load, dt=args.dt)

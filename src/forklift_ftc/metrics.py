@@ -10,7 +10,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .errors import ParameterError
+from ._validate import as_float
+from .errors import ArgumentTypeError, ParameterError
 from .sim.simulate import SimResult
 
 
@@ -121,8 +122,57 @@ def chattering_pp(t: np.ndarray, sig: np.ndarray, window: tuple[float, float], *
     return float(resid.max() - resid.min())
 
 
-def evaluate(result: SimResult, baseline: SimResult, *, chatter_window=(13.0, 15.5), settle_s: float = 0.5,
-             tol_fraction: float = 0.05) -> Metrics:
+@dataclass(frozen=True)
+class MetricWindows:
+    """Where :func:`evaluate` measures its window-bound quantities (times in s).
+
+    Attributes
+    ----------
+    chatter : (float, float) or None
+        Window of the chattering measure ``chatter_u_pp``; None: from ``T_r`` (0 when the FTC
+        never engages) to the horizon.
+    peak : (float, float) or None
+        Window of the peak deviation of the monitored outputs from the fault-free run
+        (``peak_dev_4_8``, named after the paper's 4-8 s window); None: the whole run.
+    late_from : float or None
+        Start of the late RMS deviation of the first monitored output (``rms_dev_late``);
+        None: not measured.
+    settle_s : float
+        Reconstruction RMS is taken from onset + ``settle_s`` to the end of each fault window.
+    tol_fraction : float
+        Recovery tolerance as a fraction of the baseline's peak |output| (T_rec10 uses twice it).
+    avg_s : float
+        Moving-average length of the chattering measure.
+
+    The paper's values are :data:`forklift_ftc.paper.PAPER_WINDOWS` (theory §6).
+    """
+
+    chatter: tuple | None = None
+    peak: tuple | None = None
+    late_from: float | None = None
+    settle_s: float = 0.5
+    tol_fraction: float = 0.05
+    avg_s: float = 5e-3
+
+    def __post_init__(self):
+        for name in ("chatter", "peak"):
+            w = getattr(self, name)
+            if w is None:
+                continue
+            if not isinstance(w, (tuple, list)) or len(w) != 2:
+                raise ParameterError(f"MetricWindows.{name} must be a (t0, t1) pair [s] or None, got {w!r}")
+            t0, t1 = as_float(f"{name}[0]", w[0], low=0.0), as_float(f"{name}[1]", w[1], allow_inf=True)
+            if not t1 > t0:
+                raise ParameterError(f"MetricWindows.{name} must have t1 > t0, got ({t0}, {t1})")
+            object.__setattr__(self, name, (t0, t1))
+        if self.late_from is not None:
+            object.__setattr__(self, "late_from", as_float("late_from", self.late_from, low=0.0))
+        object.__setattr__(self, "settle_s", as_float("settle_s", self.settle_s, low=0.0))
+        object.__setattr__(self, "tol_fraction", as_float("tol_fraction", self.tol_fraction, low=0.0, low_open=True))
+        object.__setattr__(self, "avg_s", as_float("avg_s", self.avg_s, low=0.0, low_open=True))
+
+
+def evaluate(result: SimResult, baseline: SimResult, *, windows: MetricWindows | None = None) -> Metrics:
     """Metrics of ``result`` against the fault-free ``baseline`` (theory §6).
 
     Parameters
@@ -131,13 +181,15 @@ def evaluate(result: SimResult, baseline: SimResult, *, chatter_window=(13.0, 15
         The faulty run.
     baseline : SimResult
         Same scenario, no faults, FTC off (``scenario.fault_free()``), logged at the same times.
-    chatter_window : (float, float)
-        Window of the chattering measure [s].
-    settle_s : float
-        Reconstruction RMS is taken from onset + settle_s to the end of each window.
-    tol_fraction : float
-        Recovery tolerance as a fraction of the baseline's peak |output| (T_rec10 uses twice it).
+    windows : MetricWindows, optional
+        Where the window-bound quantities are measured (default ``MetricWindows()``; the paper's
+        protocol: :func:`forklift_ftc.paper.paper_windows`).
     """
+    if windows is None:
+        windows = MetricWindows()
+    elif not isinstance(windows, MetricWindows):
+        raise ArgumentTypeError(f"windows must be a MetricWindows, got {type(windows).__name__}")
+    settle_s, tol_fraction = windows.settle_s, windows.tol_fraction
     if result.t.shape != baseline.t.shape or not np.allclose(result.t, baseline.t):
         raise ParameterError("result and baseline must be logged at the same times (same dt, horizon, log_every)")
     scn = result.scenario
@@ -188,14 +240,20 @@ def evaluate(result: SimResult, baseline: SimResult, *, chatter_window=(13.0, 15
     false_flags = [{"sensor": names[j], "t": float(ft[j])} for j in range(len(S))
                    if np.isfinite(ft[j]) and (j not in faulty or ft[j] < first_onset - 1e-12)]
     # deviations
-    pk = (t >= 4.0) & (t < 8.0)
+    p0, p1 = windows.peak if windows.peak is not None else (-math.inf, math.inf)
+    pk = (t >= p0) & (t < p1)
     peak_dev = [float(v) for v in np.max(np.abs(dev[pk]), axis=0)] if pk.any() else []
-    late0 = 14.0 if scn.recovery_end is not None else 11.0
-    lt = t >= late0
-    rms_late = _rms(dev[lt, 0]) if lt.any() else None
+    rms_late = None
+    if windows.late_from is not None:
+        lt = t >= windows.late_from
+        rms_late = _rms(dev[lt, 0]) if lt.any() else None
+    if windows.chatter is not None:
+        chatter = windows.chatter
+    else:
+        chatter = (scn.T_r if math.isfinite(scn.T_r) and scn.controller not in (None, "noftc") else 0.0, scn.horizon)
     u = result.u[:, 0] if result.u.shape[1] else np.zeros_like(t)
     return Metrics(t_detect_s=min(det) if det else None, windows=[asdict(w) for w in wins], max_false_fhat=mf,
-                   t_recover_s=t_rec, t_recover10_s=t_rec10, chatter_u_pp=chattering_pp(t, u, chatter_window),
+                   t_recover_s=t_rec, t_recover10_s=t_rec10, chatter_u_pp=chattering_pp(t, u, chatter, avg_s=windows.avg_s),
                    false_flags=false_flags, peak_dev_4_8=peak_dev, rms_dev_late=rms_late,
                    peak_u=float(np.max(np.abs(result.u))) if t.size else 0.0, tolerances=[float(x) for x in tol],
                    status=result.status)

@@ -153,7 +153,8 @@ def _ball(rng, shape, rows, radius, norm, fill):
 
 def draw_run(spec: CampaignSpec, i: int) -> RunDraw:
     """Draw run ``i`` of ``spec`` (deterministic; see the module docstring)."""
-    from ..models.forklift import SBW_STATES, paper_uncertainty
+    from ..forklift.model import SBW_STATES
+    from ..paper.plant import paper_uncertainty
 
     if not 0 <= i < spec.runs:
         raise ParameterError(f"run index {i} is out of range 0..{spec.runs - 1}")
@@ -283,8 +284,8 @@ def _cached(cache: dict, key, build):
 
 
 def _plant(key):
-    from ..models.family import family_plant
-    from ..models.forklift import paper_plant
+    from ..forklift.family import family_plant
+    from ..paper.plant import paper_plant
 
     def build():
         if key[0] == "paper":
@@ -430,7 +431,7 @@ class ReduceContext:
 
     @classmethod
     def of(cls, spec: CampaignSpec) -> ReduceContext:
-        from ..models.forklift import SBW_STATES
+        from ..forklift.model import SBW_STATES
 
         S = tuple(SBW_STATES.index(s) for s in spec.monitored)
         return cls(S, tuple(spec.monitored), spec.detection.roc_thresholds, spec.detection.T_d, spec.horizon,

@@ -682,7 +682,7 @@ def _names(v, key: str, ctx: _Ctx, known: tuple, *, what: str = "sensor") -> tup
 def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
     """Validate a parsed campaign dict (layout in the module docstring) into a :class:`CampaignSpec`."""
     from ..design.controller import VARIANTS
-    from ..models.forklift import SBW_STATES
+    from ..forklift.model import SBW_STATES
 
     ctx = _Ctx(source)
     if not isinstance(d, dict):
@@ -741,7 +741,7 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
     model = pt.get("model", "paper")
     if model not in PLANT_MODELS:
         raise ctx.err("plant.model", f"unknown plant model {model!r}; known: {', '.join(PLANT_MODELS)}")
-    from ..models.family import BASE_SPEED, LOAD_MAX, V_MAX
+    from ..forklift.family import BASE_SPEED, LOAD_MAX, V_MAX
 
     if model == "family":
         speed = parse_distribution(pt.get("speed", BASE_SPEED), ctx=ctx, key="plant.speed", low=0.0,

@@ -54,7 +54,8 @@ from .._validate import as_float
 from ..errors import ConfigError, ForkliftFTCError
 from ..design.observer import observer_options
 from ..faults import fault_from_dict
-from ..models.forklift import ForkliftParams, forklift_plant, paper_plant, paper_uncertainty
+from ..forklift.model import ForkliftParams, forklift_plant
+from ..paper.plant import paper_plant, paper_uncertainty
 from ..models.plant import LinearPlant
 from ..sim.scenario import Scenario, Step, Theta, check_switch_time
 

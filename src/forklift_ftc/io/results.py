@@ -7,7 +7,7 @@ from pathlib import Path
 
 
 def write_metrics_json(doc: dict, out_dir) -> Path:
-    """Write ``doc`` (see :func:`forklift_ftc.experiment.metrics_document`) to ``out_dir/metrics.json``."""
+    """Write ``doc`` (see :func:`forklift_ftc.paper.reproduce.metrics_document`) to ``out_dir/metrics.json``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "metrics.json"

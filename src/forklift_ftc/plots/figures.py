@@ -69,7 +69,7 @@ def plot_ftc(case, *, title: str | None = None):
 
     Parameters
     ----------
-    case : forklift_ftc.experiment.CaseResult
+    case : forklift_ftc.comparison.CaseResult
     """
     plt = _plt()
     scn = case.scenario

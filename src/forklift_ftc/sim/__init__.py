@@ -1,11 +1,18 @@
-"""Simulation: scenarios, single runs, batches, log replay and observer banks (theory §6)."""
+"""Simulation: scenarios, single runs, batches, log replay and observer banks (theory §6).
 
-from .banks import STUDY_PATTERNS, BankRun, IsolationStudy, forklift_scenario, isolation_study, run_bank
+The paper's scenarios and isolation study are in :mod:`forklift_ftc.paper` (their old names here
+forward, with a DeprecationWarning).
+"""
+
+from .._deprecated import renamed
+from .banks import BankRun, run_bank
 from .batch import simulate_batch
 from .diagnose import Diagnosis, diagnose
-from .scenario import PAPER_SCENARIOS, Scenario, Step, Theta, paper_scenario
+from .scenario import Scenario, Step, Theta
 from .simulate import SimResult, SimState, simulate
 
-__all__ = ["PAPER_SCENARIOS", "Scenario", "Step", "Theta", "paper_scenario", "SimResult", "SimState", "simulate",
-           "simulate_batch", "Diagnosis", "diagnose", "BankRun", "IsolationStudy", "forklift_scenario",
-           "isolation_study", "run_bank", "STUDY_PATTERNS"]
+__all__ = ["Scenario", "Step", "Theta", "SimResult", "SimState", "simulate", "simulate_batch", "Diagnosis",
+           "diagnose", "BankRun", "run_bank"]
+
+__getattr__ = renamed(__name__, {k: "forklift_ftc.paper" for k in (
+    "PAPER_SCENARIOS", "paper_scenario", "IsolationStudy", "forklift_scenario", "isolation_study", "STUDY_PATTERNS")})

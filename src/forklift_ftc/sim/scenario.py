@@ -12,8 +12,7 @@ import numpy as np
 from .._validate import as_float
 from ..design.controller import VARIANTS
 from ..errors import ArgumentTypeError, ParameterError
-from ..faults import Bias, Drift, Dropout, Gain, Noise, Saturation, Stuck, _Fault
-from ..models.forklift import paper_plant, paper_uncertainty
+from ..faults import _Fault
 from ..models.plant import LinearPlant, Uncertainty
 
 
@@ -226,45 +225,7 @@ def _check_options(observer_options, controller_options) -> None:
             raise ParameterError(f"{key} has unknown option(s) {bad}{hint}; known: {sorted(allowed)}")
 
 
-PAPER_SCENARIOS = {
-    "S1": ("gain fault on the yaw-rate sensor (Table 1, row 1)", (Gain("gamma", gain=0.3, start=4.0),)),
-    "S2": ("stuck roll-rate sensor (Table 1, row 2)", (Stuck("p", value=0.04, start=4.0),)),
-    "S3": ("intermittent bias on the wheel-angle sensor (Table 1, row 3)",
-           (Bias("delta", windows=((4.0, 10.0, 0.06), (10.0, 12.0, 0.0), (12.0, math.inf, 0.09))),)),
-    "S4": ("drift of the yaw-rate sensor", (Drift("gamma", rate=0.02, start=4.0),)),
-    "S5": ("white noise on the roll-rate sensor", (Noise("p", sd=0.005, start=4.0, seed=5),)),
-    "S6": ("dropout of the wheel-angle sensor", (Dropout("delta", start=9.0, end=9.5),)),
-    "S7": ("saturation of the wheel-angle sensor", (Saturation("delta", limit=0.05),)),
-    "S8": ("S1 + S2 + S3 together", None),
-}
+from .._deprecated import renamed as _renamed  # noqa: E402  (old paths of the paper's scenarios)
 
-
-def paper_scenario(name: str, *, dt: float = 1e-4, physical: bool = False, uncertainty: bool = True,
-                   theta: bool = True, controller: str | None = "ismc", **changes) -> Scenario:
-    """One of the paper's scenarios S1-S8 (theory §2, §8) with the default design of §7.
-
-    Parameters
-    ----------
-    name : {"S1", ..., "S8"}
-    dt : float
-        Euler step [s] (acceptance: 1e-4).
-    physical : bool
-        Use ``A_phys`` (restoring aligning torque) instead of the printed A.
-    uncertainty, theta : bool
-        Switch the ΔA/ΔB realisation and the output disturbance on or off.
-    controller : {"ismc", "smc", "noftc"} or None
-    **changes
-        Any other :class:`Scenario` field.
-    """
-    key = str(name).upper()
-    if key not in PAPER_SCENARIOS:
-        raise ParameterError(f"unknown paper scenario {name!r}; known: {', '.join(PAPER_SCENARIOS)}")
-    desc, faults = PAPER_SCENARIOS[key]
-    if faults is None:
-        faults = PAPER_SCENARIOS["S1"][1] + PAPER_SCENARIOS["S2"][1] + PAPER_SCENARIOS["S3"][1]
-    kw = dict(plant=paper_plant(physical=physical), faults=faults, monitored=("gamma", "p", "delta"),
-              horizon=20.0, dt=dt, uncertainty=paper_uncertainty() if uncertainty else None,
-              theta=Theta() if theta else None, reference=(Step(2.0, 16.0, 0.1),), controller=controller,
-              T_r=8.0, name=key, description=desc, recovery_end=10.0 if key in ("S3", "S8") else None)
-    kw.update(changes)
-    return Scenario(**kw)
+__getattr__ = _renamed(__name__, {"PAPER_SCENARIOS": "forklift_ftc.paper.scenarios",
+                                  "paper_scenario": "forklift_ftc.paper.scenarios"})
