@@ -142,7 +142,7 @@ def test_design_bank_errors(paper):
         design_bank(paper, ["p", "p"], scheme="joint", dt=DT)
     with pytest.raises(ff.UnknownNameError, match="unknown sensor 'q'"):
         design_bank(paper, ["q"], scheme="joint", dt=DT)
-    with pytest.raises(ParameterError, match=r"unknown observer option\(s\) \['monitored'\]"):
+    with pytest.raises(ParameterError, match=r"unknown option\(s\) \['monitored'\]"):
         design_bank(paper, CAND, scheme="joint", dt=DT, monitored=["p"])
     with pytest.raises(ParameterError, match="max_faults must be an integer in 1..3"):
         design_bank(paper, CAND, scheme="joint", dt=DT, max_faults=4)

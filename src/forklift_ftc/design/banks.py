@@ -44,7 +44,6 @@ minimal cardinality).
 
 from __future__ import annotations
 
-import inspect
 import itertools
 import math
 from dataclasses import dataclass
@@ -58,6 +57,7 @@ from ..models.plant import LinearPlant
 from .augment import augment
 from .checks import smo_existence_checks
 from .observer import ObserverDesign, design_observer
+from .options import ObserverOptions
 from .report import Check, DesignReport
 
 SCHEMES = ("joint", "dedicated", "generalised")
@@ -526,10 +526,7 @@ def design_bank(plant: LinearPlant, candidates, *, scheme: str, dt: float, max_f
         max_faults = k
     if isinstance(max_faults, bool) or not isinstance(max_faults, (int, np.integer)) or not 1 <= max_faults <= k:
         raise ParameterError(f"max_faults must be an integer in 1..{k} (number of candidates), got {max_faults!r}")
-    allowed = set(inspect.signature(design_observer).parameters) - {"plant", "monitored", "dt"}
-    bad = sorted(set(observer_options) - allowed)
-    if bad:
-        raise ParameterError(f"unknown observer option(s) {bad}; known: {sorted(allowed)}")
+    ObserverOptions.check_keys(observer_options, what="observer options", reserved_by="design_bank itself")
     dt = as_float("dt", dt, low=0.0, low_open=True)
 
     names = plant.sensor_names

@@ -10,11 +10,10 @@ from .._validate import as_float, as_matrix
 from ..errors import ArgumentTypeError, DesignError, ParameterError
 from ..models.plant import LinearPlant
 from .augment import resolve_monitored
+from .options import DEFAULT_ERROR_POLES, DEFAULT_REFERENCE_POLES, ControllerOptions  # noqa: F401 (re-exported)
 from .placement import place
 from .report import Check, DesignReport
 
-DEFAULT_REFERENCE_POLES = (-2.5, -3.0, -3.5, -3 + 4j, -3 - 4j, -25.0)
-DEFAULT_ERROR_POLES = (-6.0, -7.0, -8.0, -6 + 4j, -6 - 4j, -40.0)
 #: controller variants compared in the paper (theory §5, §8)
 VARIANTS = ("ismc", "smc", "noftc")
 
@@ -80,49 +79,35 @@ def _place(name: str, A, B, poles) -> np.ndarray:
                           condition=f"{name} pole placement") from None
 
 
-def design_controller(plant: LinearPlant, *, monitored, reference_poles=DEFAULT_REFERENCE_POLES,
-                      error_poles=DEFAULT_ERROR_POLES, K0=None, K=None, Ss=None, tracked=None,
-                      fault_gains=(0.0, 0.3), tau: float = 0.5, kappa_th: float = 0.1,
-                      k_f: float = 1.0, kappa_f: float = 0.1, sigma0: float = 0.01, T_r: float = 8.0,
-                      variant: str = "ismc", check_faulty_loops: bool = True, reference_lqr=None,
-                      error_lqr=None) -> ControllerDesign:
+def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, variant: str = "ismc",
+                      options: ControllerOptions | dict | None = None, **overrides) -> ControllerDesign:
     """Design the integral SMC of theory §5 by pole placement and run the faulty-loop check.
 
     Parameters
     ----------
     plant : LinearPlant
         Nominal plant; the controller needs C square and invertible (state from the sensors).
-    reference_poles, error_poles : sequence of n poles
-        ``eig(A - B K0)`` and ``eig(A_s - B K)`` (ignored where K0 / K are given).
-    K0, K : array_like (m, n), optional
-        Explicit gains instead of pole placement (e.g. the paper's printed K to see it fail).
-    Ss : array_like (m, n), optional
-        Surface matrix; default ``[0 0 0 1 1 1]`` on the 6-state forklift, else ``B^T``.
-    tracked : sequence of state names/indices (m), optional
-        States that follow r with unit DC gain; default the last... ``delta`` on the forklift,
-        else the first m states.
     monitored : sequence of sensor names/indices (required)
         The monitored sensors (S): before T_r the loop runs on their faulty signals, so the
         robustness check fails each of them in turn (theory §5.5).
-    fault_gains : sequence of float
-        Sensor gains tried in the faulty-loop check (0 = signal lost, 0.3 = Table-1 gain).
-    tau, kappa_th, k_f, kappa_f, sigma0 : float
-        Switching-term gains and boundary layer (§5.4).
     T_r : float
         FTC switch-on time [s] (``math.inf``: corrections never applied).
     variant : {"ismc", "smc", "noftc"}
         Proposed ISMC, regular SMC (no switching term) or no FTC (never corrected).
-    check_faulty_loops : bool
-        Raise :class:`DesignError` if a faulty loop before T_r is not Hurwitz (§5.5, mandatory by
-        default).
-    reference_lqr, error_lqr : (Q, R), optional
-        Weights (Q (n, n) >= 0, R (m, m) > 0) to compute K0 (on (A, B)) or K (on (A_s, B)) by LQR
-        instead of pole placement.
+    options : ControllerOptions or dict, optional
+        Poles or explicit gains, surface, tracked states, switching gains, the faulty-loop check
+        and LQR weights (see :class:`~forklift_ftc.design.options.ControllerOptions`).
+    **overrides
+        Single options by name (``reference_poles=...``, ``check_faulty_loops=False``).
 
     Returns
     -------
     ControllerDesign
     """
+    o = ControllerOptions.build(options, overrides, what="controller options")
+    reference_poles, error_poles, K0, K, Ss, tracked = o.reference_poles, o.error_poles, o.K0, o.K, o.Ss, o.tracked
+    fault_gains, tau, kappa_th, k_f, kappa_f, sigma0 = o.fault_gains, o.tau, o.kappa_th, o.k_f, o.kappa_f, o.sigma0
+    check_faulty_loops, reference_lqr, error_lqr = o.check_faulty_loops, o.reference_lqr, o.error_lqr
     if not isinstance(plant, LinearPlant):
         raise ArgumentTypeError(f"plant must be a LinearPlant, got {type(plant).__name__}")
     if variant not in VARIANTS:

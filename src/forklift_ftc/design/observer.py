@@ -16,11 +16,10 @@ from ..errors import ArgumentTypeError, DesignError, ParameterError
 from ..models.plant import LinearPlant
 from .augment import AugmentedSystem, augment
 from .checks import smo_existence_checks
+from .options import DEFAULT_OBSERVER_POLES, ObserverOptions  # noqa: F401 (re-exported)
 from .placement import place
 from .report import Check, DesignReport
 
-#: Default observer poles Lambda_o (theory §4.3): {-8, ..., -13}, one per plant state.
-DEFAULT_OBSERVER_POLES = (-8.0, -9.0, -10.0, -11.0, -12.0, -13.0)
 THETA_MODES = {0: "known: fed to the observer (default)", 1: "paper-literal: subtract F_S^T H theta from f_hat",
                2: "unknown: f_hat estimates f + F_S^T H theta"}
 FHAT_MODES = ("full", "dc", "nu")
@@ -95,12 +94,8 @@ def _rho_max_for(g: float, dt: float, kappa: float, a_f: float, delta: float) ->
     return (g / dt - kappa) * delta / a_f
 
 
-def design_observer(plant: LinearPlant, monitored, *, dt: float, a_f: float = 10.0,
-                    poles=DEFAULT_OBSERVER_POLES, kappa: float = 50.0, delta: float = 0.01,
-                    lam: float | None = None, eps_l: float = 0.002, eta: float = 200.0,
-                    rho0: float | None = None, rho_min: float = 0.05, rho_max: float | None = None,
-                    J: float = 0.02, T_d: float = 0.02, theta_mode: int = 0,
-                    fhat_mode: str | None = None, method: str = "A", alpha: float = 2.0) -> ObserverDesign:
+def design_observer(plant: LinearPlant, monitored, *, dt: float, options: ObserverOptions | dict | None = None,
+                    **overrides) -> ObserverDesign:
     """Design the joint adaptive SMO by Algorithm A or B (theory §4.3) and verify its contract.
 
     Parameters
@@ -111,39 +106,19 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, a_f: float = 10
         Sensors with a fault channel (S, q of them); the rest (Hs) must observe the plant.
     dt : float
         Simulation / sample step [s]; the discrete loop gain ``g`` is checked for it.
-    a_f : float
-        Output filter bandwidth [rad/s] (§3).
-    poles : sequence of n floats/complex
-        Requested eigenvalues of ``A + a_f Lo C_h`` (Lambda_o).  Algorithm A only.
-    kappa : float
-        Decay rate of the filtered-output error [1/s] (adds -kappa, p times, to eig(Ab - L Cb)).
-        Algorithm A only; Algorithm B uses ``kappa_eff = max |eig(Cb (Ab - L Cb) Cb^T)|`` (the
-        rate of the filtered-output error block of the error system) in the loop gain ``g``
-        and stores it as ``ObserverDesign.kappa``.
-    delta, lam, eps_l, eta : float
-        Boundary layer of ``nu``, adaptation band (default ``delta/2``), tanh smoothing
-        (0: sign law) and adaptation rate (§4.4).
-    rho0, rho_min, rho_max : float
-        Initial value and projection bounds of the adaptive gains.  ``rho_max`` defaults to
-        ``min(10, value giving g = 1.8)``; ``rho0`` defaults to ``min(1, rho_max)``.
-    J, T_d : float
-        Detection threshold on ``|f_hat_i|`` and its persistence time [s] (§4.6).
-    theta_mode : {0, 1, 2}
-        Disturbance handling (§4.5).
-    fhat_mode : {"full", "dc", "nu"}, optional
-        ``f_hat = nu + Wf e_y`` with ``"full"``: the equivalent output injection of §4.5,
-        ``Wf = (Cb Fb)^+ Cb (L - Ab Cb^T)``, exact when the plant-state estimate converges (it does
-        for Algorithm A, whose monitored outputs never enter the state estimate); ``"dc"``:
-        ``Wf = G^+`` with ``G = -Cb (Ab - L Cb)^-1 Fb``, the DC gain from ``f - nu`` to ``e_y``,
-        exact in steady state for any L; ``"nu"``: eq. (19) literal, ``f_hat = nu``.  Default:
-        "full" for method A, "dc" for method B (the §4.5 form leaves a bias proportional to
-        delta with the LMI gain, theory §8's "B reconstructs worse").
-        ``"full"``: equivalent output injection (§4.5); ``"nu"``: eq. (19) literal.
-    method : {"A", "B"}
-        ``"A"``: constructive design (default); ``"B"``: LMI design (Clarabel, SCS fallback).
-    alpha : float
-        Algorithm B: requested decay rate of the estimation error [1/s], > 0
-        (``max Re eig(Ab - L Cb) <= -alpha``).  Validated but unused by Algorithm A.
+    options : ObserverOptions or dict, optional
+        The design options (filter bandwidth, poles, kappa, adaptive law, threshold, method, ...;
+        see :class:`~forklift_ftc.design.options.ObserverOptions` for each and its default).
+    **overrides
+        Single options by name (``poles=...``, ``kappa=...``), applied over ``options``.
+
+    ``fhat_mode``: ``f_hat = nu + Wf e_y`` with ``"full"``: the equivalent output injection of
+    §4.5, ``Wf = (Cb Fb)^+ Cb (L - Ab Cb^T)``, exact when the plant-state estimate converges (it
+    does for Algorithm A, whose monitored outputs never enter the state estimate); ``"dc"``:
+    ``Wf = G^+`` with ``G = -Cb (Ab - L Cb)^-1 Fb``, the DC gain from ``f - nu`` to ``e_y``, exact in
+    steady state for any L; ``"nu"``: eq. (19) literal, ``f_hat = nu``.  Default: "full" for
+    method A, "dc" for method B (the §4.5 form leaves a bias proportional to delta with the LMI
+    gain, theory §8's "B reconstructs worse").
 
     Returns
     -------
@@ -151,6 +126,8 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, a_f: float = 10
 
     Raises
     ------
+    ParameterError
+        An unknown option name or an option value out of range.
     DesignError
         If rank(Cb Fb) != q, an invariant zero is unstable, (A, C_healthy) is unobservable
         (Algorithm A; Algorithm B needs only stable invariant zeros), pole placement fails, the
@@ -159,6 +136,10 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, a_f: float = 10
         achieved poles or the certificate miss their contract, ``D Cb Fb`` has a non-positive
         diagonal entry, or the loop gain ``g > 2`` for this ``dt``.
     """
+    o = ObserverOptions.build(options, overrides, what="observer options")
+    a_f, poles, kappa, delta, lam, eps_l, eta = o.a_f, o.poles, o.kappa, o.delta, o.lam, o.eps_l, o.eta
+    rho0, rho_min, rho_max, J, T_d = o.rho0, o.rho_min, o.rho_max, o.J, o.T_d
+    theta_mode, fhat_mode, method, alpha = o.theta_mode, o.fhat_mode, o.method, o.alpha
     if not isinstance(plant, LinearPlant):
         raise ArgumentTypeError(f"plant must be a LinearPlant, got {type(plant).__name__}")
     dt = as_float("dt", dt, low=0.0, low_open=True)

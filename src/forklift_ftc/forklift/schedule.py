@@ -50,6 +50,7 @@ from ..design.augment import augment
 from ..design.checks import smo_existence_checks
 from ..design.controller import ControllerDesign, design_controller
 from ..design.observer import ObserverDesign, design_observer
+from ..design.options import ControllerOptions, DesignOptions, ObserverOptions
 from ..design.report import Check, DesignReport
 from ..models.plant import LinearPlant
 from .family import family_plant, forklift_params
@@ -378,12 +379,16 @@ def _grid(name: str, values, unit: str) -> tuple:
     return tuple(float(x) for x in arr)
 
 
-def _options(name: str, opts, fn, reserved) -> dict:
+def _options(name: str, opts, names, reserved) -> dict:
+    """``opts`` (dict or None) checked against the option ``names`` (a DesignOptions class or a set)."""
     if opts is None:
         return {}
     if not isinstance(opts, dict):
         raise ArgumentTypeError(f"{name} must be a dict or None, got {type(opts).__name__}")
-    allowed = set(inspect.signature(fn).parameters) - set(reserved)
+    if isinstance(names, type) and issubclass(names, DesignOptions):
+        names.check_keys(opts, what=name, reserved=reserved, reserved_by="design_schedule itself")
+        return dict(opts)
+    allowed = set(names) - set(reserved)
     bad = sorted(set(opts) - allowed)
     if bad:
         taken = [b for b in bad if b in reserved]
@@ -435,9 +440,9 @@ def design_schedule(speeds=DEFAULT_SCHEDULE_SPEEDS, loads=DEFAULT_SCHEDULE_LOADS
     dt = as_float("dt", dt, low=0.0, low_open=True)
     if aligning_sign not in (1, -1, 1.0, -1.0):
         raise ParameterError(f"aligning_sign must be +1 (printed) or -1 (physical), got {aligning_sign!r}")
-    oopts = _options("observer_options", observer_options, design_observer, ("plant", "monitored", "dt"))
-    copts = _options("controller_options", controller_options, design_controller, ("plant", "monitored"))
-    fopts = _options("family_options", family_options, forklift_params, ("v", "load_kg"))
+    oopts = _options("observer_options", observer_options, ObserverOptions, ())
+    copts = _options("controller_options", controller_options, ControllerOptions.names() | {"T_r", "variant"}, ())
+    fopts = _options("family_options", family_options, inspect.signature(forklift_params).parameters, ("v", "load_kg"))
     if isinstance(monitored, (str, int)):
         monitored = (monitored,)
     monitored = tuple(monitored)

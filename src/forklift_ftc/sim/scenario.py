@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from dataclasses import dataclass, field
 
@@ -196,33 +195,15 @@ def check_switch_time(T_r: float, horizon: float, controller: str | None) -> Non
                              f"(give T_r < horizon, or T_r = inf for no switch-on)")
 
 
-@functools.lru_cache(maxsize=1)
-def _design_options() -> dict:
-    """The keyword options of the design functions that a scenario's option dicts may set."""
-    import inspect
-
-    from ..design.controller import design_controller
-    from ..design.observer import design_observer
-
-    reserved = {"observer_options": {"plant", "monitored", "dt"},
-                "controller_options": {"plant", "monitored", "T_r", "variant"}}
-    return {key: (frozenset(inspect.signature(fn).parameters) - reserved[key], frozenset(reserved[key]))
-            for key, fn in (("observer_options", design_observer), ("controller_options", design_controller))}
-
-
 def _check_options(observer_options, controller_options) -> None:
-    """Option dicts must be dicts whose keys are keyword options of the design functions."""
-    known = _design_options()
-    for key, opts in (("observer_options", observer_options), ("controller_options", controller_options)):
+    """Option dicts must be dicts whose keys are design options (theory §4, §5)."""
+    from ..design.options import ControllerOptions, ObserverOptions
+
+    for key, opts, cls, reserved in (("observer_options", observer_options, ObserverOptions, ()),
+                                     ("controller_options", controller_options, ControllerOptions, ())):
         if not isinstance(opts, dict):
             raise ArgumentTypeError(f"{key} must be a dict, got {type(opts).__name__}")
-        allowed, reserved = known[key]
-        reserved = {key: reserved}
-        bad = sorted(set(opts) - allowed)
-        if bad:
-            taken = [b for b in bad if b in reserved[key]]
-            hint = f" ({', '.join(taken)} come(s) from the scenario itself)" if taken else ""
-            raise ParameterError(f"{key} has unknown option(s) {bad}{hint}; known: {sorted(allowed)}")
+        cls.check_keys(opts, what=key, reserved_by="the scenario itself")
 
 
 from .._deprecated import renamed as _renamed  # noqa: E402  (old paths of the paper's scenarios)

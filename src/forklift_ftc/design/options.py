@@ -1,0 +1,178 @@
+"""Frozen design options: one place that knows which options the observer and controller take.
+
+:class:`ObserverOptions` holds everything :func:`~forklift_ftc.design.observer.design_observer`
+takes besides the plant, the monitored sensors and ``dt``; :class:`ControllerOptions` everything
+:func:`~forklift_ftc.design.controller.design_controller` takes besides the plant, the monitored
+sensors, ``T_r`` and the variant.  Both design functions accept ``options=`` plus keyword
+overrides of single fields; scenario option dicts, banks, schedules and campaign specs check
+their keys with :meth:`DesignOptions.check_keys` (one message format, one list of names).
+
+The values are validated by the design functions (some checks depend on ``dt`` or the plant);
+the option objects check the names.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from ..errors import ArgumentTypeError, ParameterError
+
+#: Default observer poles Lambda_o (theory §4.3): {-8, ..., -13}, one per plant state.
+DEFAULT_OBSERVER_POLES = (-8.0, -9.0, -10.0, -11.0, -12.0, -13.0)
+#: Default controller poles (theory §5.2): reference model eig(A - B K0) and error eig(A_s - B K).
+DEFAULT_REFERENCE_POLES = (-2.5, -3.0, -3.5, -3 + 4j, -3 - 4j, -25.0)
+DEFAULT_ERROR_POLES = (-6.0, -7.0, -8.0, -6 + 4j, -6 - 4j, -40.0)
+
+
+class DesignOptions:
+    """Shared behaviour of the option dataclasses (names, key checks, overrides)."""
+
+    @classmethod
+    def names(cls) -> frozenset:
+        """The option names."""
+        return frozenset(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def check_keys(cls, keys, *, what: str, reserved=(), reserved_by: str = "the caller") -> None:
+        """Raise :class:`ParameterError` naming the keys of ``keys`` that are not options.
+
+        Parameters
+        ----------
+        keys : iterable of str
+            Option names given by the user.
+        what : str
+            Where they were given (e.g. ``"observer_options"``, ``"[observer]"``), for the message.
+        reserved : iterable of str
+            Names the caller sets itself (not allowed even where they would be options).
+        reserved_by : str
+            Who sets the reserved names, for the message.
+        """
+        reserved = set(reserved)
+        allowed = cls.names() - reserved
+        bad = sorted(set(keys) - allowed)
+        if bad:
+            known_reserved = [b for b in bad if b in reserved or b in _CALL_ARGS.get(cls.__name__, ())]
+            hint = f" ({', '.join(known_reserved)} come(s) from {reserved_by})" if known_reserved else ""
+            raise ParameterError(f"{what} has unknown option(s) {bad}{hint}; known: {sorted(allowed)}")
+
+    @classmethod
+    def build(cls, options=None, overrides=None, *, what: str = "options"):
+        """``options`` (an instance, a dict or None) with the keyword ``overrides`` applied."""
+        if options is None:
+            base = cls()
+        elif isinstance(options, cls):
+            base = options
+        elif isinstance(options, dict):
+            cls.check_keys(options, what=what)
+            base = cls(**options)
+        else:
+            raise ArgumentTypeError(f"{what} must be a {cls.__name__}, a dict or None, got {type(options).__name__}")
+        if overrides:
+            cls.check_keys(overrides, what=what)
+            base = dataclasses.replace(base, **overrides)
+        return base
+
+    def replace(self, **changes):
+        """A copy with some options changed (names checked)."""
+        type(self).check_keys(changes, what=type(self).__name__)
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """The options as keyword arguments."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+@dataclass(frozen=True, eq=False)
+class ObserverOptions(DesignOptions):
+    """Options of the joint adaptive SMO design (theory §3, §4).
+
+    Attributes
+    ----------
+    a_f : float
+        Output filter bandwidth [rad/s] (§3).
+    poles : sequence of n floats/complex
+        Requested eigenvalues of ``A + a_f Lo C_h`` (Lambda_o), one per plant state.  Algorithm A only.
+    kappa : float
+        Decay rate of the filtered-output error [1/s] (adds -kappa, p times, to eig(Ab - L Cb)).
+        Algorithm A only; Algorithm B uses ``kappa_eff = max |eig(Cb (Ab - L Cb) Cb^T)|``.
+    delta, lam, eps_l, eta : float
+        Boundary layer of ``nu``, adaptation band (default ``delta/2``), tanh smoothing (0: sign
+        law) and adaptation rate (§4.4).
+    rho0, rho_min, rho_max : float
+        Initial value and projection bounds of the adaptive gains.  ``rho_max`` defaults to
+        ``min(10, value giving g = 1.8)``; ``rho0`` defaults to ``min(1, rho_max)``.
+    J, T_d : float
+        Detection threshold on ``|f_hat_i|`` [sensor unit] and its persistence time [s] (§4.6).
+    theta_mode : {0, 1, 2}
+        Disturbance handling (§4.5).
+    fhat_mode : {"full", "dc", "nu"} or None
+        Reconstruction form (§4.5); default "full" for method A, "dc" for method B.
+    method : {"A", "B"}
+        Constructive design (default) or the LMI (Clarabel, SCS fallback) (§4.3).
+    alpha : float
+        Algorithm B: requested decay rate of the estimation error [1/s], > 0.
+    """
+
+    a_f: float = 10.0
+    poles: tuple = DEFAULT_OBSERVER_POLES
+    kappa: float = 50.0
+    delta: float = 0.01
+    lam: float | None = None
+    eps_l: float = 0.002
+    eta: float = 200.0
+    rho0: float | None = None
+    rho_min: float = 0.05
+    rho_max: float | None = None
+    J: float = 0.02
+    T_d: float = 0.02
+    theta_mode: int = 0
+    fhat_mode: str | None = None
+    method: str = "A"
+    alpha: float = 2.0
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerOptions(DesignOptions):
+    """Options of the integral SMC design (theory §5).
+
+    Attributes
+    ----------
+    reference_poles, error_poles : sequence of n poles
+        ``eig(A - B K0)`` and ``eig(A_s - B K)`` (ignored where K0 / K are given).
+    K0, K : array_like (m, n) or None
+        Explicit gains instead of pole placement (e.g. the paper's printed K to see it fail).
+    Ss : array_like (m, n) or None
+        Surface matrix; default ``[0 0 0 1 1 1]`` on the 6-state forklift, else ``B^T``.
+    tracked : sequence of state names/indices (m) or None
+        States that follow r with unit DC gain; default ``delta`` on the forklift, else the first m.
+    fault_gains : sequence of float
+        Sensor gains tried in the faulty-loop check (0 = signal lost, 0.3 = Table-1 gain).
+    tau, kappa_th, k_f, kappa_f, sigma0 : float
+        Switching-term gains and boundary layer (§5.4).
+    check_faulty_loops : bool
+        Raise :class:`DesignError` if a faulty loop before T_r is not Hurwitz (§5.5).
+    reference_lqr, error_lqr : (Q, R) or None
+        LQR weights to compute K0 (on (A, B)) or K (on (A_s, B)) instead of pole placement.
+    """
+
+    reference_poles: tuple = DEFAULT_REFERENCE_POLES
+    error_poles: tuple = DEFAULT_ERROR_POLES
+    K0: object = None
+    K: object = None
+    Ss: object = None
+    tracked: object = None
+    fault_gains: tuple = (0.0, 0.3)
+    tau: float = 0.5
+    kappa_th: float = 0.1
+    k_f: float = 1.0
+    kappa_f: float = 0.1
+    sigma0: float = 0.01
+    check_faulty_loops: bool = True
+    reference_lqr: object = None
+    error_lqr: object = None
+
+
+#: arguments of the design functions that are not options (named in the error hint)
+_CALL_ARGS = {"ObserverOptions": ("plant", "monitored", "dt"),
+              "ControllerOptions": ("plant", "monitored", "T_r", "variant")}
