@@ -44,7 +44,11 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="run the paper's scenarios S1-S8 and write figures and metrics")
     r.add_argument("--scenario", action="append", metavar="S1..S8|all",
                    help="scenario to run (repeatable; default all)")
-    r.add_argument("--dt", type=_positive_float, default=1e-4, help="Euler step [s] (default 1e-4)")
+    r.add_argument("--dt", "--sample-time", dest="dt", type=_positive_float, default=1e-4,
+                   help="sample time of the sensors, observer and controller [s] (default 1e-4)")
+    r.add_argument("--discretisation", choices=("zoh", "euler"), default="zoh",
+                   help="truth and observer model over a sample: exact with the input held (zoh, default) or "
+                        "forward Euler (the behaviour before sampled-data truth)")
     r.add_argument("--out", type=Path, default=Path("out"), help="output directory (default ./out)")
     r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     r.add_argument("--physical", action="store_true", help="use A_phys (restoring aligning torque)")
@@ -94,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--monitored", help="comma-separated monitored sensors")
     g.add_argument("--out", type=Path, help="write the diagnosis as CSV into this directory")
     g.add_argument("--json", action="store_true", help="print the verdict as JSON")
+    g.add_argument("--input-hold", choices=("zoh", "foh"), default="zoh",
+                   help="how u moved between log samples: held (zoh, default: commanded at the log's rate) or "
+                        "linear (foh: a log recorded slower than the loop)")
 
     b = sub.add_parser("isolate", help="which observer-bank scheme isolates which fault pattern (forklift)")
     b.add_argument("--dt", type=_positive_float, default=1e-3, help="Euler step [s] (default 1e-3)")
@@ -160,7 +167,8 @@ def _cmd_reproduce(args) -> int:
 
     names = args.scenario or ["all"]
     cases = reproduce(names, dt=args.dt, physical=args.physical, uncertainty=not args.no_uncertainty,
-                      observer_options=observer_options(args.observer_preset), engine=args.engine)
+                      observer_options=observer_options(args.observer_preset), engine=args.engine,
+                      discretisation=args.discretisation)
     return _write(cases, args, dt=args.dt, table=paper_metrics_table, doc=metrics_document, write=write_metrics_json)
 
 
@@ -270,7 +278,8 @@ def _cmd_diagnose(args) -> int:
     opts = scn.observer_options if scn is not None else {}
     opts = {**_default_observer_poles(plant), **opts}
     obs = design_observer(plant, mon, dt=dt, **opts)          # designed for the log's sample time
-    res = diagnose(obs, y, u, theta=scn.theta if scn is not None else None, t0=float(t[0]))
+    res = diagnose(obs, y, u, theta=scn.theta if scn is not None else None, t0=float(t[0]),
+                   discretisation=scn.discretisation if scn is not None else "zoh", input_hold=args.input_hold)
     verdict = {"log": str(args.log), "dt": dt, "samples": int(t.size),
                "flags": {s: (None if not np.isfinite(ft) else float(ft)) for s, ft in zip(res.sensors, res.flag_times)},
                "faulty": res.faulty(), "max_abs_fhat": {s: float(np.nanmax(np.abs(res.f_hat[:, j])))

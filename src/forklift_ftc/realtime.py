@@ -12,6 +12,7 @@ from .design.controller import ControllerDesign
 from .design.observer import ObserverDesign
 from .errors import ArgumentTypeError, DimensionError, ParameterError
 from .runtime import kernel as K
+from .models.discrete import check_discretisation, increment_form
 from .runtime.layout import initial_state, make_layout, pack_parameters
 from .sim.scenario import Step, Theta, steps_table
 
@@ -30,6 +31,10 @@ class RealtimeFTC:
         The known output disturbance model (None: none).
     reference : sequence of Step
         Commanded reference r(t) (piecewise constant).
+    discretisation : {"zoh", "euler"}
+        How the observer's model of the plant advances over a sample (default ``"zoh"``: exact
+        for the command held over the sample; ``"euler"``: forward Euler, as a simulation with
+        ``Scenario(discretisation="euler")``).
 
     Attributes (views into preallocated arrays, updated in place by ``step``)
     ----------
@@ -40,7 +45,7 @@ class RealtimeFTC:
     """
 
     def __init__(self, observer: ObserverDesign, controller: ControllerDesign | None = None, *,
-                 theta: Theta | None = None, reference=()):
+                 theta: Theta | None = None, reference=(), discretisation: str = "zoh"):
         if not isinstance(observer, ObserverDesign):
             raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
         if controller is not None and not isinstance(controller, ControllerDesign):
@@ -58,7 +63,8 @@ class RealtimeFTC:
         self._layout = make_layout(n=n, m=m, p=p, q=q, d=d, nf=0, ns=sig.shape[0], nn=0,
                                    monitored=list(observer.monitored))
         th = theta.table(d) if theta is not None else np.zeros((d, 4))
-        self._P = pack_parameters(self._layout, Ap=plant.A, Bp=plant.B, plant=plant, theta_table=th,
+        An, Bn = increment_form(plant.A, plant.B, observer.dt, discretisation=check_discretisation(discretisation))
+        self._P = pack_parameters(self._layout, Ap=An, Bp=Bn, An=An, Bn=Bn, plant=plant, theta_table=th,
                                   observer=observer, controller=controller, sig_tab=sig, ftab=np.zeros((0, 6)))
         lay = self._layout
         # one buffer B = [dt, X, W, P] and I extended by the offsets: a 4-argument call

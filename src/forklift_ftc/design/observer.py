@@ -14,6 +14,7 @@ import scipy.linalg as sla
 from .._validate import as_float
 from ..errors import ArgumentTypeError, DesignError, ParameterError
 from ..models.plant import LinearPlant
+from ..models.discrete import increment_form
 from .augment import AugmentedSystem, augment
 from .checks import smo_existence_checks
 from .options import DEFAULT_OBSERVER_POLES, ObserverOptions  # noqa: F401 (re-exported)
@@ -139,7 +140,7 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
     o = ObserverOptions.build(options, overrides, what="observer options")
     a_f, poles, kappa, delta, lam, eps_l, eta = o.a_f, o.poles, o.kappa, o.delta, o.lam, o.eps_l, o.eta
     rho0, rho_min, rho_max, J, T_d = o.rho0, o.rho_min, o.rho_max, o.J, o.T_d
-    theta_mode, fhat_mode, method, alpha = o.theta_mode, o.fhat_mode, o.method, o.alpha
+    theta_mode, fhat_mode, method, alpha, check_rate = o.theta_mode, o.fhat_mode, o.method, o.alpha, o.check_rate
     if not isinstance(plant, LinearPlant):
         raise ArgumentTypeError(f"plant must be a LinearPlant, got {type(plant).__name__}")
     dt = as_float("dt", dt, low=0.0, low_open=True)
@@ -166,7 +167,7 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
     if method == "B":
         return _design_observer_B(plant, aug, dt=dt, alpha=alpha, delta=delta, lam=lam, eps_l=eps_l, eta=eta,
                                   rho0=rho0, rho_min=rho_min, rho_max=rho_max, J=J, T_d=T_d,
-                                  theta_mode=theta_mode, fhat_mode=fhat_mode)
+                                  theta_mode=theta_mode, fhat_mode=fhat_mode, check_rate=check_rate)
     n, p = plant.n_states, plant.n_sensors
     poles = np.asarray(poles)
     if poles.ndim != 1 or poles.size != n:
@@ -177,7 +178,9 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
         rho_max = min(10.0, _rho_max_for(1.8, dt, kappa, a_f, delta))
         if rho_max <= rho_min:
             raise DesignError(f"dt = {dt} is too large for delta = {delta}: even rho_max = rho_min = {rho_min} "
-                              "gives a loop gain g > 1.8; lower dt or raise delta", condition="loop gain")
+                              f"gives a loop gain g > 1.8 (the slowest sample time is "
+                              f"{1.8 / (kappa + a_f * rho_min / delta):.3g} s); lower dt or raise delta",
+                              condition="loop gain")
     rho_max = as_float("rho_max", rho_max, low=0.0, low_open=True)
     if rho_max < rho_min:
         raise ParameterError(f"rho_max must be >= rho_min = {rho_min}, got {rho_max}")
@@ -241,14 +244,17 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
         Check("P > 0", lam_min_P > 0, lam_min_P, "> 0", "§4.3 step 6"),
         Check("Lyapunov: (Ab-LCb)^T P + P (Ab-LCb) < 0", lam_min_Q > 0, lam_min_Q, "lambda_min(Q) > 0", "§4.3 step 6"),
     ]
+    rate_check, max_dt = _rate_check(plant, aug, L, dt=dt, kappa=kappa, rho_min=rho_min, delta=delta,
+                                     hard=check_rate)
+    checks += [rate_check]
     checks += _tuning_checks(dt=dt, kappa=kappa, a_f=a_f, rho_max=rho_max, delta=delta, eta=eta, lam=lam)
-    _raise_failed(checks[-7:-2])
+    _raise_failed(checks[-8:-2])
     report = DesignReport(
         title=f"Observer design (Algorithm A) for {plant.name}, monitored {[plant.sensor_names[i] for i in aug.monitored]}",
         checks=tuple(checks),
         quantities={"achieved_poles": np.sort_complex(achieved), "requested_poles": wanted,
                     "norm_L": float(np.linalg.norm(L, 2)), "lambda_min_Q": lam_min_Q, "loop_gain_g": g,
-                    "rho_max": rho_max, "rho0": rho0, "Lo_columns_healthy": Lo,
+                    "rho_max": rho_max, "rho0": rho0, "Lo_columns_healthy": Lo, "max_sample_time_s": max_dt,
                     "healthy_sensors": [plant.sensor_names[i] for i in aug.healthy],
                     "theta_mode": f"{theta_mode}: {THETA_MODES[theta_mode]}", "fhat_mode": fhat_mode,
                     "method": "A"})
@@ -261,7 +267,7 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
 
 
 def _design_observer_B(plant: LinearPlant, aug: AugmentedSystem, *, dt, alpha, delta, lam, eps_l, eta, rho0,
-                       rho_min, rho_max, J, T_d, theta_mode, fhat_mode) -> ObserverDesign:
+                       rho_min, rho_max, J, T_d, theta_mode, fhat_mode, check_rate=True) -> ObserverDesign:
     """Algorithm B of theory §4.3 (LMI), with the same existence checks, Dt, Wf and loop-gain rule as A.
 
     The scalar arguments are already validated (except ``rho_max`` / ``rho0``); see
@@ -338,9 +344,12 @@ def _design_observer_B(plant: LinearPlant, aug: AugmentedSystem, *, dt, alpha, d
         Check("diag(D Cb Fb) > 0", bool(np.all(gdiag > 0)), gdiag, "every entry > 0 (normalises Dt)",
               "§4.3 step 7"),
     ]
+    rate_check, max_dt = _rate_check(plant, aug, L, dt=dt, kappa=kappa_eff, rho_min=rho_min, delta=delta,
+                                     hard=check_rate)
+    checks += [rate_check]
     checks += _tuning_checks(dt=dt, kappa=kappa_eff, a_f=a_f, rho_max=rho_max, delta=delta, eta=eta, lam=lam,
                              note="; kappa = kappa_eff for Algorithm B")
-    _raise_failed(checks[-9:-2])
+    _raise_failed(checks[-10:-2])
     report = DesignReport(
         title=f"Observer design (Algorithm B, LMI, alpha = {alpha:g}) for {plant.name}, "
               f"monitored {[plant.sensor_names[i] for i in aug.monitored]}",
@@ -351,6 +360,7 @@ def _design_observer_B(plant: LinearPlant, aug: AugmentedSystem, *, dt, alpha, d
                     "lambda_min_Q": c["lambda_min_Q"], "lambda_min_Q_over_norm_P": c["lambda_min_Q"] / norm_P,
                     "lambda_min_P": c["lambda_min_P"], "norm_P": norm_P, "eq_residual": c["eq_residual"],
                     "kappa_eff": kappa_eff, "loop_gain_g": g, "rho_max": rho_max, "rho0": rho0,
+                    "max_sample_time_s": max_dt,
                     "solver": sol.solver, "solver_status": sol.status, "solve_time_s": sol.solve_time,
                     "wall_time_s": sol.wall_time, "solver_attempts": [f"{s}: {o}" for s, o in sol.attempts],
                     "Gamma_diag": gdiag, "cond_Gamma": float(np.linalg.cond(Gam)),
@@ -363,6 +373,48 @@ def _design_observer_B(plant: LinearPlant, aug: AugmentedSystem, *, dt, alpha, d
                           eps_l=eps_l, eta=eta, rho0=rho0, rho_min=rho_min, rho_max=rho_max, J=J, T_d=T_d,
                           theta_mode=int(theta_mode), fhat_mode=fhat_mode, dt=dt, kappa=kappa_eff, report=report,
                           method="B")
+
+
+def discrete_error_radius(plant: LinearPlant, aug: AugmentedSystem, L: np.ndarray, dt: float) -> float:
+    """Spectral radius of the sampled error system ``I + dt (Ab_e - L Cb)`` (theory §4.4, §6).
+
+    ``Ab_e`` is ``Ab`` with the plant block in the increment form of the zero-order hold
+    (:func:`forklift_ftc.models.discrete.increment_form`): the observer as the kernel runs it at
+    the sample time ``dt``.  Below 1: the linear part of the observer converges at that rate.
+    """
+    n = plant.n_states
+    A_e, _ = increment_form(plant.A, plant.B, dt)
+    Ab = np.array(aug.Ab, dtype=float)
+    Ab[:n, :n] = A_e
+    return float(np.abs(np.linalg.eigvals(np.eye(Ab.shape[0]) + dt * (Ab - L @ aug.Cb))).max())
+
+
+def _rate_check(plant, aug, L, *, dt, kappa, rho_min, delta, hard: bool = True) -> tuple[Check, float]:
+    """The sampled error system is stable at ``dt``; and the slowest sample time that keeps both it
+    and the loop gain at ``rho_min`` (``g <= 2``) valid [s].  ``hard=False``: the check is reported
+    as passed-by-request (the run will not evaluate the observer)."""
+    radius = discrete_error_radius(plant, aug, L, dt)
+    dt_g = 2.0 / (kappa + aug.a_f * rho_min / delta)            # g(rho_min) = 2
+    lo, hi = 0.0, dt_g
+    if discrete_error_radius(plant, aug, L, hi) >= 1.0:         # bisect the first loss of stability
+        lo = 0.0 if radius >= 1.0 else dt
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if mid <= 0.0:
+                break
+            if discrete_error_radius(plant, aug, L, mid) < 1.0:
+                lo = mid
+            else:
+                hi = mid
+        max_dt = lo
+    else:
+        max_dt = dt_g
+    check = Check("sampled error system stable at dt", radius < 1.0 or not hard, radius,
+                  "spectral radius of I + dt (Ab_e - L Cb) < 1", "§4.4, §6",
+                  f"dt = {dt:g} s is too slow for this observer: the slowest valid sample time is {max_dt:.3g} s "
+                  "(stable sampled error system, loop gain g <= 2 at rho_min); sample faster or choose slower "
+                  "observer poles and kappa")
+    return check, float(max_dt)
 
 
 def _tuning_checks(*, dt, kappa, a_f, rho_max, delta, eta, lam, note: str = "") -> list[Check]:

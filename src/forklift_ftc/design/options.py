@@ -112,6 +112,9 @@ class ObserverOptions(DesignOptions):
         Constructive design (default) or the LMI (Clarabel, SCS fallback) (§4.3).
     alpha : float
         Algorithm B: requested decay rate of the estimation error [1/s], > 0.
+    check_rate : bool
+        Refuse a ``dt`` at which the sampled error system is unstable (default True; False only
+        for runs that never evaluate the observer, e.g. ``simulate(..., observe=False)``).
     """
 
     a_f: float = 10.0
@@ -130,6 +133,7 @@ class ObserverOptions(DesignOptions):
     fhat_mode: str | None = None
     method: str = "A"
     alpha: float = 2.0
+    check_rate: bool = True
 
 
 @dataclass(frozen=True, eq=False)

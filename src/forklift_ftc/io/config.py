@@ -4,7 +4,8 @@ Layout (every key optional except where noted; see ``examples/*.toml``)::
 
     name = "my-case"
     plant = "paper"          # "paper", "paper-phys", "forklift" (from [forklift]) or a [plant] table
-    dt = 1e-4                # [s]
+    dt = 1e-4                # sample time of the sensors, observer and controller [s]
+    discretisation = "zoh"   # truth and observer model over a sample: "zoh" (exact) or "euler"
     horizon = 20.0           # [s]
     T_r = 8.0                # FTC switch-on [s]; given, it must lie before the horizon (inf: never)
     controller = "ismc"      # "ismc", "smc", "noftc" or "none" (open loop: [[reference]] is u)
@@ -59,7 +60,8 @@ from ..paper.plant import paper_plant, paper_uncertainty
 from ..models.plant import LinearPlant
 from ..sim.scenario import Scenario, Step, Theta, check_switch_time
 
-TOP_KEYS = {"name", "description", "plant", "dt", "horizon", "T_r", "controller", "monitored", "uncertainty",
+TOP_KEYS = {"name", "description", "plant", "dt", "discretisation", "horizon", "T_r", "controller", "monitored",
+            "uncertainty",
             "recovery_end", "theta", "reference", "faults", "observer", "controller_design", "forklift"}
 THETA_KEYS = {"enabled", "amplitude", "omega", "phase", "bias"}
 PLANT_KEYS = {"A", "B", "C", "H", "state_names", "input_names", "sensor_names", "name"}
@@ -248,6 +250,10 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
         horizon = as_float("horizon", d.get("horizon", 20.0), low=0.0, low_open=True)
         key = "dt"
         dt = as_float("dt", d.get("dt", 1e-4), low=0.0, low_open=True)
+        key = "discretisation"
+        disc = d.get("discretisation", "zoh")
+        if disc not in ("zoh", "euler"):
+            raise ConfigError(f"must be \"zoh\" (exact over a sample) or \"euler\", got {disc!r}")
         key = "recovery_end"
         rec_end = None if d.get("recovery_end") is None else as_float("recovery_end", d["recovery_end"], low=0.0)
         key = "T_r"
@@ -259,7 +265,7 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
                         horizon=horizon, dt=dt, uncertainty=uncertainty, theta=theta,
                         reference=steps, controller=ctrl, T_r=T_r, observer_options=obs,
                         controller_options=cd, name=d.get("name", Path(source).stem),
-                        description=d.get("description", ""), recovery_end=rec_end)
+                        description=d.get("description", ""), recovery_end=rec_end, discretisation=disc)
     except ConfigError as exc:
         if str(exc).startswith(source):
             raise

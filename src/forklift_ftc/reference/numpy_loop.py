@@ -13,6 +13,8 @@ import math
 import numpy as np
 
 from ..faults import Bias, Drift, Dropout, Gain, Noise, Saturation, Stuck
+from ..models.discrete import increment_form
+from ..sim.simulate import truth_increments
 
 
 class NumpyLoop:
@@ -28,9 +30,14 @@ class NumpyLoop:
     def __init__(self, scenario, observer, controller):
         self.scn, self.obs, self.ctrl = scenario, observer, controller
         pl = scenario.plant
-        unc = scenario.uncertainty
-        self.Ap = pl.A + (unc.dA if unc is not None else 0.0)
-        self.Bp = pl.B + (unc.dB if unc is not None else 0.0)
+        # truth and the observer's plant model in increment form (theory §6): x += dt (A_e x + B_e u)
+        self.Ap, self.Bp = truth_increments(scenario)
+        An, Bn = increment_form(pl.A, pl.B, scenario.dt, discretisation=scenario.discretisation)
+        n_ = pl.n_states
+        self.Ab = observer.aug.Ab.copy()
+        self.Ab[:n_, :n_] = An
+        self.Bb = observer.aug.Bb.copy()
+        self.Bb[:n_] = Bn
         self.S = list(observer.monitored)
         self.aug = observer.aug
         q = len(self.S)
@@ -156,7 +163,7 @@ class NumpyLoop:
             c = self.ctrl
             self.integ = self.integ + dt * (self.SsAbk @ self._e_t)
             self.xs = self.xs + dt * (c.As @ self.xs + c.Bs @ r)
-        dxh = aug.Ab @ self.xh + aug.Bb @ u + obs.L @ e_y + aug.Fb @ nu
+        dxh = self.Ab @ self.xh + self.Bb @ u + obs.L @ e_y + aug.Fb @ nu
         if obs.theta_mode == 0:
             dxh = dxh + aug.Hb @ theta
         self.xh = self.xh + dt * dxh

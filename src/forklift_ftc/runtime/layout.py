@@ -79,15 +79,17 @@ def _make_layout(n, m, p, q, d, nf, ns, nn, monitored) -> Layout:
     return Layout(dims, I, Ps, Xs, Ws, nP, nX, nW)
 
 
-def pack_parameters(layout: Layout, *, Ap, Bp, plant, theta_table, observer, controller, sig_tab, ftab,
+def pack_parameters(layout: Layout, *, Ap, Bp, An, Bn, plant, theta_table, observer, controller, sig_tab, ftab,
                     observe: bool = True) -> np.ndarray:
     """Fill P for one run.
 
     Parameters
     ----------
     layout : Layout
-    Ap, Bp : ndarray     simulated truth (nominal + uncertainty)
-    plant : LinearPlant  the nominal design plant (C, H, A, B used by the observer)
+    Ap, Bp : ndarray     simulated truth (nominal + uncertainty) in increment form: the kernel's
+                         step ``x += dt (Ap x + Bp u)`` (see :func:`forklift_ftc.models.discrete.increment_form`)
+    An, Bn : ndarray     the observer's model of the plant, in the same increment form
+    plant : LinearPlant  the nominal design plant (C, H used by the observer)
     theta_table : ndarray (d, 4)   ``[bias, amplitude, omega, phase]``
     observer : ObserverDesign
     controller : ControllerDesign or None (open loop: ``sig_tab`` is the input)
@@ -108,8 +110,8 @@ def pack_parameters(layout: Layout, *, Ap, Bp, plant, theta_table, observer, con
     put("C", plant.C)
     put("H", plant.H)
     put("th", theta_table)
-    put("An", plant.A)
-    put("Bn", plant.B)
+    put("An", An)
+    put("Bn", Bn)
     put("L", observer.L)
     put("Dt", observer.Dt)
     put("Wf", observer.Wf)

@@ -119,6 +119,8 @@ def run_bank(bank: ObserverBank, result_or_log, *, level: str = "channel", theta
     if level not in LEVELS:
         raise ParameterError(f"level must be one of {LEVELS}, got {level!r}")
     y, u, theta, t0, truth = _log_arrays(bank, result_or_log, theta, t0, truth)
+    # a simulated run: the members model the plant as its truth advanced; a log: exactly (ZOH)
+    disc = result_or_log.scenario.discretisation if isinstance(result_or_log, SimResult) else "zoh"
     p = bank.plant.n_sensors
     if y.ndim != 2 or y.shape[1] != p:
         raise DimensionError(f"y has shape {y.shape}, expected (K, {p}) (sensors {list(bank.plant.sensor_names)})")
@@ -130,7 +132,7 @@ def run_bank(bank: ObserverBank, result_or_log, *, level: str = "channel", theta
             diags.append(None)
             fts.append(np.full(len(m.channels), np.nan))
             continue
-        d = diagnose(m.observer, y[:, list(m.sensor_indices)], u, theta=theta, t0=t0)
+        d = diagnose(m.observer, y[:, list(m.sensor_indices)], u, theta=theta, t0=t0, discretisation=disc)
         diags.append(d)
         ft = np.asarray(d.flag_times, dtype=float).copy()
         if t_end is not None:

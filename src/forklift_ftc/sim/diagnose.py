@@ -8,7 +8,8 @@ import numpy as np
 
 from .._validate import as_float, as_int
 from ..design.observer import ObserverDesign
-from ..errors import ArgumentTypeError, DimensionError
+from ..errors import ArgumentTypeError, DimensionError, ParameterError
+from ..models.discrete import INPUT_HOLDS, check_discretisation, increment_form, input_increments
 from ..runtime import kernel as K
 from ..runtime.layout import initial_state, make_layout, pack_parameters, record_columns
 from .scenario import Theta
@@ -52,7 +53,7 @@ class Diagnosis:
 
 
 def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: float = 0.0,
-             log_every: int = 1) -> Diagnosis:
+             log_every: int = 1, discretisation: str = "zoh", input_hold: str = "zoh") -> Diagnosis:
     """Run ``observer`` over recorded measurements and inputs sampled every ``observer.dt``.
 
     Parameters
@@ -70,6 +71,15 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
         Time of the first sample [s] (a multiple of dt).
     log_every : int
         Decimation of the returned signals.
+    discretisation : {"zoh", "euler"}
+        How the observer's model of the plant advances over a sample: ``"zoh"`` (default) exactly
+        for an input held over the sample, which is what a sampled log of a real plant needs;
+        ``"euler"`` for logs of runs simulated with ``discretisation="euler"``.
+    input_hold : {"zoh", "foh"}
+        How ``u`` moved between the samples: ``"zoh"`` (default) held, as an actuator commanded at
+        the log's rate; ``"foh"`` linear from one sample to the next, for a log recorded slower
+        than the loop that computed the input (:func:`forklift_ftc.models.discrete.input_increments`).
+        Only with ``discretisation="zoh"``.
     """
     if not isinstance(observer, ObserverDesign):
         raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
@@ -95,9 +105,20 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
     dt = observer.dt
     t0 = as_float("t0", t0, low=0.0)
     k0 = int(round(t0 / dt))
+    check_discretisation(discretisation)
+    if input_hold not in INPUT_HOLDS:
+        raise ParameterError(f"input_hold must be one of {INPUT_HOLDS}, got {input_hold!r}")
+    An, Bn = increment_form(plant.A, plant.B, dt, discretisation=discretisation)
+    if discretisation == "zoh":
+        # the input's exact contribution per sample, w_k (K, n): the observer's model then steps
+        # x += dt (A_e x + I w_k), the sampled-data form of x' = A x + B u for the chosen hold
+        Uin = input_increments(plant.A, plant.B, dt, Uin, hold=input_hold)
+        m, Bn = n, np.eye(n)
+    elif input_hold != "zoh":
+        raise ParameterError("input_hold 'foh' needs discretisation 'zoh' (forward Euler has no input hold)")
     lay = make_layout(n=n, m=m, p=p, q=q, d=d, nf=0, ns=0, nn=0, monitored=list(observer.monitored))
     th = theta.table(d) if theta is not None else np.zeros((d, 4))
-    P = pack_parameters(lay, Ap=plant.A, Bp=plant.B, plant=plant, theta_table=th, observer=observer,
+    P = pack_parameters(lay, Ap=An, Bp=Bn, An=An, Bn=Bn, plant=plant, theta_table=th, observer=observer,
                         controller=None, sig_tab=np.zeros((0, 4)), ftab=np.zeros((0, 6)))
     X = initial_state(lay, observer.rho0)
     W = np.zeros(lay.nW)

@@ -12,6 +12,7 @@ from .._validate import as_float
 from ..design.controller import VARIANTS
 from ..errors import ArgumentTypeError, ParameterError
 from ..faults import _Fault
+from ..models.discrete import check_discretisation
 from ..models.plant import LinearPlant, Uncertainty
 
 
@@ -81,7 +82,8 @@ class Scenario:
     horizon : float
         Simulated time [s].
     dt : float
-        Fixed Euler step [s].
+        Sample time [s]: the sensors are read, the observer and controller run and the actuator
+        command is held once per ``dt`` (also :attr:`sample_time`).
     uncertainty : Uncertainty or None
         Model error of the truth (None: exact model).
     theta : Theta or None
@@ -100,6 +102,12 @@ class Scenario:
     name, description : str
     recovery_end : float or None
         End of the recovery-time window (theory §6: 10 s in S3, S8); default the horizon.
+    discretisation : {"zoh", "euler"}
+        How the truth and the observer's model of the plant advance over a sample (theory §6):
+        ``"zoh"`` (default) exactly, with the input held over the sample (matrix exponential,
+        :mod:`forklift_ftc.models.discrete`), so the simulated truth does not depend on the
+        algorithm's rate; ``"euler"``: forward Euler, exact only as ``dt -> 0`` (the behaviour
+        before sampled-data truth; the truth then shares the observer's discretisation).
     """
 
     plant: LinearPlant
@@ -117,6 +125,7 @@ class Scenario:
     name: str = "scenario"
     description: str = ""
     recovery_end: float | None = None
+    discretisation: str = "zoh"
 
     def __post_init__(self):
         if not isinstance(self.plant, LinearPlant):
@@ -154,6 +163,12 @@ class Scenario:
         _check_options(self.observer_options, self.controller_options)
         if self.recovery_end is not None:
             object.__setattr__(self, "recovery_end", as_float("recovery_end", self.recovery_end, low=0.0))
+        check_discretisation(self.discretisation)
+
+    @property
+    def sample_time(self) -> float:
+        """The sample time [s] (``dt``)."""
+        return self.dt
 
     @property
     def n_steps(self) -> int:

@@ -13,6 +13,7 @@ from ..design.observer import ObserverDesign, design_observer
 from ..errors import ArgumentTypeError, DimensionError, ParameterError
 from ..faults import Noise, compile_faults
 from ..runtime import kernel as K
+from ..models.discrete import increment_form
 from ..runtime.layout import Layout, make_layout, pack_parameters, record_columns
 from ..runtime.layout import initial_state as initial_state_vector
 from .scenario import Scenario, steps_table
@@ -171,13 +172,21 @@ def pack_run(scenario: Scenario, observer: ObserverDesign, controller: Controlle
     ns = sig_tab.shape[0] if ns is None else ns
     nn = len(noise_faults) if nn is None else nn
     layout = make_layout(n=n, m=m, p=p, q=q, d=d, nf=nf, ns=ns, nn=nn, monitored=list(observer.monitored))
-    unc = scenario.uncertainty
-    Ap = plant.A + (unc.dA if unc is not None else 0.0)
-    Bp = plant.B + (unc.dB if unc is not None else 0.0)
+    Ap, Bp = truth_increments(scenario)
+    An, Bn = increment_form(plant.A, plant.B, scenario.dt, discretisation=scenario.discretisation)
     th = scenario.theta.table(d) if scenario.theta is not None else np.zeros((d, 4))
-    P = pack_parameters(layout, Ap=Ap, Bp=Bp, plant=plant, theta_table=th, observer=observer,
+    P = pack_parameters(layout, Ap=Ap, Bp=Bp, An=An, Bn=Bn, plant=plant, theta_table=th, observer=observer,
                         controller=controller, sig_tab=sig_tab, ftab=ftab, observe=observe)
     return RunSpec(layout, P, noise_faults, observer.rho0)
+
+
+def truth_increments(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """The truth ``(A + dA, B + dB)`` in the kernel's increment form for the scenario's sample time
+    and discretisation (:func:`forklift_ftc.models.discrete.increment_form`)."""
+    unc = scenario.uncertainty
+    Ap = scenario.plant.A + (unc.dA if unc is not None else 0.0)
+    Bp = scenario.plant.B + (unc.dB if unc is not None else 0.0)
+    return increment_form(Ap, Bp, scenario.dt, discretisation=scenario.discretisation)
 
 
 def noise_block(noise_faults, k0: int, k1: int, nn: int, generators: list | None = None) -> np.ndarray:
@@ -198,12 +207,14 @@ def noise_block(noise_faults, k0: int, k1: int, nn: int, generators: list | None
     return out
 
 
-def resolve_designs(scenario: Scenario, observer, controller):
-    """The observer and controller a scenario runs with (designed from its options if not given)."""
+def resolve_designs(scenario: Scenario, observer, controller, *, observe: bool = True):
+    """The observer and controller a scenario runs with (designed from its options if not given;
+    a run that does not evaluate the observer, ``observe=False``, does not need it valid at dt)."""
     plant = scenario.plant
     dt = scenario.dt
     if observer is None:
-        observer = design_observer(plant, scenario.monitored, dt=dt, **scenario.observer_options)
+        opts = scenario.observer_options if observe else {**scenario.observer_options, "check_rate": False}
+        observer = design_observer(plant, scenario.monitored, dt=dt, **opts)
     elif not isinstance(observer, ObserverDesign):
         raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
     elif observer.plant.A.shape != plant.A.shape or observer.plant.C.shape != plant.C.shape:
@@ -320,7 +331,7 @@ def simulate(scenario: Scenario, *, observer: ObserverDesign | None = None,
         raise ArgumentTypeError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     log_every = as_int("log_every", log_every, low=1)
     check_engine(engine)
-    observer, controller = resolve_designs(scenario, observer, controller)
+    observer, controller = resolve_designs(scenario, observer, controller, observe=observe is not False)
     check_observe(observe, scenario, controller)
     if engine == "simd":
         if t_end is not None or initial_state is not None:
