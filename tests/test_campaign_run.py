@@ -311,3 +311,31 @@ def test_impossible_operating_point_is_invalid_not_fatal():
     assert len(bad) and (bad["status"] == "invalid").all()
     assert bad["reason"].str.contains("critical speed").all()
     assert (good["status"] == "ok").all()
+
+
+def test_reduction_measures_the_outputs_of_the_runs_plant():
+    """The monitored outputs are ``y = C_S x`` of the run's own plant, not the states ``x_S``."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    from forklift_ftc.campaign.designs import prepare_run
+    from forklift_ftc.campaign.draws import draw_run
+    from forklift_ftc.campaign.reduce import ReduceContext, reduce_run
+
+    spec = campaign_from_dict({**S1_CAMPAIGN, "controllers": ["ismc"]})
+    prep = prepare_run(spec, draw_run(spec, 0))
+    scn, obs, ctrl = prep.sims["ismc"]
+    res = ff.simulate(scn, observer=obs, controller=ctrl, log_every=spec.log_every)
+    bscn, bobs, bctrl = prep.sims["baseline"]
+    base = ff.simulate(bscn, observer=bobs, controller=bctrl, log_every=spec.log_every, observe=False)
+    ctx = ReduceContext.of(spec)
+    row = reduce_run(res, base, prep.draw, "ismc", ctx)
+    plant = scn.plant
+    C = plant.C.copy()
+    g, p = plant.sensor_index("gamma"), plant.sensor_index("p")
+    C[[g, p]] = C[[p, g]]                       # the gamma sensor reads the roll rate, and back
+    swapped = dataclasses.replace(res, scenario=SimpleNamespace(plant=plant.replace(C=C)))
+    row2 = reduce_run(swapped, base, prep.draw, "ismc", ctx)
+    assert row["status"] == row2["status"] == "ok"
+    assert row2["peak_dev_gamma"] == row["peak_dev_p"] and row2["peak_dev_p"] == row["peak_dev_gamma"]
+    assert row2["peak_dev_delta"] == row["peak_dev_delta"]

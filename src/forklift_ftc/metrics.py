@@ -68,9 +68,52 @@ def _clean(v):
     return v
 
 
-def _rms(a: np.ndarray) -> float:
+def rms(a: np.ndarray) -> float:
+    """Root mean square of the finite entries of ``a`` (NaN when there are none)."""
     a = a[np.isfinite(a)]
     return float(np.sqrt(np.mean(a ** 2))) if a.size else math.nan
+
+
+def output_deviation(x: np.ndarray, x_ff: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Deviation of the outputs ``y = C x`` of a run from those of its fault-free run.
+
+    Parameters
+    ----------
+    x, x_ff : (K, n) true states of the run and of the fault-free run, at the same times.
+    C : (r, n) the output rows (e.g. ``plant.C[S, :]`` for the monitored sensors S).
+
+    Returns
+    -------
+    dev : (K, r) ``y - y_ff``;  y_ff : (K, r) the fault-free outputs.
+    """
+    y_ff = x_ff @ C.T
+    return x @ C.T - y_ff, y_ff
+
+
+def output_scale(y_ff: np.ndarray) -> np.ndarray:
+    """Peak ``|y_ff|`` per output, shape (r,): the scale of the recovery tolerances (theory §6)."""
+    return np.max(np.abs(y_ff), axis=0)
+
+
+def peak_deviation(t: np.ndarray, dev: np.ndarray, window: tuple = (-math.inf, math.inf), *,
+                   eps: float = 0.0) -> np.ndarray | None:
+    """Peak ``|dev|`` per output over the samples of :func:`window_mask` (``window``, ``eps``),
+    shape (r,); None when the window holds no sample."""
+    sel = window_mask(t, window[0], window[1], eps=eps)
+    return np.max(np.abs(dev[sel]), axis=0) if sel.any() else None
+
+
+def window_mask(t: np.ndarray, t0: float, t1: float, *, eps: float = 0.0) -> np.ndarray:
+    """Samples of the window ``[t0, t1)``, both ends moved back by ``eps`` (a rounding guard)."""
+    return (t >= t0 - eps) & (t < t1 - eps)
+
+
+def settled_window(t: np.ndarray, t0: float, t1: float, settle_s: float, *, eps: float = 0.0) -> np.ndarray:
+    """Samples of a fault window ``[t0, t1)`` from ``t0 + settle_s`` on, where the reconstruction
+    error is measured (the whole window when it is shorter than ``settle_s``)."""
+    sel = window_mask(t, t0, t1, eps=eps)
+    rsel = sel & (t >= t0 + settle_s - eps)
+    return rsel if rsel.any() else sel
 
 
 def recovery_time(t: np.ndarray, dev: np.ndarray, tol: np.ndarray, t_from: float, t_to: float) -> float | None:
@@ -197,11 +240,8 @@ def evaluate(result: SimResult, baseline: SimResult, *, windows: MetricWindows |
     S = list(result.observer.monitored)
     names = [plant.sensor_names[i] for i in S]
     t = result.t
-    Cm = plant.C[S, :]
-    y_true = result.x @ Cm.T
-    y_ff = baseline.x @ Cm.T
-    dev = y_true - y_ff
-    tol = tol_fraction * np.max(np.abs(y_ff), axis=0)
+    dev, y_ff = output_deviation(result.x, baseline.x, plant.C[S, :])
+    tol = tol_fraction * output_scale(y_ff)
     end = scn.recovery_end if scn.recovery_end is not None else scn.horizon
     t_rec = recovery_time(t, dev, tol, scn.T_r, end)
     t_rec10 = recovery_time(t, dev, 2 * tol, scn.T_r, end)
@@ -216,18 +256,16 @@ def evaluate(result: SimResult, baseline: SimResult, *, windows: MetricWindows |
             continue
         j = S.index(i)
         faulty.add(j)
-        sel = (t >= t0) & (t < t1)
+        sel = window_mask(t, t0, t1)
         if not sel.any():
             continue
         err = result.f_hat[sel, j] - target[sel, j]
         fmax = float(np.nanmax(np.abs(result.f[sel, i]))) if np.isfinite(result.f[sel, i]).any() else 0.0
         tc = convergence_time(t[sel], err, 0.1 * fmax, t0) if fmax > 0 else None
-        rsel = (t >= t0 + settle_s) & (t < t1)
-        if not rsel.any():
-            rsel = sel
+        rsel = settled_window(t, t0, t1, settle_s)
         wins.append(WindowMetrics(sensor=plant.sensor_names[i], t0=t0, t1=t1, t_conv_s=tc,
-                                  rms_error=_rms(result.f_hat[rsel, j] - target[rsel, j]),
-                                  rms_fault=_rms(result.f[rsel, i])))
+                                  rms_error=rms(result.f_hat[rsel, j] - target[rsel, j]),
+                                  rms_fault=rms(result.f[rsel, i])))
     healthy = [j for j in range(len(S)) if j not in faulty]
     if healthy:
         mf = float(np.max(np.abs(result.f_hat[:, healthy]))) if t.size else 0.0
@@ -240,13 +278,12 @@ def evaluate(result: SimResult, baseline: SimResult, *, windows: MetricWindows |
     false_flags = [{"sensor": names[j], "t": float(ft[j])} for j in range(len(S))
                    if np.isfinite(ft[j]) and (j not in faulty or ft[j] < first_onset - 1e-12)]
     # deviations
-    p0, p1 = windows.peak if windows.peak is not None else (-math.inf, math.inf)
-    pk = (t >= p0) & (t < p1)
-    peak_dev = [float(v) for v in np.max(np.abs(dev[pk]), axis=0)] if pk.any() else []
+    pk = peak_deviation(t, dev, windows.peak if windows.peak is not None else (-math.inf, math.inf))
+    peak_dev = [float(v) for v in pk] if pk is not None else []
     rms_late = None
     if windows.late_from is not None:
         lt = t >= windows.late_from
-        rms_late = _rms(dev[lt, 0]) if lt.any() else None
+        rms_late = rms(dev[lt, 0]) if lt.any() else None
     if windows.chatter is not None:
         chatter = windows.chatter
     else:

@@ -1,0 +1,137 @@
+"""Plants and designs of a campaign, cached per process: plant keys, the design caches,
+:func:`designs_for` and :func:`prepare_run` (a draw -> its baseline and controller scenarios).
+
+Observers and controllers are designed once per distinct design (plant, options, J) and cached
+per process (at most ``_CACHE_MAX`` entries per cache, oldest evicted first).
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+from ..errors import ForkliftFTCError
+from ..models.plant import Uncertainty
+from ..sim.scenario import Scenario, Step, Theta
+from .draws import RunDraw, fault_table
+from .spec import CampaignSpec
+
+_CACHE_LOCK = threading.Lock()
+_PLANTS: dict = {}
+_OBSERVERS: dict = {}
+_CONTROLLERS: dict = {}
+_CACHE_MAX = 512
+
+
+def _cached(cache: dict, key, build):
+    with _CACHE_LOCK:
+        if key in cache:
+            return cache[key]
+    val = build()
+    with _CACHE_LOCK:
+        if len(cache) >= _CACHE_MAX:
+            cache.pop(next(iter(cache)))
+        cache[key] = val
+    return val
+
+
+def _plant(key):
+    from ..forklift.family import family_plant
+    from ..paper.plant import paper_plant
+
+    def build():
+        if key[0] == "paper":
+            return paper_plant(physical=key[1])
+        return family_plant(key[1], key[2], aligning_sign=key[3])
+    return _cached(_PLANTS, key, build)
+
+
+def model_plant(model: str, aligning_sign: int = 1):
+    """A plant of the campaign plant model ``model`` ("paper", "paper-phys", or "family" at its
+    base point), for what every plant of the model shares: the dimensions, the state and sensor
+    names and the output matrix C (cached)."""
+    if model == "family":
+        from ..forklift.family import BASE_SPEED
+
+        return _plant(("family", BASE_SPEED, 0.0, aligning_sign))
+    return _plant(("paper", model == "paper-phys"))
+
+
+def spec_plant(spec: CampaignSpec):
+    """:func:`model_plant` of a spec's ``[plant]``."""
+    return model_plant(spec.plant.model, spec.plant.aligning_sign)
+
+
+def plant_keys(spec: CampaignSpec, draw: RunDraw) -> tuple:
+    """(design-plant key, true-plant key) of a draw."""
+    ps = spec.plant
+    if ps.model in ("paper", "paper-phys"):
+        k = ("paper", ps.model == "paper-phys")
+        return k, k
+    true = ("family", draw.speed, draw.load_kg, ps.aligning_sign)
+    if ps.design == "operating-point":
+        return true, true
+    return ("family", ps.design_speed, ps.design_load, ps.aligning_sign), true
+
+
+def _opts_key(opts: dict) -> str:
+    import json
+
+    return json.dumps(opts, sort_keys=True, default=repr)
+
+
+def designs_for(spec: CampaignSpec, plant_key, J: float, variant: str):
+    """(observer, controller) for a design plant, threshold J and FTC variant (cached)."""
+    from ..design.controller import design_controller
+    from ..design.observer import design_observer
+
+    plant = _plant(plant_key)
+    okey = (plant_key, spec.monitored, spec.dt, J, spec.detection.T_d, _opts_key(spec.observer))
+    obs = _cached(_OBSERVERS, okey, lambda: design_observer(plant, spec.monitored, dt=spec.dt, J=J,
+                                                            T_d=spec.detection.T_d, **spec.observer))
+    ckey = (plant_key, spec.monitored, spec.T_r, variant, _opts_key(spec.controller_design))
+
+    def build_c():
+        opts = dict(monitored=spec.monitored, T_r=spec.T_r, variant=variant)
+        opts.update(spec.controller_design)
+        return design_controller(plant, **opts)
+    return obs, _cached(_CONTROLLERS, ckey, build_c)
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedRun:
+    """A draw turned into scenarios: ``sims`` maps a role ("baseline" or a variant) to
+    (Scenario, observer, controller); ``invalid`` holds the reason when the draw cannot run."""
+
+    draw: RunDraw
+    sims: dict
+    invalid: str = ""
+
+
+def prepare_run(spec: CampaignSpec, draw: RunDraw) -> PreparedRun:
+    """Scenarios of one draw: the fault-free baseline and one run per compared controller.
+
+    A draw whose operating point or design is impossible (e.g. above the critical speed, or a
+    failed faulty-loop check at an operating-point design) comes back with ``invalid`` set.
+    """
+    try:
+        dkey, tkey = plant_keys(spec, draw)
+        dplant = _plant(dkey)
+        tplant = _plant(tkey)
+        unc = Uncertainty(dA=tplant.A - dplant.A + draw.dA, dB=tplant.B - dplant.B + draw.dB)
+        theta = Theta(amplitude=draw.theta_amp, omega=draw.theta_omega, phase=draw.theta_phase) \
+            if draw.theta_on else None
+        ref = (Step(spec.reference.start, spec.reference.end, draw.ref_value),)
+        faults = fault_table(spec, draw)
+        common = dict(plant=dplant, monitored=spec.monitored, horizon=spec.horizon, dt=spec.dt,
+                      uncertainty=unc, theta=theta, reference=ref, T_r=spec.T_r)
+        sims = {}
+        obs, ctrl = designs_for(spec, dkey, draw.J, "noftc")
+        sims["baseline"] = (Scenario(faults=fault_table(spec, draw, baseline=True), controller="noftc",
+                                     name=f"run{draw.run_id}-baseline", **common), obs, ctrl)
+        for v in spec.controllers:
+            o, c = designs_for(spec, dkey, draw.J, v)
+            sims[v] = (Scenario(faults=faults, controller=v, name=f"run{draw.run_id}-{v}", **common), o, c)
+        return PreparedRun(draw, sims)
+    except ForkliftFTCError as exc:
+        return PreparedRun(draw, {}, invalid=" ".join(f"{type(exc).__name__}: {exc}".split()))

@@ -1,0 +1,366 @@
+"""The campaign file parser: TOML text or a parsed dict -> a validated :class:`.spec.CampaignSpec`.
+
+:func:`load_campaign_spec` (a file), :func:`campaign_from_toml` (text), :func:`campaign_from_dict`
+(a parsed table); the layout of the file is documented in :mod:`forklift_ftc.campaign.spec`.
+Sensor and state names are checked against the campaign plant's own (:func:`.designs.model_plant`).
+Every error is a :class:`~forklift_ftc.errors.ConfigError` naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import tomllib
+from pathlib import Path
+
+from ..errors import ConfigError, ForkliftFTCError
+from .distributions import Fixed, _Ctx, _fmt, _num, parse_distribution
+from .spec import (
+    CAMPAIGN_FAULT_TYPES,
+    DEFAULT_MAGNITUDES,
+    PLANT_MODELS,
+    SBW_KINEMATIC_ROWS,
+    UNCERTAINTY_MODELS,
+    CampaignSpec,
+    DetectionSpec,
+    ExecutionSpec,
+    FaultSpec,
+    NoiseSpec,
+    PlantSpec,
+    ReferenceSpec,
+    ReportSpec,
+    ThetaSpec,
+    UncertaintySpec,
+)
+
+ENGINES = ("auto", "simd", "scalar")
+TOP_KEYS = {"name", "description", "runs", "seed", "fault_free_share", "dt", "horizon", "T_r", "log_dt", "engine",
+            "controllers", "monitored", "plant", "uncertainty", "theta", "noise", "reference", "detection",
+            "faults", "observer", "controller_design", "execution", "report"}
+SECTION_KEYS = {
+    "plant": {"model", "speed", "load", "aligning_sign", "design", "design_speed", "design_load"},
+    "uncertainty": {"model", "scale", "dA_radius", "dB_radius", "norm", "fill", "dA_rows", "dB_rows"},
+    "theta": {"enabled", "amplitude", "omega", "phase"},
+    "noise": {"sd", "sensors"},
+    "reference": {"value", "start", "end"},
+    "detection": {"J", "T_d", "roc"},
+    "faults": {"type", "sensor", "onset", "duration", "sign", "magnitude"},
+    "execution": {"chunk_size", "max_log_mb"},
+    "report": {"magnitude_bins", "size_bins"},
+}
+
+
+def load_campaign_spec(path) -> CampaignSpec:
+    """Read and validate a campaign TOML file.
+
+    Raises
+    ------
+    ConfigError
+        File unreadable or not TOML, unknown key, invalid value or distribution (the message
+        names the file and the key).
+    """
+    from ..io.config import read_text
+
+    path = Path(path)
+    return campaign_from_toml(read_text(path, "campaign spec"), source=str(path))
+
+
+def campaign_from_toml(text: str, *, source: str = "campaign") -> CampaignSpec:
+    """Parse TOML text into a validated :class:`CampaignSpec` (errors name ``source``)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not valid TOML: {exc}") from None
+    return campaign_from_dict(data, source=source)
+
+
+def _table(d: dict, key: str, ctx: _Ctx) -> dict:
+    v = d.get(key, {})
+    if not isinstance(v, dict):
+        raise ctx.err(key, f"must be a table, got {type(v).__name__}")
+    bad = sorted(set(v) - SECTION_KEYS[key]) if key in SECTION_KEYS else []
+    if bad:
+        raise ctx.err(key, f"unknown key(s) {bad}; known: {sorted(SECTION_KEYS[key])}")
+    return v
+
+
+def _number(d: dict, key: str, default, ctx: _Ctx, full: str, *, low=None, high=None, low_open=False,
+            integer=False, allow_inf=False):
+    v = d.get(key, default)
+    if isinstance(v, bool) or not _num(v) or (integer and not isinstance(v, int)):
+        raise ctx.err(full, f"must be {'an integer' if integer else 'a number'}, got {v!r}")
+    if math.isnan(v) or (math.isinf(v) and not allow_inf):
+        raise ctx.err(full, f"must be finite, got {v}")
+    if low is not None and (v < low or (low_open and v == low)):
+        raise ctx.err(full, f"must be {'>' if low_open else '>='} {_fmt(low)}, got {_fmt(v)}")
+    if high is not None and v > high:
+        raise ctx.err(full, f"must be <= {_fmt(high)}, got {_fmt(v)}")
+    return int(v) if integer else float(v)
+
+
+def _names(v, key: str, ctx: _Ctx, known: tuple, *, what: str = "sensor") -> tuple:
+    if isinstance(v, str):
+        v = list(known) if v == "all" else [v]
+    if not isinstance(v, list) or not all(isinstance(s, str) for s in v):
+        raise ctx.err(key, f"must be a {what} name or a list of names, got {v!r}")
+    for s in v:
+        if s not in known:
+            raise ctx.err(key, f"unknown {what} {s!r}; known: {', '.join(known)}")
+    if len(set(v)) != len(v):
+        raise ctx.err(key, f"duplicated {what}(s) in {v!r}")
+    return tuple(v)
+
+
+def _plant_names(d: dict) -> tuple[tuple, tuple]:
+    """(state names, sensor names) of the campaign's plant model, from its plant
+    (:func:`.designs.model_plant`); an invalid ``[plant]`` reads as the paper's plant here (the
+    error is raised where ``[plant]`` is checked)."""
+    from .designs import model_plant
+
+    pt = d.get("plant", {})
+    model = pt.get("model", "paper") if isinstance(pt, dict) else "paper"
+    plant = model_plant(model if isinstance(model, str) and model in PLANT_MODELS else "paper")
+    return tuple(plant.state_names), tuple(plant.sensor_names)
+
+
+def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
+    """Validate a parsed campaign dict (layout in the module docstring) into a :class:`CampaignSpec`."""
+    from ..design.controller import VARIANTS
+
+    ctx = _Ctx(source)
+    if not isinstance(d, dict):
+        raise ConfigError(f"{source}: a campaign spec must be a table")
+    unknown = sorted(set(d) - TOP_KEYS)
+    if unknown:
+        raise ConfigError(f"{source}: unknown key(s) {unknown}; known: {sorted(TOP_KEYS)}")
+    for k in ("runs", "seed"):
+        if k not in d:
+            raise ctx.err(k, "is required")
+    runs = d["runs"]
+    if isinstance(runs, bool) or not isinstance(runs, int):
+        raise ctx.err("runs", f"must be an integer number of runs, got {runs!r}")
+    if runs < 1:
+        raise ctx.err("runs", f"must be >= 1 (the number of Monte Carlo runs N), got {runs}")
+    seed = _number(d, "seed", 0, ctx, "seed", low=0, integer=True)
+    share = _number(d, "fault_free_share", 0.2, ctx, "fault_free_share", low=0.0, high=1.0)
+    dt = _number(d, "dt", 1e-4, ctx, "dt", low=0.0, low_open=True)
+    horizon = _number(d, "horizon", 20.0, ctx, "horizon", low=0.0, low_open=True)
+    if dt > horizon:
+        raise ctx.err("dt", f"dt = {dt:g} must not exceed the horizon = {horizon:g}")
+    T_r = _number(d, "T_r", 8.0, ctx, "T_r", low=0.0, allow_inf=True)
+    log_dt = _number(d, "log_dt", max(dt, 1e-3), ctx, "log_dt", low=0.0, low_open=True)
+    ratio = log_dt / dt
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
+        raise ctx.err("log_dt", f"must be a whole multiple of dt = {dt:g}, got {log_dt:g}")
+    name = d.get("name", Path(source).stem)
+    if not isinstance(name, str):
+        raise ctx.err("name", f"must be a string, got {name!r}")
+    desc = d.get("description", "")
+    if not isinstance(desc, str):
+        raise ctx.err("description", f"must be a string, got {desc!r}")
+    ctrls = d.get("controllers", ["ismc", "smc", "noftc"])
+    if isinstance(ctrls, str):
+        ctrls = [ctrls]
+    if not isinstance(ctrls, list) or not ctrls:
+        raise ctx.err("controllers", f"must be a non-empty list of {', '.join(VARIANTS)}, got {ctrls!r}")
+    for c in ctrls:
+        if not isinstance(c, str) or c not in VARIANTS:
+            raise ctx.err("controllers", f"unknown controller {c!r}; known: {', '.join(VARIANTS)}")
+    if len(set(ctrls)) != len(ctrls):
+        raise ctx.err("controllers", f"duplicated controller(s) in {ctrls!r}")
+    if "T_r" in d:             # as in scenario files: the default 8 s is left alone
+        from ..sim.scenario import check_switch_time
+
+        try:
+            for c in ctrls:
+                check_switch_time(T_r, horizon, c)
+        except ForkliftFTCError as exc:
+            raise ctx.err("T_r", str(exc)) from None
+    states, sensors = _plant_names(d)
+    monitored = _names(d.get("monitored", ["gamma", "p", "delta"]), "monitored", ctx, sensors)
+
+    # plant ----------------------------------------------------------------------------------
+    pt = _table(d, "plant", ctx)
+    model = pt.get("model", "paper")
+    if model not in PLANT_MODELS:
+        raise ctx.err("plant.model", f"unknown plant model {model!r}; known: {', '.join(PLANT_MODELS)}")
+    from ..forklift.family import BASE_SPEED, LOAD_MAX, V_MAX
+
+    if model == "family":
+        speed = parse_distribution(pt.get("speed", BASE_SPEED), ctx=ctx, key="plant.speed", low=0.0,
+                                   low_open=True, high=V_MAX, what=f"a speed must lie in (0, {V_MAX:g}] m/s")
+        load = parse_distribution(pt.get("load", 0.0), ctx=ctx, key="plant.load", low=0.0, high=LOAD_MAX,
+                                  what=f"a cargo load must lie in [0, {LOAD_MAX:g}] kg")
+        sign = pt.get("aligning_sign", 1)
+        if sign not in (1, -1) or isinstance(sign, bool):
+            raise ctx.err("plant.aligning_sign", f"must be 1 (printed) or -1 (physical), got {sign!r}")
+        design = pt.get("design", "nominal")
+        if design not in ("nominal", "operating-point"):
+            raise ctx.err("plant.design", f"must be 'nominal' or 'operating-point', got {design!r}")
+        dsp = _number(pt, "design_speed", BASE_SPEED, ctx, "plant.design_speed", low=0.0, low_open=True, high=V_MAX)
+        dld = _number(pt, "design_load", 0.0, ctx, "plant.design_load", low=0.0, high=LOAD_MAX)
+        plant = PlantSpec(model, speed, load, int(sign), design, dsp, dld)
+    else:
+        bad = sorted(set(pt) - {"model"})
+        if bad:
+            raise ctx.err(f"plant.{bad[0]}", f"applies only to model = 'family' (speed and load need the "
+                                             f"forklift family), got model = {model!r}")
+        plant = PlantSpec(model)
+
+    # uncertainty ----------------------------------------------------------------------------
+    ut = _table(d, "uncertainty", ctx)
+    um = ut.get("model", "paper")
+    if um not in UNCERTAINTY_MODELS:
+        raise ctx.err("uncertainty.model", f"unknown uncertainty model {um!r}; known: {', '.join(UNCERTAINTY_MODELS)}")
+    scale = parse_distribution(ut.get("scale", 0.1), ctx=ctx, key="uncertainty.scale", low=0.0,
+                               what="a scale must be >= 0")
+    rA = _number(ut, "dA_radius", 0.1, ctx, "uncertainty.dA_radius", low=0.0)
+    rB = _number(ut, "dB_radius", 0.1, ctx, "uncertainty.dB_radius", low=0.0)
+    norm = ut.get("norm", "spectral")
+    if norm not in ("spectral", "frobenius"):
+        raise ctx.err("uncertainty.norm", f"must be 'spectral' or 'frobenius', got {norm!r}")
+    fill = ut.get("fill", "volume")
+    if fill not in ("volume", "surface"):
+        raise ctx.err("uncertainty.fill", f"must be 'volume' or 'surface', got {fill!r}")
+    dA_rows = _names(ut.get("dA_rows", [s for s in states if s not in SBW_KINEMATIC_ROWS]),
+                     "uncertainty.dA_rows", ctx, states, what="state")
+    dB_rows = _names(ut.get("dB_rows", ["delta_dot"]), "uncertainty.dB_rows", ctx, states, what="state")
+    if um != "ball":
+        for k in ("dA_radius", "dB_radius", "norm", "fill", "dA_rows", "dB_rows"):
+            if k in ut:
+                raise ctx.err(f"uncertainty.{k}", f"applies only to model = 'ball', got model = {um!r}")
+    if um != "paper" and "scale" in ut:
+        raise ctx.err("uncertainty.scale", f"applies only to model = 'paper', got model = {um!r}")
+    uncertainty = UncertaintySpec(um, scale, rA, rB, norm, fill, dA_rows, dB_rows)
+
+    # theta, noise, reference -------------------------------------------------------------------
+    tt = _table(d, "theta", ctx)
+    theta = ThetaSpec(
+        enabled=parse_distribution(tt.get("enabled", True), ctx=ctx, key="theta.enabled", kind="bool"),
+        amplitude=parse_distribution(tt.get("amplitude", 1.0), ctx=ctx, key="theta.amplitude"),
+        omega=parse_distribution(tt.get("omega", 2.0), ctx=ctx, key="theta.omega", low=0.0,
+                                 what="a frequency must be >= 0"),
+        phase=parse_distribution(tt.get("phase", 0.0), ctx=ctx, key="theta.phase"))
+    nt = _table(d, "noise", ctx)
+    noise = NoiseSpec(parse_distribution(nt.get("sd", 0.0), ctx=ctx, key="noise.sd", low=0.0,
+                                         what="a noise level must be >= 0"),
+                      _names(nt.get("sensors", "all"), "noise.sensors", ctx, sensors))
+    rt = _table(d, "reference", ctx)
+    r0 = _number(rt, "start", 2.0, ctx, "reference.start", low=0.0)
+    r1 = _number(rt, "end", 16.0, ctx, "reference.end", allow_inf=True)
+    if not r1 > r0:
+        raise ctx.err("reference.end", f"must be > start = {r0:g}, got {r1:g}")
+    reference = ReferenceSpec(parse_distribution(rt.get("value", 0.1), ctx=ctx, key="reference.value"), r0, r1)
+
+    # detection ----------------------------------------------------------------------------
+    dtab = _table(d, "detection", ctx)
+    J = parse_distribution(dtab.get("J", 0.02), ctx=ctx, key="detection.J", low=0.0, low_open=True,
+                           what="a detection threshold must be > 0")
+    T_d = _number(dtab, "T_d", 0.02, ctx, "detection.T_d", low=0.0)
+    roc = dtab.get("roc", {})
+    if not isinstance(roc, dict) or set(roc) - {"min", "max", "count"}:
+        raise ctx.err("detection.roc", f"must be a table with keys min, max, count, got {roc!r}")
+    rmin = _number(roc, "min", 1e-3, ctx, "detection.roc.min", low=0.0, low_open=True)
+    rmax = _number(roc, "max", 1.0, ctx, "detection.roc.max", low=rmin, low_open=True)
+    rcount = _number(roc, "count", 37, ctx, "detection.roc.count", low=2, integer=True)
+    if rcount > 1000:
+        raise ctx.err("detection.roc.count", f"must be <= 1000, got {rcount}")
+    detection = DetectionSpec(J, T_d, rmin, rmax, rcount)
+
+    # faults -------------------------------------------------------------------------------
+    ft = _table(d, "faults", ctx)
+    ftype = parse_distribution(ft.get("type", {"dist": "choice", "values": ["gain", "stuck", "bias", "drift"]}),
+                               ctx=ctx, key="faults.type", kind="str", allowed=CAMPAIGN_FAULT_TYPES)
+    fsensor = ft.get("sensor", {"dist": "choice", "values": list(monitored)})
+    named = fsensor.get("values", [fsensor.get("value")]) if isinstance(fsensor, dict) else [fsensor]
+    for v in (named if isinstance(named, list) else []):      # a non-array: parse_distribution says so
+        if isinstance(v, str) and v not in sensors:
+            raise ctx.err("faults.sensor", f"unknown sensor {v!r}; known: {', '.join(sensors)}")
+        if isinstance(v, str) and v not in monitored:
+            raise ctx.err("faults.sensor", f"sensor {v!r} is not monitored; campaign faults act on the "
+                                           f"monitored sensors {', '.join(monitored)}")
+    fsensor = parse_distribution(fsensor, ctx=ctx, key="faults.sensor", kind="str", allowed=monitored)
+    onset = parse_distribution(ft.get("onset", {"dist": "uniform", "low": 3.0, "high": 6.0}), ctx=ctx,
+                               key="faults.onset", low=0.0, high=horizon, high_open=True,
+                               what=f"an onset must lie in [0, horizon = {horizon:g}) s")
+    duration = parse_distribution(ft.get("duration", math.inf), ctx=ctx, key="faults.duration", low=0.0,
+                                  low_open=True, allow_inf=True, what="a duration must be > 0")
+    fsign = ft.get("sign", "random")
+    if fsign not in ("random", "positive", "negative"):
+        raise ctx.err("faults.sign", f"must be 'random', 'positive' or 'negative', got {fsign!r}")
+    mt = ft.get("magnitude", {})
+    if not isinstance(mt, dict):
+        raise ctx.err("faults.magnitude", f"must be a table keyed by fault type, got {type(mt).__name__}")
+    bad = sorted(set(mt) - set(CAMPAIGN_FAULT_TYPES))
+    if bad:
+        raise ctx.err("faults.magnitude", f"unknown fault type(s) {bad}; known: {', '.join(CAMPAIGN_FAULT_TYPES)}")
+    mags = {}
+    for t in ftype.outcomes():
+        spec_m = mt.get(t, DEFAULT_MAGNITUDES[t])
+        hi = 1.0 if t == "gain" else None
+        mags[t] = parse_distribution(spec_m, ctx=ctx, key=f"faults.magnitude.{t}", low=0.0, high=hi,
+                                     low_open=(t == "saturation"),
+                                     what=("a saturation limit must be > 0" if t == "saturation" else
+                                           "a gain-fault magnitude (loss fraction) must lie in [0, 1]"
+                                           if t == "gain" else "a fault magnitude must be >= 0"))
+    faults = FaultSpec(ftype, fsensor, onset, duration, fsign, mags)
+
+    # designs ------------------------------------------------------------------------------
+    obs = d.get("observer", {})
+    cdes = d.get("controller_design", {})
+    for key, tab in (("observer", obs), ("controller_design", cdes)):
+        if not isinstance(tab, dict):
+            raise ctx.err(key, f"must be a table, got {type(tab).__name__}")
+    obs = _observer_options(obs, ctx)
+    cdes = _controller_options(cdes, ctx)
+
+    et = _table(d, "execution", ctx)
+    engine = d.get("engine", "auto")
+    if engine not in ENGINES:
+        raise ctx.err("engine", f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
+    if engine == "auto":
+        noisy = (bool(noise.sensors) and not (isinstance(noise.sd, Fixed) and not noise.sd.value > 0)) \
+            or "noise" in ftype.outcomes()
+        engine = "scalar" if noisy else "simd"
+    execution = ExecutionSpec(_number(et, "chunk_size", 50, ctx, "execution.chunk_size", low=1, integer=True),
+                              _number(et, "max_log_mb", 512.0, ctx, "execution.max_log_mb", low=1.0))
+    rpt = _table(d, "report", ctx)
+    report = ReportSpec(_number(rpt, "magnitude_bins", 4, ctx, "report.magnitude_bins", low=1, integer=True),
+                        _number(rpt, "size_bins", 6, ctx, "report.size_bins", low=1, integer=True))
+    return CampaignSpec(name=name, description=desc, runs=runs, seed=seed, fault_free_share=share, dt=dt,
+                        horizon=horizon, T_r=T_r, log_dt=log_dt, engine=engine, controllers=tuple(ctrls),
+                        monitored=monitored,
+                        plant=plant, uncertainty=uncertainty, theta=theta, noise=noise, reference=reference,
+                        detection=detection, faults=faults, observer=obs, controller_design=cdes,
+                        execution=execution, report=report, source=source)
+
+
+def _observer_options(obs: dict, ctx: _Ctx) -> dict:
+    from ..design.observer import design_observer, observer_options
+
+    obs = dict(obs)
+    for k in ("J", "T_d"):
+        if k in obs:
+            raise ctx.err(f"observer.{k}", f"give {k} in [detection], not in [observer]")
+    preset = obs.pop("preset", "default")
+    if not isinstance(preset, str):
+        raise ctx.err("observer.preset", f"must be a preset name (a string), got {preset!r}")
+    try:
+        opts = observer_options(preset, **obs)
+    except ForkliftFTCError as exc:
+        raise ctx.err("observer.preset", str(exc)) from None
+    allowed = set(inspect.signature(design_observer).parameters) - {"plant", "monitored", "dt", "J", "T_d"}
+    bad = sorted(set(opts) - allowed)
+    if bad:
+        raise ctx.err(f"observer.{bad[0]}", f"unknown observer option(s) {bad}; known: {sorted(allowed)}")
+    return {k: (tuple(v) if isinstance(v, list) else v) for k, v in opts.items()}
+
+
+def _controller_options(cd: dict, ctx: _Ctx) -> dict:
+    from ..design.controller import design_controller
+
+    allowed = set(inspect.signature(design_controller).parameters) - {"plant", "monitored", "T_r", "variant"}
+    bad = sorted(set(cd) - allowed)
+    if bad:
+        raise ctx.err(f"controller_design.{bad[0]}", f"unknown controller option(s) {bad}; known: {sorted(allowed)}")
+    return {k: (tuple(v) if isinstance(v, list) else v) for k, v in cd.items()}
