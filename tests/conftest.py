@@ -1,6 +1,7 @@
 """Shared fixtures: the paper plant, its default designs and the S1 run at dt = 1e-3.
 
-Everything expensive is session-scoped and must be treated as read-only by the tests.
+Everything expensive is session-scoped and must be treated as read-only by the tests.  Shared
+constants and helpers that are not fixtures: tests/helpers.py.
 """
 
 from __future__ import annotations
@@ -9,10 +10,7 @@ import pytest
 
 import forklift_ftc as ff
 
-#: the monitored set S = {1, 4, 5} of theory §2
-MONITORED = ("gamma", "p", "delta")
-#: step used by the simulation tests (theory §8: S1-S3 numbers change by <= 1e-4 at dt = 1e-3)
-DT = 1e-3
+from tests.helpers import MON, paper_case
 
 
 @pytest.fixture(scope="session")
@@ -30,17 +28,17 @@ def paper_phys():
 @pytest.fixture(scope="session")
 def observer(paper):
     """Default joint SMO at the acceptance step dt = 1e-4 (theory §4.3, §7)."""
-    return ff.design_observer(paper, MONITORED, dt=1e-4)
+    return ff.design_observer(paper, MON, dt=1e-4)
 
 
 @pytest.fixture(scope="session")
 def controller(paper):
     """Default integral SMC, faulty-loop check on the monitored sensors (theory §5.5)."""
-    return ff.design_controller(paper, monitored=MONITORED)
+    return ff.design_controller(paper, monitored=MON)
 
 
 @pytest.fixture(scope="session")
 def s1_runs():
     """(result, baseline) of paper scenario S1 at dt = 1e-3."""
-    scn = ff.paper.paper_scenario("S1", dt=DT)
+    scn = paper_case("S1")
     return ff.simulate(scn), ff.simulate(scn.fault_free())

@@ -6,7 +6,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.helpers import ROOT
+
 SRC = ROOT / "src" / "forklift_ftc"
 THEORY = ROOT / "docs" / "theory.md"
 

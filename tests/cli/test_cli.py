@@ -6,8 +6,6 @@ Bad input must give exit code 2 and exactly one line on stderr, never a tracebac
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import re
 import shutil
@@ -19,35 +17,14 @@ from pathlib import Path
 
 import pytest
 
-from forklift_ftc.cli import main
+from tests.helpers import EXAMPLES, assert_one_line_error, run_cli
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-DT = "1e-3"
+#: the step given on the command line (``helpers.DT`` as text)
+DT_ARG = "1e-3"
 
 
-def run_cli(argv, capsys=None):
-    """(exit code, stdout, stderr) of ``main(argv)``; argparse errors arrive as SystemExit."""
-    buf_out, buf_err = io.StringIO(), io.StringIO()
-    ctx = contextlib.nullcontext() if capsys else contextlib.ExitStack()
-    with ctx as stack:
-        if stack is not None:
-            stack.enter_context(contextlib.redirect_stdout(buf_out))
-            stack.enter_context(contextlib.redirect_stderr(buf_err))
-        try:
-            code = main([str(a) for a in argv])
-        except SystemExit as exc:
-            code = exc.code
-        except Exception as exc:  # noqa: BLE001 - the CLI must never let one escape
-            pytest.fail(f"main({argv}) raised {type(exc).__name__}: {exc}")
-    if capsys:
-        out, err = capsys.readouterr()
-    else:
-        out, err = buf_out.getvalue(), buf_err.getvalue()
-    return code, out, err
-
-
-def fast_copy(src: Path, dst_dir: Path, dt: str = DT) -> Path:
+def fast_copy(src: Path, dst_dir: Path, dt: str = DT_ARG) -> Path:
     """``src`` with ``dt = <dt>`` (keeps the simulations short)."""
     text = src.read_text(encoding="utf-8")
     text, n = re.subn(r"(?m)^dt\s*=.*$", f"dt = {dt}", text)
@@ -89,7 +66,7 @@ def check_metrics_schema(doc: dict, names, dt: float):
 def reproduced(tmp_path_factory):
     """``reproduce --scenario S1 --dt 1e-3 --json`` run once: (out dir, code, stdout, stderr)."""
     out = tmp_path_factory.mktemp("reproduce")
-    code, stdout, stderr = run_cli(["reproduce", "--scenario", "S1", "--dt", DT, "--out", out, "--json"])
+    code, stdout, stderr = run_cli(["reproduce", "--scenario", "S1", "--dt", DT_ARG, "--out", out, "--json"])
     return out, code, stdout, stderr
 
 
@@ -123,7 +100,7 @@ def test_reproduce_json_stdout_is_the_metrics_document(reproduced):
 
 
 def test_reproduce_table_and_no_figures(tmp_path, capsys):
-    code, out, err = run_cli(["reproduce", "--scenario", "s1", "--dt", DT, "--out", tmp_path, "--no-figures",
+    code, out, err = run_cli(["reproduce", "--scenario", "s1", "--dt", DT_ARG, "--out", tmp_path, "--no-figures",
                               "--no-uncertainty", "--observer-preset", "fhat-nu"], capsys)
     assert code == 0, err
     assert "Traceback" not in err
@@ -252,8 +229,8 @@ ARGV_CASES = [
     ("dt-not-a-number", ["reproduce", "--dt", "fast"], r"--dt.*number"),
     ("dt-nan", ["reproduce", "--dt", "nan"], r"--dt"),
     ("dt-inf", ["reproduce", "--dt", "inf"], r"--dt"),
-    ("unknown-scenario", ["reproduce", "--scenario", "S9", "--dt", DT], r"S9"),
-    ("unknown-observer-preset", ["reproduce", "--scenario", "S1", "--dt", DT, "--observer-preset", "nope"],
+    ("unknown-scenario", ["reproduce", "--scenario", "S9", "--dt", DT_ARG], r"S9"),
+    ("unknown-observer-preset", ["reproduce", "--scenario", "S1", "--dt", DT_ARG, "--observer-preset", "nope"],
      r"preset.*nope|nope.*preset"),
     ("unknown-command", ["fly"], r"fly"),
     ("no-command", [], r"command"),
@@ -296,19 +273,6 @@ CONFIG_CASES = [
     ("paper-printed-K", BASE + "[controller_design]\nK = [-6, 20, 5, 7, -24, 9]\n", r"unstable|hurwitz"),
     ("unstable-error-poles", BASE + "[controller_design]\nerror_poles = [1, 2, 3, 4, 5, 6]\n", r"error_poles"),
 ]
-
-
-def assert_one_line_error(code, out, err, pattern, command=None):
-    assert code == 2, f"exit code {code}; stderr: {err!r}"
-    assert "Traceback" not in err
-    lines = err.splitlines()
-    assert len(lines) == 1, f"stderr is not one line: {err!r}"
-    assert err.endswith("\n")
-    assert lines[0].startswith("forklift-ftc") and "error:" in lines[0], lines[0]
-    if command:
-        assert lines[0].startswith(f"forklift-ftc {command}"), lines[0]
-    assert re.search(pattern, lines[0], re.IGNORECASE), f"{pattern!r} not in {lines[0]!r}"
-    assert "Traceback" not in out
 
 
 @pytest.mark.parametrize("argv, pattern", [c[1:] for c in ARGV_CASES], ids=[c[0] for c in ARGV_CASES])
@@ -389,6 +353,7 @@ def test_simulate_huge_horizon_is_a_clean_error(tmp_path, capsys):
 # the installed console script
 # --------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_console_script_entry_point(tmp_path):
     exe = shutil.which("forklift-ftc", path=str(Path(sys.executable).parent))
     assert exe is not None, f"forklift-ftc is not installed next to {sys.executable}"

@@ -21,7 +21,8 @@ import pytest
 
 from forklift_ftc.errors import ParameterError
 from forklift_ftc.sim.scenario import check_switch_time
-from test_cli import assert_one_line_error, run_cli
+
+from tests.helpers import assert_one_line_error, run_cli
 
 #: a 2-state plant file (sensors a, b; input u1) that the diagnose / check / design cases reuse
 PLANT = ('A = [[-1.0, 1.0], [0.0, -2.0]]\nB = [[0.0], [1.0]]\nC = [[1.0, 0.0], [0.0, 1.0]]\n'
@@ -282,6 +283,7 @@ def test_the_fuzz_covers_every_command():
 # the installed console script (a separate process: nothing caught by the test harness)
 # --------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("argv, files, pattern", [
     (["simulate", "--config", "@latin1.toml", "--out", "@out"], {"latin1.toml": NOT_UTF8["latin1"]},
      r"latin1\.toml.*UTF-8"),

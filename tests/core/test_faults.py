@@ -18,10 +18,9 @@ from forklift_ftc.errors import ArgumentTypeError, ForkliftFTCError, NonFiniteEr
 from forklift_ftc.faults import (Bias, Drift, Dropout, Gain, Noise, Saturation, Stuck, compile_faults,
                                  fault_from_dict)
 
-DT = 1e-3
-MON = ("gamma", "p", "delta")
+from tests.helpers import DT, MON, TOL
+
 IDX = {"gamma": 0, "beta": 1, "psi": 2, "p": 3, "delta": 4, "delta_dot": 5}
-TOL = 1e-12
 
 
 def zero(a):

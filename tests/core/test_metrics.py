@@ -12,7 +12,7 @@ import forklift_ftc as ff
 from forklift_ftc.errors import ParameterError
 from forklift_ftc.metrics import Metrics, chattering_pp, convergence_time, recovery_time
 
-DT = 1e-3
+from tests.helpers import DT, paper_case
 
 
 def grid(t1=10.0, dt=0.1):
@@ -176,7 +176,7 @@ def test_metrics_to_dict_is_strict_json(s1_metrics):
 
 
 def test_evaluate_S3_windows():
-    scn = ff.paper.paper_scenario("S3", dt=DT)
+    scn = paper_case("S3")
     m = ff.evaluate(ff.simulate(scn), ff.simulate(scn.fault_free()))
     # the zero-valued window [10, 12) is not a fault window; the last one is clipped at 20 s
     assert [(w["t0"], w["t1"]) for w in m.windows] == [(4.0, 10.0), (12.0, 20.0)]

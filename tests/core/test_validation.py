@@ -13,7 +13,8 @@ from forklift_ftc.errors import (ArgumentTypeError, DesignError, DimensionError,
                                  ParameterError, UnknownNameError)
 from forklift_ftc.faults import Gain
 
-MON = ("gamma", "p", "delta")
+from tests.helpers import MON, paper_case
+
 P = ff.paper.paper_plant()
 
 
@@ -144,13 +145,14 @@ def test_unknown_observer_option_is_a_package_error():
 def test_initial_state_of_another_layout_is_rejected():
     """A final_state from a run with q = 3 monitored sensors must not be accepted by a run with
     q = 2 (the compiled kernel does no bounds checking, so the arrays must be checked first)."""
-    scn3 = ff.paper.paper_scenario("S1", dt=1e-3, horizon=2.0)
+    scn3 = paper_case("S1", horizon=2.0)
     state = ff.simulate(scn3, t_end=1.0).final_state
     scn2 = scn3.replace(monitored=("gamma", "p"))
     with pytest.raises(ForkliftFTCError):
         ff.simulate(scn2, initial_state=state)
 
 
+@pytest.mark.slow
 def test_smaller_initial_state_does_not_corrupt_memory(tmp_path):
     """The converse case (q = 2 state into a q = 3 run) makes the kernel index past the arrays;
     run in a subprocess so that a crash fails this test only.  Expected: a ForkliftFTCError."""

@@ -19,15 +19,15 @@ from forklift_ftc.paper.isolation import STUDY_PATTERNS, forklift_scenario, isol
 from forklift_ftc.sim.banks import run_bank
 from forklift_ftc.sim.diagnose import diagnose
 
-DT = 1e-3
-CAND = ("gamma", "p", "delta")
+from tests.helpers import DT, MON
+
 SINGLES = [("gamma",), ("p",), ("delta",)]
 PAIRS = [("gamma", "p"), ("gamma", "delta"), ("p", "delta")]
 
 
 @pytest.fixture(scope="module")
 def banks(paper):
-    return {s: design_bank(paper, CAND, scheme=s, dt=DT) for s in ("joint", "dedicated", "generalised")}
+    return {s: design_bank(paper, MON, scheme=s, dt=DT) for s in ("joint", "dedicated", "generalised")}
 
 
 @pytest.fixture(scope="module")
@@ -44,15 +44,15 @@ def toy():
 
 
 def _dc_by_equilibrium(member):
-    """DC gain (q, len(CAND)) of a member from the sliding equilibrium, solved as one square system."""
+    """DC gain (q, len(MON)) of a member from the sliding equilibrium, solved as one square system."""
     o = member.observer
     aug, n, p = o.aug, o.plant.n_states, o.plant.n_sensors
     N, q = n + p, aug.Fb.shape[1]
     Ao = aug.Ab - o.L @ aug.Cb
     Eb = np.vstack([np.zeros((n, p)), aug.a_f * np.eye(p)])
     K = np.block([[Ao, aug.Fb], [o.Dt @ aug.Cb, np.zeros((q, q))]])
-    out = np.zeros((q, len(CAND)))
-    for j, c in enumerate(CAND):
+    out = np.zeros((q, len(MON)))
+    for j, c in enumerate(MON):
         if c not in member.sensors:
             continue
         f = np.zeros(p)
@@ -87,19 +87,19 @@ def test_members_exist_on_forklift(banks, scheme, names):
 
 def test_member_structure(banks, paper):
     dos = banks["dedicated"]
-    for m, c in zip(dos.members, CAND):
+    for m, c in zip(dos.members, MON):
         assert m.channels == (c,) and m.sensors == paper.sensor_names and m.left_out == ()
         assert m.observer.monitored_names == (c,)
     gos = banks["generalised"]
-    for m, c in zip(gos.members, CAND):
+    for m, c in zip(gos.members, MON):
         keep = [i for i, s in enumerate(paper.sensor_names) if s != c]
-        assert m.left_out == (c,) and m.channels == tuple(x for x in CAND if x != c)
+        assert m.left_out == (c,) and m.channels == tuple(x for x in MON if x != c)
         assert m.plant.sensor_names == tuple(paper.sensor_names[i] for i in keep)
         assert m.sensor_indices == tuple(keep)
         np.testing.assert_array_equal(m.plant.C, paper.C[keep])
         np.testing.assert_array_equal(m.plant.H, paper.H[keep])
         np.testing.assert_array_equal(m.plant.A, paper.A)
-    assert banks["joint"].members[0].channels == CAND
+    assert banks["joint"].members[0].channels == MON
 
 
 def test_failed_member_is_reported_not_dropped(toy):
@@ -135,7 +135,7 @@ def test_generalised_with_one_candidate_reports_no_channel(paper):
 
 def test_design_bank_errors(paper):
     with pytest.raises(ParameterError, match="scheme must be one of"):
-        design_bank(paper, CAND, scheme="voting", dt=DT)
+        design_bank(paper, MON, scheme="voting", dt=DT)
     with pytest.raises(ParameterError, match="candidates is empty"):
         design_bank(paper, [], scheme="joint", dt=DT)
     with pytest.raises(ParameterError, match="twice"):
@@ -143,16 +143,16 @@ def test_design_bank_errors(paper):
     with pytest.raises(ff.UnknownNameError, match="unknown sensor 'q'"):
         design_bank(paper, ["q"], scheme="joint", dt=DT)
     with pytest.raises(ParameterError, match=r"unknown option\(s\) \['monitored'\]"):
-        design_bank(paper, CAND, scheme="joint", dt=DT, monitored=["p"])
+        design_bank(paper, MON, scheme="joint", dt=DT, monitored=["p"])
     with pytest.raises(ParameterError, match="max_faults must be an integer in 1..3"):
-        design_bank(paper, CAND, scheme="joint", dt=DT, max_faults=4)
+        design_bank(paper, MON, scheme="joint", dt=DT, max_faults=4)
     with pytest.raises(ParameterError, match="dt must be"):
-        design_bank(paper, CAND, scheme="joint", dt=0.0)
+        design_bank(paper, MON, scheme="joint", dt=0.0)
     with pytest.raises(ParameterError, match="signature must be one of"):
-        design_bank(paper, CAND, scheme="joint", dt=DT, signature="exact")
+        design_bank(paper, MON, scheme="joint", dt=DT, signature="exact")
     with pytest.raises(ArgumentTypeError, match="LinearPlant"):
-        design_bank("paper", CAND, scheme="joint", dt=DT)
-    b = design_bank(paper, CAND, scheme="GOS", dt=DT, max_faults=1)
+        design_bank("paper", MON, scheme="joint", dt=DT)
+    b = design_bank(paper, MON, scheme="GOS", dt=DT, max_faults=1)
     assert b.scheme == "generalised" and b.hypotheses == ((),) + tuple(SINGLES)
 
 
@@ -166,7 +166,7 @@ def test_sensitivity_structure(banks):
     np.testing.assert_allclose(joint.peak_gain, np.eye(3), atol=1e-9)
     for m in banks["generalised"].members:
         for ci, c in enumerate(m.channels):
-            for j, k in enumerate(CAND):
+            for j, k in enumerate(MON):
                 assert m.peak_gain[ci, j] == pytest.approx(1.0 if k == c else 0.0, abs=1e-9)
     dos = banks["dedicated"].members
     for i, m in enumerate(dos):
@@ -189,23 +189,23 @@ def test_signature_table_dedicated(banks):
     assert b.signature((), level="member") == (0, 0, 0)
     for i, h in enumerate(SINGLES):
         assert b.signature(h, level="member") == tuple(1 if j == i else None for j in range(3))
-    for h in PAIRS + [CAND]:
+    for h in PAIRS + [MON]:
         assert b.signature(h, level="member") == (None, None, None)
-    nominal = design_bank(b.plant, CAND, scheme="dedicated", dt=DT, signature="nominal")
+    nominal = design_bank(b.plant, MON, scheme="dedicated", dt=DT, signature="nominal")
     for h in b.hypotheses:
-        assert nominal.signature(h, level="member") == tuple(int(c in h) for c in CAND)
+        assert nominal.signature(h, level="member") == tuple(int(c in h) for c in MON)
 
 
 def test_signature_table_generalised(banks):
     b = banks["generalised"]
     for h in b.hypotheses:
         # member i is silent iff no faulty sensor is among its channels
-        assert b.signature(h, level="member") == tuple(int(bool(set(h) - {c})) for c in CAND)
+        assert b.signature(h, level="member") == tuple(int(bool(set(h) - {c})) for c in MON)
         assert b.signature(h, level="channel") == tuple(tuple(int(x in h) for x in m.channels) for m in b.members)
     assert b.signature(("gamma",), level="member") == (0, 1, 1)
     assert b.signature(("p",), level="member") == (1, 0, 1)
     assert b.signature(("delta",), level="member") == (1, 1, 0)
-    nominal = design_bank(b.plant, CAND, scheme="generalised", dt=DT, signature="nominal")
+    nominal = design_bank(b.plant, MON, scheme="generalised", dt=DT, signature="nominal")
     assert dict(nominal.signatures) == dict(b.signatures)
     q = b.report.quantities
     assert q["isolable_strict_member"] == ["none", "gamma", "p", "delta"]
@@ -215,7 +215,7 @@ def test_signature_table_generalised(banks):
 def test_signature_table_joint(banks):
     b = banks["joint"]
     for h in b.hypotheses:
-        assert b.signature(h) == (tuple(int(c in h) for c in CAND),)
+        assert b.signature(h) == (tuple(int(c in h) for c in MON),)
     assert len(b.report.quantities["isolable_strict_channel"]) == 8
     assert "joint" in b.signature_text(level="member") and "joint:delta" in b.signature_text(level="channel")
 
@@ -225,7 +225,7 @@ def test_dc_isolation_ranges(banks):
     dos = banks["dedicated"]
     J = 0.02
     # a DOS decides "c" while only DOS[c] fires: from J up to J / (largest cross gain from c)
-    for j, c in enumerate(CAND):
+    for j, c in enumerate(MON):
         cross = max(abs(m.dc_gain[0, j]) for i, m in enumerate(dos.members) if i != j)
         if cross < 1.0:
             (lo, hi), = dos.single_fault_range(c)
@@ -237,7 +237,7 @@ def test_dc_isolation_ranges(banks):
     assert dos.single_fault_range("gamma") == [] and dos.single_fault_range("delta") == []
     assert len(dos.single_fault_range("p")) == 1
     for scheme in ("joint", "generalised"):
-        for c in CAND:
+        for c in MON:
             assert banks[scheme].single_fault_range(c) == [(pytest.approx(0.02), math.inf)]
     pat, fh = dos.predict({"delta": 0.09}, level="member")
     assert pat == (True, True, True)
@@ -257,7 +257,7 @@ def test_isolate_generalised_member_level(banks):
     assert b.isolate([False, True, True]) == [("gamma",)]
     assert b.isolate([True, False, True]) == [("p",)]
     assert b.isolate(np.array([True, True, False])) == [("delta",)]
-    assert b.isolate([1, 1, 1]) == PAIRS + [CAND]
+    assert b.isolate([1, 1, 1]) == PAIRS + [MON]
     assert b.isolate([True, False, False]) == [UNEXPLAINED]
     assert b.decide([True, True, True]).status == "ambiguous" and b.decide([True, True, True]).decision is None
     assert b.decide([True, False, False]).status == UNEXPLAINED
@@ -269,7 +269,7 @@ def test_isolate_generalised_channel_level(banks):
     b = banks["generalised"]          # channels: [-gamma]: (p, delta), [-p]: (gamma, delta), [-delta]: (gamma, p)
     assert b.isolate([[True, False], [True, False], [True, True]]) == [("gamma", "p")]
     assert b.isolate([[True, True], [False, True], [False, True]]) == [("p", "delta")]
-    assert b.isolate([[True, True], [True, True], [True, True]]) == [CAND]
+    assert b.isolate([[True, True], [True, True], [True, True]]) == [MON]
     # p flagged by GOS[-gamma] but not by GOS[-delta]: contradicts every hypothesis
     assert b.isolate([[True, False], [False, False], [False, False]]) == [UNEXPLAINED]
 
@@ -278,7 +278,7 @@ def test_isolate_joint_and_dedicated(banks):
     j = banks["joint"]
     assert j.isolate([[True, False, True]]) == [("gamma", "delta")]
     assert j.decide([[False, True, False]]).decision == ("p",)
-    assert j.isolate([True]) == SINGLES + PAIRS + [CAND]          # member level: detection only
+    assert j.isolate([True]) == SINGLES + PAIRS + [MON]          # member level: detection only
     d = banks["dedicated"]
     assert d.decide([False, True, False]).decision == ("p",)      # parsimony: the single fault
     assert ("gamma", "p") in d.isolate([False, True, False])      # ... but a pair is not excluded
@@ -338,7 +338,7 @@ def test_dos_isolates_only_the_p_fault(study, banks):
     # predicted pattern from the DC gains and the simulated joint reconstruction size
     for p, sensor in (("S1", "gamma"), ("S2", "p"), ("S3", "delta")):
         _, j = _entry(study, p, "joint/channel")
-        size = float(j["max_abs_fhat"][0][CAND.index(sensor)])
+        size = float(j["max_abs_fhat"][0][MON.index(sensor)])
         pat, _ = banks["dedicated"].predict({sensor: size}, level="member")
         assert pat == _entry(study, p, "dedicated/member")[1]["pattern"], p
 
@@ -355,12 +355,12 @@ def test_gos_member_reproduces_joint_channels(paper):
     """GOS[-i] channels equal the joint observer's channels (Algorithm A decouples them)."""
     scn = forklift_scenario(study_faults("S2+S3"), dt=DT, name="S2+S3")
     res = ff.simulate(scn)
-    joint = design_bank(paper, CAND, scheme="joint", dt=DT).members[0]
-    gos = design_bank(paper, CAND, scheme="generalised", dt=DT)
+    joint = design_bank(paper, MON, scheme="joint", dt=DT).members[0]
+    gos = design_bank(paper, MON, scheme="generalised", dt=DT)
     dj = diagnose(joint.observer, res.y, res.u, theta=scn.theta)
     for m in gos.members:
         dm = diagnose(m.observer, res.y[:, list(m.sensor_indices)], res.u, theta=scn.theta)
-        cols = [CAND.index(c) for c in m.channels]
+        cols = [MON.index(c) for c in m.channels]
         np.testing.assert_allclose(dm.f_hat, dj.f_hat[:, cols], atol=1e-6)
     # run_bank on a mapping log gives the same decision as on the SimResult
     a = run_bank(gos, res)
@@ -380,7 +380,7 @@ def test_run_bank_errors(banks, paper):
     with pytest.raises(ParameterError, match="log_every = 1"):
         run_bank(gos, res)
     with pytest.raises(ParameterError, match="dt = 0.0005"):
-        run_bank(design_bank(paper, CAND, scheme="joint", dt=5e-4), ff.simulate(scn))
+        run_bank(design_bank(paper, MON, scheme="joint", dt=5e-4), ff.simulate(scn))
     with pytest.raises(ParameterError, match="lacks \\['u'\\]"):
         run_bank(gos, {"y": np.zeros((10, 6))})
     with pytest.raises(DimensionError, match=r"expected \(K, 6\)"):

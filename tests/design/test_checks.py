@@ -1,28 +1,17 @@
-"""Existence checks, log replay ('diagnose'), plant files and LQR gains."""
+"""Existence checks (theory §3-§5) with the failing condition named, and the controller's design
+errors and gains: LQR error dynamics, a two-input ISMC on a literature plant.  Log replay:
+tests/sim/test_diagnose.py; the check/design/diagnose commands: tests/cli/test_cli_commands.py."""
 
 from __future__ import annotations
-
-import json
 
 import numpy as np
 import pytest
 
 import forklift_ftc as ff
-from forklift_ftc.cli import main
 from forklift_ftc.design.checks import check_existence, check_per_sensor_module
-from forklift_ftc.errors import ConfigError, DesignError, DimensionError, ParameterError
-from forklift_ftc.sim.diagnose import diagnose
+from forklift_ftc.errors import DesignError, ParameterError
 
-MON = ("gamma", "p", "delta")
-
-PLANT_FILE = """
-name = "dc-motor"
-A = [[-10.0, 1.0], [-0.02, -2.0]]
-B = [[0.0], [2.0]]
-C = [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]
-sensor_names = ["speed", "current", "sum"]
-monitored = ["speed"]
-"""
+from tests.helpers import MON, quadruple_tank
 
 
 def test_existence_checks_pass_on_the_paper_plant():
@@ -94,89 +83,6 @@ def test_faulty_loop_failure_names_sensor_and_mode():
     assert "+1.680" in str(info.value)
 
 
-def test_replay_of_a_full_resolution_log_equals_the_simulation():
-    scn = ff.paper.paper_scenario("S3", dt=1e-3)
-    res = ff.simulate(scn)
-    d = diagnose(res.observer, res.y, res.u, theta=scn.theta)
-    np.testing.assert_allclose(d.f_hat, res.f_hat, rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(d.flag_times, res.flag_times)
-    assert d.faulty() == ["delta"]
-
-
-def test_replay_validates_shapes():
-    obs = ff.design_observer(ff.paper.paper_plant(), MON, dt=1e-3)
-    with pytest.raises(DimensionError, match="y has shape"):
-        diagnose(obs, np.zeros((10, 5)), np.zeros((10, 1)))
-    with pytest.raises(DimensionError, match="u has shape"):
-        diagnose(obs, np.zeros((10, 6)), np.zeros((9, 1)))
-
-
-def test_cli_check_exit_codes(tmp_path, capsys):
-    assert main(["check"]) == 0
-    assert "PASS" in capsys.readouterr().out
-    f = tmp_path / "motor.toml"
-    f.write_text(PLANT_FILE)
-    assert main(["check", "--plant", str(f), "--json"]) == 0
-    doc = json.loads(capsys.readouterr().out)
-    assert doc[0]["passed"] is True
-    assert main(["check", "--plant", str(f), "--monitored", "speed,current,sum"]) == 1
-    assert "FAIL" in capsys.readouterr().out
-
-
-def test_cli_design_plant_file(tmp_path, capsys):
-    f = tmp_path / "motor.toml"
-    f.write_text(PLANT_FILE)
-    assert main(["design", "--plant", str(f), "--dt", "1e-3", "--json"]) == 0
-    reports = json.loads(capsys.readouterr().out)
-    assert reports[0]["passed"] and reports[0]["quantities"]["healthy_sensors"] == ["current", "sum"]
-
-
-def test_cli_bad_plant_file(tmp_path, capsys):
-    f = tmp_path / "bad.toml"
-    f.write_text(PLANT_FILE.replace("monitored = [\"speed\"]", "monitored = [\"torque\"]"))
-    assert main(["check", "--plant", str(f)]) == 2
-    err = capsys.readouterr().err
-    assert "torque" in err and len(err.strip().splitlines()) == 1
-    with pytest.raises(ConfigError, match="unknown key"):
-        from forklift_ftc.io.config import load_plant_file
-
-        g = tmp_path / "typo.toml"
-        g.write_text(PLANT_FILE + "\nmonitorred = 1\n")
-        load_plant_file(g)
-
-
-def test_cli_diagnose_a_simulated_log(tmp_path, capsys):
-    cfg = tmp_path / "s2.toml"
-    cfg.write_text('plant = "paper"\ndt = 1e-3\nhorizon = 8.0\n[[faults]]\ntype = "stuck"\nsensor = "p"\n'
-                   'value = 0.04\nstart = 4.0\n')
-    out = tmp_path / "run"
-    assert main(["simulate", "--config", str(cfg), "--out", str(out), "--csv", "--no-figures", "--log-every", "1"]) == 0
-    capsys.readouterr()
-    assert main(["diagnose", "--log", str(out / "s2_noftc.csv"), "--config", str(cfg), "--json",
-                 "--out", str(tmp_path / "diag")]) == 0
-    verdict = json.loads(capsys.readouterr().out)
-    assert verdict["faulty"] == ["p"]
-    assert abs(verdict["flags"]["p"] - 4.02) < 0.05
-    assert (tmp_path / "diag" / "diagnosis.csv").exists()
-    assert main(["diagnose", "--log", str(tmp_path / "missing.csv")]) == 2
-
-
-def test_cli_isolate_study(capsys):
-    assert main(["isolate", "--dt", "1e-3", "--json"]) == 0
-    rows = json.loads(capsys.readouterr().out)
-    assert rows and isinstance(rows, list)
-    s8 = [r for r in rows if "S8" in json.dumps(r)]
-    assert s8 and s8[0]["joint/channel:correct"] is True and s8[0]["truth"] == "gamma+p+delta"
-
-
-def test_cli_schedule_comparison(capsys):
-    assert main(["schedule", "--scenario", "S1", "--speed", "4", "--dt", "1e-3", "--json"]) == 0
-    doc = json.loads(capsys.readouterr().out)
-    assert doc
-    assert main(["schedule", "--load", "-5"]) == 2
-    assert "load" in capsys.readouterr().err
-
-
 def test_uncontrollable_plant_is_a_design_error():
     pl = ff.LinearPlant(A=[[-1.0, 0.0], [0.0, -3.0]], B=[[1.0], [0.0]], C=np.eye(2), sensor_names=["a", "b"])
     with pytest.raises(DesignError, match="not controllable") as info:
@@ -185,19 +91,10 @@ def test_uncontrollable_plant_is_a_design_error():
 
 
 def test_multi_input_ismc_on_a_literature_plant():
-    """Two-input ISMC (S_s = B^T, S_s B invertible) on the linearised quadruple-tank process of
-    K. H. Johansson, "The quadruple-tank process", IEEE TCST 8(3), 2000, minimum-phase operating
-    point P-: T_i = 62, 90, 23, 30 s, gamma_1 = 0.70, gamma_2 = 0.60, k_1 = 3.33, k_2 = 3.35,
-    A_1 = A_3 = 28, A_2 = A_4 = 32 cm^2 (levels in cm, pumps in V).  All four levels are measured;
-    a fifth sensor (tank-1 + tank-3 level sum) gives the redundancy the observer needs."""
-    T = (62.0, 90.0, 23.0, 30.0)
-    Ar = (28.0, 32.0, 28.0, 32.0)
-    g1, g2, k1, k2 = 0.70, 0.60, 3.33, 3.35
-    A = np.array([[-1 / T[0], 0, Ar[2] / (Ar[0] * T[2]), 0], [0, -1 / T[1], 0, Ar[3] / (Ar[1] * T[3])],
-                  [0, 0, -1 / T[2], 0], [0, 0, 0, -1 / T[3]]])
-    B = np.array([[g1 * k1 / Ar[0], 0], [0, g2 * k2 / Ar[1]], [0, (1 - g2) * k2 / Ar[2]], [(1 - g1) * k1 / Ar[3], 0]])
-    pl = ff.LinearPlant(A=A, B=B, C=np.eye(4), state_names=["h1", "h2", "h3", "h4"], input_names=["v1", "v2"],
-                        sensor_names=["h1", "h2", "h3", "h4"])
+    """Two-input ISMC (S_s = B^T, S_s B invertible) on the linearised quadruple-tank process
+    (``helpers.quadruple_tank``, Johansson 2000, operating point P-).  All four levels are
+    measured; a fifth sensor (tank-1 + tank-3 level sum) gives the redundancy the observer needs."""
+    pl = quadruple_tank()
     # h1 is seen by no other level (nothing flows into h1's sensors): monitoring it needs an extra
     # sensor; with the four level sensors, monitor h3 (it feeds h1, so h1, h2, h4 observe it)
     ctrl = ff.design_controller(pl, monitored=["h3"], reference_poles=(-0.1, -0.12, -0.14, -0.16),
@@ -228,9 +125,3 @@ def test_multi_input_ismc_on_a_literature_plant():
                        faults=(ff.faults.Bias("h1", value=0.5, start=100.0),))
     res = ff.simulate(scn5, observer=obs5, log_every=10)
     assert np.abs(res.f_hat[res.t > 180.0, 0] - 0.5).max() < 0.005
-
-
-def test_simresult_plot_returns_a_figure():
-    res = ff.simulate(ff.paper.paper_scenario("S2", dt=1e-3, horizon=6.0), log_every=10)
-    fig = res.plot(title="S2")
-    assert len(fig.axes) == 6 and fig._suptitle.get_text() == "S2"

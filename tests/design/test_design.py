@@ -8,7 +8,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.optimize import linear_sum_assignment
 
 import forklift_ftc as ff
 from forklift_ftc.design import augment, invariant_zeros, obsv_rank, unobservable_modes
@@ -16,17 +15,9 @@ from forklift_ftc.design.controller import DEFAULT_ERROR_POLES, DEFAULT_REFERENC
 from forklift_ftc.design.observer import DEFAULT_OBSERVER_POLES
 from forklift_ftc.errors import DesignError, ParameterError
 
-MON = ("gamma", "p", "delta")
+from tests.helpers import MON, eig_match
+
 PRINTED_K = np.array([-6.0, 20.0, 5.0, 7.0, -24.0, 9.0])     # the paper's printed K (theory §5.5)
-
-
-def match(got, want):
-    """Largest distance in the best one-to-one matching of two eigenvalue sets."""
-    got, want = np.asarray(got, dtype=complex).ravel(), np.asarray(want, dtype=complex).ravel()
-    assert got.shape == want.shape, (got, want)
-    cost = np.abs(got[:, None] - want[None, :])
-    r, c = linear_sum_assignment(cost)
-    return float(cost[r, c].max())
 
 
 # ----------------------------------------------------------------------------------------------
@@ -62,7 +53,7 @@ def test_observer_poles(observer):
     Ao = aug.Ab - observer.L @ aug.Cb
     want = np.concatenate([np.array(DEFAULT_OBSERVER_POLES), -observer.kappa * np.ones(6)])
     assert observer.kappa == 50.0
-    assert match(np.linalg.eigvals(Ao), want) <= 1e-6 * 50
+    assert eig_match(np.linalg.eigvals(Ao), want) <= 1e-6 * 50
 
 
 def test_observer_certificate(observer):
@@ -91,7 +82,7 @@ def test_observer_healthy_gain_places_Lambda_o(observer, paper):
     # theory §4.3 step 2: eig(A + a_f Lo C_h) = Lambda_o
     Lo = observer.report.quantities["Lo_columns_healthy"]
     C_h = paper.C[[1, 2, 5], :]
-    assert match(np.linalg.eigvals(paper.A + 10.0 * Lo @ C_h), DEFAULT_OBSERVER_POLES) <= 1e-6 * 13
+    assert eig_match(np.linalg.eigvals(paper.A + 10.0 * Lo @ C_h), DEFAULT_OBSERVER_POLES) <= 1e-6 * 13
 
 
 def test_equivalent_injection_weight(observer):
@@ -141,7 +132,7 @@ def test_unobservable_healthy_set_raises_stable_zero():
     pl = ff.LinearPlant(A=np.diag([-1.0, -2.0]), B=[[1.0], [1.0]], C=np.eye(2))
     aug = augment(pl, [0])
     z = invariant_zeros(aug.Ab, aug.Fb, aug.Cb)
-    assert match(z, [-1.0]) < 1e-6                 # theory §4.2: zeros = unobservable modes of (A, C_Hs)
+    assert eig_match(z, [-1.0]) < 1e-6                 # theory §4.2: zeros = unobservable modes of (A, C_Hs)
     with pytest.raises(DesignError, match="observ") as info:
         ff.design_observer(pl, [0], dt=1e-4, poles=(-3.0, -4.0))
     assert "-1" in str(info.value)                # names the unobservable mode
@@ -166,7 +157,7 @@ def test_physical_plant_designs(paper_phys):
     obs = ff.design_observer(paper_phys, MON, dt=1e-4)
     assert obs.report.passed
     Ao = obs.aug.Ab - obs.L @ obs.aug.Cb
-    assert match(np.linalg.eigvals(Ao), list(DEFAULT_OBSERVER_POLES) + [-50.0] * 6) <= 1e-6 * 50
+    assert eig_match(np.linalg.eigvals(Ao), list(DEFAULT_OBSERVER_POLES) + [-50.0] * 6) <= 1e-6 * 50
     ctrl = ff.design_controller(paper_phys, monitored=MON)
     assert ctrl.report.passed
 
@@ -200,7 +191,7 @@ def test_invariant_zeros_siso(num, den, zeros):
     sys = control.tf2ss(control.tf(num, den))
     z = invariant_zeros(np.asarray(sys.A), np.asarray(sys.B), np.asarray(sys.C))
     if zeros:
-        assert match(z, zeros) < 1e-6
+        assert eig_match(z, zeros) < 1e-6
     else:
         assert z.size == 0
 
@@ -215,7 +206,7 @@ def test_paper_literal_per_sensor_module_zeros_are_eig_A(paper):
         Fb = np.vstack([np.zeros((6, 1)), [[a_f]]])
         Cb = np.hstack([np.zeros((1, 6)), [[1.0]]])
         z = invariant_zeros(Ab, Fb, Cb)
-        assert match(z, eigA) < 1e-6
+        assert eig_match(z, eigA) < 1e-6
         assert np.min(np.abs(z - 0.625)) < 5e-4
         assert np.any(z.real > 0)                            # unstable: the module is infeasible
 
@@ -226,10 +217,10 @@ def test_paper_literal_per_sensor_module_zeros_are_eig_A(paper):
 
 def test_controller_pole_placement(controller, paper):
     A, B = paper.A, paper.B
-    assert match(np.linalg.eigvals(A - B @ controller.K0), DEFAULT_REFERENCE_POLES) <= 1e-6 * 25
+    assert eig_match(np.linalg.eigvals(A - B @ controller.K0), DEFAULT_REFERENCE_POLES) <= 1e-6 * 25
     np.testing.assert_allclose(controller.As, A - B @ controller.K0, atol=1e-12)
-    assert match(np.linalg.eigvals(controller.As - B @ controller.K), DEFAULT_ERROR_POLES) <= 1e-6 * 40
-    assert match(np.linalg.eigvals(A - B @ controller.K_tot), DEFAULT_ERROR_POLES) <= 1e-6 * 40
+    assert eig_match(np.linalg.eigvals(controller.As - B @ controller.K), DEFAULT_ERROR_POLES) <= 1e-6 * 40
+    assert eig_match(np.linalg.eigvals(A - B @ controller.K_tot), DEFAULT_ERROR_POLES) <= 1e-6 * 40
 
 
 def test_controller_unit_dc_gain_to_delta(controller):

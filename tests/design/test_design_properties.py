@@ -18,25 +18,18 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, note, settings
 from hypothesis import strategies as st
-from scipy.optimize import linear_sum_assignment
 
 import forklift_ftc as ff
 from forklift_ftc.design import augment, obsv_rank, smo_existence_checks
 from forklift_ftc.design.lmi import DECAY_RTOL
 from forklift_ftc.errors import DesignError
 
+from tests.helpers import eig_match
+
 ALPHA = 1.0                 # decay rate asked of Algorithm B
 BIAS = 0.1                  # constant sensor bias of the reconstruction test
 PROFILE = settings(derandomize=True, max_examples=25, deadline=None, database=None,
                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
-
-
-def match(got, want) -> float:
-    """Largest distance in the best one-to-one matching of two eigenvalue sets."""
-    got, want = np.asarray(got, dtype=complex).ravel(), np.asarray(want, dtype=complex).ravel()
-    cost = np.abs(got[:, None] - want[None, :])
-    r, c = linear_sum_assignment(cost)
-    return float(cost[r, c].max())
 
 
 @st.composite
@@ -121,7 +114,7 @@ def test_checks_decide_and_both_algorithms_meet_their_contracts(case):
         obs = ff.design_observer(plant, mon, dt=1e-3, poles=lambda_o(n))
         Ao = aug.Ab - obs.L @ aug.Cb
         want = list(lambda_o(n)) + [-obs.kappa] * plant.n_sensors
-        assert match(np.linalg.eigvals(Ao), want) <= 1e-6 * obs.kappa
+        assert eig_match(np.linalg.eigvals(Ao), want) <= 1e-6 * obs.kappa
         assert_certificate(obs)
 
     # --- Algorithm B: needs only rank + stable invariant zeros; the LMI decides alpha ----------

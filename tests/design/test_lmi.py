@@ -15,7 +15,8 @@ from forklift_ftc.design import lmi as lmi_mod
 from forklift_ftc.design.lmi import DECAY_RTOL, lmi_contract
 from forklift_ftc.errors import ArgumentTypeError, DesignError, DimensionError, NonFiniteError, ParameterError
 
-MON = ("gamma", "p", "delta")
+from tests.helpers import MON, paper_case
+
 #: theory §4.3: ||L|| of the minimum-norm solution on the printed model
 SPEC_NORM_L = {1.0: 2.4, 2.0: 3.8, 3.0: 57.0}
 
@@ -318,7 +319,7 @@ def test_B_ignores_the_A_options(paper, lmi_designs):
 
 
 def test_scenario_observer_options_select_B(paper):
-    scn = ff.paper.paper_scenario("S1", dt=1e-3, observer_options={"method": "B", "alpha": 2.0})
+    scn = paper_case("S1", observer_options={"method": "B", "alpha": 2.0})
     res = ff.simulate(scn, log_every=50)
     assert res.status == "ok" and res.observer.method == "B"
     from forklift_ftc.design.observer import observer_options

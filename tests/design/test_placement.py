@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 from scipy.signal import place_poles
 
-import forklift_ftc as ff
 from forklift_ftc.design.banks import design_bank
 from forklift_ftc.design.placement import place
 from forklift_ftc.errors import DesignError, ParameterError
+
+from tests.helpers import MON
 
 
 def _rel(a, b):
@@ -96,10 +97,10 @@ def test_placement_errors():
 
 def test_dedicated_bank_gains_are_unique(paper):
     """The observers whose placement has the most freedom (one monitored sensor, five healthy)."""
-    base = design_bank(paper, ("gamma", "p", "delta"), scheme="dedicated", dt=1e-3)
+    base = design_bank(paper, MON, scheme="dedicated", dt=1e-3)
     rng = np.random.default_rng(5)
     A2 = paper.A * (1 + 1e-14 * rng.standard_normal(paper.A.shape))
-    pert = design_bank(paper.replace(A=A2), ("gamma", "p", "delta"), scheme="dedicated", dt=1e-3,
+    pert = design_bank(paper.replace(A=A2), MON, scheme="dedicated", dt=1e-3,
                        poles=tuple(reversed((-8.0, -9.0, -10.0, -11.0, -12.0, -13.0))))
     for a, b in zip(base.members, pert.members):
         # DOS[gamma] has a flat optimum (a continuum of equally conditioned eigenvector sets): the

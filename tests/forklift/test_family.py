@@ -17,16 +17,10 @@ from forklift_ftc.forklift.family import (LOAD_MAX, UnstableOperatingPointWarnin
                                         understeer_gradient)
 from forklift_ftc.paper.scheduling import MONITORED, compare_fixed_vs_scheduled
 
+from tests.helpers import eig_distances
+
 BASE_V = 10.0 / 3.6
 NO_FAULTY_LOOP_CHECK = {"check_faulty_loops": False}
-
-
-def _match(got, want):
-    from scipy.optimize import linear_sum_assignment
-
-    cost = np.abs(np.asarray(got)[:, None] - np.asarray(want)[None, :])
-    r, c = linear_sum_assignment(cost)
-    return cost[r, c]
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +99,7 @@ def test_eigenvalues_are_continuous_in_speed(load):
     def worst_jump(dv):
         vs = np.arange(1.0, 4.9, dv)
         eig = [np.linalg.eigvals(family_plant(float(v), load).A) for v in vs]
-        return max(float((_match(e1, e0) / np.maximum(1.0, np.abs(e0))).max()) for e0, e1 in zip(eig, eig[1:]))
+        return max(float((eig_distances(e1, e0) / np.maximum(1.0, np.abs(e0))).max()) for e0, e1 in zip(eig, eig[1:]))
 
     # no jumps: the largest relative change per step is small and shrinks with the step (at
     # least like sqrt(dv), the rate where two real eigenvalues meet and become a complex pair)
@@ -153,6 +147,7 @@ def test_invalid_types():
 # schedule
 # ----------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_schedule_at_grid_point_is_the_grid_design(schedule):
     assert isinstance(schedule, ScheduledDesign) and schedule.shape == (7, 5)
     i, j = schedule.speeds.index(4.0), schedule.loads.index(3500.0)
@@ -166,6 +161,7 @@ def test_schedule_at_grid_point_is_the_grid_design(schedule):
     np.testing.assert_array_equal(pt.plant.A, family_plant(4.0, 3500.0).A)
 
 
+@pytest.mark.slow
 def test_interpolated_design_meets_its_contract(schedule):
     v, load = 3.25, 3000.0
     pt = schedule.at(v, load)
@@ -197,6 +193,7 @@ def test_interpolated_design_meets_its_contract(schedule):
     assert failed <= {"faulty loops before T_r Hurwitz"}                     # reported, not enforced here
 
 
+@pytest.mark.slow
 def test_failed_interpolation_falls_back_to_nearest(schedule):
     pt = schedule.at(1.25, 250.0)           # light, slow truck: K0 changes fastest between grid points
     assert pt.fell_back and pt.method == "nearest" and pt.requested == "bilinear"
@@ -208,6 +205,7 @@ def test_failed_interpolation_falls_back_to_nearest(schedule):
     assert near.corners[0][0] == (1.0, 0.0)                                   # ties go to the lower value
 
 
+@pytest.mark.slow
 def test_observer_from_gain_rejects_a_destabilising_gain(schedule):
     tmpl = schedule.observers[0][0]
     Lo = np.zeros_like(tmpl.report.quantities["Lo_columns_healthy"])
@@ -215,6 +213,7 @@ def test_observer_from_gain_rejects_a_destabilising_gain(schedule):
     assert obs is None and "not Hurwitz" in why
 
 
+@pytest.mark.slow
 def test_schedule_validation(schedule):
     with pytest.raises(ParameterError, match="v must lie within the schedule grid"):
         schedule.at(4.5, 0.0)

@@ -21,7 +21,7 @@ from forklift_ftc.forklift import ForkliftParams, forklift_plant
 from forklift_ftc.paper import paper_plant, paper_uncertainty
 from forklift_ftc.sim.scenario import Step, Theta
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+from tests.helpers import EXAMPLES
 
 #: a small 2-state plant with named signals; sensor "pos" alone observes it, "vel" is monitored
 SMALL_PLANT = """

@@ -1,6 +1,6 @@
 """Acceptance against theory §8 at the acceptance step dt = 1e-4 (the whole S1-S8 set).
 
-Reference values: ``forklift_ftc.experiment.SPEC_REFERENCE`` (copied from docs/theory.md §8, produced by
+Reference values: ``forklift_ftc.paper.SPEC_REFERENCE`` (copied from docs/theory.md §8, produced by
 the independent reference simulation of theory §8).
 """
 
@@ -9,6 +9,9 @@ import pytest
 from forklift_ftc.comparison import run_case
 from forklift_ftc.paper import SPEC_REFERENCE
 from forklift_ftc.paper import paper_scenario
+
+#: S1-S8 at dt = 1e-4, the ISMC run and its baseline each: 6-13 s
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")

@@ -17,19 +17,17 @@ from forklift_ftc.faults import Bias, Drift, Dropout, Gain, Noise, Saturation, S
 from forklift_ftc.runtime import batch_kernel as BK
 from forklift_ftc.sim.batch import simulate_batch
 
-DT = 1e-3
-TOL = 1e-12
-FIELDS = ("x", "f_hat", "u", "rho", "y", "f", "sigma", "nu", "xs", "r")
+from tests.helpers import TOL, assert_same_run, paper_case
 
 
 def _scenarios():
-    s1 = ff.paper.paper_scenario("S1", dt=DT, horizon=3.0)
+    s1 = paper_case("S1", horizon=3.0)
     plain = s1.replace(faults=(), uncertainty=None, theta=None)
     unstable = ff.Uncertainty(dA=50.0 * np.eye(6), dB=np.zeros((6, 1)))
     return [
         s1,                                                                   # gain on gamma, ismc
-        ff.paper.paper_scenario("S2", dt=DT, horizon=2.5),                          # paper S2
-        ff.paper.paper_scenario("S3", dt=DT, horizon=3.0, controller="noftc"),      # noftc
+        paper_case("S2", horizon=2.5),                                        # paper S2
+        paper_case("S3", horizon=3.0, controller="noftc"),                    # noftc
         s1.replace(faults=(Stuck("p", value=0.04, start=1.0), Noise("delta", sd=0.002, start=0.5, seed=3))),
         s1.replace(faults=(Bias("gamma", windows=((0.5, 1.0, 0.05), (1.5, 2.2, -0.03))),), horizon=2.7),
         s1.replace(faults=(Drift("delta", rate=0.02, start=0.8),), controller="smc"),
@@ -45,7 +43,7 @@ def _scenarios():
         s1.replace(observer_options={"theta_mode": 2}, faults=(Drift("p", rate=-0.01, start=0.2),)),
         s1.replace(observer_options={"fhat_mode": "nu", "eps_l": 0.0}),
         s1.replace(T_r=1.0, faults=(Noise("p", sd=0.003, start=0.0, seed=11), Gain("delta", gain=0.6, start=0.7))),
-        ff.paper.paper_scenario("S8", dt=DT, horizon=1.3),                           # several faults at once
+        paper_case("S8", horizon=1.3),                                        # several faults at once
     ]
 
 
@@ -59,33 +57,16 @@ def batch7(scenarios):
     return simulate_batch(scenarios, log_every=7, engine="simd")
 
 
-def _compare(b, a):
-    assert b.status == a.status
-    assert b.final_state.k == a.final_state.k
-    assert b.t.shape == a.t.shape
-    np.testing.assert_array_equal(b.t, a.t)
-    for k in FIELDS:
-        x, y = getattr(b, k), getattr(a, k)
-        assert x.shape == y.shape, k
-        np.testing.assert_array_equal(np.isnan(x), np.isnan(y), err_msg=k)
-        if b.status == "ok":
-            err = float(np.max(np.abs(np.nan_to_num(x) - np.nan_to_num(y)), initial=0.0))
-            assert err <= TOL, (k, err)
-    np.testing.assert_array_equal(b.flags, a.flags)
-    np.testing.assert_array_equal(b.flag_times, a.flag_times)
-    if b.status == "ok":
-        assert float(np.max(np.abs(b.final_state.X - a.final_state.X))) <= TOL
-
-
 def test_batch_has_a_partial_lane_chunk(scenarios):
     assert len(scenarios) % BK.LANES != 0 and len(scenarios) > BK.LANES
 
 
+@pytest.mark.compile
 def test_every_simd_run_equals_the_single_run(scenarios, batch7):
     statuses = []
     for s, b in zip(scenarios, batch7):
         a = ff.simulate(s, log_every=7)
-        _compare(b, a)
+        assert_same_run(b, a)
         statuses.append(b.status)
     assert statuses.count("diverged") == 1 and statuses[13] == "diverged"
     assert batch7[13].final_state.k < scenarios[13].n_steps
@@ -96,6 +77,7 @@ def test_every_simd_run_equals_the_single_run(scenarios, batch7):
     assert not np.isfinite(batch7[9].flag_times).any()
 
 
+@pytest.mark.compile
 def test_diverged_run_matches_the_single_run_up_to_its_stop(scenarios, batch7):
     a = ff.simulate(scenarios[13], log_every=7)
     b = batch7[13]
@@ -104,17 +86,19 @@ def test_diverged_run_matches_the_single_run_up_to_its_stop(scenarios, batch7):
     np.testing.assert_allclose(b.x[ok], a.x[ok], rtol=1e-12, atol=TOL)
 
 
+@pytest.mark.compile
 def test_every_step_logged_and_engines_agree(scenarios):
     pick = [0, 3, 6, 11, 13, 16]
     # the same layout (padding to the batch's table sizes) needs the whole list: run all, check some
     simd = simulate_batch(scenarios, log_every=1, engine="simd")
     for i in pick:
-        _compare(simd[i], ff.simulate(scenarios[i], log_every=1))
+        assert_same_run(simd[i], ff.simulate(scenarios[i], log_every=1))
     scalar = simulate_batch([scenarios[i] for i in pick], log_every=1, engine="scalar")
     for i, c in zip(pick, scalar):
-        _compare(simd[i], c)
+        assert_same_run(simd[i], c)
 
 
+@pytest.mark.compile
 def test_simd_batch_is_independent_of_thread_count(scenarios, batch7):
     one = simulate_batch(scenarios, log_every=7, threads=1, engine="simd")
     for a, b in zip(one, batch7):
@@ -123,7 +107,7 @@ def test_simd_batch_is_independent_of_thread_count(scenarios, batch7):
 
 
 def test_engine_validation():
-    s1 = ff.paper.paper_scenario("S1", dt=DT, horizon=0.1)
+    s1 = paper_case("S1", horizon=0.1)
     with pytest.raises(ParameterError, match="engine"):
         simulate_batch([s1], engine="gpu")
     with pytest.raises(ArgumentTypeError, match="engine"):
@@ -149,7 +133,7 @@ def test_lane_elementary_functions_are_within_3_ulp():
 
 
 def test_generated_source_is_deterministic_and_checked():
-    scn = ff.paper.paper_scenario("S1", dt=DT, horizon=0.1)
+    scn = paper_case("S1", horizon=0.1)
     from forklift_ftc.sim.simulate import pack_run, resolve_designs
     sp = pack_run(scn, *resolve_designs(scn, None, None))
     a = BK.generate_source(sp.layout.I, 8)

@@ -17,20 +17,12 @@ from forklift_ftc.faults import Bias, Gain
 from forklift_ftc.runtime import batch_kernel as BK
 from forklift_ftc.sim.batch import simulate_batch
 
-DT = 1e-3
-TOL = 1e-12
-FIELDS = ("x", "f_hat", "u", "rho", "y", "f", "sigma", "nu", "xs")
+from tests.helpers import DT, RUN_FIELDS, TOL, assert_same_run, paper_case, quadruple_tank
 
 
 def _close(a, b):
-    for name in FIELDS:
-        va, vb = getattr(a, name), getattr(b, name)
-        assert va.shape == vb.shape, name
-        both_nan = np.isnan(va) & np.isnan(vb)
-        assert np.all(both_nan | (np.abs(va - vb) <= TOL * np.maximum(1.0, np.abs(vb)))), name
-    np.testing.assert_array_equal(a.flags, b.flags)
-    np.testing.assert_array_equal(a.flag_times, b.flag_times)
-    assert a.status == b.status
+    """``a`` equals ``b`` to TOL relative to max(1, |b|), flags and flag times exactly."""
+    assert_same_run(a, b, atol=TOL, relative=True)
 
 
 def test_batch_structure_by_hand():
@@ -45,7 +37,7 @@ def test_batch_structure_by_hand():
 
 
 def test_structural_zeros_vanish_from_the_source():
-    scn = ff.paper.paper_scenario("S1", dt=DT, horizon=0.5)
+    scn = paper_case("S1", horizon=0.5)
     from forklift_ftc.sim.simulate import pack_run, resolve_designs
 
     od, cd = resolve_designs(scn, None, None)
@@ -57,10 +49,11 @@ def test_structural_zeros_vanish_from_the_source():
     assert "shared parameters" in spec
 
 
+@pytest.mark.compile
 def test_same_sensor_batch_and_single_run_engine_equal_scalar():
     """All runs fault the same sensor (the fault row's sensor is compiled in) and the one-lane
     single-run engine: both equal the scalar kernel."""
-    base = ff.paper.paper_scenario("S1", dt=DT, horizon=2.0)
+    base = paper_case("S1", horizon=2.0)
     scns = [base.replace(faults=(Bias("gamma", b, start=0.6),)) for b in (0.05, -0.08, 0.01)]
     scns.append(base.replace(faults=(Gain("gamma", gain=0.4, start=0.6), Bias("gamma", 0.03, start=1.1))))
     batch = simulate_batch(scns, log_every=3, engine="simd")
@@ -71,12 +64,13 @@ def test_same_sensor_batch_and_single_run_engine_equal_scalar():
     assert np.isfinite(one.flag_times[0])                # the bias on gamma is flagged
 
 
+@pytest.mark.compile
 @pytest.mark.parametrize("phase", [0.3, 2.0e6])          # 2e6: beyond SIN_LIMIT, math.sin instead
 def test_shared_theta_once_per_step_equals_scalar(phase):
     """Runs that share theta get it computed once per step, before the lane loops (no per-lane
     sin, store and reload), on both sides of SIN_LIMIT; every run still equals the scalar
     kernel, on logged and on unlogged steps (log_every 3)."""
-    base = ff.paper.paper_scenario("S1", dt=DT, horizon=1.5).replace(theta=ff.Theta(amplitude=0.7, omega=3.0, phase=phase))
+    base = paper_case("S1", horizon=1.5).replace(theta=ff.Theta(amplitude=0.7, omega=3.0, phase=phase))
     assert abs(3.0 * 1.5 + phase) > BK.SIN_LIMIT or phase < 1.0
     scns = [base.replace(faults=(Gain("gamma", gain=g, start=0.4),)) for g in (0.3, 0.6, 0.9)]
     from forklift_ftc.sim.simulate import pack_run, resolve_designs
@@ -91,14 +85,7 @@ def test_shared_theta_once_per_step_equals_scalar(phase):
 
 def _quadruple_tank():
     """Johansson's quadruple tank at P- (2 pumps, 4 levels), with an output disturbance on h1 and h3."""
-    T, Ar = (62.0, 90.0, 23.0, 30.0), (28.0, 32.0, 28.0, 32.0)
-    g1, g2, k1, k2 = 0.70, 0.60, 3.33, 3.35
-    A = np.array([[-1 / T[0], 0, Ar[2] / (Ar[0] * T[2]), 0], [0, -1 / T[1], 0, Ar[3] / (Ar[1] * T[3])],
-                  [0, 0, -1 / T[2], 0], [0, 0, 0, -1 / T[3]]])
-    B = np.array([[g1 * k1 / Ar[0], 0], [0, g2 * k2 / Ar[1]], [0, (1 - g2) * k2 / Ar[2]], [(1 - g1) * k1 / Ar[3], 0]])
-    pl = ff.LinearPlant(A=A, B=B, C=np.eye(4), H=[[0.1], [0.0], [0.05], [0.0]], state_names=["h1", "h2", "h3", "h4"],
-                        input_names=["v1", "v2"],
-                        sensor_names=["h1", "h2", "h3", "h4"])
+    pl = quadruple_tank().replace(H=[[0.1], [0.0], [0.05], [0.0]])
     ctrl = ff.design_controller(pl, monitored=["h3"], reference_poles=(-0.1, -0.12, -0.14, -0.16),
                                 error_poles=(-0.3, -0.35, -0.4, -0.45), tracked=("h1", "h2"), T_r=30.0,
                                 tau=0.05, kappa_th=0.01)
@@ -106,6 +93,7 @@ def _quadruple_tank():
     return pl, obs, ctrl
 
 
+@pytest.mark.compile
 def test_two_input_plant_batch_and_one_lane_equal_scalar():
     """A plant with two inputs (||sigma|| a square root, two surface integrals) and a shared
     theta through H: the simd batch and the one-lane engine equal the scalar kernel to rounding,
@@ -118,25 +106,24 @@ def test_two_input_plant_batch_and_one_lane_equal_scalar():
                        horizon=60.0, dt=1e-2, T_r=30.0,
                        reference=(ff.Step(5.0, 60.0, 1.0, 0), ff.Step(5.0, 60.0, 0.5, 1)))
     scns = [base.replace(faults=(Bias("h3", v, start=20.0),)) for v in (0.5, -0.3, 0.2)]
-    tol = {name: 1e-10 for name in FIELDS} | {"u": 1e-9}
 
     def close(a, b):
-        for name in FIELDS:
-            va, vb = getattr(a, name), getattr(b, name)
-            assert np.all(np.abs(va - vb) <= tol[name] * np.maximum(1.0, np.abs(va))), name
+        """``b`` equals the scalar run ``a`` to 1e-10 (u: 1e-9) relative to max(1, |a|)."""
+        assert_same_run(b, a, atol=1e-10, relative=True, fields=tuple(f for f in RUN_FIELDS if f != "u"))
+        assert_same_run(b, a, atol=1e-9, relative=True, fields=("u",))
 
     for s, b in zip(scns, simulate_batch(scns, observers=[obs] * 3, controllers=[ctrl] * 3, log_every=3,
                                          engine="simd")):
         a = ff.simulate(s, observer=obs, controller=ctrl, log_every=3)
         close(a, b)
-        np.testing.assert_array_equal(a.flag_times, b.flag_times)
         assert a.flag_times[0] == pytest.approx(20.0, abs=0.5)         # the bias on h3 is flagged
     close(ff.simulate(scns[0], observer=obs, controller=ctrl, log_every=3),
           ff.simulate(scns[0], observer=obs, controller=ctrl, log_every=3, engine="simd"))
 
 
+@pytest.mark.compile
 def test_observe_false_keeps_the_plant_trajectory():
-    scn = ff.paper.paper_scenario("S3", dt=DT, horizon=3.0, controller="noftc").replace(faults=())
+    scn = paper_case("S3", horizon=3.0, controller="noftc").replace(faults=())
     on = ff.simulate(scn, log_every=5)
     off = ff.simulate(scn, log_every=5, observe=False)
     np.testing.assert_array_equal(off.x, on.x)          # FTC off: the loop does not use the observer
@@ -145,7 +132,7 @@ def test_observe_false_keeps_the_plant_trajectory():
     assert not off.f_hat.any() and not off.nu.any() and not off.flags.any()
     assert np.all(off.rho == on.rho[0])                  # the adaptive gains stay at rho0
     # simd: a batch mixing runs with and without the observer, and one without only
-    faulty = ff.paper.paper_scenario("S3", dt=DT, horizon=3.0, controller="noftc")
+    faulty = paper_case("S3", horizon=3.0, controller="noftc")
     mixed = simulate_batch([scn, scn, faulty], log_every=5, engine="simd", observe=[False, True, True])
     _close(mixed[0], off)
     _close(mixed[1], on)
@@ -155,7 +142,7 @@ def test_observe_false_keeps_the_plant_trajectory():
 
 
 def test_observe_and_engine_errors():
-    scn = ff.paper.paper_scenario("S1", dt=DT, horizon=0.5)
+    scn = paper_case("S1", horizon=0.5)
     with pytest.raises(ParameterError, match="observe=False needs"):
         ff.simulate(scn, observe=False)                  # ISMC uses the observer
     with pytest.raises(ArgumentTypeError, match="observe must be a bool"):
@@ -169,7 +156,7 @@ def test_observe_and_engine_errors():
 
 
 def test_structure_dict_is_checked():
-    a = ff.paper.paper_scenario("S1", dt=DT, horizon=0.2)
+    a = paper_case("S1", horizon=0.2)
     b = a.replace(faults=(Gain("p", gain=0.5, start=0.1),))
     with pytest.raises(ParameterError, match="unknown parameter block 'Q'"):
         simulate_batch([a, b], engine="simd", structure={"Q": None})
@@ -187,7 +174,7 @@ def test_run_case_and_cli_engine_option():
     from forklift_ftc.cli import main
     from forklift_ftc.comparison import run_case
 
-    scn = ff.paper.paper_scenario("S1", dt=DT, horizon=0.2)
+    scn = paper_case("S1", horizon=0.2)
     with pytest.raises(ParameterError, match="engine must be"):
         run_case(scn, engine="gpu")
     assert main(["simulate", "--config", "examples/s1_gain_fault.toml", "--engine", "gpu"]) == 2
@@ -211,7 +198,7 @@ def test_times_and_magnitudes_are_not_compiled_in():
         st = dict(BK.batch_structure(sp.P[None, :], cls))
         return sp, st, BK.generate_source(sp.layout.I, 1, tuple(st.items()))
 
-    a = ff.paper.paper_scenario("S1", dt=DT, horizon=1.0).replace(faults=(Gain("gamma", gain=0.0, start=4.0, end=7.0),))
+    a = paper_case("S1", horizon=1.0).replace(faults=(Gain("gamma", gain=0.0, start=4.0, end=7.0),))
     b = a.replace(faults=(Gain("gamma", gain=1.0, start=2.0, end=3.0),), T_r=5.0)
     sa, st, src_a = source(a)
     assert source(b)[2] == src_a

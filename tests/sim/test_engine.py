@@ -12,16 +12,16 @@ from forklift_ftc.faults import Gain, Noise, Stuck
 from forklift_ftc.realtime import RealtimeFTC
 from forklift_ftc.sim.batch import simulate_batch
 
-DT = 1e-3
+from tests.helpers import DT, assert_same_run, paper_case
 
 
 def _batch_scenarios():
-    base = ff.paper.paper_scenario("S1", dt=DT, horizon=6.0)
+    base = paper_case("S1", horizon=6.0)
     return [base,
             base.replace(faults=(Stuck("p", value=0.04, start=4.0), Noise("delta", sd=0.002, start=1.0, seed=3))),
             base.replace(faults=(Gain("gamma", gain=0.5, start=3.0),), horizon=4.5),
             base.replace(faults=(), uncertainty=None, theta=None, controller="smc"),
-            ff.paper.paper_scenario("S3", dt=DT, horizon=6.0, controller="noftc")]
+            paper_case("S3", horizon=6.0, controller="noftc")]
 
 
 def test_batch_equals_single_runs_to_the_bit():
@@ -30,11 +30,8 @@ def test_batch_equals_single_runs_to_the_bit():
     for s, b in zip(scns, batch):
         a = ff.simulate(s, log_every=7)
         assert b.status == a.status == "ok"
-        for k in ("t", "x", "y", "f", "f_hat", "flags", "rho", "u", "sigma"):
-            np.testing.assert_array_equal(getattr(b, k), getattr(a, k), err_msg=k)
-        np.testing.assert_array_equal(b.flag_times, a.flag_times)
-        np.testing.assert_array_equal(b.final_state.X, a.final_state.X)
-        assert b.final_state.k == a.final_state.k == s.n_steps
+        assert_same_run(b, a, atol=0)
+        assert b.final_state.k == s.n_steps
 
 
 def test_batch_is_independent_of_thread_count():
@@ -63,15 +60,16 @@ def test_diverging_run_is_flagged_and_the_others_finish():
 def test_batch_validation():
     with pytest.raises(ParameterError, match="at least one"):
         simulate_batch([])
-    s1 = ff.paper.paper_scenario("S1", dt=1e-3, horizon=1.0)
+    s1 = paper_case("S1", horizon=1.0)
     with pytest.raises(ParameterError, match="share dt"):
         simulate_batch([s1, s1.replace(dt=5e-4)])
     with pytest.raises(ParameterError, match="monitored"):
         simulate_batch([s1, s1.replace(monitored=("gamma", "p"))])
 
 
+@pytest.mark.compile
 def test_realtime_stepper_equals_the_kernel_at_every_step():
-    scn = ff.paper.paper_scenario("S8", dt=DT)
+    scn = paper_case("S8")
     res = ff.simulate(scn)
     rt = RealtimeFTC.from_scenario(scn, res.observer, res.controller)
     Y = np.ascontiguousarray(res.y)
@@ -86,7 +84,7 @@ def test_realtime_stepper_equals_the_kernel_at_every_step():
 
 
 def test_realtime_step_allocates_nothing():
-    scn = ff.paper.paper_scenario("S1", dt=DT)
+    scn = paper_case("S1")
     obs = ff.design_observer(scn.plant, scn.monitored, dt=DT)
     ctrl = ff.design_controller(scn.plant, monitored=scn.monitored)
     rt = RealtimeFTC.from_scenario(scn, obs, ctrl)
@@ -109,7 +107,7 @@ def test_realtime_step_allocates_nothing():
 
 
 def test_realtime_reset_and_latches():
-    scn = ff.paper.paper_scenario("S2", dt=DT, horizon=6.0)
+    scn = paper_case("S2", horizon=6.0)
     res = ff.simulate(scn)
     rt = RealtimeFTC.from_scenario(scn, res.observer, res.controller)
     Y = np.ascontiguousarray(res.y)

@@ -6,10 +6,12 @@ import pytest
 import forklift_ftc as ff
 from forklift_ftc.reference import NumpyLoop
 
+from tests.helpers import paper_case
+
 
 @pytest.mark.parametrize("name,variant", [("S1", "ismc"), ("S3", "smc"), ("S6", "ismc"), ("S5", "noftc")])
 def test_kernel_equals_numpy_reference(name, variant):
-    scn = ff.paper.paper_scenario(name, dt=1e-3, horizon=10.0, controller=variant)
+    scn = paper_case(name, horizon=10.0, controller=variant)
     res = ff.simulate(scn)
     ref = NumpyLoop(scn, res.observer, res.controller)
     t, x, u, fh = ref.run(scn.n_steps)

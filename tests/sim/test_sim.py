@@ -1,6 +1,7 @@
 """Simulation (theory §4-§6, §8): determinism of split and decimated runs, fault reconstruction
-in closed and open loop (also on a second plant), the paper scenarios S1-S3 against the
-reference numbers of theory §8, divergence handling and the pure-Python kernel.
+in closed and open loop (also on a second plant), the S1 run and its baseline, divergence
+handling, the dataframe and plot of a run, and the pure-Python kernel.  The paper scenarios S1-S3
+against theory §8: tests/paper/test_scenarios.py.
 
 All runs use dt = 1e-3 (theory §8: S1-S3 numbers change by <= 1e-4 / 0.01 s against 1e-4).
 """
@@ -19,20 +20,14 @@ import pytest
 import forklift_ftc as ff
 from forklift_ftc.faults import Bias
 
-DT = 1e-3
-MON = ("gamma", "p", "delta")
-FIELDS = ("t", "x", "y", "f", "f_hat", "flags", "rho", "u", "r", "xs", "sigma", "nu")
+from tests.helpers import DT, MON, RUN_FIELDS, assert_same_run, paper_case
+
 STATE_FIELDS = ("x", "z", "xh", "rho", "xs", "integ", "sig_off", "yhold", "dstate")
 
 
-def assert_same_run(a_fields: dict, b, atol=1e-12):
-    for name in FIELDS:
-        np.testing.assert_allclose(a_fields[name], getattr(b, name), rtol=0, atol=atol, equal_nan=True,
-                                   err_msg=name)
-
-
 def concat(*runs):
-    return {name: np.concatenate([getattr(r, name) for r in runs]) for name in FIELDS}
+    """The fields of consecutive pieces of one run, joined."""
+    return {name: np.concatenate([getattr(r, name) for r in runs]) for name in RUN_FIELDS}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -41,7 +36,7 @@ def concat(*runs):
 
 @pytest.mark.parametrize("name", ["S1", "S5", "S6"])
 def test_split_run_equals_whole_run(name):
-    scn = ff.paper.paper_scenario(name, dt=DT)
+    scn = paper_case(name)
     whole = ff.simulate(scn)
     a = ff.simulate(scn, t_end=7.0)
     assert a.t[-1] == pytest.approx(7.0 - DT) and a.final_state.k == 7000
@@ -60,12 +55,12 @@ def test_split_run_equals_whole_run(name):
 
 
 def test_initial_state_is_not_consumed():
-    scn = ff.paper.paper_scenario("S1", dt=DT, horizon=3.0)
+    scn = paper_case("S1", horizon=3.0)
     a = ff.simulate(scn, t_end=1.5)
     snapshot = {k: a.final_state.view(k) for k in STATE_FIELDS}
     b1 = ff.simulate(scn, initial_state=a.final_state)
     b2 = ff.simulate(scn, initial_state=a.final_state)
-    assert_same_run({n: getattr(b1, n) for n in FIELDS}, b2, atol=0)
+    assert_same_run(b1, b2, atol=0)
     for k in STATE_FIELDS:
         np.testing.assert_array_equal(a.final_state.view(k), snapshot[k])
 
@@ -75,7 +70,7 @@ def test_log_every_is_exact_decimation(s1_runs):
     scn = full.scenario
     dec = ff.simulate(scn, log_every=10)
     assert dec.log_every == 10 and len(dec.t) == scn.n_steps // 10
-    for name in FIELDS:
+    for name in RUN_FIELDS:
         np.testing.assert_array_equal(getattr(dec, name), getattr(full, name)[::10], err_msg=name)
     np.testing.assert_array_equal(dec.flag_times, full.flag_times)   # exact even with decimation
 
@@ -87,7 +82,7 @@ def test_log_every_with_split_off_the_grid(s1_runs):
     b = ff.simulate(scn, log_every=10, initial_state=a.final_state)
     assert a.final_state.k == 7004
     joined = concat(a, b)
-    for name in FIELDS:
+    for name in RUN_FIELDS:
         np.testing.assert_array_equal(joined[name], getattr(full, name)[::10], err_msg=name)
 
 
@@ -155,7 +150,7 @@ def test_fhat_nu_mode_has_boundary_layer_bias(bias_runs):
 
 def test_fhat_nu_mode_worse_on_S1(s1_runs):
     full, base = s1_runs
-    nu = ff.simulate(ff.paper.paper_scenario("S1", dt=DT, observer_options={"fhat_mode": "nu"}))
+    nu = ff.simulate(paper_case("S1", observer_options={"fhat_mode": "nu"}))
     assert nu.observer.fhat_mode == "nu"
     m_full = ff.evaluate(full, base).windows[0]["rms_error"]
     m_nu = ff.evaluate(nu, ff.simulate(nu.scenario.fault_free())).windows[0]["rms_error"]
@@ -213,48 +208,8 @@ def test_open_loop_observer_on_second_plant(make, sensor, poles, bias, u):
 
 
 # ----------------------------------------------------------------------------------------------
-# paper scenarios S1-S3 against theory §8
+# the S1 run and its baseline (paper S1-S3 against theory §8: tests/paper/test_scenarios.py)
 # ----------------------------------------------------------------------------------------------
-
-# theory §8: RMS(f_hat - f) per window, max false f_hat, T_rec
-REFERENCE = {"S1": ([0.0066], 0.0036, 1.24, 0), "S2": ([0.0014], 0.0087, 1.28, 1),
-             "S3": ([0.0020, 0.0026], 0.0095, 1.50, 2)}
-
-
-@pytest.fixture(scope="module")
-def paper_runs(s1_runs):
-    out = {"S1": s1_runs}
-    for name in ("S2", "S3"):
-        scn = ff.paper.paper_scenario(name, dt=DT)
-        out[name] = (ff.simulate(scn), ff.simulate(scn.fault_free()))
-    return out
-
-
-@pytest.mark.parametrize("name", ["S1", "S2", "S3"])
-def test_paper_scenarios_detect_isolate_reconstruct(paper_runs, name):
-    res, base = paper_runs[name]
-    rms_ref, false_ref, trec_ref, channel = REFERENCE[name]
-    assert res.status == base.status == "ok"
-    # theory §8: detection at 4.02 s, isolation of the faulty channel only
-    assert res.flag_times[channel] == pytest.approx(4.02, abs=0.05)
-    others = [j for j in range(3) if j != channel]
-    assert np.isnan(res.flag_times[others]).all()
-    assert np.all(res.flags[:, others] == 0)
-    # latched: once set, stays set (S3 has a zero-bias window on [10, 12))
-    fl = res.flags[:, channel]
-    assert np.all(np.diff(fl) >= 0) and fl[-1] == 1
-    m = ff.evaluate(res, base)
-    assert m.t_detect_s == pytest.approx(4.02, abs=0.05)
-    assert len(m.windows) == len(rms_ref)
-    for w, ref in zip(m.windows, rms_ref):
-        assert w["sensor"] == MON[channel]
-        assert abs(w["rms_error"] - ref) <= max(0.25 * ref, 0.002), (w, ref)
-    assert m.max_false_fhat < res.observer.J                   # theory §4.6: below J
-    assert abs(m.max_false_fhat - false_ref) <= max(0.25 * false_ref, 0.002)
-    # theory §8: T_rec changes by <= 0.01 s at dt = 1e-3
-    assert m.t_recover_s == pytest.approx(trec_ref, abs=0.05)
-    assert m.false_flags == []
-
 
 def test_fault_free_baseline(s1_runs):
     _, base = s1_runs
@@ -282,7 +237,7 @@ def test_explicit_designs_equal_default_designs(s1_runs):
     obs = ff.design_observer(scn.plant, scn.monitored, dt=scn.dt)
     ctrl = ff.design_controller(scn.plant, monitored=scn.monitored, T_r=scn.T_r)
     again = ff.simulate(scn, observer=obs, controller=ctrl)
-    assert_same_run({n: getattr(res, n) for n in FIELDS}, again, atol=0)
+    assert_same_run(res, again, atol=0)
 
 
 def test_simulate_refuses_a_controller_designed_for_another_run(s1_runs):
@@ -347,6 +302,7 @@ SCENARIO_CODE = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_numba_disabled_kernel_matches_compiled(tmp_path):
     out = tmp_path / "nojit.npy"
     code = SCENARIO_CODE + textwrap.dedent(f"""
@@ -369,3 +325,9 @@ def test_numba_disabled_kernel_matches_compiled(tmp_path):
     assert ns["res"].flag_times[0] > 0.3 and ns["res"].flag_times[2] == pytest.approx(0.5)
     np.testing.assert_allclose(py, compiled, rtol=0, atol=1e-12, equal_nan=True)
     np.testing.assert_array_equal(np.load(tmp_path / "flag_times.npy"), ns["res"].flag_times)
+
+
+def test_simresult_plot_returns_a_figure():
+    res = ff.simulate(paper_case("S2", horizon=6.0), log_every=10)
+    fig = res.plot(title="S2")
+    assert len(fig.axes) == 6 and fig._suptitle.get_text() == "S2"

@@ -1,0 +1,88 @@
+"""The ``check``, ``design --plant``, ``diagnose``, ``isolate`` and ``schedule`` commands, and
+plant files on the command line."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from forklift_ftc.cli import main
+from forklift_ftc.errors import ConfigError
+
+
+PLANT_FILE = """
+name = "dc-motor"
+A = [[-10.0, 1.0], [-0.02, -2.0]]
+B = [[0.0], [2.0]]
+C = [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]
+sensor_names = ["speed", "current", "sum"]
+monitored = ["speed"]
+"""
+
+
+def test_cli_check_exit_codes(tmp_path, capsys):
+    assert main(["check"]) == 0
+    assert "PASS" in capsys.readouterr().out
+    f = tmp_path / "motor.toml"
+    f.write_text(PLANT_FILE)
+    assert main(["check", "--plant", str(f), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc[0]["passed"] is True
+    assert main(["check", "--plant", str(f), "--monitored", "speed,current,sum"]) == 1
+    assert "FAIL" in capsys.readouterr().out
+
+
+def test_cli_design_plant_file(tmp_path, capsys):
+    f = tmp_path / "motor.toml"
+    f.write_text(PLANT_FILE)
+    assert main(["design", "--plant", str(f), "--dt", "1e-3", "--json"]) == 0
+    reports = json.loads(capsys.readouterr().out)
+    assert reports[0]["passed"] and reports[0]["quantities"]["healthy_sensors"] == ["current", "sum"]
+
+
+def test_cli_bad_plant_file(tmp_path, capsys):
+    f = tmp_path / "bad.toml"
+    f.write_text(PLANT_FILE.replace("monitored = [\"speed\"]", "monitored = [\"torque\"]"))
+    assert main(["check", "--plant", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "torque" in err and len(err.strip().splitlines()) == 1
+    with pytest.raises(ConfigError, match="unknown key"):
+        from forklift_ftc.io.config import load_plant_file
+
+        g = tmp_path / "typo.toml"
+        g.write_text(PLANT_FILE + "\nmonitorred = 1\n")
+        load_plant_file(g)
+
+
+def test_cli_diagnose_a_simulated_log(tmp_path, capsys):
+    cfg = tmp_path / "s2.toml"
+    cfg.write_text('plant = "paper"\ndt = 1e-3\nhorizon = 8.0\n[[faults]]\ntype = "stuck"\nsensor = "p"\n'
+                   'value = 0.04\nstart = 4.0\n')
+    out = tmp_path / "run"
+    assert main(["simulate", "--config", str(cfg), "--out", str(out), "--csv", "--no-figures", "--log-every", "1"]) == 0
+    capsys.readouterr()
+    assert main(["diagnose", "--log", str(out / "s2_noftc.csv"), "--config", str(cfg), "--json",
+                 "--out", str(tmp_path / "diag")]) == 0
+    verdict = json.loads(capsys.readouterr().out)
+    assert verdict["faulty"] == ["p"]
+    assert abs(verdict["flags"]["p"] - 4.02) < 0.05
+    assert (tmp_path / "diag" / "diagnosis.csv").exists()
+    assert main(["diagnose", "--log", str(tmp_path / "missing.csv")]) == 2
+
+
+def test_cli_isolate_study(capsys):
+    assert main(["isolate", "--dt", "1e-3", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert rows and isinstance(rows, list)
+    s8 = [r for r in rows if "S8" in json.dumps(r)]
+    assert s8 and s8[0]["joint/channel:correct"] is True and s8[0]["truth"] == "gamma+p+delta"
+
+
+@pytest.mark.slow
+def test_cli_schedule_comparison(capsys):
+    assert main(["schedule", "--scenario", "S1", "--speed", "4", "--dt", "1e-3", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc
+    assert main(["schedule", "--load", "-5"]) == 2
+    assert "load" in capsys.readouterr().err
