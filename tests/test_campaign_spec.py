@@ -101,7 +101,7 @@ BAD = [
      "[faults.sensor] 'weights' must be 2 numbers >= 0"),
     ("share > 1", "runs = 4\nseed = 1\nfault_free_share = 1.5\n", "[fault_free_share] must be <= 1"),
     ("J in observer", 'runs = 4\nseed = 1\n[observer]\nJ = 0.05\n', "[observer.J] give J in [detection]"),
-    ("unknown observer option", 'runs = 4\nseed = 1\n[observer]\nkapa = 5.0\n', "[observer.kapa] unknown observer option"),
+    ("unknown observer option", 'runs = 4\nseed = 1\n[observer]\nkapa = 5.0\n', "[observer.kapa] observer options has unknown option(s) ['kapa']"),
     ("log_dt not multiple", "runs = 4\nseed = 1\ndt = 1e-3\nlog_dt = 1.5e-3\n", "[log_dt] must be a whole multiple of dt"),
     ("zero J", 'runs = 4\nseed = 1\n[detection]\nJ = 0.0\n', "[detection.J] value = 0 is at or below 0"),
     ("unknown engine", 'runs = 4\nseed = 1\nengine = "gpu"\n', "[engine] unknown engine 'gpu'; known: auto, simd, scalar"),
@@ -236,3 +236,19 @@ def test_spec_hash_ignores_execution_and_report():
     c = campaign_from_dict(base_dict(seed=100))
     assert a.spec_hash == b.spec_hash
     assert a.spec_hash != c.spec_hash
+
+
+def test_sample_time_and_discretisation_keys():
+    """``sample_time`` is the campaign's dt by another name; the discretisation reaches every run."""
+    from forklift_ftc.campaign.designs import prepare_run
+
+    a = campaign_from_dict({"runs": 2, "seed": 1, "sample_time": 2e-3, "horizon": 10.0, "T_r": 8.0,
+                            "discretisation": "euler"})
+    assert a.dt == 2e-3 and a.discretisation == "euler"
+    assert campaign_from_dict({"runs": 2, "seed": 1}).discretisation == "zoh"
+    run = prepare_run(a, draw_run(a, 0))
+    assert all(s.discretisation == "euler" and s.dt == 2e-3 for s, _, _ in run.sims.values())
+    with pytest.raises(ConfigError, match=r"\[sample_time\] give the sample time once"):
+        campaign_from_dict({"runs": 2, "seed": 1, "dt": 1e-3, "sample_time": 1e-3})
+    with pytest.raises(ConfigError, match=r"\[discretisation\] must be \"zoh\""):
+        campaign_from_dict({"runs": 2, "seed": 1, "discretisation": "rk4"})

@@ -124,7 +124,7 @@ def prepare_run(spec: CampaignSpec, draw: RunDraw) -> PreparedRun:
         ref = (Step(spec.reference.start, spec.reference.end, draw.ref_value),)
         faults = fault_table(spec, draw)
         common = dict(plant=dplant, monitored=spec.monitored, horizon=spec.horizon, dt=spec.dt,
-                      uncertainty=unc, theta=theta, reference=ref, T_r=spec.T_r)
+                      uncertainty=unc, theta=theta, reference=ref, T_r=spec.T_r, discretisation=spec.discretisation)
         sims = {}
         obs, ctrl = designs_for(spec, dkey, draw.J, "noftc")
         sims["baseline"] = (Scenario(faults=fault_table(spec, draw, baseline=True), controller="noftc",

@@ -8,7 +8,6 @@ Every error is a :class:`~forklift_ftc.errors.ConfigError` naming the file and t
 
 from __future__ import annotations
 
-import inspect
 import math
 import tomllib
 from pathlib import Path
@@ -34,7 +33,8 @@ from .spec import (
 )
 
 ENGINES = ("auto", "simd", "scalar")
-TOP_KEYS = {"name", "description", "runs", "seed", "fault_free_share", "dt", "horizon", "T_r", "log_dt", "engine",
+TOP_KEYS = {"name", "description", "runs", "seed", "fault_free_share", "dt", "sample_time", "discretisation",
+            "horizon", "T_r", "log_dt", "engine",
             "controllers", "monitored", "plant", "uncertainty", "theta", "noise", "reference", "detection",
             "faults", "observer", "controller_design", "execution", "report"}
 SECTION_KEYS = {
@@ -143,7 +143,13 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
         raise ctx.err("runs", f"must be >= 1 (the number of Monte Carlo runs N), got {runs}")
     seed = _number(d, "seed", 0, ctx, "seed", low=0, integer=True)
     share = _number(d, "fault_free_share", 0.2, ctx, "fault_free_share", low=0.0, high=1.0)
-    dt = _number(d, "dt", 1e-4, ctx, "dt", low=0.0, low_open=True)
+    if "dt" in d and "sample_time" in d:
+        raise ctx.err("sample_time", "give the sample time once: dt or sample_time, not both")
+    dt_key = "sample_time" if "sample_time" in d else "dt"
+    dt = _number(d, dt_key, 1e-4, ctx, dt_key, low=0.0, low_open=True)
+    disc = d.get("discretisation", "zoh")
+    if disc not in ("zoh", "euler"):
+        raise ctx.err("discretisation", f"must be \"zoh\" (exact over a sample) or \"euler\", got {disc!r}")
     horizon = _number(d, "horizon", 20.0, ctx, "horizon", low=0.0, low_open=True)
     if dt > horizon:
         raise ctx.err("dt", f"dt = {dt:g} must not exceed the horizon = {horizon:g}")
@@ -328,7 +334,8 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
     report = ReportSpec(_number(rpt, "magnitude_bins", 4, ctx, "report.magnitude_bins", low=1, integer=True),
                         _number(rpt, "size_bins", 6, ctx, "report.size_bins", low=1, integer=True))
     return CampaignSpec(name=name, description=desc, runs=runs, seed=seed, fault_free_share=share, dt=dt,
-                        horizon=horizon, T_r=T_r, log_dt=log_dt, engine=engine, controllers=tuple(ctrls),
+                        horizon=horizon, T_r=T_r, log_dt=log_dt, discretisation=disc, engine=engine,
+                        controllers=tuple(ctrls),
                         monitored=monitored,
                         plant=plant, uncertainty=uncertainty, theta=theta, noise=noise, reference=reference,
                         detection=detection, faults=faults, observer=obs, controller_design=cdes,
@@ -336,7 +343,8 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
 
 
 def _observer_options(obs: dict, ctx: _Ctx) -> dict:
-    from ..design.observer import design_observer, observer_options
+    from ..design.observer import observer_options
+    from ..design.options import ObserverOptions
 
     obs = dict(obs)
     for k in ("J", "T_d"):
@@ -349,18 +357,22 @@ def _observer_options(obs: dict, ctx: _Ctx) -> dict:
         opts = observer_options(preset, **obs)
     except ForkliftFTCError as exc:
         raise ctx.err("observer.preset", str(exc)) from None
-    allowed = set(inspect.signature(design_observer).parameters) - {"plant", "monitored", "dt", "J", "T_d"}
-    bad = sorted(set(opts) - allowed)
+    bad = sorted(set(opts) - (ObserverOptions.names() - {"J", "T_d"}))
     if bad:
-        raise ctx.err(f"observer.{bad[0]}", f"unknown observer option(s) {bad}; known: {sorted(allowed)}")
+        try:
+            ObserverOptions.check_keys(opts, what="observer options", reserved=("J", "T_d"), reserved_by="[detection]")
+        except ForkliftFTCError as exc:
+            raise ctx.err(f"observer.{bad[0]}", str(exc)) from None
     return {k: (tuple(v) if isinstance(v, list) else v) for k, v in opts.items()}
 
 
 def _controller_options(cd: dict, ctx: _Ctx) -> dict:
-    from ..design.controller import design_controller
+    from ..design.options import ControllerOptions
 
-    allowed = set(inspect.signature(design_controller).parameters) - {"plant", "monitored", "T_r", "variant"}
-    bad = sorted(set(cd) - allowed)
+    bad = sorted(set(cd) - ControllerOptions.names())
     if bad:
-        raise ctx.err(f"controller_design.{bad[0]}", f"unknown controller option(s) {bad}; known: {sorted(allowed)}")
+        try:
+            ControllerOptions.check_keys(cd, what="controller options", reserved_by="the campaign's T_r and controllers")
+        except ForkliftFTCError as exc:
+            raise ctx.err(f"controller_design.{bad[0]}", str(exc)) from None
     return {k: (tuple(v) if isinstance(v, list) else v) for k, v in cd.items()}

@@ -26,7 +26,8 @@ Layout (every table and key optional except ``runs`` and ``seed``; units in brac
     runs = 1000                  # N >= 1
     seed = 20240611              # master seed (integer >= 0); run i uses SeedSequence(seed).spawn(N)[i]
     fault_free_share = 0.2       # share of fault-free runs (false-alarm statistics), in [0, 1]
-    dt = 1e-4                    # Euler step [s]
+    dt = 1e-4                    # sample time of the sensors, observer and controller [s] (or sample_time = ...)
+    discretisation = "zoh"       # truth and observer model over a sample: "zoh" (exact, default) or "euler"
     horizon = 20.0               # [s]
     T_r = 8.0                    # FTC switch-on [s]
     log_dt = 1e-3                # log step used for the per-run metrics [s] (a multiple of dt)
@@ -268,6 +269,7 @@ class CampaignSpec:
     horizon: float = 20.0
     T_r: float = 8.0
     log_dt: float = 1e-3
+    discretisation: str = "zoh"
     engine: str = "scalar"
     controllers: tuple = ("ismc", "smc", "noftc")
     monitored: tuple = ("gamma", "p", "delta")
