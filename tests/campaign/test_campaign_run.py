@@ -168,6 +168,7 @@ def _wait_for_chunks(out: Path, proc, n: int, timeout: float = 60.0) -> dict:
     raise AssertionError("no chunk written in time")
 
 
+@pytest.mark.slow
 def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path, reference):
     """A CLI run killed with SIGKILL mid-campaign, then --resume: every run exactly once, and the
     same rows as the uninterrupted campaign."""
@@ -210,6 +211,7 @@ def test_dask_cluster_gives_the_local_results(tmp_path, reference):
     assert_same(load_results(tmp_path / "dask"), reference)
 
 
+@pytest.mark.compile
 def test_simd_engine_results_do_not_depend_on_the_batch(tmp_path):
     """engine = "auto" picks the lane engine for noise-free runs; a run's rows are the same whatever
     else shares its batch (every batch of a spec has one layout, see runner.fault_table)."""
@@ -228,6 +230,7 @@ def test_simd_engine_results_do_not_depend_on_the_batch(tmp_path):
     assert_same(whole[whole["run_id"].isin([0, 5, 11])], ones)
 
 
+@pytest.mark.compile
 def test_simd_and_scalar_engines_give_the_same_rows():
     """The simd campaign (baselines without the observer, spec-fixed kernel structure) against the
     scalar engine on the same draws, noise included: flags and detection exactly, the rest to
@@ -300,6 +303,7 @@ def test_noise_is_removed_from_the_reconstruction_target():
     assert row["recon_nrmse"] < 0.1
 
 
+@pytest.mark.compile
 def test_impossible_operating_point_is_invalid_not_fatal():
     d = {"runs": 3, "seed": 2, "fault_free_share": 0.0, "dt": 1e-3, "horizon": 5.0, "T_r": 3.0,
          "controllers": ["ismc"], "plant": {"model": "family", "speed": {"dist": "choice", "values": [2.0, 5.5]},
