@@ -1,6 +1,6 @@
 """What the tests share: the paper's monitored set and the test step, a paper scenario at that
-step, run comparison, eigenvalue matching, a second plant from the literature, and the in-process
-command line.
+step, TOML files written for a test, run comparison, eigenvalue matching, a second plant from the
+literature, and the in-process command line.
 
 Import from here (``from tests.helpers import DT, MON``) instead of copying a constant or a
 helper into a test file; fixtures live in tests/conftest.py.  A value that a file needs different
@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import io
 import re
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,13 @@ RUN_FIELDS = ("t", "x", "y", "f", "f_hat", "flags", "rho", "u", "r", "xs", "sigm
 def paper_case(name: str, **changes) -> ff.Scenario:
     """Paper scenario ``name`` (S1-S8) at the test step DT; ``changes``: any other Scenario field."""
     return ff.paper.paper_scenario(name, dt=DT, **changes)
+
+
+def write_toml(tmp_path: Path, text: str, name: str = "case.toml") -> Path:
+    """``text``, dedented, written as UTF-8 to ``tmp_path / name``; returns the path."""
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text), encoding="utf-8")
+    return path
 
 
 # ----------------------------------------------------------------------------------------------

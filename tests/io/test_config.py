@@ -7,8 +7,6 @@ expansion of ``[observer]``, and ConfigError messages that name the file and the
 from __future__ import annotations
 
 import math
-import textwrap
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,7 +19,7 @@ from forklift_ftc.forklift import ForkliftParams, forklift_plant
 from forklift_ftc.paper import paper_plant, paper_uncertainty
 from forklift_ftc.sim.scenario import Step, Theta
 
-from tests.helpers import EXAMPLES
+from tests.helpers import EXAMPLES, write_toml
 
 #: a small 2-state plant with named signals; sensor "pos" alone observes it, "vel" is monitored
 SMALL_PLANT = """
@@ -35,12 +33,6 @@ state_names = ["x", "v"]
 input_names = ["force"]
 sensor_names = ["pos", "vel"]
 """
-
-
-def write(tmp_path: Path, text: str, name: str = "case.toml") -> Path:
-    path = tmp_path / name
-    path.write_text(textwrap.dedent(text), encoding="utf-8")
-    return path
 
 
 # --------------------------------------------------------------------------------------------
@@ -186,7 +178,7 @@ error_poles = [-2.0, -3.0, -4.0, -5.0, -6.0, -7.0]
 
 @pytest.fixture(scope="module")
 def full(tmp_path_factory):
-    return load_config(write(tmp_path_factory.mktemp("cfg"), FULL, "full.toml"))
+    return load_config(write_toml(tmp_path_factory.mktemp("cfg"), FULL, "full.toml"))
 
 
 def test_full_scalars(full):
@@ -251,7 +243,7 @@ def test_every_observer_preset_expands(preset):
 # --------------------------------------------------------------------------------------------
 
 def test_defaults_of_an_empty_file(tmp_path):
-    scn = load_config(write(tmp_path, "", "my_case.toml"))
+    scn = load_config(write_toml(tmp_path, "", "my_case.toml"))
     assert scn.name == "my_case"  # the file's stem
     np.testing.assert_array_equal(scn.plant.A, paper_plant().A)
     assert (scn.dt, scn.horizon, scn.T_r, scn.controller) == (1e-4, 20.0, 8.0, "ismc")
@@ -314,7 +306,7 @@ def test_single_monitored_sensor_as_string():
 # --------------------------------------------------------------------------------------------
 
 def test_plant_table_small_named_plant(tmp_path):
-    path = write(tmp_path, """
+    path = write_toml(tmp_path, """
         dt = 1e-3
         horizon = 3.0
         controller = "none"
@@ -366,7 +358,7 @@ def test_plant_table_default_names():
 
 
 def test_plant_table_rejects_uncertainty_scale(tmp_path):
-    path = write(tmp_path, 'uncertainty = 0.1\nmonitored = ["vel"]\n' + SMALL_PLANT)
+    path = write_toml(tmp_path, 'uncertainty = 0.1\nmonitored = ["vel"]\n' + SMALL_PLANT)
     with pytest.raises(ConfigError) as ei:
         load_config(path)
     assert str(path) in str(ei.value) and "[uncertainty]" in str(ei.value)
@@ -416,7 +408,7 @@ BAD = [
 
 @pytest.mark.parametrize("text, words", [b[1:] for b in BAD], ids=[b[0] for b in BAD])
 def test_config_error_names_file_and_key(tmp_path, text, words):
-    path = write(tmp_path, text, "bad_case.toml")
+    path = write_toml(tmp_path, text, "bad_case.toml")
     with pytest.raises(ConfigError) as ei:
         load_config(path)
     msg = str(ei.value)
@@ -450,7 +442,7 @@ def test_directory_instead_of_file(tmp_path):
 
 
 def test_bad_toml_syntax(tmp_path):
-    path = write(tmp_path, "dt = = 3\n")
+    path = write_toml(tmp_path, "dt = = 3\n")
     with pytest.raises(ConfigError, match="not valid TOML") as ei:
         load_config(path)
     assert str(path) in str(ei.value) and "line 1" in str(ei.value)
@@ -459,7 +451,7 @@ def test_bad_toml_syntax(tmp_path):
 @pytest.mark.parametrize("table, option", [("observer", "kapa"), ("controller_design", "taux")])
 def test_unknown_design_option_is_rejected_at_load(tmp_path, table, option):
     """A misspelt design option fails when the file is read, before any design runs."""
-    path = write(tmp_path, f"[{table}]\n{option} = 3\n", "typo.toml")
+    path = write_toml(tmp_path, f"[{table}]\n{option} = 3\n", "typo.toml")
     with pytest.raises(ConfigError) as ei:
         load_config(path)
     msg = str(ei.value)

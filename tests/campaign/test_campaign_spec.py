@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import textwrap
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,13 +21,7 @@ from forklift_ftc.campaign.spec import (
 from forklift_ftc.errors import ConfigError
 from forklift_ftc.faults import Bias, Drift, Gain, Stuck
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-
-
-def write(tmp_path: Path, text: str) -> Path:
-    p = tmp_path / "spec.toml"
-    p.write_text(textwrap.dedent(text), encoding="utf-8")
-    return p
+from tests.helpers import EXAMPLES, write_toml
 
 
 @pytest.mark.parametrize("name", ["campaign_paper.toml", "campaign_paper_10k.toml", "campaign_family.toml",
@@ -111,7 +103,7 @@ BAD = [
 
 @pytest.mark.parametrize("label,text,fragment", BAD, ids=[b[0] for b in BAD])
 def test_bad_specs_give_specific_errors(tmp_path, label, text, fragment):
-    path = write(tmp_path, text)
+    path = write_toml(tmp_path, text, "spec.toml")
     with pytest.raises(ConfigError) as exc:
         load_campaign_spec(path)
     msg = str(exc.value)
