@@ -102,6 +102,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how u moved between log samples: held (zoh, default: commanded at the log's rate) or "
                         "linear (foh: a log recorded slower than the loop)")
 
+    g.add_argument("--signals", type=Path, metavar="MAP.toml",
+                   help="signal map: read a field log of any format (CSV, Parquet, MF4, CAN asc/blf/candump/trc) "
+                        "through it, resampled onto dt (forklift_ftc.io.signals); without it: the CSV layout above")
+    g.add_argument("--dbc", type=Path, help="DBC that decodes a CAN log (default: the map's [log] dbc)")
+    g.add_argument("--format", choices=("csv", "parquet", "mf4", "asc", "blf", "candump", "trc"),
+                   help="log format (default: from the file's suffix)")
+    g.add_argument("--dt", type=_positive_float, help="observer step [s] the log is resampled onto "
+                   "(default: the map's, else the median record interval)")
+    g.add_argument("--timeout", type=_positive_float, metavar="S",
+                   help="a held record older than S seconds is a dropout (default 2.5 dt)")
+    g.add_argument("--strict-order", action="store_true",
+                   help="timestamps going backwards (beyond --order-tolerance) are an error instead of sorted")
+    g.add_argument("--order-tolerance", type=float, metavar="S", help="backward steps up to S seconds are sorted "
+                   "even with --strict-order (default 0)")
+
     b = sub.add_parser("isolate", help="which observer-bank scheme isolates which fault pattern (forklift)")
     b.add_argument("--dt", type=_positive_float, default=1e-3, help="Euler step [s] (default 1e-3)")
     b.add_argument("--json", action="store_true", help="print the study as JSON records")
@@ -273,6 +288,15 @@ def _cmd_diagnose(args) -> int:
     from .sim.diagnose import diagnose
 
     plant, mon, scn = _plant_and_monitored(args)
+    if args.signals is not None:
+        return _diagnose_field_log(args, plant, mon, scn)
+    given = [o for o, v in (("--dbc", args.dbc), ("--format", args.format), ("--dt", args.dt),
+                            ("--timeout", args.timeout), ("--order-tolerance", args.order_tolerance),
+                            ("--strict-order", args.strict_order or None)) if v is not None]
+    if given:
+        from .errors import ParameterError
+
+        raise ParameterError(f"{', '.join(given)} need --signals MAP.toml (a field log read through a signal map)")
     t, y, u = load_log_csv(args.log, plant)
     dt = float(t[1] - t[0])
     opts = scn.observer_options if scn is not None else {}
@@ -294,6 +318,33 @@ def _cmd_diagnose(args) -> int:
             ft = verdict["flags"][s]
             print(f"{s:>12}: " + (f"FAULT flagged at {ft:.4f} s" if ft is not None else "healthy") +
                   f"  (max |f_hat| = {verdict['max_abs_fhat'][s]:.4g})")
+    return 0
+
+
+def _diagnose_field_log(args, plant, mon, scn) -> int:
+    """diagnose --signals: any log format through a signal map (forklift_ftc.io.field.diagnose_log)."""
+    from .io.field import diagnose_log
+
+    res = diagnose_log(args.log, args.signals, plant=plant, monitored=mon,
+                       theta=scn.theta if scn is not None else None,
+                       observer_options=dict(scn.observer_options) if scn is not None else None,
+                       discretisation=scn.discretisation if scn is not None else "zoh", dbc=args.dbc,
+                       format=args.format, dt=args.dt, timeout=args.timeout,
+                       strict_order=True if args.strict_order else None, order_tolerance=args.order_tolerance,
+                       input_hold=args.input_hold)
+    verdict = res.to_dict()
+    if args.out is not None:
+        res.write(args.out)
+    if args.json:
+        print(json.dumps(verdict, indent=2))
+        return 0
+    for s in res.diagnosis.sensors:
+        ft = verdict["flags"][s]
+        print(f"{s:>12}: " + (f"FAULT flagged at {ft:.4f} s" if ft is not None else "healthy") +
+              f"  (max |f_hat| = {verdict['max_abs_fhat'][s]:.4g})")
+    for e in res.events:
+        print(f"event: {e['sensor']} from {e['onset_s']:.4f} s ({e['cause']})")
+    print(res.report.summary())
     return 0
 
 

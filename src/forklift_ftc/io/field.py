@@ -1,0 +1,181 @@
+"""Offline diagnosis of a recorded truck log in any supported format (:func:`diagnose_log`).
+
+log file --read_log--> channels --signal map--> plant units --resample--> uniform (y, u) on dt
+--design_observer(dt), diagnose--> f_hat, flags, detection events, verdict.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from .logs import CAN_FORMATS, format_of, read_log
+from .resample import ResampleReport, default_dt, resample
+from .signals import SignalMap, load_signal_map
+
+__all__ = ["LogDiagnosis", "diagnose_log"]
+
+
+@dataclass(frozen=True, eq=False)
+class LogDiagnosis:
+    """The result of :func:`diagnose_log`.
+
+    Attributes
+    ----------
+    diagnosis : forklift_ftc.Diagnosis  (t, f_hat, flags, rho, flag_times, sensors)
+    t : (K,) the grid [s]; y : (K, p), u : (K, m) what the observer saw (plant units, NaN = dropout)
+    events : list of dict ``{"sensor", "onset_s", "cause"}``, by onset; cause ``"dropout"`` when the
+        sensor's sample at the onset was a dropout, else ``"threshold"`` (|f_hat| > J for T_d)
+    report : ResampleReport
+    log, signals, format, dt, sensor_names, input_names, units (plant unit per signal)
+    """
+
+    diagnosis: object
+    t: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    events: list
+    report: ResampleReport
+    log: str
+    signals: str
+    format: str
+    dt: float
+    sensor_names: tuple
+    input_names: tuple
+    units: dict
+    read_info: dict
+
+    @property
+    def flag_times(self) -> dict:
+        return {s: (None if not np.isfinite(ft) else float(ft))
+                for s, ft in zip(self.diagnosis.sensors, self.diagnosis.flag_times)}
+
+    def faulty(self) -> list[str]:
+        return self.diagnosis.faulty()
+
+    def to_dict(self) -> dict:
+        """The JSON verdict: flags, faulty sensors, events, max |f_hat|, resampling report."""
+        d = self.diagnosis
+        info = {k: v for k, v in self.read_info.items() if k not in ("available", "messages")}
+        return {"log": self.log, "signals": self.signals, "format": self.format, "dt": self.dt,
+                "samples": int(self.t.size), "flags": self.flag_times, "faulty": self.faulty(),
+                "events": self.events,
+                "max_abs_fhat": {s: float(np.nanmax(np.abs(d.f_hat[:, j]))) if d.f_hat.size else None
+                                 for j, s in enumerate(d.sensors)},
+                "units": self.units, "read": info, "resampling": self.report.to_dict()}
+
+    def to_dataframe(self):
+        """The run: t, ``y_<sensor>``, ``u_<input>`` as the observer saw them, then ``fhat_``,
+        ``flag_``, ``rho_`` per monitored sensor."""
+        import pandas as pd
+
+        cols = {f"y_{s}": self.y[:, i] for i, s in enumerate(self.sensor_names)}
+        cols.update({f"u_{s}": self.u[:, i] for i, s in enumerate(self.input_names)})
+        d = self.diagnosis
+        for j, s in enumerate(d.sensors):
+            cols[f"fhat_{s}"] = d.f_hat[:, j]
+            cols[f"flag_{s}"] = d.flags[:, j].astype(bool)
+            cols[f"rho_{s}"] = d.rho[:, j]
+        return pd.DataFrame(cols, index=pd.Index(self.t, name="t"))
+
+    def write(self, out) -> dict:
+        """Write ``diagnosis.csv`` (the run) and ``verdict.json`` into the folder ``out``; returns the paths."""
+        import json
+
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        paths = {"csv": out / "diagnosis.csv", "json": out / "verdict.json"}
+        self.to_dataframe().to_csv(paths["csv"])
+        paths["json"].write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
+        return paths
+
+
+def _events(diag, y, sensor_names) -> list:
+    ev = []
+    col = {s: i for i, s in enumerate(sensor_names)}
+    for j, s in enumerate(diag.sensors):
+        ft = diag.flag_times[j]
+        if not np.isfinite(ft):
+            continue
+        k = int(np.argmin(np.abs(diag.t - ft))) if diag.t.size else 0
+        cause = "dropout" if diag.t.size and np.isnan(y[k, col[s]]) else "threshold"
+        ev.append({"sensor": s, "onset_s": float(ft), "cause": cause})
+    return sorted(ev, key=lambda e: e["onset_s"])
+
+
+def diagnose_log(log, signals, *, scenario=None, plant=None, monitored=None, observer_options=None, theta=None,
+                 dbc=None, format=None, dt=None, timeout=None, strict_order=None, order_tolerance=None,
+                 input_hold: str = "zoh", discretisation: str | None = None) -> LogDiagnosis:
+    """Diagnose a recorded log: read it (any format of :mod:`forklift_ftc.io.logs`), map its channels
+    onto the plant's sensors and inputs (:mod:`forklift_ftc.io.signals`), resample onto ``dt``
+    (:mod:`forklift_ftc.io.resample`), design the observer for ``dt`` and run it.
+
+    Parameters
+    ----------
+    log : path of the log file.
+    signals : path of a signal-map TOML or a :class:`SignalMap`.
+    scenario : Scenario, optional
+        Gives plant, monitored sensors, observer options, theta and the discretisation.  Without it
+        and without ``plant``: the paper's S1 scenario (the forklift with its known theta), as
+        ``forklift-ftc diagnose`` without ``--config``.
+    plant, monitored, observer_options, theta : override the scenario's (``plant`` alone: no theta).
+    dbc, format : override the map's ``[log]`` table.
+    dt, timeout, strict_order, order_tolerance : override the map's ``[resample]`` table; ``dt``
+        default: the median record interval of the fastest mapped channel (3 significant digits).
+    input_hold, discretisation : as :func:`forklift_ftc.diagnose`.
+    """
+    from ..design.observer import design_observer
+    from ..sim.diagnose import diagnose
+
+    smap = signals if isinstance(signals, SignalMap) else load_signal_map(signals)
+    if scenario is None and plant is None:
+        from ..paper.scenarios import paper_scenario
+
+        scenario = paper_scenario("S1")
+    if plant is None:
+        plant = scenario.plant
+        if theta is None:
+            theta = scenario.theta
+    if monitored is None:
+        monitored = scenario.monitored if scenario is not None else None
+    if not monitored:
+        raise ConfigError("no monitored sensors: give monitored=... (or a scenario)")
+    if observer_options is None:
+        observer_options = dict(scenario.observer_options) if scenario is not None else {}
+    if discretisation is None:
+        discretisation = scenario.discretisation if scenario is not None else "zoh"
+    smap.check_plant(plant)
+    fmt = format_of(log, format if format is not None else smap.log.get("format"))
+    dbc_path = dbc if dbc is not None else (smap.dbc_path() if fmt in CAN_FORMATS else None)
+    if dbc is not None and fmt not in CAN_FORMATS:
+        raise ConfigError(f"{log}: --dbc is only for CAN logs ({', '.join(CAN_FORMATS)}); this is a {fmt} file")
+    opts = {k: smap.log[k] for k in ("sep", "time_column", "time_unit", "rate") if k in smap.log}
+    if opts and fmt not in ("csv", "parquet"):
+        raise ConfigError(f"{smap.source}: [log] {sorted(opts)} apply to CSV / Parquet logs, this is a {fmt} file")
+    raw = read_log(log, format=fmt, dbc=dbc_path, channels=smap.channels(), **opts)
+    resolved = smap.resolve(plant, raw)
+    rs = smap.resample
+    dt = rs.get("dt") if dt is None else dt
+    if dt is None:
+        dt = default_dt([r.t for r in resolved])
+    sensors = {r.spec.key for r in resolved if r.spec.role == "sensors"}
+    tg, vals, rep = resample({r.spec.key: (r.t, r.v) for r in resolved}, dt, sensors=sensors,
+                             timeout=rs.get("timeout") if timeout is None else timeout,
+                             strict_order=bool(rs.get("strict_order", False) if strict_order is None else strict_order),
+                             order_tolerance=float(rs.get("order_tolerance", 0.0) if order_tolerance is None
+                                                   else order_tolerance), source=str(log))
+    for r in resolved:
+        rep.channels[r.spec.key] = {"channel": r.spec.channel, "log_unit": r.log_unit, "plant_unit": r.plant_unit,
+                                    "factor": r.factor, "delay_s": r.spec.delay, **rep.channels[r.spec.key]}
+    y = np.column_stack([vals[f"sensors.{s}"] for s in plant.sensor_names])
+    u = np.column_stack([vals[f"inputs.{s}"] for s in plant.input_names])
+    obs = design_observer(plant, tuple(monitored), dt=float(dt), **observer_options)
+    diag = diagnose(obs, y, u, theta=theta, t0=float(tg[0]), discretisation=discretisation, input_hold=input_hold)
+    units = {r.spec.target: r.plant_unit for r in resolved}
+    return LogDiagnosis(diagnosis=diag, t=tg, y=y, u=u, events=_events(diag, y, plant.sensor_names), report=rep,
+                        log=str(log), signals=smap.source, format=fmt, dt=float(dt),
+                        sensor_names=tuple(plant.sensor_names), input_names=tuple(plant.input_names), units=units,
+                        read_info=dict(raw.info))

@@ -1,0 +1,170 @@
+"""Time handling of field logs: non-uniform, jittered, gapped, reordered records onto the
+observer's uniform grid.
+
+The rule (:func:`resample`), per channel:
+
+1. **Order.**  Records whose timestamp is below the one before them in the file are counted
+   (``reordered``).  By default the channel is then sorted by time (stable: of records with the
+   same timestamp, ``duplicates``, the later one in the file wins).  With ``strict_order=True`` a
+   step back by more than ``order_tolerance`` [s] is an error naming the channel and the record;
+   smaller steps back are sorted and counted.
+2. **Time origin.**  Times are used as the file gives them (after the map's ``delay`` is
+   subtracted), unless they look like absolute clock times (the earliest above 1e6 s): then the
+   earliest record of all mapped channels becomes t = 0 (``time_origin`` in the report).
+3. **Grid.**  ``t_k = k dt`` for the k >= 0 from the first grid time at which every mapped
+   channel has a record to the last grid time at or before the last record of any channel.
+4. **Hold.**  The value at ``t_k`` is the last record at or before ``t_k`` (to 1e-6 dt).  A grid
+   time that reuses the record of the grid time before is ``held``; records that no grid time
+   picks (several within one step: a log faster than ``dt``) are ``superseded``.
+5. **Timeout.**  A record older than ``timeout`` (default ``2.5 dt``) at ``t_k`` is a dropout: NaN
+   for a sensor (``dropped``; the observer holds the last good sample and flags the sensor,
+   theory §4.6), for an input the record is still held (the observer needs a finite u) and counted
+   as ``stale``.
+
+Only the inputs of the resampling are reported, never changed in place.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ConfigError
+
+__all__ = ["ResampleReport", "resample", "default_dt", "DEFAULT_TIMEOUT_STEPS"]
+
+#: default timeout, in grid steps
+DEFAULT_TIMEOUT_STEPS = 2.5
+#: clock times above this [s] are taken as absolute (epoch) and moved to start at 0
+ABSOLUTE_TIME_S = 1e6
+_EPS = 1e-6      # of dt: "at or before" tolerance for rounding of delays and time units
+
+
+@dataclass
+class ResampleReport:
+    """What :func:`resample` did: grid and, per channel, counts (see the module docstring)."""
+
+    dt: float
+    t0: float
+    samples: int
+    timeout: float
+    time_origin: float
+    strict_order: bool
+    order_tolerance: float
+    channels: dict = field(default_factory=dict)
+
+    def totals(self) -> dict:
+        keys = ("records", "held", "dropped", "stale", "reordered", "duplicates", "superseded")
+        return {k: int(sum(c[k] for c in self.channels.values())) for k in keys}
+
+    def to_dict(self) -> dict:
+        return {"dt": self.dt, "t0": self.t0, "t_end": self.t0 + (self.samples - 1) * self.dt,
+                "samples": self.samples, "timeout_s": self.timeout, "time_origin": self.time_origin,
+                "strict_order": self.strict_order, "order_tolerance_s": self.order_tolerance,
+                "totals": self.totals(), "channels": self.channels}
+
+    def summary(self) -> str:
+        tot = self.totals()
+        return (f"resampled {len(self.channels)} channel(s) onto {self.samples} samples of dt = {self.dt:g} s "
+                f"from t = {self.t0:g} s: {tot['held']} held, {tot['dropped']} dropped (older than "
+                f"{self.timeout:g} s), {tot['stale']} stale inputs held, {tot['reordered']} reordered, "
+                f"{tot['duplicates']} duplicate timestamps, {tot['superseded']} superseded records")
+
+
+def default_dt(times) -> float:
+    """The median record interval of the fastest channel, rounded to 3 significant digits."""
+    best = np.inf
+    for t in times:
+        t = np.sort(np.asarray(t, dtype=float))
+        d = np.diff(t)
+        d = d[d > 0]
+        if d.size:
+            best = min(best, float(np.median(d)))
+    if not np.isfinite(best):
+        raise ConfigError("cannot tell the sample time: no channel has two records at different times; give dt")
+    return float(f"{best:.3g}")
+
+
+def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, strict_order: bool = False,
+             order_tolerance: float = 0.0, source: str = "log"):
+    """Put channels on the uniform grid of step ``dt`` (rule in the module docstring).
+
+    Parameters
+    ----------
+    channels : dict name -> (t, v)
+        Timestamps [s] and values in file order.
+    sensors : collection of names
+        The channels that become NaN when their record is older than ``timeout``; the others
+        (inputs) are held.
+    source : the file, for messages.
+
+    Returns
+    -------
+    (t (K,), values dict name -> (K,), ResampleReport)
+    """
+    dt = float(dt)
+    if not (np.isfinite(dt) and dt > 0):
+        raise ConfigError(f"{source}: dt must be > 0, got {dt!r}")
+    timeout = DEFAULT_TIMEOUT_STEPS * dt if timeout is None else float(timeout)
+    if not (np.isfinite(timeout) and timeout > 0):
+        raise ConfigError(f"{source}: timeout must be > 0 s, got {timeout!r}")
+    if order_tolerance < 0:
+        raise ConfigError(f"{source}: order_tolerance must be >= 0 s, got {order_tolerance!r}")
+    sorted_ch, stats = {}, {}
+    for name, (t, v) in channels.items():
+        t = np.asarray(t, dtype=float)
+        v = np.asarray(v, dtype=float)
+        if t.size == 0:
+            raise ConfigError(f"{source}: channel {name!r} holds no record")
+        back = np.diff(t) < 0
+        if strict_order and back.any():
+            steps = t[:-1] - t[1:]
+            over = np.flatnonzero(steps > order_tolerance)
+            if over.size:
+                i = int(over[0]) + 1
+                raise ConfigError(f"{source}: channel {name!r}, record {i + 1}: the timestamp goes back from "
+                                  f"{t[i - 1]:.6f} to {t[i]:.6f} s ({steps[i - 1]:.3g} s, more than the tolerance "
+                                  f"{order_tolerance:g} s); expected increasing times (strict order)")
+        order = np.argsort(t, kind="stable")
+        ts, vs = t[order], v[order]
+        dup = int(np.count_nonzero(np.diff(ts) == 0))
+        sorted_ch[name] = (ts, vs)
+        stats[name] = {"records": int(t.size), "reordered": int(np.count_nonzero(back)), "duplicates": dup}
+    first = min(ts[0] for ts, _ in sorted_ch.values())
+    origin = float(first) if first > ABSOLUTE_TIME_S else 0.0
+    if origin:
+        sorted_ch = {k: (ts - origin, vs) for k, (ts, vs) in sorted_ch.items()}
+    start = max(ts[0] for ts, _ in sorted_ch.values())
+    end = max(ts[-1] for ts, _ in sorted_ch.values())
+    k0 = max(0, int(np.ceil(start / dt - _EPS)))      # records before t = 0 only give the first held value
+    k1 = int(np.floor(end / dt + _EPS))
+    K = k1 - k0 + 1
+    if K < 2:
+        raise ConfigError(f"{source}: the mapped channels overlap for {max(0.0, end - start):.3g} s only "
+                          f"(from {start:.6g} to {end:.6g} s), fewer than 2 samples of dt = {dt:g} s")
+    tg = (k0 + np.arange(K)) * dt
+    sens = set(sensors)
+    out = {}
+    for name, (ts, vs) in sorted_ch.items():
+        idx = np.searchsorted(ts, tg + _EPS * dt, side="right") - 1      # >= 0: every channel has started
+        age = tg - ts[idx]
+        stale = age > timeout + _EPS * dt
+        val = vs[idx].copy()
+        held = np.zeros(K, dtype=bool)
+        held[1:] = idx[1:] == idx[:-1]
+        held &= ~stale
+        in_range = int(np.count_nonzero(ts <= tg[-1] + _EPS * dt) - np.count_nonzero(ts < ts[idx[0]]))
+        used = int(np.unique(idx).size)
+        st = stats[name]
+        if name in sens:
+            val[stale] = np.nan
+            st.update(dropped=int(np.count_nonzero(stale)), stale=0)
+        else:
+            st.update(dropped=0, stale=int(np.count_nonzero(stale)))
+        st.update(held=int(np.count_nonzero(held)), superseded=max(0, in_range - used),
+                  first=float(ts[0]), last=float(ts[-1]), max_age_s=float(age.max()))
+        out[name] = val
+    rep = ResampleReport(dt=dt, t0=float(tg[0]), samples=int(K), timeout=timeout, time_origin=origin,
+                         strict_order=bool(strict_order), order_tolerance=float(order_tolerance), channels=stats)
+    return tg, out, rep
