@@ -15,6 +15,7 @@ writes into DIR (default out/logs):
                        and STEER every dt with a bus latency (100 + 0..50 us, 250 + 0..50 us),
                        VEHICLE every 100 ms from t = 0; roll_rate with the opposite sign
                        (also ``.blf``, ``.log`` candump and ``.trc`` with --formats)
+* ``<scn>.parquet``    (with --formats) the MF4's channels as one table, units in the field metadata
 
 The signal maps for them are ``examples/logs/{mf4,csv,can}.toml``.  ``make_example_logs()`` returns
 the paths and the simulation's flag times; the tests (tests/io_logs/) call it into a temporary
@@ -72,6 +73,21 @@ def write_mf4(path, res) -> Path:
     mdf.append([Signal(_speed(tv), tv, name="speed", unit="km/h")], comment="vehicle")
     mdf.save(path, overwrite=True)
     mdf.close()
+    return Path(path)
+
+
+def write_parquet(path, res) -> Path:
+    """The MF4's channels as one Parquet table (time column ``t`` [s]), units in the field metadata."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    y, u = res.y, res.u[:, 0]
+    cols = {"t": (res.t, "s"), "yaw_rate": (y[:, 0], "rad/s"), "roll_rate": (y[:, 3], "rad/s"),
+            "sideslip": (y[:, 1], "rad"), "roll_angle": (y[:, 2], "rad"), "steer_angle": (y[:, 4] * R2D, "deg"),
+            "steer_rate": (y[:, 5] * R2D, "deg/s"), "motor_cmd": (u, "")}
+    fields = [pa.field(k, pa.float64(), metadata={"unit": un} if un else None) for k, (_, un) in cols.items()]
+    table = pa.table([pa.array(v) for v, _ in cols.values()], schema=pa.schema(fields))
+    pq.write_table(table, path)
     return Path(path)
 
 
@@ -166,6 +182,8 @@ def make_example_logs(out, *, scenario: str = "S1", dt: float = 1e-3, seed: int 
     name = scenario.lower()
     if "mf4" in formats:
         files["mf4"] = write_mf4(out / f"{name}.mf4", res)
+    if "parquet" in formats:
+        files["parquet"] = write_parquet(out / f"{name}.parquet", res)
     if "csv" in formats:
         files["csv"] = write_jittered_csv(out / f"{name}_jitter.csv", res, seed)
     can_fmts = [f for f in formats if f in CAN_FORMAT_SUFFIX]
@@ -185,7 +203,7 @@ def main(argv=None) -> int:
     ap.add_argument("--dt", type=float, default=1e-3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--horizon", type=float, default=None)
-    ap.add_argument("--formats", default="mf4,csv,asc", help="comma-separated: mf4, csv, asc, blf, candump, trc")
+    ap.add_argument("--formats", default="mf4,csv,asc", help="comma-separated: mf4, csv, asc, blf, candump, trc, parquet")
     a = ap.parse_args(argv)
     info = make_example_logs(a.out, scenario=a.scenario, dt=a.dt, seed=a.seed, horizon=a.horizon,
                              formats=tuple(f.strip() for f in a.formats.split(",") if f.strip()))

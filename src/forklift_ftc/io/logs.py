@@ -33,8 +33,10 @@ skipped data.  Library warnings (asammdf, python-can) are captured, never printe
 from __future__ import annotations
 
 import contextlib
+import gc
 import logging
 import re
+import sys
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -189,6 +191,17 @@ def _captured(*loggers):
             lg.setLevel(level)
 
 
+@contextlib.contextmanager
+def _quiet_unraisable():
+    """Exceptions in ``__del__`` of library objects are not printed (they are not the user's error)."""
+    saved = sys.unraisablehook
+    sys.unraisablehook = lambda _info: None
+    try:
+        yield
+    finally:
+        sys.unraisablehook = saved
+
+
 def _short(exc: BaseException) -> str:
     s = " ".join(str(exc).split()) or type(exc).__name__
     return s if len(s) <= 200 else s[:197] + "..."
@@ -320,10 +333,15 @@ def _read_mf4(path, want) -> RawLog:
         raise ConfigError(f"{path}: not an MDF file (it does not start with the 'MDF' identification block)")
     chans = {}
     with _captured("asammdf", "canmatrix") as logged:
-        try:
-            mdf = MDF(path)
-        except Exception as exc:  # noqa: BLE001 - asammdf raises many kinds on a corrupt file
-            raise ConfigError(f"{path}: cannot read MF4 (truncated or corrupt?): {_short(exc)}") from None
+        failed = None
+        with _quiet_unraisable():    # asammdf's __del__ of a half-opened file raises in the collector
+            try:
+                mdf = MDF(path)
+            except Exception as exc:  # noqa: BLE001 - asammdf raises many kinds on a corrupt file
+                failed = _short(exc)
+            gc.collect()
+        if failed is not None:
+            raise ConfigError(f"{path}: cannot read MF4 (truncated or corrupt?): {failed}")
         avail = []
         try:
             for gi, group in enumerate(mdf.groups):
