@@ -166,7 +166,8 @@ def diagnose_log(log, signals, *, scenario=None, plant=None, monitored=None, obs
                              timeout=rs.get("timeout") if timeout is None else timeout,
                              strict_order=bool(rs.get("strict_order", False) if strict_order is None else strict_order),
                              order_tolerance=float(rs.get("order_tolerance", 0.0) if order_tolerance is None
-                                                   else order_tolerance), source=str(log))
+                                                   else order_tolerance), source=str(log),
+                             labels={r.spec.key: f"channel {r.spec.channel!r} ({r.spec.key})" for r in resolved})
     for r in resolved:
         rep.channels[r.spec.key] = {"channel": r.spec.channel, "log_unit": r.log_unit, "plant_unit": r.plant_unit,
                                     "factor": r.factor, "delay_s": r.spec.delay, **rep.channels[r.spec.key]}

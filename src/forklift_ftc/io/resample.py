@@ -13,7 +13,8 @@ The rule (:func:`resample`), per channel:
    earliest record of all mapped channels becomes t = 0 (``time_origin`` in the report).
 3. **Grid.**  ``t_k = k dt`` for the k >= 0 from the first grid time at which every mapped
    channel has a record to the last grid time at or before the last record of any channel.
-4. **Hold.**  The value at ``t_k`` is the last record at or before ``t_k`` (to 1e-6 dt).  A grid
+4. **Hold.**  The value at ``t_k`` is the last record at or before ``t_k`` (to 1e-6 dt, or to
+   the float64 resolution of absolute clock times where that is coarser).  A grid
    time that reuses the record of the grid time before is ``held``; records that no grid time
    picks (several within one step: a log faster than ``dt``) are ``superseded``.
 5. **Timeout.**  A record older than ``timeout`` (default ``2.5 dt``) at ``t_k`` is a dropout: NaN
@@ -87,7 +88,7 @@ def default_dt(times) -> float:
 
 
 def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, strict_order: bool = False,
-             order_tolerance: float = 0.0, source: str = "log"):
+             order_tolerance: float = 0.0, source: str = "log", labels=None):
     """Put channels on the uniform grid of step ``dt`` (rule in the module docstring).
 
     Parameters
@@ -98,6 +99,7 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
         The channels that become NaN when their record is older than ``timeout``; the others
         (inputs) are held.
     source : the file, for messages.
+    labels : dict name -> how messages name the channel (default ``channel 'name'``).
 
     Returns
     -------
@@ -123,7 +125,8 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
             over = np.flatnonzero(steps > order_tolerance)
             if over.size:
                 i = int(over[0]) + 1
-                raise ConfigError(f"{source}: channel {name!r}, record {i + 1}: the timestamp goes back from "
+                what = (labels or {}).get(name, f"channel {name!r}")
+                raise ConfigError(f"{source}: {what}, record {i + 1}: the timestamp goes back from "
                                   f"{t[i - 1]:.6f} to {t[i]:.6f} s ({steps[i - 1]:.3g} s, more than the tolerance "
                                   f"{order_tolerance:g} s); expected increasing times (strict order)")
         order = np.argsort(t, kind="stable")
@@ -132,13 +135,15 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
         sorted_ch[name] = (ts, vs)
         stats[name] = {"records": int(t.size), "reordered": int(np.count_nonzero(back)), "duplicates": dup}
     first = min(ts[0] for ts, _ in sorted_ch.values())
+    big = max(max(abs(ts[0]), abs(ts[-1])) for ts, _ in sorted_ch.values())
+    eps = max(_EPS * dt, 4.0 * float(np.spacing(big)))    # clock times: their float64 resolution
     origin = float(first) if first > ABSOLUTE_TIME_S else 0.0
     if origin:
         sorted_ch = {k: (ts - origin, vs) for k, (ts, vs) in sorted_ch.items()}
     start = max(ts[0] for ts, _ in sorted_ch.values())
     end = max(ts[-1] for ts, _ in sorted_ch.values())
-    k0 = max(0, int(np.ceil(start / dt - _EPS)))      # records before t = 0 only give the first held value
-    k1 = int(np.floor(end / dt + _EPS))
+    k0 = max(0, int(np.ceil((start - eps) / dt)))      # records before t = 0 only give the first held value
+    k1 = int(np.floor((end + eps) / dt))
     K = k1 - k0 + 1
     if K < 2:
         raise ConfigError(f"{source}: the mapped channels overlap for {max(0.0, end - start):.3g} s only "
@@ -147,14 +152,14 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
     sens = set(sensors)
     out = {}
     for name, (ts, vs) in sorted_ch.items():
-        idx = np.searchsorted(ts, tg + _EPS * dt, side="right") - 1      # >= 0: every channel has started
+        idx = np.searchsorted(ts, tg + eps, side="right") - 1      # >= 0: every channel has started
         age = tg - ts[idx]
-        stale = age > timeout + _EPS * dt
+        stale = age > timeout + eps
         val = vs[idx].copy()
         held = np.zeros(K, dtype=bool)
         held[1:] = idx[1:] == idx[:-1]
         held &= ~stale
-        in_range = int(np.count_nonzero(ts <= tg[-1] + _EPS * dt) - np.count_nonzero(ts < ts[idx[0]]))
+        in_range = int(np.count_nonzero(ts <= tg[-1] + eps) - np.count_nonzero(ts < ts[idx[0]]))
         used = int(np.unique(idx).size)
         st = stats[name]
         if name in sens:
