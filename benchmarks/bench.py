@@ -1,4 +1,4 @@
-"""Benchmarks of issue #4 (``make bench``): the paper's S1 closed loop, side by side.
+"""Benchmarks (``make bench``): the paper's S1 closed loop, side by side.
 
 (a) python-control ``NonlinearIOSystem`` with a discrete-time update (the NumPy reference step
     inside), (b) the plain NumPy reference loop, (c) the compiled engine, single run (the generated one-lane kernel, and the scalar kernel),
@@ -210,6 +210,13 @@ def main():
                                                     engine="scalar"), repeat=1)
     ns_batch = t_batch / steps_batch * 1e9
     ns_batch_scalar = t_batch_scalar / steps_batch * 1e9
+    # the same batch with the earlier forward-Euler truth and observer model (the step before
+    # sampled-data truth): its cost beside the exact (ZOH) step, same run
+    scns_e = [s.replace(discretisation="euler") for s in scns]
+    simulate_batch(scns_e[:2], observers=[obs] * 2, controllers=[ctrl] * 2, log_every=100, engine="simd")
+    t_batch_euler = time_it(lambda: simulate_batch(scns_e, observers=obs_n, controllers=ctrl_n, log_every=100,
+                                                   engine="simd"), repeat=2)
+    ns_batch_euler = t_batch_euler / steps_batch * 1e9
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
     # --- (e) real-time stepper ---------------------------------------------------------------------
@@ -255,9 +262,11 @@ def main():
          f"{N} x {int(horizon / DT)} steps, {LANES} lanes"),
         (f"(d') engine, batch of {N}, {cores} cores, scalar per run (per scenario-step)", ns_batch_scalar,
          f"{N} x {int(horizon / DT)} steps"),
+        (f"(d'') as (d) with the forward-Euler truth and observer model (`discretisation=\"euler\"`)", ns_batch_euler,
+         f"{N} x {int(horizon / DT)} steps, {LANES} lanes"),
         ("(e) real-time stepper, median per call from Python", rt_med, f"{calls} calls, p99 {rt_p99:.0f} ns"),
     ]
-    lines = ["# Benchmarks (issue #4)", "",
+    lines = ["# Benchmarks", "",
              f"Machine: {platform.processor() or platform.machine()}, {cores} cores, Python {platform.python_version()}, "
              f"numba {__import__('numba').__version__}, python-control {__import__('control').__version__}. "
              f"Case: paper S1 closed loop (6-state plant, 12-state observer, ISMC), dt = {DT}.  "
@@ -277,6 +286,8 @@ def main():
               f"- batch (simd) vs floor: **{ns_batch / floor_batch:.1f}x** the dense floor (target <= 2x), "
               f"{ns_batch / floor_exec:.1f}x the floor of the multiplications the generated kernel executes; "
               f"scalar batch {ns_batch_scalar / floor_batch:.1f}x; simd vs scalar batch **{ns_batch_scalar / ns_batch:.1f}x** faster",
+              f"- exact (ZOH) sampled-data step vs the forward-Euler step, simd batch: **{ns_batch / ns_batch_euler:.2f}x** "
+              "(the exact truth and observer model make A's structural zeros dense)",
               f"- real-time step median: **{rt_med / 1000:.2f} us** (target <= 1.5 us), p99 {rt_p99 / 1000:.2f} us", "",
               f"Floor: the kernel does {macs} multiply-adds per step (counted loop by loop in `kernel_macs`, dense "
               f"blocks, Euler updates included); measured peak multiply-add rate (single-thread dgemm) {fma / 1e9:.2f} G/s per core -> {floor_single:.1f} ns per step on one core, "
