@@ -137,3 +137,23 @@ def test_100hz_logs(s1_100hz, tmp_path):
     assert v["dt"] == 0.01 and v["faulty"] == ["gamma"]
     assert abs(v["flags"]["gamma"] - sim_gamma) <= 2 * T_D + 1e-2
     assert v["resampling"]["channels"]["sensors.gamma"]["dropped"] == 0
+
+
+def test_a_gap_longer_than_the_timeout_is_a_dropout_event(s1_runs, tmp_path):
+    """The first 2 s of S1 (no fault yet) as a CSV with 10 ms without roll-rate records: p becomes
+    NaN after the timeout, is flagged at once (theory §4.6) and the event says 'dropout'."""
+    res = s1_runs[0]
+    K = 2000
+    y, u = res.y[:K], res.u[:K, 0]
+    roll = pd.Series(np.rad2deg(y[:, 3]))
+    roll.iloc[1000:1010] = np.nan
+    df = pd.DataFrame({"time_ms": res.t[:K] * 1e3, "yaw_rate [deg/s]": np.rad2deg(y[:, 0]), "roll_rate [deg/s]": roll,
+                       "sideslip [deg]": np.rad2deg(y[:, 1]), "roll_angle [deg]": np.rad2deg(y[:, 2]),
+                       "steer_angle [deg]": np.rad2deg(y[:, 4]), "steer_rate [rad/s]": y[:, 5], "motor_cmd": u})
+    log = tmp_path / "gap.csv"
+    df.to_csv(log, sep=";", index=False, float_format="%.17g")
+    d = diagnose_log(log, LOGS / "csv.toml")
+    # records at 999 ms, then 1010 ms: at the grid times 1002 .. 1009 ms the record is older than 2.5 ms
+    assert d.report.channels["sensors.p"]["dropped"] == 8
+    assert d.events == [{"sensor": "p", "onset_s": pytest.approx(1.002), "cause": "dropout"}]
+    assert d.faulty() == ["p"]
