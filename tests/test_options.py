@@ -29,7 +29,7 @@ def test_options_are_frozen_and_replace_checks_names():
     o = ObserverOptions()
     with pytest.raises(dataclasses.FrozenInstanceError):
         o.kappa = 1.0
-    assert o.replace(kappa=30.0).kappa == 30.0 and o.kappa == 50.0
+    assert o.replace(kappa=30.0).kappa == 30.0 and o.kappa is None      # None: preset or sized to the plant
     with pytest.raises(ParameterError, match=r"unknown option\(s\) \['kapa'\]"):
         o.replace(kapa=30.0)
 

@@ -101,7 +101,6 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--input-hold", choices=("zoh", "foh"), default="zoh",
                    help="how u moved between log samples: held (zoh, default: commanded at the log's rate) or "
                         "linear (foh: a log recorded slower than the loop)")
-
     g.add_argument("--signals", type=Path, metavar="MAP.toml",
                    help="signal map: read a field log of any format (CSV, Parquet, MF4, CAN asc/blf/candump/trc) "
                         "through it, resampled onto dt (forklift_ftc.io.signals); without it: the CSV layout above")
@@ -228,39 +227,23 @@ def _cmd_design(args) -> int:
     if scn is not None:
         obs = design_observer(plant, mon, dt=scn.dt, **scn.observer_options)
     else:
-        obs = design_observer(plant, mon, dt=args.dt, **_default_observer_poles(plant))
+        obs = design_observer(plant, mon, dt=args.dt)          # defaults sized to the plant (theory §4.7)
     reports = [obs.report]
     if scn is not None and scn.controller is not None:
         opts = dict(monitored=mon, T_r=scn.T_r, variant=scn.controller)
         opts.update(scn.controller_options)
         reports.append(design_controller(plant, **opts).report)
     elif scn is None and plant.n_sensors == plant.n_states:
-        reports.append(design_controller(plant, monitored=mon, check_faulty_loops=False,
-                                         **_default_poles(plant)).report)
+        reports.append(design_controller(plant, monitored=mon, check_faulty_loops=False).report)
     if args.compare:
         from .design.lmi import compare_observer_designs
 
-        opts = dict(scn.observer_options) if scn is not None else _default_observer_poles(plant)
+        opts = dict(scn.observer_options) if scn is not None else {}
         opts.pop("method", None)
         reports.append(compare_observer_designs(plant, mon, dt=scn.dt if scn is not None else args.dt,
                                                 alpha=args.alpha, **opts))
     _print_reports(reports, args.json)
     return 0
-
-
-def _default_observer_poles(plant) -> dict:
-    """Observer poles for a plant other than the 6-state forklift: -8, -9, ... (one per state)."""
-    return {} if plant.n_states == 6 else {"poles": tuple(-8.0 - i for i in range(plant.n_states))}
-
-
-def _default_poles(plant) -> dict:
-    """Pole sets for a plant other than the forklift: the forklift defaults where n = 6, else
-    reference poles -1..-n and error poles three times faster."""
-    if plant.n_states == 6:
-        return {}
-    n = plant.n_states
-    return {"reference_poles": tuple(-1.0 - 0.5 * i for i in range(n)),
-            "error_poles": tuple(-3.0 - 1.5 * i for i in range(n))}
 
 
 def _print_reports(reports, as_json: bool) -> None:
@@ -300,7 +283,6 @@ def _cmd_diagnose(args) -> int:
     t, y, u = load_log_csv(args.log, plant)
     dt = float(t[1] - t[0])
     opts = scn.observer_options if scn is not None else {}
-    opts = {**_default_observer_poles(plant), **opts}
     obs = design_observer(plant, mon, dt=dt, **opts)          # designed for the log's sample time
     res = diagnose(obs, y, u, theta=scn.theta if scn is not None else None, t0=float(t[0]),
                    discretisation=scn.discretisation if scn is not None else "zoh", input_hold=args.input_hold)

@@ -123,7 +123,8 @@ def check_existence(plant, monitored, *, a_f: float = 10.0):
 
     Conditions (theory §4.2, §4.3, §5): rank(Cb Fb) = rank(Fb) = q; invariant zeros of (Ab, Fb, Cb)
     stable (Rosenbrock pencil); (A, C_healthy) observable (Algorithm A); (A, B) controllable
-    (pole placement of K0, K).  Each check carries the numbers and, when it fails, the reason and
+    (pole placement of K0, K).  A badly scaled plant is checked on its balanced form
+    (:func:`~forklift_ftc.design.defaults.balance`), so the verdicts do not depend on the state units.  Each check carries the numbers and, when it fails, the reason and
     a remedy.  Nothing is raised for a failed condition: the report says which fail.
 
     Parameters
@@ -138,8 +139,13 @@ def check_existence(plant, monitored, *, a_f: float = 10.0):
     DesignReport
     """
     from .augment import augment
+    from .defaults import balance, needs_balancing
     from .report import DesignReport
 
+    sc = balance(plant.A, plant.B, plant.C)
+    if needs_balancing(sc):          # same verdicts whatever the state units (theory §4.7)
+        plant = plant.replace(A=plant.A * sc[:, None] / sc[None, :], B=plant.B * sc[:, None],
+                              C=plant.C / sc[None, :])
     aug = augment(plant, monitored, a_f=a_f)
     names = [plant.sensor_names[i] for i in aug.monitored]
     healthy = [plant.sensor_names[i] for i in aug.healthy]

@@ -71,9 +71,14 @@ class ControllerDesign:
         return dataclasses.replace(self, variant=variant)
 
 
-def _place(name: str, A, B, poles) -> np.ndarray:
+def _place(name: str, A, B, poles, sc=None) -> np.ndarray:
+    """Pole-placement gain; with a state scaling ``sc`` it is computed on the balanced pair
+    ``(S A S^-1, S B)`` and mapped back (``K = K_bal S``)."""
     try:
-        return place(A, B, poles, name=f"{name} pole placement").K
+        if sc is None:
+            return place(A, B, poles, name=f"{name} pole placement").K
+        Kb = place(A * sc[:, None] / sc[None, :], B * sc[:, None], poles, name=f"{name} pole placement").K
+        return Kb * sc[None, :]
     except DesignError as exc:
         raise DesignError(f"{name} pole placement failed for {np.asarray(poles).tolist()}: {exc}",
                           condition=f"{name} pole placement") from None
@@ -97,6 +102,12 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     options : ControllerOptions or dict, optional
         Poles or explicit gains, surface, tracked states, switching gains, the faulty-loop check
         and LQR weights (see :class:`~forklift_ftc.design.options.ControllerOptions`).
+        ``reference_poles`` / ``error_poles`` left ``None`` come from the plant's design preset
+        (the forklift's, theory §5.5) or else from the plant (theory §5.7): reference poles
+        ``spread(omega_p, n)`` (radius omega_p .. 1.5 omega_p, damping >= 0.707) with ``omega_p = max|eig(A)|``, error poles twice those; the
+        report's ``defaults`` quantity says which.  The placements run on the balanced plant
+        (:func:`~forklift_ftc.design.defaults.balance`) where it is badly scaled, and the
+        invertibility tests (C, DC gain, ``Ss B``) are relative to the matrices' own scale.
     **overrides
         Single options by name (``reference_poles=...``, ``check_faulty_loops=False``).
 
@@ -114,14 +125,18 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
         raise ParameterError(f"variant must be one of {VARIANTS}, got {variant!r}")
     A, B, C = plant.A, plant.B, plant.C
     n, m, p = plant.n_states, plant.n_inputs, plant.n_sensors
-    if p != n or abs(np.linalg.det(C)) < 1e-12 * max(1.0, np.linalg.norm(C)) ** n:
+    if p != n or _rel_singular(C):
         raise DesignError(f"design_controller needs the state from the sensors: C must be square and "
                           f"invertible, got C with shape {C.shape}", condition="C invertible")
     Cinv = np.linalg.inv(C)
     from .checks import ctrb_rank, uncontrollable_modes
+    from .defaults import CONTROLLER_DERIVED, balance, controller_values, needs_balancing, preset_values
 
-    if ctrb_rank(A, B) < n:
-        um = uncontrollable_modes(A, B)
+    sc = balance(A, B, C)
+    sc = sc if needs_balancing(sc) else None
+    Ab, Bb = (A, B) if sc is None else (A * sc[:, None] / sc[None, :], B * sc[:, None])
+    if ctrb_rank(Ab, Bb) < n:
+        um = uncontrollable_modes(Ab, Bb)
         raise DesignError(f"(A, B) is not controllable: mode(s) {np.round(um, 4).tolist()} cannot be moved by the "
                           "input, so the reference-model and error poles cannot be placed (theory §5.5)",
                           condition="(A, B) controllable", details={"uncontrollable_modes": um})
@@ -131,18 +146,34 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     kappa_f = as_float("kappa_f", kappa_f, low=0.0)
     sigma0 = as_float("sigma0", sigma0, low=0.0)
     T_r = as_float("T_r", T_r, low=0.0, allow_inf=True)
+    # sized defaults (theory §5.7): the options left None that a pole placement will use
+    used = [k for k, gain, lqr in (("reference_poles", K0, reference_lqr), ("error_poles", K, error_lqr))
+            if gain is None and lqr is None]
+    missing = [k for k in CONTROLLER_DERIVED if k in used and getattr(o, k) is None]
+    defaults = {"source": "none: every pole set used was given"}
+    if missing:
+        preset = preset_values(plant, "controller")
+        if preset:
+            filled = {k: preset[k] for k in missing}
+            defaults = {**filled, "source": f"design preset {plant.design_preset!r} of the plant (theory §5.5)"}
+        else:
+            vals, why = controller_values(plant)
+            filled = {k: vals[k] for k in missing}
+            defaults = {**filled, "source": "derived from the plant (theory §5.7)", "why": why}
+        reference_poles = filled.get("reference_poles", reference_poles)
+        error_poles = filled.get("error_poles", error_poles)
     # gains
     if K0 is None and reference_lqr is not None:
         K0 = _lqr("reference_lqr", A, B, reference_lqr)
     elif K0 is None:
-        K0 = _place("reference-model", A, B, _poles("reference_poles", reference_poles, n))
+        K0 = _place("reference-model", A, B, _poles("reference_poles", reference_poles, n), sc)
     else:
         K0 = _gain("K0", K0, m, n)
     As = A - B @ K0
     if K is None and error_lqr is not None:
         K = _lqr("error_lqr", As, B, error_lqr)
     elif K is None:
-        K = _place("error", As, B, _poles("error_poles", error_poles, n))
+        K = _place("error", As, B, _poles("error_poles", error_poles, n), sc)
     else:
         K = _gain("K", K, m, n)
     # tracked states and feed-forward
@@ -159,7 +190,7 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
         raise DesignError(f"reference model A - B K0 is not Hurwitz: eig = {np.round(eig_As, 4).tolist()}",
                           condition="reference model Hurwitz")
     dc = Ct @ np.linalg.solve(As, B)
-    if abs(np.linalg.det(dc)) < 1e-12:
+    if _dc_singular(dc, Ct, As, B):
         raise DesignError("the tracked states have zero DC gain from u: choose other tracked states",
                           condition="DC gain invertible")
     N0 = -np.linalg.inv(dc)
@@ -169,7 +200,8 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
         Ss = np.array([[0, 0, 0, 1, 1, 1.0]]) if n == 6 and m == 1 and "delta" in plant.state_names else B.T.copy()
     Ss = as_matrix("Ss", np.atleast_2d(Ss), shape=(m, n))
     SsB = Ss @ B
-    if abs(np.linalg.det(SsB)) < 1e-12 * max(1.0, np.linalg.norm(SsB)) ** m:
+    sv_SsB = np.linalg.svd(SsB, compute_uv=False)
+    if not sv_SsB.min() > 1e-12 * np.linalg.norm(Ss, 2) * np.linalg.norm(B, 2):
         raise DesignError(f"Ss B must be invertible, got Ss B = {SsB.tolist()}", condition="Ss B invertible")
     SsB_inv = np.linalg.inv(SsB)
     # contract
@@ -210,12 +242,42 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
         quantities={"K0": K0.ravel() if m == 1 else K0, "K": K.ravel() if m == 1 else K,
                     "K_tot": K_tot.ravel() if m == 1 else K_tot, "N0": N0.ravel() if m == 1 else N0,
                     "tracked_states": [plant.state_names[i] for i in tracked], "T_r": T_r,
-                    "switching_gain_before_Tr": tau + kappa_th})
+                    "switching_gain_before_Tr": tau + kappa_th, "defaults": defaults,
+                    **({} if sc is None else {"balanced_state_scaling": sc})})
     for arr in (K0, K, N0, As, Bs, Ss, SsB_inv, Cinv):
         arr.setflags(write=False)
     return ControllerDesign(plant=plant, K0=K0, K=K, N0=N0, As=As, Bs=Bs, Ss=Ss, SsB_inv=SsB_inv, Cinv=Cinv,
                             tracked=tracked, tau=tau, kappa_th=kappa_th, k_f=k_f, kappa_f=kappa_f, sigma0=sigma0,
                             T_r=T_r, variant=variant, report=report)
+
+
+def _rel_singular(M, rtol: float = 1e-12) -> bool:
+    """``M`` (square) numerically singular, judged on its row- and column-equilibrated form (so a
+    change of units of the states or the sensors does not change the verdict)."""
+    M = np.asarray(M, dtype=float)
+    if not np.all(np.isfinite(M)):
+        return True
+    r = np.linalg.norm(M, axis=1)
+    if np.any(r == 0):
+        return True
+    Mn = M / r[:, None]
+    c = np.linalg.norm(Mn, axis=0)
+    if np.any(c == 0):
+        return True
+    sv = np.linalg.svd(Mn / c[None, :], compute_uv=False)
+    return bool(sv.min() <= rtol * sv.max())
+
+
+def _dc_singular(dc, Ct, As, B, rtol: float = 1e-10) -> bool:
+    """The DC gain ``Ct As^-1 B`` is singular relative to its cancellation-free size
+    ``|Ct| |As^-1| |B|`` row by row (invariant under a change of state units)."""
+    mag = np.abs(Ct) @ np.abs(np.linalg.inv(As)) @ np.abs(B)
+    rows = mag.sum(axis=1)
+    if np.any(rows == 0):
+        return True
+    dn = dc / rows[:, None]
+    sv = np.linalg.svd(dn, compute_uv=False)
+    return bool(sv.min() <= rtol * max(1.0, float(np.sqrt(dn.shape[1]))) * float(np.abs(mag / rows[:, None]).max()))
 
 
 def _lqr(name, A, B, weights) -> np.ndarray:

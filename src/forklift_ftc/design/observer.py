@@ -17,6 +17,7 @@ from ..models.plant import LinearPlant
 from ..models.discrete import increment_form
 from .augment import AugmentedSystem, augment
 from .checks import smo_existence_checks
+from .defaults import LEGACY_OBSERVER, OBSERVER_DERIVED, balance, needs_balancing, observer_candidates, observer_values, preset_values
 from .options import DEFAULT_OBSERVER_POLES, ObserverOptions  # noqa: F401 (re-exported)
 from .placement import place
 from .report import Check, DesignReport
@@ -110,6 +111,16 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
     options : ObserverOptions or dict, optional
         The design options (filter bandwidth, poles, kappa, adaptive law, threshold, method, ...;
         see :class:`~forklift_ftc.design.options.ObserverOptions` for each and its default).
+        ``a_f``, ``poles`` and ``kappa`` left ``None`` come from the plant's design preset (the
+        forklift's tuned values) or else from the plant and ``dt`` (theory §4.7,
+        :mod:`forklift_ftc.design.defaults`): ``omega_o = min(3 max|eig(A)|, omega_cap(dt))``,
+        ``a_f = omega_o``, ``poles = spread(omega_o, n)`` (radius omega_o .. 1.5 omega_o, damping >= 0.707), ``kappa = 5 omega_o``, halved while
+        the sampled error system is unstable at ``dt``; where ``poles`` are given (Algorithm A)
+        and ``a_f`` / ``kappa`` are not, those keep the fixed 10 rad/s and 50 1/s that
+        pole-tuned designs were made with.  The report's ``defaults`` quantity
+        says which values were chosen and why.  A badly scaled plant (a state rescaled by more
+        than 2^10 by :func:`~forklift_ftc.design.defaults.balance`) is designed on its balanced
+        form and the gains mapped back (quantity ``balanced_state_scaling``).
     **overrides
         Single options by name (``poles=...``, ``kappa=...``), applied over ``options``.
 
@@ -138,13 +149,84 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
         diagonal entry, or the loop gain ``g > 2`` for this ``dt``.
     """
     o = ObserverOptions.build(options, overrides, what="observer options")
+    if not isinstance(plant, LinearPlant):
+        raise ArgumentTypeError(f"plant must be a LinearPlant, got {type(plant).__name__}")
+    sc = balance(plant.A, plant.B, plant.C)
+    if needs_balancing(sc):
+        return _unbalance(_design_with_defaults(_scaled_plant(plant, sc), monitored, dt, o), plant, sc)
+    return _design_with_defaults(plant, monitored, dt, o)
+
+
+def _scaled_plant(plant: LinearPlant, sc: np.ndarray) -> LinearPlant:
+    """The plant in the states ``diag(sc) x`` (same names, preset, sensors and inputs)."""
+    return plant.replace(A=plant.A * sc[:, None] / sc[None, :], B=plant.B * sc[:, None], C=plant.C / sc[None, :])
+
+
+def _unbalance(d: "ObserverDesign", plant: LinearPlant, sc: np.ndarray) -> "ObserverDesign":
+    """An observer designed on the balanced plant, in the original states (``L``, ``P`` mapped back;
+    ``D``, ``Dt``, ``Wf`` act on the filter block only and are unchanged)."""
+    import dataclasses
+
+    p = plant.n_sensors
+    sb = np.concatenate([sc, np.ones(p)])
+    L = d.L / sb[:, None]
+    P = d.P * sb[:, None] * sb[None, :]
+    aug = augment(plant, d.monitored, a_f=d.aug.a_f)
+    q = dict(d.report.quantities)
+    if "Lo_columns_healthy" in q:
+        q["Lo_columns_healthy"] = q["Lo_columns_healthy"] / sc[:, None]
+    q["norm_L"] = float(np.linalg.norm(L, 2))
+    q["balanced_state_scaling"] = sc.copy()
+    q["balancing"] = ("designed on the balanced plant diag(s) x (s = balanced_state_scaling, powers of 2); "
+                      "L and P mapped back; the checks were evaluated on the balanced plant")
+    report = DesignReport(title=d.report.title, checks=d.report.checks, quantities=q)
+    for arr in (L, P):
+        arr.setflags(write=False)
+    return dataclasses.replace(d, plant=plant, aug=aug, L=L, P=P, report=report)
+
+
+def _design_with_defaults(plant, monitored, dt, o: ObserverOptions) -> "ObserverDesign":
+    """Fill the options left None (preset or rule, theory §4.7) and design."""
+    method = o.method.upper() if isinstance(o.method, str) else o.method
+    wanted = ("a_f",) if method == "B" else OBSERVER_DERIVED
+    missing = [k for k in wanted if getattr(o, k) is None]
+    if not missing:
+        return _design(plant, monitored, dt, o, {"source": "none: every sized option was given"})
+    preset = preset_values(plant, "observer")
+    if not preset and method != "B" and o.poles is not None:
+        # explicit poles: a design tuned by its poles keeps the fixed a_f = 10, kappa = 50 it was tuned with
+        filled = {k: LEGACY_OBSERVER[k] for k in missing}
+        return _design(plant, monitored, dt, o.replace(**filled),
+                       {**filled, "source": "fixed values a_f = 10 rad/s, kappa = 50 1/s kept with explicit poles "
+                                            "(theory §4.7)"})
+    if preset:
+        filled = {k: preset[k] for k in missing}
+        return _design(plant, monitored, dt, o.replace(**filled),
+                       {**filled, "source": f"design preset {plant.design_preset!r} of the plant (theory §4.3)"})
+    dt = as_float("dt", dt, low=0.0, low_open=True)
+    delta = as_float("delta", o.delta, low=0.0, low_open=True)
+    rho_min = as_float("rho_min", o.rho_min, low=0.0)
+    last = None
+    for w, why in observer_candidates(plant, dt, delta=delta, rho_min=rho_min):
+        filled = {k: v for k, v in observer_values(plant, w).items() if k in missing}
+        try:
+            return _design(plant, monitored, dt, o.replace(**filled),
+                           {**filled, "source": "derived from the plant and dt (theory §4.7)", "why": why})
+        except DesignError as exc:
+            if exc.condition != "sampled error system stable at dt":
+                raise
+            last = exc
+    raise last
+
+
+def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dict) -> "ObserverDesign":
+    """Algorithm A or B with every sized option set (``poles``/``kappa`` may be None for B)."""
     a_f, poles, kappa, delta, lam, eps_l, eta = o.a_f, o.poles, o.kappa, o.delta, o.lam, o.eps_l, o.eta
     rho0, rho_min, rho_max, J, T_d = o.rho0, o.rho_min, o.rho_max, o.J, o.T_d
     theta_mode, fhat_mode, method, alpha, check_rate = o.theta_mode, o.fhat_mode, o.method, o.alpha, o.check_rate
-    if not isinstance(plant, LinearPlant):
-        raise ArgumentTypeError(f"plant must be a LinearPlant, got {type(plant).__name__}")
     dt = as_float("dt", dt, low=0.0, low_open=True)
-    kappa = as_float("kappa", kappa, low=0.0, low_open=True)
+    if kappa is not None or str(method).upper() != "B":
+        kappa = as_float("kappa", kappa, low=0.0, low_open=True)
     delta = as_float("delta", delta, low=0.0, low_open=True)
     lam = delta / 2 if lam is None else as_float("lam", lam, low=0.0, low_open=True)
     eps_l = as_float("eps_l", eps_l, low=0.0)
@@ -167,7 +249,8 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
     if method == "B":
         return _design_observer_B(plant, aug, dt=dt, alpha=alpha, delta=delta, lam=lam, eps_l=eps_l, eta=eta,
                                   rho0=rho0, rho_min=rho_min, rho_max=rho_max, J=J, T_d=T_d,
-                                  theta_mode=theta_mode, fhat_mode=fhat_mode, check_rate=check_rate)
+                                  theta_mode=theta_mode, fhat_mode=fhat_mode, check_rate=check_rate,
+                                  defaults=defaults)
     n, p = plant.n_states, plant.n_sensors
     poles = np.asarray(poles)
     if poles.ndim != 1 or poles.size != n:
@@ -257,7 +340,7 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
                     "rho_max": rho_max, "rho0": rho0, "Lo_columns_healthy": Lo, "max_sample_time_s": max_dt,
                     "healthy_sensors": [plant.sensor_names[i] for i in aug.healthy],
                     "theta_mode": f"{theta_mode}: {THETA_MODES[theta_mode]}", "fhat_mode": fhat_mode,
-                    "method": "A"})
+                    "method": "A", "defaults": defaults})
     for arr in (L, P, D, Dt, Wf):
         arr.setflags(write=False)
     return ObserverDesign(plant=plant, aug=aug, L=L, P=P, D=D, Dt=Dt, Wf=Wf, delta=delta, lam=lam,
@@ -267,7 +350,8 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
 
 
 def _design_observer_B(plant: LinearPlant, aug: AugmentedSystem, *, dt, alpha, delta, lam, eps_l, eta, rho0,
-                       rho_min, rho_max, J, T_d, theta_mode, fhat_mode, check_rate=True) -> ObserverDesign:
+                       rho_min, rho_max, J, T_d, theta_mode, fhat_mode, check_rate=True,
+                       defaults=None) -> ObserverDesign:
     """Algorithm B of theory §4.3 (LMI), with the same existence checks, Dt, Wf and loop-gain rule as A.
 
     The scalar arguments are already validated (except ``rho_max`` / ``rho0``); see
@@ -366,7 +450,7 @@ def _design_observer_B(plant: LinearPlant, aug: AugmentedSystem, *, dt, alpha, d
                     "Gamma_diag": gdiag, "cond_Gamma": float(np.linalg.cond(Gam)),
                     "healthy_sensors": [plant.sensor_names[i] for i in aug.healthy],
                     "theta_mode": f"{theta_mode}: {THETA_MODES[theta_mode]}", "fhat_mode": fhat_mode,
-                    "method": "B"})
+                    "method": "B", "defaults": defaults or {}})
     for arr in (Dt, Wf):
         arr.setflags(write=False)
     return ObserverDesign(plant=plant, aug=aug, L=L, P=P, D=D, Dt=Dt, Wf=Wf, delta=delta, lam=lam,

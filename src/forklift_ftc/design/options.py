@@ -18,11 +18,14 @@ from dataclasses import dataclass
 
 from ..errors import ArgumentTypeError, ParameterError
 
-#: Default observer poles Lambda_o (theory §4.3): {-8, ..., -13}, one per plant state.
-DEFAULT_OBSERVER_POLES = (-8.0, -9.0, -10.0, -11.0, -12.0, -13.0)
-#: Default controller poles (theory §5.2): reference model eig(A - B K0) and error eig(A_s - B K).
-DEFAULT_REFERENCE_POLES = (-2.5, -3.0, -3.5, -3 + 4j, -3 - 4j, -25.0)
-DEFAULT_ERROR_POLES = (-6.0, -7.0, -8.0, -6 + 4j, -6 - 4j, -40.0)
+from .defaults import FORKLIFT_ERROR_POLES, FORKLIFT_OBSERVER_POLES, FORKLIFT_REFERENCE_POLES
+
+#: The forklift's tuned poles (theory §4.3, §5.5), its ``"forklift"`` design preset
+#: (:data:`~forklift_ftc.design.defaults.DESIGN_PRESETS`); kept under the old names.  The option
+#: defaults are ``None``: taken from the plant's preset, else derived from the plant (theory §4.7, §5.7).
+DEFAULT_OBSERVER_POLES = FORKLIFT_OBSERVER_POLES
+DEFAULT_REFERENCE_POLES = FORKLIFT_REFERENCE_POLES
+DEFAULT_ERROR_POLES = FORKLIFT_ERROR_POLES
 
 
 class DesignOptions:
@@ -89,13 +92,21 @@ class ObserverOptions(DesignOptions):
 
     Attributes
     ----------
-    a_f : float
+    a_f : float or None
         Output filter bandwidth [rad/s] (§3).
-    poles : sequence of n floats/complex
+    poles : sequence of n floats/complex, or None
         Requested eigenvalues of ``A + a_f Lo C_h`` (Lambda_o), one per plant state.  Algorithm A only.
-    kappa : float
+    kappa : float or None
         Decay rate of the filtered-output error [1/s] (adds -kappa, p times, to eig(Ab - L Cb)).
         Algorithm A only; Algorithm B uses ``kappa_eff = max |eig(Cb (Ab - L Cb) Cb^T)|``.
+
+        ``a_f``, ``poles``, ``kappa`` left ``None`` (the default) come from the plant's design
+        preset (``LinearPlant.design_preset``; the forklift's: 10, {-8, ..., -13}, 50) or else
+        from the plant and ``dt`` by the rule of theory §4.7
+        (:mod:`forklift_ftc.design.defaults`: ``omega_o = min(3 max|eig(A)|, omega_cap(dt))``,
+        ``a_f = omega_o``, poles ``spread(omega_o, n)`` (radius omega_o .. 1.5 omega_o, damping >= 0.707),
+        ``kappa = 5 omega_o``; with explicit ``poles``, ``a_f`` = 10 and ``kappa`` = 50); the design
+        report's ``defaults`` quantity says which were chosen and why.
     delta, lam, eps_l, eta : float
         Boundary layer of ``nu``, adaptation band (default ``delta/2``), tanh smoothing (0: sign
         law) and adaptation rate (§4.4).
@@ -117,9 +128,9 @@ class ObserverOptions(DesignOptions):
         for runs that never evaluate the observer, e.g. ``simulate(..., observe=False)``).
     """
 
-    a_f: float = 10.0
-    poles: tuple = DEFAULT_OBSERVER_POLES
-    kappa: float = 50.0
+    a_f: float | None = None
+    poles: tuple | None = None
+    kappa: float | None = None
     delta: float = 0.01
     lam: float | None = None
     eps_l: float = 0.002
@@ -142,8 +153,11 @@ class ControllerOptions(DesignOptions):
 
     Attributes
     ----------
-    reference_poles, error_poles : sequence of n poles
-        ``eig(A - B K0)`` and ``eig(A_s - B K)`` (ignored where K0 / K are given).
+    reference_poles, error_poles : sequence of n poles, or None
+        ``eig(A - B K0)`` and ``eig(A_s - B K)`` (ignored where K0 / K are given).  ``None`` (the
+        default): the plant's design preset (the forklift's, theory §5.5), else the rule of
+        theory §5.7 (reference poles ``spread(max|eig(A)|, n)``, error poles twice those); the
+        report's ``defaults`` quantity says which.
     K0, K : array_like (m, n) or None
         Explicit gains instead of pole placement (e.g. the paper's printed K to see it fail).
     Ss : array_like (m, n) or None
@@ -160,8 +174,8 @@ class ControllerOptions(DesignOptions):
         LQR weights to compute K0 (on (A, B)) or K (on (A_s, B)) instead of pole placement.
     """
 
-    reference_poles: tuple = DEFAULT_REFERENCE_POLES
-    error_poles: tuple = DEFAULT_ERROR_POLES
+    reference_poles: tuple | None = None
+    error_poles: tuple | None = None
     K0: object = None
     K: object = None
     Ss: object = None

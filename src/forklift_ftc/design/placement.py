@@ -207,9 +207,33 @@ def _start_dense(Ps, n, dtype) -> np.ndarray:
     return X
 
 
+def _complexify(Pj, x):
+    """A start for a complex pole that is not real: a real start ``x`` would equal its partner
+    ``conj(x)`` and the sweeps would keep them equal (this happens where the admissible subspace
+    is spanned by real vectors, e.g. an input of full rank).  ``x + j v``, with ``v`` the
+    projection of the state axis farthest from ``x`` onto the subspace, then normalised."""
+    nx = np.linalg.norm(x)
+    if nx == 0 or np.linalg.norm(x.imag) > 1e-8 * nx:
+        return x
+    xr = x.real / nx
+    best, vbest = 0.0, None
+    for k in range(Pj.shape[0]):
+        v = np.real(Pj[:, k]) - xr * np.dot(xr, np.real(Pj[:, k]))
+        nv = np.linalg.norm(v)
+        if nv > best * (1 + 1e-12):
+            best, vbest = nv, v
+    if vbest is None or best < 1e-8:
+        return x
+    z = xr + 1j * vbest / best
+    return z / np.linalg.norm(z)
+
+
 def _knv(Ps, X, partner, tol, maxiter):
     """KNV method 0 sweeps from X; returns (X, sweeps, converged)."""
     n = X.shape[0]
+    for j in range(n):
+        if partner[j] is not None and partner[j] > j:
+            X[:, j] = _complexify(Ps[j], X[:, j])
     for j in range(n):
         if partner[j] is not None and partner[j] < j:
             X[:, j] = X[:, partner[j]].conj()

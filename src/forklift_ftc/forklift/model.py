@@ -169,4 +169,4 @@ def forklift_plant(params: ForkliftParams | None = None, *, aligning_sign: float
     B[5, 0] = params.motor_gain
     return LinearPlant(A=A, B=B, C=np.eye(6), H=H, state_names=SBW_STATES, input_names=("u",),
                        sensor_names=SBW_STATES, name="forklift-sbw" if s > 0 else "forklift-sbw-phys",
-                       units=SBW_UNITS)
+                       units=SBW_UNITS, design_preset="forklift")

@@ -29,6 +29,12 @@ class LinearPlant:
         Signal names (defaults ``x1..``, ``u1..``, ``y1..``).
     name : str
         A label for reports.
+    units : dict, optional
+        Signal units for figures.
+    design_preset : str or None
+        Named design preset (``forklift_ftc.design.defaults.DESIGN_PRESETS``, e.g. ``"forklift"``,
+        which the forklift and paper builders set): the design options left ``None`` take its
+        tuned values.  ``None`` (default): they are derived from the plant (theory §4.7, §5.7).
 
     All matrices are validated once (shape, finiteness) and stored read-only.
     """
@@ -42,6 +48,7 @@ class LinearPlant:
     sensor_names: tuple[str, ...] | None = None
     name: str = "plant"
     units: dict = field(default_factory=dict)
+    design_preset: str | None = None
 
     def __post_init__(self):
         A = as_matrix("A", self.A)
@@ -72,6 +79,8 @@ class LinearPlant:
         object.__setattr__(self, "input_names", as_names("input_names", self.input_names, count=B.shape[1], default_prefix="u"))
         object.__setattr__(self, "sensor_names", as_names("sensor_names", self.sensor_names, count=p, default_prefix="y"))
         object.__setattr__(self, "units", dict(self.units))
+        if self.design_preset is not None and not isinstance(self.design_preset, str):
+            raise ArgumentTypeError(f"design_preset must be a string or None, got {type(self.design_preset).__name__}")
 
     # -- sizes ------------------------------------------------------------------------------
     @property
@@ -111,7 +120,7 @@ class LinearPlant:
         """A copy with some fields changed (validated again)."""
         fields = dict(A=self.A, B=self.B, C=self.C, H=self.H, state_names=self.state_names,
                       input_names=self.input_names, sensor_names=self.sensor_names, name=self.name,
-                      units=self.units)
+                      units=self.units, design_preset=self.design_preset)
         if "C" in changes and "H" not in changes and self.H.shape[1] == 0:
             fields["H"] = None          # no disturbance: nothing to keep in shape with the new C
         fields.update(changes)

@@ -45,7 +45,7 @@ def paper_plant(*, physical: bool = False, H=PAPER_H) -> LinearPlant:
         A[5, [0, 1, 4]] *= -1.0
     return LinearPlant(A=A, B=PAPER_B, C=np.eye(6), H=H, state_names=SBW_STATES, input_names=("u",),
                        sensor_names=SBW_STATES, name="paper-phys" if physical else "paper",
-                       units=SBW_UNITS)
+                       units=SBW_UNITS, design_preset="forklift")
 
 
 def paper_uncertainty(scale: float = 0.1) -> Uncertainty:

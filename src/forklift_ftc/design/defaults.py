@@ -1,0 +1,182 @@
+"""Design defaults sized to the plant, the forklift's tuned preset, and state balancing (theory §4.7, §5.7).
+
+When the user leaves the observer poles, the filter bandwidth ``a_f``, ``kappa`` or the
+controller's reference / error poles unset (``None`` in
+:class:`~forklift_ftc.design.options.ObserverOptions` / ``ControllerOptions``), they come from
+
+* the plant's **named preset**, if it carries one (``LinearPlant.design_preset``; the forklift and
+  paper builders set ``"forklift"``: the tuned values of theory §4.3 and §5.5, unchanged), or
+* the **rule** below, from the plant's own dynamics and the sample time, for any n, m, p.
+
+The rule (theory §4.7 and §5.7).  ``omega_p = max |eig(A)|`` is the plant's fastest natural
+frequency [rad/s] (1 rad/s where every eigenvalue is 0: an integrator chain has no time scale of
+its own).  It is invariant under a change of state units, as everything below is.
+
+Observer (Algorithm A)::
+
+    omega_o = min(3 omega_p, omega_cap(dt))
+    Lambda_o = spread(omega_o, n)          (n distinct poles, real parts about -omega_o; see spread)
+    a_f      = omega_o                     (the filter passes what the observer must follow)
+    kappa    = 5 omega_o                   (the filtered-output error settles 5x faster than the state error)
+
+``omega_cap(dt) = min(0.04 / dt, 1.8 delta / (dt (1 + 5 delta / rho_ref)) / rho_ref)`` with
+``rho_ref = max(1, rho_min)``: the fastest observer eigenvalue (``kappa``) takes at most 0.2 of
+the sample rate, and the injection keeps ``rho_max >= rho_ref`` at the loop gain ``g = 1.8`` of
+§4.4 (so ``g <= 2`` always holds at ``rho_min``).  If the sampled error system
+``I + dt (Ab_e - L Cb)`` is still unstable at ``dt`` (fast lightly damped modes), ``omega_o`` is
+halved, up to 8 times, and the report says so.  Where the poles are given explicitly
+(Algorithm A) and ``a_f`` / ``kappa`` are not, these keep the fixed 10 rad/s and 50 1/s
+(:data:`LEGACY_OBSERVER`) that pole-tuned designs were made with.  Three times the plant's speed keeps the
+observer faster than the loop (below).
+
+Controller::
+
+    reference poles = spread(omega_p, n)
+    error poles     = 2 x reference poles
+
+The reference model is as fast as the plant's fastest mode: unstable modes are mirrored and slow
+ones sped up to it, no mode is made faster than it needs; the tracking error settles twice as
+fast, and the observer (3 omega_p) is faster again.  ``design_controller`` has no sample time:
+its poles are not capped by ``dt`` (choose them explicitly for a slowly sampled fast plant).
+
+Balancing (:func:`balance`): a diagonal state scaling by powers of two (exact in floating point)
+that equalises the row and column norms of ``[[A, B], [C, 0]]`` state by state (Osborne's
+iteration restricted to the states); the designs run on the balanced plant where the plant is
+badly scaled and map their gains back.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ParameterError
+
+#: Default observer poles Lambda_o of the forklift (theory §4.3): {-8, ..., -13}.
+FORKLIFT_OBSERVER_POLES = (-8.0, -9.0, -10.0, -11.0, -12.0, -13.0)
+#: Forklift controller poles (theory §5.5): reference model eig(A - B K0) and error eig(A_s - B K).
+FORKLIFT_REFERENCE_POLES = (-2.5, -3.0, -3.5, -3 + 4j, -3 - 4j, -25.0)
+FORKLIFT_ERROR_POLES = (-6.0, -7.0, -8.0, -6 + 4j, -6 - 4j, -40.0)
+
+#: Named design presets a plant can carry (``LinearPlant.design_preset``): the values taken for
+#: the options left ``None``.
+DESIGN_PRESETS = {
+    "forklift": {
+        "observer": {"a_f": 10.0, "poles": FORKLIFT_OBSERVER_POLES, "kappa": 50.0},
+        "controller": {"reference_poles": FORKLIFT_REFERENCE_POLES, "error_poles": FORKLIFT_ERROR_POLES},
+    },
+}
+
+#: ``a_f`` and ``kappa`` where the user gives Algorithm A's poles but not these (the fixed values
+#: every pole-tuned design was made with before defaults were sized to the plant).
+LEGACY_OBSERVER = {"a_f": 10.0, "kappa": 50.0}
+
+#: Observer options sized to the plant when left None; controller likewise.
+OBSERVER_DERIVED = ("a_f", "poles", "kappa")
+CONTROLLER_DERIVED = ("reference_poles", "error_poles")
+
+
+def preset_values(plant, part: str) -> dict:
+    """The preset's values for ``part`` ("observer" or "controller"), or {} if the plant has none."""
+    name = getattr(plant, "design_preset", None)
+    if name is None:
+        return {}
+    if name not in DESIGN_PRESETS:
+        raise ParameterError(f"plant {plant.name!r} names the unknown design preset {name!r}; "
+                             f"known: {sorted(DESIGN_PRESETS)}")
+    return dict(DESIGN_PRESETS[name][part])
+
+
+def plant_frequency(A) -> tuple[float, str]:
+    """``omega_p = max |eig(A)|`` [rad/s] and a sentence saying where it came from."""
+    ev = np.linalg.eigvals(np.asarray(A, dtype=float))
+    w = float(np.abs(ev).max()) if ev.size else 0.0
+    if not np.isfinite(w) or w <= 1e-9:                                      # nilpotent A
+        return 1.0, "every eigenvalue of A is 0: omega_p = 1 rad/s (no time scale of its own)"
+    return w, f"omega_p = max |eig(A)| = {w:.4g} rad/s"
+
+
+def spread(w: float, n: int) -> tuple:
+    """n distinct poles of speed about ``w``: ``-w`` once if n is odd, and n // 2 conjugate pairs
+    ``-r_i (cos t_i +/- j sin t_i)`` with radii ``r_i = w (1 + 0.5 i / k)`` and angles
+    ``t_i = 45 deg i / k``, i = 1..k = n // 2 (damping >= 0.707, real parts between 1.06 w and
+    1.1 w).  Spread in the plane, not on a line, so that a single input or a single healthy
+    sensor places them with well-conditioned eigenvectors at any n."""
+    w = float(w)
+    out = [-w] if n % 2 else []
+    k = n // 2
+    for i in range(1, k + 1):
+        r, t = w * (1.0 + 0.5 * i / k), np.pi / 4 * i / k
+        out += [complex(-r * np.cos(t), r * np.sin(t)), complex(-r * np.cos(t), -r * np.sin(t))]
+    return tuple(out)
+
+
+def observer_cap(dt: float, delta: float, rho_min: float) -> float:
+    """``omega_cap(dt)`` of the module text [rad/s]."""
+    rho_ref = max(1.0, rho_min)
+    return min(0.04 / dt, 1.8 * delta / (dt * (1.0 + 5.0 * delta / rho_ref)) / rho_ref)
+
+
+def observer_candidates(plant, dt: float, *, delta: float, rho_min: float):
+    """Yield ``(omega_o, why)`` for the observer rule: the first choice, then halvings (8)."""
+    wp, why_p = plant_frequency(plant.A)
+    cap = observer_cap(dt, delta, rho_min)
+    w = min(3.0 * wp, cap)
+    why = (f"{why_p}; omega_o = min(3 omega_p, omega_cap(dt = {dt:g} s) = {cap:.4g}) = {w:.4g} rad/s"
+           + (" (capped by the sample time)" if cap < 3.0 * wp else ""))
+    yield w, why
+    for k in range(1, 9):
+        yield w / 2 ** k, why + f"; halved {k} time(s) for a stable sampled error system at dt"
+
+
+def observer_values(plant, w: float) -> dict:
+    """The observer options of the rule for ``omega_o = w``."""
+    return {"a_f": float(w), "poles": spread(w, plant.n_states), "kappa": 5.0 * float(w)}
+
+
+def controller_values(plant) -> tuple[dict, str]:
+    """The controller poles of the rule, and why."""
+    wp, why = plant_frequency(plant.A)
+    ref = spread(wp, plant.n_states)
+    return ({"reference_poles": ref, "error_poles": tuple(2.0 * r for r in ref)},
+            f"{why}; reference poles spread(omega_p, n), error poles twice those")
+
+
+# -------------------------------------------------------------------------------------------------
+# balancing
+# -------------------------------------------------------------------------------------------------
+
+def balance(A, B, C, *, iterations: int = 40) -> np.ndarray:
+    """Diagonal state scaling ``s`` (powers of two) with ``x_bal = diag(s) x`` well scaled.
+
+    Osborne's iteration on ``M = [[A, B], [C, 0]]`` over the state indices only: ``s_i`` makes the
+    norm of row i of ``[A, B]`` (without the diagonal) equal to that of column i of ``[A; C]``.
+    The balanced plant is ``(S A S^-1, S B, C S^-1)``; its eigenvalues, transfer function and
+    every design verdict are those of the original.  A state with an empty row or column keeps
+    its scale.
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    C = np.asarray(C, dtype=float)
+    n = A.shape[0]
+    s = np.ones(n)
+    for _ in range(iterations):
+        moved = False
+        for i in range(n):
+            Ab = A * s[:, None] / s[None, :]
+            off = np.delete(Ab[i, :], i)
+            r = float(np.linalg.norm(np.concatenate([off, B[i, :] * s[i]])))
+            c = float(np.linalg.norm(np.concatenate([np.delete(Ab[:, i], i), C[:, i] / s[i]])))
+            if r == 0.0 or c == 0.0:
+                continue
+            f = 2.0 ** np.round(0.5 * np.log2(c / r))
+            if f != 1.0:
+                s[i] *= f
+                moved = True
+        if not moved:
+            break
+    return s
+
+
+def needs_balancing(s: np.ndarray, *, threshold: float = 2.0 ** 10) -> bool:
+    """Whether some state is rescaled by more than ``threshold`` (a well-scaled plant is designed as given)."""
+    return bool(max(s.max(), 1.0 / s.min()) > threshold)
