@@ -53,6 +53,7 @@ def campaign(tmp_path_factory):
     return spec_path, out
 
 
+@pytest.mark.compile
 def test_report_is_self_contained(campaign, capsys):
     _, out = campaign
     assert main(["campaign", "report", str(out)]) == 0
@@ -67,6 +68,7 @@ def test_report_is_self_contained(campaign, capsys):
         assert title in html
 
 
+@pytest.mark.compile
 def test_summary_equals_the_rows(campaign):
     _, out = campaign
     path = write_report(out)
@@ -90,6 +92,7 @@ def test_summary_equals_the_rows(campaign):
     assert sum(r["n"] for r in s["by_fault_type"]) == len(fy)
 
 
+@pytest.mark.compile
 def test_cli_errors_are_one_line_exit_2(campaign, tmp_path, capsys):
     spec_path, out = campaign
     assert main(["campaign", "run", str(spec_path), "--out", str(out), "--no-progress"]) == 2
@@ -107,6 +110,7 @@ def test_cli_errors_are_one_line_exit_2(campaign, tmp_path, capsys):
     assert main(["campaign"]) == 2
 
 
+@pytest.mark.compile
 def test_cli_resume_without_spec_and_partial_report(tmp_path, capsys):
     spec_path = tmp_path / "spec.toml"
     spec_path.write_text(SPEC, encoding="utf-8")

@@ -71,6 +71,7 @@ def test_cli_diagnose_a_simulated_log(tmp_path, capsys):
     assert main(["diagnose", "--log", str(tmp_path / "missing.csv")]) == 2
 
 
+@pytest.mark.slow
 def test_cli_isolate_study(capsys):
     assert main(["isolate", "--dt", "1e-3", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)

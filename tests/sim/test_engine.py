@@ -83,6 +83,7 @@ def test_realtime_stepper_equals_the_kernel_at_every_step():
     np.testing.assert_array_equal(rt.flag_times, res.flag_times)
 
 
+@pytest.mark.compile
 def test_realtime_step_allocates_nothing():
     scn = paper_case("S1")
     obs = ff.design_observer(scn.plant, scn.monitored, dt=DT)
@@ -106,6 +107,7 @@ def test_realtime_step_allocates_nothing():
     assert peak - before < 1000, (before, peak)
 
 
+@pytest.mark.compile
 def test_realtime_reset_and_latches():
     scn = paper_case("S2", horizon=6.0)
     res = ff.simulate(scn)
