@@ -64,3 +64,15 @@ def test_unknown_names_still_raise():
         warnings.simplefilter("error")
         with pytest.raises(AttributeError):
             importlib.import_module("forklift_ftc.models").no_such_name  # noqa: B018
+
+
+def test_design_presets_are_registered_by_the_packages_on_top():
+    """The core holds no plant's tuned values: the forklift registers its preset itself."""
+    from forklift_ftc.design import defaults
+    from forklift_ftc.forklift import model
+
+    src = (SRC / "design" / "defaults.py").read_text(encoding="utf-8")
+    assert "-13.0" not in src and "-25.0" not in src          # the forklift's poles are not in the core
+    assert defaults.DESIGN_PRESETS["forklift"]["observer"]["poles"] == model.DEFAULT_OBSERVER_POLES
+    with pytest.raises(ff.ParameterError, match="not preset options"):
+        defaults.register_design_preset("x", observer={"delta": 0.1}, controller={})

@@ -11,8 +11,7 @@ import pytest
 
 import forklift_ftc as ff
 from forklift_ftc.design import augment, invariant_zeros, obsv_rank, unobservable_modes
-from forklift_ftc.design.controller import DEFAULT_ERROR_POLES, DEFAULT_REFERENCE_POLES
-from forklift_ftc.design.observer import DEFAULT_OBSERVER_POLES
+from forklift_ftc.forklift.model import DEFAULT_ERROR_POLES, DEFAULT_OBSERVER_POLES, DEFAULT_REFERENCE_POLES
 from forklift_ftc.errors import DesignError, ParameterError
 
 from tests.helpers import MON, eig_match

@@ -10,7 +10,7 @@ from .._validate import as_float, as_matrix
 from ..errors import ArgumentTypeError, DesignError, ParameterError
 from ..models.plant import LinearPlant
 from .augment import resolve_monitored
-from .options import DEFAULT_ERROR_POLES, DEFAULT_REFERENCE_POLES, ControllerOptions  # noqa: F401 (re-exported)
+from .options import ControllerOptions
 from .placement import place
 from .report import Check, DesignReport
 

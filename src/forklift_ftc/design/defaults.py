@@ -1,11 +1,12 @@
-"""Design defaults sized to the plant, the forklift's tuned preset, and state balancing (theory §4.7, §5.7).
+"""Design defaults sized to the plant, named design presets, and state balancing (theory §4.7, §5.7).
 
 When the user leaves the observer poles, the filter bandwidth ``a_f``, ``kappa`` or the
 controller's reference / error poles unset (``None`` in
 :class:`~forklift_ftc.design.options.ObserverOptions` / ``ControllerOptions``), they come from
 
-* the plant's **named preset**, if it carries one (``LinearPlant.design_preset``; the forklift and
-  paper builders set ``"forklift"``: the tuned values of theory §4.3 and §5.5, unchanged), or
+* the plant's **named preset**, if it carries one (``LinearPlant.design_preset``, registered by
+  the package that builds the plant with :func:`register_design_preset`; the forklift and paper
+  builders set ``"forklift"``, the tuned values of theory §4.3 and §5.5), or
 * the **rule** below, from the plant's own dynamics and the sample time, for any n, m, p.
 
 The rule (theory §4.7 and §5.7).  ``omega_p = max |eig(A)|`` is the plant's fastest natural
@@ -51,20 +52,30 @@ import numpy as np
 
 from ..errors import ParameterError
 
-#: Default observer poles Lambda_o of the forklift (theory §4.3): {-8, ..., -13}.
-FORKLIFT_OBSERVER_POLES = (-8.0, -9.0, -10.0, -11.0, -12.0, -13.0)
-#: Forklift controller poles (theory §5.5): reference model eig(A - B K0) and error eig(A_s - B K).
-FORKLIFT_REFERENCE_POLES = (-2.5, -3.0, -3.5, -3 + 4j, -3 - 4j, -25.0)
-FORKLIFT_ERROR_POLES = (-6.0, -7.0, -8.0, -6 + 4j, -6 - 4j, -40.0)
-
 #: Named design presets a plant can carry (``LinearPlant.design_preset``): the values taken for
-#: the options left ``None``.
-DESIGN_PRESETS = {
-    "forklift": {
-        "observer": {"a_f": 10.0, "poles": FORKLIFT_OBSERVER_POLES, "kappa": 50.0},
-        "controller": {"reference_poles": FORKLIFT_REFERENCE_POLES, "error_poles": FORKLIFT_ERROR_POLES},
-    },
-}
+#: the options left ``None``.  Packages on top of the core register theirs with
+#: :func:`register_design_preset` (the forklift's ``"forklift"``: :mod:`forklift_ftc.forklift.model`).
+DESIGN_PRESETS: dict = {}
+
+
+def register_design_preset(name: str, *, observer: dict, controller: dict) -> None:
+    """Register the values a plant with ``design_preset=name`` gets for the options left None.
+
+    Parameters
+    ----------
+    name : str
+    observer : dict
+        Values of the :data:`OBSERVER_DERIVED` options (``a_f``, ``poles``, ``kappa``).
+    controller : dict
+        Values of the :data:`CONTROLLER_DERIVED` options (``reference_poles``, ``error_poles``).
+    """
+    if not isinstance(name, str) or not name:
+        raise ParameterError(f"a design preset needs a non-empty name, got {name!r}")
+    bad = sorted(set(observer) - set(OBSERVER_DERIVED)) + sorted(set(controller) - set(CONTROLLER_DERIVED))
+    if bad:
+        raise ParameterError(f"design preset {name!r}: {bad} are not preset options; known: "
+                             f"{list(OBSERVER_DERIVED) + list(CONTROLLER_DERIVED)}")
+    DESIGN_PRESETS[name] = {"observer": dict(observer), "controller": dict(controller)}
 
 #: ``a_f`` and ``kappa`` where the user gives Algorithm A's poles but not these (the fixed values
 #: every pole-tuned design was made with before defaults were sized to the plant).

@@ -18,7 +18,7 @@ from ..models.discrete import increment_form
 from .augment import AugmentedSystem, augment
 from .checks import smo_existence_checks
 from .defaults import LEGACY_OBSERVER, OBSERVER_DERIVED, balance, needs_balancing, observer_candidates, observer_values, preset_values
-from .options import DEFAULT_OBSERVER_POLES, ObserverOptions  # noqa: F401 (re-exported)
+from .options import ObserverOptions
 from .placement import place
 from .report import Check, DesignReport
 

@@ -17,15 +17,14 @@ import dataclasses
 from dataclasses import dataclass
 
 from ..errors import ArgumentTypeError, ParameterError
+from .._deprecated import renamed
 
-from .defaults import FORKLIFT_ERROR_POLES, FORKLIFT_OBSERVER_POLES, FORKLIFT_REFERENCE_POLES
-
-#: The forklift's tuned poles (theory §4.3, §5.5), its ``"forklift"`` design preset
-#: (:data:`~forklift_ftc.design.defaults.DESIGN_PRESETS`); kept under the old names.  The option
-#: defaults are ``None``: taken from the plant's preset, else derived from the plant (theory §4.7, §5.7).
-DEFAULT_OBSERVER_POLES = FORKLIFT_OBSERVER_POLES
-DEFAULT_REFERENCE_POLES = FORKLIFT_REFERENCE_POLES
-DEFAULT_ERROR_POLES = FORKLIFT_ERROR_POLES
+# The forklift's tuned poles used to be the defaults here; they are its design preset now
+# (forklift_ftc.forklift.model).  The option defaults are None: the plant's preset, else derived
+# from the plant (theory §4.7, §5.7).  The old names forward, with a DeprecationWarning.
+__getattr__ = renamed(__name__, {"DEFAULT_OBSERVER_POLES": "forklift_ftc.forklift.model",
+                                 "DEFAULT_REFERENCE_POLES": "forklift_ftc.forklift.model",
+                                 "DEFAULT_ERROR_POLES": "forklift_ftc.forklift.model"})
 
 
 class DesignOptions:

@@ -18,7 +18,16 @@ import numpy as np
 
 from .._validate import as_float
 from ..errors import ParameterError
+from ..design.defaults import register_design_preset
 from ..models.plant import LinearPlant
+
+#: The forklift's tuned observer poles Lambda_o (theory §4.3): {-8, ..., -13}, with a_f = 10, kappa = 50.
+DEFAULT_OBSERVER_POLES = (-8.0, -9.0, -10.0, -11.0, -12.0, -13.0)
+#: Its controller poles (theory §5.5): reference model eig(A - B K0) and error eig(A_s - B K).
+DEFAULT_REFERENCE_POLES = (-2.5, -3.0, -3.5, -3 + 4j, -3 - 4j, -25.0)
+DEFAULT_ERROR_POLES = (-6.0, -7.0, -8.0, -6 + 4j, -6 - 4j, -40.0)
+register_design_preset("forklift", observer={"a_f": 10.0, "poles": DEFAULT_OBSERVER_POLES, "kappa": 50.0},
+                       controller={"reference_poles": DEFAULT_REFERENCE_POLES, "error_poles": DEFAULT_ERROR_POLES})
 
 #: State names of the 6-state steer-by-wire model.
 SBW_STATES = ("gamma", "beta", "psi", "p", "delta", "delta_dot")
