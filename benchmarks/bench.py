@@ -262,7 +262,7 @@ def main():
          f"{N} x {int(horizon / DT)} steps, {LANES} lanes"),
         (f"(d') engine, batch of {N}, {cores} cores, scalar per run (per scenario-step)", ns_batch_scalar,
          f"{N} x {int(horizon / DT)} steps"),
-        (f"(d'') as (d) with the forward-Euler truth and observer model (`discretisation=\"euler\"`)", ns_batch_euler,
+        ("(d'') as (d) with the forward-Euler truth and observer model (`discretisation=\"euler\"`)", ns_batch_euler,
          f"{N} x {int(horizon / DT)} steps, {LANES} lanes"),
         ("(e) real-time stepper, median per call from Python", rt_med, f"{calls} calls, p99 {rt_p99:.0f} ns"),
     ]
