@@ -5,7 +5,8 @@ The generic core (section of docs/theory.md in brackets):
 - ``LinearPlant``, ``Uncertainty``   frozen LTI plant (A, B, C, H) with signal names, model error [§1]
 - ``faults``             Gain, Stuck, Bias, Drift, Noise, Dropout, Saturation [§2]
 - ``design_observer``    joint adaptive SMO by Algorithm A (or B), with a verified report [§3, §4]
-- ``design_controller``  integral SMC with the faulty-loop check [§5]
+- ``design_controller``  integral SMC with the faulty-loop check [§5], from the corrected
+  measurement or from the observer's estimate; ``check_loop`` the observer-controller loop [§5.8]
 - ``check_existence``    every existence condition with verdict, numbers, reason and remedy [§4.2]
 - ``Scenario``, ``Step``, ``Theta``   simulation cases [§2, §6]
 - ``simulate``, ``SimResult``, ``SimState``, ``simulate_batch``   compiled simulation [§6]
@@ -25,7 +26,7 @@ a DeprecationWarning.
 from . import faults
 from ._deprecated import renamed as _renamed
 from .comparison import CaseResult, run_case
-from .design import ControllerDesign, DesignReport, ObserverDesign, design_controller, design_observer
+from .design import ControllerDesign, DesignReport, ObserverDesign, check_loop, design_controller, design_observer
 from .design.banks import ObserverBank, design_bank
 from .design.checks import check_existence, check_per_sensor_module
 from .errors import (ConfigError, DesignError, DimensionError, ForkliftFTCError, NonFiniteError, ParameterError,
@@ -57,7 +58,7 @@ def __getattr__(name):
 
 
 __all__ = ["faults", "LinearPlant", "Uncertainty", "design_observer", "design_controller", "ObserverDesign",
-           "ControllerDesign", "DesignReport", "Scenario", "Step", "Theta", "simulate", "SimResult", "SimState",
+           "check_loop", "ControllerDesign", "DesignReport", "Scenario", "Step", "Theta", "simulate", "SimResult", "SimState",
            "evaluate", "Metrics", "MetricWindows", "run_case", "CaseResult", "ForkliftFTCError", "DesignError",
            "DimensionError", "ParameterError", "NonFiniteError", "UnknownNameError", "ConfigError",
            "simulate_batch", "RealtimeFTC", "diagnose", "Diagnosis", "check_existence", "check_per_sensor_module",

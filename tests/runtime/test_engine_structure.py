@@ -209,3 +209,43 @@ def test_times_and_magnitudes_are_not_compiled_in():
     C = sa.P[S["C"]]
     assert all(st[S["C"].start + k] == C[k] for k in range(C.size))            # C = I: literal
     assert st[S["cp"].start + 5] is None                                       # sigma0 (a gain)
+
+
+@pytest.mark.compile
+def test_estimate_state_source_lane_kernel_equals_scalar():
+    """x_c = x_hat (theory §5.8) in the generated lane kernel: compiled in where every run shares
+    it (the pendulum, one lane), a per-lane select where a batch mixes it with the corrected
+    measurement (the DC motor, C = I); both equal the scalar kernel to rounding, 1e-9 relative as
+    the NumPy reference: these loops amplify rounding (the unstable pendulum: 7e-12 in u over 2000
+    steps; the DC motor's u of 110 V through the surface gain: 1e-11 with the batch structure,
+    1.4e-10 with none, where the NumPy loop and the scalar kernel differ by 1.2e-10 already with
+    the corrected measurement); flags and flag times exactly."""
+    from tests.design.test_anyplant import ctms_dc_motor, pendulum
+
+    pl = pendulum()
+    obs = ff.design_observer(pl, ["phi"], dt=1e-3)
+    ctrl = ff.design_controller(pl, monitored=["phi"], T_r=1.0, observer=obs)
+    scn = ff.Scenario(plant=pl, faults=(Bias("phi", 0.05, start=0.3),), monitored=("phi",), dt=1e-3, horizon=2.0,
+                      theta=None, T_r=1.0, reference=(ff.Step(0.0, math.inf, 0.2),))
+    assert_same_run(ff.simulate(scn, observer=obs, controller=ctrl, engine="simd"),
+                    ff.simulate(scn, observer=obs, controller=ctrl), atol=1e-9, relative=True)
+    dc = ctms_dc_motor()
+    obs = ff.design_observer(dc, ["omega"], dt=1e-3)
+    ctrls = [ff.design_controller(dc, monitored=["omega"], T_r=1.0, state_source=s, observer=obs)
+             for s in ("measurement", "estimate", "estimate")]
+    scns = [ff.Scenario(plant=dc, faults=(Bias("omega", b, start=0.3),), monitored=("omega",), dt=1e-3, horizon=2.0,
+                        theta=None, T_r=1.0, reference=(ff.Step(0.0, math.inf, 1.0),)) for b in (0.05, 0.05, -0.1)]
+    batch = simulate_batch(scns, observers=[obs] * 3, controllers=ctrls, log_every=1, engine="simd")
+    for s, c, b in zip(scns, ctrls, batch):
+        assert_same_run(b, ff.simulate(s, observer=obs, controller=c), atol=1e-9, relative=True)
+    assert not np.allclose(batch[0].u, batch[1].u)
+    src = BK.generate_source(*_batch_layout_and_structure(scns, obs, ctrls))
+    assert "select(xhf" in src                       # the mixed batch selects x_c per lane
+
+
+def _batch_layout_and_structure(scns, obs, ctrls):
+    from forklift_ftc.sim.simulate import pack_run
+
+    specs = [pack_run(s, obs, c) for s, c in zip(scns, ctrls)]
+    I = specs[0].layout.I
+    return I, BK.LANES, BK.batch_structure(np.array([sp.P for sp in specs]), BK.literal_classes(I))

@@ -32,3 +32,27 @@ def test_open_loop_equals_numpy_reference():
     t, x, u, fh = NumpyLoop(scn, obs, None).run(scn.n_steps)
     np.testing.assert_allclose(x, res.x, atol=1e-10)
     np.testing.assert_allclose(fh, res.f_hat, atol=1e-10)
+
+
+@pytest.mark.parametrize("variant", ["ismc", "smc"])
+def test_kernel_equals_numpy_reference_from_the_estimate(variant):
+    """x_c = x_hat (state_source 'estimate', theory §5.8) on the pendulum with C 3 x 4: the kernel
+    equals the NumPy loop to 1e-9 relative at every step, through the flag and T_r."""
+    import math
+
+    from forklift_ftc.faults import Bias
+    from tests.design.test_anyplant import pendulum
+
+    pl = pendulum()
+    obs = ff.design_observer(pl, ["phi"], dt=1e-3)
+    ctrl = ff.design_controller(pl, monitored=["phi"], T_r=2.0, observer=obs, variant=variant)
+    assert ctrl.state_source == "estimate"
+    scn = ff.Scenario(plant=pl, faults=(Bias("phi", 0.05, start=0.5),), monitored=("phi",), dt=1e-3, horizon=4.0,
+                      theta=None, T_r=2.0, reference=(ff.Step(0.0, math.inf, 0.2),), controller=variant)
+    res = ff.simulate(scn, observer=obs, controller=ctrl)
+    ref = NumpyLoop(scn, obs, ctrl)
+    t, x, u, fh = ref.run(scn.n_steps)
+    for a, b in ((x, res.x), (u, res.u), (fh, res.f_hat)):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+    assert 0.5 < res.flag_times[0] < 2.0
+    np.testing.assert_allclose(ref.flag_time, res.flag_times)

@@ -3,10 +3,11 @@
 from .augment import AugmentedSystem, augment
 from .checks import invariant_zeros, obsv_rank, smo_existence_checks, unobservable_modes
 from .controller import ControllerDesign, design_controller
+from .loop import check_loop
 from .lmi import LMISolution, compare_observer_designs, solve_observer_lmi
 from .observer import ObserverDesign, design_observer
 from .report import Check, DesignReport
 
 __all__ = ["AugmentedSystem", "augment", "invariant_zeros", "obsv_rank", "smo_existence_checks",
            "unobservable_modes", "ControllerDesign", "design_controller", "ObserverDesign", "design_observer",
-           "Check", "DesignReport", "LMISolution", "compare_observer_designs", "solve_observer_lmi"]
+           "Check", "DesignReport", "check_loop", "LMISolution", "compare_observer_designs", "solve_observer_lmi"]

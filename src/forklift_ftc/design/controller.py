@@ -30,12 +30,20 @@ class ControllerDesign:
     As : ndarray (n, n), Bs : ndarray (n, m)   reference model ``x_s' = A_s x_s + B_s r``
     Ss : ndarray (m, n)       sliding surface matrix, ``Ss B`` invertible
     SsB_inv : ndarray (m, m)
-    Cinv : ndarray (n, p)     maps corrected measurements to states (C square, invertible)
+    Cinv : ndarray (n, p)     maps corrected measurements to states (C square, invertible; zeros
+                              where C is not and the state comes from the estimate)
     tracked : tuple[int]      state indices tracked by r (one per input)
     tau, kappa_th, k_f, kappa_f, sigma0 : float   switching-gain terms (§5.4)
     T_r : float               FTC switch-on time [s] (inf: never)
     variant : str             "ismc" (proposed), "smc" (regular: no switching term), "noftc"
     report : DesignReport
+    state_source : str        "measurement" (x_c = C^-1 (y_m corrected), §5.1) or "estimate"
+                              (x_c = the observer's x_hat, §5.8); "auto" resolved at design time
+    fault_gains : tuple       sensor gains of the faulty-loop checks (§5.5, §5.8)
+    check_faulty_loops : bool whether a failing loop check raises (also in ``simulate``)
+    loop_check : DesignReport or None   the observer-controller loop check (§5.8), when the design
+                              was given an observer
+    loop_observer : ObserverDesign or None   the observer ``loop_check`` was made with
     """
 
     plant: LinearPlant
@@ -56,6 +64,11 @@ class ControllerDesign:
     T_r: float
     variant: str
     report: DesignReport
+    state_source: str = "measurement"
+    fault_gains: tuple = (0.0, 0.3)
+    check_faulty_loops: bool = True
+    loop_check: DesignReport | None = None
+    loop_observer: object = None
 
     @property
     def K_tot(self) -> np.ndarray:
@@ -85,13 +98,16 @@ def _place(name: str, A, B, poles, sc=None) -> np.ndarray:
 
 
 def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, variant: str = "ismc",
-                      options: ControllerOptions | dict | None = None, **overrides) -> ControllerDesign:
+                      options: ControllerOptions | dict | None = None, observer=None,
+                      **overrides) -> ControllerDesign:
     """Design the integral SMC of theory §5 by pole placement and run the faulty-loop check.
 
     Parameters
     ----------
     plant : LinearPlant
-        Nominal plant; the controller needs C square and invertible (state from the sensors).
+        Nominal plant.  With ``state_source="measurement"`` the controller needs C square and
+        invertible (state from the sensors, §5.1); with ``"estimate"`` (the default ``"auto"``
+        where C is not square or not invertible) it feeds back the observer's estimate (§5.8).
     monitored : sequence of sensor names/indices (required)
         The monitored sensors (S): before T_r the loop runs on their faulty signals, so the
         robustness check fails each of them in turn (theory §5.5).
@@ -108,6 +124,13 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
         report's ``defaults`` quantity says which.  The placements run on the balanced plant
         (:func:`~forklift_ftc.design.defaults.balance`) where it is badly scaled, and the
         invertibility tests (C, DC gain, ``Ss B``) are relative to the matrices' own scale.
+    observer : ObserverDesign, optional
+        The observer the controller will run with: the observer-controller loop of theory §5.8
+        (nominal and faulty, sampled at ``observer.dt``, ZOH) is then checked
+        (:func:`~forklift_ftc.design.loop.check_loop`), its report kept as ``loop_check`` and its
+        checks added to the report; a failing loop raises :class:`DesignError` naming the loop and
+        the eigenvalue (unless ``check_faulty_loops=False``).  Without it an ``"estimate"``
+        controller's loop is checked by ``simulate`` (at the scenario's dt and discretisation).
     **overrides
         Single options by name (``reference_poles=...``, ``check_faulty_loops=False``).
 
@@ -125,10 +148,24 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
         raise ParameterError(f"variant must be one of {VARIANTS}, got {variant!r}")
     A, B, C = plant.A, plant.B, plant.C
     n, m, p = plant.n_states, plant.n_inputs, plant.n_sensors
-    if p != n or _rel_singular(C):
-        raise DesignError(f"design_controller needs the state from the sensors: C must be square and "
-                          f"invertible, got C with shape {C.shape}", condition="C invertible")
-    Cinv = np.linalg.inv(C)
+    from .loop import STATE_SOURCES
+
+    source = o.state_source
+    if source not in STATE_SOURCES:
+        raise ParameterError(f"state_source must be one of {STATE_SOURCES}, got {source!r}")
+    invertible = p == n and not _rel_singular(C)
+    if source == "auto":
+        source = "measurement" if invertible else "estimate"
+    if source == "measurement" and not invertible:
+        raise DesignError(f"state_source='measurement' needs the state from the sensors: C must be square and "
+                          f"invertible, got C with shape {C.shape}; state_source='estimate' (or 'auto') feeds back "
+                          "the observer's estimate (theory §5.8)", condition="C invertible")
+    if observer is not None:
+        from .observer import ObserverDesign
+
+        if not isinstance(observer, ObserverDesign):
+            raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
+    Cinv = np.linalg.inv(C) if invertible else np.zeros((n, p))
     from .checks import ctrb_rank, uncontrollable_modes
     from .defaults import CONTROLLER_DERIVED, balance, controller_values, needs_balancing, preset_values
 
@@ -215,21 +252,23 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     ]
     # faulty-loop robustness (§5.5): before T_r the loop runs on x_c = C^-1 M C x
     mon = resolve_monitored(plant, monitored)
-    worst = []
-    for i in mon:
-        for gval in fault_gains:
-            Mg = np.eye(p)
-            Mg[i, i] = gval
-            Acl = A - B @ K_tot @ Cinv @ Mg @ C
-            ev, vec = np.linalg.eig(Acl)
-            kmax = int(np.argmax(ev.real))
-            mode = plant.state_names[int(np.argmax(np.abs(vec[:, kmax])))]
-            worst.append((plant.sensor_names[i], gval, float(ev[kmax].real), ev[kmax], mode))
-    bad = [w for w in worst if w[2] >= 0]
-    checks.append(Check("faulty loops before T_r Hurwitz", not bad,
-                        {f"{w[0]} x{w[1]:g}": round(w[2], 4) for w in worst}, "max Re eig < 0 for every case",
-                        "§5.5", "; ".join(f"sensor {w[0]} at gain {w[1]:g} gives max Re eig {w[2]:+.3f} "
-                                          f"(mode {np.round(w[3], 3)}, mostly {w[4]})" for w in bad)))
+    bad = []
+    if source == "measurement":
+        worst = []
+        for i in mon:
+            for gval in fault_gains:
+                Mg = np.eye(p)
+                Mg[i, i] = gval
+                Acl = A - B @ K_tot @ Cinv @ Mg @ C
+                ev, vec = np.linalg.eig(Acl)
+                kmax = int(np.argmax(ev.real))
+                mode = plant.state_names[int(np.argmax(np.abs(vec[:, kmax])))]
+                worst.append((plant.sensor_names[i], gval, float(ev[kmax].real), ev[kmax], mode))
+        bad = [w for w in worst if w[2] >= 0]
+        checks.append(Check("faulty loops before T_r Hurwitz", not bad,
+                            {f"{w[0]} x{w[1]:g}": round(w[2], 4) for w in worst}, "max Re eig < 0 for every case",
+                            "§5.5", "; ".join(f"sensor {w[0]} at gain {w[1]:g} gives max Re eig {w[2]:+.3f} "
+                                              f"(mode {np.round(w[3], 3)}, mostly {w[4]})" for w in bad)))
     if not checks[1].passed:
         raise DesignError(f"controller design: {checks[1].detail}; eig = {np.round(eig_err, 4).tolist()}",
                           condition=checks[1].name)
@@ -237,18 +276,46 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
         raise DesignError("controller design: faulty loop before T_r is not Hurwitz: " + checks[-1].detail +
                           " (theory §5.5); choose faster error poles or pass check_faulty_loops=False",
                           condition=checks[-1].name, details={"cases": bad})
+    # the observer-controller loop (§5.8): checked here when the observer is given
+    loop_check = None
+    extra = {}
+    if source == "estimate":
+        extra["state_source"] = "estimate (x_c = observer's x_hat, theory §5.8)"
+    if observer is not None:
+        from .loop import check_loop, failure_message
+
+        if set(observer.monitored) != set(mon):
+            raise ParameterError(f"the observer monitors {list(observer.monitored_names)}, the controller "
+                                 f"{[plant.sensor_names[i] for i in mon]}: they must monitor the same sensors")
+        probe = ControllerDesign(plant=plant, K0=K0, K=K, N0=N0, As=As, Bs=Bs, Ss=Ss, SsB_inv=SsB_inv, Cinv=Cinv,
+                                 tracked=tracked, tau=tau, kappa_th=kappa_th, k_f=k_f, kappa_f=kappa_f, sigma0=sigma0,
+                                 T_r=T_r, variant=variant, report=None, state_source=source,
+                                 fault_gains=tuple(fault_gains))
+        loop_check = check_loop(plant, observer, probe)
+        checks.extend(loop_check.checks)
+        extra["loop_eigenvalues"] = {k: v["eigenvalue"] for k, v in loop_check.quantities["loops"].items()}
+        if not loop_check.passed and check_faulty_loops:
+            raise DesignError("controller design: the observer-controller loop is unstable: " +
+                              failure_message(loop_check) + " (theory §5.8); or pass check_faulty_loops=False",
+                              condition=loop_check.failed()[0].name,
+                              details={"loops": loop_check.quantities["loops"]})
+    elif source == "estimate":
+        extra["loop_check"] = ("not run here (no observer given): simulate() checks the observer-controller "
+                               "loop, or call design.loop.check_loop (theory §5.8)")
     report = DesignReport(
         title=f"Integral SMC design for {plant.name} ({variant})", checks=tuple(checks),
         quantities={"K0": K0.ravel() if m == 1 else K0, "K": K.ravel() if m == 1 else K,
                     "K_tot": K_tot.ravel() if m == 1 else K_tot, "N0": N0.ravel() if m == 1 else N0,
                     "tracked_states": [plant.state_names[i] for i in tracked], "T_r": T_r,
                     "switching_gain_before_Tr": tau + kappa_th, "defaults": defaults,
-                    **({} if sc is None else {"balanced_state_scaling": sc})})
+                    **({} if sc is None else {"balanced_state_scaling": sc}), **extra})
     for arr in (K0, K, N0, As, Bs, Ss, SsB_inv, Cinv):
         arr.setflags(write=False)
     return ControllerDesign(plant=plant, K0=K0, K=K, N0=N0, As=As, Bs=Bs, Ss=Ss, SsB_inv=SsB_inv, Cinv=Cinv,
                             tracked=tracked, tau=tau, kappa_th=kappa_th, k_f=k_f, kappa_f=kappa_f, sigma0=sigma0,
-                            T_r=T_r, variant=variant, report=report)
+                            T_r=T_r, variant=variant, report=report, state_source=source,
+                            fault_gains=tuple(fault_gains), check_faulty_loops=bool(check_faulty_loops),
+                            loop_check=loop_check, loop_observer=observer)
 
 
 def _rel_singular(M, rtol: float = 1e-12) -> bool:

@@ -171,6 +171,20 @@ class ControllerOptions(DesignOptions):
         Raise :class:`DesignError` if a faulty loop before T_r is not Hurwitz (§5.5).
     reference_lqr, error_lqr : (Q, R) or None
         LQR weights to compute K0 (on (A, B)) or K (on (A_s, B)) instead of pole placement.
+    state_source : {"auto", "measurement", "estimate"}
+        What the controller feeds back as ``x_c`` (theory §5.1, §5.8).  ``"measurement"``: the
+        corrected measurement ``x_c = C^-1 (y - H theta - sum e_S(i) f_hat_i)`` of §5.1 (needs C
+        square and invertible; the faulty-loop check of §5.5 applies).  ``"estimate"``: the
+        observer's plant-state estimate ``x_c = x_hat`` (the first n entries of the observer
+        state), for any C: the controller and the observer are then one loop, and its
+        eigenvalues -- plant, output filter, observer and controller, switching terms left out,
+        nominal and with each monitored sensor at each of ``fault_gains`` before T_r -- are
+        checked by :func:`~forklift_ftc.design.loop.check_loop` (sampled at the observer's dt):
+        by ``design_controller(..., observer=obs)``, and by ``simulate`` before a run with a
+        controller not yet checked with that observer at the scenario's dt.  ``"auto"`` (the
+        default): ``"measurement"`` where C is square and invertible (the forklift, every plant
+        that measures its state), else ``"estimate"``.  ``check_faulty_loops=False`` reports a
+        failing loop without raising.
     """
 
     reference_poles: tuple | None = None
@@ -188,8 +202,9 @@ class ControllerOptions(DesignOptions):
     check_faulty_loops: bool = True
     reference_lqr: object = None
     error_lqr: object = None
+    state_source: str = "auto"
 
 
 #: arguments of the design functions that are not options (named in the error hint)
 _CALL_ARGS = {"ObserverOptions": ("plant", "monitored", "dt"),
-              "ControllerOptions": ("plant", "monitored", "T_r", "variant")}
+              "ControllerOptions": ("plant", "monitored", "T_r", "variant", "observer")}

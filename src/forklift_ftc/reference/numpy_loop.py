@@ -3,7 +3,8 @@
 This is the reference path of the compiled kernel: ``tests/test_reference.py`` checks that both
 give the same trajectories, and ``benchmarks/bench.py`` times it (and wraps it in a
 python-control ``NonlinearIOSystem``) as the performance baselines.  It supports the faults,
-theta modes, dropout hold, latched detection and the ISMC of the kernel.
+theta modes, dropout hold, latched detection and the ISMC of the kernel, from the corrected
+measurement or from the observer's estimate (``state_source``, theory §5.8).
 """
 
 from __future__ import annotations
@@ -140,7 +141,7 @@ class NumpyLoop:
         for i in range(len(S)):
             if corr[i]:
                 ym[S[i]] -= f_hat[i]                                # x_c = C^-1 (y_m - sum e_S f_hat)
-        x_c = c.Cinv @ ym
+        x_c = self.xh[:n].copy() if c.state_source == "estimate" else c.Cinv @ ym   # §5.8 / §5.1
         e_t = x_c - self.xs
         r = self.signal(t)
         if changed:                                                 # bumpless re-initialisation

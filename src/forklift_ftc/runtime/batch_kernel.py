@@ -89,7 +89,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 9
+GENERATOR_VERSION = 10
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks
@@ -565,8 +565,15 @@ class _Gen:
             a = self.let(f"{ym[oS[i]]} - {fh[i]}")
             ym[oS[i]] = self.sel(f"{corr[i]} > 0.5", a, ym[oS[i]])
         xc, et = [], []
+        xhat = self.val(self.P("cp", K.CP_XHAT), "xhf")   # x_c = x_hat (theory §5.8) where 1
         for i in range(n):
-            v = self.dot([(self.P("Cinv", i * p + j), ym[j]) for j in range(p)])
+            if xhat == "1.0":                # every run of the batch feeds back the estimate
+                v = self.let(self.X("xh", i), "xc")
+            elif xhat == "0.0":              # every run: the corrected measurement (as before)
+                v = self.dot([(self.P("Cinv", i * p + j), ym[j]) for j in range(p)])
+            else:
+                v = self.sel(f"{xhat} > 0.5", self.let(self.X("xh", i), "xc"),
+                             self.dot([(self.P("Cinv", i * p + j), ym[j]) for j in range(p)]))
             e_ = self.let(f"{v} - {self.X('xs', i)}", "et")
             self.sW("x_c", i, v)
             self.sW("e_t", i, e_)
@@ -907,7 +914,7 @@ def literal_classes(I: np.ndarray) -> np.ndarray:
         out[g.oP[f]:g.oP[f] + sizes[f]] = LIT_UNIT
     for j in (K.OP_THMODE, K.OP_FHMODE, K.OP_OBS):
         out[g.oP["op"] + j] = LIT_INT
-    for j in (K.CP_ON, K.CP_USESW, K.CP_FTC, K.CP_THKNOWN):
+    for j in (K.CP_ON, K.CP_USESW, K.CP_FTC, K.CP_THKNOWN, K.CP_XHAT):
         out[g.oP["cp"] + j] = LIT_INT
     for r in range(g.nf):
         for c in (0, 1, 5):                                  # kind, sensor, noise column

@@ -38,8 +38,9 @@ _GAIN, _STUCK, _BIAS, _DRIFT, _NOISE, _DROPOUT, _SAT = 0, 1, 2, 3, 4, 5, 6
 OP_AF, OP_DELTA, OP_LAM, OP_EPSL, OP_ETA, OP_RHOMIN, OP_RHOMAX, OP_J, OP_TD, OP_THMODE, OP_FHMODE, OP_OBS = range(12)
 N_OP = 12
 # controller parameter vector layout (block "cp")
-CP_ON, CP_TAU, CP_KTH, CP_KF, CP_KAPF, CP_SIG0, CP_TR, CP_USESW, CP_FTC, CP_THKNOWN = range(10)
-N_CP = 10
+# CP_XHAT: 1 = the controller feeds back the observer's plant-state estimate x_hat (theory §5.8)
+CP_ON, CP_TAU, CP_KTH, CP_KF, CP_KAPF, CP_SIG0, CP_TR, CP_USESW, CP_FTC, CP_THKNOWN, CP_XHAT = range(11)
+N_CP = 11
 # status codes
 STATUS_OK, STATUS_DIVERGED = 0, 1
 DIVERGENCE_LIMIT = 1e6
@@ -138,7 +139,7 @@ def measure(k, t, X, P, I, W, noise):
 def process(t, dt, X, P, I, W):
     """The algorithm at time t, from the raw measurement W[U(y)] (and W[U(theta)]).
 
-    Dropout hold -> e_y, s, nu, f_hat (§4.1, §4.5) -> latched flags (§4.6) -> x_c, sigma, u (§5).
+    Dropout hold -> e_y, s, nu, f_hat (§4.1, §4.5) -> latched flags (§4.6) -> x_c (corrected measurement or x_hat), sigma, u (§5).
     Updates the held samples, the discrete state and, on re-initialisation, the surface offset.
     """
     n, m, p, q, d, ns = I[0], I[1], I[2], I[3], I[4], I[6]
@@ -219,7 +220,8 @@ def process(t, dt, X, P, I, W):
         if ci != X[U(x_ds + 3 * q + i)]:
             changed = True
         X[U(x_ds + 3 * q + i)] = ci
-    # corrected measurement x_c = C^-1 (y - H theta - sum_{corrected i} e_S(i) f_hat_i)   (§5.1)
+    # corrected measurement x_c = C^-1 (y - H theta - sum_{corrected i} e_S(i) f_hat_i)   (§5.1),
+    # or the observer's estimate x_c = x_hat (the first n entries of xh, before this step's update)
     thknown = P[U(o_cp + CP_THKNOWN)] > 0.5
     for i in range(p):
         v = W[U(w_yu + i)]
@@ -230,10 +232,14 @@ def process(t, dt, X, P, I, W):
     for i in range(q):
         if X[U(x_ds + 3 * q + i)] > 0.5:
             W[U(w_ym + I[U(oS + i)])] -= W[U(w_fh + i)]
+    xhat = P[U(o_cp + CP_XHAT)] > 0.5        # x_c = x_hat, the observer's plant-state estimate (§5.8)
     for i in range(n):
-        v = 0.0
-        for j in range(p):
-            v += P[U(o_cinv + i * p + j)] * W[U(w_ym + j)]
+        if xhat:
+            v = X[U(x_xh + i)]
+        else:
+            v = 0.0
+            for j in range(p):
+                v += P[U(o_cinv + i * p + j)] * W[U(w_ym + j)]
         W[U(w_xc + i)] = v
         W[U(w_et + i)] = v - X[U(x_xs + i)]
     for j in range(m):

@@ -132,6 +132,7 @@ def pack_parameters(layout: Layout, *, Ap, Bp, An, Bn, plant, theta_table, obser
         cp[K.CP_USESW] = 0.0 if c.variant == "smc" else 1.0
         cp[K.CP_FTC] = 0.0 if c.variant == "noftc" else 1.0
         cp[K.CP_THKNOWN] = 0.0 if observer.theta_mode == 2 else 1.0
+        cp[K.CP_XHAT] = 1.0 if getattr(c, "state_source", "measurement") == "estimate" else 0.0
         put("K0", c.K0)
         put("K", c.K)
         put("N0", c.N0)

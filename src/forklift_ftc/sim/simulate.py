@@ -230,6 +230,8 @@ def resolve_designs(scenario: Scenario, observer, controller, *, observe: bool =
         opts = dict(monitored=scenario.monitored, T_r=scenario.T_r, variant=scenario.controller)
         opts.update(scenario.controller_options)
         controller = design_controller(plant, **opts)
+        if controller.state_source == "estimate":
+            check_designed_loop(scenario, observer, controller)
     else:
         if controller.variant != scenario.controller:
             raise ParameterError(f"controller was designed as variant {controller.variant!r}, scenario "
@@ -240,13 +242,40 @@ def resolve_designs(scenario: Scenario, observer, controller, *, observe: bool =
             raise ParameterError(f"controller was designed with T_r = {controller.T_r} s, scenario "
                                  f"{scenario.name!r} has T_r = {scenario.T_r} s (the metrics measure recovery "
                                  "from the scenario's T_r); design the controller with the scenario's T_r")
+        if controller.state_source == "estimate":
+            check_designed_loop(scenario, observer, controller)
     return observer, controller
+
+
+def check_designed_loop(scenario: Scenario, observer: ObserverDesign, controller: ControllerDesign):
+    """The observer-controller loop of a controller fed by the estimate (theory §5.8), at the
+    scenario's dt and discretisation: reused from the design where it was checked with this
+    observer there, else computed; a failing loop raises DesignError unless the controller was
+    designed with ``check_faulty_loops=False``.  Returns the loop report."""
+    from ..design.loop import check_loop, failure_message
+    from ..errors import DesignError
+
+    rep = controller.loop_check
+    if not (rep is not None and controller.loop_observer is observer
+            and math.isclose(rep.quantities["dt"], scenario.dt, rel_tol=1e-12)
+            and rep.quantities["discretisation"] == scenario.discretisation):
+        rep = check_loop(scenario.plant, observer, controller, dt=scenario.dt, discretisation=scenario.discretisation)
+    if not rep.passed and controller.check_faulty_loops:
+        raise DesignError(f"scenario {scenario.name!r}: the observer-controller loop is unstable: "
+                          f"{failure_message(rep)} (theory §5.8); or design the controller with "
+                          "check_faulty_loops=False", condition=rep.failed()[0].name,
+                          details={"loops": rep.quantities["loops"]})
+    return rep
 
 
 def check_observe(observe, scenario: Scenario, controller) -> None:
     """Validate ``observe``: a bool, and False only where the loop does not use the observer."""
     if not isinstance(observe, (bool, np.bool_)):
         raise ArgumentTypeError(f"observe must be a bool, got {type(observe).__name__}")
+    if not observe and controller is not None and getattr(controller, "state_source", None) == "estimate":
+        raise ParameterError(f"observe=False needs a loop that does not use the observer; scenario "
+                             f"{scenario.name!r} feeds the observer's estimate to the controller (state_source "
+                             "'estimate', theory §5.8), also in 'noftc'")
     if not observe and controller is not None and controller.variant != "noftc":
         raise ParameterError(f"observe=False needs a loop that does not use the observer (open loop or "
                              f"controller 'noftc'); scenario {scenario.name!r} runs {controller.variant!r}")

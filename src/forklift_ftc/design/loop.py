@@ -1,0 +1,199 @@
+"""The observer and the controller as one loop: the separation check (theory §5.8).
+
+With the controller fed by the observer's plant-state estimate (``state_source="estimate"``)
+the two are no longer separate designs: the loop is plant + output filter + observer +
+controller.  :func:`check_loop` computes the eigenvalues of its linear part -- the switching
+terms (the observer's injection ``nu`` and the controller's ``u_sw``) left out -- for the nominal
+loop and for each monitored sensor failed at each of the controller's ``fault_gains`` before
+``T_r`` (the reading ``y_i = g c_i x``), and says which loop fails and with which eigenvalue.
+
+The loop as the kernel runs it at the sample time ``T`` (theory §6), state ``w = [x; z; xh]``
+(n + p + n + p), ``E = [I_n, 0]`` the plant block of the observer state::
+
+    u_k     = -K_tot x_c,k   (+ K x_s + N0 r + u_sw: inputs of the loop, left out)
+    x_c     = E xh                      (estimate)   or   C^-1 M C x   (measurement)
+    x_k+1   = x_k + T (A_e x_k + B_e u_k)                         (truth, the ZOH increment form)
+    z_k+1   = z_k + T a_f (M C x_k - z_k)                        (output filter, forward Euler)
+    xh_k+1  = xh_k + T (Ab_e xh_k + Bb_e u_k + L (z_k - Cb xh_k))  (observer, §4.1, nu left out)
+
+so ``w_k+1 = Phi_M w_k``; the loop is stable when the spectral radius of ``Phi_M`` is below 1.
+``dt=0`` gives the continuous-time loop (``A`` for ``A_e``, max Re eig < 0).  The reference model
+``x_s' = A_s x_s + B_s r`` and the surface integral do not feed back through the linear part
+(``x_s`` is an input of the loop, the integral enters ``u`` only through ``u_sw``); their
+eigenvalues are those of ``A_s`` (checked by the controller design) and 1 (an integrator reset
+at every change of the corrected set).
+
+Separation: for ``M = I`` the loop is block-triangular in the coordinates ``[x; z; x - x_hat;
+z - z_hat]``; its eigenvalues are those of the state feedback ``Phi - Gamma K_tot``
+(``A - B K_tot`` in continuous time), of the observer's sampled error system ``I + T (Ab_e - L Cb)``
+(``Ab - L Cb``) and the filter's ``1 - T a_f`` (``-a_f``), p times: the separation principle,
+exact in the sampled loop too because the observer's model of the plant is the truth's own
+discretisation (for the nominal plant; ``dA``, ``dB`` are not in the check).  For a faulty sensor
+it does not hold: the observer sees ``g c_i x`` where its model predicts ``c_i x_hat``.  With
+Algorithm A (§4.3) the plant block of ``L`` has zero columns on the monitored sensors, so
+``x_hat`` does not depend on them and every faulty loop has the nominal eigenvalues (the faulty
+filter states are driven, not fed back); an observer whose plant-state estimate leans on a
+monitored sensor (Algorithm B, a hand-made ``L``) can make a faulty loop unstable before the
+injection takes the fault up.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import ArgumentTypeError, ParameterError
+from ..models.discrete import check_discretisation, increment_form
+from .report import Check, DesignReport
+
+#: what the controller feeds back (ControllerOptions.state_source)
+STATE_SOURCES = ("auto", "measurement", "estimate")
+
+
+def loop_matrix(plant, observer, controller, *, M=None, dt: float | None = None, discretisation: str = "zoh",
+                state_source: str | None = None) -> np.ndarray:
+    """The linear loop matrix of the module text, for the sensor gains ``M`` (p x p, default I).
+
+    Parameters
+    ----------
+    plant : LinearPlant          the nominal plant (the loop's truth)
+    observer : ObserverDesign
+    controller : ControllerDesign (supplies K_tot, C^-1 and its state source)
+    M : array_like (p, p), optional   sensor gains before T_r (diagonal: ``M_ii = g``)
+    dt : float, optional              sample time [s]; default the observer's; 0: continuous time
+    discretisation : {"zoh", "euler"}  the truth's and the observer model's discretisation (§6)
+    state_source : {"measurement", "estimate"}, optional   default the controller's
+
+    Returns
+    -------
+    ndarray (2 (n + p), 2 (n + p))   ``Phi_M`` (sampled) or the continuous loop matrix (dt = 0)
+    """
+    n, p = plant.n_states, plant.n_sensors
+    src = controller.state_source if state_source is None else state_source
+    if src not in ("measurement", "estimate"):
+        raise ParameterError(f"state_source must be 'measurement' or 'estimate', got {src!r}")
+    dt = observer.dt if dt is None else float(dt)
+    if not (math.isfinite(dt) and dt >= 0.0):
+        raise ParameterError(f"dt must be >= 0 (0: continuous time), got {dt!r}")
+    M = np.eye(p) if M is None else np.asarray(M, dtype=float)
+    A, B, C = plant.A, plant.B, plant.C
+    a_f = observer.aug.a_f
+    if dt > 0.0:
+        check_discretisation(discretisation)
+        Ae, Be = increment_form(A, B, dt, discretisation=discretisation)
+    else:
+        Ae, Be = A, B
+    Ab = np.array(observer.aug.Ab, dtype=float)
+    Ab[:n, :n] = Ae
+    Bb = np.zeros((n + p, B.shape[1]))
+    Bb[:n] = Be
+    Cb = observer.aug.Cb
+    L = observer.L
+    K = controller.K_tot
+    N = 2 * (n + p)
+    F = np.zeros((N, N))
+    ix, iz, ih = slice(0, n), slice(n, n + p), slice(n + p, N)
+    F[ix, ix] = Ae
+    F[iz, ix] = a_f * M @ C
+    F[iz, iz] = -a_f * np.eye(p)
+    F[ih, iz] = L
+    F[ih, ih] = Ab - L @ Cb
+    if src == "estimate":                                   # u = -K_tot E xh
+        F[ix, n + p:n + p + n] -= Be @ K
+        F[ih, n + p:n + p + n] -= Bb @ K
+    else:                                                   # u = -K_tot C^-1 M C x
+        G = K @ controller.Cinv @ M @ C
+        F[ix, ix] -= Be @ G
+        F[ih, ix] -= Bb @ G
+    return np.eye(N) + dt * F if dt > 0.0 else F
+
+
+def check_loop(plant, observer, controller, *, dt: float | None = None, discretisation: str = "zoh",
+               fault_gains=None, state_source: str | None = None) -> DesignReport:
+    """Eigenvalues of the combined loop (plant, filter, observer, controller; switching terms left
+    out), nominal and with each monitored sensor at each fault gain before T_r (theory §5.8).
+
+    Parameters
+    ----------
+    plant : LinearPlant
+    observer : ObserverDesign
+    controller : ControllerDesign
+    dt : float, optional
+        Sample time [s] (default the observer's); 0: the continuous-time loop.
+    discretisation : {"zoh", "euler"}
+        As the scenario's (§6).
+    fault_gains : sequence of float, optional
+        Default the controller's (``ControllerOptions.fault_gains``, 0 and 0.3).
+    state_source : {"measurement", "estimate"}, optional
+        Default the controller's.
+
+    Returns
+    -------
+    DesignReport
+        One check per loop (``"nominal loop stable"``, ``"loop with sensor phi at gain 0 stable"``,
+        ...); its value is the worst eigenvalue (sampled: its modulus, the requirement < 1;
+        continuous: its real part, < 0); ``quantities``: per loop the worst eigenvalue and its
+        continuous-time equivalent ``log(z) / dt`` [1/s], ``dt``, ``discretisation`` and the
+        state source.  ``report.passed`` is the verdict; a failed check's ``detail`` names the
+        loop and the eigenvalue.
+    """
+    from .controller import ControllerDesign
+    from .observer import ObserverDesign
+
+    if not isinstance(observer, ObserverDesign):
+        raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
+    if not isinstance(controller, ControllerDesign):
+        raise ArgumentTypeError(f"controller must be a ControllerDesign, got {type(controller).__name__}")
+    if observer.plant.A.shape != plant.A.shape or observer.plant.C.shape != plant.C.shape \
+            or controller.K_tot.shape != (plant.n_inputs, plant.n_states):
+        raise ParameterError("check_loop: the plant, the observer and the controller have other dimensions")
+    dt = observer.dt if dt is None else float(dt)
+    src = controller.state_source if state_source is None else state_source
+    gains = tuple(getattr(controller, "fault_gains", (0.0, 0.3)) if fault_gains is None else fault_gains)
+    sampled = dt > 0.0
+    cases = [("nominal", None, None)] + [(plant.sensor_names[i], i, g) for i in observer.monitored for g in gains]
+    checks, per_loop = [], {}
+    for sensor, i, g in cases:
+        M = np.eye(plant.n_sensors)
+        if i is not None:
+            M[i, i] = g
+        ev = np.linalg.eigvals(loop_matrix(plant, observer, controller, M=M, dt=dt, discretisation=discretisation,
+                                           state_source=src))
+        k = int(np.argmax(np.abs(ev) if sampled else ev.real))
+        lam = complex(ev[k])
+        worst = abs(lam) if sampled else lam.real
+        ok = bool(worst < 1.0) if sampled else bool(worst < 0.0)
+        s_eq = complex(np.log(lam) / dt) if sampled and lam != 0 else (lam if not sampled else complex(-math.inf))
+        name = "nominal loop" if i is None else f"loop with sensor {sensor} at gain {g:g}"
+        key = "nominal" if i is None else f"{sensor} x{g:g}"
+        per_loop[key] = {"eigenvalue": lam, "s_equivalent": s_eq, "stable": ok}
+        if sampled:
+            why = (f"{name} (before T_r, x_c from the {src}) is unstable: eigenvalue {_c(lam)} of the sampled loop, "
+                   f"|z| = {abs(lam):.6g} >= 1 (s = log(z)/dt = {_c(s_eq)} 1/s)")
+        else:
+            why = f"{name} (before T_r, x_c from the {src}) is unstable: eigenvalue {_c(lam)}, Re >= 0"
+        checks.append(Check(f"{name} stable", ok, round(worst, 12),
+                            "spectral radius < 1" if sampled else "max Re eig < 0", "§5.8",
+                            "" if ok else why + (_REMEDY_NOMINAL if i is None else _REMEDY_FAULTY)))
+    return DesignReport(title=f"Observer-controller loop of {plant.name} ({src}, "
+                              f"{'dt = %g s, %s' % (dt, discretisation) if sampled else 'continuous time'})",
+                        checks=tuple(checks),
+                        quantities={"loops": per_loop, "dt": dt, "discretisation": discretisation if sampled else None,
+                                    "state_source": src, "fault_gains": gains})
+
+
+_REMEDY_NOMINAL = ("; the state feedback or the observer's error system is unstable at this sample time: "
+                   "sample faster or choose slower poles")
+_REMEDY_FAULTY = ("; the plant-state estimate (or the measurement) leans on this sensor: use an observer whose "
+                  "estimate does not use the monitored sensors (Algorithm A, §4.3), or other error poles")
+
+
+def failure_message(report: DesignReport) -> str:
+    """The failed loops of a :func:`check_loop` report, one sentence each."""
+    return "; ".join(c.detail for c in report.failed())
+
+
+def _c(z: complex) -> str:
+    z = complex(z)
+    return f"{z.real:+.6g}{z.imag:+.6g}j" if z.imag else f"{z.real:+.6g}"
