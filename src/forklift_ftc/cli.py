@@ -2,8 +2,9 @@
 
 Commands: ``reproduce`` (the paper's experiment), ``simulate`` (a TOML scenario), ``design``
 (print the design reports), ``check`` (existence checks with verdicts), ``diagnose`` (run the
-observer over a recorded log), ``isolate`` (observer-bank isolation study), ``schedule`` (fixed vs
-gain-scheduled design on the forklift family).  Bad input gives a one-line error and exit code 2.
+observer over a recorded log), ``monitor`` (the diagnoser live on a CAN bus), ``isolate``
+(observer-bank isolation study), ``schedule`` (fixed vs gain-scheduled design on the forklift
+family).  Bad input gives a one-line error and exit code 2.
 """
 
 from __future__ import annotations
@@ -115,6 +116,32 @@ def build_parser() -> argparse.ArgumentParser:
                    help="timestamps going backwards (beyond --order-tolerance) are an error instead of sorted")
     g.add_argument("--order-tolerance", type=float, metavar="S", help="backward steps up to S seconds are sorted "
                    "even with --strict-order (default 0)")
+
+    mo = sub.add_parser("monitor", help="run the diagnoser (and with --ftc the FTC) live on a CAN bus")
+    mo.add_argument("--interface", required=True, help="python-can interface: socketcan, virtual, pcan, ...")
+    mo.add_argument("--channel", required=True, help="its channel: can0, vcan0, a virtual bus name, ...")
+    mo.add_argument("--signals", type=Path, required=True, metavar="MAP.toml",
+                    help="signal map: which CAN signal feeds which sensor and input (forklift_ftc.io.signals)")
+    mo.add_argument("--dbc", type=Path, help="DBC of the bus (default: the map's [log] dbc); it also defines the "
+                                             "published FTC_DIAG / FTC_CMD messages unless --diag-dbc is given")
+    mo.add_argument("--diag-dbc", type=Path, help="DBC defining FTC_DIAG (and FTC_CMD with --ftc), if not --dbc")
+    src = mo.add_mutually_exclusive_group()
+    src.add_argument("--config", type=Path, help="scenario file giving plant, monitored set, observer options, "
+                                                 "theta, the controller and (default) dt")
+    src.add_argument("--plant", type=Path, help="plant file (no output disturbance assumed)")
+    mo.add_argument("--monitored", help="comma-separated monitored sensors")
+    mo.add_argument("--ftc", action="store_true", help="run the FTC controller too and publish its command (FTC_CMD)")
+    mo.add_argument("--dt", type=_positive_float, help="sample time [s] (default: the map's [resample] dt, else the "
+                                                       "--config scenario's)")
+    mo.add_argument("--timeout", type=_positive_float, metavar="S",
+                    help="a held sample older than S seconds is a dropout (default: the map's, else 2.5 dt)")
+    mo.add_argument("--lag", type=float, metavar="S", help="a sample whose frames are not all there runs S seconds "
+                                                           "after its time (default: the timeout)")
+    mo.add_argument("--duration", type=_positive_float, metavar="S", help="stop after S seconds (default: run until "
+                                                                        "SIGINT / SIGTERM)")
+    mo.add_argument("--every", type=int, default=1, metavar="K",
+                    help="a JSON line every K samples (default 1; a sample at which a flag latches always has one)")
+    mo.add_argument("--no-lines", action="store_true", help="no JSON line per sample (the summary only)")
 
     b = sub.add_parser("isolate", help="which observer-bank scheme isolates which fault pattern (forklift)")
     b.add_argument("--dt", type=_positive_float, default=1e-3, help="Euler step [s] (default 1e-3)")
@@ -232,7 +259,10 @@ def _cmd_design(args) -> int:
     if scn is not None and scn.controller is not None:
         opts = dict(monitored=mon, T_r=scn.T_r, variant=scn.controller)
         opts.update(scn.controller_options)
-        reports.append(design_controller(plant, **opts).report)
+        ctrl = design_controller(plant, **opts)
+        if ctrl.state_source == "estimate":          # the observer-controller loop (theory §5.8)
+            ctrl = design_controller(plant, observer=obs, **opts)
+        reports.append(ctrl.report)
     elif scn is None and plant.n_sensors == plant.n_states:
         reports.append(design_controller(plant, monitored=mon, check_faulty_loops=False).report)
     if args.compare:
@@ -330,6 +360,43 @@ def _diagnose_field_log(args, plant, mon, scn) -> int:
     return 0
 
 
+def _cmd_monitor(args) -> int:
+    """monitor: forklift_ftc.io.live.Monitor on a python-can bus until --duration or SIGINT/SIGTERM;
+    JSON lines (one per sample) then the summary as the last line on stdout, one line on stderr."""
+    import signal
+
+    from .io.live import Monitor, open_bus
+
+    plant, mon, scn = _plant_and_monitored(args)
+    scenario = scn if args.config is not None else None
+    bus = open_bus(args.interface, args.channel)
+    try:
+        monitor = Monitor(bus, args.signals, dbc=args.dbc, diag_dbc=args.diag_dbc, dt=args.dt, scenario=scenario,
+                          plant=plant if args.plant is not None else None, monitored=mon,
+                          theta=scn.theta if scn is not None else None, ftc=args.ftc, timeout=args.timeout,
+                          lag=args.lag, every=args.every, lines=None if args.no_lines else sys.stdout)
+        saved = {}
+
+        def stop(signum, frame):
+            monitor.request_stop()
+            monitor.stopped_by = signal.Signals(signum).name
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            saved[sig] = signal.signal(sig, stop)
+        try:
+            print(f"forklift-ftc monitor: listening on {args.interface} {args.channel} (dt = {monitor.dt:g} s)",
+                  file=sys.stderr, flush=True)
+            summary = monitor.run(args.duration)
+        finally:
+            for sig, h in saved.items():
+                signal.signal(sig, h)
+    finally:
+        bus.shutdown()
+    print(json.dumps({"summary": summary}), flush=True)
+    print(monitor.summary_text(), file=sys.stderr)
+    return 0
+
+
 def _cmd_isolate(args) -> int:
     from .paper.isolation import isolation_study
 
@@ -410,7 +477,7 @@ def _campaign_report(root, html_path, as_json: bool) -> int:
 
 
 COMMANDS = {"reproduce": _cmd_reproduce, "isolate": _cmd_isolate, "schedule": _cmd_schedule, "simulate": _cmd_simulate, "design": _cmd_design, "check": _cmd_check,
-            "diagnose": _cmd_diagnose, "campaign": _cmd_campaign}
+            "diagnose": _cmd_diagnose, "monitor": _cmd_monitor, "campaign": _cmd_campaign}
 
 
 def main(argv=None) -> int:

@@ -25,8 +25,8 @@ class RealtimeFTC:
     observer : ObserverDesign
         Its ``dt`` is the sample period [s] the stepper must be called at.
     controller : ControllerDesign, optional
-        None: observer only (``step`` returns the fault estimates; ``u`` stays 0 unless an input
-        is given to :meth:`set_input`).
+        None: observer only (``step`` returns the applied input: the reference plus the input
+        given to :meth:`set_input`, 0 until then).
     theta : Theta, optional
         The known output disturbance model (None: none).
     reference : sequence of Step
@@ -60,6 +60,10 @@ class RealtimeFTC:
         n, m, p, q, d = plant.n_states, plant.n_inputs, plant.n_sensors, len(observer.monitored), plant.n_disturbances
         self.observer, self.controller, self.dt = observer, controller, observer.dt
         sig = steps_table(ref, m)
+        n_ref = sig.shape[0]
+        if controller is None:
+            # observer only: one always-active row per input carries the applied input (set_input)
+            sig = np.vstack([sig, [[-np.inf, np.inf, float(j), 0.0] for j in range(m)]])
         self._layout = make_layout(n=n, m=m, p=p, q=q, d=d, nf=0, ns=sig.shape[0], nn=0,
                                    monitored=list(observer.monitored))
         th = theta.table(d) if theta is not None else np.zeros((d, 4))
@@ -85,6 +89,12 @@ class RealtimeFTC:
         self.flags = self._X[ds:ds + q]
         self.rho = self._X[lay.X_slices["rho"]]
         self._p = p
+        self._m = m
+        if controller is None:
+            o = opar + lay.P_slices["sig"].start + 4 * n_ref + 3
+            self._u_in = self._B[o:o + 4 * m:4]            # a view: the value column of the input rows
+        else:
+            self._u_in = None
         saved = self._B.copy()
         K.rt_step_packed(self._y, 0.0, self._B, self._I)          # compile now, then restore
         self._B[:] = saved
@@ -98,6 +108,15 @@ class RealtimeFTC:
         """
         K.rt_step_packed(y, t, self._B, self._I)
         return self.u
+
+    def set_input(self, u) -> None:
+        """Observer only (no controller): the input ``u`` (m,) applied to the plant from the next
+        :meth:`step` on (held until set again; added to the reference, if any), as a diagnosis of
+        measured (y, u) uses it.  Allocates nothing for a float array of shape (m,)."""
+        if self._u_in is None:
+            raise ParameterError("set_input is for an observer-only stepper; with a controller the stepper "
+                                 "computes u itself")
+        self._u_in[:] = u
 
     def check_sample(self, y) -> np.ndarray:
         """Validate a sample once (shape (p,), float64, no Inf) and return it as the array to pass

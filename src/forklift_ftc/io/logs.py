@@ -45,7 +45,7 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["FORMATS", "CAN_FORMATS", "RawChannel", "RawLog", "read_log", "format_of", "load_dbc"]
+__all__ = ["FORMATS", "CAN_FORMATS", "RawChannel", "RawLog", "read_log", "format_of", "load_dbc", "dbc_channels"]
 
 #: format name -> file suffixes
 FORMATS = {"csv": (".csv", ".txt", ".tsv"), "parquet": (".parquet", ".pq"), "mf4": (".mf4", ".mdf", ".mf3", ".dat"),
@@ -407,6 +407,24 @@ def load_dbc(dbc):
     return db
 
 
+def dbc_channels(db) -> dict:
+    """The channel names a DBC gives: ``MESSAGE.SIGNAL`` for every signal, and the bare ``SIGNAL``
+    where one message defines it; name -> (message, signal) of the cantools database ``db``."""
+    count: dict = {}
+    for m in db.messages:
+        for s in m.signals:
+            count[s.name] = count.get(s.name, 0) + 1
+    out = {}
+    for m in db.messages:
+        for s in m.signals:
+            out[f"{m.name}.{s.name}"] = (m, s)
+    for m in db.messages:
+        for s in m.signals:
+            if count[s.name] == 1:
+                out[s.name] = (m, s)
+    return out
+
+
 #: lines of an ASC file that are not events (compared after strip, lowercase)
 _ASC_HEADER = ("date ", "base ", "internal events logged", "no internal events logged", "//", "begin triggerblock",
                "end triggerblock", "version ")
@@ -502,20 +520,15 @@ def _read_can(path, fmt, dbc, want) -> RawLog:
         raise ConfigError(f"{path}: the DBC {dbc_name} decodes none of its {n_frames} frame(s) (ids {ids}); "
                           f"expected ids it defines: {defined}")
     # channel names: MESSAGE.SIGNAL, and the bare SIGNAL where it is unique in the DBC
-    count: dict = {}
-    for m in db.messages:
-        for s in m.signals:
-            count[s.name] = count.get(s.name, 0) + 1
-    units = {(m.name, s.name): (s.unit or None) for m in db.messages for s in m.signals}
+    names = dbc_channels(db)
     chans = {}
-    for (mname, sname), rows in data.items():
-        arr = np.asarray(rows, dtype=float)
-        for name in (f"{mname}.{sname}",) + ((sname,) if count[sname] == 1 else ()):
-            if want is None or name in want:
-                chans[name] = RawChannel(name, arr[:, 0].copy(), arr[:, 1].copy(), units[(mname, sname)])
+    arrays = {key: np.asarray(rows, dtype=float) for key, rows in data.items()}
+    for name, (m, s) in names.items():
+        arr = arrays.get((m.name, s.name))
+        if arr is not None and (want is None or name in want):
+            chans[name] = RawChannel(name, arr[:, 0].copy(), arr[:, 1].copy(), s.unit or None)
     info = {"frames": n_frames, "frames_decoded": n_dec, "frames_unknown_id": n_unknown,
             "unknown_ids": [f"0x{i:X}" for i in sorted(unknown)], "dbc": dbc_name,
             "available": [f"{m.name}.{s.name}" for m in db.messages for s in m.signals],
-            "messages": {f"{m.name}.{s.name}": (m.name, m.frame_id) for m in db.messages for s in m.signals} |
-                        {s.name: (m.name, m.frame_id) for m in db.messages for s in m.signals if count[s.name] == 1}}
+            "messages": {name: (m.name, m.frame_id) for name, (m, s) in names.items()}}
     return RawLog(path=path, format=fmt, channels=chans, info=info)

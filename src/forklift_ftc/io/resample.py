@@ -33,13 +33,73 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["ResampleReport", "resample", "default_dt", "DEFAULT_TIMEOUT_STEPS"]
+__all__ = ["ResampleReport", "HoldRule", "resample", "default_dt", "time_origin", "DEFAULT_TIMEOUT_STEPS"]
 
 #: default timeout, in grid steps
 DEFAULT_TIMEOUT_STEPS = 2.5
 #: clock times above this [s] are taken as absolute (epoch) and moved to start at 0
 ABSOLUTE_TIME_S = 1e6
 _EPS = 1e-6      # of dt: "at or before" tolerance for rounding of delays and time units
+
+
+def time_origin(first: float) -> float:
+    """Rule 2: the time [s] that becomes t = 0, given the earliest record: that record's time when
+    it looks like an absolute clock time (above :data:`ABSOLUTE_TIME_S`), else 0."""
+    return float(first) if first > ABSOLUTE_TIME_S else 0.0
+
+
+@dataclass(frozen=True)
+class HoldRule:
+    """Rules 3-5 for one grid step: which record a grid time holds and when it is too old.
+
+    One rule for :func:`resample` (a whole log, vectorised) and the live monitor
+    (:mod:`forklift_ftc.io.live`, one grid time at a time); the methods take scalars or arrays.
+
+    Attributes
+    ----------
+    dt : grid step [s]
+    timeout : a record older than this at a grid time is a dropout [s]
+    eps : the "at or before" tolerance [s]: 1e-6 dt, or 4 float64 spacings of the clock times'
+        magnitude where that is coarser (absolute clock times)
+    """
+
+    dt: float
+    timeout: float
+    eps: float
+
+    @classmethod
+    def make(cls, dt, timeout=None, *, magnitude: float = 0.0, source: str = "log") -> "HoldRule":
+        """The rule for step ``dt`` (> 0), ``timeout`` (default ``DEFAULT_TIMEOUT_STEPS * dt``, > 0) and
+        clock times up to ``magnitude`` [s] (their float64 resolution widens ``eps``)."""
+        dt = float(dt)
+        if not (np.isfinite(dt) and dt > 0):
+            raise ConfigError(f"{source}: dt must be > 0, got {dt!r}")
+        timeout = DEFAULT_TIMEOUT_STEPS * dt if timeout is None else float(timeout)
+        if not (np.isfinite(timeout) and timeout > 0):
+            raise ConfigError(f"{source}: timeout must be > 0 s, got {timeout!r}")
+        eps = max(_EPS * dt, 4.0 * float(np.spacing(abs(float(magnitude)))))
+        return cls(dt=dt, timeout=timeout, eps=eps)
+
+    def first_tick(self, start):
+        """Rule 3: the index k >= 0 of the first grid time at or after ``start`` (to ``eps``)."""
+        return max(0, int(np.ceil((start - self.eps) / self.dt)))
+
+    def last_tick(self, end):
+        """Rule 3: the index of the last grid time at or before ``end`` (to ``eps``)."""
+        return int(np.floor((end + self.eps) / self.dt))
+
+    def search_key(self, t_grid):
+        """Rule 4: a record at ``t`` is held at grid time ``t_grid`` when ``t <= search_key(t_grid)``
+        (the last such record: ``searchsorted(times, search_key(t_grid), side="right") - 1``)."""
+        return t_grid + self.eps
+
+    def at_or_before(self, t_record, t_grid):
+        """Rule 4: the record at ``t_record`` is available at ``t_grid``."""
+        return t_record <= self.search_key(t_grid)
+
+    def stale(self, t_record, t_grid):
+        """Rule 5: the record held at ``t_grid`` is older than the timeout (a dropout for a sensor)."""
+        return (t_grid - t_record) > self.timeout + self.eps
 
 
 @dataclass
@@ -105,12 +165,8 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
     -------
     (t (K,), values dict name -> (K,), ResampleReport)
     """
-    dt = float(dt)
-    if not (np.isfinite(dt) and dt > 0):
-        raise ConfigError(f"{source}: dt must be > 0, got {dt!r}")
-    timeout = DEFAULT_TIMEOUT_STEPS * dt if timeout is None else float(timeout)
-    if not (np.isfinite(timeout) and timeout > 0):
-        raise ConfigError(f"{source}: timeout must be > 0 s, got {timeout!r}")
+    rule = HoldRule.make(dt, timeout, source=source)          # validates dt and timeout
+    dt, timeout = rule.dt, rule.timeout
     if order_tolerance < 0:
         raise ConfigError(f"{source}: order_tolerance must be >= 0 s, got {order_tolerance!r}")
     sorted_ch, stats = {}, {}
@@ -136,14 +192,14 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
         stats[name] = {"records": int(t.size), "reordered": int(np.count_nonzero(back)), "duplicates": dup}
     first = min(ts[0] for ts, _ in sorted_ch.values())
     big = max(max(abs(ts[0]), abs(ts[-1])) for ts, _ in sorted_ch.values())
-    eps = max(_EPS * dt, 4.0 * float(np.spacing(big)))    # clock times: their float64 resolution
-    origin = float(first) if first > ABSOLUTE_TIME_S else 0.0
+    rule = HoldRule.make(dt, timeout, magnitude=big, source=source)   # clock times: their float64 resolution
+    origin = time_origin(first)
     if origin:
         sorted_ch = {k: (ts - origin, vs) for k, (ts, vs) in sorted_ch.items()}
     start = max(ts[0] for ts, _ in sorted_ch.values())
     end = max(ts[-1] for ts, _ in sorted_ch.values())
-    k0 = max(0, int(np.ceil((start - eps) / dt)))      # records before t = 0 only give the first held value
-    k1 = int(np.floor((end + eps) / dt))
+    k0 = rule.first_tick(start)      # records before t = 0 only give the first held value
+    k1 = rule.last_tick(end)
     K = k1 - k0 + 1
     if K < 2:
         raise ConfigError(f"{source}: the mapped channels overlap for {max(0.0, end - start):.3g} s only "
@@ -152,14 +208,14 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
     sens = set(sensors)
     out = {}
     for name, (ts, vs) in sorted_ch.items():
-        idx = np.searchsorted(ts, tg + eps, side="right") - 1      # >= 0: every channel has started
+        idx = np.searchsorted(ts, rule.search_key(tg), side="right") - 1      # >= 0: every channel has started
         age = tg - ts[idx]
-        stale = age > timeout + eps
+        stale = rule.stale(ts[idx], tg)
         val = vs[idx].copy()
         held = np.zeros(K, dtype=bool)
         held[1:] = idx[1:] == idx[:-1]
         held &= ~stale
-        in_range = int(np.count_nonzero(ts <= tg[-1] + eps) - np.count_nonzero(ts < ts[idx[0]]))
+        in_range = int(np.count_nonzero(rule.at_or_before(ts, tg[-1])) - np.count_nonzero(ts < ts[idx[0]]))
         used = int(np.unique(idx).size)
         st = stats[name]
         if name in sens:

@@ -1,0 +1,596 @@
+"""Live operation on a CAN bus: the diagnoser (and, with ``ftc=True``, the FTC) on frames as they
+arrive (:class:`Monitor`; the command line's ``forklift-ftc monitor``).
+
+bus (python-can) --DBC + signal map--> records per channel (plant units, own timestamps)
+--sample clock at dt: hold / timeout (the rule of :mod:`forklift_ftc.io.resample`)--> y, u
+--RealtimeFTC--> f_hat, flags (, u) --> a diagnostic frame per sample (and a JSON line)
+
+**Time.**  A frame's time is its bus timestamp (``msg.timestamp``: the kernel's receive time on
+socketcan) less the map's ``delay`` of the channel.  Times are moved as :func:`resample` moves
+them (rule 2: absolute clock times, above 1e6 s, start at 0 with the first mapped frame; smaller
+ones, a replayed log's, are used as they are), so the grid ``t_k = k dt`` is that of an offline
+diagnosis of the same frames.
+
+**Sample clock.**  The first tick is the first grid time at which every mapped channel has a
+record (rule 3; if a channel has none ``start_timeout`` s after the first frame, the ticks start
+without it and it is a dropout).  Tick ``k`` runs as soon as every mapped channel has delivered a
+record newer than ``t_{k-1}`` (its sample for this tick: the tick is *event*-driven and follows the
+bus), or else when the bus clock passes ``t_k + lag`` (a *deadline* tick: a frame is missing).
+At the tick, each channel holds its last record at or before ``t_k``, and a record older than
+the timeout is a dropout: NaN for a sensor (the observer holds the last good sample and flags a
+monitored sensor at once, theory §4.6), the last value for an input (counted ``stale``) —
+:class:`~forklift_ftc.io.resample.HoldRule`, the offline rule itself.  The bus clock is the
+monitor's ``clock`` less the smallest (receive time - frame timestamp) seen so far.
+
+**Defects never stop the loop.**  A frame of an id the DBC does not define is counted
+(``unknown_id``); a frame of a mapped message whose length is not the DBC's, or that does not
+decode, is counted (``malformed``) and is a record without a value: a dropout of its sensors at the
+tick that holds it (its inputs keep their last good value); a missing frame is a held sample and,
+past the timeout, a dropout; a frame that arrives after its tick ran is counted ``late`` (and is
+held from the next tick on if it is the newest).  All counts are in :meth:`Monitor.summary`.
+
+**Outputs per tick.**  One frame of the DBC's diagnostic message (default ``FTC_DIAG``: signals
+``fhat_<sensor>``, ``flag_<sensor>``, optional ``dropout_<sensor>`` and ``diag_counter``), with
+``ftc=True`` one frame of the command message (default ``FTC_CMD``: ``cmd_<input>``, optional
+``cmd_counter``), then one JSON line (every ``every``-th tick and every tick at which a flag
+latches) to ``lines``.  Differences from the offline rule: a message faster than dt gives its
+first record of a tick's interval to the event-driven tick (offline: the last), and a frame later
+than ``lag`` is held one tick late.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from .logs import RawChannel, RawLog, dbc_channels, load_dbc
+from .resample import HoldRule, time_origin
+from .signals import SignalMap, load_signal_map
+
+__all__ = ["Monitor", "open_bus", "DIAG_MESSAGE", "CMD_MESSAGE"]
+
+#: the diagnostic message the monitor publishes (examples/logs/forklift.dbc defines it)
+DIAG_MESSAGE = "FTC_DIAG"
+#: the corrected command (with ftc=True)
+CMD_MESSAGE = "FTC_CMD"
+_COUNTS = ("records", "held", "dropped", "stale", "missing", "superseded", "reordered", "late", "malformed")
+
+
+def open_bus(interface: str, channel, **kwargs):
+    """A python-can bus (``can.Bus(interface=..., channel=...)``); ConfigError naming the interface
+    and channel when it cannot be opened (no such interface, no such device, no permission)."""
+    import can
+
+    try:
+        return can.Bus(interface=interface, channel=channel, **kwargs)
+    except Exception as exc:  # noqa: BLE001 - python-can raises CanError, OSError, ValueError, ImportError
+        why = " ".join(str(exc).split()) or type(exc).__name__
+        raise ConfigError(f"cannot open CAN interface {interface!r} channel {channel!r}: {why}") from None
+
+
+@dataclass
+class _Channel:
+    key: str
+    role: str
+    target: str
+    index: int            # into y or u
+    signal: str
+    sign: float
+    factor: float
+    scale: float
+    offset: float
+    delay: float
+    sensor: bool
+
+
+class Monitor:
+    """The diagnoser (and FTC) live on a CAN bus; module docstring for the rules.
+
+    Parameters
+    ----------
+    bus : a python-can bus (``recv(timeout)``; also ``send`` unless ``out_bus`` is given), or any
+        object with the same ``recv`` (tests inject one that runs faster than real time).
+    signals : signal-map TOML path or :class:`SignalMap` (the ``[inputs]`` channels feed the
+        observer the applied input; with ``ftc=True`` the controller computes it instead).
+    dbc : DBC path or cantools database (default: the map's ``[log] dbc``).
+    dt : sample time [s] (default: the map's ``[resample] dt``, else the ``scenario``'s).
+    scenario, plant, monitored, observer_options, theta, discretisation : as
+        :func:`forklift_ftc.io.field.diagnose_log` (default: the paper's S1 design).
+    ftc : run the scenario's controller (ISMC) and publish its command.
+    timeout : a held record older than this is a dropout [s] (default the map's, else 2.5 dt).
+    lag : a tick whose frames are not all there runs at ``t_k + lag`` on the bus clock [s]
+        (default: the timeout).
+    start_timeout : bus seconds after the first frame after which the ticks start without the
+        channels that have sent nothing (default 1 s).
+    out_bus : where the diagnostic frames go (default ``bus``); ``publish=False``: nowhere.
+    diag_dbc : the DBC defining ``diag_message`` / ``cmd_message`` (default ``dbc``).
+    clock : the monitor's clock [s] (default ``time.time``, the base of python-can timestamps).
+    lines : a text stream for the JSON lines (None: none); ``every``: a line every K ticks.
+    """
+
+    def __init__(self, bus, signals, *, dbc=None, dt=None, scenario=None, plant=None, monitored=None,
+                 observer_options=None, theta=None, discretisation=None, ftc: bool = False, timeout=None,
+                 lag=None, start_timeout: float = 1.0, out_bus=None, publish: bool = True, diag_dbc=None,
+                 diag_message: str = DIAG_MESSAGE, cmd_message: str = CMD_MESSAGE, clock=time.time, lines=None,
+                 every: int = 1, max_drain: int = 256):
+        from ..design.observer import design_observer
+        from ..realtime import RealtimeFTC
+
+        smap = signals if isinstance(signals, SignalMap) else load_signal_map(signals)
+        self.signals = smap
+        if scenario is None and plant is None:
+            from ..paper.scenarios import paper_scenario
+
+            scn = paper_scenario("S1")
+        else:
+            scn = scenario
+        if plant is None:
+            plant = scn.plant
+            if theta is None:
+                theta = scn.theta
+        if monitored is None:
+            monitored = scn.monitored if scn is not None else None
+        if not monitored:
+            raise ConfigError("no monitored sensors: give monitored=... (or a scenario)")
+        if observer_options is None:
+            observer_options = dict(scn.observer_options) if scn is not None else {}
+        if discretisation is None:
+            discretisation = scn.discretisation if scn is not None else "zoh"
+        if dt is None:
+            dt = smap.resample.get("dt")
+        if dt is None:
+            if scenario is None:
+                raise ConfigError(f"{smap.source}: give the sample time (dt, --dt), or dt in the map's [resample] "
+                                  f"table, or a scenario whose dt is the loop's")
+            dt = scenario.dt
+        every = int(every)
+        if every < 1:
+            raise ConfigError(f"every must be >= 1, got {every}")
+        smap.check_plant(plant)
+        self.plant = plant
+        # --- the DBC, bound to the map through the offline code (units, scale, sign, delay) ---
+        dbc = dbc if dbc is not None else smap.dbc_path()
+        if dbc is None:
+            raise ConfigError(f"{smap.source}: no DBC to decode the frames (dbc, --dbc, or dbc = ... in the map's "
+                              f"[log] table)")
+        self.db = load_dbc(dbc)
+        names = dbc_channels(self.db)
+        one = np.zeros(1)
+        skeleton = RawLog(path=Path(str(dbc)), format="can",
+                          channels={k: RawChannel(k, one, one, s.unit or None) for k, (_, s) in names.items()},
+                          info={"available": [f"{m.name}.{s.name}" for m in self.db.messages for s in m.signals],
+                                "messages": {k: (m.name, m.frame_id) for k, (m, _) in names.items()}})
+        resolved = smap.resolve(plant, skeleton)
+        self._ch: list[_Channel] = []
+        self._by_id: dict = {}
+        for r in resolved:
+            m, s = names[r.spec.channel]
+            sensor = r.spec.role == "sensors"
+            names_of = plant.sensor_names if sensor else plant.input_names
+            ch = _Channel(key=r.spec.key, role=r.spec.role, target=r.spec.target,
+                          index=list(names_of).index(r.spec.target), signal=s.name, sign=r.spec.sign,
+                          factor=r.factor, scale=r.spec.scale, offset=r.spec.offset, delay=r.spec.delay, sensor=sensor)
+            self._by_id.setdefault(m.frame_id, (m, []))[1].append(len(self._ch))
+            self._ch.append(ch)
+        self._known_ids = {m.frame_id for m in self.db.messages}
+        self._units = {r.spec.target: r.plant_unit for r in resolved}
+        # --- the design and the stepper ---
+        self.monitored = tuple(monitored)
+        obs = design_observer(plant, self.monitored, dt=float(dt), **observer_options)
+        ctrl = None
+        if ftc:
+            from ..design.controller import design_controller
+
+            if scn is not None and scn.controller is not None:
+                ctrl = design_controller(plant, monitored=self.monitored, T_r=scn.T_r, variant=scn.controller,
+                                         **scn.controller_options)
+            else:
+                ctrl = design_controller(plant, monitored=self.monitored)
+        self.ftc = bool(ftc)
+        self.runtime = RealtimeFTC(obs, ctrl, theta=theta, reference=scn.reference if (ftc and scn is not None) else (),
+                                   discretisation=discretisation)
+        self.dt = float(obs.dt)
+        self.sensors = tuple(obs.monitored_names)
+        self._mon_col = [list(plant.sensor_names).index(s) for s in self.sensors]
+        timeout = smap.resample.get("timeout") if timeout is None else timeout
+        self.rule = HoldRule.make(self.dt, timeout, source=smap.source)
+        self.lag = self.rule.timeout if lag is None else float(lag)
+        if not (math.isfinite(self.lag) and self.lag >= 0):
+            raise ConfigError(f"lag must be a finite number >= 0 s, got {lag!r}")
+        self.start_timeout = float(start_timeout)
+        # --- what is published ---
+        self.bus = bus
+        self.out_bus = (bus if out_bus is None else out_bus) if publish else None
+        ddb = self.db if diag_dbc is None else load_dbc(diag_dbc)
+        where = str(dbc if diag_dbc is None else diag_dbc) if not hasattr(dbc if diag_dbc is None else diag_dbc,
+                                                                           "messages") else "the DBC"
+        self._diag = self._out_message(ddb, where, diag_message,
+                                       [f"fhat_{s}" for s in self.sensors] + [f"flag_{s}" for s in self.sensors],
+                                       [f"dropout_{s}" for s in self.sensors] + ["diag_counter"])
+        self._cmd = (self._out_message(ddb, where, cmd_message, [f"cmd_{u}" for u in plant.input_names],
+                                       ["cmd_counter"]) if ftc else None)
+        self.clock = clock
+        self.lines = lines
+        self.every = every
+        self.max_drain = int(max_drain)
+        self._y = np.zeros(plant.n_sensors)
+        self._u = np.zeros(plant.n_inputs)
+        self._reset_state()
+
+    # ------------------------------------------------------------------------------------------
+    @staticmethod
+    def _out_message(db, where, name, required, optional):
+        try:
+            m = db.get_message_by_name(name)
+        except KeyError:
+            raise ConfigError(f"{where}: defines no message {name!r}, which the monitor publishes (the shipped "
+                              f"examples/logs/forklift.dbc has it; or give the DBC that does)") from None
+        have = {s.name: s for s in m.signals}
+        missing = [s for s in required if s not in have]
+        if missing:
+            raise ConfigError(f"{where}: message {name} has no signal(s) {missing}; expected {required}")
+        sigs = [(s, have[s].minimum, have[s].maximum) for s in required + [o for o in optional if o in have]]
+        extra = {s.name: 0 for s in m.signals if s.name not in {n for n, _, _ in sigs}}
+        return m, sigs, extra
+
+    def _reset_state(self):
+        C = len(self._ch)
+        self._pending = [deque() for _ in range(C)]
+        self._cur_t = [None] * C
+        self._cur_v = [math.nan] * C
+        self._cur_used = [False] * C
+        self._newest = [-math.inf] * C
+        self._first = [None] * C
+        self.counts = {ch.key: dict.fromkeys(_COUNTS, 0) for ch in self._ch}
+        self.frames = {"received": 0, "decoded": 0, "unknown_id": 0, "malformed": 0, "other": 0, "error": 0,
+                       "late": 0}
+        self.unknown_ids: set = set()
+        self.malformed_by_message: dict = {}
+        self.origin = None
+        self._offset = None
+        self._t_first_any = None
+        self._k = None
+        self._k_first = None
+        self._k_done = None
+        self.ticks = 0
+        self.ticks_by_deadline = 0
+        self.sent = 0
+        self.send_errors = 0
+        self.bus_errors = 0
+        self.events: list = []
+        self._lat: list = []
+        self._stop = False
+        self.stopped_by = None
+        self.last = None
+
+    # ------------------------------------------------------------------------------------------
+    def request_stop(self) -> None:
+        """Make :meth:`run` return after the current pass (a signal handler may call it)."""
+        self._stop = True
+
+    def bus_time(self):
+        """The grid time [s] the bus clock is at now (None before the first frame)."""
+        if self._offset is None or self.origin is None:
+            return None
+        return self.clock() - self._offset - self.origin
+
+    def feed(self, msg, t_recv: float | None = None) -> None:
+        """Take one received python-can frame (decoded, counted, queued for its tick)."""
+        if t_recv is None:
+            t_recv = self.clock()
+        perf = time.perf_counter()
+        fr = self.frames
+        fr["received"] += 1
+        if getattr(msg, "is_error_frame", False) or getattr(msg, "is_remote_frame", False):
+            fr["error"] += 1
+            return
+        ts = float(msg.timestamp)
+        off = t_recv - ts
+        if self._offset is None or off < self._offset:
+            self._offset = off
+        entry = self._by_id.get(msg.arbitration_id)
+        if entry is None:
+            if msg.arbitration_id in self._known_ids:
+                fr["other"] += 1
+            else:
+                fr["unknown_id"] += 1
+                self.unknown_ids.add(int(msg.arbitration_id))
+            return
+        m, chans = entry
+        data = bytes(msg.data)
+        vals = None
+        if len(data) == m.length:
+            try:
+                vals = m.decode(data, decode_choices=False, scaling=True)
+            except Exception:  # noqa: BLE001 - cantools DecodeError, struct errors
+                vals = None
+        if vals is None:
+            fr["malformed"] += 1
+            self.malformed_by_message[m.name] = self.malformed_by_message.get(m.name, 0) + 1
+        else:
+            fr["decoded"] += 1
+        for c in chans:
+            ch = self._ch[c]
+            cnt = self.counts[ch.key]
+            t = ts - ch.delay
+            if self.origin is None:
+                self.origin = time_origin(t)
+                self.rule = HoldRule.make(self.dt, self.rule.timeout, magnitude=abs(t), source=self.signals.source)
+                self._t_first_any = t - self.origin
+            t = t - self.origin
+            if vals is None or ch.signal not in vals:
+                cnt["malformed"] += 1
+                if not ch.sensor:
+                    continue                         # an input keeps its last good record
+                v = math.nan
+            else:
+                v = ch.sign * ch.factor * (ch.scale * float(vals[ch.signal]) + ch.offset)
+            cnt["records"] += 1
+            if self._k_done is not None and self.rule.at_or_before(t, self._k_done * self.dt):
+                cnt["late"] += 1
+                fr["late"] += 1
+            pend = self._pending[c]
+            rec = (t, v, perf)
+            if pend and t < pend[-1][0]:
+                cnt["reordered"] += 1
+                i = len(pend)
+                while i > 0 and pend[i - 1][0] > t:
+                    i -= 1
+                pend.insert(i, rec)
+            else:
+                pend.append(rec)
+            if t > self._newest[c]:
+                self._newest[c] = t
+            if self._first[c] is None:
+                self._first[c] = t
+
+    # ------------------------------------------------------------------------------------------
+    def _maybe_start(self):
+        if self._k is not None or self.origin is None:
+            return
+        if all(f is not None for f in self._first):
+            start = max(self._first)
+        else:
+            now = self.bus_time()
+            if now is None or now < self._t_first_any + self.start_timeout:
+                return
+            start = max(f for f in self._first if f is not None)
+        self._k = self._k_first = self.rule.first_tick(start)
+
+    def _ready(self, k):
+        prev = (k - 1) * self.dt
+        eps = self.rule.eps
+        if all(n > prev + eps for n in self._newest):
+            return "event"
+        now = self.bus_time()
+        if now is not None and now >= k * self.dt + self.lag:
+            return "deadline"
+        return None
+
+    def _tick(self, k, cause):
+        t_k = k * self.dt
+        rule = self.rule
+        y, u = self._y, self._u
+        newest_recv = -math.inf
+        for c, ch in enumerate(self._ch):
+            cnt = self.counts[ch.key]
+            pend = self._pending[c]
+            while pend and rule.at_or_before(pend[0][0], t_k):
+                t, v, pr = pend.popleft()
+                if self._cur_t[c] is None or t >= self._cur_t[c]:
+                    if self._cur_t[c] is not None and not self._cur_used[c]:
+                        cnt["superseded"] += 1
+                    self._cur_t[c], self._cur_v[c], self._cur_used[c] = t, v, False
+                    if pr > newest_recv:
+                        newest_recv = pr
+                else:
+                    cnt["superseded"] += 1           # older than the record held already
+            tc = self._cur_t[c]
+            if tc is None:
+                cnt["missing"] += 1
+                val = math.nan if ch.sensor else 0.0
+            elif rule.stale(tc, t_k):
+                if ch.sensor:
+                    val = math.nan
+                else:
+                    val = self._cur_v[c]
+                    cnt["stale"] += 1
+            else:
+                val = self._cur_v[c]
+                if self._cur_used[c]:
+                    cnt["held"] += 1
+            self._cur_used[c] = True
+            if ch.sensor:
+                if val != val:
+                    cnt["dropped"] += 1
+                y[ch.index] = val
+            else:
+                u[ch.index] = val
+        rt = self.runtime
+        before = rt.flags.copy()
+        if not self.ftc:
+            rt.set_input(u)
+        rt.step(y, t_k)
+        self._publish()
+        if cause == "deadline":
+            self.ticks_by_deadline += 1
+        elif newest_recv > -math.inf:
+            self._lat.append(time.perf_counter() - newest_recv)
+        self.ticks += 1
+        self._k_done = k
+        new = []
+        flags = rt.flags
+        for j, s in enumerate(self.sensors):
+            if flags[j] > 0.5 and not before[j] > 0.5:
+                ev = {"sensor": s, "onset_s": float(rt.flag_times[j]),
+                      "cause": "dropout" if y[self._mon_col[j]] != y[self._mon_col[j]] else "threshold"}
+                new.append(ev)
+                self.events.append(ev)
+        rec = {"t": t_k, "tick": cause,
+               "fhat": {s: float(rt.f_hat[j]) for j, s in enumerate(self.sensors)},
+               "flags": {s: bool(flags[j] > 0.5) for j, s in enumerate(self.sensors)},
+               "dropouts": [s for i, s in enumerate(self.plant.sensor_names) if y[i] != y[i]]}
+        if self.ftc:
+            rec["u"] = {n: float(rt.u[j]) for j, n in enumerate(self.plant.input_names)}
+        if new:
+            rec["events"] = new
+        self.last = rec
+        if self.lines is not None and (new or (self.ticks - 1) % self.every == 0):
+            self.lines.write(json.dumps(rec) + "\n")
+            self.lines.flush()
+        return rec
+
+    def _publish(self):
+        if self.out_bus is None:
+            return
+        import can
+
+        rt = self.runtime
+        y = self._y
+        m, sigs, extra = self._diag
+        vals = dict(extra)
+        for j, s in enumerate(self.sensors):
+            vals[f"fhat_{s}"] = float(rt.f_hat[j])
+            vals[f"flag_{s}"] = 1 if rt.flags[j] > 0.5 else 0
+            col = self._mon_col[j]
+            vals[f"dropout_{s}"] = 1 if y[col] != y[col] else 0
+        vals["diag_counter"] = self.ticks % 256
+        frames = [(m, sigs, vals)]
+        if self._cmd is not None:
+            mc, sc, ec = self._cmd
+            vc = dict(ec)
+            for j, n in enumerate(self.plant.input_names):
+                vc[f"cmd_{n}"] = float(rt.u[j])
+            vc["cmd_counter"] = self.ticks % 256
+            frames.append((mc, sc, vc))
+        for msg, sg, v in frames:
+            for name, lo, hi in sg:
+                x = v.get(name, 0)
+                if lo is not None and x < lo:
+                    x = lo
+                elif hi is not None and x > hi:
+                    x = hi
+                v[name] = x
+            try:
+                data = msg.encode(v, scaling=True, strict=False)
+                self.out_bus.send(can.Message(arbitration_id=msg.frame_id, data=data,
+                                              is_extended_id=msg.is_extended_frame))
+                self.sent += 1
+            except Exception:  # noqa: BLE001 - a full tx queue or a bus error must not stop the loop
+                self.send_errors += 1
+
+    # ------------------------------------------------------------------------------------------
+    def poll(self) -> list:
+        """Run every tick that is due now (module docstring); returns their records."""
+        out = []
+        self._maybe_start()
+        while self._k is not None:
+            cause = self._ready(self._k)
+            if cause is None:
+                break
+            out.append(self._tick(self._k, cause))
+            self._k += 1
+        return out
+
+    def step(self, timeout: float = 0.0) -> list:
+        """One pass: wait for a frame up to ``timeout`` s (less when a tick's deadline comes
+        sooner), take it and every frame already queued (up to ``max_drain``), then run the ticks
+        that are due; returns their records (dicts: t, tick, fhat, flags, dropouts[, u, events])."""
+        import can
+
+        wait = max(0.0, float(timeout))
+        now = self.bus_time()
+        if self._k is not None and now is not None:
+            wait = max(0.0, min(wait, self._k * self.dt + self.lag - now))
+        n = 0
+        while n < self.max_drain:
+            try:
+                msg = self.bus.recv(timeout=wait if n == 0 else 0.0)
+            except (can.CanError, OSError):
+                self.bus_errors += 1
+                break
+            if msg is None:
+                break
+            self.feed(msg)
+            n += 1
+        return self.poll()
+
+    def run(self, duration: float | None = None, *, poll_s: float = 0.05, freeze_gc: bool = True) -> dict:
+        """Run until :meth:`request_stop`, a KeyboardInterrupt or ``duration`` seconds of the
+        monitor's clock; returns :meth:`summary`.
+
+        ``freeze_gc``: the objects that exist when the run starts are moved out of the garbage
+        collector's reach (``gc.freeze``) for the run, so that a full collection does not scan the
+        whole heap (tens of ms with a big one: a stall of the sample clock)."""
+        import gc
+
+        t_end = None if duration is None else self.clock() + float(duration)
+        if freeze_gc:
+            gc.freeze()
+        try:
+            while not self._stop:
+                now = self.clock()
+                if t_end is not None and now >= t_end:
+                    self.stopped_by = "duration"
+                    break
+                self.step(timeout=poll_s if t_end is None else min(poll_s, t_end - now))
+            else:
+                self.stopped_by = self.stopped_by or "stop"
+        except KeyboardInterrupt:
+            self.stopped_by = "interrupt"
+        finally:
+            if freeze_gc:
+                gc.unfreeze()
+        return self.summary()
+
+    # ------------------------------------------------------------------------------------------
+    @property
+    def flag_times(self) -> dict:
+        ft = self.runtime.flag_times
+        return {s: (None if not np.isfinite(ft[j]) else float(ft[j])) for j, s in enumerate(self.sensors)}
+
+    def latency(self) -> dict:
+        """Frame received -> diagnostic frame sent [us] over the event-driven ticks: n, p50, p99, max."""
+        if not self._lat:
+            return {"n": 0, "p50_us": None, "p99_us": None, "max_us": None}
+        a = np.asarray(self._lat) * 1e6
+        return {"n": int(a.size), "p50_us": float(np.percentile(a, 50)), "p99_us": float(np.percentile(a, 99)),
+                "max_us": float(a.max())}
+
+    def summary(self) -> dict:
+        """Counts of the run (JSON-ready): ticks, frames and their defects, per-channel hold counts,
+        flags, events, latency."""
+        tot = {k: int(sum(c[k] for c in self.counts.values())) for k in _COUNTS}
+        chans = {ch.key: {"channel": self.signals.entries()[i].channel, **self.counts[ch.key]}
+                 for i, ch in enumerate(self._ch)}
+        first = None if self._k_first is None else self._k_first * self.dt
+        last = None if self._k_done is None else self._k_done * self.dt
+        return {"dt": self.dt, "timeout_s": self.rule.timeout, "lag_s": self.lag, "time_origin": self.origin,
+                "ftc": self.ftc, "ticks": self.ticks, "ticks_by_deadline": self.ticks_by_deadline,
+                "t_first": first, "t_last": last, "frames": dict(self.frames),
+                "unknown_ids": [f"0x{i:X}" for i in sorted(self.unknown_ids)],
+                "malformed_by_message": dict(self.malformed_by_message), "bus_errors": self.bus_errors,
+                "sent": self.sent, "send_errors": self.send_errors, "totals": tot, "channels": chans,
+                "flags": self.flag_times, "faulty": [s for s, v in self.flag_times.items() if v is not None],
+                "events": list(self.events), "latency": self.latency(), "stopped_by": self.stopped_by,
+                "units": self._units}
+
+    def summary_text(self) -> str:
+        """The summary as one line."""
+        s = self.summary()
+        fr, tot, lat = s["frames"], s["totals"], s["latency"]
+        span = "" if s["t_first"] is None else f" from t = {s['t_first']:g} to {s['t_last']:g} s"
+        flags = ", ".join(f"{e['sensor']} at {e['onset_s']:.4f} s ({e['cause']})" for e in s["events"]) or "none"
+        lat_s = "" if not lat["n"] else f"; latency p50 {lat['p50_us']:.0f} us, p99 {lat['p99_us']:.0f} us"
+        return (f"monitor: {s['ticks']} ticks of dt = {s['dt']:g} s{span} ({s['ticks_by_deadline']} by deadline); "
+                f"frames: {fr['received']} received, {fr['decoded']} decoded, {fr['unknown_id']} unknown id, "
+                f"{fr['malformed']} malformed, {fr['late']} late; samples: {tot['held']} held, {tot['dropped']} "
+                f"dropped, {tot['stale']} stale inputs, {tot['missing']} missing; flags: {flags}; "
+                f"{s['sent']} frames sent, {s['send_errors']} send errors{lat_s}")
