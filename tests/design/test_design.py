@@ -299,9 +299,11 @@ def test_zero_error_gain_fails_faulty_loop_check(paper):
 
 
 def test_controller_needs_invertible_C():
+    """The corrected measurement needs C square and invertible; 'auto' then uses the estimate (§5.8)."""
     pl = ff.LinearPlant(A=[[0.0, 1.0], [-2.0, -3.0]], B=[[0.0], [1.0]], C=[[1.0, 0.0]])
-    with pytest.raises(DesignError, match="C"):
-        ff.design_controller(pl, monitored=["y1"])
+    with pytest.raises(DesignError, match="C must be square and invertible"):
+        ff.design_controller(pl, monitored=["y1"], state_source="measurement")
+    assert ff.design_controller(pl, monitored=["y1"]).state_source == "estimate"
 
 
 def test_controller_variants(controller):

@@ -123,6 +123,10 @@ def test_separation_check_names_the_unstable_faulty_loop():
     loops = ctrl.loop_check.quantities["loops"]
     assert loops["nominal"]["stable"] and abs(loops["phi x0"]["eigenvalue"]) > 1.03
     assert loops["phi x0"]["s_equivalent"].real > 30.0                       # about +36 1/s
+    # the verdict is the simulation's: run anyway, the angle lost at 1 s, the loop diverges before T_r
+    lost = _scenario(pl, "phi", faults=(Gain("phi", gain=0.0, start=T_F),))
+    res = ff.simulate(lost, observer=obs_b, controller=ctrl)
+    assert res.status == "diverged" and res.t[-1] < T_R
     # simulate checks a controller designed without the observer, at the scenario's dt
     plain = ff.design_controller(pl, monitored=["phi"], T_r=T_R)
     with pytest.raises(DesignError, match="observer-controller loop is unstable: loop with sensor phi at gain 0"):

@@ -87,10 +87,13 @@ def run_chunk(spec: CampaignSpec, start: int, stop: int, *, threads: int | None 
         bases = [p.sims["baseline"] for p in batch]
         sims = [s for p in batch for r, s in p.sims.items() if r != "baseline"]
         with _ENGINE_LOCK:
-            # the baselines without the observer (FTC off: their plant trajectory does not use it)
+            # the baselines without the observer (FTC off: their plant trajectory does not use it),
+            # except where the controller feeds back the observer's estimate (theory §5.8)
+            base_obs = [getattr(s[2], "state_source", None) == "estimate" for s in bases]
             base_res = simulate_batch([s[0] for s in bases], observers=[s[1] for s in bases],
                                       controllers=[s[2] for s in bases], log_every=spec.log_every,
-                                      threads=threads, observe=False, **_engine_kw(spec.engine, spec, "baseline"))
+                                      threads=threads, observe=base_obs if any(base_obs) else False,
+                                      **_engine_kw(spec.engine, spec, "baseline"))
             results = simulate_batch([s[0] for s in sims], observers=[s[1] for s in sims],
                                      controllers=[s[2] for s in sims], log_every=spec.log_every, threads=threads,
                                      **_engine_kw(spec.engine, spec, "runs")) if sims else []
