@@ -145,6 +145,48 @@ def python_control_run(scn, obs, ctrl, k1):
     return time.perf_counter() - t0, resp.outputs.T
 
 
+def live_latency(seconds: float = 2.0) -> dict:
+    """(f) ``forklift_ftc.io.live.Monitor`` on a python-can virtual bus: ``seconds`` of the S1 CAN
+    frames (scripts/make_example_logs.py, dt = 1e-3) replayed in real time by a thread; frame
+    received -> diagnostic frame sent, p50 / p99 [us] over the samples (Monitor.latency)."""
+    import gc
+    import importlib.util
+    import threading
+    import uuid
+
+    import can
+
+    from forklift_ftc.io.live import Monitor
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("make_example_logs", root / "scripts" / "make_example_logs.py")
+    mk = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mk)
+    res, _ = mk.simulate("S1", 1e-3, 0.5 + seconds)
+    frames = [f for f in mk.can_frames(res) if 0.3 <= f.timestamp < 0.3 + seconds]
+    channel = f"bench-{uuid.uuid4().hex}"
+    bus = can.Bus(interface="virtual", channel=channel)
+    mon = Monitor(bus, root / "examples" / "logs" / "can.toml", dt=1e-3)
+
+    def replay():
+        out = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+        start = time.time() + 0.05 - frames[0].timestamp
+        for f in frames:
+            wait = start + f.timestamp - time.time()
+            if wait > 0:
+                time.sleep(wait)
+            out.send(f)
+        out.shutdown()
+
+    gc.collect()
+    th = threading.Thread(target=replay, daemon=True)
+    th.start()
+    mon.run(duration=0.05 + seconds + 0.05)
+    th.join(5)
+    bus.shutdown()
+    return mon.latency()
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
@@ -232,6 +274,7 @@ def main():
         lat[i] = clock() - t0
     overhead = np.median([(lambda a=clock(): clock() - a)() for _ in range(2000)])
     rt_med, rt_p99 = float(np.median(lat) - overhead), float(np.percentile(lat, 99) - overhead)
+    live = live_latency(1.0 if quick else 2.0)
 
     # --- floor ----------------------------------------------------------------------------------------
     from forklift_ftc.runtime.layout import record_columns
@@ -265,6 +308,9 @@ def main():
         ("(d'') as (d) with the forward-Euler truth and observer model (`discretisation=\"euler\"`)", ns_batch_euler,
          f"{N} x {int(horizon / DT)} steps, {LANES} lanes"),
         ("(e) real-time stepper, median per call from Python", rt_med, f"{calls} calls, p99 {rt_p99:.0f} ns"),
+        ("(f) live monitor: frame received -> diagnostic frame sent, median (a latency, not per step)",
+         live["p50_us"] * 1e3, f"{live['n']} samples of S1 at 1 kHz on a python-can virtual bus, "
+                               f"p99 {live['p99_us']:.0f} us"),
     ]
     lines = ["# Benchmarks", "",
              f"Machine: {platform.processor() or platform.machine()}, {cores} cores, Python {platform.python_version()}, "
