@@ -208,9 +208,9 @@ class Monitor:
         # --- what is published ---
         self.bus = bus
         self.out_bus = (bus if out_bus is None else out_bus) if publish else None
+        out_dbc = dbc if diag_dbc is None else diag_dbc
         ddb = self.db if diag_dbc is None else load_dbc(diag_dbc)
-        where = str(dbc if diag_dbc is None else diag_dbc) if not hasattr(dbc if diag_dbc is None else diag_dbc,
-                                                                           "messages") else "the DBC"
+        where = "the DBC" if hasattr(out_dbc, "messages") else str(out_dbc)
         self._diag = self._out_message(ddb, where, diag_message,
                                        [f"fhat_{s}" for s in self.sensors] + [f"flag_{s}" for s in self.sensors],
                                        [f"dropout_{s}" for s in self.sensors] + ["diag_counter"])
@@ -264,6 +264,7 @@ class Monitor:
         self.sent = 0
         self.send_errors = 0
         self.bus_errors = 0
+        self.line_errors = 0
         self.events: list = []
         self._lat: list = []
         self._stop = False
@@ -443,8 +444,12 @@ class Monitor:
             rec["events"] = new
         self.last = rec
         if self.lines is not None and (new or (self.ticks - 1) % self.every == 0):
-            self.lines.write(json.dumps(rec) + "\n")
-            self.lines.flush()
+            try:
+                self.lines.write(json.dumps(rec) + "\n")
+                self.lines.flush()
+            except (OSError, ValueError):          # a closed pipe or stream: no more lines, the loop goes on
+                self.lines = None
+                self.line_errors += 1
         return rec
 
     def _publish(self):
@@ -577,6 +582,7 @@ class Monitor:
                 "t_first": first, "t_last": last, "frames": dict(self.frames),
                 "unknown_ids": [f"0x{i:X}" for i in sorted(self.unknown_ids)],
                 "malformed_by_message": dict(self.malformed_by_message), "bus_errors": self.bus_errors,
+                "line_errors": self.line_errors,
                 "sent": self.sent, "send_errors": self.send_errors, "totals": tot, "channels": chans,
                 "flags": self.flag_times, "faulty": [s for s, v in self.flag_times.items() if v is not None],
                 "events": list(self.events), "latency": self.latency(), "stopped_by": self.stopped_by,
