@@ -97,7 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--config", type=Path, help="scenario file giving plant, monitored set, observer options, theta")
     src.add_argument("--plant", type=Path, help="plant file (no output disturbance assumed)")
     g.add_argument("--monitored", help="comma-separated monitored sensors")
-    g.add_argument("--out", type=Path, help="write the diagnosis as CSV into this directory")
+    g.add_argument("--out", type=Path, help="write the diagnosis as CSV into this directory (with --signals also "
+                   "diagnosis.parquet, verdict.json, fhat.png, signals.png and a self-contained report.html)")
+    g.add_argument("--no-figures", action="store_true", help="with --signals --out: skip the PNG figures and the "
+                   "HTML page")
     g.add_argument("--json", action="store_true", help="print the verdict as JSON")
     g.add_argument("--input-hold", choices=("zoh", "foh"), default="zoh",
                    help="how u moved between log samples: held (zoh, default: commanded at the log's rate) or "
@@ -346,7 +349,7 @@ def _diagnose_field_log(args, plant, mon, scn) -> int:
                        input_hold=args.input_hold)
     verdict = res.to_dict()
     if args.out is not None:
-        res.write(args.out)
+        res.write(args.out, figures=not args.no_figures)
     if args.json:
         print(json.dumps(verdict, indent=2))
         return 0
@@ -355,7 +358,10 @@ def _diagnose_field_log(args, plant, mon, scn) -> int:
         print(f"{s:>12}: " + (f"FAULT flagged at {ft:.4f} s" if ft is not None else "healthy") +
               f"  (max |f_hat| = {verdict['max_abs_fhat'][s]:.4g})")
     for e in res.events:
-        print(f"event: {e['sensor']} from {e['onset_s']:.4f} s ({e['cause']})")
+        g = e["type_guess"]
+        par = ", ".join(f"{k} = {v:.4g}" for k, v in g["parameters"].items())
+        print(f"event: {e['sensor']} from {e['onset_s']:.4f} s ({e['cause']}); type guess {e['type']}"
+              + (f" ({par}" + (f", nRMSE {g['nrmse']:.3g}" if g["nrmse"] is not None else "") + ")" if par else ""))
     print(res.report.summary())
     return 0
 

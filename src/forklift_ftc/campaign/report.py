@@ -6,61 +6,22 @@ plus ``summary.json`` with every number of the report.
 
 from __future__ import annotations
 
-import base64
 import html
-import io
 import json
 import math
 from pathlib import Path
 
 import numpy as np
 
+from ..plots.html import CSS, fmt, mpl, num, png_base64, table
 from .stats import faulty_rows, summarise
 from .store import CampaignStore, load_results
 
-_CSS = """
-body{font-family:-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:24px auto;max-width:1180px;color:#222}
-h1{font-size:1.6em;margin-bottom:0.2em} h2{font-size:1.25em;margin-top:1.6em;border-bottom:1px solid #ccc}
-table{border-collapse:collapse;margin:8px 0 16px 0;font-size:0.86em}
-th,td{border:1px solid #ccc;padding:3px 7px;text-align:right} th{background:#f0f0f0}
-td.l,th.l{text-align:left} .note{color:#555;font-size:0.88em} .warn{color:#a40;font-weight:bold}
-img{max-width:100%;border:1px solid #ddd;margin:6px 0} .grid{display:flex;flex-wrap:wrap;gap:10px}
-.kpi{display:inline-block;border:1px solid #ccc;border-radius:6px;padding:8px 14px;margin:4px;background:#fafafa}
-.kpi b{font-size:1.3em} pre{background:#f6f6f6;padding:8px;font-size:0.8em;overflow-x:auto}
-"""
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _png(fig) -> str:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
-    _plt().close(fig)
-    return base64.b64encode(buf.getvalue()).decode("ascii")
-
-
-def _num(v) -> float:
-    if v is None:
-        return math.nan
-    if v == "inf":
-        return math.inf
-    return float(v)
-
-
-def _f(v, digits: int = 4) -> str:
-    x = _num(v) if not isinstance(v, (int, float)) or isinstance(v, bool) else float(v)
-    if math.isnan(x):
-        return "–"
-    if math.isinf(x):
-        return "∞"
-    return f"{x:.{digits}g}"
+_CSS = CSS
+_plt = mpl
+_png = png_base64
+_num = num
+_f = fmt
 
 
 def _rate(r: dict, pct: bool = True) -> str:
@@ -78,11 +39,7 @@ def _med(d: dict, unit: str = "") -> str:
     return f"{_f(d['median'])}{unit} [{_f(d['lo'])}, {_f(d['hi'])}] <span class=note>(n={d['n']})</span>"
 
 
-def _table(headers, rows, left: int = 1) -> str:
-    h = "".join(f"<th class={'l' if i < left else 'r'}>{html.escape(str(c))}</th>" for i, c in enumerate(headers))
-    body = "".join("<tr>" + "".join(f"<td class={'l' if i < left else 'r'}>{c}</td>" for i, c in enumerate(r))
-                   + "</tr>" for r in rows)
-    return f"<table><tr>{h}</tr>{body}</table>"
+_table = table
 
 
 # =============================================================================================

@@ -1,7 +1,9 @@
 """Offline diagnosis of a recorded truck log in any supported format (:func:`diagnose_log`).
 
 log file --read_log--> channels --signal map--> plant units --resample--> uniform (y, u) on dt
---design_observer(dt), diagnose--> f_hat, flags, detection events, verdict.
+--design_observer(dt), diagnose--> f_hat, flags, detection events (with a type guess,
+:mod:`forklift_ftc.io.fault_type`), verdict; :meth:`LogDiagnosis.write`: CSV / Parquet of the run,
+verdict JSON, figures and a self-contained HTML page (:mod:`forklift_ftc.io.report`).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from .logs import CAN_FORMATS, format_of, read_log
 from .resample import ResampleReport, default_dt, resample
 from .signals import SignalMap, load_signal_map
 
-__all__ = ["LogDiagnosis", "diagnose_log"]
+__all__ = ["LogDiagnosis", "diagnose_log", "known_disturbance"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -27,10 +29,15 @@ class LogDiagnosis:
     ----------
     diagnosis : forklift_ftc.Diagnosis  (t, f_hat, flags, rho, flag_times, sensors)
     t : (K,) the grid [s]; y : (K, p), u : (K, m) what the observer saw (plant units, NaN = dropout)
-    events : list of dict ``{"sensor", "onset_s", "cause"}``, by onset; cause ``"dropout"`` when the
-        sensor's sample at the onset was a dropout, else ``"threshold"`` (|f_hat| > J for T_d)
+    events : list of dict ``{"sensor", "onset_s", "cause", "type", "type_guess"}``, by onset; cause
+        ``"dropout"`` when the sensor's sample at the onset was a dropout, else ``"threshold"``
+        (|f_hat| > J for T_d); ``type`` the guess of :func:`forklift_ftc.io.fault_type.guess_fault_type`
+        from the reconstruction after the onset, ``type_guess`` its parameters and fit quality
     report : ResampleReport
     log, signals, format, dt, sensor_names, input_names, units (plant unit per signal)
+    known : (K, p) the known output disturbance H theta(t) the observer removes (zeros without theta
+        or in theta mode 2)
+    J, T_d : the observer's threshold [sensor unit] and persistence [s]
     """
 
     diagnosis: object
@@ -47,6 +54,9 @@ class LogDiagnosis:
     input_names: tuple
     units: dict
     read_info: dict
+    known: np.ndarray = None
+    J: float = None
+    T_d: float = None
 
     @property
     def flag_times(self) -> dict:
@@ -81,19 +91,31 @@ class LogDiagnosis:
             cols[f"rho_{s}"] = d.rho[:, j]
         return pd.DataFrame(cols, index=pd.Index(self.t, name="t"))
 
-    def write(self, out) -> dict:
-        """Write ``diagnosis.csv`` (the run) and ``verdict.json`` into the folder ``out``; returns the paths."""
+    def write(self, out, *, figures: bool = True) -> dict:
+        """Write into the folder ``out``: ``diagnosis.csv`` and ``diagnosis.parquet`` (the run, the same
+        columns), ``verdict.json``, and unless ``figures=False`` ``fhat.png`` (f_hat per monitored
+        sensor with ±J and the flags), ``signals.png`` (the measured signals) and ``report.html``
+        (one self-contained page: verdict, events, resampling report, the figures inlined).
+        Returns ``{"csv", "parquet", "json"[, "fhat_png", "signals_png", "html"]}`` -> path."""
         import json
+
+        from .report import write_field_report
 
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        paths = {"csv": out / "diagnosis.csv", "json": out / "verdict.json"}
-        self.to_dataframe().to_csv(paths["csv"])
+        paths = {"csv": out / "diagnosis.csv", "parquet": out / "diagnosis.parquet", "json": out / "verdict.json"}
+        df = self.to_dataframe()
+        df.to_csv(paths["csv"])
+        df.to_parquet(paths["parquet"])
         paths["json"].write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
+        if figures:
+            paths.update(write_field_report(self, out))
         return paths
 
 
-def _events(diag, y, sensor_names) -> list:
+def _events(diag, y, sensor_names, known=None) -> list:
+    from .fault_type import guess_fault_type
+
     ev = []
     col = {s: i for i, s in enumerate(sensor_names)}
     for j, s in enumerate(diag.sensors):
@@ -102,8 +124,21 @@ def _events(diag, y, sensor_names) -> list:
             continue
         k = int(np.argmin(np.abs(diag.t - ft))) if diag.t.size else 0
         cause = "dropout" if diag.t.size and np.isnan(y[k, col[s]]) else "threshold"
-        ev.append({"sensor": s, "onset_s": float(ft), "cause": cause})
+        g = guess_fault_type(diag.t, diag.f_hat[:, j], y[:, col[s]], float(ft),
+                             known=None if known is None else known[:, col[s]])
+        ev.append({"sensor": s, "onset_s": float(ft), "cause": cause, "type": g["type"], "type_guess": g})
     return sorted(ev, key=lambda e: e["onset_s"])
+
+
+def known_disturbance(plant, theta, t, theta_mode: int = 0) -> np.ndarray:
+    """``H theta(t)`` on the grid ``t``, shape (K, p): what the observer removes from each sensor
+    (zeros without theta, and in theta mode 2 where f_hat carries it)."""
+    K, p = np.asarray(t).size, plant.n_sensors
+    if theta is None or theta_mode == 2 or plant.n_disturbances == 0:
+        return np.zeros((K, p))
+    tab = theta.table(plant.n_disturbances)
+    th = tab[:, 0][None, :] + tab[:, 1][None, :] * np.sin(np.outer(t, tab[:, 2]) + tab[:, 3][None, :])
+    return th @ np.asarray(plant.H, dtype=float).T
 
 
 def diagnose_log(log, signals, *, scenario=None, plant=None, monitored=None, observer_options=None, theta=None,
@@ -176,7 +211,8 @@ def diagnose_log(log, signals, *, scenario=None, plant=None, monitored=None, obs
     obs = design_observer(plant, tuple(monitored), dt=float(dt), **observer_options)
     diag = diagnose(obs, y, u, theta=theta, t0=float(tg[0]), discretisation=discretisation, input_hold=input_hold)
     units = {r.spec.target: r.plant_unit for r in resolved}
-    return LogDiagnosis(diagnosis=diag, t=tg, y=y, u=u, events=_events(diag, y, plant.sensor_names), report=rep,
-                        log=str(log), signals=smap.source, format=fmt, dt=float(dt),
+    known = known_disturbance(plant, theta, tg, obs.theta_mode)
+    return LogDiagnosis(diagnosis=diag, t=tg, y=y, u=u, events=_events(diag, y, plant.sensor_names, known),
+                        report=rep, log=str(log), signals=smap.source, format=fmt, dt=float(dt),
                         sensor_names=tuple(plant.sensor_names), input_names=tuple(plant.input_names), units=units,
-                        read_info=dict(raw.info))
+                        read_info=dict(raw.info), known=known, J=float(obs.J), T_d=float(obs.T_d))

@@ -111,3 +111,57 @@ def save_case_figures(case, out_dir) -> list:
         plt.close(fig)
         paths.append(p)
     return paths
+
+
+def plot_log_fhat(d, *, title: str | None = None):
+    """f_hat per monitored sensor of a log diagnosis (:class:`forklift_ftc.io.field.LogDiagnosis`)
+    with the threshold ±J, the latched flag (shaded) and the detection events."""
+    plt = _plt()
+    diag = d.diagnosis
+    q = len(diag.sensors)
+    fig, axes = plt.subplots(max(q, 1), 1, figsize=(10, 2.3 * max(q, 1)), sharex=True, squeeze=False)
+    ev = {e["sensor"]: e for e in d.events}
+    for j, s in enumerate(diag.sensors):
+        ax = axes[j, 0]
+        ax.plot(diag.t, diag.f_hat[:, j], color="tab:blue", lw=0.8, label="f_hat")
+        if d.J is not None:
+            for sgn in (1, -1):
+                ax.axhline(sgn * d.J, color="gray", lw=0.7, ls="--", label="±J" if sgn > 0 else None)
+        fl = diag.flags[:, j] > 0
+        if fl.any():
+            ax.fill_between(diag.t, 0, 1, where=fl, transform=ax.get_xaxis_transform(), color="tab:red",
+                            alpha=0.12, label="flag")
+        if s in ev:
+            e = ev[s]
+            ax.axvline(e["onset_s"], color="tab:red", lw=0.9, ls=":",
+                       label=f"event {e['onset_s']:.3f} s: {e['type']}")
+        unit = d.units.get(s, "")
+        ax.set_ylabel(f"f_{s} [{unit}]" if unit else f"f_{s}")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=7)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle(title or "sensor fault reconstruction")
+    fig.tight_layout()
+    return fig
+
+
+def plot_log_signals(d, *, title: str | None = None):
+    """The measured sensors and inputs of a log diagnosis as the observer saw them (plant units;
+    gaps = dropouts), monitored sensors with their flag time."""
+    plt = _plt()
+    names = list(d.sensor_names) + list(d.input_names)
+    vals = np.column_stack([d.y, d.u]) if d.u.size else d.y
+    fig, axes = plt.subplots(len(names), 1, figsize=(10, 1.6 * len(names)), sharex=True, squeeze=False)
+    flags = d.flag_times
+    for i, s in enumerate(names):
+        ax = axes[i, 0]
+        ax.plot(d.t, vals[:, i], color="tab:red" if flags.get(s) is not None else "k", lw=0.7)
+        if flags.get(s) is not None:
+            ax.axvline(flags[s], color="tab:red", lw=0.8, ls=":")
+        unit = d.units.get(s, "")
+        ax.set_ylabel(f"{s} [{unit}]" if unit else s, fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle(title or "measured signals (plant units)")
+    fig.tight_layout()
+    return fig
