@@ -155,5 +155,7 @@ def test_a_gap_longer_than_the_timeout_is_a_dropout_event(s1_runs, tmp_path):
     d = diagnose_log(log, LOGS / "csv.toml")
     # records at 999 ms, then 1010 ms: at the grid times 1002 .. 1009 ms the record is older than 2.5 ms
     assert d.report.channels["sensors.p"]["dropped"] == 8
-    assert d.events == [{"sensor": "p", "onset_s": pytest.approx(1.002), "cause": "dropout"}]
+    assert [{k: e[k] for k in ("sensor", "onset_s", "cause", "type")} for e in d.events] == [
+        {"sensor": "p", "onset_s": pytest.approx(1.002), "cause": "dropout", "type": "dropout"}]
+    assert d.events[0]["type_guess"]["samples"] == 8
     assert d.faulty() == ["p"]
