@@ -14,6 +14,8 @@ from .options import ControllerOptions
 from .placement import place
 from .report import Check, DesignReport
 
+#: ControllerOptions.faulty_loop_synthesis (theory §5.9)
+FAULTY_LOOP_SYNTHESES = ("none", "lmi", "auto")
 #: controller variants compared in the paper (theory §5, §8)
 VARIANTS = ("ismc", "smc", "noftc")
 
@@ -241,19 +243,21 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     if not sv_SsB.min() > 1e-12 * np.linalg.norm(Ss, 2) * np.linalg.norm(B, 2):
         raise DesignError(f"Ss B must be invertible, got Ss B = {SsB.tolist()}", condition="Ss B invertible")
     SsB_inv = np.linalg.inv(SsB)
-    # contract
-    eig_err = np.linalg.eigvals(As - B @ K)
-    K_tot = K0 + K
-    checks = [
-        Check("A_s = A - B K0 Hurwitz", True, np.sort_complex(eig_As), "all Re < 0", "§5.2"),
-        Check("A_s - B K Hurwitz", bool(np.all(eig_err.real < 0)), np.sort_complex(eig_err), "all Re < 0", "§5.5 (28)",
-              "the error dynamics on the surface are unstable; choose other error poles"),
-        Check("Ss B invertible", True, SsB, "det != 0", "§5.3"),
-    ]
-    # faulty-loop robustness (§5.5): before T_r the loop runs on x_c = C^-1 M C x
+    extra = {}
+    # faulty-loop synthesis (§5.9): validated here, run after the pole-placed check
+    synth = o.faulty_loop_synthesis
+    if synth not in FAULTY_LOOP_SYNTHESES:
+        raise ParameterError(f"faulty_loop_synthesis must be one of {FAULTY_LOOP_SYNTHESES}, got {synth!r}")
+    if synth != "none":
+        if source != "measurement":
+            raise ParameterError(f"faulty_loop_synthesis={synth!r} applies to state_source='measurement' (the "
+                                 "corrected-measurement loop of §5.5); with the estimate the loop is checked by "
+                                 "design.loop.check_loop (theory §5.8)")
+        if o.K is not None or error_lqr is not None:
+            raise ParameterError(f"faulty_loop_synthesis={synth!r} computes K itself: do not pass K or error_lqr")
     mon = resolve_monitored(plant, monitored)
-    bad = []
-    if source == "measurement":
+
+    def faulty_loops(K_tot):
         worst = []
         for i in mon:
             for gval in fault_gains:
@@ -264,21 +268,69 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
                 kmax = int(np.argmax(ev.real))
                 mode = plant.state_names[int(np.argmax(np.abs(vec[:, kmax])))]
                 worst.append((plant.sensor_names[i], gval, float(ev[kmax].real), ev[kmax], mode))
+        return worst
+
+    synthesis = {}
+    if synth != "none":
+        placed = faulty_loops(K0 + K)
+        if synth == "lmi" or any(w[2] >= 0 for w in placed):
+            from .faulty_lmi import synthesise_faulty_loop_gain
+
+            omega = float(np.abs(np.linalg.eigvals(A)).max())
+            alpha = o.faulty_loop_alpha
+            alpha = (0.1 * omega if omega > 0 else 0.1) if alpha is None else as_float("faulty_loop_alpha", alpha,
+                                                                                           low=0.0)
+            before = {"nominal": float(np.linalg.eigvals(A - B @ (K0 + K)).real.max()),
+                      **{f"{w[0]} x{w[1]:g}": round(w[2], 4) for w in placed}}
+            try:
+                sol = synthesise_faulty_loop_gain(plant, mon, fault_gains, alpha=alpha)
+            except DesignError as exc:
+                if synth == "auto" and not check_faulty_loops:
+                    synthesis = {"method": "LMI (theory §5.9) infeasible; the pole-placed K kept",
+                                 "verdict": str(exc), "blocking": exc.details["blocking"]}
+                else:
+                    raise
+            else:
+                K = np.array(sol.K_tot - K0)
+                synthesis = {"method": f"LMI (theory §5.9, {synth!r})", "alpha": alpha, "solver": sol.solver,
+                             "status": sol.status, "solve_time_s": sol.solve_time, "wall_time_s": sol.wall_time,
+                             "norm_Y": sol.t, "norm_K_tot": float(np.linalg.norm(sol.K_tot, 2)),
+                             "max_re_eig_pole_placed": before,
+                             "max_re_eig_lmi": {k: round(v, 4) for k, v in sol.loops.items()},
+                             "attempts": [f"{a}: {b}" for a, b in sol.attempts]}
+        else:
+            synthesis = {"method": "pole placement (the 'auto' LMI not needed: every faulty loop is Hurwitz)"}
+    # contract
+    eig_err = np.linalg.eigvals(As - B @ K)
+    K_tot = K0 + K
+    checks = [
+        Check("A_s = A - B K0 Hurwitz", True, np.sort_complex(eig_As), "all Re < 0", "§5.2"),
+        Check("A_s - B K Hurwitz", bool(np.all(eig_err.real < 0)), np.sort_complex(eig_err), "all Re < 0", "§5.5 (28)",
+              "the error dynamics on the surface are unstable; choose other error poles"),
+        Check("Ss B invertible", True, SsB, "det != 0", "§5.3"),
+    ]
+    # faulty-loop robustness (§5.5): before T_r the loop runs on x_c = C^-1 M C x
+    bad = []
+    if source == "measurement":
+        worst = faulty_loops(K_tot)
         bad = [w for w in worst if w[2] >= 0]
         checks.append(Check("faulty loops before T_r Hurwitz", not bad,
                             {f"{w[0]} x{w[1]:g}": round(w[2], 4) for w in worst}, "max Re eig < 0 for every case",
                             "§5.5", "; ".join(f"sensor {w[0]} at gain {w[1]:g} gives max Re eig {w[2]:+.3f} "
                                               f"(mode {np.round(w[3], 3)}, mostly {w[4]})" for w in bad)))
+    if synthesis:
+        synthesis["error_poles"] = np.sort_complex(eig_err)
+        extra["faulty_loop_synthesis"] = synthesis
     if not checks[1].passed:
         raise DesignError(f"controller design: {checks[1].detail}; eig = {np.round(eig_err, 4).tolist()}",
                           condition=checks[1].name)
     if bad and check_faulty_loops:
         raise DesignError("controller design: faulty loop before T_r is not Hurwitz: " + checks[-1].detail +
-                          " (theory §5.5); choose faster error poles or pass check_faulty_loops=False",
+                          " (theory §5.5); choose faster error poles, faulty_loop_synthesis='lmi' (§5.9), or pass "
+                          "check_faulty_loops=False",
                           condition=checks[-1].name, details={"cases": bad})
     # the observer-controller loop (§5.8): checked here when the observer is given
     loop_check = None
-    extra = {}
     if source == "estimate":
         extra["state_source"] = "estimate (x_c = observer's x_hat, theory §5.8)"
     if observer is not None:

@@ -153,6 +153,83 @@ def _solve_once(problem, solver: str, options: dict) -> None:
         problem.solve(solver=solver, **options)
 
 
+@dataclass(frozen=True)
+class SolveOutcome:
+    """What :func:`solve_verified` got: ``result`` (the accepted answer, None when none was), the
+    solver and cvxpy status of the last attempt, its solver-reported solve time [s] (NaN if not
+    reported) and every attempt as (solver [with retry options], outcome) pairs, in order."""
+
+    result: object
+    solver: str
+    status: str
+    solve_time: float
+    attempts: tuple
+
+
+def check_solvers(solvers) -> tuple:
+    """``solvers`` (a name or a sequence of cvxpy solver names) validated and upper-cased."""
+    import cvxpy as cp
+
+    if isinstance(solvers, str):
+        solvers = (solvers,)
+    solvers = tuple(solvers)
+    if not solvers:
+        raise ParameterError("solvers must name at least one cvxpy solver, got an empty sequence")
+    installed = set(cp.installed_solvers())
+    for s in solvers:
+        if not isinstance(s, str):
+            raise ArgumentTypeError(f"solvers must hold solver names (str), got {type(s).__name__}")
+        if s.upper() not in installed:
+            raise ParameterError(f"solver {s!r} is not installed; expected one of {sorted(installed)}")
+    return tuple(s.upper() for s in solvers)
+
+
+def solve_verified(problem, accept, solvers=LMI_SOLVERS) -> SolveOutcome:
+    """Solve a cvxpy ``problem`` with each solver and option set of :data:`SOLVER_OPTIONS` in
+    turn until one answer is accepted (the project's one LMI solver path: Clarabel, its
+    regularised retry, then SCS; a clear ``infeasible`` / ``unbounded`` verdict is final).
+
+    ``accept(status)`` is called after a solve with status ``optimal`` / ``optimal_inaccurate``;
+    it reads the variables, verifies the answer numerically and returns ``(result, reason,
+    contract_failed)``: ``result`` not None accepts it; else ``reason`` (e.g. "optimal but the
+    answer fails the contract: ...") is recorded and the next attempt runs.
+    """
+    import cvxpy as cp
+
+    solvers = check_solvers(solvers)
+    attempts: list[tuple[str, str]] = []
+    last_status, last_solver = "not solved", ""
+    runs = [(s, o, k) for s in solvers for k, o in enumerate(SOLVER_OPTIONS.get(s, ({},)))]
+    for solver, options, k in runs:
+        last_solver = solver
+        label = solver if k == 0 else f"{solver} (retry with {', '.join(f'{a}={b:g}' for a, b in options.items())})"
+        try:
+            _solve_once(problem, solver, options)
+        except cp.error.SolverError as exc:
+            last_status = "solver_error"
+            attempts.append((label, f"solver_error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"))
+            continue
+        status = str(problem.status)
+        last_status = status
+        if status in VERDICTS:
+            attempts.append((label, status))
+            break
+        if status not in SOLVED:
+            attempts.append((label, f"{status}: no usable solution"))
+            continue
+        result, reason, contract_failed = accept(status)
+        if result is None:
+            attempts.append((label, reason))
+            if contract_failed:
+                last_status = f"{status} (contract fails)"
+            continue
+        attempts.append((label, status))
+        st = getattr(problem, "solver_stats", None)
+        solve_time = float(st.solve_time) if st is not None and st.solve_time is not None else float("nan")
+        return SolveOutcome(result, solver, status, solve_time, tuple(attempts))
+    return SolveOutcome(None, last_solver, last_status, float("nan"), tuple(attempts))
+
+
 def solve_observer_lmi(Ab, Fb, Cb, *, alpha: float, eps: float = 1e-6, solvers=LMI_SOLVERS,
                        zeros=None) -> LMISolution:
     """Solve the Algorithm-B LMI (theory §4.3) and verify the answer.
@@ -202,18 +279,7 @@ def solve_observer_lmi(Ab, Fb, Cb, *, alpha: float, eps: float = 1e-6, solvers=L
     Fb = as_matrix("Fb", Fb, shape=(N, None))
     Cb = as_matrix("Cb", Cb, shape=(None, N))
     p, q = Cb.shape[0], Fb.shape[1]
-    if isinstance(solvers, str):
-        solvers = (solvers,)
-    solvers = tuple(solvers)
-    if not solvers:
-        raise ParameterError("solvers must name at least one cvxpy solver, got an empty sequence")
-    installed = set(cp.installed_solvers())
-    for s in solvers:
-        if not isinstance(s, str):
-            raise ArgumentTypeError(f"solvers must hold solver names (str), got {type(s).__name__}")
-        if s.upper() not in installed:
-            raise ParameterError(f"solver {s!r} is not installed; expected one of {sorted(installed)}")
-    solvers = tuple(s.upper() for s in solvers)
+    solvers = check_solvers(solvers)
 
     t_start = time.perf_counter()
     P = cp.Variable((N, N), symmetric=True)
@@ -227,47 +293,30 @@ def solve_observer_lmi(Ab, Fb, Cb, *, alpha: float, eps: float = 1e-6, solvers=L
                    cp.bmat([[t * np.eye(N), Y], [Y.T, t * np.eye(p)]]) >> 0]
     problem = cp.Problem(cp.Minimize(t), constraints)
 
-    attempts: list[tuple[str, str]] = []
-    last_status, last_solver = "not solved", ""
-    runs = [(s, o, k) for s in solvers for k, o in enumerate(SOLVER_OPTIONS.get(s, ({},)))]
-    for solver, options, k in runs:
-        last_solver = solver
-        label = solver if k == 0 else f"{solver} (retry with {', '.join(f'{a}={b:g}' for a, b in options.items())})"
-        try:
-            _solve_once(problem, solver, options)
-        except cp.error.SolverError as exc:
-            last_status = "solver_error"
-            attempts.append((label, f"solver_error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"))
-            continue
-        status = str(problem.status)
-        last_status = status
-        if status in VERDICTS:
-            attempts.append((label, status))
-            break
-        if status not in SOLVED or P.value is None or Y.value is None or D.value is None:
-            attempts.append((label, f"{status}: no usable solution"))
-            continue
+    def accept(status):
+        if P.value is None or Y.value is None or D.value is None:
+            return None, f"{status}: no usable solution", False
         Pv = 0.5 * (P.value + P.value.T)
         try:
             Lv = np.linalg.solve(Pv, Y.value)
         except np.linalg.LinAlgError:
-            attempts.append((label, f"{status} but P is singular"))
-            continue
+            return None, f"{status} but P is singular", False
         values, failures = lmi_contract(Ab, Fb, Cb, Pv, Lv, D.value, alpha)
         if failures:
-            attempts.append((label, f"{status} but the answer fails the contract: {'; '.join(failures)}"))
-            last_status = f"{status} (contract fails)"
-            continue
-        attempts.append((label, status))
-        st = getattr(problem, "solver_stats", None)
-        solve_time = float(st.solve_time) if st is not None and st.solve_time is not None else float("nan")
+            return None, f"{status} but the answer fails the contract: {'; '.join(failures)}", True
+        return (Pv, Lv, values), "", False
+
+    out = solve_verified(problem, accept, solvers)
+    if out.result is not None:
+        Pv, Lv, values = out.result
         Dv = np.array(D.value, dtype=float)
         Yv = np.array(Y.value, dtype=float)
         for arr in (Lv, Pv, Yv, Dv):
             arr.setflags(write=False)
-        return LMISolution(L=Lv, P=Pv, Y=Yv, D=Dv, t=float(t.value), alpha=alpha, eps=eps, solver=solver,
-                           status=status, solve_time=solve_time, wall_time=time.perf_counter() - t_start,
-                           attempts=tuple(attempts), contract=values)
+        return LMISolution(L=Lv, P=Pv, Y=Yv, D=Dv, t=float(t.value), alpha=alpha, eps=eps, solver=out.solver,
+                           status=out.status, solve_time=out.solve_time, wall_time=time.perf_counter() - t_start,
+                           attempts=out.attempts, contract=values)
+    attempts, last_status, last_solver = list(out.attempts), out.status, out.solver
 
     raise DesignError(_infeasible_message(alpha, attempts, zeros), condition="LMI feasibility",
                       details={"status": last_status, "solver": last_solver, "attempts": list(attempts),

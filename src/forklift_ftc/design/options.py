@@ -185,6 +185,22 @@ class ControllerOptions(DesignOptions):
         default): ``"measurement"`` where C is square and invertible (the forklift, every plant
         that measures its state), else ``"estimate"``.  ``check_faulty_loops=False`` reports a
         failing loop without raising.
+    faulty_loop_synthesis : {"none", "lmi", "auto"}
+        How ``K = K_tot - K0`` is found on the corrected-measurement path (theory §5.9).
+        ``"none"`` (the default; nothing changes): pole placement or LQR of the error poles, then
+        the faulty-loop check of §5.5.  ``"lmi"``: ``K_tot`` from the LMI for simultaneous
+        stabilisation of the nominal loop and every monitored sensor at every ``fault_gains``
+        entry (common Lyapunov matrix ``Q = C^-1 D C^-T``, D diagonal on the monitored sensors;
+        a sufficient condition), minimum ``||K_tot Q||``, verified by eigenvalues; ``K0`` stays
+        the reference-pole gain, the error poles become ``eig(A - B K_tot)`` (``error_poles`` is
+        not used).  ``"auto"``: the pole-placed design, replaced by the LMI's only where it fails
+        the faulty-loop check.  Where the LMI is infeasible :class:`DesignError` names the loop
+        that makes it so (and says where no controller exists); with ``"auto"`` and
+        ``check_faulty_loops=False`` the pole-placed design is kept and the LMI's verdict
+        reported.  Not with explicit ``K`` / ``error_lqr`` or ``state_source="estimate"``.
+    faulty_loop_alpha : float or None
+        Decay rate [1/s] the LMI asks of every loop (max Re eig <= -alpha, 1 % tolerance);
+        ``None``: ``0.1 max|eig(A)|`` (0.1 where A has only zero eigenvalues).
     """
 
     reference_poles: tuple | None = None
@@ -203,6 +219,8 @@ class ControllerOptions(DesignOptions):
     reference_lqr: object = None
     error_lqr: object = None
     state_source: str = "auto"
+    faulty_loop_synthesis: str = "none"
+    faulty_loop_alpha: float | None = None
 
 
 #: arguments of the design functions that are not options (named in the error hint)
