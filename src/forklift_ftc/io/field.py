@@ -141,6 +141,33 @@ def known_disturbance(plant, theta, t, theta_mode: int = 0) -> np.ndarray:
     return th @ np.asarray(plant.H, dtype=float).T
 
 
+def resolve_design_inputs(*, scenario, plant, monitored, theta, observer_options, discretisation) -> tuple:
+    """What a log's observer is designed from: ``(scenario, plant, monitored, theta, observer_options,
+    discretisation)``, each given value kept, the rest from ``scenario``.
+
+    Without a scenario and a plant: the paper's S1 scenario (the forklift with its known theta),
+    as ``forklift-ftc diagnose`` / ``monitor`` without ``--config``.  ``plant`` alone: no theta.
+    Used by :func:`diagnose_log` and :class:`forklift_ftc.io.live.Monitor`.
+    """
+    if scenario is None and plant is None:
+        from ..paper.scenarios import paper_scenario
+
+        scenario = paper_scenario("S1")
+    if plant is None:
+        plant = scenario.plant
+        if theta is None:
+            theta = scenario.theta
+    if monitored is None:
+        monitored = scenario.monitored if scenario is not None else None
+    if not monitored:
+        raise ConfigError("no monitored sensors: give monitored=... (or a scenario)")
+    if observer_options is None:
+        observer_options = dict(scenario.observer_options) if scenario is not None else {}
+    if discretisation is None:
+        discretisation = scenario.discretisation if scenario is not None else "zoh"
+    return scenario, plant, monitored, theta, observer_options, discretisation
+
+
 def diagnose_log(log, signals, *, scenario=None, plant=None, monitored=None, observer_options=None, theta=None,
                  dbc=None, format=None, dt=None, timeout=None, strict_order=None, order_tolerance=None,
                  input_hold: str = "zoh", discretisation: str | None = None) -> LogDiagnosis:
@@ -166,22 +193,9 @@ def diagnose_log(log, signals, *, scenario=None, plant=None, monitored=None, obs
     from ..sim.diagnose import diagnose
 
     smap = signals if isinstance(signals, SignalMap) else load_signal_map(signals)
-    if scenario is None and plant is None:
-        from ..paper.scenarios import paper_scenario
-
-        scenario = paper_scenario("S1")
-    if plant is None:
-        plant = scenario.plant
-        if theta is None:
-            theta = scenario.theta
-    if monitored is None:
-        monitored = scenario.monitored if scenario is not None else None
-    if not monitored:
-        raise ConfigError("no monitored sensors: give monitored=... (or a scenario)")
-    if observer_options is None:
-        observer_options = dict(scenario.observer_options) if scenario is not None else {}
-    if discretisation is None:
-        discretisation = scenario.discretisation if scenario is not None else "zoh"
+    _, plant, monitored, theta, observer_options, discretisation = resolve_design_inputs(
+        scenario=scenario, plant=plant, monitored=monitored, theta=theta, observer_options=observer_options,
+        discretisation=discretisation)
     smap.check_plant(plant)
     fmt = format_of(log, format if format is not None else smap.log.get("format"))
     dbc_path = dbc if dbc is not None else (smap.dbc_path() if fmt in CAN_FORMATS else None)

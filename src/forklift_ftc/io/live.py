@@ -50,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from .field import resolve_design_inputs
 from .logs import RawChannel, RawLog, dbc_channels, load_dbc
 from .resample import HoldRule, time_origin
 from .signals import SignalMap, load_signal_map
@@ -125,24 +126,9 @@ class Monitor:
 
         smap = signals if isinstance(signals, SignalMap) else load_signal_map(signals)
         self.signals = smap
-        if scenario is None and plant is None:
-            from ..paper.scenarios import paper_scenario
-
-            scn = paper_scenario("S1")
-        else:
-            scn = scenario
-        if plant is None:
-            plant = scn.plant
-            if theta is None:
-                theta = scn.theta
-        if monitored is None:
-            monitored = scn.monitored if scn is not None else None
-        if not monitored:
-            raise ConfigError("no monitored sensors: give monitored=... (or a scenario)")
-        if observer_options is None:
-            observer_options = dict(scn.observer_options) if scn is not None else {}
-        if discretisation is None:
-            discretisation = scn.discretisation if scn is not None else "zoh"
+        scn, plant, monitored, theta, observer_options, discretisation = resolve_design_inputs(
+            scenario=scenario, plant=plant, monitored=monitored, theta=theta, observer_options=observer_options,
+            discretisation=discretisation)
         if dt is None:
             dt = smap.resample.get("dt")
         if dt is None:
