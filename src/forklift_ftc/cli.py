@@ -476,8 +476,14 @@ def _campaign_report(root, html_path, as_json: bool) -> int:
         print(f"  false-alarm rate      {fmt(det['far'])}")
         print(f"  missed-detection rate {fmt(det['mdr'])}")
         print(f"  isolation accuracy    {fmt(det['isolation_accuracy'])}")
+        if "pd_detectable" in det:
+            print(f"  Pd, detectable faults {fmt(det['pd_detectable'])}")
         if d.get("n"):
             print(f"  median delay          {d['median']:.4g} s [{d['lo']:.4g}, {d['hi']:.4g}] (n={d['n']})")
+        da = det.get("detection_delay_abrupt_2x", {})
+        if da.get("n"):
+            print(f"  median delay, abrupt faults >= 2x their minimum detectable size "
+                  f"{da['median']:.4g} s [{da['lo']:.4g}, {da['hi']:.4g}] (n={da['n']})")
     print(f"report: {path}")
     return 0
 

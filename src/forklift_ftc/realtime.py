@@ -69,7 +69,8 @@ class RealtimeFTC:
         th = theta.table(d) if theta is not None else np.zeros((d, 4))
         An, Bn = increment_form(plant.A, plant.B, observer.dt, discretisation=check_discretisation(discretisation))
         self._P = pack_parameters(self._layout, Ap=An, Bp=Bn, An=An, Bn=Bn, plant=plant, theta_table=th,
-                                  observer=observer, controller=controller, sig_tab=sig, ftab=np.zeros((0, 6)))
+                                  observer=observer, controller=controller, sig_tab=sig, ftab=np.zeros((0, 6)),
+                                  dt=observer.dt)
         lay = self._layout
         # one buffer B = [dt, X, W, P] and I extended by the offsets: a 4-argument call
         ox = 1

@@ -74,6 +74,55 @@ def plant_keys(spec: CampaignSpec, draw: RunDraw) -> tuple:
     return ("family", ps.design_speed, ps.design_load, ps.aligning_sign), true
 
 
+def uncertainty_set(spec: CampaignSpec, plant_key):
+    """The :class:`~forklift_ftc.design.thresholds.UncertaintySet` a campaign's designer knows for
+    the design plant ``plant_key``: the ``[uncertainty]`` bound (the ball's radii and rows, or the
+    paper's structured error at the largest ``|scale|`` of its distribution), the ``[noise]``
+    table's largest standard deviation, and, for a family designed away from the drawn point,
+    the spread of the family over the ``[plant]`` speed and load ranges (a 5 x 5 grid of their
+    supports, corners included).  Never a draw: every run of the campaign gets the same set."""
+    import numpy as np
+
+    from ..design.thresholds import UncertaintySet
+    from ..paper.plant import paper_uncertainty
+
+    us, ns = spec.uncertainty, spec.noise
+    dplant = _plant(plant_key)
+    noise = dict(noise_sd=float(max(abs(v) for v in ns.sd.support())) if ns.sensors else 0.0,
+                 noise_sensors=tuple(ns.sensors) if ns.sensors else None)
+    if us.model == "paper":
+        s = max(abs(v) for v in us.scale.support())
+        unc = paper_uncertainty(s)
+        base = dict(dA=unc.dA, dB=unc.dB)
+    elif us.model == "ball":
+        base = None
+    else:
+        base = dict(dA=np.zeros_like(dplant.A), dB=np.zeros_like(dplant.B))
+    ps = spec.plant
+    plants = [dplant]
+    if ps.model == "family" and ps.design != "operating-point":
+        v0, v1 = ps.speed.support()
+        m0, m1 = ps.load.support()
+        plants = [_plant(("family", float(v), float(m), ps.aligning_sign))
+                  for v in np.linspace(v0, v1, 5) for m in np.linspace(m0, m1, 5)]
+    if base is not None:
+        from ..models.plant import LinearPlant
+
+        plants = [LinearPlant(A=pl.A + base["dA"], B=pl.B + base["dB"], C=pl.C, H=pl.H, state_names=pl.state_names,
+                              input_names=pl.input_names, sensor_names=pl.sensor_names) for pl in plants]
+        return UncertaintySet.from_plants(dplant, plants, **noise)
+    fam = UncertaintySet.from_plants(dplant, plants) if len(plants) > 1 else UncertaintySet()
+    rows_a = None if fam.dA_radius == 0 else _union(fam.dA_rows, us.dA_rows)
+    rows_b = None if fam.dB_radius == 0 else _union(fam.dB_rows, us.dB_rows)
+    return UncertaintySet(dA_radius=fam.dA_radius + us.dA_radius, dB_radius=fam.dB_radius + us.dB_radius,
+                          dA_rows=rows_a if fam.dA_radius else tuple(us.dA_rows),
+                          dB_rows=rows_b if fam.dB_radius else tuple(us.dB_rows), **noise)
+
+
+def _union(a, b) -> tuple:
+    return tuple(dict.fromkeys(tuple(a or ()) + tuple(b or ())))
+
+
 def _opts_key(opts: dict) -> str:
     import json
 
@@ -85,10 +134,18 @@ def designs_for(spec: CampaignSpec, plant_key, J: float, variant: str):
     from ..design.controller import design_controller
     from ..design.observer import design_observer
 
+    from ..design.thresholds import design_threshold, with_threshold
+
     plant = _plant(plant_key)
-    okey = (plant_key, spec.monitored, spec.dt, J, spec.detection.T_d, _opts_key(spec.observer))
-    obs = _cached(_OBSERVERS, okey, lambda: design_observer(plant, spec.monitored, dt=spec.dt, J=J,
-                                                            T_d=spec.detection.T_d, **spec.observer))
+    det = spec.detection
+    okey = (plant_key, spec.monitored, spec.dt, J, det.T_d, _opts_key(spec.observer), det.threshold, det.n_sigma)
+
+    def build_o():
+        o = design_observer(plant, spec.monitored, dt=spec.dt, J=J, T_d=det.T_d, **spec.observer)
+        if det.threshold == "adaptive":
+            o = with_threshold(o, design_threshold(o, uncertainty_set(spec, plant_key), n_sigma=det.n_sigma))
+        return o
+    obs = _cached(_OBSERVERS, okey, build_o)
     ckey = (plant_key, spec.monitored, spec.T_r, variant, _opts_key(spec.controller_design))
 
     def build_c():

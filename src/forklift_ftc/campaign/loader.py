@@ -33,6 +33,7 @@ from .spec import (
 )
 
 ENGINES = ("auto", "simd", "scalar")
+THRESHOLD_MODES = ("adaptive", "fixed")
 TOP_KEYS = {"name", "description", "runs", "seed", "fault_free_share", "dt", "sample_time", "discretisation",
             "horizon", "T_r", "log_dt", "engine",
             "controllers", "monitored", "plant", "uncertainty", "theta", "noise", "reference", "detection",
@@ -43,7 +44,7 @@ SECTION_KEYS = {
     "theta": {"enabled", "amplitude", "omega", "phase"},
     "noise": {"sd", "sensors"},
     "reference": {"value", "start", "end"},
-    "detection": {"J", "T_d", "roc"},
+    "detection": {"J", "T_d", "roc", "threshold", "n_sigma"},
     "faults": {"type", "sensor", "onset", "duration", "sign", "magnitude"},
     "execution": {"chunk_size", "max_log_mb"},
     "report": {"magnitude_bins", "size_bins"},
@@ -271,7 +272,11 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
     rcount = _number(roc, "count", 37, ctx, "detection.roc.count", low=2, integer=True)
     if rcount > 1000:
         raise ctx.err("detection.roc.count", f"must be <= 1000, got {rcount}")
-    detection = DetectionSpec(J, T_d, rmin, rmax, rcount)
+    thr = dtab.get("threshold", "adaptive")
+    if thr not in THRESHOLD_MODES:
+        raise ctx.err("detection.threshold", f"must be one of {', '.join(THRESHOLD_MODES)}, got {thr!r}")
+    n_sigma = _number(dtab, "n_sigma", 4.0, ctx, "detection.n_sigma", low=0.0)
+    detection = DetectionSpec(J, T_d, rmin, rmax, rcount, thr, n_sigma)
 
     # faults -------------------------------------------------------------------------------
     ft = _table(d, "faults", ctx)

@@ -89,6 +89,35 @@ def persistent_level(abs_fhat: np.ndarray, invalid: np.ndarray, w: int) -> np.nd
     return m
 
 
+def detectability(t, f_fault, res, j: int, t0: float, t1: float, w: int, *, eps: float = _EPS,
+                  dropout: bool = False) -> dict:
+    """Whether the design's own bound guarantees the detection of a run's fault (theory §4.8).
+
+    The minimum detectable fault of channel j is ``MDF_j(t) = 2 J_j(t) - floor`` (``J_j(t)``: the
+    threshold the kernel tested, ``res.J``; floor: the threshold's constant floor, ``J`` itself for
+    a fixed threshold).  The fault is *detectable* when ``|f(t)| >= MDF_j(t)`` holds on ``w + 3``
+    consecutive log samples of ``[onset, fault_end]`` (the persistence ``w = T_d / log_dt`` plus two
+    samples for the reconstruction to converge); a dropout always is (its NaN latches the flag).
+    ``size_ratio`` is the smallest ``|f| / MDF_j`` over the first ``w + 3`` samples after the onset:
+    the size of an abrupt fault in units of its minimum detectable size.
+    """
+    if dropout:
+        return {"detectable": True, "size_ratio": math.inf}
+    th = getattr(res.observer, "threshold", None)
+    floor = th.J_floor if th is not None else res.observer.J
+    J = res.J[:, j] if res.J is not None else np.full(t.size, res.observer.J)
+    win = (t >= t0 - eps) & (t <= t1 + eps)
+    if not win.any():
+        return {"detectable": False, "size_ratio": math.nan}
+    mdf = 2.0 * J[win] - floor
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(np.isfinite(f_fault[win]), np.abs(f_fault[win]) / mdf, 0.0)
+    k = w + 3
+    lvl = persistent_level(ratio[:, None], np.zeros((ratio.size, 1), bool), k - 1)[:, 0]
+    head = ratio[:k]
+    return {"detectable": bool(lvl.size and lvl.max() >= 1.0), "size_ratio": float(head.min()) if head.size else math.nan}
+
+
 def first_passage(t: np.ndarray, level: np.ndarray, thresholds: np.ndarray, t0: float) -> np.ndarray:
     """Delay from ``t0`` to the first sample with ``level > J`` for each J (NaN: never).
 
@@ -143,7 +172,7 @@ def empty_outcome(ctx: ReduceContext) -> dict:
            "first_flag": "", "recon_rmse": nan,
            "recon_nrmse": nan, "fault_rms": nan, "fault_peak": nan, "t_rec": nan, "t_rec10": nan,
            "peak_dev_rel": nan, "peak_u": nan, "max_false_fhat": nan, "fa_level": nan, "det_level": nan,
-           "det_delay_grid": [nan] * len(ctx.grid)}
+           "det_delay_grid": [nan] * len(ctx.grid), "detectable": False, "size_ratio": nan}
     for s in ctx.names:
         row[f"flag_t_{s}"] = nan
         row[f"peak_dev_{s}"] = nan
@@ -269,6 +298,7 @@ def reduce_run(res, base, draw: RunDraw, variant: str, ctx: ReduceContext, noise
         out["recon_nrmse"] = out["recon_rmse"] / rf if rf > ACTIVE_FAULT else math.nan
     out["fault_active"] = bool(draw.fault_type == "dropout" or out["fault_peak"] > ACTIVE_FAULT)
     out["missed"] = bool(out["fault_active"] and not detected)
+    out.update(detectability(t, f_fault, res, faulty, t0, t1, w, eps=eps, dropout=draw.fault_type == "dropout"))
     # --- recovery ---------------------------------------------------------------------------
     t_from = max(ctx.T_r, t0)
     if t_from < ctx.horizon:

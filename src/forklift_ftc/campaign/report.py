@@ -259,6 +259,10 @@ def write_report(root, html_path=None) -> Path:
         ["false-alarm rate, per channel (fault-free channel-runs)", _rate(det["far_channel"])],
         ["faulty runs with a false flag (healthy channel, or before the onset)", _rate(det["false_flag_faulty"])],
         ["detection probability", _rate(det["pd"])],
+        ["detection probability, faults the design calls detectable (|f| >= 2 J(t) - floor)",
+         _rate(det.get("pd_detectable"))],
+        ["median delay, abrupt faults >= 2x their minimum detectable size [s]",
+         _med(det.get("detection_delay_abrupt_2x", {}), " s")],
         ["correct diagnosis (detected and isolated, all faulty runs)", _rate(det["correct_diagnosis"])],
         ["detection delay quartiles / 90 % [s]", f"{_f(det['detection_delay'].get('q25'))} / "
                                                  f"{_f(det['detection_delay'].get('q75'))} / "

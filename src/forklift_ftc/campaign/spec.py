@@ -217,6 +217,11 @@ class DetectionSpec:
     roc_min: float = 1e-3
     roc_max: float = 1.0
     roc_count: int = 37
+    #: "adaptive": J_i(t) designed from the campaign's stated bounds (theory §4.8), with J as
+    #: its floor; "fixed": the constant J
+    threshold: str = "adaptive"
+    #: noise level of the adaptive threshold in standard deviations
+    n_sigma: float = 4.0
 
     @property
     def roc_thresholds(self) -> np.ndarray:

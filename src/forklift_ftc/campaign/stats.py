@@ -216,10 +216,27 @@ def detection_stats(df, confidence: float = 0.95) -> dict:
         "isolation_accuracy": rate(det["isolated"].to_numpy(), confidence=confidence).to_dict(),
         "correct_diagnosis": rate(fy["isolated"].to_numpy(), confidence=confidence).to_dict(),
         "detection_delay": _clean(distribution(det["detection_delay"].to_numpy(), confidence)),
+        **_detectable_stats(fy, det, confidence),
         "n_fault_free": len(ff),
         "n_faulty": len(fy),
         "n_inactive": int((~df["fault_free"]).sum() - len(fy)),
     }
+
+
+#: fault types that change the reading at once (the delay target's "abrupt faults")
+ABRUPT = ("bias", "stuck", "gain")
+
+
+def _detectable_stats(fy, det, confidence: float) -> dict:
+    """Pd on the faults the design's bound calls detectable (``detectable``, theory §4.8), their
+    count, and the delay of abrupt faults at least twice their minimum detectable size."""
+    if "detectable" not in fy.columns:
+        return {}
+    dd = fy[fy["detectable"]]
+    ab = det[det["fault_type"].isin(ABRUPT) & (det["size_ratio"] >= 2.0)]
+    return {"pd_detectable": rate(dd["detected"].to_numpy(), confidence=confidence).to_dict(),
+            "n_detectable": len(dd),
+            "detection_delay_abrupt_2x": _clean(distribution(ab["detection_delay"].to_numpy(), confidence))}
 
 
 def group_table(df, by: list, confidence: float = 0.95) -> list:

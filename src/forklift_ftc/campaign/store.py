@@ -58,6 +58,7 @@ def result_schema(monitored, n_thresholds: int):
     cols += [("peak_u", f64), ("max_false_fhat", f64)]
     cols += [(f"hl_{m}", f64) for m in monitored]
     cols += [("fa_level", f64), ("det_level", f64), ("det_delay_grid", pa.list_(f64, n_thresholds))]
+    cols += [("detectable", b), ("size_ratio", f64)]
     return pa.schema(cols)
 
 

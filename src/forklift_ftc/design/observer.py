@@ -52,6 +52,9 @@ class ObserverDesign:
                               radius of the e_y block ``Cb (Ab - L Cb) Cb^T`` of the error system
     report : DesignReport
     method : str              "A" (constructive) or "B" (LMI)
+    threshold : AdaptiveThreshold or None
+        The uncertainty-aware threshold J_i(t) the flags are tested against (theory §4.8; see
+        :func:`forklift_ftc.design.thresholds.with_threshold`); None: the fixed ``J``.
     """
 
     plant: LinearPlant
@@ -76,6 +79,7 @@ class ObserverDesign:
     kappa: float
     report: DesignReport
     method: str = "A"
+    threshold: object = None
 
     @property
     def monitored(self) -> tuple[int, ...]:

@@ -89,7 +89,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 10
+GENERATOR_VERSION = 12
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks
@@ -283,7 +283,7 @@ class _Gen:
     #: the record columns after t, in order: (block X or W, field, its size as a dimension name)
     RECORD = (("X", "x", "n"), ("W", "y", "p"), ("W", "f", "p"), ("W", "f_hat", "q"), ("X", "dstate", "q"),
               ("X", "rho", "q"), ("W", "u", "m"), ("W", "r", "m"), ("X", "xs", "n"), ("W", "sigma", "m"),
-              ("W", "nu", "q"))
+              ("W", "nu", "q"), ("W", "Jt", "q"))
     recorded = frozenset(f for blk, f, _ in RECORD if blk == "W")
 
     logging = True                       # whether the body being generated serves a logged step
@@ -499,13 +499,17 @@ class _Gen:
             s_.append(si)
             nu_.append(nui)
             fh.append(fi)
-        # detection and isolation, latched
+        # detection and isolation, latched, against J_i(t) (kernel.process, theory §4.8)
         self.e("# flags")
-        J = self.let(self.P("op", K.OP_J), "J")
         Td = self.let(self.P("op", K.OP_TD), "Td")
+        KT = K.THR_POLES
         ds = []
         for i in range(q):
             d0 = self.old("dstate", i, "ds")
+            J = self.dot([(self.P("thr", 4 * KT + i * KT + k), self.X("wthr", k)) for k in range(KT)]
+                         + [(self.P("thr", 4 * KT + q * KT + i * KT + k), self.X("wthr", KT + k)) for k in range(KT)],
+                         start=self.P("thr", 4 * KT + 2 * q * KT + i))
+            self.sW("Jt", i, J)
             if off:
                 ds.append(d0)
                 continue
@@ -687,6 +691,20 @@ class _Gen:
         keep, load = self._observed_states(obsb)
         # observer
         xh = [load("xh", i, "xh") for i in range(N)]
+        # adaptive-threshold filters (kernel.advance_algorithm, theory §4.8), unless no run has one
+        KT = K.THR_POLES
+        gd = [self.val(self.P("thr", KT + k), "gd") for k in range(KT)]
+        if any(g != "0.0" for g in gd):
+            ws = [load("wthr", j, "wt") for j in range(2 * KT)]
+            bx = self.let(f"math.sqrt({self.dot([(xh[i], xh[i]) for i in range(n)])})", "bx")
+            bx = self.dot([(self.P("thr", 2 * KT + k), ws[k]) for k in range(KT)]
+                          + [(self.P("thr", 3 * KT + k), ws[KT + k]) for k in range(KT)], start=bx)
+            bu = self.let(f"abs({uu[0]})" if m == 1 else f"math.sqrt({self.dot([(v, v) for v in uu])})", "bu")
+            for k in range(KT):
+                ed = self.val(self.P("thr", k), "ed")
+                for base, b in ((0, bx), (KT, bu)):
+                    w = ws[base + k]
+                    self.sX("wthr", base + k, keep(self.let(f"{ed} * {w} + {gd[k]} * {b}", "wtn"), w))
         a_f = self.let(self.P("op", K.OP_AF), "af")
         thm = self.let(self.P("op", K.OP_THMODE), "thm")
         dxh = []
@@ -750,7 +768,7 @@ class _Gen:
 
     def record_rows(self):
         """B rows of the record columns after t (:attr:`RECORD`): x, y, f, f_hat, flags, rho, u, r,
-        xs, sigma, nu."""
+        xs, sigma, nu, J."""
         base = {"X": (self.XR, self.oX), "W": (self.WR, self.oW)}
         return [base[blk][0] + base[blk][1][f] + k for blk, f, size in self.RECORD for k in range(getattr(self, size))]
 

@@ -41,6 +41,12 @@ N_OP = 12
 # CP_XHAT: 1 = the controller feeds back the observer's plant-state estimate x_hat (theory §5.8)
 CP_ON, CP_TAU, CP_KTH, CP_KF, CP_KAPF, CP_SIG0, CP_TR, CP_USESW, CP_FTC, CP_THKNOWN, CP_XHAT = range(11)
 N_CP = 11
+#: number of first-order filters of the adaptive threshold (theory §4.8): block "thr" of P holds
+#: ``[ed, gd, hx, hu (THR_POLES each), kx (q, THR_POLES), ku (q, THR_POLES), J0 (q)]`` with
+#: ``ed = exp(-a dt)``, ``gd = (1 - ed) / a`` per filter pole a; X block "wthr" the filter states
+#: ``[wx (THR_POLES), wu (THR_POLES)]`` driven by the bound of ``||x||``,
+#: ``||x_hat|| + hx . wx + hu . wu``, and by ``||u||``
+THR_POLES = 4
 # status codes
 STATUS_OK, STATUS_DIVERGED = 0, 1
 DIVERGENCE_LIMIT = 1e6
@@ -48,15 +54,15 @@ DIVERGENCE_LIMIT = 1e6
 # ---- the layout: names in order; the constants below index the offset tables in I ----------
 DIMS = ("n", "m", "p", "q", "d", "nf", "ns", "nn")
 P_FIELDS = ("Ap", "Bp", "C", "H", "th", "An", "Bn", "L", "Dt", "Wf", "op",
-            "K0", "K", "N0", "As", "Bs", "Ss", "SsBi", "SsAbk", "Cinv", "cp", "sig", "ftab")
+            "K0", "K", "N0", "As", "Bs", "Ss", "SsBi", "SsAbk", "Cinv", "cp", "sig", "ftab", "thr")
 (P_AP, P_BP, P_C, P_H, P_TH, P_AN, P_BN, P_L, P_DT, P_WF, P_OP,
- P_K0, P_K, P_N0, P_AS, P_BS, P_SS, P_SSBI, P_SSABK, P_CINV, P_CP, P_SIG, P_FTAB) = range(23)
-X_FIELDS = ("x", "z", "xh", "rho", "xs", "integ", "sig_off", "yhold", "dstate")
-X_X, X_Z, X_XH, X_RHO, X_XS, X_INTEG, X_SIGOFF, X_YHOLD, X_DSTATE = range(9)
+ P_K0, P_K, P_N0, P_AS, P_BS, P_SS, P_SSBI, P_SSABK, P_CINV, P_CP, P_SIG, P_FTAB, P_THR) = range(24)
+X_FIELDS = ("x", "z", "xh", "rho", "xs", "integ", "sig_off", "yhold", "dstate", "wthr")
+X_X, X_Z, X_XH, X_RHO, X_XS, X_INTEG, X_SIGOFF, X_YHOLD, X_DSTATE, X_WTHR = range(10)
 W_FIELDS = ("y", "f", "y_used", "e_y", "s", "nu", "f_hat", "x_c", "e_t", "u", "r", "sigma", "theta",
-            "y_m", "invalid", "dxh", "dx", "clean")
+            "y_m", "invalid", "dxh", "dx", "clean", "Jt", "unorm")
 (W_Y, W_F, W_YU, W_EY, W_S, W_NU, W_FH, W_XC, W_ET, W_U, W_R, W_SG, W_TH,
- W_YM, W_INV, W_DXH, W_DX, W_CLEAN) = range(18)
+ W_YM, W_INV, W_DXH, W_DX, W_CLEAN, W_JT, W_UNORM) = range(20)
 OFF_P = len(DIMS)
 OFF_X = OFF_P + len(P_FIELDS)
 OFF_W = OFF_X + len(X_FIELDS)
@@ -189,10 +195,17 @@ def process(t, dt, X, P, I, W):
             for j in range(d):
                 fi -= P[U(o_h + I[U(oS + i)] * d + j)] * W[U(w_th + j)]
         W[U(w_fh + i)] = fi
-    # --- detection and isolation, latched (§4.6) ---------------------------------------------
-    J = P[U(o_op + OP_J)]
+    # --- detection and isolation, latched (§4.6), against J_i(t) (§4.8) ----------------------
     T_d = P[U(o_op + OP_TD)]
+    o_thr, x_w, w_jt = I[U(OFF_P + P_THR)], I[U(OFF_X + X_WTHR)], I[U(OFF_W + W_JT)]
+    KT = THR_POLES
     for i in range(q):
+        J = P[U(o_thr + 4 * KT + 2 * q * KT + i)]
+        for k in range(KT):
+            J += P[U(o_thr + 4 * KT + i * KT + k)] * X[U(x_w + k)]
+        for k in range(KT):
+            J += P[U(o_thr + 4 * KT + q * KT + i * KT + k)] * X[U(x_w + KT + k)]
+        W[U(w_jt + i)] = J
         if X[U(x_ds + i)] > 0.5 or not observe:
             continue
         if W[U(w_inv + I[U(oS + i)])] > 0.5:
@@ -212,6 +225,7 @@ def process(t, dt, X, P, I, W):
             W[U(w_u + j)] = signal_value(P, o_sig, ns, t, j)
             W[U(w_r + j)] = W[U(w_u + j)]
             W[U(w_sg + j)] = 0.0
+        input_norm(I, W)
         return
     after = P[U(o_cp + CP_FTC)] > 0.5 and t >= P[U(o_cp + CP_TR)]
     changed = X[U(x_ds + 4 * q)] < 0.5
@@ -279,6 +293,18 @@ def process(t, dt, X, P, I, W):
             for jj in range(m):
                 v -= P[U(o_ssbi + j * m + jj)] * gain * W[U(w_sg + jj)] / den
         W[U(w_u + j)] = v
+    input_norm(I, W)
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def input_norm(I, W):
+    """``||u||_2`` of the step's input W[u] into W[unorm] (drives the adaptive threshold, §4.8)."""
+    m = I[1]
+    w_u = I[U(OFF_W + W_U)]
+    v = 0.0
+    for j in range(m):
+        v += W[U(w_u + j)] * W[U(w_u + j)]
+    W[U(I[U(OFF_W + W_UNORM)])] = math.sqrt(v)
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -313,6 +339,23 @@ def advance_algorithm(dt, X, P, I, W):
             X[U(x_xs + i)] += dt * W[U(w_dxh + i)]
     if P[U(o_op + OP_OBS)] < 0.5:
         return                               # no observer: its states, rho and z stay as they are
+    # adaptive-threshold filters (§4.8): w' = -a w + b, b = bound of ||x|| or ||u||, exact for a held b
+    o_thr, x_w = I[U(OFF_P + P_THR)], I[U(OFF_X + X_WTHR)]
+    KT = THR_POLES
+    bx = 0.0
+    for i in range(n):
+        bx += X[U(x_xh + i)] * X[U(x_xh + i)]
+    bx = math.sqrt(bx)
+    for k in range(KT):                      # + the bound of the estimation error ||x - x_hat||
+        bx += P[U(o_thr + 2 * KT + k)] * X[U(x_w + k)]
+    for k in range(KT):
+        bx += P[U(o_thr + 3 * KT + k)] * X[U(x_w + KT + k)]
+    bu = W[U(I[U(OFF_W + W_UNORM)])]
+    for k in range(KT):
+        ed = P[U(o_thr + k)]
+        gd = P[U(o_thr + KT + k)]
+        X[U(x_w + k)] = ed * X[U(x_w + k)] + gd * bx
+        X[U(x_w + KT + k)] = ed * X[U(x_w + KT + k)] + gd * bu
     # observer (§4.1): xh' = Ab xh + Bb u + [mode 0] Hb theta + L e_y + Fb nu, Ab etc. by blocks
     for i in range(n):
         v = 0.0
@@ -397,7 +440,7 @@ def _put(rec, row, c, V, v0, size):
 
 @njit(cache=True, fastmath=FASTMATH)
 def record(rec, row, t, X, I, W):
-    """Write one log row ``[t, x, y, f, f_hat, flags, rho, u, r, xs, sigma, nu]``."""
+    """Write one log row ``[t, x, y, f, f_hat, flags, rho, u, r, xs, sigma, nu, J]``."""
     n, m, p, q = I[0], I[1], I[2], I[3]
     rec[U(row), 0] = t
     c = _put(rec, row, 1, X, I[U(OFF_X + X_X)], n)
@@ -410,7 +453,8 @@ def record(rec, row, t, X, I, W):
     c = _put(rec, row, c, W, I[U(OFF_W + W_R)], m)
     c = _put(rec, row, c, X, I[U(OFF_X + X_XS)], n)
     c = _put(rec, row, c, W, I[U(OFF_W + W_SG)], m)
-    _put(rec, row, c, W, I[U(OFF_W + W_NU)], q)
+    c = _put(rec, row, c, W, I[U(OFF_W + W_NU)], q)
+    _put(rec, row, c, W, I[U(OFF_W + W_JT)], q)
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -481,9 +525,11 @@ def rt_step(y, t, dt, X, P, I, W):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def replay(k0, dt, Y, Uin, X, P, I, W, log_every, rec, row0):
+def replay(k0, dt, Y, Uin, Un, X, P, I, W, log_every, rec, row0):
     """Run the observer over recorded data: ``Y`` (K, p) measurements (NaN = dropout) and ``Uin``
-    (K, m) applied inputs, sample k at time (k0 + k) dt.  Same ``process`` / ``advance_algorithm``
+    (K, m) applied inputs (or their increments, see :func:`forklift_ftc.sim.diagnose.diagnose`),
+    ``Un`` (K,) the norm ``||u||`` of the applied input (the adaptive threshold's input), sample k
+    at time (k0 + k) dt.  Same ``process`` / ``advance_algorithm``
     as the simulation, with the controller off and W[u] taken from the log.  Returns the next row.
     """
     p, m = I[2], I[1]
@@ -499,6 +545,7 @@ def replay(k0, dt, Y, Uin, X, P, I, W, log_every, rec, row0):
         process(t, dt, X, P, I, W)
         for j in range(m):
             W[U(w_u + j)] = Uin[U(kk), U(j)]
+        W[U(I[U(OFF_W + W_UNORM)])] = Un[U(kk)]
         if k % log_every == 0 and row < rec.shape[0]:
             record(rec, row, t, X, I, W)
             row += 1

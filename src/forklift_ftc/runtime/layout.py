@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ParameterError
 from . import kernel as K
 
 
@@ -57,10 +58,13 @@ def _make_layout(n, m, p, q, d, nf, ns, nn, monitored) -> Layout:
     psz = {"Ap": n * n, "Bp": n * m, "C": p * n, "H": p * d, "th": 4 * d, "An": n * n, "Bn": n * m,
            "L": N * p, "Dt": q * p, "Wf": q * p, "op": K.N_OP, "K0": m * n, "K": m * n, "N0": m * m,
            "As": n * n, "Bs": n * m, "Ss": m * n, "SsBi": m * m, "SsAbk": m * n, "Cinv": n * p, "cp": K.N_CP,
-           "sig": 4 * ns, "ftab": 6 * nf}
-    xsz = {"x": n, "z": p, "xh": N, "rho": q, "xs": n, "integ": m, "sig_off": m, "yhold": p, "dstate": 4 * q + 2}
+           "sig": 4 * ns, "ftab": 6 * nf,
+           "thr": 4 * K.THR_POLES + 2 * q * K.THR_POLES + q}
+    xsz = {"x": n, "z": p, "xh": N, "rho": q, "xs": n, "integ": m, "sig_off": m, "yhold": p, "dstate": 4 * q + 2,
+           "wthr": 2 * K.THR_POLES}
     wsz = {"y": p, "f": p, "y_used": p, "e_y": p, "s": q, "nu": q, "f_hat": q, "x_c": n, "e_t": n, "u": m, "r": m,
-           "sigma": m, "theta": d, "y_m": p, "invalid": p, "dxh": N, "dx": n, "clean": p}
+           "sigma": m, "theta": d, "y_m": p, "invalid": p, "dxh": N, "dx": n, "clean": p,
+           "Jt": q, "unorm": 1}
     Ps, nP = _slices(K.P_FIELDS, psz)
     Xs, nX = _slices(K.X_FIELDS, xsz)
     Ws, nW = _slices(K.W_FIELDS, wsz)
@@ -80,7 +84,7 @@ def _make_layout(n, m, p, q, d, nf, ns, nn, monitored) -> Layout:
 
 
 def pack_parameters(layout: Layout, *, Ap, Bp, An, Bn, plant, theta_table, observer, controller, sig_tab, ftab,
-                    observe: bool = True) -> np.ndarray:
+                    dt: float, observe: bool = True) -> np.ndarray:
     """Fill P for one run.
 
     Parameters
@@ -95,6 +99,8 @@ def pack_parameters(layout: Layout, *, Ap, Bp, An, Bn, plant, theta_table, obser
     controller : ControllerDesign or None (open loop: ``sig_tab`` is the input)
     sig_tab : ndarray (ns', 4) with ns' <= ns (padded with inactive rows)
     ftab : ndarray (nf', 6) with nf' <= nf (padded with inactive rows)
+    dt : float
+        The step the kernel runs at [s] (the adaptive threshold's filters are discretised for it).
     observe : bool
         False: the run does not evaluate the observer (f_hat = 0, no flags; see ``simulate``).
     """
@@ -143,9 +149,40 @@ def pack_parameters(layout: Layout, *, Ap, Bp, An, Bn, plant, theta_table, obser
         put("SsAbk", c.Ss @ (c.As - plant.B @ c.K))
         put("Cinv", c.Cinv)
     put("cp", cp)
+    put("thr", threshold_block(observer, dims["q"], dt))
     put("sig", _pad(sig_tab, dims["ns"], 4))
     put("ftab", _pad(ftab, dims["nf"], 6))
     return P
+
+
+def threshold_block(observer, q: int, dt: float) -> np.ndarray:
+    """The kernel's "thr" block (see :data:`.kernel.THR_POLES`): the observer's adaptive threshold
+    (theory §4.8) with its filters discretised exactly for ``dt``, or the fixed ``J`` (all filter
+    coefficients zero, ``J0 = J``) when it has none."""
+    KT = K.THR_POLES
+    o_k = 4 * KT                             # kx, then ku, then J0
+    out = np.zeros(o_k + 2 * q * KT + q)
+    th = getattr(observer, "threshold", None)
+    if th is None:
+        out[o_k + 2 * q * KT:] = observer.J
+        return out
+    a = np.asarray(th.poles, dtype=float)
+    k = a.size
+    if k > KT:
+        raise ParameterError(f"an adaptive threshold has at most {KT} filter poles, got {k}")
+    ed = np.exp(-a * dt)
+    out[:k] = ed
+    out[KT:KT + k] = -np.expm1(-a * dt) / a
+    out[2 * KT:2 * KT + k] = th.hx
+    out[3 * KT:3 * KT + k] = th.hu
+    kx = np.zeros((q, KT))
+    ku = np.zeros((q, KT))
+    kx[:, :k] = th.kx
+    ku[:, :k] = th.ku
+    out[o_k:o_k + q * KT] = kx.ravel()
+    out[o_k + q * KT:o_k + 2 * q * KT] = ku.ravel()
+    out[o_k + 2 * q * KT:] = th.J0
+    return out
 
 
 def _pad(tab: np.ndarray, rows: int, cols: int) -> np.ndarray:
@@ -172,7 +209,7 @@ def initial_state(layout: Layout, rho0: float) -> np.ndarray:
 def record_columns(n: int, m: int, p: int, q: int) -> dict:
     """Column slices of a record row (see :func:`kernel.record`)."""
     sizes = [("t", 1), ("x", n), ("y", p), ("f", p), ("f_hat", q), ("flags", q), ("rho", q), ("u", m),
-             ("r", m), ("xs", n), ("sigma", m), ("nu", q)]
+             ("r", m), ("xs", n), ("sigma", m), ("nu", q), ("J", q)]
     out, o = {}, 0
     for name, size in sizes:
         out[name] = slice(o, o + size)

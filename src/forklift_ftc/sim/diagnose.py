@@ -27,6 +27,7 @@ class Diagnosis:
     rho : (K, q) adaptive gains
     flag_times : (q,) latch time of each flag [s] (NaN: never)
     sensors : tuple[str]  monitored sensor names
+    J : (K, q) detection threshold J_i(t) per sample (theory §4.8)
     """
 
     t: np.ndarray
@@ -35,6 +36,7 @@ class Diagnosis:
     rho: np.ndarray
     flag_times: np.ndarray
     sensors: tuple
+    J: np.ndarray | None = None
 
     def faulty(self) -> list[str]:
         """Names of the sensors whose flag latched."""
@@ -49,6 +51,8 @@ class Diagnosis:
             cols[f"fhat_{s}"] = self.f_hat[:, j]
             cols[f"flag_{s}"] = self.flags[:, j].astype(bool)
             cols[f"rho_{s}"] = self.rho[:, j]
+            if self.J is not None:
+                cols[f"J_{s}"] = self.J[:, j]
         return pd.DataFrame(cols, index=pd.Index(self.t, name="t"))
 
 
@@ -109,6 +113,7 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
     if input_hold not in INPUT_HOLDS:
         raise ParameterError(f"input_hold must be one of {INPUT_HOLDS}, got {input_hold!r}")
     An, Bn = increment_form(plant.A, plant.B, dt, discretisation=discretisation)
+    Un = np.sqrt(np.sum(Uin * Uin, axis=1))          # ||u|| per sample: the adaptive threshold's input
     if discretisation == "zoh":
         # the input's exact contribution per sample, w_k (K, n): the observer's model then steps
         # x += dt (A_e x + I w_k), the sampled-data form of x' = A x + B u for the chosen hold
@@ -119,17 +124,17 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
     lay = make_layout(n=n, m=m, p=p, q=q, d=d, nf=0, ns=0, nn=0, monitored=list(observer.monitored))
     th = theta.table(d) if theta is not None else np.zeros((d, 4))
     P = pack_parameters(lay, Ap=An, Bp=Bn, An=An, Bn=Bn, plant=plant, theta_table=th, observer=observer,
-                        controller=None, sig_tab=np.zeros((0, 4)), ftab=np.zeros((0, 6)))
+                        controller=None, sig_tab=np.zeros((0, 4)), ftab=np.zeros((0, 6)), dt=dt)
     X = initial_state(lay, observer.rho0)
     W = np.zeros(lay.nW)
     cols = record_columns(n, m, p, q)
     first = -(-k0 // log_every) * log_every
     rows = max(0, -(-(k0 + Y.shape[0] - first) // log_every))
     rec = np.full((rows, cols["_width"]), np.nan)
-    rows = K.replay(k0, dt, np.ascontiguousarray(Y), np.ascontiguousarray(Uin), X, P, lay.I, W, log_every, rec, 0)
+    rows = K.replay(k0, dt, np.ascontiguousarray(Y), np.ascontiguousarray(Uin), Un, X, P, lay.I, W, log_every, rec, 0)
     rec = rec[:rows]
     ds = X[lay.X_slices["dstate"]]
     ft = ds[2 * q:3 * q].copy()
     ft[ft < 0] = np.nan
     return Diagnosis(t=rec[:, 0], f_hat=rec[:, cols["f_hat"]], flags=rec[:, cols["flags"]], rho=rec[:, cols["rho"]],
-                     flag_times=ft, sensors=observer.monitored_names)
+                     flag_times=ft, sensors=observer.monitored_names, J=rec[:, cols["J"]])

@@ -81,6 +81,8 @@ class SimResult:
     flag_times : (q,) time each flag latched [s] (NaN: never), exact even with decimation
     status : "ok" or "diverged"
     final_state : SimState to continue the run
+    J : (K, q) detection threshold J_i(t) each flag was tested against (theory §4.8; constant
+        ``observer.J`` without an adaptive threshold)
     """
 
     scenario: Scenario
@@ -102,6 +104,7 @@ class SimResult:
     status: str
     final_state: SimState
     log_every: int
+    J: np.ndarray | None = None
 
     @property
     def monitored_names(self) -> tuple[str, ...]:
@@ -176,7 +179,7 @@ def pack_run(scenario: Scenario, observer: ObserverDesign, controller: Controlle
     An, Bn = increment_form(plant.A, plant.B, scenario.dt, discretisation=scenario.discretisation)
     th = scenario.theta.table(d) if scenario.theta is not None else np.zeros((d, 4))
     P = pack_parameters(layout, Ap=Ap, Bp=Bp, An=An, Bn=Bn, plant=plant, theta_table=th, observer=observer,
-                        controller=controller, sig_tab=sig_tab, ftab=ftab, observe=observe)
+                        controller=controller, sig_tab=sig_tab, ftab=ftab, dt=scenario.dt, observe=observe)
     return RunSpec(layout, P, noise_faults, observer.rho0)
 
 
@@ -304,7 +307,7 @@ def result_from_record(scenario, observer, controller, rec, final: SimState, log
     return SimResult(scenario=scenario, observer=observer, controller=controller, t=g["t"][:, 0], x=g["x"],
                      y=g["y"], f=g["f"], f_hat=g["f_hat"], flags=g["flags"], rho=g["rho"], u=g["u"], r=g["r"],
                      xs=g["xs"], sigma=g["sigma"], nu=g["nu"], flag_times=ft, status=STATUS_NAMES[int(status)],
-                     final_state=final, log_every=log_every)
+                     final_state=final, log_every=log_every, J=g["J"])
 
 
 def check_engine(engine) -> str:

@@ -1,0 +1,399 @@
+"""Uncertainty-aware detection thresholds (theory §4.8).
+
+A fixed threshold ``J`` cannot be right everywhere: the model error ``xi = dA x + dB u`` puts a
+bias into the fault-free reconstruction that grows with the state and the input.  Here the
+designer states what is known -- an :class:`UncertaintySet` (norm bounds of ``dA``, ``dB`` on
+named rows, the sensor-noise level) -- and :func:`design_threshold` turns it into a threshold
+that follows the operating point and that the fault-free reconstruction provably stays below:
+
+    J_i(t) = J0_i + sum_k kx_ik wx_k(t) + ku_ik wu_k(t),
+    wx_k' = -a_k wx_k + ||x_hat(t)||_2,   wu_k' = -a_k wu_k + ||u(t)||_2.
+
+Derivation (ideal sliding, ``Dt e_y = 0``): the error system restricted to the sliding manifold,
+from an input entering the augmented error as ``E xi``, is linear (:func:`sliding_error_system`),
+with impulse response ``g(tau)`` (q x r).  For ``||xi(t)|| <= b(t)``,
+
+    |f_hat_i(t)| <= int_0^t ||g_i(tau)||_2 b(t - tau) dtau       (the peak-to-peak / L1 bound)
+
+and with an envelope ``||g_i(tau)|| <= sum_k c_ik exp(-a_k tau)`` (fitted by a linear programme
+on a dense grid, the coefficients may be negative as long as the sum stays above ``||g_i||``) the
+right-hand side is ``sum_k c_ik w_k(t)`` with first-order filters of b: an allocation-free
+computation in the kernel.  The L1 (peak-to-peak) gain is used rather than the H-infinity norm
+because a threshold must exceed the *peak* of the fault-free residual, not bound its energy.
+
+The bound uses ``||x_hat||`` in place of the true ``||x||`` (they differ by the estimation
+error, which is small in the sliding mode) and treats the disturbance theta as known to the
+observer (theta mode 0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from .._validate import as_float
+from ..errors import ArgumentTypeError, DesignError, ParameterError
+from ..models.plant import LinearPlant
+from .observer import ObserverDesign
+from .report import Check, DesignReport
+
+#: filter poles of the envelope, as multiples of the sliding dynamics' slowest decay rate
+POLE_FACTORS = (0.25, 0.5, 1.0, 2.0)
+#: relative margin of the envelope over ||g|| on the grid (covers the gaps between grid points)
+ENVELOPE_MARGIN = 0.01
+
+
+@dataclass(frozen=True)
+class UncertaintySet:
+    """What the designer knows about the model error and the noise: a bound, never a draw.
+
+    Attributes
+    ----------
+    dA_radius, dB_radius : float
+        Bounds of ``||dA||_2`` and ``||dB||_2`` (spectral norm; a Frobenius-norm bound is also a
+        spectral-norm bound).  ``dA`` (n, n) and ``dB`` (n, m) are the truth minus the model.
+    dA_rows, dB_rows : tuple of str or None
+        State names of the rows of ``dA`` / ``dB`` that may be non-zero; None: every row.
+    noise_sd : float
+        Upper bound of the standard deviation of the white noise on each sensor in
+        ``noise_sensors`` [sensor unit].
+    noise_sensors : tuple of str or None
+        Sensors the noise is on; None: every sensor.
+    """
+
+    dA_radius: float = 0.0
+    dB_radius: float = 0.0
+    dA_rows: tuple | None = None
+    dB_rows: tuple | None = None
+    noise_sd: float = 0.0
+    noise_sensors: tuple | None = None
+
+    def __post_init__(self):
+        for k in ("dA_radius", "dB_radius", "noise_sd"):
+            object.__setattr__(self, k, as_float(k, getattr(self, k), low=0.0))
+        for k in ("dA_rows", "dB_rows", "noise_sensors"):
+            v = getattr(self, k)
+            if v is None:
+                continue
+            if isinstance(v, str) or not all(isinstance(s, str) for s in v):
+                raise ArgumentTypeError(f"{k} must be a sequence of names or None, got {v!r}")
+            object.__setattr__(self, k, tuple(v))
+
+    def rows(self, plant: LinearPlant, which: str) -> list[int]:
+        """0-based state indices of the rows of ``dA`` (``which="A"``) or ``dB`` (``"B"``)."""
+        names = self.dA_rows if which == "A" else self.dB_rows
+        if names is None:
+            return list(range(plant.n_states))
+        return [plant.state_index(s) for s in names]
+
+    def noise_vector(self, plant: LinearPlant) -> np.ndarray:
+        """(p,) noise standard-deviation bound per sensor."""
+        out = np.zeros(plant.n_sensors)
+        idx = range(plant.n_sensors) if self.noise_sensors is None else \
+            [plant.sensor_index(s) for s in self.noise_sensors]
+        for i in idx:
+            out[i] = self.noise_sd
+        return out
+
+    def contains(self, plant: LinearPlant, dA, dB, *, rtol: float = 1e-9) -> bool:
+        """Whether the model error ``(dA, dB)`` lies in the set (norms and row structure)."""
+        dA = np.asarray(dA, dtype=float)
+        dB = np.asarray(dB, dtype=float)
+        for M, r, which in ((dA, self.dA_radius, "A"), (dB, self.dB_radius, "B")):
+            if np.linalg.norm(M, 2) > r * (1 + rtol) + 1e-300:
+                return False
+            off = np.ones(M.shape[0], bool)
+            off[self.rows(plant, which)] = False
+            if np.any(M[off] != 0.0):
+                return False
+        return True
+
+    @classmethod
+    def from_plants(cls, nominal: LinearPlant, plants, *, dA_radius: float = 0.0, dB_radius: float = 0.0,
+                    **kw) -> "UncertaintySet":
+        """The set that covers a family of plants around ``nominal`` plus a ball of model error.
+
+        The radii are ``max_k ||A_k - A_0||_2 + dA_radius`` (and B likewise); the rows are the
+        union of the rows in which some plant differs, or every row when a ball is added.
+        """
+        plants = list(plants)
+        if not plants:
+            raise ParameterError("from_plants needs at least one plant")
+        rA = rB = 0.0
+        rowsA, rowsB = set(), set()
+        for pl in plants:
+            if not isinstance(pl, LinearPlant) or pl.A.shape != nominal.A.shape or pl.B.shape != nominal.B.shape:
+                raise ArgumentTypeError("from_plants: every plant must be a LinearPlant of the nominal's dimensions")
+            dA, dB = pl.A - nominal.A, pl.B - nominal.B
+            rA, rB = max(rA, float(np.linalg.norm(dA, 2))), max(rB, float(np.linalg.norm(dB, 2)))
+            rowsA |= set(np.flatnonzero(np.any(dA != 0.0, axis=1)).tolist())
+            rowsB |= set(np.flatnonzero(np.any(dB != 0.0, axis=1)).tolist())
+        names = nominal.state_names
+        ra = None if dA_radius > 0 else tuple(names[i] for i in sorted(rowsA))
+        rb = None if dB_radius > 0 else tuple(names[i] for i in sorted(rowsB))
+        return cls(dA_radius=rA + dA_radius, dB_radius=rB + dB_radius, dA_rows=ra, dB_rows=rb, **kw)
+
+
+@dataclass(frozen=True, eq=False)
+class AdaptiveThreshold:
+    """Frozen threshold gains for one observer (see the module docstring).
+
+    Attributes
+    ----------
+    poles : ndarray (K,)      filter poles a_k [1/s]
+    kx, ku : ndarray (q, K)   filter weights (the uncertainty radii included)
+    hx, hu : ndarray (K,)     weights of the estimation-error bound: ``||x|| <= ||x_hat|| + hx . wx + hu . wu``
+    J0 : ndarray (q,)         constant part: the floor plus the noise level [sensor unit]
+    J_floor : float           the observer's fixed ``J`` kept as the floor [sensor unit]
+    noise_level : ndarray (q,)  ``n_sigma`` x the noise's standard deviation in f_hat
+    l1_x, l1_u : ndarray (q,)   exact L1 gains from ``||x||``, ``||u||`` to f_hat_i (radii included)
+    uncertainty : UncertaintySet
+    report : DesignReport
+    """
+
+    poles: np.ndarray
+    kx: np.ndarray
+    ku: np.ndarray
+    hx: np.ndarray
+    hu: np.ndarray
+    J0: np.ndarray
+    J_floor: float
+    noise_level: np.ndarray
+    l1_x: np.ndarray
+    l1_u: np.ndarray
+    uncertainty: UncertaintySet
+    report: DesignReport
+
+    def level(self, x_norm: float, u_norm: float) -> np.ndarray:
+        """(q,) steady-state threshold for constant ``||x_hat|| = x_norm``, ``||u|| = u_norm``."""
+        a = self.poles
+        bx = (x_norm + (self.hu / a).sum() * u_norm) / (1.0 - (self.hx / a).sum())
+        return self.J0 + (self.kx / a).sum(axis=1) * bx + (self.ku / a).sum(axis=1) * u_norm
+
+    def min_detectable(self, x_norm: float, u_norm: float) -> np.ndarray:
+        """(q,) smallest constant additive fault on each channel whose detection the bound
+        guarantees at that operating level: ``2 J - J_floor`` (the fault must exceed the
+        threshold plus the largest fault-free part ``J - J_floor``)."""
+        return 2.0 * self.level(x_norm, u_norm) - self.J_floor
+
+    def evaluate(self, dt: float, x_hat, u) -> np.ndarray:
+        """(K, q) the threshold along a trajectory ``x_hat`` (K, n), ``u`` (K, m) sampled every
+        ``dt`` [s], with the kernel's discretisation (the filters see sample k after step k)."""
+        X = np.asarray(x_hat, dtype=float)
+        Uu = np.asarray(u, dtype=float)
+        if X.ndim != 2 or Uu.ndim != 2 or X.shape[0] != Uu.shape[0]:
+            raise ParameterError(f"x_hat (K, n) and u (K, m) must share K, got {X.shape} and {Uu.shape}")
+        bx, bu = np.linalg.norm(X, axis=1), np.linalg.norm(Uu, axis=1)
+        ed = np.exp(-self.poles * dt)
+        gd = -np.expm1(-self.poles * dt) / self.poles
+        wx = np.zeros(self.poles.size)
+        wu = np.zeros(self.poles.size)
+        out = np.empty((X.shape[0], self.J0.size))
+        for k in range(X.shape[0]):
+            out[k] = self.J0 + self.kx @ wx + self.ku @ wu
+            b = bx[k] + self.hx @ wx + self.hu @ wu
+            wx = ed * wx + gd * b
+            wu = ed * wu + gd * bu[k]
+        return out
+
+
+def sliding_error_system(observer: ObserverDesign, E) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The ideal-sliding error dynamics from an input ``v`` entering the augmented error as ``E v``.
+
+    With ``e' = Ao e + Fb W + E v`` (``Ao = Ab - L Cb``) and the sliding motion ``M e = 0``
+    (``M = Dt Cb``) kept by the equivalent injection ``W = -(M Fb)^-1 M (Ao e + E v)``, the error
+    stays on ``ker M``; on an orthonormal basis V of it (``e = V eta``)::
+
+        eta' = V^T Pi Ao V eta + V^T Pi E v,   f_hat = Cs eta + Ds v,
+
+    ``Pi = I - Fb (M Fb)^-1 M``, ``Cs = ((M Fb)^-1 M Ao + Wf Cb) V``, ``Ds = (M Fb)^-1 M E``.
+
+    Parameters
+    ----------
+    observer : ObserverDesign
+    E : ndarray, shape (n + p, r)
+
+    Returns
+    -------
+    As (N-q, N-q), Bs (N-q, r), Cs (q, N-q), Ds (q, r) : ndarray
+    """
+    if not isinstance(observer, ObserverDesign):
+        raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
+    aug = observer.aug
+    N = aug.Ab.shape[0]
+    E = np.asarray(E, dtype=float)
+    if E.ndim != 2 or E.shape[0] != N:
+        raise ParameterError(f"E must have shape (n + p, r) = ({N}, r), got {E.shape}")
+    Ao = aug.Ab - observer.L @ aug.Cb
+    M = observer.Dt @ aug.Cb
+    MF = M @ aug.Fb
+    if np.linalg.matrix_rank(MF) < MF.shape[0]:
+        raise DesignError("sliding error system: Dt Cb Fb is singular (no equivalent injection)",
+                          condition="rank(Dt Cb Fb) = q")
+    Pi = np.eye(N) - aug.Fb @ np.linalg.solve(MF, M)
+    V = sla.null_space(M)
+    As = V.T @ Pi @ Ao @ V
+    Bs = V.T @ Pi @ E
+    Cs = (np.linalg.solve(MF, M @ Ao) + observer.Wf @ aug.Cb) @ V
+    Ds = np.linalg.solve(MF, M @ E)
+    return As, Bs, Cs, Ds
+
+
+def _impulse_norms(As, Bs, Cs, taus) -> np.ndarray:
+    """(T, q) row norms ``||(Cs exp(As tau) Bs)_i||_2`` on the grid."""
+    w, V = np.linalg.eig(As)
+    if np.linalg.cond(V) < 1e8:
+        CV = Cs @ V
+        VB = np.linalg.solve(V, Bs)
+        G = np.einsum("ik,tk,kj->tij", CV, np.exp(np.outer(taus, w)), VB)
+        return np.linalg.norm(G.real, axis=2)
+    return np.array([np.linalg.norm(Cs @ sla.expm(As * t) @ Bs, axis=1) for t in taus])
+
+
+def _error_norms(As, Bs, Ce, taus) -> np.ndarray:
+    """(T,) spectral norms ``||Ce exp(As tau) Bs||_2`` on the grid (the estimation error's response)."""
+    w, V = np.linalg.eig(As)
+    if np.linalg.cond(V) < 1e8:
+        G = np.einsum("ik,tk,kj->tij", Ce @ V, np.exp(np.outer(taus, w)), np.linalg.solve(V, Bs)).real
+    else:
+        G = np.array([Ce @ sla.expm(As * t) @ Bs for t in taus])
+    return np.linalg.norm(G, 2, axis=(1, 2))
+
+
+def _envelope(g: np.ndarray, taus: np.ndarray, poles: np.ndarray) -> np.ndarray:
+    """Coefficients c (K,) minimising ``sum c_k / a_k`` (the envelope's L1 norm) subject to
+    ``sum c_k exp(-a_k tau_j) >= (1 + margin) g(tau_j)`` and ``c_slowest >= 0``."""
+    from scipy.optimize import linprog
+
+    if not np.any(g > 0):
+        return np.zeros(poles.size)
+    Aub = -np.exp(-np.outer(taus, poles))
+    bounds = [(0.0, None)] + [(None, None)] * (poles.size - 1)
+    res = linprog(1.0 / poles, A_ub=Aub, b_ub=-(1 + ENVELOPE_MARGIN) * g, bounds=bounds, method="highs")
+    if res.status != 0:
+        raise DesignError(f"adaptive threshold: no exponential envelope found ({res.message})",
+                          condition="threshold envelope")
+    return res.x
+
+
+def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n_sigma: float = 4.0,
+                     floor: float | None = None) -> AdaptiveThreshold:
+    """Design the uncertainty-aware threshold of ``observer`` for ``uncertainty`` (theory §4.8).
+
+    Parameters
+    ----------
+    observer : ObserverDesign
+    uncertainty : UncertaintySet
+        Bounds of the model error and the noise (what the designer knows).
+    n_sigma : float
+        Noise level in standard deviations: ``J0_i = floor + n_sigma sqrt(sum_j (G_ij sd_j)^2)``
+        with G the peak sensitivity of f_hat_i to sensor j (:func:`.banks.fault_sensitivity`).
+    floor : float, optional
+        Constant floor [sensor unit]; default ``observer.J``.
+
+    Returns
+    -------
+    AdaptiveThreshold
+        Use it with :func:`with_threshold`.
+
+    Raises
+    ------
+    DesignError
+        The sliding dynamics are not asymptotically stable (no finite bound exists).
+    """
+    from .banks import fault_sensitivity
+
+    if not isinstance(uncertainty, UncertaintySet):
+        raise ArgumentTypeError(f"uncertainty must be an UncertaintySet, got {type(uncertainty).__name__}")
+    n_sigma = as_float("n_sigma", n_sigma, low=0.0)
+    J_floor = observer.J if floor is None else as_float("floor", floor, low=0.0)
+    plant = observer.plant
+    n, m, p = plant.n_states, plant.n_inputs, plant.n_sensors
+    N = n + p
+    q = len(observer.monitored)
+    ra, rb = uncertainty.rows(plant, "A"), uncertainty.rows(plant, "B")
+
+    def E(rows):
+        e = np.zeros((N, len(rows)))
+        e[rows, np.arange(len(rows))] = 1.0
+        return e
+
+    As, BA, Cs, DA = sliding_error_system(observer, E(ra))
+    _, BB, _, DB = sliding_error_system(observer, E(rb))
+    ev = np.linalg.eigvals(As) if As.size else np.zeros(0)
+    abscissa = float(ev.real.max()) if ev.size else -math.inf
+    stable = abscissa < 0
+    checks = [Check("sliding dynamics stable", stable, abscissa, "max Re eig < 0", "§4.8",
+                    "" if stable else "the reconstruction error does not decay: no finite threshold bound")]
+    if not stable:
+        raise DesignError(f"adaptive threshold: the sliding error dynamics are not stable "
+                          f"(max Re eig {abscissa:.4g} >= 0)", condition="sliding dynamics stable")
+    if np.abs(DA).max(initial=0.0) > 1e-12 * max(1.0, np.abs(Cs).max(initial=0.0)) or \
+            np.abs(DB).max(initial=0.0) > 1e-12 * max(1.0, np.abs(Cs).max(initial=0.0)):
+        raise DesignError("adaptive threshold: the model error reaches f_hat without dynamics (Ds != 0)",
+                          condition="threshold feedthrough")
+    amin = -abscissa
+    rho = float(np.abs(ev).max())
+    poles = amin * np.array(POLE_FACTORS)
+    T = 40.0 / amin
+    taus = np.unique(np.concatenate([[0.0], np.geomspace(1e-4 / rho, T, 3000), np.linspace(0.0, T, 3000)]))
+    gA = _impulse_norms(As, BA, Cs, taus) * uncertainty.dA_radius if ra else np.zeros((taus.size, q))
+    gB = _impulse_norms(As, BB, Cs, taus) * uncertainty.dB_radius if rb else np.zeros((taus.size, q))
+    kx = np.array([_envelope(gA[:, i], taus, poles) for i in range(q)])
+    ku = np.array([_envelope(gB[:, i], taus, poles) for i in range(q)])
+    # the estimation error e_x = x - x_hat, driven by the same model error: ||x|| <= ||x_hat|| + ||e_x||
+    V = sla.null_space(observer.Dt @ observer.aug.Cb)
+    Ce = V[:n, :]
+    eA = _error_norms(As, BA, Ce, taus) * uncertainty.dA_radius if ra else np.zeros(taus.size)
+    eB = _error_norms(As, BB, Ce, taus) * uncertainty.dB_radius if rb else np.zeros(taus.size)
+    hx, hu = _envelope(eA, taus, poles), _envelope(eB, taus, poles)
+    # the loop wx' = -a wx + ||x_hat|| + hx . wx + ...: stable iff -diag(a) + 1 hx^T is Hurwitz
+    loop = float(np.linalg.eigvals(-np.diag(poles) + np.outer(np.ones(poles.size), hx)).real.max())
+    loop_ok = loop < 0
+    checks.append(Check("state bound loop stable", loop_ok, loop, "max Re eig(-diag(a) + 1 hx^T) < 0", "§4.8",
+                        "" if loop_ok else "the model error is too large for this observer: the bound of the "
+                        "estimation error grows without limit (reduce dA_radius)"))
+    if not loop_ok:
+        raise DesignError(f"adaptive threshold: the bound of ||x - x_hat|| is unstable (loop eigenvalue {loop:.4g} "
+                          f">= 0; dA_radius {uncertainty.dA_radius:g} is too large for this observer)",
+                          condition="state bound loop stable")
+    l1_x = np.trapezoid(gA, taus, axis=0)
+    l1_u = np.trapezoid(gB, taus, axis=0)
+    env_x, env_u = (kx / poles).sum(1), (ku / poles).sum(1)
+    ex = np.exp(-np.outer(taus, poles))
+    tol = 1e-9 * max(gA.max(initial=0.0), gB.max(initial=0.0), 1e-300)      # the LP's feasibility tolerance
+    covered = bool(np.all(ex @ kx.T >= gA - tol) and np.all(ex @ ku.T >= gB - tol))
+    checks.append(Check("envelope covers ||g||", covered, None, "sum_k c_k exp(-a_k tau) >= ||g_i(tau)|| on the grid",
+                        "§4.8"))
+    _, peak = fault_sensitivity(observer)
+    sd = uncertainty.noise_vector(plant)
+    noise = n_sigma * np.sqrt(((peak * sd[None, :]) ** 2).sum(axis=1))
+    J0 = J_floor + noise
+    with np.errstate(divide="ignore", invalid="ignore"):
+        over = np.where(l1_x + l1_u > 0, (env_x + env_u) / (l1_x + l1_u), 1.0)
+    names = observer.monitored_names
+    quantities = {
+        "poles [1/s]": poles, "floor": J_floor, "noise level": dict(zip(names, noise)),
+        "L1 gain ||x|| -> f_hat": dict(zip(names, l1_x)), "L1 gain ||u|| -> f_hat": dict(zip(names, l1_u)),
+        "envelope / exact L1": dict(zip(names, over)),
+        "L1 gain ||x|| -> ||x - x_hat||": float(np.trapezoid(eA, taus)),
+        "bound": "|f_hat_i| <= J_i(t) - floor on fault-free runs with ||dA|| <= "
+                 f"{uncertainty.dA_radius:g}, ||dB|| <= {uncertainty.dB_radius:g}, noise sd <= {uncertainty.noise_sd:g} "
+                 f"({n_sigma:g} sigma), under ideal sliding",
+    }
+    report = DesignReport("adaptive threshold (theory §4.8)", tuple(checks), quantities)
+    return AdaptiveThreshold(poles=poles, kx=kx, ku=ku, hx=hx, hu=hu, J0=J0, J_floor=J_floor, noise_level=noise, l1_x=l1_x,
+                             l1_u=l1_u, uncertainty=uncertainty, report=report)
+
+
+def with_threshold(observer: ObserverDesign, threshold: AdaptiveThreshold | None) -> ObserverDesign:
+    """``observer`` with its detection threshold replaced (None: back to the fixed ``J``)."""
+    if threshold is not None and not isinstance(threshold, AdaptiveThreshold):
+        raise ArgumentTypeError(f"threshold must be an AdaptiveThreshold or None, got {type(threshold).__name__}")
+    if threshold is not None and threshold.J0.size != len(observer.monitored):
+        raise ParameterError(f"threshold has {threshold.J0.size} channels, the observer {len(observer.monitored)}")
+    return dataclasses.replace(observer, threshold=threshold)

@@ -1,0 +1,160 @@
+"""Uncertainty-aware thresholds (theory §4.8): the bound's contract, the kernels' J(t), the set."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import forklift_ftc as ff
+from forklift_ftc.design.banks import fault_sensitivity
+from forklift_ftc.design.thresholds import (AdaptiveThreshold, UncertaintySet, design_threshold,
+                                            sliding_error_system, with_threshold)
+from forklift_ftc.errors import ArgumentTypeError, ParameterError
+from forklift_ftc.models.plant import Uncertainty
+from forklift_ftc.paper.plant import paper_plant
+from forklift_ftc.runtime.kernel import THR_POLES
+from tests.helpers import DT, MON
+
+ROWS = ("gamma", "beta", "p", "delta_dot")        # the rows the paper campaigns perturb
+SET = UncertaintySet(dA_radius=0.1, dB_radius=0.1, dA_rows=ROWS, dB_rows=("delta_dot",))
+
+
+@pytest.fixture(scope="module")
+def designs():
+    plant = paper_plant()
+    obs = ff.design_observer(plant, MON, dt=DT)
+    ctrl = ff.design_controller(plant, monitored=MON, T_r=8.0, variant="ismc")
+    th = design_threshold(obs, SET, floor=0.0)
+    return plant, obs, ctrl, th
+
+
+def _run(plant, obs, ctrl, dA, dB, *, horizon=12.0, engine="scalar", faults=()):
+    scn = ff.Scenario(plant=plant, monitored=MON, horizon=horizon, dt=DT, uncertainty=Uncertainty(dA=dA, dB=dB),
+                      theta=ff.Theta(), reference=(ff.Step(1.0, 9.0, 0.15),), controller="ismc", T_r=8.0,
+                      faults=faults)
+    return ff.simulate(scn, observer=obs, controller=ctrl, log_every=5, engine=engine)
+
+
+def _worst_case(plant, obs, ctrl, th, radius, channel):
+    """A rank-one model error of spectral norm ``radius`` on the set's rows, aligned with the state
+    of a nominal run and with the direction channel ``channel`` is most sensitive to at DC."""
+    nom = _run(plant, obs, ctrl, np.zeros((6, 6)), np.zeros((6, 1)))
+    k = int(np.argmax(np.linalg.norm(nom.x, axis=1)))
+    w = nom.x[k] / np.linalg.norm(nom.x[k])
+    rows = SET.rows(plant, "A")
+    E = np.zeros((obs.aug.Ab.shape[0], len(rows)))
+    E[rows, np.arange(len(rows))] = 1.0
+    As, Bs, Cs, _ = sliding_error_system(obs, E)
+    g = (Cs @ np.linalg.solve(-As, Bs))[channel]
+    v = np.zeros(6)
+    v[rows] = g / np.linalg.norm(g)
+    return radius * np.outer(v, w)
+
+
+def test_sliding_system_matches_fault_sensitivity(designs):
+    """The state-space sliding dynamics give the frequency-domain fault sensitivity's DC gain."""
+    _, obs, _, _ = designs
+    n, p = 6, 6
+    Eb = np.vstack([np.zeros((n, p)), obs.aug.a_f * np.eye(p)])
+    As, Bs, Cs, Ds = sliding_error_system(obs, Eb)
+    dc = Cs @ np.linalg.solve(-As, Bs) + Ds
+    ref, _ = fault_sensitivity(obs)
+    np.testing.assert_allclose(dc, ref, atol=1e-8 * np.abs(ref).max())
+    assert np.all(np.linalg.eigvals(As).real < 0)
+
+
+def test_envelope_covers_the_impulse_response(designs):
+    _, obs, _, th = designs
+    assert th.report.passed
+    a = th.poles
+    assert np.all(a > 0) and a.size <= THR_POLES
+    # the envelope's L1 gain is at least the exact L1 gain and not wildly above it
+    env = (th.kx / a).sum(axis=1)
+    assert np.all(env >= th.l1_x * (1 - 1e-9))
+    assert np.all(env <= 3.0 * th.l1_x)
+
+
+def test_bound_holds_inside_the_set(designs):
+    """Fault-free runs with the worst-case-aligned model error at the set's radius, and random
+    draws inside it: |f_hat_i(t)| stays below J_i(t) (floor 0, so J is the bound itself; the
+    bound includes that of the estimation error ||x - x_hat||, without which it fails here)."""
+    plant, obs, ctrl, th = designs
+    o = with_threshold(obs, th)
+    rng = np.random.default_rng(7)
+    cases = [(_worst_case(plant, obs, ctrl, th, 0.1, c), np.zeros((6, 1))) for c in range(3)]
+    for _ in range(3):
+        G = np.zeros((6, 6))
+        G[[0, 1, 3, 5]] = rng.standard_normal((4, 6))
+        dB = np.zeros((6, 1))
+        dB[5, 0] = 0.1 * rng.choice([-1.0, 1.0])
+        cases.append((0.1 * G / np.linalg.norm(G, 2), dB))
+    for dA, dB in cases:
+        assert SET.contains(plant, dA, dB)
+        r = _run(plant, o, ctrl, dA, dB)
+        excess = np.abs(r.f_hat) - r.J              # rounding-level f_hat where x = 0 and J = 0
+        assert excess.max() < 1e-12, excess.max(axis=0)
+        assert not np.isfinite(r.flag_times).any()
+
+
+def test_bound_fails_outside_the_set(designs):
+    """The same construction at 10x the radius leaves the set and breaks the bound."""
+    plant, obs, ctrl, th = designs
+    dA = _worst_case(plant, obs, ctrl, th, 1.0, 0)
+    assert not SET.contains(plant, dA, np.zeros((6, 1)))
+    r = _run(plant, with_threshold(obs, th), ctrl, dA, np.zeros((6, 1)))
+    assert (np.abs(r.f_hat[1:, 0]) / r.J[1:, 0]).max() > 1.0
+
+
+def test_engines_agree_and_fixed_threshold_is_constant(designs):
+    plant, obs, ctrl, th = designs
+    dA = _worst_case(plant, obs, ctrl, th, 0.1, 1)
+    o = with_threshold(obs, design_threshold(obs, SET))
+    a = _run(plant, o, ctrl, dA, np.zeros((6, 1)), horizon=4.0, engine="scalar")
+    b = _run(plant, o, ctrl, dA, np.zeros((6, 1)), horizon=4.0, engine="simd")
+    np.testing.assert_allclose(a.J, b.J, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(a.f_hat, b.f_hat, rtol=1e-9, atol=1e-12)
+    assert a.J.max() > 2 * obs.J                    # it follows the operating point
+    assert np.all(a.J >= obs.J)                     # and never drops below the floor
+    c = _run(plant, obs, ctrl, dA, np.zeros((6, 1)), horizon=1.0)
+    assert np.all(c.J == obs.J)
+
+
+def test_threshold_evaluate_matches_kernel_filters(designs):
+    """AdaptiveThreshold.evaluate (numpy) on a constant operating level reaches level()."""
+    _, _, _, th = designs
+    K = 20000
+    J = th.evaluate(DT, np.full((K, 6), 0.1), np.full((K, 1), 0.2))
+    np.testing.assert_allclose(J[-1], th.level(np.sqrt(6) * 0.1, 0.2), rtol=1e-6)
+    np.testing.assert_allclose(th.min_detectable(0.0, 0.0), 2 * th.J0 - th.J_floor)
+
+
+def test_noise_level_and_floor(designs):
+    plant, obs, _, _ = designs
+    th = design_threshold(obs, UncertaintySet(noise_sd=0.001), n_sigma=4.0)
+    np.testing.assert_allclose(th.J0 - obs.J, th.noise_level)
+    _, peak = fault_sensitivity(obs)
+    np.testing.assert_allclose(th.noise_level, 4e-3 * np.sqrt((peak ** 2).sum(axis=1)))
+    assert np.all(th.kx == 0) and np.all(th.ku == 0)
+
+
+def test_from_plants_covers_the_family():
+    plant = paper_plant()
+    other = ff.LinearPlant(A=plant.A + np.diag([0.2, 0, 0, 0, 0, 0]), B=plant.B, C=plant.C, H=plant.H,
+                           state_names=plant.state_names, input_names=plant.input_names,
+                           sensor_names=plant.sensor_names)
+    s = UncertaintySet.from_plants(plant, [plant, other])
+    assert s.dA_radius == pytest.approx(0.2) and s.dA_rows == ("gamma",) and s.dB_radius == 0.0
+    assert s.contains(plant, other.A - plant.A, other.B - plant.B)
+
+
+def test_bad_inputs(designs):
+    _, obs, _, th = designs
+    with pytest.raises(ParameterError, match="dA_radius"):
+        UncertaintySet(dA_radius=-1.0)
+    with pytest.raises(ArgumentTypeError, match="dA_rows"):
+        UncertaintySet(dA_rows="gamma")
+    with pytest.raises(ArgumentTypeError, match="UncertaintySet"):
+        design_threshold(obs, {"dA_radius": 0.1})
+    with pytest.raises(ArgumentTypeError, match="AdaptiveThreshold"):
+        with_threshold(obs, 0.1)
+    assert isinstance(th, AdaptiveThreshold)
