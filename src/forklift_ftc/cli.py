@@ -36,6 +36,16 @@ def _positive_float(text: str) -> float:
     return v
 
 
+def _nonneg_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .design.observer import OBSERVER_PRESETS
 
@@ -80,6 +90,11 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--dt", type=_positive_float, default=1e-4, help="sample step for the loop gain (with --plant)")
     d.add_argument("--compare", action="store_true", help="also compare Algorithm A with Algorithm B (LMI)")
     d.add_argument("--alpha", type=_positive_float, default=2.0, help="decay rate of Algorithm B (with --compare)")
+    d.add_argument("--dA-radius", type=_nonneg_float, default=None,
+                   help="bound of ||dA||_2: also design the adaptive threshold (theory §4.8) and print its report")
+    d.add_argument("--dB-radius", type=_nonneg_float, default=0.0, help="bound of ||dB||_2 (with --dA-radius)")
+    d.add_argument("--noise-sd", type=_nonneg_float, default=0.0,
+                   help="largest sensor-noise standard deviation, every sensor (with --dA-radius)")
     d.add_argument("--json", action="store_true", help="print the reports as JSON")
 
     c = sub.add_parser("check", help="existence checks with verdicts (exit 1 if a condition fails)")
@@ -275,6 +290,11 @@ def _cmd_design(args) -> int:
         opts.pop("method", None)
         reports.append(compare_observer_designs(plant, mon, dt=scn.dt if scn is not None else args.dt,
                                                 alpha=args.alpha, **opts))
+    if args.dA_radius is not None:
+        from .design.thresholds import UncertaintySet, design_threshold
+
+        unc = UncertaintySet(dA_radius=args.dA_radius, dB_radius=args.dB_radius, noise_sd=args.noise_sd)
+        reports.append(design_threshold(obs, unc).report)
     _print_reports(reports, args.json)
     return 0
 

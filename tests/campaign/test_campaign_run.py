@@ -271,7 +271,29 @@ def test_campaign_structure_is_fixed_by_the_spec():
 
 S1_CAMPAIGN = {"runs": 1, "seed": 0, "fault_free_share": 0.0, "dt": 1e-3, "horizon": 20.0, "T_r": 8.0, "engine": "scalar",
                "controllers": ["ismc", "noftc"], "uncertainty": {"model": "paper", "scale": 0.1},
-               "faults": {"type": "gain", "sensor": "gamma", "onset": 4.0, "magnitude": {"gain": 0.7}}}
+               "faults": {"type": "gain", "sensor": "gamma", "onset": 4.0, "magnitude": {"gain": 0.7}},
+               "detection": {"threshold": "fixed"}}
+
+
+def test_adaptive_threshold_campaign_rows():
+    """The default adaptive threshold (theory §4.8): designed from the [uncertainty] bound, no
+    fault-free run inside the ball flags, a fault well above its minimum detectable size is
+    detectable, detected and isolated, and the rows carry detectable/size_ratio."""
+    d = {"runs": 6, "seed": 3, "fault_free_share": 0.5, "dt": 1e-3, "horizon": 8.0, "T_r": 6.0, "engine": "simd",
+         "controllers": ["ismc"],
+         "uncertainty": {"model": "ball", "dA_radius": 0.1, "dB_radius": 0.1},
+         "faults": {"type": "bias", "sensor": {"dist": "choice", "values": ["gamma", "p", "delta"]},
+                    "onset": 3.0, "magnitude": {"bias": 0.6}}}
+    spec = campaign_from_dict(d)
+    assert spec.detection.threshold == "adaptive"
+    df = run_chunk(spec, 0, spec.runs).to_pandas()
+    ff_rows, fy = df[df["fault_free"]], df[~df["fault_free"]]
+    assert len(ff_rows) and len(fy)
+    assert not ff_rows["false_alarm"].any()
+    assert fy["detectable"].all() and fy["detected"].all() and fy["isolated"].all()
+    assert (fy["size_ratio"] > 1.0).all()
+    fixed = run_chunk(campaign_from_dict({**d, "detection": {"threshold": "fixed"}}), 0, spec.runs).to_pandas()
+    assert fixed["size_ratio"].notna().sum() == len(fy)
 
 
 def test_fixed_draw_reproduces_paper_s1_metrics():

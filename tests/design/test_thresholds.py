@@ -10,6 +10,7 @@ from forklift_ftc.design.banks import fault_sensitivity
 from forklift_ftc.design.thresholds import (AdaptiveThreshold, UncertaintySet, design_threshold,
                                             sliding_error_system, with_threshold)
 from forklift_ftc.errors import ArgumentTypeError, ParameterError
+from forklift_ftc.faults import Noise
 from forklift_ftc.models.plant import Uncertainty
 from forklift_ftc.paper.plant import paper_plant
 from forklift_ftc.runtime.kernel import THR_POLES
@@ -129,12 +130,22 @@ def test_threshold_evaluate_matches_kernel_filters(designs):
 
 
 def test_noise_level_and_floor(designs):
-    plant, obs, _, _ = designs
-    th = design_threshold(obs, UncertaintySet(noise_sd=0.001), n_sigma=4.0)
+    """The noise level is n_sigma standard deviations of f_hat from the noise: at least the noise
+    of the channel's own sensor (its reconstruction passes it at every frequency), and a noisy
+    nominal run's f_hat spreads no more than that (and never flags)."""
+    plant, obs, ctrl, _ = designs
+    sd = 0.001
+    th = design_threshold(obs, UncertaintySet(noise_sd=sd), n_sigma=4.0)
     np.testing.assert_allclose(th.J0 - obs.J, th.noise_level)
-    _, peak = fault_sensitivity(obs)
-    np.testing.assert_allclose(th.noise_level, 4e-3 * np.sqrt((peak ** 2).sum(axis=1)))
+    assert np.all(th.noise_level >= 4.0 * sd * (1 - 1e-9))
     assert np.all(th.kx == 0) and np.all(th.ku == 0)
+    noise = tuple(Noise(s, sd=sd, seed=i) for i, s in enumerate(plant.sensor_names))
+    scn = ff.Scenario(plant=plant, monitored=MON, horizon=3.0, dt=DT, theta=None, reference=(ff.Step(0.5, 3.0, 0.1),),
+                      controller="ismc", T_r=8.0, faults=noise)
+    r = ff.simulate(scn, observer=with_threshold(obs, th), controller=ctrl, log_every=1)
+    spread = r.f_hat[r.t > 1.0].std(axis=0)
+    assert np.all(spread <= 1.1 * th.noise_level / 4.0), (spread, th.noise_level / 4)
+    assert not np.isfinite(r.flag_times).any()
 
 
 def test_from_plants_covers_the_family():

@@ -7,7 +7,8 @@ named rows, the sensor-noise level) -- and :func:`design_threshold` turns it int
 that follows the operating point and that the fault-free reconstruction provably stays below:
 
     J_i(t) = J0_i + sum_k kx_ik wx_k(t) + ku_ik wu_k(t),
-    wx_k' = -a_k wx_k + ||x_hat(t)||_2,   wu_k' = -a_k wu_k + ||u(t)||_2.
+    wx_k' = -a_k wx_k + x_bar(t),   wu_k' = -a_k wu_k + ||u(t)||_2,
+    x_bar = ||x_hat|| + hx . wx + hu . wu   (a bound of ||x||: the estimate plus its error's bound).
 
 Derivation (ideal sliding, ``Dt e_y = 0``): the error system restricted to the sliding manifold,
 from an input entering the augmented error as ``E xi``, is linear (:func:`sliding_error_system`),
@@ -21,9 +22,9 @@ right-hand side is ``sum_k c_ik w_k(t)`` with first-order filters of b: an alloc
 computation in the kernel.  The L1 (peak-to-peak) gain is used rather than the H-infinity norm
 because a threshold must exceed the *peak* of the fault-free residual, not bound its energy.
 
-The bound uses ``||x_hat||`` in place of the true ``||x||`` (they differ by the estimation
-error, which is small in the sliding mode) and treats the disturbance theta as known to the
-observer (theta mode 0).
+The kernel knows ``x_hat``, not ``x``: ``x_bar`` adds the bound of the estimation error
+``||x - x_hat||``, driven by the same model error through the same sliding system (theory §4.8).
+The disturbance theta is taken as known to the observer (theta mode 0).
 """
 
 from __future__ import annotations
@@ -280,6 +281,33 @@ def _envelope(g: np.ndarray, taus: np.ndarray, poles: np.ndarray) -> np.ndarray:
     return res.x
 
 
+def noise_std(observer: ObserverDesign, sd) -> np.ndarray:
+    """(q,) standard deviation of f_hat from white sensor noise of standard deviation ``sd`` (p,),
+    a new sample every ``observer.dt`` held over the step, under ideal sliding.
+
+    To the reconstruction, noise on sensor j is a fault on sensor j: it enters the filtered-output
+    error as ``Eb n`` (``Eb = [0; a_f I]``).  With the sliding error system (As, Bs, Cs, Ds) of
+    :func:`sliding_error_system` discretised exactly for the held sample (``Phi = exp(As dt)``,
+    ``Gam = int_0^dt exp(As s) ds Bs``), the variance is ``diag(Ds S Ds^T + Cs X Cs^T)`` with
+    ``S = diag(sd^2)`` and ``X = Phi X Phi^T + Gam S Gam^T`` (discrete Lyapunov equation).
+    """
+    sd = np.asarray(sd, dtype=float)
+    n, p = observer.plant.n_states, observer.plant.n_sensors
+    if sd.shape != (p,) or np.any(sd < 0) or not np.all(np.isfinite(sd)):
+        raise ParameterError(f"sd must hold p = {p} finite values >= 0, got {sd.tolist()}")
+    if not np.any(sd > 0):
+        return np.zeros(len(observer.monitored))
+    Eb = np.vstack([np.zeros((n, p)), observer.aug.a_f * np.eye(p)])
+    As, Bs, Cs, Ds = sliding_error_system(observer, Eb)
+    S = np.diag(sd ** 2)
+    k = As.shape[0]
+    M = sla.expm(np.block([[As, Bs], [np.zeros((p, k + p))]]) * observer.dt)
+    Phi, Gam = M[:k, :k], M[:k, k:]
+    X = sla.solve_discrete_lyapunov(Phi, Gam @ S @ Gam.T)
+    var = np.diag(Ds @ S @ Ds.T + Cs @ X @ Cs.T)
+    return np.sqrt(np.maximum(var, 0.0))
+
+
 def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n_sigma: float = 4.0,
                      floor: float | None = None) -> AdaptiveThreshold:
     """Design the uncertainty-aware threshold of ``observer`` for ``uncertainty`` (theory §4.8).
@@ -290,8 +318,8 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
     uncertainty : UncertaintySet
         Bounds of the model error and the noise (what the designer knows).
     n_sigma : float
-        Noise level in standard deviations: ``J0_i = floor + n_sigma sqrt(sum_j (G_ij sd_j)^2)``
-        with G the peak sensitivity of f_hat_i to sensor j (:func:`.banks.fault_sensitivity`).
+        Noise level in standard deviations: ``J0_i = floor + n_sigma std_i`` with ``std_i`` the
+        standard deviation of f_hat_i from the noise (:func:`noise_std`).
     floor : float, optional
         Constant floor [sensor unit]; default ``observer.J``.
 
@@ -305,8 +333,6 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
     DesignError
         The sliding dynamics are not asymptotically stable (no finite bound exists).
     """
-    from .banks import fault_sensitivity
-
     if not isinstance(uncertainty, UncertaintySet):
         raise ArgumentTypeError(f"uncertainty must be an UncertaintySet, got {type(uncertainty).__name__}")
     n_sigma = as_float("n_sigma", n_sigma, low=0.0)
@@ -369,17 +395,19 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
     covered = bool(np.all(ex @ kx.T >= gA - tol) and np.all(ex @ ku.T >= gB - tol))
     checks.append(Check("envelope covers ||g||", covered, None, "sum_k c_k exp(-a_k tau) >= ||g_i(tau)|| on the grid",
                         "§4.8"))
-    _, peak = fault_sensitivity(observer)
-    sd = uncertainty.noise_vector(plant)
-    noise = n_sigma * np.sqrt(((peak * sd[None, :]) ** 2).sum(axis=1))
+    noise = n_sigma * noise_std(observer, uncertainty.noise_vector(plant))
     J0 = J_floor + noise
     with np.errstate(divide="ignore", invalid="ignore"):
         over = np.where(l1_x + l1_u > 0, (env_x + env_u) / (l1_x + l1_u), 1.0)
     names = observer.monitored_names
+
+    def per(v):
+        return {k: float(x) for k, x in zip(names, v)}
     quantities = {
-        "poles [1/s]": poles, "floor": J_floor, "noise level": dict(zip(names, noise)),
-        "L1 gain ||x|| -> f_hat": dict(zip(names, l1_x)), "L1 gain ||u|| -> f_hat": dict(zip(names, l1_u)),
-        "envelope / exact L1": dict(zip(names, over)),
+        "poles [1/s]": poles, "floor": J_floor, "noise level": per(noise),
+        "kx (q, K)": kx, "ku (q, K)": ku, "hx": hx, "hu": hu,
+        "L1 gain ||x|| -> f_hat": per(l1_x), "L1 gain ||u|| -> f_hat": per(l1_u),
+        "envelope / exact L1": per(over),
         "L1 gain ||x|| -> ||x - x_hat||": float(np.trapezoid(eA, taus)),
         "bound": "|f_hat_i| <= J_i(t) - floor on fault-free runs with ||dA|| <= "
                  f"{uncertainty.dA_radius:g}, ||dB|| <= {uncertainty.dB_radius:g}, noise sd <= {uncertainty.noise_sd:g} "
