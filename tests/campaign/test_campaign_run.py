@@ -330,7 +330,8 @@ def test_impossible_operating_point_is_invalid_not_fatal():
     d = {"runs": 3, "seed": 2, "fault_free_share": 0.0, "dt": 1e-3, "horizon": 5.0, "T_r": 3.0,
          "controllers": ["ismc"], "plant": {"model": "family", "speed": {"dist": "choice", "values": [2.0, 5.5]},
                                             "load": 0.0},
-         "faults": {"onset": {"dist": "uniform", "low": 1.0, "high": 2.0}}}
+         "faults": {"onset": {"dist": "uniform", "low": 1.0, "high": 2.0}},
+         "detection": {"threshold": "fixed"}}
     df = run_chunk(campaign_from_dict(d), 0, 3).to_pandas()
     bad = df[df["speed"] == 5.5]
     good = df[df["speed"] == 2.0]
@@ -365,3 +366,15 @@ def test_reduction_measures_the_outputs_of_the_runs_plant():
     assert row["status"] == row2["status"] == "ok"
     assert row2["peak_dev_gamma"] == row["peak_dev_p"] and row2["peak_dev_p"] == row["peak_dev_gamma"]
     assert row2["peak_dev_delta"] == row["peak_dev_delta"]
+
+
+def test_adaptive_threshold_refused_for_too_large_a_set_is_invalid_with_the_reason():
+    """A family designed at one point over a wide speed range: the spread is too large for a bound
+    (theory §4.8, small-gain loop); the draws are stored invalid with that reason, none is lost."""
+    d = {"runs": 2, "seed": 2, "fault_free_share": 0.0, "dt": 1e-3, "horizon": 3.0, "T_r": 2.0,
+         "controllers": ["ismc"], "plant": {"model": "family", "speed": {"dist": "uniform", "low": 1.0, "high": 4.5},
+                                            "load": 0.0},
+         "faults": {"onset": 1.0}}
+    df = run_chunk(campaign_from_dict(d), 0, 2).to_pandas()
+    assert len(df) == 2 and (df["status"] == "invalid").all()
+    assert df["reason"].str.contains("adaptive threshold").all()

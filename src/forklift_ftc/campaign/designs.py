@@ -80,7 +80,8 @@ def uncertainty_set(spec: CampaignSpec, plant_key):
     paper's structured error at the largest ``|scale|`` of its distribution), the ``[noise]``
     table's largest standard deviation, and, for a family designed away from the drawn point,
     the spread of the family over the ``[plant]`` speed and load ranges (a 5 x 5 grid of their
-    supports, corners included).  Never a draw: every run of the campaign gets the same set."""
+    supports, corners included; points where the family has no plant, above the critical speed, are
+    left out: their draws are invalid).  Never a draw: every run of the campaign gets the same set."""
     import numpy as np
 
     from ..design.thresholds import UncertaintySet
@@ -103,8 +104,13 @@ def uncertainty_set(spec: CampaignSpec, plant_key):
     if ps.model == "family" and ps.design != "operating-point":
         v0, v1 = ps.speed.support()
         m0, m1 = ps.load.support()
-        plants = [_plant(("family", float(v), float(m), ps.aligning_sign))
-                  for v in np.linspace(v0, v1, 5) for m in np.linspace(m0, m1, 5)]
+        plants = [dplant]
+        for v in np.linspace(v0, v1, 5):
+            for m in np.linspace(m0, m1, 5):
+                try:
+                    plants.append(_plant(("family", float(v), float(m), ps.aligning_sign)))
+                except ForkliftFTCError:
+                    pass                     # no plant there (above the critical speed): those draws are invalid
     if base is not None:
         from ..models.plant import LinearPlant
 
