@@ -279,7 +279,7 @@ def test_adaptive_threshold_campaign_rows():
     """The default adaptive threshold (theory §4.8): designed from the [uncertainty] bound, no
     fault-free run inside the ball flags, a fault well above its minimum detectable size is
     detectable, detected and isolated, and the rows carry detectable/size_ratio."""
-    d = {"runs": 6, "seed": 3, "fault_free_share": 0.5, "dt": 1e-3, "horizon": 8.0, "T_r": 6.0, "engine": "simd",
+    d = {"runs": 6, "seed": 3, "fault_free_share": 0.5, "dt": 1e-3, "horizon": 8.0, "T_r": 6.0, "engine": "scalar",
          "controllers": ["ismc"],
          "uncertainty": {"model": "ball", "dA_radius": 0.1, "dB_radius": 0.1},
          "faults": {"type": "bias", "sensor": {"dist": "choice", "values": ["gamma", "p", "delta"]},
