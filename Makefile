@@ -19,7 +19,7 @@ demo: $(STAMP)
 	$(BIN)/forklift-ftc reproduce --scenario all --dt 1e-4 --out $(OUT)
 
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 clean:
 	rm -rf $(VENV) $(OUT) build src/*.egg-info
