@@ -24,7 +24,8 @@ its baseline (the run's plant gives the sensor indices S and the rows of C).
 ROC statistics (re-thresholding from the log)
 ---------------------------------------------
 The persistent level ``m(t) = min |f_hat| over [t - T_d, t]`` (``inf`` where the channel's sample
-is NaN) is computed from the ``log_dt`` log: the detector of theory §4.6 with threshold J flags at
+is NaN; with an adaptive threshold ``|f_hat| floor / J(t)`` in place of ``|f_hat|``, see
+:func:`roc_residual`) is computed from the ``log_dt`` log: the detector of theory §4.6 with threshold J flags at
 the first t with ``m(t) > J``.  Stored per run: ``hl_<sensor>`` = max of m over the channel's
 healthy time (whole run; the faulty channel before its onset), ``fa_level`` = their maximum (a
 false alarm at J iff ``fa_level > J``), and ``det_delay_grid`` = the detection delay at each
@@ -87,6 +88,18 @@ def persistent_level(abs_fhat: np.ndarray, invalid: np.ndarray, w: int) -> np.nd
             m[w:] = mw
     m[invalid] = np.inf
     return m
+
+
+def roc_residual(res, fh: np.ndarray) -> np.ndarray:
+    """(K, q) the residual the ROC re-thresholds: ``|f_hat|`` for a fixed threshold; for an
+    adaptive one (theory §4.8) ``|f_hat| floor / J(t)``, so that the ROC threshold J stands for the
+    adaptive threshold scaled by ``J / floor`` (at J = floor: the kernel's own threshold)."""
+    a = np.abs(fh)
+    th = getattr(res.observer, "threshold", None)
+    if th is None or res.J is None:
+        return a
+    scale = th.J_floor if th.J_floor > 0 else 1.0
+    return a * (scale / res.J)
 
 
 def detectability(t, f_fault, res, j: int, t0: float, t1: float, w: int, *, eps: float = _EPS,
@@ -231,7 +244,7 @@ def reduce_run(res, base, draw: RunDraw, variant: str, ctx: ReduceContext, noise
     w = int(round(ctx.T_d / log_dt))
     fh = np.asarray(res.f_hat, dtype=float)
     invalid = np.isnan(res.y[:, S])
-    m = persistent_level(np.abs(fh), invalid, w)
+    m = persistent_level(roc_residual(res, fh), invalid, w)
     hl = []
     for j, s in enumerate(names):
         sel = np.ones(t.size, bool) if j != faulty else (t < t0 - eps)
