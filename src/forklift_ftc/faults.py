@@ -181,7 +181,11 @@ class Drift(_Fault):
 
 @dataclass(frozen=True, kw_only=True)
 class Noise(_Fault):
-    """White Gaussian noise ``c + N(0, sd^2)`` per sample, reproducible from ``seed``."""
+    """White Gaussian noise ``c + N(0, sd^2)`` per sample, reproducible from ``seed``.
+
+    Sample k (simulation step k) is the counter-based stream of :mod:`forklift_ftc.runtime.rng`:
+    a pure function of ``(seed, k)``, the same for any chunking, engine, thread count or machine.
+    """
 
     sd: float = 0.0
     seed: int = 0
@@ -195,9 +199,11 @@ class Noise(_Fault):
     def rows(self, sensor_index, noise_column=-1):
         return [[NOISE, sensor_index, self.start, self.end, self.sd, float(noise_column)]]
 
-    def samples(self, n_steps: int) -> np.ndarray:
-        """Standard-normal samples, one per simulation step k = 0..n_steps-1 (shape (n_steps,))."""
-        return np.random.default_rng(self.seed).standard_normal(n_steps)
+    def samples(self, n_steps: int, k0: int = 0) -> np.ndarray:
+        """Standard-normal samples of simulation steps k = k0 .. k0 + n_steps - 1 (shape (n_steps,))."""
+        from .runtime.rng import samples
+
+        return samples(self.seed, k0, n_steps)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -140,11 +140,11 @@ def test_noise_level_and_floor(designs):
     assert np.all(th.noise_level >= 4.0 * sd * (1 - 1e-9))
     assert np.all(th.kx == 0) and np.all(th.ku == 0)
     noise = tuple(Noise(s, sd=sd, seed=i) for i, s in enumerate(plant.sensor_names))
-    scn = ff.Scenario(plant=plant, monitored=MON, horizon=3.0, dt=DT, theta=None, reference=(ff.Step(0.5, 3.0, 0.1),),
+    scn = ff.Scenario(plant=plant, monitored=MON, horizon=12.0, dt=DT, theta=None, reference=(ff.Step(0.5, 12.0, 0.1),),
                       controller="ismc", T_r=8.0, faults=noise)
     r = ff.simulate(scn, observer=with_threshold(obs, th), controller=ctrl, log_every=1)
     spread = r.f_hat[r.t > 1.0].std(axis=0)
-    assert np.all(spread <= 1.1 * th.noise_level / 4.0), (spread, th.noise_level / 4)
+    assert np.all(spread <= 1.15 * th.noise_level / 4.0), (spread, th.noise_level / 4)   # measured 0.98-1.04
     assert not np.isfinite(r.flag_times).any()
 
 

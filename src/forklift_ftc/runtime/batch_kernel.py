@@ -193,6 +193,41 @@ def lane_sin(x):
     return select(qd >= 2, -v, v)
 
 
+_SQRT2 = math.sqrt(2.0)
+_MANT = (1 << 52) - 1
+_ONE_BITS = 1023 << 52
+
+
+@njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
+def lane_log(x):
+    """ln(x) for normal x > 0, branch-free (vectorises), within 2 ulp of the C library's log.
+
+    ``x = 2^e m`` with m in [sqrt(1/2), sqrt(2)) (exponent and mantissa from the bits),
+    ``ln m = 2 atanh(f)``, ``f = (m - 1)/(m + 1)``, |f| <= 0.1716: the odd series to f^21
+    (truncation < 1e-18), then ``e ln2`` added in two parts.
+    """
+    b = _f64_to_bits(x)
+    e = (b >> 52) - 1023
+    m = _bits_to_f64((b & _MANT) | _ONE_BITS)
+    hi = m > _SQRT2
+    m = select(hi, 0.5 * m, m)
+    ef = float(e) + select(hi, 1.0, 0.0)
+    f = (m - 1.0) / (m + 1.0)
+    s = f * f
+    p = 2.0 / 21.0
+    p = 2.0 / 19.0 + s * p
+    p = 2.0 / 17.0 + s * p
+    p = 2.0 / 15.0 + s * p
+    p = 2.0 / 13.0 + s * p
+    p = 2.0 / 11.0 + s * p
+    p = 2.0 / 9.0 + s * p
+    p = 2.0 / 7.0 + s * p
+    p = 2.0 / 5.0 + s * p
+    p = 2.0 / 3.0 + s * p
+    lm = 2.0 * f + f * s * p
+    return ef * _LN2_HI + (ef * _LN2_LO + lm)
+
+
 # ---- code generation -----------------------------------------------------------------------------
 def _is_literal(expr: str) -> bool:
     """Whether a generated operand is a compiled-in number (a parameter the batch shares)."""

@@ -564,24 +564,3 @@ def rt_step_packed(y, t, B, I):
     L = I.shape[0]
     ox, ow, op_, npar = I[L - 4], I[L - 3], I[L - 2], I[L - 1]
     rt_step(y, t, B[0], B[ox:ow], B[op_:op_ + npar], I, B[ow:op_])
-
-
-@njit(cache=True, parallel=True)
-def scatter_streams(src, idx, dst):
-    """``dst[g, k, w] = src[idx[g, w], k]`` (0 where ``idx`` is -1), in parallel over g.
-
-    Puts noise streams drawn one per row of ``src`` (S, n) into a kernel's step-major layout
-    ``dst`` (G, n, W); blocked over k so that both sides stay in cache.
-    """
-    G, n, W = dst.shape
-    for g in prange(G):
-        for k0 in range(0, n, 64):
-            k1 = min(n, k0 + 64)
-            for w in range(W):
-                s = idx[g, w]
-                if s < 0:
-                    for k in range(k0, k1):
-                        dst[g, k, w] = 0.0
-                else:
-                    for k in range(k0, k1):
-                        dst[g, k, w] = src[s, k]

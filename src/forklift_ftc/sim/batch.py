@@ -165,7 +165,9 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
     rows = np.zeros(N, dtype=np.int64)
     status = np.zeros(N, dtype=np.int64)
     kend = np.zeros(N, dtype=np.int64)
-    gens = [[np.random.default_rng(f.seed) for f in sp.noise_faults] for sp in specs]
+    from ..runtime.rng import stream_key
+
+    keys = [[stream_key(f.seed) for f in sp.noise_faults] for sp in specs]     # noise stream keys
     old_threads = None
     if threads is not None:
         import numba
@@ -176,10 +178,10 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
     try:
         if engine == "simd":
             shared = _structure(lay, Ps, structure)
-            Xs = _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend, shared, L,
+            Xs = _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, keys, log_every, recs, rows, status, kend, shared, L,
                            threads)
         else:
-            _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend, threads)
+            _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, keys, log_every, recs, rows, status, kend, threads)
     finally:
         if old_threads is not None:
             import numba
@@ -192,7 +194,7 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
     return out
 
 
-def _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend, threads=None) -> None:
+def _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, keys, log_every, recs, rows, status, kend, threads=None) -> None:
     """The scalar engine: ``kernel.run_batch`` over chunks of steps (noise drawn per chunk)."""
     N = Xs.shape[0]
     Ws = np.zeros((N, lay.nW))
@@ -202,40 +204,27 @@ def _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, sta
         c1 = min(kmax, c0 + chunk)
         noises = np.zeros((N, c1 - c0 if nn else 1, nn))
         if nn:
-            slots = [[(r, j) if j < len(gens[r]) else None for j in range(nn)] for r in range(N)]
-            _draw_noise(gens, slots, c1 - c0, noises, threads)
+            slots = [[(r, j) if j < len(keys[r]) else None for j in range(nn)] for r in range(N)]
+            _draw_noise(keys, slots, c0, c1 - c0, noises)
         ends = np.minimum(k1s, c1)   # a run ends at its own horizon
         K.run_batch(kcur, ends, dt, Xs, Ps, lay.I, Ws, noises, c0, log_every, recs, rows, status, kend)
         kcur = kend.copy()
 
 
-def _draw_noise(gens, slots, n: int, dst: np.ndarray, threads: int | None = None) -> None:
-    """The next ``n`` samples of every noise stream into ``dst`` (G, n, W).
+def _draw_noise(keys, slots, k0: int, n: int, dst: np.ndarray) -> None:
+    """Samples ``k0 .. k0 + n - 1`` of every noise stream into ``dst`` (G, n, W).
 
-    ``gens[r][j]`` is run r's j-th noise generator; ``slots[g][w]`` names the ``(r, j)`` stream of
-    column w of group g (None: zeros).  The streams are drawn in parallel threads (NumPy releases
-    the GIL while it fills an array), each exactly as ``gens[r][j].standard_normal(n)``, then put
-    into place by one compiled pass.
+    ``keys[r][j]`` is the key of run r's j-th noise stream (:func:`forklift_ftc.runtime.rng.stream_key`);
+    ``slots[g][w]`` names the ``(r, j)`` stream of column w of group g (None: zeros).  One compiled
+    pass, in parallel over the groups (:func:`forklift_ftc.runtime.rng.fill_streams`).
     """
-    from concurrent.futures import ThreadPoolExecutor
+    from ..runtime.rng import fill_streams
 
     streams = sorted({sl for row in slots for sl in row if sl is not None})
     at = {sl: i for i, sl in enumerate(streams)}
-    src = np.empty((len(streams), n))
-
-    def fill(i):
-        r, j = streams[i]
-        gens[r][j].standard_normal(out=src[i])
-
-    workers = max(1, min(len(streams), threads or default_threads()))
-    if workers == 1:
-        for i in range(len(streams)):
-            fill(i)
-    else:
-        with ThreadPoolExecutor(max_workers=workers) as ex:
-            list(ex.map(fill, range(len(streams))))
+    karr = np.array([keys[r][j] for r, j in streams], dtype=np.uint64)
     idx = np.array([[-1 if sl is None else at[sl] for sl in row] for row in slots], dtype=np.int64)
-    K.scatter_streams(src, idx.reshape(dst.shape[0], dst.shape[2]), dst)
+    fill_streams(karr, idx.reshape(dst.shape[0], dst.shape[2]), int(k0), dst)
 
 
 def _structure(lay, Ps: np.ndarray, structure) -> tuple:
@@ -270,7 +259,7 @@ def _structure(lay, Ps: np.ndarray, structure) -> tuple:
     return tuple((int(c), full[k]) for k, c in enumerate(cols))
 
 
-def _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, status, kend, shared, L,
+def _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, keys, log_every, recs, rows, status, kend, shared, L,
               threads=None) -> np.ndarray:
     """The lane engine (:mod:`..runtime.batch_kernel`); returns the final states (N, nX).
 
@@ -288,9 +277,9 @@ def _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, gens, log_every, recs, rows, statu
         c1 = min(kmax, c0 + chunk)
         noise = np.zeros((C, c1 - c0 if nn else 1, nn, L))
         if nn:
-            slots = [[(runs[c, l], j) if runs[c, l] >= 0 and j < len(gens[runs[c, l]]) else None
+            slots = [[(runs[c, l], j) if runs[c, l] >= 0 and j < len(keys[runs[c, l]]) else None
                       for j in range(nn) for l in range(L)] for c in range(C)]
-            _draw_noise(gens, slots, c1 - c0, noise.reshape(C, c1 - c0, nn * L), threads)
+            _draw_noise(keys, slots, c0, c1 - c0, noise.reshape(C, c1 - c0, nn * L))
         ends = np.minimum(k1s, c1)   # a run ends at its own horizon
         BK.run_lanes(mod, c0, ends, dt, B, noise.reshape(C, -1), runs, log_every, recs, rows, status, kend, Xout)
     return Xout

@@ -192,22 +192,17 @@ def truth_increments(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     return increment_form(Ap, Bp, scenario.dt, discretisation=scenario.discretisation)
 
 
-def noise_block(noise_faults, k0: int, k1: int, nn: int, generators: list | None = None) -> np.ndarray:
-    """Standard-normal samples of steps k0..k1-1, shape (k1-k0, nn) (§2: one per step, seeded).
+def noise_block(noise_faults, k0: int, k1: int, nn: int) -> np.ndarray:
+    """Standard-normal samples of steps k0..k1-1, shape (k1-k0, nn) (§2: one per step; column j
+    is the counter-based stream of ``noise_faults[j]``'s seed, :mod:`forklift_ftc.runtime.rng`)."""
+    from ..runtime.rng import fill_streams, stream_key
 
-    ``generators`` (one per noise fault, positioned at step k0) lets chunked callers continue
-    a stream; without it each stream is drawn from its seed and advanced to k0.
-    """
-    out = np.zeros((max(k1 - k0, 0), nn))
-    for j, f in enumerate(noise_faults):
-        if generators is None:
-            g = np.random.default_rng(f.seed)
-            if k0:
-                g.standard_normal(k0)
-        else:
-            g = generators[j]
-        out[:, j] = g.standard_normal(k1 - k0)
-    return out
+    out = np.zeros((1, max(k1 - k0, 0), nn))
+    if nn and noise_faults:
+        keys = np.array([stream_key(f.seed) for f in noise_faults], dtype=np.uint64)
+        idx = np.array([[j if j < len(noise_faults) else -1 for j in range(nn)]], dtype=np.int64)
+        fill_streams(keys, idx, int(k0), out)
+    return out[0]
 
 
 def resolve_designs(scenario: Scenario, observer, controller, *, observe: bool = True):
