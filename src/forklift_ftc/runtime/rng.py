@@ -114,8 +114,22 @@ if numba.config.DISABLE_JIT:
     fill_streams = _fill_streams_numpy       # noqa: F811 (the plain-Python mode of the kernels)
 
 
+@njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
+def _fill_one(key, k0, out):
+    """``out[k] = normal_at(key, k0 + k)``: one stream, serial (no thread-pool start per call)."""
+    for k in range(out.shape[0]):
+        out[k] = normal_at(key, k0 + k)
+
+
 def samples(seed: int, k0: int, n: int) -> np.ndarray:
     """Samples ``k0 .. k0 + n - 1`` of the stream of ``seed``, shape (n,)."""
-    out = np.empty((1, max(int(n), 0), 1))
-    fill_streams(np.array([stream_key(seed)], dtype=np.uint64), np.zeros((1, 1), dtype=np.int64), int(k0), out)
-    return out[0, :, 0]
+    n = max(int(n), 0)
+    out = np.empty(n)
+    if n == 0:
+        return out
+    if numba.config.DISABLE_JIT:
+        tmp = out.reshape(1, n, 1)
+        _fill_streams_numpy(np.array([stream_key(seed)], dtype=np.uint64), np.zeros((1, 1), dtype=np.int64), int(k0), tmp)
+        return out
+    _fill_one(np.uint64(stream_key(seed)), int(k0), out)
+    return out
