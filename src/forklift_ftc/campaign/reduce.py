@@ -325,10 +325,11 @@ def reduce_run(res, base, draw: RunDraw, variant: str, ctx: ReduceContext, noise
 def noise_on_log(noise_faults, sensor: str, K: int, log_every: int) -> np.ndarray:
     """Measurement noise of ``sensor`` at the logged steps (row r = step r * log_every), shape (K,).
 
-    Regenerated from the Noise fault's seed (:meth:`Noise.samples`: one sample per step).
+    Regenerated from the Noise fault's seed at the logged steps only (:func:`forklift_ftc.runtime.rng.samples_at`).
     """
+    from ..runtime.rng import samples_at
+
     for f in noise_faults:
         if f.sensor == sensor and f.sd > 0:
-            z = f.samples((K - 1) * log_every + 1)[::log_every][:K]
-            return f.sd * z
+            return f.sd * samples_at(f.seed, np.arange(K, dtype=np.int64) * log_every)
     return np.zeros(K)

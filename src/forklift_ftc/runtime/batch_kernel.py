@@ -193,6 +193,22 @@ def lane_sin(x):
     return select(qd >= 2, -v, v)
 
 
+@njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
+def lane_sincos(x):
+    """(sin x, cos x), branch-free, the polynomials of :func:`lane_sin` evaluated once for both."""
+    big = x * _TWO_OVER_PI + _ROUND
+    kf = big - _ROUND
+    r = ((x - kf * _PIO2_1) - kf * _PIO2_2) - kf * _PIO2_3
+    z = r * r
+    s = r + r * z * (-_F3 + z * (_F5 + z * (-_F7 + z * (_F9 + z * (-_F11 + z * (_F13 + z * (-_F15 + z * _F17)))))))
+    c = 1.0 - 0.5 * z + z * z * (_F4 + z * (-_F6 + z * (_F8 + z * (-_F10 + z * (_F12 + z * (-_F14 + z * (_F16 - z * _F18)))))))
+    qd = (_f64_to_bits(big) - _ROUND_BITS) & 3
+    odd = (qd & 1) == 1
+    sv = select(odd, c, s)
+    cv = select(odd, -s, c)
+    return select(qd >= 2, -sv, sv), select(qd >= 2, -cv, cv)
+
+
 _SQRT2 = math.sqrt(2.0)
 _MANT = (1 << 52) - 1
 _ONE_BITS = 1023 << 52
