@@ -30,6 +30,7 @@ from ..runtime import batch_kernel as BK
 from ..runtime import kernel as K
 from ..runtime.layout import initial_state as initial_state_vector
 from ..runtime.layout import record_columns
+from ..runtime.rng import fill_streams
 from .scenario import Scenario, steps_table
 from .simulate import (
     MAX_LOG_ENTRIES,
@@ -41,8 +42,10 @@ from .simulate import (
     result_from_record,
 )
 
-#: Noise samples kept in memory per chunk of steps (all runs together) [float64 entries].
-NOISE_CHUNK_ENTRIES = 16_000_000
+#: Noise samples kept in memory per chunk of steps (all runs together) [float64 entries]: 8 MB,
+#: so that a chunk stays in the cache from its fill (runtime.rng) to the kernel's read (measured:
+#: 16M entries cost 35 % more per noisy campaign run).
+NOISE_CHUNK_ENTRIES = 1_000_000
 
 
 def _design_key(scn: Scenario):
@@ -200,31 +203,28 @@ def _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, keys, log_every, recs, rows, sta
     Ws = np.zeros((N, lay.nW))
     kcur = np.zeros(N, dtype=np.int64)
     chunk = kmax if nn == 0 else max(1, min(kmax, NOISE_CHUNK_ENTRIES // max(1, N * nn)))
+    if nn:
+        karr, idx = _noise_index(keys, [[(r, j) if j < len(keys[r]) else None for j in range(nn)] for r in range(N)])
     for c0 in range(0, kmax, chunk):
         c1 = min(kmax, c0 + chunk)
-        noises = np.zeros((N, c1 - c0 if nn else 1, nn))
+        noises = np.empty((N, c1 - c0 if nn else 1, nn))
         if nn:
-            slots = [[(r, j) if j < len(keys[r]) else None for j in range(nn)] for r in range(N)]
-            _draw_noise(keys, slots, c0, c1 - c0, noises)
+            fill_streams(karr, idx, c0, noises)
         ends = np.minimum(k1s, c1)   # a run ends at its own horizon
         K.run_batch(kcur, ends, dt, Xs, Ps, lay.I, Ws, noises, c0, log_every, recs, rows, status, kend)
         kcur = kend.copy()
 
 
-def _draw_noise(keys, slots, k0: int, n: int, dst: np.ndarray) -> None:
-    """Samples ``k0 .. k0 + n - 1`` of every noise stream into ``dst`` (G, n, W).
-
-    ``keys[r][j]`` is the key of run r's j-th noise stream (:func:`forklift_ftc.runtime.rng.stream_key`);
-    ``slots[g][w]`` names the ``(r, j)`` stream of column w of group g (None: zeros).  One compiled
-    pass, in parallel over the groups (:func:`forklift_ftc.runtime.rng.fill_streams`).
-    """
-    from ..runtime.rng import fill_streams
-
+def _noise_index(keys, slots) -> tuple[np.ndarray, np.ndarray]:
+    """``(karr, idx)`` for :func:`forklift_ftc.runtime.rng.fill_streams`: ``keys[r][j]`` is the key of
+    run r's j-th noise stream (:func:`forklift_ftc.runtime.rng.stream_key`), ``slots[g][w]`` names the
+    ``(r, j)`` stream of column w of group g (None: zeros).  Built once per batch; each chunk of
+    steps is then one compiled pass, in parallel over the groups."""
     streams = sorted({sl for row in slots for sl in row if sl is not None})
     at = {sl: i for i, sl in enumerate(streams)}
     karr = np.array([keys[r][j] for r, j in streams], dtype=np.uint64)
     idx = np.array([[-1 if sl is None else at[sl] for sl in row] for row in slots], dtype=np.int64)
-    fill_streams(karr, idx.reshape(dst.shape[0], dst.shape[2]), int(k0), dst)
+    return karr, idx
 
 
 def _structure(lay, Ps: np.ndarray, structure) -> tuple:
@@ -273,13 +273,14 @@ def _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, keys, log_every, recs, rows, statu
     C = runs.shape[0]
     Xout = Xs.copy()
     chunk = kmax if nn == 0 else max(1, min(kmax, NOISE_CHUNK_ENTRIES // max(1, C * L * nn)))
+    if nn:
+        karr, idx = _noise_index(keys, [[(runs[c, l], j) if runs[c, l] >= 0 and j < len(keys[runs[c, l]]) else None
+                                         for j in range(nn) for l in range(L)] for c in range(C)])
     for c0 in range(0, kmax, chunk):
         c1 = min(kmax, c0 + chunk)
-        noise = np.zeros((C, c1 - c0 if nn else 1, nn, L))
+        noise = np.empty((C, c1 - c0 if nn else 1, nn, L))
         if nn:
-            slots = [[(runs[c, l], j) if runs[c, l] >= 0 and j < len(keys[runs[c, l]]) else None
-                      for j in range(nn) for l in range(L)] for c in range(C)]
-            _draw_noise(keys, slots, c0, c1 - c0, noise.reshape(C, c1 - c0, nn * L))
+            fill_streams(karr, idx, c0, noise.reshape(C, c1 - c0, nn * L))
         ends = np.minimum(k1s, c1)   # a run ends at its own horizon
         BK.run_lanes(mod, c0, ends, dt, B, noise.reshape(C, -1), runs, log_every, recs, rows, status, kend, Xout)
     return Xout
