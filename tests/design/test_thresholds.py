@@ -169,3 +169,36 @@ def test_bad_inputs(designs):
     with pytest.raises(ArgumentTypeError, match="AdaptiveThreshold"):
         with_threshold(obs, 0.1)
     assert isinstance(th, AdaptiveThreshold)
+
+
+def test_uncertainty_as_an_observer_option(tmp_path):
+    """design_observer(..., uncertainty=...) attaches the threshold; a scenario file's [observer]
+    table carries it to simulate; the campaign refuses it in [observer] (it has its own tables)."""
+    from forklift_ftc.campaign.loader import campaign_from_dict
+    from forklift_ftc.errors import ConfigError
+    from forklift_ftc.io.config import load_config
+    from tests.helpers import write_toml
+
+    plant = paper_plant()
+    o = ff.design_observer(plant, MON, dt=DT, uncertainty={"dA_radius": 0.1, "dA_rows": list(ROWS)})
+    assert isinstance(o.threshold, AdaptiveThreshold) and o.threshold.uncertainty.dA_rows == ROWS
+    with pytest.raises(ParameterError, match="unknown key"):
+        ff.design_observer(plant, MON, dt=DT, uncertainty={"radius": 0.1})
+    path = write_toml(tmp_path, """
+        plant = "paper"
+        dt = 1e-3
+        horizon = 3.0
+        controller = "ismc"
+        T_r = 2.0
+        uncertainty = 0.1
+        [observer]
+        uncertainty = {dA_radius = 0.1, dB_radius = 0.1}
+        [[reference]]
+        start = 0.5
+        end = 3.0
+        value = 0.1
+        """)
+    r = ff.simulate(load_config(path), log_every=10)
+    assert r.observer.threshold is not None and r.J.max() > 1.5 * r.J.min()
+    with pytest.raises(ConfigError, match="observer.uncertainty"):
+        campaign_from_dict({"runs": 1, "seed": 1, "observer": {"uncertainty": {"dA_radius": 0.1}}})

@@ -352,9 +352,13 @@ def _observer_options(obs: dict, ctx: _Ctx) -> dict:
     from ..design.options import ObserverOptions
 
     obs = dict(obs)
-    for k in ("J", "T_d"):
+    for k in ("J", "T_d", "n_sigma"):
         if k in obs:
             raise ctx.err(f"observer.{k}", f"give {k} in [detection], not in [observer]")
+    if "uncertainty" in obs:
+        raise ctx.err("observer.uncertainty", "a campaign designs its threshold from its own [uncertainty], "
+                                              "[plant] and [noise] tables ([detection] threshold = \"adaptive\"); "
+                                              "remove it from [observer]")
     preset = obs.pop("preset", "default")
     if not isinstance(preset, str):
         raise ctx.err("observer.preset", f"must be a preset name (a string), got {preset!r}")

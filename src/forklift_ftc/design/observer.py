@@ -6,6 +6,7 @@ LMI of theory §4.3 with decay rate ``alpha`` and minimum ``||Y||`` (see :mod:`.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -155,10 +156,33 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
     o = ObserverOptions.build(options, overrides, what="observer options")
     if not isinstance(plant, LinearPlant):
         raise ArgumentTypeError(f"plant must be a LinearPlant, got {type(plant).__name__}")
+    unc = _uncertainty_option(o.uncertainty)
     sc = balance(plant.A, plant.B, plant.C)
     if needs_balancing(sc):
-        return _unbalance(_design_with_defaults(_scaled_plant(plant, sc), monitored, dt, o), plant, sc)
-    return _design_with_defaults(plant, monitored, dt, o)
+        d = _unbalance(_design_with_defaults(_scaled_plant(plant, sc), monitored, dt, o), plant, sc)
+    else:
+        d = _design_with_defaults(plant, monitored, dt, o)
+    if unc is not None:
+        from .thresholds import design_threshold, with_threshold
+
+        d = with_threshold(d, design_threshold(d, unc, n_sigma=o.n_sigma))
+    return d
+
+
+def _uncertainty_option(v):
+    """The ``uncertainty`` option as an UncertaintySet (or None)."""
+    from .thresholds import UncertaintySet
+
+    if v is None or isinstance(v, UncertaintySet):
+        return v
+    if isinstance(v, dict):
+        known = {f.name for f in dataclasses.fields(UncertaintySet)}
+        bad = sorted(set(v) - known)
+        if bad:
+            raise ParameterError(f"observer option uncertainty has unknown key(s) {bad}; known: {sorted(known)}")
+        return UncertaintySet(**v)
+    raise ArgumentTypeError(f"observer option uncertainty must be an UncertaintySet, a dict or None, "
+                            f"got {type(v).__name__}")
 
 
 def _scaled_plant(plant: LinearPlant, sc: np.ndarray) -> LinearPlant:

@@ -125,6 +125,14 @@ class ObserverOptions(DesignOptions):
     check_rate : bool
         Refuse a ``dt`` at which the sampled error system is unstable (default True; False only
         for runs that never evaluate the observer, e.g. ``simulate(..., observe=False)``).
+    uncertainty : UncertaintySet, dict or None
+        What the designer knows of the model error and the noise: with it, the observer gets the
+        uncertainty-aware threshold J_i(t) of theory §4.8 (``J`` becomes its floor); a dict holds
+        :class:`~forklift_ftc.design.thresholds.UncertaintySet` fields (``dA_radius``,
+        ``dB_radius``, ``dA_rows``, ``dB_rows``, ``noise_sd``, ``noise_sensors``).  None (the
+        default): the fixed ``J``.
+    n_sigma : float
+        Noise level of that threshold in standard deviations (default 4).
     """
 
     a_f: float | None = None
@@ -144,6 +152,8 @@ class ObserverOptions(DesignOptions):
     method: str = "A"
     alpha: float = 2.0
     check_rate: bool = True
+    uncertainty: object = None
+    n_sigma: float = 4.0
 
 
 @dataclass(frozen=True, eq=False)
