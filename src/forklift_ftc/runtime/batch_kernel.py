@@ -89,7 +89,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 12
+GENERATOR_VERSION = 13
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks
@@ -990,6 +990,10 @@ def literal_classes(I: np.ndarray) -> np.ndarray:
             out[g.oP["ftab"] + 6 * r + c] = LIT_INT
     for r in range(g.ns):
         out[g.oP["sig"] + 4 * r + 2] = LIT_INT               # the input a reference step drives
+    # the adaptive threshold's filter coefficients and weights (not J0): all zero for a fixed
+    # threshold, which then folds the filters away (theory §4.8)
+    o = g.oP["thr"]
+    out[o:o + 4 * K.THR_POLES + 2 * g.q * K.THR_POLES] = LIT_UNIT
     return out
 
 
