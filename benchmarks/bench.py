@@ -259,6 +259,22 @@ def main():
     t_batch_euler = time_it(lambda: simulate_batch(scns_e, observers=obs_n, controllers=ctrl_n, log_every=100,
                                                    engine="simd"), repeat=2)
     ns_batch_euler = t_batch_euler / steps_batch * 1e9
+    # the same batch with white noise on all six sensors (counter-based streams filled in the
+    # kernels' layout, runtime.rng) and, separately, with the uncertainty-aware threshold (§4.8)
+    sensors = scn.plant.sensor_names
+    scns_n = [s.replace(faults=s.faults + tuple(ff.faults.Noise(x, sd=1e-3, seed=7 * r + j)
+                                               for j, x in enumerate(sensors))) for r, s in enumerate(scns)]
+    simulate_batch(scns_n[:2], observers=[obs] * 2, controllers=[ctrl] * 2, log_every=100, engine="simd")
+    t_batch_noise = time_it(lambda: simulate_batch(scns_n, observers=obs_n, controllers=ctrl_n, log_every=100,
+                                                   engine="simd"), repeat=2)
+    ns_batch_noise = t_batch_noise / steps_batch * 1e9
+    from forklift_ftc.design.thresholds import UncertaintySet, design_threshold, with_threshold
+
+    obs_t = with_threshold(obs, design_threshold(obs, UncertaintySet(dA_radius=0.1, dB_radius=0.1)))
+    simulate_batch(scns[:2], observers=[obs_t] * 2, controllers=[ctrl] * 2, log_every=100, engine="simd")
+    t_batch_thr = time_it(lambda: simulate_batch(scns, observers=[obs_t] * N, controllers=ctrl_n, log_every=100,
+                                                 engine="simd"), repeat=2)
+    ns_batch_thr = t_batch_thr / steps_batch * 1e9
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
     # --- (e) real-time stepper ---------------------------------------------------------------------
@@ -334,6 +350,10 @@ def main():
               f"scalar batch {ns_batch_scalar / floor_batch:.1f}x; simd vs scalar batch **{ns_batch_scalar / ns_batch:.1f}x** faster",
               f"- exact (ZOH) sampled-data step vs the forward-Euler step, simd batch: **{ns_batch / ns_batch_euler:.2f}x** "
               "(the exact truth and observer model make A's structural zeros dense)",
+              f"- noisy vs noise-free simd batch (white noise on all six sensors, one counter-based stream each): "
+              f"**{ns_batch_noise / ns_batch:.2f}x** ({ns_batch_noise:.1f} against {ns_batch:.1f} ns per scenario-step; target <= 1.5x)",
+              f"- adaptive threshold (theory §4.8) vs fixed J, simd batch: **{ns_batch_thr / ns_batch:.2f}x** "
+              f"({ns_batch_thr:.1f} ns per scenario-step)",
               f"- real-time step median: **{rt_med / 1000:.2f} us** (target <= 1.5 us), p99 {rt_p99 / 1000:.2f} us", "",
               f"Floor: the kernel does {macs} multiply-adds per step (counted loop by loop in `kernel_macs`, dense "
               f"blocks, Euler updates included); measured peak multiply-add rate (single-thread dgemm) {fma / 1e9:.2f} G/s per core -> {floor_single:.1f} ns per step on one core, "
