@@ -303,6 +303,10 @@ def write_report(root, html_path=None) -> Path:
                  f"flags at the run's own J: detection {_rate(chk['detection_agree'])}, false alarm "
                  f"{_rate(chk['false_alarm_agree'])}, median |Δ delay| {_f(chk['delay_abs_diff_median'])} s "
                  f"(max {_f(chk['delay_abs_diff_max'])} s).</p>")
+    if spec.get("detection", {}).get("threshold", "fixed") == "adaptive":     # absent: a campaign from before
+        parts.append("<p class=note>Adaptive threshold (theory §4.8): the re-thresholded residual is "
+                     "|f_hat| floor / J_i(t), so a ROC threshold J stands for the run's J_i(t) scaled by J / floor; "
+                     "J = floor is the kernel's own decision.</p>")
     roc_rows = [[_f(r["J"]), _rate(r["pd"]), _rate(r["pfa"]), _rate(r["pfa_channel"]), _f(r["median_delay"])]
                 for r in summary["roc"][::max(1, len(summary["roc"]) // 12)]]
     parts.append(_table(["J", "Pd", "Pfa (runs)", "Pfa (channels)", "median delay [s]"], roc_rows))
