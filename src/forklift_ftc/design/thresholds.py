@@ -42,8 +42,11 @@ from ..models.plant import LinearPlant
 from .observer import ObserverDesign
 from .report import Check, DesignReport
 
-#: filter poles of the envelope, as multiples of the sliding dynamics' slowest decay rate
-POLE_FACTORS = (0.25, 0.5, 1.0, 2.0)
+#: candidate filter-pole sets of the envelope, as multiples of the sliding dynamics' slowest decay
+#: rate (slowest below 1, so that the envelope also covers the tail beyond the grid); the design
+#: keeps the set whose threshold is lowest at a unit operating level
+POLE_SETS = ((0.25, 0.5, 1.0, 2.0), (0.5, 1.0, 2.0, 4.0), (0.7, 1.0, 1.5, 3.0), (0.9, 1.2, 2.0, 5.0),
+             (0.9, 1.5, 2.5, 6.0), (0.95, 1.5, 3.0, 8.0))
 #: relative margin of the envelope over ||g|| on the grid (covers the gaps between grid points)
 ENVELOPE_MARGIN = 0.01
 
@@ -364,22 +367,38 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
                           condition="threshold feedthrough")
     amin = -abscissa
     rho = float(np.abs(ev).max())
-    poles = amin * np.array(POLE_FACTORS)
     T = 40.0 / amin
     taus = np.unique(np.concatenate([[0.0], np.geomspace(1e-4 / rho, T, 3000), np.linspace(0.0, T, 3000)]))
     gA = _impulse_norms(As, BA, Cs, taus) * uncertainty.dA_radius if ra else np.zeros((taus.size, q))
     gB = _impulse_norms(As, BB, Cs, taus) * uncertainty.dB_radius if rb else np.zeros((taus.size, q))
-    kx = np.array([_envelope(gA[:, i], taus, poles) for i in range(q)])
-    ku = np.array([_envelope(gB[:, i], taus, poles) for i in range(q)])
     # the estimation error e_x = x - x_hat, driven by the same model error: ||x|| <= ||x_hat|| + ||e_x||
     V = sla.null_space(observer.Dt @ observer.aug.Cb)
     Ce = V[:n, :]
     eA = _error_norms(As, BA, Ce, taus) * uncertainty.dA_radius if ra else np.zeros(taus.size)
     eB = _error_norms(As, BB, Ce, taus) * uncertainty.dB_radius if rb else np.zeros(taus.size)
-    hx, hu = _envelope(eA, taus, poles), _envelope(eB, taus, poles)
-    # the loop wx' = -a wx + ||x_hat|| + hx . wx + ...: stable iff -diag(a) + 1 hx^T is Hurwitz
-    loop = float(np.linalg.eigvals(-np.diag(poles) + np.outer(np.ones(poles.size), hx)).real.max())
-    loop_ok = loop < 0
+    best, loop = None, math.inf
+    for factors in POLE_SETS:
+        poles = amin * np.array(factors)
+        try:
+            kx = np.array([_envelope(gA[:, i], taus, poles) for i in range(q)])
+            ku = np.array([_envelope(gB[:, i], taus, poles) for i in range(q)])
+            hx, hu = _envelope(eA, taus, poles), _envelope(eB, taus, poles)
+        except DesignError:
+            continue
+        # the loop wx' = -a wx + ||x_hat|| + hx . wx + ...: stable iff -diag(a) + 1 hx^T is Hurwitz
+        lp = float(np.linalg.eigvals(-np.diag(poles) + np.outer(np.ones(poles.size), hx)).real.max())
+        if lp >= 0:
+            loop = min(loop, lp)
+            continue
+        gain = (1.0 - (hx / poles).sum())
+        score = float(((kx / poles).sum(1) * (1.0 + (hu / poles).sum()) / gain + (ku / poles).sum(1)).sum())
+        if best is None or score < best[0]:
+            best = (score, poles, kx, ku, hx, hu, lp)
+    if best is None and not math.isfinite(loop):
+        raise DesignError("adaptive threshold: no exponential envelope found", condition="threshold envelope")
+    loop_ok = best is not None
+    if loop_ok:
+        _, poles, kx, ku, hx, hu, loop = best
     checks.append(Check("state bound loop stable", loop_ok, loop, "max Re eig(-diag(a) + 1 hx^T) < 0", "§4.8",
                         "" if loop_ok else "the model error is too large for this observer: the bound of the "
                         "estimation error grows without limit (reduce dA_radius)"))

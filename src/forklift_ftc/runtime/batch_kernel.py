@@ -89,7 +89,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 13
+GENERATOR_VERSION = 14
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks
@@ -557,9 +557,14 @@ class _Gen:
         ds = []
         for i in range(q):
             d0 = self.old("dstate", i, "ds")
-            J = self.dot([(self.P("thr", 4 * KT + i * KT + k), self.X("wthr", k)) for k in range(KT)]
-                         + [(self.P("thr", 4 * KT + q * KT + i * KT + k), self.X("wthr", KT + k)) for k in range(KT)],
-                         start=self.P("thr", 4 * KT + 2 * q * KT + i))
+            terms = [(self.P("thr", 4 * KT + i * KT + k), self.X("wthr", k)) for k in range(KT)] \
+                + [(self.P("thr", 4 * KT + q * KT + i * KT + k), self.X("wthr", KT + k)) for k in range(KT)]
+            J0 = self.P("thr", 4 * KT + 2 * q * KT + i)
+            if any(a != "0.0" for a, _ in terms):      # the model-error part, >= 0 (kernel.process)
+                dyn = self.dot(terms)
+                J = self.let(f"{J0} + {self.sel(f'{dyn} > 0.0', dyn, '0.0')}", "J")
+            else:
+                J = self.let(J0, "J")
             self.sW("Jt", i, J)
             if off:
                 ds.append(d0)

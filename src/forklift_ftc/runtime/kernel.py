@@ -200,11 +200,12 @@ def process(t, dt, X, P, I, W):
     o_thr, x_w, w_jt = I[U(OFF_P + P_THR)], I[U(OFF_X + X_WTHR)], I[U(OFF_W + W_JT)]
     KT = THR_POLES
     for i in range(q):
-        J = P[U(o_thr + 4 * KT + 2 * q * KT + i)]
+        dyn = 0.0                            # the model-error part, >= 0 (its discretisation may dip below)
         for k in range(KT):
-            J += P[U(o_thr + 4 * KT + i * KT + k)] * X[U(x_w + k)]
+            dyn += P[U(o_thr + 4 * KT + i * KT + k)] * X[U(x_w + k)]
         for k in range(KT):
-            J += P[U(o_thr + 4 * KT + q * KT + i * KT + k)] * X[U(x_w + KT + k)]
+            dyn += P[U(o_thr + 4 * KT + q * KT + i * KT + k)] * X[U(x_w + KT + k)]
+        J = P[U(o_thr + 4 * KT + 2 * q * KT + i)] + (dyn if dyn > 0.0 else 0.0)
         W[U(w_jt + i)] = J
         if X[U(x_ds + i)] > 0.5 or not observe:
             continue
