@@ -26,24 +26,24 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
-def _positive_float(text: str) -> float:
+def _number_arg(text: str, *, positive: bool) -> float:
+    """A finite number from the command line, > 0 (``positive``) or >= 0."""
     try:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not v > 0 or v != v or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
+    if not (v > 0 if positive else v >= 0) or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a {'positive finite number' if positive else 'finite number >= 0'}, "
+                                         f"got {text}")
     return v
+
+
+def _positive_float(text: str) -> float:
+    return _number_arg(text, positive=True)
 
 
 def _nonneg_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not v >= 0 or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
-    return v
+    return _number_arg(text, positive=False)
 
 
 def build_parser() -> argparse.ArgumentParser:

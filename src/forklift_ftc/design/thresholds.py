@@ -198,7 +198,7 @@ class AdaptiveThreshold:
         wu = np.zeros(self.poles.size)
         out = np.empty((X.shape[0], self.J0.size))
         for k in range(X.shape[0]):
-            out[k] = self.J0 + self.kx @ wx + self.ku @ wu
+            out[k] = self.J0 + np.maximum(self.kx @ wx + self.ku @ wu, 0.0)     # clamped as in the kernels
             b = bx[k] + self.hx @ wx + self.hu @ wu
             wx = ed * wx + gd * b
             wu = ed * wu + gd * bu[k]
@@ -247,25 +247,13 @@ def sliding_error_system(observer: ObserverDesign, E) -> tuple[np.ndarray, np.nd
     return As, Bs, Cs, Ds
 
 
-def _impulse_norms(As, Bs, Cs, taus) -> np.ndarray:
-    """(T, q) row norms ``||(Cs exp(As tau) Bs)_i||_2`` on the grid."""
+def _impulse_response(As, Bs, Cs, taus) -> np.ndarray:
+    """(T, rows of Cs, columns of Bs) ``Cs exp(As tau) Bs`` on the grid ``taus`` (by the
+    eigen-decomposition where it is well conditioned, else one matrix exponential per time)."""
     w, V = np.linalg.eig(As)
     if np.linalg.cond(V) < 1e8:
-        CV = Cs @ V
-        VB = np.linalg.solve(V, Bs)
-        G = np.einsum("ik,tk,kj->tij", CV, np.exp(np.outer(taus, w)), VB)
-        return np.linalg.norm(G.real, axis=2)
-    return np.array([np.linalg.norm(Cs @ sla.expm(As * t) @ Bs, axis=1) for t in taus])
-
-
-def _error_norms(As, Bs, Ce, taus) -> np.ndarray:
-    """(T,) spectral norms ``||Ce exp(As tau) Bs||_2`` on the grid (the estimation error's response)."""
-    w, V = np.linalg.eig(As)
-    if np.linalg.cond(V) < 1e8:
-        G = np.einsum("ik,tk,kj->tij", Ce @ V, np.exp(np.outer(taus, w)), np.linalg.solve(V, Bs)).real
-    else:
-        G = np.array([Ce @ sla.expm(As * t) @ Bs for t in taus])
-    return np.linalg.norm(G, 2, axis=(1, 2))
+        return np.einsum("ik,tk,kj->tij", Cs @ V, np.exp(np.outer(taus, w)), np.linalg.solve(V, Bs)).real
+    return np.array([Cs @ sla.expm(As * t) @ Bs for t in taus])
 
 
 def _envelope(g: np.ndarray, taus: np.ndarray, poles: np.ndarray) -> np.ndarray:
@@ -341,7 +329,7 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
     n_sigma = as_float("n_sigma", n_sigma, low=0.0)
     J_floor = observer.J if floor is None else as_float("floor", floor, low=0.0)
     plant = observer.plant
-    n, m, p = plant.n_states, plant.n_inputs, plant.n_sensors
+    n, p = plant.n_states, plant.n_sensors
     N = n + p
     q = len(observer.monitored)
     ra, rb = uncertainty.rows(plant, "A"), uncertainty.rows(plant, "B")
@@ -369,13 +357,19 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
     rho = float(np.abs(ev).max())
     T = 40.0 / amin
     taus = np.unique(np.concatenate([[0.0], np.geomspace(1e-4 / rho, T, 3000), np.linspace(0.0, T, 3000)]))
-    gA = _impulse_norms(As, BA, Cs, taus) * uncertainty.dA_radius if ra else np.zeros((taus.size, q))
-    gB = _impulse_norms(As, BB, Cs, taus) * uncertainty.dB_radius if rb else np.zeros((taus.size, q))
+    # ||g_i(tau)||: the row norms of the response to the model error, per f_hat channel (T, q)
+    gA = np.linalg.norm(_impulse_response(As, BA, Cs, taus), axis=2) * uncertainty.dA_radius if ra \
+        else np.zeros((taus.size, q))
+    gB = np.linalg.norm(_impulse_response(As, BB, Cs, taus), axis=2) * uncertainty.dB_radius if rb \
+        else np.zeros((taus.size, q))
     # the estimation error e_x = x - x_hat, driven by the same model error: ||x|| <= ||x_hat|| + ||e_x||
     V = sla.null_space(observer.Dt @ observer.aug.Cb)
     Ce = V[:n, :]
-    eA = _error_norms(As, BA, Ce, taus) * uncertainty.dA_radius if ra else np.zeros(taus.size)
-    eB = _error_norms(As, BB, Ce, taus) * uncertainty.dB_radius if rb else np.zeros(taus.size)
+    # its spectral norms (T,)
+    eA = np.linalg.norm(_impulse_response(As, BA, Ce, taus), 2, axis=(1, 2)) * uncertainty.dA_radius if ra \
+        else np.zeros(taus.size)
+    eB = np.linalg.norm(_impulse_response(As, BB, Ce, taus), 2, axis=(1, 2)) * uncertainty.dB_radius if rb \
+        else np.zeros(taus.size)
     best, loop = None, math.inf
     for factors in POLE_SETS:
         poles = amin * np.array(factors)

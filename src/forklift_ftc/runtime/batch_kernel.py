@@ -89,7 +89,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 14
+GENERATOR_VERSION = 15
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks
@@ -180,22 +180,11 @@ def lane_tanh(x):
 
 
 @njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
-def lane_sin(x):
-    """sin(x), branch-free (vectorises), within 2 ulp of the C library's sin for |x| < 1.6e6."""
-    big = x * _TWO_OVER_PI + _ROUND
-    kf = big - _ROUND
-    r = ((x - kf * _PIO2_1) - kf * _PIO2_2) - kf * _PIO2_3
-    z = r * r
-    s = r + r * z * (-_F3 + z * (_F5 + z * (-_F7 + z * (_F9 + z * (-_F11 + z * (_F13 + z * (-_F15 + z * _F17)))))))
-    c = 1.0 - 0.5 * z + z * z * (_F4 + z * (-_F6 + z * (_F8 + z * (-_F10 + z * (_F12 + z * (-_F14 + z * (_F16 - z * _F18)))))))
-    qd = (_f64_to_bits(big) - _ROUND_BITS) & 3
-    v = select((qd & 1) == 1, c, s)
-    return select(qd >= 2, -v, v)
-
-
-@njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
 def lane_sincos(x):
-    """(sin x, cos x), branch-free, the polynomials of :func:`lane_sin` evaluated once for both."""
+    """(sin x, cos x), branch-free (vectorises), each within 2 ulp of the C library for |x| < 1.6e6.
+
+    ``x = k pi/2 + r`` (|r| <= pi/4, three-part pi/2), Taylor polynomials of sin r and cos r to
+    r^17 / r^18, then the quadrant k mod 4 picks and signs them."""
     big = x * _TWO_OVER_PI + _ROUND
     kf = big - _ROUND
     r = ((x - kf * _PIO2_1) - kf * _PIO2_2) - kf * _PIO2_3
@@ -207,6 +196,13 @@ def lane_sincos(x):
     sv = select(odd, c, s)
     cv = select(odd, -s, c)
     return select(qd >= 2, -sv, sv), select(qd >= 2, -cv, cv)
+
+
+@njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
+def lane_sin(x):
+    """sin(x), branch-free (vectorises), within 2 ulp of the C library's sin for |x| < 1.6e6
+    (the sine of :func:`lane_sincos`; the unused cosine is dropped by the compiler)."""
+    return lane_sincos(x)[0]
 
 
 _SQRT2 = math.sqrt(2.0)
