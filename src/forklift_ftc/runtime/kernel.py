@@ -343,20 +343,21 @@ def advance_algorithm(dt, X, P, I, W):
     # adaptive-threshold filters (§4.8): w' = -a w + b, b = bound of ||x|| or ||u||, exact for a held b
     o_thr, x_w = I[U(OFF_P + P_THR)], I[U(OFF_X + X_WTHR)]
     KT = THR_POLES
-    bx = 0.0
-    for i in range(n):
-        bx += X[U(x_xh + i)] * X[U(x_xh + i)]
-    bx = math.sqrt(bx)
-    for k in range(KT):                      # + the bound of the estimation error ||x - x_hat||
-        bx += P[U(o_thr + 2 * KT + k)] * X[U(x_w + k)]
-    for k in range(KT):
-        bx += P[U(o_thr + 3 * KT + k)] * X[U(x_w + KT + k)]
-    bu = W[U(I[U(OFF_W + W_UNORM)])]
-    for k in range(KT):
-        ed = P[U(o_thr + k)]
-        gd = P[U(o_thr + KT + k)]
-        X[U(x_w + k)] = ed * X[U(x_w + k)] + gd * bx
-        X[U(x_w + KT + k)] = ed * X[U(x_w + KT + k)] + gd * bu
+    if P[U(o_thr + KT)] != 0.0:              # gd of the first filter: 0 for a fixed threshold
+        bx = 0.0
+        for i in range(n):
+            bx += X[U(x_xh + i)] * X[U(x_xh + i)]
+        bx = math.sqrt(bx)
+        for k in range(KT):                  # + the bound of the estimation error ||x - x_hat||
+            bx += P[U(o_thr + 2 * KT + k)] * X[U(x_w + k)]
+        for k in range(KT):
+            bx += P[U(o_thr + 3 * KT + k)] * X[U(x_w + KT + k)]
+        bu = W[U(I[U(OFF_W + W_UNORM)])]
+        for k in range(KT):
+            ed = P[U(o_thr + k)]
+            gd = P[U(o_thr + KT + k)]
+            X[U(x_w + k)] = ed * X[U(x_w + k)] + gd * bx
+            X[U(x_w + KT + k)] = ed * X[U(x_w + KT + k)] + gd * bu
     # observer (§4.1): xh' = Ab xh + Bb u + [mode 0] Hb theta + L e_y + Fb nu, Ab etc. by blocks
     for i in range(n):
         v = 0.0
