@@ -275,14 +275,14 @@ def _cmd_design(args) -> int:
         obs = design_observer(plant, mon, dt=args.dt)          # defaults sized to the plant (theory §4.7)
     reports = [obs.report]
     if scn is not None and scn.controller is not None:
-        opts = dict(monitored=mon, T_r=scn.T_r, variant=scn.controller)
+        opts = dict(monitored=mon, T_r=scn.T_r, variant=scn.controller, dt=scn.dt)
         opts.update(scn.controller_options)
         ctrl = design_controller(plant, **opts)
         if ctrl.state_source == "estimate":          # the observer-controller loop (theory §5.8)
             ctrl = design_controller(plant, observer=obs, **opts)
         reports.append(ctrl.report)
     elif scn is None and plant.n_sensors == plant.n_states:
-        reports.append(design_controller(plant, monitored=mon, check_faulty_loops=False).report)
+        reports.append(design_controller(plant, monitored=mon, check_faulty_loops=False, dt=args.dt).report)
     if args.compare:
         from .design.lmi import compare_observer_designs
 

@@ -71,7 +71,7 @@ def run_case(scenario: Scenario, *, variants=None, plot_every: int = 10, engine:
     obs = design_observer(scenario.plant, scenario.monitored, dt=scenario.dt, **scenario.observer_options)
     ctrl = None
     if scenario.controller is not None:
-        opts = dict(monitored=scenario.monitored, T_r=scenario.T_r, variant=scenario.controller)
+        opts = dict(monitored=scenario.monitored, T_r=scenario.T_r, variant=scenario.controller, dt=scenario.dt)
         opts.update(scenario.controller_options)
         ctrl = design_controller(scenario.plant, **opts)
     base_scn = scenario.fault_free()

@@ -72,6 +72,17 @@ def pendulum():
     return ff.LinearPlant(A=A, B=B, C=C, state_names=("x", "x_dot", "phi", "phi_dot"), input_names=("F",),
                           sensor_names=("x", "phi", "x_dot"), name="ctms-pendulum")
 
+def helicopter():
+    """4-state longitudinal model of a helicopter in forward flight (135 knots): K. S. Narendra and
+    S. S. Tripathi, "Identification and optimization of aircraft dynamics", J. Aircraft 10(4), 1973;
+    as used by L. H. Keel, S. P. Bhattacharyya and J. W. Howze, "Robust control with structured
+    perturbations", IEEE Trans. Autom. Control 33(1), 1988.  Two inputs; all four states measured."""
+    A = [[-0.0366, 0.0271, 0.0188, -0.4555], [0.0482, -1.01, 0.0024, -4.0208], [0.1002, 0.3681, -0.707, 1.42],
+         [0.0, 0.0, 1.0, 0.0]]
+    B = [[0.4422, 0.1761], [3.5446, -7.5922], [-5.52, 4.49], [0.0, 0.0]]
+    return ff.LinearPlant(A=A, B=B, C=np.eye(4), state_names=("vx", "vz", "q", "theta"), input_names=("u1", "u2"),
+                          sensor_names=("vx", "vz", "q", "theta"), name="helicopter")
+
 def chain8():
     """8-state chain of four unit masses and unit springs, each mass damped (0.05 N s/m), force on
     the last mass: the multi-mass generalisation of the two-mass benchmark of B. Wie and D. S.
@@ -97,10 +108,12 @@ CLOSED = [
     (pitch, "alpha", 1e-3, 0.05, 0.1, 5.0, 10.0, 25.0, {"tracked": ("theta",)}),
     (b747, "r", 1e-2, 0.05, 0.05, 10.0, 30.0, 80.0, {}),
     (b747, "beta", 1e-2, 0.05, 0.05, 10.0, 30.0, 80.0, {}),
-    # the switching gains tau, kappa_th (not sized to the plant) act through (Ss B)^-1; with the
-    # default Ss = B^T, Ss B = B^T B = 0.007 on the tank and u_sw reaches ~90 V: Ss = B^+ (Ss B = I)
-    (quadtank, "y3", 0.1, 0.2, 1.0, 100.0, 300.0, 800.0, {"Ss": "pinv"}),
-    (quadtank, "y4", 0.1, 0.2, 1.0, 100.0, 300.0, 800.0, {"Ss": "pinv"}),
+    # the default surface Ss = pinv(B) (Ss B = I) keeps the switching term in volts; Ss = B^T
+    # (Ss B = B^T B = 0.007 on the tank) made it ~90 V and the loop did not recover
+    (quadtank, "y3", 0.1, 0.2, 1.0, 100.0, 300.0, 800.0, {}),
+    (quadtank, "y4", 0.1, 0.2, 1.0, 100.0, 300.0, 800.0, {}),
+    # pole placement loses the loop with vx lost (+50.4): the search of theory §5.9 repairs it
+    (helicopter, "vx", 1e-2, 0.05, 0.5, 10.0, 30.0, 80.0, {}),
     (chain8, "q1", 1e-2, 0.05, 0.5, 10.0, 30.0, 80.0, {}),
     (chain8, "v1", 1e-2, 0.05, 0.5, 10.0, 30.0, 80.0, {}),
 ]
@@ -120,14 +133,12 @@ def _steps(ref, m):
                          ids=[f"{c[0].__name__}-{c[1]}" for c in CLOSED])
 def test_closed_loop_defaults_reconstruct_and_recover(make, s, dt, bias, ref, t_f, T_r, horizon, copts):
     plant = make()
-    if copts.get("Ss") == "pinv":
-        copts = {**copts, "Ss": np.linalg.pinv(plant.B)}
     assert ff.check_existence(plant, [s]).passed
     obs = ff.design_observer(plant, [s], dt=dt)                          # no tuning argument
     assert obs.report.passed
     d = obs.report.quantities["defaults"]
     assert d["source"].startswith("derived") and len(d["poles"]) == plant.n_states
-    ctrl = ff.design_controller(plant, monitored=[s], T_r=T_r, **copts)   # copts: tracked state / surface
+    ctrl = ff.design_controller(plant, monitored=[s], T_r=T_r, **copts)   # copts: the tracked state
     assert ctrl.report.quantities["defaults"]["source"].startswith("derived")
     scn = ff.Scenario(plant=plant, faults=(Bias(s, bias, start=t_f),), monitored=(s,), dt=dt, horizon=horizon,
                       theta=None, T_r=T_r, reference=_steps(ref, plant.n_inputs), controller_options=copts)
@@ -163,7 +174,17 @@ def test_failing_cases_are_the_checks_verdicts():
     assert not ff.check_existence(quadtank(), ["y1"]).passed        # tank 1 is seen by y1 only
     assert not ff.check_existence(pendulum(), ["x"]).passed         # the cart position by x only
     with pytest.raises(ff.DesignError, match="faulty loop before T_r"):
-        ff.design_controller(pitch(), monitored=["q"], T_r=10.0, tracked=("theta",))
+        ff.design_controller(pitch(), monitored=["q"], T_r=10.0, tracked=("theta",), faulty_loop_synthesis="none")
+    # ... which the search of theory §5.9 (the default where pole placement fails) repairs
+    plant = pitch()
+    ctrl = ff.design_controller(plant, monitored=["q"], T_r=10.0, tracked=("theta",))
+    assert ctrl.report.quantities["faulty_loop_synthesis"]["method"].startswith("search")
+    for g in (1.0, 0.0, 0.3):
+        M = np.diag([1.0, g, 1.0])
+        assert np.linalg.eigvals(plant.A - plant.B @ ctrl.K_tot @ M).real.max() < -0.0096
+    # losing theta leaves its integrator unseen: no controller of this form exists
+    with pytest.raises(ff.DesignError, match="no controller of this form exists"):
+        ff.design_controller(plant, monitored=["theta"], T_r=10.0, tracked=("theta",))
 
 
 def test_forklift_preset_keeps_the_tuned_values():

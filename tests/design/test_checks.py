@@ -79,8 +79,18 @@ def test_lqr_gains_satisfy_the_riccati_contract():
 def test_faulty_loop_failure_names_sensor_and_mode():
     plant = ff.paper.paper_plant()
     with pytest.raises(DesignError, match="delta_dot at gain 0") as info:
-        ff.design_controller(plant, monitored=plant.sensor_names)
+        ff.design_controller(plant, monitored=plant.sensor_names, faulty_loop_synthesis="none")
     assert "+1.680" in str(info.value)
+    # by default the search of theory §5.9 replaces the pole-placed gain that fails the check
+    ctrl = ff.design_controller(plant, monitored=plant.sensor_names)
+    q = ctrl.report.quantities["faulty_loop_synthesis"]
+    assert q["method"].startswith("search") and q["max_re_eig_pole_placed"]["delta_dot x0"] > 1.6
+    Ci = np.linalg.inv(plant.C)
+    for i in range(6):
+        for g in (0.0, 0.3):
+            M = np.eye(6)
+            M[i, i] = g
+            assert np.linalg.eigvals(plant.A - plant.B @ ctrl.K_tot @ Ci @ M @ plant.C).real.max() < 0
 
 
 def test_uncontrollable_plant_is_a_design_error():
@@ -91,7 +101,7 @@ def test_uncontrollable_plant_is_a_design_error():
 
 
 def test_multi_input_ismc_on_a_literature_plant():
-    """Two-input ISMC (S_s = B^T, S_s B invertible) on the linearised quadruple-tank process
+    """Two-input ISMC (default surface S_s = pinv(B), S_s B = I) on the linearised quadruple-tank process
     (``helpers.quadruple_tank``, Johansson 2000, operating point P-).  All four levels are
     measured; a fifth sensor (tank-1 + tank-3 level sum) gives the redundancy the observer needs."""
     pl = quadruple_tank()
@@ -100,8 +110,8 @@ def test_multi_input_ismc_on_a_literature_plant():
     ctrl = ff.design_controller(pl, monitored=["h3"], reference_poles=(-0.1, -0.12, -0.14, -0.16),
                                 error_poles=(-0.3, -0.35, -0.4, -0.45), tracked=("h1", "h2"), T_r=150.0,
                                 tau=0.05, kappa_th=0.01)
-    np.testing.assert_allclose(ctrl.Ss, pl.B.T)
-    assert np.linalg.matrix_rank(ctrl.Ss @ pl.B) == 2
+    np.testing.assert_allclose(ctrl.Ss @ pl.B, np.eye(2), atol=1e-12)
+    assert ctrl.report.quantities["defaults"]["source"].startswith("derived")
     np.testing.assert_allclose(np.sort(np.linalg.eigvals(ctrl.As - pl.B @ ctrl.K).real), [-0.45, -0.4, -0.35, -0.3])
     dc = -np.linalg.solve(ctrl.As, ctrl.Bs)[[0, 1]]          # unit DC gain from r to the tracked levels
     np.testing.assert_allclose(dc, np.eye(2), atol=1e-9)

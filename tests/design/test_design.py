@@ -266,9 +266,9 @@ def test_design_controller_needs_the_monitored_set(paper):
     with pytest.raises(TypeError, match="monitored"):
         ff.design_controller(paper)
     assert ff.design_controller(paper, monitored=MON).report.passed
-    # all six sensors failing in turn is stricter: losing delta_dot destabilises the loop (+1.68)
+    # all six sensors failing in turn is stricter: losing delta_dot destabilises the pole-placed loop (+1.68)
     with pytest.raises(DesignError, match="delta_dot"):
-        ff.design_controller(paper, monitored=paper.sensor_names)
+        ff.design_controller(paper, monitored=paper.sensor_names, faulty_loop_synthesis="none")
 
 
 def test_printed_K_is_rejected(paper):

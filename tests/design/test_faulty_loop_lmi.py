@@ -56,8 +56,8 @@ def test_lyapunov_structure_turns_every_loop_into_an_lmi():
 def test_lmi_stabilises_loops_that_pole_placement_loses():
     plant = unstable3()
     with pytest.raises(ff.DesignError, match="sensor y2 at gain 0 gives max Re eig"):
-        ff.design_controller(plant, monitored=["y2"], T_r=8.0)
-    for mode in ("lmi", "auto"):
+        ff.design_controller(plant, monitored=["y2"], T_r=8.0, faulty_loop_synthesis="none")
+    for mode in ("lmi", "search", "auto"):
         ctrl = ff.design_controller(plant, monitored=["y2"], T_r=8.0, faulty_loop_synthesis=mode)
         assert ctrl.report.passed
         q = ctrl.report.quantities["faulty_loop_synthesis"]
@@ -66,12 +66,16 @@ def test_lmi_stabilises_loops_that_pole_placement_loses():
         assert q["max_re_eig_pole_placed"]["y2 x0"] > 9 and q["max_re_eig_pole_placed"]["y2 x0.3"] > 4
         loops = _loops(plant, ctrl.K_tot, [1])
         assert set(loops) == {"nominal", "y2 x0", "y2 x0.3"}
-        assert all(v <= -alpha * 0.99 for v in loops.values())
+        accepted = q.get("alpha_accepted", alpha)          # the search with the default alpha accepts 0.01 omega_p
+        assert all(v <= -accepted * 0.99 for v in loops.values())
         # K0 from the reference poles; the error dynamics are eig(A - B K_tot)
         np.testing.assert_allclose(ctrl.As, plant.A - plant.B @ ctrl.K0)
         np.testing.assert_allclose(np.sort_complex(q["error_poles"]),
                                    np.sort_complex(np.linalg.eigvals(plant.A - plant.B @ ctrl.K_tot)), atol=1e-9)
-        assert q["solver"] == "CLARABEL" and q["norm_Y"] < 10
+        if mode == "lmi":
+            assert q["solver"] == "CLARABEL" and q["norm_Y"] < 10
+        else:                                                # 'auto' takes the search's answer first
+            assert q["method"].startswith("search") and q["decay_reached"] == pytest.approx(-max(loops.values()))
 
 
 @pytest.mark.parametrize("fault", [Gain("y2", start=1.0, gain=0.0), Gain("y2", start=1.0, gain=0.3),
@@ -117,7 +121,9 @@ def test_conflicting_loops_are_named_when_each_alone_is_feasible():
 
 def test_auto_keeps_a_passing_pole_placed_design_and_none_changes_nothing():
     paper = ff.paper.paper_plant()
-    ref = ff.design_controller(paper, monitored=["gamma", "p", "delta"], T_r=8.0)
+    ref = ff.design_controller(paper, monitored=["gamma", "p", "delta"], T_r=8.0, faulty_loop_synthesis="none")
+    default = ff.design_controller(paper, monitored=["gamma", "p", "delta"], T_r=8.0)
+    np.testing.assert_array_equal(ref.K, default.K)
     auto = ff.design_controller(paper, monitored=["gamma", "p", "delta"], T_r=8.0, faulty_loop_synthesis="auto")
     np.testing.assert_array_equal(ref.K, auto.K)
     assert auto.report.quantities["faulty_loop_synthesis"]["method"].startswith("pole placement")

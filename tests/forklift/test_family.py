@@ -225,9 +225,9 @@ def test_schedule_validation(schedule):
         design_schedule((2.0, 1.0), (0.0,), monitored=MONITORED, dt=1e-3)
     with pytest.raises(ParameterError, match="observer_options"):
         design_schedule((2.0,), (0.0,), monitored=MONITORED, dt=1e-3, observer_options={"dt": 1e-4})
-    # the mandatory §5.5 check fails on the grid with the default error poles: named grid point
+    # the mandatory §5.5 check fails on the grid with the pole-placed default: named grid point
     with pytest.raises(DesignError, match=r"grid point v = 1 m/s, load_kg = 0 kg.*faulty loop"):
-        design_schedule(monitored=MONITORED, dt=1e-3)
+        design_schedule(monitored=MONITORED, dt=1e-3, controller_options={"faulty_loop_synthesis": "none"})
     assert (4.0, 3500.0, "faulty loops before T_r Hurwitz") in schedule.failed_checks()
 
 

@@ -152,10 +152,10 @@ def designs_for(spec: CampaignSpec, plant_key, J: float, variant: str):
             o = with_threshold(o, design_threshold(o, uncertainty_set(spec, plant_key), n_sigma=det.n_sigma))
         return o
     obs = _cached(_OBSERVERS, okey, build_o)
-    ckey = (plant_key, spec.monitored, spec.T_r, variant, _opts_key(spec.controller_design))
+    ckey = (plant_key, spec.monitored, spec.T_r, variant, spec.dt, _opts_key(spec.controller_design))
 
     def build_c():
-        opts = dict(monitored=spec.monitored, T_r=spec.T_r, variant=variant)
+        opts = dict(monitored=spec.monitored, T_r=spec.T_r, variant=variant, dt=spec.dt)
         opts.update(spec.controller_design)
         return design_controller(plant, **opts)
     return obs, _cached(_CONTROLLERS, ckey, build_c)

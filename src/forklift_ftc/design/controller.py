@@ -15,7 +15,7 @@ from .placement import place
 from .report import Check, DesignReport
 
 #: ControllerOptions.faulty_loop_synthesis (theory §5.9)
-FAULTY_LOOP_SYNTHESES = ("none", "lmi", "auto")
+FAULTY_LOOP_SYNTHESES = ("none", "lmi", "search", "auto")
 #: controller variants compared in the paper (theory §5, §8)
 VARIANTS = ("ismc", "smc", "noftc")
 
@@ -100,7 +100,7 @@ def _place(name: str, A, B, poles, sc=None) -> np.ndarray:
 
 
 def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, variant: str = "ismc",
-                      options: ControllerOptions | dict | None = None, observer=None,
+                      options: ControllerOptions | dict | None = None, observer=None, dt: float | None = None,
                       **overrides) -> ControllerDesign:
     """Design the integral SMC of theory §5 by pole placement and run the faulty-loop check.
 
@@ -133,6 +133,10 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
         checks added to the report; a failing loop raises :class:`DesignError` naming the loop and
         the eigenvalue (unless ``check_faulty_loops=False``).  Without it an ``"estimate"``
         controller's loop is checked by ``simulate`` (at the scenario's dt and discretisation).
+    dt : float, optional
+        The sample time [s] the controller runs at.  Where the poles come from the rule of theory
+        §5.7 it caps their speed (``omega_c = min(omega_p, 0.04 / (3 dt))``: the fastest error pole
+        at most 0.04 of the sample rate, the observer's cap of §4.7); the report says so.
     **overrides
         Single options by name (``reference_poles=...``, ``check_faulty_loops=False``).
 
@@ -185,22 +189,28 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     kappa_f = as_float("kappa_f", kappa_f, low=0.0)
     sigma0 = as_float("sigma0", sigma0, low=0.0)
     T_r = as_float("T_r", T_r, low=0.0, allow_inf=True)
+    dt = None if dt is None else as_float("dt", dt, low=0.0, low_open=True)
     # sized defaults (theory §5.7): the options left None that a pole placement will use
     used = [k for k, gain, lqr in (("reference_poles", K0, reference_lqr), ("error_poles", K, error_lqr))
-            if gain is None and lqr is None]
+            if gain is None and lqr is None] + ["Ss", "tracked"]
     missing = [k for k in CONTROLLER_DERIVED if k in used and getattr(o, k) is None]
-    defaults = {"source": "none: every pole set used was given"}
+    defaults = {"source": "none: every option used was given"}
     if missing:
         preset = preset_values(plant, "controller")
         if preset:
-            filled = {k: preset[k] for k in missing}
+            filled = {k: preset[k] for k in missing if k in preset}
             defaults = {**filled, "source": f"design preset {plant.design_preset!r} of the plant (theory §5.5)"}
-        else:
-            vals, why = controller_values(plant)
-            filled = {k: vals[k] for k in missing}
-            defaults = {**filled, "source": "derived from the plant (theory §5.7)", "why": why}
+        rest = [k for k in missing if not preset or k not in preset]
+        if rest:
+            vals, why = controller_values(plant, dt=dt)
+            derived = {k: vals[k] for k in rest}
+            filled = {**(filled if preset else {}), **derived}
+            defaults = ({**derived, "source": "derived from the plant (theory §5.7)", "why": why} if not preset else
+                        {**defaults, "derived": derived, "why": why})
         reference_poles = filled.get("reference_poles", reference_poles)
         error_poles = filled.get("error_poles", error_poles)
+        Ss = filled.get("Ss", Ss)
+        tracked = filled.get("tracked", tracked)
     # gains
     if K0 is None and reference_lqr is not None:
         K0 = _lqr("reference_lqr", A, B, reference_lqr)
@@ -216,8 +226,6 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     else:
         K = _gain("K", K, m, n)
     # tracked states and feed-forward
-    if tracked is None:
-        tracked = ("delta",) if "delta" in plant.state_names and m == 1 else tuple(range(m))
     tracked = tuple(plant.state_index(s) for s in (tracked if not isinstance(tracked, (str, int)) else [tracked]))
     if len(tracked) != m:
         raise ParameterError(f"tracked must name m = {m} state(s), got {len(tracked)}")
@@ -235,8 +243,6 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     N0 = -np.linalg.inv(dc)
     Bs = B @ N0
     # surface
-    if Ss is None:
-        Ss = np.array([[0, 0, 0, 1, 1, 1.0]]) if n == 6 and m == 1 and "delta" in plant.state_names else B.T.copy()
     Ss = as_matrix("Ss", np.atleast_2d(Ss), shape=(m, n))
     SsB = Ss @ B
     sv_SsB = np.linalg.svd(SsB, compute_uv=False)
@@ -246,8 +252,11 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     extra = {}
     # faulty-loop synthesis (§5.9): validated here, run after the pole-placed check
     synth = o.faulty_loop_synthesis
-    if synth not in FAULTY_LOOP_SYNTHESES:
+    if synth is not None and synth not in FAULTY_LOOP_SYNTHESES:
         raise ParameterError(f"faulty_loop_synthesis must be one of {FAULTY_LOOP_SYNTHESES}, got {synth!r}")
+    if synth is None:       # the default: 'auto' where it applies and the check is on, else nothing
+        applies = source == "measurement" and o.K is None and error_lqr is None
+        synth = "auto" if applies and check_faulty_loops else "none"
     if synth != "none":
         if source != "measurement":
             raise ParameterError(f"faulty_loop_synthesis={synth!r} applies to state_source='measurement' (the "
@@ -273,33 +282,13 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     synthesis = {}
     if synth != "none":
         placed = faulty_loops(K0 + K)
-        if synth == "lmi" or any(w[2] >= 0 for w in placed):
-            from .faulty_lmi import synthesise_faulty_loop_gain
-
-            omega = float(np.abs(np.linalg.eigvals(A)).max())
-            alpha = o.faulty_loop_alpha
-            alpha = (0.1 * omega if omega > 0 else 0.1) if alpha is None else as_float("faulty_loop_alpha", alpha,
-                                                                                           low=0.0)
-            before = {"nominal": float(np.linalg.eigvals(A - B @ (K0 + K)).real.max()),
-                      **{f"{w[0]} x{w[1]:g}": round(w[2], 4) for w in placed}}
-            try:
-                sol = synthesise_faulty_loop_gain(plant, mon, fault_gains, alpha=alpha)
-            except DesignError as exc:
-                if synth == "auto" and not check_faulty_loops:
-                    synthesis = {"method": "LMI (theory §5.9) infeasible; the pole-placed K kept",
-                                 "verdict": str(exc), "blocking": exc.details["blocking"]}
-                else:
-                    raise
-            else:
-                K = np.array(sol.K_tot - K0)
-                synthesis = {"method": f"LMI (theory §5.9, {synth!r})", "alpha": alpha, "solver": sol.solver,
-                             "status": sol.status, "solve_time_s": sol.solve_time, "wall_time_s": sol.wall_time,
-                             "norm_Y": sol.t, "norm_K_tot": float(np.linalg.norm(sol.K_tot, 2)),
-                             "max_re_eig_pole_placed": before,
-                             "max_re_eig_lmi": {k: round(v, 4) for k, v in sol.loops.items()},
-                             "attempts": [f"{a}: {b}" for a, b in sol.attempts]}
+        if synth in ("lmi", "search") or any(w[2] >= 0 for w in placed):
+            synthesis, K_new = _synthesise(plant, mon, fault_gains, synth, o.faulty_loop_alpha, K0, K, placed,
+                                           check_faulty_loops, sc)
+            if K_new is not None:
+                K = K_new
         else:
-            synthesis = {"method": "pole placement (the 'auto' LMI not needed: every faulty loop is Hurwitz)"}
+            synthesis = {"method": "pole placement (the synthesis not needed: every faulty loop is Hurwitz)"}
     # contract
     eig_err = np.linalg.eigvals(As - B @ K)
     K_tot = K0 + K
@@ -368,6 +357,78 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
                             T_r=T_r, variant=variant, report=report, state_source=source,
                             fault_gains=tuple(fault_gains), check_faulty_loops=bool(check_faulty_loops),
                             loop_check=loop_check, loop_observer=observer)
+
+
+def _synthesise(plant, mon, fault_gains, synth, alpha, K0, K, placed, check_faulty_loops, sc):
+    """The faulty-loop synthesis of theory §5.9: ``(report entry, new K or None)``.
+
+    ``"lmi"``: the LMI; ``"search"``: the search from the pole-placed gain, then LQR gains;
+    ``"auto"``: the search, then the LMI, and where both fail the LMI's diagnosis (which loop,
+    and whether no controller exists) with the search's best point.  With ``"auto"`` and the
+    check off a failure keeps the pole-placed gain and reports the verdict."""
+    from .faulty_lmi import search_faulty_loop_gain, synthesise_faulty_loop_gain
+
+    A, B = plant.A, plant.B
+    omega = float(np.abs(np.linalg.eigvals(A)).max())
+    omega = omega if omega > 0 else 1.0
+    # the decay rate asked: given, or 0.1 omega_p aimed at and 0.01 omega_p accepted by the search
+    accept = None if alpha is not None else 0.01 * omega
+    alpha = 0.1 * omega if alpha is None else as_float("faulty_loop_alpha", alpha, low=0.0)
+    before = {"nominal": float(np.linalg.eigvals(A - B @ (K0 + K)).real.max()),
+              **{f"{w[0]} x{w[1]:g}": round(w[2], 4) for w in placed}}
+    head = {"alpha": alpha, "max_re_eig_pole_placed": before}
+    search_err = None
+    if synth in ("search", "auto"):
+        starts = [("pole placement", K0 + K)] + _lqr_starts(A, B, sc)
+        try:
+            sol = search_faulty_loop_gain(plant, mon, fault_gains, alpha=alpha, starts=starts, accept_alpha=accept)
+        except DesignError as exc:
+            if synth == "search":
+                raise
+            search_err = exc
+        else:
+            return ({"method": f"search (theory §5.9, {synth!r})", **head, "alpha_accepted": accept or alpha,
+                     "decay_reached": -max(sol.loops.values()), "start": sol.start,
+                     "iterations": sol.iterations, "wall_time_s": sol.wall_time,
+                     "norm_K_tot": float(np.linalg.norm(sol.K_tot, 2)),
+                     "max_re_eig_synthesised": {k: round(v, 4) for k, v in sol.loops.items()},
+                     "tried": [f"{a}: {b:+.4g}" for a, b in sol.tried]}, np.array(sol.K_tot - K0))
+    try:
+        sol = synthesise_faulty_loop_gain(plant, mon, fault_gains, alpha=alpha)
+    except DesignError as exc:
+        if synth == "lmi":
+            raise
+        best = search_err.details["best"]
+        text = (str(exc) + "; the search (theory §5.9) from " + str(len(search_err.details["tried"])) +
+                " start(s) reached at best " + ", ".join(f"{k}: {v:+.4g}" for k, v in best.items()))
+        if not check_faulty_loops:
+            return ({"method": "search and LMI (theory §5.9) failed; the pole-placed K kept", **head,
+                     "verdict": text, "blocking": exc.details["blocking"]}, None)
+        raise DesignError(text, condition="faulty-loop synthesis",
+                          details={**exc.details, "search_best": best}) from None
+    return ({"method": f"LMI (theory §5.9, {synth!r})", **head, "solver": sol.solver, "status": sol.status,
+             "solve_time_s": sol.solve_time, "wall_time_s": sol.wall_time, "norm_Y": sol.t,
+             "norm_K_tot": float(np.linalg.norm(sol.K_tot, 2)),
+             "max_re_eig_synthesised": {k: round(v, 4) for k, v in sol.loops.items()},
+             "attempts": [f"{a}: {b}" for a, b in sol.attempts],
+             **({"search": str(search_err)} if search_err is not None else {})}, np.array(sol.K_tot - K0))
+
+
+def _lqr_starts(A, B, sc):
+    """LQR gains (Q = I, R = r I, r = 0.01, 1, 100, on the balanced plant) as search starts."""
+    import scipy.linalg as sla
+
+    Ab, Bb = (A, B) if sc is None else (A * sc[:, None] / sc[None, :], B * sc[:, None])
+    n, m = Bb.shape
+    out = []
+    for r in (1e-2, 1.0, 1e2):
+        try:
+            X = sla.solve_continuous_are(Ab, Bb, np.eye(n), r * np.eye(m))
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        Kb = Bb.T @ X / r
+        out.append((f"LQR (Q = I, R = {r:g} I)", Kb if sc is None else Kb * sc[None, :]))
+    return out
 
 
 def _rel_singular(M, rtol: float = 1e-12) -> bool:

@@ -34,11 +34,14 @@ Controller::
 
     reference poles = spread(omega_p, n)
     error poles     = 2 x reference poles
+    surface Ss      = pinv(B)              (Ss B = I: tau, kappa_th, ... are in the input's units)
+    tracked states  = the first m
 
 The reference model is as fast as the plant's fastest mode: unstable modes are mirrored and slow
 ones sped up to it, no mode is made faster than it needs; the tracking error settles twice as
-fast, and the observer (3 omega_p) is faster again.  ``design_controller`` has no sample time:
-its poles are not capped by ``dt`` (choose them explicitly for a slowly sampled fast plant).
+fast, and the observer (3 omega_p) is faster again.  Given the sample time ``dt``,
+``design_controller`` caps ``omega_p`` at ``omega_c = 0.04 / (3 dt)``, so the fastest error pole (radius
+``3 omega_c``) stays at the observer's cap of 0.04 of the sample rate.
 
 Balancing (:func:`balance`): a diagonal state scaling by powers of two (exact in floating point)
 that equalises the row and column norms of ``[[A, B], [C, 0]]`` state by state (Osborne's
@@ -67,7 +70,8 @@ def register_design_preset(name: str, *, observer: dict, controller: dict) -> No
     observer : dict
         Values of the :data:`OBSERVER_DERIVED` options (``a_f``, ``poles``, ``kappa``).
     controller : dict
-        Values of the :data:`CONTROLLER_DERIVED` options (``reference_poles``, ``error_poles``).
+        Values of the :data:`CONTROLLER_DERIVED` options (``reference_poles``, ``error_poles``,
+        ``Ss``, ``tracked``).
     """
     if not isinstance(name, str) or not name:
         raise ParameterError(f"a design preset needs a non-empty name, got {name!r}")
@@ -83,7 +87,7 @@ LEGACY_OBSERVER = {"a_f": 10.0, "kappa": 50.0}
 
 #: Observer options sized to the plant when left None; controller likewise.
 OBSERVER_DERIVED = ("a_f", "poles", "kappa")
-CONTROLLER_DERIVED = ("reference_poles", "error_poles")
+CONTROLLER_DERIVED = ("reference_poles", "error_poles", "Ss", "tracked")
 
 
 def preset_values(plant, part: str) -> dict:
@@ -144,12 +148,19 @@ def observer_values(plant, w: float) -> dict:
     return {"a_f": float(w), "poles": spread(w, plant.n_states), "kappa": 5.0 * float(w)}
 
 
-def controller_values(plant) -> tuple[dict, str]:
-    """The controller poles of the rule, and why."""
+def controller_values(plant, *, dt: float | None = None) -> tuple[dict, str]:
+    """The controller options of the rule (poles, surface, tracked states), and why; ``dt`` [s]
+    caps the poles' speed at ``omega_c = 0.04 / (3 dt)`` (module text)."""
     wp, why = plant_frequency(plant.A)
+    if dt is not None and wp > 0.04 / (3.0 * dt):
+        wp = 0.04 / (3.0 * dt)
+        why += f"; capped by the sample time dt = {dt:g} s at omega_c = 0.04 / (3 dt) = {wp:.4g} rad/s"
     ref = spread(wp, plant.n_states)
-    return ({"reference_poles": ref, "error_poles": tuple(2.0 * r for r in ref)},
-            f"{why}; reference poles spread(omega_p, n), error poles twice those")
+    Ss = np.linalg.pinv(np.asarray(plant.B, dtype=float))
+    return ({"reference_poles": ref, "error_poles": tuple(2.0 * r for r in ref), "Ss": Ss,
+             "tracked": tuple(range(plant.n_inputs))},
+            f"{why}; reference poles spread(omega_p, n), error poles twice those; surface Ss = pinv(B) "
+            "(Ss B = I: the switching gains are in the input's units); tracked: the first m states")
 
 
 # -------------------------------------------------------------------------------------------------

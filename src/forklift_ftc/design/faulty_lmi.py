@@ -230,3 +230,143 @@ def synthesise_faulty_loop_gain(plant, monitored, fault_gains, *, alpha: float, 
     raise DesignError(msg, condition="faulty-loop LMI feasibility",
                       details={"blocking": blocking, "why": why, "no_controller": no_ctrl,
                                "attempts": list(out.attempts), "status": out.status, "alpha": alpha})
+
+
+# -------------------------------------------------------------------------------------------------
+# the search (theory §5.9): local optimisation of K_tot on the loops' eigenvalues
+# -------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class FaultyLoopSearch:
+    """A simultaneous-stabilisation gain found by the search of theory §5.9, verified by eigenvalues.
+
+    Attributes
+    ----------
+    K_tot : ndarray (m, n)     the gain on the measured state before T_r
+    alpha : float              requested decay rate [1/s]
+    loops : dict               per loop label the max Re eig of ``A - B K_tot Gamma_i`` [1/s]
+    start : str                the start the accepted answer came from
+    iterations : int           optimiser iterations of that start
+    tried : tuple              ``(start, worst max Re eig reached)`` for every start tried
+    wall_time : float          [s]
+    """
+
+    K_tot: np.ndarray
+    alpha: float
+    loops: dict
+    start: str
+    iterations: int
+    tried: tuple
+    wall_time: float
+
+
+#: margin of the search's target over the decay rate it must verify (``-SEARCH_MARGIN alpha``)
+SEARCH_MARGIN = 1.25
+#: no nominal closed-loop pole faster than this times the first start's fastest (bounded gains)
+SEARCH_RADIUS = 2.0
+#: weight of the pull toward the start, relative to ``||K_start||^2``
+SEARCH_PULL = 1e-4
+
+
+def _search_objective(A, B, gammas, K_start, target, radius, m, n):
+    """``sum over loops and eigenvalues of max(0, Re lambda + target)^2``, plus ``max(0, |lambda| -
+    radius)^2`` on the nominal loop (``gammas[0]``; no pole made faster than ``radius``), plus
+    ``pull ||K - K_start||^2``, and the gradient (the derivative of a simple eigenvalue,
+    ``d lambda = w^H dM v`` with ``w^H`` the left eigenvector, ``w^H v = 1``)."""
+    w0 = SEARCH_PULL / max(float(np.sum(K_start ** 2)), 1e-300)
+
+    def f(k):
+        K = k.reshape(m, n)
+        val = w0 * float(np.sum((K - K_start) ** 2))
+        grad = 2.0 * w0 * (K - K_start)
+        for idx, G in enumerate(gammas):
+            lam, V = np.linalg.eig(A - B @ K @ G)
+            h = lam.real + target
+            r = np.abs(lam) - radius if idx == 0 else np.full(n, -1.0)
+            act = np.flatnonzero((h > 0) | (r > 0))
+            if act.size == 0:
+                continue
+            try:
+                W = np.linalg.inv(V)                     # row j: left eigenvector, W V = I
+            except np.linalg.LinAlgError:
+                return np.inf, np.zeros(m * n)
+            for j in act:
+                X = G @ np.outer(V[:, j], W[j, :]) @ B    # (n, m): d lambda_j = -tr(X dK)
+                if h[j] > 0:
+                    val += h[j] ** 2
+                    grad -= 2.0 * h[j] * np.real(X).T
+                if r[j] > 0:                              # d|lambda| = Re(conj(lambda) d lambda) / |lambda|
+                    val += r[j] ** 2
+                    grad -= 2.0 * r[j] * np.real(np.conj(lam[j]) * X).T / abs(lam[j])
+        return val, grad.ravel()
+
+    return f
+
+
+def search_faulty_loop_gain(plant, monitored, fault_gains, *, alpha: float, starts, accept_alpha: float | None = None,
+                            max_iter: int = 500) -> FaultyLoopSearch:
+    """A gain ``K_tot`` with every loop of :func:`loop_cases` at ``max Re eig <= -alpha``, found by
+    local optimisation from each start in turn (theory §5.9).
+
+    Each start ``K_s`` is improved by L-BFGS on the squared hinge of the loops' eigenvalues past
+    ``-SEARCH_MARGIN alpha``, a hinge keeping the nominal loop's poles within ``SEARCH_RADIUS``
+    times the first start's fastest (the gains stay bounded, the loop fits its sample rate), and
+    a small pull toward ``K_s`` (the answer stays near the start, e.g. the pole-placed gain).
+    The first answer reaching ``alpha`` is returned, else the best reaching ``accept_alpha``.  Not a
+    certificate of non-existence: where every start fails, :class:`DesignError` gives the best
+    point reached per loop.
+
+    Parameters
+    ----------
+    plant : LinearPlant        C square and invertible (the corrected-measurement path)
+    monitored : sequence of int
+    fault_gains : sequence of float
+    alpha : float              decay rate [1/s] aimed at, >= 0
+    starts : sequence of (str, ndarray (m, n))   named starting gains, tried in order
+    accept_alpha : float, optional
+        Decay rate [1/s] an answer must verify (default ``alpha``); a start whose answer reaches
+        it but not ``alpha`` is kept only if no later start reaches ``alpha``.
+    max_iter : int             optimiser iterations per start
+
+    Raises
+    ------
+    DesignError
+        ``condition = "faulty-loop search"``; ``details``: ``best`` (per loop max Re eig at the
+        best point), ``tried``.
+    """
+    import scipy.optimize as so
+
+    t0 = time.perf_counter()
+    A, B, C = plant.A, plant.B, plant.C
+    n, m = B.shape
+    Cinv = np.linalg.inv(C)
+    cases = loop_cases(plant, monitored, fault_gains)
+    gammas = [Cinv @ M @ C for _, _, _, M in cases]
+    accept = alpha if accept_alpha is None else float(accept_alpha)
+    radius = SEARCH_RADIUS * float(np.abs(np.linalg.eigvals(A - B @ np.asarray(starts[0][1], dtype=float)
+                                                             .reshape(m, n))).max())
+    tried, best, kept = [], None, None
+    for name, K_s in starts:
+        K_s = np.asarray(K_s, dtype=float).reshape(m, n)
+        f = _search_objective(A, B, gammas, K_s, SEARCH_MARGIN * alpha, radius, m, n)
+        res = so.minimize(f, K_s.ravel(), jac=True, method="L-BFGS-B", options={"maxiter": max_iter})
+        K = res.x.reshape(m, n)
+        worst = {lab: float(np.linalg.eigvals(A - B @ K @ G).real.max()) for (lab, _, _, _), G in zip(cases, gammas)}
+        top = max(worst.values())
+        tried.append((name, top))
+        if best is None or top < best[0]:
+            best = (top, worst)
+        if np.isfinite(top) and top <= -accept * (1.0 - DECAY_RTOL) and (kept is None or top < kept[0]):
+            kept = (top, K, worst, name, int(res.nit))
+        if kept is not None and kept[0] <= -alpha * (1.0 - DECAY_RTOL):
+            break
+    if kept is not None:
+        _, K, worst, name, nit = kept
+        K.setflags(write=False)
+        return FaultyLoopSearch(K_tot=K, alpha=alpha, loops=worst, start=name, iterations=nit,
+                                tried=tuple(tried), wall_time=time.perf_counter() - t0)
+    worst = best[1]
+    bad = "; ".join(f"{lab}: {v:+.4g}" for lab, v in worst.items() if not v <= -accept * (1.0 - DECAY_RTOL))
+    raise DesignError(f"controller design: the search of theory §5.9 found no gain keeping every loop before T_r at "
+                      f"max Re eig <= {-accept:.4g} from {len(tried)} start(s); best point reached: {bad}",
+                      condition="faulty-loop search", details={"best": worst, "tried": tried, "alpha": accept})

@@ -170,9 +170,11 @@ class ControllerOptions(DesignOptions):
     K0, K : array_like (m, n) or None
         Explicit gains instead of pole placement (e.g. the paper's printed K to see it fail).
     Ss : array_like (m, n) or None
-        Surface matrix; default ``[0 0 0 1 1 1]`` on the 6-state forklift, else ``B^T``.
+        Surface matrix.  ``None``: the plant's design preset (the forklift's ``[0 0 0 1 1 1]``),
+        else ``pinv(B)`` (``Ss B = I``, so the switching gains are in the input's units; theory §5.7).
     tracked : sequence of state names/indices (m) or None
-        States that follow r with unit DC gain; default ``delta`` on the forklift, else the first m.
+        States that follow r with unit DC gain.  ``None``: the preset's (``delta`` on the
+        forklift), else the first m.
     fault_gains : sequence of float
         Sensor gains tried in the faulty-loop check (0 = signal lost, 0.3 = Table-1 gain).
     tau, kappa_th, k_f, kappa_f, sigma0 : float
@@ -195,21 +197,26 @@ class ControllerOptions(DesignOptions):
         default): ``"measurement"`` where C is square and invertible (the forklift, every plant
         that measures its state), else ``"estimate"``.  ``check_faulty_loops=False`` reports a
         failing loop without raising.
-    faulty_loop_synthesis : {"none", "lmi", "auto"}
+    faulty_loop_synthesis : {"none", "lmi", "search", "auto"} or None
         How ``K = K_tot - K0`` is found on the corrected-measurement path (theory §5.9).
-        ``"none"`` (the default; nothing changes): pole placement or LQR of the error poles, then
-        the faulty-loop check of §5.5.  ``"lmi"``: ``K_tot`` from the LMI for simultaneous
-        stabilisation of the nominal loop and every monitored sensor at every ``fault_gains``
-        entry (common Lyapunov matrix ``Q = C^-1 D C^-T``, D diagonal on the monitored sensors;
-        a sufficient condition), minimum ``||K_tot Q||``, verified by eigenvalues; ``K0`` stays
-        the reference-pole gain, the error poles become ``eig(A - B K_tot)`` (``error_poles`` is
-        not used).  ``"auto"``: the pole-placed design, replaced by the LMI's only where it fails
-        the faulty-loop check.  Where the LMI is infeasible :class:`DesignError` names the loop
-        that makes it so (and says where no controller exists); with ``"auto"`` and
-        ``check_faulty_loops=False`` the pole-placed design is kept and the LMI's verdict
-        reported.  Not with explicit ``K`` / ``error_lqr`` or ``state_source="estimate"``.
+        ``"none"``: pole placement or LQR of the error poles, then the faulty-loop check of §5.5.
+        ``"lmi"``: ``K_tot`` from the LMI for simultaneous stabilisation of the nominal loop and
+        every monitored sensor at every ``fault_gains`` entry (common Lyapunov matrix
+        ``Q = C^-1 D C^-T``, D diagonal on the monitored sensors; a sufficient condition), minimum
+        ``||K_tot Q||``.  ``"search"``: local optimisation of ``K_tot`` on the loops' eigenvalues
+        from the pole-placed gain, then LQR gains (no certificate, far less conservative).
+        ``"auto"``: the pole-placed design, replaced only where it fails the faulty-loop check,
+        by the search's answer, else the LMI's; where both fail :class:`DesignError` gives the
+        LMI's diagnosis (the loop that makes it infeasible, and whether no controller exists)
+        and the search's best point.  Every answer is verified by eigenvalues; ``K0`` stays the
+        reference-pole gain and the error poles become ``eig(A - B K_tot)``.  ``None`` (the
+        default): ``"auto"`` where it applies (measurement path, no explicit ``K`` /
+        ``error_lqr``) and ``check_faulty_loops`` is on, else ``"none"``.  With explicit
+        ``"auto"`` and ``check_faulty_loops=False`` a failure keeps the pole-placed design and
+        reports the verdict.  Explicit modes refuse ``K`` / ``error_lqr`` and
+        ``state_source="estimate"``.
     faulty_loop_alpha : float or None
-        Decay rate [1/s] the LMI asks of every loop (max Re eig <= -alpha, 1 % tolerance);
+        Decay rate [1/s] the LMI and the search ask of every loop (max Re eig <= -alpha, 1 % tolerance);
         ``None``: ``0.1 max|eig(A)|`` (0.1 where A has only zero eigenvalues).
     """
 
@@ -229,10 +236,10 @@ class ControllerOptions(DesignOptions):
     reference_lqr: object = None
     error_lqr: object = None
     state_source: str = "auto"
-    faulty_loop_synthesis: str = "none"
+    faulty_loop_synthesis: str | None = None
     faulty_loop_alpha: float | None = None
 
 
 #: arguments of the design functions that are not options (named in the error hint)
 _CALL_ARGS = {"ObserverOptions": ("plant", "monitored", "dt"),
-              "ControllerOptions": ("plant", "monitored", "T_r", "variant", "observer")}
+              "ControllerOptions": ("plant", "monitored", "T_r", "variant", "observer", "dt")}

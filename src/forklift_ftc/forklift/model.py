@@ -26,8 +26,11 @@ DEFAULT_OBSERVER_POLES = (-8.0, -9.0, -10.0, -11.0, -12.0, -13.0)
 #: Its controller poles (theory §5.5): reference model eig(A - B K0) and error eig(A_s - B K).
 DEFAULT_REFERENCE_POLES = (-2.5, -3.0, -3.5, -3 + 4j, -3 - 4j, -25.0)
 DEFAULT_ERROR_POLES = (-6.0, -7.0, -8.0, -6 + 4j, -6 - 4j, -40.0)
+#: Its sliding surface (theory §5.3): S_s = [0 0 0 1 1 1], the sum of p, delta and delta_dot; and the tracked state.
+DEFAULT_SURFACE = ((0.0, 0.0, 0.0, 1.0, 1.0, 1.0),)
 register_design_preset("forklift", observer={"a_f": 10.0, "poles": DEFAULT_OBSERVER_POLES, "kappa": 50.0},
-                       controller={"reference_poles": DEFAULT_REFERENCE_POLES, "error_poles": DEFAULT_ERROR_POLES})
+                       controller={"reference_poles": DEFAULT_REFERENCE_POLES, "error_poles": DEFAULT_ERROR_POLES,
+                                   "Ss": DEFAULT_SURFACE, "tracked": ("delta",)})
 
 #: State names of the 6-state steer-by-wire model.
 SBW_STATES = ("gamma", "beta", "psi", "p", "delta", "delta_dot")

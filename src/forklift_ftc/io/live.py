@@ -176,9 +176,9 @@ class Monitor:
 
             if scn is not None and scn.controller is not None:
                 ctrl = design_controller(plant, monitored=self.monitored, T_r=scn.T_r, variant=scn.controller,
-                                         **scn.controller_options)
+                                         dt=float(dt), **scn.controller_options)
             else:
-                ctrl = design_controller(plant, monitored=self.monitored)
+                ctrl = design_controller(plant, monitored=self.monitored, dt=float(dt))
         self.ftc = bool(ftc)
         self.runtime = RealtimeFTC(obs, ctrl, theta=theta, reference=scn.reference if (ftc and scn is not None) else (),
                                    discretisation=discretisation)

@@ -225,7 +225,7 @@ def resolve_designs(scenario: Scenario, observer, controller, *, observe: bool =
     elif controller is not None and not isinstance(controller, ControllerDesign):
         raise ArgumentTypeError(f"controller must be a ControllerDesign, got {type(controller).__name__}")
     elif controller is None:
-        opts = dict(monitored=scenario.monitored, T_r=scenario.T_r, variant=scenario.controller)
+        opts = dict(monitored=scenario.monitored, T_r=scenario.T_r, variant=scenario.controller, dt=dt)
         opts.update(scenario.controller_options)
         controller = design_controller(plant, **opts)
         if controller.state_source == "estimate":
