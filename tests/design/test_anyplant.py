@@ -45,6 +45,19 @@ def b747():
     return ff.LinearPlant(A=A, B=B, C=np.eye(4), state_names=("beta", "r", "p", "phi"), input_names=("rudder", "aileron"),
                           sensor_names=("beta", "r", "p", "phi"), name="b747-lateral")
 
+def b747_heading():
+    """5-state lateral model: the Boeing 747 of :func:`b747` with its heading psi (psi' = r in level
+    cruise, the kinematic relation of Franklin, Powell and Emami-Naeini's lateral equations); C = I5.
+    The heading integrator makes r's DC gain zero: the default tracked states avoid it."""
+    p = b747()
+    A = np.zeros((5, 5))
+    A[:4, :4] = p.A
+    A[4, 1] = 1.0
+    B = np.vstack([p.B, [0.0, 0.0]])
+    names = ("beta", "r", "p", "phi", "psi")
+    return ff.LinearPlant(A=A, B=B, C=np.eye(5), state_names=names, input_names=("rudder", "aileron"),
+                          sensor_names=names, name="b747-lateral-heading")
+
 def quadtank():
     """Quadruple-tank process, K. H. Johansson, "The quadruple-tank process: a multivariable
     laboratory process with an adjustable zero", IEEE Trans. Control Syst. Technol. 8(3), 2000:
@@ -105,7 +118,9 @@ def chain8():
 # (make, sensor, dt, bias, reference, fault start, T_r, horizon, controller options)
 CLOSED = [
     (ctms_dc_motor, "omega", 1e-3, 0.05, 1.0, 2.0, 4.0, 8.0, {}),
-    (pitch, "alpha", 1e-3, 0.05, 0.1, 5.0, 10.0, 25.0, {"tracked": ("theta",)}),
+    (pitch, "alpha", 1e-3, 0.05, 0.1, 5.0, 10.0, 25.0, {}),           # tracks theta (alpha, q: zero DC gain)
+    (b747_heading, "r", 1e-2, 0.05, 0.05, 10.0, 30.0, 80.0, {}),
+    (b747_heading, "beta", 1e-2, 0.05, 0.05, 10.0, 30.0, 80.0, {}),
     (b747, "r", 1e-2, 0.05, 0.05, 10.0, 30.0, 80.0, {}),
     (b747, "beta", 1e-2, 0.05, 0.05, 10.0, 30.0, 80.0, {}),
     # the default surface Ss = pinv(B) (Ss B = I) keeps the switching term in volts; Ss = B^T
@@ -138,7 +153,7 @@ def test_closed_loop_defaults_reconstruct_and_recover(make, s, dt, bias, ref, t_
     assert obs.report.passed
     d = obs.report.quantities["defaults"]
     assert d["source"].startswith("derived") and len(d["poles"]) == plant.n_states
-    ctrl = ff.design_controller(plant, monitored=[s], T_r=T_r, **copts)   # copts: the tracked state
+    ctrl = ff.design_controller(plant, monitored=[s], T_r=T_r, dt=dt, **copts)
     assert ctrl.report.quantities["defaults"]["source"].startswith("derived")
     scn = ff.Scenario(plant=plant, faults=(Bias(s, bias, start=t_f),), monitored=(s,), dt=dt, horizon=horizon,
                       theta=None, T_r=T_r, reference=_steps(ref, plant.n_inputs), controller_options=copts)
@@ -185,6 +200,39 @@ def test_failing_cases_are_the_checks_verdicts():
     # losing theta leaves its integrator unseen: no controller of this form exists
     with pytest.raises(ff.DesignError, match="no controller of this form exists"):
         ff.design_controller(plant, monitored=["theta"], T_r=10.0, tracked=("theta",))
+
+
+def test_default_tracked_states_avoid_a_zero_dc_gain():
+    """The first m states unless their DC gain is singular, else the best-conditioned set: the
+    pitch model tracks theta (alpha and q settle at 0 under the theta integrator); the 747 with
+    heading tracks two states other than r; an explicit choice that cannot work is refused."""
+    ctrl = ff.design_controller(pitch(), monitored=["alpha"], T_r=10.0)
+    assert ctrl.report.quantities["tracked_states"] == ["theta"]
+    assert "best-conditioned" in ctrl.report.quantities["defaults"]["why"]
+    dc = -np.linalg.solve(ctrl.As, ctrl.Bs)[list(ctrl.tracked)]
+    np.testing.assert_allclose(dc, np.eye(1), atol=1e-9)
+    c5 = ff.design_controller(b747_heading(), monitored=["beta"], T_r=30.0)
+    assert "r" not in c5.report.quantities["tracked_states"] and len(c5.tracked) == 2
+    np.testing.assert_allclose(-np.linalg.solve(c5.As, c5.Bs)[list(c5.tracked)], np.eye(2), atol=1e-9)
+    with pytest.raises(ff.DesignError, match="zero DC gain"):
+        ff.design_controller(b747_heading(), monitored=["beta"], T_r=30.0, tracked=("beta", "r"))
+    # the forklift keeps its preset (delta), and explicit states are used as given
+    assert ff.design_controller(ff.paper.paper_plant(), monitored=["gamma"]).tracked == (4,)
+
+
+def test_controller_poles_capped_by_the_sample_time():
+    """design_controller(dt=) caps omega_p at 0.04 / (3 dt) (theory §5.7): the fastest error pole stays
+    at 0.04 of the sample rate; without dt, or where the plant is slow enough, nothing changes."""
+    plant = chain8()                                        # omega_p = 1.88 rad/s
+    free = ff.design_controller(plant, monitored=["q1"], T_r=30.0)
+    capped = ff.design_controller(plant, monitored=["q1"], T_r=30.0, dt=0.05)
+    w = 0.04 / (3 * 0.05)
+    # (8 poles placed by one input: the placement is accurate to ~1e-4 relative here)
+    assert np.abs(np.linalg.eigvals(capped.As)).max() == pytest.approx(1.5 * w, rel=1e-3)
+    assert np.abs(np.linalg.eigvals(free.As)).max() > 1.5 * 1.8
+    assert "capped by the sample time" in capped.report.quantities["defaults"]["why"]
+    same = ff.design_controller(plant, monitored=["q1"], T_r=30.0, dt=1e-3)
+    np.testing.assert_allclose(same.K_tot, free.K_tot)
 
 
 def test_forklift_preset_keeps_the_tuned_values():

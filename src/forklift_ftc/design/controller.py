@@ -175,8 +175,8 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     from .checks import ctrb_rank, uncontrollable_modes
     from .defaults import CONTROLLER_DERIVED, balance, controller_values, needs_balancing, preset_values
 
-    sc = balance(A, B, C)
-    sc = sc if needs_balancing(sc) else None
+    sc_all = balance(A, B, C)
+    sc = sc_all if needs_balancing(sc_all) else None
     Ab, Bb = (A, B) if sc is None else (A * sc[:, None] / sc[None, :], B * sc[:, None])
     if ctrb_rank(Ab, Bb) < n:
         um = uncontrollable_modes(Ab, Bb)
@@ -226,20 +226,30 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     else:
         K = _gain("K", K, m, n)
     # tracked states and feed-forward
+    tracked_derived = "tracked" in defaults and o.tracked is None and defaults["source"].startswith("derived")
     tracked = tuple(plant.state_index(s) for s in (tracked if not isinstance(tracked, (str, int)) else [tracked]))
     if len(tracked) != m:
         raise ParameterError(f"tracked must name m = {m} state(s), got {len(tracked)}")
-    Ct = np.zeros((m, n))
-    for j, i in enumerate(tracked):
-        Ct[j, i] = 1.0
     eig_As = np.linalg.eigvals(As)
     if np.any(eig_As.real >= 0):
         raise DesignError(f"reference model A - B K0 is not Hurwitz: eig = {np.round(eig_As, 4).tolist()}",
                           condition="reference model Hurwitz")
-    dc = Ct @ np.linalg.solve(As, B)
-    if _dc_singular(dc, Ct, As, B):
-        raise DesignError("the tracked states have zero DC gain from u: choose other tracked states",
-                          condition="DC gain invertible")
+    G_dc = np.linalg.solve(As, B)                     # x_ss = -G_dc u for constant u
+    if tracked_derived and _dc_singular(G_dc[list(tracked)], tracked, As, B, sc_all):
+        best = _best_tracked(G_dc, As, B, sc_all, m)
+        if best is not None:
+            defaults["tracked"] = best
+            defaults["why"] += (f"; the first m states have a singular DC gain, so the best-conditioned set "
+                                f"{[plant.state_names[i] for i in best]} is tracked")
+            tracked = best
+    Ct = np.zeros((m, n))
+    for j, i in enumerate(tracked):
+        Ct[j, i] = 1.0
+    dc = Ct @ G_dc
+    if _dc_singular(dc, tracked, As, B, sc_all):
+        raise DesignError(f"the tracked states {[plant.state_names[i] for i in tracked]} have zero DC gain from u "
+                          "(a state the loop must hold at 0 in steady state, such as the rate of an integrated "
+                          "state): choose other tracked states", condition="DC gain invertible")
     N0 = -np.linalg.inv(dc)
     Bs = B @ N0
     # surface
@@ -448,16 +458,49 @@ def _rel_singular(M, rtol: float = 1e-12) -> bool:
     return bool(sv.min() <= rtol * sv.max())
 
 
-def _dc_singular(dc, Ct, As, B, rtol: float = 1e-10) -> bool:
-    """The DC gain ``Ct As^-1 B`` is singular relative to its cancellation-free size
-    ``|Ct| |As^-1| |B|`` row by row (invariant under a change of state units)."""
+def _dc_singular(dc, tracked, As, B, sc, rtol: float = 1e-10) -> bool:
+    """The DC gain ``dc = Ct As^-1 B`` (rows: the tracked states) is singular, judged (i) row by row
+    relative to its cancellation-free size ``|Ct| |As^-1| |B|`` and (ii) on the balanced plant
+    (state scaling ``sc``, :func:`~forklift_ftc.design.defaults.balance`) relative to
+    ``||As_b^-1|| ||B_b||``.  Both are invariant under a change of state units; (ii) catches a
+    row that is structurally zero (a rate whose integral is a state: its steady state is 0)."""
+    Ct = np.zeros((len(tracked), As.shape[0]))
+    Ct[np.arange(len(tracked)), list(tracked)] = 1.0
     mag = np.abs(Ct) @ np.abs(np.linalg.inv(As)) @ np.abs(B)
     rows = mag.sum(axis=1)
     if np.any(rows == 0):
         return True
     dn = dc / rows[:, None]
     sv = np.linalg.svd(dn, compute_uv=False)
-    return bool(sv.min() <= rtol * max(1.0, float(np.sqrt(dn.shape[1]))) * float(np.abs(mag / rows[:, None]).max()))
+    if sv.min() <= rtol * max(1.0, float(np.sqrt(dn.shape[1]))) * float(np.abs(mag / rows[:, None]).max()):
+        return True
+    return _dc_score(dc, tracked, As, B, sc) <= rtol
+
+
+def _dc_score(dc, tracked, As, B, sc) -> float:
+    """``sigma_min`` of the balanced DC gain over ``||As_b^-1|| ||B_b||`` (0: singular)."""
+    Asb = As * sc[:, None] / sc[None, :]
+    Bb = B * sc[:, None]
+    dcb = dc * sc[list(tracked)][:, None]
+    scale = float(np.linalg.norm(np.linalg.inv(Asb), 2) * np.linalg.norm(Bb, 2))
+    return float(np.linalg.svd(dcb, compute_uv=False).min()) / scale if scale > 0 else 0.0
+
+
+def _best_tracked(G_dc, As, B, sc, m, limit: int = 5000):
+    """The m states with the best-conditioned DC gain (:func:`_dc_score`), or None if none is
+    regular or there are more than ``limit`` sets to try."""
+    from itertools import combinations
+    from math import comb
+
+    n = As.shape[0]
+    if comb(n, m) > limit:
+        return None
+    best, score = None, 0.0
+    for sub in combinations(range(n), m):
+        sc_ = _dc_score(G_dc[list(sub)], sub, As, B, sc)
+        if sc_ > score * (1.0 + 1e-9) and not _dc_singular(G_dc[list(sub)], sub, As, B, sc):
+            best, score = tuple(sub), sc_
+    return best
 
 
 def _lqr(name, A, B, weights) -> np.ndarray:
