@@ -116,17 +116,11 @@ def eig_match(got, want) -> float:
 # ----------------------------------------------------------------------------------------------
 
 def quadruple_tank() -> ff.LinearPlant:
-    """The linearised quadruple-tank process of K. H. Johansson, "The quadruple-tank process",
-    IEEE TCST 8(3), 2000, at its minimum-phase operating point P-: T_i = 62, 90, 23, 30 s,
-    gamma_1 = 0.70, gamma_2 = 0.60, k_1 = 3.33, k_2 = 3.35, A_1 = A_3 = 28, A_2 = A_4 = 32 cm^2
-    (levels h1..h4 in cm, all four measured; pumps v1, v2 in V); no disturbance input."""
-    T, Ar = (62.0, 90.0, 23.0, 30.0), (28.0, 32.0, 28.0, 32.0)
-    g1, g2, k1, k2 = 0.70, 0.60, 3.33, 3.35
-    A = np.array([[-1 / T[0], 0, Ar[2] / (Ar[0] * T[2]), 0], [0, -1 / T[1], 0, Ar[3] / (Ar[1] * T[3])],
-                  [0, 0, -1 / T[2], 0], [0, 0, 0, -1 / T[3]]])
-    B = np.array([[g1 * k1 / Ar[0], 0], [0, g2 * k2 / Ar[1]], [0, (1 - g2) * k2 / Ar[2]], [(1 - g1) * k1 / Ar[3], 0]])
-    return ff.LinearPlant(A=A, B=B, C=np.eye(4), state_names=["h1", "h2", "h3", "h4"], input_names=["v1", "v2"],
-                          sensor_names=["h1", "h2", "h3", "h4"])
+    """The quadruple-tank process of Johansson (2000) at P- (``forklift_ftc.models.literature``)
+    with the levels themselves as the sensors (C = I, sensors h1..h4)."""
+    from forklift_ftc.models.literature import quadruple_tank as qt
+
+    return qt(kc=1.0).replace(sensor_names=("h1", "h2", "h3", "h4"), name="quadruple-tank-levels")
 
 
 # ----------------------------------------------------------------------------------------------

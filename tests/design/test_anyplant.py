@@ -1,6 +1,7 @@
 """Any linear plant out of the box (issue 14, items 1 and 4): design defaults sized to the plant and
 dt (theory §4.7, §5.7), the forklift preset, and scale-invariant designs, on plants the project has
-not been tuned on.  Every plant cites its source; no test passes a tuning argument."""
+not been tuned on (``forklift_ftc.models.literature``, each with its source); no test passes a
+tuning argument."""
 
 import math
 
@@ -10,14 +11,18 @@ import pytest
 import forklift_ftc as ff
 from forklift_ftc.design.defaults import DESIGN_PRESETS, balance, spread
 from forklift_ftc.faults import Bias
+from forklift_ftc.models.literature import b747_lateral as b747
+from forklift_ftc.models.literature import b747_lateral_heading as b747_heading
+from forklift_ftc.models.literature import ctms_dc_motor, helicopter, mass_chain
+from forklift_ftc.models.literature import ctms_pendulum as pendulum
+from forklift_ftc.models.literature import ctms_pitch as pitch
+from forklift_ftc.models.literature import quadruple_tank as quadtank
 
 
-def ctms_dc_motor():
-    """DC motor speed, University of Michigan "Control Tutorials for MATLAB and Simulink" (CTMS),
-    DC Motor Speed: System Modeling (J = 0.01, b = 0.1, K = 0.01, R = 1, L = 0.5); 2 states, C = I2."""
-    J, b, K, R, L = 0.01, 0.1, 0.01, 1.0, 0.5
-    return ff.LinearPlant(A=[[-b / J, K / J], [-K / L, -R / L]], B=[[0.0], [1.0 / L]], C=np.eye(2),
-                          state_names=("omega", "i"), input_names=("V",), sensor_names=("omega", "i"), name="ctms-dc-motor")
+def chain8():
+    """8 states: four masses (forklift_ftc.models.literature.mass_chain)."""
+    return mass_chain(4)
+
 
 def dc_motor_file():
     """examples/dc_motor_plant.toml: the CTMS DC motor speed model with a third, summing sensor (C 3 x 2)."""
@@ -27,92 +32,6 @@ def dc_motor_file():
         d = tomllib.load(fh)
     return ff.LinearPlant(A=d["A"], B=d["B"], C=d["C"], state_names=d["state_names"], input_names=d["input_names"],
                           sensor_names=d["sensor_names"], name=d["name"])
-
-def pitch():
-    """3-state longitudinal pitch model of a Boeing commercial aircraft in cruise, CTMS "Aircraft
-    Pitch: System Modeling" (states alpha, q, theta; elevator input); C = I3 here."""
-    return ff.LinearPlant(A=[[-0.313, 56.7, 0.0], [-0.0139, -0.426, 0.0], [0.0, 56.7, 0.0]],
-                          B=[[0.232], [0.0203], [0.0]], C=np.eye(3), state_names=("alpha", "q", "theta"),
-                          input_names=("elevator",), sensor_names=("alpha", "q", "theta"), name="ctms-pitch")
-
-def b747():
-    """4-state lateral model of a Boeing 747 in cruise (Mach 0.8, 40 000 ft), Franklin, Powell and
-    Emami-Naeini, "Feedback Control of Dynamic Systems", yaw-damper example (also MATLAB's "Yaw
-    Damper Design for a 747 Jet Aircraft"); states beta, r, p, phi, inputs rudder and aileron; C = I4."""
-    A = [[-0.0558, -0.9968, 0.0802, 0.0415], [0.5980, -0.1150, -0.0318, 0.0], [-3.0500, 0.3880, -0.4650, 0.0],
-         [0.0, 0.0805, 1.0, 0.0]]
-    B = [[0.0073, 0.0], [-0.4750, 0.0077], [0.1530, 0.1430], [0.0, 0.0]]
-    return ff.LinearPlant(A=A, B=B, C=np.eye(4), state_names=("beta", "r", "p", "phi"), input_names=("rudder", "aileron"),
-                          sensor_names=("beta", "r", "p", "phi"), name="b747-lateral")
-
-def b747_heading():
-    """5-state lateral model: the Boeing 747 of :func:`b747` with its heading psi (psi' = r in level
-    cruise, the kinematic relation of Franklin, Powell and Emami-Naeini's lateral equations); C = I5.
-    The heading integrator makes r's DC gain zero: the default tracked states avoid it."""
-    p = b747()
-    A = np.zeros((5, 5))
-    A[:4, :4] = p.A
-    A[4, 1] = 1.0
-    B = np.vstack([p.B, [0.0, 0.0]])
-    names = ("beta", "r", "p", "phi", "psi")
-    return ff.LinearPlant(A=A, B=B, C=np.eye(5), state_names=names, input_names=("rudder", "aileron"),
-                          sensor_names=names, name="b747-lateral-heading")
-
-def quadtank():
-    """Quadruple-tank process, K. H. Johansson, "The quadruple-tank process: a multivariable
-    laboratory process with an adjustable zero", IEEE Trans. Control Syst. Technol. 8(3), 2000:
-    linearised at the minimum-phase point P- (A_i, a_i, k_c, h0, k_1,2, gamma_1,2 of Tables I-II).
-    All four levels measured here (the paper measures two), C = k_c I4; time in s."""
-    A1 = A3 = 28.0; A2 = A4 = 32.0; a1 = a3 = 0.071; a2 = a4 = 0.057; kc = 0.5; g = 981.0
-    h0 = (12.4, 12.7, 1.8, 1.4); k1, k2 = 3.33, 3.35; g1, g2 = 0.70, 0.60
-    Ar, ar = (A1, A2, A3, A4), (a1, a2, a3, a4)
-    T = [Ar[i] / ar[i] * math.sqrt(2 * h0[i] / g) for i in range(4)]
-    A = np.array([[-1 / T[0], 0, A3 / (A1 * T[2]), 0], [0, -1 / T[1], 0, A4 / (A2 * T[3])],
-                  [0, 0, -1 / T[2], 0], [0, 0, 0, -1 / T[3]]])
-    B = np.array([[g1 * k1 / A1, 0], [0, g2 * k2 / A2], [0, (1 - g2) * k2 / A3], [(1 - g1) * k1 / A4, 0]])
-    return ff.LinearPlant(A=A, B=B, C=kc * np.eye(4), state_names=("h1", "h2", "h3", "h4"), input_names=("v1", "v2"),
-                          sensor_names=("y1", "y2", "y3", "y4"), name="quadruple-tank")
-
-def pendulum():
-    """Inverted pendulum on a cart, CTMS "Inverted Pendulum: System Modeling" (M = 0.5, m = 0.2,
-    b = 0.1, I = 0.006, l = 0.3); unstable; sensors cart position, angle and cart velocity (C 3 x 4)."""
-    M, m, b, I, g, l = 0.5, 0.2, 0.1, 0.006, 9.8, 0.3
-    p = I * (M + m) + M * m * l ** 2
-    A = [[0, 1, 0, 0], [0, -(I + m * l ** 2) * b / p, m ** 2 * g * l ** 2 / p, 0], [0, 0, 0, 1],
-         [0, -m * l * b / p, m * g * l * (M + m) / p, 0]]
-    B = [[0], [(I + m * l ** 2) / p], [0], [m * l / p]]
-    C = [[1, 0, 0, 0], [0, 0, 1, 0], [0, 1, 0, 0]]
-    return ff.LinearPlant(A=A, B=B, C=C, state_names=("x", "x_dot", "phi", "phi_dot"), input_names=("F",),
-                          sensor_names=("x", "phi", "x_dot"), name="ctms-pendulum")
-
-def helicopter():
-    """4-state longitudinal model of a helicopter in forward flight (135 knots): K. S. Narendra and
-    S. S. Tripathi, "Identification and optimization of aircraft dynamics", J. Aircraft 10(4), 1973;
-    as used by L. H. Keel, S. P. Bhattacharyya and J. W. Howze, "Robust control with structured
-    perturbations", IEEE Trans. Autom. Control 33(1), 1988.  Two inputs; all four states measured."""
-    A = [[-0.0366, 0.0271, 0.0188, -0.4555], [0.0482, -1.01, 0.0024, -4.0208], [0.1002, 0.3681, -0.707, 1.42],
-         [0.0, 0.0, 1.0, 0.0]]
-    B = [[0.4422, 0.1761], [3.5446, -7.5922], [-5.52, 4.49], [0.0, 0.0]]
-    return ff.LinearPlant(A=A, B=B, C=np.eye(4), state_names=("vx", "vz", "q", "theta"), input_names=("u1", "u2"),
-                          sensor_names=("vx", "vz", "q", "theta"), name="helicopter")
-
-def chain8():
-    """8-state chain of four unit masses and unit springs, each mass damped (0.05 N s/m), force on
-    the last mass: the multi-mass generalisation of the two-mass benchmark of B. Wie and D. S.
-    Bernstein, "Benchmark problems for robust control design", J. Guidance Control Dyn. 15(5),
-    1992; all positions and velocities measured (C = I8)."""
-    mass = [1.0, 1.0, 1.0, 1.0]; k = [1.0, 1.0, 1.0, 1.0]; c = 0.05
-    n = 4; K = np.zeros((n, n)); Cd = np.zeros((n, n))
-    for i in range(n):
-        K[i, i] += k[i]; 
-        if i + 1 < n:
-            K[i, i] += k[i + 1]; K[i, i + 1] -= k[i + 1]; K[i + 1, i] -= k[i + 1]
-        Cd[i, i] = c
-    Minv = np.diag(1 / np.array(mass))
-    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ Cd]])
-    B = np.zeros((2 * n, 1)); B[2 * n - 1, 0] = 1 / mass[-1]
-    names = tuple(f"q{i+1}" for i in range(n)) + tuple(f"v{i+1}" for i in range(n))
-    return ff.LinearPlant(A=A, B=B, C=np.eye(2 * n), state_names=names, input_names=("F",), sensor_names=names, name="chain8")
 
 
 # (make, sensor, dt, bias, reference, fault start, T_r, horizon, controller options)
@@ -233,6 +152,25 @@ def test_controller_poles_capped_by_the_sample_time():
     assert "capped by the sample time" in capped.report.quantities["defaults"]["why"]
     same = ff.design_controller(plant, monitored=["q1"], T_r=30.0, dt=1e-3)
     np.testing.assert_allclose(same.K_tot, free.K_tot)
+
+
+def test_literature_plants_are_plain_plants():
+    """Every builder of forklift_ftc.models.literature gives a named plant without a design preset
+    (so the rules apply), with the dimensions its source states."""
+    from forklift_ftc.models.literature import LITERATURE_PLANTS
+
+    dims = {"dc-motor": (2, 1, 2), "pitch": (3, 1, 3), "b747": (4, 2, 4), "b747-heading": (5, 2, 5),
+            "quadruple-tank": (4, 2, 4), "pendulum": (4, 1, 3), "helicopter": (4, 2, 4), "mass-chain": (8, 1, 8)}
+    names = set()
+    for key, make in LITERATURE_PLANTS.items():
+        pl = make()
+        assert isinstance(pl, ff.LinearPlant) and pl.design_preset is None
+        assert (pl.n_states, pl.n_inputs, pl.n_sensors) == dims[key]
+        names.add(pl.name)
+    assert len(names) == len(LITERATURE_PLANTS)
+    assert np.linalg.eigvals(pendulum().A).real.max() == pytest.approx(5.565, abs=1e-3)   # CTMS: unstable
+    with pytest.raises(ff.ParameterError, match="n_masses"):
+        mass_chain(0)
 
 
 def test_forklift_preset_keeps_the_tuned_values():

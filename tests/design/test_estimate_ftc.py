@@ -14,7 +14,7 @@ from forklift_ftc.faults import Bias, Gain
 from forklift_ftc.models.discrete import zoh
 from forklift_ftc.runtime import kernel as K
 
-from tests.design.test_anyplant import ctms_dc_motor, pendulum
+from forklift_ftc.models.literature import ctms_dc_motor, ctms_pendulum as pendulum
 
 DT_P = 1e-3            # pendulum sample time
 T_F, T_R, HORIZON, BIAS, REF = 1.0, 4.0, 10.0, 0.05, 0.2

@@ -220,7 +220,7 @@ def test_estimate_state_source_lane_kernel_equals_scalar():
     steps; the DC motor's u of 110 V through the surface gain: 1e-11 with the batch structure,
     1.4e-10 with none, where the NumPy loop and the scalar kernel differ by 1.2e-10 already with
     the corrected measurement); flags and flag times exactly."""
-    from tests.design.test_anyplant import ctms_dc_motor, pendulum
+    from forklift_ftc.models.literature import ctms_dc_motor, ctms_pendulum as pendulum
 
     pl = pendulum()
     obs = ff.design_observer(pl, ["phi"], dt=1e-3)

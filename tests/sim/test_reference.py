@@ -41,7 +41,7 @@ def test_kernel_equals_numpy_reference_from_the_estimate(variant):
     import math
 
     from forklift_ftc.faults import Bias
-    from tests.design.test_anyplant import pendulum
+    from forklift_ftc.models.literature import ctms_pendulum as pendulum
 
     pl = pendulum()
     obs = ff.design_observer(pl, ["phi"], dt=1e-3)
