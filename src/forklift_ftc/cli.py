@@ -95,6 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--dB-radius", type=_nonneg_float, default=0.0, help="bound of ||dB||_2 (with --dA-radius)")
     d.add_argument("--noise-sd", type=_nonneg_float, default=0.0,
                    help="largest sensor-noise standard deviation, every sensor (with --dA-radius)")
+    d.add_argument("--gain-synthesis", choices=("place", "robust"), default=None,
+                   help="Algorithm A's healthy-sensor gain: pole placement, or the robust LMI of theory §4.9 "
+                        "(minimum H-infinity gain from the model error to the reconstruction; its rows from "
+                        "--dA-radius/--dB-radius, every row without them)")
     d.add_argument("--json", action="store_true", help="print the reports as JSON")
 
     c = sub.add_parser("check", help="existence checks with verdicts (exit 1 if a condition fails)")
@@ -268,11 +272,18 @@ def _cmd_design(args) -> int:
     from .design.controller import design_controller
     from .design.observer import design_observer
 
+    from .design.thresholds import UncertaintySet
+
     plant, mon, scn = _plant_and_monitored(args)
+    unc = None if args.dA_radius is None else UncertaintySet(dA_radius=args.dA_radius, dB_radius=args.dB_radius,
+                                                             noise_sd=args.noise_sd)
+    extra = {} if args.gain_synthesis is None else {"gain_synthesis": args.gain_synthesis}
+    if extra and unc is not None:
+        extra["uncertainty"] = unc                   # the model error's rows for the robust gain (§4.9)
     if scn is not None:
-        obs = design_observer(plant, mon, dt=scn.dt, **scn.observer_options)
+        obs = design_observer(plant, mon, dt=scn.dt, **{**scn.observer_options, **extra})
     else:
-        obs = design_observer(plant, mon, dt=args.dt)          # defaults sized to the plant (theory §4.7)
+        obs = design_observer(plant, mon, dt=args.dt, **extra)  # defaults sized to the plant (theory §4.7)
     reports = [obs.report]
     if scn is not None and scn.controller is not None:
         opts = dict(monitored=mon, T_r=scn.T_r, variant=scn.controller, dt=scn.dt)
@@ -290,11 +301,10 @@ def _cmd_design(args) -> int:
         opts.pop("method", None)
         reports.append(compare_observer_designs(plant, mon, dt=scn.dt if scn is not None else args.dt,
                                                 alpha=args.alpha, **opts))
-    if args.dA_radius is not None:
-        from .design.thresholds import UncertaintySet, design_threshold
+    if unc is not None:
+        from .design.thresholds import design_threshold
 
-        unc = UncertaintySet(dA_radius=args.dA_radius, dB_radius=args.dB_radius, noise_sd=args.noise_sd)
-        reports.append(design_threshold(obs, unc).report)
+        reports.append((obs.threshold if obs.threshold is not None else design_threshold(obs, unc)).report)
     _print_reports(reports, args.json)
     return 0
 

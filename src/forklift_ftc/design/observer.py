@@ -26,6 +26,7 @@ from .report import Check, DesignReport
 THETA_MODES = {0: "known: fed to the observer (default)", 1: "paper-literal: subtract F_S^T H theta from f_hat",
                2: "unknown: f_hat estimates f + F_S^T H theta"}
 FHAT_MODES = ("full", "dc", "nu")
+GAIN_SYNTHESES = ("place", "robust")
 #: Gain-design methods: "A" constructive (theory §4.3, default), "B" LMI (theory §4.3, optional).
 METHODS = {"A": "constructive (Edwards-Spurgeon canonical form)", "B": "LMI (decay rate alpha, minimum ||Y||)"}
 
@@ -272,6 +273,11 @@ def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dic
         raise ParameterError(f"method must be one of {sorted(METHODS)} (A: constructive, B: LMI), got {method!r}")
     method = method.upper()
     alpha = as_float("alpha", alpha, low=0.0, low_open=True)
+    if o.gain_synthesis not in GAIN_SYNTHESES:
+        raise ParameterError(f"gain_synthesis must be one of {GAIN_SYNTHESES}, got {o.gain_synthesis!r}")
+    if o.gain_synthesis != "place" and method == "B":
+        raise ParameterError(f"gain_synthesis={o.gain_synthesis!r} chooses Algorithm A's gain Lo (theory §4.9); "
+                             "method B computes its gain by its own LMI")
     aug = augment(plant, monitored, a_f=a_f)
     a_f = aug.a_f
     if method == "B":
@@ -318,6 +324,9 @@ def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dic
         raise DesignError(f"observer pole placement failed for poles {poles.tolist()}: {exc}",
                           condition="pole placement") from None
     Lo = -res.K.T                                             # (n, |Hs|)
+    robust = None
+    if o.gain_synthesis == "robust":                          # step 2 by the LMI of §4.9
+        Lo, robust, poles = _robust_lo(plant, aug, C_h, Lo, poles, o.uncertainty)
     L_ES = np.zeros((n, p))                                   # step 3
     L_ES[:, list(aug.healthy)] = Lo
     T = np.block([[np.eye(n), L_ES], [np.zeros((p, n)), np.eye(p)]])
@@ -368,13 +377,43 @@ def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dic
                     "rho_max": rho_max, "rho0": rho0, "Lo_columns_healthy": Lo, "max_sample_time_s": max_dt,
                     "healthy_sensors": [plant.sensor_names[i] for i in aug.healthy],
                     "theta_mode": f"{theta_mode}: {THETA_MODES[theta_mode]}", "fhat_mode": fhat_mode,
-                    "method": "A", "defaults": defaults})
+                    "method": "A", "defaults": defaults, **({"gain_synthesis": robust} if robust else {})})
     for arr in (L, P, D, Dt, Wf):
         arr.setflags(write=False)
     return ObserverDesign(plant=plant, aug=aug, L=L, P=P, D=D, Dt=Dt, Wf=Wf, delta=delta, lam=lam,
                           eps_l=eps_l, eta=eta, rho0=rho0, rho_min=rho_min, rho_max=rho_max, J=J, T_d=T_d,
                           theta_mode=int(theta_mode), fhat_mode=fhat_mode, dt=dt, kappa=kappa, report=report,
                           method="A")
+
+
+def _robust_lo(plant, aug, C_h, Lo_placed, poles, uncertainty):
+    """``(Lo, report entry, eig(A11))`` of the robust gain of theory §4.9, compared with the
+    pole-placed ``Lo_placed`` on the same model-error directions."""
+    from .robust import ROBUST_DECAY, ROBUST_RADIUS, hinf_norm, robust_healthy_gain
+
+    n = plant.n_states
+    unc = _uncertainty_option(uncertainty)
+    if unc is None:
+        rows, why = list(range(n)), "every row (no uncertainty set given)"
+    else:
+        ra = unc.rows(plant, "A") if unc.dA_radius > 0 else []
+        rb = unc.rows(plant, "B") if unc.dB_radius > 0 else []
+        rows = sorted(set(ra) | set(rb)) or list(range(n))
+        why = "the rows of the uncertainty set's dA and dB"
+    E = np.eye(n)[:, rows]
+    C_S = plant.C[list(aug.monitored), :]
+    pa = np.asarray(poles, dtype=complex)
+    alpha, radius = ROBUST_DECAY * float(np.abs(pa.real).min()), ROBUST_RADIUS * float(np.abs(pa).max())
+    rg = robust_healthy_gain(plant.A, C_h, C_S, E, a_f=aug.a_f, alpha=alpha, radius=radius)
+    zero = np.zeros((C_S.shape[0], E.shape[1]))
+    h_rob, _ = hinf_norm(plant.A + aug.a_f * rg.Lo @ C_h, E, C_S, zero)
+    h_pl, _ = hinf_norm(plant.A + aug.a_f * Lo_placed @ C_h, E, C_S, zero)
+    entry = {"method": "robust: H-infinity LMI (theory §4.9)", "directions": why, "rows": rows,
+             "gamma_bound": rg.gamma, "hinf_robust": float(h_rob), "hinf_pole_placed": float(h_pl),
+             "region": f"Re <= -{alpha:.4g}, |s| <= {radius:.4g}", "eigenvalues": rg.eigenvalues,
+             "norm_Lo_robust": float(np.linalg.norm(rg.Lo, 2)), "norm_Lo_pole_placed": float(np.linalg.norm(Lo_placed, 2)),
+             "solver": rg.solver, "status": rg.status, "solve_time_s": rg.solve_time, "wall_time_s": rg.wall_time}
+    return np.array(rg.Lo), entry, rg.eigenvalues
 
 
 def _design_observer_B(plant: LinearPlant, aug: AugmentedSystem, *, dt, alpha, delta, lam, eps_l, eta, rho0,

@@ -133,6 +133,13 @@ class ObserverOptions(DesignOptions):
         default): the fixed ``J``.
     n_sigma : float
         Noise level of that threshold in standard deviations (default 4).
+    gain_synthesis : {"place", "robust"}
+        Algorithm A's healthy-sensor gain ``Lo``: ``"place"`` (default) by pole placement at
+        ``poles``; ``"robust"`` by the LMI of theory §4.9, the gain minimising the H-infinity gain
+        from the model error (on the rows of ``uncertainty``, every row without it) to the
+        reconstruction, with the eigenvalues kept in ``Re <= -0.5 min|Re poles|``,
+        ``|s| <= 1.5 max|poles|``; the report's ``gain_synthesis`` quantity compares it with the
+        pole-placed gain.  Not with method B.
     """
 
     a_f: float | None = None
@@ -154,6 +161,7 @@ class ObserverOptions(DesignOptions):
     check_rate: bool = True
     uncertainty: object = None
     n_sigma: float = 4.0
+    gain_synthesis: str = "place"
 
 
 @dataclass(frozen=True, eq=False)
