@@ -514,6 +514,15 @@ def _campaign_report(root, html_path, as_json: bool) -> int:
         if da.get("n"):
             print(f"  median delay, abrupt faults >= 2x their minimum detectable size "
                   f"{da['median']:.4g} s [{da['lo']:.4g}, {da['hi']:.4g}] (n={da['n']})")
+        by = summary.get("by_diagnoser") or {}
+        if len(by) > 1:
+            print(f"diagnosers on the same draws ({summary['primary']} runs; FAR / MDR / isolation / Pd detectable "
+                  "/ median delay):")
+            for name, b in by.items():
+                dd = b["detection"]
+                md = dd["detection_delay"]
+                print(f"  {name:9s} {fmt(dd['far'])} / {fmt(dd['mdr'])} / {fmt(dd['isolation_accuracy'])} / "
+                      f"{fmt(dd.get('pd_detectable'))} / " + (f"{md['median']:.4g} s" if md.get("n") else "n/a"))
     print(f"report: {path}")
     return 0
 

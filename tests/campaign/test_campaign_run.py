@@ -296,6 +296,63 @@ def test_adaptive_threshold_campaign_rows():
     assert fixed["size_ratio"].notna().sum() == len(fy)
 
 
+def test_diagnosers_side_by_side_on_the_same_draws(tmp_path):
+    """[detection] diagnosers: one row per (run, controller, diagnoser) on the same
+    draws; the primary's rows equal a single-diagnoser campaign's to the bit; the Kalman rows come
+    from the primary's logged trajectory with the loop columns NaN; the summary and the report have
+    one table and one ROC per diagnoser."""
+    from forklift_ftc.campaign.report import write_report
+    from forklift_ftc.campaign.runner import run_campaign
+    from forklift_ftc.campaign.store import load_results
+
+    d = {"runs": 6, "seed": 5, "fault_free_share": 0.34, "dt": 1e-3, "horizon": 6.0, "T_r": 4.0, "engine": "scalar",
+         "controllers": ["ismc"], "uncertainty": {"model": "ball", "dA_radius": 0.1, "dB_radius": 0.1},
+         "faults": {"type": "bias", "onset": 2.0, "magnitude": {"bias": 0.3}},
+         "detection": {"diagnosers": ["adaptive", "robust", "kalman"], "kalman": {"x_ref": 0.1, "u_ref": 0.1}}}
+    spec = campaign_from_dict(d)
+    assert spec.detection.diagnoser_list == ("adaptive", "robust", "kalman")
+    df = run_chunk(spec, 0, spec.runs).to_pandas()
+    assert len(df) == 3 * spec.runs and list(df["diagnoser"][:3]) == ["adaptive", "robust", "kalman"]
+    draw_cols = ["run_id", "fault_type", "fault_sensor", "magnitude", "onset", "dA_norm", "theta_amp", "ref_value"]
+    for _, g in df.groupby("run_id"):
+        assert (g[draw_cols].nunique(dropna=False) == 1).all()
+    single = run_chunk(campaign_from_dict({**d, "detection": {}}), 0, spec.runs).to_pandas()
+    prim = df[df["diagnoser"] == "adaptive"].reset_index(drop=True)
+    cols = [c for c in single.columns if c != "diagnoser"]
+    import pandas as pd
+
+    pd.testing.assert_frame_equal(prim[cols], single[cols])
+    kal = df[df["diagnoser"] == "kalman"].reset_index(drop=True)
+    assert kal["t_rec"].isna().all() and (kal["status"] == "ok").all()
+    np.testing.assert_array_equal(kal["detectable"], prim["detectable"])
+    fy = kal[~kal["fault_free"]]
+    assert fy["detected"].all()                       # a 0.3 bias is far above the filter's threshold
+    # a campaign directory: the summary's per-diagnoser tables and the report
+    out = tmp_path / "c"
+    run_campaign(spec, out, progress=False)
+    html = write_report(out).read_text(encoding="utf-8")
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["diagnosers"] == ["adaptive", "robust", "kalman"]
+    assert set(summary["by_diagnoser"]) == {"adaptive", "robust", "kalman"}
+    assert summary["detection"] == summary["by_diagnoser"]["adaptive"]["detection"]
+    assert "Diagnosers on the same draws" in html and html.count("<h3>ROC:") == 3
+    assert len(load_results(out)) == 3 * spec.runs
+
+
+@pytest.mark.parametrize("det, pattern", [
+    ({"diagnosers": ["adaptive", "magic"]}, "unknown diagnoser"),
+    ({"diagnosers": ["kalman", "adaptive"]}, "primary"),
+    ({"diagnosers": ["adaptive", "adaptive"]}, "twice"),
+    ({"diagnosers": [], }, "non-empty list"),
+    ({"diagnosers": ["adaptive"], "threshold": "fixed"}, "either threshold"),
+    ({"kalman": {"x_ref": 0.1}}, "list \"kalman\""),
+    ({"diagnosers": ["adaptive", "kalman"], "kalman": {"q": 1}}, "unknown key"),
+])
+def test_diagnosers_spec_errors(det, pattern):
+    with pytest.raises(ff.ConfigError, match=pattern):
+        campaign_from_dict({"runs": 2, "seed": 1, "dt": 1e-3, "horizon": 2.0, "detection": det})
+
+
 def test_fixed_draw_reproduces_paper_s1_metrics():
     """A campaign whose every quantity is fixed at S1 gives the metrics of evaluate() on S1."""
     spec = campaign_from_dict(S1_CAMPAIGN)
@@ -351,7 +408,7 @@ def test_reduction_measures_the_outputs_of_the_runs_plant():
 
     spec = campaign_from_dict({**S1_CAMPAIGN, "controllers": ["ismc"]})
     prep = prepare_run(spec, draw_run(spec, 0))
-    scn, obs, ctrl = prep.sims["ismc"]
+    scn, obs, ctrl = prep.sims[("ismc", spec.detection.diagnoser_list[0])]
     res = ff.simulate(scn, observer=obs, controller=ctrl, log_every=spec.log_every)
     bscn, bobs, bctrl = prep.sims["baseline"]
     base = ff.simulate(bscn, observer=bobs, controller=bctrl, log_every=spec.log_every, observe=False)

@@ -135,22 +135,24 @@ def _opts_key(opts: dict) -> str:
     return json.dumps(opts, sort_keys=True, default=repr)
 
 
-def designs_for(spec: CampaignSpec, plant_key, J: float, variant: str):
-    """(observer, controller) for a design plant, threshold J and FTC variant (cached)."""
+def designs_for(spec: CampaignSpec, plant_key, J: float, variant: str, diagnoser: str | None = None):
+    """(observer, controller) for a design plant, threshold J, FTC variant and observer diagnoser
+    (``"fixed"``, ``"adaptive"``, ``"robust"``; default the spec's primary) (cached)."""
     from ..design.controller import design_controller
     from ..design.observer import design_observer
 
-    from ..design.thresholds import design_threshold, with_threshold
-
     plant = _plant(plant_key)
     det = spec.detection
-    okey = (plant_key, spec.monitored, spec.dt, J, det.T_d, _opts_key(spec.observer), det.threshold, det.n_sigma)
+    diagnoser = det.observer_diagnosers[0] if diagnoser is None else diagnoser
+    okey = (plant_key, spec.monitored, spec.dt, J, det.T_d, _opts_key(spec.observer), diagnoser, det.n_sigma)
 
     def build_o():
-        o = design_observer(plant, spec.monitored, dt=spec.dt, J=J, T_d=det.T_d, **spec.observer)
-        if det.threshold == "adaptive":
-            o = with_threshold(o, design_threshold(o, uncertainty_set(spec, plant_key), n_sigma=det.n_sigma))
-        return o
+        opts = dict(spec.observer)
+        if diagnoser in ("adaptive", "robust"):
+            opts.update(uncertainty=uncertainty_set(spec, plant_key), n_sigma=det.n_sigma)
+        if diagnoser == "robust":
+            opts["gain_synthesis"] = "robust"
+        return design_observer(plant, spec.monitored, dt=spec.dt, J=J, T_d=det.T_d, **opts)
     obs = _cached(_OBSERVERS, okey, build_o)
     ckey = (plant_key, spec.monitored, spec.T_r, variant, spec.dt, _opts_key(spec.controller_design))
 
@@ -161,10 +163,25 @@ def designs_for(spec: CampaignSpec, plant_key, J: float, variant: str):
     return obs, _cached(_CONTROLLERS, ckey, build_c)
 
 
+def kalman_for(spec: CampaignSpec, plant_key, J: float):
+    """The Kalman baseline (theory §4.10) for a design plant and floor J, at the log's sample time
+    ``log_dt`` (it runs over the logged trajectory), designed from the same uncertainty set as the
+    adaptive threshold and the ``[detection] kalman`` tuning (cached)."""
+    from ..design.kalman import design_kalman_diagnoser
+
+    det = spec.detection
+    kw = {"n_sigma": det.n_sigma, **det.kalman}
+    key = ("kalman", plant_key, spec.monitored, spec.dt * spec.log_every, J, det.T_d, _opts_key(kw))
+    return _cached(_OBSERVERS, key, lambda: design_kalman_diagnoser(
+        _plant(plant_key), spec.monitored, dt=spec.dt * spec.log_every, uncertainty=uncertainty_set(spec, plant_key),
+        J=J, T_d=det.T_d, **kw))
+
+
 @dataclass(frozen=True, eq=False)
 class PreparedRun:
-    """A draw turned into scenarios: ``sims`` maps a role ("baseline" or a variant) to
-    (Scenario, observer, controller); ``invalid`` holds the reason when the draw cannot run."""
+    """A draw turned into scenarios: ``sims`` maps a role ("baseline", or a (variant, observer
+    diagnoser) pair) to (Scenario, observer, controller); ``invalid`` holds the reason when the
+    draw cannot run."""
 
     draw: RunDraw
     sims: dict
@@ -193,8 +210,10 @@ def prepare_run(spec: CampaignSpec, draw: RunDraw) -> PreparedRun:
         sims["baseline"] = (Scenario(faults=fault_table(spec, draw, baseline=True), controller="noftc",
                                      name=f"run{draw.run_id}-baseline", **common), obs, ctrl)
         for v in spec.controllers:
-            o, c = designs_for(spec, dkey, draw.J, v)
-            sims[v] = (Scenario(faults=faults, controller=v, name=f"run{draw.run_id}-{v}", **common), o, c)
+            for dg in spec.detection.observer_diagnosers:
+                o, c = designs_for(spec, dkey, draw.J, v, dg)
+                name = f"run{draw.run_id}-{v}" + (f"-{dg}" if len(spec.detection.observer_diagnosers) > 1 else "")
+                sims[(v, dg)] = (Scenario(faults=faults, controller=v, name=name, **common), o, c)
         return PreparedRun(draw, sims)
     except ForkliftFTCError as exc:
         return PreparedRun(draw, {}, invalid=" ".join(f"{type(exc).__name__}: {exc}".split()))

@@ -21,6 +21,7 @@ from .spec import (
     SBW_KINEMATIC_ROWS,
     UNCERTAINTY_MODELS,
     CampaignSpec,
+    DIAGNOSERS,
     DetectionSpec,
     ExecutionSpec,
     FaultSpec,
@@ -44,7 +45,7 @@ SECTION_KEYS = {
     "theta": {"enabled", "amplitude", "omega", "phase"},
     "noise": {"sd", "sensors"},
     "reference": {"value", "start", "end"},
-    "detection": {"J", "T_d", "roc", "threshold", "n_sigma"},
+    "detection": {"J", "T_d", "roc", "threshold", "n_sigma", "diagnosers", "kalman"},
     "faults": {"type", "sensor", "onset", "duration", "sign", "magnitude"},
     "execution": {"chunk_size", "max_log_mb"},
     "report": {"magnitude_bins", "size_bins"},
@@ -276,7 +277,31 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
     if thr not in THRESHOLD_MODES:
         raise ctx.err("detection.threshold", f"must be one of {', '.join(THRESHOLD_MODES)}, got {thr!r}")
     n_sigma = _number(dtab, "n_sigma", 4.0, ctx, "detection.n_sigma", low=0.0)
-    detection = DetectionSpec(J, T_d, rmin, rmax, rcount, thr, n_sigma)
+    diags = dtab.get("diagnosers", ())
+    if "diagnosers" in dtab:
+        if "threshold" in dtab:
+            raise ctx.err("detection.diagnosers", "give either threshold (one diagnoser) or diagnosers, not both")
+        if isinstance(diags, str) or not isinstance(diags, (list, tuple)) or not diags:
+            raise ctx.err("detection.diagnosers", f"must be a non-empty list of {', '.join(DIAGNOSERS)}, got {diags!r}")
+        bad = [x for x in diags if x not in DIAGNOSERS]
+        if bad:
+            raise ctx.err("detection.diagnosers", f"unknown diagnoser(s) {bad}; known: {', '.join(DIAGNOSERS)}")
+        if len(set(diags)) != len(diags):
+            raise ctx.err("detection.diagnosers", f"names a diagnoser twice: {list(diags)}")
+        if diags[0] == "kalman":
+            raise ctx.err("detection.diagnosers", "the first (primary) diagnoser must be an observer (adaptive, "
+                                                  "fixed or robust): the Kalman baseline runs on its trajectories")
+        diags = tuple(diags)
+    kal = dtab.get("kalman", {})
+    if not isinstance(kal, dict):
+        raise ctx.err("detection.kalman", f"must be a table, got {kal!r}")
+    kal_keys = {"x_ref", "u_ref", "bias_rate", "noise_floor", "n_sigma"}
+    if set(kal) - kal_keys:
+        raise ctx.err("detection.kalman", f"unknown key(s) {sorted(set(kal) - kal_keys)}; known: {sorted(kal_keys)}")
+    kal = {k: _number(kal, k, None, ctx, f"detection.kalman.{k}", low=0.0, low_open=k != "n_sigma") for k in kal}
+    if kal and "kalman" not in diags:
+        raise ctx.err("detection.kalman", "tunes the Kalman baseline: list \"kalman\" in diagnosers")
+    detection = DetectionSpec(J, T_d, rmin, rmax, rcount, thr, n_sigma, diags, kal)
 
     # faults -------------------------------------------------------------------------------
     ft = _table(d, "faults", ctx)

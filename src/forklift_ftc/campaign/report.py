@@ -204,7 +204,10 @@ def campaign_summary(root) -> tuple[dict, object, dict]:
         T_r = math.inf if T_r == "inf" else float(T_r)
         summary = summarise(df, variants=store.manifest["variants"], thresholds=store.manifest["roc_thresholds"],
                             T_r=T_r, n_runs=store.n_runs, magnitude_bins=int(rpt.get("magnitude_bins", 4)),
-                            size_bins=int(rpt.get("size_bins", 6)))
+                            size_bins=int(rpt.get("size_bins", 6)), diagnosers=store.manifest.get("diagnosers"))
+    diags = store.manifest.get("diagnosers")
+    if diags and "diagnoser" in df.columns:
+        df = df[df["diagnoser"] == diags[0]]          # figures and tables below: the primary diagnoser
     elapsed = [c.get("elapsed_s") for c in store.manifest["chunks"] if c.get("elapsed_s") is not None]
     summary["compute_s"] = float(np.nansum(elapsed)) if elapsed else None
     summary["name"] = store.manifest.get("name")
@@ -269,6 +272,26 @@ def write_report(root, html_path=None) -> Path:
                                                  f"{_f(det['detection_delay'].get('q90'))}"],
         ["fault-free / faulty (active fault) / inactive-fault runs",
          f"{det['n_fault_free']} / {det['n_faulty']} / {det.get('n_inactive', 0)}"]]))
+    by = summary.get("by_diagnoser") or {}
+    if len(by) > 1:
+        names = {"adaptive": "observer, adaptive J (§4.8)", "fixed": "observer, fixed J",
+                 "robust": "observer, robust gain + adaptive J (§4.9)", "kalman": "Kalman bias filter (§4.10)"}
+        drows = [[html.escape(names.get(d, d)), _rate(b["detection"]["far"]), _rate(b["detection"]["mdr"]),
+                  _rate(b["detection"]["isolation_accuracy"]), _rate(b["detection"].get("pd_detectable")),
+                  _med(b["detection"]["detection_delay"], " s"), _rate(b["detection"]["correct_diagnosis"])]
+                 for d, b in by.items()]
+        parts.append(f"<h2>Diagnosers on the same draws ({html.escape(primary)} runs)</h2><p class=note>Every "
+                     "diagnoser sees the same draws (faults, model error, noise, disturbance). The observers are "
+                     "simulated each in its own loop; the Kalman baseline runs over the first one's logged "
+                     "trajectory (y, u at log_dt), which is the same data until a detection changes the loop "
+                     "after T_r. 'Detectable' is each observer design's own verdict (its minimum detectable "
+                     "fault, §4.8) and the primary's for the Kalman rows. Everything below this table is the "
+                     "primary diagnoser's.</p>" +
+                     _table(["diagnoser", "false alarms", "missed", "isolation", "Pd, detectable", "median delay",
+                             "correct diagnosis"], drows))
+        for d, b in by.items():
+            parts.append(f"<h3>ROC: {html.escape(names.get(d, d))}</h3>"
+                         f"<img src='data:image/png;base64,{_png(_fig_roc({'roc': b['roc']}, J_spec))}'>")
     st = summary["status"]
     parts.append("<p class=note>status per controller: " + "; ".join(
         f"{html.escape(v)}: " + ", ".join(f"{k} {n}" for k, n in sorted(c.items())) for v, c in st.items()) + "</p>")

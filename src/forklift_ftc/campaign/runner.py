@@ -76,6 +76,7 @@ def run_chunk(spec: CampaignSpec, start: int, stop: int, *, threads: int | None 
     if not 0 <= start < stop <= spec.runs:
         raise ParameterError(f"run range [{start}, {stop}) is not inside [0, {spec.runs})")
     ctx = ReduceContext.of(spec)
+    diags = spec.detection.diagnoser_list
     preps = [prepare_run(spec, draw_run(spec, i)) for i in range(start, stop)]
     budget = max(1, int(spec.execution.max_log_mb * 1e6 // _per_sim_bytes(spec)))
     rows = []
@@ -104,7 +105,13 @@ def run_chunk(spec: CampaignSpec, start: int, stop: int, *, threads: int | None 
             k += len(roles)
             noise = sensor_noise(spec, p.draw)
             for v in spec.controllers:
-                rows.append(reduce_run(res[v], base, p.draw, v, ctx, noise))
+                prim = None
+                for dg in diags:
+                    if dg == "kalman":
+                        rows.append(kalman_row(spec, ctx, res[(v, diags[0])], base, p.draw, v, noise, prim))
+                    else:
+                        rows.append({**reduce_run(res[(v, dg)], base, p.draw, v, ctx, noise), "diagnoser": dg})
+                        prim = rows[-1] if prim is None else prim
         if on_progress is not None:
             on_progress(len(batch))
         batch.clear()
@@ -113,9 +120,10 @@ def run_chunk(spec: CampaignSpec, start: int, stop: int, *, threads: int | None 
     for p in preps:
         if p.invalid:
             for v in spec.controllers:
-                row = draw_columns(p.draw)
-                row.update(empty_outcome(ctx), variant=v, status="invalid", reason=p.invalid)
-                rows.append(row)
+                for dg in diags:
+                    row = draw_columns(p.draw)
+                    row.update(empty_outcome(ctx), variant=v, diagnoser=dg, status="invalid", reason=p.invalid)
+                    rows.append(row)
             if on_progress is not None:
                 on_progress(1)
             continue
@@ -126,8 +134,55 @@ def run_chunk(spec: CampaignSpec, start: int, stop: int, *, threads: int | None 
         n_sims += len(p.sims)
     flush()
     order = {v: k for k, v in enumerate(spec.controllers)}
-    rows.sort(key=lambda r: (r["run_id"], order[r["variant"]]))
+    dorder = {d: k for k, d in enumerate(diags)}
+    rows.sort(key=lambda r: (r["run_id"], order[r["variant"]], dorder[r["diagnoser"]]))
     return rows_to_table(rows, spec.monitored, len(ctx.grid))
+
+
+#: columns of a Kalman row that describe the loop (the observer's FTC), not the diagnoser: NaN
+_LOOP_COLUMNS = ("t_rec", "t_rec10", "peak_dev_rel", "peak_u")
+
+
+def kalman_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant: str, noise, primary_row) -> dict:
+    """The Kalman baseline's row (theory §4.10) for a run: the diagnoser over the primary
+    observer's logged trajectory (``y``, ``u`` at ``log_dt``), reduced as the observer's rows are
+    (its bias estimates in place of ``f_hat``, its thresholds in place of ``J``); the loop columns
+    are NaN and ``detectable`` / ``size_ratio`` are the primary observer's (the Kalman filter has
+    no minimum detectable fault of its own)."""
+    import dataclasses
+
+    import numpy as np
+
+    from ..design.kalman import run_kalman
+    from .designs import kalman_for
+
+    if res.status != "ok" or base.status != "ok":
+        return {**reduce_run(res, base, draw, variant, ctx, noise), "diagnoser": "kalman"}
+    dkey, _ = plant_keys(spec, draw)
+    kd = kalman_for(spec, dkey, draw.J)
+    kr = run_kalman(kd, res.y, res.u, t0=float(res.t[0]), theta=res.scenario.theta)
+    h = np.asarray(kd.h)
+    pseudo = dataclasses.replace(res, f_hat=kr.b_hat, flag_times=kr.flag_times,
+                                 J=np.broadcast_to(h, kr.b_hat.shape).copy(),
+                                 observer=_KalmanAsObserver(draw.J, kd))
+    row = {**reduce_run(pseudo, base, draw, variant, ctx, noise), "diagnoser": "kalman"}
+    for c in _LOOP_COLUMNS + tuple(f"peak_dev_{m}" for m in spec.monitored):
+        row[c] = float("nan")
+    row["detectable"], row["size_ratio"] = primary_row["detectable"], primary_row["size_ratio"]
+    return row
+
+
+class _KalmanAsObserver:
+    """What :func:`reduce_run` reads of an observer, for the Kalman rows: ``J`` (the run's floor)
+    and a ``threshold`` whose ``J_floor`` is that floor, so that the ROC re-thresholds
+    ``|b_hat| J / h`` (the kernel-equivalent decision at the run's J)."""
+
+    def __init__(self, J: float, kd):
+        self.J = float(J)
+        self.threshold = self
+        self.J_floor = float(J)
+        self.kalman = kd
+
 
 
 # =============================================================================================
@@ -141,9 +196,13 @@ def preflight(spec: CampaignSpec) -> None:
         return
     draw = draw_run(spec, 0)
     dkey, _ = plant_keys(spec, draw)
-    for v in ("noftc",) + tuple(spec.controllers):
+    for v, dg in [("noftc", None)] + [(v, dg) for v in spec.controllers for dg in spec.detection.observer_diagnosers]:
         try:
-            designs_for(spec, dkey, draw.J, v)
+            designs_for(spec, dkey, draw.J, v, dg)
+            if "kalman" in spec.detection.diagnoser_list:
+                from .designs import kalman_for
+
+                kalman_for(spec, dkey, draw.J)
         except ForkliftFTCError as exc:
             msg = " ".join(str(exc).split())
             key = "controller_design" if "controller" in type(exc).__name__.lower() or \

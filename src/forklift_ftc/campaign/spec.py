@@ -75,6 +75,9 @@ Layout (every table and key optional except ``runs`` and ``seed``; units in brac
     J = 0.02                     # threshold on |f_hat| (a distribution; ROC covers a sweep anyway)
     T_d = 0.02                   # persistence [s]
     roc = {min = 1e-3, max = 1.0, count = 37}      # log-spaced thresholds stored for the ROC
+    threshold = "adaptive"       # or "fixed" (one diagnoser), or instead a list of diagnosers:
+    diagnosers = ["adaptive", "fixed", "robust", "kalman"]   # compared on the same draws (first: primary)
+    kalman = {x_ref = 0.1, u_ref = 0.1, bias_rate = 1.0}     # the Kalman baseline's tuning (theory §4.10)
 
     [faults]                     # one fault per faulty run, on a monitored sensor
     type = {dist = "choice", values = ["gain", "stuck", "bias", "drift", "noise", "dropout"]}
@@ -222,11 +225,31 @@ class DetectionSpec:
     threshold: str = "adaptive"
     #: noise level of the adaptive threshold in standard deviations
     n_sigma: float = 4.0
+    #: diagnosers compared on the same draws (:data:`DIAGNOSERS`); empty: ``(threshold,)``
+    diagnosers: tuple = ()
+    #: keywords of :func:`~forklift_ftc.design.kalman.design_kalman_diagnoser` for "kalman"
+    kalman: dict = field(default_factory=dict)
+
+    @property
+    def diagnoser_list(self) -> tuple:
+        """The compared diagnosers, the primary (an observer) first."""
+        return tuple(self.diagnosers) or (self.threshold,)
+
+    @property
+    def observer_diagnosers(self) -> tuple:
+        """The diagnosers that are the sliding-mode observer (each simulated)."""
+        return tuple(d for d in self.diagnoser_list if d != "kalman")
 
     @property
     def roc_thresholds(self) -> np.ndarray:
         """Thresholds ``J`` at which the per-run detection delay is stored, shape (roc_count,)."""
         return np.geomspace(self.roc_min, self.roc_max, self.roc_count)
+
+
+#: The diagnosers a campaign can compare (``[detection] diagnosers``): the observer with the
+#: fixed J, with the adaptive threshold (theory §4.8), with the robust gain and the adaptive
+#: threshold (§4.9), and the Kalman bias diagnoser (§4.10), run on the primary's trajectories.
+DIAGNOSERS = ("adaptive", "fixed", "robust", "kalman")
 
 
 @dataclass(frozen=True)

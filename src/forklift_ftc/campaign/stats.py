@@ -367,7 +367,7 @@ def status_counts(df) -> dict:
 
 
 def summarise(df, *, variants, thresholds, T_r: float = 8.0, n_runs: int | None = None, magnitude_bins: int = 4,
-              size_bins: int = 6, confidence: float = 0.95) -> dict:
+              size_bins: int = 6, confidence: float = 0.95, diagnosers=None) -> dict:
     """The whole summary of a campaign's rows (JSON-able; NaN as null, inf as "inf").
 
     Parameters
@@ -377,9 +377,21 @@ def summarise(df, *, variants, thresholds, T_r: float = 8.0, n_runs: int | None 
     thresholds : (nJ,) ROC thresholds of ``det_delay_grid``
     T_r : float, FTC switch-on time [s] (selects the runs of the comparison)
     n_runs : int, planned N (to flag a partial campaign)
+    diagnosers : sequence of str, optional
+        The compared diagnosers (``[detection] diagnosers``); the first (primary) gives every
+        statistic, and ``by_diagnoser`` holds each one's detection statistics and ROC (primary
+        controller, same draws).
     """
     variants = list(variants)
     primary = variants[0]
+    by_diag = {}
+    if diagnosers and "diagnoser" in df.columns:
+        diagnosers = list(diagnosers)
+        for d in diagnosers:
+            okd = df[(df["variant"] == primary) & (df["status"] == "ok") & (df["diagnoser"] == d)]
+            by_diag[d] = {"detection": detection_stats(okd, confidence), "roc": roc_table(okd, thresholds, confidence),
+                          "rethreshold_check": rethreshold_agreement(okd)}
+        df = df[df["diagnoser"] == diagnosers[0]]
     okp = df[(df["variant"] == primary) & (df["status"] == "ok")]
     per_variant = {}
     for v in variants:
@@ -399,4 +411,5 @@ def summarise(df, *, variants, thresholds, T_r: float = 8.0, n_runs: int | None 
         "roc": roc_table(okp, thresholds, confidence),
         "rethreshold_check": rethreshold_agreement(okp),
         "comparison": comparison_table(df, variants, T_r, confidence),
+        **({"diagnosers": diagnosers, "by_diagnoser": by_diag} if by_diag else {}),
     })

@@ -44,7 +44,7 @@ def result_schema(monitored, n_thresholds: int):
     import pyarrow as pa
 
     f64, b, s, i64 = pa.float64(), pa.bool_(), pa.string(), pa.int64()
-    cols = [("run_id", i64), ("variant", s), ("status", s), ("reason", s), ("fault_free", b),
+    cols = [("run_id", i64), ("variant", s), ("diagnoser", s), ("status", s), ("reason", s), ("fault_free", b),
             ("fault_type", s), ("fault_sensor", s), ("magnitude", f64), ("fault_param", f64), ("onset", f64),
             ("duration", f64), ("fault_end", f64), ("speed", f64), ("load_kg", f64), ("dA_norm", f64),
             ("dB_norm", f64), ("theta_on", b), ("theta_amp", f64), ("noise_sd", f64), ("ref_value", f64),
@@ -146,7 +146,8 @@ class CampaignStore:
             _atomic_write_bytes(root / "campaign.toml", spec_text.encode("utf-8"))
         _atomic_write_bytes(root / "campaign.json", json.dumps(spec.to_dict(), indent=2).encode("utf-8"))
         manifest = {"format": FORMAT, "name": spec.name, "spec_hash": spec.spec_hash, "spec": spec.results_dict(),
-                    "n_runs": spec.runs, "variants": list(spec.controllers), "monitored": list(spec.monitored),
+                    "n_runs": spec.runs, "variants": list(spec.controllers),
+                    "diagnosers": list(spec.detection.diagnoser_list), "monitored": list(spec.monitored),
                     "roc_thresholds": [float(x) for x in spec.detection.roc_thresholds], "created": _now(),
                     "complete": False, "chunks": []}
         store = cls(root, manifest)

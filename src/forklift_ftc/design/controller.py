@@ -424,20 +424,30 @@ def _synthesise(plant, mon, fault_gains, synth, alpha, K0, K, placed, check_faul
              **({"search": str(search_err)} if search_err is not None else {})}, np.array(sol.K_tot - K0))
 
 
+#: random-weight LQR starts of the search after the fixed ones (seeded: the design is deterministic)
+SEARCH_RANDOM_STARTS = 16
+
+
 def _lqr_starts(A, B, sc):
-    """LQR gains (Q = I, R = r I, r = 0.01, 1, 100, on the balanced plant) as search starts."""
+    """LQR gains on the balanced plant as search starts: ``Q = I``, ``R = r I`` for r = 0.01, 1,
+    100, then :data:`SEARCH_RANDOM_STARTS` with diagonal weights ``10^U(-2, 2)`` drawn from a fixed
+    seed."""
     import scipy.linalg as sla
 
     Ab, Bb = (A, B) if sc is None else (A * sc[:, None] / sc[None, :], B * sc[:, None])
     n, m = Bb.shape
+    rng = np.random.default_rng(20261215)
+    weights = [(f"LQR (Q = I, R = {r:g} I)", np.eye(n), r * np.eye(m)) for r in (1e-2, 1.0, 1e2)]
+    weights += [(f"LQR (random diagonal weights, seed 20261215, #{k + 1})", np.diag(10.0 ** rng.uniform(-2, 2, n)),
+                 np.diag(10.0 ** rng.uniform(-2, 2, m))) for k in range(SEARCH_RANDOM_STARTS)]
     out = []
-    for r in (1e-2, 1.0, 1e2):
+    for name, Q, R in weights:
         try:
-            X = sla.solve_continuous_are(Ab, Bb, np.eye(n), r * np.eye(m))
+            X = sla.solve_continuous_are(Ab, Bb, Q, R)
         except (ValueError, np.linalg.LinAlgError):
             continue
-        Kb = Bb.T @ X / r
-        out.append((f"LQR (Q = I, R = {r:g} I)", Kb if sc is None else Kb * sc[None, :]))
+        Kb = np.linalg.solve(R, Bb.T @ X)
+        out.append((name, Kb if sc is None else Kb * sc[None, :]))
     return out
 
 

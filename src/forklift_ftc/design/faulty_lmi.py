@@ -312,7 +312,10 @@ def search_faulty_loop_gain(plant, monitored, fault_gains, *, alpha: float, star
     ``-SEARCH_MARGIN alpha``, a hinge keeping the nominal loop's poles within ``SEARCH_RADIUS``
     times the first start's fastest (the gains stay bounded, the loop fits its sample rate), and
     a small pull toward ``K_s`` (the answer stays near the start, e.g. the pole-placed gain).
-    The first answer reaching ``alpha`` is returned, else the best reaching ``accept_alpha``.  Not a
+    The first answer reaching ``alpha`` is returned, else the best reaching ``accept_alpha``; where
+    no start reaches it with the aim ``alpha``, the starts are run again aiming lower
+    (``sqrt(alpha accept_alpha)``, then ``accept_alpha``): an unreachable aim spoils the local
+    search.  Not a
     certificate of non-existence: where every start fails, :class:`DesignError` gives the best
     point reached per loop.
 
@@ -346,19 +349,25 @@ def search_faulty_loop_gain(plant, monitored, fault_gains, *, alpha: float, star
     radius = SEARCH_RADIUS * float(np.abs(np.linalg.eigvals(A - B @ np.asarray(starts[0][1], dtype=float)
                                                              .reshape(m, n))).max())
     tried, best, kept = [], None, None
-    for name, K_s in starts:
-        K_s = np.asarray(K_s, dtype=float).reshape(m, n)
-        f = _search_objective(A, B, gammas, K_s, SEARCH_MARGIN * alpha, radius, m, n)
-        res = so.minimize(f, K_s.ravel(), jac=True, method="L-BFGS-B", options={"maxiter": max_iter})
-        K = res.x.reshape(m, n)
-        worst = {lab: float(np.linalg.eigvals(A - B @ K @ G).real.max()) for (lab, _, _, _), G in zip(cases, gammas)}
-        top = max(worst.values())
-        tried.append((name, top))
-        if best is None or top < best[0]:
-            best = (top, worst)
-        if np.isfinite(top) and top <= -accept * (1.0 - DECAY_RTOL) and (kept is None or top < kept[0]):
-            kept = (top, K, worst, name, int(res.nit))
-        if kept is not None and kept[0] <= -alpha * (1.0 - DECAY_RTOL):
+    # aim at alpha, then (continuation) lower: an unreachable aim spoils the local search
+    aims = [alpha] if accept >= alpha else [alpha, float(np.sqrt(alpha * accept)), accept]
+    for aim in aims:
+        for name, K_s in starts:
+            K_s = np.asarray(K_s, dtype=float).reshape(m, n)
+            f = _search_objective(A, B, gammas, K_s, SEARCH_MARGIN * aim, radius, m, n)
+            res = so.minimize(f, K_s.ravel(), jac=True, method="L-BFGS-B", options={"maxiter": max_iter})
+            K = res.x.reshape(m, n)
+            worst = {lab: float(np.linalg.eigvals(A - B @ K @ G).real.max())
+                     for (lab, _, _, _), G in zip(cases, gammas)}
+            top = max(worst.values())
+            tried.append((f"{name}, aim {aim:.3g}", top))
+            if best is None or top < best[0]:
+                best = (top, worst)
+            if np.isfinite(top) and top <= -accept * (1.0 - DECAY_RTOL) and (kept is None or top < kept[0]):
+                kept = (top, K, worst, name, int(res.nit))
+            if kept is not None and kept[0] <= -alpha * (1.0 - DECAY_RTOL):
+                break
+        if kept is not None:
             break
     if kept is not None:
         _, K, worst, name, nit = kept
