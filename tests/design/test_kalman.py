@@ -81,3 +81,37 @@ def test_other_plant_and_refusals():
         design_kalman_diagnoser(plant, ["r"], dt=1e-2, bias_rate=0.0)
     with pytest.raises(ArgumentTypeError, match="y must be"):
         run_kalman(kd, np.zeros((10, 3)), np.zeros((10, 2)))
+
+
+def test_equals_a_reference_implementation():
+    """The compiled loop equals a plain NumPy Kalman filter on a small case, and the steady-state
+    gain equals the limit of the Riccati recursion iterated from P = Q (independent of scipy's
+    DARE solver)."""
+    plant = ff.LinearPlant(A=[[-1.0, 2.0], [0.0, -3.0]], B=[[0.0], [1.0]], C=np.eye(2), sensor_names=["a", "b"])
+    kd = design_kalman_diagnoser(plant, ["a"], dt=0.01, uncertainty=UncertaintySet(dA_radius=0.2),
+                                 noise_floor=0.01, J=0.0, T_d=0.0, n_sigma=1.0)
+    Aa, Ca, Q, R = kd.Aa, kd.Ca, kd.Q, kd.R
+    P = Q.copy()
+    for _ in range(20000):
+        S = Ca @ P @ Ca.T + R
+        P = Aa @ (P - P @ Ca.T @ np.linalg.solve(S, Ca @ P)) @ Aa.T + Q
+    K_ref = P @ Ca.T @ np.linalg.inv(Ca @ P @ Ca.T + R)
+    np.testing.assert_allclose(kd.K, K_ref, rtol=1e-6, atol=1e-12)
+    rng = np.random.default_rng(7)
+    N = 400
+    y = rng.normal(size=(N, 2)) * 0.01 + np.where(np.arange(N)[:, None] >= 200, [0.3, 0.0], 0.0)
+    y[50, 1] = np.nan                                                    # a dropout of the trusted sensor
+    u = rng.normal(size=(N, 1))
+    kr = run_kalman(kd, y, u)
+    x = np.zeros(3)
+    ref = np.empty((N, 1))
+    for k in range(N):
+        r = np.where(np.isnan(y[k]), 0.0, y[k] - Ca @ x)
+        x = x + kd.K @ r
+        ref[k] = x[2:]
+        x = Aa @ x + kd.Ba @ u[k]
+    np.testing.assert_allclose(kr.b_hat, ref, rtol=1e-12, atol=1e-14)
+    above = np.abs(ref[:, 0]) > kd.h[0]
+    assert above.any()
+    first = np.argmax(above)
+    assert kr.flag_times[0] == pytest.approx(kr.t[first])               # T_d = 0: the first sample above h
