@@ -46,6 +46,11 @@ def _nonneg_float(text: str) -> float:
     return _number_arg(text, positive=False)
 
 
+
+#: names of forklift_ftc.models.literature's plants, for --literature (kept in step by a test)
+LITERATURE_NAMES = ("dc-motor", "pitch", "b747", "b747-heading", "quadruple-tank", "pendulum", "helicopter",
+                    "mass-chain")
+
 def build_parser() -> argparse.ArgumentParser:
     from .design.observer import OBSERVER_PRESETS
 
@@ -86,8 +91,12 @@ def build_parser() -> argparse.ArgumentParser:
     src = d.add_mutually_exclusive_group()
     src.add_argument("--config", type=Path, help="scenario file (default: the paper's design)")
     src.add_argument("--plant", type=Path, help="plant file (matrices + names, optional monitored)")
+    src.add_argument("--literature", choices=LITERATURE_NAMES, metavar="NAME",
+                     help="a plant from the literature (forklift_ftc.models.literature): "
+                          + ", ".join(LITERATURE_NAMES) + " (monitored: --monitored, default its first sensor)")
     d.add_argument("--monitored", help="comma-separated monitored sensors (with --plant)")
-    d.add_argument("--dt", type=_positive_float, default=1e-4, help="sample step for the loop gain (with --plant)")
+    d.add_argument("--dt", type=_positive_float, default=1e-4,
+                   help="sample step for the loop gain (with --plant or --literature)")
     d.add_argument("--compare", action="store_true", help="also compare Algorithm A with Algorithm B (LMI)")
     d.add_argument("--alpha", type=_positive_float, default=2.0, help="decay rate of Algorithm B (with --compare)")
     d.add_argument("--dA-radius", type=_nonneg_float, default=None,
@@ -105,6 +114,9 @@ def build_parser() -> argparse.ArgumentParser:
     src = c.add_mutually_exclusive_group()
     src.add_argument("--config", type=Path, help="scenario file (default: the paper plant)")
     src.add_argument("--plant", type=Path, help="plant file (matrices + names, optional monitored)")
+    src.add_argument("--literature", choices=LITERATURE_NAMES, metavar="NAME",
+                     help="a plant from the literature (forklift_ftc.models.literature): "
+                          + ", ".join(LITERATURE_NAMES) + " (monitored: --monitored, default its first sensor)")
     c.add_argument("--monitored", help="comma-separated monitored sensors")
     c.add_argument("--per-sensor", action="store_true",
                    help="also check the paper-literal per-sensor modules (eqs 9-10)")
@@ -212,6 +224,11 @@ def _plant_and_monitored(args):
     scn = None
     if getattr(args, "plant", None) is not None:
         plant, mon = load_plant_file(args.plant)
+    elif getattr(args, "literature", None) is not None:
+        from .models.literature import LITERATURE_PLANTS
+
+        plant = LITERATURE_PLANTS[args.literature]()
+        mon = (plant.sensor_names[0],)
     else:
         scn = load_config(args.config) if args.config else paper_scenario("S1")
         plant, mon = scn.plant, scn.monitored
@@ -293,7 +310,12 @@ def _cmd_design(args) -> int:
             ctrl = design_controller(plant, observer=obs, **opts)
         reports.append(ctrl.report)
     elif scn is None and plant.n_sensors == plant.n_states:
-        reports.append(design_controller(plant, monitored=mon, check_faulty_loops=False, dt=args.dt).report)
+        from .errors import DesignError
+
+        try:          # the default design (the faulty-loop search where pole placement fails, theory §5.9)
+            reports.append(design_controller(plant, monitored=mon, dt=args.dt).report)
+        except DesignError:                          # report the failing checks instead of stopping
+            reports.append(design_controller(plant, monitored=mon, check_faulty_loops=False, dt=args.dt).report)
     if args.compare:
         from .design.lmi import compare_observer_designs
 

@@ -261,3 +261,24 @@ def test_balance_is_powers_of_two_and_identity_on_the_forklift():
     paper = ff.paper.paper_plant()
     s = balance(paper.A, paper.B, paper.C)
     assert np.all(np.log2(s) == np.round(np.log2(s))) and max(s.max(), 1 / s.min()) <= 2 ** 10
+
+
+def test_cli_literature_plants():
+    """forklift-ftc design / check --literature NAME: the same plants, named as in the library."""
+    import json
+
+    from forklift_ftc.cli import LITERATURE_NAMES
+    from forklift_ftc.models.literature import LITERATURE_PLANTS
+    from tests.helpers import run_cli
+
+    assert set(LITERATURE_NAMES) == set(LITERATURE_PLANTS)
+    code, out, err = run_cli(["design", "--literature", "helicopter", "--monitored", "vx", "--dt", "1e-2", "--json"])
+    assert code == 0, err
+    reports = json.loads(out)
+    ctrl = reports[1]["quantities"]
+    assert ctrl["faulty_loop_synthesis"]["method"].startswith("search")
+    assert all(c["passed"] for r in reports for c in r["checks"])
+    code, out, err = run_cli(["check", "--literature", "pitch", "--monitored", "theta"])
+    assert code == 1 and "FAIL" in out
+    code, out, err = run_cli(["design", "--literature", "nosuch"])
+    assert code == 2 and "invalid choice" in err
