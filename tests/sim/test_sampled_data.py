@@ -89,6 +89,52 @@ def test_gain_fault_diagnosed_at_real_sensor_rates(paper, dt):
     np.testing.assert_allclose(d.f_hat, res.f_hat, rtol=0, atol=1e-10)
 
 
+@pytest.fixture(scope="module")
+def s1_fast_log():
+    """S1 simulated at 1e-4 (the loop at 10 kHz) and logged every step: a log to decimate."""
+    scn = ff.paper.paper_scenario("S1", dt=1e-4)
+    return scn, ff.simulate(scn, log_every=1)
+
+
+@pytest.mark.parametrize("T", [1e-3, 2e-3, 5e-3, 1e-2])
+def test_log_of_a_faster_loop_decimated_to_sensor_rates(s1_fast_log, T):
+    """A 10 kHz loop's log decimated to 1 kHz .. 100 Hz: its input moved within each sample, which
+    the pole-placed observer reads as a fault of p and delta; the robust gain with the input
+    directions (theory §4.9) keeps that error out: gamma flagged within 2 T_d + one sample of the
+    onset, p and delta healthy."""
+    scn, res = s1_fast_log
+    k = int(round(T / 1e-4))
+    y, u = res.y[::k], res.u[::k]
+    rob = ff.design_observer(scn.plant, scn.monitored, dt=T, gain_synthesis="robust", robust_input_weight=100.0)
+    d = ff.diagnose(rob, y, u, theta=scn.theta)
+    assert 4.0 <= d.flag_times[0] <= 4.0 + 2 * rob.T_d + T + 1e-9
+    assert np.isnan(d.flag_times[1]) and np.isnan(d.flag_times[2])
+    q = rob.report.quantities["gain_synthesis"]
+    assert q["input_weight"] == 100.0 and q["hinf_robust"] < q["hinf_pole_placed"]
+    placed = ff.diagnose(ff.design_observer(scn.plant, scn.monitored, dt=T), y, u, theta=scn.theta)
+    assert np.isfinite(placed.flag_times[1:]).any()          # the failure the robust gain removes
+
+
+@pytest.mark.parametrize("name, sensor", [("S2", 1), ("S3", 2), ("S6", 2)])
+def test_other_faults_in_a_decimated_log(name, sensor):
+    """The same on the stuck, bias and dropout scenarios at 100 Hz: only the faulty sensor flagged,
+    at the simulation's flag time to one sample (theory §4.9; the pole-placed observer flags the
+    others too)."""
+    scn = ff.paper.paper_scenario(name, dt=1e-4)
+    res = ff.simulate(scn, log_every=1)
+    T = 1e-2
+    k = int(round(T / 1e-4))
+    rob = ff.design_observer(scn.plant, scn.monitored, dt=T, gain_synthesis="robust", robust_input_weight=100.0)
+    d = ff.diagnose(rob, res.y[::k], res.u[::k], theta=scn.theta)
+    assert abs(d.flag_times[sensor] - res.flag_times[sensor]) <= T + 1e-9
+    assert np.isnan(np.delete(d.flag_times, sensor)).all()
+
+
+def test_robust_input_weight_needs_the_robust_gain(paper):
+    with pytest.raises(ParameterError, match="gain_synthesis='robust'"):
+        ff.design_observer(paper, ["gamma", "p", "delta"], dt=1e-3, robust_input_weight=10.0)
+
+
 def test_design_report_states_the_slowest_sample_time(paper):
     obs = ff.design_observer(paper, ["gamma", "p", "delta"], dt=1e-3)
     q = obs.report.quantities

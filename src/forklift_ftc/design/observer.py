@@ -275,6 +275,9 @@ def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dic
     alpha = as_float("alpha", alpha, low=0.0, low_open=True)
     if o.gain_synthesis not in GAIN_SYNTHESES:
         raise ParameterError(f"gain_synthesis must be one of {GAIN_SYNTHESES}, got {o.gain_synthesis!r}")
+    if as_float("robust_input_weight", o.robust_input_weight, low=0.0) > 0 and o.gain_synthesis != "robust":
+        raise ParameterError("robust_input_weight weighs the input directions of the robust gain: it needs "
+                             "gain_synthesis='robust'")
     if o.gain_synthesis != "place" and method == "B":
         raise ParameterError(f"gain_synthesis={o.gain_synthesis!r} chooses Algorithm A's gain Lo (theory §4.9); "
                              "method B computes its gain by its own LMI")
@@ -326,7 +329,7 @@ def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dic
     Lo = -res.K.T                                             # (n, |Hs|)
     robust = None
     if o.gain_synthesis == "robust":                          # step 2 by the LMI of §4.9
-        Lo, robust, poles = _robust_lo(plant, aug, C_h, Lo, poles, o.uncertainty)
+        Lo, robust, poles = _robust_lo(plant, aug, C_h, Lo, poles, o.uncertainty, float(o.robust_input_weight))
     L_ES = np.zeros((n, p))                                   # step 3
     L_ES[:, list(aug.healthy)] = Lo
     T = np.block([[np.eye(n), L_ES], [np.zeros((p, n)), np.eye(p)]])
@@ -386,9 +389,10 @@ def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dic
                           method="A")
 
 
-def _robust_lo(plant, aug, C_h, Lo_placed, poles, uncertainty):
+def _robust_lo(plant, aug, C_h, Lo_placed, poles, uncertainty, input_weight: float = 0.0):
     """``(Lo, report entry, eig(A11))`` of the robust gain of theory §4.9, compared with the
-    pole-placed ``Lo_placed`` on the same model-error directions."""
+    pole-placed ``Lo_placed`` on the same directions (the model error's rows, and the input
+    directions ``B_j / ||B_j||`` weighted by ``input_weight``)."""
     from .robust import ROBUST_DECAY, ROBUST_RADIUS, hinf_norm, robust_healthy_gain
 
     n = plant.n_states
@@ -401,6 +405,11 @@ def _robust_lo(plant, aug, C_h, Lo_placed, poles, uncertainty):
         rows = sorted(set(ra) | set(rb)) or list(range(n))
         why = "the rows of the uncertainty set's dA and dB"
     E = np.eye(n)[:, rows]
+    if input_weight > 0:
+        Bn = np.linalg.norm(plant.B, axis=0)
+        cols = [j for j in range(plant.n_inputs) if Bn[j] > 0]
+        E = np.hstack([E, input_weight * plant.B[:, cols] / Bn[cols]])
+        why += f", and the input directions B_j / ||B_j|| weighted by {input_weight:g}"
     C_S = plant.C[list(aug.monitored), :]
     pa = np.asarray(poles, dtype=complex)
     alpha, radius = ROBUST_DECAY * float(np.abs(pa.real).min()), ROBUST_RADIUS * float(np.abs(pa).max())
@@ -409,6 +418,7 @@ def _robust_lo(plant, aug, C_h, Lo_placed, poles, uncertainty):
     h_rob, _ = hinf_norm(plant.A + aug.a_f * rg.Lo @ C_h, E, C_S, zero)
     h_pl, _ = hinf_norm(plant.A + aug.a_f * Lo_placed @ C_h, E, C_S, zero)
     entry = {"method": "robust: H-infinity LMI (theory §4.9)", "directions": why, "rows": rows,
+             "input_weight": input_weight,
              "gamma_bound": rg.gamma, "hinf_robust": float(h_rob), "hinf_pole_placed": float(h_pl),
              "region": f"Re <= -{alpha:.4g}, |s| <= {radius:.4g}", "eigenvalues": rg.eigenvalues,
              "norm_Lo_robust": float(np.linalg.norm(rg.Lo, 2)), "norm_Lo_pole_placed": float(np.linalg.norm(Lo_placed, 2)),

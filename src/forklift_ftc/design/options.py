@@ -140,6 +140,12 @@ class ObserverOptions(DesignOptions):
         reconstruction, with the eigenvalues kept in ``Re <= -0.5 min|Re poles|``,
         ``|s| <= 1.5 max|poles|``; the report's ``gain_synthesis`` quantity compares it with the
         pole-placed gain.  Not with method B.
+    robust_input_weight : float
+        With ``gain_synthesis="robust"``: the weight of the input directions ``B_j / ||B_j||``
+        among the robust gain's directions, relative to a unit state row (default 0: none).
+        Errors that enter with the input (a log recorded slower than the loop that computed its
+        input, whose input moved within each sample; an actuator's error) are then kept out of
+        the reconstruction (theory §4.9).
     """
 
     a_f: float | None = None
@@ -162,6 +168,7 @@ class ObserverOptions(DesignOptions):
     uncertainty: object = None
     n_sigma: float = 4.0
     gain_synthesis: str = "place"
+    robust_input_weight: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
