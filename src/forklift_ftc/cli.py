@@ -108,6 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Algorithm A's healthy-sensor gain: pole placement, or the robust LMI of theory §4.9 "
                         "(minimum H-infinity gain from the model error to the reconstruction; its rows from "
                         "--dA-radius/--dB-radius, every row without them)")
+    d.add_argument("--robust-input-weight", type=_nonneg_float, default=None,
+                   help="with --gain-synthesis robust: weight of the input directions (errors entering with "
+                        "the input, e.g. a log slower than its loop), relative to a state row (theory §4.9)")
     d.add_argument("--json", action="store_true", help="print the reports as JSON")
 
     c = sub.add_parser("check", help="existence checks with verdicts (exit 1 if a condition fails)")
@@ -295,6 +298,8 @@ def _cmd_design(args) -> int:
     unc = None if args.dA_radius is None else UncertaintySet(dA_radius=args.dA_radius, dB_radius=args.dB_radius,
                                                              noise_sd=args.noise_sd)
     extra = {} if args.gain_synthesis is None else {"gain_synthesis": args.gain_synthesis}
+    if args.robust_input_weight is not None:
+        extra["robust_input_weight"] = args.robust_input_weight
     if extra and unc is not None:
         extra["uncertainty"] = unc                   # the model error's rows for the robust gain (§4.9)
     if scn is not None:

@@ -106,3 +106,16 @@ def test_cli_design_robust_gain():
     reports = json.loads(out)
     q = reports[0]["quantities"]["gain_synthesis"]
     assert q["hinf_robust"] < q["hinf_pole_placed"] and q["solver"] in ("CLARABEL", "SCS")
+
+
+def test_cli_design_robust_input_weight():
+    import json
+
+    from tests.helpers import run_cli
+
+    code, out, err = run_cli(["design", "--gain-synthesis", "robust", "--robust-input-weight", "100", "--json"])
+    assert code == 0, err
+    q = json.loads(out)[0]["quantities"]["gain_synthesis"]
+    assert q["input_weight"] == 100.0 and "input directions" in q["directions"]
+    code, out, err = run_cli(["design", "--robust-input-weight", "100"])
+    assert code == 2 and "gain_synthesis='robust'" in err and "Traceback" not in err
