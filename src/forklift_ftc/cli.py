@@ -139,6 +139,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--input-hold", choices=("zoh", "foh"), default="zoh",
                    help="how u moved between log samples: held (zoh, default: commanded at the log's rate) or "
                         "linear (foh: a log recorded slower than the loop)")
+    g.add_argument("--kalman", action="store_true",
+                   help="also run the Kalman bias filter baseline (theory §4.10) over the log and print its flags "
+                        "(CSV logs)")
+    g.add_argument("--kalman-ref", type=_positive_float, default=1.0,
+                   help="typical ||x|| and ||u|| that turn the uncertainty radii into the filter's process noise "
+                        "(with --kalman; default 1)")
     g.add_argument("--signals", type=Path, metavar="MAP.toml",
                    help="signal map: read a field log of any format (CSV, Parquet, MF4, CAN asc/blf/candump/trc) "
                         "through it, resampled onto dt (forklift_ftc.io.signals); without it: the CSV layout above")
@@ -362,6 +368,10 @@ def _cmd_diagnose(args) -> int:
 
     plant, mon, scn = _plant_and_monitored(args)
     if args.signals is not None:
+        if args.kalman:
+            from .errors import ParameterError
+
+            raise ParameterError("--kalman runs on CSV logs (without --signals) for now")
         return _diagnose_field_log(args, plant, mon, scn)
     given = [o for o, v in (("--dbc", args.dbc), ("--format", args.format), ("--dt", args.dt),
                             ("--timeout", args.timeout), ("--order-tolerance", args.order_tolerance),
@@ -380,6 +390,17 @@ def _cmd_diagnose(args) -> int:
                "flags": {s: (None if not np.isfinite(ft) else float(ft)) for s, ft in zip(res.sensors, res.flag_times)},
                "faulty": res.faulty(), "max_abs_fhat": {s: float(np.nanmax(np.abs(res.f_hat[:, j])))
                                                          for j, s in enumerate(res.sensors)}}
+    if args.kalman:
+        from .design.kalman import design_kalman_diagnoser, run_kalman
+
+        kd = design_kalman_diagnoser(plant, mon, dt=dt, uncertainty=opts.get("uncertainty"), J=obs.J, T_d=obs.T_d,
+                                     x_ref=args.kalman_ref, u_ref=args.kalman_ref)
+        kr = run_kalman(kd, y, u, t0=float(t[0]), theta=scn.theta if scn is not None else None)
+        verdict["kalman"] = {"flags": {s: (None if not np.isfinite(ft) else float(ft))
+                                       for s, ft in zip(kd.monitored_names, kr.flag_times)},
+                             "thresholds": {s: float(h) for s, h in zip(kd.monitored_names, kd.h)},
+                             "max_abs_b": {s: float(np.nanmax(np.abs(kr.b_hat[:, j])))
+                                           for j, s in enumerate(kd.monitored_names)}}
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         res.to_dataframe().to_csv(args.out / "diagnosis.csv")
@@ -390,6 +411,13 @@ def _cmd_diagnose(args) -> int:
             ft = verdict["flags"][s]
             print(f"{s:>12}: " + (f"FAULT flagged at {ft:.4f} s" if ft is not None else "healthy") +
                   f"  (max |f_hat| = {verdict['max_abs_fhat'][s]:.4g})")
+        if args.kalman:
+            print("Kalman bias filter (theory §4.10):")
+            kv = verdict["kalman"]
+            for s in kv["flags"]:
+                ft = kv["flags"][s]
+                print(f"{s:>12}: " + (f"FAULT flagged at {ft:.4f} s" if ft is not None else "healthy") +
+                      f"  (max |b| = {kv['max_abs_b'][s]:.4g}, threshold {kv['thresholds'][s]:.4g})")
     return 0
 
 

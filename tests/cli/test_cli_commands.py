@@ -69,6 +69,13 @@ def test_cli_diagnose_a_simulated_log(tmp_path, capsys):
     assert abs(verdict["flags"]["p"] - 4.02) < 0.05
     assert (tmp_path / "diag" / "diagnosis.csv").exists()
     assert main(["diagnose", "--log", str(tmp_path / "missing.csv")]) == 2
+    # the Kalman baseline beside the observer (theory §4.10): the same verdict on this log
+    assert main(["diagnose", "--log", str(out / "s2_noftc.csv"), "--config", str(cfg), "--json", "--kalman"]) == 0
+    kv = json.loads(capsys.readouterr().out)["kalman"]
+    assert kv["flags"]["p"] is not None and abs(kv["flags"]["p"] - 4.02) < 0.05
+    assert kv["flags"]["gamma"] is None and kv["flags"]["delta"] is None
+    assert main(["diagnose", "--log", str(out / "s2_noftc.csv"), "--config", str(cfg), "--kalman",
+                 "--signals", str(cfg)]) == 2
 
 
 @pytest.mark.slow
