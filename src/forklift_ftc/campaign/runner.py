@@ -20,7 +20,7 @@ import threading
 import time
 
 from ..errors import ConfigError, ForkliftFTCError, ParameterError
-from .designs import PreparedRun, designs_for, plant_keys, prepare_run
+from .designs import PreparedRun, designs_for, kalman_for, plant_keys, prepare_run
 from .draws import (
            STREAMS,
            RunDraw,
@@ -154,7 +154,6 @@ def kalman_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant:
     import numpy as np
 
     from ..design.kalman import run_kalman
-    from .designs import kalman_for
 
     if res.status != "ok" or base.status != "ok":
         return {**reduce_run(res, base, draw, variant, ctx, noise), "diagnoser": "kalman"}
@@ -164,7 +163,7 @@ def kalman_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant:
     h = np.asarray(kd.h)
     pseudo = dataclasses.replace(res, f_hat=kr.b_hat, flag_times=kr.flag_times,
                                  J=np.broadcast_to(h, kr.b_hat.shape).copy(),
-                                 observer=_KalmanAsObserver(draw.J, kd))
+                                 observer=_KalmanAsObserver(draw.J))
     row = {**reduce_run(pseudo, base, draw, variant, ctx, noise), "diagnoser": "kalman"}
     for c in _LOOP_COLUMNS + tuple(f"peak_dev_{m}" for m in spec.monitored):
         row[c] = float("nan")
@@ -177,12 +176,10 @@ class _KalmanAsObserver:
     and a ``threshold`` whose ``J_floor`` is that floor, so that the ROC re-thresholds
     ``|b_hat| J / h`` (the kernel-equivalent decision at the run's J)."""
 
-    def __init__(self, J: float, kd):
+    def __init__(self, J: float):
         self.J = float(J)
         self.threshold = self
         self.J_floor = float(J)
-        self.kalman = kd
-
 
 
 # =============================================================================================
@@ -199,15 +196,17 @@ def preflight(spec: CampaignSpec) -> None:
     for v, dg in [("noftc", None)] + [(v, dg) for v in spec.controllers for dg in spec.detection.observer_diagnosers]:
         try:
             designs_for(spec, dkey, draw.J, v, dg)
-            if "kalman" in spec.detection.diagnoser_list:
-                from .designs import kalman_for
-
-                kalman_for(spec, dkey, draw.J)
         except ForkliftFTCError as exc:
             msg = " ".join(str(exc).split())
             key = "controller_design" if "controller" in type(exc).__name__.lower() or \
                 "faulty" in msg or "K0" in msg else "observer"
             raise ConfigError(f"{spec.source}: [{key}] the nominal design fails: {msg}") from None
+    if "kalman" in spec.detection.diagnoser_list:
+        try:
+            kalman_for(spec, dkey, draw.J)
+        except ForkliftFTCError as exc:
+            raise ConfigError(f"{spec.source}: [detection] kalman: the nominal design fails: "
+                              f"{' '.join(str(exc).split())}") from None
 
 
 def _chunk_task(spec: CampaignSpec, start: int, stop: int, threads):

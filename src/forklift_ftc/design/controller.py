@@ -378,9 +378,10 @@ def _synthesise(plant, mon, fault_gains, synth, alpha, K0, K, placed, check_faul
     check off a failure keeps the pole-placed gain and reports the verdict."""
     from .faulty_lmi import search_faulty_loop_gain, synthesise_faulty_loop_gain
 
+    from .defaults import plant_frequency
+
     A, B = plant.A, plant.B
-    omega = float(np.abs(np.linalg.eigvals(A)).max())
-    omega = omega if omega > 0 else 1.0
+    omega = plant_frequency(A)[0]                   # omega_p (1 rad/s where every eigenvalue is 0)
     # the decay rate asked: given, or 0.1 omega_p aimed at and 0.01 omega_p accepted by the search
     accept = None if alpha is not None else 0.01 * omega
     alpha = 0.1 * omega if alpha is None else as_float("faulty_loop_alpha", alpha, low=0.0)

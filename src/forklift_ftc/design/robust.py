@@ -156,5 +156,5 @@ def hinf_norm(As, Bs, Cs, Ds, *, points: int = 600) -> tuple[float, float]:
         else:
             a = c
     w = 0.5 * (a + b)
-    best = max(float(vals[k]), sig(w))
-    return best, float(w if sig(w) >= vals[k] else ws[k])
+    sw = sig(w)
+    return (sw, float(w)) if sw >= vals[k] else (float(vals[k]), float(ws[k]))
