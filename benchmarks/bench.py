@@ -259,8 +259,8 @@ def main():
     t_batch_euler = time_it(lambda: simulate_batch(scns_e, observers=obs_n, controllers=ctrl_n, log_every=100,
                                                    engine="simd"), repeat=2)
     ns_batch_euler = t_batch_euler / steps_batch * 1e9
-    # the same batch with white noise on all six sensors (counter-based streams filled in the
-    # kernels' layout, runtime.rng) and, separately, with the uncertainty-aware threshold (§4.8)
+    # the same batch with white noise on all six sensors (counter-based streams drawn inside the
+    # lane kernel, runtime.rng.fill_pair) and, separately, with the uncertainty-aware threshold (§4.8)
     sensors = scn.plant.sensor_names
     scns_n = [s.replace(faults=s.faults + tuple(ff.faults.Noise(x, sd=1e-3, seed=7 * r + j)
                                                for j, x in enumerate(sensors))) for r, s in enumerate(scns)]
@@ -350,7 +350,7 @@ def main():
               f"scalar batch {ns_batch_scalar / floor_batch:.1f}x; simd vs scalar batch **{ns_batch_scalar / ns_batch:.1f}x** faster",
               f"- exact (ZOH) sampled-data step vs the forward-Euler step, simd batch: **{ns_batch / ns_batch_euler:.2f}x** "
               "(the exact truth and observer model make A's structural zeros dense)",
-              f"- noisy vs noise-free simd batch (white noise on all six sensors, one counter-based stream each): "
+              f"- noisy vs noise-free simd batch (white noise on all six sensors, one counter-based stream each, drawn in the kernel by the ziggurat): "
               f"**{ns_batch_noise / ns_batch:.2f}x** ({ns_batch_noise:.1f} against {ns_batch:.1f} ns per scenario-step; target <= 1.5x)",
               f"- adaptive threshold (theory §4.8) vs fixed J, simd batch: **{ns_batch_thr / ns_batch:.2f}x** "
               f"({ns_batch_thr:.1f} ns per scenario-step)",

@@ -15,7 +15,7 @@ from tests.helpers import paper_case
 
 def test_streams_do_not_depend_on_chunking_or_layout():
     whole = rng.samples(7, 0, 5000)
-    parts = np.concatenate([rng.samples(7, 0, 1234), rng.samples(7, 1234, 3000), rng.samples(7, 4234, 766)])
+    parts = np.concatenate([rng.samples(7, 0, 1233), rng.samples(7, 1233, 3001), rng.samples(7, 4234, 766)])
     np.testing.assert_array_equal(whole, parts)
     keys = np.array([rng.stream_key(s) for s in (3, 7, 11, 13, 17)], dtype=np.uint64)
     wide = np.empty((2, 5000, 5))                  # the lane layout: several streams per group
@@ -35,7 +35,37 @@ def test_samples_are_standard_normal_and_white():
         assert abs(np.corrcoef(z[:-lag], z[lag:])[0, 1]) < 5 / np.sqrt(z.size)
     other = rng.samples(20241216, 0, z.size)
     assert abs(np.corrcoef(z, other)[0, 1]) < 5 / np.sqrt(z.size)
-    assert np.abs(z).max() < 6.9                      # the 32-bit uniforms bound |z| by 6.8
+    assert np.abs(z).max() < 9.7                      # the tail's 32-bit uniforms bound |z| by 9.7
+
+
+def test_ziggurat_tables_close_and_the_tail_has_its_mass():
+    """The layers of the ziggurat (R, V solved for 1024 layers): each of area V, the recursion
+    from X[1] = R ends at the top (x = 0), and the sample's mass beyond R and in the far tail is
+    the normal's (the wedge and tail steps are exact, not only the common case)."""
+    from scipy.special import erfc
+
+    R, V = float(rng.ZIG_R), float(rng.ZIG_V)
+    X, F = rng.ZIG_X, rng.ZIG_F
+    assert V == pytest.approx(R * np.exp(-R * R / 2) + np.sqrt(np.pi / 2) * erfc(R / np.sqrt(2)), rel=1e-12)
+    top = rng.ZIG_LAYERS - 1
+    assert X[top] * (1.0 - F[top]) == pytest.approx(V, rel=1e-9)       # the last layer closes
+    assert np.all(np.diff(X) < 0) and X[-1] == 0.0 and X[0] * F[1] == pytest.approx(V, rel=1e-14)
+    z = rng.samples(5, 0, 4_000_000)
+    for t in (1.0, 3.0, R, 4.5):
+        expect = erfc(t / np.sqrt(2)) * z.size
+        assert abs(np.sum(np.abs(z) > t) - expect) < 5 * np.sqrt(expect) + 1, t
+
+
+def test_the_numpy_fallback_draws_the_same_stream():
+    """``NUMBA_DISABLE_JIT`` runs the NumPy version: the same samples (the common case to the bit;
+    the wedge and tail steps, about 0.4 % of them, to rounding)."""
+    keys = np.array([rng.stream_key(s) for s in (1, 2, 3)], dtype=np.uint64)
+    idx = np.array([[0, 2, -1], [1, 0, 2]])
+    a, b = np.empty((2, 60_001, 3)), np.empty((2, 60_001, 3))
+    rng.fill_streams(keys, idx, 12_345, a)
+    rng._fill_streams_numpy(keys, idx, 12_345, b)
+    assert np.abs(a - b).max() <= 1e-12 and np.mean(a == b) > 0.99
+    assert not a[0, :, 2].any()
 
 
 def test_lane_log_matches_the_c_library():

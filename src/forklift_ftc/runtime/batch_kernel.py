@@ -89,7 +89,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 15
+GENERATOR_VERSION = 16
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks
@@ -462,11 +462,11 @@ class _Gen:
                 if _is_literal(col):
                     j = int(float(col))
                     if 0 <= j < nn:
-                        nz = self.let(f"nzc[U((kk * {nn} + {j}) * {self.L} + l)]", "nzj")
+                        nz = self.let(f"nzb[U(nzo + {j * self.L} + l)]", "nzj")
                 else:
                     nz = self.let("0.0", "nz")
                     for j in range(nn):
-                        cand = self.let(f"nzc[U((kk * {nn} + {j}) * {self.L} + l)]", "nzj")
+                        cand = self.let(f"nzb[U(nzo + {j * self.L} + l)]", "nzj")
                         nz = self.sel(f"{col} == {float(j)}", cand, nz)
             rows.append((kind, ch, t0, p4, act, nz))
         # the readings c = C x and H theta, then each fault row in order on its sensor: a row whose
@@ -854,11 +854,13 @@ import numpy as np
 from numba import njit, prange
 
 from forklift_ftc.runtime.batch_kernel import lane_sin, lane_tanh, select, SIN_LIMIT, FASTMATH, ERROR_MODEL
+from forklift_ftc.runtime.rng import fill_pair, pair_workspace
 
 U = np.uint64
 NAN = math.nan
 DIVERGENCE_LIMIT = {divlim!r}
 LANES = {L}
+NN = {nn}
 NX = {nX}
 NB = {NB}
 ACT = {ACT}
@@ -868,9 +870,11 @@ TH_ROWS = np.array({throws}, dtype=np.int64)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model=ERROR_MODEL)
-def chunk_run(kn0, k1, dt, Bc, nzc, runs, log_every, recs, rows, status, kend, Xout, zero):
+def chunk_run(kn0, k1, dt, Bc, keyc, onc, runs, log_every, recs, rows, status, kend, Xout, zero):
     """Advance one lane chunk from step kn0 (see batch_kernel.run_lanes)."""
     nrows = recs.shape[1]
+    nzb = np.zeros(max(2 * NN * LANES, 1))   # the noise samples of this step's pair of steps, (2, NN, LANES)
+    nzbad, nzwords, nzt = pair_workspace(NN * LANES)
     act = np.zeros(LANES, dtype=np.bool_)
     kstop = kn0
     nxt = kn0
@@ -890,7 +894,9 @@ def chunk_run(kn0, k1, dt, Bc, nzc, runs, log_every, recs, rows, status, kend, X
     k = kn0
     while k < kstop:
         t = k * dt
-        kk = k - kn0
+        nzo = (k & 1) * (NN * LANES)
+        if NN > 0 and (nzo == 0 or k == kn0):    # drawn here, in L1, a pair of steps at a time
+            fill_pair(keyc, onc, k >> 1, nzb, nzbad, nzwords, nzt)
         nbig = 0.0
 {theta_step}
         for l in range(LANES):
@@ -948,11 +954,14 @@ def chunk_run(kn0, k1, dt, Bc, nzc, runs, log_every, recs, rows, status, kend, X
 
 
 @njit(cache=True, parallel=True)
-def run_chunks(kn0, k1, dt, B, noise, runs, log_every, recs, rows, status, kend, Xout, zero):
+def run_chunks(kn0, k1, dt, B, keys, on, runs, log_every, recs, rows, status, kend, Xout, zero):
     """Every lane chunk c from step kn0, in parallel over the chunks."""
     for c in prange(B.shape[0]):
-        chunk_run(kn0, k1, dt, B[c], noise[c], runs[c], log_every, recs, rows, status, kend, Xout, zero)
+        chunk_run(kn0, k1, dt, B[c], keys[c], on[c], runs[c], log_every, recs, rows, status, kend, Xout, zero)
 '''
+
+
+_RNG_SOURCE = (Path(__file__).with_name("rng.py")).read_bytes()
 
 
 #: shared parameters whose value is an integer of at most this magnitude are compiled in as
@@ -1050,7 +1059,7 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
         if not g.theta_shared(j):
             throws += [g.PR + g.oP["th"] + 4 * j, g.WR + g.oW["theta"] + j, 0, 0]
     return _TEMPLATE.format(version=GENERATOR_VERSION, I=[int(v) for v in I], L=lanes, shared=list(shared), nX=g.nX, NB=g.NB,
-                            ACT=g.ACT, DIV=g.DIV, rec=g.record_rows(), throws=throws, theta=theta,
+                            ACT=g.ACT, DIV=g.DIV, nn=g.nn, rec=g.record_rows(), throws=throws, theta=theta,
                             theta_step=theta_step, pre=pre, phase_a=pa, phase_a_log=pa_log, phase_b=pb, phase_c=pc, divlim=K.DIVERGENCE_LIMIT)
 
 
@@ -1090,7 +1099,8 @@ def kernel_for(I: np.ndarray, lanes: int = LANES, shared=()):
         if mod is not None:
             return mod
         src = generate_source(np.asarray(I), lanes, shared)
-        digest = hashlib.sha256(src.encode()).hexdigest()[:20]
+        # the generated module inlines runtime.rng (numba's cache does not follow that dependency)
+        digest = hashlib.sha256(src.encode() + _RNG_SOURCE).hexdigest()[:20]
         name = f"_ftc_lanes_v{GENERATOR_VERSION}_{digest}"
         path = None
         for d in (kernel_dir(), Path(tempfile.gettempdir()) / "forklift_ftc_lane_kernels"):
@@ -1151,8 +1161,8 @@ def pack_lanes(I: np.ndarray, Xs: np.ndarray, Ps: np.ndarray, lanes: int = LANES
     return B.reshape(C, rows["NB"] * lanes), runs.reshape(C, lanes)
 
 
-def run_lanes(mod, kn0: int, k1: np.ndarray, dt: float, B: np.ndarray, noise: np.ndarray, runs: np.ndarray,
-              log_every: int, recs: np.ndarray, rows: np.ndarray, status: np.ndarray, kend: np.ndarray,
+def run_lanes(mod, kn0: int, k1: np.ndarray, dt: float, B: np.ndarray, keys: np.ndarray, on: np.ndarray,
+              runs: np.ndarray, log_every: int, recs: np.ndarray, rows: np.ndarray, status: np.ndarray, kend: np.ndarray,
               Xout: np.ndarray) -> None:
     """Advance every lane whose run stands at step ``kn0`` (``kend[r] == kn0``, status ok) to its
     ``k1[r]``, in parallel over the lane chunks.
@@ -1160,15 +1170,17 @@ def run_lanes(mod, kn0: int, k1: np.ndarray, dt: float, B: np.ndarray, noise: np
     Parameters
     ----------
     mod : module from :func:`kernel_for`
-    kn0 : int                    first step of this call (noise row 0)
+    kn0 : int                    first step of this call
     k1 : ndarray (N,) int64      end step of each run in this call
     dt : float
     B : ndarray (C, NB * LANES)  lane-chunk buffers (:func:`pack_lanes`), updated in place
-    noise : ndarray (C, chunk_steps * nn * LANES)   noise samples, ``(chunk_steps, nn, LANES)`` per chunk
+    keys : ndarray (C, nn * LANES) uint64   the noise streams' keys (:func:`..runtime.rng.stream_key`),
+                                 ``(nn, LANES)`` per chunk; the kernel draws sample k of each at step k
+    on : ndarray (C, nn * LANES)  1.0 where that stream exists, else 0.0 (its samples are 0)
     runs : ndarray (C, LANES) int64
     log_every : int
     recs : ndarray (N, rows, width)   per-run records (kernel.record's columns), written in place
     rows, status, kend : ndarray (N,) int64   next record row, status (0 ok, 1 diverged), step reached
     Xout : ndarray (N, nX)       each run's state where it stopped in this call
     """
-    mod.run_chunks(int(kn0), k1, float(dt), B, noise, runs, int(log_every), recs, rows, status, kend, Xout, 0.0)
+    mod.run_chunks(int(kn0), k1, float(dt), B, keys, on, runs, int(log_every), recs, rows, status, kend, Xout, 0.0)

@@ -42,9 +42,9 @@ from .simulate import (
     result_from_record,
 )
 
-#: Noise samples kept in memory per chunk of steps (all runs together) [float64 entries]: 8 MB,
-#: so that a chunk stays in the cache from its fill (runtime.rng) to the kernel's read (measured:
-#: 16M entries cost 35 % more per noisy campaign run).
+#: Noise samples kept in memory per chunk of steps by the scalar engine (all runs together)
+#: [float64 entries]: 8 MB, so that a chunk stays in the cache from its fill (runtime.rng) to the
+#: kernel's read.  The simd engine draws its samples inside the kernel and keeps none.
 NOISE_CHUNK_ENTRIES = 1_000_000
 
 
@@ -181,7 +181,7 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
     try:
         if engine == "simd":
             shared = _structure(lay, Ps, structure)
-            Xs = _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, keys, log_every, recs, rows, status, kend, shared, L,
+            Xs = _run_simd(lay, Xs, Ps, k1s, dt, nn, keys, log_every, recs, rows, status, kend, shared, L,
                            threads)
         else:
             _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, keys, log_every, recs, rows, status, kend, threads)
@@ -259,7 +259,7 @@ def _structure(lay, Ps: np.ndarray, structure) -> tuple:
     return tuple((int(c), full[k]) for k, c in enumerate(cols))
 
 
-def _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, keys, log_every, recs, rows, status, kend, shared, L,
+def _run_simd(lay, Xs, Ps, k1s, dt, nn, keys, log_every, recs, rows, status, kend, shared, L,
               threads=None) -> np.ndarray:
     """The lane engine (:mod:`..runtime.batch_kernel`); returns the final states (N, nX).
 
@@ -272,17 +272,15 @@ def _run_simd(lay, Xs, Ps, k1s, kmax, dt, nn, keys, log_every, recs, rows, statu
     runs = np.where(lane_pos >= 0, order[np.maximum(lane_pos, 0)], -1).astype(np.int64)
     C = runs.shape[0]
     Xout = Xs.copy()
-    chunk = kmax if nn == 0 else max(1, min(kmax, NOISE_CHUNK_ENTRIES // max(1, C * L * nn)))
+    # the kernel draws the noise itself, step by step (runtime.rng.fill_row): it needs the keys only
+    keys_c = np.zeros((C, max(nn * L, 1)), dtype=np.uint64)
+    on_c = np.zeros((C, max(nn * L, 1)))
     if nn:
         karr, idx = _noise_index(keys, [[(runs[c, l], j) if runs[c, l] >= 0 and j < len(keys[runs[c, l]]) else None
                                          for j in range(nn) for l in range(L)] for c in range(C)])
-    for c0 in range(0, kmax, chunk):
-        c1 = min(kmax, c0 + chunk)
-        noise = np.empty((C, c1 - c0 if nn else 1, nn, L))
-        if nn:
-            fill_streams(karr, idx, c0, noise.reshape(C, c1 - c0, nn * L))
-        ends = np.minimum(k1s, c1)   # a run ends at its own horizon
-        BK.run_lanes(mod, c0, ends, dt, B, noise.reshape(C, -1), runs, log_every, recs, rows, status, kend, Xout)
+        keys_c[:] = karr[np.maximum(idx, 0)]
+        on_c[:] = idx >= 0
+    BK.run_lanes(mod, 0, k1s, dt, B, keys_c, on_c, runs, log_every, recs, rows, status, kend, Xout)
     return Xout
 
 
