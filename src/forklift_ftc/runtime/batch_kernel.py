@@ -861,6 +861,7 @@ NAN = math.nan
 DIVERGENCE_LIMIT = {divlim!r}
 LANES = {L}
 NN = {nn}
+NOISE_BLOCK = {nblock}
 NX = {nX}
 NB = {NB}
 ACT = {ACT}
@@ -873,7 +874,7 @@ TH_ROWS = np.array({throws}, dtype=np.int64)
 def chunk_run(kn0, k1, dt, Bc, keyc, onc, runs, log_every, recs, rows, status, kend, Xout, zero):
     """Advance one lane chunk from step kn0 (see batch_kernel.run_lanes)."""
     nrows = recs.shape[1]
-    nzb = np.zeros(max(2 * NN * LANES, 1))   # the noise samples of this step's pair of steps, (2, NN, LANES)
+    nzb = np.zeros(max(NOISE_BLOCK * NN * LANES, 1))   # the noise of this block of steps, (NOISE_BLOCK, NN, LANES)
     nzbad, nzwords, nzt = pair_workspace(NN * LANES)
     act = np.zeros(LANES, dtype=np.bool_)
     kstop = kn0
@@ -894,9 +895,11 @@ def chunk_run(kn0, k1, dt, Bc, keyc, onc, runs, log_every, recs, rows, status, k
     k = kn0
     while k < kstop:
         t = k * dt
-        nzo = (k & 1) * (NN * LANES)
-        if NN > 0 and (nzo == 0 or k == kn0):    # drawn here, in L1, a pair of steps at a time
-            fill_pair(keyc, onc, k >> 1, nzb, nzbad, nzwords, nzt)
+        kb = k % NOISE_BLOCK
+        nzo = kb * (NN * LANES)
+        if NN > 0 and (kb == 0 or k == kn0):     # drawn here, a block of steps at a time (it stays in L1)
+            for jp in range(NOISE_BLOCK // 2):
+                fill_pair(keyc, onc, (k - kb) // 2 + jp, nzb, 2 * jp * NN * LANES, nzbad, nzwords, nzt)
         nbig = 0.0
 {theta_step}
         for l in range(LANES):
@@ -962,6 +965,9 @@ def run_chunks(kn0, k1, dt, B, keys, on, runs, log_every, recs, rows, status, ke
 
 
 _RNG_SOURCE = (Path(__file__).with_name("rng.py")).read_bytes()
+#: steps of noise a lane kernel draws at a time (even: whole pairs; NOISE_BLOCK * nn * LANES * 8 B
+#: stays in the L1 cache beside the lane buffer)
+NOISE_BLOCK = 16
 
 
 #: shared parameters whose value is an integer of at most this magnitude are compiled in as
@@ -1059,7 +1065,7 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
         if not g.theta_shared(j):
             throws += [g.PR + g.oP["th"] + 4 * j, g.WR + g.oW["theta"] + j, 0, 0]
     return _TEMPLATE.format(version=GENERATOR_VERSION, I=[int(v) for v in I], L=lanes, shared=list(shared), nX=g.nX, NB=g.NB,
-                            ACT=g.ACT, DIV=g.DIV, nn=g.nn, rec=g.record_rows(), throws=throws, theta=theta,
+                            ACT=g.ACT, DIV=g.DIV, nn=g.nn, nblock=NOISE_BLOCK, rec=g.record_rows(), throws=throws, theta=theta,
                             theta_step=theta_step, pre=pre, phase_a=pa, phase_a_log=pa_log, phase_b=pb, phase_c=pc, divlim=K.DIVERGENCE_LIMIT)
 
 

@@ -157,10 +157,10 @@ def pair_workspace(n):
 
 
 @njit(cache=True, error_model=ERROR_MODEL, inline="always")
-def fill_pair(keys, on, j, out, bad, words, zt):
-    """Samples ``2j`` and ``2j + 1`` of every stream: ``out[w] = on[w] * normal_at(keys[w], 2j)``,
-    ``out[n + w] = on[w] * normal_at(keys[w], 2j + 1)`` for w < n (``keys``, ``on`` (n,), ``out``
-    (2n,); ``bad, words, zt`` from :func:`pair_workspace`).
+def fill_pair(keys, on, j, out, off, bad, words, zt):
+    """Samples ``2j`` and ``2j + 1`` of every stream: ``out[off + w] = on[w] * normal_at(keys[w], 2j)``,
+    ``out[off + n + w] = on[w] * normal_at(keys[w], 2j + 1)`` for w < n (``keys``, ``on`` (n,),
+    ``out`` (>= off + 2n,); ``bad, words, zt`` from :func:`pair_workspace`).
 
     One hash per pair; the common case in vectorised loops (the hashes, then each half) that mark
     their rejections in ``bad``; then the rejected samples (0.37 %) by :func:`normal_slow`, found
@@ -173,13 +173,13 @@ def fill_pair(keys, on, j, out, bad, words, zt):
         h = zt[w] & _LOW32
         i = np.int64(h & _IMASK)
         u = _u22(h)
-        out[w] = on[w] * (u * ZIG_X[i])
+        out[off + w] = on[w] * (u * ZIG_X[i])
         bad[w] = np.uint8(not (abs(u) < ZIG_RATIO[i]))
     for w in range(n):
         h = zt[w] >> _S32
         i = np.int64(h & _IMASK)
         u = _u22(h)
-        out[n + w] = on[w] * (u * ZIG_X[i])
+        out[off + n + w] = on[w] * (u * ZIG_X[i])
         bad[n + w] = np.uint8(not (abs(u) < ZIG_RATIO[i]))
     for q in range((2 * n + 7) // 8):
         if words[q] != 0:
@@ -187,7 +187,7 @@ def fill_pair(keys, on, j, out, bad, words, zt):
                 if bad[w] != 0:
                     odd = w >= n
                     ws = w - n if odd else w
-                    out[w] = on[ws] * normal_slow(keys[ws], 2 * j + (1 if odd else 0))
+                    out[off + w] = on[ws] * normal_slow(keys[ws], 2 * j + (1 if odd else 0))
 
 
 @njit(cache=True, error_model=ERROR_MODEL, inline="always")
@@ -223,7 +223,7 @@ def fill_streams(keys, idx, k0, dst):
         for k in range(n):
             ks = k0 + k
             if k == 0 or (ks & 1) == 0:
-                fill_pair(kg, on, ks >> 1, pair, bad, words, zt)
+                fill_pair(kg, on, ks >> 1, pair, 0, bad, words, zt)
             o = (ks & 1) * W
             for w in range(W):
                 dst[g, k, w] = pair[o + w]
