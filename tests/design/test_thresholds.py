@@ -206,3 +206,64 @@ def test_uncertainty_as_an_observer_option(tmp_path):
     assert r.observer.threshold is not None and r.J.max() > 1.5 * r.J.min()
     with pytest.raises(ConfigError, match="observer.uncertainty"):
         campaign_from_dict({"runs": 1, "seed": 1, "observer": {"uncertainty": {"dA_radius": 0.1}}})
+
+
+def _sampled(plant, scale, seed):
+    """A model error of spectral norm ``scale`` on the set's rows (the paper campaigns' structure)."""
+    G = np.zeros((6, 6))
+    G[[0, 1, 3, 5]] = np.random.default_rng(seed).standard_normal((4, 6))
+    return scale * G / np.linalg.norm(G, 2)
+
+
+def test_sampled_plants_bound_holds_on_each_plant(designs):
+    """A set of sampled plants (exact model errors, no ball): each plant's own error dynamics
+    give the bound, in (x_hat, u) directly (no estimation-error loop), and every fault-free run on
+    a sampled plant stays below it -- at a spread where the ball of the same radius is refused."""
+    plant, obs, ctrl, _ = designs
+    errs = [(_sampled(plant, 0.6, s), np.zeros((6, 1))) for s in (1, 2, 3)]
+    unc = UncertaintySet(plants=errs)
+    th = design_threshold(obs, unc, floor=0.0)
+    assert th.report.passed and np.all(th.hx == 0) and np.all(th.hu == 0)
+    with pytest.raises(ff.DesignError, match="unstable"):
+        design_threshold(obs, UncertaintySet(dA_radius=0.6, dA_rows=ROWS))
+    o = with_threshold(obs, th)
+    for dA, dB in errs:
+        assert unc.contains(plant, dA, dB)
+        r = _run(plant, o, ctrl, dA, dB)
+        excess = np.abs(r.f_hat) - r.J              # the same tolerance as the ball's bound above
+        assert excess.max() < 1e-5, excess.max(axis=0)
+    assert not unc.contains(plant, 2.0 * errs[0][0], errs[0][1])
+
+
+def test_sampled_plants_are_tighter_than_their_ball(designs):
+    """The exact errors of sampled plants bound f_hat no looser than the ball that covers them."""
+    plant, obs, _, _ = designs
+    errs = [(_sampled(plant, 0.05, s), np.zeros((6, 1))) for s in (4, 5)]
+    exact = UncertaintySet(plants=errs)
+    ball = exact.as_ball()
+    assert ball.dA_radius == pytest.approx(0.05) and ball.plants == () and ball.dA_rows is None
+    t_exact, t_ball = design_threshold(obs, exact, floor=0.0), design_threshold(obs, ball, floor=0.0)
+    assert np.all(t_exact.level(1.0, 1.0) <= t_ball.level(1.0, 1.0))
+    with_ball = UncertaintySet(plants=errs, dA_radius=0.01, dA_rows=ROWS)
+    t_both = design_threshold(obs, with_ball, floor=0.0)
+    assert np.all(t_both.level(1.0, 1.0) >= t_exact.level(1.0, 1.0)) and t_both.hx.any()
+    assert hash(exact) == hash(UncertaintySet(plants=errs)) and exact == UncertaintySet(plants=errs)
+
+
+def test_sampled_plant_where_the_observer_is_unstable_is_named(designs):
+    _, obs, _, _ = designs
+    bad = np.zeros((6, 6))
+    bad[0, 0] = 200.0                                  # far beyond what the observer's error dynamics absorb
+    with pytest.raises(ff.DesignError, match="sampled plant 1"):
+        design_threshold(obs, UncertaintySet(plants=[(np.zeros((6, 6)), np.zeros((6, 1))), (bad, np.zeros((6, 1)))]))
+
+
+def test_sampled_plants_bad_inputs():
+    with pytest.raises(ParameterError, match=r"plants\[0\]"):
+        UncertaintySet(plants=[(np.zeros((6, 5)), np.zeros((6, 1)))])
+    with pytest.raises(ParameterError, match=r"plants\[1\]"):
+        UncertaintySet(plants=[(np.zeros((6, 6)), np.zeros((6, 1))), (np.zeros((5, 5)), np.zeros((5, 1)))])
+    with pytest.raises(ArgumentTypeError, match=r"plants\[0\]"):
+        UncertaintySet(plants=[np.zeros((6, 6))])
+    with pytest.raises(ParameterError, match=r"plants\[0\]"):
+        UncertaintySet(plants=[(np.full((2, 2), np.nan), np.zeros((2, 1)))])

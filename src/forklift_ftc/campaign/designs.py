@@ -79,9 +79,11 @@ def uncertainty_set(spec: CampaignSpec, plant_key):
     the design plant ``plant_key``: the ``[uncertainty]`` bound (the ball's radii and rows, or the
     paper's structured error at the largest ``|scale|`` of its distribution), the ``[noise]``
     table's largest standard deviation, and, for a family designed away from the drawn point,
-    the spread of the family over the ``[plant]`` speed and load ranges (a 5 x 5 grid of their
-    supports, corners included; points where the family has no plant, above the critical speed, are
-    left out: their draws are invalid).  Never a draw: every run of the campaign gets the same set."""
+    the family's plants on a 5 x 5 grid of the ``[plant]`` speed and load supports (corners
+    included; points where the family has no plant, above the critical speed, are left out: their
+    draws are invalid) as sampled plants, the ball around each (``UncertaintySet.plants``).  Never
+    a draw: every run of the campaign gets the same set.  The grid bounds the plants between its
+    points only approximately."""
     import numpy as np
 
     from ..design.thresholds import UncertaintySet
@@ -117,16 +119,11 @@ def uncertainty_set(spec: CampaignSpec, plant_key):
         plants = [LinearPlant(A=pl.A + base["dA"], B=pl.B + base["dB"], C=pl.C, H=pl.H, state_names=pl.state_names,
                               input_names=pl.input_names, sensor_names=pl.sensor_names) for pl in plants]
         return UncertaintySet.from_plants(dplant, plants, **noise)
-    fam = UncertaintySet.from_plants(dplant, plants) if len(plants) > 1 else UncertaintySet()
-    rows_a = None if fam.dA_radius == 0 else _union(fam.dA_rows, us.dA_rows)
-    rows_b = None if fam.dB_radius == 0 else _union(fam.dB_rows, us.dB_rows)
-    return UncertaintySet(dA_radius=fam.dA_radius + us.dA_radius, dB_radius=fam.dB_radius + us.dB_radius,
-                          dA_rows=rows_a if fam.dA_radius else tuple(us.dA_rows),
-                          dB_rows=rows_b if fam.dB_radius else tuple(us.dB_rows), **noise)
-
-
-def _union(a, b) -> tuple:
-    return tuple(dict.fromkeys(tuple(a or ()) + tuple(b or ())))
+    # the ball of [uncertainty] around the model, or around each sampled plant of the family (their
+    # exact model errors: the threshold uses each one's own error dynamics, theory §4.8)
+    sampled = tuple((pl.A - dplant.A, pl.B - dplant.B) for pl in plants) if len(plants) > 1 else ()
+    return UncertaintySet(dA_radius=us.dA_radius, dB_radius=us.dB_radius, dA_rows=tuple(us.dA_rows),
+                          dB_rows=tuple(us.dB_rows), plants=sampled, **noise)
 
 
 def _opts_key(opts: dict) -> str:

@@ -115,7 +115,7 @@ def design_kalman_diagnoser(plant: LinearPlant, monitored, *, dt: float, uncerta
     u_ref = as_float("u_ref", u_ref, low=0.0)
     bias_rate = as_float("bias_rate", bias_rate, low=0.0, low_open=True)
     noise_floor = as_float("noise_floor", noise_floor, low=0.0, low_open=True)
-    unc = _uncertainty_option(uncertainty) or UncertaintySet()
+    unc = (_uncertainty_option(uncertainty) or UncertaintySet()).as_ball()   # sampled plants: their ball
     n, m, p, q = plant.n_states, plant.n_inputs, plant.n_sensors, len(S)
     Ad, Bd = zoh(plant.A, plant.B, dt)
     FS = np.zeros((p, q))

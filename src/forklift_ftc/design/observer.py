@@ -397,6 +397,7 @@ def _robust_lo(plant, aug, C_h, Lo_placed, poles, uncertainty, input_weight: flo
 
     n = plant.n_states
     unc = _uncertainty_option(uncertainty)
+    unc = None if unc is None else unc.as_ball()        # sampled plants: the ball that covers them
     if unc is None:
         rows, why = list(range(n)), "every row (no uncertainty set given)"
     else:

@@ -67,6 +67,15 @@ class UncertaintySet:
         ``noise_sensors`` [sensor unit].
     noise_sensors : tuple of str or None
         Sensors the noise is on; None: every sensor.
+    plants : tuple of (dA, dB)
+        Model errors known exactly, one pair per sampled plant (``dA`` (n, n), ``dB`` (n, m): the
+        sampled plant minus the model), such as a plant family over its operating range.  With
+        plants the set is their union with the ball around each: ``dA = dA_k + D``,
+        ``dB = dB_k + G`` for some k, ``||D|| <= dA_radius``, ``||G|| <= dB_radius`` (the ball's
+        rows as above).  The threshold of :func:`design_threshold` then uses each plant's exact
+        error dynamics (no small-gain argument for the sampled part, theory §4.8); the
+        consumers that only know a ball (robust gains, the Kalman baseline) use :meth:`as_ball`.
+        Empty (default): the ball around the model alone.
     """
 
     dA_radius: float = 0.0
@@ -75,6 +84,7 @@ class UncertaintySet:
     dB_rows: tuple | None = None
     noise_sd: float = 0.0
     noise_sensors: tuple | None = None
+    plants: tuple = ()
 
     def __post_init__(self):
         for k in ("dA_radius", "dB_radius", "noise_sd"):
@@ -86,6 +96,26 @@ class UncertaintySet:
             if isinstance(v, str) or not all(isinstance(s, str) for s in v):
                 raise ArgumentTypeError(f"{k} must be a sequence of names or None, got {v!r}")
             object.__setattr__(self, k, tuple(v))
+        pl = []
+        for j, pair in enumerate(self.plants):
+            if not (isinstance(pair, (tuple, list)) and len(pair) == 2):
+                raise ArgumentTypeError(f"plants[{j}] must be a pair (dA, dB) of arrays, got {type(pair).__name__}")
+            dA, dB = (np.array(v, dtype=float) for v in pair)
+            if dA.ndim != 2 or dA.shape[0] != dA.shape[1] or dB.ndim != 2 or dB.shape[0] != dA.shape[0] \
+                    or not (np.all(np.isfinite(dA)) and np.all(np.isfinite(dB))):
+                raise ParameterError(f"plants[{j}]: dA must be finite (n, n) and dB finite (n, m), "
+                                     f"got {dA.shape} and {dB.shape}")
+            if pl and (dA.shape != pl[0][0].shape or dB.shape != pl[0][1].shape):
+                raise ParameterError(f"plants[{j}]: shapes {dA.shape}, {dB.shape} differ from plants[0]'s "
+                                     f"{pl[0][0].shape}, {pl[0][1].shape}")
+            pl.append((dA, dB))
+        # nested tuples: the set stays hashable and comparable (see :meth:`plant_errors`)
+        object.__setattr__(self, "plants", tuple((tuple(map(tuple, a)), tuple(map(tuple, b))) for a, b in pl))
+
+    def plant_errors(self) -> list:
+        """The sampled plants' model errors as arrays: ``[(dA_k (n, n), dB_k (n, m)), ...]``."""
+        return [(np.array(a, dtype=float).reshape(len(a), -1), np.array(b, dtype=float).reshape(len(a), -1))
+                for a, b in self.plants]
 
     def rows(self, plant: LinearPlant, which: str) -> list[int]:
         """0-based state indices of the rows of ``dA`` (``which="A"``) or ``dB`` (``"B"``)."""
@@ -103,10 +133,25 @@ class UncertaintySet:
             out[i] = self.noise_sd
         return out
 
+    def as_ball(self) -> "UncertaintySet":
+        """The ball that covers the set around the model: radii ``max_k ||dA_k|| + dA_radius``
+        (B likewise), every row where a sampled plant differs or the ball has rows (the set
+        itself when it has no plants)."""
+        if not self.plants:
+            return self
+        pe = self.plant_errors()
+        rA = max(float(np.linalg.norm(a, 2)) for a, _ in pe) + self.dA_radius
+        rB = max(float(np.linalg.norm(b, 2)) if b.size else 0.0 for _, b in pe) + self.dB_radius
+        return dataclasses.replace(self, dA_radius=rA, dB_radius=rB, dA_rows=None, dB_rows=None, plants=())
+
     def contains(self, plant: LinearPlant, dA, dB, *, rtol: float = 1e-9) -> bool:
-        """Whether the model error ``(dA, dB)`` lies in the set (norms and row structure)."""
+        """Whether the model error ``(dA, dB)`` lies in the set (norms and row structure; with
+        sampled plants: in the ball around one of them)."""
         dA = np.asarray(dA, dtype=float)
         dB = np.asarray(dB, dtype=float)
+        if self.plants:
+            ball = dataclasses.replace(self, plants=())
+            return any(ball.contains(plant, dA - a, dB - b, rtol=rtol) for a, b in self.plant_errors())
         for M, r, which in ((dA, self.dA_radius, "A"), (dB, self.dB_radius, "B")):
             if np.linalg.norm(M, 2) > r * (1 + rtol) + 1e-300:
                 return False
@@ -118,11 +163,13 @@ class UncertaintySet:
 
     @classmethod
     def from_plants(cls, nominal: LinearPlant, plants, *, dA_radius: float = 0.0, dB_radius: float = 0.0,
-                    **kw) -> "UncertaintySet":
+                    exact: bool = False, **kw) -> "UncertaintySet":
         """The set that covers a family of plants around ``nominal`` plus a ball of model error.
 
-        The radii are ``max_k ||A_k - A_0||_2 + dA_radius`` (and B likewise); the rows are the
-        union of the rows in which some plant differs, or every row when a ball is added.
+        ``exact=False``: one ball, radii ``max_k ||A_k - A_0||_2 + dA_radius`` (and B likewise);
+        the rows are the union of the rows in which some plant differs, or every row when a ball is
+        added.  ``exact=True``: the plants' model errors kept as :attr:`plants`, with the ball of
+        ``dA_radius``, ``dB_radius`` (every row) around each.
         """
         plants = list(plants)
         if not plants:
@@ -136,6 +183,9 @@ class UncertaintySet:
             rA, rB = max(rA, float(np.linalg.norm(dA, 2))), max(rB, float(np.linalg.norm(dB, 2)))
             rowsA |= set(np.flatnonzero(np.any(dA != 0.0, axis=1)).tolist())
             rowsB |= set(np.flatnonzero(np.any(dB != 0.0, axis=1)).tolist())
+        if exact:
+            return cls(dA_radius=dA_radius, dB_radius=dB_radius,
+                       plants=tuple((pl.A - nominal.A, pl.B - nominal.B) for pl in plants), **kw)
         names = nominal.state_names
         ra = None if dA_radius > 0 else tuple(names[i] for i in sorted(rowsA))
         rb = None if dB_radius > 0 else tuple(names[i] for i in sorted(rowsB))
@@ -341,35 +391,63 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
 
     As, BA, Cs, DA = sliding_error_system(observer, E(ra))
     _, BB, _, DB = sliding_error_system(observer, E(rb))
-    ev = np.linalg.eigvals(As) if As.size else np.zeros(0)
-    abscissa = float(ev.real.max()) if ev.size else -math.inf
+    # the estimation error e_x = x - x_hat, driven by the same model error: ||x|| <= ||x_hat|| + ||e_x||
+    V = sla.null_space(observer.Dt @ observer.aug.Cb)
+    Ce = V[:n, :]
+    # the error dynamics, one system per sampled plant (theory §4.8): its exact model error
+    # xi = dA_k x + dB_k u with x = x_hat + e_x moves dA_k Ce into the dynamics and leaves
+    # (x_hat, u) as inputs: (A_k, input matrix of x_hat, input matrix of u)
+    pe = uncertainty.plant_errors()
+    if pe:
+        _, Bf, _, Df = sliding_error_system(observer, E(list(range(n))))
+        if np.abs(Df).max(initial=0.0) > 1e-12 * max(1.0, np.abs(Cs).max(initial=0.0)):
+            raise DesignError("adaptive threshold: the model error reaches f_hat without dynamics (Ds != 0)",
+                              condition="threshold feedthrough")
+        systems = [(As + Bf @ dAk @ Ce, Bf @ dAk, Bf @ dBk) for dAk, dBk in pe]
+    else:
+        systems = [(As, None, None)]
+    abscissae = [float(np.linalg.eigvals(Ak).real.max()) if Ak.size else -math.inf for Ak, _, _ in systems]
+    abscissa = max(abscissae)
     stable = abscissa < 0
+    where = f" on sampled plant {int(np.argmax(abscissae))}" if pe else ""
     checks = [Check("sliding dynamics stable", stable, abscissa, "max Re eig < 0", "§4.8",
-                    "" if stable else "the reconstruction error does not decay: no finite threshold bound")]
+                    "" if stable else f"the reconstruction error does not decay{where}: no finite threshold bound")]
     if not stable:
-        raise DesignError(f"adaptive threshold: the sliding error dynamics are not stable "
+        raise DesignError(f"adaptive threshold: the sliding error dynamics are not stable{where} "
                           f"(max Re eig {abscissa:.4g} >= 0)", condition="sliding dynamics stable")
     if np.abs(DA).max(initial=0.0) > 1e-12 * max(1.0, np.abs(Cs).max(initial=0.0)) or \
             np.abs(DB).max(initial=0.0) > 1e-12 * max(1.0, np.abs(Cs).max(initial=0.0)):
         raise DesignError("adaptive threshold: the model error reaches f_hat without dynamics (Ds != 0)",
                           condition="threshold feedthrough")
     amin = -abscissa
-    rho = float(np.abs(ev).max())
+    rho = max(float(np.abs(np.linalg.eigvals(Ak)).max()) for Ak, _, _ in systems)
     T = 40.0 / amin
     taus = np.unique(np.concatenate([[0.0], np.geomspace(1e-4 / rho, T, 3000), np.linspace(0.0, T, 3000)]))
-    # ||g_i(tau)||: the row norms of the response to the model error, per f_hat channel (T, q)
-    gA = np.linalg.norm(_impulse_response(As, BA, Cs, taus), axis=2) * uncertainty.dA_radius if ra \
-        else np.zeros((taus.size, q))
-    gB = np.linalg.norm(_impulse_response(As, BB, Cs, taus), axis=2) * uncertainty.dB_radius if rb \
-        else np.zeros((taus.size, q))
-    # the estimation error e_x = x - x_hat, driven by the same model error: ||x|| <= ||x_hat|| + ||e_x||
-    V = sla.null_space(observer.Dt @ observer.aug.Cb)
-    Ce = V[:n, :]
-    # its spectral norms (T,)
-    eA = np.linalg.norm(_impulse_response(As, BA, Ce, taus), 2, axis=(1, 2)) * uncertainty.dA_radius if ra \
-        else np.zeros(taus.size)
-    eB = np.linalg.norm(_impulse_response(As, BB, Ce, taus), 2, axis=(1, 2)) * uncertainty.dB_radius if rb \
-        else np.zeros(taus.size)
+    # per f_hat channel, the row norms of the response to the model error (T, q), and the spectral
+    # norms of the estimation error's (T,); with sampled plants the pointwise largest over them of
+    # the sampled part (driven by ||x_hat|| <= x_bar, ||u||) plus the ball's (driven by x_bar, ||u||)
+    gA, gB = np.zeros((taus.size, q)), np.zeros((taus.size, q))
+    eA, eB = np.zeros(taus.size), np.zeros(taus.size)
+    # without a ball the sampled part is exact in (x_hat, u): no estimation-error bound, no loop
+    ball = (bool(ra) and uncertainty.dA_radius > 0) or (bool(rb) and uncertainty.dB_radius > 0)
+    for Ak, BXk, BUk in systems:
+        ga = np.linalg.norm(_impulse_response(Ak, BA, Cs, taus), axis=2) * uncertainty.dA_radius if ra \
+            else np.zeros((taus.size, q))
+        gb = np.linalg.norm(_impulse_response(Ak, BB, Cs, taus), axis=2) * uncertainty.dB_radius if rb \
+            else np.zeros((taus.size, q))
+        ea = np.linalg.norm(_impulse_response(Ak, BA, Ce, taus), 2, axis=(1, 2)) * uncertainty.dA_radius if ra \
+            else np.zeros(taus.size)
+        eb = np.linalg.norm(_impulse_response(Ak, BB, Ce, taus), 2, axis=(1, 2)) * uncertainty.dB_radius if rb \
+            else np.zeros(taus.size)
+        if BXk is not None:
+            ga = ga + np.linalg.norm(_impulse_response(Ak, BXk, Cs, taus), axis=2)
+            gb = gb + np.linalg.norm(_impulse_response(Ak, BUk, Cs, taus), axis=2)
+            if ball:
+                # the ball's part needs ||x|| <= x_bar = ||x_hat|| + ||e_x||, and e_x has a sampled
+                # part driven by ||x_hat|| too: counted in the loop (conservative, x_bar >= ||x_hat||)
+                ea = ea + np.linalg.norm(_impulse_response(Ak, BXk, Ce, taus), 2, axis=(1, 2))
+                eb = eb + np.linalg.norm(_impulse_response(Ak, BUk, Ce, taus), 2, axis=(1, 2))
+        gA, gB, eA, eB = np.maximum(gA, ga), np.maximum(gB, gb), np.maximum(eA, ea), np.maximum(eB, eb)
     best, loop = None, math.inf
     for factors in POLE_SETS:
         poles = amin * np.array(factors)
