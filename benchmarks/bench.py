@@ -265,9 +265,16 @@ def main():
     scns_n = [s.replace(faults=s.faults + tuple(ff.faults.Noise(x, sd=1e-3, seed=7 * r + j)
                                                for j, x in enumerate(sensors))) for r, s in enumerate(scns)]
     simulate_batch(scns_n[:2], observers=[obs] * 2, controllers=[ctrl] * 2, log_every=100, engine="simd")
-    t_batch_noise = time_it(lambda: simulate_batch(scns_n, observers=obs_n, controllers=ctrl_n, log_every=100,
-                                                   engine="simd"), repeat=2)
+    # noisy and noise-free timed in turns (3 each, the best of each) so that both see the same
+    # machine: the ratio, not either time, is the figure
+    t_free2, t_batch_noise = np.inf, np.inf
+    for _ in range(3):
+        t_free2 = min(t_free2, time_it(lambda: simulate_batch(scns, observers=obs_n, controllers=ctrl_n,
+                                                             log_every=100, engine="simd"), repeat=1))
+        t_batch_noise = min(t_batch_noise, time_it(lambda: simulate_batch(
+            scns_n, observers=obs_n, controllers=ctrl_n, log_every=100, engine="simd"), repeat=1))
     ns_batch_noise = t_batch_noise / steps_batch * 1e9
+    ns_free2 = t_free2 / steps_batch * 1e9
     from forklift_ftc.design.thresholds import UncertaintySet, design_threshold, with_threshold
 
     obs_t = with_threshold(obs, design_threshold(obs, UncertaintySet(dA_radius=0.1, dB_radius=0.1)))
@@ -351,7 +358,7 @@ def main():
               f"- exact (ZOH) sampled-data step vs the forward-Euler step, simd batch: **{ns_batch / ns_batch_euler:.2f}x** "
               "(the exact truth and observer model make A's structural zeros dense)",
               f"- noisy vs noise-free simd batch (white noise on all six sensors, one counter-based stream each, drawn in the kernel by the ziggurat): "
-              f"**{ns_batch_noise / ns_batch:.2f}x** ({ns_batch_noise:.1f} against {ns_batch:.1f} ns per scenario-step; target <= 1.5x)",
+              f"**{ns_batch_noise / ns_free2:.2f}x** ({ns_batch_noise:.1f} against {ns_free2:.1f} ns per scenario-step, timed in turns; target <= 1.5x)",
               f"- adaptive threshold (theory §4.8) vs fixed J, simd batch: **{ns_batch_thr / ns_batch:.2f}x** "
               f"({ns_batch_thr:.1f} ns per scenario-step)",
               f"- real-time step median: **{rt_med / 1000:.2f} us** (target <= 1.5 us), p99 {rt_p99 / 1000:.2f} us", "",

@@ -25,6 +25,7 @@ from tests.helpers import EXAMPLES, write_toml
 
 
 @pytest.mark.parametrize("name", ["campaign_paper.toml", "campaign_paper_10k.toml", "campaign_family.toml",
+                                  "campaign_family_operating_point.toml",
                                   "campaign_smoke.toml"])
 def test_examples_load(name):
     spec = load_campaign_spec(EXAMPLES / name)
@@ -244,3 +245,25 @@ def test_sample_time_and_discretisation_keys():
         campaign_from_dict({"runs": 2, "seed": 1, "dt": 1e-3, "sample_time": 1e-3})
     with pytest.raises(ConfigError, match=r"\[discretisation\] must be \"zoh\""):
         campaign_from_dict({"runs": 2, "seed": 1, "discretisation": "rk4"})
+
+
+def test_a_nominal_family_campaign_designs_with_the_sampled_plants():
+    """``design = "nominal"`` over the family: the designer's set is the family's grid plants, each
+    kept exactly (their model errors around the design plant), with the [uncertainty] ball around
+    each; the operating-point design has no sampled plants (its design plant is the drawn one)."""
+    from forklift_ftc.campaign import designs as D
+
+    spec = load_campaign_spec(EXAMPLES / "campaign_family.toml")
+    draw = draw_run(spec, 0)
+    dkey, tkey = D.plant_keys(spec, draw)
+    unc = D.uncertainty_set(spec, dkey)
+    dplant = D._plant(dkey)
+    errs = unc.plant_errors()
+    assert 2 <= len(errs) <= 26 and unc.dA_radius == spec.uncertainty.dA_radius
+    corner = D._plant(("family", 1.0, 0.0, spec.plant.aligning_sign))
+    assert any(np.array_equal(a, corner.A - dplant.A) for a, _ in errs)
+    truth = D._plant(tkey)
+    assert unc.as_ball().dA_radius >= np.linalg.norm(truth.A - dplant.A, 2) * 0.9
+    op = load_campaign_spec(EXAMPLES / "campaign_family_operating_point.toml")
+    okey, _ = D.plant_keys(op, draw_run(op, 0))
+    assert D.uncertainty_set(op, okey).plants == ()
