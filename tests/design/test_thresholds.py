@@ -267,3 +267,14 @@ def test_sampled_plants_bad_inputs():
         UncertaintySet(plants=[np.zeros((6, 6))])
     with pytest.raises(ParameterError, match=r"plants\[0\]"):
         UncertaintySet(plants=[(np.full((2, 2), np.nan), np.zeros((2, 1)))])
+
+
+def test_sampled_plants_as_an_observer_option():
+    """The ``uncertainty`` option as a dict (a scenario file's [observer] table) carries sampled
+    plants as nested lists: the same threshold as the object."""
+    plant = paper_plant()
+    dA = _sampled(plant, 0.3, 9)
+    obj = ff.design_observer(plant, MON, dt=DT, uncertainty=UncertaintySet(plants=[(dA, np.zeros((6, 1)))]))
+    dct = ff.design_observer(plant, MON, dt=DT, uncertainty={"plants": [[dA.tolist(), [[0.0]] * 6]]})
+    np.testing.assert_array_equal(obj.threshold.kx, dct.threshold.kx)
+    assert obj.threshold.uncertainty == dct.threshold.uncertainty
