@@ -142,6 +142,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--kalman", action="store_true",
                    help="also run the Kalman bias filter baseline (theory §4.10) over the log and print its flags "
                         "(CSV logs)")
+    g.add_argument("--cusum", action="store_true",
+                   help="also run the CUSUM decision (theory §4.11) on the observer's r = |f_hat| / J and print its "
+                        "alarm and isolated sensor (CSV logs; needs the uncertainty-aware threshold: [observer] "
+                        "uncertainty in --config)")
     g.add_argument("--kalman-ref", type=_positive_float, default=1.0,
                    help="typical ||x|| and ||u|| that turn the uncertainty radii into the filter's process noise "
                         "(with --kalman; default 1)")
@@ -368,10 +372,10 @@ def _cmd_diagnose(args) -> int:
 
     plant, mon, scn = _plant_and_monitored(args)
     if args.signals is not None:
-        if args.kalman:
+        if args.kalman or args.cusum:
             from .errors import ParameterError
 
-            raise ParameterError("--kalman runs on CSV logs (without --signals) for now")
+            raise ParameterError("--kalman and --cusum run on CSV logs (without --signals) for now")
         return _diagnose_field_log(args, plant, mon, scn)
     given = [o for o, v in (("--dbc", args.dbc), ("--format", args.format), ("--dt", args.dt),
                             ("--timeout", args.timeout), ("--order-tolerance", args.order_tolerance),
@@ -401,6 +405,19 @@ def _cmd_diagnose(args) -> int:
                              "thresholds": {s: float(h) for s, h in zip(kd.monitored_names, kd.h)},
                              "max_abs_b": {s: float(np.nanmax(np.abs(kr.b_hat[:, j])))
                                            for j, s in enumerate(kd.monitored_names)}}
+    if args.cusum:
+        from .design.decisions import design_cusum, run_cusum
+        from .errors import ParameterError
+
+        if obs.threshold is None:
+            raise ParameterError("--cusum needs the uncertainty-aware threshold (theory §4.8): give [observer] "
+                                 "uncertainty = {...} in --config")
+        cd = design_cusum(obs, dt=dt)
+        cr = run_cusum(cd, res.f_hat, res.J, t0=float(t[0]))
+        verdict["cusum"] = {"alarm": None if not np.isfinite(cr.alarm_time) else float(cr.alarm_time),
+                            "isolated": None if cr.isolated < 0 else cd.monitored[cr.isolated],
+                            "h": float(cd.h), "arl0_s": float(cd.arl0),
+                            "max_g": {s: float(np.nanmax(cr.g[:, j])) for j, s in enumerate(cd.monitored)}}
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         res.to_dataframe().to_csv(args.out / "diagnosis.csv")
@@ -418,6 +435,10 @@ def _cmd_diagnose(args) -> int:
                 ft = kv["flags"][s]
                 print(f"{s:>12}: " + (f"FAULT flagged at {ft:.4f} s" if ft is not None else "healthy") +
                       f"  (max |b| = {kv['max_abs_b'][s]:.4g}, threshold {kv['thresholds'][s]:.4g})")
+        if args.cusum:
+            cv = verdict["cusum"]
+            print(f"CUSUM on r = |f_hat| / J (theory §4.11; h = {cv['h']:.3g}, ARL0 {cv['arl0_s']:.3g} s): " +
+                  (f"FAULT on {cv['isolated']} at {cv['alarm']:.4f} s" if cv["alarm"] is not None else "no alarm"))
     return 0
 
 

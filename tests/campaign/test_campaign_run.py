@@ -308,11 +308,12 @@ def test_diagnosers_side_by_side_on_the_same_draws(tmp_path):
     d = {"runs": 6, "seed": 5, "fault_free_share": 0.34, "dt": 1e-3, "horizon": 6.0, "T_r": 4.0, "engine": "scalar",
          "controllers": ["ismc"], "uncertainty": {"model": "ball", "dA_radius": 0.1, "dB_radius": 0.1},
          "faults": {"type": "bias", "onset": 2.0, "magnitude": {"bias": 0.3}},
-         "detection": {"diagnosers": ["adaptive", "robust", "kalman"], "kalman": {"x_ref": 0.1, "u_ref": 0.1}}}
+         "detection": {"diagnosers": ["adaptive", "robust", "kalman", "cusum"], "kalman": {"x_ref": 0.1, "u_ref": 0.1}}}
     spec = campaign_from_dict(d)
-    assert spec.detection.diagnoser_list == ("adaptive", "robust", "kalman")
+    assert spec.detection.diagnoser_list == ("adaptive", "robust", "kalman", "cusum")
+    assert spec.detection.observer_diagnosers == ("adaptive", "robust")
     df = run_chunk(spec, 0, spec.runs).to_pandas()
-    assert len(df) == 3 * spec.runs and list(df["diagnoser"][:3]) == ["adaptive", "robust", "kalman"]
+    assert len(df) == 4 * spec.runs and list(df["diagnoser"][:4]) == ["adaptive", "robust", "kalman", "cusum"]
     draw_cols = ["run_id", "fault_type", "fault_sensor", "magnitude", "onset", "dA_norm", "theta_amp", "ref_value"]
     for _, g in df.groupby("run_id"):
         assert (g[draw_cols].nunique(dropna=False) == 1).all()
@@ -327,21 +328,29 @@ def test_diagnosers_side_by_side_on_the_same_draws(tmp_path):
     np.testing.assert_array_equal(kal["detectable"], prim["detectable"])
     fy = kal[~kal["fault_free"]]
     assert fy["detected"].all()                       # a 0.3 bias is far above the filter's threshold
+    cus = df[df["diagnoser"] == "cusum"].reset_index(drop=True)
+    assert cus["t_rec"].isna().all() and (cus["status"] == "ok").all()
+    np.testing.assert_array_equal(cus["detected"], prim["detected"])      # the same faults, far above J
+    np.testing.assert_array_equal(cus["isolated"], prim["isolated"])
+    det = prim["detected"]
+    assert (cus["detection_delay"][det] <= prim["detection_delay"][det] + 1e-9).all()   # a large excess: at once
     # a campaign directory: the summary's per-diagnoser tables and the report
     out = tmp_path / "c"
     run_campaign(spec, out, progress=False)
     html = write_report(out).read_text(encoding="utf-8")
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    assert summary["diagnosers"] == ["adaptive", "robust", "kalman"]
-    assert set(summary["by_diagnoser"]) == {"adaptive", "robust", "kalman"}
+    assert summary["diagnosers"] == ["adaptive", "robust", "kalman", "cusum"]
+    assert set(summary["by_diagnoser"]) == {"adaptive", "robust", "kalman", "cusum"}
     assert summary["detection"] == summary["by_diagnoser"]["adaptive"]["detection"]
-    assert "Diagnosers on the same draws" in html and html.count("<h3>ROC:") == 3
-    assert len(load_results(out)) == 3 * spec.runs
+    assert "Diagnosers on the same draws" in html and html.count("<h3>ROC:") == 4
+    assert len(load_results(out)) == 4 * spec.runs
 
 
 @pytest.mark.parametrize("det, pattern", [
     ({"diagnosers": ["adaptive", "magic"]}, "unknown diagnoser"),
     ({"diagnosers": ["kalman", "adaptive"]}, "primary"),
+    ({"diagnosers": ["cusum", "adaptive"]}, "primary"),
+    ({"diagnosers": ["fixed", "cusum"]}, "uncertainty-aware threshold"),
     ({"diagnosers": ["adaptive", "adaptive"]}, "twice"),
     ({"diagnosers": [], }, "non-empty list"),
     ({"diagnosers": ["adaptive"], "threshold": "fixed"}, "either threshold"),

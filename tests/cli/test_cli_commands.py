@@ -76,6 +76,16 @@ def test_cli_diagnose_a_simulated_log(tmp_path, capsys):
     assert kv["flags"]["gamma"] is None and kv["flags"]["delta"] is None
     assert main(["diagnose", "--log", str(out / "s2_noftc.csv"), "--config", str(cfg), "--kalman",
                  "--signals", str(cfg)]) == 2
+    # the CUSUM on r = |f_hat| / J (theory §4.11) needs the uncertainty-aware threshold
+    assert main(["diagnose", "--log", str(out / "s2_noftc.csv"), "--config", str(cfg), "--cusum"]) == 2
+    assert "uncertainty" in capsys.readouterr().err
+    cfg_u = tmp_path / "s2u.toml"
+    cfg_u.write_text(cfg.read_text() + "[observer]\nuncertainty = {dA_radius = 0.05, dB_radius = 0.05}\n")
+    assert main(["diagnose", "--log", str(out / "s2_noftc.csv"), "--config", str(cfg_u), "--json", "--cusum"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    cv = doc["cusum"]
+    assert cv["isolated"] == "p" and doc["flags"]["p"] is not None
+    assert 4.0 <= cv["alarm"] <= doc["flags"]["p"] + 1e-9           # no later than the persistence rule
 
 
 @pytest.mark.slow

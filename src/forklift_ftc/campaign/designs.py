@@ -174,6 +174,18 @@ def kalman_for(spec: CampaignSpec, plant_key, J: float):
         J=J, T_d=det.T_d, **kw))
 
 
+def cusum_for(spec: CampaignSpec, plant_key, J: float):
+    """The CUSUM decision (theory §4.11) on the primary observer of a design plant and floor J,
+    at the log's sample time (it runs over the logged reconstruction and threshold) (cached)."""
+    from ..design.decisions import design_cusum
+
+    det = spec.detection
+    obs, _ = designs_for(spec, plant_key, J, "noftc", det.observer_diagnosers[0])
+    key = ("cusum", plant_key, spec.monitored, spec.dt * spec.log_every, J, det.T_d, _opts_key(spec.observer),
+           det.observer_diagnosers[0], det.n_sigma)
+    return _cached(_OBSERVERS, key, lambda: design_cusum(obs, dt=spec.dt * spec.log_every))
+
+
 @dataclass(frozen=True, eq=False)
 class PreparedRun:
     """A draw turned into scenarios: ``sims`` maps a role ("baseline", or a (variant, observer

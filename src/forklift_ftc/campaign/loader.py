@@ -288,9 +288,13 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
             raise ctx.err("detection.diagnosers", f"unknown diagnoser(s) {bad}; known: {', '.join(DIAGNOSERS)}")
         if len(set(diags)) != len(diags):
             raise ctx.err("detection.diagnosers", f"names a diagnoser twice: {list(diags)}")
-        if diags[0] == "kalman":
+        if diags[0] in ("kalman", "cusum"):
             raise ctx.err("detection.diagnosers", "the first (primary) diagnoser must be an observer (adaptive, "
-                                                  "fixed or robust): the Kalman baseline runs on its trajectories")
+                                                  "fixed or robust): the Kalman baseline and the CUSUM run on its "
+                                                  "trajectories")
+        if "cusum" in diags and diags[0] == "fixed":
+            raise ctx.err("detection.diagnosers", "cusum needs a primary with the uncertainty-aware threshold "
+                                                  "(adaptive or robust): its false-alarm model rests on that bound")
         diags = tuple(diags)
     kal = dtab.get("kalman", {})
     if not isinstance(kal, dict):

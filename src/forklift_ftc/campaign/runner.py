@@ -20,7 +20,7 @@ import threading
 import time
 
 from ..errors import ConfigError, ForkliftFTCError, ParameterError
-from .designs import PreparedRun, designs_for, kalman_for, plant_keys, prepare_run
+from .designs import PreparedRun, cusum_for, designs_for, kalman_for, plant_keys, prepare_run
 from .draws import (
            STREAMS,
            RunDraw,
@@ -109,6 +109,8 @@ def run_chunk(spec: CampaignSpec, start: int, stop: int, *, threads: int | None 
                 for dg in diags:
                     if dg == "kalman":
                         rows.append(kalman_row(spec, ctx, res[(v, diags[0])], base, p.draw, v, noise, prim))
+                    elif dg == "cusum":
+                        rows.append(cusum_row(spec, ctx, res[(v, diags[0])], base, p.draw, v, noise, prim))
                     else:
                         rows.append({**reduce_run(res[(v, dg)], base, p.draw, v, ctx, noise), "diagnoser": dg})
                         prim = rows[-1] if prim is None else prim
@@ -171,6 +173,31 @@ def kalman_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant:
     return row
 
 
+def cusum_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant: str, noise, primary_row) -> dict:
+    """The CUSUM decision's row (theory §4.11) for a run: over the primary observer's logged
+    ``f_hat`` and ``J`` (at ``log_dt``), reduced as the Kalman rows are (its statistic ``g`` in
+    place of ``f_hat``, its ``h`` in place of ``J``, so the ROC re-thresholds ``g`` at scaled
+    ``h``); the loop columns are NaN and ``detectable`` / ``size_ratio`` are the primary's."""
+    import dataclasses
+
+    import numpy as np
+
+    from ..design.decisions import run_cusum
+
+    if res.status != "ok" or base.status != "ok":
+        return {**reduce_run(res, base, draw, variant, ctx, noise), "diagnoser": "cusum"}
+    dkey, _ = plant_keys(spec, draw)
+    cd = cusum_for(spec, dkey, draw.J)
+    cr = run_cusum(cd, res.f_hat, res.J, t0=float(res.t[0]))
+    pseudo = dataclasses.replace(res, f_hat=cr.g, flag_times=cr.flag_times, J=np.full(cr.g.shape, cd.h),
+                                 observer=_KalmanAsObserver(draw.J))
+    row = {**reduce_run(pseudo, base, draw, variant, ctx, noise), "diagnoser": "cusum"}
+    for c in _LOOP_COLUMNS + tuple(f"peak_dev_{m}" for m in spec.monitored):
+        row[c] = float("nan")
+    row["detectable"], row["size_ratio"] = primary_row["detectable"], primary_row["size_ratio"]
+    return row
+
+
 class _KalmanAsObserver:
     """What :func:`reduce_run` reads of an observer, for the Kalman rows: ``J`` (the run's floor)
     and a ``threshold`` whose ``J_floor`` is that floor, so that the ROC re-thresholds
@@ -206,6 +233,12 @@ def preflight(spec: CampaignSpec) -> None:
             kalman_for(spec, dkey, draw.J)
         except ForkliftFTCError as exc:
             raise ConfigError(f"{spec.source}: [detection] kalman: the nominal design fails: "
+                              f"{' '.join(str(exc).split())}") from None
+    if "cusum" in spec.detection.diagnoser_list:
+        try:
+            cusum_for(spec, dkey, draw.J)
+        except ForkliftFTCError as exc:
+            raise ConfigError(f"{spec.source}: [detection] cusum: the nominal design fails: "
                               f"{' '.join(str(exc).split())}") from None
 
 
