@@ -148,13 +148,7 @@ _LOOP_COLUMNS = ("t_rec", "t_rec10", "peak_dev_rel", "peak_u")
 def kalman_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant: str, noise, primary_row) -> dict:
     """The Kalman baseline's row (theory §4.10) for a run: the diagnoser over the primary
     observer's logged trajectory (``y``, ``u`` at ``log_dt``), reduced as the observer's rows are
-    (its bias estimates in place of ``f_hat``, its thresholds in place of ``J``); the loop columns
-    are NaN and ``detectable`` / ``size_ratio`` are the primary observer's (the Kalman filter has
-    no minimum detectable fault of its own)."""
-    import dataclasses
-
-    import numpy as np
-
+    (its bias estimates in place of ``f_hat``, its thresholds in place of ``J``; see :func:`_post_row`)."""
     from ..design.kalman import run_kalman
 
     if res.status != "ok" or base.status != "ok":
@@ -162,26 +156,13 @@ def kalman_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant:
     dkey, _ = plant_keys(spec, draw)
     kd = kalman_for(spec, dkey, draw.J)
     kr = run_kalman(kd, res.y, res.u, t0=float(res.t[0]), theta=res.scenario.theta)
-    h = np.asarray(kd.h)
-    pseudo = dataclasses.replace(res, f_hat=kr.b_hat, flag_times=kr.flag_times,
-                                 J=np.broadcast_to(h, kr.b_hat.shape).copy(),
-                                 observer=_KalmanAsObserver(draw.J))
-    row = {**reduce_run(pseudo, base, draw, variant, ctx, noise), "diagnoser": "kalman"}
-    for c in _LOOP_COLUMNS + tuple(f"peak_dev_{m}" for m in spec.monitored):
-        row[c] = float("nan")
-    row["detectable"], row["size_ratio"] = primary_row["detectable"], primary_row["size_ratio"]
-    return row
+    return _post_row(spec, ctx, res, base, draw, variant, noise, primary_row, "kalman", kr.b_hat, kr.flag_times, kd.h)
 
 
 def cusum_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant: str, noise, primary_row) -> dict:
     """The CUSUM decision's row (theory §4.11) for a run: over the primary observer's logged
-    ``f_hat`` and ``J`` (at ``log_dt``), reduced as the Kalman rows are (its statistic ``g`` in
-    place of ``f_hat``, its ``h`` in place of ``J``, so the ROC re-thresholds ``g`` at scaled
-    ``h``); the loop columns are NaN and ``detectable`` / ``size_ratio`` are the primary's."""
-    import dataclasses
-
-    import numpy as np
-
+    ``f_hat`` and ``J`` (at ``log_dt``), its statistic ``g`` in place of ``f_hat`` and its ``h``
+    in place of ``J`` (see :func:`_post_row`)."""
     from ..design.decisions import run_cusum
 
     if res.status != "ok" or base.status != "ok":
@@ -189,9 +170,23 @@ def cusum_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant: 
     dkey, _ = plant_keys(spec, draw)
     cd = cusum_for(spec, dkey, draw.J)
     cr = run_cusum(cd, res.f_hat, res.J, t0=float(res.t[0]))
-    pseudo = dataclasses.replace(res, f_hat=cr.g, flag_times=cr.flag_times, J=np.full(cr.g.shape, cd.h),
+    return _post_row(spec, ctx, res, base, draw, variant, noise, primary_row, "cusum", cr.g, cr.flag_times, cd.h)
+
+
+def _post_row(spec, ctx, res, base, draw, variant, noise, primary_row, name, stat, flag_times, h) -> dict:
+    """The row of a diagnoser that post-processes the primary's log: ``res`` with ``stat`` (N, q)
+    in place of ``f_hat``, ``flag_times`` (q,) and the constant thresholds ``h`` in place of ``J``,
+    reduced as the observer's rows are (the ROC re-thresholds ``|stat|`` at scaled ``h``); the
+    loop columns are NaN and ``detectable`` / ``size_ratio`` are the primary's (such a diagnoser
+    has no minimum detectable fault of its own)."""
+    import dataclasses
+
+    import numpy as np
+
+    pseudo = dataclasses.replace(res, f_hat=stat, flag_times=flag_times,
+                                 J=np.broadcast_to(np.asarray(h, dtype=float), stat.shape).copy(),
                                  observer=_KalmanAsObserver(draw.J))
-    row = {**reduce_run(pseudo, base, draw, variant, ctx, noise), "diagnoser": "cusum"}
+    row = {**reduce_run(pseudo, base, draw, variant, ctx, noise), "diagnoser": name}
     for c in _LOOP_COLUMNS + tuple(f"peak_dev_{m}" for m in spec.monitored):
         row[c] = float("nan")
     row["detectable"], row["size_ratio"] = primary_row["detectable"], primary_row["size_ratio"]
@@ -199,7 +194,7 @@ def cusum_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant: 
 
 
 class _KalmanAsObserver:
-    """What :func:`reduce_run` reads of an observer, for the Kalman rows: ``J`` (the run's floor)
+    """What :func:`reduce_run` reads of an observer, for the rows of :func:`_post_row` (Kalman, CUSUM): ``J`` (the run's floor)
     and a ``threshold`` whose ``J_floor`` is that floor, so that the ROC re-thresholds
     ``|b_hat| J / h`` (the kernel-equivalent decision at the run's J)."""
 
@@ -228,17 +223,13 @@ def preflight(spec: CampaignSpec) -> None:
             key = "controller_design" if "controller" in type(exc).__name__.lower() or \
                 "faulty" in msg or "K0" in msg else "observer"
             raise ConfigError(f"{spec.source}: [{key}] the nominal design fails: {msg}") from None
-    if "kalman" in spec.detection.diagnoser_list:
+    for name, build in (("kalman", kalman_for), ("cusum", cusum_for)):
+        if name not in spec.detection.diagnoser_list:
+            continue
         try:
-            kalman_for(spec, dkey, draw.J)
+            build(spec, dkey, draw.J)
         except ForkliftFTCError as exc:
-            raise ConfigError(f"{spec.source}: [detection] kalman: the nominal design fails: "
-                              f"{' '.join(str(exc).split())}") from None
-    if "cusum" in spec.detection.diagnoser_list:
-        try:
-            cusum_for(spec, dkey, draw.J)
-        except ForkliftFTCError as exc:
-            raise ConfigError(f"{spec.source}: [detection] cusum: the nominal design fails: "
+            raise ConfigError(f"{spec.source}: [detection] {name}: the nominal design fails: "
                               f"{' '.join(str(exc).split())}") from None
 
 
