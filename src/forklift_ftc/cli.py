@@ -413,7 +413,7 @@ def _cmd_diagnose(args) -> int:
             raise ParameterError("--cusum needs the uncertainty-aware threshold (theory §4.8): give [observer] "
                                  "uncertainty = {...} in --config")
         cd = design_cusum(obs, dt=dt)
-        cr = run_cusum(cd, res.f_hat, res.J, t0=float(t[0]))
+        cr = run_cusum(cd, res.f_hat, res.J, t0=float(t[0]), missing=np.isnan(y[:, list(obs.monitored)]))
         verdict["cusum"] = {"alarm": None if not np.isfinite(cr.alarm_time) else float(cr.alarm_time),
                             "isolated": None if cr.isolated < 0 else cd.monitored[cr.isolated],
                             "h": float(cd.h), "arl0_s": float(cd.arl0),

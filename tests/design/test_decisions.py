@@ -66,6 +66,12 @@ def test_accumulates_the_excess_and_isolates_the_largest(observer):
     F3 = F.copy()
     F3[50, 1] = np.nan                               # a dropout: at once
     assert run_cusum(cd, F3, J).isolated == 1
+    miss = np.zeros((N, q), dtype=bool)
+    miss[70, 0] = True                               # the log's reading missing, f_hat held
+    rm = run_cusum(cd, F, J, missing=miss, t0=0.0)
+    assert rm.isolated == 0 and rm.alarm_time == pytest.approx(70 * 1e-3)
+    with pytest.raises(ParameterError, match="missing"):
+        run_cusum(cd, F, J, missing=miss[:, :2])
     with pytest.raises(ParameterError, match="f_hat and J"):
         run_cusum(cd, F[:, :2], J)
     with pytest.raises(ParameterError, match="J must be > 0"):

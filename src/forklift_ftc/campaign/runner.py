@@ -163,13 +163,15 @@ def cusum_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant: 
     """The CUSUM decision's row (theory §4.11) for a run: over the primary observer's logged
     ``f_hat`` and ``J`` (at ``log_dt``), its statistic ``g`` in place of ``f_hat`` and its ``h``
     in place of ``J`` (see :func:`_post_row`)."""
+    import numpy as np
+
     from ..design.decisions import run_cusum
 
     if res.status != "ok" or base.status != "ok":
         return {**reduce_run(res, base, draw, variant, ctx, noise), "diagnoser": "cusum"}
     dkey, _ = plant_keys(spec, draw)
     cd = cusum_for(spec, dkey, draw.J)
-    cr = run_cusum(cd, res.f_hat, res.J, t0=float(res.t[0]))
+    cr = run_cusum(cd, res.f_hat, res.J, t0=float(res.t[0]), missing=np.isnan(res.y[:, list(res.observer.monitored)]))
     return _post_row(spec, ctx, res, base, draw, variant, noise, primary_row, "cusum", cr.g, cr.flag_times, cd.h)
 
 

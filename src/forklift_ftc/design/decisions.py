@@ -187,9 +187,11 @@ def design_cusum(observer: ObserverDesign, *, dt: float, arl0: float = 3.6e6, ka
                          monitored=tuple(names), report=report)
 
 
-def run_cusum(decision: CusumDecision, f_hat, J, *, t0: float = 0.0) -> CusumRun:
+def run_cusum(decision: CusumDecision, f_hat, J, *, t0: float = 0.0, missing=None) -> CusumRun:
     """Run the decision over a log: ``f_hat`` and ``J`` (N, q) sampled every ``decision.dt`` from
-    ``t0`` [s] (an observer's reconstruction and its threshold; NaN in ``f_hat`` marks a dropout)."""
+    ``t0`` [s] (an observer's reconstruction and its threshold).  A dropout is a NaN in ``f_hat``
+    or True in ``missing`` (N, q) bool, where the monitored sensor's sample is missing (an
+    observer's log holds its reconstruction over a dropout: pass the log's NaN readings here)."""
     from ..runtime.decisions import cusum_loop
     from .kalman import kalman_persistence
 
@@ -202,6 +204,11 @@ def run_cusum(decision: CusumDecision, f_hat, J, *, t0: float = 0.0) -> CusumRun
         raise ParameterError(f"f_hat and J must both be (N, {q}), got {F.shape} and {Jv.shape}")
     if np.any(~(Jv > 0)):
         raise ParameterError("J must be > 0 everywhere (the residual is normalised by it)")
+    if missing is not None:
+        miss = np.asarray(missing)
+        if miss.shape != F.shape or miss.dtype != bool:
+            raise ParameterError(f"missing must be a bool array of shape {F.shape}, got {miss.dtype} {miss.shape}")
+        F = np.where(miss, np.nan, F)
     t = float(t0) + decision.dt * np.arange(F.shape[0])
     G = np.empty_like(F)
     out = np.array([np.nan, -1.0])
