@@ -89,24 +89,19 @@ def cusum_arl(c: float, n_sigma: float, kappa: float, h: float, *, states: int =
     increments cannot be positive."""
     c = as_float("c", c, low=0.0)
     h = as_float("h", h, low=0.0, low_open=True)
-    top = (1.0 - kappa) if c == 0 else math.inf          # sup X
-    if top <= 0:
+    if c == 0 and kappa >= 1.0:                           # X <= 0: g never leaves 0
         return math.inf
-    w = h / states
-    edges = np.arange(states + 1) * w                     # cell j: [edges[j], edges[j+1])
+    edges = np.arange(states + 1) * (h / states)          # cell j: [edges[j], edges[j+1])
 
     def cdf(x):
         """P(X <= x), vectorised."""
         if c == 0:
-            return (np.asarray(x) >= 1.0 - kappa).astype(float)
-        tt = (np.asarray(x) - (1.0 - kappa)) / c + n_sigma
+            return (x >= 1.0 - kappa).astype(float)
+        tt = (x - (1.0 - kappa)) / c + n_sigma
         return np.where(tt <= 0, 0.0, 2.0 * ndtr(np.maximum(tt, 0.0)) - 1.0)
-    g0 = np.concatenate([[0.0], (edges[1:-1] + edges[2:]) / 2])[:states]     # state 0: g = 0 exactly
-    P = np.empty((states, states))
-    for i, gi in enumerate(g0):
-        Fe = cdf(edges[1:] - gi)                          # P(g + X < upper edge of each cell)
-        P[i] = np.diff(np.concatenate([[0.0], Fe]))
-        P[i, 0] = Fe[0]                                   # at or below 0 resets to 0 (cell 0)
+    g0 = np.concatenate([[0.0], (edges[1:-1] + edges[2:]) / 2])     # state 0: g = 0 exactly, then cell centres
+    Fe = cdf(edges[None, 1:] - g0[:, None])               # P(g + X < upper edge of each cell), (states, states)
+    P = np.diff(Fe, axis=1, prepend=0.0)                  # cell 0 also takes g + X <= 0 (the reset)
     try:
         arl = np.linalg.solve(np.eye(states) - P, np.ones(states))[0]
     except np.linalg.LinAlgError:
@@ -158,9 +153,7 @@ def design_cusum(observer: ObserverDesign, *, dt: float, arl0: float = 3.6e6, ka
         raise ParameterError(f"states must be >= 10, got {states}")
     sigma = noise_std(observer, th.uncertainty.noise_vector(observer.plant))
     c = np.where(th.J0 > 0, sigma / np.maximum(th.J0, 1e-300), 0.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ns = np.where(sigma > 0, th.noise_level / np.where(sigma > 0, sigma, 1.0), 0.0)
-    n_sigma = float(ns.max(initial=0.0))
+    n_sigma = th.n_sigma
     target = arl0 / dt
 
     def arl(h):

@@ -204,6 +204,7 @@ class AdaptiveThreshold:
     J0 : ndarray (q,)         constant part: the floor plus the noise level [sensor unit]
     J_floor : float           the observer's fixed ``J`` kept as the floor [sensor unit]
     noise_level : ndarray (q,)  ``n_sigma`` x the noise's standard deviation in f_hat
+    n_sigma : float             that noise level in standard deviations
     l1_x, l1_u : ndarray (q,)   exact L1 gains from ``||x||``, ``||u||`` to f_hat_i (radii included)
     uncertainty : UncertaintySet
     report : DesignReport
@@ -217,6 +218,7 @@ class AdaptiveThreshold:
     J0: np.ndarray
     J_floor: float
     noise_level: np.ndarray
+    n_sigma: float
     l1_x: np.ndarray
     l1_u: np.ndarray
     uncertainty: UncertaintySet
@@ -406,7 +408,8 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
         systems = [(As + Bf @ dAk @ Ce, Bf @ dAk, Bf @ dBk) for dAk, dBk in pe]
     else:
         systems = [(As, None, None)]
-    abscissae = [float(np.linalg.eigvals(Ak).real.max()) if Ak.size else -math.inf for Ak, _, _ in systems]
+    eigs = [np.linalg.eigvals(Ak) if Ak.size else np.zeros(0) for Ak, _, _ in systems]
+    abscissae = [float(ev.real.max()) if ev.size else -math.inf for ev in eigs]
     abscissa = max(abscissae)
     stable = abscissa < 0
     where = f" on sampled plant {int(np.argmax(abscissae))}" if pe else ""
@@ -420,7 +423,7 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
         raise DesignError("adaptive threshold: the model error reaches f_hat without dynamics (Ds != 0)",
                           condition="threshold feedthrough")
     amin = -abscissa
-    rho = max(float(np.abs(np.linalg.eigvals(Ak)).max()) for Ak, _, _ in systems)
+    rho = max(float(np.abs(ev).max()) for ev in eigs)
     T = 40.0 / amin
     taus = np.unique(np.concatenate([[0.0], np.geomspace(1e-4 / rho, T, 3000), np.linspace(0.0, T, 3000)]))
     # per f_hat channel, the row norms of the response to the model error (T, q), and the spectral
@@ -429,15 +432,16 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
     gA, gB = np.zeros((taus.size, q)), np.zeros((taus.size, q))
     eA, eB = np.zeros(taus.size), np.zeros(taus.size)
     # without a ball the sampled part is exact in (x_hat, u): no estimation-error bound, no loop
-    ball = (bool(ra) and uncertainty.dA_radius > 0) or (bool(rb) and uncertainty.dB_radius > 0)
+    ball_a, ball_b = bool(ra) and uncertainty.dA_radius > 0, bool(rb) and uncertainty.dB_radius > 0
+    ball = ball_a or ball_b
     for Ak, BXk, BUk in systems:
-        ga = np.linalg.norm(_impulse_response(Ak, BA, Cs, taus), axis=2) * uncertainty.dA_radius if ra \
+        ga = np.linalg.norm(_impulse_response(Ak, BA, Cs, taus), axis=2) * uncertainty.dA_radius if ball_a \
             else np.zeros((taus.size, q))
-        gb = np.linalg.norm(_impulse_response(Ak, BB, Cs, taus), axis=2) * uncertainty.dB_radius if rb \
+        gb = np.linalg.norm(_impulse_response(Ak, BB, Cs, taus), axis=2) * uncertainty.dB_radius if ball_b \
             else np.zeros((taus.size, q))
-        ea = np.linalg.norm(_impulse_response(Ak, BA, Ce, taus), 2, axis=(1, 2)) * uncertainty.dA_radius if ra \
+        ea = np.linalg.norm(_impulse_response(Ak, BA, Ce, taus), 2, axis=(1, 2)) * uncertainty.dA_radius if ball_a \
             else np.zeros(taus.size)
-        eb = np.linalg.norm(_impulse_response(Ak, BB, Ce, taus), 2, axis=(1, 2)) * uncertainty.dB_radius if rb \
+        eb = np.linalg.norm(_impulse_response(Ak, BB, Ce, taus), 2, axis=(1, 2)) * uncertainty.dB_radius if ball_b \
             else np.zeros(taus.size)
         if BXk is not None:
             ga = ga + np.linalg.norm(_impulse_response(Ak, BXk, Cs, taus), axis=2)
@@ -505,8 +509,8 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
                  f"({n_sigma:g} sigma), under ideal sliding",
     }
     report = DesignReport("adaptive threshold (theory §4.8)", tuple(checks), quantities)
-    return AdaptiveThreshold(poles=poles, kx=kx, ku=ku, hx=hx, hu=hu, J0=J0, J_floor=J_floor, noise_level=noise, l1_x=l1_x,
-                             l1_u=l1_u, uncertainty=uncertainty, report=report)
+    return AdaptiveThreshold(poles=poles, kx=kx, ku=ku, hx=hx, hu=hu, J0=J0, J_floor=J_floor, noise_level=noise,
+                             n_sigma=n_sigma, l1_x=l1_x, l1_u=l1_u, uncertainty=uncertainty, report=report)
 
 
 def with_threshold(observer: ObserverDesign, threshold: AdaptiveThreshold | None) -> ObserverDesign:

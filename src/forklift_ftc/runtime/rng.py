@@ -11,7 +11,7 @@ Marsaglia and Tsang (J. Stat. Softw. 5(8), 2000) in Doornik's symmetric form (ZI
     i = b mod 1024 (its low 10 bits);  u = (2 (b >> 10) + 1) 2^-22 - 1  (in (-1, 1), never 0);
     if |u| < X[i+1] / X[i]:  n = u X[i]                         (99.63 % of the samples)
     else the exact rejection steps (the base strip's tail, the wedges), whose uniforms come from
-    h(2^62 + 256 k + c), c = 0, 1, ... in order of use (:func:`normal_slow`).
+    h(2^62 + 256 k + c), c = 0, 1, ... in order of use (:func:`normal_at`).
 
 ``X`` are the layers' right edges (``X[1] = ZIG_R``, each layer of area ``ZIG_V``), computed at
 import in 50-digit decimal arithmetic from the two constants, so they are the same bits on every
@@ -86,6 +86,7 @@ def _ziggurat_tables():
 
 ZIG_X, ZIG_RATIO, ZIG_F = _ziggurat_tables()
 _ZR = float(Decimal(ZIG_R))
+_ln = lane_log                 # the wedge and tail steps' logarithm (C-library independent)
 
 
 def stream_key(seed: int) -> int:
@@ -117,36 +118,6 @@ def _u22(h):
     return 2.0 * _bits_to_f64(np.int64(((h >> _S10) << _S30) | _ONE_HALF_BITS)) - 3.0
 
 
-@njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
-def normal_slow(key, k):
-    """Standard-normal sample ``k`` of the stream ``key`` by the whole ziggurat algorithm (the
-    common case first, then the tail and wedge steps); used where the common case rejects."""
-    kk = np.uint64(k)
-    z = _h(key, (kk >> _S1) + _S1)
-    h = (z >> _S32) if (kk & _S1) == _S1 else (z & _LOW32)
-    c = _SLOW_BASE + (kk << np.uint64(8))
-    while True:
-        i = np.int64(h & _IMASK)
-        u = _u22(h)
-        if abs(u) < ZIG_RATIO[i]:
-            return u * ZIG_X[i]
-        if i == 0:                       # the base strip beyond R: Marsaglia's exponential tail
-            while True:
-                z2 = _h(key, c)
-                c += _S1
-                e1 = -lane_log((float(np.int64(z2 >> _S32)) + 0.5) * _INV_2_32) / _ZR
-                e2 = -lane_log((float(np.int64(z2 & _LOW32)) + 0.5) * _INV_2_32)
-                if 2.0 * e2 >= e1 * e1:
-                    return -(_ZR + e1) if u < 0.0 else _ZR + e1
-        x = u * ZIG_X[i]                 # a wedge: a height uniform between the layer's bounds
-        yv = ZIG_F[i] + _u52(_h(key, c)) * (ZIG_F[i + 1] - ZIG_F[i])
-        c += _S1
-        if lane_log(yv) < -0.5 * x * x:
-            return x
-        h = _h(key, c) & _LOW32          # a new try
-        c += _S1
-
-
 @njit(cache=True, inline="always")
 def pair_workspace(n):
     """``(bad, words, zt)``, the workspace of :func:`fill_pair` for ``n`` streams: ``bad`` uint8 zeros
@@ -163,7 +134,7 @@ def fill_pair(keys, on, j, out, off, bad, words, zt):
     ``out`` (>= off + 2n,); ``bad, words, zt`` from :func:`pair_workspace`).
 
     One hash per pair; the common case in vectorised loops (the hashes, then each half) that mark
-    their rejections in ``bad``; then the rejected samples (0.37 %) by :func:`normal_slow`, found
+    their rejections in ``bad``; then the rejected samples (0.37 %) by :func:`normal_at`, found
     8 flags (one word) at a time.  Allocates nothing."""
     n = keys.shape[0]
     cnt = np.uint64(j) + _S1
@@ -187,20 +158,38 @@ def fill_pair(keys, on, j, out, off, bad, words, zt):
                 if bad[w] != 0:
                     odd = w >= n
                     ws = w - n if odd else w
-                    out[off + w] = on[ws] * normal_slow(keys[ws], 2 * j + (1 if odd else 0))
+                    out[off + w] = on[ws] * normal_at(keys[ws], 2 * j + (1 if odd else 0))
 
 
-@njit(cache=True, error_model=ERROR_MODEL, inline="always")
+@njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
 def normal_at(key, k):
-    """Standard-normal sample number ``k`` (int, >= 0) of the stream ``key`` (uint64)."""
+    """Standard-normal sample number ``k`` (int, >= 0) of the stream ``key`` (uint64): the whole
+    ziggurat algorithm, the common case first, then the tail and wedge steps (:func:`fill_pair`
+    does the common case for many streams at once and calls this where it rejects)."""
     kk = np.uint64(k)
     z = _h(key, (kk >> _S1) + _S1)
     h = (z >> _S32) if (kk & _S1) == _S1 else (z & _LOW32)
-    i = np.int64(h & _IMASK)
-    u = _u22(h)
-    if abs(u) < ZIG_RATIO[i]:
-        return u * ZIG_X[i]
-    return normal_slow(key, k)
+    c = _SLOW_BASE + (kk << np.uint64(8))
+    while True:
+        i = np.int64(h & _IMASK)
+        u = _u22(h)
+        if abs(u) < ZIG_RATIO[i]:
+            return u * ZIG_X[i]
+        if i == 0:                       # the base strip beyond R: Marsaglia's exponential tail
+            while True:
+                z2 = _h(key, c)
+                c += _S1
+                e1 = -_ln((float(np.int64(z2 >> _S32)) + 0.5) * _INV_2_32) / _ZR
+                e2 = -_ln((float(np.int64(z2 & _LOW32)) + 0.5) * _INV_2_32)
+                if 2.0 * e2 >= e1 * e1:
+                    return -(_ZR + e1) if u < 0.0 else _ZR + e1
+        x = u * ZIG_X[i]                 # a wedge: a height uniform between the layer's bounds
+        yv = ZIG_F[i] + _u52(_h(key, c)) * (ZIG_F[i + 1] - ZIG_F[i])
+        c += _S1
+        if _ln(yv) < -0.5 * x * x:
+            return x
+        h = _h(key, c) & _LOW32          # a new try
+        c += _S1
 
 
 @njit(cache=True, parallel=True)
@@ -247,37 +236,11 @@ def _u22_numpy(h):
     return 2.0 * (((h >> _S10) << _S30) | np.uint64(_ONE_HALF_BITS)).view(np.float64) - 3.0
 
 
-def _normal_slow_py(key, k):
-    """:func:`normal_slow` in Python (``math.log`` in place of ``lane_log``: the same to rounding)."""
-    z = int(_h_numpy(key, (k >> 1) + 1))
-    h = (z >> 32) if k & 1 else (z & 0xFFFFFFFF)
-    c = (1 << 62) + (k << 8)
-    while True:
-        i = h & (ZIG_LAYERS - 1)
-        u = float(_u22_numpy(h))
-        if abs(u) < ZIG_RATIO[i]:
-            return u * ZIG_X[i]
-        if i == 0:
-            while True:
-                z2 = int(_h_numpy(key, c))
-                c += 1
-                e1 = -math.log(((z2 >> 32) + 0.5) * _INV_2_32) / _ZR
-                e2 = -math.log(((z2 & 0xFFFFFFFF) + 0.5) * _INV_2_32)
-                if 2.0 * e2 >= e1 * e1:
-                    return -(_ZR + e1) if u < 0.0 else _ZR + e1
-        x = u * ZIG_X[i]
-        yv = ZIG_F[i] + float(_u52_numpy(_h_numpy(key, c))) * (ZIG_F[i + 1] - ZIG_F[i])
-        c += 1
-        if math.log(yv) < -0.5 * x * x:
-            return x
-        h = int(_h_numpy(key, c)) & 0xFFFFFFFF
-        c += 1
-
-
 def _fill_streams_numpy(keys, idx, k0, dst):
     """:func:`fill_streams` in NumPy, for ``NUMBA_DISABLE_JIT=1`` (the bit casts of the compiled
-    path do not run as Python): the same stream, the common case to the bit, the rare wedge and
-    tail steps to rounding (``math.log`` in place of the project's polynomial, within 2 ulp)."""
+    path do not run as Python): the same stream, the common case to the bit, the rejected samples
+    by :func:`normal_at` (run as Python there on the NumPy stand-ins of its bit casts, with
+    ``math.log`` in place of the project's polynomial: the same to rounding, within 2 ulp)."""
     G, n, W = dst.shape
     steps = np.arange(k0, k0 + n, dtype=np.uint64)
     for g in range(G):
@@ -292,12 +255,14 @@ def _fill_streams_numpy(keys, idx, k0, dst):
             u = _u22_numpy(h)
             col = u * ZIG_X[i]
             for q in np.flatnonzero(~(np.abs(u) < ZIG_RATIO[i])):
-                col[q] = _normal_slow_py(np.uint64(keys[s]), int(k0) + int(q))
+                col[q] = normal_at(np.uint64(keys[s]), int(k0) + int(q))
             dst[g, :, w] = col
 
 
 if numba.config.DISABLE_JIT:
-    fill_streams = _fill_streams_numpy       # noqa: F811 (the plain-Python mode of the kernels)
+    # the plain-Python mode of the kernels: NumPy stand-ins for what only runs compiled
+    fill_streams = _fill_streams_numpy       # noqa: F811
+    _h, _u22, _u52, _ln = _h_numpy, _u22_numpy, _u52_numpy, math.log     # noqa: F811
 
 
 @njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
