@@ -119,3 +119,43 @@ def test_cli_design_robust_input_weight():
     assert q["input_weight"] == 100.0 and "input directions" in q["directions"]
     code, out, err = run_cli(["design", "--robust-input-weight", "100"])
     assert code == 2 and "gain_synthesis='robust'" in err and "Traceback" not in err
+
+
+def test_robust_gain_over_sampled_plants():
+    """Sampled plants (min-max): one bounded-real inequality per plant with a common Lyapunov
+    matrix.  Each plant's error dynamics A_k + a_f Lo C_h is stable and its H-infinity gain from
+    (x_hat, u, the ball) to the monitored channels, by an independent sweep, is within the LMI's
+    gamma; the pole-placed gain, unstable on one of them, is reported as inf."""
+    plant = ff.paper.paper_plant()
+    rng = np.random.default_rng(3)
+    errs = []
+    for s in range(3):
+        G = np.zeros((6, 6))
+        G[[0, 1, 3, 5]] = rng.standard_normal((4, 6))
+        errs.append((0.5 * G / np.linalg.norm(G, 2), np.zeros((6, 1))))
+    bad = np.zeros((6, 6))
+    bad[1, 1] = 20.0                                   # destabilises the pole-placed error dynamics
+    errs.append((bad, np.zeros((6, 1))))
+    unc = UncertaintySet(plants=errs, dA_radius=0.02, dA_rows=("gamma", "beta", "p", "delta_dot"))
+    placed = ff.design_observer(plant, MON, dt=1e-4)
+    A11p = plant.A + bad + placed.aug.a_f * placed.report.quantities["Lo_columns_healthy"] @ \
+        plant.C[list(placed.aug.healthy)]
+    assert np.linalg.eigvals(A11p).real.max() > 0
+    rob = ff.design_observer(plant, MON, dt=1e-4, gain_synthesis="robust", uncertainty=unc, n_sigma=4)
+    q = rob.report.quantities["gain_synthesis"]
+    assert q["hinf_pole_placed"] == float("inf") and np.isfinite(q["hinf_robust"])
+    aug = rob.aug
+    Lo = rob.report.quantities["Lo_columns_healthy"]
+    C_h, C_S = plant.C[list(aug.healthy)], plant.C[list(aug.monitored)]
+    ball = np.eye(6)[:, [0, 1, 3, 5]]
+    worst = 0.0
+    for dA, _ in errs:
+        A11 = plant.A + dA + aug.a_f * Lo @ C_h
+        assert np.linalg.eigvals(A11).real.max() < 0
+        Ek = np.hstack([dA, ball])
+        worst = max(worst, _sweep(A11, Ek, C_S, np.zeros((3, Ek.shape[1]))))
+    assert worst <= q["gamma_bound"] * (1 + 1e-6)
+    assert q["hinf_robust"] == pytest.approx(worst, rel=1e-3)
+    assert "sampled plants" in q["directions"]
+    # the threshold on the same set is designed (each plant's error dynamics stable)
+    assert rob.threshold is not None and rob.threshold.report.passed

@@ -278,3 +278,39 @@ def test_sampled_plants_as_an_observer_option():
     dct = ff.design_observer(plant, MON, dt=DT, uncertainty={"plants": [[dA.tolist(), [[0.0]] * 6]]})
     np.testing.assert_array_equal(obj.threshold.kx, dct.threshold.kx)
     assert obj.threshold.uncertainty == dct.threshold.uncertainty
+
+
+def test_sampled_plants_with_a_ball_keep_the_sampled_part_out_of_the_loop(designs):
+    """Sampled plants with a ball around each: only the ball's part of the estimation-error bound
+    is in the loop (hx); the sampled part is fed forward from ||x_hat|| (hs, ks).  Checked against
+    the runs: every fault-free run on a sampled plant plus a model error on the ball's surface stays
+    below J(t); the scalar and lane kernels give the same J(t), and evaluate() reproduces it.
+    At this spread the same set with the sampled part in the loop (the old bound) is unstable."""
+    plant, obs, ctrl, _ = designs
+    errs = [(_sampled(plant, 0.6, s), np.zeros((6, 1))) for s in (1, 2)]
+    unc = UncertaintySet(plants=errs, dA_radius=0.02, dA_rows=ROWS)
+    th = design_threshold(obs, unc, floor=0.0)
+    assert th.report.passed and th.hs.any() and th.ks.any() and th.hx.any()
+    # the loop sees the ball alone: its gain is what the ball alone gives
+    ball_only = design_threshold(obs, UncertaintySet(dA_radius=0.02, dA_rows=ROWS), floor=0.0)
+    assert (th.hx / th.poles).sum() < 1.0
+    # without the ball the sampled part is exact: the ball adds to it, never removes
+    exact = design_threshold(obs, UncertaintySet(plants=errs), floor=0.0)
+    assert np.all(th.level(1.0, 1.0) >= exact.level(1.0, 1.0))
+    assert np.all(th.level(1.0, 1.0) >= ball_only.level(1.0, 1.0))
+    o = with_threshold(obs, th)
+    rng = np.random.default_rng(11)
+    for dA, dB in errs:
+        G = np.zeros((6, 6))
+        G[[0, 1, 3, 5]] = rng.standard_normal((4, 6))
+        D = dA + 0.02 * G / np.linalg.norm(G, 2)
+        assert unc.contains(plant, D, dB)
+        r = _run(plant, o, ctrl, D, dB)
+        excess = np.abs(r.f_hat) - r.J
+        assert excess.max() < 1e-5, excess.max(axis=0)
+    a = _run(plant, o, ctrl, errs[0][0], errs[0][1], horizon=3.0, engine="scalar")
+    b = _run(plant, o, ctrl, errs[0][0], errs[0][1], horizon=3.0, engine="simd")
+    np.testing.assert_allclose(a.J, b.J, rtol=1e-12, atol=1e-15)
+    K = 20000
+    J = th.evaluate(DT, np.full((K, 6), 0.1), np.full((K, 1), 0.2))
+    np.testing.assert_allclose(J[-1], th.level(np.sqrt(6) * 0.1, 0.2), rtol=1e-6)

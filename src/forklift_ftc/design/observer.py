@@ -397,7 +397,9 @@ def _robust_lo(plant, aug, C_h, Lo_placed, poles, uncertainty, input_weight: flo
 
     n = plant.n_states
     unc = _uncertainty_option(uncertainty)
-    unc = None if unc is None else unc.as_ball()        # sampled plants: the ball that covers them
+    sampled = [] if unc is None else unc.plant_errors()
+    if sampled:                                          # min-max over the sampled plants, with their ball
+        unc = dataclasses.replace(unc, plants=())
     if unc is None:
         rows, why = list(range(n)), "every row (no uncertainty set given)"
     else:
@@ -406,18 +408,37 @@ def _robust_lo(plant, aug, C_h, Lo_placed, poles, uncertainty, input_weight: flo
         rows = sorted(set(ra) | set(rb)) or list(range(n))
         why = "the rows of the uncertainty set's dA and dB"
     E = np.eye(n)[:, rows]
+    if sampled and unc.dA_radius == 0 and unc.dB_radius == 0:
+        E, why = np.zeros((n, 0)), "none (no ball)"
     if input_weight > 0:
         Bn = np.linalg.norm(plant.B, axis=0)
         cols = [j for j in range(plant.n_inputs) if Bn[j] > 0]
         E = np.hstack([E, input_weight * plant.B[:, cols] / Bn[cols]])
         why += f", and the input directions B_j / ||B_j|| weighted by {input_weight:g}"
+    # each sampled plant: its own A_k, the inputs x_hat (through dA_k) and u (through dB_k), and the ball
+    per_plant = [(dA, np.hstack([dA, dB[:, np.any(dB != 0.0, axis=0)], E])) for dA, dB in sampled]
+    if sampled:
+        why += f"; min-max over {len(sampled)} sampled plants (inputs dA_k x_hat, dB_k u and the ball)"
     C_S = plant.C[list(aug.monitored), :]
     pa = np.asarray(poles, dtype=complex)
-    alpha, radius = ROBUST_DECAY * float(np.abs(pa.real).min()), ROBUST_RADIUS * float(np.abs(pa).max())
-    rg = robust_healthy_gain(plant.A, C_h, C_S, E, a_f=aug.a_f, alpha=alpha, radius=radius)
-    zero = np.zeros((C_S.shape[0], E.shape[1]))
-    h_rob, _ = hinf_norm(plant.A + aug.a_f * rg.Lo @ C_h, E, C_S, zero)
-    h_pl, _ = hinf_norm(plant.A + aug.a_f * Lo_placed @ C_h, E, C_S, zero)
+    # the disk: the speed class of the poles it replaces and of the sampled plants it must cover
+    speed = max([float(np.abs(pa).max())] + [float(np.abs(np.linalg.eigvals(plant.A + dA)).max()) for dA, _ in sampled])
+    alpha, radius = ROBUST_DECAY * float(np.abs(pa.real).min()), ROBUST_RADIUS * speed
+    rg = robust_healthy_gain(plant.A, C_h, C_S, E, a_f=aug.a_f, alpha=alpha, radius=radius, plants=per_plant)
+
+    def worst_hinf(Lo):
+        """The largest H-infinity gain over the model (with the ball) and the sampled plants;
+        inf where the error dynamics are unstable."""
+        cases = ([(np.zeros((n, n)), E)] if E.shape[1] else []) + per_plant
+        worst = 0.0
+        for dA, Ek in cases:
+            A11 = plant.A + dA + aug.a_f * Lo @ C_h
+            if np.linalg.eigvals(A11).real.max() >= 0:
+                return float("inf")
+            worst = max(worst, hinf_norm(A11, Ek, C_S, np.zeros((C_S.shape[0], Ek.shape[1])))[0])
+        return float(worst)
+
+    h_rob, h_pl = worst_hinf(rg.Lo), worst_hinf(Lo_placed)
     entry = {"method": "robust: H-infinity LMI (theory §4.9)", "directions": why, "rows": rows,
              "input_weight": input_weight,
              "gamma_bound": rg.gamma, "hinf_robust": float(h_rob), "hinf_pole_placed": float(h_pl),

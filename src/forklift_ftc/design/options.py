@@ -129,7 +129,7 @@ class ObserverOptions(DesignOptions):
         What the designer knows of the model error and the noise: with it, the observer gets the
         uncertainty-aware threshold J_i(t) of theory §4.8 (``J`` becomes its floor); a dict holds
         :class:`~forklift_ftc.design.thresholds.UncertaintySet` fields (``dA_radius``,
-        ``dB_radius``, ``dA_rows``, ``dB_rows``, ``noise_sd``, ``noise_sensors``).  None (the
+        ``dB_radius``, ``dA_rows``, ``dB_rows``, ``noise_sd``, ``noise_sensors``, ``plants``).  None (the
         default): the fixed ``J``.
     n_sigma : float
         Noise level of that threshold in standard deviations (default 4).
@@ -139,7 +139,9 @@ class ObserverOptions(DesignOptions):
         from the model error (on the rows of ``uncertainty``, every row without it) to the
         reconstruction, with the eigenvalues kept in ``Re <= -0.5 min|Re poles|``,
         ``|s| <= 1.5 max|poles|``; the report's ``gain_synthesis`` quantity compares it with the
-        pole-placed gain.  Not with method B.
+        pole-placed gain.  With sampled plants in ``uncertainty`` (``plants``) the gain is the
+        min-max over them (one bounded-real inequality per plant, the disk widened to their
+        spectral radii).  Not with method B.
     robust_input_weight : float
         With ``gain_synthesis="robust"``: the weight of the input directions ``B_j / ||B_j||``
         among the robust gain's directions, relative to a unit state row (default 0: none).

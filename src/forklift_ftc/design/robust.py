@@ -21,6 +21,10 @@ disk the optimum runs away to infinite gain where the healthy sensors see the er
 Steps 3-7 of Algorithm A are unchanged, so ``P Fb = Cb^T D^T`` and the sliding-mode conditions hold
 by construction.  Solved by the project's one solver path (Clarabel, SCS fallback); the answer is
 verified by its eigenvalues (decay and disk, 1 % tolerance).
+
+Sampled plants (min-max over sampled models): ``plants`` adds one bounded-real inequality per
+plant, with the same ``(P, Y, gamma)``, on ``(A + dA_k + a_f Lo C_h, E_k, C_S)``; every plant's
+error dynamics is then Hurwitz by the same certificate (checked on the answer).
 """
 
 from __future__ import annotations
@@ -65,7 +69,7 @@ class RobustGain:
     attempts: tuple
 
 
-def robust_healthy_gain(A, C_h, C_S, E, *, a_f: float, alpha: float, radius: float, eps: float = 1e-7,
+def robust_healthy_gain(A, C_h, C_S, E, *, a_f: float, alpha: float, radius: float, plants=(), eps: float = 1e-7,
                         solvers=LMI_SOLVERS) -> RobustGain:
     """Solve the LMI of the module text for ``Lo``.
 
@@ -77,6 +81,10 @@ def robust_healthy_gain(A, C_h, C_S, E, *, a_f: float, alpha: float, radius: flo
     E : ndarray (n, r)         directions of the model error ``xi``
     a_f : float                filter bandwidth [rad/s]
     alpha, radius : float      the eigenvalue region [1/s], ``0 < alpha < radius``
+    plants : sequence of (dA_k (n, n), E_k (n, r_k))
+        Sampled plants (min-max design): one bounded-real inequality per plant with the same
+        ``P``, ``Y`` and ``gamma``, on ``(A + dA_k + a_f Lo C_h, E_k, C_S)``; the region stays on
+        the nominal ``A``.  Empty: the ball design alone.
 
     Raises
     ------
@@ -93,11 +101,19 @@ def robust_healthy_gain(A, C_h, C_S, E, *, a_f: float, alpha: float, radius: flo
     g = cp.Variable()
     M = P @ A + Y @ C_h
     He = M + M.T
-    brl = cp.bmat([[He, P @ E, C_S.T], [E.T @ P, -g * np.eye(r), np.zeros((r, q))],
-                   [C_S, np.zeros((q, r)), -g * np.eye(q)]])
     disk = cp.bmat([[-radius * P, M], [M.T, -radius * P]])
-    cons = [P >> eps * np.eye(n), 0.5 * (brl + brl.T) << -eps * np.eye(n + r + q),
-            He + 2 * alpha * P << 0, 0.5 * (disk + disk.T) << 0]
+    cons = [P >> eps * np.eye(n), He + 2 * alpha * P << 0, 0.5 * (disk + disk.T) << 0]
+    if r:                                         # the ball around the model (absent: sampled plants only)
+        brl = cp.bmat([[He, P @ E, C_S.T], [E.T @ P, -g * np.eye(r), np.zeros((r, q))],
+                       [C_S, np.zeros((q, r)), -g * np.eye(q)]])
+        cons.append(0.5 * (brl + brl.T) << -eps * np.eye(n + r + q))
+    for dA_k, E_k in plants:                      # sampled plants: one bounded-real inequality each
+        dA_k, E_k = np.asarray(dA_k, dtype=float), np.asarray(E_k, dtype=float)
+        r_k = E_k.shape[1]
+        M_k = P @ (A + dA_k) + Y @ C_h
+        brl_k = cp.bmat([[M_k + M_k.T, P @ E_k, C_S.T], [E_k.T @ P, -g * np.eye(r_k), np.zeros((r_k, q))],
+                         [C_S, np.zeros((q, r_k)), -g * np.eye(q)]])
+        cons.append(0.5 * (brl_k + brl_k.T) << -eps * np.eye(n + r_k + q))
     problem = cp.Problem(cp.Minimize(g), cons)
 
     def accept(status):
@@ -113,6 +129,11 @@ def robust_healthy_gain(A, C_h, C_S, E, *, a_f: float, alpha: float, radius: flo
             miss.append(f"max Re eig {ev.real.max():+.4g} > -alpha = {-alpha:.4g}")
         if not np.abs(ev).max() <= radius * (1.0 + DECAY_RTOL):
             miss.append(f"max |eig| {np.abs(ev).max():.4g} > R = {radius:.4g}")
+        for k, (dA_k, _) in enumerate(plants):
+            ev_k = np.linalg.eigvals(A + np.asarray(dA_k, dtype=float) + Lp @ C_h)
+            if not ev_k.real.max() < 0:
+                miss.append(f"sampled plant {k} unstable (max Re eig {ev_k.real.max():+.4g})")
+                break
         if miss:
             return None, f"{status} but the answer fails the contract: {'; '.join(miss)}", True
         return (Lp / a_f, float(g.value), ev), "", False

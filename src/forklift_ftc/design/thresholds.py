@@ -6,9 +6,10 @@ designer states what is known -- an :class:`UncertaintySet` (norm bounds of ``dA
 named rows, the sensor-noise level) -- and :func:`design_threshold` turns it into a threshold
 that follows the operating point and that the fault-free reconstruction provably stays below:
 
-    J_i(t) = J0_i + sum_k kx_ik wx_k(t) + ku_ik wu_k(t),
-    wx_k' = -a_k wx_k + x_bar(t),   wu_k' = -a_k wu_k + ||u(t)||_2,
-    x_bar = ||x_hat|| + hx . wx + hu . wu   (a bound of ||x||: the estimate plus its error's bound).
+    J_i(t) = J0_i + sum_k kx_ik wx_k(t) + ku_ik wu_k(t) + ks_ik ws_k(t),
+    wx_k' = -a_k wx_k + x_bar(t),   wu_k' = -a_k wu_k + ||u(t)||_2,   ws_k' = -a_k ws_k + ||x_hat(t)||,
+    x_bar = ||x_hat|| + hx . wx + hu . wu + hs . ws
+                                (a bound of ||x||: the estimate plus its error's bound).
 
 Derivation (ideal sliding, ``Dt e_y = 0``): the error system restricted to the sliding manifold,
 from an input entering the augmented error as ``E xi``, is linear (:func:`sliding_error_system`),
@@ -200,7 +201,11 @@ class AdaptiveThreshold:
     ----------
     poles : ndarray (K,)      filter poles a_k [1/s]
     kx, ku : ndarray (q, K)   filter weights (the uncertainty radii included)
-    hx, hu : ndarray (K,)     weights of the estimation-error bound: ``||x|| <= ||x_hat|| + hx . wx + hu . wu``
+    ks : ndarray (q, K)       weights of the sampled plants' exact part, on ``ws`` (driven by ``||x_hat||``)
+    hx, hu : ndarray (K,)     weights of the estimation-error bound:
+                              ``||x|| <= x_bar = ||x_hat|| + hx . wx + hu . wu + hs . ws``
+    hs : ndarray (K,)         weights of its part that sampled plants drive by ``||x_hat||``
+                              (filters ``ws`` outside the loop; zero without plants or without a ball)
     J0 : ndarray (q,)         constant part: the floor plus the noise level [sensor unit]
     J_floor : float           the observer's fixed ``J`` kept as the floor [sensor unit]
     noise_level : ndarray (q,)  ``n_sigma`` x the noise's standard deviation in f_hat
@@ -212,9 +217,11 @@ class AdaptiveThreshold:
 
     poles: np.ndarray
     kx: np.ndarray
+    ks: np.ndarray
     ku: np.ndarray
     hx: np.ndarray
     hu: np.ndarray
+    hs: np.ndarray
     J0: np.ndarray
     J_floor: float
     noise_level: np.ndarray
@@ -227,8 +234,9 @@ class AdaptiveThreshold:
     def level(self, x_norm: float, u_norm: float) -> np.ndarray:
         """(q,) steady-state threshold for constant ``||x_hat|| = x_norm``, ``||u|| = u_norm``."""
         a = self.poles
-        bx = (x_norm + (self.hu / a).sum() * u_norm) / (1.0 - (self.hx / a).sum())
-        return self.J0 + (self.kx / a).sum(axis=1) * bx + (self.ku / a).sum(axis=1) * u_norm
+        bx = (x_norm * (1.0 + (self.hs / a).sum()) + (self.hu / a).sum() * u_norm) / (1.0 - (self.hx / a).sum())
+        return self.J0 + (self.kx / a).sum(axis=1) * bx + (self.ks / a).sum(axis=1) * x_norm \
+            + (self.ku / a).sum(axis=1) * u_norm
 
     def min_detectable(self, x_norm: float, u_norm: float) -> np.ndarray:
         """(q,) smallest constant additive fault on each channel whose detection the bound
@@ -248,12 +256,14 @@ class AdaptiveThreshold:
         gd = -np.expm1(-self.poles * dt) / self.poles
         wx = np.zeros(self.poles.size)
         wu = np.zeros(self.poles.size)
+        ws = np.zeros(self.poles.size)
         out = np.empty((X.shape[0], self.J0.size))
         for k in range(X.shape[0]):
-            out[k] = self.J0 + np.maximum(self.kx @ wx + self.ku @ wu, 0.0)     # clamped as in the kernels
-            b = bx[k] + self.hx @ wx + self.hu @ wu
+            out[k] = self.J0 + np.maximum(self.kx @ wx + self.ku @ wu + self.ks @ ws, 0.0)   # clamped as in the kernels
+            b = bx[k] + self.hx @ wx + self.hu @ wu + self.hs @ ws
             wx = ed * wx + gd * b
             wu = ed * wu + gd * bu[k]
+            ws = ed * ws + gd * bx[k]
         return out
 
 
@@ -428,9 +438,10 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
     taus = np.unique(np.concatenate([[0.0], np.geomspace(1e-4 / rho, T, 3000), np.linspace(0.0, T, 3000)]))
     # per f_hat channel, the row norms of the response to the model error (T, q), and the spectral
     # norms of the estimation error's (T,); with sampled plants the pointwise largest over them of
-    # the sampled part (driven by ||x_hat|| <= x_bar, ||u||) plus the ball's (driven by x_bar, ||u||)
-    gA, gB = np.zeros((taus.size, q)), np.zeros((taus.size, q))
-    eA, eB = np.zeros(taus.size), np.zeros(taus.size)
+    # the sampled part (gS, eS: driven by ||x_hat||; in gB, eB: by ||u||) and of the ball's (gA, eA:
+    # driven by x_bar; in gB, eB: by ||u||)
+    gA, gB, gS = np.zeros((taus.size, q)), np.zeros((taus.size, q)), np.zeros((taus.size, q))
+    eA, eB, eS = np.zeros(taus.size), np.zeros(taus.size), np.zeros(taus.size)
     # without a ball the sampled part is exact in (x_hat, u): no estimation-error bound, no loop
     ball_a, ball_b = bool(ra) and uncertainty.dA_radius > 0, bool(rb) and uncertainty.dB_radius > 0
     ball = ball_a or ball_b
@@ -444,12 +455,12 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
         eb = np.linalg.norm(_impulse_response(Ak, BB, Ce, taus), 2, axis=(1, 2)) * uncertainty.dB_radius if ball_b \
             else np.zeros(taus.size)
         if BXk is not None:
-            ga = ga + np.linalg.norm(_impulse_response(Ak, BXk, Cs, taus), axis=2)
+            gS = np.maximum(gS, np.linalg.norm(_impulse_response(Ak, BXk, Cs, taus), axis=2))
             gb = gb + np.linalg.norm(_impulse_response(Ak, BUk, Cs, taus), axis=2)
             if ball:
-                # the ball's part needs ||x|| <= x_bar = ||x_hat|| + ||e_x||, and e_x has a sampled
-                # part driven by ||x_hat|| too: counted in the loop (conservative, x_bar >= ||x_hat||)
-                ea = ea + np.linalg.norm(_impulse_response(Ak, BXk, Ce, taus), 2, axis=(1, 2))
+                # the ball's part needs ||x|| <= x_bar = ||x_hat|| + ||e_x||; e_x's sampled part is
+                # driven by ||x_hat|| and ||u||, outside the loop (the filters ws, and wu)
+                eS = np.maximum(eS, np.linalg.norm(_impulse_response(Ak, BXk, Ce, taus), 2, axis=(1, 2)))
                 eb = eb + np.linalg.norm(_impulse_response(Ak, BUk, Ce, taus), 2, axis=(1, 2))
         gA, gB, eA, eB = np.maximum(gA, ga), np.maximum(gB, gb), np.maximum(eA, ea), np.maximum(eB, eb)
     best, loop = None, math.inf
@@ -458,7 +469,8 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
         try:
             kx = np.array([_envelope(gA[:, i], taus, poles) for i in range(q)])
             ku = np.array([_envelope(gB[:, i], taus, poles) for i in range(q)])
-            hx, hu = _envelope(eA, taus, poles), _envelope(eB, taus, poles)
+            ks = np.array([_envelope(gS[:, i], taus, poles) for i in range(q)])
+            hx, hu, hs = _envelope(eA, taus, poles), _envelope(eB, taus, poles), _envelope(eS, taus, poles)
         except DesignError:
             continue
         # the loop wx' = -a wx + ||x_hat|| + hx . wx + ...: stable iff -diag(a) + 1 hx^T is Hurwitz
@@ -467,14 +479,15 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
             loop = min(loop, lp)
             continue
         gain = (1.0 - (hx / poles).sum())
-        score = float(((kx / poles).sum(1) * (1.0 + (hu / poles).sum()) / gain + (ku / poles).sum(1)).sum())
+        score = float(((kx / poles).sum(1) * (1.0 + (hs / poles).sum() + (hu / poles).sum()) / gain
+                       + (ks / poles).sum(1) + (ku / poles).sum(1)).sum())
         if best is None or score < best[0]:
-            best = (score, poles, kx, ku, hx, hu, lp)
+            best = (score, poles, kx, ku, ks, hx, hu, hs, lp)
     if best is None and not math.isfinite(loop):
         raise DesignError("adaptive threshold: no exponential envelope found", condition="threshold envelope")
     loop_ok = best is not None
     if loop_ok:
-        _, poles, kx, ku, hx, hu, loop = best
+        _, poles, kx, ku, ks, hx, hu, hs, loop = best
     checks.append(Check("state bound loop stable", loop_ok, loop, "max Re eig(-diag(a) + 1 hx^T) < 0", "§4.8",
                         "" if loop_ok else "the model error is too large for this observer: the bound of the "
                         "estimation error grows without limit (reduce dA_radius)"))
@@ -482,12 +495,12 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
         raise DesignError(f"adaptive threshold: the bound of ||x - x_hat|| is unstable (loop eigenvalue {loop:.4g} "
                           f">= 0; dA_radius {uncertainty.dA_radius:g} is too large for this observer)",
                           condition="state bound loop stable")
-    l1_x = np.trapezoid(gA, taus, axis=0)
+    l1_x = np.trapezoid(gA + gS, taus, axis=0)
     l1_u = np.trapezoid(gB, taus, axis=0)
-    env_x, env_u = (kx / poles).sum(1), (ku / poles).sum(1)
+    env_x, env_u = (kx / poles).sum(1) + (ks / poles).sum(1), (ku / poles).sum(1)
     ex = np.exp(-np.outer(taus, poles))
-    tol = 1e-9 * max(gA.max(initial=0.0), gB.max(initial=0.0), 1e-300)      # the LP's feasibility tolerance
-    covered = bool(np.all(ex @ kx.T >= gA - tol) and np.all(ex @ ku.T >= gB - tol))
+    tol = 1e-9 * max(gA.max(initial=0.0), gB.max(initial=0.0), gS.max(initial=0.0), 1e-300)   # the LP's tolerance
+    covered = bool(np.all(ex @ kx.T >= gA - tol) and np.all(ex @ ku.T >= gB - tol) and np.all(ex @ ks.T >= gS - tol))
     checks.append(Check("envelope covers ||g||", covered, None, "sum_k c_k exp(-a_k tau) >= ||g_i(tau)|| on the grid",
                         "§4.8"))
     noise = n_sigma * noise_std(observer, uncertainty.noise_vector(plant))
@@ -500,16 +513,17 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
         return {k: float(x) for k, x in zip(names, v)}
     quantities = {
         "poles [1/s]": poles, "floor": J_floor, "noise level": per(noise),
-        "kx (q, K)": kx, "ku (q, K)": ku, "hx": hx, "hu": hu,
+        "kx (q, K)": kx, "ku (q, K)": ku, "ks (q, K)": ks, "hx": hx, "hu": hu, "hs": hs,
         "L1 gain ||x|| -> f_hat": per(l1_x), "L1 gain ||u|| -> f_hat": per(l1_u),
         "envelope / exact L1": per(over),
         "L1 gain ||x|| -> ||x - x_hat||": float(np.trapezoid(eA, taus)),
+        "L1 gain ||x_hat|| -> ||x - x_hat|| (sampled plants)": float(np.trapezoid(eS, taus)),
         "bound": "|f_hat_i| <= J_i(t) - floor on fault-free runs with ||dA|| <= "
                  f"{uncertainty.dA_radius:g}, ||dB|| <= {uncertainty.dB_radius:g}, noise sd <= {uncertainty.noise_sd:g} "
                  f"({n_sigma:g} sigma), under ideal sliding",
     }
     report = DesignReport("adaptive threshold (theory §4.8)", tuple(checks), quantities)
-    return AdaptiveThreshold(poles=poles, kx=kx, ku=ku, hx=hx, hu=hu, J0=J0, J_floor=J_floor, noise_level=noise,
+    return AdaptiveThreshold(poles=poles, kx=kx, ks=ks, ku=ku, hx=hx, hu=hu, hs=hs, J0=J0, J_floor=J_floor, noise_level=noise,
                              n_sigma=n_sigma, l1_x=l1_x, l1_u=l1_u, uncertainty=uncertainty, report=report)
 
 

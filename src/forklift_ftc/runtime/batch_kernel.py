@@ -89,7 +89,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 16
+GENERATOR_VERSION = 17
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks
@@ -554,7 +554,8 @@ class _Gen:
         for i in range(q):
             d0 = self.old("dstate", i, "ds")
             terms = [(self.P("thr", 4 * KT + i * KT + k), self.X("wthr", k)) for k in range(KT)] \
-                + [(self.P("thr", 4 * KT + q * KT + i * KT + k), self.X("wthr", KT + k)) for k in range(KT)]
+                + [(self.P("thr", 4 * KT + q * KT + i * KT + k), self.X("wthr", KT + k)) for k in range(KT)] \
+                + [(self.P("thr", 5 * KT + 2 * q * KT + q + i * KT + k), self.X("wthr", 2 * KT + k)) for k in range(KT)]
             J0 = self.P("thr", 4 * KT + 2 * q * KT + i)
             if any(a != "0.0" for a, _ in terms):      # the model-error part, >= 0 (kernel.process)
                 dyn = self.dot(terms)
@@ -736,7 +737,7 @@ class _Gen:
     def _observer_update(self, obs, ey, uu, th, bad):
         """Observer, adaptive gains and output filter (kernel.advance_algorithm); a lane whose run
         does not evaluate the observer (``obs`` 0) keeps these states.  Returns the divergence flag."""
-        n, p, d, m = self.n, self.p, self.d, self.m
+        n, p, d, m, q = self.n, self.p, self.d, self.m, self.q
         N = n + p
         dt = "dt"
         obsb = None if _is_literal(obs) else self.let(f"{obs} > 0.5", "obsb")
@@ -747,14 +748,16 @@ class _Gen:
         KT = K.THR_POLES
         gd = [self.val(self.P("thr", KT + k), "gd") for k in range(KT)]
         if any(g != "0.0" for g in gd):
-            ws = [load("wthr", j, "wt") for j in range(2 * KT)]
-            bx = self.let(f"math.sqrt({self.dot([(xh[i], xh[i]) for i in range(n)])})", "bx")
+            ws = [load("wthr", j, "wt") for j in range(3 * KT)]
+            bxh = self.let(f"math.sqrt({self.dot([(xh[i], xh[i]) for i in range(n)])})", "bxh")
+            o_hs = 4 * KT + 2 * q * KT + q
             bx = self.dot([(self.P("thr", 2 * KT + k), ws[k]) for k in range(KT)]
-                          + [(self.P("thr", 3 * KT + k), ws[KT + k]) for k in range(KT)], start=bx)
+                          + [(self.P("thr", 3 * KT + k), ws[KT + k]) for k in range(KT)]
+                          + [(self.P("thr", o_hs + k), ws[2 * KT + k]) for k in range(KT)], start=bxh)
             bu = self.let(f"abs({uu[0]})" if m == 1 else f"math.sqrt({self.dot([(v, v) for v in uu])})", "bu")
             for k in range(KT):
                 ed = self.val(self.P("thr", k), "ed")
-                for base, b in ((0, bx), (KT, bu)):
+                for base, b in ((0, bx), (KT, bu), (2 * KT, bxh)):
                     w = ws[base + k]
                     self.sX("wthr", base + k, keep(self.let(f"{ed} * {w} + {gd[k]} * {b}", "wtn"), w))
         a_f = self.let(self.P("op", K.OP_AF), "af")
@@ -1010,6 +1013,8 @@ def literal_classes(I: np.ndarray) -> np.ndarray:
     # threshold, which then folds the filters away (theory §4.8)
     o = g.oP["thr"]
     out[o:o + 4 * K.THR_POLES + 2 * g.q * K.THR_POLES] = LIT_UNIT
+    o += 4 * K.THR_POLES + 2 * g.q * K.THR_POLES + g.q                 # hs, after J0
+    out[o:o + K.THR_POLES + g.q * K.THR_POLES] = LIT_UNIT          # hs, ks
     return out
 
 

@@ -42,10 +42,10 @@ N_OP = 12
 CP_ON, CP_TAU, CP_KTH, CP_KF, CP_KAPF, CP_SIG0, CP_TR, CP_USESW, CP_FTC, CP_THKNOWN, CP_XHAT = range(11)
 N_CP = 11
 #: number of first-order filters of the adaptive threshold (theory §4.8): block "thr" of P holds
-#: ``[ed, gd, hx, hu (THR_POLES each), kx (q, THR_POLES), ku (q, THR_POLES), J0 (q)]`` with
-#: ``ed = exp(-a dt)``, ``gd = (1 - ed) / a`` per filter pole a; X block "wthr" the filter states
-#: ``[wx (THR_POLES), wu (THR_POLES)]`` driven by the bound of ``||x||``,
-#: ``||x_hat|| + hx . wx + hu . wu``, and by ``||u||``
+#: ``[ed, gd, hx, hu (THR_POLES each), kx, ku (q, THR_POLES each), J0 (q), hs (THR_POLES), ks (q, THR_POLES)]``
+#: with ``ed = exp(-a dt)``, ``gd = (1 - ed) / a`` per filter pole a; X block "wthr" the filter
+#: states ``[wx, wu, ws (THR_POLES each)]`` driven by the bound of ``||x||``,
+#: ``||x_hat|| + hx . wx + hu . wu + hs . ws``, by ``||u||`` and by ``||x_hat||``
 THR_POLES = 4
 # status codes
 STATUS_OK, STATUS_DIVERGED = 0, 1
@@ -205,6 +205,8 @@ def process(t, dt, X, P, I, W):
             dyn += P[U(o_thr + 4 * KT + i * KT + k)] * X[U(x_w + k)]
         for k in range(KT):
             dyn += P[U(o_thr + 4 * KT + q * KT + i * KT + k)] * X[U(x_w + KT + k)]
+        for k in range(KT):
+            dyn += P[U(o_thr + 5 * KT + 2 * q * KT + q + i * KT + k)] * X[U(x_w + 2 * KT + k)]
         J = P[U(o_thr + 4 * KT + 2 * q * KT + i)] + (dyn if dyn > 0.0 else 0.0)
         W[U(w_jt + i)] = J
         if X[U(x_ds + i)] > 0.5 or not observe:
@@ -344,20 +346,25 @@ def advance_algorithm(dt, X, P, I, W):
     o_thr, x_w = I[U(OFF_P + P_THR)], I[U(OFF_X + X_WTHR)]
     KT = THR_POLES
     if P[U(o_thr + KT)] != 0.0:              # gd of the first filter: 0 for a fixed threshold
-        bx = 0.0
+        bxh = 0.0
         for i in range(n):
-            bx += X[U(x_xh + i)] * X[U(x_xh + i)]
-        bx = math.sqrt(bx)
+            bxh += X[U(x_xh + i)] * X[U(x_xh + i)]
+        bxh = math.sqrt(bxh)
+        bx = bxh
+        o_hs = o_thr + 4 * KT + 2 * q * KT + q
         for k in range(KT):                  # + the bound of the estimation error ||x - x_hat||
             bx += P[U(o_thr + 2 * KT + k)] * X[U(x_w + k)]
         for k in range(KT):
             bx += P[U(o_thr + 3 * KT + k)] * X[U(x_w + KT + k)]
+        for k in range(KT):
+            bx += P[U(o_hs + k)] * X[U(x_w + 2 * KT + k)]
         bu = W[U(I[U(OFF_W + W_UNORM)])]
         for k in range(KT):
             ed = P[U(o_thr + k)]
             gd = P[U(o_thr + KT + k)]
             X[U(x_w + k)] = ed * X[U(x_w + k)] + gd * bx
             X[U(x_w + KT + k)] = ed * X[U(x_w + KT + k)] + gd * bu
+            X[U(x_w + 2 * KT + k)] = ed * X[U(x_w + 2 * KT + k)] + gd * bxh
     # observer (§4.1): xh' = Ab xh + Bb u + [mode 0] Hb theta + L e_y + Fb nu, Ab etc. by blocks
     for i in range(n):
         v = 0.0

@@ -59,9 +59,9 @@ def _make_layout(n, m, p, q, d, nf, ns, nn, monitored) -> Layout:
            "L": N * p, "Dt": q * p, "Wf": q * p, "op": K.N_OP, "K0": m * n, "K": m * n, "N0": m * m,
            "As": n * n, "Bs": n * m, "Ss": m * n, "SsBi": m * m, "SsAbk": m * n, "Cinv": n * p, "cp": K.N_CP,
            "sig": 4 * ns, "ftab": 6 * nf,
-           "thr": 4 * K.THR_POLES + 2 * q * K.THR_POLES + q}
+           "thr": 5 * K.THR_POLES + 3 * q * K.THR_POLES + q}
     xsz = {"x": n, "z": p, "xh": N, "rho": q, "xs": n, "integ": m, "sig_off": m, "yhold": p, "dstate": 4 * q + 2,
-           "wthr": 2 * K.THR_POLES}
+           "wthr": 3 * K.THR_POLES}
     wsz = {"y": p, "f": p, "y_used": p, "e_y": p, "s": q, "nu": q, "f_hat": q, "x_c": n, "e_t": n, "u": m, "r": m,
            "sigma": m, "theta": d, "y_m": p, "invalid": p, "dxh": N, "dx": n, "clean": p,
            "Jt": q, "unorm": 1}
@@ -160,11 +160,12 @@ def threshold_block(observer, q: int, dt: float) -> np.ndarray:
     (theory §4.8) with its filters discretised exactly for ``dt``, or the fixed ``J`` (all filter
     coefficients zero, ``J0 = J``) when it has none."""
     KT = K.THR_POLES
-    o_k = 4 * KT                             # kx, then ku, then J0
-    out = np.zeros(o_k + 2 * q * KT + q)
+    o_k = 4 * KT                             # kx, then ku, then J0, then hs, then ks
+    o_s = o_k + 2 * q * KT + q
+    out = np.zeros(o_s + KT + q * KT)
     th = getattr(observer, "threshold", None)
     if th is None:
-        out[o_k + 2 * q * KT:] = observer.J
+        out[o_k + 2 * q * KT:o_s] = observer.J
         return out
     a = np.asarray(th.poles, dtype=float)
     k = a.size
@@ -181,7 +182,11 @@ def threshold_block(observer, q: int, dt: float) -> np.ndarray:
     ku[:, :k] = th.ku
     out[o_k:o_k + q * KT] = kx.ravel()
     out[o_k + q * KT:o_k + 2 * q * KT] = ku.ravel()
-    out[o_k + 2 * q * KT:] = th.J0
+    out[o_k + 2 * q * KT:o_s] = th.J0
+    out[o_s:o_s + k] = th.hs
+    ks = np.zeros((q, KT))
+    ks[:, :k] = th.ks
+    out[o_s + KT:] = ks.ravel()
     return out
 
 
