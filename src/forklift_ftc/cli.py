@@ -146,6 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also run the CUSUM decision (theory §4.11) on the observer's r = |f_hat| / J and print its "
                         "alarm and isolated sensor (CSV logs; needs the uncertainty-aware threshold: [observer] "
                         "uncertainty in --config)")
+    g.add_argument("--parity", action="store_true",
+                   help="also run the exact parity relations (theory §4.12: the state rows no model error reaches, "
+                        "from [observer] uncertainty in --config) over the log and print their flags (CSV logs)")
     g.add_argument("--kalman-ref", type=_positive_float, default=1.0,
                    help="typical ||x|| and ||u|| that turn the uncertainty radii into the filter's process noise "
                         "(with --kalman; default 1)")
@@ -372,10 +375,10 @@ def _cmd_diagnose(args) -> int:
 
     plant, mon, scn = _plant_and_monitored(args)
     if args.signals is not None:
-        if args.kalman or args.cusum:
+        if args.kalman or args.cusum or args.parity:
             from .errors import ParameterError
 
-            raise ParameterError("--kalman and --cusum run on CSV logs (without --signals) for now")
+            raise ParameterError("--kalman, --cusum and --parity run on CSV logs (without --signals) for now")
         return _diagnose_field_log(args, plant, mon, scn)
     given = [o for o, v in (("--dbc", args.dbc), ("--format", args.format), ("--dt", args.dt),
                             ("--timeout", args.timeout), ("--order-tolerance", args.order_tolerance),
@@ -418,6 +421,17 @@ def _cmd_diagnose(args) -> int:
                             "isolated": None if cr.isolated < 0 else cd.monitored[cr.isolated],
                             "h": float(cd.h), "arl0_s": float(cd.arl0),
                             "max_g": {s: float(np.nanmax(cr.g[:, j])) for j, s in enumerate(cd.monitored)}}
+    if args.parity:
+        from .design.parity import design_parity, run_parity
+
+        pd_ = design_parity(plant, mon, dt=dt, uncertainty=opts.get("uncertainty"), J=obs.J, T_d=obs.T_d)
+        pr = run_parity(pd_, y, u, t0=float(t[0]), theta=scn.theta if scn is not None else None)
+        names = [plant.sensor_names[i] for i in pd_.monitored]
+        verdict["parity"] = {"flags": {names[c]: (None if not np.isfinite(pr.flag_times[c]) else
+                                                  float(pr.flag_times[c])) for c in pd_.channels},
+                             "thresholds": {names[c]: float(pd_.h[c]) for c in pd_.channels},
+                             "max_abs_fhat": {names[c]: float(np.nanmax(np.abs(pr.f_hat[:, c]))) for c in pd_.channels},
+                             "without_relation": [names[c] for c in range(len(names)) if c not in pd_.channels]}
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         res.to_dataframe().to_csv(args.out / "diagnosis.csv")
@@ -435,6 +449,15 @@ def _cmd_diagnose(args) -> int:
                 ft = kv["flags"][s]
                 print(f"{s:>12}: " + (f"FAULT flagged at {ft:.4f} s" if ft is not None else "healthy") +
                       f"  (max |b| = {kv['max_abs_b'][s]:.4g}, threshold {kv['thresholds'][s]:.4g})")
+        if args.parity:
+            print("exact parity relations (theory §4.12):")
+            pv = verdict["parity"]
+            for s in pv["flags"]:
+                ft = pv["flags"][s]
+                print(f"{s:>12}: " + (f"FAULT flagged at {ft:.4f} s" if ft is not None else "healthy") +
+                      f"  (max |f_hat| = {pv['max_abs_fhat'][s]:.4g}, threshold {pv['thresholds'][s]:.4g})")
+            if pv["without_relation"]:
+                print(f"{'':>12}  no exact relation for {', '.join(pv['without_relation'])} (the observer's flags above)")
         if args.cusum:
             cv = verdict["cusum"]
             print(f"CUSUM on r = |f_hat| / J (theory §4.11; h = {cv['h']:.3g}, ARL0 {cv['arl0_s']:.3g} s): " +

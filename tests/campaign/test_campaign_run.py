@@ -308,12 +308,13 @@ def test_diagnosers_side_by_side_on_the_same_draws(tmp_path):
     d = {"runs": 6, "seed": 5, "fault_free_share": 0.34, "dt": 1e-3, "horizon": 6.0, "T_r": 4.0, "engine": "scalar",
          "controllers": ["ismc"], "uncertainty": {"model": "ball", "dA_radius": 0.1, "dB_radius": 0.1},
          "faults": {"type": "bias", "onset": 2.0, "magnitude": {"bias": 0.3}},
-         "detection": {"diagnosers": ["adaptive", "robust", "kalman", "cusum"], "kalman": {"x_ref": 0.1, "u_ref": 0.1}}}
+         "detection": {"diagnosers": ["adaptive", "robust", "kalman", "cusum", "parity"],
+                       "kalman": {"x_ref": 0.1, "u_ref": 0.1}}}
     spec = campaign_from_dict(d)
-    assert spec.detection.diagnoser_list == ("adaptive", "robust", "kalman", "cusum")
+    assert spec.detection.diagnoser_list == ("adaptive", "robust", "kalman", "cusum", "parity")
     assert spec.detection.observer_diagnosers == ("adaptive", "robust")
     df = run_chunk(spec, 0, spec.runs).to_pandas()
-    assert len(df) == 4 * spec.runs and list(df["diagnoser"][:4]) == ["adaptive", "robust", "kalman", "cusum"]
+    assert len(df) == 5 * spec.runs and list(df["diagnoser"][:5]) == ["adaptive", "robust", "kalman", "cusum", "parity"]
     draw_cols = ["run_id", "fault_type", "fault_sensor", "magnitude", "onset", "dA_norm", "theta_amp", "ref_value"]
     for _, g in df.groupby("run_id"):
         assert (g[draw_cols].nunique(dropna=False) == 1).all()
@@ -334,22 +335,31 @@ def test_diagnosers_side_by_side_on_the_same_draws(tmp_path):
     np.testing.assert_array_equal(cus["isolated"], prim["isolated"])
     det = prim["detected"]
     assert (cus["detection_delay"][det] <= prim["detection_delay"][det] + 1e-9).all()   # a large excess: at once
+    # the parity relations: p and delta from the exact rows psi and delta, gamma the primary's own
+    par = df[df["diagnoser"] == "parity"].reset_index(drop=True)
+    assert par["t_rec"].isna().all() and (par["status"] == "ok").all()
+    assert not par["false_alarm"].any()
+    fp = par[~par["fault_free"]]
+    assert fp["detected"].all() and fp["isolated"].all()           # a 0.3 bias: far above every threshold
+    g = (~prim["fault_free"]) & (prim["fault_sensor"] == "gamma")
+    np.testing.assert_array_equal(par["flag_t_gamma"][g], prim["flag_t_gamma"][g])
     # a campaign directory: the summary's per-diagnoser tables and the report
     out = tmp_path / "c"
     run_campaign(spec, out, progress=False)
     html = write_report(out).read_text(encoding="utf-8")
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    assert summary["diagnosers"] == ["adaptive", "robust", "kalman", "cusum"]
-    assert set(summary["by_diagnoser"]) == {"adaptive", "robust", "kalman", "cusum"}
+    assert summary["diagnosers"] == ["adaptive", "robust", "kalman", "cusum", "parity"]
+    assert set(summary["by_diagnoser"]) == {"adaptive", "robust", "kalman", "cusum", "parity"}
     assert summary["detection"] == summary["by_diagnoser"]["adaptive"]["detection"]
-    assert "Diagnosers on the same draws" in html and html.count("<h3>ROC:") == 4
-    assert len(load_results(out)) == 4 * spec.runs
+    assert "Diagnosers on the same draws" in html and html.count("<h3>ROC:") == 5
+    assert len(load_results(out)) == 5 * spec.runs
 
 
 @pytest.mark.parametrize("det, pattern", [
     ({"diagnosers": ["adaptive", "magic"]}, "unknown diagnoser"),
     ({"diagnosers": ["kalman", "adaptive"]}, "primary"),
     ({"diagnosers": ["cusum", "adaptive"]}, "primary"),
+    ({"diagnosers": ["parity", "adaptive"]}, "primary"),
     ({"diagnosers": ["fixed", "cusum"]}, "uncertainty-aware threshold"),
     ({"diagnosers": ["adaptive", "adaptive"]}, "twice"),
     ({"diagnosers": [], }, "non-empty list"),

@@ -86,6 +86,17 @@ def test_cli_diagnose_a_simulated_log(tmp_path, capsys):
     cv = doc["cusum"]
     assert cv["isolated"] == "p" and doc["flags"]["p"] is not None
     assert 4.0 <= cv["alarm"] <= doc["flags"]["p"] + 1e-9           # no later than the persistence rule
+    # the exact parity relations (theory §4.12): psi' = p and delta' = delta_dot, rows the set leaves exact
+    cfg_r = tmp_path / "s2r.toml"
+    cfg_r.write_text(cfg.read_text() + "[observer]\nuncertainty = {dA_radius = 0.05, dB_radius = 0.05, "
+                     "dA_rows = [\"gamma\", \"beta\", \"p\", \"delta_dot\"], dB_rows = [\"delta_dot\"]}\n")
+    assert main(["diagnose", "--log", str(out / "s2_noftc.csv"), "--config", str(cfg_r), "--json", "--parity"]) == 0
+    pv = json.loads(capsys.readouterr().out)["parity"]
+    assert set(pv["flags"]) == {"p", "delta"} and pv["without_relation"] == ["gamma"]
+    assert pv["flags"]["delta"] is None and 4.0 < pv["flags"]["p"] < 4.1
+    # every row uncertain: no exact relation is left
+    assert main(["diagnose", "--log", str(out / "s2_noftc.csv"), "--config", str(cfg_u), "--parity"]) == 2
+    assert "exact relation" in capsys.readouterr().err
 
 
 @pytest.mark.slow

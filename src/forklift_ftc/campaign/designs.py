@@ -186,6 +186,19 @@ def cusum_for(spec: CampaignSpec, plant_key, J: float):
     return _cached(_OBSERVERS, key, lambda: design_cusum(obs, dt=spec.dt * spec.log_every))
 
 
+def parity_for(spec: CampaignSpec, plant_key, J: float):
+    """The exact parity relations (theory §4.12) of a design plant and floor J, at the log's
+    sample time (they run over the logged trajectory), from the same uncertainty set as the
+    adaptive threshold (its exact rows and noise level) (cached)."""
+    from ..design.parity import design_parity
+
+    det = spec.detection
+    key = ("parity", plant_key, spec.monitored, spec.dt * spec.log_every, J, det.T_d, det.n_sigma)
+    return _cached(_OBSERVERS, key, lambda: design_parity(
+        _plant(plant_key), spec.monitored, dt=spec.dt * spec.log_every, uncertainty=uncertainty_set(spec, plant_key),
+        J=J, T_d=det.T_d, n_sigma=det.n_sigma))
+
+
 @dataclass(frozen=True, eq=False)
 class PreparedRun:
     """A draw turned into scenarios: ``sims`` maps a role ("baseline", or a (variant, observer

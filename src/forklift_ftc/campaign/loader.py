@@ -22,6 +22,7 @@ from .spec import (
     UNCERTAINTY_MODELS,
     CampaignSpec,
     DIAGNOSERS,
+    POST_DIAGNOSERS,
     DetectionSpec,
     ExecutionSpec,
     FaultSpec,
@@ -288,10 +289,10 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
             raise ctx.err("detection.diagnosers", f"unknown diagnoser(s) {bad}; known: {', '.join(DIAGNOSERS)}")
         if len(set(diags)) != len(diags):
             raise ctx.err("detection.diagnosers", f"names a diagnoser twice: {list(diags)}")
-        if diags[0] in ("kalman", "cusum"):
+        if diags[0] in POST_DIAGNOSERS:
             raise ctx.err("detection.diagnosers", "the first (primary) diagnoser must be an observer (adaptive, "
-                                                  "fixed or robust): the Kalman baseline and the CUSUM run on its "
-                                                  "trajectories")
+                                                  "fixed or robust): the Kalman baseline, the CUSUM and the parity "
+                                                  "relations run on its trajectories")
         if "cusum" in diags and diags[0] == "fixed":
             raise ctx.err("detection.diagnosers", "cusum needs a primary with the uncertainty-aware threshold "
                                                   "(adaptive or robust): its false-alarm model rests on that bound")

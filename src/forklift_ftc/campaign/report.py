@@ -276,7 +276,8 @@ def write_report(root, html_path=None) -> Path:
     if len(by) > 1:
         names = {"adaptive": "observer, adaptive J (§4.8)", "fixed": "observer, fixed J",
                  "robust": "observer, robust gain + adaptive J (§4.9)", "kalman": "Kalman bias filter (§4.10)",
-                 "cusum": "CUSUM on the primary's r = |f_hat| / J (§4.11)"}
+                 "cusum": "CUSUM on the primary's r = |f_hat| / J (§4.11)",
+                 "parity": "exact parity relations + the primary (§4.12)"}
         drows = [[html.escape(names.get(d, d)), _rate(b["detection"]["far"]), _rate(b["detection"]["mdr"]),
                   _rate(b["detection"]["isolation_accuracy"]), _rate(b["detection"].get("pd_detectable")),
                   _med(b["detection"]["detection_delay"], " s"), _rate(b["detection"]["correct_diagnosis"])]

@@ -15,12 +15,13 @@ runs a campaign locally or on Dask (:func:`run_campaign`).
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import threading
 import time
 
 from ..errors import ConfigError, ForkliftFTCError, ParameterError
-from .designs import PreparedRun, cusum_for, designs_for, kalman_for, plant_keys, prepare_run
+from .designs import PreparedRun, cusum_for, designs_for, kalman_for, parity_for, plant_keys, prepare_run
 from .draws import (
            STREAMS,
            RunDraw,
@@ -111,6 +112,8 @@ def run_chunk(spec: CampaignSpec, start: int, stop: int, *, threads: int | None 
                         rows.append(kalman_row(spec, ctx, res[(v, diags[0])], base, p.draw, v, noise, prim))
                     elif dg == "cusum":
                         rows.append(cusum_row(spec, ctx, res[(v, diags[0])], base, p.draw, v, noise, prim))
+                    elif dg == "parity":
+                        rows.append(parity_row(spec, ctx, res[(v, diags[0])], base, p.draw, v, noise, prim))
                     else:
                         rows.append({**reduce_run(res[(v, dg)], base, p.draw, v, ctx, noise), "diagnoser": dg})
                         prim = rows[-1] if prim is None else prim
@@ -175,6 +178,44 @@ def cusum_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant: 
     return _post_row(spec, ctx, res, base, draw, variant, noise, primary_row, "cusum", cr.g, cr.flag_times, cd.h)
 
 
+def parity_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant: str, noise, primary_row) -> dict:
+    """The exact parity relations' row (theory §4.12) for a run: the relations over the primary
+    observer's logged ``y``, ``u``, and on the channels without a relation the primary's own
+    ``f_hat``, ``J`` and flags.  ``detectable`` / ``size_ratio`` are its own: a relation's channel
+    compares the noise-free response of its reconstruction to the fault with ``2 h - floor``; the
+    other channels are the primary's."""
+    import numpy as np
+
+    from ..design.parity import run_parity
+    from .reduce import detectability, noise_on_log
+
+    if res.status != "ok" or base.status != "ok":
+        return {**reduce_run(res, base, draw, variant, ctx, noise), "diagnoser": "parity"}
+    dkey, _ = plant_keys(spec, draw)
+    pd = parity_for(spec, dkey, draw.J)
+    pr = run_parity(pd, res.y, res.u, t0=float(res.t[0]), theta=res.scenario.theta)
+    stat = np.array(res.f_hat, dtype=float)
+    J = np.broadcast_to(np.asarray(res.J if res.J is not None else draw.J, dtype=float), stat.shape).copy()
+    flags = np.array(res.flag_times, dtype=float)
+    for c in pd.channels:
+        stat[:, c], J[:, c], flags[c] = pr.f_hat[:, c], pd.h[c], pr.flag_times[c]
+    row = _post_row(spec, ctx, res, base, draw, variant, noise, primary_row, "parity", stat, flags, J)
+    if not draw.fault_free and draw.fault_type != "dropout":
+        c = spec.monitored.index(draw.fault_sensor)
+        if c in pd.channels:
+            t = res.t
+            sensor = res.scenario.plant.sensor_index(draw.fault_sensor)
+            f_fault = np.asarray(res.f[:, sensor], dtype=float) - noise_on_log(noise, draw.fault_sensor, t.size,
+                                                                                ctx.log_every)
+            log_dt = float(t[1] - t[0]) if t.size > 1 else ctx.dt * ctx.log_every
+            pseudo = dataclasses.replace(res, J=J, observer=_KalmanAsObserver(draw.J))
+            args = (pseudo, c, draw.onset, min(draw.fault_end, ctx.horizon), int(round(ctx.T_d / log_dt)))
+            # detectable: what the reconstruction makes of the fault; size_ratio: the fault's own size
+            row["detectable"] = detectability(t, pd.fault_response(c, f_fault), *args)["detectable"]
+            row["size_ratio"] = detectability(t, f_fault, *args)["size_ratio"]
+    return row
+
+
 def _post_row(spec, ctx, res, base, draw, variant, noise, primary_row, name, stat, flag_times, h) -> dict:
     """The row of a diagnoser that post-processes the primary's log: ``res`` with ``stat`` (N, q)
     in place of ``f_hat``, ``flag_times`` (q,) and the constant thresholds ``h`` in place of ``J``,
@@ -225,7 +266,7 @@ def preflight(spec: CampaignSpec) -> None:
             key = "controller_design" if "controller" in type(exc).__name__.lower() or \
                 "faulty" in msg or "K0" in msg else "observer"
             raise ConfigError(f"{spec.source}: [{key}] the nominal design fails: {msg}") from None
-    for name, build in (("kalman", kalman_for), ("cusum", cusum_for)):
+    for name, build in (("kalman", kalman_for), ("cusum", cusum_for), ("parity", parity_for)):
         if name not in spec.detection.diagnoser_list:
             continue
         try:

@@ -76,7 +76,7 @@ Layout (every table and key optional except ``runs`` and ``seed``; units in brac
     T_d = 0.02                   # persistence [s]
     roc = {min = 1e-3, max = 1.0, count = 37}      # log-spaced thresholds stored for the ROC
     threshold = "adaptive"       # or "fixed" (one diagnoser), or instead a list of diagnosers:
-    diagnosers = ["adaptive", "fixed", "robust", "kalman"]   # compared on the same draws (first: primary; also "cusum")
+    diagnosers = ["adaptive", "fixed", "robust", "kalman"]   # compared on the same draws (first: primary; also "cusum", "parity")
     kalman = {x_ref = 0.1, u_ref = 0.1, bias_rate = 1.0}     # the Kalman baseline's tuning (theory §4.10)
 
     [faults]                     # one fault per faulty run, on a monitored sensor
@@ -249,10 +249,11 @@ class DetectionSpec:
 #: The diagnosers a campaign can compare (``[detection] diagnosers``): the observer with the
 #: fixed J, with the adaptive threshold (theory §4.8), with the robust gain and the adaptive
 #: threshold (§4.9), and, run on the primary observer's logged trajectories, the Kalman bias
-#: diagnoser (§4.10) and the CUSUM decision on the primary's normalised residual (§4.11).
-DIAGNOSERS = ("adaptive", "fixed", "robust", "kalman", "cusum")
+#: diagnoser (§4.10), the CUSUM decision on the primary's normalised residual (§4.11) and the
+#: exact parity relations (§4.12; the primary's decisions on the channels without one).
+DIAGNOSERS = ("adaptive", "fixed", "robust", "kalman", "cusum", "parity")
 #: the diagnosers that post-process the primary observer's log (not simulated themselves)
-POST_DIAGNOSERS = ("kalman", "cusum")
+POST_DIAGNOSERS = ("kalman", "cusum", "parity")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,126 @@
+"""Exact parity relations (theory §4.12): which rows qualify, the residual stays at the
+integration rule's error for any model error off those rows, a constant fault is reconstructed,
+the noise level is the design's, the compiled loop equals the NumPy recursion."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import forklift_ftc as ff
+from forklift_ftc.design.parity import _recursion, design_parity, exact_rows, run_parity
+from forklift_ftc.design.thresholds import UncertaintySet
+from forklift_ftc.errors import ArgumentTypeError, ParameterError
+from forklift_ftc.faults import Bias
+from forklift_ftc.models.plant import Uncertainty
+from forklift_ftc.paper.plant import paper_plant
+from forklift_ftc.runtime.rng import samples_at
+
+MON = ["gamma", "p", "delta"]
+ROWS = ("gamma", "beta", "p", "delta_dot")          # the rows the paper campaigns perturb
+DT = 1e-3
+
+
+@pytest.fixture(scope="module")
+def setup():
+    plant = paper_plant()
+    unc = UncertaintySet(dA_radius=0.1, dB_radius=0.1, dA_rows=ROWS, dB_rows=("delta_dot",), noise_sd=0.001)
+    obs = ff.design_observer(plant, MON, dt=DT)
+    pdg = design_parity(plant, MON, dt=DT, uncertainty=unc)
+    return plant, unc, obs, pdg
+
+
+def _run(plant, obs, dA, faults=(), horizon=10.0):
+    scn = ff.Scenario(plant=plant, monitored=MON, horizon=horizon, dt=DT,
+                      uncertainty=Uncertainty(dA=dA, dB=np.zeros((6, 1))), theta=ff.Theta(),
+                      reference=(ff.Step(1.0, 7.0, 0.15),), controller="noftc", faults=faults)
+    return ff.simulate(scn, observer=obs, log_every=1)
+
+
+def test_relations_found_on_the_exact_rows(setup):
+    plant, unc, _, pdg = setup
+    assert exact_rows(plant, unc) == [plant.state_index("psi"), plant.state_index("delta")]
+    rel = dict(zip(MON, pdg.relations))
+    assert rel["gamma"] is None                                   # yaw rate: every row it is in is uncertain
+    assert rel["p"].row == plant.state_index("psi") and not rel["p"].own        # psi' = p
+    assert rel["delta"].row == plant.state_index("delta") and rel["delta"].own  # delta' = delta_dot
+    assert pdg.channels == (1, 2) and np.isnan(pdg.h[0])
+    # the bandwidth is the widest whose noise level stays at the floor (or the upper end of the range)
+    for r in (rel["p"], rel["delta"]):
+        assert pdg.n_sigma * r.std <= pdg.J * (1 + 1e-6)
+    assert pdg.n_sigma * rel["p"].std == pytest.approx(pdg.J, rel=1e-3)
+    with pytest.raises(ff.DesignError, match="exact relation"):     # a ball on every row leaves none
+        design_parity(plant, MON, dt=DT, uncertainty=UncertaintySet(dA_radius=0.1))
+    # sampled plants that touch a row take it out too
+    dA = np.zeros((6, 6))
+    dA[plant.state_index("psi"), 0] = 0.01
+    u2 = UncertaintySet(dA_radius=0.1, dA_rows=ROWS, plants=[(dA, np.zeros((6, 1)))])
+    assert plant.state_index("psi") not in exact_rows(plant, u2)
+
+
+def test_residual_is_blind_to_model_error_off_its_rows(setup):
+    """Fault-free, noise-free runs with model errors far outside the observer's set (radius 0.6
+    on the uncertain rows, 6x the set's): the relations stay at the trapezoidal rule's error, far
+    below J."""
+    plant, _, obs, pdg = setup
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        G = np.zeros((6, 6))
+        G[[plant.state_index(s) for s in ROWS]] = rng.standard_normal((4, 6))
+        r = _run(plant, obs, 0.6 * G / np.linalg.norm(G, 2))
+        assert r.status == "ok"
+        pr = run_parity(pdg, r.y, r.u, theta=r.scenario.theta)
+        assert np.all(np.isnan(pr.flag_times))
+        worst = np.nanmax(np.abs(pr.f_hat[:, list(pdg.channels)]))
+        assert worst < 1e-3 * pdg.J, worst
+
+
+def test_constant_bias_reconstructed(setup):
+    plant, _, obs, pdg = setup
+    r = _run(plant, obs, np.zeros((6, 6)), faults=(Bias("p", 0.05, start=4.0),))
+    pr = run_parity(pdg, r.y, r.u, theta=r.scenario.theta)
+    k = np.searchsorted(r.t, 5.0)
+    assert pr.f_hat[k:, 1] == pytest.approx(0.05, abs=1e-4)        # unit DC gain from f_p
+    assert 4.0 < pr.flag_times[1] < 4.0 + 0.1 and np.isnan(pr.flag_times[2])
+    # the own-row channel: a bias, then its leaky sum's decay exp(-b (t - t0))
+    r = _run(plant, obs, np.zeros((6, 6)), faults=(Bias("delta", 0.05, start=4.0),))
+    pr = run_parity(pdg, r.y, r.u, theta=r.scenario.theta)
+    k = np.searchsorted(r.t, 6.0)
+    assert pr.f_hat[k, 2] == pytest.approx(0.05 * np.exp(-pdg.leak * (r.t[k] - 4.0)), rel=1e-3)
+    assert 4.0 < pr.flag_times[2] < 4.0 + 0.05 and np.isnan(pr.flag_times[1])
+    np.testing.assert_allclose(pdg.fault_response(2, r.f[:, plant.sensor_index("delta")]), pr.f_hat[:, 2],
+                               atol=1e-6)
+
+
+def test_noise_level_is_the_designs(setup):
+    """White noise on every sensor: the recursion's standard deviation is the design's std."""
+    plant, _, _, pdg = setup
+    K = 400_000
+    Y = 0.001 * np.stack([samples_at(11 + s, np.arange(K, dtype=np.int64)) for s in range(6)], axis=1)
+    for c in pdg.channels:
+        rel = pdg.relations[c]
+        f = _recursion(rel, Y, np.zeros((K, 1)))[20_000:]
+        # the estimate's own sampling error: the samples are correlated over about 1/a (leak: 1/b)
+        assert f.std() == pytest.approx(rel.std, rel=0.05)
+
+
+def test_compiled_loop_equals_the_recursion_and_handles_dropouts(setup):
+    plant, _, obs, pdg = setup
+    r = _run(plant, obs, np.zeros((6, 6)), faults=(Bias("p", 0.03, start=2.0),), horizon=4.0)
+    pr = run_parity(pdg, r.y, r.u, theta=r.scenario.theta)
+    tab = r.scenario.theta.table(plant.n_disturbances)
+    th = tab[:, 0][None, :] + tab[:, 1][None, :] * np.sin(np.outer(r.t, tab[:, 2]) + tab[:, 3][None, :])
+    Y = r.y - th @ plant.H.T
+    for c in pdg.channels:
+        np.testing.assert_allclose(pr.f_hat[:, c], _recursion(pdg.relations[c], Y, r.u), rtol=1e-9, atol=1e-12)
+    y = r.y.copy()
+    k = np.searchsorted(r.t, 1.0)
+    y[k:, plant.sensor_index("delta")] = np.nan                   # a dropout of delta from 1 s
+    pd_ = run_parity(pdg, y, r.u, theta=r.scenario.theta)
+    w = int(round(pdg.T_d / DT))
+    assert pd_.flag_times[2] == pytest.approx(r.t[k + w], abs=1e-12)
+    assert np.all(np.isfinite(pd_.f_hat[:, 2]))                  # held through the dropout
+    with pytest.raises(ArgumentTypeError, match="y must be"):
+        run_parity(pdg, r.y[:, :5], r.u)
+    with pytest.raises(ParameterError, match="no parity relation"):
+        pdg.fault_response(0, np.zeros(10))
