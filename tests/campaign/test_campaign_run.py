@@ -454,3 +454,17 @@ def test_adaptive_threshold_refused_for_too_large_a_set_is_invalid_with_the_reas
     df = run_chunk(campaign_from_dict(d), 0, 2).to_pandas()
     assert len(df) == 2 and (df["status"] == "invalid").all()
     assert df["reason"].str.contains("adaptive threshold").all()
+
+
+def test_nominal_family_default_diagnoser_is_refused_with_the_plant_named():
+    """The pole-placed observer's error dynamics are unstable on the slow, heavy plants of the
+    forklift family: the default diagnoser is refused at once, naming that plant's speed and load
+    and the diagnosers that design over the family (theory §4.9, §4.12)."""
+    from forklift_ftc.campaign.runner import preflight
+
+    d = {"runs": 2, "seed": 1, "dt": 1e-3, "horizon": 2.0, "controllers": ["noftc"], "faults": {"onset": 1.0},
+         "plant": {"model": "family", "speed": {"dist": "uniform", "low": 1.0, "high": 4.0},
+                   "load": {"dist": "uniform", "low": 0.0, "high": 3500.0}, "design": "nominal"},
+         "uncertainty": {"model": "ball", "dA_radius": 0.05, "dB_radius": 0.05}}
+    with pytest.raises(ff.ConfigError, match=r"1 m/s, 3500 kg.*parity"):
+        preflight(campaign_from_dict(d))

@@ -74,6 +74,28 @@ def plant_keys(spec: CampaignSpec, draw: RunDraw) -> tuple:
     return ("family", ps.design_speed, ps.design_load, ps.aligning_sign), true
 
 
+def family_points(spec: CampaignSpec) -> list:
+    """The (speed [m/s], load [kg]) of the sampled plants of :func:`uncertainty_set` for a family
+    designed away from the drawn point, in the set's order: the design point, then the 5 x 5 grid
+    of the ``[plant]`` speed and load supports where the family has a plant.  Empty otherwise."""
+    import numpy as np
+
+    ps = spec.plant
+    if ps.model != "family" or ps.design == "operating-point":
+        return []
+    pts = [(float(ps.design_speed), float(ps.design_load))]
+    v0, v1 = ps.speed.support()
+    m0, m1 = ps.load.support()
+    for v in np.linspace(v0, v1, 5):
+        for m in np.linspace(m0, m1, 5):
+            try:
+                _plant(("family", float(v), float(m), ps.aligning_sign))
+            except ForkliftFTCError:
+                continue                     # no plant there (above the critical speed): those draws are invalid
+            pts.append((float(v), float(m)))
+    return pts
+
+
 def uncertainty_set(spec: CampaignSpec, plant_key):
     """The :class:`~forklift_ftc.design.thresholds.UncertaintySet` a campaign's designer knows for
     the design plant ``plant_key``: the ``[uncertainty]`` bound (the ball's radii and rows, or the
@@ -102,17 +124,7 @@ def uncertainty_set(spec: CampaignSpec, plant_key):
     else:
         base = dict(dA=np.zeros_like(dplant.A), dB=np.zeros_like(dplant.B))
     ps = spec.plant
-    plants = [dplant]
-    if ps.model == "family" and ps.design != "operating-point":
-        v0, v1 = ps.speed.support()
-        m0, m1 = ps.load.support()
-        plants = [dplant]
-        for v in np.linspace(v0, v1, 5):
-            for m in np.linspace(m0, m1, 5):
-                try:
-                    plants.append(_plant(("family", float(v), float(m), ps.aligning_sign)))
-                except ForkliftFTCError:
-                    pass                     # no plant there (above the critical speed): those draws are invalid
+    plants = [dplant] + [_plant(("family", v, m, ps.aligning_sign)) for v, m in family_points(spec)[1:]]
     if base is not None:
         from ..models.plant import LinearPlant
 

@@ -21,7 +21,8 @@ import threading
 import time
 
 from ..errors import ConfigError, ForkliftFTCError, ParameterError
-from .designs import PreparedRun, cusum_for, designs_for, kalman_for, parity_for, plant_keys, prepare_run
+from .designs import (PreparedRun, cusum_for, designs_for, family_points, kalman_for, parity_for, plant_keys,
+                      prepare_run)
 from .draws import (
            STREAMS,
            RunDraw,
@@ -265,6 +266,12 @@ def preflight(spec: CampaignSpec) -> None:
             msg = " ".join(str(exc).split())
             key = "controller_design" if "controller" in type(exc).__name__.lower() or \
                 "faulty" in msg or "K0" in msg else "observer"
+            k = getattr(exc, "details", {}).get("plant")
+            pts = family_points(spec)
+            if k is not None and k < len(pts):
+                msg += (f" (the family's plant at {pts[k][0]:g} m/s, {pts[k][1]:g} kg; the pole-placed observer "
+                        "does not cover the family: [detection] diagnosers = [\"robust\", \"parity\"] designs "
+                        "over its plants, theory §4.9 and §4.12)")
             raise ConfigError(f"{spec.source}: [{key}] the nominal design fails: {msg}") from None
     for name, build in (("kalman", kalman_for), ("cusum", cusum_for), ("parity", parity_for)):
         if name not in spec.detection.diagnoser_list:

@@ -427,7 +427,8 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
                     "" if stable else f"the reconstruction error does not decay{where}: no finite threshold bound")]
     if not stable:
         raise DesignError(f"adaptive threshold: the sliding error dynamics are not stable{where} "
-                          f"(max Re eig {abscissa:.4g} >= 0)", condition="sliding dynamics stable")
+                          f"(max Re eig {abscissa:.4g} >= 0)", condition="sliding dynamics stable",
+                          details={"plant": int(np.argmax(abscissae)) if pe else None, "abscissa": abscissa})
     if np.abs(DA).max(initial=0.0) > 1e-12 * max(1.0, np.abs(Cs).max(initial=0.0)) or \
             np.abs(DB).max(initial=0.0) > 1e-12 * max(1.0, np.abs(Cs).max(initial=0.0)):
         raise DesignError("adaptive threshold: the model error reaches f_hat without dynamics (Ds != 0)",
