@@ -442,20 +442,20 @@ def _cmd_diagnose(args) -> int:
             ft = verdict["flags"][s]
             print(f"{s:>12}: " + (f"FAULT flagged at {ft:.4f} s" if ft is not None else "healthy") +
                   f"  (max |f_hat| = {verdict['max_abs_fhat'][s]:.4g})")
-        if args.kalman:
-            print("Kalman bias filter (theory §4.10):")
-            kv = verdict["kalman"]
-            for s in kv["flags"]:
-                ft = kv["flags"][s]
+        for on, key, title, stat, peak in ((args.kalman, "kalman", "Kalman bias filter (theory §4.10)", "|b|",
+                                             "max_abs_b"),
+                                            (args.parity, "parity", "exact parity relations (theory §4.12)",
+                                             "|f_hat|", "max_abs_fhat")):
+            if not on:
+                continue
+            print(f"{title}:")
+            v = verdict[key]
+            for s in v["flags"]:
+                ft = v["flags"][s]
                 print(f"{s:>12}: " + (f"FAULT flagged at {ft:.4f} s" if ft is not None else "healthy") +
-                      f"  (max |b| = {kv['max_abs_b'][s]:.4g}, threshold {kv['thresholds'][s]:.4g})")
+                      f"  (max {stat} = {v[peak][s]:.4g}, threshold {v['thresholds'][s]:.4g})")
         if args.parity:
-            print("exact parity relations (theory §4.12):")
             pv = verdict["parity"]
-            for s in pv["flags"]:
-                ft = pv["flags"][s]
-                print(f"{s:>12}: " + (f"FAULT flagged at {ft:.4f} s" if ft is not None else "healthy") +
-                      f"  (max |f_hat| = {pv['max_abs_fhat'][s]:.4g}, threshold {pv['thresholds'][s]:.4g})")
             if pv["without_relation"]:
                 print(f"{'':>12}  no exact relation for {', '.join(pv['without_relation'])} (the observer's flags above)")
         if args.cusum:

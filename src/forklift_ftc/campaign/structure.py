@@ -37,7 +37,7 @@ def _per_sim_bytes(spec: CampaignSpec) -> int:
 
 #: parameter blocks fixed by the design (the design plant, observer and controller gains)
 _DESIGN_BLOCKS = ("C", "H", "An", "Bn", "L", "Dt", "Wf", "op", "K0", "K", "N0", "As", "Bs", "Ss", "SsBi",
-                  "SsAbk", "Cinv", "cp")
+                  "SsAbk", "Cinv", "cp", "thr")
 _STRUCTURES: dict = {}
 
 
@@ -90,6 +90,9 @@ def campaign_structure(spec: CampaignSpec, role: str) -> dict:
                 same = np.flatnonzero(np.all(Ps[:, sl] == Ps[0, sl], axis=0))
                 if block == "op" and not isinstance(spec.detection.J, Fixed):
                     same = same[same != K.OP_J]
+                if block == "thr" and not isinstance(spec.detection.J, Fixed):   # J0 = floor J + noise level
+                    o_j0 = 4 * K.THR_POLES + 2 * lay.dims["q"] * K.THR_POLES
+                    same = same[(same < o_j0) | (same >= o_j0 + lay.dims["q"])]
                 if same.size:
                     out[block] = same.tolist()
         elif role == "baseline":

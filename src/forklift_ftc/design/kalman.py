@@ -181,25 +181,32 @@ def run_kalman(diag: KalmanDiagnoser, y, u, *, t0: float = 0.0, theta=None) -> K
     or None), removed as ``H theta`` from ``y``.  NaN in ``y`` marks a dropout."""
     from ..runtime.kalman import kalman_loop
 
-    Y = np.ascontiguousarray(np.array(y, dtype=float))
-    U = np.array(u, dtype=float)
-    if U.ndim == 1:
-        U = U[:, None]
     plant = diag.plant
-    if Y.ndim != 2 or Y.shape[1] != plant.n_sensors or U.shape != (Y.shape[0], plant.n_inputs):
-        raise ArgumentTypeError(f"y must be (K, {plant.n_sensors}) and u (K, {plant.n_inputs}), got {Y.shape} and "
-                                f"{U.shape}")
-    t = t0 + diag.dt * np.arange(Y.shape[0])
-    if theta is not None and plant.n_disturbances:
-        tab = theta.table(plant.n_disturbances)                   # [bias, amplitude, omega, phase] per channel
-        th = tab[:, 0][None, :] + tab[:, 1][None, :] * np.sin(np.outer(t, tab[:, 2]) + tab[:, 3][None, :])
-        Y = Y - th @ plant.H.T
+    t, Y, U = log_arrays(plant, y, u, dt=diag.dt, t0=t0, theta=theta)
     w = kalman_persistence(diag.T_d, diag.dt)
     B = np.empty((Y.shape[0], len(diag.monitored)))
     ft = np.full(len(diag.monitored), np.nan)
     kalman_loop(diag.Aa, diag.Ba, diag.Ca, diag.K, np.ascontiguousarray(Y), np.ascontiguousarray(U),
                 np.asarray(diag.monitored, dtype=np.int64), diag.h, w, t, B, ft)
     return KalmanRun(t=t, b_hat=B, flag_times=ft)
+
+
+def log_arrays(plant: LinearPlant, y, u, *, dt: float, t0: float, theta) -> tuple:
+    """``(t (K,), Y (K, p), U (K, m))`` of a log sampled every ``dt`` from ``t0`` [s], checked
+    against ``plant``, with the known output disturbance ``H theta(t)`` removed from ``y`` (a
+    :class:`~forklift_ftc.sim.scenario.Theta` or None); C-contiguous float arrays."""
+    from ..io.field import known_disturbance
+
+    Y = np.array(y, dtype=float)
+    U = np.array(u, dtype=float)
+    if U.ndim == 1:
+        U = U[:, None]
+    if Y.ndim != 2 or Y.shape[1] != plant.n_sensors or U.shape != (Y.shape[0], plant.n_inputs):
+        raise ArgumentTypeError(f"y must be (K, {plant.n_sensors}) and u (K, {plant.n_inputs}), got {Y.shape} and "
+                                f"{U.shape}")
+    t = t0 + dt * np.arange(Y.shape[0])
+    Y = Y - known_disturbance(plant, theta, t)
+    return t, np.ascontiguousarray(Y), np.ascontiguousarray(U)
 
 
 def kalman_persistence(T_d: float, dt: float) -> int:

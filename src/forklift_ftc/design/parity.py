@@ -336,21 +336,10 @@ def run_parity(diag: ParityDiagnoser, y, u, *, t0: float = 0.0, theta=None) -> P
     :class:`~forklift_ftc.sim.scenario.Theta` or None), removed as ``H theta`` from ``y``.  NaN in
     ``y`` marks a dropout."""
     from ..runtime.parity import parity_loop
-    from .kalman import kalman_persistence
+    from .kalman import kalman_persistence, log_arrays
 
-    Y = np.array(y, dtype=float)
-    U = np.array(u, dtype=float)
-    if U.ndim == 1:
-        U = U[:, None]
     plant = diag.plant
-    if Y.ndim != 2 or Y.shape[1] != plant.n_sensors or U.shape != (Y.shape[0], plant.n_inputs):
-        raise ArgumentTypeError(f"y must be (K, {plant.n_sensors}) and u (K, {plant.n_inputs}), got {Y.shape} and "
-                                f"{U.shape}")
-    t = t0 + diag.dt * np.arange(Y.shape[0])
-    if theta is not None and plant.n_disturbances:
-        tab = theta.table(plant.n_disturbances)
-        th = tab[:, 0][None, :] + tab[:, 1][None, :] * np.sin(np.outer(t, tab[:, 2]) + tab[:, 3][None, :])
-        Y = Y - th @ plant.H.T
+    t, Y, U = log_arrays(plant, y, u, dt=diag.dt, t0=t0, theta=theta)
     q = len(diag.monitored)
     rels = [r for r in diag.relations if r is not None]
     nr = len(rels)
@@ -364,8 +353,7 @@ def run_parity(diag: ParityDiagnoser, y, u, *, t0: float = 0.0, theta=None) -> P
     sens = np.array([r.sensor for r in rels], dtype=np.int64)
     out = np.empty((Y.shape[0], nr))
     ft = np.full(nr, np.nan)
-    parity_loop(F0, F1, G, coef, used, sens, np.ascontiguousarray(Y), np.ascontiguousarray(U),
-                kalman_persistence(diag.T_d, diag.dt), t, out, ft)
+    parity_loop(F0, F1, G, coef, used, sens, Y, U, kalman_persistence(diag.T_d, diag.dt), t, out, ft)
     f_hat = np.full((Y.shape[0], q), np.nan)
     flags = np.full(q, np.nan)
     for k, r in enumerate(rels):

@@ -89,7 +89,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 17
+GENERATOR_VERSION = 18
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks
@@ -748,16 +748,20 @@ class _Gen:
         KT = K.THR_POLES
         gd = [self.val(self.P("thr", KT + k), "gd") for k in range(KT)]
         if any(g != "0.0" for g in gd):
-            ws = [load("wthr", j, "wt") for j in range(3 * KT)]
-            bxh = self.let(f"math.sqrt({self.dot([(xh[i], xh[i]) for i in range(n)])})", "bxh")
+            # the filters ws on ||x_hat|| only where some run has sampled plants (hs or ks not all 0)
             o_hs = 4 * KT + 2 * q * KT + q
+            use_ws = any(self.P("thr", o_hs + j) != "0.0" for j in range(KT + q * KT))
+            ws = [load("wthr", j, "wt") for j in range(3 * KT if use_ws else 2 * KT)]
+            bxh = self.let(f"math.sqrt({self.dot([(xh[i], xh[i]) for i in range(n)])})", "bxh")
             bx = self.dot([(self.P("thr", 2 * KT + k), ws[k]) for k in range(KT)]
                           + [(self.P("thr", 3 * KT + k), ws[KT + k]) for k in range(KT)]
-                          + [(self.P("thr", o_hs + k), ws[2 * KT + k]) for k in range(KT)], start=bxh)
+                          + ([(self.P("thr", o_hs + k), ws[2 * KT + k]) for k in range(KT)] if use_ws else []),
+                          start=bxh)
             bu = self.let(f"abs({uu[0]})" if m == 1 else f"math.sqrt({self.dot([(v, v) for v in uu])})", "bu")
+            banks = ((0, bx), (KT, bu), (2 * KT, bxh)) if use_ws else ((0, bx), (KT, bu))
             for k in range(KT):
                 ed = self.val(self.P("thr", k), "ed")
-                for base, b in ((0, bx), (KT, bu), (2 * KT, bxh)):
+                for base, b in banks:
                     w = ws[base + k]
                     self.sX("wthr", base + k, keep(self.let(f"{ed} * {w} + {gd[k]} * {b}", "wtn"), w))
         a_f = self.let(self.P("op", K.OP_AF), "af")
