@@ -426,8 +426,10 @@ def design_threshold(observer: ObserverDesign, uncertainty: UncertaintySet, *, n
     checks = [Check("sliding dynamics stable", stable, abscissa, "max Re eig < 0", "§4.8",
                     "" if stable else f"the reconstruction error does not decay{where}: no finite threshold bound")]
     if not stable:
+        hint = " (gain_synthesis='robust' designs the observer gain over the sampled plants, theory §4.9)" \
+            if pe else ""
         raise DesignError(f"adaptive threshold: the sliding error dynamics are not stable{where} "
-                          f"(max Re eig {abscissa:.4g} >= 0)", condition="sliding dynamics stable",
+                          f"(max Re eig {abscissa:.4g} >= 0){hint}", condition="sliding dynamics stable",
                           details={"plant": int(np.argmax(abscissae)) if pe else None, "abscissa": abscissa})
     if np.abs(DA).max(initial=0.0) > 1e-12 * max(1.0, np.abs(Cs).max(initial=0.0)) or \
             np.abs(DB).max(initial=0.0) > 1e-12 * max(1.0, np.abs(Cs).max(initial=0.0)):
