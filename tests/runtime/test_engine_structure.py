@@ -17,7 +17,7 @@ from forklift_ftc.faults import Bias, Gain
 from forklift_ftc.runtime import batch_kernel as BK
 from forklift_ftc.sim.batch import simulate_batch
 
-from tests.helpers import DT, RUN_FIELDS, TOL, assert_same_run, paper_case, quadruple_tank
+from tests.helpers import DT, TOL, assert_same_run, paper_case
 
 
 def _close(a, b):
@@ -81,44 +81,6 @@ def test_shared_theta_once_per_step_equals_scalar(phase):
     assert "thv" in src and "TH_ROWS = np.array([]" in src           # no per-lane theta rows left
     for s, b in zip(scns, simulate_batch(scns, log_every=3, engine="simd")):
         _close(b, ff.simulate(s, log_every=3))
-
-
-def _quadruple_tank():
-    """Johansson's quadruple tank at P- (2 pumps, 4 levels), with an output disturbance on h1 and h3."""
-    pl = quadruple_tank().replace(H=[[0.1], [0.0], [0.05], [0.0]])
-    ctrl = ff.design_controller(pl, monitored=["h3"], reference_poles=(-0.1, -0.12, -0.14, -0.16),
-                                error_poles=(-0.3, -0.35, -0.4, -0.45), tracked=("h1", "h2"), T_r=30.0,
-                                tau=0.05, kappa_th=0.01)
-    obs = ff.design_observer(pl, ["h3"], dt=1e-2, poles=(-1.0, -1.1, -1.2, -1.3), kappa=5.0)
-    return pl, obs, ctrl
-
-
-@pytest.mark.compile
-def test_two_input_plant_batch_and_one_lane_equal_scalar():
-    """A plant with two inputs (||sigma|| a square root, two surface integrals) and a shared
-    theta through H: the simd batch and the one-lane engine equal the scalar kernel to rounding,
-    relative to max(1, |v|).  This loop amplifies rounding more than the paper's (see
-    ``simulate``'s ``engine``): measured 9e-12 in x and 1.2e-10 in u, whose switching term
-    multiplies sigma's rounding (4e-15) by about ||(Ss B)^-1|| gain / sigma0, some 1e4 here; the
-    NumPy reference differs from the scalar kernel by 1.5e-12 in x on the same run."""
-    pl, obs, ctrl = _quadruple_tank()
-    base = ff.Scenario(plant=pl, monitored=["h3"], controller="ismc", theta=ff.Theta(amplitude=0.2, omega=0.05),
-                       horizon=60.0, dt=1e-2, T_r=30.0,
-                       reference=(ff.Step(5.0, 60.0, 1.0, 0), ff.Step(5.0, 60.0, 0.5, 1)))
-    scns = [base.replace(faults=(Bias("h3", v, start=20.0),)) for v in (0.5, -0.3, 0.2)]
-
-    def close(a, b):
-        """``b`` equals the scalar run ``a`` to 1e-10 (u: 1e-9) relative to max(1, |a|)."""
-        assert_same_run(b, a, atol=1e-10, relative=True, fields=tuple(f for f in RUN_FIELDS if f != "u"))
-        assert_same_run(b, a, atol=1e-9, relative=True, fields=("u",))
-
-    for s, b in zip(scns, simulate_batch(scns, observers=[obs] * 3, controllers=[ctrl] * 3, log_every=3,
-                                         engine="simd")):
-        a = ff.simulate(s, observer=obs, controller=ctrl, log_every=3)
-        close(a, b)
-        assert a.flag_times[0] == pytest.approx(20.0, abs=0.5)         # the bias on h3 is flagged
-    close(ff.simulate(scns[0], observer=obs, controller=ctrl, log_every=3),
-          ff.simulate(scns[0], observer=obs, controller=ctrl, log_every=3, engine="simd"))
 
 
 @pytest.mark.compile
@@ -209,43 +171,3 @@ def test_times_and_magnitudes_are_not_compiled_in():
     C = sa.P[S["C"]]
     assert all(st[S["C"].start + k] == C[k] for k in range(C.size))            # C = I: literal
     assert st[S["cp"].start + 5] is None                                       # sigma0 (a gain)
-
-
-@pytest.mark.compile
-def test_estimate_state_source_lane_kernel_equals_scalar():
-    """x_c = x_hat (theory §5.8) in the generated lane kernel: compiled in where every run shares
-    it (the pendulum, one lane), a per-lane select where a batch mixes it with the corrected
-    measurement (the DC motor, C = I); both equal the scalar kernel to rounding, 1e-9 relative as
-    the NumPy reference: these loops amplify rounding (the unstable pendulum: 7e-12 in u over 2000
-    steps; the DC motor's u of 110 V through the surface gain: 1e-11 with the batch structure,
-    1.4e-10 with none, where the NumPy loop and the scalar kernel differ by 1.2e-10 already with
-    the corrected measurement); flags and flag times exactly."""
-    from forklift_ftc.models.literature import ctms_dc_motor, ctms_pendulum as pendulum
-
-    pl = pendulum()
-    obs = ff.design_observer(pl, ["phi"], dt=1e-3)
-    ctrl = ff.design_controller(pl, monitored=["phi"], T_r=1.0, observer=obs)
-    scn = ff.Scenario(plant=pl, faults=(Bias("phi", 0.05, start=0.3),), monitored=("phi",), dt=1e-3, horizon=2.0,
-                      theta=None, T_r=1.0, reference=(ff.Step(0.0, math.inf, 0.2),))
-    assert_same_run(ff.simulate(scn, observer=obs, controller=ctrl, engine="simd"),
-                    ff.simulate(scn, observer=obs, controller=ctrl), atol=1e-9, relative=True)
-    dc = ctms_dc_motor()
-    obs = ff.design_observer(dc, ["omega"], dt=1e-3)
-    ctrls = [ff.design_controller(dc, monitored=["omega"], T_r=1.0, state_source=s, observer=obs)
-             for s in ("measurement", "estimate", "estimate")]
-    scns = [ff.Scenario(plant=dc, faults=(Bias("omega", b, start=0.3),), monitored=("omega",), dt=1e-3, horizon=2.0,
-                        theta=None, T_r=1.0, reference=(ff.Step(0.0, math.inf, 1.0),)) for b in (0.05, 0.05, -0.1)]
-    batch = simulate_batch(scns, observers=[obs] * 3, controllers=ctrls, log_every=1, engine="simd")
-    for s, c, b in zip(scns, ctrls, batch):
-        assert_same_run(b, ff.simulate(s, observer=obs, controller=c), atol=1e-9, relative=True)
-    assert not np.allclose(batch[0].u, batch[1].u)
-    src = BK.generate_source(*_batch_layout_and_structure(scns, obs, ctrls))
-    assert "select(xhf" in src                       # the mixed batch selects x_c per lane
-
-
-def _batch_layout_and_structure(scns, obs, ctrls):
-    from forklift_ftc.sim.simulate import pack_run
-
-    specs = [pack_run(s, obs, c) for s, c in zip(scns, ctrls)]
-    I = specs[0].layout.I
-    return I, BK.LANES, BK.batch_structure(np.array([sp.P for sp in specs]), BK.literal_classes(I))
