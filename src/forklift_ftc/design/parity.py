@@ -162,28 +162,35 @@ def exact_rows(plant: LinearPlant, uncertainty) -> list[int]:
     return [i for i in range(n) if not touched[i]]
 
 
-def _recursion(rel: ParityRelation, Y: np.ndarray, U: np.ndarray) -> np.ndarray:
-    """The relation's ``f_hat`` (K,) over ``Y`` (K, p), ``U`` (K, m) without NaN (NumPy, for design)."""
+def _smooth(e: np.ndarray, gain: float, lam: float, eps: float) -> np.ndarray:
+    """``f_hat`` (K,) from the residual ``e`` (K,): the sum (or gain) and the two low-pass stages."""
     from scipy.signal import lfilter
 
+    g = lfilter([gain], [1.0, -lam], e) if lam > 0 else gain * e
+    v = lfilter([1.0 - eps], [1.0, -eps], g)
+    return lfilter([1.0 - eps], [1.0, -eps], v)
+
+
+def _recursion(rel: ParityRelation, Y: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """The relation's ``f_hat`` (K,) over ``Y`` (K, p), ``U`` (K, m) without NaN (NumPy, for design)."""
     e = np.zeros(Y.shape[0])
     e[1:] = Y[1:] @ rel.F0 + Y[:-1] @ rel.F1 + U[:-1] @ rel.G
-    g = lfilter([rel.gain], [1.0, -rel.lam], e) if rel.lam > 0 else rel.gain * e
-    v = lfilter([1.0 - rel.eps], [1.0, -rel.eps], g)
-    return lfilter([1.0 - rel.eps], [1.0, -rel.eps], v)
+    return _smooth(e, rel.gain, rel.lam, rel.eps)
 
 
-def _std(rel: ParityRelation, sd: np.ndarray, dt: float) -> float:
-    """Standard deviation of the relation's ``f_hat`` under white noise ``sd`` (p,) per sample."""
-    slow = max(rel.lam, rel.eps)
+def _std(F0, F1, gain: float, lam: float, eps: float, sensors, sd: np.ndarray) -> float:
+    """Standard deviation of a relation's ``f_hat`` under white noise ``sd`` (p,) per sample: the
+    sum of squares of its impulse response from each sensor (``e`` sees a sample at k as
+    ``F0`` and at k + 1 as ``F1``), until the slowest pole has decayed to ``DECAY``."""
+    slow = max(lam, eps)
     K = int(min(2_000_000, max(100, math.ceil(math.log(DECAY) / math.log(slow)) if slow > 0 else 100)))
     var = 0.0
-    for s in rel.sensors:
+    for s in sensors:
         if sd[s] <= 0:
             continue
-        Y = np.zeros((K, sd.size))
-        Y[1, s] = 1.0                                # an impulse after the first sample
-        h = _recursion(rel, Y, np.zeros((K, rel.G.size)))
+        e = np.zeros(K)
+        e[:2] = F0[s], F1[s]
+        h = _smooth(e, gain, lam, eps)
         var += sd[s] ** 2 * float(h @ h)
     return math.sqrt(var)
 
@@ -268,8 +275,8 @@ def design_parity(plant: LinearPlant, monitored, *, dt: float, uncertainty=None,
 
         def make(a, proto=proto):
             eps = math.exp(-a * dt)
-            r = ParityRelation(a=a, eps=eps, std=0.0, **proto)
-            return ParityRelation(a=a, eps=eps, std=_std(r, sd, dt), **proto)
+            std = _std(proto["F0"], proto["F1"], proto["gain"], proto["lam"], eps, proto["sensors"], sd)
+            return ParityRelation(a=a, eps=eps, std=std, **proto)
 
         if bandwidth is not None:
             rel = make(bandwidth)
@@ -307,7 +314,7 @@ def design_parity(plant: LinearPlant, monitored, *, dt: float, uncertainty=None,
         "dt": dt, "exact_rows": [plant.state_names[i] for i in rows],
         "relations": {names[r.sensor]: {"row": plant.state_names[r.row], "own_row": r.own,
                                         "sensors": [names[s] for s in r.sensors], "bandwidth [rad/s]": r.a,
-                                        "std": r.std, "h": J + n_sigma * r.std, "leak [rad/s]": leak if r.own else None}
+                                        "std": r.std, "h": float(h[r.channel]), "leak [rad/s]": leak if r.own else None}
                       for r in relations if r is not None},
         "without a relation": [names[S[c]] for c, r in enumerate(relations) if r is None],
         "noise_sd": sd,

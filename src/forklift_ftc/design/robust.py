@@ -103,17 +103,16 @@ def robust_healthy_gain(A, C_h, C_S, E, *, a_f: float, alpha: float, radius: flo
     He = M + M.T
     disk = cp.bmat([[-radius * P, M], [M.T, -radius * P]])
     cons = [P >> eps * np.eye(n), He + 2 * alpha * P << 0, 0.5 * (disk + disk.T) << 0]
-    if r:                                         # the ball around the model (absent: sampled plants only)
-        brl = cp.bmat([[He, P @ E, C_S.T], [E.T @ P, -g * np.eye(r), np.zeros((r, q))],
-                       [C_S, np.zeros((q, r)), -g * np.eye(q)]])
-        cons.append(0.5 * (brl + brl.T) << -eps * np.eye(n + r + q))
-    for dA_k, E_k in plants:                      # sampled plants: one bounded-real inequality each
-        dA_k, E_k = np.asarray(dA_k, dtype=float), np.asarray(E_k, dtype=float)
+    # one bounded-real inequality per case: the ball around the model (where there is one) and
+    # each sampled plant with its own inputs
+    cases = ([(np.zeros((n, n)), E)] if r else []) + [(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+                                                      for a, b in plants]
+    for dA_k, E_k in cases:
         r_k = E_k.shape[1]
         M_k = P @ (A + dA_k) + Y @ C_h
-        brl_k = cp.bmat([[M_k + M_k.T, P @ E_k, C_S.T], [E_k.T @ P, -g * np.eye(r_k), np.zeros((r_k, q))],
-                         [C_S, np.zeros((q, r_k)), -g * np.eye(q)]])
-        cons.append(0.5 * (brl_k + brl_k.T) << -eps * np.eye(n + r_k + q))
+        brl = cp.bmat([[M_k + M_k.T, P @ E_k, C_S.T], [E_k.T @ P, -g * np.eye(r_k), np.zeros((r_k, q))],
+                       [C_S, np.zeros((q, r_k)), -g * np.eye(q)]])
+        cons.append(0.5 * (brl + brl.T) << -eps * np.eye(n + r_k + q))
     problem = cp.Problem(cp.Minimize(g), cons)
 
     def accept(status):
