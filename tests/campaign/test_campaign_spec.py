@@ -267,3 +267,22 @@ def test_a_nominal_family_campaign_designs_with_the_sampled_plants():
     op = load_campaign_spec(EXAMPLES / "campaign_family_operating_point.toml")
     okey, _ = D.plant_keys(op, draw_run(op, 0))
     assert D.uncertainty_set(op, okey).plants == ()
+
+
+def test_the_design_caches_tell_campaigns_apart_by_their_uncertainty_set():
+    """Two campaigns in one process that differ only in [uncertainty] or [noise] get their own
+    adaptive design (the per-process caches key on the set, not only on plant, dt and J)."""
+    from forklift_ftc.campaign import designs as D
+
+    base = {"runs": 2, "seed": 1, "dt": 1e-3,
+            "uncertainty": {"model": "ball", "dA_radius": 0.05, "dB_radius": 0.05},
+            "detection": {"diagnosers": ["adaptive"]}}
+    a = campaign_from_dict(base)
+    b = campaign_from_dict({**base, "uncertainty": {"model": "ball", "dA_radius": 0.1, "dB_radius": 0.1}})
+    c = campaign_from_dict({**base, "noise": {"sd": {"dist": "uniform", "low": 0.0, "high": 0.001}}})
+    key, _ = D.plant_keys(a, draw_run(a, 0))
+    obs = [D.designs_for(s, key, 0.02, "ismc")[0] for s in (a, b, c)]
+    assert obs[0] is not obs[1] and obs[0] is not obs[2]
+    assert not np.array_equal(obs[0].threshold.kx, obs[1].threshold.kx)
+    assert not np.array_equal(obs[0].threshold.J0, obs[2].threshold.J0)
+    assert D.designs_for(a, key, 0.02, "ismc")[0] is obs[0]

@@ -138,6 +138,12 @@ def uncertainty_set(spec: CampaignSpec, plant_key):
                           dB_rows=tuple(us.dB_rows), plants=sampled, **noise)
 
 
+def _set_key(spec: CampaignSpec) -> str:
+    """Cache key of what :func:`uncertainty_set` reads: the ``[uncertainty]``, ``[noise]`` and
+    ``[plant]`` tables (two campaigns in one process may differ only there)."""
+    return repr((spec.uncertainty, spec.noise, spec.plant))
+
+
 def _opts_key(opts: dict) -> str:
     import json
 
@@ -153,7 +159,8 @@ def designs_for(spec: CampaignSpec, plant_key, J: float, variant: str, diagnoser
     plant = _plant(plant_key)
     det = spec.detection
     diagnoser = det.observer_diagnosers[0] if diagnoser is None else diagnoser
-    okey = (plant_key, spec.monitored, spec.dt, J, det.T_d, _opts_key(spec.observer), diagnoser, det.n_sigma)
+    okey = (plant_key, spec.monitored, spec.dt, J, det.T_d, _opts_key(spec.observer), diagnoser, det.n_sigma,
+            _set_key(spec) if diagnoser in ("adaptive", "robust") else None)
 
     def build_o():
         opts = dict(spec.observer)
@@ -180,7 +187,7 @@ def kalman_for(spec: CampaignSpec, plant_key, J: float):
 
     det = spec.detection
     kw = {"n_sigma": det.n_sigma, **det.kalman}
-    key = ("kalman", plant_key, spec.monitored, spec.dt * spec.log_every, J, det.T_d, _opts_key(kw))
+    key = ("kalman", plant_key, spec.monitored, spec.dt * spec.log_every, J, det.T_d, _opts_key(kw), _set_key(spec))
     return _cached(_OBSERVERS, key, lambda: design_kalman_diagnoser(
         _plant(plant_key), spec.monitored, dt=spec.dt * spec.log_every, uncertainty=uncertainty_set(spec, plant_key),
         J=J, T_d=det.T_d, **kw))
@@ -194,7 +201,7 @@ def cusum_for(spec: CampaignSpec, plant_key, J: float):
     det = spec.detection
     obs, _ = designs_for(spec, plant_key, J, "noftc", det.observer_diagnosers[0])
     key = ("cusum", plant_key, spec.monitored, spec.dt * spec.log_every, J, det.T_d, _opts_key(spec.observer),
-           det.observer_diagnosers[0], det.n_sigma)
+           det.observer_diagnosers[0], det.n_sigma, _set_key(spec))
     return _cached(_OBSERVERS, key, lambda: design_cusum(obs, dt=spec.dt * spec.log_every))
 
 
@@ -205,7 +212,7 @@ def parity_for(spec: CampaignSpec, plant_key, J: float):
     from ..design.parity import design_parity
 
     det = spec.detection
-    key = ("parity", plant_key, spec.monitored, spec.dt * spec.log_every, J, det.T_d, det.n_sigma)
+    key = ("parity", plant_key, spec.monitored, spec.dt * spec.log_every, J, det.T_d, det.n_sigma, _set_key(spec))
     return _cached(_OBSERVERS, key, lambda: design_parity(
         _plant(plant_key), spec.monitored, dt=spec.dt * spec.log_every, uncertainty=uncertainty_set(spec, plant_key),
         J=J, T_d=det.T_d, n_sigma=det.n_sigma))
