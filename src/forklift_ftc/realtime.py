@@ -39,7 +39,8 @@ class RealtimeFTC:
     Attributes (views into preallocated arrays, updated in place by ``step``)
     ----------
     u : ndarray (m,)        control command
-    f_hat : ndarray (q,)    fault estimates of the monitored sensors
+    f_hat : ndarray (q,)    fault estimates of the monitored sensors, the ones the flags test (a
+                            channel's exact parity relation where it has one, theory §4.12)
     flags : ndarray (q,)    latched detection flags (1.0 = faulty)
     rho : ndarray (q,)      adaptive gains
     """
@@ -85,7 +86,7 @@ class RealtimeFTC:
         self._W = self._B[ow:opar]
         self._X[:] = initial_state(lay, observer.rho0)
         self.u = self._W[lay.W_slices["u"]]
-        self.f_hat = self._W[lay.W_slices["f_hat"]]
+        self.f_hat = self._W[lay.W_slices["fd"]]
         ds = lay.X_slices["dstate"].start
         self.flags = self._X[ds:ds + q]
         self.rho = self._X[lay.X_slices["rho"]]

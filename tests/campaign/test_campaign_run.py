@@ -415,15 +415,22 @@ def test_adaptive_threshold_refused_for_too_large_a_set_is_invalid_with_the_reas
     assert df["reason"].str.contains("adaptive threshold").all()
 
 
-def test_nominal_family_default_diagnoser_is_refused_with_the_plant_named():
+def test_nominal_family_pole_placed_observer_is_refused_with_the_plant_named():
     """The pole-placed observer's error dynamics are unstable on the slow, heavy plants of the
-    forklift family: the default diagnoser is refused at once, naming that plant's speed and load
-    and the diagnosers that design over the family (theory §4.9, §4.12)."""
+    forklift family: asked for, it is refused at once, naming that plant's speed and load and the
+    option that designs over the family; the default (min-max gain and exact relations, theory
+    §4.9, §4.12) is accepted."""
+    from forklift_ftc.campaign import designs as D
+    from forklift_ftc.campaign.draws import draw_run
     from forklift_ftc.campaign.runner import preflight
 
     d = {"runs": 2, "seed": 1, "dt": 1e-3, "horizon": 2.0, "controllers": ["noftc"], "faults": {"onset": 1.0},
          "plant": {"model": "family", "speed": {"dist": "uniform", "low": 1.0, "high": 4.0},
                    "load": {"dist": "uniform", "low": 0.0, "high": 3500.0}, "design": "nominal"},
          "uncertainty": {"model": "ball", "dA_radius": 0.05, "dB_radius": 0.05}}
-    with pytest.raises(ff.ConfigError, match=r"1 m/s, 3500 kg.*parity"):
-        preflight(campaign_from_dict(d))
+    with pytest.raises(ff.ConfigError, match=r"1 m/s, 3500 kg.*gain_synthesis = \"auto\""):
+        preflight(campaign_from_dict({**d, "observer": {"gain_synthesis": "place"}}))
+    spec = campaign_from_dict(d)
+    preflight(spec)
+    obs, _ = D.designs_for(spec, D.plant_keys(spec, draw_run(spec, 0))[0], 0.02, "noftc")
+    assert obs.parity is not None and obs.report.quantities["gain_synthesis"]["method"]

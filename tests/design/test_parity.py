@@ -4,6 +4,8 @@ the noise level is the design's, the compiled loop equals the NumPy recursion.""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -11,9 +13,10 @@ import forklift_ftc as ff
 from forklift_ftc.design.parity import _recursion, design_parity, exact_rows, run_parity
 from forklift_ftc.design.thresholds import UncertaintySet
 from forklift_ftc.errors import ArgumentTypeError, ParameterError
-from forklift_ftc.faults import Bias
+from forklift_ftc.faults import Bias, Dropout
 from forklift_ftc.models.plant import Uncertainty
 from forklift_ftc.paper.plant import paper_plant
+from forklift_ftc.runtime.layout import parity_block
 from forklift_ftc.runtime.rng import samples_at
 
 MON = ["gamma", "p", "delta"]
@@ -124,3 +127,113 @@ def test_compiled_loop_equals_the_recursion_and_handles_dropouts(setup):
         run_parity(pdg, r.y[:, :5], r.u)
     with pytest.raises(ParameterError, match="no parity relation"):
         pdg.fault_response(0, np.zeros(10))
+
+
+# ---- the relations inside the kernels: every run, batch, real-time step and diagnosis ----------
+
+@pytest.fixture(scope="module")
+def kernel_setup(setup):
+    plant, unc, _, pdg = setup
+    obs = ff.design_observer(plant, MON, dt=DT, uncertainty=unc, parity=True)
+    scn = ff.Scenario(plant=plant, monitored=MON, horizon=8.0, dt=DT, theta=ff.Theta(),
+                      reference=(ff.Step(1.0, 7.0, 0.15),), controller="noftc", faults=(Bias("p", 0.05, start=4.0),))
+    return obs, scn, ff.simulate(scn, observer=obs, log_every=1)
+
+
+def test_the_kernel_decides_a_channel_with_a_relation_by_it(setup, kernel_setup):
+    """The observer's relations equal the design's recursion over the same log (run_parity), their
+    threshold is h, and the channel without a relation is the observer's own, unchanged."""
+    plant, _, _, pdg = setup
+    obs, scn, r = kernel_setup
+    assert obs.parity is not None and obs.parity.channels == pdg.channels
+    pr = run_parity(obs.parity, r.y, r.u, theta=r.scenario.theta)
+    for c in obs.parity.channels:
+        np.testing.assert_allclose(r.f_hat[:, c], pr.f_hat[:, c], rtol=0, atol=1e-12)
+        assert np.all(r.J[:, c] == obs.parity.h[c])
+    np.testing.assert_array_equal(r.flag_times, np.where(np.isnan(pr.flag_times), r.flag_times, pr.flag_times))
+    assert r.flag_times[1] == pytest.approx(pr.flag_times[1]) and 4.0 < r.flag_times[1] < 4.1
+    assert np.isnan(r.flag_times[2])
+    bare = ff.simulate(scn, observer=dataclasses.replace(obs, parity=None), log_every=1)
+    np.testing.assert_array_equal(bare.f_hat[:, 0], r.f_hat[:, 0])        # gamma: the observer's own
+    assert not np.array_equal(bare.f_hat[:, 1], r.f_hat[:, 1])
+
+
+def test_simd_lanes_and_mixed_batches_equal_the_scalar_kernel(kernel_setup):
+    """One lane, and a batch mixing runs with and without relations (per-lane coefficients):
+    the same reconstruction, thresholds and flags as the scalar kernel."""
+    obs, scn, r = kernel_setup
+    s = ff.simulate(scn, observer=obs, log_every=1, engine="simd")
+    np.testing.assert_allclose(s.f_hat, r.f_hat, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(s.flag_times, r.flag_times)
+    bare = dataclasses.replace(obs, parity=None)
+    drop = dataclasses.replace(scn, faults=(Dropout("delta", start=5.0, end=5.5), Bias("p", 0.05, start=4.0)))
+    runs = [(scn, obs), (scn, bare), (drop, obs)]
+    batch = ff.simulate_batch([x for x, _ in runs], observers=[o for _, o in runs], log_every=1, engine="simd")
+    for (x, o), b in zip(runs, batch):
+        ref = ff.simulate(x, observer=o, log_every=1)
+        np.testing.assert_allclose(b.f_hat, ref.f_hat, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(b.J, ref.J, rtol=1e-12)
+        np.testing.assert_array_equal(b.flag_times, ref.flag_times)
+    assert batch[2].flag_times[2] == pytest.approx(5.0)                      # the dropout latches delta
+
+
+def test_diagnose_and_the_realtime_stepper_run_the_relations(kernel_setup):
+    """A log replayed by diagnose, and sample by sample through RealtimeFTC, gives the simulation's
+    relation outputs and flags (they read y, the input term through the replay's increment form)."""
+    obs, scn, r = kernel_setup
+    dg = ff.diagnose(obs, r.y, r.u, theta=r.scenario.theta)
+    for c in obs.parity.channels:
+        np.testing.assert_allclose(dg.f_hat[:, c], r.f_hat[:, c], rtol=0, atol=1e-12)
+    assert dg.flag_times[1] == pytest.approx(r.flag_times[1])
+    rt = ff.RealtimeFTC(obs, None, theta=r.scenario.theta)
+    out = np.empty((r.t.size, 3))
+    for k in range(r.t.size):
+        rt.set_input(r.u[k])
+        rt.step(np.ascontiguousarray(r.y[k]), float(r.t[k]))
+        out[k] = rt.f_hat
+    for c in obs.parity.channels:
+        np.testing.assert_allclose(out[:, c], r.f_hat[:, c], rtol=0, atol=1e-12)
+
+
+def test_the_input_term_of_a_relation_survives_the_replay():
+    """A plant whose exact row has an input (x1' = -x1 + x2 + u): the relation's ``G u`` in the
+    simulation and, in diagnose, through the increment form (u = pinv(B_e) w) give the same
+    reconstruction; a bias on x1 is reconstructed."""
+    A = np.array([[-1.0, 1.0], [-2.0, -3.0]])
+    plant = ff.LinearPlant(A=A, B=np.array([[1.0], [0.5]]), C=np.eye(2), H=np.zeros((2, 0)), name="two",
+                           state_names=("x1", "x2"), sensor_names=("y1", "y2"), input_names=("u",))
+    unc = UncertaintySet(dA_radius=0.2, dA_rows=("x2",))
+    obs = ff.design_observer(plant, ["y1"], dt=DT, uncertainty=unc, parity=True)
+    rel = obs.parity.relations[0]
+    assert rel is not None and rel.own and rel.G[0] == pytest.approx(-DT)
+    scn = ff.Scenario(plant=plant, monitored=("y1",), dt=DT, horizon=6.0, theta=None, controller=None,
+                      reference=(ff.Step(0.5, 6.0, 1.0),), faults=(Bias("y1", 0.1, start=3.0),),
+                      uncertainty=Uncertainty(dA=np.array([[0.0, 0.0], [0.15, -0.1]]), dB=np.zeros((2, 1))))
+    r = ff.simulate(scn, observer=obs, log_every=1)
+    dg = ff.diagnose(obs, r.y, r.u)
+    np.testing.assert_allclose(dg.f_hat[:, 0], r.f_hat[:, 0], rtol=0, atol=1e-9)
+    before = (r.t > 1.0) & (r.t < 3.0)
+    assert np.abs(r.f_hat[before, 0]).max() < 1e-3 * obs.parity.J    # the input and dA do not reach it
+    # the step, then -A_11 times its leaky integral (the own state's term of the row)
+    np.testing.assert_allclose(r.f_hat[:, 0], obs.parity.fault_response(0, r.f[:, 0]), rtol=0, atol=1e-6)
+    assert r.f_hat[np.searchsorted(r.t, 3.05), 0] == pytest.approx(0.1, rel=0.1)
+    assert 3.0 < r.flag_times[0] < 3.1
+
+
+def test_parity_option_auto_and_errors(setup):
+    """``parity="auto"``: relations (and the min-max gain) where the set holds sampled plants, none
+    with a ball alone; relations designed for another dt are refused at packing, a bad value at design."""
+    plant, unc, _, _ = setup
+    assert ff.design_observer(plant, MON, dt=DT, uncertainty=unc).parity is None
+    dA = np.zeros((6, 6))
+    dA[plant.state_index("p"), plant.state_index("p")] = -0.2
+    fam = dataclasses.replace(unc, plants=((dA, np.zeros((6, 1))),))
+    obs = ff.design_observer(plant, MON, dt=DT, uncertainty=fam)
+    assert obs.parity is not None and "gain_synthesis" in obs.report.quantities
+    assert ff.design_observer(plant, MON, dt=DT, uncertainty=fam, parity=False).parity is None
+    with pytest.raises(ParameterError, match="parity must be"):
+        ff.design_observer(plant, MON, dt=DT, parity="yes")
+    with pytest.raises(ff.DesignError, match="exact relation"):
+        ff.design_observer(plant, MON, dt=DT, uncertainty=UncertaintySet(dA_radius=0.1), parity=True)
+    with pytest.raises(ParameterError, match="designed for dt = 0.001 s, the run steps at dt = 0.002"):
+        parity_block(obs, 3, 6, 1, 2 * DT)

@@ -166,8 +166,9 @@ def designs_for(spec: CampaignSpec, plant_key, J: float, variant: str, diagnoser
         opts = dict(spec.observer)
         if diagnoser in ("adaptive", "robust"):
             opts.update(uncertainty=uncertainty_set(spec, plant_key), n_sigma=det.n_sigma)
-        if diagnoser == "robust":
+        if diagnoser == "robust":                # the robust observer alone, without the relations
             opts["gain_synthesis"] = "robust"
+            opts.setdefault("parity", False)
         return design_observer(plant, spec.monitored, dt=spec.dt, J=J, T_d=det.T_d, **opts)
     obs = _cached(_OBSERVERS, okey, build_o)
     ckey = (plant_key, spec.monitored, spec.T_r, variant, spec.dt, _opts_key(spec.controller_design))

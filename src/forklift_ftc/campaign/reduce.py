@@ -312,6 +312,11 @@ def reduce_run(res, base, draw: RunDraw, variant: str, ctx: ReduceContext, noise
     out["fault_active"] = bool(draw.fault_type == "dropout" or out["fault_peak"] > ACTIVE_FAULT)
     out["missed"] = bool(out["fault_active"] and not detected)
     out.update(detectability(t, f_fault, res, faulty, t0, t1, w, eps=eps, dropout=draw.fault_type == "dropout"))
+    par = getattr(res.observer, "parity", None)
+    if par is not None and par.relations[faulty] is not None and draw.fault_type != "dropout":
+        # a channel the relation decides: what its reconstruction makes of the fault (theory §4.12)
+        resp = par.fault_response(faulty, f_fault, ctx.log_every)
+        out["detectable"] = detectability(t, resp, res, faulty, t0, t1, w, eps=eps)["detectable"]
     # --- recovery ---------------------------------------------------------------------------
     t_from = max(ctx.T_r, t0)
     if t_from < ctx.horizon:

@@ -269,8 +269,9 @@ def preflight(spec: CampaignSpec) -> None:
             k = getattr(exc, "details", {}).get("plant")
             pts = family_points(spec)
             if k is not None and k < len(pts):
-                msg += (f" (the family's plant at {pts[k][0]:g} m/s, {pts[k][1]:g} kg; in a campaign: [detection] "
-                        "diagnosers = [\"robust\", \"parity\"], theory §4.12)")
+                msg += (f" (the family's plant at {pts[k][0]:g} m/s, {pts[k][1]:g} kg; in a campaign: [observer] "
+                        "gain_synthesis = \"auto\" (the default) designs over the family's plants, with the exact "
+                        "relations, theory §4.9, §4.12)")
             raise ConfigError(f"{spec.source}: [{key}] the nominal design fails: {msg}") from None
     for name, build in (("kalman", kalman_for), ("cusum", cusum_for), ("parity", parity_for)):
         if name not in spec.detection.diagnoser_list:

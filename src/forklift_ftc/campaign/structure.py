@@ -37,7 +37,7 @@ def _per_sim_bytes(spec: CampaignSpec) -> int:
 
 #: parameter blocks fixed by the design (the design plant, observer and controller gains)
 _DESIGN_BLOCKS = ("C", "H", "An", "Bn", "L", "Dt", "Wf", "op", "K0", "K", "N0", "As", "Bs", "Ss", "SsBi",
-                  "SsAbk", "Cinv", "cp", "thr")
+                  "SsAbk", "Cinv", "cp", "thr", "par")
 _STRUCTURES: dict = {}
 
 
@@ -93,6 +93,9 @@ def campaign_structure(spec: CampaignSpec, role: str) -> dict:
                 if block == "thr" and not isinstance(spec.detection.J, Fixed):   # J0 = floor J + noise level
                     o_j0 = 4 * K.THR_POLES + 2 * lay.dims["q"] * K.THR_POLES
                     same = same[(same < o_j0) | (same >= o_j0 + lay.dims["q"])]
+                if block == "par" and not isinstance(spec.detection.J, Fixed):   # h = floor J + noise level
+                    npr = K.par_size(lay.dims["p"], lay.dims["m"])
+                    same = same[same % npr != npr - 1]
                 if same.size:
                     out[block] = same.tolist()
         elif role == "baseline":

@@ -26,7 +26,9 @@ from .report import Check, DesignReport
 THETA_MODES = {0: "known: fed to the observer (default)", 1: "paper-literal: subtract F_S^T H theta from f_hat",
                2: "unknown: f_hat estimates f + F_S^T H theta"}
 FHAT_MODES = ("full", "dc", "nu")
-GAIN_SYNTHESES = ("place", "robust")
+GAIN_SYNTHESES = ("auto", "place", "robust")
+#: values of the ``parity`` option (theory §4.12)
+PARITY_MODES = ("auto", True, False)
 #: Gain-design methods: "A" constructive (theory §4.3, default), "B" LMI (theory §4.3, optional).
 METHODS = {"A": "constructive (Edwards-Spurgeon canonical form)", "B": "LMI (decay rate alpha, minimum ||Y||)"}
 
@@ -57,6 +59,9 @@ class ObserverDesign:
     threshold : AdaptiveThreshold or None
         The uncertainty-aware threshold J_i(t) the flags are tested against (theory §4.8; see
         :func:`forklift_ftc.design.thresholds.with_threshold`); None: the fixed ``J``.
+    parity : ParityDiagnoser or None
+        The exact parity relations (theory §4.12, designed for ``dt``): a monitored channel that
+        has one is flagged by its relation (``|f_hat| > h``) instead of by the observer; None: none.
     """
 
     plant: LinearPlant
@@ -82,6 +87,7 @@ class ObserverDesign:
     report: DesignReport
     method: str = "A"
     threshold: object = None
+    parity: object = None
 
     @property
     def monitored(self) -> tuple[int, ...]:
@@ -158,6 +164,12 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
     if not isinstance(plant, LinearPlant):
         raise ArgumentTypeError(f"plant must be a LinearPlant, got {type(plant).__name__}")
     unc = _uncertainty_option(o.uncertainty)
+    sampled = unc is not None and bool(unc.plants)
+    if o.gain_synthesis == "auto":                 # the min-max gain where the set holds sampled plants
+        robust = sampled and isinstance(o.method, str) and o.method.upper() == "A"
+        o = dataclasses.replace(o, gain_synthesis="robust" if robust else "place")
+    if not any(o.parity is v for v in PARITY_MODES) and o.parity != "auto":
+        raise ParameterError(f"observer option parity must be 'auto', True or False, got {o.parity!r}")
     sc = balance(plant.A, plant.B, plant.C)
     if needs_balancing(sc):
         d = _unbalance(_design_with_defaults(_scaled_plant(plant, sc), monitored, dt, o), plant, sc)
@@ -167,6 +179,16 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
         from .thresholds import design_threshold, with_threshold
 
         d = with_threshold(d, design_threshold(d, unc, n_sigma=o.n_sigma))
+    if o.parity is True or (o.parity == "auto" and sampled):
+        from .parity import design_parity
+
+        try:
+            par = design_parity(plant, d.monitored, dt=dt, uncertainty=unc, J=o.J, T_d=o.T_d, n_sigma=o.n_sigma)
+        except DesignError:
+            if o.parity is True:
+                raise
+            par = None                             # "auto": no exact relation in this set
+        d = dataclasses.replace(d, parity=par)
     return d
 
 

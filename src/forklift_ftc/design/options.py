@@ -133,9 +133,10 @@ class ObserverOptions(DesignOptions):
         default): the fixed ``J``.
     n_sigma : float
         Noise level of that threshold in standard deviations (default 4).
-    gain_synthesis : {"place", "robust"}
-        Algorithm A's healthy-sensor gain ``Lo``: ``"place"`` (default) by pole placement at
-        ``poles``; ``"robust"`` by the LMI of theory §4.9, the gain minimising the H-infinity gain
+    gain_synthesis : {"auto", "place", "robust"}
+        Algorithm A's healthy-sensor gain ``Lo``: ``"place"`` by pole placement at
+        ``poles``; ``"auto"`` (the default): ``"robust"`` where ``uncertainty`` holds sampled
+        plants (``plants``; method A), else ``"place"``; ``"robust"`` by the LMI of theory §4.9, the gain minimising the H-infinity gain
         from the model error (on the rows of ``uncertainty``, every row without it) to the
         reconstruction, with the eigenvalues kept in ``Re <= -0.5 min|Re poles|``,
         ``|s| <= 1.5 max|poles|``; the report's ``gain_synthesis`` quantity compares it with the
@@ -148,6 +149,15 @@ class ObserverOptions(DesignOptions):
         Errors that enter with the input (a log recorded slower than the loop that computed its
         input, whose input moved within each sample; an actuator's error) are then kept out of
         the reconstruction (theory §4.9).
+    parity : {"auto", True, False}
+        The exact parity relations of theory §4.12 (state rows that no model error of
+        ``uncertainty`` reaches, whose states are measured directly): a monitored channel that has
+        one is then decided by its relation, in every run, batch, real-time step and diagnosis.
+        True: design them (:class:`~forklift_ftc.errors.DesignError` where no channel has one);
+        False: none; ``"auto"`` (the default): where ``uncertainty`` holds sampled plants and a
+        channel has a relation (there the observer's bound covers the whole family and the
+        relations are the only exact test; with a ball alone the adaptive threshold decides).
+        Designed at ``dt`` with ``J`` as their floor, ``T_d`` and ``n_sigma``.
     """
 
     a_f: float | None = None
@@ -169,8 +179,9 @@ class ObserverOptions(DesignOptions):
     check_rate: bool = True
     uncertainty: object = None
     n_sigma: float = 4.0
-    gain_synthesis: str = "place"
+    gain_synthesis: str = "auto"
     robust_input_weight: float = 0.0
+    parity: object = "auto"
 
 
 @dataclass(frozen=True, eq=False)

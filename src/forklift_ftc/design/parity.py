@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import as_float
+from .._validate import as_float, as_int
 from ..errors import ArgumentTypeError, DesignError, ParameterError
 from ..models.plant import LinearPlant
 from .augment import resolve_monitored
@@ -124,18 +124,20 @@ class ParityDiagnoser:
         """Indices (in ``monitored``) of the channels that have a relation."""
         return tuple(c for c, r in enumerate(self.relations) if r is not None)
 
-    def fault_response(self, channel: int, f) -> np.ndarray:
+    def fault_response(self, channel: int, f, every: int = 1) -> np.ndarray:
         """(K,) the noise-free ``f_hat`` of ``channel`` for a fault signal ``f`` (K,) on its sensor
-        sampled every ``dt`` (the reconstruction's own dynamics, for what the design calls
-        detectable)."""
+        sampled every ``every * dt`` (the reconstruction's own dynamics, for what the design calls
+        detectable); with ``every > 1`` the fault is held between its samples and the response
+        is read at them (a log decimated from the relations' rate)."""
         rel = self.relations[channel]
         if rel is None:
             raise ParameterError(f"channel {channel} ({self.plant.sensor_names[self.monitored[channel]]}) has no "
                                  "parity relation")
-        f = np.nan_to_num(np.asarray(f, dtype=float))
+        every = as_int("every", every, low=1)
+        f = np.repeat(np.nan_to_num(np.asarray(f, dtype=float)), every)
         Y = np.zeros((f.size, self.plant.n_sensors))
         Y[:, rel.sensor] = f
-        return _recursion(rel, Y, np.zeros((f.size, self.plant.n_inputs)))
+        return _recursion(rel, Y, np.zeros((f.size, self.plant.n_inputs)))[::every]
 
 
 def _direct_sensors(plant: LinearPlant) -> dict:

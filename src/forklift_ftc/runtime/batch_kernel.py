@@ -89,7 +89,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 18
+GENERATOR_VERSION = 19
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks
@@ -328,7 +328,7 @@ class _Gen:
     # yhold, which phase a sets to it)
     READ_LATER = frozenset({"nu", "s", "u", "r", "theta"})
     #: the record columns after t, in order: (block X or W, field, its size as a dimension name)
-    RECORD = (("X", "x", "n"), ("W", "y", "p"), ("W", "f", "p"), ("W", "f_hat", "q"), ("X", "dstate", "q"),
+    RECORD = (("X", "x", "n"), ("W", "y", "p"), ("W", "f", "p"), ("W", "fd", "q"), ("X", "dstate", "q"),
               ("X", "rho", "q"), ("W", "u", "m"), ("W", "r", "m"), ("X", "xs", "n"), ("W", "sigma", "m"),
               ("W", "nu", "q"), ("W", "Jt", "q"))
     recorded = frozenset(f for blk, f, _ in RECORD if blk == "W")
@@ -546,7 +546,8 @@ class _Gen:
             s_.append(si)
             nu_.append(nui)
             fh.append(fi)
-        # detection and isolation, latched, against J_i(t) (kernel.process, theory §4.8)
+        stat, hpar = self.parity_relations(ys, th, fh, off, obsb)
+        # detection and isolation, latched, against J_i(t) (kernel.process, theory §4.8) or h_i (§4.12)
         self.e("# flags")
         Td = self.let(self.P("op", K.OP_TD), "Td")
         KT = K.THR_POLES
@@ -562,6 +563,9 @@ class _Gen:
                 J = self.let(f"{J0} + {self.sel(f'{dyn} > 0.0', dyn, '0.0')}", "J")
             else:
                 J = self.let(J0, "J")
+            if hpar[i] is not None:
+                on_i, h_i = hpar[i]
+                J = h_i if on_i == "1.0" else self.sel(f"{on_i} > 0.5", h_i, J)
             self.sW("Jt", i, J)
             if off:
                 ds.append(d0)
@@ -571,7 +575,7 @@ class _Gen:
             nl = self.let(f"not ({d0} > 0.5)", "nl")
             inv = isn[oS[i]]
             cinv = self.let(f"{nl} & {inv}", "cinv")
-            exc = self.let(f"abs({fh[i]}) > {J}", "exc")
+            exc = self.let(f"abs({stat[i]}) > {J}", "exc")
             cexc = self.let(f"{nl} & (not {inv}) & {exc}", "cexc")
             coth = self.let(f"{nl} & (not {inv}) & (not {exc})", "coth")
             tex1 = self.sel(f"{cexc} & ({tex} < 0.0)", "t", tex)
@@ -688,6 +692,76 @@ class _Gen:
         # the additive-equivalent fault f = y_used - (C x + H theta)
         for i in range(p):
             self.sW("f", i, f"{yu[i]} - {self.clean[i]}")
+
+    def parity_relations(self, ys, th, fh, off, obsb):
+        """The exact parity relations (kernel.parity, theory §4.12): ``(stat, hpar)``, per channel
+        the statistic the flags test (the relation's ``v2``, or ``f_hat`` where no run of the batch
+        has a relation on it) and ``(on, h)`` (None: no relation in any run).  A relation that a
+        lane does not have reads zero coefficients (its states stay 0); where the coefficients are
+        per lane, a NaN reading enters as 0 (a sensor the relation does not use may drop out)."""
+        m, p, q, d = self.m, self.p, self.q, self.d
+        npr = K.par_size(p, m)
+        ons = [self.val(self.P("par", i * npr + K.PAR_ON), "pon") for i in range(q)]
+        if off or all(o == "0.0" for o in ons):
+            for i in range(q):
+                self.sW("fd", i, fh[i])
+            return list(fh), [None] * q
+        self.e("# exact parity relations")
+        thm = self.let(self.P("op", K.OP_THMODE), "thm")
+        yc = []
+        for j in range(p):
+            g = ys[j]
+            for jj in range(d):
+                g2 = self.new()
+                self.e(f"{g2} = {g} - {self.P('H', j * d + jj)} * {th[jj]}")
+                g = g2
+            yc.append(g if g == ys[j] else self.sel(f"{thm} == 2.0", ys[j], g))
+        yp = [self.old("par", 3 * q + j, "yp") for j in range(p)]
+        up = [self.let(self.W("u", j), "up") for j in range(m)]
+        stat, hpar = [], []
+        for i in range(q):
+            b = i * npr
+            if ons[i] == "0.0":
+                self.sW("fd", i, fh[i])
+                stat.append(fh[i])
+                hpar.append(None)
+                continue
+            terms, bad = [], "False"
+            for j in range(p):
+                f0 = self.val(self.P("par", b + K.PAR_F0 + j), "pf")
+                f1 = self.val(self.P("par", b + K.PAR_F0 + p + j), "pf")
+                if f0 == "0.0" and f1 == "0.0":
+                    continue
+                nan_j = self.let(f"math.isnan({yc[j]}) | math.isnan({yp[j]})", "pnan")
+                if _is_literal(f0) and _is_literal(f1):
+                    a0, a1 = yc[j], yp[j]
+                    bad = self.let(f"{bad} | {nan_j}", "pbad")
+                else:                                # per-lane coefficients: an unused NaN must not enter
+                    a0 = self.sel(f"math.isnan({yc[j]})", "0.0", yc[j])
+                    a1 = self.sel(f"math.isnan({yp[j]})", "0.0", yp[j])
+                    bad = self.let(f"{bad} | ({nan_j} & (({f0} != 0.0) | ({f1} != 0.0)))", "pbad")
+                terms += [(f0, a0), (f1, a1)]
+            terms += [(self.P("par", b + K.PAR_F0 + 2 * p + j), up[j]) for j in range(m)]
+            e_ = self.dot(terms)
+            eps = self.let(self.P("par", b + K.PAR_EPS), "peps")
+            g0, v10, v20 = (self.old("par", k * q + i, "pst") for k in range(3))
+            g1 = self.let(f"{self.P('par', b + K.PAR_LAM)} * {g0} + {self.P('par', b + K.PAR_GAIN)} * {e_}", "pg")
+            v11 = self.let(f"{eps} * {v10} + (1.0 - {eps}) * {g1}", "pv")
+            v21 = self.let(f"{eps} * {v20} + (1.0 - {eps}) * {v11}", "pv")
+            keep = bad if obsb is None else self.let(f"{bad} | (not {obsb})", "pbad")
+            news = [g1, v11, v21] if keep == "False" else \
+                [self.sel(keep, o, nw) for o, nw in ((g0, g1), (v10, v11), (v20, v21))]
+            for k in range(3):
+                self.sX("par", k * q + i, news[k])
+            st = news[2] if ons[i] == "1.0" else self.sel(f"{ons[i]} > 0.5", news[2], fh[i])
+            if obsb is not None:
+                st = self.sel(obsb, st, fh[i])
+            self.sW("fd", i, st)
+            stat.append(st)
+            hpar.append((ons[i], self.val(self.P("par", b + npr - 1), "ph")))
+        for j in range(p):
+            self.sX("par", 3 * q + j, yc[j])
+        return stat, hpar
 
     def phase_b(self):
         """advance_algorithm, then advance_plant; DIV row and the count of diverged active lanes."""
@@ -1019,6 +1093,12 @@ def literal_classes(I: np.ndarray) -> np.ndarray:
     out[o:o + 4 * K.THR_POLES + 2 * g.q * K.THR_POLES] = LIT_UNIT
     o += 4 * K.THR_POLES + 2 * g.q * K.THR_POLES + g.q                 # hs, after J0
     out[o:o + K.THR_POLES + g.q * K.THR_POLES] = LIT_UNIT          # hs, ks
+    # the parity relations (theory §4.12): which channels have one, and the structure of F0, F1, G
+    npr = K.par_size(g.p, g.m)
+    for i in range(g.q):
+        b = g.oP["par"] + i * npr
+        out[b + K.PAR_ON] = LIT_INT
+        out[b + K.PAR_F0:b + npr - 1] = LIT_UNIT
     return out
 
 

@@ -14,7 +14,7 @@ Data (built by :mod:`forklift_ftc.runtime.layout`):
   integral/offset, held samples, discrete state) at ``I[OFF_X + X_*]``;
 * ``W`` (float64): the workspace of one step (outputs of the step at ``I[OFF_W + W_*]``).
 
-Order within a step (§6): faults -> y -> dropout hold -> e_y, s, nu, f_hat -> flags ->
+Order within a step (§6): faults -> y -> dropout hold -> e_y, s, nu, f_hat -> parity relations -> flags ->
 x_c, sigma, u -> record -> Euler update of every state.  Nothing allocates inside a step.
 
 The observer update uses the structure of the augmentation (§3): ``Ab = [[A, 0], [a_f C,
@@ -47,6 +47,20 @@ N_CP = 11
 #: states ``[wx, wu, ws (THR_POLES each)]`` driven by the bound of ``||x||``,
 #: ``||x_hat|| + hx . wx + hu . wu + hs . ws``, by ``||u||`` and by ``||x_hat||``
 THR_POLES = 4
+#: exact parity relations (theory §4.12): block "par" of P holds per monitored channel
+#: ``[on, gain, lam, eps, F0 (p), F1 (p), G (m), h]`` (``par_size``); X block "par" the states
+#: ``[g, v1, v2 (q each), y_prev (p)]`` (``y_prev``: the last reading less ``H theta``, NaN at
+#: the start); W block "fd" the decision statistic of each channel (the relation's ``f_hat`` where
+#: the channel has one, else the observer's), which the record logs as ``f_hat``
+PAR_ON, PAR_GAIN, PAR_LAM, PAR_EPS, PAR_F0 = range(5)
+
+
+@njit(cache=True)
+def par_size(p, m):
+    """Entries of one channel's parity relation in block "par": ``[on, gain, lam, eps, F0, F1, G, h]``."""
+    return 5 + 2 * p + m
+
+
 # status codes
 STATUS_OK, STATUS_DIVERGED = 0, 1
 DIVERGENCE_LIMIT = 1e6
@@ -54,15 +68,15 @@ DIVERGENCE_LIMIT = 1e6
 # ---- the layout: names in order; the constants below index the offset tables in I ----------
 DIMS = ("n", "m", "p", "q", "d", "nf", "ns", "nn")
 P_FIELDS = ("Ap", "Bp", "C", "H", "th", "An", "Bn", "L", "Dt", "Wf", "op",
-            "K0", "K", "N0", "As", "Bs", "Ss", "SsBi", "SsAbk", "Cinv", "cp", "sig", "ftab", "thr")
+            "K0", "K", "N0", "As", "Bs", "Ss", "SsBi", "SsAbk", "Cinv", "cp", "sig", "ftab", "thr", "par")
 (P_AP, P_BP, P_C, P_H, P_TH, P_AN, P_BN, P_L, P_DT, P_WF, P_OP,
- P_K0, P_K, P_N0, P_AS, P_BS, P_SS, P_SSBI, P_SSABK, P_CINV, P_CP, P_SIG, P_FTAB, P_THR) = range(24)
-X_FIELDS = ("x", "z", "xh", "rho", "xs", "integ", "sig_off", "yhold", "dstate", "wthr")
-X_X, X_Z, X_XH, X_RHO, X_XS, X_INTEG, X_SIGOFF, X_YHOLD, X_DSTATE, X_WTHR = range(10)
+ P_K0, P_K, P_N0, P_AS, P_BS, P_SS, P_SSBI, P_SSABK, P_CINV, P_CP, P_SIG, P_FTAB, P_THR, P_PAR) = range(25)
+X_FIELDS = ("x", "z", "xh", "rho", "xs", "integ", "sig_off", "yhold", "dstate", "wthr", "par")
+X_X, X_Z, X_XH, X_RHO, X_XS, X_INTEG, X_SIGOFF, X_YHOLD, X_DSTATE, X_WTHR, X_PAR = range(11)
 W_FIELDS = ("y", "f", "y_used", "e_y", "s", "nu", "f_hat", "x_c", "e_t", "u", "r", "sigma", "theta",
-            "y_m", "invalid", "dxh", "dx", "clean", "Jt", "unorm")
+            "y_m", "invalid", "dxh", "dx", "clean", "Jt", "unorm", "fd")
 (W_Y, W_F, W_YU, W_EY, W_S, W_NU, W_FH, W_XC, W_ET, W_U, W_R, W_SG, W_TH,
- W_YM, W_INV, W_DXH, W_DX, W_CLEAN, W_JT, W_UNORM) = range(20)
+ W_YM, W_INV, W_DXH, W_DX, W_CLEAN, W_JT, W_UNORM, W_FD) = range(21)
 OFF_P = len(DIMS)
 OFF_X = OFF_P + len(P_FIELDS)
 OFF_W = OFF_X + len(X_FIELDS)
@@ -145,7 +159,8 @@ def measure(k, t, X, P, I, W, noise):
 def process(t, dt, X, P, I, W):
     """The algorithm at time t, from the raw measurement W[U(y)] (and W[U(theta)]).
 
-    Dropout hold -> e_y, s, nu, f_hat (§4.1, §4.5) -> latched flags (§4.6) -> x_c (corrected measurement or x_hat), sigma, u (§5).
+    Dropout hold -> e_y, s, nu, f_hat (§4.1, §4.5) -> exact parity relations (§4.12) -> latched flags
+    (§4.6) -> x_c (corrected measurement or x_hat), sigma, u (§5).
     Updates the held samples, the discrete state and, on re-initialisation, the surface offset.
     """
     n, m, p, q, d, ns = I[0], I[1], I[2], I[3], I[4], I[6]
@@ -195,9 +210,13 @@ def process(t, dt, X, P, I, W):
             for j in range(d):
                 fi -= P[U(o_h + I[U(oS + i)] * d + j)] * W[U(w_th + j)]
         W[U(w_fh + i)] = fi
-    # --- detection and isolation, latched (§4.6), against J_i(t) (§4.8) ----------------------
+    # --- exact parity relations (§4.12): the decision statistic of the channels with one ------
+    parity(X, P, I, W, observe)
+    # --- detection and isolation, latched (§4.6), against J_i(t) (§4.8) or h_i (§4.12) -------
     T_d = P[U(o_op + OP_TD)]
     o_thr, x_w, w_jt = I[U(OFF_P + P_THR)], I[U(OFF_X + X_WTHR)], I[U(OFF_W + W_JT)]
+    o_par, w_fd = I[U(OFF_P + P_PAR)], I[U(OFF_W + W_FD)]
+    npr = par_size(p, m)
     KT = THR_POLES
     for i in range(q):
         dyn = 0.0                            # the model-error part, >= 0 (its discretisation may dip below)
@@ -208,13 +227,15 @@ def process(t, dt, X, P, I, W):
         for k in range(KT):
             dyn += P[U(o_thr + 5 * KT + 2 * q * KT + q + i * KT + k)] * X[U(x_w + 2 * KT + k)]
         J = P[U(o_thr + 4 * KT + 2 * q * KT + i)] + (dyn if dyn > 0.0 else 0.0)
+        if P[U(o_par + i * npr + PAR_ON)] > 0.5:
+            J = P[U(o_par + i * npr + npr - 1)]
         W[U(w_jt + i)] = J
         if X[U(x_ds + i)] > 0.5 or not observe:
             continue
         if W[U(w_inv + I[U(oS + i)])] > 0.5:
             X[U(x_ds + i)] = 1.0
             X[U(x_ds + 2 * q + i)] = t
-        elif abs(W[U(w_fh + i)]) > J:
+        elif abs(W[U(w_fd + i)]) > J:
             if X[U(x_ds + q + i)] < 0.0:
                 X[U(x_ds + q + i)] = t
             if t - X[U(x_ds + q + i)] >= T_d - 1e-9 * dt:
@@ -297,6 +318,62 @@ def process(t, dt, X, P, I, W):
                 v -= P[U(o_ssbi + j * m + jj)] * gain * W[U(w_sg + jj)] / den
         W[U(w_u + j)] = v
     input_norm(I, W)
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def parity(X, P, I, W, observe):
+    """The exact parity relations of theory §4.12 at this sample, from the raw reading W[y] less
+    ``H theta`` (theta mode 0 and 1), the previous one (X[par] y_prev) and the previous input
+    (W[u] still holds it): ``e = F0 . y + F1 . y_prev + G . u_prev``, ``g = lam g + gain e``, two
+    low-pass stages ``v = eps v + (1 - eps) in``; a NaN in a sensor the relation uses (now or
+    before) leaves its states as they are.  W[fd] gets ``v2`` on a channel with a relation, the
+    observer's ``f_hat`` elsewhere."""
+    m, p, q, d = I[1], I[2], I[3], I[4]
+    o_par, o_h, o_op = I[U(OFF_P + P_PAR)], I[U(OFF_P + P_H)], I[U(OFF_P + P_OP)]
+    x_par, w_fd, w_fh = I[U(OFF_X + X_PAR)], I[U(OFF_W + W_FD)], I[U(OFF_W + W_FH)]
+    w_y, w_u, w_th = I[U(OFF_W + W_Y)], I[U(OFF_W + W_U)], I[U(OFF_W + W_TH)]
+    npr = par_size(p, m)
+    known = int(P[U(o_op + OP_THMODE)]) != 2
+    anyp = False
+    for i in range(q):
+        b = o_par + i * npr
+        if P[U(b + PAR_ON)] < 0.5 or not observe:
+            W[U(w_fd + i)] = W[U(w_fh + i)]
+            continue
+        anyp = True
+        ok = True
+        e = 0.0
+        for j in range(p):
+            f0 = P[U(b + PAR_F0 + j)]
+            f1 = P[U(b + PAR_F0 + p + j)]
+            if f0 == 0.0 and f1 == 0.0:
+                continue
+            yj = W[U(w_y + j)]
+            if known:
+                for jj in range(d):
+                    yj -= P[U(o_h + j * d + jj)] * W[U(w_th + jj)]
+            yp = X[U(x_par + 3 * q + j)]
+            if math.isnan(yj) or math.isnan(yp):
+                ok = False
+            e += f0 * yj
+            e += f1 * yp
+        for j in range(m):
+            e += P[U(b + PAR_F0 + 2 * p + j)] * W[U(w_u + j)]
+        if ok:
+            eps = P[U(b + PAR_EPS)]
+            g = P[U(b + PAR_LAM)] * X[U(x_par + i)] + P[U(b + PAR_GAIN)] * e
+            v1 = eps * X[U(x_par + q + i)] + (1.0 - eps) * g
+            X[U(x_par + i)] = g
+            X[U(x_par + q + i)] = v1
+            X[U(x_par + 2 * q + i)] = eps * X[U(x_par + 2 * q + i)] + (1.0 - eps) * v1
+        W[U(w_fd + i)] = X[U(x_par + 2 * q + i)]
+    if anyp:
+        for j in range(p):
+            yj = W[U(w_y + j)]
+            if known:
+                for jj in range(d):
+                    yj -= P[U(o_h + j * d + jj)] * W[U(w_th + jj)]
+            X[U(x_par + 3 * q + j)] = yj
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -449,13 +526,14 @@ def _put(rec, row, c, V, v0, size):
 
 @njit(cache=True, fastmath=FASTMATH)
 def record(rec, row, t, X, I, W):
-    """Write one log row ``[t, x, y, f, f_hat, flags, rho, u, r, xs, sigma, nu, J]``."""
+    """Write one log row ``[t, x, y, f, f_hat, flags, rho, u, r, xs, sigma, nu, J]`` (``f_hat``: the
+    reconstruction the decision tests, W[fd]; ``J``: its threshold)."""
     n, m, p, q = I[0], I[1], I[2], I[3]
     rec[U(row), 0] = t
     c = _put(rec, row, 1, X, I[U(OFF_X + X_X)], n)
     c = _put(rec, row, c, W, I[U(OFF_W + W_Y)], p)
     c = _put(rec, row, c, W, I[U(OFF_W + W_F)], p)
-    c = _put(rec, row, c, W, I[U(OFF_W + W_FH)], q)
+    c = _put(rec, row, c, W, I[U(OFF_W + W_FD)], q)            # the decision's reconstruction
     c = _put(rec, row, c, X, I[U(OFF_X + X_DSTATE)], q)        # the flags
     c = _put(rec, row, c, X, I[U(OFF_X + X_RHO)], q)
     c = _put(rec, row, c, W, I[U(OFF_W + W_U)], m)

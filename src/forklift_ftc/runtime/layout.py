@@ -59,12 +59,12 @@ def _make_layout(n, m, p, q, d, nf, ns, nn, monitored) -> Layout:
            "L": N * p, "Dt": q * p, "Wf": q * p, "op": K.N_OP, "K0": m * n, "K": m * n, "N0": m * m,
            "As": n * n, "Bs": n * m, "Ss": m * n, "SsBi": m * m, "SsAbk": m * n, "Cinv": n * p, "cp": K.N_CP,
            "sig": 4 * ns, "ftab": 6 * nf,
-           "thr": 5 * K.THR_POLES + 3 * q * K.THR_POLES + q}
+           "thr": 5 * K.THR_POLES + 3 * q * K.THR_POLES + q, "par": q * K.par_size(p, m)}
     xsz = {"x": n, "z": p, "xh": N, "rho": q, "xs": n, "integ": m, "sig_off": m, "yhold": p, "dstate": 4 * q + 2,
-           "wthr": 3 * K.THR_POLES}
+           "wthr": 3 * K.THR_POLES, "par": 3 * q + p}
     wsz = {"y": p, "f": p, "y_used": p, "e_y": p, "s": q, "nu": q, "f_hat": q, "x_c": n, "e_t": n, "u": m, "r": m,
            "sigma": m, "theta": d, "y_m": p, "invalid": p, "dxh": N, "dx": n, "clean": p,
-           "Jt": q, "unorm": 1}
+           "Jt": q, "unorm": 1, "fd": q}
     Ps, nP = _slices(K.P_FIELDS, psz)
     Xs, nX = _slices(K.X_FIELDS, xsz)
     Ws, nW = _slices(K.W_FIELDS, wsz)
@@ -84,7 +84,7 @@ def _make_layout(n, m, p, q, d, nf, ns, nn, monitored) -> Layout:
 
 
 def pack_parameters(layout: Layout, *, Ap, Bp, An, Bn, plant, theta_table, observer, controller, sig_tab, ftab,
-                    dt: float, observe: bool = True) -> np.ndarray:
+                    dt: float, observe: bool = True, parity_input=None) -> np.ndarray:
     """Fill P for one run.
 
     Parameters
@@ -103,6 +103,10 @@ def pack_parameters(layout: Layout, *, Ap, Bp, An, Bn, plant, theta_table, obser
         The step the kernel runs at [s] (the adaptive threshold's filters are discretised for it).
     observe : bool
         False: the run does not evaluate the observer (f_hat = 0, no flags; see ``simulate``).
+    parity_input : ndarray (m_plant, m), optional
+        Where the kernel's input W[u] is not the plant's input (a replay in increment form,
+        :func:`forklift_ftc.sim.diagnose.diagnose`): the map ``u = parity_input @ W[u]`` for the
+        input term of the parity relations; None: W[u] is the plant's input.
     """
     S = layout.P_slices
     dims = layout.dims
@@ -150,6 +154,7 @@ def pack_parameters(layout: Layout, *, Ap, Bp, An, Bn, plant, theta_table, obser
         put("Cinv", c.Cinv)
     put("cp", cp)
     put("thr", threshold_block(observer, dims["q"], dt))
+    put("par", parity_block(observer, dims["q"], dims["p"], dims["m"], dt, input_map=parity_input))
     put("sig", _pad(sig_tab, dims["ns"], 4))
     put("ftab", _pad(ftab, dims["nf"], 6))
     return P
@@ -190,6 +195,39 @@ def threshold_block(observer, q: int, dt: float) -> np.ndarray:
     return out
 
 
+def parity_block(observer, q: int, p: int, m: int, dt: float, *, input_map=None) -> np.ndarray:
+    """The kernel's "par" block (see :func:`.kernel.par_size`): the observer's exact parity
+    relations (theory §4.12, ``observer.parity``), one row ``[on, gain, lam, eps, F0, F1, G, h]`` per
+    monitored channel (all zero for a channel without one, or an observer without relations);
+    ``G @ input_map`` where the kernel's ``m`` inputs map to the plant's by ``input_map``
+    (m_plant, m).
+
+    Raises
+    ------
+    ParameterError
+        The relations were designed for another sample time than ``dt`` (their coefficients and
+        thresholds hold for one ``dt`` only).
+    """
+    npr = K.par_size(p, m)
+    out = np.zeros((q, npr))
+    par = getattr(observer, "parity", None)
+    if par is None:
+        return out.ravel()
+    if not math.isclose(par.dt, dt, rel_tol=1e-9):
+        raise ParameterError(f"the observer's parity relations were designed for dt = {par.dt:g} s, the run steps at "
+                             f"dt = {dt:g} s: design the observer at the run's dt (or with parity=False)")
+    for r in par.relations:
+        if r is None:
+            continue
+        row = out[r.channel]
+        row[K.PAR_ON], row[K.PAR_GAIN], row[K.PAR_LAM], row[K.PAR_EPS] = 1.0, r.gain, r.lam, r.eps
+        row[K.PAR_F0:K.PAR_F0 + p] = r.F0
+        row[K.PAR_F0 + p:K.PAR_F0 + 2 * p] = r.F1
+        row[K.PAR_F0 + 2 * p:npr - 1] = r.G if input_map is None else r.G @ np.asarray(input_map, dtype=float)
+        row[npr - 1] = par.h[r.channel]
+    return out.ravel()
+
+
 def _pad(tab: np.ndarray, rows: int, cols: int) -> np.ndarray:
     """Pad a table with inactive rows (window [-2, -1), never active for t >= 0)."""
     out = np.zeros((rows, cols))
@@ -202,9 +240,11 @@ def _pad(tab: np.ndarray, rows: int, cols: int) -> np.ndarray:
 
 
 def initial_state(layout: Layout, rho0: float) -> np.ndarray:
-    """X at t = 0 (§6): all states zero, rho = rho0, no flags, exceed/flag times -1."""
+    """X at t = 0 (§6): all states zero, rho = rho0, no flags, exceed/flag times -1, no previous
+    reading for the parity relations (NaN)."""
     X = np.zeros(layout.nX)
     q = layout.dims["q"]
+    X[layout.X_slices["par"].start + 3 * q:layout.X_slices["par"].stop] = np.nan
     X[layout.X_slices["rho"]] = rho0
     ds = layout.X_slices["dstate"].start
     X[ds + q:ds + 3 * q] = -1.0

@@ -22,7 +22,8 @@ class Diagnosis:
     Attributes
     ----------
     t : (K,) time [s]
-    f_hat : (K, q) reconstructed faults of the monitored sensors
+    f_hat : (K, q) reconstructed faults of the monitored sensors, the ones the flags test (a
+                   channel's exact parity relation where the observer has one, theory §4.12)
     flags : (K, q) latched detection flags
     rho : (K, q) adaptive gains
     flag_times : (q,) latch time of each flag [s] (NaN: never)
@@ -114,17 +115,20 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
         raise ParameterError(f"input_hold must be one of {INPUT_HOLDS}, got {input_hold!r}")
     An, Bn = increment_form(plant.A, plant.B, dt, discretisation=discretisation)
     Un = np.sqrt(np.sum(Uin * Uin, axis=1))          # ||u|| per sample: the adaptive threshold's input
+    par_in = None
     if discretisation == "zoh":
         # the input's exact contribution per sample, w_k (K, n): the observer's model then steps
-        # x += dt (A_e x + I w_k), the sampled-data form of x' = A x + B u for the chosen hold
+        # x += dt (A_e x + I w_k), the sampled-data form of x' = A x + B u for the chosen hold;
+        # the parity relations' input term reads u back as pinv(B_e) w (exact for a held input)
         Uin = input_increments(plant.A, plant.B, dt, Uin, hold=input_hold)
+        par_in = np.linalg.pinv(Bn)
         m, Bn = n, np.eye(n)
     elif input_hold != "zoh":
         raise ParameterError("input_hold 'foh' needs discretisation 'zoh' (forward Euler has no input hold)")
     lay = make_layout(n=n, m=m, p=p, q=q, d=d, nf=0, ns=0, nn=0, monitored=list(observer.monitored))
     th = theta.table(d) if theta is not None else np.zeros((d, 4))
     P = pack_parameters(lay, Ap=An, Bp=Bn, An=An, Bn=Bn, plant=plant, theta_table=th, observer=observer,
-                        controller=None, sig_tab=np.zeros((0, 4)), ftab=np.zeros((0, 6)), dt=dt)
+                        controller=None, sig_tab=np.zeros((0, 4)), ftab=np.zeros((0, 6)), dt=dt, parity_input=par_in)
     X = initial_state(lay, observer.rho0)
     W = np.zeros(lay.nW)
     cols = record_columns(n, m, p, q)

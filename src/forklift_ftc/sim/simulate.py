@@ -73,7 +73,8 @@ class SimResult:
     x : (K, n) true plant state
     y : (K, p) measured sensors (NaN where a sample dropped out; never altered)
     f : (K, p) true additive-equivalent fault of the conditioned signal
-    f_hat : (K, q) reconstructed faults of the monitored sensors
+    f_hat : (K, q) reconstructed faults of the monitored sensors, the ones the flags test (a
+                   channel's exact parity relation where the observer has one, theory §4.12)
     flags : (K, q) latched detection flags (0/1)
     rho : (K, q) adaptive gains
     u : (K, m) plant input;  r : (K, m) reference;  xs : (K, n) reference-model state
