@@ -368,6 +368,15 @@ class _Gen:
             v = self.let(pr if v is None else f"{v} + {pr}")
         return v if v is not None else self.let("0.0")
 
+    def less_h_theta(self, v, row, th):
+        """``v - H[row, 0] theta_0 - H[row, 1] theta_1 - ...`` in the scalar kernel's order (``v``
+        itself without disturbances)."""
+        for j in range(self.d):
+            g2 = self.new()
+            self.e(f"{g2} = {v} - {self.P('H', row * self.d + j)} * {th[j]}")
+            v = g2
+        return v
+
     def sel(self, cond, a, b):
         """``a if cond else b`` of two already computed values (a flat select)."""
         return self.let(f"select({cond}, {a}, {b})")
@@ -532,12 +541,7 @@ class _Gen:
                 nui = self.let(f"{self.X('rho', i)} * {si} / (abs({si}) + {delta})", "nu")
                 a = self.let(f"{nui} + {fi}")
                 fi = self.sel(full, a, nui)
-                g = fi
-                for j in range(d):
-                    g2 = self.new()
-                    self.e(f"{g2} = {g} - {self.P('H', oS[i] * d + j)} * {th[j]}")
-                    g = g2
-                fi = self.sel(f"{thm} == 1.0", g, fi)
+                fi = self.sel(f"{thm} == 1.0", self.less_h_theta(fi, oS[i], th), fi)
                 if obsb is not None:
                     si, nui, fi = (self.sel(obsb, v, "0.0") for v in (si, nui, fi))
             self.sW("s", i, si)
@@ -616,12 +620,7 @@ class _Gen:
         thknown = self.let(f"{self.P('cp', K.CP_THKNOWN)} > 0.5", "thk")
         ym = []
         for i in range(p):
-            g = yu[i]
-            for j in range(d):
-                g2 = self.new()
-                self.e(f"{g2} = {g} - {self.P('H', i * d + j)} * {th[j]}")
-                g = g2
-            ym.append(self.sel(thknown, g, yu[i]))
+            ym.append(self.sel(thknown, self.less_h_theta(yu[i], i, th), yu[i]))
         for i in range(q):
             a = self.let(f"{ym[oS[i]]} - {fh[i]}")
             ym[oS[i]] = self.sel(f"{corr[i]} > 0.5", a, ym[oS[i]])
@@ -710,11 +709,7 @@ class _Gen:
         thm = self.let(self.P("op", K.OP_THMODE), "thm")
         yc = []
         for j in range(p):
-            g = ys[j]
-            for jj in range(d):
-                g2 = self.new()
-                self.e(f"{g2} = {g} - {self.P('H', j * d + jj)} * {th[jj]}")
-                g = g2
+            g = self.less_h_theta(ys[j], j, th)
             yc.append(g if g == ys[j] else self.sel(f"{thm} == 2.0", ys[j], g))
         yp = [self.old("par", 3 * q + j, "yp") for j in range(p)]
         up = [self.let(self.W("u", j), "up") for j in range(m)]
