@@ -319,7 +319,7 @@ def _cmd_design(args) -> int:
         obs = design_observer(plant, mon, dt=scn.dt, **{**scn.observer_options, **extra})
     else:
         obs = design_observer(plant, mon, dt=args.dt, **extra)  # defaults sized to the plant (theory §4.7)
-    reports = [obs.report]
+    reports = [obs.report] + ([obs.parity.report] if obs.parity is not None else [])   # theory §4.12
     if scn is not None and scn.controller is not None:
         opts = dict(monitored=mon, T_r=scn.T_r, variant=scn.controller, dt=scn.dt)
         opts.update(scn.controller_options)

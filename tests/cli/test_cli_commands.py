@@ -97,6 +97,16 @@ def test_cli_diagnose_a_simulated_log(tmp_path, capsys):
     # every row uncertain: no exact relation is left
     assert main(["diagnose", "--log", str(out / "s2_noftc.csv"), "--config", str(cfg_u), "--parity"]) == 2
     assert "exact relation" in capsys.readouterr().err
+    # [observer] parity = true: the observer's own flags come from the relations (in the kernel), and
+    # `design` prints their report
+    cfg_k = tmp_path / "s2k.toml"
+    cfg_k.write_text(cfg_r.read_text() + "parity = true\n")
+    assert main(["diagnose", "--log", str(out / "s2_noftc.csv"), "--config", str(cfg_k), "--json"]) == 0
+    kf = json.loads(capsys.readouterr().out)["flags"]
+    assert kf["p"] == pytest.approx(pv["flags"]["p"], abs=2e-3) and kf["delta"] is None and kf["gamma"] is None
+    assert main(["design", "--config", str(cfg_k), "--json"]) == 0
+    titles = [r["title"] for r in json.loads(capsys.readouterr().out)]
+    assert any(t.startswith("Exact parity relations") for t in titles)
 
 
 @pytest.mark.slow
