@@ -159,22 +159,21 @@ def test_the_kernel_decides_a_channel_with_a_relation_by_it(setup, kernel_setup)
 
 
 def test_simd_lanes_and_mixed_batches_equal_the_scalar_kernel(kernel_setup):
-    """One lane, and a batch mixing runs with and without relations (per-lane coefficients):
-    the same reconstruction, thresholds and flags as the scalar kernel."""
+    """A lane batch whose runs share the relations (compiled in as literals) and one mixing runs
+    with and without them (per-lane coefficients): the same reconstruction, thresholds and flags
+    as the scalar kernel."""
     obs, scn, r = kernel_setup
-    s = ff.simulate(scn, observer=obs, log_every=1, engine="simd")
-    np.testing.assert_allclose(s.f_hat, r.f_hat, rtol=1e-9, atol=1e-12)
-    np.testing.assert_array_equal(s.flag_times, r.flag_times)
     bare = dataclasses.replace(obs, parity=None)
     drop = dataclasses.replace(scn, faults=(Dropout("delta", start=5.0, end=5.5), Bias("p", 0.05, start=4.0)))
-    runs = [(scn, obs), (scn, bare), (drop, obs)]
-    batch = ff.simulate_batch([x for x, _ in runs], observers=[o for _, o in runs], log_every=1, engine="simd")
-    for (x, o), b in zip(runs, batch):
-        ref = ff.simulate(x, observer=o, log_every=1)
-        np.testing.assert_allclose(b.f_hat, ref.f_hat, rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(b.J, ref.J, rtol=1e-12)
-        np.testing.assert_array_equal(b.flag_times, ref.flag_times)
-    assert batch[2].flag_times[2] == pytest.approx(5.0)                      # the dropout latches delta
+    for runs in ([(scn, obs), (drop, obs)], [(scn, obs), (scn, bare)]):
+        batch = ff.simulate_batch([x for x, _ in runs], observers=[o for _, o in runs], log_every=1, engine="simd")
+        for (x, o), b in zip(runs, batch):
+            ref = r if x is scn and o is obs else ff.simulate(x, observer=o, log_every=1)
+            np.testing.assert_allclose(b.f_hat, ref.f_hat, rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(b.J, ref.J, rtol=1e-12)
+            np.testing.assert_array_equal(b.flag_times, ref.flag_times)
+        if runs[1][0] is drop:
+            assert batch[1].flag_times[2] == pytest.approx(5.0)              # the dropout latches delta
 
 
 def test_diagnose_and_the_realtime_stepper_run_the_relations(kernel_setup):
