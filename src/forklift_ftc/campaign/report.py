@@ -274,8 +274,9 @@ def write_report(root, html_path=None) -> Path:
          f"{det['n_fault_free']} / {det['n_faulty']} / {det.get('n_inactive', 0)}"]]))
     by = summary.get("by_diagnoser") or {}
     if len(by) > 1:
-        names = {"adaptive": "observer, adaptive J (§4.8)", "fixed": "observer, fixed J",
-                 "robust": "observer, robust gain + adaptive J (§4.9)", "kalman": "Kalman bias filter (§4.10)",
+        names = {"adaptive": "observer, adaptive J (§4.8; over sampled plants: min-max gain + exact relations)",
+                 "fixed": "observer, fixed J",
+                 "robust": "observer, robust gain + adaptive J (§4.9), no relations", "kalman": "Kalman bias filter (§4.10)",
                  "cusum": "CUSUM on the primary's r = |f_hat| / J (§4.11)",
                  "parity": "exact parity relations + the primary (§4.12)"}
         drows = [[html.escape(names.get(d, d)), _rate(b["detection"]["far"]), _rate(b["detection"]["mdr"]),

@@ -247,8 +247,10 @@ class DetectionSpec:
 
 
 #: The diagnosers a campaign can compare (``[detection] diagnosers``): the observer with the
-#: fixed J, with the adaptive threshold (theory §4.8), with the robust gain and the adaptive
-#: threshold (§4.9), and, run on the primary observer's logged trajectories, the Kalman bias
+#: fixed J, with the adaptive threshold (theory §4.8; over a set of sampled plants with the
+#: observer's defaults, the min-max gain of §4.9 and the exact relations of §4.12 in the kernels),
+#: with the robust gain and the adaptive threshold and no relations (§4.9), and, run on the primary
+#: observer's logged trajectories, the Kalman bias
 #: diagnoser (§4.10), the CUSUM decision on the primary's normalised residual (§4.11) and the
 #: exact parity relations (§4.12; the primary's decisions on the channels without one).
 DIAGNOSERS = ("adaptive", "fixed", "robust", "kalman", "cusum", "parity")
