@@ -246,42 +246,32 @@ def main():
     if not err_simd <= 1e-12:
         raise SystemExit(f"the simd batch disagrees with single runs ({err_simd:.3g}); not timing it")
     steps_batch = N * int(round(horizon / DT))
-    t_batch = time_it(lambda: simulate_batch(scns, observers=obs_n, controllers=ctrl_n, log_every=100,
-                                             engine="simd"), repeat=2)
     t_batch_scalar = time_it(lambda: simulate_batch(scns, observers=obs_n, controllers=ctrl_n, log_every=100,
                                                     engine="scalar"), repeat=1)
-    ns_batch = t_batch / steps_batch * 1e9
     ns_batch_scalar = t_batch_scalar / steps_batch * 1e9
-    # the same batch with the earlier forward-Euler truth and observer model (the step before
-    # sampled-data truth): its cost beside the exact (ZOH) step, same run
+    # beside the batch, with the same draws: the earlier forward-Euler truth and observer model (the
+    # step before sampled-data truth), white noise on all six sensors (counter-based streams drawn
+    # inside the lane kernel, runtime.rng.fill_pair), and the uncertainty-aware threshold (§4.8)
+    from forklift_ftc.design.thresholds import UncertaintySet, design_threshold, with_threshold
+
     scns_e = [s.replace(discretisation="euler") for s in scns]
-    simulate_batch(scns_e[:2], observers=[obs] * 2, controllers=[ctrl] * 2, log_every=100, engine="simd")
-    t_batch_euler = time_it(lambda: simulate_batch(scns_e, observers=obs_n, controllers=ctrl_n, log_every=100,
-                                                   engine="simd"), repeat=2)
-    ns_batch_euler = t_batch_euler / steps_batch * 1e9
-    # the same batch with white noise on all six sensors (counter-based streams drawn inside the
-    # lane kernel, runtime.rng.fill_pair) and, separately, with the uncertainty-aware threshold (§4.8)
     sensors = scn.plant.sensor_names
     scns_n = [s.replace(faults=s.faults + tuple(ff.faults.Noise(x, sd=1e-3, seed=7 * r + j)
                                                for j, x in enumerate(sensors))) for r, s in enumerate(scns)]
-    simulate_batch(scns_n[:2], observers=[obs] * 2, controllers=[ctrl] * 2, log_every=100, engine="simd")
-    # noisy and noise-free timed in turns (3 each, the best of each) so that both see the same
-    # machine: the ratio, not either time, is the figure
-    t_free2, t_batch_noise = np.inf, np.inf
-    for _ in range(3):
-        t_free2 = min(t_free2, time_it(lambda: simulate_batch(scns, observers=obs_n, controllers=ctrl_n,
-                                                             log_every=100, engine="simd"), repeat=1))
-        t_batch_noise = min(t_batch_noise, time_it(lambda: simulate_batch(
-            scns_n, observers=obs_n, controllers=ctrl_n, log_every=100, engine="simd"), repeat=1))
-    ns_batch_noise = t_batch_noise / steps_batch * 1e9
-    ns_free2 = t_free2 / steps_batch * 1e9
-    from forklift_ftc.design.thresholds import UncertaintySet, design_threshold, with_threshold
-
     obs_t = with_threshold(obs, design_threshold(obs, UncertaintySet(dA_radius=0.1, dB_radius=0.1)))
-    simulate_batch(scns[:2], observers=[obs_t] * 2, controllers=[ctrl] * 2, log_every=100, engine="simd")
-    t_batch_thr = time_it(lambda: simulate_batch(scns, observers=[obs_t] * N, controllers=ctrl_n, log_every=100,
-                                                 engine="simd"), repeat=2)
-    ns_batch_thr = t_batch_thr / steps_batch * 1e9
+    variants = {"exact": (scns, obs_n), "euler": (scns_e, obs_n), "noise": (scns_n, obs_n), "thr": (scns, [obs_t] * N)}
+    for ss, oo in variants.values():                          # warm-up compile
+        simulate_batch(ss[:2], observers=oo[:2], controllers=[ctrl] * 2, log_every=100, engine="simd")
+    # all four timed in turns (5 each, the best of each) so that they see the same machine: the
+    # ratios, not the times, are the figures (on a shared VM single timings vary by 20-30 %; timed
+    # apart, or the best of 3 turns, the noisy ratio moved between 1.3 and 1.6 from run to run)
+    best = dict.fromkeys(variants, np.inf)
+    for _ in range(5):
+        for name, (ss, oo) in variants.items():
+            best[name] = min(best[name], time_it(lambda: simulate_batch(
+                ss, observers=oo, controllers=ctrl_n, log_every=100, engine="simd"), repeat=1))
+    ns_batch, ns_batch_euler, ns_batch_noise, ns_batch_thr = (best[k] / steps_batch * 1e9 for k in variants)
+    ns_free2 = ns_batch
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
     # --- (e) real-time stepper ---------------------------------------------------------------------
@@ -358,7 +348,7 @@ def main():
               f"- exact (ZOH) sampled-data step vs the forward-Euler step, simd batch: **{ns_batch / ns_batch_euler:.2f}x** "
               "(the exact truth and observer model make A's structural zeros dense)",
               f"- noisy vs noise-free simd batch (white noise on all six sensors, one counter-based stream each, drawn in the kernel by the ziggurat): "
-              f"**{ns_batch_noise / ns_free2:.2f}x** ({ns_batch_noise:.1f} against {ns_free2:.1f} ns per scenario-step, timed in turns; target <= 1.5x)",
+              f"**{ns_batch_noise / ns_free2:.2f}x** ({ns_batch_noise:.1f} against {ns_free2:.1f} ns per scenario-step, best of 5 in turns; target <= 1.5x)",
               f"- adaptive threshold (theory §4.8) vs fixed J, simd batch: **{ns_batch_thr / ns_batch:.2f}x** "
               f"({ns_batch_thr:.1f} ns per scenario-step)",
               f"- real-time step median: **{rt_med / 1000:.2f} us** (target <= 1.5 us), p99 {rt_p99 / 1000:.2f} us", "",
