@@ -158,22 +158,40 @@ def test_the_kernel_decides_a_channel_with_a_relation_by_it(setup, kernel_setup)
     assert not np.array_equal(bare.f_hat[:, 1], r.f_hat[:, 1])
 
 
-def test_simd_lanes_and_mixed_batches_equal_the_scalar_kernel(kernel_setup):
+def _two_state():
+    """x1' = x2 + u (exact, with an input), x2' = -2 x1 - 3 x2 + 0.5 u (uncertain); both measured;
+    y1 monitored: an own-row relation with a non-zero input term (its y1 coefficients are +-1,
+    which a lane kernel compiles in, its y2 ones are not)."""
+    A = np.array([[0.0, 1.0], [-2.0, -3.0]])
+    plant = ff.LinearPlant(A=A, B=np.array([[1.0], [0.5]]), C=np.eye(2), H=np.zeros((2, 0)), name="two",
+                           state_names=("x1", "x2"), sensor_names=("y1", "y2"), input_names=("u",))
+    obs = ff.design_observer(plant, ["y1"], dt=DT, uncertainty=UncertaintySet(dA_radius=0.2, dA_rows=("x2",)),
+                             parity=True)
+    scn = ff.Scenario(plant=plant, monitored=("y1",), dt=DT, horizon=6.0, theta=None, controller=None,
+                      reference=(ff.Step(0.5, 6.0, 1.0),), faults=(Bias("y1", 0.1, start=3.0),),
+                      uncertainty=Uncertainty(dA=np.array([[0.0, 0.0], [0.15, -0.1]]), dB=np.zeros((2, 1))))
+    return plant, obs, scn
+
+
+def test_simd_lanes_and_mixed_batches_equal_the_scalar_kernel():
     """A lane batch whose runs share the relations (compiled in as literals) and one mixing runs
-    with and without them (per-lane coefficients): the same reconstruction, thresholds and flags
-    as the scalar kernel."""
-    obs, scn, r = kernel_setup
+    with and without them (per-lane coefficients), with dropouts on the monitored sensor (latches)
+    and on the relation's other sensor (the relation holds its states): the same reconstruction,
+    thresholds and flags as the scalar kernel (on a small plant, for short compiles)."""
+    _, obs, scn = _two_state()
     bare = dataclasses.replace(obs, parity=None)
-    drop = dataclasses.replace(scn, faults=(Dropout("delta", start=5.0, end=5.5), Bias("p", 0.05, start=4.0)))
-    for runs in ([(scn, obs), (drop, obs)], [(scn, obs), (scn, bare)]):
+    drop = dataclasses.replace(scn, faults=(Dropout("y2", start=1.0, end=1.3), Dropout("y1", start=4.0, end=4.2)))
+    for runs in ([(scn, obs), (drop, obs)], [(scn, obs), (drop, bare)]):
         batch = ff.simulate_batch([x for x, _ in runs], observers=[o for _, o in runs], log_every=1, engine="simd")
         for (x, o), b in zip(runs, batch):
-            ref = r if x is scn and o is obs else ff.simulate(x, observer=o, log_every=1)
+            ref = ff.simulate(x, observer=o, log_every=1)
             np.testing.assert_allclose(b.f_hat, ref.f_hat, rtol=1e-9, atol=1e-12)
             np.testing.assert_allclose(b.J, ref.J, rtol=1e-12)
             np.testing.assert_array_equal(b.flag_times, ref.flag_times)
-        if runs[1][0] is drop:
-            assert batch[1].flag_times[2] == pytest.approx(5.0)              # the dropout latches delta
+    ref = ff.simulate(drop, observer=obs, log_every=1)
+    assert ref.flag_times[0] == pytest.approx(4.0)                         # the dropout of y1 latches it
+    held = (ref.t >= 1.0) & (ref.t < 1.3)
+    assert np.all(np.diff(ref.f_hat[held, 0]) == 0.0)                      # y2 missing: the relation holds
 
 
 def test_diagnose_and_the_realtime_stepper_run_the_relations(kernel_setup):
@@ -195,25 +213,18 @@ def test_diagnose_and_the_realtime_stepper_run_the_relations(kernel_setup):
 
 
 def test_the_input_term_of_a_relation_survives_the_replay():
-    """A plant whose exact row has an input (x1' = -x1 + x2 + u): the relation's ``G u`` in the
+    """A plant whose exact row has an input (x1' = x2 + u): the relation's ``G u`` in the
     simulation and, in diagnose, through the increment form (u = pinv(B_e) w) give the same
     reconstruction; a bias on x1 is reconstructed."""
-    A = np.array([[-1.0, 1.0], [-2.0, -3.0]])
-    plant = ff.LinearPlant(A=A, B=np.array([[1.0], [0.5]]), C=np.eye(2), H=np.zeros((2, 0)), name="two",
-                           state_names=("x1", "x2"), sensor_names=("y1", "y2"), input_names=("u",))
-    unc = UncertaintySet(dA_radius=0.2, dA_rows=("x2",))
-    obs = ff.design_observer(plant, ["y1"], dt=DT, uncertainty=unc, parity=True)
+    _, obs, scn = _two_state()
     rel = obs.parity.relations[0]
     assert rel is not None and rel.own and rel.G[0] == pytest.approx(-DT)
-    scn = ff.Scenario(plant=plant, monitored=("y1",), dt=DT, horizon=6.0, theta=None, controller=None,
-                      reference=(ff.Step(0.5, 6.0, 1.0),), faults=(Bias("y1", 0.1, start=3.0),),
-                      uncertainty=Uncertainty(dA=np.array([[0.0, 0.0], [0.15, -0.1]]), dB=np.zeros((2, 1))))
     r = ff.simulate(scn, observer=obs, log_every=1)
     dg = ff.diagnose(obs, r.y, r.u)
     np.testing.assert_allclose(dg.f_hat[:, 0], r.f_hat[:, 0], rtol=0, atol=1e-9)
     before = (r.t > 1.0) & (r.t < 3.0)
     assert np.abs(r.f_hat[before, 0]).max() < 1e-3 * obs.parity.J    # the input and dA do not reach it
-    # the step, then -A_11 times its leaky integral (the own state's term of the row)
+    # the step, then its leaky sum's decay: the design's own response
     np.testing.assert_allclose(r.f_hat[:, 0], obs.parity.fault_response(0, r.f[:, 0]), rtol=0, atol=1e-6)
     assert r.f_hat[np.searchsorted(r.t, 3.05), 0] == pytest.approx(0.1, rel=0.1)
     assert 3.0 < r.flag_times[0] < 3.1
