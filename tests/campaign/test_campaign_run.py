@@ -404,15 +404,18 @@ def test_reduction_measures_the_outputs_of_the_runs_plant():
 
 
 def test_adaptive_threshold_refused_for_too_large_a_set_is_invalid_with_the_reason():
-    """A family designed at one point over a wide speed range: the spread is too large for a bound
-    (theory §4.8, small-gain loop); the draws are stored invalid with that reason, none is lost."""
+    """A family designed at one point over a wide speed range with the pole-placed gain: its sliding
+    error dynamics are unstable on a sampled plant, so the threshold (theory §4.8) refuses it; the
+    draws are stored invalid with that reason, none is lost.  The default gain (the min-max gain
+    over the sampled plants, §4.9) runs them."""
     d = {"runs": 2, "seed": 2, "fault_free_share": 0.0, "dt": 1e-3, "horizon": 3.0, "T_r": 2.0,
          "controllers": ["ismc"], "plant": {"model": "family", "speed": {"dist": "uniform", "low": 1.0, "high": 4.5},
                                             "load": 0.0},
          "faults": {"onset": 1.0}}
-    df = run_chunk(campaign_from_dict(d), 0, 2).to_pandas()
+    df = run_chunk(campaign_from_dict({**d, "observer": {"gain_synthesis": "place"}}), 0, 2).to_pandas()
     assert len(df) == 2 and (df["status"] == "invalid").all()
     assert df["reason"].str.contains("adaptive threshold").all()
+    assert (run_chunk(campaign_from_dict(d), 0, 2).to_pandas()["status"] == "ok").all()
 
 
 def test_nominal_family_pole_placed_observer_is_refused_with_the_plant_named():

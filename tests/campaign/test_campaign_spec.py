@@ -286,3 +286,31 @@ def test_the_design_caches_tell_campaigns_apart_by_their_uncertainty_set():
     assert not np.array_equal(obs[0].threshold.kx, obs[1].threshold.kx)
     assert not np.array_equal(obs[0].threshold.J0, obs[2].threshold.J0)
     assert D.designs_for(a, key, 0.02, "ismc")[0] is obs[0]
+
+
+def test_a_nominal_family_with_the_structured_error_keeps_its_plants_exact():
+    """``[uncertainty] model = "paper"`` (the default) over a family designed at one point: each
+    grid plant with the structured error at both ends of the scale's support, as sampled plants
+    (not one covering ball, which no observer design survives); the default diagnoser then designs
+    over them, with the exact relations; ``model = "none"``: the grid plants themselves."""
+    from forklift_ftc.campaign import designs as D
+    from forklift_ftc.campaign.runner import preflight
+    from forklift_ftc.paper.plant import paper_uncertainty
+
+    fam = {"model": "family", "speed": {"dist": "uniform", "low": 1.0, "high": 4.0},
+           "load": {"dist": "uniform", "low": 0.0, "high": 3500.0}, "design": "nominal"}
+    spec = campaign_from_dict({"runs": 2, "seed": 1, "dt": 1e-3, "plant": fam,
+                               "uncertainty": {"model": "paper", "scale": {"dist": "uniform", "low": 0.0,
+                                                                           "high": 0.1}}})
+    key, _ = D.plant_keys(spec, draw_run(spec, 0))
+    unc = D.uncertainty_set(spec, key)
+    pts = D.family_points(spec)
+    errs = unc.plant_errors()
+    assert len(errs) == 2 * len(pts) and unc.dA_radius == 0.0
+    dirA = paper_uncertainty(0.1).dA
+    assert any(np.array_equal(a, dirA) for a, _ in errs)                   # the design plant at scale 0.1
+    preflight(spec)
+    obs, _ = D.designs_for(spec, key, 0.02, "ismc")
+    assert obs.parity is not None and obs.parity.channels == (1, 2)
+    none = campaign_from_dict({"runs": 2, "seed": 1, "dt": 1e-3, "plant": fam, "uncertainty": {"model": "none"}})
+    assert len(D.uncertainty_set(none, key).plant_errors()) == len(pts)

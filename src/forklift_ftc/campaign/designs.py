@@ -103,9 +103,10 @@ def uncertainty_set(spec: CampaignSpec, plant_key):
     table's largest standard deviation, and, for a family designed away from the drawn point,
     the family's plants on a 5 x 5 grid of the ``[plant]`` speed and load supports (corners
     included; points where the family has no plant, above the critical speed, are left out: their
-    draws are invalid) as sampled plants, the ball around each (``UncertaintySet.plants``).  Never
-    a draw: every run of the campaign gets the same set.  The grid bounds the plants between its
-    points only approximately."""
+    draws are invalid) as sampled plants (``UncertaintySet.plants``), with the ball around each,
+    or with the paper's structured error at each end of its scale's support (each grid plant twice),
+    or as they are (``model = "none"``).  Never a draw: every run of the campaign gets the same
+    set.  The grid bounds the plants between its points only approximately."""
     import numpy as np
 
     from ..design.thresholds import UncertaintySet
@@ -125,6 +126,15 @@ def uncertainty_set(spec: CampaignSpec, plant_key):
         base = dict(dA=np.zeros_like(dplant.A), dB=np.zeros_like(dplant.B))
     ps = spec.plant
     plants = [dplant] + [_plant(("family", v, m, ps.aligning_sign)) for v, m in family_points(spec)[1:]]
+    if base is not None and len(plants) > 1:
+        # a family with the structured error (or none): every grid plant at each end of the scale's
+        # support, kept exact as sampled plants (the error is affine in the scale; between the ends,
+        # as between grid points, the set is sampled, not covered)
+        ends = sorted({float(v) for v in us.scale.support()}) if us.model == "paper" else [0.0]
+        dirA = paper_uncertainty(1.0).dA if us.model == "paper" else np.zeros_like(dplant.A)
+        dirB = paper_uncertainty(1.0).dB if us.model == "paper" else np.zeros_like(dplant.B)
+        sampled = tuple((pl.A - dplant.A + e * dirA, pl.B - dplant.B + e * dirB) for pl in plants for e in ends)
+        return UncertaintySet(plants=sampled, **noise)
     if base is not None:
         from ..models.plant import LinearPlant
 
