@@ -247,3 +247,31 @@ def test_parity_option_auto_and_errors(setup):
         ff.design_observer(plant, MON, dt=DT, uncertainty=UncertaintySet(dA_radius=0.1), parity=True)
     with pytest.raises(ParameterError, match="designed for dt = 0.001 s, the run steps at dt = 0.002"):
         parity_block(obs, 3, 6, 1, 2 * DT)
+
+
+def test_the_warm_up_covers_the_first_readings_noise():
+    """The recursion starts at the second sample, so the first reading's noise enters once, not as a
+    difference: at 10 kHz a psi reading 4 sigma off at t = 0 would flag p (the relation
+    differentiates psi).  The design's warm-up (the transient of that reading down to J / 2)
+    holds the decision until it has passed: not flagged; with the warm-up removed, flagged."""
+    plant = paper_plant()
+    dt = 1e-4
+    unc = UncertaintySet(dA_radius=0.1, dA_rows=ROWS, noise_sd=0.001)
+    obs = ff.design_observer(plant, MON, dt=dt, uncertainty=unc, parity=True)
+    rel = obs.parity.relations[1]
+    assert rel.sensor == plant.sensor_index("p") and 0.02 < rel.warm * dt < 0.2
+    # the definition: the startup transient at n_sigma sd is below J / 2 from the warm-up on
+    e = np.zeros(rel.warm + 2000)
+    e[1] = rel.F1[plant.sensor_index("psi")] * obs.parity.n_sigma * 0.001
+    from forklift_ftc.design.parity import _smooth
+
+    tr = np.abs(_smooth(e, rel.gain, rel.lam, rel.eps))
+    assert tr[rel.warm:].max() <= 0.5 * obs.parity.J < tr[rel.warm - 1]
+    scn = ff.Scenario(plant=plant, monitored=MON, horizon=0.3, dt=dt, theta=None, controller="noftc",
+                      reference=(ff.Step(0.1, 0.3, 0.05),), faults=(Bias("psi", 0.004, start=0.0, end=dt),))
+    r = ff.simulate(scn, observer=obs, log_every=10)
+    assert np.all(np.isnan(r.flag_times))
+    cold = dataclasses.replace(obs.parity, relations=tuple(None if x is None else dataclasses.replace(x, warm=0)
+                                                           for x in obs.parity.relations))
+    r0 = ff.simulate(scn, observer=dataclasses.replace(obs, parity=cold), log_every=10)
+    assert r0.flag_times[1] < 0.05 and np.isnan(r0.flag_times[2])

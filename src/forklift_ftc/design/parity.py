@@ -40,6 +40,7 @@ sample with a NaN in any of its sensors leaves the recursion as it is.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -76,6 +77,7 @@ class ParityRelation:
     eps : float                ``exp(-a dt)``
     std : float                standard deviation of ``f_hat`` from the noise [sensor unit]
     sensors : tuple[int]       the relation's sensors
+    warm : int                 warm-up [samples] after a (re)start before the relation decides
     """
 
     row: int
@@ -91,6 +93,7 @@ class ParityRelation:
     eps: float
     std: float
     sensors: tuple
+    warm: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,6 +200,25 @@ def _std(F0, F1, gain: float, lam: float, eps: float, sensors, sd: np.ndarray) -
     return math.sqrt(var)
 
 
+def _warmup(F1, gain: float, lam: float, eps: float, sensors, sd: np.ndarray, n_sigma: float, J: float) -> int:
+    """Warm-up of a relation [samples]: the recursion starts at the second sample, so the noise of
+    the first reading enters once (through ``F1``) instead of twice as a difference; the
+    response to that reading at ``n_sigma`` times each sensor's noise, summed in absolute value,
+    must have fallen to ``J / 2`` before the relation decides (then ``|f_hat| <= J / 2 + n_sigma
+    std < h`` without a fault).  The last sample where it exceeds ``J / 2``, plus one."""
+    lam_slow = max(lam, eps)
+    K = int(min(2_000_000, max(100, math.ceil(math.log(DECAY) / math.log(lam_slow)) if lam_slow > 0 else 100)))
+    tot = np.zeros(K)
+    for s in sensors:
+        if sd[s] <= 0 or F1[s] == 0.0:
+            continue
+        e = np.zeros(K)
+        e[1] = F1[s]
+        tot += n_sigma * sd[s] * np.abs(_smooth(e, gain, lam, eps))
+    over = np.flatnonzero(tot > 0.5 * J)
+    return int(over[-1] + 1) if over.size else 0
+
+
 def design_parity(plant: LinearPlant, monitored, *, dt: float, uncertainty=None, J: float = 0.02,
                   T_d: float = 0.02, n_sigma: float = 4.0, leak: float = 0.1,
                   bandwidth: float | None = None) -> ParityDiagnoser:
@@ -275,10 +297,11 @@ def design_parity(plant: LinearPlant, monitored, *, dt: float, uncertainty=None,
             gain, lam = -1.0 / (plant.A[i, l_j] * dt), 0.0
         proto = dict(row=i, channel=c, sensor=j, own=own, F0=F0, F1=F1, G=G, gain=gain, lam=lam, sensors=sensors)
 
-        def make(a, proto=proto):
+        def make(a, proto=proto, warm=False):
             eps = math.exp(-a * dt)
             std = _std(proto["F0"], proto["F1"], proto["gain"], proto["lam"], eps, proto["sensors"], sd)
-            return ParityRelation(a=a, eps=eps, std=std, **proto)
+            w = _warmup(proto["F1"], proto["gain"], proto["lam"], eps, proto["sensors"], sd, n_sigma, J) if warm else 0
+            return ParityRelation(a=a, eps=eps, std=std, warm=w, **proto)
 
         if bandwidth is not None:
             rel = make(bandwidth)
@@ -297,7 +320,7 @@ def design_parity(plant: LinearPlant, monitored, *, dt: float, uncertainty=None,
                         else:
                             lo = mid
                     rel = make(math.exp(lo))
-        candidates[c].append(rel)
+        candidates[c].append(dataclasses.replace(rel, warm=make(rel.a, warm=True).warm))
     relations = tuple(min(cs, key=lambda r: r.std) if cs else None for cs in candidates)
     if all(r is None for r in relations):
         raise DesignError("parity relations (theory §4.12): no monitored sensor has an exact relation (a state "
@@ -316,7 +339,8 @@ def design_parity(plant: LinearPlant, monitored, *, dt: float, uncertainty=None,
         "dt": dt, "exact_rows": [plant.state_names[i] for i in rows],
         "relations": {names[r.sensor]: {"row": plant.state_names[r.row], "own_row": r.own,
                                         "sensors": [names[s] for s in r.sensors], "bandwidth [rad/s]": r.a,
-                                        "std": r.std, "h": float(h[r.channel]), "leak [rad/s]": leak if r.own else None}
+                                        "std": r.std, "h": float(h[r.channel]), "leak [rad/s]": leak if r.own else None,
+                                        "warm-up [s]": r.warm * dt}
                       for r in relations if r is not None},
         "without a relation": [names[S[c]] for c, r in enumerate(relations) if r is None],
         "noise_sd": sd,
@@ -355,7 +379,7 @@ def run_parity(diag: ParityDiagnoser, y, u, *, t0: float = 0.0, theta=None) -> P
     F0 = np.array([r.F0 for r in rels]).reshape(nr, plant.n_sensors)
     F1 = np.array([r.F1 for r in rels]).reshape(nr, plant.n_sensors)
     G = np.array([r.G for r in rels]).reshape(nr, plant.n_inputs)
-    coef = np.array([[r.gain, r.lam, r.eps, diag.h[r.channel]] for r in rels]).reshape(nr, 4)
+    coef = np.array([[r.gain, r.lam, r.eps, diag.h[r.channel], r.warm] for r in rels]).reshape(nr, 5)
     used = np.zeros((nr, plant.n_sensors), dtype=np.bool_)
     for k, r in enumerate(rels):
         used[k, list(r.sensors)] = True

@@ -89,7 +89,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 19
+GENERATOR_VERSION = 20
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks
@@ -568,7 +568,7 @@ class _Gen:
             else:
                 J = self.let(J0, "J")
             if hpar[i] is not None:
-                on_i, h_i = hpar[i]
+                on_i, h_i, _ = hpar[i]
                 J = h_i if on_i == "1.0" else self.sel(f"{on_i} > 0.5", h_i, J)
             self.sW("Jt", i, J)
             if off:
@@ -580,6 +580,10 @@ class _Gen:
             inv = isn[oS[i]]
             cinv = self.let(f"{nl} & {inv}", "cinv")
             exc = self.let(f"abs({stat[i]}) > {J}", "exc")
+            if hpar[i] is not None:              # a relation decides only once warmed up
+                on_i, _, warmed = hpar[i]
+                ok_w = warmed if on_i == "1.0" else self.let(f"({warmed}) | (not ({on_i} > 0.5))", "pwok")
+                exc = self.let(f"{exc} & {ok_w}", "exc")
             cexc = self.let(f"{nl} & (not {inv}) & {exc}", "cexc")
             coth = self.let(f"{nl} & (not {inv}) & (not {exc})", "coth")
             tex1 = self.sel(f"{cexc} & ({tex} < 0.0)", "t", tex)
@@ -695,7 +699,8 @@ class _Gen:
     def parity_relations(self, ys, th, fh, off, obsb):
         """The exact parity relations (kernel.parity, theory §4.12): ``(stat, hpar)``, per channel
         the statistic the flags test (the relation's ``v2``, or ``f_hat`` where no run of the batch
-        has a relation on it) and ``(on, h)`` (None: no relation in any run).  A relation that a
+        has a relation on it) and ``(on, h, warmed)`` (None: no relation in any run; ``warmed``:
+        the relation's age has reached its warm-up).  A relation that a
         lane does not have reads zero coefficients (its states stay 0); where the coefficients are
         per lane, a NaN reading enters as 0 (a sensor the relation does not use may drop out)."""
         m, p, q, d = self.m, self.p, self.q, self.d
@@ -711,7 +716,7 @@ class _Gen:
         for j in range(p):
             g = self.less_h_theta(ys[j], j, th)
             yc.append(g if g == ys[j] else self.sel(f"{thm} == 2.0", ys[j], g))
-        yp = [self.old("par", 3 * q + j, "yp") for j in range(p)]
+        yp = [self.old("par", 4 * q + j, "yp") for j in range(p)]
         up = [self.let(self.W("u", j), "up") for j in range(m)]
         stat, hpar = [], []
         for i in range(q):
@@ -748,14 +753,18 @@ class _Gen:
                 [self.sel(keep, o, nw) for o, nw in ((g0, g1), (v10, v11), (v20, v21))]
             for k in range(3):
                 self.sX("par", k * q + i, news[k])
+            age0 = self.old("par", 3 * q + i, "page")
+            age1 = self.let(f"{age0} + 1.0", "page") if keep == "False" else self.sel(keep, "0.0", f"{age0} + 1.0")
+            self.sX("par", 3 * q + i, age1)
+            warmed = self.let(f"{age1} >= {self.P('par', b + K.PAR_WARM)}", "pwarm")
             st = news[2] if ons[i] == "1.0" else self.sel(f"{ons[i]} > 0.5", news[2], fh[i])
             if obsb is not None:
                 st = self.sel(obsb, st, fh[i])
             self.sW("fd", i, st)
             stat.append(st)
-            hpar.append((ons[i], self.val(self.P("par", b + npr - 1), "ph")))
+            hpar.append((ons[i], self.val(self.P("par", b + npr - 1), "ph"), warmed))
         for j in range(p):
-            self.sX("par", 3 * q + j, yc[j])
+            self.sX("par", 4 * q + j, yc[j])
         return stat, hpar
 
     def phase_b(self):

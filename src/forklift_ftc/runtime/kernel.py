@@ -48,17 +48,18 @@ N_CP = 11
 #: ``||x_hat|| + hx . wx + hu . wu + hs . ws``, by ``||u||`` and by ``||x_hat||``
 THR_POLES = 4
 #: exact parity relations (theory §4.12): block "par" of P holds per monitored channel
-#: ``[on, gain, lam, eps, F0 (p), F1 (p), G (m), h]`` (``par_size``); X block "par" the states
-#: ``[g, v1, v2 (q each), y_prev (p)]`` (``y_prev``: the last reading less ``H theta``, NaN at
-#: the start); W block "fd" the decision statistic of each channel (the relation's ``f_hat`` where
-#: the channel has one, else the observer's), which the record logs as ``f_hat``
-PAR_ON, PAR_GAIN, PAR_LAM, PAR_EPS, PAR_F0 = range(5)
+#: ``[on, gain, lam, eps, warm, F0 (p), F1 (p), G (m), h]`` (``par_size``; ``warm``: the warm-up in
+#: samples); X block "par" the states ``[g, v1, v2, age (q each), y_prev (p)]`` (``age``: samples
+#: since the recursion (re)started; ``y_prev``: the last reading less ``H theta``, NaN at the
+#: start); W block "fd" the decision statistic of each channel (the relation's ``f_hat`` where the
+#: channel has one, else the observer's), which the record logs as ``f_hat``
+PAR_ON, PAR_GAIN, PAR_LAM, PAR_EPS, PAR_WARM, PAR_F0 = range(6)
 
 
 @njit(cache=True)
 def par_size(p, m):
-    """Entries of one channel's parity relation in block "par": ``[on, gain, lam, eps, F0, F1, G, h]``."""
-    return 5 + 2 * p + m
+    """Entries of one channel's parity relation in block "par": ``[on, gain, lam, eps, warm, F0, F1, G, h]``."""
+    return 6 + 2 * p + m
 
 
 # status codes
@@ -215,7 +216,7 @@ def process(t, dt, X, P, I, W):
     # --- detection and isolation, latched (§4.6), against J_i(t) (§4.8) or h_i (§4.12) -------
     T_d = P[U(o_op + OP_TD)]
     o_thr, x_w, w_jt = I[U(OFF_P + P_THR)], I[U(OFF_X + X_WTHR)], I[U(OFF_W + W_JT)]
-    o_par, w_fd = I[U(OFF_P + P_PAR)], I[U(OFF_W + W_FD)]
+    o_par, w_fd, x_par = I[U(OFF_P + P_PAR)], I[U(OFF_W + W_FD)], I[U(OFF_X + X_PAR)]
     npr = par_size(p, m)
     KT = THR_POLES
     for i in range(q):
@@ -235,7 +236,8 @@ def process(t, dt, X, P, I, W):
         if W[U(w_inv + I[U(oS + i)])] > 0.5:
             X[U(x_ds + i)] = 1.0
             X[U(x_ds + 2 * q + i)] = t
-        elif abs(W[U(w_fd + i)]) > J:
+        elif abs(W[U(w_fd + i)]) > J and (P[U(o_par + i * npr + PAR_ON)] < 0.5 or
+                                          X[U(x_par + 3 * q + i)] >= P[U(o_par + i * npr + PAR_WARM)]):
             if X[U(x_ds + q + i)] < 0.0:
                 X[U(x_ds + q + i)] = t
             if t - X[U(x_ds + q + i)] >= T_d - 1e-9 * dt:
@@ -326,8 +328,9 @@ def parity(X, P, I, W, observe):
     ``H theta`` (theta mode 0 and 1), the previous one (X[par] y_prev) and the previous input
     (W[u] still holds it): ``e = F0 . y + F1 . y_prev + G . u_prev``, ``g = lam g + gain e``, two
     low-pass stages ``v = eps v + (1 - eps) in``; a NaN in a sensor the relation uses (now or
-    before) leaves its states as they are.  W[fd] gets ``v2`` on a channel with a relation, the
-    observer's ``f_hat`` elsewhere."""
+    before) leaves its states as they are and restarts its warm-up (``age`` := 0; the flags wait
+    for ``age >= warm``).  W[fd] gets ``v2`` on a channel with a relation, the observer's
+    ``f_hat`` elsewhere."""
     m, p, q, d = I[1], I[2], I[3], I[4]
     o_par, o_h, o_op = I[U(OFF_P + P_PAR)], I[U(OFF_P + P_H)], I[U(OFF_P + P_OP)]
     x_par, w_fd, w_fh = I[U(OFF_X + X_PAR)], I[U(OFF_W + W_FD)], I[U(OFF_W + W_FH)]
@@ -352,7 +355,7 @@ def parity(X, P, I, W, observe):
             if known:
                 for jj in range(d):
                     yj -= P[U(o_h + j * d + jj)] * W[U(w_th + jj)]
-            yp = X[U(x_par + 3 * q + j)]
+            yp = X[U(x_par + 4 * q + j)]
             if math.isnan(yj) or math.isnan(yp):
                 ok = False
             e += f0 * yj
@@ -366,6 +369,9 @@ def parity(X, P, I, W, observe):
             X[U(x_par + i)] = g
             X[U(x_par + q + i)] = v1
             X[U(x_par + 2 * q + i)] = eps * X[U(x_par + 2 * q + i)] + (1.0 - eps) * v1
+            X[U(x_par + 3 * q + i)] += 1.0
+        else:
+            X[U(x_par + 3 * q + i)] = 0.0
         W[U(w_fd + i)] = X[U(x_par + 2 * q + i)]
     if anyp:
         for j in range(p):
@@ -373,7 +379,7 @@ def parity(X, P, I, W, observe):
             if known:
                 for jj in range(d):
                     yj -= P[U(o_h + j * d + jj)] * W[U(w_th + jj)]
-            X[U(x_par + 3 * q + j)] = yj
+            X[U(x_par + 4 * q + j)] = yj
 
 
 @njit(cache=True, fastmath=FASTMATH)

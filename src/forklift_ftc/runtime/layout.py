@@ -61,7 +61,7 @@ def _make_layout(n, m, p, q, d, nf, ns, nn, monitored) -> Layout:
            "sig": 4 * ns, "ftab": 6 * nf,
            "thr": 5 * K.THR_POLES + 3 * q * K.THR_POLES + q, "par": q * K.par_size(p, m)}
     xsz = {"x": n, "z": p, "xh": N, "rho": q, "xs": n, "integ": m, "sig_off": m, "yhold": p, "dstate": 4 * q + 2,
-           "wthr": 3 * K.THR_POLES, "par": 3 * q + p}
+           "wthr": 3 * K.THR_POLES, "par": 4 * q + p}
     wsz = {"y": p, "f": p, "y_used": p, "e_y": p, "s": q, "nu": q, "f_hat": q, "x_c": n, "e_t": n, "u": m, "r": m,
            "sigma": m, "theta": d, "y_m": p, "invalid": p, "dxh": N, "dx": n, "clean": p,
            "Jt": q, "unorm": 1, "fd": q}
@@ -197,7 +197,7 @@ def threshold_block(observer, q: int, dt: float) -> np.ndarray:
 
 def parity_block(observer, q: int, p: int, m: int, dt: float, *, input_map=None) -> np.ndarray:
     """The kernel's "par" block (see :func:`.kernel.par_size`): the observer's exact parity
-    relations (theory §4.12, ``observer.parity``), one row ``[on, gain, lam, eps, F0, F1, G, h]`` per
+    relations (theory §4.12, ``observer.parity``), one row ``[on, gain, lam, eps, warm, F0, F1, G, h]`` per
     monitored channel (all zero for a channel without one, or an observer without relations);
     ``G @ input_map`` where the kernel's ``m`` inputs map to the plant's by ``input_map``
     (m_plant, m).
@@ -221,6 +221,7 @@ def parity_block(observer, q: int, p: int, m: int, dt: float, *, input_map=None)
             continue
         row = out[r.channel]
         row[K.PAR_ON], row[K.PAR_GAIN], row[K.PAR_LAM], row[K.PAR_EPS] = 1.0, r.gain, r.lam, r.eps
+        row[K.PAR_WARM] = r.warm
         row[K.PAR_F0:K.PAR_F0 + p] = r.F0
         row[K.PAR_F0 + p:K.PAR_F0 + 2 * p] = r.F1
         row[K.PAR_F0 + 2 * p:npr - 1] = r.G if input_map is None else r.G @ np.asarray(input_map, dtype=float)
@@ -244,7 +245,7 @@ def initial_state(layout: Layout, rho0: float) -> np.ndarray:
     reading for the parity relations (NaN)."""
     X = np.zeros(layout.nX)
     q = layout.dims["q"]
-    X[layout.X_slices["par"].start + 3 * q:layout.X_slices["par"].stop] = np.nan
+    X[layout.X_slices["par"].start + 4 * q:layout.X_slices["par"].stop] = np.nan
     X[layout.X_slices["rho"]] = rho0
     ds = layout.X_slices["dstate"].start
     X[ds + q:ds + 3 * q] = -1.0

@@ -13,10 +13,11 @@ def parity_loop(F0, F1, G, coef, used, sens, Y, U, w, t, out, flag_t):
     ``out`` and the latched flag times (R,) to ``flag_t`` (NaN stays where never flagged).
 
     Relation r: ``e_k = F0[r] . y_k + F1[r] . y_{k-1} + G[r] . u_{k-1}``; ``g = lam g + gain e``
-    (``coef[r] = [gain, lam, eps, h]``); two low-pass stages ``v = eps v + (1 - eps) in``; the
-    decision ``|f_hat| > h`` held for ``w`` further samples.  A sample where a sensor of the
-    relation (``used[r]``) reads NaN now or before leaves its states as they are; a NaN reading
-    of its monitored sensor ``sens[r]`` counts as above the threshold.
+    (``coef[r] = [gain, lam, eps, h, warm]``); two low-pass stages ``v = eps v + (1 - eps) in``;
+    the decision ``|f_hat| > h`` held for ``w`` further samples, once ``warm`` samples have been
+    run since the last (re)start.  A sample where a sensor of the relation (``used[r]``) reads
+    NaN now or before leaves its states as they are and restarts the warm-up; a NaN reading of
+    its monitored sensor ``sens[r]`` counts as above the threshold.
     """
     N, p = Y.shape
     R = F0.shape[0]
@@ -25,6 +26,7 @@ def parity_loop(F0, F1, G, coef, used, sens, Y, U, w, t, out, flag_t):
     v1 = np.zeros(R)
     v2 = np.zeros(R)
     cnt = np.zeros(R, dtype=np.int64)
+    age = np.zeros(R)
     for k in range(N):
         for r in range(R):
             gain = coef[r, 0]
@@ -45,9 +47,12 @@ def parity_loop(F0, F1, G, coef, used, sens, Y, U, w, t, out, flag_t):
                 g[r] = lam * g[r] + gain * e
                 v1[r] = eps * v1[r] + (1.0 - eps) * g[r]
                 v2[r] = eps * v2[r] + (1.0 - eps) * v1[r]
+                age[r] += 1.0
+            else:
+                age[r] = 0.0
             out[k, r] = v2[r]
             miss = Y[k, sens[r]] != Y[k, sens[r]]
-            if miss or abs(v2[r]) > coef[r, 3]:
+            if miss or (abs(v2[r]) > coef[r, 3] and age[r] >= coef[r, 4]):
                 cnt[r] += 1
             else:
                 cnt[r] = 0
