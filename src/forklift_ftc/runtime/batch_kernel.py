@@ -703,7 +703,7 @@ class _Gen:
         the relation's age has reached its warm-up).  A relation that a
         lane does not have reads zero coefficients (its states stay 0); where the coefficients are
         per lane, a NaN reading enters as 0 (a sensor the relation does not use may drop out)."""
-        m, p, q, d = self.m, self.p, self.q, self.d
+        m, p, q = self.m, self.p, self.q
         npr = K.par_size(p, m)
         ons = [self.val(self.P("par", i * npr + K.PAR_ON), "pon") for i in range(q)]
         if off or all(o == "0.0" for o in ons):
