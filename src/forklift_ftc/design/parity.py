@@ -183,12 +183,18 @@ def _recursion(rel: ParityRelation, Y: np.ndarray, U: np.ndarray) -> np.ndarray:
     return _smooth(e, rel.gain, rel.lam, rel.eps)
 
 
+def _horizon(lam: float, eps: float) -> int:
+    """Samples of an impulse response until the slowest pole (``lam`` or ``eps``) has decayed to
+    ``DECAY`` (100 .. 2,000,000)."""
+    slow = max(lam, eps)
+    return int(min(2_000_000, max(100, math.ceil(math.log(DECAY) / math.log(slow)) if slow > 0 else 100)))
+
+
 def _std(F0, F1, gain: float, lam: float, eps: float, sensors, sd: np.ndarray) -> float:
     """Standard deviation of a relation's ``f_hat`` under white noise ``sd`` (p,) per sample: the
     sum of squares of its impulse response from each sensor (``e`` sees a sample at k as
     ``F0`` and at k + 1 as ``F1``), until the slowest pole has decayed to ``DECAY``."""
-    slow = max(lam, eps)
-    K = int(min(2_000_000, max(100, math.ceil(math.log(DECAY) / math.log(slow)) if slow > 0 else 100)))
+    K = _horizon(lam, eps)
     var = 0.0
     for s in sensors:
         if sd[s] <= 0:
@@ -206,8 +212,7 @@ def _warmup(F1, gain: float, lam: float, eps: float, sensors, sd: np.ndarray, n_
     response to that reading at ``n_sigma`` times each sensor's noise, summed in absolute value,
     must have fallen to ``J / 2`` before the relation decides (then ``|f_hat| <= J / 2 + n_sigma
     std < h`` without a fault).  The last sample where it exceeds ``J / 2``, plus one."""
-    lam_slow = max(lam, eps)
-    K = int(min(2_000_000, max(100, math.ceil(math.log(DECAY) / math.log(lam_slow)) if lam_slow > 0 else 100)))
+    K = _horizon(lam, eps)
     tot = np.zeros(K)
     for s in sensors:
         if sd[s] <= 0 or F1[s] == 0.0:
