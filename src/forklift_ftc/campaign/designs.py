@@ -131,9 +131,8 @@ def uncertainty_set(spec: CampaignSpec, plant_key):
         # support, kept exact as sampled plants (the error is affine in the scale; between the ends,
         # as between grid points, the set is sampled, not covered)
         ends = sorted({float(v) for v in us.scale.support()}) if us.model == "paper" else [0.0]
-        dirA = paper_uncertainty(1.0).dA if us.model == "paper" else np.zeros_like(dplant.A)
-        dirB = paper_uncertainty(1.0).dB if us.model == "paper" else np.zeros_like(dplant.B)
-        sampled = tuple((pl.A - dplant.A + e * dirA, pl.B - dplant.B + e * dirB) for pl in plants for e in ends)
+        unit = paper_uncertainty(1.0)                # the direction (scale 1)
+        sampled = tuple((pl.A - dplant.A + e * unit.dA, pl.B - dplant.B + e * unit.dB) for pl in plants for e in ends)
         return UncertaintySet(plants=sampled, **noise)
     if base is not None:
         from ..models.plant import LinearPlant

@@ -27,8 +27,6 @@ THETA_MODES = {0: "known: fed to the observer (default)", 1: "paper-literal: sub
                2: "unknown: f_hat estimates f + F_S^T H theta"}
 FHAT_MODES = ("full", "dc", "nu")
 GAIN_SYNTHESES = ("auto", "place", "robust")
-#: values of the ``parity`` option (theory §4.12)
-PARITY_MODES = ("auto", True, False)
 #: Gain-design methods: "A" constructive (theory §4.3, default), "B" LMI (theory §4.3, optional).
 METHODS = {"A": "constructive (Edwards-Spurgeon canonical form)", "B": "LMI (decay rate alpha, minimum ||Y||)"}
 
@@ -168,7 +166,7 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
     if o.gain_synthesis == "auto":                 # the min-max gain where the set holds sampled plants
         robust = sampled and isinstance(o.method, str) and o.method.upper() == "A"
         o = dataclasses.replace(o, gain_synthesis="robust" if robust else "place")
-    if not any(o.parity is v for v in PARITY_MODES) and o.parity != "auto":
+    if not (o.parity is True or o.parity is False or o.parity == "auto"):
         raise ParameterError(f"observer option parity must be 'auto', True or False, got {o.parity!r}")
     sc = balance(plant.A, plant.B, plant.C)
     if needs_balancing(sc):

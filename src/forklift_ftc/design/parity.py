@@ -302,11 +302,10 @@ def design_parity(plant: LinearPlant, monitored, *, dt: float, uncertainty=None,
             gain, lam = -1.0 / (plant.A[i, l_j] * dt), 0.0
         proto = dict(row=i, channel=c, sensor=j, own=own, F0=F0, F1=F1, G=G, gain=gain, lam=lam, sensors=sensors)
 
-        def make(a, proto=proto, warm=False):
+        def make(a, proto=proto):
             eps = math.exp(-a * dt)
             std = _std(proto["F0"], proto["F1"], proto["gain"], proto["lam"], eps, proto["sensors"], sd)
-            w = _warmup(proto["F1"], proto["gain"], proto["lam"], eps, proto["sensors"], sd, n_sigma, J) if warm else 0
-            return ParityRelation(a=a, eps=eps, std=std, warm=w, **proto)
+            return ParityRelation(a=a, eps=eps, std=std, **proto)
 
         if bandwidth is not None:
             rel = make(bandwidth)
@@ -325,8 +324,10 @@ def design_parity(plant: LinearPlant, monitored, *, dt: float, uncertainty=None,
                         else:
                             lo = mid
                     rel = make(math.exp(lo))
-        candidates[c].append(dataclasses.replace(rel, warm=make(rel.a, warm=True).warm))
-    relations = tuple(min(cs, key=lambda r: r.std) if cs else None for cs in candidates)
+        candidates[c].append(rel)
+    relations = tuple(None if not cs else min(cs, key=lambda r: r.std) for cs in candidates)
+    relations = tuple(None if r is None else dataclasses.replace(
+        r, warm=_warmup(r.F1, r.gain, r.lam, r.eps, r.sensors, sd, n_sigma, J)) for r in relations)
     if all(r is None for r in relations):
         raise DesignError("parity relations (theory §4.12): no monitored sensor has an exact relation (a state "
                           "row the uncertainty set leaves exact, whose states are all measured directly and "

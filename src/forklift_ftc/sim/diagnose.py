@@ -121,7 +121,7 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
         # x += dt (A_e x + I w_k), the sampled-data form of x' = A x + B u for the chosen hold;
         # the parity relations' input term reads u back as pinv(B_e) w (exact for a held input)
         Uin = input_increments(plant.A, plant.B, dt, Uin, hold=input_hold)
-        par_in = np.linalg.pinv(Bn)
+        par_in = np.linalg.pinv(Bn) if observer.parity is not None else None
         m, Bn = n, np.eye(n)
     elif input_hold != "zoh":
         raise ParameterError("input_hold 'foh' needs discretisation 'zoh' (forward Euler has no input hold)")
