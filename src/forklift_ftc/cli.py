@@ -369,9 +369,8 @@ def _cmd_check(args) -> int:
 
 
 def _cmd_diagnose(args) -> int:
-    from .design.observer import design_observer
     from .io.config import load_log_csv
-    from .sim.diagnose import diagnose
+    from .sim.diagnose import design_for_log, diagnose
 
     plant, mon, scn = _plant_and_monitored(args)
     if args.signals is not None:
@@ -390,13 +389,15 @@ def _cmd_diagnose(args) -> int:
     t, y, u = load_log_csv(args.log, plant)
     dt = float(t[1] - t[0])
     opts = scn.observer_options if scn is not None else {}
-    obs = design_observer(plant, mon, dt=dt, **opts)          # designed for the log's sample time
+    obs, design_info = design_for_log(plant, mon, dt=dt, observer_options=opts, y=y, u=u,   # for the log (§4.13)
+                                      loop_dt=scn.dt if scn is not None else None)
     res = diagnose(obs, y, u, theta=scn.theta if scn is not None else None, t0=float(t[0]),
                    discretisation=scn.discretisation if scn is not None else "zoh", input_hold=args.input_hold)
     verdict = {"log": str(args.log), "dt": dt, "samples": int(t.size),
                "flags": {s: (None if not np.isfinite(ft) else float(ft)) for s, ft in zip(res.sensors, res.flag_times)},
                "faulty": res.faulty(), "max_abs_fhat": {s: float(np.nanmax(np.abs(res.f_hat[:, j])))
-                                                         for j, s in enumerate(res.sensors)}}
+                                                         for j, s in enumerate(res.sensors)},
+               "design": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in design_info.items()}}
     if args.kalman:
         from .design.kalman import design_kalman_diagnoser, run_kalman
 

@@ -46,10 +46,13 @@ def test_format_gives_the_simulations_events(example_logs, fmt, tmp_path):
 
 def test_exact_formats_replay_the_simulation_to_the_sample(example_logs, s1_runs):
     """MF4 and Parquet keep the sample times and float64 values: the flag is the simulation's, and
-    f_hat equals the simulation's to rounding of the deg -> rad conversion."""
+    f_hat equals the simulation's to rounding of the deg -> rad conversion: given the scenario,
+    the log is at its loop's rate (its input held over each sample), so the design is the
+    simulation's (theory §4.13)."""
     res = s1_runs[0]
     for fmt in ("mf4", "parquet"):
-        d = diagnose_log(example_logs["files"][fmt], LOGS / "mf4.toml")
+        d = diagnose_log(example_logs["files"][fmt], LOGS / "mf4.toml", scenario=res.scenario)
+        assert "loop's own rate" in d.design["gain"]
         assert d.flag_times == example_logs["flag_times"]
         assert d.report.totals()["held"] == 0 and d.report.totals()["dropped"] == 0
         np.testing.assert_allclose(d.y, res.y, rtol=0, atol=1e-12)

@@ -60,6 +60,11 @@ class ObserverDesign:
     parity : ParityDiagnoser or None
         The exact parity relations (theory §4.12, designed for ``dt``): a monitored channel that
         has one is flagged by its relation (``|f_hat| > h``) instead of by the observer; None: none.
+    decision_eps : tuple of q floats or None
+        The decision smoothing of theory §4.13 (a log's noise): the channels without a relation
+        are flagged by ``f_hat`` through two low-pass stages ``v = eps v + (1 - eps) in`` per
+        sample (0: unsmoothed); None: none.  Set by
+        :func:`forklift_ftc.sim.diagnose.design_for_log`, for the ``dt`` of the design.
     """
 
     plant: LinearPlant
@@ -86,6 +91,7 @@ class ObserverDesign:
     method: str = "A"
     threshold: object = None
     parity: object = None
+    decision_eps: tuple | None = None
 
     @property
     def monitored(self) -> tuple[int, ...]:

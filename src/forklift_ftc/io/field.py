@@ -38,6 +38,8 @@ class LogDiagnosis:
     known : (K, p) the known output disturbance H theta(t) the observer removes (zeros without theta
         or in theta mode 2)
     J, T_d : the observer's threshold [sensor unit] and persistence [s]
+    design : dict, the report of :func:`forklift_ftc.sim.diagnose.design_for_log` (the gain chosen
+        for the log, the noise and where it came from, the decision smoothing; theory §4.13)
     """
 
     diagnosis: object
@@ -57,6 +59,7 @@ class LogDiagnosis:
     known: np.ndarray = None
     J: float = None
     T_d: float = None
+    design: dict = None
 
     @property
     def flag_times(self) -> dict:
@@ -75,7 +78,8 @@ class LogDiagnosis:
                 "events": self.events,
                 "max_abs_fhat": {s: float(np.nanmax(np.abs(d.f_hat[:, j]))) if d.f_hat.size else None
                                  for j, s in enumerate(d.sensors)},
-                "units": self.units, "read": info, "resampling": self.report.to_dict()}
+                "units": self.units, "read": info, "resampling": self.report.to_dict(),
+                "design": _jsonable(self.design)}
 
     def to_dataframe(self):
         """The run: t, ``y_<sensor>``, ``u_<input>`` as the observer saw them, then ``fhat_``,
@@ -111,6 +115,13 @@ class LogDiagnosis:
         if figures:
             paths.update(write_field_report(self, out))
         return paths
+
+
+def _jsonable(d):
+    """The design report of a log with its arrays as lists (None stays None)."""
+    if d is None:
+        return None
+    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()}
 
 
 def _events(diag, y, sensor_names, known=None) -> list:
@@ -189,11 +200,10 @@ def diagnose_log(log, signals, *, scenario=None, plant=None, monitored=None, obs
         default: the median record interval of the fastest mapped channel (3 significant digits).
     input_hold, discretisation : as :func:`forklift_ftc.diagnose`.
     """
-    from ..design.observer import design_observer
-    from ..sim.diagnose import diagnose
+    from ..sim.diagnose import design_for_log, diagnose
 
     smap = signals if isinstance(signals, SignalMap) else load_signal_map(signals)
-    _, plant, monitored, theta, observer_options, discretisation = resolve_design_inputs(
+    scn, plant, monitored, theta, observer_options, discretisation = resolve_design_inputs(
         scenario=scenario, plant=plant, monitored=monitored, theta=theta, observer_options=observer_options,
         discretisation=discretisation)
     smap.check_plant(plant)
@@ -222,11 +232,14 @@ def diagnose_log(log, signals, *, scenario=None, plant=None, monitored=None, obs
                                     "factor": r.factor, "delay_s": r.spec.delay, **rep.channels[r.spec.key]}
     y = np.column_stack([vals[f"sensors.{s}"] for s in plant.sensor_names])
     u = np.column_stack([vals[f"inputs.{s}"] for s in plant.input_names])
-    obs = design_observer(plant, tuple(monitored), dt=float(dt), **observer_options)
+    obs, design_info = design_for_log(plant, tuple(monitored), dt=float(dt), observer_options=observer_options,
+                                      y=y, u=u, noise_sd=smap.noise_sd(plant),
+                                      loop_dt=None if scn is None or scenario is None else scn.dt)
     diag = diagnose(obs, y, u, theta=theta, t0=float(tg[0]), discretisation=discretisation, input_hold=input_hold)
     units = {r.spec.target: r.plant_unit for r in resolved}
     known = known_disturbance(plant, theta, tg, obs.theta_mode)
     return LogDiagnosis(diagnosis=diag, t=tg, y=y, u=u, events=_events(diag, y, plant.sensor_names, known),
                         report=rep, log=str(log), signals=smap.source, format=fmt, dt=float(dt),
                         sensor_names=tuple(plant.sensor_names), input_names=tuple(plant.input_names), units=units,
-                        read_info=dict(raw.info), known=known, J=float(obs.J), T_d=float(obs.T_d))
+                        read_info=dict(raw.info), known=known, J=float(obs.J), T_d=float(obs.T_d),
+                        design=design_info)

@@ -121,8 +121,8 @@ class Monitor:
                  lag=None, start_timeout: float = 1.0, out_bus=None, publish: bool = True, diag_dbc=None,
                  diag_message: str = DIAG_MESSAGE, cmd_message: str = CMD_MESSAGE, clock=time.time, lines=None,
                  every: int = 1, max_drain: int = 256):
-        from ..design.observer import design_observer
         from ..realtime import RealtimeFTC
+        from ..sim.diagnose import design_for_log
 
         smap = signals if isinstance(signals, SignalMap) else load_signal_map(signals)
         self.signals = smap
@@ -169,7 +169,10 @@ class Monitor:
         self._units = {r.spec.target: r.plant_unit for r in resolved}
         # --- the design and the stepper ---
         self.monitored = tuple(monitored)
-        obs = design_observer(plant, self.monitored, dt=float(dt), **observer_options)
+        # the default design of a log (theory §4.13), the map's noise (nothing is recorded yet)
+        obs, self.design_info = design_for_log(plant, self.monitored, dt=float(dt), observer_options=observer_options,
+                                               noise_sd=smap.noise_sd(plant),
+                                               loop_dt=None if scenario is None else scn.dt)
         ctrl = None
         if ftc:
             from ..design.controller import design_controller

@@ -23,8 +23,9 @@ A signal map is a TOML file::
 
 Per entry: ``channel`` (required), ``unit`` (the channel's unit; default the unit the file
 states), ``plant_unit`` (default the plant's, ``LinearPlant.units``), ``scale`` and ``offset``
-(in the channel's unit), ``sign`` (+1 / -1) and ``delay`` [s] (a known measurement delay: the value
-logged at time t was measured at t - delay).  The value the observer sees is::
+(in the channel's unit), ``sign`` (+1 / -1), ``delay`` [s] (a known measurement delay: the value
+logged at time t was measured at t - delay) and, for a sensor, ``noise_sd`` (its noise standard
+deviation in the plant's unit; without it the log's design estimates it, theory §4.13).  The value the observer sees is::
 
     y = sign * k * (scale * raw + offset),   k = the factor from ``unit`` to ``plant_unit``
 
@@ -70,7 +71,7 @@ _ALIASES = {
     "m/s2": "m/s^2", "m/s²": "m/s^2", "n·m": "Nm", "n.m": "Nm", "n m": "Nm",
     "-": "1", "": "1", "none": "1", "unitless": "1", "percent": "%", "sec": "s",
 }
-_ENTRY_KEYS = {"channel", "unit", "plant_unit", "scale", "offset", "sign", "delay"}
+_ENTRY_KEYS = {"channel", "unit", "plant_unit", "scale", "offset", "sign", "delay", "noise_sd"}
 _LOG_KEYS = {"format", "dbc", "sep", "time_column", "time_unit", "rate"}
 _RESAMPLE_KEYS = {"dt", "timeout", "strict_order", "order_tolerance"}
 _TOP_KEYS = {"log", "resample", "sensors", "inputs"}
@@ -122,6 +123,7 @@ class SignalSpec:
     offset: float = 0.0
     sign: float = 1.0
     delay: float = 0.0
+    noise_sd: float | None = None     # the sensor's noise standard deviation [plant unit]
 
     @property
     def key(self) -> str:
@@ -164,6 +166,15 @@ class SignalMap:
             return None
         p = Path(d)
         return p if p.is_absolute() or self.base is None else self.base / p
+
+    def noise_sd(self, plant):
+        """The sensors' noise standard deviations the map states, (p,) [plant unit] in the plant's
+        sensor order, or None where the map states none (then the log's design estimates them,
+        theory §4.13); a sensor the map leaves out of ``noise_sd`` while giving others gets 0."""
+        given = {k: e.noise_sd for k, e in self.sensors.items() if e.noise_sd is not None}
+        if not given:
+            return None
+        return np.array([given.get(s, 0.0) for s in plant.sensor_names], dtype=float)
 
     def check_plant(self, plant) -> None:
         """Every entry names a sensor / input of ``plant`` and every one of them is mapped."""
@@ -312,6 +323,13 @@ def signal_map_from_dict(d: dict, *, source: str = "signal map", base=None) -> S
                 kw["sign"] = float(s)
             if "delay" in entry:
                 kw["delay"] = _num(source, f"{key}.delay", entry["delay"])
+            if "noise_sd" in entry:
+                if role != "sensors":
+                    raise ConfigError(f"{source}: [{key}.noise_sd] is for sensors, not {role}")
+                v = _num(source, f"{key}.noise_sd", entry["noise_sd"])
+                if not v >= 0:
+                    raise ConfigError(f"{source}: [{key}.noise_sd] expected a standard deviation >= 0, got {v!r}")
+                kw["noise_sd"] = v
             specs[target] = SignalSpec(role=role, target=target, **kw)
         roles[role] = specs
     if not roles["sensors"]:

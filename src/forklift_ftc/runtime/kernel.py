@@ -330,7 +330,8 @@ def parity(X, P, I, W, observe):
     low-pass stages ``v = eps v + (1 - eps) in``; a NaN in a sensor the relation uses (now or
     before) leaves its states as they are and restarts its warm-up (``age`` := 0; the flags wait
     for ``age >= warm``).  W[fd] gets ``v2`` on a channel with a relation, the observer's
-    ``f_hat`` elsewhere."""
+    ``f_hat`` elsewhere, through the same two stages where the row's ``eps`` is set without a
+    relation (the decision smoothing of theory §4.13)."""
     m, p, q, d = I[1], I[2], I[3], I[4]
     o_par, o_h, o_op = I[U(OFF_P + P_PAR)], I[U(OFF_P + P_H)], I[U(OFF_P + P_OP)]
     x_par, w_fd, w_fh = I[U(OFF_X + X_PAR)], I[U(OFF_W + W_FD)], I[U(OFF_W + W_FH)]
@@ -341,7 +342,14 @@ def parity(X, P, I, W, observe):
     for i in range(q):
         b = o_par + i * npr
         if P[U(b + PAR_ON)] < 0.5 or not observe:
-            W[U(w_fd + i)] = W[U(w_fh + i)]
+            eps = P[U(b + PAR_EPS)]
+            if eps > 0.0 and observe:        # the decision smoothing of theory §4.13
+                v1 = eps * X[U(x_par + q + i)] + (1.0 - eps) * W[U(w_fh + i)]
+                X[U(x_par + q + i)] = v1
+                X[U(x_par + 2 * q + i)] = eps * X[U(x_par + 2 * q + i)] + (1.0 - eps) * v1
+                W[U(w_fd + i)] = X[U(x_par + 2 * q + i)]
+            else:
+                W[U(w_fd + i)] = W[U(w_fh + i)]
             continue
         anyp = True
         ok = True

@@ -198,7 +198,8 @@ def threshold_block(observer, q: int, dt: float) -> np.ndarray:
 def parity_block(observer, q: int, p: int, m: int, dt: float, *, input_map=None) -> np.ndarray:
     """The kernel's "par" block (see :func:`.kernel.par_size`): the observer's exact parity
     relations (theory §4.12, ``observer.parity``), one row ``[on, gain, lam, eps, warm, F0, F1, G, h]`` per
-    monitored channel (all zero for a channel without one, or an observer without relations);
+    monitored channel (all zero for a channel without one, or an observer without relations, but
+    ``eps`` = the observer's ``decision_eps``, theory §4.13);
     ``G @ input_map`` where the kernel's ``m`` inputs map to the plant's by ``input_map``
     (m_plant, m).
 
@@ -210,6 +211,12 @@ def parity_block(observer, q: int, p: int, m: int, dt: float, *, input_map=None)
     """
     npr = K.par_size(p, m)
     out = np.zeros((q, npr))
+    eps = getattr(observer, "decision_eps", None)
+    if eps is not None:                  # the decision smoothing of theory §4.13 (rows without a relation)
+        if not math.isclose(observer.dt, dt, rel_tol=1e-9):
+            raise ParameterError(f"the observer's decision smoothing was designed for dt = {observer.dt:g} s, the run "
+                                 f"steps at dt = {dt:g} s: design the observer at the run's dt")
+        out[:, K.PAR_EPS] = np.asarray(eps, dtype=float)
     par = getattr(observer, "parity", None)
     if par is None:
         return out.ravel()

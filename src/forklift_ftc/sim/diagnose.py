@@ -142,3 +142,212 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
     ft[ft < 0] = np.nan
     return Diagnosis(t=rec[:, 0], f_hat=rec[:, cols["f_hat"]], flags=rec[:, cols["flags"]], rho=rec[:, cols["rho"]],
                      flag_times=ft, sensors=observer.monitored_names, J=rec[:, cols["J"]])
+
+
+# ----------------------------------------------------------------------------------------------
+# the default design of a recorded log (theory §4.13)
+
+#: the decision smoothing's widest bandwidth [rad/s] per unit 1/dt (as the parity relations', §4.12)
+SMOOTH_CAP = 0.25
+#: the noise estimate: windows of this length [s] (at least 50 samples), the quietest fraction of them
+NOISE_WINDOW_S, NOISE_QUANTILE = 1.0, 0.2
+#: the weights of the input directions tried for a log's robust gain without a model-error ball
+#: (theory §4.13): the unit state rows beside them keep the gain regular (the input directions
+#: alone drive the eigenvalues to the disk's edge, too fast for the sample times of logs)
+LOG_INPUT_WEIGHTS = (100.0, 10.0, 1.0)
+
+
+def estimate_noise(y, dt: float) -> np.ndarray:
+    """Each sensor's white-noise standard deviation [sensor unit], estimated from a log.
+
+    The second difference of a smooth signal sampled every ``dt`` is ``O(dt^2)``, of white noise of
+    standard deviation ``sd`` it has ``sd^2 * 6``: per window of ``NOISE_WINDOW_S`` (at least 50
+    samples) ``1.4826 MAD(d2 y) / sqrt(6)``, and of the windows the ``NOISE_QUANTILE`` quantile (the
+    healthy floor: a noisy fault later in the log does not raise it).  A quantised signal adds
+    ``lsb / sqrt(12)``, ``lsb`` the smallest step between readings where most steps are multiples
+    of it.  NaN readings (dropouts) are skipped.
+
+    Parameters
+    ----------
+    y : array_like (K, p)   the readings, NaN = dropout
+    dt : float              sample time [s]
+
+    Returns
+    -------
+    ndarray (p,)   [sensor unit]; 0 for a sensor with fewer than 50 readings in a row
+    """
+    Y = np.asarray(y, dtype=float)
+    if Y.ndim != 2:
+        raise DimensionError(f"y must have shape (K, p), got {Y.shape}")
+    dt = as_float("dt", dt, low=0.0, low_open=True)
+    win = max(50, int(round(NOISE_WINDOW_S / dt)))
+    out = np.zeros(Y.shape[1])
+    for j in range(Y.shape[1]):
+        col = Y[:, j]
+        d2 = col[2:] - 2.0 * col[1:-1] + col[:-2]
+        sds = []
+        for a in range(0, d2.size - win + 1, win):
+            w = d2[a:a + win]
+            w = w[np.isfinite(w)]
+            if w.size >= 50:
+                sds.append(1.4826 * np.median(np.abs(w - np.median(w))) / np.sqrt(6.0))
+        white = float(np.quantile(sds, NOISE_QUANTILE)) if sds else 0.0
+        steps = np.abs(np.diff(col))
+        steps = steps[np.isfinite(steps) & (steps > 0)]
+        quant = 0.0
+        if steps.size >= 50:
+            lsb = float(np.quantile(steps, 0.01))
+            ratio = steps / lsb
+            if lsb > 0 and np.mean(np.abs(ratio - np.round(ratio)) < 1e-3) > 0.9:
+                quant = lsb / np.sqrt(12.0)
+        out[j] = float(np.hypot(white, quant))
+    return out
+
+
+def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None, u=None, noise_sd=None,
+                   loop_dt: float | None = None, n_sigma: float | None = None, seed: int = 0):
+    """The default observer for a recorded (or live) log at sample time ``dt`` (theory §4.13).
+
+    What a log brings that a simulation at the loop's own rate does not, made part of the design:
+
+    * **the input moving within a log sample** (a log recorded slower than the loop that computed
+      its input): where ``observer_options`` leave ``gain_synthesis`` at ``"auto"`` (method A), the
+      healthy-sensor gain is the robust gain of theory §4.9 that keeps the input directions
+      ``B_j`` out of the reconstruction (``robust_input_weight = inf``: those directions alone;
+      with a model-error ball given, the input directions weighted by the log's own input step
+      ``max_k |u_j,k+1 - u_j,k| ||B_j||`` against the ball's ``radius * max ||x||``);
+    * **the sensors' noise** (white noise, quantisation, timestamp jitter, the steps of a channel
+      held between slower records all enter the readings as a high-frequency error): ``noise_sd``
+      where given, else estimated from ``y`` (:func:`estimate_noise`); the channels without an
+      exact relation are then decided on ``f_hat`` through two low-pass stages, of the widest
+      bandwidth (at most ``SMOOTH_CAP / dt``) at which ``n_sigma`` standard deviations of the
+      smoothed noise response stay within ``J`` (measured on a seeded noise-only replay of the
+      designed observer).  Not where ``uncertainty`` gives ``noise_sd`` (its threshold of §4.8
+      then carries the noise).
+
+    Parameters
+    ----------
+    plant : LinearPlant
+    monitored : sequence of sensor names or indices
+    dt : float                  the log's sample time [s]
+    observer_options : dict or ObserverOptions, optional   the scenario's options (kept where set)
+    y : array_like (K, p), optional   the readings (plant units, NaN = dropout): noise estimate
+    u : array_like (K, m), optional   the inputs: the input step of a weighted design
+    noise_sd : float or array_like (p,), optional   the sensors' noise [sensor unit] (e.g. from the
+        signal map); overrides the estimate
+    loop_dt : float, optional   the sample time of the loop that computed the input, where known
+        (a scenario's ``dt``): a log at that rate holds its input over each sample, and keeps the
+        options' gain; None (unknown, a truck's log): the input may move within a sample
+    n_sigma : float, optional   default: the options' ``n_sigma`` (4)
+    seed : int                  of the noise-only replay
+
+    Returns
+    -------
+    (ObserverDesign, dict)
+        The design, and the report: ``gain`` (what was chosen and why), ``input_step`` (m,),
+        ``noise_sd`` (p,), ``noise_source`` ("given", "estimated from the log", "none"),
+        ``smoothing_rad_s`` (q,; 0 = none), ``decision_noise`` (q,; n_sigma std of the smoothed
+        statistic on noise alone), ``warnings``.
+    """
+    import dataclasses
+    import math
+
+    from scipy.signal import lfilter
+
+    from ..design.observer import design_observer
+    from ..design.options import ObserverOptions
+    from ..errors import DesignError
+
+    opts = ObserverOptions.build(observer_options, what="observer options")
+    dt = as_float("dt", dt, low=0.0, low_open=True)
+    p, m = plant.n_sensors, plant.n_inputs
+    rep = {"gain": None, "input_step": None, "noise_sd": None, "noise_source": "none", "smoothing_rad_s": None,
+           "decision_noise": None, "warnings": []}
+    Y = None if y is None else np.asarray(y, dtype=float)
+    U = None if u is None else np.asarray(u, dtype=float).reshape(-1, m)
+    if U is not None and U.shape[0] >= 2:
+        rep["input_step"] = np.nanmax(np.abs(np.diff(U, axis=0)), axis=0)
+    unc = opts.uncertainty
+    ball = unc is not None and (float(getattr(unc, "dA_radius", 0) or (unc.get("dA_radius", 0) if isinstance(unc, dict) else 0))
+                                + float(getattr(unc, "dB_radius", 0) or (unc.get("dB_radius", 0) if isinstance(unc, dict) else 0))) > 0
+    Bn = np.linalg.norm(np.asarray(plant.B, dtype=float), axis=0)
+    weights = ()
+    held = loop_dt is not None and math.isclose(float(loop_dt), dt, rel_tol=1e-6)
+    if held:
+        rep["gain"] = "the options' gain (the log is at the loop's own rate: its input is held over each sample)"
+    if (not held and opts.gain_synthesis == "auto" and opts.method == "A" and opts.robust_input_weight == 0
+            and np.any(Bn > 0)):
+        if not ball:
+            weights = LOG_INPUT_WEIGHTS
+        elif rep["input_step"] is not None and Y is not None:
+            rA = float(unc["dA_radius"] if isinstance(unc, dict) else unc.dA_radius)
+            rB = float(unc["dB_radius"] if isinstance(unc, dict) else unc.dB_radius)
+            xmax = float(np.nanmax(np.linalg.norm(np.nan_to_num(Y) @ np.linalg.pinv(plant.C).T, axis=1)))
+            umax = float(np.nanmax(np.linalg.norm(U, axis=1)))
+            w = float(np.max(Bn * rep["input_step"])) / max(rA * xmax + rB * umax, 1e-300)
+            weights = (w,) if w > 0 else ()
+    obs = None
+    tried = []
+    for w in weights:
+        try:
+            obs = design_observer(plant, monitored, dt=dt, **{**opts.to_dict(), "gain_synthesis": "robust",
+                                                               "robust_input_weight": w})
+            rep["gain"] = f"robust gain of theory §4.9 with the input directions weighted by {w:g}"
+            break
+        except DesignError as exc:
+            tried.append(f"weight {w:g}: {exc}")
+    if tried:
+        rep["warnings"].append("input-robust gain: " + "; ".join(tried))
+    if obs is None:
+        obs = design_observer(plant, monitored, dt=dt, **opts.to_dict())
+        if not held:
+            rep["gain"] = f"the options' gain (gain_synthesis = {opts.gain_synthesis!r})"
+    # the sensors' noise
+    if noise_sd is not None:
+        sd = np.broadcast_to(np.asarray(noise_sd, dtype=float), (p,)).copy()
+        if not np.all(np.isfinite(sd)) or np.any(sd < 0):
+            raise ParameterError(f"noise_sd must be >= 0 and finite per sensor, got {noise_sd!r}")
+        rep["noise_source"] = "given"
+    elif Y is not None:
+        sd = estimate_noise(Y, dt)
+        rep["noise_source"] = "estimated from the log"
+    else:
+        sd = np.zeros(p)
+    rep["noise_sd"] = sd
+    q = len(obs.monitored)
+    ns = float(opts.n_sigma if n_sigma is None else as_float("n_sigma", n_sigma, low=0.0, low_open=True))
+    has_rel = [obs.parity is not None and obs.parity.relations[i] is not None for i in range(q)]
+    thr_noise = obs.threshold is not None and float(getattr(unc, "noise_sd", 0) if not isinstance(unc, dict)
+                                                    else unc.get("noise_sd", 0)) > 0
+    if not np.any(sd > 0) or thr_noise or all(has_rel):
+        rep["smoothing_rad_s"] = np.zeros(q)
+        return obs, rep
+    K = max(4000, int(round(20.0 / dt)))
+    rng = np.random.default_rng(seed)
+    yn = rng.standard_normal((K, p)) * sd[None, :]
+    noise_only = dataclasses.replace(obs, parity=None, decision_eps=None)
+    f0 = diagnose(noise_only, yn, np.zeros((K, m))).f_hat[K // 5:]
+    cap = SMOOTH_CAP / dt
+    grid = np.logspace(np.log10(cap), np.log10(cap) - 4.0, 81)
+    J = float(obs.J)
+    eps, omega, level = np.zeros(q), np.zeros(q), np.zeros(q)
+    for i in range(q):
+        if has_rel[i]:
+            continue
+        x = np.nan_to_num(f0[:, i])
+        level[i] = ns * float(np.std(x))
+        if level[i] <= J:
+            continue                                      # the raw f_hat is quiet enough
+        for w in grid:
+            e = math.exp(-w * dt)
+            v = lfilter([1.0 - e], [1.0, -e], lfilter([1.0 - e], [1.0, -e], x))
+            eps[i], omega[i], level[i] = e, w, ns * float(np.std(v[v.size // 10:]))
+            if level[i] <= J:
+                break
+        if level[i] > J:
+            rep["warnings"].append(f"{obs.monitored_names[i]}: {ns:g} sd of the noise response is {level[i]:.3g} > J = "
+                                   f"{J:g} even at {omega[i]:.3g} rad/s: false flags are likely; raise [observer] J")
+    rep["smoothing_rad_s"], rep["decision_noise"] = omega, level
+    if np.any(eps > 0):
+        obs = dataclasses.replace(obs, decision_eps=tuple(float(e) for e in eps))
+    return obs, rep
