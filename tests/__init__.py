@@ -1,1 +1,1 @@
-"""The tests; the folders mirror src/forklift_ftc (README.md, "Tests")."""
+"""The tests; the folders mirror src/forklift_ftc (docs/developing.md, "Tests")."""
