@@ -149,7 +149,8 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
 
 #: the decision smoothing's widest bandwidth [rad/s] per unit 1/dt (as the parity relations', §4.12)
 SMOOTH_CAP = 0.25
-#: the noise estimate: windows of this length [s] (at least 50 samples), the quietest fraction of them
+#: the noise estimate: windows of this length [s] (at least 200 samples), the quietest fraction of them
+#: (a window's MAD estimate scatters by about 6 % at 200 samples: the 20 % quantile reads that much low)
 NOISE_WINDOW_S, NOISE_QUANTILE = 1.0, 0.2
 #: the weights of the input directions tried for a log's robust gain without a model-error ball
 #: (theory §4.13): the unit state rows beside them keep the gain regular (the input directions
@@ -161,9 +162,9 @@ def estimate_noise(y, dt: float) -> np.ndarray:
     """Each sensor's white-noise standard deviation [sensor unit], estimated from a log.
 
     The second difference of a smooth signal sampled every ``dt`` is ``O(dt^2)``, of white noise of
-    standard deviation ``sd`` it has ``sd^2 * 6``: per window of ``NOISE_WINDOW_S`` (at least 50
+    standard deviation ``sd`` it has ``sd^2 * 6``: per window of ``NOISE_WINDOW_S`` (at least 200
     samples) ``1.4826 MAD(d2 y) / sqrt(6)``, and of the windows the ``NOISE_QUANTILE`` quantile (the
-    healthy floor: a noisy fault later in the log does not raise it).  A quantised signal adds
+    healthy floor: a noisy fault later in the log does not raise it); a quantised signal at least
     ``lsb / sqrt(12)``, ``lsb`` the smallest step between readings where most steps are multiples
     of it.  NaN readings (dropouts) are skipped.
 
@@ -180,7 +181,7 @@ def estimate_noise(y, dt: float) -> np.ndarray:
     if Y.ndim != 2:
         raise DimensionError(f"y must have shape (K, p), got {Y.shape}")
     dt = as_float("dt", dt, low=0.0, low_open=True)
-    win = max(50, int(round(NOISE_WINDOW_S / dt)))
+    win = max(200, int(round(NOISE_WINDOW_S / dt)))
     out = np.zeros(Y.shape[1])
     for j in range(Y.shape[1]):
         col = Y[:, j]
@@ -200,7 +201,7 @@ def estimate_noise(y, dt: float) -> np.ndarray:
             ratio = steps / lsb
             if lsb > 0 and np.mean(np.abs(ratio - np.round(ratio)) < 1e-3) > 0.9:
                 quant = lsb / np.sqrt(12.0)
-        out[j] = float(np.hypot(white, quant))
+        out[j] = max(white, quant)               # the white estimate sees a moving quantised signal too
     return out
 
 
