@@ -393,10 +393,15 @@ def _cmd_diagnose(args) -> int:
     obs = design_observer(plant, mon, dt=dt, **opts)          # designed for the log's sample time
     res = diagnose(obs, y, u, theta=scn.theta if scn is not None else None, t0=float(t[0]),
                    discretisation=scn.discretisation if scn is not None else "zoh", input_hold=args.input_hold)
+    from .io.field import known_disturbance, sensor_verdicts, typed_events
+
+    events = typed_events(res, y, plant.sensor_names,
+                          known_disturbance(plant, scn.theta if scn is not None else None, res.t, obs.theta_mode))
     verdict = {"log": str(args.log), "dt": dt, "samples": int(t.size),
                "flags": {s: (None if not np.isfinite(ft) else float(ft)) for s, ft in zip(res.sensors, res.flag_times)},
-               "faulty": res.faulty(), "max_abs_fhat": {s: float(np.nanmax(np.abs(res.f_hat[:, j])))
-                                                         for j, s in enumerate(res.sensors)}}
+               "faulty": res.faulty(), "events": events, "verdicts": sensor_verdicts(res.sensors, events),
+               "timeline": res.rule.to_dict(),
+               "max_abs_fhat": {s: float(np.nanmax(np.abs(res.f_hat[:, j]))) for j, s in enumerate(res.sensors)}}
     if args.kalman:
         from .design.kalman import design_kalman_diagnoser, run_kalman
 
@@ -438,10 +443,7 @@ def _cmd_diagnose(args) -> int:
     if args.json:
         print(json.dumps(verdict, indent=2))
     else:
-        for s in res.sensors:
-            ft = verdict["flags"][s]
-            print(f"{s:>12}: " + (f"FAULT flagged at {ft:.4f} s" if ft is not None else "healthy") +
-                  f"  (max |f_hat| = {verdict['max_abs_fhat'][s]:.4g})")
+        _print_verdicts(verdict, res.sensors, events)
         for on, key, title, stat, peak in ((args.kalman, "kalman", "Kalman bias filter (theory §4.10)", "|b|",
                                              "max_abs_b"),
                                             (args.parity, "parity", "exact parity relations (theory §4.12)",
@@ -482,17 +484,25 @@ def _diagnose_field_log(args, plant, mon, scn) -> int:
     if args.json:
         print(json.dumps(verdict, indent=2))
         return 0
-    for s in res.diagnosis.sensors:
-        ft = verdict["flags"][s]
-        print(f"{s:>12}: " + (f"FAULT flagged at {ft:.4f} s" if ft is not None else "healthy") +
-              f"  (max |f_hat| = {verdict['max_abs_fhat'][s]:.4g})")
-    for e in res.events:
-        g = e["type_guess"]
-        par = ", ".join(f"{k} = {v:.4g}" for k, v in g["parameters"].items())
-        print(f"event: {e['sensor']} from {e['onset_s']:.4f} s ({e['cause']}); type guess {e['type']}"
-              + (f" ({par}" + (f", nRMSE {g['nrmse']:.3g}" if g["nrmse"] is not None else "") + ")" if par else ""))
+    _print_verdicts(verdict, res.diagnosis.sensors, res.events)
     print(res.report.summary())
     return 0
+
+
+def _print_verdicts(verdict, sensors, events) -> None:
+    """The summary of a diagnosis: per monitored sensor its verdict line (the event timeline,
+    theory §4.6.1) with the latched flag, then one line per event."""
+    for s in sensors:
+        ft = verdict["flags"][s]
+        body = verdict["verdicts"][s].split(": ", 1)[1]
+        print(f"{s:>12}: {body}  (" + (f"flag latched at {ft:.4f} s, " if ft is not None else "")
+              + f"max |f_hat| = {verdict['max_abs_fhat'][s]:.4g})")
+    for e in events:
+        g = e["type_guess"]
+        par = ", ".join(f"{k} = {v:.4g}" for k, v in g["parameters"].items())
+        span = f"from {e['onset_s']:.4f} s" if e["end_s"] is None else f"{e['onset_s']:.4f}-{e['end_s']:.4f} s"
+        print(f"event: {e['sensor']} {span} ({e['cause']}); type guess {e['type']}"
+              + (f" ({par}" + (f", nRMSE {g['nrmse']:.3g}" if g["nrmse"] is not None else "") + ")" if par else ""))
 
 
 def _cmd_monitor(args) -> int:

@@ -41,7 +41,10 @@ class RealtimeFTC:
     u : ndarray (m,)        control command
     f_hat : ndarray (q,)    fault estimates of the monitored sensors, the ones the flags test (a
                             channel's exact parity relation where it has one, theory §4.12)
-    flags : ndarray (q,)    latched detection flags (1.0 = faulty)
+    flags : ndarray (q,)    latched detection flags (1.0 = faulty; the FTC's decision, theory §4.6:
+                            the event timeline of theory §4.6.1 runs beside it on ``f_hat`` and ``J``)
+    J : ndarray (q,)        the threshold ``f_hat`` was tested against at the last step (J_i(t),
+                            or a parity relation's h_i)
     rho : ndarray (q,)      adaptive gains
     """
 
@@ -87,6 +90,7 @@ class RealtimeFTC:
         self._X[:] = initial_state(lay, observer.rho0)
         self.u = self._W[lay.W_slices["u"]]
         self.f_hat = self._W[lay.W_slices["fd"]]
+        self.J = self._W[lay.W_slices["Jt"]]
         ds = lay.X_slices["dstate"].start
         self.flags = self._X[ds:ds + q]
         self.rho = self._X[lay.X_slices["rho"]]

@@ -68,6 +68,15 @@ def test_cli_diagnose_a_simulated_log(tmp_path, capsys):
     assert verdict["faulty"] == ["p"]
     assert abs(verdict["flags"]["p"] - 4.02) < 0.05
     assert (tmp_path / "diag" / "diagnosis.csv").exists()
+    # the event timeline of a plain CSV log (theory §4.6.1): the stuck sensor, typed, to the end
+    assert [{k: e[k] for k in ("sensor", "onset_s", "end_s", "cause", "type")} for e in verdict["events"]] == [
+        {"sensor": "p", "onset_s": verdict["flags"]["p"], "end_s": None, "cause": "threshold", "type": "stuck"}]
+    assert verdict["verdicts"] == {"gamma": "gamma: healthy", "p": f"p: stuck from {verdict['flags']['p']:g} s",
+                                   "delta": "delta: healthy"}
+    assert main(["diagnose", "--log", str(out / "s2_noftc.csv"), "--config", str(cfg)]) == 0
+    text = capsys.readouterr().out
+    assert f"           p: stuck from {verdict['flags']['p']:g} s  (flag latched at" in text
+    assert "       gamma: healthy  (max |f_hat|" in text and "event: p from " in text
     assert main(["diagnose", "--log", str(tmp_path / "missing.csv")]) == 2
     # the Kalman baseline beside the observer (theory §4.10): the same verdict on this log
     assert main(["diagnose", "--log", str(out / "s2_noftc.csv"), "--config", str(cfg), "--json", "--kalman"]) == 0
@@ -102,8 +111,11 @@ def test_cli_diagnose_a_simulated_log(tmp_path, capsys):
     cfg_k = tmp_path / "s2k.toml"
     cfg_k.write_text(cfg_r.read_text() + "parity = true\n")
     assert main(["diagnose", "--log", str(out / "s2_noftc.csv"), "--config", str(cfg_k), "--json"]) == 0
-    kf = json.loads(capsys.readouterr().out)["flags"]
+    kd = json.loads(capsys.readouterr().out)
+    kf = kd["flags"]
     assert kf["p"] == pytest.approx(pv["flags"]["p"], abs=2e-3) and kf["delta"] is None and kf["gamma"] is None
+    # the timeline waits for the relation's warm-up as the kernel's flags do: its first event is the latch
+    assert [(e["sensor"], e["onset_s"]) for e in kd["events"]][:1] == [("p", kf["p"])]
     assert main(["design", "--config", str(cfg_k), "--json"]) == 0
     titles = [r["title"] for r in json.loads(capsys.readouterr().out)]
     assert any(t.startswith("Exact parity relations") for t in titles)

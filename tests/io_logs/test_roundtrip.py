@@ -34,7 +34,11 @@ def test_format_gives_the_simulations_events(example_logs, fmt, tmp_path):
     assert verdict["flags"]["p"] is None and verdict["flags"]["delta"] is None
     assert abs(verdict["flags"]["gamma"] - sim_flag["gamma"]) <= 2 * T_D + DT
     assert [e["sensor"] for e in verdict["events"]] == ["gamma"]
-    assert verdict["events"][0]["cause"] == "threshold"
+    assert verdict["events"][0]["cause"] == "threshold" and verdict["events"][0]["onset_s"] == verdict["flags"]["gamma"]
+    # the gain fault ends by the release rule once the truck drives straight again (reference off at 16 s:
+    # the yaw rate and with it f_hat = (g - 1) gamma go to 0)
+    assert 16.0 < verdict["events"][0]["end_s"] < 19.0
+    assert verdict["verdicts"]["p"] == "p: healthy" and verdict["verdicts"]["gamma"].startswith("gamma: gain 4.02")
     # the healthy channels stay far below the threshold J = 0.02
     assert verdict["max_abs_fhat"]["p"] < 0.01 and verdict["max_abs_fhat"]["delta"] < 0.01
     # outputs: the run as CSV and the verdict with its resampling report
@@ -92,7 +96,10 @@ def test_api_returns_what_the_cli_prints(example_logs, tmp_path):
     assert code == 0, err
     assert json.loads(stdout) == json.loads(json.dumps(d.to_dict()))
     code, stdout, _ = run_cli(["diagnose", "--log", example_logs["files"]["asc"], "--signals", LOGS / "can.toml"])
-    assert code == 0 and "gamma: FAULT flagged at 4.0210 s" in stdout and "event: gamma from 4.0210 s" in stdout
+    end = d.events[0]["end_s"]
+    assert code == 0 and f"gamma: gain 4.021-{end:g} s  (flag latched at 4.0210 s" in stdout
+    assert f"event: gamma 4.0210-{end:.4f} s (threshold); type guess gain" in stdout
+    assert "           p: healthy  (max |f_hat|" in stdout
     assert "resampled 7 channel(s)" in stdout
 
 
@@ -155,7 +162,9 @@ def test_a_gap_longer_than_the_timeout_is_a_dropout_event(s1_runs, tmp_path):
     d = diagnose_log(log, LOGS / "csv.toml")
     # records at 999 ms, then 1010 ms: at the grid times 1002 .. 1009 ms the record is older than 2.5 ms
     assert d.report.channels["sensors.p"]["dropped"] == 8
-    assert [{k: e[k] for k in ("sensor", "onset_s", "cause", "type")} for e in d.events] == [
-        {"sensor": "p", "onset_s": pytest.approx(1.002), "cause": "dropout", "type": "dropout"}]
+    assert [{k: e[k] for k in ("sensor", "onset_s", "end_s", "cause", "type")} for e in d.events] == [
+        {"sensor": "p", "onset_s": pytest.approx(1.002), "end_s": pytest.approx(1.010), "cause": "dropout",
+         "type": "dropout"}]
     assert d.events[0]["type_guess"]["samples"] == 8
-    assert d.faulty() == ["p"]
+    # the flag latches at the dropout (the FTC's decision); the timeline says the sensor is healthy
+    assert d.faulty() == ["p"] and d.verdicts()["p"] == "p: healthy, dropout 1.002-1.01 s"

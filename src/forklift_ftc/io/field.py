@@ -1,8 +1,8 @@
 """Offline diagnosis of a recorded truck log in any supported format (:func:`diagnose_log`).
 
 log file --read_log--> channels --signal map--> plant units --resample--> uniform (y, u) on dt
---design_observer(dt), diagnose--> f_hat, flags, detection events (with a type guess,
-:mod:`forklift_ftc.io.fault_type`), verdict; :meth:`LogDiagnosis.write`: CSV / Parquet of the run,
+--design_observer(dt), diagnose--> f_hat, flags (latched), the event timeline (theory §4.6.1,
+each event with a type guess, :mod:`forklift_ftc.io.fault_type`), verdict; :meth:`LogDiagnosis.write`: CSV / Parquet of the run,
 verdict JSON, figures and a self-contained HTML page (:mod:`forklift_ftc.io.report`).
 """
 
@@ -18,7 +18,7 @@ from .logs import CAN_FORMATS, format_of, read_log
 from .resample import ResampleReport, default_dt, resample
 from .signals import SignalMap, load_signal_map
 
-__all__ = ["LogDiagnosis", "diagnose_log", "known_disturbance"]
+__all__ = ["LogDiagnosis", "diagnose_log", "known_disturbance", "typed_events", "sensor_verdicts"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -29,10 +29,12 @@ class LogDiagnosis:
     ----------
     diagnosis : forklift_ftc.Diagnosis  (t, f_hat, flags, rho, flag_times, sensors)
     t : (K,) the grid [s]; y : (K, p), u : (K, m) what the observer saw (plant units, NaN = dropout)
-    events : list of dict ``{"sensor", "onset_s", "cause", "type", "type_guess"}``, by onset; cause
-        ``"dropout"`` when the sensor's sample at the onset was a dropout, else ``"threshold"``
-        (|f_hat| > J for T_d); ``type`` the guess of :func:`forklift_ftc.io.fault_type.guess_fault_type`
-        from the reconstruction after the onset, ``type_guess`` its parameters and fit quality
+    events : list of dict ``{"sensor", "onset_s", "end_s", "cause", "type", "type_guess"}``, by onset:
+        every event of the timeline (theory §4.6.1, :func:`typed_events`); ``end_s`` None: still
+        active at the end of the log; cause ``"dropout"`` (the sensor's records missing, from the
+        first missing sample to the first one back) or ``"threshold"`` (|f_hat| > J for T_d, ended
+        by the release rule); ``type`` the guess of :func:`forklift_ftc.io.fault_type.guess_fault_type`
+        from the reconstruction over the event's span, ``type_guess`` its parameters and fit quality
     report : ResampleReport
     log, signals, format, dt, sensor_names, input_names, units (plant unit per signal)
     known : (K, p) the known output disturbance H theta(t) the observer removes (zeros without theta
@@ -64,39 +66,51 @@ class LogDiagnosis:
                 for s, ft in zip(self.diagnosis.sensors, self.diagnosis.flag_times)}
 
     def faulty(self) -> list[str]:
+        """The sensors whose flag latched (their first event; the FTC's decision, theory §4.6)."""
         return self.diagnosis.faulty()
 
+    def verdicts(self) -> dict:
+        """Per monitored sensor its verdict line (:func:`sensor_verdicts`)."""
+        return sensor_verdicts(self.diagnosis.sensors, self.events)
+
     def to_dict(self) -> dict:
-        """The JSON verdict: flags, faulty sensors, events, max |f_hat|, resampling report."""
+        """The JSON verdict: flags (latch times), faulty (latched sensors), events (the timeline),
+        verdicts (one line per sensor), max |f_hat|, the timeline's rules, resampling report."""
         d = self.diagnosis
         info = {k: v for k, v in self.read_info.items() if k not in ("available", "messages")}
         return {"log": self.log, "signals": self.signals, "format": self.format, "dt": self.dt,
                 "samples": int(self.t.size), "flags": self.flag_times, "faulty": self.faulty(),
-                "events": self.events,
+                "events": self.events, "verdicts": self.verdicts(), "timeline": d.rule.to_dict(),
                 "max_abs_fhat": {s: float(np.nanmax(np.abs(d.f_hat[:, j]))) if d.f_hat.size else None
                                  for j, s in enumerate(d.sensors)},
                 "units": self.units, "read": info, "resampling": self.report.to_dict()}
 
     def to_dataframe(self):
         """The run: t, ``y_<sensor>``, ``u_<input>`` as the observer saw them, then ``fhat_``,
-        ``flag_``, ``rho_`` per monitored sensor."""
+        ``flag_`` (latched), ``active_`` (an event of the timeline is active), ``rho_`` per monitored
+        sensor."""
+        from ..runtime.events import active_mask
+
         import pandas as pd
 
         cols = {f"y_{s}": self.y[:, i] for i, s in enumerate(self.sensor_names)}
         cols.update({f"u_{s}": self.u[:, i] for i, s in enumerate(self.input_names)})
         d = self.diagnosis
+        act = active_mask(self.events, d.sensors, d.t)
         for j, s in enumerate(d.sensors):
             cols[f"fhat_{s}"] = d.f_hat[:, j]
             cols[f"flag_{s}"] = d.flags[:, j].astype(bool)
+            cols[f"active_{s}"] = act[:, j]
             cols[f"rho_{s}"] = d.rho[:, j]
         return pd.DataFrame(cols, index=pd.Index(self.t, name="t"))
 
     def write(self, out, *, figures: bool = True) -> dict:
         """Write into the folder ``out``: ``diagnosis.csv`` and ``diagnosis.parquet`` (the run, the same
-        columns), ``verdict.json``, and unless ``figures=False`` ``fhat.png`` (f_hat per monitored
-        sensor with ±J and the flags), ``signals.png`` (the measured signals) and ``report.html``
-        (one self-contained page: verdict, events, resampling report, the figures inlined).
-        Returns ``{"csv", "parquet", "json"[, "fhat_png", "signals_png", "html"]}`` -> path."""
+        columns), ``verdict.json``, and unless ``figures=False`` ``timeline.png`` (the events per
+        sensor), ``fhat.png`` (f_hat per monitored sensor with ±J and the flags), ``signals.png``
+        (the measured signals) and ``report.html`` (one self-contained page: verdict, timeline,
+        events, resampling report, the figures inlined).  Returns ``{"csv", "parquet", "json"[,
+        "timeline_png", "fhat_png", "signals_png", "html"]}`` -> path."""
         import json
 
         from .report import write_field_report
@@ -113,21 +127,43 @@ class LogDiagnosis:
         return paths
 
 
-def _events(diag, y, sensor_names, known=None) -> list:
+def typed_events(diag, y, sensor_names, known=None) -> list:
+    """The events of a diagnosis' timeline (:attr:`forklift_ftc.Diagnosis.events`, theory §4.6.1) as
+    JSON-ready dicts ``{"sensor", "onset_s", "end_s", "cause", "type", "type_guess"}``, each typed by
+    :func:`~forklift_ftc.io.fault_type.guess_fault_type` over its own span: from the onset for up to
+    2 s, cut at the start of the release hold of an event that ended (where the reconstruction fell
+    below the release level) or at its end; a dropout is typed ``dropout``.
+
+    Parameters
+    ----------
+    diag : Diagnosis
+    y : (K, p) the sensors as the observer saw them (NaN = missing), on ``diag.t``
+    sensor_names : the plant's sensor names (the columns of ``y``)
+    known : (K, p) or None, the known output disturbance H theta(t) per sensor
+    """
     from .fault_type import guess_fault_type
 
-    ev = []
     col = {s: i for i, s in enumerate(sensor_names)}
-    for j, s in enumerate(diag.sensors):
-        ft = diag.flag_times[j]
-        if not np.isfinite(ft):
-            continue
-        k = int(np.argmin(np.abs(diag.t - ft))) if diag.t.size else 0
-        cause = "dropout" if diag.t.size and np.isnan(y[k, col[s]]) else "threshold"
-        g = guess_fault_type(diag.t, diag.f_hat[:, j], y[:, col[s]], float(ft),
-                             known=None if known is None else known[:, col[s]])
-        ev.append({"sensor": s, "onset_s": float(ft), "cause": cause, "type": g["type"], "type_guess": g})
-    return sorted(ev, key=lambda e: e["onset_s"])
+    j_of = {s: j for j, s in enumerate(diag.sensors)}
+    out = []
+    for e in diag.events:
+        c, j = col[e.sensor], j_of[e.sensor]
+        stop = e.quiet_s if e.quiet_s is not None else e.end_s
+        window = 2.0 if stop is None else max(0.0, min(2.0, stop - e.onset_s - 0.5 * diag.rule.dt))
+        g = guess_fault_type(diag.t, diag.f_hat[:, j], y[:, c], e.onset_s, window=window,
+                             known=None if known is None else known[:, c])
+        typ = "dropout" if e.cause == "dropout" else g["type"]
+        out.append({**e.to_dict(), "type": typ, "type_guess": g})
+    return out
+
+
+def sensor_verdicts(sensors, events) -> dict:
+    """``{sensor: line}``: what happened to each sensor, from its events
+    (:func:`forklift_ftc.runtime.events.sensor_verdict`: "gamma: healthy, dropout 7.515-7.575 s",
+    "p: stuck from 9.02 s")."""
+    from ..runtime.events import sensor_verdict
+
+    return {s: sensor_verdict(s, events) for s in sensors}
 
 
 def known_disturbance(plant, theta, t, theta_mode: int = 0) -> np.ndarray:
@@ -226,7 +262,7 @@ def diagnose_log(log, signals, *, scenario=None, plant=None, monitored=None, obs
     diag = diagnose(obs, y, u, theta=theta, t0=float(tg[0]), discretisation=discretisation, input_hold=input_hold)
     units = {r.spec.target: r.plant_unit for r in resolved}
     known = known_disturbance(plant, theta, tg, obs.theta_mode)
-    return LogDiagnosis(diagnosis=diag, t=tg, y=y, u=u, events=_events(diag, y, plant.sensor_names, known),
+    return LogDiagnosis(diagnosis=diag, t=tg, y=y, u=u, events=typed_events(diag, y, plant.sensor_names, known),
                         report=rep, log=str(log), signals=smap.source, format=fmt, dt=float(dt),
                         sensor_names=tuple(plant.sensor_names), input_names=tuple(plant.input_names), units=units,
                         read_info=dict(raw.info), known=known, J=float(obs.J), T_d=float(obs.T_d))

@@ -29,11 +29,21 @@ tick that holds it (its inputs keep their last good value); a missing frame is a
 past the timeout, a dropout; a frame that arrives after its tick ran is counted ``late`` (and is
 held from the next tick on if it is the newest).  All counts are in :meth:`Monitor.summary`.
 
+**Two decisions.**  The kernel's flags latch (theory §4.6): the FTC keeps its own latched
+decision, a sensor it stopped trusting stays corrected.  Beside it each tick feeds the event
+timeline (theory §4.6.1, :class:`~forklift_ftc.runtime.events.EventTracker`, the tracker the
+offline diagnosis runs over its samples): the current state, an event active per sensor, with
+its onset, end and cause (``threshold`` / ``dropout``); :attr:`Monitor.events` are its events (a
+dict each, ``end_s`` updated when the event ends), those of :func:`~forklift_ftc.io.field.diagnose_log`
+of the same frames.
+
 **Outputs per tick.**  One frame of the DBC's diagnostic message (default ``FTC_DIAG``: signals
-``fhat_<sensor>``, ``flag_<sensor>``, optional ``dropout_<sensor>`` and ``diag_counter``), with
-``ftc=True`` one frame of the command message (default ``FTC_CMD``: ``cmd_<input>``, optional
-``cmd_counter``), then one JSON line (every ``every``-th tick and every tick at which a flag
-latches) to ``lines``.  Differences from the offline rule: a message faster than dt gives its
+``fhat_<sensor>``, ``flag_<sensor>`` (the latch), optional ``dropout_<sensor>`` and
+``diag_counter``), where the DBC defines it one frame of the state message (default
+``FTC_STATE``: ``active_<sensor>``, an event of the timeline active, optional ``state_counter``),
+with ``ftc=True`` one frame of the command message (default ``FTC_CMD``: ``cmd_<input>``, optional
+``cmd_counter``), then one JSON line (every ``every``-th tick and every tick at which an event
+starts or ends: ``flags`` the latch, ``active`` the timeline's state) to ``lines``.  Differences from the offline rule: a message faster than dt gives its
 first record of a tick's interval to the event-driven tick (offline: the last), and a frame later
 than ``lag`` is held one tick late.
 """
@@ -50,15 +60,18 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from ..runtime.events import EventTracker, sensor_verdict, timeline_rule
 from .field import resolve_design_inputs
 from .logs import RawChannel, RawLog, dbc_channels, load_dbc
 from .resample import HoldRule, time_origin
 from .signals import SignalMap, load_signal_map
 
-__all__ = ["Monitor", "open_bus", "DIAG_MESSAGE", "CMD_MESSAGE"]
+__all__ = ["Monitor", "open_bus", "DIAG_MESSAGE", "STATE_MESSAGE", "CMD_MESSAGE"]
 
 #: the diagnostic message the monitor publishes (examples/logs/forklift.dbc defines it)
 DIAG_MESSAGE = "FTC_DIAG"
+#: the timeline's state, published where the DBC defines it (examples/logs/forklift.dbc does)
+STATE_MESSAGE = "FTC_STATE"
 #: the corrected command (with ftc=True)
 CMD_MESSAGE = "FTC_CMD"
 _COUNTS = ("records", "held", "dropped", "stale", "missing", "superseded", "reordered", "late", "malformed")
@@ -111,7 +124,8 @@ class Monitor:
     start_timeout : bus seconds after the first frame after which the ticks start without the
         channels that have sent nothing (default 1 s).
     out_bus : where the diagnostic frames go (default ``bus``); ``publish=False``: nowhere.
-    diag_dbc : the DBC defining ``diag_message`` / ``cmd_message`` (default ``dbc``).
+    diag_dbc : the DBC defining ``diag_message`` / ``state_message`` / ``cmd_message`` (default ``dbc``);
+        ``state_message`` is published only where that DBC defines it.
     clock : the monitor's clock [s] (default ``time.time``, the base of python-can timestamps).
     lines : a text stream for the JSON lines (None: none); ``every``: a line every K ticks.
     """
@@ -120,7 +134,7 @@ class Monitor:
                  observer_options=None, theta=None, discretisation=None, ftc: bool = False, timeout=None,
                  lag=None, start_timeout: float = 1.0, out_bus=None, publish: bool = True, diag_dbc=None,
                  diag_message: str = DIAG_MESSAGE, cmd_message: str = CMD_MESSAGE, clock=time.time, lines=None,
-                 every: int = 1, max_drain: int = 256):
+                 every: int = 1, max_drain: int = 256, state_message: str = STATE_MESSAGE):
         from ..design.observer import design_observer
         from ..realtime import RealtimeFTC
 
@@ -202,6 +216,9 @@ class Monitor:
                                        [f"dropout_{s}" for s in self.sensors] + ["diag_counter"])
         self._cmd = (self._out_message(ddb, where, cmd_message, [f"cmd_{u}" for u in plant.input_names],
                                        ["cmd_counter"]) if ftc else None)
+        self._state_msg = (self._out_message(ddb, where, state_message, [f"active_{s}" for s in self.sensors],
+                                         ["state_counter"])
+                       if state_message in {m.name for m in ddb.messages} else None)
         self.clock = clock
         self.lines = lines
         self.every = every
@@ -209,6 +226,10 @@ class Monitor:
         self._y = np.zeros(plant.n_sensors)
         self._u = np.zeros(plant.n_inputs)
         self._reset_state()
+        # --- the event timeline (theory §4.6.1), the offline diagnosis' tracker ---
+        self.timeline_rule = timeline_rule(obs, dt=self.dt)
+        self._tracker = EventTracker(self.timeline_rule)
+        self._missing = [False] * plant.n_sensors
 
     # ------------------------------------------------------------------------------------------
     @staticmethod
@@ -401,10 +422,18 @@ class Monitor:
             else:
                 u[ch.index] = val
         rt = self.runtime
-        before = rt.flags.copy()
         if not self.ftc:
             rt.set_input(u)
         rt.step(y, t_k)
+        miss = self._missing
+        for i, v in enumerate(y.tolist()):
+            miss[i] = v != v
+        changed = self._tracker.update(t_k, rt.f_hat.tolist(), rt.J.tolist(), miss)
+        for ev in changed:
+            if ev.index == len(self.events):
+                self.events.append(ev.to_dict())
+            else:
+                self.events[ev.index]["end_s"] = ev.end_s
         self._publish()
         if cause == "deadline":
             self.ticks_by_deadline += 1
@@ -412,24 +441,19 @@ class Monitor:
             self._lat.append(time.perf_counter() - newest_recv)
         self.ticks += 1
         self._k_done = k
-        new = []
         flags = rt.flags
-        for j, s in enumerate(self.sensors):
-            if flags[j] > 0.5 and not before[j] > 0.5:
-                ev = {"sensor": s, "onset_s": float(rt.flag_times[j]),
-                      "cause": "dropout" if y[self._mon_col[j]] != y[self._mon_col[j]] else "threshold"}
-                new.append(ev)
-                self.events.append(ev)
+        active = self._tracker.active
         rec = {"t": t_k, "tick": cause,
                "fhat": {s: float(rt.f_hat[j]) for j, s in enumerate(self.sensors)},
                "flags": {s: bool(flags[j] > 0.5) for j, s in enumerate(self.sensors)},
-               "dropouts": [s for i, s in enumerate(self.plant.sensor_names) if y[i] != y[i]]}
+               "active": {s: active[j] for j, s in enumerate(self.sensors)},
+               "dropouts": [s for i, s in enumerate(self.plant.sensor_names) if miss[i]]}
         if self.ftc:
             rec["u"] = {n: float(rt.u[j]) for j, n in enumerate(self.plant.input_names)}
-        if new:
-            rec["events"] = new
+        if changed:
+            rec["events"] = [self.events[ev.index] for ev in changed]
         self.last = rec
-        if self.lines is not None and (new or (self.ticks - 1) % self.every == 0):
+        if self.lines is not None and (changed or (self.ticks - 1) % self.every == 0):
             try:
                 self.lines.write(json.dumps(rec) + "\n")
                 self.lines.flush()
@@ -454,6 +478,13 @@ class Monitor:
             vals[f"dropout_{s}"] = 1 if y[col] != y[col] else 0
         vals["diag_counter"] = self.ticks % 256
         frames = [(m, sigs, vals)]
+        if self._state_msg is not None:
+            ms, ss, es = self._state_msg
+            vs = dict(es)
+            for s, a in zip(self.sensors, self._tracker.active):
+                vs[f"active_{s}"] = 1 if a else 0
+            vs["state_counter"] = self.ticks % 256
+            frames.append((ms, ss, vs))
         if self._cmd is not None:
             mc, sc, ec = self._cmd
             vc = dict(ec)
@@ -555,9 +586,14 @@ class Monitor:
         return {"n": int(a.size), "p50_us": float(np.percentile(a, 50)), "p99_us": float(np.percentile(a, 99)),
                 "max_us": float(a.max())}
 
+    @property
+    def active(self) -> dict:
+        """Per monitored sensor: an event of the timeline is active now (theory §4.6.1)."""
+        return dict(zip(self.sensors, self._tracker.active))
+
     def summary(self) -> dict:
         """Counts of the run (JSON-ready): ticks, frames and their defects, per-channel hold counts,
-        flags, events, latency."""
+        flags and faulty (the latch), events, active and verdicts (the timeline), latency."""
         tot = {k: int(sum(c[k] for c in self.counts.values())) for k in _COUNTS}
         chans = {ch.key: {"channel": self.signals.entries()[i].channel, **self.counts[ch.key]}
                  for i, ch in enumerate(self._ch)}
@@ -571,7 +607,9 @@ class Monitor:
                 "line_errors": self.line_errors,
                 "sent": self.sent, "send_errors": self.send_errors, "totals": tot, "channels": chans,
                 "flags": self.flag_times, "faulty": [s for s, v in self.flag_times.items() if v is not None],
-                "events": list(self.events), "latency": self.latency(), "stopped_by": self.stopped_by,
+                "events": [dict(e) for e in self.events], "active": self.active,
+                "verdicts": {s: sensor_verdict(s, self.events) for s in self.sensors},
+                "timeline": self.timeline_rule.to_dict(), "latency": self.latency(), "stopped_by": self.stopped_by,
                 "units": self._units}
 
     def summary_text(self) -> str:
@@ -579,10 +617,10 @@ class Monitor:
         s = self.summary()
         fr, tot, lat = s["frames"], s["totals"], s["latency"]
         span = "" if s["t_first"] is None else f" from t = {s['t_first']:g} to {s['t_last']:g} s"
-        flags = ", ".join(f"{e['sensor']} at {e['onset_s']:.4f} s ({e['cause']})" for e in s["events"]) or "none"
+        flags = "; ".join(s["verdicts"].values()) + "; latched: " + (", ".join(s["faulty"]) or "none")
         lat_s = "" if not lat["n"] else f"; latency p50 {lat['p50_us']:.0f} us, p99 {lat['p99_us']:.0f} us"
         return (f"monitor: {s['ticks']} ticks of dt = {s['dt']:g} s{span} ({s['ticks_by_deadline']} by deadline); "
                 f"frames: {fr['received']} received, {fr['decoded']} decoded, {fr['unknown_id']} unknown id, "
                 f"{fr['malformed']} malformed, {fr['late']} late; samples: {tot['held']} held, {tot['dropped']} "
-                f"dropped, {tot['stale']} stale inputs, {tot['missing']} missing; flags: {flags}; "
+                f"dropped, {tot['stale']} stale inputs, {tot['missing']} missing; sensors: {flags}; "
                 f"{s['sent']} frames sent, {s['send_errors']} send errors{lat_s}")

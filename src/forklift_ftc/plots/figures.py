@@ -113,14 +113,59 @@ def save_case_figures(case, out_dir) -> list:
     return paths
 
 
+def plot_log_timeline(d, *, title: str | None = None):
+    """The event timeline of a log diagnosis (:class:`forklift_ftc.io.field.LogDiagnosis`, theory
+    §4.6.1): one row per monitored sensor, each event a bar from its onset to its end (to the end
+    of the log while still active), threshold events red with their type guess, dropouts grey;
+    the latched flag (the FTC's decision) a black mark."""
+    plt = _plt()
+    diag = d.diagnosis
+    sensors = list(diag.sensors)
+    q = max(len(sensors), 1)
+    fig, ax = plt.subplots(figsize=(10, 0.6 + 0.55 * q))
+    t_end = float(diag.t[-1] + d.dt) if diag.t.size else 1.0
+    t_start = float(diag.t[0]) if diag.t.size else 0.0
+    row = {s: q - 1 - j for j, s in enumerate(sensors)}
+    shown = set()
+    for e in d.events:
+        y0 = row[e["sensor"]]
+        end = t_end if e["end_s"] is None else e["end_s"]
+        dropout = e["cause"] == "dropout"
+        color = "0.55" if dropout else "tab:red"
+        label = "dropout" if dropout else "threshold event"
+        ax.broken_barh([(e["onset_s"], max(end - e["onset_s"], d.dt))], (y0 - 0.35, 0.7), facecolors=color,
+                       label=None if label in shown else label)
+        shown.add(label)
+        if not dropout:
+            ax.text(e["onset_s"], y0 + 0.38, e["type"], fontsize=7, va="bottom")
+    for s, ft in d.flag_times.items():
+        if ft is not None:
+            ax.plot([ft], [row[s]], marker="v", color="k", ms=6, ls="none",
+                    label=None if "latch" in shown else "flag latched")
+            shown.add("latch")
+    ax.set_yticks(list(row.values()))
+    ax.set_yticklabels(list(row))
+    ax.set_ylim(-0.6, q - 0.4 + 0.3)
+    ax.set_xlim(t_start, t_end)
+    ax.set_xlabel("t [s]")
+    ax.grid(axis="x", alpha=0.3)
+    if shown:
+        ax.legend(loc="upper left", fontsize=7, ncol=3, bbox_to_anchor=(0.0, 1.0 + 0.6 / q))
+    ax.set_title(title or "event timeline", pad=18)
+    fig.tight_layout()
+    return fig
+
+
 def plot_log_fhat(d, *, title: str | None = None):
     """f_hat per monitored sensor of a log diagnosis (:class:`forklift_ftc.io.field.LogDiagnosis`)
-    with the threshold ±J, the latched flag (shaded) and the detection events."""
+    with the threshold ±J, the latched flag (shaded) and the events of the timeline."""
     plt = _plt()
     diag = d.diagnosis
     q = len(diag.sensors)
     fig, axes = plt.subplots(max(q, 1), 1, figsize=(10, 2.3 * max(q, 1)), sharex=True, squeeze=False)
-    ev = {e["sensor"]: e for e in d.events}
+    ev = {}
+    for e in d.events:
+        ev.setdefault(e["sensor"], []).append(e)
     for j, s in enumerate(diag.sensors):
         ax = axes[j, 0]
         ax.plot(diag.t, diag.f_hat[:, j], color="tab:blue", lw=0.8, label="f_hat")
@@ -131,9 +176,8 @@ def plot_log_fhat(d, *, title: str | None = None):
         if fl.any():
             ax.fill_between(diag.t, 0, 1, where=fl, transform=ax.get_xaxis_transform(), color="tab:red",
                             alpha=0.12, label="flag")
-        if s in ev:
-            e = ev[s]
-            ax.axvline(e["onset_s"], color="tab:red", lw=0.9, ls=":",
+        for e in ev.get(s, ())[:4]:
+            ax.axvline(e["onset_s"], color="0.4" if e["cause"] == "dropout" else "tab:red", lw=0.9, ls=":",
                        label=f"event {e['onset_s']:.3f} s: {e['type']}")
         unit = d.units.get(s, "")
         ax.set_ylabel(f"f_{s} [{unit}]" if unit else f"f_{s}")

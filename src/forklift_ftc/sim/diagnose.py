@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -11,6 +12,7 @@ from ..design.observer import ObserverDesign
 from ..errors import ArgumentTypeError, DimensionError, ParameterError
 from ..models.discrete import INPUT_HOLDS, check_discretisation, increment_form, input_increments
 from ..runtime import kernel as K
+from ..runtime.events import timeline_rule
 from ..runtime.layout import initial_state, make_layout, pack_parameters, record_columns
 from .scenario import Theta
 
@@ -29,6 +31,12 @@ class Diagnosis:
     flag_times : (q,) latch time of each flag [s] (NaN: never)
     sensors : tuple[str]  monitored sensor names
     J : (K, q) detection threshold J_i(t) per sample (theory §4.8)
+    missing : (K, p) bool, the sensors' samples that were missing (NaN) in the log
+    rule : TimelineRule, the event timeline's rules (theory §4.6.1)
+    events : list[TimelineEvent]  every event of every monitored sensor, by onset
+        (:func:`forklift_ftc.runtime.events.timeline` over the samples, computed when first read):
+        the flags latch at their first event, the timeline goes on (exact with ``log_every = 1``;
+        with a decimated record it runs on the recorded rows)
     """
 
     t: np.ndarray
@@ -38,10 +46,21 @@ class Diagnosis:
     flag_times: np.ndarray
     sensors: tuple
     J: np.ndarray | None = None
+    missing: np.ndarray | None = None
+    rule: object = None
 
     def faulty(self) -> list[str]:
         """Names of the sensors whose flag latched."""
         return [s for s, ft in zip(self.sensors, self.flag_times) if np.isfinite(ft)]
+
+    @cached_property
+    def events(self) -> list:
+        """The event timeline (theory §4.6.1): a list of :class:`~forklift_ftc.runtime.events.TimelineEvent`."""
+        from ..runtime.events import timeline
+
+        if self.rule is None or self.J is None or self.missing is None:
+            raise ParameterError("this Diagnosis has no timeline rule (build it with forklift_ftc.diagnose)")
+        return timeline(self.rule, self.t, self.f_hat, self.J, self.missing)
 
     def to_dataframe(self):
         """A pandas DataFrame indexed by t with ``fhat_<sensor>`` and ``flag_<sensor>`` columns."""
@@ -140,5 +159,7 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
     ds = X[lay.X_slices["dstate"]]
     ft = ds[2 * q:3 * q].copy()
     ft[ft < 0] = np.nan
+    kept = np.flatnonzero((k0 + np.arange(Y.shape[0])) % log_every == 0)[:rows]
     return Diagnosis(t=rec[:, 0], f_hat=rec[:, cols["f_hat"]], flags=rec[:, cols["flags"]], rho=rec[:, cols["rho"]],
-                     flag_times=ft, sensors=observer.monitored_names, J=rec[:, cols["J"]])
+                     flag_times=ft, sensors=observer.monitored_names, J=rec[:, cols["J"]],
+                     missing=np.isnan(Y[kept]), rule=timeline_rule(observer, dt=dt * log_every))
