@@ -136,17 +136,26 @@ def test_real_time_replay_equals_the_offline_diagnosis_and_a_killed_replayer_giv
     assert off.flag_times == {"gamma": pytest.approx(window["sim"].flag_times[0]), "p": None, "delta": None}
     t_last = max(f.timestamp for f in sent)
     assert 4.1 < t_last < t_kill + 0.01 and len(sent) < len(window["frames"])
-    # gamma: the offline event, at the same sample; then p and delta drop out after the kill
-    ev = {e["sensor"]: e for e in summary["events"]}
-    assert ev["gamma"] == {"sensor": "gamma", "onset_s": pytest.approx(off.flag_times["gamma"], abs=DT / 2),
-                           "cause": "threshold"}
+    # gamma: the offline event, at the same sample, ended by the dropout of every sensor after the kill
+    ev = {}
+    for e in summary["events"]:
+        ev.setdefault(e["sensor"], []).append(e)
+    stale = {}
     for s, fid, delay in (("p", 0x100, 0.00015), ("delta", 0x101, 0.0003)):    # delays of can.toml
         last = max(f.timestamp for f in sent if f.arbitration_id == fid) - delay
-        first_stale = (np.floor((last + summary["timeout_s"]) / DT) + 1) * DT      # rule 5
-        assert ev[s] == {"sensor": s, "onset_s": pytest.approx(first_stale, abs=DT / 2), "cause": "dropout"}
+        stale[s] = (np.floor((last + summary["timeout_s"]) / DT) + 1) * DT        # rule 5
+    assert off.events[0]["onset_s"] == off.flag_times["gamma"]
+    assert ev["gamma"] == [{"sensor": "gamma", "onset_s": pytest.approx(off.flag_times["gamma"], abs=DT / 2),
+                            "end_s": pytest.approx(stale["p"], abs=DT / 2), "cause": "threshold"},
+                           {"sensor": "gamma", "onset_s": pytest.approx(stale["p"], abs=DT / 2), "end_s": None,
+                            "cause": "dropout"}]
+    for s in ("p", "delta"):
+        assert ev[s] == [{"sensor": s, "onset_s": pytest.approx(stale[s], abs=DT / 2), "end_s": None,
+                          "cause": "dropout"}]
+    assert summary["active"] == {"gamma": True, "p": True, "delta": True}
     # every sample up to the kill: the offline f_hat and flags, tick by tick
     recs = [json.loads(x) for x in lines.getvalue().splitlines()]
-    assert len(recs) == summary["ticks"] == summary["sent"] and summary["send_errors"] == 0
+    assert len(recs) == summary["ticks"] == summary["sent"] // 2 and summary["send_errors"] == 0   # FTC_DIAG, FTC_STATE
     t = np.array([r["t"] for r in recs])
     k_off = np.round(off.t / DT).astype(int)
     k_live = np.round(t / DT).astype(int)
@@ -172,6 +181,9 @@ def test_real_time_replay_equals_the_offline_diagnosis_and_a_killed_replayer_giv
     np.testing.assert_allclose([x["fhat_gamma"] for x in d], fh[:, 0], rtol=0, atol=0.6e-4)
     assert [bool(x["flag_gamma"]) for x in d] == list(fl[:, 0])
     assert not any(x["dropout_p"] for x in d[:i_live[-1] + 1]) and d[-1]["dropout_p"] == 1
+    st = _decode(db, "FTC_STATE", diag)
+    assert len(st) == summary["ticks"] and [x["state_counter"] for x in st[:300]] == list(range(256)) + list(range(44))
+    assert [bool(x["active_p"]) for x in st] == [r["active"]["p"] for r in recs]
     assert summary["latency"]["n"] > 2000 and summary["latency"]["p50_us"] < 5000
 
 
@@ -192,14 +204,45 @@ def test_garbage_frames_are_counted_and_the_loop_goes_on(window):
     assert s["frames"]["unknown_id"] == 1 and s["unknown_ids"] == ["0x7FF"]
     assert s["frames"]["malformed"] == 1 and s["malformed_by_message"] == {"IMU_RATES": 1}
     assert s["channels"]["sensors.gamma"]["malformed"] == 1 and s["channels"]["sensors.gamma"]["dropped"] == 1
-    assert s["events"] == [{"sensor": "gamma", "onset_s": pytest.approx(2.2), "cause": "dropout"},
-                           {"sensor": "p", "onset_s": pytest.approx(2.2), "cause": "dropout"}]
+    assert s["events"] == [{"sensor": "gamma", "onset_s": pytest.approx(2.2), "end_s": pytest.approx(2.201),
+                            "cause": "dropout"},
+                           {"sensor": "p", "onset_s": pytest.approx(2.2), "end_s": pytest.approx(2.201),
+                            "cause": "dropout"}]
+    assert s["faulty"] == ["gamma", "p"] and s["active"] == {"gamma": False, "p": False, "delta": False}
     assert s["flags"]["delta"] is None
     # the loop went on to the last frame, every sample event-driven (no frame missing)
     assert s["t_first"] == pytest.approx(T0) and s["t_last"] == pytest.approx(2.499)
     assert s["ticks_by_deadline"] == 0
-    assert s["ticks"] == round((s["t_last"] - s["t_first"]) / DT) + 1 == s["sent"]
+    assert s["ticks"] == round((s["t_last"] - s["t_first"]) / DT) + 1 == s["sent"] // 2
     assert "1 unknown id, 1 malformed" in mon.summary_text()
+
+
+def test_a_gap_then_a_fault_live_gives_the_offline_timeline(window):
+    """The window without IMU frames (gamma, p) for 60 ms at 2.5 s, then S1's gain fault of gamma
+    at 4 s, on a bus faster than real time: the monitor's events are the offline diagnosis' of the
+    same frames (theory §4.6.1: the same tracker, fed per tick), the dropouts end when the frames
+    come back and gamma's fault is a new event; FTC_DIAG keeps the latch, FTC_STATE the state."""
+    script = window["script"]
+    frames = [f for f in window["frames"] if not (f.arbitration_id == 0x100 and 2.5 <= f.timestamp < 2.56)]
+    path = script.write_can_log(window["path"].with_name("s1_gap.log"), frames, "candump")
+    off = diagnose_log(path, MAP)
+    clock = FakeClock(frames[0].timestamp)
+    bus = ListBus(frames, clock)
+    mon = Monitor(bus, MAP, dt=DT, clock=clock)
+    s = mon.run(duration=frames[-1].timestamp - frames[0].timestamp)       # to the last frame, as offline
+    key = ("sensor", "onset_s", "end_s", "cause")
+    assert [{k: e[k] for k in key} for e in off.events] == s["events"]
+    assert [(e["sensor"], e["cause"], e["end_s"] is None) for e in s["events"]] == [
+        ("gamma", "dropout", False), ("p", "dropout", False), ("gamma", "threshold", True)]
+    assert 0.055 <= s["events"][0]["end_s"] - s["events"][0]["onset_s"] <= 0.06
+    assert s["events"][2]["onset_s"] == pytest.approx(window["sim"].flag_times[0], abs=DT / 2)
+    assert s["verdicts"]["p"].startswith("p: healthy, dropout 2.50") and s["faulty"] == ["gamma", "p"]
+    assert "sensors: gamma: dropout 2.50" in mon.summary_text() and "latched: gamma, p" in mon.summary_text()
+    db = load_dbc(DBC)
+    diag, st = _decode(db, "FTC_DIAG", bus.sent), _decode(db, "FTC_STATE", bus.sent)
+    assert len(diag) == len(st) == s["ticks"]
+    k = round((3.0 - s["t_first"]) / DT)                         # after the gap, before the fault
+    assert diag[k]["flag_p"] == 1 and st[k]["active_p"] == 0 and st[-1]["active_gamma"] == 1
 
 
 def test_ftc_publishes_the_corrected_command(window):
@@ -222,8 +265,8 @@ def test_ftc_publishes_the_corrected_command(window):
     recs = [json.loads(x) for x in lines.getvalue().splitlines()]
     assert len(recs) == -(-s["ticks"] // 10) + 1        # every 10th sample and the one where gamma latches
     assert [r for r in recs if "events" in r][0]["events"] == [{"sensor": "gamma", "onset_s": pytest.approx(4.021),
-                                                                "cause": "threshold"}]
-    assert all(set(r) >= {"t", "tick", "fhat", "flags", "dropouts", "u"} for r in recs)
+                                                                "end_s": None, "cause": "threshold"}]
+    assert all(set(r) >= {"t", "tick", "fhat", "flags", "active", "dropouts", "u"} for r in recs)
 
 
 def test_monitor_command_line_on_a_virtual_bus(window):
@@ -238,9 +281,14 @@ def test_monitor_command_line_on_a_virtual_bus(window):
     lines = [json.loads(x) for x in out.splitlines()]
     summary = lines[-1]["summary"]
     assert summary["stopped_by"] == "duration" and summary["frames"]["received"] == len(sent) > 500
-    # a line every 5 samples and at each latch (the dropouts once the replayer has stopped)
-    assert summary["ticks"] > 290 and [e["cause"] for e in summary["events"]] == ["dropout"] * 3
-    assert -(-summary["ticks"] // 5) <= len(lines) - 1 <= -(-summary["ticks"] // 5) + 3
+    # a line every 5 samples and at each start or end of an event (the dropouts once the replayer has
+    # stopped, and those of a replayer thread stalled by a busy machine, which end when its frames come)
+    ev = summary["events"]
+    assert summary["ticks"] > 290 and {e["cause"] for e in ev} == {"dropout"}
+    assert [(e["sensor"], e["end_s"]) for e in ev[-3:]] == [("gamma", None), ("p", None), ("delta", None)]
+    assert all(e["end_s"] is not None for e in ev[:-3])
+    changes = len({e["onset_s"] for e in ev}) + len({e["end_s"] for e in ev[:-3]})
+    assert -(-summary["ticks"] // 5) <= len(lines) - 1 <= -(-summary["ticks"] // 5) + changes
     assert lines[0]["t"] == pytest.approx(T0) and lines[0]["flags"] == {"gamma": False, "p": False, "delta": False}
     assert err.splitlines()[0].startswith("forklift-ftc monitor: listening on virtual")
     assert err.splitlines()[-1].startswith(f"monitor: {summary['ticks']} ticks of dt = 0.001 s")
@@ -276,5 +324,10 @@ def test_bad_monitor_inputs(tmp_path):
     nodiag.write_text(DBC.read_text().replace("FTC_DIAG", "OTHER_DIAG"))
     assert_one_line_error(*run_cli(base + ["--interface", "virtual", "--dt", "1e-3", "--dbc", nodiag]),
                           r"nodiag.dbc: defines no message 'FTC_DIAG'", "monitor")
+    # FTC_STATE is optional (a DBC without it: no state frames), but one that names other sensors is an error
+    badstate = tmp_path / "badstate.dbc"
+    badstate.write_text(DBC.read_text().replace("active_p", "active_q"))
+    assert_one_line_error(*run_cli(base + ["--interface", "virtual", "--dt", "1e-3", "--dbc", badstate]),
+                          r"badstate.dbc: message FTC_STATE has no signal\(s\) \['active_p'\]", "monitor")
     assert_one_line_error(*run_cli(base + ["--interface", "virtual", "--dt", "1e-3", "--every", "0"]),
                           r"every must be >= 1", "monitor")

@@ -63,13 +63,21 @@ class Diagnosis:
         return timeline(self.rule, self.t, self.f_hat, self.J, self.missing)
 
     def to_dataframe(self):
-        """A pandas DataFrame indexed by t with ``fhat_<sensor>`` and ``flag_<sensor>`` columns."""
+        """A pandas DataFrame indexed by t with ``fhat_<sensor>``, ``flag_<sensor>`` (latched),
+        ``active_<sensor>`` (an event of the timeline active, where it has one), ``rho_<sensor>``
+        and ``J_<sensor>`` columns."""
         import pandas as pd
 
+        from ..runtime.events import active_mask
+
+        timed = self.rule is not None and self.J is not None and self.missing is not None
+        act = active_mask(self.events, self.sensors, self.t) if timed else None
         cols = {}
         for j, s in enumerate(self.sensors):
             cols[f"fhat_{s}"] = self.f_hat[:, j]
             cols[f"flag_{s}"] = self.flags[:, j].astype(bool)
+            if act is not None:
+                cols[f"active_{s}"] = act[:, j]
             cols[f"rho_{s}"] = self.rho[:, j]
             if self.J is not None:
                 cols[f"J_{s}"] = self.J[:, j]
