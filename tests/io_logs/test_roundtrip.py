@@ -58,8 +58,8 @@ def test_exact_formats_replay_the_simulation_to_the_sample(example_logs, s1_runs
 
 def test_jittered_csv_report_counts_what_was_done(example_logs):
     """The jittered CSV: rows swapped (reordered), single rows missing (held, not dropouts), 50 ms
-    without sideslip (a dropout of the unmonitored beta: NaN, no flag), a latency < 0.4 dt (all
-    channels one sample late: the flag 1 ms after the simulation's)."""
+    without sideslip (a dropout of the unmonitored beta: NaN, no flag), a latency < 0.4 dt (less
+    than dt / 2: each row is its own sample's, rule 4, and the flag is the simulation's)."""
     d = diagnose_log(example_logs["files"]["csv"], LOGS / "csv.toml")
     ch = d.report.channels
     assert ch["sensors.gamma"]["reordered"] == 20 and ch["sensors.gamma"]["dropped"] == 0
@@ -68,7 +68,7 @@ def test_jittered_csv_report_counts_what_was_done(example_logs):
     assert np.isnan(d.y[:, 1]).sum() == ch["sensors.beta"]["dropped"]
     assert ch["sensors.gamma"]["log_unit"] == "deg/s" and ch["sensors.gamma"]["plant_unit"] == "rad/s"
     assert ch["sensors.delta_dot"]["log_unit"] == "rad/s"
-    assert d.flag_times["gamma"] == pytest.approx(example_logs["flag_times"]["gamma"] + DT, abs=1e-9)
+    assert d.flag_times["gamma"] == pytest.approx(example_logs["flag_times"]["gamma"], abs=1e-9)
 
 
 def test_can_log_delays_and_sign(example_logs, s1_runs):

@@ -125,11 +125,19 @@ def test_jitter_rate_and_order():
     t = k * 1e-3 + rng.uniform(-0.3e-3, 0.3e-3, k.size)
     t[0] = 0.0
     _, v, rep = _grid({"y": (t, k)}, sensors={"y"})
-    late = t > k * 1e-3                                     # picked one grid time later
-    assert rep.channels["y"]["dropped"] == 0
-    assert rep.channels["y"]["held"] == rep.channels["y"]["superseded"] >= 1
-    assert np.all(np.abs(v["y"][:190] - k[:190]) <= 1)
-    assert late.any()
+    late = t > k * 1e-3                                     # stamped after their grid time ...
+    assert late.sum() > 50
+    assert rep.channels["y"]["dropped"] == rep.channels["y"]["held"] == rep.channels["y"]["superseded"] == 0
+    np.testing.assert_array_equal(v["y"], k[:v["y"].size])  # ... and still their grid time's (rule 4)
+    # a faster channel: its record nearest to each grid time (the earlier of two equally near),
+    # never one dt/2 or more after it
+    tf = np.arange(8) * 0.3e-3                              # 0, 0.3, ..., 2.1 ms
+    _, v, rep = _grid({"y": (tf, np.arange(8))}, sensors={"y"})
+    assert list(v["y"]) == [0, 3, 7] and rep.channels["y"]["superseded"] == 5
+    _, v, _ = _grid({"y": ([0.0, 0.0007, 0.0013, 0.002], [0, 1, 2, 3])}, sensors={"y"})
+    assert list(v["y"]) == [0, 1, 3]                        # 0.3 ms before and after 1 ms: the earlier
+    _, v, _ = _grid({"y": ([0.0, 0.0004, 0.0015, 0.002], [0, 1, 2, 3])}, sensors={"y"})
+    assert list(v["y"]) == [0, 1, 3]                        # 1.5 ms is dt/2 after 1 ms: not held there
     # records in the wrong order: sorted and counted; strict: an error naming the record
     t2 = np.array([0.0, 0.001, 0.003, 0.002, 0.004])
     _, v, rep = _grid({"y": (t2, [0, 1, 3, 2, 4])}, sensors={"y"})

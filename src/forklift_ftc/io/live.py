@@ -13,29 +13,43 @@ diagnosis of the same frames.
 
 **Sample clock.**  The first tick is the first grid time at which every mapped channel has a
 record (rule 3; if a channel has none ``start_timeout`` s after the first frame, the ticks start
-without it and it is a dropout).  Tick ``k`` runs as soon as every mapped channel has delivered a
-record newer than ``t_{k-1}`` (its sample for this tick: the tick is *event*-driven and follows the
-bus), or else when the bus clock passes ``t_k + lag`` (a *deadline* tick: a frame is missing).
-At the tick, each channel holds its last record at or before ``t_k``, and a record older than
-the timeout is a dropout: NaN for a sensor (the observer holds the last good sample and flags a
-monitored sensor at once, theory §4.6), the last value for an input (counted ``stale``) —
-:class:`~forklift_ftc.io.resample.HoldRule`, the offline rule itself.  The bus clock is the
-monitor's ``clock`` less the smallest (receive time - frame timestamp) seen so far.
+without it and it is a dropout).  At tick ``k`` each channel holds the record that rule 4 of
+:mod:`~forklift_ftc.io.resample` gives ``t_k`` offline: the one nearest to ``t_k`` of its last
+record at or before ``t_k`` and its first one after (when that is less than ``dt / 2`` after
+``t_k``); a record older than the timeout is a dropout: NaN for a sensor (the observer holds the
+last good sample and flags a monitored sensor at once, theory §4.6), the last value for an input
+(counted ``stale``) — :class:`~forklift_ftc.io.resample.HoldRule`, the offline rule itself.  Tick
+``k`` runs as soon as that choice is settled for every channel (an *event* tick): a channel is
+settled once a record after ``t_k`` has arrived (frames of one message arrive in timestamp order),
+or once its next record cannot change the choice: each message's period ``P`` is learned from
+its bus timestamps (the median of its last 64 intervals, so a lost frame does not move it) with
+a jitter tolerance ``J`` (1.5 times the largest deviation of those intervals from ``P``, at least
+0.05 ``P``, 0.1 ``P`` over its first 16 intervals), its next record is due at ``newest + P - J`` at the earliest, and if that is
+``dt / 2`` or more after ``t_k``, or no nearer to ``t_k`` than the newest record, the newest
+record is the choice.  So a message slower than dt (an IMU at 100 Hz on a 5 ms grid) is held at
+the ticks between its frames without waiting for its next one, and a message at the grid's rate
+settles the tick with the frame of the sample, whether its jitter stamps it just before or just
+after ``t_k``.  Until a message has 2 intervals (its first 3 frames) its ticks wait for a
+record after ``t_k``.  A tick whose channels are not settled when the bus clock passes ``t_k + lag``
+runs then (a *deadline* tick: a frame is missing, e.g. a lost or late frame, a silent channel).
+The bus clock is the monitor's ``clock`` less the smallest (receive time - frame timestamp) seen
+so far.
 
 **Defects never stop the loop.**  A frame of an id the DBC does not define is counted
 (``unknown_id``); a frame of a mapped message whose length is not the DBC's, or that does not
 decode, is counted (``malformed``) and is a record without a value: a dropout of its sensors at the
 tick that holds it (its inputs keep their last good value); a missing frame is a held sample and,
-past the timeout, a dropout; a frame that arrives after its tick ran is counted ``late`` (and is
-held from the next tick on if it is the newest).  All counts are in :meth:`Monitor.summary`.
+past the timeout, a dropout; a frame that arrives after its tick ran and that rule 4 gives to that
+tick or an earlier one (at or before it, or after it and nearer than the record it held) is
+counted ``late`` (there the live sample can differ from the offline one; the record is held
+from the next tick on if it is the newest).  All counts are in :meth:`Monitor.summary`.
 
 **Outputs per tick.**  One frame of the DBC's diagnostic message (default ``FTC_DIAG``: signals
 ``fhat_<sensor>``, ``flag_<sensor>``, optional ``dropout_<sensor>`` and ``diag_counter``), with
 ``ftc=True`` one frame of the command message (default ``FTC_CMD``: ``cmd_<input>``, optional
 ``cmd_counter``), then one JSON line (every ``every``-th tick and every tick at which a flag
-latches) to ``lines``.  Differences from the offline rule: a message faster than dt gives its
-first record of a tick's interval to the event-driven tick (offline: the last), and a frame later
-than ``lag`` is held one tick late.
+latches) to ``lines``.  The latency (:meth:`Monitor.latency`) is from the receipt of the newest
+frame a tick looked at (the records it held or compared) to its diagnostic frame sent.
 """
 
 from __future__ import annotations
@@ -89,6 +103,48 @@ class _Channel:
     offset: float
     delay: float
     sensor: bool
+    frame_id: int
+
+
+class _Rate:
+    """The record period of one message, learned from its bus timestamps: the median of the last
+    :attr:`WINDOW` intervals between successive frames (a lost frame, a double interval, does not
+    move it) and the jitter tolerance, 1.5 times the largest deviation from it of the intervals
+    within a factor 1.5 of it, at least :attr:`FLOOR` of the period (:attr:`EARLY_FLOOR` while
+    fewer than :attr:`EARLY` intervals are known).  Known after :attr:`MIN` intervals."""
+
+    WINDOW = 64
+    MIN = 2
+    EVERY = 4
+    FLOOR = 0.05
+    EARLY = 16
+    EARLY_FLOOR = 0.1
+
+    __slots__ = ("last", "intervals", "n", "period", "tolerance")
+
+    def __init__(self):
+        self.last = None
+        self.intervals = deque(maxlen=self.WINDOW)
+        self.n = 0
+        self.period = None
+        self.tolerance = None
+
+    def add(self, ts: float) -> None:
+        last = self.last
+        if last is not None and ts <= last:
+            return                                   # out of order or a repeat: no interval
+        self.last = ts
+        if last is None:
+            return
+        self.intervals.append(ts - last)
+        self.n += 1
+        if self.n >= self.MIN and (self.n <= self.EARLY or self.n % self.EVERY == 0):
+            iv = sorted(self.intervals)
+            mid = len(iv) // 2
+            p = iv[mid] if len(iv) % 2 else 0.5 * (iv[mid - 1] + iv[mid])
+            dev = max((abs(d - p) for d in iv if 0.5 * p < d < 1.5 * p), default=0.0)
+            self.period = p
+            self.tolerance = max(1.5 * dev, (self.FLOOR if self.n > self.EARLY else self.EARLY_FLOOR) * p)
 
 
 class Monitor:
@@ -106,8 +162,8 @@ class Monitor:
         :func:`forklift_ftc.io.field.diagnose_log` (default: the paper's S1 design).
     ftc : run the scenario's controller (ISMC) and publish its command.
     timeout : a held record older than this is a dropout [s] (default the map's, else 2.5 dt).
-    lag : a tick whose frames are not all there runs at ``t_k + lag`` on the bus clock [s]
-        (default: the timeout).
+    lag : a tick whose records are not all settled (a frame missing) runs at ``t_k + lag`` on the
+        bus clock [s] (default: the timeout).
     start_timeout : bus seconds after the first frame after which the ticks start without the
         channels that have sent nothing (default 1 s).
     out_bus : where the diagnostic frames go (default ``bus``); ``publish=False``: nowhere.
@@ -162,7 +218,8 @@ class Monitor:
             names_of = plant.sensor_names if sensor else plant.input_names
             ch = _Channel(key=r.spec.key, role=r.spec.role, target=r.spec.target,
                           index=list(names_of).index(r.spec.target), signal=s.name, sign=r.spec.sign,
-                          factor=r.factor, scale=r.spec.scale, offset=r.spec.offset, delay=r.spec.delay, sensor=sensor)
+                          factor=r.factor, scale=r.spec.scale, offset=r.spec.offset, delay=r.spec.delay, sensor=sensor,
+                          frame_id=m.frame_id)
             self._by_id.setdefault(m.frame_id, (m, []))[1].append(len(self._ch))
             self._ch.append(ch)
         self._known_ids = {m.frame_id for m in self.db.messages}
@@ -228,11 +285,11 @@ class Monitor:
 
     def _reset_state(self):
         C = len(self._ch)
-        self._pending = [deque() for _ in range(C)]
-        self._cur_t = [None] * C
-        self._cur_v = [math.nan] * C
-        self._cur_used = [False] * C
+        self._pending = [deque() for _ in range(C)]     # records [t, v, perf, used] after the current one
+        self._cur = [None] * C                          # the last record at or before the last tick
+        self._used_t = [None] * C                       # the time of the record the last tick held
         self._newest = [-math.inf] * C
+        self._rates = {fid: _Rate() for fid in self._by_id}
         self._first = [None] * C
         self.counts = {ch.key: dict.fromkeys(_COUNTS, 0) for ch in self._ch}
         self.frames = {"received": 0, "decoded": 0, "unknown_id": 0, "malformed": 0, "other": 0, "error": 0,
@@ -291,6 +348,7 @@ class Monitor:
                 self.unknown_ids.add(int(msg.arbitration_id))
             return
         m, chans = entry
+        self._rates[msg.arbitration_id].add(ts)
         data = bytes(msg.data)
         vals = None
         if len(data) == m.length:
@@ -320,11 +378,11 @@ class Monitor:
             else:
                 v = ch.sign * ch.factor * (ch.scale * float(vals[ch.signal]) + ch.offset)
             cnt["records"] += 1
-            if self._k_done is not None and self.rule.at_or_before(t, self._k_done * self.dt):
+            if self._k_done is not None and self._late(c, t):
                 cnt["late"] += 1
                 fr["late"] += 1
             pend = self._pending[c]
-            rec = (t, v, perf)
+            rec = [t, v, perf, False]
             if pend and t < pend[-1][0]:
                 cnt["reordered"] += 1
                 i = len(pend)
@@ -351,55 +409,104 @@ class Monitor:
             start = max(f for f in self._first if f is not None)
         self._k = self._k_first = self.rule.first_tick(start)
 
+    def _late(self, c, t) -> bool:
+        """A record of channel ``c`` at ``t`` that rule 4 gives to the last tick run, or to one before
+        it (it is at or before that tick, or after it and nearer than the record the tick held)."""
+        t_k = self._k_done * self.dt
+        if self.rule.at_or_before(t, t_k):
+            return True
+        used = self._used_t[c]
+        if used is not None and used > t_k:        # the tick held the first record after t_k
+            return t < used
+        return bool(self.rule.ahead(t, -math.inf if used is None else used, t_k))
+
+    def _complete(self, c, t_k) -> bool:
+        """Whether no record of channel ``c`` that rule 4 could hold at ``t_k`` is still to come:
+        one after ``t_k`` has arrived, or the channel's next record, due one period after its newest
+        at the earliest (less the jitter tolerance), is ``dt / 2`` or more after ``t_k`` or no nearer
+        to it than the newest (module docstring, *sample clock*)."""
+        newest = self._newest[c]
+        rule = self.rule
+        if newest > t_k + rule.eps:
+            return True
+        rate = self._rates[self._ch[c].frame_id]
+        if rate.period is None or newest == -math.inf:
+            return False
+        due = newest + rate.period - rate.tolerance
+        return due >= rule.ahead_limit(t_k) or due - t_k + rule.eps >= t_k - newest
+
     def _ready(self, k):
-        prev = (k - 1) * self.dt
-        eps = self.rule.eps
-        if all(n > prev + eps for n in self._newest):
+        t_k = k * self.dt
+        if all(self._complete(c, t_k) for c in range(len(self._ch))):
             return "event"
         now = self.bus_time()
-        if now is not None and now >= k * self.dt + self.lag:
+        if now is not None and now >= t_k + self.lag:
             return "deadline"
         return None
 
-    def _tick(self, k, cause):
-        t_k = k * self.dt
+    def _take(self, t_k) -> float:
+        """Rule 4 at ``t_k`` for every channel: its held record's value into y / u, the counts;
+        returns the receive time (perf_counter) of the newest record the tick looked at (-inf: none)."""
         rule = self.rule
         y, u = self._y, self._u
+        key = rule.search_key(t_k)
+        limit = rule.ahead_limit(t_k)
         newest_recv = -math.inf
         for c, ch in enumerate(self._ch):
             cnt = self.counts[ch.key]
             pend = self._pending[c]
-            while pend and rule.at_or_before(pend[0][0], t_k):
-                t, v, pr = pend.popleft()
-                if self._cur_t[c] is None or t >= self._cur_t[c]:
-                    if self._cur_t[c] is not None and not self._cur_used[c]:
+            cur = self._cur[c]
+            while pend and pend[0][0] <= key:
+                r = pend.popleft()
+                if r[2] > newest_recv:
+                    newest_recv = r[2]
+                if cur is None or r[0] >= cur[0]:
+                    if cur is not None and not cur[3]:
                         cnt["superseded"] += 1
-                    self._cur_t[c], self._cur_v[c], self._cur_used[c] = t, v, False
-                    if pr > newest_recv:
-                        newest_recv = pr
+                    cur = r
                 else:
                     cnt["superseded"] += 1           # older than the record held already
-            tc = self._cur_t[c]
-            if tc is None:
+            self._cur[c] = cur
+            rec = cur
+            if pend and pend[0][0] < limit:          # the first record after t_k: held if nearer
+                nxt = pend[0]
+                if nxt[2] > newest_recv:
+                    newest_recv = nxt[2]
+                if rule.ahead(nxt[0], -math.inf if cur is None else cur[0], t_k):
+                    i = 1
+                    while i < len(pend) and pend[i][0] == nxt[0]:
+                        i += 1                       # of equal times, the later record
+                    rec = pend[i - 1]
+            if rec is None:
                 cnt["missing"] += 1
                 val = math.nan if ch.sensor else 0.0
-            elif rule.stale(tc, t_k):
-                if ch.sensor:
-                    val = math.nan
-                else:
-                    val = self._cur_v[c]
-                    cnt["stale"] += 1
+                self._used_t[c] = None
             else:
-                val = self._cur_v[c]
-                if self._cur_used[c]:
-                    cnt["held"] += 1
-            self._cur_used[c] = True
+                if rule.stale(rec[0], t_k):
+                    if ch.sensor:
+                        val = math.nan
+                    else:
+                        val = rec[1]
+                        cnt["stale"] += 1
+                else:
+                    val = rec[1]
+                    if rec[3]:
+                        cnt["held"] += 1
+                rec[3] = True
+                self._used_t[c] = rec[0]
             if ch.sensor:
                 if val != val:
                     cnt["dropped"] += 1
                 y[ch.index] = val
             else:
                 u[ch.index] = val
+        return newest_recv
+
+    def _tick(self, k, cause):
+        t_k = k * self.dt
+        y = self._y
+        u = self._u
+        newest_recv = self._take(t_k)
         rt = self.runtime
         before = rt.flags.copy()
         if not self.ftc:
@@ -548,7 +655,8 @@ class Monitor:
         return {s: (None if not np.isfinite(ft[j]) else float(ft[j])) for j, s in enumerate(self.sensors)}
 
     def latency(self) -> dict:
-        """Frame received -> diagnostic frame sent [us] over the event-driven ticks: n, p50, p99, max."""
+        """Frame received -> diagnostic frame sent [us] over the event-driven ticks (from the newest
+        frame the tick looked at): n, p50, p99, max."""
         if not self._lat:
             return {"n": 0, "p50_us": None, "p99_us": None, "max_us": None}
         a = np.asarray(self._lat) * 1e6

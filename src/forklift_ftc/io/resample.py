@@ -13,10 +13,15 @@ The rule (:func:`resample`), per channel:
    earliest record of all mapped channels becomes t = 0 (``time_origin`` in the report).
 3. **Grid.**  ``t_k = k dt`` for the k >= 0 from the first grid time at which every mapped
    channel has a record to the last grid time at or before the last record of any channel.
-4. **Hold.**  The value at ``t_k`` is the last record at or before ``t_k`` (to 1e-6 dt, or to
-   the float64 resolution of absolute clock times where that is coarser).  A grid
-   time that reuses the record of the grid time before is ``held``; records that no grid time
-   picks (several within one step: a log faster than ``dt``) are ``superseded``.
+4. **Hold.**  The value at ``t_k`` is the record nearest to ``t_k``: the last record at or
+   before ``t_k``, unless the first record after ``t_k`` is nearer and less than ``dt / 2`` after
+   it (of two equally near, the earlier; times to 1e-6 dt, or to the float64 resolution of
+   absolute clock times where that is coarser).  A channel at the grid's rate whose timestamps
+   jitter by less than ``dt / 2`` thus gives each grid time its own record (a frame stamped
+   0.3 ms after its sample time is that sample's, not the next one's), a faster channel its
+   record nearest to ``t_k``, and a slower one its last record, held until the next one is
+   nearer.  A grid time that reuses the record of the grid time before is ``held``; records that
+   no grid time picks (several within one step: a log faster than ``dt``) are ``superseded``.
 5. **Timeout.**  A record older than ``timeout`` (default ``2.5 dt``) at ``t_k`` is a dropout: NaN
    for a sensor (``dropped``; the observer holds the last good sample and flags the sensor,
    theory §4.6), for an input the record is still held (the observer needs a finite u) and counted
@@ -89,13 +94,39 @@ class HoldRule:
         return int(np.floor((end + self.eps) / self.dt))
 
     def search_key(self, t_grid):
-        """Rule 4: a record at ``t`` is held at grid time ``t_grid`` when ``t <= search_key(t_grid)``
+        """Rule 4: a record at ``t`` is at or before grid time ``t_grid`` when ``t <= search_key(t_grid)``
         (the last such record: ``searchsorted(times, search_key(t_grid), side="right") - 1``)."""
         return t_grid + self.eps
 
     def at_or_before(self, t_record, t_grid):
-        """Rule 4: the record at ``t_record`` is available at ``t_grid``."""
+        """Rule 4: the record at ``t_record`` is at or before ``t_grid``."""
         return t_record <= self.search_key(t_grid)
+
+    def ahead_limit(self, t_grid):
+        """Rule 4: a record after ``t_grid`` can be held there only when it is before this time
+        (less than ``dt / 2`` after ``t_grid``, to ``eps``)."""
+        return t_grid + 0.5 * self.dt - self.eps
+
+    def ahead(self, t_next, t_prev, t_grid):
+        """Rule 4: the first record after ``t_grid``, at ``t_next``, is held at ``t_grid`` instead of
+        the last record at or before it, at ``t_prev`` (``-inf``: none): it is less than ``dt / 2``
+        after ``t_grid`` and nearer to it (an equally near one loses: the earlier wins)."""
+        return (t_next < self.ahead_limit(t_grid)) & (t_next - t_grid + self.eps < t_grid - t_prev)
+
+    def pick(self, times, t_grid):
+        """Rule 4 on a sorted array of record times: the index of the record held at each ``t_grid``
+        (the later of equal times), ``-1`` where no record is at or before ``t_grid`` and none after
+        it counts."""
+        times = np.asarray(times, dtype=float)
+        n = times.size
+        idx = np.searchsorted(times, self.search_key(t_grid), side="right") - 1
+        nxt = np.minimum(idx + 1, n - 1)
+        prev = np.where(idx >= 0, times[np.maximum(idx, 0)], -np.inf)
+        use = (idx + 1 < n) & self.ahead(times[nxt], prev, t_grid)
+        if np.any(use):
+            last_equal = np.searchsorted(times, times[nxt], side="right") - 1
+            idx = np.where(use, last_equal, idx)
+        return idx
 
     def stale(self, t_record, t_grid):
         """Rule 5: the record held at ``t_grid`` is older than the timeout (a dropout for a sensor)."""
@@ -208,14 +239,14 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
     sens = set(sensors)
     out = {}
     for name, (ts, vs) in sorted_ch.items():
-        idx = np.searchsorted(ts, rule.search_key(tg), side="right") - 1      # >= 0: every channel has started
+        idx = rule.pick(ts, tg)                 # >= 0: every channel has started
         age = tg - ts[idx]
         stale = rule.stale(ts[idx], tg)
         val = vs[idx].copy()
         held = np.zeros(K, dtype=bool)
         held[1:] = idx[1:] == idx[:-1]
         held &= ~stale
-        in_range = int(np.count_nonzero(rule.at_or_before(ts, tg[-1])) - np.count_nonzero(ts < ts[idx[0]]))
+        in_range = int(idx[-1] + 1 - np.searchsorted(ts, ts[idx[0]], side="left"))
         used = int(np.unique(idx).size)
         st = stats[name]
         if name in sens:
