@@ -190,7 +190,8 @@ def main(argv=None) -> int:
         out.update(live_events=ev_live, events_equal=same, received=summary["frames"]["received"],
                    late=summary["frames"]["late"], ticks=summary["ticks"],
                    ticks_by_deadline=summary["ticks_by_deadline"], latency_us=summary["latency"],
-                   latency_over_1ms=int(np.count_nonzero(lat > 1.0)), latency_largest_ms=[round(x, 2) for x in lat[-5:]],
+                   latency_over_1ms=int(np.count_nonzero(lat > 1.0)),
+                   latency_largest_ms=[round(float(x), 2) for x in lat[-5:]],
                    per_sample=compare(off, recs))
     print(json.dumps(out, indent=2))
     return 0

@@ -83,6 +83,9 @@ def test_no_tick_waits_for_the_slower_message_and_live_equals_offline(multirate)
     assert [(e["sensor"], e["cause"]) for e in s["events"]] == [(e["sensor"], e["cause"]) for e in off.events]
     assert [e["onset_s"] for e in s["events"]] == pytest.approx([e["onset_s"] for e in off.events], abs=1e-9)
     assert {e["sensor"] for e in off.events} >= {"gamma", "p"}          # the IMU gap: dropouts
+    for key, c in off.report.channels.items():                           # the IMU held every other sample
+        assert (s["channels"][key]["held"], s["channels"][key]["dropped"]) == (c["held"], c["dropped"]), key
+    assert off.report.channels["sensors.gamma"]["held"] > 50
     # no tick waits: each diagnostic frame goes out before the bus passes its sample time by the
     # jitter (the old rule waited for the IMU's next frame, 5 ms later, on every other sample);
     # only the first samples, while the messages' periods are learned, and the gap's (by deadline) wait

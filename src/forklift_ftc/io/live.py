@@ -11,9 +11,9 @@ them (rule 2: absolute clock times, above 1e6 s, start at 0 with the first mappe
 ones, a replayed log's, are used as they are), so the grid ``t_k = k dt`` is that of an offline
 diagnosis of the same frames.
 
-**Sample clock.**  The first tick is the first grid time at which every mapped channel has a
-record (rule 3; if a channel has none ``start_timeout`` s after the first frame, the ticks start
-without it and it is a dropout).  At tick ``k`` each channel holds the record that rule 4 of
+**Sample clock.**  The first tick is the first grid time at which every mapped channel has a record
+(rule 3; if a channel has none ``start_timeout`` s after the first frame, the ticks start without
+it and it is a dropout).  At tick ``k`` each channel holds the record that rule 4 of
 :mod:`~forklift_ftc.io.resample` gives ``t_k`` offline: the one nearest to ``t_k`` of its last
 record at or before ``t_k`` and its first one after (when that is less than ``dt / 2`` after
 ``t_k``); a record older than the timeout is a dropout: NaN for a sensor (the observer holds the
@@ -21,19 +21,19 @@ last good sample and flags a monitored sensor at once, theory §4.6), the last v
 (counted ``stale``) — :class:`~forklift_ftc.io.resample.HoldRule`, the offline rule itself.  Tick
 ``k`` runs as soon as that choice is settled for every channel (an *event* tick): a channel is
 settled once a record after ``t_k`` has arrived (frames of one message arrive in timestamp order),
-or once its next record cannot change the choice: each message's period ``P`` is learned from
-its bus timestamps (the median of its last 64 intervals, so a lost frame does not move it) with
-a jitter tolerance ``J`` (1.5 times the largest deviation of those intervals from ``P``, at least
-0.05 ``P``, 0.1 ``P`` over its first 16 intervals), its next record is due at ``newest + P - J`` at the earliest, and if that is
-``dt / 2`` or more after ``t_k``, or no nearer to ``t_k`` than the newest record, the newest
-record is the choice.  So a message slower than dt (an IMU at 100 Hz on a 5 ms grid) is held at
-the ticks between its frames without waiting for its next one, and a message at the grid's rate
-settles the tick with the frame of the sample, whether its jitter stamps it just before or just
-after ``t_k``.  Until a message has 2 intervals (its first 3 frames) its ticks wait for a
-record after ``t_k``.  A tick whose channels are not settled when the bus clock passes ``t_k + lag``
-runs then (a *deadline* tick: a frame is missing, e.g. a lost or late frame, a silent channel).
-The bus clock is the monitor's ``clock`` less the smallest (receive time - frame timestamp) seen
-so far.
+or once its next record cannot change the choice: each message's period ``P`` is learned from its
+bus timestamps (the median of its last 64 intervals, so a lost frame does not move it) with a
+jitter tolerance ``J`` (1.5 times the largest deviation of those intervals from ``P``, at least
+0.05 ``P``, 0.1 ``P`` over its first 16 intervals); its next record is due at ``newest + P - J`` at
+the earliest, and if that is ``dt / 2`` or more after ``t_k``, or no nearer to ``t_k`` than the
+newest record, the newest record is the choice.  So a message slower than dt (an IMU at 100 Hz on a
+5 ms grid) is held at the ticks between its frames without waiting for its next one, and a message
+at the grid's rate settles the tick with the frame of the sample, whether its jitter stamps it just
+before or just after ``t_k``.  Until a message has 2 intervals (its first 3 frames) its ticks wait
+for a record after ``t_k``.  A tick whose channels are not settled when the bus clock passes
+``t_k + lag`` runs then (a *deadline* tick: a frame is missing, e.g. a lost or late frame, a silent
+channel).  The bus clock is the monitor's ``clock`` less the smallest (receive time - frame
+timestamp) seen so far.
 
 **Defects never stop the loop.**  A frame of an id the DBC does not define is counted
 (``unknown_id``); a frame of a mapped message whose length is not the DBC's, or that does not
