@@ -706,11 +706,6 @@ class _Gen:
         m, p, q = self.m, self.p, self.q
         npr = K.par_size(p, m)
         ons = [self.val(self.P("par", i * npr + K.PAR_ON), "pon") for i in range(q)]
-        for i in range(q):
-            e_i = self.P("par", i * npr + K.PAR_EPS)
-            if ons[i] == "0.0" and not (_is_literal(e_i) and float(e_i) == 0.0):
-                raise ParameterError("the decision smoothing of theory §4.13 (an observer designed for a log, "
-                                     "design_for_log) runs in the scalar engine: use engine='scalar'")
         if off or all(o == "0.0" for o in ons):
             for i in range(q):
                 self.sW("fd", i, fh[i])
