@@ -25,8 +25,9 @@ def test_format_gives_the_simulations_events(example_logs, fmt, tmp_path):
     sim_flag = example_logs["flag_times"]
     assert sim_flag["gamma"] is not None and sim_flag["p"] is None and sim_flag["delta"] is None
     out = tmp_path / "out"
+    # the figures and report.html: tests/io_logs/test_report_and_types.py
     code, stdout, err = run_cli(["diagnose", "--log", example_logs["files"][fmt], "--signals", LOGS / MAP_OF[fmt],
-                                 "--out", out, "--json"])
+                                 "--out", out, "--json", "--no-figures"])
     assert code == 0, err
     verdict = json.loads(stdout)
     assert verdict["format"] == fmt and verdict["dt"] == DT
