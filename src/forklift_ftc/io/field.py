@@ -2,8 +2,9 @@
 
 log file --read_log--> channels --signal map--> plant units --resample--> uniform (y, u) on dt
 --design_observer(dt), diagnose--> f_hat, flags (latched), the event timeline (theory §4.6.1,
-each event with a type guess, :mod:`forklift_ftc.io.fault_type`), verdict; :meth:`LogDiagnosis.write`: CSV / Parquet of the run,
-verdict JSON, figures and a self-contained HTML page (:mod:`forklift_ftc.io.report`).
+each event with a type guess, :mod:`forklift_ftc.io.fault_type`), verdict;
+:meth:`LogDiagnosis.write`: CSV / Parquet of the run, verdict JSON, figures and a self-contained
+HTML page (:mod:`forklift_ftc.io.report`).
 """
 
 from __future__ import annotations

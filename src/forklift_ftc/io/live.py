@@ -43,9 +43,9 @@ of the same frames.
 ``FTC_STATE``: ``active_<sensor>``, an event of the timeline active, optional ``state_counter``),
 with ``ftc=True`` one frame of the command message (default ``FTC_CMD``: ``cmd_<input>``, optional
 ``cmd_counter``), then one JSON line (every ``every``-th tick and every tick at which an event
-starts or ends: ``flags`` the latch, ``active`` the timeline's state) to ``lines``.  Differences from the offline rule: a message faster than dt gives its
-first record of a tick's interval to the event-driven tick (offline: the last), and a frame later
-than ``lag`` is held one tick late.
+starts or ends: ``flags`` the latch, ``active`` the timeline's state) to ``lines``.  Differences
+from the offline rule: a message faster than dt gives its first record of a tick's interval to the
+event-driven tick (offline: the last), and a frame later than ``lag`` is held one tick late.
 """
 
 from __future__ import annotations
@@ -217,8 +217,8 @@ class Monitor:
         self._cmd = (self._out_message(ddb, where, cmd_message, [f"cmd_{u}" for u in plant.input_names],
                                        ["cmd_counter"]) if ftc else None)
         self._state_msg = (self._out_message(ddb, where, state_message, [f"active_{s}" for s in self.sensors],
-                                         ["state_counter"])
-                       if state_message in {m.name for m in ddb.messages} else None)
+                                             ["state_counter"])
+                           if state_message in {m.name for m in ddb.messages} else None)
         self.clock = clock
         self.lines = lines
         self.every = every
@@ -451,7 +451,7 @@ class Monitor:
         if self.ftc:
             rec["u"] = {n: float(rt.u[j]) for j, n in enumerate(self.plant.input_names)}
         if changed:
-            rec["events"] = [self.events[ev.index] for ev in changed]
+            rec["events"] = [dict(self.events[ev.index]) for ev in changed]
         self.last = rec
         if self.lines is not None and (changed or (self.ticks - 1) % self.every == 0):
             try:

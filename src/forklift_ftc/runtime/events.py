@@ -134,7 +134,8 @@ def _slowest_time_constant(observer) -> float:
     aug, L = getattr(observer, "aug", None), getattr(observer, "L", None)
     if aug is None or L is None:
         return 0.0
-    ev = np.linalg.eigvals(np.asarray(aug.Ab, dtype=float) - np.asarray(L, dtype=float) @ np.asarray(aug.Cb, dtype=float))
+    Ab, Cb = np.asarray(aug.Ab, dtype=float), np.asarray(aug.Cb, dtype=float)
+    ev = np.linalg.eigvals(Ab - np.asarray(L, dtype=float) @ Cb)
     rate = float(np.min(np.abs(ev.real))) if ev.size else math.inf
     return 1.0 / rate if rate > 0 and math.isfinite(rate) else 0.0
 
