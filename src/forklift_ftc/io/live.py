@@ -278,8 +278,8 @@ class Monitor:
         self._cmd = (self._out_message(ddb, where, cmd_message, [f"cmd_{u}" for u in plant.input_names],
                                        ["cmd_counter"]) if ftc else None)
         self._state_msg = (self._out_message(ddb, where, state_message, [f"active_{s}" for s in self.sensors],
-                                         ["state_counter"])
-                       if state_message in {m.name for m in ddb.messages} else None)
+                                             ["state_counter"])
+                           if state_message in {m.name for m in ddb.messages} else None)
         self.clock = clock
         self.lines = lines
         self.every = every
@@ -562,7 +562,7 @@ class Monitor:
         if self.ftc:
             rec["u"] = {n: float(rt.u[j]) for j, n in enumerate(self.plant.input_names)}
         if changed:
-            rec["events"] = [self.events[ev.index] for ev in changed]
+            rec["events"] = [dict(self.events[ev.index]) for ev in changed]
         self.last = rec
         if self.lines is not None and (changed or (self.ticks - 1) % self.every == 0):
             try:
