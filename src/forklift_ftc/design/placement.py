@@ -20,10 +20,14 @@ the iteration then ends at a different gain (cross gains of a dedicated observer
    this keeps the modes on the state axes, the decoupled gain), and a second time from
    ``x_j = P_j w_j``, ``w_j`` column j of the orthonormal DCT-II matrix (a fixed dense basis).
    The better conditioned result is kept (the axis start on a tie to 1e-6).
-4. **Iteration** (Kautsky-Nichols-Van Dooren "method 0", the rank-one update that maximises
+4. **Iteration** (Kautsky-Nichols-Van Dooren "method 0", the update that maximises
    ``|det X|`` over one column at a time): ``x_j <- P_j y_j / ||P_j y_j||`` with ``y_j`` the unit
-   normal of the span of the other columns; for a complex pair the partner is ``conj(x_j)``.
-   Sweeps run until no column moves by more than ``tol`` (default 1e-12) or ``maxiter``.
+   normal of the span of the other columns; a complex pair ``(x_j, conj(x_j))`` is updated as one,
+   by the exact maximiser over ``S_j`` with the other columns fixed (a 2 x 2 determinant, a
+   Hermitian eigenproblem: :func:`_pair_update`).
+   Sweeps run until no column moves by more than ``tol`` (default 1e-12) or by more than the
+   rounding of the update itself (``16 eps cond(X)``: an ill-conditioned X stalls there), or
+   ``maxiter``.
    The iteration runs from two fixed starts (below) and keeps the better conditioned X.
 5. **Gain.**  ``M = X diag(l) X^-1`` (real for a conjugate-closed set), ``K = B^+ (A - M)``, so
    ``eig(A - B K) = {l_j}`` with eigenvectors ``X`` as well conditioned as the iteration reached.
@@ -85,7 +89,8 @@ def place(A, B, poles, *, name: str = "pole placement", tol: float = 1e-12, maxi
     name : str
         What is being placed, for error messages.
     tol, maxiter : float, int
-        Stop when no eigenvector turns by more than ``tol`` in a sweep, or after ``maxiter`` sweeps.
+        Stop when no eigenvector turns by more than ``tol`` (or ``16 eps cond(X)``) in a sweep, or
+        after ``maxiter`` sweeps.
 
     Returns
     -------
@@ -228,6 +233,39 @@ def _complexify(Pj, x):
     return z / np.linalg.norm(z)
 
 
+def _basis(Pj):
+    """An orthonormal basis of the range of the orthogonal projector ``Pj``."""
+    w, V = np.linalg.eigh(0.5 * (Pj + Pj.conj().T))
+    return V[:, w > 0.5]
+
+
+def _pair_update(Nj, others):
+    """The eigenvector ``x`` in ``S_j`` (projector ``Pj``) of a complex pole that maximises
+    ``|det [others, x, conj(x)]|`` with the other columns fixed (they are conjugate-closed).
+
+    With ``q1, q2`` a real orthonormal basis of the complement of ``span(others)`` (real: that span
+    is conjugate-closed), the determinant is ``det(others' block) * (a conj(b) - conj(a) b)`` with
+    ``a = q1^T x``, ``b = q2^T x``, i.e. ``2 |Im(a conj(b))|``.  For ``x = N c`` (``N`` an
+    orthonormal basis ``Nj`` of ``S_j``, ``||c|| = 1``) this is ``2 |c^H H c|`` with the Hermitian
+    ``H = (G - G^H) / 2j``, ``G = g2^H g1``, ``g_k = q_k^T N``: the optimum is the eigenvector of ``H``
+    of the largest ``|eigenvalue|`` (unique up to a phase, which cancels in ``X diag(l) X^-1``).
+    A rank-one update of one column at a time (the real-pole step) cannot do this: the normal of
+    the other columns includes ``conj(x)`` itself and a real-spanned ``S_j`` (an input of full rank)
+    then keeps the pair nearly parallel (cond 1e11 - 1e13 where any orthonormal pair would do)."""
+    n = Nj.shape[0]
+    if others.shape[1]:
+        Qc = np.linalg.qr(others, mode="complete")[0][:, -2:]    # complement of span(others)
+        q = np.linalg.svd(np.hstack([Qc.real, Qc.imag]), full_matrices=False)[0][:, :2]   # its real basis
+    else:
+        q = np.eye(n)
+    g1, g2 = q[:, 0] @ Nj, q[:, 1] @ Nj
+    G = np.outer(g2.conj(), g1)
+    H = (G - G.conj().T) / 2j
+    h, Vh = np.linalg.eigh(0.5 * (H + H.conj().T))
+    k = int(np.argmax(np.abs(h)))
+    return Nj @ Vh[:, k]
+
+
 def _knv(Ps, X, partner, tol, maxiter):
     """KNV method 0 sweeps from X; returns (X, sweeps, converged)."""
     n = X.shape[0]
@@ -237,13 +275,17 @@ def _knv(Ps, X, partner, tol, maxiter):
     for j in range(n):
         if partner[j] is not None and partner[j] < j:
             X[:, j] = X[:, partner[j]].conj()
+    Ns = [None if partner[j] is None else _basis(Ps[j]) for j in range(n)]
     for sweep in range(1, maxiter + 1):
         turn = 0.0
         for j in range(n):
             if partner[j] is not None and partner[j] < j:
                 continue
-            Q, _ = np.linalg.qr(np.delete(X, j, axis=1), mode="complete")
-            x = Ps[j] @ Q[:, -1]
+            if partner[j] is None:
+                Q, _ = np.linalg.qr(np.delete(X, j, axis=1), mode="complete")
+                x = Ps[j] @ Q[:, -1]
+            else:
+                x = _pair_update(Ns[j], np.delete(X, [j, partner[j]], axis=1))
             nx = np.linalg.norm(x)
             if nx <= 1e-12:
                 continue
@@ -254,6 +296,7 @@ def _knv(Ps, X, partner, tol, maxiter):
             X[:, j] = x
             if partner[j] is not None:
                 X[:, partner[j]] = x.conj()
-        if turn <= tol:
+        # the turn cannot fall below the rounding of the normals, about eps cond(X)
+        if turn <= tol or turn <= 16 * np.finfo(float).eps * np.linalg.cond(X):
             return X, sweep, True
     return X, maxiter, False

@@ -1,0 +1,219 @@
+"""The design defaults on plants the project has never seen: one plant-sensor case checked end to
+end, and the seeded random-plant sweep (theory §4.7, §5.7-§5.9; ``docs/any_plant.md``,
+``scripts/anyplant_sweep.py``).
+
+:func:`check_case` takes a plant, a monitored sensor and a sample time and, with no tuning
+argument:
+
+1. runs :func:`~forklift_ftc.design.checks.check_existence`; where it fails the case is
+   *infeasible* (no observer of this kind exists) and nothing else is asked;
+2. designs the observer and the controller by their defaults.  A :class:`DesignError` is a
+   *structural refusal* where it proves that no design of this form exists (the faulty-loop
+   diagnosis "no controller of this form exists": a mode the remaining sensors cannot detect);
+   any other refusal fails the case;
+3. simulates the closed loop (ISMC) with a constant bias on the monitored sensor from ``t_f``,
+   and the fault-free loop without FTC as the baseline, with reference steps from 0 s.  The times
+   follow the designed loop, not the plant: ``tau = 1 / sigma`` with ``sigma`` the slowest decay
+   rate of the observer error system and of the nominal loop ``A - B K_tot`` (both continuous),
+   ``t_f = 8 tau``, ``T_r = t_f + 12 tau``, horizon ``T_r + 25 tau`` (at most ``max_steps``
+   samples; the case says when that bound shortened it).  The reference ``r`` (steps from 0 s on
+   every input) is the least-norm input direction that gives the monitored sensor a steady-state
+   output (where it has no DC gain, the direction of the largest), scaled so that the outputs'
+   fault-free peak is 1 (a first fault-free run measures it): the bias of ``bias = 0.1`` sensor
+   units is then a tenth of the signals' scale and ``J = 0.02`` below it, whatever the plant;
+4. passes when (a) the steady-state reconstruction error (last 20 % of the time after the
+   fault) is at most 2 % of the bias, (b) the flag falls in ``(t_f, T_r)``, (c) the monitored
+   output recovers after ``T_r`` (``Metrics.t_recover_s``: within 5 % of its fault-free peak up to
+   the horizon) and (d) the loop stays bounded: the largest state deviation from the baseline
+   over the last fifth of the run is no larger than over the fifth before it (or below 1e-6 of
+   the baseline's peak).
+
+:func:`sweep` runs every sensor of every plant of
+:func:`~forklift_ftc.models.random_plants.random_plants`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .design.checks import check_existence
+from .design.controller import design_controller
+from .design.observer import design_observer
+from .errors import DesignError
+from .faults import Bias
+from .metrics import evaluate
+from .sim.scenario import Scenario, Step
+from .sim.simulate import simulate
+
+#: refusal texts that prove no design of this form exists (module text, step 2)
+STRUCTURAL_REFUSALS = ("no controller of this form exists",)
+
+
+@dataclass(frozen=True)
+class CaseVerdict:
+    """One plant and monitored sensor (module text).
+
+    Attributes
+    ----------
+    plant : str, sensor : str, n : int, m : int, p : int, dt : float
+    verdict : str        "pass", "infeasible", "refused (structural)" or "FAIL"
+    why : str            the failed existence checks, the refusal, or what failed ("" on a pass)
+    figures : dict       err (relative), flag_delay_s, t_recover_s, growth, t_f, T_r, horizon,
+                         loop (the faulty-loop method), source (x_c), wall_s
+    """
+
+    plant: str
+    sensor: str
+    n: int
+    m: int
+    p: int
+    dt: float
+    verdict: str
+    why: str = ""
+    figures: dict = field(default_factory=dict)
+
+    @property
+    def feasible(self) -> bool:
+        """The existence check passed (the case counts in the pass rate)."""
+        return self.verdict != "infeasible"
+
+    @property
+    def passed(self) -> bool:
+        """A pass or a structural refusal."""
+        return self.verdict in ("pass", "refused (structural)")
+
+
+def _reference(plant, ctrl, s: int) -> np.ndarray:
+    """The reference of the module text (step 3), shape (m,)."""
+    G = -plant.C @ np.linalg.solve(ctrl.As, ctrl.Bs)              # y_ss = G r
+    g = G[s]
+    if np.linalg.norm(g) > 1e-3 * np.linalg.norm(G, 2):
+        return g / float(g @ g)
+    _, _, Vt = np.linalg.svd(G)
+    r = Vt[0]
+    return r / float(np.abs(G @ r).max())
+
+
+def check_case(plant, sensor, *, dt: float, bias: float = 0.1, max_steps: int = 400_000) -> CaseVerdict:
+    """Check one plant-sensor case end to end (module text).
+
+    Parameters
+    ----------
+    plant : LinearPlant
+    sensor : str or int          the monitored sensor
+    dt : float                   sample time [s]
+    bias : float                 the constant sensor bias [sensor unit]
+    max_steps : int              most samples of one run
+
+    Returns
+    -------
+    CaseVerdict
+    """
+    t0 = time.perf_counter()
+    s = plant.sensor_index(sensor)
+    name = plant.sensor_names[s]
+    head = dict(plant=plant.name, sensor=name, n=plant.n_states, m=plant.n_inputs, p=plant.n_sensors, dt=dt)
+    ex = check_existence(plant, [name])
+    if not ex.passed:
+        return CaseVerdict(**head, verdict="infeasible", why="; ".join(c.name for c in ex.failed()))
+    try:
+        obs = design_observer(plant, [name], dt=dt)
+        ctrl = design_controller(plant, monitored=[name], T_r=1.0, dt=dt)
+    except DesignError as exc:
+        text = str(exc)
+        structural = any(k in text for k in STRUCTURAL_REFUSALS)
+        return CaseVerdict(**head, verdict="refused (structural)" if structural else "FAIL",
+                           why=f"design refused [{exc.condition}]: {text}",
+                           figures={"wall_s": time.perf_counter() - t0})
+    sig_obs = -float(np.real(obs.report.quantities["achieved_poles"]).max())
+    sig_loop = -float(np.linalg.eigvals(plant.A - plant.B @ ctrl.K_tot).real.max())
+    tau = 1.0 / min(sig_obs, sig_loop)
+    t_f, T_r = 8.0 * tau, 20.0 * tau
+    horizon = 45.0 * tau
+    capped = horizon / dt > max_steps
+    if capped:
+        horizon = max_steps * dt
+        t_f, T_r = horizon * 8.0 / 45.0, horizon * 20.0 / 45.0
+    t_f, T_r, horizon = (round(v / dt) * dt for v in (t_f, T_r, horizon))
+    import dataclasses
+
+    ctrl = dataclasses.replace(ctrl, T_r=T_r)
+    fig = {"t_f": t_f, "T_r": T_r, "horizon": horizon, "horizon_capped": capped, "source": ctrl.state_source,
+           "loop": ctrl.report.quantities.get("faulty_loop_synthesis", {}).get("method", "pole placement").split(" (")[0]}
+
+    def scenario(r, faults):
+        steps = tuple(Step(0.0, math.inf, float(r[j]), channel=j) for j in range(plant.n_inputs))
+        return Scenario(plant=plant, faults=faults, monitored=(name,), dt=dt, horizon=horizon, theta=None,
+                        T_r=T_r, reference=steps)
+
+    r = _reference(plant, ctrl, s)
+    try:                                             # the outputs' fault-free peak set to 1
+        for _ in range(3):                           # a reference too large for the +-1e6 state limit: smaller
+            base = simulate(scenario(r, ()).fault_free(), observer=obs, controller=ctrl.with_variant("noftc"))
+            if base.status == "ok":
+                break
+            r = r * 1e-4
+        peak_y = float(np.abs(base.y).max()) if base.status == "ok" else math.nan
+        if base.status == "ok" and np.isfinite(peak_y) and peak_y > 0:
+            r = r / peak_y
+            base = simulate(scenario(r, ()).fault_free(), observer=obs, controller=ctrl.with_variant("noftc"))
+        res = simulate(scenario(r, (Bias(name, bias, start=t_f),)), observer=obs, controller=ctrl)
+    except DesignError as exc:                       # simulate's loop check (estimate source)
+        fig["wall_s"] = time.perf_counter() - t0
+        return CaseVerdict(**head, verdict="FAIL", why=f"loop check refused [{exc.condition}]: {exc}", figures=fig)
+    fig["wall_s"] = time.perf_counter() - t0
+    if base.status != "ok":
+        return CaseVerdict(**head, verdict="FAIL", why=f"fault-free run {base.status}", figures=fig)
+    if res.status != "ok":
+        return CaseVerdict(**head, verdict="FAIL", why=f"run {res.status}", figures=fig)
+    t = res.t
+    late = t >= horizon - 0.2 * (horizon - t_f)
+    err = float(np.abs(res.f_hat[late, 0] - bias).max() / bias)
+    flag = float(res.flag_times[0])
+    ev = evaluate(res, base)
+    dev = np.abs(res.x - base.x)
+    peak = np.abs(base.x).max(axis=0)
+    last, before = t >= horizon - 0.2 * horizon, (t >= horizon - 0.4 * horizon) & (t < horizon - 0.2 * horizon)
+    d_last = (dev[last] / np.maximum(peak, 1e-300)).max()
+    d_before = (dev[before] / np.maximum(peak, 1e-300)).max()
+    growth = float(d_last / d_before) if d_before > 0 else (0.0 if d_last == 0 else math.inf)
+    bounded = d_last <= max(d_before, 1e-6)
+    fig.update(err=err, flag_delay_s=flag - t_f, t_recover_s=ev.t_recover_s, growth=growth)
+    why = []
+    if not err <= 0.02:
+        why.append(f"steady-state reconstruction error {100 * err:.3g} % > 2 %")
+    if not (np.isfinite(flag) and t_f < flag < T_r):
+        why.append(f"flag at {flag:.4g} s not in (t_f, T_r) = ({t_f:.4g}, {T_r:.4g}) s")
+    if ev.t_recover_s is None:
+        why.append("no recovery after T_r (the monitored output is still off its fault-free path at the horizon)")
+    if not bounded:
+        why.append(f"the deviation grows {growth:.3g}x over the last fifth of the run")
+    return CaseVerdict(**head, verdict="FAIL" if why else "pass", why="; ".join(why), figures=fig)
+
+
+def sweep(seed: int = 0, count: int = 200, *, progress=None) -> list[CaseVerdict]:
+    """Every sensor of every plant of ``random_plants(seed, count)`` through :func:`check_case`.
+
+    Parameters
+    ----------
+    seed, count : int
+    progress : callable, optional   called with each CaseVerdict as it is made
+
+    Returns
+    -------
+    list of CaseVerdict
+    """
+    from .models.random_plants import random_plants
+
+    out = []
+    for rp in random_plants(seed, count):
+        for name in rp.plant.sensor_names:
+            v = check_case(rp.plant, name, dt=rp.dt)
+            out.append(v)
+            if progress is not None:
+                progress(v)
+    return out
