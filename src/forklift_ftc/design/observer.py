@@ -361,7 +361,7 @@ def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dic
     L = np.vstack([G1 - L_ES @ G2, G2])                       # (n+p, p)
     P2 = np.eye(p) / (2 * kappa)                              # step 6
     Q1 = 2 * a_f ** 2 * plant.C.T @ P2 @ P2 @ plant.C + np.eye(n)
-    P1 = sla.solve_continuous_lyapunov(A11.T, -Q1)           # A11^T P1 + P1 A11 = -Q1
+    P1 = lyapunov_balanced(A11, Q1)                           # A11^T P1 + P1 A11 = -Q1
     P = T.T @ sla.block_diag(P1, P2) @ T
     P = 0.5 * (P + P.T)
     D = aug.Fb.T @ P @ aug.Cb.T                               # (q, p)
@@ -377,15 +377,17 @@ def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dic
     cert = np.linalg.norm(P @ aug.Fb - aug.Cb.T @ D.T)
     Qm = -(Ao.T @ P + P @ Ao)
     lam_min_Q = float(np.linalg.eigvalsh(0.5 * (Qm + Qm.T)).min())
-    lam_min_P = float(np.linalg.eigvalsh(P).min())
+    margin_P, margin_Q = certificate_margins(A11, P1, P2, plant.C, a_f=a_f, kappa=kappa)
     g = dt * (kappa + a_f * rho_max / delta)
     scale = max(1.0, np.abs(wanted).max())
     checks += [
         Check("eig(Ab - L Cb) = Lambda_o + {-kappa}", pole_err <= 1e-6 * scale, pole_err,
               "max |achieved - requested| <= 1e-6 |pole|", "§4.3 step 6"),
         Check("P Fb = Cb^T D^T", cert <= 1e-8 * max(1.0, np.linalg.norm(P)), cert, "norm <= 1e-8 ||P||", "§4.3 step 6"),
-        Check("P > 0", lam_min_P > 0, lam_min_P, "> 0", "§4.3 step 6"),
-        Check("Lyapunov: (Ab-LCb)^T P + P (Ab-LCb) < 0", lam_min_Q > 0, lam_min_Q, "lambda_min(Q) > 0", "§4.3 step 6"),
+        Check("P > 0", margin_P > 0, margin_P, "> 0 (lambda_min of diag(P1, P2) equilibrated, T^-T P T^-1)",
+              "§4.3 step 6"),
+        Check("Lyapunov: (Ab-LCb)^T P + P (Ab-LCb) < 0", margin_Q > 0, margin_Q,
+              "lambda_min(Q) > 0 (of T^-T Q T^-1 equilibrated)", "§4.3 step 6"),
     ]
     rate_check, max_dt = _rate_check(plant, aug, L, dt=dt, kappa=kappa, rho_min=rho_min, delta=delta,
                                      hard=check_rate)
@@ -576,6 +578,49 @@ def _design_observer_B(plant: LinearPlant, aug: AugmentedSystem, *, dt, alpha, d
                           eps_l=eps_l, eta=eta, rho0=rho0, rho_min=rho_min, rho_max=rho_max, J=J, T_d=T_d,
                           theta_mode=int(theta_mode), fhat_mode=fhat_mode, dt=dt, kappa=kappa_eff, report=report,
                           method="B")
+
+
+def lyapunov_balanced(A: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """``P`` with ``A^T P + P A = -Q``, solved on the balanced ``A_b = T^-1 A T`` (``T`` diagonal,
+    powers of two, LAPACK's balancing without permutation) and mapped back, ``P = T^-1 P_b T^-1``
+    (exact scalings).  Bartels-Stewart is accurate relative to ``||P||``: on a badly scaled ``A``
+    (states 2^10 apart) the small diagonal entries of ``P`` came out negative, here they do not."""
+    _, (t, _) = sla.matrix_balance(A, permute=False, separate=True)   # A_b = T^-1 A T, T = diag(t)
+    Ab = A * t[None, :] / t[:, None]
+    Pb = sla.solve_continuous_lyapunov(Ab.T, -(Q * t[:, None] * t[None, :]))   # P_b = T P T
+    P = Pb / t[:, None] / t[None, :]
+    return 0.5 * (P + P.T)
+
+
+def _equilibrated_min(M: np.ndarray) -> float:
+    """``lambda_min`` of the symmetric ``M`` scaled to a unit diagonal (``D^-1/2 M D^-1/2``, D = diag M):
+    its sign is that of ``lambda_min(M)`` (a congruence), its size does not depend on the units of
+    the states; -1 where a diagonal entry is not positive."""
+    M = 0.5 * (M + M.T)
+    d = np.diag(M)
+    if not np.all(d > 0):
+        return -1.0
+    r = 1.0 / np.sqrt(d)
+    return float(np.linalg.eigvalsh(M * r[:, None] * r[None, :]).min())
+
+
+def certificate_margins(A11, P1, P2, C, *, a_f: float, kappa: float) -> tuple[float, float]:
+    """The margins of Algorithm A's certificate, ``P > 0`` and ``Q = -(Ao^T P + P Ao) > 0``, in the
+    coordinates of step 3 (theory §4.3), where ``P`` is ``diag(P1, P2)`` and the error system
+    ``[[A11, 0], [a_f C, -kappa I]]``; each is ``lambda_min`` of the matrix equilibrated to a unit
+    diagonal, so positive exactly where the certificate holds (a congruence by the unit triangular
+    ``T`` keeps the inertia, Sylvester) and independent of the state units.
+
+    Why not in the original coordinates: ``P = T^T diag(P1, P2) T`` has a condition number of order
+    ``||L_ES||^2 cond(P1)``, and where ``L_ES`` is large its computed smallest eigenvalue is rounding
+    (a 3-state plant with modes from 0.05 to 28 rad/s and states 1e4 apart: ``-1.5e-10`` for a ``P``
+    positive definite by construction).
+    """
+    n, p = P1.shape[0], P2.shape[0]
+    PT = sla.block_diag(P1, P2)
+    AT = np.block([[A11, np.zeros((n, p))], [a_f * C, -kappa * np.eye(p)]])
+    QT = -(AT.T @ PT + PT @ AT)
+    return _equilibrated_min(PT), _equilibrated_min(QT)
 
 
 def discrete_error_radius(plant: LinearPlant, aug: AugmentedSystem, L: np.ndarray, dt: float) -> float:
