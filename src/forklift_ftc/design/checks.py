@@ -8,11 +8,38 @@ import scipy.linalg as sla
 from .report import Check
 
 
+def balanced_pair(A: np.ndarray, C: np.ndarray, F: np.ndarray | None = None):
+    """``(S A S^-1, C S^-1 [, S F])`` with ``S`` the power-of-two state balancing of
+    :func:`~forklift_ftc.design.defaults.balance`, the rows of C (and the columns of F) scaled to
+    unit norm: the same modes, zeros, ranks and observability, in units where the relative
+    tolerances of the rank tests mean what they say (theory §4.7)."""
+    from .defaults import balance
+
+    A = np.asarray(A, dtype=float)
+    C = np.asarray(C, dtype=float)
+    n = A.shape[0]
+    Fm = np.zeros((n, 0)) if F is None else np.asarray(F, dtype=float)
+    if n == 0:
+        return (A, C) if F is None else (A, C, Fm)
+    sc = balance(A, Fm, C)
+    Ab = A * sc[:, None] / sc[None, :]
+    Cb = C / sc[None, :]
+    r = np.linalg.norm(Cb, axis=1)
+    Cb = Cb / np.where(r > 0, r, 1.0)[:, None]
+    if F is None:
+        return Ab, Cb
+    Fb = Fm * sc[:, None]
+    c = np.linalg.norm(Fb, axis=0)
+    return Ab, Cb, Fb / np.where(c > 0, c, 1.0)[None, :]
+
+
 def obsv_rank(A: np.ndarray, C: np.ndarray) -> int:
-    """Rank of the observability matrix of ``(A, C)`` (SVD, relative tolerance)."""
+    """Rank of the observability matrix of ``(A, C)`` (SVD, relative tolerance, on the
+    :func:`balanced_pair`)."""
     n = A.shape[0]
     if C.shape[0] == 0:
         return 0
+    A, C = balanced_pair(A, C)
     blocks, M = [], C
     for _ in range(n):
         blocks.append(M)
@@ -22,8 +49,10 @@ def obsv_rank(A: np.ndarray, C: np.ndarray) -> int:
 
 
 def unobservable_modes(A: np.ndarray, C: np.ndarray, *, tol: float = 1e-8) -> np.ndarray:
-    """Eigenvalues ``s`` of A with ``rank [sI - A; C] < n`` (PBH test)."""
+    """Eigenvalues ``s`` of A with ``rank [sI - A; C] < n`` (PBH test, on the :func:`balanced_pair`)."""
     n = A.shape[0]
+    if C.shape[0]:
+        A, C = balanced_pair(A, C)
     out = []
     scale = max(1.0, np.linalg.norm(A, 2))
     for s in np.linalg.eigvals(A):
@@ -41,7 +70,9 @@ def invariant_zeros(A: np.ndarray, F: np.ndarray, C: np.ndarray, *, seed: int = 
     The candidates are the finite generalised eigenvalues of the square pencil obtained by
     compressing the outputs with a random orthonormal ``W`` (q x p); each candidate is then kept
     only if the full (non-square) pencil loses rank there (smallest singular value below
-    ``tol * ||pencil||``).  For a square system the compression is the identity.
+    ``tol * ||pencil||``).  For a square system the compression is the identity.  The triple is
+    first balanced (:func:`balanced_pair`): a badly scaled plant gave a spurious zero at 0 (an
+    integrator the healthy sensors do see) against the absolute size of the pencil.
 
     Parameters
     ----------
@@ -53,6 +84,7 @@ def invariant_zeros(A: np.ndarray, F: np.ndarray, C: np.ndarray, *, seed: int = 
     """
     N, q = F.shape
     p = C.shape[0]
+    A, C, F = balanced_pair(A, C, F)          # zeros do not change; the tolerance becomes scale-free
     rng = np.random.default_rng(seed)
     if p == q:
         W = np.eye(p)
@@ -72,7 +104,30 @@ def invariant_zeros(A: np.ndarray, F: np.ndarray, C: np.ndarray, *, seed: int = 
         pen[:N, :N] -= s * np.eye(N)
         if np.linalg.svd(pen, compute_uv=False)[-1] <= tol * scale * max(1.0, abs(s)):
             zeros.append(s)
-    return np.array(zeros, dtype=complex)
+    return _conjugate_closed(np.array(zeros, dtype=complex))
+
+
+def _conjugate_closed(z: np.ndarray) -> np.ndarray:
+    """The zeros of a real system as exact conjugate pairs (each pair replaced by the mean of one
+    member and the other's conjugate; real where the imaginary part is rounding)."""
+    z = z.copy()
+    used = np.zeros(z.size, dtype=bool)
+    for i in range(z.size):
+        if used[i]:
+            continue
+        used[i] = True
+        if abs(z[i].imag) <= 1e-12 * max(1.0, abs(z[i])):
+            z[i] = z[i].real
+            continue
+        d = np.abs(z - z[i].conjugate())
+        d[used] = np.inf
+        j = int(np.argmin(d)) if d.size else -1
+        if j < 0 or not np.isfinite(d[j]) or d[j] > 1e-6 * max(1.0, abs(z[i])):
+            continue
+        m = 0.5 * (z[i] + z[j].conjugate())
+        z[i], z[j] = m, m.conjugate()
+        used[j] = True
+    return z
 
 
 def smo_existence_checks(Ab, Fb, Cb, *, A=None, C_healthy=None) -> list[Check]:

@@ -11,7 +11,7 @@ from ..errors import ArgumentTypeError, DesignError, ParameterError
 from ..models.plant import LinearPlant
 from .augment import resolve_monitored
 from .options import ControllerOptions
-from .placement import place
+from .placement import place, place_default
 from .report import Check, DesignReport
 
 #: ControllerOptions.faulty_loop_synthesis (theory §5.9)
@@ -86,14 +86,21 @@ class ControllerDesign:
         return dataclasses.replace(self, variant=variant)
 
 
-def _place(name: str, A, B, poles, sc=None) -> np.ndarray:
+def _place(name: str, A, B, poles, sc=None, notes=None) -> np.ndarray:
     """Pole-placement gain; with a state scaling ``sc`` it is computed on the balanced pair
-    ``(S A S^-1, S B)`` and mapped back (``K = K_bal S``)."""
+    ``(S A S^-1, S B)`` and mapped back (``K = K_bal S``).  With ``notes`` (a dict: the poles are
+    defaults) the decay-rate Riccati gain replaces an ill-conditioned placement
+    (:func:`~forklift_ftc.design.placement.place_default`) and ``notes[name]`` says why."""
     try:
-        if sc is None:
-            return place(A, B, poles, name=f"{name} pole placement").K
-        Kb = place(A * sc[:, None] / sc[None, :], B * sc[:, None], poles, name=f"{name} pole placement").K
-        return Kb * sc[None, :]
+        Ab, Bb = (A, B) if sc is None else (A * sc[:, None] / sc[None, :], B * sc[:, None])
+        if notes is None:
+            Kb = place(Ab, Bb, poles, name=f"{name} pole placement").K
+        else:
+            res = place_default(Ab, Bb, poles, name=f"{name} pole placement")
+            Kb = res.K
+            if res.method != "pole placement":
+                notes[name] = res.why
+        return Kb if sc is None else Kb * sc[None, :]
     except DesignError as exc:
         raise DesignError(f"{name} pole placement failed for {np.asarray(poles).tolist()}: {exc}",
                           condition=f"{name} pole placement") from None
@@ -211,18 +218,23 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
         error_poles = filled.get("error_poles", error_poles)
         Ss = filled.get("Ss", Ss)
         tracked = filled.get("tracked", tracked)
-    # gains
+    # gains (default poles: the decay-rate Riccati gain where their placement is ill-conditioned)
+    riccati = {}
+    derived_keys = (set(defaults) if str(defaults.get("source", "")).startswith("derived") else set()) | \
+        set(defaults.get("derived", {}))
     if K0 is None and reference_lqr is not None:
         K0 = _lqr("reference_lqr", A, B, reference_lqr)
     elif K0 is None:
-        K0 = _place("reference-model", A, B, _poles("reference_poles", reference_poles, n), sc)
+        K0 = _place("reference-model", A, B, _poles("reference_poles", reference_poles, n), sc,
+                    riccati if "reference_poles" in derived_keys else None)
     else:
         K0 = _gain("K0", K0, m, n)
     As = A - B @ K0
     if K is None and error_lqr is not None:
         K = _lqr("error_lqr", As, B, error_lqr)
     elif K is None:
-        K = _place("error", As, B, _poles("error_poles", error_poles, n), sc)
+        K = _place("error", As, B, _poles("error_poles", error_poles, n), sc,
+                   riccati if "error_poles" in derived_keys else None)
     else:
         K = _gain("K", K, m, n)
     # tracked states and feed-forward
@@ -317,6 +329,8 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
                             {f"{w[0]} x{w[1]:g}": round(w[2], 4) for w in worst}, "max Re eig < 0 for every case",
                             "§5.5", "; ".join(f"sensor {w[0]} at gain {w[1]:g} gives max Re eig {w[2]:+.3f} "
                                               f"(mode {np.round(w[3], 3)}, mostly {w[4]})" for w in bad)))
+    if riccati:
+        defaults = {**defaults, "placement": riccati}
     if synthesis:
         synthesis["error_poles"] = np.sort_complex(eig_err)
         extra["faulty_loop_synthesis"] = synthesis

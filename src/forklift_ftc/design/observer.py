@@ -20,7 +20,7 @@ from .augment import AugmentedSystem, augment
 from .checks import smo_existence_checks
 from .defaults import LEGACY_OBSERVER, OBSERVER_DERIVED, balance, needs_balancing, observer_candidates, observer_values, preset_values
 from .options import ObserverOptions
-from .placement import place
+from .placement import place, place_default
 from .report import Check, DesignReport
 
 THETA_MODES = {0: "known: fed to the observer (default)", 1: "paper-literal: subtract F_S^T H theta from f_hat",
@@ -341,8 +341,15 @@ def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dic
                               condition=c.name, details={"value": c.value})
 
     # --- Algorithm A (§4.3) -----------------------------------------------------------------
+    derived = "poles" in defaults and str(defaults.get("source", "")).startswith("derived")
     try:                                                      # step 2 (canonical placement)
-        res = place(plant.A.T, a_f * C_h.T, poles, name="observer pole placement")
+        if derived:                                           # default poles: Riccati where placing fails
+            res = place_default(plant.A.T, a_f * C_h.T, poles, name="observer pole placement")
+            if res.method != "pole placement":
+                poles = np.asarray(res.poles)
+                defaults = {**defaults, "poles": tuple(np.sort_complex(poles).tolist()), "placement": res.why}
+        else:
+            res = place(plant.A.T, a_f * C_h.T, poles, name="observer pole placement")
     except DesignError as exc:
         raise DesignError(f"observer pole placement failed for poles {poles.tolist()}: {exc}",
                           condition="pole placement") from None

@@ -300,3 +300,115 @@ def _knv(Ps, X, partner, tol, maxiter):
         if turn <= tol or turn <= 16 * np.finfo(float).eps * np.linalg.cond(X):
             return X, sweep, True
     return X, maxiter, False
+
+
+#: a placement whose eigenvector matrix is worse conditioned than this, or whose achieved poles
+#: miss the requested ones by more than ``PLACE_POLE_RTOL`` relative, is replaced by the decay-rate
+#: Riccati gain where the poles are a default (:func:`place_default`)
+PLACE_COND_LIMIT = 1e8
+PLACE_POLE_RTOL = 1e-6
+
+
+@dataclass(frozen=True)
+class DefaultPlacement:
+    """Result of :func:`place_default`.
+
+    Attributes
+    ----------
+    K : ndarray (m, n)       the gain
+    poles : ndarray (n,)     ``eig(A - B K)`` (the requested poles, or where the Riccati gain was
+                             taken, the poles it gives)
+    method : str             "pole placement" or "decay-rate Riccati"
+    why : str                why the Riccati gain was taken ("" for pole placement)
+    cond_X : float           the placement's eigenvector condition number (inf where it refused)
+    """
+
+    K: np.ndarray
+    poles: np.ndarray
+    method: str
+    why: str
+    cond_X: float
+
+
+def _pole_error(A, B, K, poles) -> float:
+    """Largest distance of ``eig(A - B K)`` from ``poles`` (optimal matching), relative to ``max |pole|``."""
+    from scipy.optimize import linear_sum_assignment
+
+    got = np.linalg.eigvals(A - B @ K)
+    want = np.asarray(poles, dtype=complex)
+    cost = np.abs(got[:, None] - want[None, :])
+    r, c = linear_sum_assignment(cost)
+    return float(cost[r, c].max()) / max(1.0, float(np.abs(want).max()))
+
+
+def riccati_gain(A, B, sigma: float, *, name: str = "decay-rate Riccati") -> np.ndarray:
+    """The minimum-energy gain with decay rate ``sigma``: ``K = B^T X`` with ``X`` the stabilising
+    solution of ``(A + sigma I)^T X + X (A + sigma I) - X B B^T X + eps I = 0`` (``eps`` 1e-9 of the
+    scale of ``A``).  Every eigenvalue of ``A - B K`` then has ``Re < -sigma``; a mode already
+    faster than that keeps its place, a slower one is mirrored about ``-sigma`` (so it lands in
+    ``[-2 sigma - Re, -sigma)``): no mode is moved further than the decay rate asks, which keeps
+    the gain and the eigenvector condition small where a prescribed pole set needs a large one.
+
+    Raises
+    ------
+    DesignError
+        The Riccati equation has no stabilising solution (``(A, B)`` not stabilisable at ``sigma``).
+    """
+    import scipy.linalg as sla
+
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    n = A.shape[0]
+    As = A + float(sigma) * np.eye(n)
+    eps = 1e-9 * max(1.0, float(np.linalg.norm(A, 2))) ** 2 / max(float(np.linalg.norm(B, 2)) ** 2, 1e-300)
+    try:
+        X = sla.solve_continuous_are(As, B, eps * np.eye(n), np.eye(B.shape[1]))
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise DesignError(f"{name}: no stabilising Riccati solution at decay rate {sigma:.4g}: {exc}",
+                          condition=name) from None
+    return B.T @ X
+
+
+def place_default(A, B, poles, *, name: str = "pole placement") -> DefaultPlacement:
+    """The gain for default (derived) poles: :func:`place` where it is well conditioned and
+    accurate, else the decay-rate Riccati gain (:func:`riccati_gain`) at the slowest requested decay
+    rate, ``sigma = min |Re(poles)|``.
+
+    A prescribed pole set is a choice of convenience when it is a default: where one input (or one
+    healthy sensor) must move many modes far, its eigenvectors become nearly dependent (cond 1e11
+    and more) and the gain is lost to rounding (poles placed 10-40 rad/s off, or refused).  The
+    Riccati gain asks only for the decay rate, moves no mode further than that needs, and is
+    computed by a backward-stable solver.  It is taken where :func:`place` refuses, where
+    ``cond(X) > PLACE_COND_LIMIT`` or where the achieved poles miss by more than ``PLACE_POLE_RTOL``
+    relative; its own result must reach the decay rate (to 1 %), else the placement's refusal stands.
+    """
+    lam = np.asarray(poles, dtype=complex).ravel()
+    why = ""
+    cond = float("inf")
+    try:
+        res = place(A, B, lam, name=name)
+        cond = res.cond_X
+        err = _pole_error(A, B, res.K, lam)
+        if cond <= PLACE_COND_LIMIT and err <= PLACE_POLE_RTOL:
+            return DefaultPlacement(K=res.K, poles=res.poles, method="pole placement", why="", cond_X=cond)
+        why = (f"the placement's eigenvectors have cond {cond:.3g} > {PLACE_COND_LIMIT:g}" if cond > PLACE_COND_LIMIT
+               else f"the placed poles miss by {err:.3g} relative > {PLACE_POLE_RTOL:g}")
+        refusal = None
+    except DesignError as exc:
+        refusal = exc
+        why = str(exc)
+    sigma = float(np.abs(lam.real).min())
+    try:
+        K = riccati_gain(A, B, sigma, name=name)
+        ev = np.linalg.eigvals(A - B @ K)
+        ok = bool(np.all(np.isfinite(ev))) and float(ev.real.max()) <= -0.99 * sigma
+    except DesignError:
+        ok = False
+    if not ok:
+        if refusal is not None:
+            raise refusal
+        raise DesignError(f"{name}: {why}, and the decay-rate Riccati gain (decay {sigma:.4g}) does not reach its "
+                          "decay rate either: the input reaches some mode too weakly for a gain of this speed",
+                          condition=name)
+    return DefaultPlacement(K=K, poles=ev, method="decay-rate Riccati",
+                            why=f"{why}: the decay-rate Riccati gain (decay {sigma:.4g} 1/s) was taken", cond_X=cond)
