@@ -96,7 +96,7 @@ def _place(name: str, A, B, poles, sc=None, notes=None) -> np.ndarray:
         if notes is None:
             Kb = place(Ab, Bb, poles, name=f"{name} pole placement").K
         else:
-            res = place_default(Ab, Bb, poles, name=f"{name} pole placement")
+            res = place_default(Ab, Bb, poles, name=f"{name} pole placement", rtol=1e-3)
             Kb = res.K
             if res.method != "pole placement":
                 notes[name] = res.why

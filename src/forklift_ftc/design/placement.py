@@ -302,11 +302,10 @@ def _knv(Ps, X, partner, tol, maxiter):
     return X, maxiter, False
 
 
-#: a placement whose eigenvector matrix is worse conditioned than this, or whose achieved poles
-#: miss the requested ones by more than ``PLACE_POLE_RTOL`` relative, is replaced by the decay-rate
-#: Riccati gain where the poles are a default (:func:`place_default`)
-PLACE_COND_LIMIT = 1e8
-PLACE_POLE_RTOL = 1e-6
+#: a placement whose eigenvector matrix is worse conditioned than this (the refusal of :func:`place`),
+#: or whose achieved poles miss the requested ones by more than ``rtol`` relative, is replaced by the
+#: decay-rate Riccati gain where the poles are a default (:func:`place_default`)
+PLACE_COND_LIMIT = 1e12
 
 
 @dataclass(frozen=True)
@@ -369,7 +368,7 @@ def riccati_gain(A, B, sigma: float, *, name: str = "decay-rate Riccati") -> np.
     return B.T @ X
 
 
-def place_default(A, B, poles, *, name: str = "pole placement") -> DefaultPlacement:
+def place_default(A, B, poles, *, name: str = "pole placement", rtol: float = 1e-6) -> DefaultPlacement:
     """The gain for default (derived) poles: :func:`place` where it is well conditioned and
     accurate, else the decay-rate Riccati gain (:func:`riccati_gain`) at the slowest requested decay
     rate, ``sigma = min |Re(poles)|``.
@@ -379,8 +378,9 @@ def place_default(A, B, poles, *, name: str = "pole placement") -> DefaultPlacem
     and more) and the gain is lost to rounding (poles placed 10-40 rad/s off, or refused).  The
     Riccati gain asks only for the decay rate, moves no mode further than that needs, and is
     computed by a backward-stable solver.  It is taken where :func:`place` refuses, where
-    ``cond(X) > PLACE_COND_LIMIT`` or where the achieved poles miss by more than ``PLACE_POLE_RTOL``
-    relative; its own result must reach the decay rate (to 1 %), else the placement's refusal stands.
+    ``cond(X) > PLACE_COND_LIMIT`` or where the achieved poles miss by more than ``rtol`` relative
+    (the observer's contract asks 1e-6, the controller's 1e-3); its own result must reach the decay
+    rate (to 1 %), else the placement's refusal stands.
     """
     lam = np.asarray(poles, dtype=complex).ravel()
     why = ""
@@ -389,10 +389,10 @@ def place_default(A, B, poles, *, name: str = "pole placement") -> DefaultPlacem
         res = place(A, B, lam, name=name)
         cond = res.cond_X
         err = _pole_error(A, B, res.K, lam)
-        if cond <= PLACE_COND_LIMIT and err <= PLACE_POLE_RTOL:
+        if cond <= PLACE_COND_LIMIT and err <= rtol:
             return DefaultPlacement(K=res.K, poles=res.poles, method="pole placement", why="", cond_X=cond)
         why = (f"the placement's eigenvectors have cond {cond:.3g} > {PLACE_COND_LIMIT:g}" if cond > PLACE_COND_LIMIT
-               else f"the placed poles miss by {err:.3g} relative > {PLACE_POLE_RTOL:g}")
+               else f"the placed poles miss by {err:.3g} relative > {rtol:g}")
         refusal = None
     except DesignError as exc:
         refusal = exc
