@@ -384,12 +384,15 @@ def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dic
     cert = np.linalg.norm(P @ aug.Fb - aug.Cb.T @ D.T)
     Qm = -(Ao.T @ P + P @ Ao)
     lam_min_Q = float(np.linalg.eigvalsh(0.5 * (Qm + Qm.T)).min())
-    margin_P, margin_Q = certificate_margins(A11, P1, P2, plant.C, a_f=a_f, kappa=kappa)
+    margin_P, margin_Q = certificate_margins(A11, P1, P2, plant.C, a_f=a_f, kappa=kappa, Q1=Q1)
     g = dt * (kappa + a_f * rho_max / delta)
     scale = max(1.0, np.abs(wanted).max())
+    backward = _pole_backward_error(Ao, wanted) if pole_err > 1e-6 * scale else 0.0
     checks += [
-        Check("eig(Ab - L Cb) = Lambda_o + {-kappa}", pole_err <= 1e-6 * scale, pole_err,
-              "max |achieved - requested| <= 1e-6 |pole|", "§4.3 step 6"),
+        Check("eig(Ab - L Cb) = Lambda_o + {-kappa}", pole_err <= 1e-6 * scale or backward <= 1e-9, pole_err,
+              "max |achieved - requested| <= 1e-6 |pole|, or each requested pole an eigenvalue of Ab - L Cb + E "
+              "with ||E|| <= 1e-9 ||Ab - L Cb|| (where the eigenvalues are too ill-conditioned to be computed "
+              "to 1e-6)", "§4.3 step 6", f"backward error {backward:.3g}"),
         Check("P Fb = Cb^T D^T", cert <= 1e-8 * max(1.0, np.linalg.norm(P)), cert, "norm <= 1e-8 ||P||", "§4.3 step 6"),
         Check("P > 0", margin_P > 0, margin_P, "> 0 (lambda_min of diag(P1, P2) equilibrated, T^-T P T^-1)",
               "§4.3 step 6"),
@@ -611,7 +614,7 @@ def _equilibrated_min(M: np.ndarray) -> float:
     return float(np.linalg.eigvalsh(M * r[:, None] * r[None, :]).min())
 
 
-def certificate_margins(A11, P1, P2, C, *, a_f: float, kappa: float) -> tuple[float, float]:
+def certificate_margins(A11, P1, P2, C, *, a_f: float, kappa: float, Q1=None) -> tuple[float, float]:
     """The margins of Algorithm A's certificate, ``P > 0`` and ``Q = -(Ao^T P + P Ao) > 0``, in the
     coordinates of step 3 (theory §4.3), where ``P`` is ``diag(P1, P2)`` and the error system
     ``[[A11, 0], [a_f C, -kappa I]]``; each is ``lambda_min`` of the matrix equilibrated to a unit
@@ -627,6 +630,14 @@ def certificate_margins(A11, P1, P2, C, *, a_f: float, kappa: float) -> tuple[fl
     PT = sla.block_diag(P1, P2)
     AT = np.block([[A11, np.zeros((n, p))], [a_f * C, -kappa * np.eye(p)]])
     QT = -(AT.T @ PT + PT @ AT)
+    if Q1 is not None:
+        # the plant block of Q_T is Q1 wherever P1 solves its Lyapunov equation to rounding (a
+        # backward-stable solve: the equation of a nearby A11); with a large gain the product
+        # A11^T P1 + P1 A11 itself is all rounding and can come out indefinite
+        R = A11.T @ P1 + P1 @ A11 + Q1
+        rel = np.linalg.norm(R, 2) / (2 * np.linalg.norm(A11, 2) * np.linalg.norm(P1, 2) + np.linalg.norm(Q1, 2))
+        if rel <= 1e-10:
+            QT[:n, :n] = Q1
     return _equilibrated_min(PT), _equilibrated_min(QT)
 
 
@@ -707,6 +718,26 @@ def injection_weight(aug: AugmentedSystem, L: np.ndarray, fhat_mode: str) -> np.
                               condition="DC injection rank")
         return np.linalg.pinv(G)
     return np.linalg.pinv(aug.Cb @ aug.Fb) @ aug.Cb @ (L - aug.Ab @ aug.Cb.T)    # §4.5 general form
+
+
+def _pole_backward_error(M: np.ndarray, wanted: np.ndarray) -> float:
+    """Largest ``sigma_(n-k+1)(M - z I) / max(||M||, |z|)`` over the distinct requested ``z`` of
+    multiplicity k: each requested pole is an eigenvalue (k times) of ``M + E`` with ``||E||`` that
+    fraction of ``||M||``.  What double precision can verify where the eigenvalues of M are too
+    ill-conditioned to be computed close to the requested ones (a large gain)."""
+    nrm = float(np.linalg.norm(M, 2))
+    w = np.asarray(wanted, dtype=complex)
+    done = np.zeros(w.size, dtype=bool)
+    worst = 0.0
+    for i in range(w.size):
+        if done[i]:
+            continue
+        same = np.abs(w - w[i]) <= 1e-9 * max(1.0, abs(w[i]))
+        done |= same
+        k = int(same.sum())
+        sv = np.linalg.svd(M - w[i] * np.eye(M.shape[0]), compute_uv=False)
+        worst = max(worst, float(sv[-k]) / max(nrm, abs(w[i]), 1e-300))
+    return worst
 
 
 def _pole_mismatch(achieved: np.ndarray, wanted: np.ndarray) -> float:

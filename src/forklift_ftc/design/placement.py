@@ -306,6 +306,8 @@ def _knv(Ps, X, partner, tol, maxiter):
 #: or whose achieved poles miss the requested ones by more than ``rtol`` relative, is replaced by the
 #: decay-rate Riccati gain where the poles are a default (:func:`place_default`)
 PLACE_COND_LIMIT = 1e12
+#: how many times :func:`place_default` halves the Riccati decay rate before it gives up
+RICCATI_HALVINGS = 8
 
 
 @dataclass(frozen=True)
@@ -380,7 +382,9 @@ def place_default(A, B, poles, *, name: str = "pole placement", rtol: float = 1e
     computed by a backward-stable solver.  It is taken where :func:`place` refuses, where
     ``cond(X) > PLACE_COND_LIMIT`` or where the achieved poles miss by more than ``rtol`` relative
     (the observer's contract asks 1e-6, the controller's 1e-3); its own result must reach the decay
-    rate (to 1 %), else the placement's refusal stands.
+    rate (to 1 %).  Where no stabilising Riccati solution reaches it (an input that reaches some
+    mode only weakly: a gain of that speed is beyond double precision), the decay rate is halved,
+    up to ``RICCATI_HALVINGS`` times, and the result says so; else the placement's refusal stands.
     """
     lam = np.asarray(poles, dtype=complex).ravel()
     why = ""
@@ -397,18 +401,20 @@ def place_default(A, B, poles, *, name: str = "pole placement", rtol: float = 1e
     except DesignError as exc:
         refusal = exc
         why = str(exc)
-    sigma = float(np.abs(lam.real).min())
-    try:
-        K = riccati_gain(A, B, sigma, name=name)
-        ev = np.linalg.eigvals(A - B @ K)
-        ok = bool(np.all(np.isfinite(ev))) and float(ev.real.max()) <= -0.99 * sigma
-    except DesignError:
-        ok = False
-    if not ok:
-        if refusal is not None:
-            raise refusal
-        raise DesignError(f"{name}: {why}, and the decay-rate Riccati gain (decay {sigma:.4g}) does not reach its "
-                          "decay rate either: the input reaches some mode too weakly for a gain of this speed",
-                          condition=name)
-    return DefaultPlacement(K=K, poles=ev, method="decay-rate Riccati",
-                            why=f"{why}: the decay-rate Riccati gain (decay {sigma:.4g} 1/s) was taken", cond_X=cond)
+    sigma0 = float(np.abs(lam.real).min())
+    for k in range(RICCATI_HALVINGS + 1):
+        sigma = sigma0 / 2 ** k
+        try:
+            K = riccati_gain(A, B, sigma, name=name)
+            ev = np.linalg.eigvals(A - B @ K)
+            ok = bool(np.all(np.isfinite(ev))) and float(ev.real.max()) <= -0.99 * sigma
+        except DesignError:
+            ok = False
+        if ok:
+            halved = f", halved {k} time(s): the input reaches some mode too weakly for more" if k else ""
+            return DefaultPlacement(K=K, poles=ev, method="decay-rate Riccati", cond_X=cond,
+                                    why=f"{why}: the decay-rate Riccati gain (decay {sigma:.4g} 1/s{halved}) was taken")
+    if refusal is not None:
+        raise refusal
+    raise DesignError(f"{name}: {why}, and no decay-rate Riccati gain reaches even {sigma:.4g} 1/s: the input "
+                      "reaches some mode too weakly", condition=name)
