@@ -1,15 +1,21 @@
-"""Every literature plant x every sensor: the design defaults with no tuning argument (theory §4.7,
-§5.7-§5.9), a constant sensor bias in closed loop, and the verdict.
+"""The design defaults with no tuning argument (theory §4.7, §5.7-§5.9) on plants the project was
+not tuned on: the literature plants, and a seeded random-plant sweep.
 
-    python scripts/anyplant_sweep.py            # markdown table on stdout (about 1 minute)
+    python scripts/anyplant_sweep.py                      # literature table (about 20 s)
+    python scripts/anyplant_sweep.py --random 200 --seed 0   # random sweep (about 20 min on 2 cores)
 
-For each plant of ``forklift_ftc.models.literature`` and each of its sensors: the existence check;
-where it passes, ``design_observer(plant, [s], dt=dt)`` and ``design_controller(plant,
+Literature: for each plant of ``forklift_ftc.models.literature`` and each of its sensors: the existence
+check; where it passes, ``design_observer(plant, [s], dt=dt)`` and ``design_controller(plant,
 monitored=[s], T_r=T_r, dt=dt)``; a run with a bias on that sensor from ``t_f`` and a reference step
 on every input; the steady-state reconstruction error (last 20 % of the run after the fault), the
 flag time, T_rec (against the fault-free run without FTC), and which faulty-loop method the
 controller took.  A pair passes when the error is <= 2 %, the flag falls in (t_f, T_r) and the loop
 recovers after T_r.  The table in ``docs/any_plant.md`` is this script's output.
+
+Random (``--random N``): every sensor of the N plants of
+``forklift_ftc.models.random_plants.random_plants(seed, N)`` through
+``forklift_ftc.anyplant.check_case`` (its module text says what is drawn and what a pass is); the
+pass rate over the feasible cases and every failure with its reason.
 """
 
 from __future__ import annotations
@@ -17,6 +23,8 @@ from __future__ import annotations
 import math
 import sys
 import time
+
+import warnings
 
 import numpy as np
 
@@ -67,7 +75,7 @@ def run_pair(plant, s, dt, ref, bias, t_f, T_r, horizon) -> dict:
             "verdict": "pass" if good else "FAIL"}
 
 
-def main() -> int:
+def literature() -> int:
     t0 = time.perf_counter()
     rows = []
     for key, builder in lit.LITERATURE_PLANTS.items():
@@ -88,6 +96,50 @@ def main() -> int:
     print(f"\n{len(passed)}/{len(tried)} plant-sensor pairs pass where the existence check passes "
           f"({len(rows) - len(tried)} pairs fail the existence check); {time.perf_counter() - t0:.0f} s")
     return 0
+
+
+def random_sweep(count: int, seed: int, verbose: bool) -> int:
+    warnings.filterwarnings("ignore", message='Input "a" has an eigenvalue pair')     # scipy's Schur solvers
+    from forklift_ftc.anyplant import sweep
+
+    t0 = time.perf_counter()
+
+    def show(v):
+        if verbose:
+            f = v.figures
+            print(f"  {v.plant} n={v.n} m={v.m} p={v.p} {v.sensor} dt={v.dt:.2e}: {v.verdict}"
+                  + (f" (err {f['err']:.2g}, {f['loop']}, x_c {f['source']})" if "err" in f else "")
+                  + (f": {v.why}" if v.why else ""), flush=True)
+
+    rows = sweep(seed, count, progress=show)
+    feasible = [v for v in rows if v.feasible]
+    passed = [v for v in feasible if v.passed]
+    structural = [v for v in feasible if v.verdict == "refused (structural)"]
+    fails = [v for v in feasible if not v.passed]
+    plants = {v.plant for v in rows}
+    print(f"random sweep, seed {seed}: {len(plants)} plants, {len(rows)} plant-sensor cases, {len(feasible)} feasible "
+          f"(existence check passes), {len(rows) - len(feasible)} infeasible")
+    print(f"pass: {len(passed)}/{len(feasible)} = {100 * len(passed) / max(1, len(feasible)):.1f} % of the feasible "
+          f"cases ({len(structural)} of them structural refusals); {time.perf_counter() - t0:.0f} s")
+    if fails:
+        print("\n| plant | n | m | p | sensor | dt [s] | reason |\n|---|---|---|---|---|---|---|")
+        for v in fails:
+            why = v.why.replace("|", "/")
+            print(f"| {v.plant} | {v.n} | {v.m} | {v.p} | {v.sensor} | {v.dt:.2e} | {why[:400]} |")
+    return 0
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--random", type=int, default=0, metavar="N", help="run the random sweep over N plants")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--verbose", action="store_true", help="one line per case as it is made")
+    a = ap.parse_args(argv)
+    if a.random:
+        return random_sweep(a.random, a.seed, a.verbose)
+    return literature()
 
 
 if __name__ == "__main__":

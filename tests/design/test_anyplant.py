@@ -282,3 +282,74 @@ def test_cli_literature_plants():
     assert code == 1 and "FAIL" in out
     code, out, err = run_cli(["design", "--literature", "nosuch"])
     assert code == 2 and "invalid choice" in err
+
+
+# --- issue 23: defaults that hold on any plant ------------------------------------------------
+
+def test_random_plants_pass_the_end_to_end_check():
+    """A handful of the seeded random plants of ``scripts/anyplant_sweep.py --random``
+    (``forklift_ftc.models.random_plants``: unstable, lightly damped, redundant sensor rows, state
+    units up to 1e+-4) through ``forklift_ftc.anyplant.check_case``: the defaults design, the bias is
+    reconstructed to 2 %, flagged before T_r, and the loop recovers and stays bounded."""
+    from forklift_ftc.anyplant import check_case
+    from forklift_ftc.models.random_plants import random_plants
+
+    drawn = [r for r in random_plants(3, 22) if r.plant.n_states <= 4 and r.plant.n_sensors >= 2][:4]
+    assert len(drawn) == 4 and any(r.redundant for r in drawn) and any(r.scaling.max() > 10 for r in drawn)
+    for r in drawn:
+        for s in r.plant.sensor_names[:2]:
+            v = check_case(r.plant, s, dt=r.dt)
+            assert v.verdict == "pass", (r.plant.name, s, v.why)
+            assert v.figures["err"] <= 0.02
+
+
+def test_random_plants_are_seeded():
+    from forklift_ftc.models.random_plants import random_plants
+
+    a, b = random_plants(11, 3), random_plants(11, 3)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x.plant.A, y.plant.A)
+        assert x.dt == y.dt and 1e-4 <= x.dt <= 1e-2
+        assert 2 <= x.plant.n_states <= 10 and 1 <= x.plant.n_sensors <= x.plant.n_states + 2
+
+
+def test_redundant_sensor_row_places_the_default_poles():
+    """Issue 23, class (a): 4 states, 5 sensors, y5 a combination of y1 and y2.  Monitoring y1, y2 or
+    y5 leaves healthy rows of full rank, where the spread poles' complex pairs came out nearly
+    parallel ("cannot be placed with independent eigenvectors (cond 1e12 - 2e13)"); the pair is now
+    updated as one (theory §4.7, design.placement)."""
+    rng = np.random.default_rng(5)
+    for _ in range(1):
+        A, B = rng.standard_normal((4, 4)), rng.standard_normal((4, 1))
+        C = rng.standard_normal((4, 4))
+        plant = ff.LinearPlant(A=A, B=B, C=np.vstack([C, 0.7 * C[0] - 1.3 * C[1]]), name="redundant")
+        for s in plant.sensor_names:
+            obs = ff.design_observer(plant, [s], dt=1e-3)
+            got = np.sort_complex(np.linalg.eigvals(plant.A + obs.aug.a_f * obs.report.quantities["Lo_columns_healthy"]
+                                                    @ plant.C[list(obs.aug.healthy)]))
+            np.testing.assert_allclose(got, np.sort_complex(np.array(obs.report.quantities["defaults"]["poles"])),
+                                       rtol=1e-6)
+
+
+def test_badly_scaled_plant_certificate_is_not_a_rounding_verdict():
+    """Issue 23, class (b): 3 states with modes 0.05 .. 28 rad/s and states 1e4 apart.  The
+    certificate P = T^T diag(P1, P2) T is positive definite by construction, but with a large L_ES
+    its computed lambda_min was -1.5e-10 ("P > 0 fails"); it is now checked in the coordinates
+    where it is block diagonal, equilibrated, so no verdict is a 1e-10 tolerance."""
+    from forklift_ftc.models.random_plants import _real_block
+
+    rng = np.random.default_rng(2)
+    rounding = []
+    for trial in range(2):
+        ev = [-0.05, -rng.uniform(0.5, 5), -28.0] if trial % 2 else [-0.05, complex(-1, 28), complex(-1, -28)]
+        V = rng.standard_normal((3, 3))
+        A = V @ _real_block(ev) @ np.linalg.inv(V)
+        S = np.array([1.0, 10 ** rng.uniform(1.5, 2.5), 10 ** rng.uniform(3.5, 4.5)])
+        plant = ff.LinearPlant(A=A * S[:, None] / S[None, :], B=rng.standard_normal((3, 1)) * S[:, None],
+                               C=np.eye(3) / S[None, :], name="scaled")
+        for s in plant.sensor_names:
+            obs = ff.design_observer(plant, [s], dt=1e-4)
+            checks = {c.name: c for c in obs.report.checks}
+            assert checks["P > 0"].value > 1e-6 and checks["Lyapunov: (Ab-LCb)^T P + P (Ab-LCb) < 0"].value > 1e-6
+            rounding.append(np.linalg.eigvalsh(obs.P).min())
+    assert min(rounding) < 0            # the case of the issue: the old verdict was the rounding's sign
