@@ -15,8 +15,11 @@ argument:
    and the fault-free loop without FTC as the baseline, with reference steps from 0 s.  The times
    follow the designed loop, not the plant: ``tau = 1 / sigma`` with ``sigma`` the slowest decay
    rate of the observer error system and of the nominal loop ``A - B K_tot`` (both continuous),
-   ``t_f = 8 tau``, ``T_r = t_f + 12 tau``, horizon ``T_r + 25 tau`` (at most ``max_steps``
-   samples; the case says when that bound shortened it).  The reference ``r`` (steps from 0 s on
+   ``t_f = 8 tau``, ``T_r = t_f + 12 tau``, horizon ``T_r + 25 tau`` or, where longer, ``t_f`` plus
+   ten times the adaptive gain's settling time ``(rho_max - rho_min) / (eta lam)`` (theory §4.4:
+   the law moves ``rho`` at most ``eta lam`` = 1 per second with the defaults, whatever the plant,
+   and ``f_hat`` is off by some 0.1 % until it has settled); at most ``max_steps`` samples (the case
+   says when that bound shortened it).  The reference ``r`` (steps from 0 s on
    every input) is the least-norm input direction that gives the monitored sensor a steady-state
    output (where it has no DC gain, the direction of the largest), scaled so that the outputs'
    fault-free peak is 1 (a first fault-free run measures it): the bias of ``bias = 0.1`` sensor
@@ -133,11 +136,14 @@ def check_case(plant, sensor, *, dt: float, bias: float = 0.1, max_steps: int = 
     sig_loop = -float(np.linalg.eigvals(plant.A - plant.B @ ctrl.K_tot).real.max())
     tau = 1.0 / min(sig_obs, sig_loop)
     t_f, T_r = 8.0 * tau, 20.0 * tau
-    horizon = 45.0 * tau
+    # the adaptive injection gain settles at the law's own rate, at most eta lam per second (theory
+    # §4.4; not sized to the plant): the run covers ten times its range at that rate (it slows as |s| falls below lam)
+    t_adapt = (obs.rho_max - obs.rho_min) / (obs.eta * obs.lam) if obs.eta > 0 and obs.lam > 0 else 0.0
+    horizon = max(45.0 * tau, t_f + 10.0 * t_adapt)
     capped = horizon / dt > max_steps
     if capped:
+        t_f, T_r = (v * max_steps * dt / horizon for v in (t_f, T_r))
         horizon = max_steps * dt
-        t_f, T_r = horizon * 8.0 / 45.0, horizon * 20.0 / 45.0
     t_f, T_r, horizon = (round(v / dt) * dt for v in (t_f, T_r, horizon))
     import dataclasses
 

@@ -11,8 +11,9 @@
   (damping 0.005-0.05), an unstable oscillation (damping -0.05..-0.005) or an integrator;
   ``A = V Lambda V^-1`` with ``Lambda`` their real block form and ``V`` a random basis of
   condition number below 100 (redrawn until it is);
-* **sensors** p = 1..n + 2: each row a state measured directly or a dense combination of states
-  (half each), and where p >= 3, with probability one half, one or two rows replaced by a
+* **sensors** p = n (a square C: the corrected-measurement FTC of theory §5.1) a third of the
+  time, else p uniform in 1..n + 2: each row a state measured directly or a dense combination of
+  states (half each), and where p >= 3, with probability one half, one or two rows replaced by a
   combination of two other rows (redundant sensors); rows beyond n are redundant anyway;
 * **state units**: with probability 3/4 a diagonal scaling ``x -> S x`` with ``log10 S_i``
   uniform in -4..4 (``A -> S A S^-1``, ``B -> S B``, ``C -> C S^-1``: the outputs keep their
@@ -131,7 +132,9 @@ def random_plant(rng: np.random.Generator, *, name: str = "random") -> RandomPla
             break
     A = V @ Lam @ np.linalg.inv(V)
     B = rng.standard_normal((n, m))
-    p = int(rng.integers(1, n + 3))
+    # p = n (every state measured, C square: the corrected-measurement FTC of theory §5.1) a third
+    # of the time, else uniform in 1..n + 2
+    p = n if rng.uniform() < 1 / 3 else int(rng.integers(1, n + 3))
     rows = []
     for _ in range(p):
         if rng.uniform() < 0.5:
