@@ -137,7 +137,8 @@ def check_case(plant, sensor, *, dt: float, bias: float = 0.1, max_steps: int = 
     tau = 1.0 / min(sig_obs, sig_loop)
     t_f, T_r = 8.0 * tau, 20.0 * tau
     # the adaptive injection gain settles at the law's own rate, at most eta lam per second (theory
-    # §4.4; not sized to the plant): the run covers ten times its range at that rate (it slows as |s| falls below lam)
+    # §4.4; not sized to the plant): the run covers ten times its range at that rate (it slows as
+    # |s| falls below lam)
     t_adapt = (obs.rho_max - obs.rho_min) / (obs.eta * obs.lam) if obs.eta > 0 and obs.lam > 0 else 0.0
     horizon = max(45.0 * tau, t_f + 10.0 * t_adapt)
     capped = horizon / dt > max_steps

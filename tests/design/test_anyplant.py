@@ -294,8 +294,9 @@ def test_random_plants_pass_the_end_to_end_check():
     from forklift_ftc.anyplant import check_case
     from forklift_ftc.models.random_plants import random_plants
 
-    drawn = [r for r in random_plants(3, 22) if r.plant.n_states <= 4 and r.plant.n_sensors >= 2][:4]
+    drawn = [r for r in random_plants(16, 25) if r.plant.n_states <= 4 and r.plant.n_sensors >= 2][:4]
     assert len(drawn) == 4 and any(r.redundant for r in drawn) and any(r.scaling.max() > 10 for r in drawn)
+    assert any(r.plant.n_sensors == r.plant.n_states for r in drawn)       # a corrected-measurement loop
     for r in drawn:
         for s in r.plant.sensor_names[:2]:
             v = check_case(r.plant, s, dt=r.dt)
