@@ -20,10 +20,14 @@ the iteration then ends at a different gain (cross gains of a dedicated observer
    this keeps the modes on the state axes, the decoupled gain), and a second time from
    ``x_j = P_j w_j``, ``w_j`` column j of the orthonormal DCT-II matrix (a fixed dense basis).
    The better conditioned result is kept (the axis start on a tie to 1e-6).
-4. **Iteration** (Kautsky-Nichols-Van Dooren "method 0", the rank-one update that maximises
+4. **Iteration** (Kautsky-Nichols-Van Dooren "method 0", the update that maximises
    ``|det X|`` over one column at a time): ``x_j <- P_j y_j / ||P_j y_j||`` with ``y_j`` the unit
-   normal of the span of the other columns; for a complex pair the partner is ``conj(x_j)``.
-   Sweeps run until no column moves by more than ``tol`` (default 1e-12) or ``maxiter``.
+   normal of the span of the other columns; a complex pair ``(x_j, conj(x_j))`` is updated as one,
+   by the exact maximiser over ``S_j`` with the other columns fixed (a 2 x 2 determinant, a
+   Hermitian eigenproblem: :func:`_pair_update`).
+   Sweeps run until no column moves by more than ``tol`` (default 1e-12) or by more than the
+   rounding of the update itself (``16 eps cond(X)``: an ill-conditioned X stalls there), or
+   ``maxiter``.
    The iteration runs from two fixed starts (below) and keeps the better conditioned X.
 5. **Gain.**  ``M = X diag(l) X^-1`` (real for a conjugate-closed set), ``K = B^+ (A - M)``, so
    ``eig(A - B K) = {l_j}`` with eigenvectors ``X`` as well conditioned as the iteration reached.
@@ -85,7 +89,8 @@ def place(A, B, poles, *, name: str = "pole placement", tol: float = 1e-12, maxi
     name : str
         What is being placed, for error messages.
     tol, maxiter : float, int
-        Stop when no eigenvector turns by more than ``tol`` in a sweep, or after ``maxiter`` sweeps.
+        Stop when no eigenvector turns by more than ``tol`` (or ``16 eps cond(X)``) in a sweep, or
+        after ``maxiter`` sweeps.
 
     Returns
     -------
@@ -228,6 +233,39 @@ def _complexify(Pj, x):
     return z / np.linalg.norm(z)
 
 
+def _basis(Pj):
+    """An orthonormal basis of the range of the orthogonal projector ``Pj``."""
+    w, V = np.linalg.eigh(0.5 * (Pj + Pj.conj().T))
+    return V[:, w > 0.5]
+
+
+def _pair_update(Nj, others):
+    """The eigenvector ``x`` in ``S_j`` (projector ``Pj``) of a complex pole that maximises
+    ``|det [others, x, conj(x)]|`` with the other columns fixed (they are conjugate-closed).
+
+    With ``q1, q2`` a real orthonormal basis of the complement of ``span(others)`` (real: that span
+    is conjugate-closed), the determinant is ``det(others' block) * (a conj(b) - conj(a) b)`` with
+    ``a = q1^T x``, ``b = q2^T x``, i.e. ``2 |Im(a conj(b))|``.  For ``x = N c`` (``N`` an
+    orthonormal basis ``Nj`` of ``S_j``, ``||c|| = 1``) this is ``2 |c^H H c|`` with the Hermitian
+    ``H = (G - G^H) / 2j``, ``G = g2^H g1``, ``g_k = q_k^T N``: the optimum is the eigenvector of ``H``
+    of the largest ``|eigenvalue|`` (unique up to a phase, which cancels in ``X diag(l) X^-1``).
+    A rank-one update of one column at a time (the real-pole step) cannot do this: the normal of
+    the other columns includes ``conj(x)`` itself and a real-spanned ``S_j`` (an input of full rank)
+    then keeps the pair nearly parallel (cond 1e11 - 1e13 where any orthonormal pair would do)."""
+    n = Nj.shape[0]
+    if others.shape[1]:
+        Qc = np.linalg.qr(others, mode="complete")[0][:, -2:]    # complement of span(others)
+        q = np.linalg.svd(np.hstack([Qc.real, Qc.imag]), full_matrices=False)[0][:, :2]   # its real basis
+    else:
+        q = np.eye(n)
+    g1, g2 = q[:, 0] @ Nj, q[:, 1] @ Nj
+    G = np.outer(g2.conj(), g1)
+    H = (G - G.conj().T) / 2j
+    h, Vh = np.linalg.eigh(0.5 * (H + H.conj().T))
+    k = int(np.argmax(np.abs(h)))
+    return Nj @ Vh[:, k]
+
+
 def _knv(Ps, X, partner, tol, maxiter):
     """KNV method 0 sweeps from X; returns (X, sweeps, converged)."""
     n = X.shape[0]
@@ -237,13 +275,17 @@ def _knv(Ps, X, partner, tol, maxiter):
     for j in range(n):
         if partner[j] is not None and partner[j] < j:
             X[:, j] = X[:, partner[j]].conj()
+    Ns = [None if partner[j] is None else _basis(Ps[j]) for j in range(n)]
     for sweep in range(1, maxiter + 1):
         turn = 0.0
         for j in range(n):
             if partner[j] is not None and partner[j] < j:
                 continue
-            Q, _ = np.linalg.qr(np.delete(X, j, axis=1), mode="complete")
-            x = Ps[j] @ Q[:, -1]
+            if partner[j] is None:
+                Q, _ = np.linalg.qr(np.delete(X, j, axis=1), mode="complete")
+                x = Ps[j] @ Q[:, -1]
+            else:
+                x = _pair_update(Ns[j], np.delete(X, [j, partner[j]], axis=1))
             nx = np.linalg.norm(x)
             if nx <= 1e-12:
                 continue
@@ -254,6 +296,125 @@ def _knv(Ps, X, partner, tol, maxiter):
             X[:, j] = x
             if partner[j] is not None:
                 X[:, partner[j]] = x.conj()
-        if turn <= tol:
+        # the turn cannot fall below the rounding of the normals, about eps cond(X)
+        if turn <= tol or turn <= 16 * np.finfo(float).eps * np.linalg.cond(X):
             return X, sweep, True
     return X, maxiter, False
+
+
+#: a placement whose eigenvector matrix is worse conditioned than this (the refusal of :func:`place`),
+#: or whose achieved poles miss the requested ones by more than ``rtol`` relative, is replaced by the
+#: decay-rate Riccati gain where the poles are a default (:func:`place_default`)
+PLACE_COND_LIMIT = 1e12
+#: how many times :func:`place_default` halves the Riccati decay rate before it gives up
+RICCATI_HALVINGS = 8
+
+
+@dataclass(frozen=True)
+class DefaultPlacement:
+    """Result of :func:`place_default`.
+
+    Attributes
+    ----------
+    K : ndarray (m, n)       the gain
+    poles : ndarray (n,)     ``eig(A - B K)`` (the requested poles, or where the Riccati gain was
+                             taken, the poles it gives)
+    method : str             "pole placement" or "decay-rate Riccati"
+    why : str                why the Riccati gain was taken ("" for pole placement)
+    cond_X : float           the placement's eigenvector condition number (inf where it refused)
+    """
+
+    K: np.ndarray
+    poles: np.ndarray
+    method: str
+    why: str
+    cond_X: float
+
+
+def _pole_error(A, B, K, poles) -> float:
+    """Largest distance of ``eig(A - B K)`` from ``poles`` (optimal matching), relative to ``max |pole|``."""
+    from scipy.optimize import linear_sum_assignment
+
+    got = np.linalg.eigvals(A - B @ K)
+    want = np.asarray(poles, dtype=complex)
+    cost = np.abs(got[:, None] - want[None, :])
+    r, c = linear_sum_assignment(cost)
+    return float(cost[r, c].max()) / max(1.0, float(np.abs(want).max()))
+
+
+def riccati_gain(A, B, sigma: float, *, name: str = "decay-rate Riccati") -> np.ndarray:
+    """The minimum-energy gain with decay rate ``sigma``: ``K = B^T X`` with ``X`` the stabilising
+    solution of ``(A + sigma I)^T X + X (A + sigma I) - X B B^T X + eps I = 0`` (``eps`` 1e-9 of the
+    scale of ``A``).  Every eigenvalue of ``A - B K`` then has ``Re < -sigma``; a mode already
+    faster than that keeps its place, a slower one is mirrored about ``-sigma`` (so it lands in
+    ``[-2 sigma - Re, -sigma)``): no mode is moved further than the decay rate asks, which keeps
+    the gain and the eigenvector condition small where a prescribed pole set needs a large one.
+
+    Raises
+    ------
+    DesignError
+        The Riccati equation has no stabilising solution (``(A, B)`` not stabilisable at ``sigma``).
+    """
+    import scipy.linalg as sla
+
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    n = A.shape[0]
+    As = A + float(sigma) * np.eye(n)
+    eps = 1e-9 * max(1.0, float(np.linalg.norm(A, 2))) ** 2 / max(float(np.linalg.norm(B, 2)) ** 2, 1e-300)
+    try:
+        X = sla.solve_continuous_are(As, B, eps * np.eye(n), np.eye(B.shape[1]))
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise DesignError(f"{name}: no stabilising Riccati solution at decay rate {sigma:.4g}: {exc}",
+                          condition=name) from None
+    return B.T @ X
+
+
+def place_default(A, B, poles, *, name: str = "pole placement", rtol: float = 1e-6) -> DefaultPlacement:
+    """The gain for default (derived) poles: :func:`place` where it is well conditioned and
+    accurate, else the decay-rate Riccati gain (:func:`riccati_gain`) at the slowest requested decay
+    rate, ``sigma = min |Re(poles)|``.
+
+    A prescribed pole set is a choice of convenience when it is a default: where one input (or one
+    healthy sensor) must move many modes far, its eigenvectors become nearly dependent (cond 1e11
+    and more) and the gain is lost to rounding (poles placed 10-40 rad/s off, or refused).  The
+    Riccati gain asks only for the decay rate, moves no mode further than that needs, and is
+    computed by a backward-stable solver.  It is taken where :func:`place` refuses, where
+    ``cond(X) > PLACE_COND_LIMIT`` or where the achieved poles miss by more than ``rtol`` relative
+    (the observer's contract asks 1e-6, the controller's 1e-3); its own result must reach the decay
+    rate (to 1 %).  Where no stabilising Riccati solution reaches it (an input that reaches some
+    mode only weakly: a gain of that speed is beyond double precision), the decay rate is halved,
+    up to ``RICCATI_HALVINGS`` times, and the result says so; else the placement's refusal stands.
+    """
+    lam = np.asarray(poles, dtype=complex).ravel()
+    why = ""
+    cond = float("inf")
+    try:
+        res = place(A, B, lam, name=name)
+        cond = res.cond_X
+        err = _pole_error(A, B, res.K, lam)
+        if cond <= PLACE_COND_LIMIT and err <= rtol:
+            return DefaultPlacement(K=res.K, poles=res.poles, method="pole placement", why="", cond_X=cond)
+        why = (f"the placement's eigenvectors have cond {cond:.3g} > {PLACE_COND_LIMIT:g}" if cond > PLACE_COND_LIMIT
+               else f"the placed poles miss by {err:.3g} relative > {rtol:g}")
+        refusal = None
+    except DesignError as exc:
+        refusal = exc
+        why = str(exc)
+    sigma0 = float(np.abs(lam.real).min())
+    for k in range(RICCATI_HALVINGS + 1):
+        sigma = sigma0 / 2 ** k
+        try:
+            K = riccati_gain(A, B, sigma, name=name)
+            ev = np.linalg.eigvals(A - B @ K)
+            ok = bool(np.all(np.isfinite(ev))) and float(ev.real.max()) <= -0.99 * sigma
+        except DesignError:
+            ok = False
+        if ok:
+            halved = f", halved {k} time(s): the input reaches some mode too weakly for more" if k else ""
+            return DefaultPlacement(K=K, poles=ev, method="decay-rate Riccati", cond_X=cond,
+                                    why=f"{why}: the decay-rate Riccati gain (decay {sigma:.4g} 1/s{halved}) was taken")
+    if refusal is not None:
+        raise refusal
+    raise DesignError(f"{name}: {why}, and no decay-rate Riccati gain reaches even {sigma:.4g} 1/s: the input "
+                      "reaches some mode too weakly", condition=name)
