@@ -178,6 +178,8 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
 
 #: the decision smoothing's widest bandwidth [rad/s] per unit 1/dt (as the parity relations', §4.12)
 SMOOTH_CAP = 0.25
+#: a channel whose raw noise response (n_sigma sd) stays below this share of J is not smoothed
+SMOOTH_GATE = 0.5
 #: the noise estimate: windows of this length [s] (at least 200 samples), the quietest fraction of them
 #: (a window's MAD estimate scatters by about 6 % at 200 samples: the 20 % quantile reads that much low)
 NOISE_WINDOW_S, NOISE_QUANTILE = 1.0, 0.2
@@ -366,7 +368,7 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
             continue
         x = np.nan_to_num(f0[:, i])
         level[i] = ns * float(np.std(x))
-        if level[i] <= J:
+        if level[i] <= SMOOTH_GATE * J:
             continue                                      # the raw f_hat is quiet enough
         for w in grid:
             e = math.exp(-w * dt)
