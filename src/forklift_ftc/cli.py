@@ -492,7 +492,7 @@ def _diagnose_field_log(args, plant, mon, scn) -> int:
 
 def _print_verdicts(verdict, sensors, events) -> None:
     """The summary of a diagnosis: per monitored sensor its verdict line (the event timeline,
-    theory §4.6.1) with the latched flag, then one line per event."""
+    theory §4.6.1) with the latched flag, then one line per event, then the log's design (§4.13)."""
     for s in sensors:
         ft = verdict["flags"][s]
         body = verdict["verdicts"][s].split(": ", 1)[1]
@@ -504,6 +504,10 @@ def _print_verdicts(verdict, sensors, events) -> None:
         span = f"from {e['onset_s']:.4f} s" if e["end_s"] is None else f"{e['onset_s']:.4f}-{e['end_s']:.4f} s"
         print(f"event: {e['sensor']} {span} ({e['cause']}); type guess {e['type']}"
               + (f" ({par}" + (f", nRMSE {g['nrmse']:.3g}" if g["nrmse"] is not None else "") + ")" if par else ""))
+    if verdict.get("design") is not None:
+        from .sim.diagnose import log_design_summary
+
+        print(log_design_summary(verdict["design"]))
 
 
 def _cmd_monitor(args) -> int:

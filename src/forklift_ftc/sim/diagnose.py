@@ -383,3 +383,17 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
     if np.any(eps > 0):
         obs = dataclasses.replace(obs, decision_eps=tuple(float(e) for e in eps))
     return obs, rep
+
+
+def log_design_summary(report: dict) -> str:
+    """One line on the report of :func:`design_for_log`: the gain, the noise and where it came from,
+    the decision smoothing per channel, the warnings."""
+    sd = report.get("noise_sd")
+    sd = "none" if sd is None or not np.any(np.asarray(sd) > 0) else \
+        "sd " + ", ".join(f"{v:.3g}" for v in np.asarray(sd, dtype=float))
+    sm = report.get("smoothing_rad_s")
+    sm = "none" if sm is None or not np.any(np.asarray(sm) > 0) else \
+        ", ".join(f"{v:.3g}" for v in np.asarray(sm, dtype=float)) + " rad/s"
+    line = f"design for the log: {report.get('gain')}; noise {sd} ({report.get('noise_source')}); smoothing {sm}"
+    warn = report.get("warnings") or []
+    return line + ("" if not warn else "; warnings: " + " | ".join(warn))
