@@ -6,8 +6,8 @@ A two-fault case (a wheel-angle bias of 0.07 rad from 6 s, then the roll-rate se
 0.05 rad/s from 9 s) simulated at 1 kHz and put on the bus as a truck's bus carries it: IMU_RATES
 at 100 Hz, STEER at 200 Hz, each frame stamped at its sample time with +-0.5 ms of uniform jitter,
 quantised by ``examples/logs/forklift.dbc``, VEHICLE at 10 Hz beside them and (unless ``--no-gap``)
-60 ms without IMU frames from 7.5 s.  The observer: the scenario's, at dt = 5 ms, with the robust
-gain and the input directions (theory §4.9).  Writes DIR/truck.asc and its signal map, diagnoses
+60 ms without IMU frames from 7.5 s.  The observer: the default design of a log (theory §4.13) from
+the scenario, at dt = 5 ms, with no option.  Writes DIR/truck.asc and its signal map, diagnoses
 the log offline (``diagnose_log``), then replays the frames in real time by a thread onto a
 python-can ``virtual`` bus read by a :class:`~forklift_ftc.io.live.Monitor`, and prints one JSON
 object: frames, ticks, late frames, latency (frame received -> diagnostic frame sent, p50 / p99 /
@@ -39,7 +39,6 @@ SCENARIO = {
     "reference": [{"start": 2.0, "end": 12.0, "value": 0.1}],
     "faults": [{"type": "bias", "sensor": "delta", "value": 0.07, "start": 6.0},
                {"type": "stuck", "sensor": "p", "value": 0.05, "start": 9.0}],
-    "observer": {"gain_synthesis": "robust", "robust_input_weight": 100.0},
 }
 MAP = """# the truck log of scripts/live_multirate.py: frames stamped at their sample times (no delay)
 [log]
