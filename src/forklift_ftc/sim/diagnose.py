@@ -245,9 +245,11 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
     * **the input moving within a log sample** (a log recorded slower than the loop that computed
       its input): where ``observer_options`` leave ``gain_synthesis`` at ``"auto"`` (method A), the
       healthy-sensor gain is the robust gain of theory §4.9 that keeps the input directions
-      ``B_j`` out of the reconstruction (``robust_input_weight = inf``: those directions alone;
-      with a model-error ball given, the input directions weighted by the log's own input step
-      ``max_k |u_j,k+1 - u_j,k| ||B_j||`` against the ball's ``radius * max ||x||``);
+      ``B_j`` out of the reconstruction (weighted ``LOG_INPUT_WEIGHTS`` against unit state rows,
+      the next one where the sampled error system refuses a weight; with a model-error ball
+      given, the input directions weighted by the log's own input step
+      ``max_k |u_j,k+1 - u_j,k| ||B_j||`` against the ball's ``radius * max ||x||``); a log at
+      ``loop_dt`` keeps the options' gain;
     * **the sensors' noise** (white noise, quantisation, timestamp jitter, the steps of a channel
       held between slower records all enter the readings as a high-frequency error): ``noise_sd``
       where given, else estimated from ``y`` (:func:`estimate_noise`); the channels without an
@@ -286,7 +288,7 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
 
     from scipy.signal import lfilter
 
-    from ..design.observer import design_observer
+    from ..design.observer import _uncertainty_option, design_observer
     from ..design.options import ObserverOptions
     from ..errors import DesignError
 
@@ -299,9 +301,8 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
     U = None if u is None else np.asarray(u, dtype=float).reshape(-1, m)
     if U is not None and U.shape[0] >= 2:
         rep["input_step"] = np.nanmax(np.abs(np.diff(U, axis=0)), axis=0)
-    unc = opts.uncertainty
-    ball = unc is not None and (float(getattr(unc, "dA_radius", 0) or (unc.get("dA_radius", 0) if isinstance(unc, dict) else 0))
-                                + float(getattr(unc, "dB_radius", 0) or (unc.get("dB_radius", 0) if isinstance(unc, dict) else 0))) > 0
+    unc = _uncertainty_option(opts.uncertainty)
+    ball = unc is not None and (unc.dA_radius > 0 or unc.dB_radius > 0)
     Bn = np.linalg.norm(np.asarray(plant.B, dtype=float), axis=0)
     weights = ()
     held = loop_dt is not None and math.isclose(float(loop_dt), dt, rel_tol=1e-6)
@@ -312,8 +313,7 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
         if not ball:
             weights = LOG_INPUT_WEIGHTS
         elif rep["input_step"] is not None and Y is not None:
-            rA = float(unc["dA_radius"] if isinstance(unc, dict) else unc.dA_radius)
-            rB = float(unc["dB_radius"] if isinstance(unc, dict) else unc.dB_radius)
+            rA, rB = float(unc.dA_radius), float(unc.dB_radius)
             xmax = float(np.nanmax(np.linalg.norm(np.nan_to_num(Y) @ np.linalg.pinv(plant.C).T, axis=1)))
             umax = float(np.nanmax(np.linalg.norm(U, axis=1)))
             w = float(np.max(Bn * rep["input_step"])) / max(rA * xmax + rB * umax, 1e-300)
@@ -349,8 +349,7 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
     q = len(obs.monitored)
     ns = float(opts.n_sigma if n_sigma is None else as_float("n_sigma", n_sigma, low=0.0, low_open=True))
     has_rel = [obs.parity is not None and obs.parity.relations[i] is not None for i in range(q)]
-    thr_noise = obs.threshold is not None and float(getattr(unc, "noise_sd", 0) if not isinstance(unc, dict)
-                                                    else unc.get("noise_sd", 0)) > 0
+    thr_noise = obs.threshold is not None and unc.noise_sd > 0
     if not np.any(sd > 0) or thr_noise or all(has_rel):
         rep["smoothing_rad_s"] = np.zeros(q)
         return obs, rep
