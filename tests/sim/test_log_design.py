@@ -79,3 +79,23 @@ def test_signal_map_noise_sd():
     d["sensors"]["p"]["noise_sd"] = -1
     with pytest.raises(ConfigError, match=r"m.toml: \[sensors.p.noise_sd\] expected a standard deviation >= 0"):
         signal_map_from_dict(d, source="m.toml")
+
+
+def test_a_decimated_log_is_diagnosed_right_with_the_scenario_alone():
+    """S1 simulated at 10 kHz, recorded at 100 Hz: the log's default design flags gamma alone, within
+    2 T_d + one sample of the simulation's flag; the scenario's own (pole-placed) gain, which
+    ignores the input moving within the log's samples, flags more than that."""
+    scn = ff.paper.paper_scenario("S1", horizon=6.0)       # dt = 1e-4
+    res = ff.simulate(scn)
+    ref = res.flag_times[0]
+    k = 100
+    y, u, t = res.y[::k], res.u[::k], res.t[::k]
+    obs, rep = design_for_log(scn.plant, scn.monitored, dt=k * scn.dt, observer_options=scn.observer_options,
+                              y=y, u=u)
+    d = diagnose(obs, y, u, theta=scn.theta, t0=float(t[0]))
+    assert d.faulty() == ["gamma"]
+    assert abs(d.flag_times[0] - ref) <= 2 * obs.T_d + k * scn.dt + 1e-9
+    plain, _ = design_for_log(scn.plant, scn.monitored, dt=k * scn.dt, observer_options=scn.observer_options,
+                              y=y, u=u, loop_dt=k * scn.dt)     # as if the input were held over each sample
+    dp = diagnose(plain, y, u, theta=scn.theta, t0=float(t[0]))
+    assert dp.faulty() != ["gamma"] or dp.flag_times[0] < ref - 0.5
