@@ -311,13 +311,28 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
                 K = K_new
         else:
             synthesis = {"method": "pole placement (the synthesis not needed: every faulty loop is Hurwitz)"}
+    # the sampled state feedback (§5.8): where the continuous design's is unstable at dt, K for the ZOH plant
+    sampled = None
+    if (dt is not None and source == "estimate" and "error_poles" in derived_keys and o.K is None
+            and error_lqr is None):
+        sampled, K_new = _sampled_error_gain(A, B, K0, K, dt, error_poles, sc)
+        if K_new is not None:
+            K = K_new
+            defaults = {**defaults, "sampled_design": sampled}
     # contract
     eig_err = np.linalg.eigvals(As - B @ K)
     K_tot = K0 + K
+    if sampled is not None and "radius" in sampled:
+        z_err = sampled["radius"]
+        err_check = Check("A_s - B K stable sampled at dt (ZOH)", bool(z_err < 1.0), round(z_err, 12),
+                          "spectral radius < 1", "§5.8",
+                          "the sampled error dynamics on the surface are unstable; sample faster")
+    else:
+        err_check = Check("A_s - B K Hurwitz", bool(np.all(eig_err.real < 0)), np.sort_complex(eig_err), "all Re < 0",
+                          "§5.5 (28)", "the error dynamics on the surface are unstable; choose other error poles")
     checks = [
         Check("A_s = A - B K0 Hurwitz", True, np.sort_complex(eig_As), "all Re < 0", "§5.2"),
-        Check("A_s - B K Hurwitz", bool(np.all(eig_err.real < 0)), np.sort_complex(eig_err), "all Re < 0", "§5.5 (28)",
-              "the error dynamics on the surface are unstable; choose other error poles"),
+        err_check,
         Check("Ss B invertible", True, SsB, "det != 0", "§5.3"),
     ]
     # faulty-loop robustness (§5.5): before T_r the loop runs on x_c = C^-1 M C x
@@ -437,6 +452,63 @@ def _synthesise(plant, mon, fault_gains, synth, alpha, K0, K, placed, check_faul
              "max_re_eig_synthesised": {k: round(v, 4) for k, v in sol.loops.items()},
              "attempts": [f"{a}: {b}" for a, b in sol.attempts],
              **({"search": str(search_err)} if search_err is not None else {})}, np.array(sol.K_tot - K0))
+
+
+def _sampled_radius(Ae, Be, K_tot, dt) -> float:
+    return float(np.abs(np.linalg.eigvals(np.eye(Ae.shape[0]) + dt * (Ae - Be @ K_tot))).max())
+
+
+def _sampled_error_gain(A, B, K0, K, dt, error_poles, sc):
+    """The error gain for the plant sampled at ``dt`` (ZOH), theory §5.8: ``(report entry or None,
+    new K or None)``.
+
+    The continuous design ``K`` is kept where the sampled state feedback ``I + dt (A_e - B_e
+    K_tot)`` is stable.  Where it is not (a badly non-normal plant: ``K_tot`` cancels entries of
+    ``A`` far larger than its eigenvalues, and the ZOH model differs from ``A`` by more than the
+    margin), the error poles mapped by ``z = exp(s dt)`` are placed on the sampled pair
+    ``(A_e - B_e K0, B_e)`` (the default-pole placement, with its Riccati fallback); where that is
+    refused or not stable, the discrete-time LQR gain of the balanced sampled pair (``Q = I``,
+    ``R = I``), stable by construction.  The reference model ``A_s = A - B K0`` is unchanged."""
+    import scipy.linalg as sla
+
+    from ..models.discrete import increment_form
+
+    n = A.shape[0]
+    Ae, Be = increment_form(A, B, dt)
+    before = _sampled_radius(Ae, Be, K0 + K, dt)
+    if before < 1.0:
+        return None, None
+    head = {"why": (f"the continuous design's state feedback sampled at dt = {dt:g} s (ZOH) has spectral radius "
+                    f"{before:.6g} >= 1 (theory §5.8)"), "radius_continuous_design": before}
+    poles = np.asarray(error_poles, dtype=complex)
+    tried = []
+    try:
+        notes = {}
+        Kp = _place("sampled error", Ae - Be @ K0, Be, (np.exp(poles * dt) - 1.0) / dt, sc, notes)
+        r = _sampled_radius(Ae, Be, K0 + Kp, dt)
+        if r < 1.0:
+            return ({**head, "method": "error poles mapped by z = exp(s dt), placed on the ZOH pair"
+                     + (" (" + "; ".join(notes.values()) + ")" if notes else ""), "radius": r}, Kp)
+        tried.append(f"mapped poles placed: radius {r:.6g}")
+    except DesignError as exc:
+        tried.append(f"mapped poles refused: {exc}")
+    s_ = np.ones(n) if sc is None else np.asarray(sc, dtype=float)
+    Phi = (np.eye(n) + dt * Ae) * s_[:, None] / s_[None, :]
+    G = dt * Be * s_[:, None]
+    m = B.shape[1]
+    try:
+        X = sla.solve_discrete_are(Phi, G, np.eye(n), np.eye(m))
+        Kb = np.linalg.solve(np.eye(m) + G.T @ X @ G, G.T @ X @ Phi)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        tried.append(f"discrete LQR failed: {exc}")
+        return {**head, "method": "none found; the continuous design kept", "tried": tried}, None
+    Kt = Kb * s_[None, :]
+    r = _sampled_radius(Ae, Be, Kt, dt)
+    if not r < 1.0:
+        tried.append(f"discrete LQR: radius {r:.6g}")
+        return {**head, "method": "none found; the continuous design kept", "tried": tried}, None
+    return ({**head, "method": "discrete-time LQR of the balanced ZOH pair (Q = I, R = I)", "radius": r,
+             "tried": tried}, Kt - K0)
 
 
 #: random-weight LQR starts of the search after the fixed ones (seeded: the design is deterministic)

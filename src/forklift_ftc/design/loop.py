@@ -109,6 +109,50 @@ def loop_matrix(plant, observer, controller, *, M=None, dt: float | None = None,
     return np.eye(N) + dt * F if dt > 0.0 else F
 
 
+def loop_eigenvalues(F, na: int) -> np.ndarray:
+    """Eigenvalues of a loop matrix ``F`` of :func:`loop_matrix` (``na = n + p``), computed in the
+    error coordinates ``[x; z; [x; z] - xh]``, block by block where the loop is block-triangular
+    there (up to a permutation).
+
+    The transform ``T = [[I, 0], [I, -I]]`` (``T^-1 = T``) gives ``T F T = [[Faa + Fah, -Fah],
+    [Faa + Fah - Fha - Fhh, Fhh - Fah]]``.  An entry that cancels to rounding (below ``1e3 eps``
+    times the sum of the magnitudes of its terms) is a structural zero: the separation of the
+    module text (the nominal loop, and Algorithm A's faulty loops, whose faulty filter states are
+    driven, not fed back).  The eigenvalues are then those of the diagonal blocks of the
+    strongly connected components of the matrix's graph, each computed on its own.  On the full
+    matrix a gain ``K_tot`` that cancels large entries of ``A`` (a badly non-normal plant:
+    ``||K_tot||`` 1e10 with eigenvalues below 20 rad/s) and an observer gain of similar size make
+    the computed eigenvalues wrong by far more than the margin (a loop whose blocks have radius
+    0.9991 and 0.9945 computed at 1.047); the blocks are the state feedback's and the observer
+    error system's, as well conditioned as their own designs.
+
+    Parameters
+    ----------
+    F : ndarray (2 na, 2 na)
+    na : int     size of the plant-and-filter block
+
+    Returns
+    -------
+    ndarray (2 na,) complex
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    F = np.asarray(F, dtype=float)
+    eps = 1e3 * np.finfo(float).eps
+    Faa, Fah, Fha, Fhh = F[:na, :na], F[:na, na:], F[na:, :na], F[na:, na:]
+    aa, ah, ha, hh = np.abs(Faa), np.abs(Fah), np.abs(Fha), np.abs(Fhh)
+
+    def cut(X, scale):
+        return np.where(np.abs(X) <= eps * scale, 0.0, X)
+
+    Ft = np.block([[cut(Faa + Fah, aa + ah), -Fah],
+                   [cut((Faa + Fah) - (Fha + Fhh), aa + ah + ha + hh), cut(Fhh - Fah, hh + ah)]])
+    k, labels = connected_components(Ft != 0.0, directed=True, connection="strong")
+    if k == 1:
+        return np.linalg.eigvals(F)
+    return np.concatenate([np.linalg.eigvals(Ft[np.ix_(labels == c, labels == c)]) for c in range(k)])
+
+
 def check_loop(plant, observer, controller, *, dt: float | None = None, discretisation: str = "zoh",
                fault_gains=None, state_source: str | None = None) -> DesignReport:
     """Eigenvalues of the combined loop (plant, filter, observer, controller; switching terms left
@@ -158,8 +202,8 @@ def check_loop(plant, observer, controller, *, dt: float | None = None, discreti
         M = np.eye(plant.n_sensors)
         if i is not None:
             M[i, i] = g
-        ev = np.linalg.eigvals(loop_matrix(plant, observer, controller, M=M, dt=dt, discretisation=discretisation,
-                                           state_source=src))
+        ev = loop_eigenvalues(loop_matrix(plant, observer, controller, M=M, dt=dt, discretisation=discretisation,
+                                          state_source=src), plant.n_states + plant.n_sensors)
         k = int(np.argmax(np.abs(ev) if sampled else ev.real))
         lam = complex(ev[k])
         worst = abs(lam) if sampled else lam.real
