@@ -354,3 +354,56 @@ def test_badly_scaled_plant_certificate_is_not_a_rounding_verdict():
             assert checks["P > 0"].value > 1e-6 and checks["Lyapunov: (Ab-LCb)^T P + P (Ab-LCb) < 0"].value > 1e-6
             rounding.append(np.linalg.eigvalsh(obs.P).min())
     assert min(rounding) < 0            # the case of the issue: the old verdict was the rounding's sign
+
+
+def test_sampled_state_feedback_is_designed_for_the_zoh_plant():
+    """Issue 23, the sampled observer-controller loop: on ``random-0-24`` (3 states, eigenvalues
+    below 0.3 rad/s, ``||A||`` 1e4, dt = 1e-2) the continuous error gain places its poles, yet the
+    state feedback sampled at dt (ZOH) has radius 1.048.  With ``dt`` the error gain is designed for
+    the ZOH plant (theory §5.8), the report says so, and the loop check passes; without ``dt`` the
+    continuous design is kept."""
+    from forklift_ftc.design.loop import check_loop
+    from forklift_ftc.models.discrete import increment_form
+    from forklift_ftc.models.random_plants import random_plants
+
+    r = random_plants(0, 25)[24]
+    plant, dt = r.plant, r.dt
+    Ae, Be = increment_form(plant.A, plant.B, dt)
+
+    def radius(ctrl):
+        return np.abs(np.linalg.eigvals(np.eye(plant.n_states) + dt * (Ae - Be @ ctrl.K_tot))).max()
+
+    cont = ff.design_controller(plant, monitored=["y1"], T_r=1.0)
+    assert "sampled_design" not in cont.report.quantities["defaults"] and radius(cont) > 1.0
+    obs = ff.design_observer(plant, ["y1"], dt=dt)
+    ctrl = ff.design_controller(plant, monitored=["y1"], T_r=1.0, dt=dt, observer=obs)
+    entry = ctrl.report.quantities["defaults"]["sampled_design"]
+    assert entry["radius_continuous_design"] > 1.0 and radius(ctrl) < 1.0
+    assert entry["radius"] == pytest.approx(radius(ctrl))
+    np.testing.assert_array_equal(ctrl.K0, cont.K0)                        # the reference model is kept
+    assert ctrl.loop_check.passed and check_loop(plant, obs, ctrl).passed
+
+
+def test_loop_eigenvalues_follow_the_separation_on_a_large_gain():
+    """``random-0-43`` (5 states, 6 sensors, dt = 1e-4): ``||K_tot||`` 2.6e10, ``||L||`` 2.4e7.  The
+    state feedback and the observer's error system are stable at dt, and by the separation of
+    theory §5.8 the nominal loop has exactly their eigenvalues; on the full loop matrix rounding
+    put one at 1.047.  ``loop_eigenvalues`` computes them block by block (error coordinates)."""
+    from forklift_ftc.design.loop import check_loop, loop_eigenvalues, loop_matrix
+    from forklift_ftc.models.discrete import increment_form
+    from forklift_ftc.models.random_plants import random_plants
+
+    r = random_plants(0, 44)[43]
+    plant, dt, n, p = r.plant, r.dt, r.plant.n_states, r.plant.n_sensors
+    obs = ff.design_observer(plant, ["y3"], dt=dt)
+    ctrl = ff.design_controller(plant, monitored=["y3"], T_r=1.0, dt=dt)
+    Ae, Be = increment_form(plant.A, plant.B, dt)
+    Ab = np.array(obs.aug.Ab)
+    Ab[:n, :n] = Ae
+    parts = np.concatenate([np.linalg.eigvals(np.eye(n) + dt * (Ae - Be @ ctrl.K_tot)),
+                            np.linalg.eigvals(np.eye(n + p) + dt * (Ab - obs.L @ obs.aug.Cb)),
+                            np.full(p, 1.0 - dt * obs.aug.a_f)])
+    got = loop_eigenvalues(loop_matrix(plant, obs, ctrl), n + p)
+    np.testing.assert_allclose(np.sort(np.abs(got)), np.sort(np.abs(parts)), atol=1e-4)   # the state
+    # feedback's eigenvalues are themselves ill-conditioned (a non-normal block): 1e-5 of rounding
+    assert np.abs(parts).max() < 1.0 and check_loop(plant, obs, ctrl).passed
