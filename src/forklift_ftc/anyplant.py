@@ -14,7 +14,8 @@ argument:
 3. simulates the closed loop (ISMC) with a constant bias on the monitored sensor from ``t_f``,
    and the fault-free loop without FTC as the baseline, with reference steps from 0 s.  The times
    follow the designed loop, not the plant: ``tau = 1 / sigma`` with ``sigma`` the slowest decay
-   rate of the observer error system and of the nominal loop ``A - B K_tot`` (both continuous),
+   rate of the observer error system and of the nominal loop ``A - B K_tot`` (both continuous;
+   the sampled loop's ``-log(radius) / dt`` where the error gain was designed for the ZOH plant),
    ``t_f = 8 tau``, ``T_r = t_f + 12 tau``, horizon ``T_r + 25 tau`` or, where longer, ``t_f`` plus
    ten times the adaptive gain's settling time ``(rho_max - rho_min) / (eta lam)`` (theory §4.4:
    the law moves ``rho`` at most ``eta lam`` = 1 per second with the defaults, whatever the plant,
@@ -133,7 +134,13 @@ def check_case(plant, sensor, *, dt: float, bias: float = 0.1, max_steps: int = 
                            why=f"design refused [{exc.condition}]: {text}",
                            figures={"wall_s": time.perf_counter() - t0})
     sig_obs = -float(np.real(obs.report.quantities["achieved_poles"]).max())
-    sig_loop = -float(np.linalg.eigvals(plant.A - plant.B @ ctrl.K_tot).real.max())
+    sampled = ctrl.report.quantities["defaults"].get("sampled_design", {})
+    if "radius" in sampled:                          # the error gain designed for the ZOH plant (§5.8)
+        sig_loop = -math.log(sampled["radius"]) / dt
+    else:
+        sig_loop = -float(np.linalg.eigvals(plant.A - plant.B @ ctrl.K_tot).real.max())
+        if not sig_loop > 0:                         # rounding of a large K_tot: the design's own form
+            sig_loop = -float(np.linalg.eigvals(ctrl.As - plant.B @ ctrl.K).real.max())
     tau = 1.0 / min(sig_obs, sig_loop)
     t_f, T_r = 8.0 * tau, 20.0 * tau
     # the adaptive injection gain settles at the law's own rate, at most eta lam per second (theory

@@ -258,7 +258,7 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     for j, i in enumerate(tracked):
         Ct[j, i] = 1.0
     dc = Ct @ G_dc
-    if _dc_singular(dc, tracked, As, B, sc_all):
+    if _dc_singular(dc, tracked, As, B, sc_all) and _zero_at_dc(A, B, tracked, sc_all):
         raise DesignError(f"the tracked states {[plant.state_names[i] for i in tracked]} have zero DC gain from u "
                           "(a state the loop must hold at 0 in steady state, such as the rate of an integrated "
                           "state): choose other tracked states", condition="DC gain invertible")
@@ -572,6 +572,24 @@ def _dc_singular(dc, tracked, As, B, sc, rtol: float = 1e-10) -> bool:
     if sv.min() <= rtol * max(1.0, float(np.sqrt(dn.shape[1]))) * float(np.abs(mag / rows[:, None]).max()):
         return True
     return _dc_score(dc, tracked, As, B, sc) <= rtol
+
+
+def _zero_at_dc(A, B, tracked, sc) -> bool:
+    """The tracked states have an invariant zero at s = 0: the Rosenbrock matrix ``[[A, B], [Ct,
+    0]]`` is singular, judged equilibrated on the balanced plant (:func:`_rel_singular`).  Its
+    determinant is ``det(A_s) det(-Ct A_s^-1 B)`` whatever ``K0`` (a column operation), so, unlike
+    the DC gain's size next to ``|Ct| |A_s^-1| |B|`` (:func:`_dc_singular`), it does not call a
+    DC gain zero because a large ``K0`` cancels large entries of ``A`` (a badly non-normal plant:
+    the DC gain 1e-11 of that bound, every state of the plant alike).  A rate whose integral is a
+    state makes it exactly singular."""
+    n, m = B.shape
+    s_ = np.ones(n) if sc is None else np.asarray(sc, dtype=float)
+    R = np.zeros((n + len(tracked), n + m))
+    R[:n, :n] = A * s_[:, None] / s_[None, :]
+    R[:n, n:] = B * s_[:, None]
+    for j, i in enumerate(tracked):
+        R[n + j, i] = 1.0 / s_[i]
+    return _rel_singular(R)
 
 
 def _dc_score(dc, tracked, As, B, sc) -> float:
