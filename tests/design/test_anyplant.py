@@ -407,3 +407,18 @@ def test_loop_eigenvalues_follow_the_separation_on_a_large_gain():
     np.testing.assert_allclose(np.sort(np.abs(got)), np.sort(np.abs(parts)), atol=1e-4)   # the state
     # feedback's eigenvalues are themselves ill-conditioned (a non-normal block): 1e-5 of rounding
     assert np.abs(parts).max() < 1.0 and check_loop(plant, obs, ctrl).passed
+
+
+def test_tracked_dc_gain_is_not_refused_for_a_large_reference_gain():
+    """Issue 23, the zero-DC-gain class: on ``random-0-169`` (8 states, lightly damped modes down to
+    0.004 rad/s, no integrator) every state's DC gain through ``A_s = A - B K0`` is 1e-11 of the
+    cancellation-free bound ``|Ct| |A_s^-1| |B|`` (``K0`` cancels large entries of ``A``), so every
+    set was called singular.  The refusal now needs an invariant zero of ``(A, B, Ct)`` at s = 0
+    (independent of ``K0``): the first state is tracked, with unit DC gain."""
+    from forklift_ftc.models.random_plants import random_plants
+
+    r = random_plants(0, 170)[169]
+    ctrl = ff.design_controller(r.plant, monitored=["y1"], T_r=1.0, dt=r.dt)
+    assert ctrl.tracked == (0,)
+    dc = -np.linalg.solve(ctrl.As, ctrl.Bs)[list(ctrl.tracked)]
+    np.testing.assert_allclose(dc, np.eye(1), rtol=1e-4)
