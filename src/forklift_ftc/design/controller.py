@@ -258,7 +258,7 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     for j, i in enumerate(tracked):
         Ct[j, i] = 1.0
     dc = Ct @ G_dc
-    if _dc_singular(dc, tracked, As, B, sc_all):
+    if _dc_singular(dc, tracked, As, B, sc_all) and _zero_at_dc(A, B, tracked, sc_all):
         raise DesignError(f"the tracked states {[plant.state_names[i] for i in tracked]} have zero DC gain from u "
                           "(a state the loop must hold at 0 in steady state, such as the rate of an integrated "
                           "state): choose other tracked states", condition="DC gain invertible")
@@ -311,13 +311,28 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
                 K = K_new
         else:
             synthesis = {"method": "pole placement (the synthesis not needed: every faulty loop is Hurwitz)"}
+    # the sampled state feedback (§5.8): where the continuous design's is unstable at dt, K for the ZOH plant
+    sampled = None
+    if (dt is not None and source == "estimate" and "error_poles" in derived_keys and o.K is None
+            and error_lqr is None):
+        sampled, K_new = _sampled_error_gain(A, B, K0, K, dt, error_poles, sc)
+        if K_new is not None:
+            K = K_new
+            defaults = {**defaults, "sampled_design": sampled}
     # contract
     eig_err = np.linalg.eigvals(As - B @ K)
     K_tot = K0 + K
+    if sampled is not None and "radius" in sampled:
+        z_err = sampled["radius"]
+        err_check = Check("A_s - B K stable sampled at dt (ZOH)", bool(z_err < 1.0), round(z_err, 12),
+                          "spectral radius < 1", "§5.8",
+                          "the sampled error dynamics on the surface are unstable; sample faster")
+    else:
+        err_check = Check("A_s - B K Hurwitz", bool(np.all(eig_err.real < 0)), np.sort_complex(eig_err), "all Re < 0",
+                          "§5.5 (28)", "the error dynamics on the surface are unstable; choose other error poles")
     checks = [
         Check("A_s = A - B K0 Hurwitz", True, np.sort_complex(eig_As), "all Re < 0", "§5.2"),
-        Check("A_s - B K Hurwitz", bool(np.all(eig_err.real < 0)), np.sort_complex(eig_err), "all Re < 0", "§5.5 (28)",
-              "the error dynamics on the surface are unstable; choose other error poles"),
+        err_check,
         Check("Ss B invertible", True, SsB, "det != 0", "§5.3"),
     ]
     # faulty-loop robustness (§5.5): before T_r the loop runs on x_c = C^-1 M C x
@@ -439,6 +454,63 @@ def _synthesise(plant, mon, fault_gains, synth, alpha, K0, K, placed, check_faul
              **({"search": str(search_err)} if search_err is not None else {})}, np.array(sol.K_tot - K0))
 
 
+def _sampled_radius(Ae, Be, K_tot, dt) -> float:
+    return float(np.abs(np.linalg.eigvals(np.eye(Ae.shape[0]) + dt * (Ae - Be @ K_tot))).max())
+
+
+def _sampled_error_gain(A, B, K0, K, dt, error_poles, sc):
+    """The error gain for the plant sampled at ``dt`` (ZOH), theory §5.8: ``(report entry or None,
+    new K or None)``.
+
+    The continuous design ``K`` is kept where the sampled state feedback ``I + dt (A_e - B_e
+    K_tot)`` is stable.  Where it is not (a badly non-normal plant: ``K_tot`` cancels entries of
+    ``A`` far larger than its eigenvalues, and the ZOH model differs from ``A`` by more than the
+    margin), the error poles mapped by ``z = exp(s dt)`` are placed on the sampled pair
+    ``(A_e - B_e K0, B_e)`` (the default-pole placement, with its Riccati fallback); where that is
+    refused or not stable, the discrete-time LQR gain of the balanced sampled pair (``Q = I``,
+    ``R = I``), stable by construction.  The reference model ``A_s = A - B K0`` is unchanged."""
+    import scipy.linalg as sla
+
+    from ..models.discrete import increment_form
+
+    n = A.shape[0]
+    Ae, Be = increment_form(A, B, dt)
+    before = _sampled_radius(Ae, Be, K0 + K, dt)
+    if before < 1.0:
+        return None, None
+    head = {"why": (f"the continuous design's state feedback sampled at dt = {dt:g} s (ZOH) has spectral radius "
+                    f"{before:.6g} >= 1 (theory §5.8)"), "radius_continuous_design": before}
+    poles = np.asarray(error_poles, dtype=complex)
+    tried = []
+    try:
+        notes = {}
+        Kp = _place("sampled error", Ae - Be @ K0, Be, (np.exp(poles * dt) - 1.0) / dt, sc, notes)
+        r = _sampled_radius(Ae, Be, K0 + Kp, dt)
+        if r < 1.0:
+            return ({**head, "method": "error poles mapped by z = exp(s dt), placed on the ZOH pair"
+                     + (" (" + "; ".join(notes.values()) + ")" if notes else ""), "radius": r}, Kp)
+        tried.append(f"mapped poles placed: radius {r:.6g}")
+    except DesignError as exc:
+        tried.append(f"mapped poles refused: {exc}")
+    s_ = np.ones(n) if sc is None else np.asarray(sc, dtype=float)
+    Phi = (np.eye(n) + dt * Ae) * s_[:, None] / s_[None, :]
+    G = dt * Be * s_[:, None]
+    m = B.shape[1]
+    try:
+        X = sla.solve_discrete_are(Phi, G, np.eye(n), np.eye(m))
+        Kb = np.linalg.solve(np.eye(m) + G.T @ X @ G, G.T @ X @ Phi)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        tried.append(f"discrete LQR failed: {exc}")
+        return {**head, "method": "none found; the continuous design kept", "tried": tried}, None
+    Kt = Kb * s_[None, :]
+    r = _sampled_radius(Ae, Be, Kt, dt)
+    if not r < 1.0:
+        tried.append(f"discrete LQR: radius {r:.6g}")
+        return {**head, "method": "none found; the continuous design kept", "tried": tried}, None
+    return ({**head, "method": "discrete-time LQR of the balanced ZOH pair (Q = I, R = I)", "radius": r,
+             "tried": tried}, Kt - K0)
+
+
 #: random-weight LQR starts of the search after the fixed ones (seeded: the design is deterministic)
 SEARCH_RANDOM_STARTS = 16
 
@@ -500,6 +572,24 @@ def _dc_singular(dc, tracked, As, B, sc, rtol: float = 1e-10) -> bool:
     if sv.min() <= rtol * max(1.0, float(np.sqrt(dn.shape[1]))) * float(np.abs(mag / rows[:, None]).max()):
         return True
     return _dc_score(dc, tracked, As, B, sc) <= rtol
+
+
+def _zero_at_dc(A, B, tracked, sc) -> bool:
+    """The tracked states have an invariant zero at s = 0: the Rosenbrock matrix ``[[A, B], [Ct,
+    0]]`` is singular, judged equilibrated on the balanced plant (:func:`_rel_singular`).  Its
+    determinant is ``det(A_s) det(-Ct A_s^-1 B)`` whatever ``K0`` (a column operation), so, unlike
+    the DC gain's size next to ``|Ct| |A_s^-1| |B|`` (:func:`_dc_singular`), it does not call a
+    DC gain zero because a large ``K0`` cancels large entries of ``A`` (a badly non-normal plant:
+    the DC gain 1e-11 of that bound, every state of the plant alike).  A rate whose integral is a
+    state makes it exactly singular."""
+    n, m = B.shape
+    s_ = np.ones(n) if sc is None else np.asarray(sc, dtype=float)
+    R = np.zeros((n + len(tracked), n + m))
+    R[:n, :n] = A * s_[:, None] / s_[None, :]
+    R[:n, n:] = B * s_[:, None]
+    for j, i in enumerate(tracked):
+        R[n + j, i] = 1.0 / s_[i]
+    return _rel_singular(R)
 
 
 def _dc_score(dc, tracked, As, B, sc) -> float:
