@@ -370,7 +370,7 @@ def _cmd_check(args) -> int:
 
 def _cmd_diagnose(args) -> int:
     from .io.config import load_log_csv
-    from .sim.diagnose import design_for_log, diagnose
+    from .sim.diagnose import design_for_log, diagnose, log_design_json
 
     plant, mon, scn = _plant_and_monitored(args)
     if args.signals is not None:
@@ -402,7 +402,7 @@ def _cmd_diagnose(args) -> int:
                "faulty": res.faulty(), "events": events, "verdicts": sensor_verdicts(res.sensors, events),
                "timeline": res.rule.to_dict(),
                "max_abs_fhat": {s: float(np.nanmax(np.abs(res.f_hat[:, j]))) for j, s in enumerate(res.sensors)},
-               "design": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in design_info.items()}}
+               "design": log_design_json(design_info)}
     if args.kalman:
         from .design.kalman import design_kalman_diagnoser, run_kalman
 

@@ -80,6 +80,8 @@ class LogDiagnosis:
     def to_dict(self) -> dict:
         """The JSON verdict: flags (latch times), faulty (latched sensors), events (the timeline),
         verdicts (one line per sensor), max |f_hat|, the timeline's rules, resampling report."""
+        from ..sim.diagnose import log_design_json
+
         d = self.diagnosis
         info = {k: v for k, v in self.read_info.items() if k not in ("available", "messages")}
         return {"log": self.log, "signals": self.signals, "format": self.format, "dt": self.dt,
@@ -88,7 +90,7 @@ class LogDiagnosis:
                 "max_abs_fhat": {s: float(np.nanmax(np.abs(d.f_hat[:, j]))) if d.f_hat.size else None
                                  for j, s in enumerate(d.sensors)},
                 "units": self.units, "read": info, "resampling": self.report.to_dict(),
-                "design": _jsonable(self.design)}
+                "design": log_design_json(self.design)}
 
     def to_dataframe(self):
         """The run: t, ``y_<sensor>``, ``u_<input>`` as the observer saw them, then ``fhat_``,
@@ -130,13 +132,6 @@ class LogDiagnosis:
         if figures:
             paths.update(write_field_report(self, out))
         return paths
-
-
-def _jsonable(d):
-    """The design report of a log with its arrays as lists (None stays None)."""
-    if d is None:
-        return None
-    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()}
 
 
 def typed_events(diag, y, sensor_names, known=None) -> list:
@@ -240,7 +235,7 @@ def diagnose_log(log, signals, *, scenario=None, plant=None, monitored=None, obs
     from ..sim.diagnose import design_for_log, diagnose
 
     smap = signals if isinstance(signals, SignalMap) else load_signal_map(signals)
-    scn, plant, monitored, theta, observer_options, discretisation = resolve_design_inputs(
+    _, plant, monitored, theta, observer_options, discretisation = resolve_design_inputs(
         scenario=scenario, plant=plant, monitored=monitored, theta=theta, observer_options=observer_options,
         discretisation=discretisation)
     smap.check_plant(plant)
@@ -271,7 +266,7 @@ def diagnose_log(log, signals, *, scenario=None, plant=None, monitored=None, obs
     u = np.column_stack([vals[f"inputs.{s}"] for s in plant.input_names])
     obs, design_info = design_for_log(plant, tuple(monitored), dt=float(dt), observer_options=observer_options,
                                       y=y, u=u, noise_sd=smap.noise_sd(plant),
-                                      loop_dt=None if scn is None or scenario is None else scn.dt)
+                                      loop_dt=None if scenario is None else scenario.dt)
     diag = diagnose(obs, y, u, theta=theta, t0=float(tg[0]), discretisation=discretisation, input_hold=input_hold)
     units = {r.spec.target: r.plant_unit for r in resolved}
     known = known_disturbance(plant, theta, tg, obs.theta_mode)

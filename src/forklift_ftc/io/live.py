@@ -244,7 +244,7 @@ class Monitor:
         # the default design of a log (theory §4.13), the map's noise (nothing is recorded yet)
         obs, self.design_info = design_for_log(plant, self.monitored, dt=float(dt), observer_options=observer_options,
                                                noise_sd=smap.noise_sd(plant),
-                                               loop_dt=None if scenario is None else scn.dt)
+                                               loop_dt=None if scenario is None else scenario.dt)
         ctrl = None
         if ftc:
             from ..design.controller import design_controller

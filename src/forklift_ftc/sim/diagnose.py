@@ -295,6 +295,11 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
     opts = ObserverOptions.build(observer_options, what="observer options")
     dt = as_float("dt", dt, low=0.0, low_open=True)
     p, m = plant.n_sensors, plant.n_inputs
+    ns = float(opts.n_sigma if n_sigma is None else as_float("n_sigma", n_sigma, low=0.0, low_open=True))
+    if noise_sd is not None:
+        sd_given = np.broadcast_to(np.asarray(noise_sd, dtype=float), (p,)).copy()
+        if not np.all(np.isfinite(sd_given)) or np.any(sd_given < 0):
+            raise ParameterError(f"noise_sd must be >= 0 and finite per sensor, got {noise_sd!r}")
     rep = {"gain": None, "input_step": None, "noise_sd": None, "noise_source": "none", "smoothing_rad_s": None,
            "decision_noise": None, "warnings": []}
     Y = None if y is None else np.asarray(y, dtype=float)
@@ -336,9 +341,7 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
             rep["gain"] = f"the options' gain (gain_synthesis = {opts.gain_synthesis!r})"
     # the sensors' noise
     if noise_sd is not None:
-        sd = np.broadcast_to(np.asarray(noise_sd, dtype=float), (p,)).copy()
-        if not np.all(np.isfinite(sd)) or np.any(sd < 0):
-            raise ParameterError(f"noise_sd must be >= 0 and finite per sensor, got {noise_sd!r}")
+        sd = sd_given
         rep["noise_source"] = "given"
     elif Y is not None:
         sd = estimate_noise(Y, dt)
@@ -347,7 +350,6 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
         sd = np.zeros(p)
     rep["noise_sd"] = sd
     q = len(obs.monitored)
-    ns = float(opts.n_sigma if n_sigma is None else as_float("n_sigma", n_sigma, low=0.0, low_open=True))
     has_rel = [obs.parity is not None and obs.parity.relations[i] is not None for i in range(q)]
     thr_noise = obs.threshold is not None and unc.noise_sd > 0
     if not np.any(sd > 0) or thr_noise or all(has_rel):
@@ -382,6 +384,13 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
     if np.any(eps > 0):
         obs = dataclasses.replace(obs, decision_eps=tuple(float(e) for e in eps))
     return obs, rep
+
+
+def log_design_json(report: dict | None) -> dict | None:
+    """The report of :func:`design_for_log` with its arrays as lists (``verdict.json``'s ``"design"``)."""
+    if report is None:
+        return None
+    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in report.items()}
 
 
 def log_design_summary(report: dict) -> str:
