@@ -65,6 +65,11 @@ class ObserverDesign:
         are flagged by ``f_hat`` through two low-pass stages ``v = eps v + (1 - eps) in`` per
         sample (0: unsmoothed); None: none.  Set by
         :func:`forklift_ftc.sim.diagnose.design_for_log`, for the ``dt`` of the design.
+    calibration : ThresholdCalibration or None
+        A threshold calibrated on healthy data (theory §4.14,
+        :func:`forklift_ftc.design.calibration.with_calibration`): every threshold the decision
+        tests (``J_i(t)`` or ``J``, and the relations' ``h``) is multiplied by its ``scale``;
+        None: the design's own threshold.
     """
 
     plant: LinearPlant
@@ -92,6 +97,7 @@ class ObserverDesign:
     threshold: object = None
     parity: object = None
     decision_eps: tuple | None = None
+    calibration: object = None
 
     @property
     def monitored(self) -> tuple[int, ...]:

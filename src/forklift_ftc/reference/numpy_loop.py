@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from ..design.calibration import decision_scale
 from ..faults import Bias, Drift, Dropout, Gain, Noise, Saturation, Stuck
 from ..models.discrete import increment_form
 from ..sim.simulate import truth_increments
@@ -121,7 +122,7 @@ class NumpyLoop:
                 continue
             if invalid[S[i]]:
                 self.flags[i], self.flag_time[i] = True, t
-            elif abs(f_hat[i]) > obs.J:
+            elif abs(f_hat[i]) > obs.J * decision_scale(obs):   # calibrated scale, theory §4.14
                 if self.t_exceed[i] < 0:
                     self.t_exceed[i] = t
                 if t - self.t_exceed[i] >= obs.T_d - 1e-9 * self.scn.dt:

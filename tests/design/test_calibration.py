@@ -1,0 +1,114 @@
+"""Thresholds calibrated on healthy data (theory §4.14): the score is the kernel's decision, the
+conformal rank and its false-alarm law, the calibration file, clear errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.stats import beta
+
+import forklift_ftc as ff
+from forklift_ftc.design.calibration import (ThresholdCalibration, calibrate_threshold, conformal_rank, far_law,
+                                             persistence_samples, run_score, with_calibration)
+from forklift_ftc.design.thresholds import UncertaintySet
+from forklift_ftc.errors import ArgumentTypeError, ConfigError, DesignError, ParameterError
+from forklift_ftc.faults import Noise
+from forklift_ftc.paper.plant import paper_plant
+from tests.helpers import DT, MON
+
+
+def _cal(q, n=1):
+    return ThresholdCalibration(scale=q, alpha=0.01, mode="pac", delta=0.05, n=n, k=n, unit="run", unit_s=3.0,
+                                scores=(q,) * n, sensors=MON)
+
+
+@pytest.fixture(scope="module")
+def noisy_run():
+    unc = UncertaintySet(dA_radius=0.1, dB_radius=0.1, noise_sd=0.002)
+    obs = ff.design_observer(paper_plant(), MON, dt=DT, uncertainty=unc)
+    scn = ff.paper.paper_scenario("S1", dt=DT, horizon=3.0,
+                                  faults=tuple(Noise(s, sd=0.002, seed=i + 1) for i, s in enumerate(MON)))
+    ctrl = ff.design_controller(paper_plant(), monitored=MON, T_r=scn.T_r, dt=DT)
+    return scn, obs, ctrl, ff.simulate(scn, observer=obs, controller=ctrl, log_every=1)
+
+
+def test_score_is_the_kernels_decision(noisy_run):
+    """A healthy run alarms at scale q iff its score exceeds q: just above the score no flag, just
+    below a flag on the channel that sets it (the kernel's persistence, its threshold scaled)."""
+    scn, obs, ctrl, r = noisy_run
+    assert not np.isfinite(r.flag_times).any()
+    s = run_score(r.f_hat, r.J, dt=DT, T_d=obs.T_d)
+    assert s.shape == (3,) and np.all(s > 0)
+    q, i = float(s.max()), int(np.argmax(s))
+    above = ff.simulate(scn, observer=with_calibration(obs, _cal(q * (1 + 1e-9))), controller=ctrl, log_every=1)
+    below = ff.simulate(scn, observer=with_calibration(obs, _cal(q * (1 - 1e-6))), controller=ctrl, log_every=1)
+    assert not np.isfinite(above.flag_times).any()
+    assert np.isfinite(below.flag_times[i])
+    np.testing.assert_allclose(above.J, q * (1 + 1e-9) * r.J, rtol=1e-12)    # every threshold scaled
+    # a decimated record bounds the exact score from above
+    dec = ff.simulate(scn, observer=obs, controller=ctrl, log_every=5)
+    assert np.all(run_score(dec.f_hat, dec.J, dt=DT, T_d=obs.T_d, record_every=5) >= s * (1 - 1e-12))
+
+
+def test_score_windows_and_missing_samples():
+    assert persistence_samples(0.02, 1e-3) == 20 and persistence_samples(0.0, 1e-3) == 0
+    r = np.array([0.1, 0.5, 0.6, 0.55, 0.1, 0.9, 0.2])[:, None]
+    # window of N + 1 = 3 samples: max over t of the minimum of three
+    assert run_score(r, 1.0, dt=1.0, T_d=2.0)[0] == pytest.approx(0.5)
+    assert run_score(r, 2.0, dt=1.0, T_d=0.0)[0] == pytest.approx(0.45)
+    inv = np.zeros_like(r, bool)
+    inv[2] = True                                # a missing sample breaks every window through it
+    assert run_score(r, 1.0, dt=1.0, T_d=2.0, invalid=inv)[0] == pytest.approx(0.1)
+    with pytest.raises(ParameterError, match="J must be positive"):
+        run_score(r, 0.0, dt=1.0, T_d=2.0)
+
+
+def test_rank_and_false_alarm_law():
+    n, a = 999, 0.01
+    assert conformal_rank(n, a, mode="marginal") == 990
+    k = conformal_rank(n, a, delta=0.05)
+    assert beta.sf(a, n + 1 - k, k) <= 0.05 < beta.sf(a, n + 2 - k, k - 1)       # the smallest such k
+    assert far_law(n, k)["mean"] == pytest.approx((n + 1 - k) / (n + 1))
+    assert conformal_rank(299, a, delta=0.05) == 299                                # (1 - a)^299 <= 0.05
+    with pytest.raises(DesignError, match="need n >= 99"):
+        conformal_rank(50, a, mode="marginal")
+    with pytest.raises(DesignError, match="need n >= 299"):
+        conformal_rank(200, a, delta=0.05)
+    # the marginal guarantee, by simulation: the realised FAR over many calibration sets averages (n+1-k)/(n+1)
+    rng = np.random.default_rng(0)
+    n, a = 99, 0.05
+    k = conformal_rank(n, a, mode="marginal")
+    fars = [1.0 - np.sort(rng.random(n))[k - 1] for _ in range(4000)]      # uniform scores: FAR = 1 - q
+    assert np.mean(fars) == pytest.approx((n + 1 - k) / (n + 1), abs=4 * np.std(fars) / np.sqrt(4000))
+
+
+def test_calibrate_threshold_file_roundtrip_and_errors(tmp_path, noisy_run):
+    rng = np.random.default_rng(1)
+    sc = rng.gamma(4.0, 0.01, size=(400, 3))
+    cal = calibrate_threshold(sc, alpha=0.05, delta=0.1, sensors=MON, unit_s=20.0, ranges={"noise_sd": [0.0, 1e-3]})
+    assert cal.scale == np.sort(sc.max(1))[cal.k - 1] and cal.n == 400
+    assert "rank" in cal.statement() and cal.report().passed
+    assert cal.check_range(noise_sd=[0.0, 5e-4]) == []
+    assert "noise_sd spans" in cal.check_range(noise_sd=[0.0, 2e-3])[0]
+    p = tmp_path / "cal.json"
+    cal.to_json(p)
+    back = ThresholdCalibration.load(p)
+    assert back == cal
+    p.write_text(json.dumps({"format": "other"}))
+    with pytest.raises(ConfigError, match="not a threshold calibration"):
+        ThresholdCalibration.load(p)
+    with pytest.raises(ConfigError, match="not found"):
+        ThresholdCalibration.load(tmp_path / "none.json")
+    with pytest.raises(ParameterError, match="finite"):
+        calibrate_threshold([0.1, np.nan], alpha=0.5, unit_s=1.0)
+    with pytest.raises(DesignError, match="residual is zero"):
+        calibrate_threshold(np.zeros(100), alpha=0.1, unit_s=1.0)
+    _, obs, _, _ = noisy_run
+    fixed = ff.design_observer(paper_plant(), MON, dt=DT)
+    with pytest.raises(ParameterError, match="adaptive threshold, the observer has a fixed"):
+        with_calibration(fixed, cal)
+    with pytest.raises(ArgumentTypeError, match="ThresholdCalibration"):
+        with_calibration(obs, 0.5)
+    assert with_calibration(with_calibration(obs, cal), None).calibration is None
