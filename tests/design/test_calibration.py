@@ -101,7 +101,7 @@ def test_calibrate_threshold_file_roundtrip_and_errors(tmp_path, noisy_run):
         ThresholdCalibration.load(p)
     with pytest.raises(ConfigError, match="not found"):
         ThresholdCalibration.load(tmp_path / "none.json")
-    with pytest.raises(ParameterError, match="finite"):
+    with pytest.raises(ParameterError, match="inf allowed"):
         calibrate_threshold([0.1, np.nan], alpha=0.5, unit_s=1.0)
     with pytest.raises(DesignError, match="residual is zero"):
         calibrate_threshold(np.zeros(100), alpha=0.1, unit_s=1.0)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 from dataclasses import dataclass
 
-from ..errors import ForkliftFTCError
+from ..errors import ForkliftFTCError, ParameterError
 from ..models.plant import Uncertainty
 from ..sim.scenario import Scenario, Step, Theta
 from .draws import RunDraw, fault_table
@@ -168,6 +168,16 @@ def designs_for(spec: CampaignSpec, plant_key, J: float, variant: str, diagnoser
     plant = _plant(plant_key)
     det = spec.detection
     diagnoser = det.observer_diagnosers[0] if diagnoser is None else diagnoser
+    if diagnoser == "calibrated":            # the adaptive threshold, scaled by the calibration (theory §4.14)
+        from ..design.calibration import with_calibration
+
+        if spec.calibrated is None:
+            raise ParameterError("the calibrated diagnoser needs the campaign's calibration "
+                                 "(campaign.calibrate.ensure_calibrated(spec))")
+        obs, ctrl = designs_for(spec, plant_key, J, variant, "adaptive")
+        ckey = ("calibrated", plant_key, spec.monitored, spec.dt, J, det.T_d, _opts_key(spec.observer), det.n_sigma,
+                _set_key(spec), spec.calibrated.scale)
+        return _cached(_OBSERVERS, ckey, lambda: with_calibration(obs, spec.calibrated)), ctrl
     okey = (plant_key, spec.monitored, spec.dt, J, det.T_d, _opts_key(spec.observer), diagnoser, det.n_sigma,
             _set_key(spec) if diagnoser in ("adaptive", "robust") else None)
 

@@ -35,11 +35,11 @@ from .spec import (
 )
 
 ENGINES = ("auto", "simd", "scalar")
-THRESHOLD_MODES = ("adaptive", "fixed")
+THRESHOLD_MODES = ("calibrated", "adaptive", "fixed")
 TOP_KEYS = {"name", "description", "runs", "seed", "fault_free_share", "dt", "sample_time", "discretisation",
             "horizon", "T_r", "log_dt", "engine",
             "controllers", "monitored", "plant", "uncertainty", "theta", "noise", "reference", "detection",
-            "faults", "observer", "controller_design", "execution", "report"}
+            "faults", "observer", "controller_design", "execution", "report", "calibration"}
 SECTION_KEYS = {
     "plant": {"model", "speed", "load", "aligning_sign", "design", "design_speed", "design_load"},
     "uncertainty": {"model", "scale", "dA_radius", "dB_radius", "norm", "fill", "dA_rows", "dB_rows"},
@@ -49,6 +49,7 @@ SECTION_KEYS = {
     "detection": {"J", "T_d", "roc", "threshold", "n_sigma", "diagnosers", "kalman"},
     "faults": {"type", "sensor", "onset", "duration", "sign", "magnitude"},
     "execution": {"chunk_size", "max_log_mb"},
+    "calibration": {"runs", "seed", "alpha", "mode", "delta", "file"},
     "report": {"magnitude_bins", "size_bins"},
 }
 
@@ -274,7 +275,8 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
     rcount = _number(roc, "count", 37, ctx, "detection.roc.count", low=2, integer=True)
     if rcount > 1000:
         raise ctx.err("detection.roc.count", f"must be <= 1000, got {rcount}")
-    thr = dtab.get("threshold", "adaptive")
+    # the default: calibrated on healthy runs where the spec states an uncertainty set (theory §4.14)
+    thr = dtab.get("threshold", "adaptive" if um == "none" else "calibrated")
     if thr not in THRESHOLD_MODES:
         raise ctx.err("detection.threshold", f"must be one of {', '.join(THRESHOLD_MODES)}, got {thr!r}")
     n_sigma = _number(dtab, "n_sigma", 4.0, ctx, "detection.n_sigma", low=0.0)
@@ -290,10 +292,10 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
         if len(set(diags)) != len(diags):
             raise ctx.err("detection.diagnosers", f"names a diagnoser twice: {list(diags)}")
         if diags[0] in POST_DIAGNOSERS:
-            raise ctx.err("detection.diagnosers", "the first (primary) diagnoser must be an observer (adaptive, "
-                                                  "fixed or robust): the Kalman baseline, the CUSUM and the parity "
+            raise ctx.err("detection.diagnosers", "the first (primary) diagnoser must be an observer (calibrated, "
+                                                  "adaptive, fixed or robust): the Kalman baseline, the CUSUM and the parity "
                                                   "relations run on its trajectories")
-        if "cusum" in diags and diags[0] == "fixed":
+        if "cusum" in diags and diags[0] in ("fixed", "calibrated"):
             raise ctx.err("detection.diagnosers", "cusum needs a primary with the uncertainty-aware threshold "
                                                   "(adaptive or robust): its false-alarm model rests on that bound")
         diags = tuple(diags)
@@ -307,6 +309,7 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
     if kal and "kalman" not in diags:
         raise ctx.err("detection.kalman", "tunes the Kalman baseline: list \"kalman\" in diagnosers")
     detection = DetectionSpec(J, T_d, rmin, rmax, rcount, thr, n_sigma, diags, kal)
+    calibration = _calibration(_table(d, "calibration", ctx), detection, ctx)
 
     # faults -------------------------------------------------------------------------------
     ft = _table(d, "faults", ctx)
@@ -373,8 +376,44 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
                         controllers=tuple(ctrls),
                         monitored=monitored,
                         plant=plant, uncertainty=uncertainty, theta=theta, noise=noise, reference=reference,
-                        detection=detection, faults=faults, observer=obs, controller_design=cdes,
+                        detection=detection, calibration=calibration, faults=faults, observer=obs, controller_design=cdes,
                         execution=execution, report=report, source=source)
+
+
+def _calibration(ct: dict, detection, ctx: _Ctx):
+    """``[calibration]`` (theory §4.14); only with the calibrated diagnoser."""
+    from ..design.calibration import MODES, conformal_rank
+    from ..errors import DesignError
+    from .spec import CalibrationSpec
+
+    if ct and "calibrated" not in detection.diagnoser_list:
+        raise ctx.err("calibration", "applies to the calibrated threshold: [detection] threshold = \"calibrated\" "
+                                     "or \"calibrated\" in diagnosers")
+    runs = _number(ct, "runs", 1000, ctx, "calibration.runs", low=1, integer=True)
+    seed = ct.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+        raise ctx.err("calibration.seed", f"must be an integer >= 0, got {seed!r}")
+    alpha = _number(ct, "alpha", 0.01, ctx, "calibration.alpha", low=0.0, low_open=True)
+    if not alpha < 1:
+        raise ctx.err("calibration.alpha", f"must lie in (0, 1), got {alpha!r}")
+    mode = ct.get("mode", "pac")
+    if mode not in MODES:
+        raise ctx.err("calibration.mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
+    delta = _number(ct, "delta", 0.05, ctx, "calibration.delta", low=0.0, low_open=True)
+    if not delta < 1:
+        raise ctx.err("calibration.delta", f"must lie in (0, 1), got {delta!r}")
+    file = ct.get("file")
+    if file is not None:
+        if not isinstance(file, str) or not file:
+            raise ctx.err("calibration.file", f"must be a path, got {file!r}")
+        if ctx.source not in ("campaign", "") and not Path(file).is_absolute():
+            file = str(Path(ctx.source).parent / file)
+    elif "calibrated" in detection.diagnoser_list:
+        try:
+            conformal_rank(runs, alpha, mode=mode, delta=delta)
+        except DesignError as exc:
+            raise ctx.err("calibration.runs", str(exc)) from None
+    return CalibrationSpec(runs, seed, alpha, mode, delta, file)
 
 
 def _observer_options(obs: dict, ctx: _Ctx) -> dict:

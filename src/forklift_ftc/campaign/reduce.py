@@ -116,8 +116,11 @@ def detectability(t, f_fault, res, j: int, t0: float, t1: float, w: int, *, eps:
     """
     if dropout:
         return {"detectable": True, "size_ratio": math.inf}
+    from ..design.calibration import decision_scale
+
     th = getattr(res.observer, "threshold", None)
-    floor = th.J_floor if th is not None else res.observer.J
+    # the floor of the threshold the kernel tested: scaled with it by a calibration (theory §4.14)
+    floor = (th.J_floor if th is not None else res.observer.J) * decision_scale(res.observer)
     J = res.J[:, j] if res.J is not None else np.full(t.size, res.observer.J)
     win = (t >= t0 - eps) & (t <= t1 + eps)
     if not win.any():

@@ -204,7 +204,10 @@ def campaign_summary(root) -> tuple[dict, object, dict]:
         T_r = math.inf if T_r == "inf" else float(T_r)
         summary = summarise(df, variants=store.manifest["variants"], thresholds=store.manifest["roc_thresholds"],
                             T_r=T_r, n_runs=store.n_runs, magnitude_bins=int(rpt.get("magnitude_bins", 4)),
-                            size_bins=int(rpt.get("size_bins", 6)), diagnosers=store.manifest.get("diagnosers"))
+                            size_bins=int(rpt.get("size_bins", 6)), diagnosers=store.manifest.get("diagnosers"),
+                            calibration=store.manifest.get("calibration"))
+        if store.manifest.get("calibration_elapsed_s") is not None:
+            summary.setdefault("calibration", {})["elapsed_s"] = store.manifest["calibration_elapsed_s"]
     diags = store.manifest.get("diagnosers")
     if diags and "diagnoser" in df.columns:
         df = df[df["diagnoser"] == diags[0]]          # figures and tables below: the primary diagnoser
@@ -272,9 +275,36 @@ def write_report(root, html_path=None) -> Path:
                                                  f"{_f(det['detection_delay'].get('q90'))}"],
         ["fault-free / faulty (active fault) / inactive-fault runs",
          f"{det['n_fault_free']} / {det['n_faulty']} / {det.get('n_inactive', 0)}"]]))
+    cal = summary.get("calibration")
+    if cal and cal.get("statement"):
+        orc = cal.get("oracle_1pct") or {}
+        rows = [["guarantee (theory §4.14)", html.escape(cal["statement"])],
+                ["healthy data", html.escape(str(cal.get("source", "")))],
+                ["false alarms: calibration runs (in-sample) / test fault-free runs (kernel flags)",
+                 f"{_rate(cal.get('calibration_far'))} / {_rate(cal.get('test_far'))}"],
+                ["false-alarm probability of this calibration: mean / 95th percentile over calibration sets",
+                 f"{_f(cal['far_law'].get('mean'))} / {_f(cal['far_law'].get('q95'))}"],
+                ["missed detections (all faulty runs, kernel flags)", _rate(cal.get("mdr"))],
+                ["oracle: best ROC threshold on these test draws with <= 1 % false alarms",
+                 (f"J = {_f(orc.get('J'))}: false alarms {_rate(orc.get('far'))}, missed {_rate(orc.get('mdr'))}"
+                  if orc else "n/a")],
+                ["missed detections / the oracle's", _f(cal.get("mdr_vs_oracle"))],
+                ["minimum detectable fault", "2 q J_i(t) - q floor (the calibrated threshold plus its fault-free "
+                                             "part); Pd of faults above it: see 'faults the design calls detectable'"]]
+        if cal.get("elapsed_s") is not None:
+            rows.append(["calibration compute", f"{cal['elapsed_s']:.1f} s"])
+        parts.append("<h2>Calibrated threshold</h2>" + _table(["quantity", "value"], rows))
+        if cal.get("out_of_range"):
+            parts.append("<p class=warn>The test draws leave the calibration's range, so the guarantee does not "
+                         "cover them: " + "; ".join(html.escape(x) for x in cal["out_of_range"]) + "</p>")
+        else:
+            parts.append("<p class=note>Every test draw lies inside the calibrated ranges ("
+                         + ", ".join(f"{html.escape(k)} [{_f(a)}, {_f(b)}]" for k, (a, b) in cal.get("ranges", {}).items())
+                         + ").</p>")
     by = summary.get("by_diagnoser") or {}
     if len(by) > 1:
-        names = {"adaptive": "observer, adaptive J (§4.8; over sampled plants: min-max gain + exact relations)",
+        names = {"calibrated": "observer, adaptive J scaled by the calibration on healthy runs (§4.14)",
+                 "adaptive": "observer, adaptive J (§4.8; over sampled plants: min-max gain + exact relations)",
                  "fixed": "observer, fixed J",
                  "robust": "observer, robust gain + adaptive J (§4.9), no relations", "kalman": "Kalman bias filter (§4.10)",
                  "cusum": "CUSUM on the primary's r = |f_hat| / J (§4.11)",
@@ -329,7 +359,7 @@ def write_report(root, html_path=None) -> Path:
                  f"flags at the run's own J: detection {_rate(chk['detection_agree'])}, false alarm "
                  f"{_rate(chk['false_alarm_agree'])}, median |Δ delay| {_f(chk['delay_abs_diff_median'])} s "
                  f"(max {_f(chk['delay_abs_diff_max'])} s).</p>")
-    if spec.get("detection", {}).get("threshold", "fixed") == "adaptive":     # absent: a campaign from before
+    if spec.get("detection", {}).get("threshold", "fixed") in ("adaptive", "calibrated"):   # absent: from before
         parts.append("<p class=note>Adaptive threshold (theory §4.8): the re-thresholded residual is "
                      "|f_hat| floor / J_i(t), so a ROC threshold J stands for the run's J_i(t) scaled by J / floor; "
                      "J = floor is the kernel's own decision.</p>")

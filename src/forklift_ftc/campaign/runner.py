@@ -77,6 +77,9 @@ def run_chunk(spec: CampaignSpec, start: int, stop: int, *, threads: int | None 
 
     if not 0 <= start < stop <= spec.runs:
         raise ParameterError(f"run range [{start}, {stop}) is not inside [0, {spec.runs})")
+    from .calibrate import ensure_calibrated
+
+    spec = ensure_calibrated(spec, threads=threads)      # the calibrated threshold (theory §4.14), once
     ctx = ReduceContext.of(spec)
     diags = spec.detection.diagnoser_list
     preps = [prepare_run(spec, draw_run(spec, i)) for i in range(start, stop)]
@@ -257,6 +260,10 @@ def preflight(spec: CampaignSpec) -> None:
     (as a ConfigError naming [observer] / [controller_design]) instead of in every run."""
     if spec.plant.model == "family" and spec.plant.design == "operating-point":
         return
+    if spec.needs_calibration and spec.calibrated is None:
+        from .calibrate import shape_spec
+
+        spec = shape_spec(spec)                  # the design the calibration scales
     draw = draw_run(spec, 0)
     dkey, _ = plant_keys(spec, draw)
     for v, dg in [("noftc", None)] + [(v, dg) for v in spec.controllers for dg in spec.detection.observer_diagnosers]:
@@ -335,6 +342,8 @@ def run_campaign(spec: CampaignSpec, out, *, resume: bool = False, scheduler=Non
             ranges = ranges[:max(0, int(max_chunks))]
         if ranges:
             preflight(spec)
+        if ranges and spec.needs_calibration:
+            spec = _calibrated(spec, store, threads, progress, stream)
         bar = Progress(spec.runs, done=store.runs_done(), enabled=progress, stream=stream,
                        label=f"campaign {spec.name}")
         try:
@@ -349,6 +358,24 @@ def run_campaign(spec: CampaignSpec, out, *, resume: bool = False, scheduler=Non
             bar.close()
         store.finish_if_complete()
     return store
+
+
+def _calibrated(spec: CampaignSpec, store, threads, progress: bool, stream) -> CampaignSpec:
+    """``spec`` with its calibration (theory §4.14): the one in the manifest (a resumed campaign
+    keeps it), else learnt now and written to the manifest before any chunk."""
+    from ..design.calibration import ThresholdCalibration
+    from .calibrate import calibrate_campaign, with_campaign_calibration
+
+    d = store.manifest.get("calibration")
+    if d is not None:
+        cal = ThresholdCalibration.from_dict(d, source=f"{store.root}/manifest.json")
+    else:
+        t0 = time.perf_counter()
+        cal = calibrate_campaign(spec, threads=threads, progress=progress, stream=stream)
+        store.manifest["calibration"] = cal.to_dict()
+        store.manifest["calibration_elapsed_s"] = time.perf_counter() - t0
+        store._write_manifest()
+    return with_campaign_calibration(spec, cal)
 
 
 def _run_dask(spec, ranges, scheduler, threads, store, bar) -> None:

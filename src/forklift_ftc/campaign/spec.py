@@ -220,8 +220,10 @@ class DetectionSpec:
     roc_min: float = 1e-3
     roc_max: float = 1.0
     roc_count: int = 37
-    #: "adaptive": J_i(t) designed from the campaign's stated bounds (theory §4.8), with J as
-    #: its floor; "fixed": the constant J
+    #: "calibrated": the adaptive threshold scaled by a calibration on healthy runs (theory
+    #: §4.14, the ``[calibration]`` table; the loader's default where the spec gives an
+    #: uncertainty set); "adaptive": J_i(t) designed from the campaign's stated bounds (theory
+    #: §4.8), with J as its floor; "fixed": the constant J
     threshold: str = "adaptive"
     #: noise level of the adaptive threshold in standard deviations
     n_sigma: float = 4.0
@@ -247,15 +249,32 @@ class DetectionSpec:
 
 
 #: The diagnosers a campaign can compare (``[detection] diagnosers``): the observer with the
+#: adaptive threshold scaled by the campaign's calibration (theory §4.14), with the
 #: fixed J, with the adaptive threshold (theory §4.8; over a set of sampled plants with the
 #: observer's defaults, the min-max gain of §4.9 and the exact relations of §4.12 in the kernels),
 #: with the robust gain and the adaptive threshold and no relations (§4.9), and, run on the primary
 #: observer's logged trajectories, the Kalman bias
 #: diagnoser (§4.10), the CUSUM decision on the primary's normalised residual (§4.11) and the
 #: exact parity relations (§4.12; the primary's decisions on the channels without one).
-DIAGNOSERS = ("adaptive", "fixed", "robust", "kalman", "cusum", "parity")
+DIAGNOSERS = ("calibrated", "adaptive", "fixed", "robust", "kalman", "cusum", "parity")
 #: the diagnosers that post-process the primary observer's log (not simulated themselves)
 POST_DIAGNOSERS = ("kalman", "cusum", "parity")
+
+
+@dataclass(frozen=True)
+class CalibrationSpec:
+    """How the calibrated threshold is learnt (``[calibration]``, theory §4.14): ``runs`` healthy
+    runs drawn like the campaign's fault-free runs from their own ``seed`` (default: derived from
+    the master seed, never a test draw), the stated false-alarm probability ``alpha`` per run,
+    ``mode`` "pac" (P(FAR > alpha) <= ``delta``) or "marginal" (E[FAR] <= alpha); or ``file``: a
+    calibration written by ``forklift-ftc calibrate`` (then nothing is simulated)."""
+
+    runs: int = 1000
+    seed: int | None = None
+    alpha: float = 0.01
+    mode: str = "pac"
+    delta: float = 0.05
+    file: str | None = None
 
 
 @dataclass(frozen=True)
@@ -313,12 +332,22 @@ class CampaignSpec:
     noise: NoiseSpec = NoiseSpec()
     reference: ReferenceSpec = ReferenceSpec()
     detection: DetectionSpec = DetectionSpec()
+    calibration: CalibrationSpec = CalibrationSpec()
     faults: FaultSpec = FaultSpec()
     observer: dict = field(default_factory=dict)
     controller_design: dict = field(default_factory=dict)
     execution: ExecutionSpec = ExecutionSpec()
     report: ReportSpec = ReportSpec()
     source: str = "campaign"
+    #: the calibration the ``"calibrated"`` diagnoser decides with (theory §4.14): set by
+    #: :func:`~forklift_ftc.campaign.calibrate.with_campaign_calibration`, derived from the spec
+    #: (not part of :meth:`to_dict` or the hash)
+    calibrated: object = None
+
+    @property
+    def needs_calibration(self) -> bool:
+        """True when a compared diagnoser is the calibrated threshold."""
+        return "calibrated" in self.detection.diagnoser_list
 
     @property
     def primary(self) -> str:
@@ -347,7 +376,7 @@ class CampaignSpec:
             if isinstance(v, (tuple, list)):
                 return [conv(x) for x in v]
             return _jsonable(v)
-        out = {f.name: conv(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        out = {f.name: conv(getattr(self, f.name)) for f in dataclasses.fields(self) if f.name != "calibrated"}
         out.pop("source")
         return out
 
@@ -380,7 +409,7 @@ from .loader import (  # noqa: E402
 )
 
 __all__ = ["CampaignSpec", "PlantSpec", "UncertaintySpec", "ThetaSpec", "NoiseSpec", "ReferenceSpec", "DetectionSpec",
-           "FaultSpec", "ExecutionSpec", "ReportSpec", "CAMPAIGN_FAULT_TYPES", "SIGNED_TYPES", "PLANT_MODELS",
+           "FaultSpec", "CalibrationSpec", "ExecutionSpec", "ReportSpec", "CAMPAIGN_FAULT_TYPES", "SIGNED_TYPES", "PLANT_MODELS",
            "UNCERTAINTY_MODELS", "DEFAULT_MAGNITUDES", "MAGNITUDE_MEANING", "SBW_KINEMATIC_ROWS",
            # re-exported from .distributions and .loader (defined here before the split)
            "DIST_NAMES", "Distribution", "Fixed", "Uniform", "LogUniform", "Normal", "Choice", "parse_distribution",

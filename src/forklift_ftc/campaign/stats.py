@@ -316,6 +316,71 @@ def roc_table(df, thresholds, confidence: float = 0.95) -> list:
     return out
 
 
+def oracle_threshold(df, *, far_max: float = 0.01, confidence: float = 0.95) -> dict:
+    """The best threshold of the ROC family on these very draws with a false-alarm rate <= ``far_max``
+    (an oracle: it sees the test draws, a calibration must not).
+
+    Exact over the stored levels (not the ROC grid): ``FAR(J) = share of fault-free rows with
+    fa_level > J``; ``Pd(J) = share of faulty rows with det_level > J`` and no flag of the faulty
+    channel before the onset at J (``hl_<faulty sensor> <= J``); the J with the largest Pd among
+    those with ``FAR(J) <= far_max``.  J is in the units of the ROC (theory §4.8: the threshold
+    scaled by ``J / floor``; the kernel's own decision at ``J = floor``)."""
+    ff = df[df["fault_free"]]
+    fy = faulty_rows(df)
+    fa = np.nan_to_num(ff["fa_level"].to_numpy(dtype=float), nan=-np.inf)
+    if not len(ff) or not len(fy):
+        return {}
+    det = np.nan_to_num(fy["det_level"].to_numpy(dtype=float), nan=-np.inf)
+    pre = np.array([r.get(f"hl_{s}", np.nan) for r, s in zip(fy.to_dict("records"), fy["fault_sensor"])], dtype=float)
+    pre = np.nan_to_num(pre, nan=-np.inf)
+    fs = np.sort(fa)
+    n_ok = int(math.floor(far_max * fs.size + 1e-9))          # at most n_ok fault-free rows above J
+    j_min = fs[fs.size - n_ok - 1] if n_ok < fs.size else -np.inf
+    both = np.sort(np.minimum(det, pre))
+    ds = np.sort(det)
+    cand = np.unique(np.concatenate([[j_min], det[det >= j_min], pre[pre >= j_min]]))
+    cand = cand[np.isfinite(cand)]
+    if not cand.size:
+        return {}
+    n1 = ds.size - np.searchsorted(ds, cand, side="right")        # det > J
+    n2 = both.size - np.searchsorted(both, cand, side="right")    # det > J and pre > J
+    k = int(np.argmax(n1 - n2))
+    J = float(cand[k])
+    return _clean({"J": J, "far_max": far_max, "far": rate(int((fa > J).sum()), fa.size, confidence).to_dict(),
+                   "pd": rate(int(n1[k] - n2[k]), det.size, confidence).to_dict(),
+                   "mdr": rate(int(det.size - (n1[k] - n2[k])), det.size, confidence).to_dict()})
+
+
+def calibration_table(df, calibration: dict, confidence: float = 0.95) -> dict:
+    """The calibrated threshold (theory §4.14) against these test draws: the calibration's own
+    statement and false-alarm rate beside the test rows' (kernel flags), the oracle of
+    :func:`oracle_threshold` at 1 % and the missed-detection ratio to it, and every test
+    descriptor outside the calibrated ranges.
+
+    Parameters
+    ----------
+    df : ok rows of the calibrated diagnoser (primary controller)
+    calibration : dict, :meth:`~forklift_ftc.design.calibration.ThresholdCalibration.to_dict`
+    """
+    from ..design.calibration import ThresholdCalibration
+
+    cal = ThresholdCalibration.from_dict(calibration)
+    sc = np.asarray(cal.scores, dtype=float)
+    det = detection_stats(df, confidence)
+    orc = oracle_threshold(df, far_max=0.01, confidence=confidence)
+    mdr_k = det["mdr"]["p"] if det.get("mdr") else math.nan
+    mdr_o = orc["mdr"]["p"] if orc else math.nan
+    cols = {c: df[c].to_numpy(dtype=float) for c in cal.ranges if c in df.columns}
+    return _clean({
+        "statement": cal.statement(), "source": cal.source, "scale": cal.scale, "alpha": cal.alpha, "mode": cal.mode,
+        "delta": cal.delta if cal.mode == "pac" else None, "n": cal.n, "k": cal.k, "far_law": cal.far,
+        "calibration_far": rate(int((sc > cal.scale).sum()), sc.size, confidence).to_dict(),
+        "test_far": det.get("far"), "oracle_1pct": orc, "mdr": det.get("mdr"),
+        "mdr_vs_oracle": (mdr_k / mdr_o) if mdr_o and mdr_o > 0 else math.nan,
+        "ranges": {k: list(v) for k, v in cal.ranges.items()},
+        "out_of_range": cal.check_range(**cols)})
+
+
 def rethreshold_agreement(df) -> dict:
     """How well the log re-thresholding at each run's own J reproduces the kernel's flags."""
     fy = faulty_rows(df)
@@ -367,7 +432,7 @@ def status_counts(df) -> dict:
 
 
 def summarise(df, *, variants, thresholds, T_r: float = 8.0, n_runs: int | None = None, magnitude_bins: int = 4,
-              size_bins: int = 6, confidence: float = 0.95, diagnosers=None) -> dict:
+              size_bins: int = 6, confidence: float = 0.95, diagnosers=None, calibration: dict | None = None) -> dict:
     """The whole summary of a campaign's rows (JSON-able; NaN as null, inf as "inf").
 
     Parameters
@@ -381,18 +446,30 @@ def summarise(df, *, variants, thresholds, T_r: float = 8.0, n_runs: int | None 
         The compared diagnosers (``[detection] diagnosers``); the first (primary) gives every
         statistic, and ``by_diagnoser`` holds each one's detection statistics and ROC (primary
         controller, same draws).
+    calibration : dict, optional
+        The campaign's calibration (the manifest's ``calibration``): adds ``calibration``
+        (:func:`calibration_table` over the calibrated diagnoser's rows) and ``oracle_1pct`` per
+        diagnoser.
     """
     variants = list(variants)
     primary = variants[0]
+    full = df
     by_diag = {}
     if diagnosers and "diagnoser" in df.columns:
         diagnosers = list(diagnosers)
         for d in diagnosers:
             okd = df[(df["variant"] == primary) & (df["status"] == "ok") & (df["diagnoser"] == d)]
             by_diag[d] = {"detection": detection_stats(okd, confidence), "roc": roc_table(okd, thresholds, confidence),
-                          "rethreshold_check": rethreshold_agreement(okd)}
+                          "rethreshold_check": rethreshold_agreement(okd),
+                          "oracle_1pct": oracle_threshold(okd, confidence=confidence)}
         df = df[df["diagnoser"] == diagnosers[0]]
     okp = df[(df["variant"] == primary) & (df["status"] == "ok")]
+    cal_tab = None
+    if calibration is not None:
+        okc = okp
+        if diagnosers and "calibrated" in diagnosers and "diagnoser" in full.columns:
+            okc = full[(full["variant"] == primary) & (full["status"] == "ok") & (full["diagnoser"] == "calibrated")]
+        cal_tab = calibration_table(okc, calibration, confidence)
     per_variant = {}
     for v in variants:
         okv = df[(df["variant"] == v) & (df["status"] == "ok")]
@@ -409,6 +486,8 @@ def summarise(df, *, variants, thresholds, T_r: float = 8.0, n_runs: int | None 
         "by_magnitude": magnitude_table(okp, magnitude_bins, confidence),
         "pd_vs_size": size_table(okp, size_bins, confidence),
         "roc": roc_table(okp, thresholds, confidence),
+        "oracle_1pct": oracle_threshold(okp, confidence=confidence),
+        **({"calibration": cal_tab} if cal_tab is not None else {}),
         "rethreshold_check": rethreshold_agreement(okp),
         "comparison": comparison_table(df, variants, T_r, confidence),
         **({"diagnosers": diagnosers, "by_diagnoser": by_diag} if by_diag else {}),

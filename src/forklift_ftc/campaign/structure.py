@@ -68,7 +68,23 @@ def campaign_structure(spec: CampaignSpec, role: str) -> dict:
     with _CACHE_LOCK:
         if key in _STRUCTURES and _STRUCTURES[key][0] is spec:
             return _STRUCTURES[key][1]
+    out = _structure(spec, role)
+    with _CACHE_LOCK:
+        _STRUCTURES[key] = (spec, out)
+    return out
+
+
+def _structure(spec: CampaignSpec, role: str) -> dict:
+    """:func:`campaign_structure` uncached.  With the calibrated diagnoser (theory §4.14) the
+    structure is that of the threshold shape it scales, without the entries the scale multiplies
+    (``J0``, ``kx``, ``ku``, ``ks`` of "thr", ``h`` of "par"): one kernel serves the calibration
+    runs, the calibrated runs and every calibration seed."""
     from ..runtime import kernel as K
+    scaled = spec.needs_calibration
+    if scaled:
+        from .calibrate import shape_spec
+
+        spec = shape_spec(spec)
     from ..sim.simulate import pack_run
 
     out: dict = {}
@@ -93,7 +109,11 @@ def campaign_structure(spec: CampaignSpec, role: str) -> dict:
                 if block == "thr" and not isinstance(spec.detection.J, Fixed):   # J0 = floor J + noise level
                     o_j0 = 4 * K.THR_POLES + 2 * lay.dims["q"] * K.THR_POLES
                     same = same[(same < o_j0) | (same >= o_j0 + lay.dims["q"])]
-                if block == "par" and not isinstance(spec.detection.J, Fixed):   # h = floor J + noise level
+                if block == "thr" and scaled:                # J0, kx, ku (from 4 KT), ks (after hs): scaled
+                    q, KT = lay.dims["q"], K.THR_POLES
+                    o_s = 4 * KT + 2 * q * KT + q
+                    same = same[(same < 4 * KT) | ((same >= o_s) & (same < o_s + KT))]
+                if block == "par" and (scaled or not isinstance(spec.detection.J, Fixed)):   # h = floor J + noise level
                     npr = K.par_size(lay.dims["p"], lay.dims["m"])
                     same = same[same % npr != npr - 1]
                 if same.size:
@@ -112,6 +132,4 @@ def campaign_structure(spec: CampaignSpec, role: str) -> dict:
         for r in range(r_noise, nf):                         # measurement noise: all but the sd
             ft += [r * w + 0, r * w + 1, r * w + 2, r * w + 3, r * w + 5]
         out["ftab"] = [j for j in ft if j < w * nf]
-    with _CACHE_LOCK:
-        _STRUCTURES[key] = (spec, out)
     return out

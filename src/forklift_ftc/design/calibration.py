@@ -188,8 +188,8 @@ class ThresholdCalibration:
         out = {"alpha": self.alpha, "mode": self.mode, "mean": law["mean"], "q95": law["q95"], "sd": law["sd"]}
         if self.mode == "pac":
             out["delta"] = self.delta
-        per_h = 3600.0 / self.unit_s if self.unit_s > 0 else math.nan
-        out["per_hour_bound"] = min(1.0, self.alpha * per_h) if math.isfinite(per_h) else math.nan
+        # expected false alarms per hour of operation, back-to-back units each alarming w.p. <= alpha
+        out["alarms_per_hour"] = self.alpha * 3600.0 / self.unit_s
         return out
 
     def statement(self) -> str:
@@ -303,22 +303,25 @@ def calibrate_threshold(scores, *, alpha: float = 0.01, mode: str = "pac", delta
         s = s.max(axis=1)
     if s.ndim != 1 or s.size == 0:
         raise ParameterError(f"scores must be (n,) or (n, q) with n >= 1, got shape {np.shape(scores)}")
-    if not np.all(np.isfinite(s)) or np.any(s < 0):
-        bad = int(np.flatnonzero(~np.isfinite(s) | (s < 0))[0])
-        raise ParameterError(f"scores must be finite and >= 0, unit {bad} has {s[bad]!r}")
+    if np.any(np.isnan(s)) or np.any(s < 0):        # +inf: a unit that alarms at every scale (diverged)
+        bad = int(np.flatnonzero(np.isnan(s) | (s < 0))[0])
+        raise ParameterError(f"scores must be >= 0 (inf allowed), unit {bad} has {s[bad]!r}")
     if unit not in ("run", "segment"):
         raise ParameterError(f"unit must be 'run' or 'segment', got {unit!r}")
     unit_s = as_float("unit_s", unit_s, low=0.0, low_open=True)
     k = conformal_rank(s.size, alpha, mode=mode, delta=delta)
     srt = np.sort(s)
     q = float(srt[k - 1])
+    if not math.isfinite(q):
+        raise DesignError(f"the calibration score of rank {k} of {s.size} is infinite: too many healthy units "
+                          "alarm at every scale (diverged runs)")
     if q <= 0:
         raise DesignError(f"the calibration score of rank {k} of {s.size} is {q:g}: the healthy residual is zero, "
                           "so no scale of the threshold is learnt (the data holds no noise or model error)")
     rg = {}
     for key, v in (ranges or {}).items():
         v = np.asarray(v, dtype=float)
-        if v.size:
+        if np.isfinite(v).any():
             rg[str(key)] = (float(np.nanmin(v)), float(np.nanmax(v)))
     return ThresholdCalibration(scale=q, alpha=float(alpha), mode=mode, delta=float(delta), n=int(s.size), k=k,
                                 unit=unit, unit_s=unit_s, scores=tuple(float(x) for x in srt),
