@@ -91,7 +91,11 @@ def test_calibrate_threshold_file_roundtrip_and_errors(tmp_path, noisy_run):
     assert cal.scale == np.sort(sc.max(1))[cal.k - 1] and cal.n == 400
     assert "rank" in cal.statement() and cal.report().passed
     assert cal.check_range(noise_sd=[0.0, 5e-4]) == []
-    assert "noise_sd spans" in cal.check_range(noise_sd=[0.0, 2e-3])[0]
+    assert "1 of 2 values" in cal.check_range(noise_sd=[0.0, 2e-3])[0]
+    # many new units drawn like the calibration: a few beyond its extremes are expected (2/(n+1) each)
+    many = np.r_[np.linspace(0.0, 1e-3, 5000), 1.0001e-3, 1.0002e-3]
+    assert cal.check_range(noise_sd=many) == []
+    assert "lie outside" in cal.check_range(noise_sd=np.r_[many, np.full(200, 2e-3)])[0]
     p = tmp_path / "cal.json"
     cal.to_json(p)
     back = ThresholdCalibration.load(p)

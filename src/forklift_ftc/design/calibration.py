@@ -204,18 +204,34 @@ class ThresholdCalibration:
                 f"if a new {self.unit} is drawn like the calibration {self.unit}s")
 
     def check_range(self, **values) -> list[str]:
-        """Descriptors of new data outside the calibrated ranges, one line each (empty: inside)."""
+        """Descriptors of new data outside the calibrated ranges, one line each (empty: inside).
+
+        ``values``: descriptor -> one value or the values of m new units.  A new unit drawn like
+        the n calibration units falls outside their [min, max] with probability ``2 / (n + 1)``
+        (over both draws; given the calibration the share outside is ``Beta(2, n - 1)``, so the
+        count among m new units is beta-binomial); with fewer than 20 values any one outside is
+        reported, with more the count outside when that law makes it improbable (p < 1e-3): the
+        new data are then not drawn like the calibration data, and the guarantee does not cover them.
+        """
+        from scipy.stats import betabinom
+
         out = []
         for k, v in values.items():
             if k not in self.ranges or v is None:
                 continue
             lo, hi = self.ranges[k]
-            v = np.asarray(v, dtype=float)
-            vlo, vhi = float(np.nanmin(v)), float(np.nanmax(v))
+            v = np.asarray(v, dtype=float).ravel()
+            v = v[np.isfinite(v)]
+            if not v.size:
+                continue
             tol = 1e-9 * max(abs(lo), abs(hi), 1e-300)
-            if vlo < lo - tol or vhi > hi + tol:
-                out.append(f"{k} spans [{vlo:.4g}, {vhi:.4g}], the calibration covered [{lo:.4g}, {hi:.4g}]: "
-                           "the false-alarm guarantee does not hold there")
+            outside = int(((v < lo - tol) | (v > hi + tol)).sum())
+            if not outside:
+                continue
+            if v.size >= 20 and self.n >= 2 and betabinom.sf(outside - 1, v.size, 2, self.n - 1) >= 1e-3:
+                continue
+            out.append(f"{k}: {outside} of {v.size} values in [{v.min():.4g}, {v.max():.4g}] lie outside the "
+                       f"calibrated [{lo:.4g}, {hi:.4g}]: the false-alarm guarantee does not cover them")
         return out
 
     def report(self) -> DesignReport:
