@@ -26,7 +26,8 @@ from forklift_ftc.campaign import (
 )
 from forklift_ftc.errors import ParameterError
 
-#: 12 runs x 6 s at dt = 1e-3 over every fault type, with noise, theta, a dA/dB ball, 3 controllers
+#: 12 runs x 6 s at dt = 1e-3 over every fault type, with noise, theta, a dA/dB ball, 3 controllers;
+#: the default calibrated threshold (theory §4.14) from 30 healthy runs at alpha = 0.1
 SMALL = textwrap.dedent("""
     name = "small"
     runs = 12
@@ -50,6 +51,9 @@ SMALL = textwrap.dedent("""
     type = {dist = "choice", values = ["gain", "stuck", "bias", "drift", "noise", "dropout", "saturation"]}
     onset = {dist = "uniform", low = 1.5, high = 2.5}
     duration = {dist = "choice", values = [inf, 1.0]}
+    [calibration]
+    runs = 30
+    alpha = 0.1
     [execution]
     chunk_size = 4
 """)
@@ -235,7 +239,7 @@ S1_CAMPAIGN = {"runs": 1, "seed": 0, "fault_free_share": 0.0, "dt": 1e-3, "horiz
 
 
 def test_adaptive_threshold_campaign_rows():
-    """The default adaptive threshold (theory §4.8): designed from the [uncertainty] bound, no
+    """The adaptive threshold (theory §4.8): designed from the [uncertainty] bound, no
     fault-free run inside the ball flags, a fault well above its minimum detectable size is
     detectable, detected and isolated, and the rows carry detectable/size_ratio."""
     d = {"runs": 6, "seed": 3, "fault_free_share": 0.5, "dt": 1e-3, "horizon": 8.0, "T_r": 6.0, "engine": "scalar",
@@ -243,8 +247,9 @@ def test_adaptive_threshold_campaign_rows():
          "uncertainty": {"model": "ball", "dA_radius": 0.1, "dB_radius": 0.1},
          "faults": {"type": "bias", "sensor": {"dist": "choice", "values": ["gamma", "p", "delta"]},
                     "onset": 3.0, "magnitude": {"bias": 0.6}}}
-    spec = campaign_from_dict(d)
-    assert spec.detection.threshold == "adaptive"
+    assert campaign_from_dict(d).detection.threshold == "calibrated"      # the default with a set (§4.14)
+    assert campaign_from_dict({**d, "uncertainty": {"model": "none"}}).detection.threshold == "adaptive"
+    spec = campaign_from_dict({**d, "detection": {"threshold": "adaptive"}})
     df = run_chunk(spec, 0, spec.runs).to_pandas()
     ff_rows, fy = df[df["fault_free"]], df[~df["fault_free"]]
     assert len(ff_rows) and len(fy)
@@ -277,7 +282,7 @@ def test_diagnosers_side_by_side_on_the_same_draws(tmp_path):
     draw_cols = ["run_id", "fault_type", "fault_sensor", "magnitude", "onset", "dA_norm", "theta_amp", "ref_value"]
     for _, g in df.groupby("run_id"):
         assert (g[draw_cols].nunique(dropna=False) == 1).all()
-    single = run_chunk(campaign_from_dict({**d, "detection": {}}), 0, spec.runs).to_pandas()
+    single = run_chunk(campaign_from_dict({**d, "detection": {"threshold": "adaptive"}}), 0, spec.runs).to_pandas()
     prim = df[df["diagnoser"] == "adaptive"].reset_index(drop=True)
     cols = [c for c in single.columns if c != "diagnoser"]
     import pandas as pd
@@ -411,7 +416,7 @@ def test_adaptive_threshold_refused_for_too_large_a_set_is_invalid_with_the_reas
     d = {"runs": 2, "seed": 2, "fault_free_share": 0.0, "dt": 1e-3, "horizon": 3.0, "T_r": 2.0,
          "controllers": ["ismc"], "plant": {"model": "family", "speed": {"dist": "uniform", "low": 1.0, "high": 4.5},
                                             "load": 0.0},
-         "faults": {"onset": 1.0}}
+         "faults": {"onset": 1.0}, "detection": {"threshold": "adaptive"}}
     df = run_chunk(campaign_from_dict({**d, "observer": {"gain_synthesis": "place"}}), 0, 2).to_pandas()
     assert len(df) == 2 and (df["status"] == "invalid").all()
     assert df["reason"].str.contains("adaptive threshold").all()
@@ -435,5 +440,5 @@ def test_nominal_family_pole_placed_observer_is_refused_with_the_plant_named():
         preflight(campaign_from_dict({**d, "observer": {"gain_synthesis": "place"}}))
     spec = campaign_from_dict(d)
     preflight(spec)
-    obs, _ = D.designs_for(spec, D.plant_keys(spec, draw_run(spec, 0))[0], 0.02, "noftc")
+    obs, _ = D.designs_for(spec, D.plant_keys(spec, draw_run(spec, 0))[0], 0.02, "noftc", "adaptive")
     assert obs.parity is not None and obs.report.quantities["gain_synthesis"]["method"]

@@ -310,7 +310,7 @@ def test_a_nominal_family_with_the_structured_error_keeps_its_plants_exact():
     dirA = paper_uncertainty(0.1).dA
     assert any(np.array_equal(a, dirA) for a, _ in errs)                   # the design plant at scale 0.1
     preflight(spec)
-    obs, _ = D.designs_for(spec, key, 0.02, "ismc")
+    obs, _ = D.designs_for(spec, key, 0.02, "ismc", "adaptive")
     assert obs.parity is not None and obs.parity.channels == (1, 2)
     none = campaign_from_dict({"runs": 2, "seed": 1, "dt": 1e-3, "plant": fam, "uncertainty": {"model": "none"}})
     assert len(D.uncertainty_set(none, key).plant_errors()) == len(pts)

@@ -111,7 +111,7 @@ def test_calibrate_threshold_file_roundtrip_and_errors(tmp_path, noisy_run):
         calibrate_threshold(np.zeros(100), alpha=0.1, unit_s=1.0)
     _, obs, _, _ = noisy_run
     fixed = ff.design_observer(paper_plant(), MON, dt=DT)
-    with pytest.raises(ParameterError, match="adaptive threshold, the observer has a fixed"):
+    with pytest.raises(ParameterError, match="adaptive threshold, the observer has the fixed"):
         with_calibration(fixed, cal)
     with pytest.raises(ArgumentTypeError, match="ThresholdCalibration"):
         with_calibration(obs, 0.5)

@@ -140,7 +140,8 @@ def healthy_scores(spec: CampaignSpec, ids=None, *, draw_spec: CampaignSpec | No
             flush(batch)
             batch = []
     flush(batch)
-    return {"scores": np.array(scores, dtype=float).reshape(len(scores), -1), "run_id": np.array(run_ids, dtype=int),
+    q = len(spec.monitored)
+    return {"scores": np.array(scores, dtype=float).reshape(len(scores), q), "run_id": np.array(run_ids, dtype=int),
             "columns": {c: np.array(v, dtype=float) for c, v in cols.items()}, "invalid": invalid}
 
 
@@ -172,6 +173,9 @@ def calibrate_campaign(spec: CampaignSpec, *, threads: int | None = None, progre
         out = healthy_scores(spec, threads=threads, on_progress=bar.advance)
     finally:
         bar.close()
+    if out["invalid"] and not out["scores"].size:
+        i, why = out["invalid"][0]
+        raise ConfigError(f"{spec.source}: [calibration] no calibration draw can run (e.g. run {i}: {why})")
     if out["invalid"]:
         i, why = out["invalid"][0]
         msg = f"{len(out['invalid'])} of {c.runs} calibration draws cannot run (e.g. run {i}: {why})"

@@ -325,6 +325,8 @@ def oracle_threshold(df, *, far_max: float = 0.01, confidence: float = 0.95) -> 
     channel before the onset at J (``hl_<faulty sensor> <= J``); the J with the largest Pd among
     those with ``FAR(J) <= far_max``.  J is in the units of the ROC (theory §4.8: the threshold
     scaled by ``J / floor``; the kernel's own decision at ``J = floor``)."""
+    if not {"fa_level", "det_level", "fault_sensor"} <= set(df.columns):
+        return {}
     ff = df[df["fault_free"]]
     fy = faulty_rows(df)
     fa = np.nan_to_num(ff["fa_level"].to_numpy(dtype=float), nan=-np.inf)

@@ -360,7 +360,7 @@ def with_calibration(observer, calibration: ThresholdCalibration | None):
     if calibration is not None:
         shape = "adaptive" if getattr(observer, "threshold", None) is not None else "fixed"
         if calibration.shape != shape:
-            raise ParameterError(f"the calibration scales a {calibration.shape} threshold, the observer has a {shape} one "
+            raise ParameterError(f"the calibration scales the {calibration.shape} threshold, the observer has the {shape} one "
                                  "(calibrate with the design that will decide)")
         names = tuple(observer.monitored_names)
         if calibration.sensors and tuple(calibration.sensors) != names:
