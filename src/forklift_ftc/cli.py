@@ -4,7 +4,7 @@ Commands: ``reproduce`` (the paper's experiment), ``simulate`` (a TOML scenario)
 (print the design reports), ``check`` (existence checks with verdicts), ``diagnose`` (run the
 observer over a recorded log), ``monitor`` (the diagnoser live on a CAN bus), ``isolate``
 (observer-bank isolation study), ``schedule`` (fixed vs gain-scheduled design on the forklift
-family).  Bad input gives a one-line error and exit code 2.
+family), ``calibrate`` (the detection threshold calibrated on healthy logs or a campaign).  Bad input gives a one-line error and exit code 2.
 """
 
 from __future__ import annotations
@@ -166,6 +166,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="timestamps going backwards (beyond --order-tolerance) are an error instead of sorted")
     g.add_argument("--order-tolerance", type=float, metavar="S", help="backward steps up to S seconds are sorted "
                    "even with --strict-order (default 0)")
+    g.add_argument("--calibration", type=Path, metavar="CAL.json",
+                   help="decide with the threshold calibrated on healthy data (forklift-ftc calibrate, theory §4.14; "
+                        "default: the --config scenario's [detection] calibration)")
 
     mo = sub.add_parser("monitor", help="run the diagnoser (and with --ftc the FTC) live on a CAN bus")
     mo.add_argument("--interface", required=True, help="python-can interface: socketcan, virtual, pcan, ...")
@@ -192,6 +195,9 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--every", type=int, default=1, metavar="K",
                     help="a JSON line every K samples (default 1; a sample at which a flag latches always has one)")
     mo.add_argument("--no-lines", action="store_true", help="no JSON line per sample (the summary only)")
+    mo.add_argument("--calibration", type=Path, metavar="CAL.json",
+                    help="decide with the threshold calibrated on healthy data (forklift-ftc calibrate, theory "
+                         "§4.14; default: the --config scenario's [detection] calibration)")
 
     b = sub.add_parser("isolate", help="which observer-bank scheme isolates which fault pattern (forklift)")
     b.add_argument("--dt", type=_positive_float, default=1e-3, help="Euler step [s] (default 1e-3)")
@@ -205,8 +211,47 @@ def build_parser() -> argparse.ArgumentParser:
     h.add_argument("--dt", type=_positive_float, default=1e-4, help="Euler step [s] (default 1e-4)")
     h.add_argument("--json", action="store_true", help="print the comparison as JSON")
 
+    _add_calibrate_parser(sub)
     _add_campaign_parser(sub)
     return p
+
+
+def _add_calibrate_parser(sub) -> None:
+    """``calibrate --logs LOG ... | --campaign SPEC``: the detection threshold calibrated on healthy data."""
+    from .io.field import DEFAULT_SEGMENT_S
+
+    ca = sub.add_parser("calibrate", help="calibrate the detection threshold on healthy logs or a campaign's "
+                                          "healthy runs (theory §4.14) and write it as JSON")
+    src = ca.add_mutually_exclusive_group(required=True)
+    src.add_argument("--logs", type=Path, nargs="+", metavar="LOG",
+                     help="healthy logs (no sensor fault anywhere), read and designed for as diagnose does")
+    src.add_argument("--campaign", type=Path, metavar="SPEC.toml", help="a campaign spec with a [calibration] table")
+    ca.add_argument("--out", type=Path, required=True, help="the calibration file to write (JSON)")
+    des = ca.add_mutually_exclusive_group()
+    des.add_argument("--config", type=Path, help="with --logs: the scenario file diagnose will use (plant, monitored "
+                                                 "set, observer options, theta)")
+    des.add_argument("--plant", type=Path, help="with --logs: plant file (no output disturbance assumed)")
+    ca.add_argument("--monitored", help="with --logs: comma-separated monitored sensors")
+    ca.add_argument("--signals", type=Path, metavar="MAP.toml",
+                    help="with --logs: the signal map the logs are read through (without it: CSV logs t, y_<sensor>, "
+                         "u_<input>)")
+    ca.add_argument("--dbc", type=Path, help="with --signals: DBC of CAN logs (default: the map's)")
+    ca.add_argument("--format", choices=("csv", "parquet", "mf4", "asc", "blf", "candump", "trc"),
+                    help="with --signals: log format (default: from the suffix)")
+    ca.add_argument("--dt", type=_positive_float, help="with --signals: observer step [s] (as diagnose --dt)")
+    ca.add_argument("--timeout", type=_positive_float, metavar="S", help="with --signals: dropout timeout [s]")
+    ca.add_argument("--input-hold", choices=("zoh", "foh"), default="zoh", help="as diagnose --input-hold")
+    ca.add_argument("--segment", type=_positive_float, default=DEFAULT_SEGMENT_S, metavar="S",
+                    help=f"with --logs: length of a calibration segment [s] (default {DEFAULT_SEGMENT_S:g}; a shorter "
+                         "tail of a log is dropped)")
+    ca.add_argument("--alpha", type=_positive_float, default=0.01,
+                    help="with --logs: stated false-alarm probability per segment, in (0, 1) (default 0.01)")
+    ca.add_argument("--mode", choices=("pac", "marginal"), default="pac",
+                    help="with --logs: 'pac' (default: P(false-alarm rate > alpha) <= delta) or 'marginal' "
+                         "(on average <= alpha)")
+    ca.add_argument("--delta", type=_positive_float, default=0.05, help="with --logs --mode pac: the PAC level "
+                                                                         "(default 0.05)")
+    ca.add_argument("--threads", type=int, metavar="N", help="with --campaign: engine threads (default: all cores)")
 
 
 def _add_campaign_parser(sub) -> None:
@@ -297,8 +342,13 @@ def _cmd_simulate(args) -> int:
     case = run_case(scn, plot_every=every, engine=args.engine)
     cases = {scn.name: case}
     write_case_outputs(case, args.out, csv=args.csv)
-    return _write(cases, args, dt=scn.dt, table=metrics_table, doc=metrics_document,
-                  write=write_metrics_json)
+    code = _write(cases, args, dt=scn.dt, table=metrics_table, doc=metrics_document, write=write_metrics_json)
+    if scn.calibration is not None and not args.json:
+        from .io.field import calibration_summary
+
+        print(calibration_summary({"statement": scn.calibration.statement(),
+                                   "warnings": scn.calibration.check_range(dt=[scn.dt])}))
+    return code
 
 
 def _cmd_design(args) -> int:
@@ -386,11 +436,16 @@ def _cmd_diagnose(args) -> int:
         from .errors import ParameterError
 
         raise ParameterError(f"{', '.join(given)} need --signals MAP.toml (a field log read through a signal map)")
+    from .io.field import apply_calibration, load_calibration, log_descriptors
+
+    calibration = load_calibration(_calibration_arg(args, scn))     # a bad file fails before the design
     t, y, u = load_log_csv(args.log, plant)
     dt = float(t[1] - t[0])
     opts = scn.observer_options if scn is not None else {}
     obs, design_info = design_for_log(plant, mon, dt=dt, observer_options=opts, y=y, u=u,   # for the log (§4.13)
                                       loop_dt=scn.dt if scn is not None else None)
+    obs, cal = apply_calibration(obs, calibration, descriptors=log_descriptors(
+        plant, obs.monitored_names, dt=dt, y=y, u=u, noise_sd=design_info["noise_sd"]))
     res = diagnose(obs, y, u, theta=scn.theta if scn is not None else None, t0=float(t[0]),
                    discretisation=scn.discretisation if scn is not None else "zoh", input_hold=args.input_hold)
     from .io.field import known_disturbance, sensor_verdicts, typed_events
@@ -402,7 +457,7 @@ def _cmd_diagnose(args) -> int:
                "faulty": res.faulty(), "events": events, "verdicts": sensor_verdicts(res.sensors, events),
                "timeline": res.rule.to_dict(),
                "max_abs_fhat": {s: float(np.nanmax(np.abs(res.f_hat[:, j]))) for j, s in enumerate(res.sensors)},
-               "design": log_design_json(design_info)}
+               "design": log_design_json(design_info), "calibration": cal}
     if args.kalman:
         from .design.kalman import design_kalman_diagnoser, run_kalman
 
@@ -478,7 +533,7 @@ def _diagnose_field_log(args, plant, mon, scn) -> int:
                        discretisation=scn.discretisation if scn is not None else "zoh", dbc=args.dbc,
                        format=args.format, dt=args.dt, timeout=args.timeout,
                        strict_order=True if args.strict_order else None, order_tolerance=args.order_tolerance,
-                       input_hold=args.input_hold)
+                       input_hold=args.input_hold, calibration=_calibration_arg(args, scn))
     verdict = res.to_dict()
     if args.out is not None:
         res.write(args.out, figures=not args.no_figures)
@@ -488,6 +543,13 @@ def _diagnose_field_log(args, plant, mon, scn) -> int:
     _print_verdicts(verdict, res.diagnosis.sensors, res.events)
     print(res.report.summary())
     return 0
+
+
+def _calibration_arg(args, scn):
+    """--calibration FILE, else the --config scenario's [detection] calibration, else None."""
+    if getattr(args, "calibration", None) is not None:
+        return args.calibration
+    return None if scn is None else scn.calibration
 
 
 def _print_verdicts(verdict, sensors, events) -> None:
@@ -508,6 +570,10 @@ def _print_verdicts(verdict, sensors, events) -> None:
         from .sim.diagnose import log_design_summary
 
         print(log_design_summary(verdict["design"]))
+    if verdict.get("calibration") is not None:
+        from .io.field import calibration_summary
+
+        print(calibration_summary(verdict["calibration"]))
 
 
 def _cmd_monitor(args) -> int:
@@ -524,7 +590,8 @@ def _cmd_monitor(args) -> int:
         monitor = Monitor(bus, args.signals, dbc=args.dbc, diag_dbc=args.diag_dbc, dt=args.dt, scenario=scenario,
                           plant=plant if args.plant is not None else None, monitored=mon,
                           theta=scn.theta if scn is not None else None, ftc=args.ftc, timeout=args.timeout,
-                          lag=args.lag, every=args.every, lines=None if args.no_lines else sys.stdout)
+                          lag=args.lag, every=args.every, lines=None if args.no_lines else sys.stdout,
+                          calibration=_calibration_arg(args, scenario))
         saved = {}
 
         def stop(signum, frame):
@@ -536,6 +603,10 @@ def _cmd_monitor(args) -> int:
         try:
             print(f"forklift-ftc monitor: listening on {args.interface} {args.channel} (dt = {monitor.dt:g} s)",
                   file=sys.stderr, flush=True)
+            if monitor.calibration is not None:
+                from .io.field import calibration_summary
+
+                print(f"forklift-ftc monitor: {calibration_summary(monitor.calibration)}", file=sys.stderr, flush=True)
             summary = monitor.run(args.duration)
         finally:
             for sig, h in saved.items():
@@ -564,6 +635,53 @@ def _cmd_schedule(args) -> int:
     comp = compare_fixed_vs_scheduled(scenarios=tuple(args.scenario or ("S1", "S2", "S3")),
                                       speeds=tuple(args.speed or (1.5, 4.0)), load_kg=args.load, dt=args.dt)
     print(json.dumps(comp.to_dict(), indent=2) if args.json else comp.table())
+    return 0
+
+
+def _cmd_calibrate(args) -> int:
+    """calibrate: forklift_ftc.io.field.calibrate_logs (--logs) or
+    forklift_ftc.campaign.calibrate.calibrate_campaign (--campaign); prints the statement, writes --out."""
+    from .errors import ParameterError
+
+    if args.campaign is not None:
+        given = [o for o, v in (("--config", args.config), ("--plant", args.plant), ("--monitored", args.monitored),
+                                ("--signals", args.signals), ("--dbc", args.dbc), ("--format", args.format),
+                                ("--dt", args.dt), ("--timeout", args.timeout)) if v is not None]
+        if given:
+            raise ParameterError(f"{', '.join(given)} apply to --logs; a campaign's [calibration] table says what "
+                                 "it calibrates")
+        if args.threads is not None and args.threads < 1:
+            raise ParameterError(f"--threads must be >= 1, got {args.threads}")
+        from .campaign import load_campaign_spec
+
+        try:
+            from .campaign.calibrate import calibrate_campaign
+        except ImportError:
+            raise ParameterError("calibrate --campaign needs forklift_ftc.campaign.calibrate, which this installation "
+                                 "lacks") from None
+        cal = calibrate_campaign(load_campaign_spec(args.campaign), threads=args.threads, progress=True,
+                                 stream=sys.stderr)
+    else:
+        if args.threads is not None:
+            raise ParameterError("--threads applies to --campaign")
+        from .io.field import calibrate_logs
+
+        plant, mon, scn = _plant_and_monitored(args)
+        kw = dict(segment_s=args.segment, alpha=args.alpha, mode=args.mode, delta=args.delta,
+                  input_hold=args.input_hold, dbc=args.dbc, format=args.format, dt=args.dt, timeout=args.timeout)
+        if args.signals is not None:        # as diagnose --signals (_diagnose_field_log) designs for the log
+            cal = calibrate_logs(args.logs, args.signals, plant=plant, monitored=mon,
+                                 theta=scn.theta if scn is not None else None,
+                                 observer_options=dict(scn.observer_options) if scn is not None else None,
+                                 discretisation=scn.discretisation if scn is not None else "zoh", **kw)
+        else:                               # as diagnose --log FILE.csv (_cmd_diagnose) designs for the log
+            cal = calibrate_logs(args.logs, None, scenario=scn, plant=plant, monitored=mon,
+                                 theta=scn.theta if scn is not None else None, **kw)
+    cal.to_json(args.out)
+    print(cal.statement())
+    if cal.source:
+        print(f"from {cal.source}")
+    print(f"calibration: {args.out}")
     return 0
 
 
@@ -642,7 +760,7 @@ def _campaign_report(root, html_path, as_json: bool) -> int:
 
 
 COMMANDS = {"reproduce": _cmd_reproduce, "isolate": _cmd_isolate, "schedule": _cmd_schedule, "simulate": _cmd_simulate, "design": _cmd_design, "check": _cmd_check,
-            "diagnose": _cmd_diagnose, "monitor": _cmd_monitor, "campaign": _cmd_campaign}
+            "diagnose": _cmd_diagnose, "monitor": _cmd_monitor, "campaign": _cmd_campaign, "calibrate": _cmd_calibrate}
 
 
 def main(argv=None) -> int:

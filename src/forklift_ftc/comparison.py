@@ -11,6 +11,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from .design.controller import VARIANTS, design_controller
+from .design.calibration import with_calibration
 from .design.observer import design_observer
 from .errors import ParameterError
 from .metrics import Metrics, MetricWindows, evaluate
@@ -69,6 +70,8 @@ def run_case(scenario: Scenario, *, variants=None, plot_every: int = 10, engine:
         if bad or not variants:
             raise ParameterError(f"variants must be a non-empty subset of {VARIANTS}, got {variants}")
     obs = design_observer(scenario.plant, scenario.monitored, dt=scenario.dt, **scenario.observer_options)
+    if scenario.calibration is not None:                     # a threshold calibrated on healthy data (§4.14)
+        obs = with_calibration(obs, scenario.calibration)
     ctrl = None
     if scenario.controller is not None:
         opts = dict(monitored=scenario.monitored, T_r=scenario.T_r, variant=scenario.controller, dt=scenario.dt)

@@ -29,6 +29,10 @@ Layout (every key optional except where noted; see ``examples/*.toml``)::
     gain = 0.3
     start = 4.0
 
+    [detection]
+    calibration = "cal.json" # a threshold calibrated on healthy data (forklift-ftc calibrate, theory
+                             # §4.14), relative to this file: simulate and diagnose decide with it
+
     [observer]               # keyword options of design_observer (poles, kappa, delta, theta_mode, ...)
                              # and preset = "default" | "fhat-nu" | "paper-literal" | "low-gain"
     [controller_design]      # keyword options of design_controller (reference_poles, error_poles, tau, ...)
@@ -62,7 +66,8 @@ from ..sim.scenario import Scenario, Step, Theta, check_switch_time
 
 TOP_KEYS = {"name", "description", "plant", "dt", "discretisation", "horizon", "T_r", "controller", "monitored",
             "uncertainty",
-            "recovery_end", "theta", "reference", "faults", "observer", "controller_design", "forklift"}
+            "recovery_end", "theta", "reference", "faults", "observer", "controller_design", "forklift", "detection"}
+DETECTION_KEYS = {"calibration"}
 THETA_KEYS = {"enabled", "amplitude", "omega", "phase", "bias"}
 PLANT_KEYS = {"A", "B", "C", "H", "state_names", "input_names", "sensor_names", "name"}
 STEP_KEYS = {"start", "end", "value", "channel"}
@@ -164,7 +169,7 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
         for key in ("name", "description"):
             if key in d and not isinstance(d[key], str):
                 raise ConfigError(f"must be a string, got {_kind(d[key])}")
-        for key in ("theta", "observer", "controller_design", "forklift"):
+        for key in ("theta", "observer", "controller_design", "forklift", "detection"):
             if not isinstance(d.get(key, {}), dict):
                 raise ConfigError(f"must be a table, got {_kind(d[key])}")
         for key in ("reference", "faults"):
@@ -260,12 +265,15 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
         T_r = as_float("T_r", d.get("T_r", 8.0), low=0.0, allow_inf=True)
         if "T_r" in d:         # the default 8 s is left alone with a shorter horizon (a quick look)
             check_switch_time(T_r, horizon, ctrl)
+        key = "detection"
+        calibration = _calibration_of(d.get("detection", {}), source, obs, monitored)
         key = "scenario"
         return Scenario(plant=plant, faults=faults, monitored=tuple(monitored),
                         horizon=horizon, dt=dt, uncertainty=uncertainty, theta=theta,
                         reference=steps, controller=ctrl, T_r=T_r, observer_options=obs,
                         controller_options=cd, name=d.get("name", Path(source).stem),
-                        description=d.get("description", ""), recovery_end=rec_end, discretisation=disc)
+                        description=d.get("description", ""), recovery_end=rec_end, discretisation=disc,
+                        calibration=calibration)
     except ConfigError as exc:
         if str(exc).startswith(source):
             raise
@@ -273,6 +281,37 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
     except (ForkliftFTCError, KeyError, TypeError, ValueError, AttributeError) as exc:
         msg = f"missing key {exc}" if isinstance(exc, KeyError) and not isinstance(exc, ForkliftFTCError) else str(exc)
         raise _err(source, key, msg) from None
+
+
+def _calibration_of(table: dict, source: str, observer_opts: dict, monitored):
+    """The ``[detection]`` table's calibration (None without one): the file, relative to the
+    scenario file, read and checked against the threshold the ``[observer]`` options design
+    (adaptive with ``uncertainty``, else fixed) and the monitored sensors."""
+    from ..design.calibration import ThresholdCalibration
+
+    bad = set(table) - DETECTION_KEYS
+    if bad:
+        raise ConfigError(f"unknown key(s) {sorted(bad)}; known: {sorted(DETECTION_KEYS)}")
+    if "calibration" not in table:
+        return None
+    v = table["calibration"]
+    if not isinstance(v, str) or not v:
+        raise ConfigError(f"calibration must be the path of a calibration file (a string), got {_kind(v)}")
+    path = Path(v) if Path(v).is_absolute() else Path(source).parent / v
+    try:
+        cal = ThresholdCalibration.load(path)
+    except ConfigError as exc:
+        raise ConfigError(f"calibration: {exc}") from None
+    shape = "adaptive" if observer_opts.get("uncertainty") is not None else "fixed"
+    if cal.shape != shape:
+        raise ConfigError(f"calibration: {path} scales {'an adaptive' if cal.shape == 'adaptive' else 'a fixed'} "
+                          f"threshold, the [observer] options design {'an adaptive' if shape == 'adaptive' else 'a fixed'}"
+                          " one" + (" (they give no uncertainty)" if shape == "fixed" else "") + ": calibrate with the "
+                          "design that will decide")
+    if cal.sensors and tuple(cal.sensors) != tuple(monitored):
+        raise ConfigError(f"calibration: {path} is for the sensors {list(cal.sensors)}, the scenario monitors "
+                          f"{list(monitored)}")
+    return cal
 
 
 PLANT_FILE_KEYS = PLANT_KEYS | {"monitored", "plant"}

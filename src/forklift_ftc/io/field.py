@@ -5,6 +5,10 @@ log file --read_log--> channels --signal map--> plant units --resample--> unifor
 each event with a type guess, :mod:`forklift_ftc.io.fault_type`), verdict;
 :meth:`LogDiagnosis.write`: CSV / Parquet of the run, verdict JSON, figures and a self-contained
 HTML page (:mod:`forklift_ftc.io.report`).
+
+:func:`calibrate_logs` learns the threshold's scale from healthy logs (theory §4.14): the same
+design of each log, its record cut into segments, one score per segment; :func:`apply_calibration`
+makes a log's design decide with it (``diagnose_log(..., calibration=...)``, the live monitor).
 """
 
 from __future__ import annotations
@@ -19,7 +23,11 @@ from .logs import CAN_FORMATS, format_of, read_log
 from .resample import ResampleReport, default_dt, resample
 from .signals import SignalMap, load_signal_map
 
-__all__ = ["LogDiagnosis", "diagnose_log", "known_disturbance", "typed_events", "sensor_verdicts"]
+__all__ = ["LogDiagnosis", "diagnose_log", "known_disturbance", "typed_events", "sensor_verdicts", "calibrate_logs",
+           "apply_calibration", "load_calibration", "log_descriptors", "calibration_summary", "DEFAULT_SEGMENT_S"]
+
+#: length of the healthy-log segments a threshold is calibrated on [s] (theory §4.14)
+DEFAULT_SEGMENT_S = 20.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,9 +48,12 @@ class LogDiagnosis:
     log, signals, format, dt, sensor_names, input_names, units (plant unit per signal)
     known : (K, p) the known output disturbance H theta(t) the observer removes (zeros without theta
         or in theta mode 2)
-    J, T_d : the observer's threshold [sensor unit] and persistence [s]
+    J, T_d : the threshold the decision tests [sensor unit] (the design's ``J``, times the
+        calibrated scale with a calibration) and the persistence [s]
     design : dict, the report of :func:`forklift_ftc.sim.diagnose.design_for_log` (the gain chosen
         for the log, the noise and where it came from, the decision smoothing; theory §4.13)
+    calibration : dict or None, the calibrated threshold the decision used (:func:`apply_calibration`:
+        file, scale, statement, the warnings where the log lies outside the calibrated ranges)
     """
 
     diagnosis: object
@@ -63,6 +74,7 @@ class LogDiagnosis:
     J: float = None
     T_d: float = None
     design: dict = None
+    calibration: dict = None
 
     @property
     def flag_times(self) -> dict:
@@ -79,7 +91,8 @@ class LogDiagnosis:
 
     def to_dict(self) -> dict:
         """The JSON verdict: flags (latch times), faulty (latched sensors), events (the timeline),
-        verdicts (one line per sensor), max |f_hat|, the timeline's rules, resampling report."""
+        verdicts (one line per sensor), max |f_hat|, the timeline's rules, resampling report, the
+        log's design and the calibration (None without one)."""
         from ..sim.diagnose import log_design_json
 
         d = self.diagnosis
@@ -90,7 +103,7 @@ class LogDiagnosis:
                 "max_abs_fhat": {s: float(np.nanmax(np.abs(d.f_hat[:, j]))) if d.f_hat.size else None
                                  for j, s in enumerate(d.sensors)},
                 "units": self.units, "read": info, "resampling": self.report.to_dict(),
-                "design": log_design_json(self.design)}
+                "design": log_design_json(self.design), "calibration": self.calibration}
 
     def to_dataframe(self):
         """The run: t, ``y_<sensor>``, ``u_<input>`` as the observer saw them, then ``fhat_``,
@@ -211,34 +224,9 @@ def resolve_design_inputs(*, scenario, plant, monitored, theta, observer_options
     return scenario, plant, monitored, theta, observer_options, discretisation
 
 
-def diagnose_log(log, signals, *, scenario=None, plant=None, monitored=None, observer_options=None, theta=None,
-                 dbc=None, format=None, dt=None, timeout=None, strict_order=None, order_tolerance=None,
-                 input_hold: str = "zoh", discretisation: str | None = None) -> LogDiagnosis:
-    """Diagnose a recorded log: read it (any format of :mod:`forklift_ftc.io.logs`), map its channels
-    onto the plant's sensors and inputs (:mod:`forklift_ftc.io.signals`), resample onto ``dt``
-    (:mod:`forklift_ftc.io.resample`), design the observer for ``dt`` and run it.
-
-    Parameters
-    ----------
-    log : path of the log file.
-    signals : path of a signal-map TOML or a :class:`SignalMap`.
-    scenario : Scenario, optional
-        Gives plant, monitored sensors, observer options, theta and the discretisation.  Without it
-        and without ``plant``: the paper's S1 scenario (the forklift with its known theta), as
-        ``forklift-ftc diagnose`` without ``--config``.
-    plant, monitored, observer_options, theta : override the scenario's (``plant`` alone: no theta).
-    dbc, format : override the map's ``[log]`` table.
-    dt, timeout, strict_order, order_tolerance : override the map's ``[resample]`` table; ``dt``
-        default: the median record interval of the fastest mapped channel (3 significant digits).
-    input_hold, discretisation : as :func:`forklift_ftc.diagnose`.
-    """
-    from ..sim.diagnose import design_for_log, diagnose
-
-    smap = signals if isinstance(signals, SignalMap) else load_signal_map(signals)
-    _, plant, monitored, theta, observer_options, discretisation = resolve_design_inputs(
-        scenario=scenario, plant=plant, monitored=monitored, theta=theta, observer_options=observer_options,
-        discretisation=discretisation)
-    smap.check_plant(plant)
+def _read_mapped(log, smap: SignalMap, plant, *, dbc, format, dt, timeout, strict_order, order_tolerance):
+    """A log read through a signal map onto its grid: ``(t (K,), y (K, p), u (K, m), dt, report,
+    raw log, resolved channels, format)`` (:func:`diagnose_log`'s reading)."""
     fmt = format_of(log, format if format is not None else smap.log.get("format"))
     dbc_path = dbc if dbc is not None else (smap.dbc_path() if fmt in CAN_FORMATS else None)
     if dbc is not None and fmt not in CAN_FORMATS:
@@ -264,14 +252,298 @@ def diagnose_log(log, signals, *, scenario=None, plant=None, monitored=None, obs
                                     "factor": r.factor, "delay_s": r.spec.delay, **rep.channels[r.spec.key]}
     y = np.column_stack([vals[f"sensors.{s}"] for s in plant.sensor_names])
     u = np.column_stack([vals[f"inputs.{s}"] for s in plant.input_names])
-    obs, design_info = design_for_log(plant, tuple(monitored), dt=float(dt), observer_options=observer_options,
+    return tg, y, u, float(dt), rep, raw, resolved, fmt
+
+
+def diagnose_log(log, signals, *, scenario=None, plant=None, monitored=None, observer_options=None, theta=None,
+                 dbc=None, format=None, dt=None, timeout=None, strict_order=None, order_tolerance=None,
+                 input_hold: str = "zoh", discretisation: str | None = None, calibration=None) -> LogDiagnosis:
+    """Diagnose a recorded log: read it (any format of :mod:`forklift_ftc.io.logs`), map its channels
+    onto the plant's sensors and inputs (:mod:`forklift_ftc.io.signals`), resample onto ``dt``
+    (:mod:`forklift_ftc.io.resample`), design the observer for ``dt`` and run it.
+
+    Parameters
+    ----------
+    log : path of the log file.
+    signals : path of a signal-map TOML or a :class:`SignalMap`.
+    scenario : Scenario, optional
+        Gives plant, monitored sensors, observer options, theta, the discretisation and its
+        calibration.  Without it and without ``plant``: the paper's S1 scenario (the forklift with
+        its known theta), as ``forklift-ftc diagnose`` without ``--config``.
+    plant, monitored, observer_options, theta : override the scenario's (``plant`` alone: no theta).
+    dbc, format : override the map's ``[log]`` table.
+    dt, timeout, strict_order, order_tolerance : override the map's ``[resample]`` table; ``dt``
+        default: the median record interval of the fastest mapped channel (3 significant digits).
+    input_hold, discretisation : as :func:`forklift_ftc.diagnose`.
+    calibration : ThresholdCalibration or the path of its file, optional
+        Decide with the threshold calibrated on healthy logs (theory §4.14, :func:`calibrate_logs`;
+        default: the scenario's ``calibration``); the verdict's ``"calibration"`` says which, and
+        where this log lies outside the ranges it was calibrated on.
+    """
+    from ..sim.diagnose import design_for_log, diagnose
+
+    smap = signals if isinstance(signals, SignalMap) else load_signal_map(signals)
+    _, plant, monitored, theta, observer_options, discretisation = resolve_design_inputs(
+        scenario=scenario, plant=plant, monitored=monitored, theta=theta, observer_options=observer_options,
+        discretisation=discretisation)
+    smap.check_plant(plant)
+    if calibration is None and scenario is not None:
+        calibration = getattr(scenario, "calibration", None)
+    calibration = load_calibration(calibration)           # a bad file fails before the log is read
+    tg, y, u, dt, rep, raw, resolved, fmt = _read_mapped(log, smap, plant, dbc=dbc, format=format, dt=dt,
+                                                         timeout=timeout, strict_order=strict_order,
+                                                         order_tolerance=order_tolerance)
+    obs, design_info = design_for_log(plant, tuple(monitored), dt=dt, observer_options=observer_options,
                                       y=y, u=u, noise_sd=smap.noise_sd(plant),
                                       loop_dt=None if scenario is None else scenario.dt)
+    obs, cal = apply_calibration(obs, calibration, descriptors=log_descriptors(
+        plant, obs.monitored_names, dt=dt, y=y, u=u, noise_sd=design_info["noise_sd"]))
     diag = diagnose(obs, y, u, theta=theta, t0=float(tg[0]), discretisation=discretisation, input_hold=input_hold)
     units = {r.spec.target: r.plant_unit for r in resolved}
     known = known_disturbance(plant, theta, tg, obs.theta_mode)
+    from ..design.calibration import decision_scale
+
     return LogDiagnosis(diagnosis=diag, t=tg, y=y, u=u, events=typed_events(diag, y, plant.sensor_names, known),
-                        report=rep, log=str(log), signals=smap.source, format=fmt, dt=float(dt),
+                        report=rep, log=str(log), signals=smap.source, format=fmt, dt=dt,
                         sensor_names=tuple(plant.sensor_names), input_names=tuple(plant.input_names), units=units,
-                        read_info=dict(raw.info), known=known, J=float(obs.J), T_d=float(obs.T_d),
-                        design=design_info)
+                        read_info=dict(raw.info), known=known, J=decision_scale(obs) * float(obs.J),
+                        T_d=float(obs.T_d), design=design_info, calibration=cal)
+
+
+# ----------------------------------------------------------------------------------------------
+# thresholds calibrated on healthy logs (theory §4.14)
+
+def log_descriptors(plant, monitored, *, dt: float, y, u, noise_sd=None) -> dict:
+    """What a calibration's ranges hold of a log (or a segment of one), each as a list of values:
+
+    ``dt`` the sample time [s]; ``noise_sd.<sensor>`` the noise the design used (given or
+    estimated, theory §4.13) per sensor [sensor unit]; ``abs_u.<input>`` [0, max |u|] per input and
+    ``abs_y.<sensor>`` [0, max |y|] per monitored sensor [plant unit] (from 0: a log quieter than
+    the calibration logs lies inside them).
+
+    Parameters
+    ----------
+    plant : LinearPlant; monitored : sequence of sensor names
+    dt : float [s]; y : (K, p), u : (K, m) in plant units (NaN = dropout); noise_sd : (p,) or None
+    """
+    Y = np.asarray(y, dtype=float)
+    U = np.asarray(u, dtype=float).reshape(Y.shape[0], -1)
+    out = {"dt": [float(dt)]}
+    if noise_sd is not None:
+        sd = np.broadcast_to(np.asarray(noise_sd, dtype=float), (plant.n_sensors,))
+        out.update({f"noise_sd.{s}": [float(v)] for s, v in zip(plant.sensor_names, sd)})
+
+    def peak(col):
+        col = np.abs(col[np.isfinite(col)])
+        return [0.0, float(col.max())] if col.size else []
+
+    out.update({f"abs_u.{s}": peak(U[:, j]) for j, s in enumerate(plant.input_names)})
+    idx = {s: i for i, s in enumerate(plant.sensor_names)}
+    out.update({f"abs_y.{s}": peak(Y[:, idx[s]]) for s in monitored})
+    return out
+
+
+def load_calibration(calibration) -> tuple:
+    """``(ThresholdCalibration or None, its file or None)`` of a calibration given as an object, the
+    path of its file or a ``(calibration, file)`` pair (this function's own result, passed on)."""
+    from ..design.calibration import ThresholdCalibration
+    from ..errors import ArgumentTypeError
+
+    if calibration is None:
+        return None, None
+    if (isinstance(calibration, tuple) and len(calibration) == 2
+            and (calibration[0] is None or isinstance(calibration[0], ThresholdCalibration))):
+        return calibration
+    if isinstance(calibration, (str, Path)):
+        return ThresholdCalibration.load(calibration), str(calibration)
+    if isinstance(calibration, ThresholdCalibration):
+        return calibration, None
+    raise ArgumentTypeError(f"calibration must be a ThresholdCalibration, a file path or None, got "
+                            f"{type(calibration).__name__}")
+
+
+def apply_calibration(observer, calibration, *, descriptors=None) -> tuple:
+    """``observer`` deciding with a calibrated threshold (theory §4.14), and the entry that records it.
+
+    Parameters
+    ----------
+    observer : ObserverDesign (the log's design, :func:`forklift_ftc.sim.diagnose.design_for_log`)
+    calibration : ThresholdCalibration, the path of its file (``forklift-ftc calibrate``), what
+        :func:`load_calibration` returned, or None
+    descriptors : dict, optional, the data's :func:`log_descriptors`: checked against the ranges
+        the calibration covered (:meth:`ThresholdCalibration.check_range`)
+
+    Returns
+    -------
+    (ObserverDesign, dict or None)
+        The design (unchanged without a calibration) and ``{"file" (None: given as an object),
+        "source" (the data it was learnt from), "scale", "shape", "alpha", "mode", "delta", "n", "k",
+        "unit", "unit_s", "statement", "warnings"}`` (None without one).
+
+    Raises
+    ------
+    ConfigError
+        The file cannot be read, or the calibration is for another kind of threshold or other
+        sensors than the design's (the message names the file).
+    """
+    from ..design.calibration import with_calibration
+    from ..errors import ParameterError
+
+    cal, file = load_calibration(calibration)
+    if cal is None:
+        return observer, None
+    try:
+        obs = with_calibration(observer, cal)
+    except ParameterError as exc:
+        raise ConfigError(f"{file or 'the calibration'}: {exc}") from None
+    warns = cal.check_range(**descriptors) if descriptors else []
+    entry = {"file": file, "source": cal.source, "scale": cal.scale, "shape": cal.shape, "alpha": cal.alpha, "mode": cal.mode,
+             "delta": cal.delta, "n": cal.n, "k": cal.k, "unit": cal.unit, "unit_s": cal.unit_s,
+             "statement": cal.statement(), "warnings": warns}
+    return obs, entry
+
+
+def calibration_summary(entry: dict | None) -> str:
+    """One line on a calibration entry (:func:`apply_calibration`): the file, the statement and the
+    ranges the data leaves ("" without a calibration)."""
+    if not entry:
+        return ""
+    line = "calibrated threshold" + (f" ({entry['file']})" if entry.get("file") else "") + f": {entry['statement']}"
+    w = entry.get("warnings") or []
+    return line + ("" if not w else "; outside the calibration: " + " | ".join(w))
+
+
+def _segments_needed(alpha, mode, delta) -> int:
+    """The fewest calibration units for which :func:`conformal_rank` finds a rank."""
+    from ..design.calibration import conformal_rank
+    from ..errors import DesignError
+
+    def ok(n):
+        try:
+            conformal_rank(n, alpha, mode=mode, delta=delta)
+            return True
+        except DesignError:
+            return False
+
+    hi = 1
+    while not ok(hi):
+        hi *= 2
+    lo = hi // 2                                 # ok(lo) is False (or lo = 0)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if ok(mid) else (mid, hi)
+    return hi
+
+
+def calibrate_logs(logs, signals=None, *, segment_s: float = DEFAULT_SEGMENT_S, alpha: float = 0.01,
+                   mode: str = "pac", delta: float = 0.05, scenario=None, plant=None, monitored=None,
+                   observer_options=None, theta=None, dbc=None, format=None, dt=None, timeout=None,
+                   strict_order=None, order_tolerance=None, input_hold: str = "zoh",
+                   discretisation: str | None = None):
+    """Calibrate the detection threshold on healthy logs (theory §4.14).
+
+    Each log is read and diagnosed as :func:`diagnose_log` does it (with ``signals``; without: a
+    CSV log of the layout ``t, y_<sensor>, u_<input>``, as ``forklift-ftc diagnose --log`` without
+    ``--signals``): the default design of the log (theory §4.13, its own noise and smoothing), run
+    over every sample.  Its record is cut into consecutive segments of ``segment_s`` from its first
+    sample (a shorter tail is dropped; the calibration's ``source`` says how much); each segment's
+    score (:func:`forklift_ftc.design.calibration.run_score`) takes only the persistence windows
+    inside it and leaves out the samples the decision does not test (a dropout, the settling after
+    it, a parity relation's warm-up: :func:`forklift_ftc.runtime.events.untested_mask`).  The
+    scale is the conformal rank of the segment scores
+    (:func:`forklift_ftc.design.calibration.calibrate_threshold`, ``unit="segment"``); the ranges
+    are the segments' :func:`log_descriptors` (the noise estimated per segment, where a segment
+    holds one of :func:`~forklift_ftc.sim.diagnose.estimate_noise`'s windows, else the log's).
+
+    Parameters
+    ----------
+    logs : path or sequence of paths of healthy logs (no sensor fault anywhere in them)
+    signals : signal-map TOML path or :class:`SignalMap`, or None (CSV logs of the plain layout)
+    segment_s : float, the length of a calibration unit [s] (default 20 s)
+    alpha, mode, delta : the stated false-alarm probability per segment and its form ("pac":
+        with probability ``1 - delta`` over the calibration logs; "marginal": on average)
+    scenario, plant, monitored, observer_options, theta, dbc, format, dt, timeout, strict_order,
+    order_tolerance, input_hold, discretisation : as :func:`diagnose_log` (pass the same as the
+    diagnosis that will use the calibration: the design must be the same)
+
+    Returns
+    -------
+    ThresholdCalibration
+
+    Raises
+    ------
+    DesignError
+        Too few segments for ``alpha`` (and ``delta``): the message says how many segments (hours
+        of healthy log) are needed.
+    """
+    from .._validate import as_float
+    from ..design.calibration import calibrate_threshold, persistence_samples, run_score
+    from ..errors import DesignError, ParameterError
+    from ..runtime.events import untested_mask
+    from ..sim.diagnose import design_for_log, diagnose, estimate_noise
+
+    paths = [logs] if isinstance(logs, (str, Path)) else list(logs)
+    if not paths:
+        raise ParameterError("logs must name at least one healthy log")
+    segment_s = as_float("segment_s", segment_s, low=0.0, low_open=True)
+    smap = None if signals is None else (signals if isinstance(signals, SignalMap) else load_signal_map(signals))
+    if smap is None:
+        given = [k for k, v in (("dbc", dbc), ("format", format), ("dt", dt), ("timeout", timeout),
+                                ("strict_order", strict_order), ("order_tolerance", order_tolerance)) if v is not None]
+        if given:
+            raise ParameterError(f"{', '.join(given)} need a signal map (signals=...): a CSV log of the plain "
+                                 "layout is read as it is")
+    _, plant, monitored, theta, observer_options, discretisation = resolve_design_inputs(
+        scenario=scenario, plant=plant, monitored=monitored, theta=theta, observer_options=observer_options,
+        discretisation=discretisation)
+    if smap is not None:
+        smap.check_plant(plant)
+    loop_dt = None if scenario is None else scenario.dt
+    read = []                                   # every log read first: too few segments fail before any design
+    for log in paths:
+        if smap is not None:
+            tg, y, u, ldt, *_ = _read_mapped(log, smap, plant, dbc=dbc, format=format, dt=dt, timeout=timeout,
+                                             strict_order=strict_order, order_tolerance=order_tolerance)
+            given_sd = smap.noise_sd(plant)
+        else:
+            from .config import load_log_csv
+
+            tg, y, u = load_log_csv(log, plant)
+            ldt, given_sd = float(tg[1] - tg[0]), None
+        L = int(round(segment_s / ldt))
+        read.append((log, tg, y, u, ldt, given_sd, L, tg.size // L))
+    n = sum(r[-1] for r in read)
+    total_h = n * segment_s / 3600.0
+    if n == 0:
+        raise DesignError(f"the logs hold no segment of {segment_s:g} s (each is shorter): give a shorter "
+                          "segment_s (--segment) or longer logs")
+    need = _segments_needed(alpha, mode, delta)
+    if n < need:
+        how = f"delta = {delta:g}" if mode == "pac" else "mode marginal"
+        raise DesignError(f"{n} segments of {segment_s:g} s ({total_h:.3g} h of healthy log) are too few for "
+                          f"alpha = {alpha:g} ({how}): need n >= {need} segments ({need * segment_s / 3600.0:.3g} h), "
+                          "or a larger alpha or a shorter segment")
+    scores, ranges, parts, shape, names = [], {}, [], None, None
+    for log, tg, y, u, ldt, given_sd, L, nseg in read:
+        obs, info = design_for_log(plant, tuple(monitored), dt=ldt, observer_options=observer_options, y=y, u=u,
+                                   noise_sd=given_sd, loop_dt=loop_dt)
+        if L < persistence_samples(obs.T_d, ldt) + 1:
+            raise ParameterError(f"segment_s = {segment_s:g} s is shorter than the persistence window of {log} "
+                                 f"({obs.T_d:g} s at dt = {ldt:g} s)")
+        shape = "adaptive" if obs.threshold is not None else "fixed"
+        names = tuple(obs.monitored_names)
+        d = diagnose(obs, y, u, theta=theta, t0=float(tg[0]), discretisation=discretisation, input_hold=input_hold)
+        skip = untested_mask(d.rule, d.missing)
+        tail = (tg.size - nseg * L) * ldt
+        for s in range(nseg):
+            sl = slice(s * L, (s + 1) * L)
+            scores.append(run_score(d.f_hat[sl], d.J[sl], dt=ldt, T_d=obs.T_d, invalid=skip[sl]))
+            # the segment's own noise estimate (a segment too short for one of its windows: the log's)
+            sd = info["noise_sd"] if given_sd is not None else np.where(
+                (est := estimate_noise(y[sl], ldt)) > 0, est, info["noise_sd"])
+            for k, v in log_descriptors(plant, names, dt=ldt, y=y[sl], u=u[sl], noise_sd=sd).items():
+                ranges.setdefault(k, []).extend(v)
+        parts.append(f"{Path(str(log)).name}: {nseg} segments" + (f", {tail:.3g} s tail dropped" if tail > 0 else ""))
+    source = (f"{len(paths)} healthy log(s), segments of {segment_s:g} s ({'; '.join(parts)})")
+    return calibrate_threshold(np.asarray(scores), alpha=alpha, mode=mode, delta=delta, sensors=names, shape=shape,
+                               unit="segment", unit_s=segment_s, ranges=ranges, source=source)

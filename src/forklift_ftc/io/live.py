@@ -76,7 +76,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..runtime.events import EventTracker, sensor_verdict, timeline_rule
-from .field import resolve_design_inputs
+from .field import apply_calibration, load_calibration, resolve_design_inputs
 from .logs import RawChannel, RawLog, dbc_channels, load_dbc
 from .resample import HoldRule, time_origin
 from .signals import SignalMap, load_signal_map
@@ -174,6 +174,9 @@ class Monitor:
     dt : sample time [s] (default: the map's ``[resample] dt``, else the ``scenario``'s).
     scenario, plant, monitored, observer_options, theta, discretisation : as
         :func:`forklift_ftc.io.field.diagnose_log` (default: the paper's S1 design).
+    calibration : ThresholdCalibration or the path of its file, optional: decide with the
+        threshold calibrated on healthy logs (theory §4.14; default: the scenario's); checked
+        against the ranges it covered for ``dt`` and the map's noise (:attr:`calibration`).
     ftc : run the scenario's controller (ISMC) and publish its command.
     timeout : a held record older than this is a dropout [s] (default the map's, else 2.5 dt).
     lag : a tick whose records are not all settled (a frame missing) runs at ``t_k + lag`` on the
@@ -191,12 +194,15 @@ class Monitor:
                  observer_options=None, theta=None, discretisation=None, ftc: bool = False, timeout=None,
                  lag=None, start_timeout: float = 1.0, out_bus=None, publish: bool = True, diag_dbc=None,
                  diag_message: str = DIAG_MESSAGE, cmd_message: str = CMD_MESSAGE, clock=time.time, lines=None,
-                 every: int = 1, max_drain: int = 256, state_message: str = STATE_MESSAGE):
+                 every: int = 1, max_drain: int = 256, state_message: str = STATE_MESSAGE, calibration=None):
         from ..realtime import RealtimeFTC
         from ..sim.diagnose import design_for_log
 
         smap = signals if isinstance(signals, SignalMap) else load_signal_map(signals)
         self.signals = smap
+        if calibration is None and scenario is not None:
+            calibration = getattr(scenario, "calibration", None)
+        calibration = load_calibration(calibration)       # a bad file fails before anything is designed
         scn, plant, monitored, theta, observer_options, discretisation = resolve_design_inputs(
             scenario=scenario, plant=plant, monitored=monitored, theta=theta, observer_options=observer_options,
             discretisation=discretisation)
@@ -245,6 +251,10 @@ class Monitor:
         obs, self.design_info = design_for_log(plant, self.monitored, dt=float(dt), observer_options=observer_options,
                                                noise_sd=smap.noise_sd(plant),
                                                loop_dt=None if scenario is None else scenario.dt)
+        desc = {"dt": [float(dt)]}
+        if self.design_info["noise_source"] == "given":
+            desc.update({f"noise_sd.{s}": [float(v)] for s, v in zip(plant.sensor_names, self.design_info["noise_sd"])})
+        obs, self.calibration = apply_calibration(obs, calibration, descriptors=desc)
         ctrl = None
         if ftc:
             from ..design.controller import design_controller
@@ -722,7 +732,7 @@ class Monitor:
                 "events": [dict(e) for e in self.events], "active": self.active,
                 "verdicts": {s: sensor_verdict(s, self.events) for s in self.sensors},
                 "timeline": self.timeline_rule.to_dict(), "latency": self.latency(), "stopped_by": self.stopped_by,
-                "units": self._units}
+                "units": self._units, "calibration": self.calibration}
 
     def summary_text(self) -> str:
         """The summary as one line."""

@@ -34,7 +34,7 @@ import numpy as np
 from ..errors import ArgumentTypeError, DimensionError, ParameterError
 
 __all__ = ["TimelineRule", "TimelineEvent", "EventTracker", "timeline_rule", "timeline", "active_mask",
-           "sensor_verdict", "RELEASE_RATIO", "HOLD_PER_TD", "CAUSES"]
+           "untested_mask", "sensor_verdict", "RELEASE_RATIO", "HOLD_PER_TD", "CAUSES"]
 
 #: every value an event's ``cause`` can take
 CAUSES = ("threshold", "dropout")
@@ -317,6 +317,42 @@ def timeline(rule: TimelineRule, t, stat, J, missing) -> list[TimelineEvent]:
     for k, (tk, sk, jk) in enumerate(zip(t.tolist(), S.tolist(), Jv.tolist())):
         tr.update(tk, sk, jk, M[k].tolist() if k in gaps else none)
     return tr.events
+
+
+def untested_mask(rule: TimelineRule, missing) -> np.ndarray:
+    """(K, q) bool: the samples at which the timeline's threshold test does not run (the rules of
+    :meth:`EventTracker.update`): the channel's sensor missing (a dropout), the ``settle`` after a
+    dropout ends, and a parity relation's warm-up (until ``warm`` + 1 samples in a row have every
+    sensor the relation reads).  What a calibration score leaves out (theory §4.14).
+
+    Parameters
+    ----------
+    rule : TimelineRule
+    missing : (K, p) bool, per sample and sensor: missing (NaN)
+    """
+    if not isinstance(rule, TimelineRule):
+        raise ArgumentTypeError(f"rule must be a TimelineRule, got {type(rule).__name__}")
+    M = np.asarray(missing, dtype=bool)
+    q = len(rule.sensors)
+    if M.ndim != 2 or (q and M.shape[1] <= max(rule.columns)):
+        raise DimensionError(f"missing must be (K, p) with a column per sensor of the rule, got {M.shape}")
+    K = M.shape[0]
+    k = np.arange(K)
+    n_settle = int(math.ceil(rule.settle / rule.dt - 1e-9)) if rule.settle > 0 else 0
+    out = np.zeros((K, q), dtype=bool)
+    for i, col in enumerate(rule.columns):
+        gone = M[:, col]
+        bad = gone.copy()
+        if n_settle and gone.any():
+            back = np.flatnonzero(gone[:-1] & ~gone[1:]) + 1           # the first sample of each return
+            for b in back:
+                bad[b:b + n_settle] = True
+        if rule.warm[i] > 0:
+            used = M[:, list(rule.uses[i])].any(axis=1) if rule.uses[i] else np.zeros(K, dtype=bool)
+            last = np.maximum.accumulate(np.where(used, k, -1))          # the last sample missing one of them
+            bad |= (k - last) <= rule.warm[i]
+        out[:, i] = bad
+    return out
 
 
 def active_mask(events, sensors, t) -> np.ndarray:

@@ -50,7 +50,7 @@ NOISE_CHUNK_ENTRIES = 1_000_000
 
 def _design_key(scn: Scenario):
     return (id(scn.plant), scn.monitored, scn.dt, repr(sorted(scn.observer_options.items())),
-            scn.controller, scn.T_r, repr(sorted(scn.controller_options.items())))
+            scn.controller, scn.T_r, repr(sorted(scn.controller_options.items())), id(scn.calibration))
 
 
 #: the batch engines (see the module docstring)

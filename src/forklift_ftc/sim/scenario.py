@@ -108,6 +108,10 @@ class Scenario:
         :mod:`forklift_ftc.models.discrete`), so the simulated truth does not depend on the
         algorithm's rate; ``"euler"``: forward Euler, exact only as ``dt -> 0`` (the behaviour
         before sampled-data truth; the truth then shares the observer's discretisation).
+    calibration : ThresholdCalibration or None
+        A detection threshold calibrated on healthy data (theory §4.14): the observer designed
+        from the options decides with it (:func:`forklift_ftc.design.calibration.with_calibration`;
+        ``[detection] calibration`` of a scenario file).  None: the design's own threshold.
     """
 
     plant: LinearPlant
@@ -126,6 +130,7 @@ class Scenario:
     description: str = ""
     recovery_end: float | None = None
     discretisation: str = "zoh"
+    calibration: object = None
 
     def __post_init__(self):
         if not isinstance(self.plant, LinearPlant):
@@ -164,6 +169,12 @@ class Scenario:
         if self.recovery_end is not None:
             object.__setattr__(self, "recovery_end", as_float("recovery_end", self.recovery_end, low=0.0))
         check_discretisation(self.discretisation)
+        if self.calibration is not None:
+            from ..design.calibration import ThresholdCalibration
+
+            if not isinstance(self.calibration, ThresholdCalibration):
+                raise ArgumentTypeError(f"calibration must be a ThresholdCalibration or None, got "
+                                        f"{type(self.calibration).__name__}")
 
     @property
     def sample_time(self) -> float:

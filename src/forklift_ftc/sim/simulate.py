@@ -214,6 +214,10 @@ def resolve_designs(scenario: Scenario, observer, controller, *, observe: bool =
     if observer is None:
         opts = scenario.observer_options if observe else {**scenario.observer_options, "check_rate": False}
         observer = design_observer(plant, scenario.monitored, dt=dt, **opts)
+        if scenario.calibration is not None:                 # a threshold calibrated on healthy data (§4.14)
+            from ..design.calibration import with_calibration
+
+            observer = with_calibration(observer, scenario.calibration)
     elif not isinstance(observer, ObserverDesign):
         raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
     elif observer.plant.A.shape != plant.A.shape or observer.plant.C.shape != plant.C.shape:
@@ -324,7 +328,8 @@ def simulate(scenario: Scenario, *, observer: ObserverDesign | None = None,
     scenario : Scenario
     observer : ObserverDesign, optional
         Default: ``design_observer(scenario.plant, scenario.monitored, dt=scenario.dt,
-        **scenario.observer_options)``.
+        **scenario.observer_options)``, deciding with ``scenario.calibration`` where it has one
+        (theory §4.14).
     controller : ControllerDesign, optional
         Default: designed from ``scenario.controller_options`` with the scenario's variant and
         ``T_r``; ignored (open loop) when ``scenario.controller is None``.
