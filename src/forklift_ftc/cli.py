@@ -343,7 +343,7 @@ def _cmd_simulate(args) -> int:
     cases = {scn.name: case}
     write_case_outputs(case, args.out, csv=args.csv)
     code = _write(cases, args, dt=scn.dt, table=metrics_table, doc=metrics_document, write=write_metrics_json)
-    if scn.calibration is not None and not args.json:
+    if scn.calibration is not None:
         from .io.field import calibration_summary
 
         print(calibration_summary({"statement": scn.calibration.statement(),
