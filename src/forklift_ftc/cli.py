@@ -656,7 +656,9 @@ def _cmd_calibrate(args) -> int:
 
         try:
             from .campaign.calibrate import calibrate_campaign
-        except ImportError:
+        except ModuleNotFoundError as exc:
+            if exc.name != "forklift_ftc.campaign.calibrate":
+                raise
             raise ParameterError("calibrate --campaign needs forklift_ftc.campaign.calibrate, which this installation "
                                  "lacks") from None
         cal = calibrate_campaign(load_campaign_spec(args.campaign), threads=args.threads, progress=True,
