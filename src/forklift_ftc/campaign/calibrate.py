@@ -5,8 +5,9 @@ error, disturbance, reference, sensor noise, floor ``J``), from a seed stream of
 (:func:`calibration_seed`: never a test draw), and simulated with the primary controller and the
 adaptive threshold of theory §4.8, the shape that the calibration scales.  Each run gives one
 score (:func:`~forklift_ftc.design.calibration.run_score`, from a record of every e-th sample
-with e chosen so that the persistence window keeps at least :data:`WINDOW_SAMPLES` recorded
-samples: an upper bound of the exact score, so the guarantee stays); the conformal rank gives
+with e at most the campaign's own log step and such that the persistence window keeps at least
+:data:`WINDOW_SAMPLES` recorded samples: an upper bound of the exact score, so the guarantee
+stays); the conformal rank gives
 the scale.  The campaign's ``"calibrated"`` diagnoser decides with it; the runs share the lane
 kernel of the test runs (the scaled threshold entries are run-time parameters there).
 """
@@ -27,8 +28,11 @@ from .spec import CampaignSpec
 
 #: entropy mixed with the master seed for the calibration's seed (independent of every test draw)
 CAL_ENTROPY = 0xCA11B8A7E
-#: recorded samples kept per persistence window of a calibration run (the score's resolution)
-WINDOW_SAMPLES = 20
+#: recorded samples kept at least per persistence window of a calibration run (the score's
+#: resolution: an upper bound of the exact score, tighter with more).  Measured on
+#: campaign_paper_10k_noise.toml (T_d = 0.02 s, dt = 1e-4 s): the scale is 0.41441 with 20 per
+#: window (e = 10, 17 s for 1000 runs), 0.41482 with 2 (e = 100, the campaign's own log: 8 s)
+WINDOW_SAMPLES = 2
 #: the draw descriptors whose ranges a calibration records (for the range check of a test set)
 RANGE_COLUMNS = ("noise_sd", "dA_norm", "dB_norm", "speed", "load_kg", "theta_amp", "ref_value", "J")
 

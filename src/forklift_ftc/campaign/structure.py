@@ -76,9 +76,8 @@ def campaign_structure(spec: CampaignSpec, role: str) -> dict:
 
 def _structure(spec: CampaignSpec, role: str) -> dict:
     """:func:`campaign_structure` uncached.  With the calibrated diagnoser (theory §4.14) the
-    structure is that of the threshold shape it scales, without the entries the scale multiplies
-    (``J0``, ``kx``, ``ku``, ``ks`` of "thr", ``h`` of "par"): one kernel serves the calibration
-    runs, the calibrated runs and every calibration seed."""
+    structure is that of the threshold shape it scales, without the scale ``op[OP_JSCALE]``: one
+    kernel serves the calibration runs, the calibrated runs and every calibration seed."""
     from ..runtime import kernel as K
     scaled = spec.needs_calibration
     if scaled:
@@ -109,11 +108,9 @@ def _structure(spec: CampaignSpec, role: str) -> dict:
                 if block == "thr" and not isinstance(spec.detection.J, Fixed):   # J0 = floor J + noise level
                     o_j0 = 4 * K.THR_POLES + 2 * lay.dims["q"] * K.THR_POLES
                     same = same[(same < o_j0) | (same >= o_j0 + lay.dims["q"])]
-                if block == "thr" and scaled:                # J0, kx, ku (from 4 KT), ks (after hs): scaled
-                    q, KT = lay.dims["q"], K.THR_POLES
-                    o_s = 4 * KT + 2 * q * KT + q
-                    same = same[(same < 4 * KT) | ((same >= o_s) & (same < o_s + KT))]
-                if block == "par" and (scaled or not isinstance(spec.detection.J, Fixed)):   # h = floor J + noise level
+                if block == "op" and scaled:                 # the calibrated scale: 1 in the calibration runs
+                    same = same[same != K.OP_JSCALE]
+                if block == "par" and not isinstance(spec.detection.J, Fixed):   # h = floor J + noise level
                     npr = K.par_size(lay.dims["p"], lay.dims["m"])
                     same = same[same % npr != npr - 1]
                 if same.size:

@@ -89,7 +89,7 @@ from .layout import make_layout
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
 #: generator version: part of a generated module's name, bump on any change of the generator
-GENERATOR_VERSION = 20
+GENERATOR_VERSION = 21
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
 SIN_LIMIT = 1.0e6
 #: numba options of the lane kernels: the scalar kernel's fastmath set (no nnan/ninf: NaN marks
@@ -554,6 +554,9 @@ class _Gen:
         # detection and isolation, latched, against J_i(t) (kernel.process, theory §4.8) or h_i (§4.12)
         self.e("# flags")
         Td = self.let(self.P("op", K.OP_TD), "Td")
+        jscale = self.P("op", K.OP_JSCALE)
+        if not _is_literal(jscale):
+            jscale = self.let(jscale, "jsc")
         KT = K.THR_POLES
         ds = []
         for i in range(q):
@@ -570,6 +573,8 @@ class _Gen:
             if hpar[i] is not None:
                 on_i, h_i, _ = hpar[i]
                 J = h_i if on_i == "1.0" else self.sel(f"{on_i} > 0.5", h_i, J)
+            if jscale != "1.0":                         # the calibrated scale (theory §4.14)
+                J = self.let(f"{jscale} * {J}", "J")
             self.sW("Jt", i, J)
             if off:
                 ds.append(d0)
@@ -1082,6 +1087,7 @@ def literal_classes(I: np.ndarray) -> np.ndarray:
              for k, f in enumerate(K.P_FIELDS)}
     for f in _MATRIX_BLOCKS:
         out[g.oP[f]:g.oP[f] + sizes[f]] = LIT_UNIT
+    out[g.oP["op"] + K.OP_JSCALE] = LIT_UNIT      # the calibrated scale: 1 (none) folds its product away
     for j in (K.OP_THMODE, K.OP_FHMODE, K.OP_OBS):
         out[g.oP["op"] + j] = LIT_INT
     for j in (K.CP_ON, K.CP_USESW, K.CP_FTC, K.CP_THKNOWN, K.CP_XHAT):

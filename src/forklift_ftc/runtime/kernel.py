@@ -35,8 +35,10 @@ U = np.uint64
 _GAIN, _STUCK, _BIAS, _DRIFT, _NOISE, _DROPOUT, _SAT = 0, 1, 2, 3, 4, 5, 6
 
 # observer parameter vector layout (block "op")
-OP_AF, OP_DELTA, OP_LAM, OP_EPSL, OP_ETA, OP_RHOMIN, OP_RHOMAX, OP_J, OP_TD, OP_THMODE, OP_FHMODE, OP_OBS = range(12)
-N_OP = 12
+# OP_JSCALE: the calibrated scale of every threshold the decision tests (theory §4.14; 1: none)
+OP_AF, OP_DELTA, OP_LAM, OP_EPSL, OP_ETA, OP_RHOMIN, OP_RHOMAX, OP_J, OP_TD, OP_THMODE, OP_FHMODE, OP_OBS, \
+    OP_JSCALE = range(13)
+N_OP = 13
 # controller parameter vector layout (block "cp")
 # CP_XHAT: 1 = the controller feeds back the observer's plant-state estimate x_hat (theory §5.8)
 CP_ON, CP_TAU, CP_KTH, CP_KF, CP_KAPF, CP_SIG0, CP_TR, CP_USESW, CP_FTC, CP_THKNOWN, CP_XHAT = range(11)
@@ -230,6 +232,7 @@ def process(t, dt, X, P, I, W):
         J = P[U(o_thr + 4 * KT + 2 * q * KT + i)] + (dyn if dyn > 0.0 else 0.0)
         if P[U(o_par + i * npr + PAR_ON)] > 0.5:
             J = P[U(o_par + i * npr + npr - 1)]
+        J *= P[U(o_op + OP_JSCALE)]              # the calibrated scale (theory §4.14)
         W[U(w_jt + i)] = J
         if X[U(x_ds + i)] > 0.5 or not observe:
             continue

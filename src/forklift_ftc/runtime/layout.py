@@ -131,6 +131,9 @@ def pack_parameters(layout: Layout, *, Ap, Bp, An, Bn, plant, theta_table, obser
     op[K.OP_J], op[K.OP_TD], op[K.OP_THMODE] = observer.J, observer.T_d, observer.theta_mode
     op[K.OP_FHMODE] = 1.0 if observer.fhat_mode == "nu" else 0.0
     op[K.OP_OBS] = 1.0 if observe else 0.0
+    from ..design.calibration import decision_scale
+
+    op[K.OP_JSCALE] = decision_scale(observer)           # theory §4.14 (1: the design's own threshold)
     put("op", op)
     cp = np.zeros(K.N_CP)
     if controller is not None:
@@ -163,17 +166,14 @@ def pack_parameters(layout: Layout, *, Ap, Bp, An, Bn, plant, theta_table, obser
 def threshold_block(observer, q: int, dt: float) -> np.ndarray:
     """The kernel's "thr" block (see :data:`.kernel.THR_POLES`): the observer's adaptive threshold
     (theory §4.8) with its filters discretised exactly for ``dt``, or the fixed ``J`` (all filter
-    coefficients zero, ``J0 = J``) when it has none; both times the calibrated scale (theory §4.14)."""
-    from ..design.calibration import decision_scale
-
-    c = decision_scale(observer)
+    coefficients zero, ``J0 = J``) when it has none (a calibration's scale is ``op[OP_JSCALE]``)."""
     KT = K.THR_POLES
     o_k = 4 * KT                             # kx, then ku, then J0, then hs, then ks
     o_s = o_k + 2 * q * KT + q
     out = np.zeros(o_s + KT + q * KT)
     th = getattr(observer, "threshold", None)
     if th is None:
-        out[o_k + 2 * q * KT:o_s] = c * observer.J
+        out[o_k + 2 * q * KT:o_s] = observer.J
         return out
     a = np.asarray(th.poles, dtype=float)
     k = a.size
@@ -186,14 +186,14 @@ def threshold_block(observer, q: int, dt: float) -> np.ndarray:
     out[3 * KT:3 * KT + k] = th.hu
     kx = np.zeros((q, KT))
     ku = np.zeros((q, KT))
-    kx[:, :k] = c * th.kx
-    ku[:, :k] = c * th.ku
+    kx[:, :k] = th.kx
+    ku[:, :k] = th.ku
     out[o_k:o_k + q * KT] = kx.ravel()
     out[o_k + q * KT:o_k + 2 * q * KT] = ku.ravel()
-    out[o_k + 2 * q * KT:o_s] = c * th.J0
+    out[o_k + 2 * q * KT:o_s] = th.J0
     out[o_s:o_s + k] = th.hs
     ks = np.zeros((q, KT))
-    ks[:, :k] = c * th.ks
+    ks[:, :k] = th.ks
     out[o_s + KT:] = ks.ravel()
     return out
 
@@ -212,8 +212,6 @@ def parity_block(observer, q: int, p: int, m: int, dt: float, *, input_map=None)
         The relations were designed for another sample time than ``dt`` (their coefficients and
         thresholds hold for one ``dt`` only).
     """
-    from ..design.calibration import decision_scale
-
     npr = K.par_size(p, m)
     out = np.zeros((q, npr))
     eps = getattr(observer, "decision_eps", None)
@@ -237,7 +235,7 @@ def parity_block(observer, q: int, p: int, m: int, dt: float, *, input_map=None)
         row[K.PAR_F0:K.PAR_F0 + p] = r.F0
         row[K.PAR_F0 + p:K.PAR_F0 + 2 * p] = r.F1
         row[K.PAR_F0 + 2 * p:npr - 1] = r.G if input_map is None else r.G @ np.asarray(input_map, dtype=float)
-        row[npr - 1] = decision_scale(observer) * par.h[r.channel]
+        row[npr - 1] = par.h[r.channel]
     return out.ravel()
 
 
