@@ -442,3 +442,60 @@ def test_nominal_family_pole_placed_observer_is_refused_with_the_plant_named():
     preflight(spec)
     obs, _ = D.designs_for(spec, D.plant_keys(spec, draw_run(spec, 0))[0], 0.02, "noftc", "adaptive")
     assert obs.parity is not None and obs.report.quantities["gain_synthesis"]["method"]
+
+
+def test_calibrated_default_learns_once_stores_and_reuses_its_scale(tmp_path):
+    """The default diagnoser with an uncertainty set is the calibrated threshold (theory §4.14): the
+    scale comes from healthy draws of their own seed (no test draw), is written to the manifest
+    before any chunk, decides in the kernels (every tested threshold is the scale times the
+    adaptive one), and a calibration file gives the same rows without simulating again."""
+    from forklift_ftc.campaign import designs as D
+    from forklift_ftc.campaign.calibrate import calibration_draw_spec, calibration_seed, ensure_calibrated
+    from forklift_ftc.campaign.draws import draw_run
+    from forklift_ftc.campaign.report import campaign_summary
+    from forklift_ftc.design.calibration import ThresholdCalibration
+
+    spec = small_spec()
+    assert spec.detection.threshold == "calibrated" and spec.needs_calibration
+    cs = calibration_draw_spec(spec)
+    assert calibration_seed(spec) != spec.seed and cs.runs == 30
+    assert all(draw_run(cs, i).fault_free for i in range(cs.runs))
+    assert draw_run(cs, 0).dA.tolist() != draw_run(spec, 0).dA.tolist()            # other draws
+    cal_spec = ensure_calibrated(spec)
+    cal = cal_spec.calibrated
+    assert cal.n == 30 and cal.alpha == 0.1 and 0 < cal.scale and cal.k <= cal.n
+    assert cal.scale == sorted(cal.scores)[cal.k - 1]
+    key = D.plant_keys(cal_spec, draw_run(cal_spec, 0))[0]
+    o_cal, _ = D.designs_for(cal_spec, key, 0.02, "ismc")
+    o_ad, _ = D.designs_for(cal_spec, key, 0.02, "ismc", "adaptive")
+    assert o_cal.calibration is cal and o_ad.calibration is None and o_cal.threshold is o_ad.threshold
+    # the campaign directory: the calibration in the manifest, the summary's section
+    out = tmp_path / "camp"
+    run_campaign(spec, out, chunk_size=12, progress=False)
+    m = json.loads((out / "manifest.json").read_text())
+    assert ThresholdCalibration.from_dict(m["calibration"]) == cal
+    summary, _, _ = campaign_summary(out)
+    sec = summary["calibration"]
+    assert sec["scale"] == cal.scale and sec["n"] == 30 and "test_far" in sec and "calibration_far" in sec
+    assert sec["calibration_far"]["k"] == sum(s > cal.scale for s in cal.scores)
+    # a calibration file: no healthy run simulated, the same rows
+    f = tmp_path / "cal.json"
+    cal.to_json(f)
+    text = SMALL.replace("[calibration]\nruns = 30\nalpha = 0.1\n", f'[calibration]\nfile = "{f}"\n')
+    assert text != SMALL
+    from forklift_ftc.campaign import campaign_from_toml
+
+    fspec = campaign_from_toml(text, source=str(tmp_path / "f.toml"))
+    assert fspec.calibration.file == str(f)
+    assert_same(run_chunk(fspec, 0, 4).to_pandas(), load_results(out).query("run_id < 4"))
+
+
+def test_calibration_errors_name_the_key():
+    with pytest.raises(ff.ConfigError, match=r"\[calibration.runs\] 10 calibration runs are too few.*need n >= 299"):
+        campaign_from_dict({"runs": 2, "seed": 1, "calibration": {"runs": 10}})
+    with pytest.raises(ff.ConfigError, match=r"\[calibration\] applies to the calibrated threshold"):
+        campaign_from_dict({"runs": 2, "seed": 1, "detection": {"threshold": "adaptive"}, "calibration": {"runs": 500}})
+    with pytest.raises(ff.ConfigError, match=r"\[calibration.alpha\] must lie in \(0, 1\)"):
+        campaign_from_dict({"runs": 2, "seed": 1, "calibration": {"alpha": 1.5}})
+    with pytest.raises(ff.ConfigError, match=r"\[calibration.mode\] must be one of pac, marginal"):
+        campaign_from_dict({"runs": 2, "seed": 1, "calibration": {"mode": "x"}})
