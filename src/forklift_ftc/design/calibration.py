@@ -209,8 +209,10 @@ class ThresholdCalibration:
         ``values``: descriptor -> one value or the values of m new units.  A new unit drawn like
         the n calibration units falls outside their [min, max] with probability ``2 / (n + 1)``
         (over both draws; given the calibration the share outside is ``Beta(2, n - 1)``, so the
-        count among m new units is beta-binomial); with fewer than 20 values any one outside is
-        reported, with more the count outside when that law makes it improbable (p < 1e-3): the
+        count among m new units is beta-binomial); with fewer than 20 values any one beyond the
+        range by more than 5 % of its span is reported (one new unit exceeds the maximum of n with
+        probability 1 / (n + 1) even when drawn alike), with more the count outside when that law
+        makes it improbable (p < 1e-3): the
         new data are then not drawn like the calibration data, and the guarantee does not cover them.
         """
         from scipy.stats import betabinom
@@ -225,6 +227,8 @@ class ThresholdCalibration:
             if not v.size:
                 continue
             tol = 1e-9 * max(abs(lo), abs(hi), 1e-300)
+            if v.size < 20:              # a few new units: beyond the extremes by 5 % of the span
+                tol = max(tol, 0.05 * (hi - lo))
             outside = int(((v < lo - tol) | (v > hi + tol)).sum())
             if not outside:
                 continue
