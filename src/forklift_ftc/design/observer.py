@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from .._validate import as_float
+from .._validate import as_float, as_matrix
 from ..errors import ArgumentTypeError, DesignError, ParameterError
 from ..models.plant import LinearPlant
 from ..models.discrete import increment_form
@@ -119,7 +119,7 @@ def _rho_max_for(g: float, dt: float, kappa: float, a_f: float, delta: float) ->
 
 
 def design_observer(plant: LinearPlant, monitored, *, dt: float, options: ObserverOptions | dict | None = None,
-                    **overrides) -> ObserverDesign:
+                    Lo=None, **overrides) -> ObserverDesign:
     """Design the joint adaptive SMO by Algorithm A or B (theory §4.3) and verify its contract.
 
     Parameters
@@ -143,6 +143,13 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
         says which values were chosen and why.  A badly scaled plant (a state rescaled by more
         than 2^10 by :func:`~forklift_ftc.design.defaults.balance`) is designed on its balanced
         form and the gains mapped back (quantity ``balanced_state_scaling``).
+    Lo : array_like, shape (n, |Hs|), optional
+        Algorithm A's healthy-sensor gain given (e.g. interpolated between the designs of a gain
+        schedule, :mod:`forklift_ftc.forklift.schedule`): step 2 (placement, or the robust gain of
+        ``gain_synthesis``) is skipped, so ``poles`` and ``gain_synthesis`` choose nothing (they are
+        still validated), and ``Lambda_o`` of the pole check is ``eig(A + a_f Lo C_h)``, which must
+        be Hurwitz.  Steps 3-7, ``fhat_mode``, every check, the threshold and the parity relations
+        are those of a placed gain (one function, :func:`_algorithm_a_steps`).  Method A only.
     **overrides
         Single options by name (``poles=...``, ``kappa=...``), applied over ``options``.
 
@@ -161,9 +168,11 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
     Raises
     ------
     ParameterError
-        An unknown option name or an option value out of range.
+        An unknown option name or an option value out of range; ``Lo`` with method B.
+    DimensionError
+        ``Lo`` not of shape (n, |Hs|).
     DesignError
-        If rank(Cb Fb) != q, an invariant zero is unstable, (A, C_healthy) is unobservable
+        If ``A + a_f Lo C_h`` (a given ``Lo``) is not Hurwitz, rank(Cb Fb) != q, an invariant zero is unstable, (A, C_healthy) is unobservable
         (Algorithm A; Algorithm B needs only stable invariant zeros), pole placement fails, the
         LMI is infeasible or its answer fails the numerical check (Algorithm B,
         ``condition = "LMI feasibility"``, ``details["status"]`` = the solver's verdict), the
@@ -180,11 +189,14 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
         o = dataclasses.replace(o, gain_synthesis="robust" if robust else "place")
     if not (o.parity is True or o.parity is False or o.parity == "auto"):
         raise ParameterError(f"observer option parity must be 'auto', True or False, got {o.parity!r}")
+    if Lo is not None:
+        Lo = as_matrix("Lo", Lo, shape=(plant.n_states, None))
     sc = balance(plant.A, plant.B, plant.C)
-    if needs_balancing(sc):
-        d = _unbalance(_design_with_defaults(_scaled_plant(plant, sc), monitored, dt, o), plant, sc)
+    if needs_balancing(sc):                        # a given Lo in the balanced states diag(sc) x
+        d = _unbalance(_design_with_defaults(_scaled_plant(plant, sc), monitored, dt, o,
+                                             None if Lo is None else Lo * sc[:, None]), plant, sc)
     else:
-        d = _design_with_defaults(plant, monitored, dt, o)
+        d = _design_with_defaults(plant, monitored, dt, o, Lo)
     if unc is not None:
         from .thresholds import design_threshold, with_threshold
 
@@ -246,24 +258,24 @@ def _unbalance(d: "ObserverDesign", plant: LinearPlant, sc: np.ndarray) -> "Obse
     return dataclasses.replace(d, plant=plant, aug=aug, L=L, P=P, report=report)
 
 
-def _design_with_defaults(plant, monitored, dt, o: ObserverOptions) -> "ObserverDesign":
-    """Fill the options left None (preset or rule, theory §4.7) and design."""
+def _design_with_defaults(plant, monitored, dt, o: ObserverOptions, Lo=None) -> "ObserverDesign":
+    """Fill the options left None (preset or rule, theory §4.7) and design (with the given ``Lo``)."""
     method = o.method.upper() if isinstance(o.method, str) else o.method
     wanted = ("a_f",) if method == "B" else OBSERVER_DERIVED
     missing = [k for k in wanted if getattr(o, k) is None]
     if not missing:
-        return _design(plant, monitored, dt, o, {"source": "none: every sized option was given"})
+        return _design(plant, monitored, dt, o, {"source": "none: every sized option was given"}, Lo)
     preset = preset_values(plant, "observer")
     if not preset and method != "B" and o.poles is not None:
         # explicit poles: a design tuned by its poles keeps the fixed a_f = 10, kappa = 50 it was tuned with
         filled = {k: LEGACY_OBSERVER[k] for k in missing}
         return _design(plant, monitored, dt, o.replace(**filled),
                        {**filled, "source": "fixed values a_f = 10 rad/s, kappa = 50 1/s kept with explicit poles "
-                                            "(theory §4.7)"})
+                                            "(theory §4.7)"}, Lo)
     if preset:
         filled = {k: preset[k] for k in missing}
         return _design(plant, monitored, dt, o.replace(**filled),
-                       {**filled, "source": f"design preset {plant.design_preset!r} of the plant (theory §4.3)"})
+                       {**filled, "source": f"design preset {plant.design_preset!r} of the plant (theory §4.3)"}, Lo)
     dt = as_float("dt", dt, low=0.0, low_open=True)
     delta = as_float("delta", o.delta, low=0.0, low_open=True)
     rho_min = as_float("rho_min", o.rho_min, low=0.0)
@@ -272,7 +284,7 @@ def _design_with_defaults(plant, monitored, dt, o: ObserverOptions) -> "Observer
         filled = {k: v for k, v in observer_values(plant, w).items() if k in missing}
         try:
             return _design(plant, monitored, dt, o.replace(**filled),
-                           {**filled, "source": "derived from the plant and dt (theory §4.7)", "why": why})
+                           {**filled, "source": "derived from the plant and dt (theory §4.7)", "why": why}, Lo)
         except DesignError as exc:
             if exc.condition != "sampled error system stable at dt":
                 raise
@@ -280,8 +292,9 @@ def _design_with_defaults(plant, monitored, dt, o: ObserverOptions) -> "Observer
     raise last
 
 
-def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dict) -> "ObserverDesign":
-    """Algorithm A or B with every sized option set (``poles``/``kappa`` may be None for B)."""
+def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dict, Lo=None) -> "ObserverDesign":
+    """Algorithm A or B with every sized option set (``poles``/``kappa`` may be None for B); a given
+    ``Lo`` replaces Algorithm A's step 2."""
     a_f, poles, kappa, delta, lam, eps_l, eta = o.a_f, o.poles, o.kappa, o.delta, o.lam, o.eps_l, o.eta
     rho0, rho_min, rho_max, J, T_d = o.rho0, o.rho_min, o.rho_max, o.J, o.T_d
     theta_mode, fhat_mode, method, alpha, check_rate = o.theta_mode, o.fhat_mode, o.method, o.alpha, o.check_rate
@@ -316,6 +329,9 @@ def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dic
     aug = augment(plant, monitored, a_f=a_f)
     a_f = aug.a_f
     if method == "B":
+        if Lo is not None:
+            raise ParameterError("observer option Lo (a given healthy-sensor gain) replaces step 2 of Algorithm A "
+                                 "(theory §4.3); method B computes its gain by its own LMI: use method 'A'")
         return _design_observer_B(plant, aug, dt=dt, alpha=alpha, delta=delta, lam=lam, eps_l=eps_l, eta=eta,
                                   rho0=rho0, rho_min=rho_min, rho_max=rho_max, J=J, T_d=T_d,
                                   theta_mode=theta_mode, fhat_mode=fhat_mode, check_rate=check_rate,
@@ -353,8 +369,30 @@ def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dic
                               condition=c.name, details={"value": c.value})
 
     # --- Algorithm A (§4.3) -----------------------------------------------------------------
+    robust, given = None, Lo is not None
+    if not given:
+        Lo, poles, defaults, robust = _healthy_gain(plant, aug, C_h, poles, o, defaults)
+    else:                                                     # step 2 given (a gain schedule)
+        Lo = as_matrix("Lo", Lo, shape=(n, len(aug.healthy)))
+        poles = np.linalg.eigvals(plant.A + a_f * Lo @ C_h)
+        if not np.all(poles.real < 0):
+            raise DesignError(f"observer design with the given Lo: A + a_f Lo C_h is not Hurwitz (max Re eig "
+                              f"{poles.real.max():+.4g}); this gain does not stabilise the plant's error system "
+                              "(theory §4.3 step 2)", condition="eig(A + a_f Lo C_h) Hurwitz",
+                              details={"value": float(poles.real.max())})
+    return _algorithm_a_steps(plant, aug, Lo, poles=poles, existence=checks, dt=dt, kappa=kappa, delta=delta,
+                             lam=lam, eps_l=eps_l, eta=eta, rho0=rho0, rho_min=rho_min, rho_max=rho_max, J=J,
+                             T_d=T_d, theta_mode=theta_mode, fhat_mode=fhat_mode, check_rate=check_rate,
+                             defaults=defaults, robust=robust, given=given)
+
+
+def _healthy_gain(plant, aug, C_h, poles, o: ObserverOptions, defaults: dict):
+    """Algorithm A step 2 (theory §4.3): ``(Lo, Lambda_o, defaults, robust report entry or None)``,
+    ``Lo`` (n, |Hs|) by canonical placement of ``poles`` (Riccati where placing the derived default
+    poles fails), or by the robust LMI of §4.9 (``gain_synthesis="robust"``)."""
+    a_f = aug.a_f
     derived = "poles" in defaults and str(defaults.get("source", "")).startswith("derived")
-    try:                                                      # step 2 (canonical placement)
+    try:
         if derived:                                           # default poles: Riccati where placing fails
             res = place_default(plant.A.T, a_f * C_h.T, poles, name="observer pole placement")
             if res.method != "pole placement":
@@ -369,6 +407,55 @@ def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dic
     robust = None
     if o.gain_synthesis == "robust":                          # step 2 by the LMI of §4.9
         Lo, robust, poles = _robust_lo(plant, aug, C_h, Lo, poles, o.uncertainty, float(o.robust_input_weight))
+    return Lo, poles, defaults, robust
+
+
+def _algorithm_a_steps(plant: LinearPlant, aug: AugmentedSystem, Lo: np.ndarray, *, poles, existence, dt: float,
+                      kappa: float, delta: float, lam: float, eps_l: float, eta: float, rho0: float, rho_min: float,
+                      rho_max: float, J: float, T_d: float, theta_mode: int, fhat_mode: str, check_rate: bool = True,
+                      defaults: dict | None = None, robust: dict | None = None, given: bool = False) -> ObserverDesign:
+    """Algorithm A steps 3-7 (theory §4.3) once the healthy-sensor gain ``Lo`` is known, with the
+    contract, the rate and tuning checks and the report: the one place where ``L``, ``P``, ``D``,
+    ``Dt`` and ``Wf`` (per ``fhat_mode``, §4.5) are computed from ``Lo``.
+
+    Called by :func:`design_observer` for a placed, robust or given ``Lo``; use
+    ``design_observer(..., Lo=Lo)`` rather than this function, which takes its options already
+    validated (the threshold and the parity relations are added by ``design_observer``).
+
+    Parameters
+    ----------
+    plant : LinearPlant
+        The (possibly balanced) design plant, n states, p sensors.
+    aug : AugmentedSystem
+        ``augment(plant, monitored, a_f=a_f)``.
+    Lo : ndarray, shape (n, |Hs|)
+        Gain on the healthy filtered outputs (step 2).
+    poles : array_like, shape (n,)
+        ``Lambda_o = eig(A + a_f Lo C_h)`` as requested [rad/s] (checked against the achieved poles).
+    existence : list of Check
+        The existence checks of §4.2, already passed (head of the report).
+    dt, kappa, delta, lam, eps_l, eta, rho0, rho_min, rho_max, J, T_d, theta_mode, fhat_mode, check_rate
+        The validated options (see :class:`~forklift_ftc.design.options.ObserverOptions`).
+    defaults : dict
+        The report's ``defaults`` quantity (which sized options were filled, and how).
+    robust : dict or None
+        The report entry of the robust gain (``gain_synthesis="robust"``).
+    given : bool
+        ``Lo`` was given by the caller (report quantity ``Lo_source``).
+
+    Returns
+    -------
+    ObserverDesign
+
+    Raises
+    ------
+    DesignError
+        A hard check fails (poles, certificate, sampled error system, loop gain).
+    """
+    n, p = plant.n_states, plant.n_sensors
+    a_f = aug.a_f
+    checks = list(existence)
+    poles = np.asarray(poles)
     L_ES = np.zeros((n, p))                                   # step 3
     L_ES[:, list(aug.healthy)] = Lo
     T = np.block([[np.eye(n), L_ES], [np.zeros((p, n)), np.eye(p)]])
@@ -424,7 +511,8 @@ def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dic
                     "rho_max": rho_max, "rho0": rho0, "Lo_columns_healthy": Lo, "max_sample_time_s": max_dt,
                     "healthy_sensors": [plant.sensor_names[i] for i in aug.healthy],
                     "theta_mode": f"{theta_mode}: {THETA_MODES[theta_mode]}", "fhat_mode": fhat_mode,
-                    "method": "A", "defaults": defaults, **({"gain_synthesis": robust} if robust else {})})
+                    "method": "A", "defaults": defaults or {}, **({"gain_synthesis": robust} if robust else {}),
+                    **({"Lo_source": "given (step 2 skipped: poles and gain_synthesis chose nothing)"} if given else {})})
     for arr in (L, P, D, Dt, Wf):
         arr.setflags(write=False)
     return ObserverDesign(plant=plant, aug=aug, L=L, P=P, D=D, Dt=Dt, Wf=Wf, delta=delta, lam=lam,

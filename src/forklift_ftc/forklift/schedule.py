@@ -13,12 +13,14 @@ operating point ``(v, load_kg)``:
     physical parameters, :func:`~forklift_ftc.forklift.family.family_plant`), and the design
     freedoms are interpolated bilinearly between the (up to) four surrounding grid designs:
 
-    * observer: the healthy-sensor gain ``Lo`` (n x |Hs|, theory §4.3 step 2); everything derived
-      from it is recomputed on the point's own A by steps 3-7 of Algorithm A (``L_ES``, ``L``,
-      ``P``, ``D``, ``Dt``, ``Wf = (Cb Fb)^+ Cb (L - Ab Cb^T)``).  ``Dt = F_S^T`` and
-      ``D = (a_f / 2 kappa) F_S^T`` do not depend on the point.  The contract is re-verified:
-      eig(Ab - L Cb) Hurwitz (= eig(A + a_f Lo C_h) together with -kappa; the poles are close to,
-      not equal to, Lambda_o), ``P Fb = Cb^T D^T``, ``P > 0``, Lyapunov inequality, loop gain;
+    * observer: the healthy-sensor gain ``Lo`` (n x |Hs|, theory §4.3 step 2);
+      ``design_observer(plant, monitored, dt=dt, Lo=Lo, **observer_options)`` on the point's own
+      plant then runs steps 3-7 of Algorithm A (``L_ES``, ``L``, ``P``, ``D``, ``Dt``, ``Wf`` per
+      ``fhat_mode``) and every check of a grid design (``Lambda_o = eig(A + a_f Lo C_h)``, which
+      must be Hurwitz and is close to, not equal to, the grid's poles; ``P Fb = Cb^T D^T``,
+      ``P > 0``, Lyapunov inequality, sampled error system at ``dt``, loop gain, adaptive-law
+      settings), and designs the threshold and the parity relations the options ask for, so the
+      scheduled observer is the design ``design_observer`` reports with the same options;
     * controller: ``K0`` and ``K``; :func:`~forklift_ftc.design.controller.design_controller`
       is then called with these explicit gains on the point's plant, which recomputes
       ``A_s = A - B K0``, ``N0`` (unit DC gain to delta on the point's model), ``B_s`` and
@@ -42,12 +44,9 @@ import inspect
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 
 from .._validate import as_float, as_vector
 from ..errors import ArgumentTypeError, DesignError, ParameterError
-from ..design.augment import augment
-from ..design.checks import smo_existence_checks
 from ..design.controller import ControllerDesign, design_controller
 from ..design.observer import ObserverDesign, design_observer
 from ..design.options import ControllerOptions, DesignOptions, ObserverOptions
@@ -214,9 +213,8 @@ class ScheduledDesign:
         Lo = sum(w * self.observers[i][j].report.quantities["Lo_columns_healthy"] for (i, j), w in corners) / wsum
         K0 = sum(w * self.controllers[i][j].K0 for (i, j), w in corners) / wsum
         K = sum(w * self.controllers[i][j].K for (i, j), w in corners) / wsum
-        tmpl = self.observers[near[0]][near[1]]
         title = f"bilinear design at v = {v:g} m/s, load = {load_kg:g} kg"
-        obs, obs_fail = observer_from_gain(plant, Lo, tmpl, title=f"Observer ({title})")
+        obs, obs_fail = _observer_at(plant, self.monitored, Lo, dt=self.dt, options=self.observer_options)
         ctrl, ctrl_fail = None, ""
         if not obs_fail:
             opts = {k: val for k, val in self.controller_options.items() if k not in _GAIN_OPTIONS}
@@ -287,8 +285,19 @@ def _locate(name: str, x: float, grid: tuple, unit: str) -> tuple[int, float]:
     return i, float(t)
 
 
-def observer_from_gain(plant: LinearPlant, Lo, template: ObserverDesign, *, title: str = "Observer"):
-    """Algorithm A steps 3-7 (theory §4.3) for a given healthy-sensor gain ``Lo``, with its checks.
+def _observer_at(plant: LinearPlant, monitored, Lo, *, dt: float, options: dict):
+    """``(design_observer(plant, monitored, dt=dt, Lo=Lo, **options), "")``, or ``(None, why)``
+    where the design fails one of its hard checks."""
+    try:
+        return design_observer(plant, monitored, dt=dt, Lo=Lo, **options), ""
+    except DesignError as exc:
+        return None, f"observer: {exc}"
+
+
+def observer_from_gain(plant: LinearPlant, Lo, template: ObserverDesign, *, title: str | None = None,
+                       options: dict | None = None):
+    """Algorithm A steps 3-7 (theory §4.3) for a given healthy-sensor gain ``Lo``, with its checks:
+    ``design_observer(plant, template.monitored, dt=template.dt, Lo=Lo, **options)``.
 
     Parameters
     ----------
@@ -297,77 +306,33 @@ def observer_from_gain(plant: LinearPlant, Lo, template: ObserverDesign, *, titl
     Lo : array_like, shape (n, |Hs|)
         Gain on the healthy filtered outputs (e.g. interpolated between grid designs).
     template : ObserverDesign
-        Supplies the monitored set, ``a_f``, ``kappa`` and the injection / detection settings.
-    title : str
-        Report title.
+        Supplies the monitored set and ``dt``, and, where ``options`` is None, the options: its
+        ``a_f``, ``kappa``, adaptive law, ``J``, ``T_d``, ``theta_mode`` and ``fhat_mode`` (no
+        threshold or parity options: pass ``options`` for those).
+    title : str, optional
+        Report title (default: that of :func:`design_observer`).
+    options : dict, optional
+        Keyword options of :func:`design_observer` (e.g. the schedule's ``observer_options``).
 
     Returns
     -------
     (ObserverDesign or None, str)
         The design and ``""``, or ``None`` and a description of the first failed check.
+
+    Raises
+    ------
+    ParameterError, DimensionError
+        Invalid options, or ``Lo`` not of shape (n, |Hs|).
     """
-    aug = augment(plant, template.monitored, a_f=template.aug.a_f)
-    a_f, kappa = aug.a_f, template.kappa
-    n, p = plant.n_states, plant.n_sensors
-    Lo = np.asarray(Lo, dtype=float)
-    if Lo.shape != (n, len(aug.healthy)):
-        raise ParameterError(f"Lo has shape {Lo.shape}, expected ({n}, {len(aug.healthy)}) = (n, |Hs|)")
-    C_h = plant.C[list(aug.healthy), :]
-    checks = smo_existence_checks(aug.Ab, aug.Fb, aug.Cb, A=plant.A, C_healthy=C_h)
-    for c in checks:
-        if not c.passed:
-            return None, f"observer: {c.name} fails ({c.detail})"
-    L_ES = np.zeros((n, p))
-    L_ES[:, list(aug.healthy)] = Lo
-    T = np.block([[np.eye(n), L_ES], [np.zeros((p, n)), np.eye(p)]])
-    A11 = plant.A + a_f * L_ES @ plant.C
-    eig11 = np.linalg.eigvals(A11)
-    if not np.all(eig11.real < 0):
-        return None, (f"observer: A + a_f Lo C_h is not Hurwitz (max Re eig {eig11.real.max():+.4g}); the "
-                      "interpolated Lo does not stabilise this point")
-    A12 = -(A11 + a_f * np.eye(n)) @ L_ES
-    A22 = -a_f * (np.eye(p) + plant.C @ L_ES)
-    G2 = A22 + kappa * np.eye(p)
-    L = np.vstack([A12 - L_ES @ G2, G2])
-    P2 = np.eye(p) / (2 * kappa)
-    Q1 = 2 * a_f ** 2 * plant.C.T @ P2 @ P2 @ plant.C + np.eye(n)
-    P1 = sla.solve_continuous_lyapunov(A11.T, -Q1)
-    P = T.T @ sla.block_diag(P1, P2) @ T
-    P = 0.5 * (P + P.T)
-    D = aug.Fb.T @ P @ aug.Cb.T
-    Gam = D @ aug.Cb @ aug.Fb
-    Dt = a_f * np.diag(1.0 / np.diag(Gam)) @ D
-    Wf = np.linalg.pinv(aug.Cb @ aug.Fb) @ aug.Cb @ (L - aug.Ab @ aug.Cb.T)
-    Ao = aug.Ab - L @ aug.Cb
-    achieved = np.linalg.eigvals(Ao)
-    cert = float(np.linalg.norm(P @ aug.Fb - aug.Cb.T @ D.T))
-    Qm = -(Ao.T @ P + P @ Ao)
-    lam_min_Q = float(np.linalg.eigvalsh(0.5 * (Qm + Qm.T)).min())
-    lam_min_P = float(np.linalg.eigvalsh(P).min())
-    g = template.loop_gain
-    checks += [
-        Check("eig(Ab - L Cb) Hurwitz", bool(np.all(achieved.real < 0)), float(achieved.real.max()),
-              "max Re < 0", "§4.3 step 6 (scheduled)"),
-        Check("P Fb = Cb^T D^T", cert <= 1e-8 * max(1.0, np.linalg.norm(P)), cert, "norm <= 1e-8 ||P||", "§4.3 step 6"),
-        Check("P > 0", lam_min_P > 0, lam_min_P, "> 0", "§4.3 step 6"),
-        Check("Lyapunov: (Ab-LCb)^T P + P (Ab-LCb) < 0", lam_min_Q > 0, lam_min_Q, "lambda_min(Q) > 0", "§4.3 step 6"),
-        Check("discrete loop gain g = dt (kappa + a_f rho_max / delta)", g <= 2.0, g, "<= 2", "§4.4"),
-    ]
-    for c in checks[-5:]:
-        if not c.passed:
-            return None, f"observer: {c.name} fails (got {c.value}, required {c.requirement})"
-    report = DesignReport(title=title, checks=tuple(checks),
-                          quantities={"achieved_poles": np.sort_complex(achieved), "norm_L": float(np.linalg.norm(L, 2)),
-                                      "lambda_min_Q": lam_min_Q, "loop_gain_g": g, "rho_max": template.rho_max,
-                                      "rho0": template.rho0, "Lo_columns_healthy": Lo,
-                                      "healthy_sensors": [plant.sensor_names[i] for i in aug.healthy]})
-    for arr in (L, P, D, Dt, Wf, Lo):
-        arr.setflags(write=False)
-    obs = ObserverDesign(plant=plant, aug=aug, L=L, P=P, D=D, Dt=Dt, Wf=Wf, delta=template.delta, lam=template.lam,
-                         eps_l=template.eps_l, eta=template.eta, rho0=template.rho0, rho_min=template.rho_min,
-                         rho_max=template.rho_max, J=template.J, T_d=template.T_d, theta_mode=template.theta_mode,
-                         fhat_mode=template.fhat_mode, dt=template.dt, kappa=kappa, report=report)
-    return obs, ""
+    if options is None:
+        t = template
+        options = {"method": "A", "a_f": t.aug.a_f, "kappa": t.kappa, "delta": t.delta, "lam": t.lam,
+                   "eps_l": t.eps_l, "eta": t.eta, "rho0": t.rho0, "rho_min": t.rho_min, "rho_max": t.rho_max,
+                   "J": t.J, "T_d": t.T_d, "theta_mode": t.theta_mode, "fhat_mode": t.fhat_mode}
+    obs, why = _observer_at(plant, template.monitored, Lo, dt=template.dt, options=options)
+    if obs is not None and title is not None:
+        obs = dataclasses.replace(obs, report=dataclasses.replace(obs.report, title=title))
+    return obs, why
 
 
 def _grid(name: str, values, unit: str) -> tuple:
