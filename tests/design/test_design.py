@@ -12,7 +12,7 @@ import pytest
 import forklift_ftc as ff
 from forklift_ftc.design import augment, invariant_zeros, obsv_rank, unobservable_modes
 from forklift_ftc.forklift.model import DEFAULT_ERROR_POLES, DEFAULT_OBSERVER_POLES, DEFAULT_REFERENCE_POLES
-from forklift_ftc.errors import DesignError, ParameterError
+from forklift_ftc.errors import DesignError, DimensionError, ParameterError
 
 from tests.helpers import MON, eig_match
 
@@ -101,6 +101,48 @@ def test_observer_defaults_and_loop_gain(observer):
     assert observer.report.quantities["loop_gain_g"] == pytest.approx(1.005, abs=1e-12)
     assert observer.report.passed
     assert observer.monitored == (0, 3, 4) and observer.monitored_names == MON
+
+
+def _same_design(a, b):
+    """Gains to rounding and the same checks (names, pass/fail) and threshold / parity presence."""
+    for k in ("L", "P", "D", "Dt", "Wf"):
+        x, y = getattr(a, k), getattr(b, k)
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12 * np.abs(y).max(), err_msg=k)
+    assert [(c.name, bool(c.passed)) for c in a.report.checks] == [(c.name, bool(c.passed)) for c in b.report.checks]
+    assert (a.threshold is None, a.parity is None) == (b.threshold is None, b.parity is None)
+
+
+def test_given_healthy_gain_runs_the_steps_and_checks_of_the_placed_one(observer, paper):
+    """design_observer(..., Lo=...) skips step 2 only: with the placed Lo it is the placed design
+    (issue 24, the gain schedule's path); Lo is checked, and is Algorithm A's alone."""
+    Lo = observer.report.quantities["Lo_columns_healthy"]
+    given = ff.design_observer(paper, MON, dt=1e-4, Lo=Lo)
+    _same_design(given, observer)
+    assert given.report.quantities["Lo_source"].startswith("given") and "Lo_source" not in observer.report.quantities
+    with pytest.raises(DesignError, match="A \\+ a_f Lo C_h is not Hurwitz") as info:
+        ff.design_observer(paper, MON, dt=1e-4, Lo=np.zeros_like(Lo))       # printed sign: A is unstable
+    assert info.value.condition == "eig(A + a_f Lo C_h) Hurwitz"
+    with pytest.raises(DimensionError, match=r"Lo has shape \(6, 2\), expected \(6, 3\)"):
+        ff.design_observer(paper, MON, dt=1e-4, Lo=Lo[:, :2])
+    with pytest.raises(DimensionError, match="Lo has shape"):
+        ff.design_observer(paper, MON, dt=1e-4, Lo=Lo[:5])
+    with pytest.raises(ParameterError, match="method B computes its gain"):
+        ff.design_observer(paper, MON, dt=1e-4, Lo=Lo, method="B")
+
+
+def test_given_healthy_gain_on_a_balanced_plant():
+    """A badly scaled plant is designed balanced (states 2^13 apart): a given Lo, in the plant's
+    own states, is mapped into the balanced ones and back, and gives the placed design."""
+    T = np.diag([1.0, 1e4])
+    plant = ff.LinearPlant(A=T @ np.array([[0.0, 1.0], [-2.0, -3.0]]) @ np.linalg.inv(T),
+                           B=T @ np.array([[1.0], [0.5]]), C=np.linalg.inv(T), H=np.zeros((2, 0)), name="scaled",
+                           state_names=("x1", "x2"), sensor_names=("y1", "y2"), input_names=("u",))
+    placed = ff.design_observer(plant, ["y1"], dt=1e-3)
+    assert "balanced_state_scaling" in placed.report.quantities
+    Lo = placed.report.quantities["Lo_columns_healthy"]
+    given = ff.design_observer(plant, ["y1"], dt=1e-3, Lo=Lo)
+    _same_design(given, placed)
+    np.testing.assert_allclose(given.report.quantities["Lo_columns_healthy"], Lo, rtol=1e-14)
 
 
 def test_observer_default_rho_max_capped_at_dt_1e3(paper):

@@ -213,6 +213,39 @@ def test_observer_from_gain_rejects_a_destabilising_gain(schedule):
     assert obs is None and "not Hurwitz" in why
 
 
+def test_scheduled_observer_is_design_observer_at_every_point():
+    """Issue 24: the schedule's observer, at a grid point and between two, is design_observer at
+    the point's plant with the schedule's options and the point's Lo: the same steps 3-7 (Wf by
+    fhat_mode "dc"), the same checks and pass/fail, and the threshold the options ask for."""
+    opts = {"fhat_mode": "dc", "uncertainty": {"noise_sd": 1e-3}}
+    sched = design_schedule((3.0, 3.5), (3500.0,), monitored=MONITORED, dt=1e-3, observer_options=opts,
+                            controller_options=NO_FAULTY_LOOP_CHECK)
+    grid, mid = sched.grid_point(0, 0), sched.at(3.25, 3500.0)
+    assert mid.method == "bilinear" and len(mid.corners) == 2
+    placed = None
+    for pt in (grid, mid):
+        obs = pt.observer
+        Lo = obs.report.quantities["Lo_columns_healthy"]
+        ref = ff.design_observer(pt.plant, MONITORED, dt=1e-3, Lo=Lo, **opts)
+        for k in ("L", "P", "D", "Dt", "Wf"):
+            np.testing.assert_allclose(getattr(obs, k), getattr(ref, k), rtol=1e-12,
+                                       atol=1e-12 * np.abs(getattr(ref, k)).max(), err_msg=k)
+        placed = obs if pt is grid else ff.design_observer(pt.plant, MONITORED, dt=1e-3, **opts)
+        for d in (ref, placed):
+            assert [(c.name, bool(c.passed)) for c in obs.report.checks] == \
+                   [(c.name, bool(c.passed)) for c in d.report.checks]
+            assert (obs.threshold is None, obs.parity is None) == (d.threshold is None, d.parity is None) == (False, True)
+            assert (obs.fhat_mode, obs.rho_max, obs.rho0, obs.kappa, obs.J) == (d.fhat_mode, d.rho_max, d.rho0, d.kappa, d.J)
+        aug = obs.aug                                     # "dc": Wf = G^+, G the DC gain from f - nu to e_y
+        G = -aug.Cb @ np.linalg.solve(aug.Ab - obs.L @ aug.Cb, aug.Fb)
+        np.testing.assert_allclose(obs.Wf, np.linalg.pinv(G), rtol=1e-9, atol=1e-9 * np.abs(obs.Wf).max())
+    assert not np.allclose(mid.observer.L, placed.L)     # between grid points: the interpolated Lo, not a placed one
+    obs, why = observer_from_gain(mid.plant, mid.observer.report.quantities["Lo_columns_healthy"],
+                                  sched.observers[0][0], options=opts, title="t")
+    assert why == "" and obs.report.title == "t" and obs.threshold is not None
+    np.testing.assert_allclose(obs.L, mid.observer.L, rtol=1e-12, atol=1e-12 * np.abs(obs.L).max())
+
+
 @pytest.mark.slow
 def test_schedule_validation(schedule):
     with pytest.raises(ParameterError, match="v must lie within the schedule grid"):
