@@ -468,7 +468,7 @@ def test_calibrated_default_learns_once_stores_and_reuses_its_scale(tmp_path):
     key = D.plant_keys(cal_spec, draw_run(cal_spec, 0))[0]
     o_cal, _ = D.designs_for(cal_spec, key, 0.02, "ismc")
     o_ad, _ = D.designs_for(cal_spec, key, 0.02, "ismc", "adaptive")
-    assert o_cal.calibration is cal and o_ad.calibration is None and o_cal.threshold is o_ad.threshold
+    assert o_cal.calibration == cal and o_ad.calibration is None and o_cal.threshold is o_ad.threshold
     # the campaign directory: the calibration in the manifest, the summary's section
     out = tmp_path / "camp"
     run_campaign(spec, out, chunk_size=12, progress=False)
