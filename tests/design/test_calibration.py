@@ -116,3 +116,21 @@ def test_calibrate_threshold_file_roundtrip_and_errors(tmp_path, noisy_run):
     with pytest.raises(ArgumentTypeError, match="ThresholdCalibration"):
         with_calibration(obs, 0.5)
     assert with_calibration(with_calibration(obs, cal), None).calibration is None
+
+
+def test_realtime_stepper_decides_with_the_calibrated_threshold(noisy_run):
+    """RealtimeFTC (the ECU-style stepper) over a calibrated run's readings and inputs tests the
+    scaled threshold and flags where the run flags."""
+    scn, obs, ctrl, r = noisy_run
+    q = float(run_score(r.f_hat, r.J, dt=DT, T_d=obs.T_d).max()) * (1 - 1e-6)
+    o2 = with_calibration(obs, _cal(q))
+    ref = ff.simulate(scn, observer=o2, controller=ctrl, log_every=1)
+    rt = ff.RealtimeFTC(o2, None, theta=scn.theta)         # the observer over the run's (y, u)
+    flagged = None
+    for k in range(ref.t.size - 1):
+        rt.set_input(ref.u[k])
+        rt.step(np.ascontiguousarray(ref.y[k]), float(ref.t[k]))
+        np.testing.assert_allclose(rt.J, ref.J[k], rtol=1e-9)
+        if flagged is None and rt.flags.any():
+            flagged = float(ref.t[k])
+    assert flagged == pytest.approx(float(np.nanmin(ref.flag_times)))
