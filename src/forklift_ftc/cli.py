@@ -377,13 +377,18 @@ def _cmd_design(args) -> int:
         if ctrl.state_source == "estimate":          # the observer-controller loop (theory §5.8)
             ctrl = design_controller(plant, observer=obs, **opts)
         reports.append(ctrl.report)
-    elif scn is None and plant.n_sensors == plant.n_states:
+    elif scn is None and plant.n_inputs > 0:
         from .errors import DesignError
 
+        def default_controller(**kw):
+            c = design_controller(plant, monitored=mon, dt=args.dt, **kw)
+            if c.state_source == "estimate":         # C not left-invertible: the observer-controller loop (§5.8)
+                c = design_controller(plant, monitored=mon, dt=args.dt, observer=obs, **kw)
+            return c
         try:          # the default design (the faulty-loop search where pole placement fails, theory §5.9)
-            reports.append(design_controller(plant, monitored=mon, dt=args.dt).report)
+            reports.append(default_controller().report)
         except DesignError:                          # report the failing checks instead of stopping
-            reports.append(design_controller(plant, monitored=mon, check_faulty_loops=False, dt=args.dt).report)
+            reports.append(default_controller(check_faulty_loops=False).report)
     if args.compare:
         from .design.lmi import compare_observer_designs
 

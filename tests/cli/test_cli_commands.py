@@ -39,6 +39,8 @@ def test_cli_design_plant_file(tmp_path, capsys):
     assert main(["design", "--plant", str(f), "--dt", "1e-3", "--json"]) == 0
     reports = json.loads(capsys.readouterr().out)
     assert reports[0]["passed"] and reports[0]["quantities"]["healthy_sensors"] == ["current", "sum"]
+    # three sensors of two states (C not square): the default controller is reported too
+    assert len(reports) == 2 and "SMC" in reports[1]["title"]
 
 
 def test_cli_bad_plant_file(tmp_path, capsys):
