@@ -104,7 +104,8 @@ def healthy_scores(spec: CampaignSpec, ids=None, *, draw_spec: CampaignSpec | No
     budget = max(1, int(spec.execution.max_log_mb * 1e6 // per_sim))
     S = None
     scores, run_ids, cols, invalid = [], [], {c: [] for c in RANGE_COLUMNS}, []
-    kw = _engine_kw(spec.engine, shape, "runs")
+    # the test runs' kernel structure (the scale a run-time entry): one compiled kernel for both
+    kw = _engine_kw(spec.engine, spec if spec.needs_calibration else shape, "runs")
 
     def flush(batch):
         nonlocal S
