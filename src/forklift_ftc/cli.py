@@ -459,7 +459,8 @@ def _cmd_diagnose(args) -> int:
                "max_abs_fhat": {s: float(np.nanmax(np.abs(res.f_hat[:, j]))) for j, s in enumerate(res.sensors)},
                "design": log_design_json(design_info), "calibration": cal}
     if args.kalman:
-        from .design.kalman import design_kalman_diagnoser, run_kalman
+        from .design.kalman import design_kalman_diagnoser
+        from .sim.diagnosers import run_kalman
 
         kd = design_kalman_diagnoser(plant, mon, dt=dt, uncertainty=opts.get("uncertainty"), J=obs.J, T_d=obs.T_d,
                                      x_ref=args.kalman_ref, u_ref=args.kalman_ref)
@@ -470,8 +471,9 @@ def _cmd_diagnose(args) -> int:
                              "max_abs_b": {s: float(np.nanmax(np.abs(kr.b_hat[:, j])))
                                            for j, s in enumerate(kd.monitored_names)}}
     if args.cusum:
-        from .design.decisions import design_cusum, run_cusum
+        from .design.decisions import design_cusum
         from .errors import ParameterError
+        from .sim.diagnosers import run_cusum
 
         if obs.threshold is None:
             raise ParameterError("--cusum needs the uncertainty-aware threshold (theory §4.8): give [observer] "
@@ -483,7 +485,8 @@ def _cmd_diagnose(args) -> int:
                             "h": float(cd.h), "arl0_s": float(cd.arl0),
                             "max_g": {s: float(np.nanmax(cr.g[:, j])) for j, s in enumerate(cd.monitored)}}
     if args.parity:
-        from .design.parity import design_parity, run_parity
+        from .design.parity import design_parity
+        from .sim.diagnosers import run_parity
 
         pd_ = design_parity(plant, mon, dt=dt, uncertainty=opts.get("uncertainty"), J=obs.J, T_d=obs.T_d)
         pr = run_parity(pd_, y, u, t0=float(t[0]), theta=scn.theta if scn is not None else None)

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 import forklift_ftc as ff
-from forklift_ftc.design.decisions import CusumDecision, cusum_arl, design_cusum, run_cusum
+from forklift_ftc.design.decisions import CusumDecision, cusum_arl, design_cusum
 from forklift_ftc.design.thresholds import UncertaintySet
 from forklift_ftc.errors import ArgumentTypeError, DesignError, ParameterError
 from forklift_ftc.paper.plant import paper_plant
+from forklift_ftc.sim.diagnosers import run_cusum
 from tests.helpers import DT, MON
 
 

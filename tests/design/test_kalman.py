@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 import forklift_ftc as ff
-from forklift_ftc.design.kalman import design_kalman_diagnoser, run_kalman
+from forklift_ftc.design.kalman import design_kalman_diagnoser
 from forklift_ftc.design.thresholds import UncertaintySet
 from forklift_ftc.errors import ArgumentTypeError
 from forklift_ftc.faults import Bias, Dropout
 from forklift_ftc.models.literature import b747_lateral
+from forklift_ftc.sim.diagnosers import run_kalman
 
 MON = ["gamma", "p", "delta"]
 

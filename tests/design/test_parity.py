@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import forklift_ftc as ff
-from forklift_ftc.design.parity import _recursion, design_parity, exact_rows, run_parity
+from forklift_ftc.design.parity import _recursion, design_parity, exact_rows
 from forklift_ftc.design.thresholds import UncertaintySet
 from forklift_ftc.errors import ArgumentTypeError, ParameterError
 from forklift_ftc.faults import Bias, Dropout
@@ -18,6 +18,8 @@ from forklift_ftc.models.plant import Uncertainty
 from forklift_ftc.paper.plant import paper_plant
 from forklift_ftc.runtime.layout import parity_block
 from forklift_ftc.runtime.rng import samples_at
+from forklift_ftc.sim.diagnosers import run_parity
+from forklift_ftc.sim.scenario import known_disturbance
 
 MON = ["gamma", "p", "delta"]
 ROWS = ("gamma", "beta", "p", "delta_dot")          # the rows the paper campaigns perturb
@@ -111,9 +113,7 @@ def test_compiled_loop_equals_the_recursion_and_handles_dropouts(setup):
     plant, _, obs, pdg = setup
     r = _run(plant, obs, np.zeros((6, 6)), faults=(Bias("p", 0.03, start=2.0),), horizon=4.0)
     pr = run_parity(pdg, r.y, r.u, theta=r.scenario.theta)
-    tab = r.scenario.theta.table(plant.n_disturbances)
-    th = tab[:, 0][None, :] + tab[:, 1][None, :] * np.sin(np.outer(r.t, tab[:, 2]) + tab[:, 3][None, :])
-    Y = r.y - th @ plant.H.T
+    Y = r.y - known_disturbance(plant, r.scenario.theta, r.t)
     for c in pdg.channels:
         np.testing.assert_allclose(pr.f_hat[:, c], _recursion(pdg.relations[c], Y, r.u), rtol=1e-9, atol=1e-12)
     y = r.y.copy()

@@ -156,7 +156,7 @@ def kalman_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant:
     """The Kalman baseline's row (theory §4.10) for a run: the diagnoser over the primary
     observer's logged trajectory (``y``, ``u`` at ``log_dt``), reduced as the observer's rows are
     (its bias estimates in place of ``f_hat``, its thresholds in place of ``J``; see :func:`_post_row`)."""
-    from ..design.kalman import run_kalman
+    from ..sim.diagnosers import run_kalman
 
     if res.status != "ok" or base.status != "ok":
         return {**reduce_run(res, base, draw, variant, ctx, noise), "diagnoser": "kalman"}
@@ -172,7 +172,7 @@ def cusum_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant: 
     in place of ``J`` (see :func:`_post_row`)."""
     import numpy as np
 
-    from ..design.decisions import run_cusum
+    from ..sim.diagnosers import run_cusum
 
     if res.status != "ok" or base.status != "ok":
         return {**reduce_run(res, base, draw, variant, ctx, noise), "diagnoser": "cusum"}
@@ -190,7 +190,7 @@ def parity_row(spec: CampaignSpec, ctx: ReduceContext, res, base, draw, variant:
     other channels are the primary's."""
     import numpy as np
 
-    from ..design.parity import run_parity
+    from ..sim.diagnosers import run_parity
     from .reduce import detectability, noise_on_log
 
     if res.status != "ok" or base.status != "ok":

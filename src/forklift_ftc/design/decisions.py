@@ -70,19 +70,6 @@ class CusumDecision:
     report: DesignReport
 
 
-@dataclass(frozen=True, eq=False)
-class CusumRun:
-    """The decision over a log: ``t`` (N,) [s], ``g`` (N, q) the statistic, ``alarm_time`` [s]
-    (NaN: none), ``isolated`` (the channel index, -1: none) and ``flag_times`` (q,): the alarm
-    time on the isolated channel, NaN elsewhere."""
-
-    t: np.ndarray
-    g: np.ndarray
-    alarm_time: float
-    isolated: int
-    flag_times: np.ndarray
-
-
 def cusum_arl(c: float, n_sigma: float, kappa: float, h: float, *, states: int = ARL_STATES) -> float:
     """Mean run length [samples] to ``g > h`` of the CUSUM with i.i.d. increments
     ``X = c (|N| - n_sigma) + 1 - kappa`` from ``g = 0`` (Brook and Evans 1972); inf where the
@@ -180,35 +167,7 @@ def design_cusum(observer: ObserverDesign, *, dt: float, arl0: float = 3.6e6, ka
                          monitored=tuple(names), report=report)
 
 
-def run_cusum(decision: CusumDecision, f_hat, J, *, t0: float = 0.0, missing=None) -> CusumRun:
-    """Run the decision over a log: ``f_hat`` and ``J`` (N, q) sampled every ``decision.dt`` from
-    ``t0`` [s] (an observer's reconstruction and its threshold).  A dropout is a NaN in ``f_hat``
-    or True in ``missing`` (N, q) bool, where the monitored sensor's sample is missing (an
-    observer's log holds its reconstruction over a dropout: pass the log's NaN readings here)."""
-    from ..runtime.decisions import cusum_loop
-    from .kalman import kalman_persistence
+from .._deprecated import renamed as _renamed  # noqa: E402  (the run over a log moved to the run-time side)
 
-    if not isinstance(decision, CusumDecision):
-        raise ArgumentTypeError(f"decision must be a CusumDecision, got {type(decision).__name__}")
-    F = np.ascontiguousarray(np.array(f_hat, dtype=float))
-    Jv = np.ascontiguousarray(np.array(J, dtype=float))
-    q = len(decision.monitored)
-    if F.ndim != 2 or F.shape[1] != q or Jv.shape != F.shape:
-        raise ParameterError(f"f_hat and J must both be (N, {q}), got {F.shape} and {Jv.shape}")
-    if np.any(~(Jv > 0)):
-        raise ParameterError("J must be > 0 everywhere (the residual is normalised by it)")
-    if missing is not None:
-        miss = np.asarray(missing)
-        if miss.shape != F.shape or miss.dtype != bool:
-            raise ParameterError(f"missing must be a bool array of shape {F.shape}, got {miss.dtype} {miss.shape}")
-        F = np.where(miss, np.nan, F)
-    t = float(t0) + decision.dt * np.arange(F.shape[0])
-    G = np.empty_like(F)
-    out = np.array([np.nan, -1.0])
-    cusum_loop(F, Jv, decision.kappa, decision.h, kalman_persistence(decision.T_d, decision.dt), t,
-               np.zeros(q), np.zeros(q, dtype=np.int64), G, out)
-    iso = int(out[1])
-    ft = np.full(q, np.nan)
-    if iso >= 0:
-        ft[iso] = out[0]
-    return CusumRun(t=t, g=G, alarm_time=float(out[0]), isolated=iso, flag_times=ft)
+__getattr__ = _renamed(__name__, {k: "forklift_ftc.sim.diagnosers" for k in (
+    "CusumRun", "run_cusum")})

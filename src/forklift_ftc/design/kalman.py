@@ -165,50 +165,12 @@ def design_kalman_diagnoser(plant: LinearPlant, monitored, *, dt: float, uncerta
                            h=h, J=J, T_d=T_d, n_sigma=n_sigma, report=report)
 
 
-@dataclass(frozen=True, eq=False)
-class KalmanRun:
-    """What :func:`run_kalman` gives: ``b_hat`` (K, q) bias estimates [sensor unit], ``flag_times``
-    (q,) latched flag times [s] (NaN: never), ``t`` (K,) sample times [s]."""
-
-    t: np.ndarray
-    b_hat: np.ndarray
-    flag_times: np.ndarray
-
-
-def run_kalman(diag: KalmanDiagnoser, y, u, *, t0: float = 0.0, theta=None) -> KalmanRun:
-    """Run the diagnoser over measurements ``y`` (K, p) and inputs ``u`` (K, m) sampled every
-    ``diag.dt`` from ``t0`` [s]; ``theta``: the known output disturbance (a :class:`~forklift_ftc.sim.scenario.Theta`
-    or None), removed as ``H theta`` from ``y``.  NaN in ``y`` marks a dropout."""
-    from ..runtime.kalman import kalman_loop
-
-    plant = diag.plant
-    t, Y, U = log_arrays(plant, y, u, dt=diag.dt, t0=t0, theta=theta)
-    w = kalman_persistence(diag.T_d, diag.dt)
-    B = np.empty((Y.shape[0], len(diag.monitored)))
-    ft = np.full(len(diag.monitored), np.nan)
-    kalman_loop(diag.Aa, diag.Ba, diag.Ca, diag.K, np.ascontiguousarray(Y), np.ascontiguousarray(U),
-                np.asarray(diag.monitored, dtype=np.int64), diag.h, w, t, B, ft)
-    return KalmanRun(t=t, b_hat=B, flag_times=ft)
-
-
-def log_arrays(plant: LinearPlant, y, u, *, dt: float, t0: float, theta) -> tuple:
-    """``(t (K,), Y (K, p), U (K, m))`` of a log sampled every ``dt`` from ``t0`` [s], checked
-    against ``plant``, with the known output disturbance ``H theta(t)`` removed from ``y`` (a
-    :class:`~forklift_ftc.sim.scenario.Theta` or None); C-contiguous float arrays."""
-    from ..io.field import known_disturbance
-
-    Y = np.array(y, dtype=float)
-    U = np.array(u, dtype=float)
-    if U.ndim == 1:
-        U = U[:, None]
-    if Y.ndim != 2 or Y.shape[1] != plant.n_sensors or U.shape != (Y.shape[0], plant.n_inputs):
-        raise ArgumentTypeError(f"y must be (K, {plant.n_sensors}) and u (K, {plant.n_inputs}), got {Y.shape} and "
-                                f"{U.shape}")
-    t = t0 + dt * np.arange(Y.shape[0])
-    Y = Y - known_disturbance(plant, theta, t)
-    return t, np.ascontiguousarray(Y), np.ascontiguousarray(U)
-
-
 def kalman_persistence(T_d: float, dt: float) -> int:
     """Persistence in samples (``round(T_d / dt)``)."""
     return int(math.floor(T_d / dt + 0.5))
+
+
+from .._deprecated import renamed as _renamed  # noqa: E402  (the run over a log moved to the run-time side)
+
+__getattr__ = _renamed(__name__, {k: "forklift_ftc.sim.diagnosers" for k in (
+    "KalmanRun", "run_kalman", "log_arrays")})

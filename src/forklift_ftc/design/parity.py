@@ -358,44 +358,7 @@ def design_parity(plant: LinearPlant, monitored, *, dt: float, uncertainty=None,
                            n_sigma=n_sigma, leak=leak, report=report)
 
 
-@dataclass(frozen=True, eq=False)
-class ParityRun:
-    """What :func:`run_parity` gives: ``f_hat`` (K, q) reconstructions [sensor unit] (NaN in the
-    channels without a relation), ``flag_times`` (q,) latched flag times [s] (NaN: never or no
-    relation), ``t`` (K,) sample times [s]."""
+from .._deprecated import renamed as _renamed  # noqa: E402  (the run over a log moved to the run-time side)
 
-    t: np.ndarray
-    f_hat: np.ndarray
-    flag_times: np.ndarray
-
-
-def run_parity(diag: ParityDiagnoser, y, u, *, t0: float = 0.0, theta=None) -> ParityRun:
-    """Run the relations over measurements ``y`` (K, p) and inputs ``u`` (K, m) sampled every
-    ``diag.dt`` from ``t0`` [s]; ``theta``: the known output disturbance (a
-    :class:`~forklift_ftc.sim.scenario.Theta` or None), removed as ``H theta`` from ``y``.  NaN in
-    ``y`` marks a dropout."""
-    from ..runtime.parity import parity_loop
-    from .kalman import kalman_persistence, log_arrays
-
-    plant = diag.plant
-    t, Y, U = log_arrays(plant, y, u, dt=diag.dt, t0=t0, theta=theta)
-    q = len(diag.monitored)
-    rels = [r for r in diag.relations if r is not None]
-    nr = len(rels)
-    F0 = np.array([r.F0 for r in rels]).reshape(nr, plant.n_sensors)
-    F1 = np.array([r.F1 for r in rels]).reshape(nr, plant.n_sensors)
-    G = np.array([r.G for r in rels]).reshape(nr, plant.n_inputs)
-    coef = np.array([[r.gain, r.lam, r.eps, diag.h[r.channel], r.warm] for r in rels]).reshape(nr, 5)
-    used = np.zeros((nr, plant.n_sensors), dtype=np.bool_)
-    for k, r in enumerate(rels):
-        used[k, list(r.sensors)] = True
-    sens = np.array([r.sensor for r in rels], dtype=np.int64)
-    out = np.empty((Y.shape[0], nr))
-    ft = np.full(nr, np.nan)
-    parity_loop(F0, F1, G, coef, used, sens, Y, U, kalman_persistence(diag.T_d, diag.dt), t, out, ft)
-    f_hat = np.full((Y.shape[0], q), np.nan)
-    flags = np.full(q, np.nan)
-    for k, r in enumerate(rels):
-        f_hat[:, r.channel] = out[:, k]
-        flags[r.channel] = ft[k]
-    return ParityRun(t=t, f_hat=f_hat, flag_times=flags)
+__getattr__ = _renamed(__name__, {k: "forklift_ftc.sim.diagnosers" for k in (
+    "ParityRun", "run_parity")})

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from ..sim.scenario import known_disturbance  # noqa: F401  (re-exported: the log diagnosis' H theta(t))
 from .logs import CAN_FORMATS, format_of, read_log
 from .resample import ResampleReport, default_dt, resample
 from .signals import SignalMap, load_signal_map
@@ -184,17 +185,6 @@ def sensor_verdicts(sensors, events) -> dict:
     from ..runtime.events import sensor_verdict
 
     return {s: sensor_verdict(s, events) for s in sensors}
-
-
-def known_disturbance(plant, theta, t, theta_mode: int = 0) -> np.ndarray:
-    """``H theta(t)`` on the grid ``t``, shape (K, p): what the observer removes from each sensor
-    (zeros without theta, and in theta mode 2 where f_hat carries it)."""
-    K, p = np.asarray(t).size, plant.n_sensors
-    if theta is None or theta_mode == 2 or plant.n_disturbances == 0:
-        return np.zeros((K, p))
-    tab = theta.table(plant.n_disturbances)
-    th = tab[:, 0][None, :] + tab[:, 1][None, :] * np.sin(np.outer(t, tab[:, 2]) + tab[:, 3][None, :])
-    return th @ np.asarray(plant.H, dtype=float).T
 
 
 def resolve_design_inputs(*, scenario, plant, monitored, theta, observer_options, discretisation) -> tuple:

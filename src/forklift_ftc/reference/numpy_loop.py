@@ -9,8 +9,6 @@ measurement or from the observer's estimate (``state_source``, theory §5.8).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..design.calibration import decision_scale
@@ -64,7 +62,7 @@ class NumpyLoop:
         d = self.scn.plant.n_disturbances
         if th is None:
             return np.zeros(d)
-        return np.full(d, th.bias + th.amplitude * math.sin(th.omega * t + th.phase))
+        return th.values(t, d)
 
     def signal(self, t):
         m = self.scn.plant.n_inputs

@@ -36,6 +36,38 @@ class Theta:
         """Kernel table, shape (d, 4): ``[bias, amplitude, omega, phase]`` per channel."""
         return np.tile([self.bias, self.amplitude, self.omega, self.phase], (d, 1)).astype(float)
 
+    def values(self, t, d: int) -> np.ndarray:
+        """``theta(t)`` of the ``d`` channels: (K, d) for times ``t`` (K,) [s], (d,) for a scalar
+        ``t`` (:func:`theta_values` of :meth:`table`)."""
+        return theta_values(self.table(d), t)
+
+
+def theta_values(table, t) -> np.ndarray:
+    """``theta_j(t) = bias_j + amplitude_j sin(omega_j t + phase_j)`` from a kernel table (d, 4)
+    (:meth:`Theta.table`): (K, d) for times ``t`` (K,) [s], (d,) for a scalar ``t``.
+
+    The one evaluation of theta(t) outside the compiled kernels: the simulation's record, the
+    NumPy reference loop and every log diagnosis call it.  The scalar kernel
+    (``runtime.kernel.theta_eval``) and the lane generator (``runtime.batch_kernel``) evaluate the
+    same expression from the same table inside the compiled step (numba cannot call this NumPy
+    function there, and the lanes use their own branch-free ``sin``); tests/sim/test_theta.py
+    checks both against this one.
+    """
+    tab = np.asarray(table, dtype=float)
+    tt = np.asarray(t, dtype=float)
+    return tab[:, 0] + tab[:, 1] * np.sin(np.multiply.outer(tt, tab[:, 2]) + tab[:, 3])
+
+
+def known_disturbance(plant: LinearPlant, theta, t, theta_mode: int = 0) -> np.ndarray:
+    """``H theta(t)`` on the grid ``t`` (K,) [s], shape (K, p) [sensor unit]: what the observer
+    removes from each sensor (zeros without theta (``theta`` None), for a plant without
+    disturbance channels, and in theta mode 2 where ``f_hat`` carries it)."""
+    K, p = np.asarray(t).size, plant.n_sensors
+    if theta is None or theta_mode == 2 or plant.n_disturbances == 0:
+        return np.zeros((K, p))
+    return theta.values(np.reshape(np.asarray(t, dtype=float), -1), plant.n_disturbances) @ \
+        np.asarray(plant.H, dtype=float).T
+
 
 @dataclass(frozen=True)
 class Step:

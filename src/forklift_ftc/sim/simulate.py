@@ -117,7 +117,7 @@ class SimResult:
         th = self.scenario.theta
         if th is None:
             return np.zeros((self.t.size, d))
-        return np.repeat((th.bias + th.amplitude * np.sin(th.omega * self.t + th.phase))[:, None], d, axis=1)
+        return th.values(self.t, d)
 
     def reconstruction_target(self) -> np.ndarray:
         """What ``f_hat`` estimates, shape (K, q): ``f_S``, or ``f_S + F_S^T H theta`` in theta mode 2 (§4.5)."""
