@@ -3,14 +3,15 @@
 Layout (every key optional except where noted; see ``examples/*.toml``)::
 
     name = "my-case"
-    plant = "paper"          # "paper", "paper-phys", "forklift" (from [forklift]) or a [plant] table
+    plant = "paper"          # a named plant (the paper registers "paper" (the default), "paper-phys",
+                             # "forklift" (from [forklift])) or a [plant] table
     dt = 1e-4                # sample time of the sensors, observer and controller [s]
     discretisation = "zoh"   # truth and observer model over a sample: "zoh" (exact) or "euler"
     horizon = 20.0           # [s]
     T_r = 8.0                # FTC switch-on [s]; given, it must lie before the horizon (inf: never)
     controller = "ismc"      # "ismc", "smc", "noftc" or "none" (open loop: [[reference]] is u)
     monitored = ["gamma", "p", "delta"]
-    uncertainty = 0.1        # scale of the theory §1.4 dA/dB realisation (paper plants), 0/false: off
+    uncertainty = 0.1        # scale of the named plant's dA/dB realisation (theory §1.4), 0/false: off
     recovery_end = 20.0
 
     [theta]                  # output disturbance theta = bias + amplitude sin(omega t + phase)
@@ -36,7 +37,8 @@ Layout (every key optional except where noted; see ``examples/*.toml``)::
     [observer]               # keyword options of design_observer (poles, kappa, delta, theta_mode, ...)
                              # and preset = "default" | "fhat-nu" | "paper-literal" | "low-gain"
     [controller_design]      # keyword options of design_controller (reference_poles, error_poles, tau, ...)
-    [forklift]               # ForkliftParams overrides and aligning_sign, for plant = "forklift"
+    [forklift]               # a named plant's build options: ForkliftParams overrides and aligning_sign,
+                             # for plant = "forklift"
     [plant]                  # A, B, C, H (nested lists), state_names, input_names, sensor_names, name
 
 Files are UTF-8 (:func:`read_text`).  Every malformed value is a :class:`ConfigError` naming the
@@ -44,6 +46,10 @@ file and the key, e.g. ``case.toml: [faults] must be an array of tables ([[fault
 a number (3)``.  A fault that starts after the horizon is accepted (it never acts); so is the
 default ``T_r`` of 8 s with a shorter horizon, but a ``T_r`` written at or beyond the horizon is
 an error for the "ismc" and "smc" controllers (:func:`~forklift_ftc.sim.scenario.check_switch_time`).
+
+The named plants come from :mod:`forklift_ftc.models.named`, where the packages that build them
+register them when they are imported (this module imports none of them); a file that names no
+plant gets the one registered as the default, and its monitored set when it names none.
 """
 
 from __future__ import annotations
@@ -59,14 +65,14 @@ from .._validate import as_float
 from ..errors import ConfigError, ForkliftFTCError
 from ..design.observer import observer_options
 from ..faults import fault_from_dict
-from ..forklift.model import ForkliftParams, forklift_plant
-from ..paper.plant import paper_plant, paper_uncertainty
+from ..models.named import NAMED_PLANTS, default_named_plant
 from ..models.plant import LinearPlant
 from ..sim.scenario import Scenario, Step, Theta, check_switch_time
 
+#: the top-level keys of a scenario file; besides them, the options table of each named plant
+#: (``[forklift]``: :func:`top_keys`)
 TOP_KEYS = {"name", "description", "plant", "dt", "discretisation", "horizon", "T_r", "controller", "monitored",
-            "uncertainty",
-            "recovery_end", "theta", "reference", "faults", "observer", "controller_design", "forklift", "detection"}
+            "uncertainty", "recovery_end", "theta", "reference", "faults", "observer", "controller_design", "detection"}
 DETECTION_KEYS = {"calibration"}
 THETA_KEYS = {"enabled", "amplitude", "omega", "phase", "bias"}
 PLANT_KEYS = {"A", "B", "C", "H", "state_names", "input_names", "sensor_names", "name"}
@@ -122,6 +128,18 @@ def _kind(v) -> str:
     return type(v).__name__
 
 
+def top_keys() -> set:
+    """The top-level keys a scenario file may hold: :data:`TOP_KEYS` and the options table of
+    every registered named plant (:mod:`forklift_ftc.models.named`)."""
+    return TOP_KEYS | {e.options_key for e in NAMED_PLANTS.values() if e.options_key}
+
+
+def _plant_choices() -> str:
+    """``'paper', 'paper-phys', 'forklift' or a [plant] table``: the registered names, for messages."""
+    names = [repr(n) for n in NAMED_PLANTS]
+    return ", ".join(names + ["or a [plant] table"]) if len(names) != 1 else f"{names[0]} or a [plant] table"
+
+
 def load_config(path) -> Scenario:
     """Read a TOML scenario file and return the validated :class:`Scenario`.
 
@@ -161,15 +179,17 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
     """Build a :class:`Scenario` from a parsed config dict (layout in the module docstring)."""
     if not isinstance(d, dict):
         raise ConfigError(f"{source}: the config must be a table")
-    unknown = set(d) - TOP_KEYS
+    known = top_keys()
+    unknown = set(d) - known
     if unknown:
-        raise ConfigError(f"{source}: unknown key(s) {sorted(unknown)}; known: {sorted(TOP_KEYS)}")
+        raise ConfigError(f"{source}: unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+    option_tables = sorted(known - TOP_KEYS)
     key = "name"
     try:
         for key in ("name", "description"):
             if key in d and not isinstance(d[key], str):
                 raise ConfigError(f"must be a string, got {_kind(d[key])}")
-        for key in ("theta", "observer", "controller_design", "forklift", "detection"):
+        for key in ("theta", "observer", "controller_design", *option_tables, "detection"):
             if not isinstance(d.get(key, {}), dict):
                 raise ConfigError(f"must be a table, got {_kind(d[key])}")
         for key in ("reference", "faults"):
@@ -180,35 +200,40 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
                 if not isinstance(e, dict):
                     raise ConfigError(f"entry {i + 1} must be a table (a [[{key}]] section), got {_kind(e)}")
         key = "plant"
-        spec = d.get("plant", "paper")
+        default = default_named_plant()
+        if "plant" not in d and default is None:
+            raise ConfigError("missing: give a [plant] table (no named plant is registered as the default)")
+        spec = d.get("plant", default.name if default is not None else None)
         if not isinstance(spec, (str, dict)):
-            raise ConfigError(f"must be 'paper', 'paper-phys', 'forklift' or a [plant] table, got {_kind(spec)}")
-        if "forklift" in d and spec != "forklift":
-            key = "forklift"
-            given = f"plant = {spec!r}" if isinstance(spec, str) else "a [plant] table"
-            raise ConfigError(f"applies only to plant = 'forklift', got {given}")
-        fk = dict(d.get("forklift", {}))
-        if isinstance(spec, str):
-            if spec == "paper":
-                plant = paper_plant()
-            elif spec == "paper-phys":
-                plant = paper_plant(physical=True)
-            elif spec == "forklift":
-                sign = fk.pop("aligning_sign", 1)
-                plant = forklift_plant(ForkliftParams().replace(**fk), aligning_sign=sign)
-            else:
-                raise ConfigError(f"must be 'paper', 'paper-phys', 'forklift' or a [plant] table, got {spec!r}")
+            raise ConfigError(f"must be {_plant_choices()}, got {_kind(spec)}")
+        if isinstance(spec, str) and spec not in NAMED_PLANTS:
+            raise ConfigError(f"must be {_plant_choices()}, got {spec!r}")
+        entry = NAMED_PLANTS[spec] if isinstance(spec, str) else None
+        for table in option_tables:
+            if table in d and (entry is None or entry.options_key != table):
+                key = table
+                owners = [n for n, e in NAMED_PLANTS.items() if e.options_key == table]
+                given = f"plant = {spec!r}" if isinstance(spec, str) else "a [plant] table"
+                raise ConfigError(f"applies only to plant = {' or '.join(repr(n) for n in owners)}, got {given}")
+        if entry is not None:
+            plant = entry.build(**dict(d.get(entry.options_key, {}))) if entry.options_key else entry.build()
         else:
             plant = plant_from_dict(spec, source=source)
         key = "uncertainty"
-        unc = d.get("uncertainty", 0.1 if plant.n_states == 6 and isinstance(spec, str) else 0)
-        if isinstance(unc, bool):
-            unc = 0.1 if unc else 0
-        if not isinstance(unc, (int, float)):
+        realised = entry is not None and entry.uncertainty is not None
+        scale = entry.default_scale if entry is not None else 0.0
+        unc = d.get("uncertainty", scale)
+        if not isinstance(unc, (bool, int, float)):
             raise ConfigError(f"must be a number (scale) or true/false, got {unc!r}")
-        if unc and not isinstance(spec, str):
-            raise ConfigError("a scale applies only to the forklift presets (the dA/dB realisation of theory §1.4)")
-        uncertainty = paper_uncertainty(unc) if unc else None
+        if unc is True and realised and not scale:
+            raise ConfigError(f"true needs a default scale, which plant = {spec!r} has not: give the scale")
+        if unc and not realised:
+            with_scale = [repr(n) for n, e in NAMED_PLANTS.items() if e.uncertainty is not None]
+            raise ConfigError("a scale applies only to the named plants with a dA/dB realisation "
+                              f"({', '.join(with_scale) or 'none registered'}; theory §1.4)")
+        if isinstance(unc, bool):
+            unc = scale if unc else 0
+        uncertainty = entry.uncertainty(unc) if unc else None
         key = "theta"
         th = d.get("theta", {})
         bad = set(th) - THETA_KEYS
@@ -231,7 +256,8 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
         for f in faults:
             plant.sensor_index(f.sensor)
         key = "monitored"
-        monitored = d.get("monitored", ("gamma", "p", "delta"))
+        preset = entry or default        # a [plant] table: the default preset's set, as before presets were registered
+        monitored = d.get("monitored", preset.monitored if preset is not None else ())
         if isinstance(monitored, str):
             monitored = (monitored,)
         if not isinstance(monitored, (list, tuple)):

@@ -191,14 +191,18 @@ def resolve_design_inputs(*, scenario, plant, monitored, theta, observer_options
     """What a log's observer is designed from: ``(scenario, plant, monitored, theta, observer_options,
     discretisation)``, each given value kept, the rest from ``scenario``.
 
-    Without a scenario and a plant: the paper's S1 scenario (the forklift with its known theta),
-    as ``forklift-ftc diagnose`` / ``monitor`` without ``--config``.  ``plant`` alone: no theta.
-    Used by :func:`diagnose_log` and :class:`forklift_ftc.io.live.Monitor`.
+    Without a scenario and a plant: the registered default log scenario
+    (:func:`~forklift_ftc.sim.scenario.default_scenario`, the paper's S1: the forklift with its
+    known theta), as ``forklift-ftc diagnose`` / ``monitor`` without ``--config``.  ``plant``
+    alone: no theta.  Used by :func:`diagnose_log` and :class:`forklift_ftc.io.live.Monitor`.
     """
     if scenario is None and plant is None:
-        from ..paper.scenarios import paper_scenario
+        from ..sim.scenario import default_scenario
 
-        scenario = paper_scenario("S1")
+        scenario = default_scenario()
+        if scenario is None:
+            raise ConfigError("no scenario and no plant: give scenario=... or plant=... (no default log scenario "
+                              "is registered)")
     if plant is None:
         plant = scenario.plant
         if theta is None:

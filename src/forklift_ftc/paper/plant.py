@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._validate import as_float
-from ..forklift.model import DEFAULT_H, SBW_STATES, SBW_UNITS
+from ..forklift.model import DEFAULT_H, SBW_STATES, SBW_UNITS, ForkliftParams, forklift_plant
+from ..models.named import register_named_plant
 from ..models.plant import LinearPlant, Uncertainty
 
 #: Printed 6x6 state matrix of the paper (its Section V), states SBW_STATES.
@@ -53,3 +54,21 @@ def paper_uncertainty(scale: float = 0.1) -> Uncertainty:
     scale = as_float("scale", scale)
     return Uncertainty(dA=scale * np.diag([1.0, -1.0, 0.0, 1.0, 0.0, 0.0]),
                        dB=scale * np.array([[0.0], [0.0], [0.0], [0.0], [0.0], [1.0]]))
+
+
+def _forklift_preset(**options) -> LinearPlant:
+    """The forklift of a scenario file's ``plant = "forklift"``: ``ForkliftParams`` overrides and
+    ``aligning_sign`` from its ``[forklift]`` table."""
+    sign = options.pop("aligning_sign", 1)
+    return forklift_plant(ForkliftParams().replace(**options), aligning_sign=sign)
+
+
+# The named plants of a scenario file (io.config), each with the ΔA, ΔB realisation of §1.4 for its
+# ``uncertainty = <scale>`` (default 0.1) and the monitored set S = {gamma, p, delta} of §2.  The
+# forklift preset is registered here, not in forklift_ftc.forklift, because its model error is this
+# realisation.
+for _name, _build, _key in (("paper", paper_plant, None), ("paper-phys", lambda: paper_plant(physical=True), None),
+                            ("forklift", _forklift_preset, "forklift")):
+    register_named_plant(_name, _build, options_key=_key, uncertainty=paper_uncertainty, default_scale=0.1,
+                         monitored=("gamma", "p", "delta"), default=_name == "paper")
+del _name, _build, _key

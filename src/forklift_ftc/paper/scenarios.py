@@ -13,7 +13,7 @@ import math
 from ..errors import ParameterError
 from ..faults import Bias, Drift, Dropout, Gain, Noise, Saturation, Stuck
 from ..metrics import MetricWindows
-from ..sim.scenario import Scenario, Step, Theta
+from ..sim.scenario import Scenario, Step, Theta, register_default_scenario
 from .plant import paper_plant, paper_uncertainty
 
 #: Metric windows of the paper's protocol (theory §6, §9) for scenarios without a recovery_end.
@@ -69,3 +69,7 @@ def paper_scenario(name: str, *, dt: float = 1e-4, physical: bool = False, uncer
               T_r=8.0, name=key, description=desc, recovery_end=10.0 if key in ("S3", "S8") else None)
     kw.update(changes)
     return Scenario(**kw)
+
+
+#: a recorded log without a scenario or a plant is diagnosed as the paper's S1 (the forklift with its known theta)
+register_default_scenario(lambda: paper_scenario("S1"))

@@ -253,6 +253,25 @@ def check_switch_time(T_r: float, horizon: float, controller: str | None) -> Non
                              f"(give T_r < horizon, or T_r = inf for no switch-on)")
 
 
+#: the factory of the default log scenario (one at most; :func:`register_default_scenario`)
+_DEFAULT_SCENARIO: list = []
+
+
+def register_default_scenario(factory) -> None:
+    """Register ``factory() -> Scenario``: the scenario a recorded log is diagnosed with when
+    neither a scenario nor a plant is given (``forklift-ftc diagnose`` / ``monitor`` without
+    ``--config``).  The core has none; the paper registers its S1 (:mod:`forklift_ftc.paper.scenarios`).
+    Registering again replaces it."""
+    if not callable(factory):
+        raise ArgumentTypeError(f"factory must be callable, got {type(factory).__name__}")
+    _DEFAULT_SCENARIO[:] = [factory]
+
+
+def default_scenario() -> Scenario | None:
+    """A fresh copy of the registered default log scenario (None when none is registered)."""
+    return _DEFAULT_SCENARIO[0]() if _DEFAULT_SCENARIO else None
+
+
 def _check_options(observer_options, controller_options) -> None:
     """Option dicts must be dicts whose keys are design options (theory §4, §5)."""
     from ..design.options import ControllerOptions, ObserverOptions
