@@ -88,3 +88,66 @@ def test_the_layer_check_sees_relative_and_absolute_imports(tmp_path):
     assert _violations([probe], FORBIDDEN["design"], root=tmp_path) == [
         "design/probe.py imports ..sim", "design/probe.py imports forklift_ftc.io.config",
         "design/probe.py imports ..", "design/probe.py imports ..runtime.kalman"]
+
+
+@pytest.mark.parametrize("old, name, new", [
+    ("forklift_ftc", "paper_plant", "forklift_ftc.paper"),
+    ("forklift_ftc", "forklift_params", "forklift_ftc.forklift"),
+    ("forklift_ftc.models", "ForkliftParams", "forklift_ftc.forklift"),
+    ("forklift_ftc.models.forklift", "PAPER_A", "forklift_ftc.paper.plant"),
+    ("forklift_ftc.models.family", "family_plant", "forklift_ftc.forklift.family"),
+    ("forklift_ftc.design.schedule", "design_schedule", "forklift_ftc.forklift.schedule"),
+    ("forklift_ftc.experiment", "reproduce", "forklift_ftc.paper.reproduce"),
+    ("forklift_ftc.scheduling_experiment", "compare_fixed_vs_scheduled", "forklift_ftc.paper.scheduling"),
+    ("forklift_ftc.sim", "paper_scenario", "forklift_ftc.paper"),
+    ("forklift_ftc.sim.scenario", "PAPER_SCENARIOS", "forklift_ftc.paper.scenarios"),
+    ("forklift_ftc.sim.banks", "isolation_study", "forklift_ftc.paper.isolation"),
+    ("forklift_ftc.design.kalman", "run_kalman", "forklift_ftc.sim.diagnosers"),
+    ("forklift_ftc.design.kalman", "KalmanRun", "forklift_ftc.sim.diagnosers"),
+    ("forklift_ftc.design.kalman", "log_arrays", "forklift_ftc.sim.diagnosers"),
+    ("forklift_ftc.design.decisions", "run_cusum", "forklift_ftc.sim.diagnosers"),
+    ("forklift_ftc.design.decisions", "CusumRun", "forklift_ftc.sim.diagnosers"),
+    ("forklift_ftc.design.parity", "run_parity", "forklift_ftc.sim.diagnosers"),
+    ("forklift_ftc.design.parity", "ParityRun", "forklift_ftc.sim.diagnosers"),
+])
+def test_old_paths_forward_with_a_deprecation_warning(old, name, new):
+    with pytest.warns(DeprecationWarning, match=f"{name} moved to {new}"):
+        value = getattr(importlib.import_module(old), name)
+    assert value is getattr(importlib.import_module(new), name)
+
+
+def test_unknown_names_still_raise():
+    with pytest.raises(AttributeError):
+        ff.no_such_name  # noqa: B018
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(AttributeError):
+            importlib.import_module("forklift_ftc.models").no_such_name  # noqa: B018
+
+
+def test_design_presets_are_registered_by_the_packages_on_top():
+    """The core holds no plant's tuned values: the forklift registers its preset itself."""
+    from forklift_ftc.design import defaults
+    from forklift_ftc.forklift import model
+
+    src = (SRC / "design" / "defaults.py").read_text(encoding="utf-8")
+    assert "-13.0" not in src and "-25.0" not in src          # the forklift's poles are not in the core
+    assert defaults.DESIGN_PRESETS["forklift"]["observer"]["poles"] == model.DEFAULT_OBSERVER_POLES
+    with pytest.raises(ff.ParameterError, match="not preset options"):
+        defaults.register_design_preset("x", observer={"delta": 0.1}, controller={})
+
+
+def test_named_plants_and_the_default_log_scenario_are_registered_by_the_paper():
+    """io/ names no plant: the scenario file's named plants and the scenario of a log diagnosed
+    without one come from the registries the paper fills when it is imported."""
+    from forklift_ftc.models.named import default_named_plant, named_plant, named_plants
+    from forklift_ftc.paper import paper_plant, paper_uncertainty
+    from forklift_ftc.sim.scenario import default_scenario
+
+    assert named_plants()[:3] == ("paper", "paper-phys", "forklift")
+    assert default_named_plant().name == "paper"
+    assert named_plant("forklift").options_key == "forklift"
+    assert named_plant("paper").uncertainty is paper_uncertainty
+    assert default_scenario().name == "S1" and default_scenario().plant.name == paper_plant().name
+    with pytest.raises(ff.UnknownNameError, match="no named plant 'moon'; registered: \\['paper'"):
+        named_plant("moon")

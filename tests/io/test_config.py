@@ -458,3 +458,43 @@ def test_unknown_design_option_is_rejected_at_load(tmp_path, table, option):
     assert msg.startswith(str(path)), msg
     assert option in msg
     assert table.split("_")[0] in msg, msg  # names the table ("observer"/"controller") the option sits in
+
+
+# --------------------------------------------------------------------------------------------
+# named plants: the registry is the only source of the names a file may give
+# --------------------------------------------------------------------------------------------
+
+@pytest.fixture
+def cart_preset():
+    """A named plant "test-cart" with a ``[cart]`` options table (removed after the test)."""
+    from forklift_ftc.models.named import NAMED_PLANTS, register_named_plant
+    from forklift_ftc.models.plant import LinearPlant
+
+    def build(k=2.0):
+        return LinearPlant(A=[[0.0, 1.0], [-k, -3.0]], B=[[0.0], [1.0]], C=np.eye(2), sensor_names=("pos", "vel"),
+                           name="cart")
+
+    entry = register_named_plant("test-cart", build, options_key="cart", monitored=("vel",))
+    yield entry
+    del NAMED_PLANTS["test-cart"]
+
+
+def test_a_registered_plant_is_a_name_a_file_may_give(cart_preset):
+    scn = scenario_from_dict({"plant": "test-cart", "cart": {"k": 5.0}, "controller": "none",
+                              "theta": {"enabled": False}}, source="case.toml")
+    np.testing.assert_array_equal(scn.plant.A, [[0.0, 1.0], [-5.0, -3.0]])
+    assert scn.monitored == ("vel",) and scn.uncertainty is None        # its own set; no realisation, no scale
+    with pytest.raises(ConfigError, match=r"case.toml: \[cart\] applies only to plant = 'test-cart', got plant = "
+                                          r"'paper'"):
+        scenario_from_dict({"plant": "paper", "cart": {}}, source="case.toml")
+    with pytest.raises(ConfigError, match=r"\[uncertainty\] a scale applies only to the named plants with a dA/dB "
+                                          r"realisation \('paper', 'paper-phys', 'forklift'; "):
+        scenario_from_dict({"plant": "test-cart", "uncertainty": 0.1, "controller": "none"}, source="case.toml")
+    with pytest.raises(ConfigError, match=r"\[plant\] must be 'paper', 'paper-phys', 'forklift', 'test-cart' or a "
+                                          r"\[plant\] table, got 'moon'"):
+        scenario_from_dict({"plant": "moon"}, source="case.toml")
+
+
+def test_unregistered_names_and_tables_are_unknown():
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) \['cart'\]"):
+        scenario_from_dict({"cart": {}}, source="case.toml")

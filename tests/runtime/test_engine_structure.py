@@ -16,6 +16,7 @@ from forklift_ftc.errors import ArgumentTypeError, ParameterError
 from forklift_ftc.faults import Bias, Gain
 from forklift_ftc.runtime import batch_kernel as BK
 from forklift_ftc.sim.batch import simulate_batch
+from forklift_ftc.sim.scenario import known_disturbance
 
 from tests.helpers import DT, TOL, assert_same_run, paper_case
 
@@ -81,6 +82,9 @@ def test_shared_theta_once_per_step_equals_scalar(phase):
     assert "thv" in src and "TH_ROWS = np.array([]" in src           # no per-lane theta rows left
     for s, b in zip(scns, simulate_batch(scns, log_every=3, engine="simd")):
         _close(b, ff.simulate(s, log_every=3))
+        # the lanes' theta is the one evaluation of H theta(t): y = C x + f + H theta
+        np.testing.assert_allclose(b.y - b.x @ s.plant.C.T - b.f, known_disturbance(s.plant, s.theta, b.t),
+                                   rtol=0, atol=TOL)
 
 
 @pytest.mark.compile

@@ -136,8 +136,7 @@ def top_keys() -> set:
 
 def _plant_choices() -> str:
     """``'paper', 'paper-phys', 'forklift' or a [plant] table``: the registered names, for messages."""
-    names = [repr(n) for n in NAMED_PLANTS]
-    return ", ".join(names + ["or a [plant] table"]) if len(names) != 1 else f"{names[0]} or a [plant] table"
+    return ", ".join(repr(n) for n in NAMED_PLANTS) + (" or " if NAMED_PLANTS else "") + "a [plant] table"
 
 
 def load_config(path) -> Scenario:
