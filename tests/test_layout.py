@@ -18,9 +18,9 @@ CORE = ["design", "sim", "runtime", "models", "reference"]
 CORE_FILES = ["metrics.py", "faults.py", "realtime.py", "comparison.py", "errors.py", "_validate.py"]
 
 
-#: package -> the packages of forklift_ftc its modules may not import (at module level or inside a function)
+#: package -> the packages of forklift_ftc its modules may not import (at module level or inside a
+#: function), besides the core's rule (CORE, CORE_FILES: nothing of the paper or the forklift)
 FORBIDDEN = {
-    **{d: ("paper", "forklift") for d in CORE},
     "design": ("paper", "forklift", "io", "sim", "runtime", "campaign", "cli", "plots"),
     "io": ("paper", "forklift"),
 }
