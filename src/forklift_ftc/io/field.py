@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from ..sim.scenario import known_disturbance  # noqa: F401  (re-exported: the log diagnosis' H theta(t))
 from .logs import CAN_FORMATS, format_of, read_log
 from .resample import ResampleReport, default_dt, resample
 from .signals import SignalMap, load_signal_map
@@ -186,29 +187,22 @@ def sensor_verdicts(sensors, events) -> dict:
     return {s: sensor_verdict(s, events) for s in sensors}
 
 
-def known_disturbance(plant, theta, t, theta_mode: int = 0) -> np.ndarray:
-    """``H theta(t)`` on the grid ``t``, shape (K, p): what the observer removes from each sensor
-    (zeros without theta, and in theta mode 2 where f_hat carries it)."""
-    K, p = np.asarray(t).size, plant.n_sensors
-    if theta is None or theta_mode == 2 or plant.n_disturbances == 0:
-        return np.zeros((K, p))
-    tab = theta.table(plant.n_disturbances)
-    th = tab[:, 0][None, :] + tab[:, 1][None, :] * np.sin(np.outer(t, tab[:, 2]) + tab[:, 3][None, :])
-    return th @ np.asarray(plant.H, dtype=float).T
-
-
 def resolve_design_inputs(*, scenario, plant, monitored, theta, observer_options, discretisation) -> tuple:
     """What a log's observer is designed from: ``(scenario, plant, monitored, theta, observer_options,
     discretisation)``, each given value kept, the rest from ``scenario``.
 
-    Without a scenario and a plant: the paper's S1 scenario (the forklift with its known theta),
-    as ``forklift-ftc diagnose`` / ``monitor`` without ``--config``.  ``plant`` alone: no theta.
-    Used by :func:`diagnose_log` and :class:`forklift_ftc.io.live.Monitor`.
+    Without a scenario and a plant: the registered default log scenario
+    (:func:`~forklift_ftc.sim.scenario.default_scenario`, the paper's S1: the forklift with its
+    known theta), as ``forklift-ftc diagnose`` / ``monitor`` without ``--config``.  ``plant``
+    alone: no theta.  Used by :func:`diagnose_log` and :class:`forklift_ftc.io.live.Monitor`.
     """
     if scenario is None and plant is None:
-        from ..paper.scenarios import paper_scenario
+        from ..sim.scenario import default_scenario
 
-        scenario = paper_scenario("S1")
+        scenario = default_scenario()
+        if scenario is None:
+            raise ConfigError("no scenario and no plant: give scenario=... or plant=... (no default log scenario "
+                              "is registered)")
     if plant is None:
         plant = scenario.plant
         if theta is None:
