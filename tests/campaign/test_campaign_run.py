@@ -367,7 +367,7 @@ def test_noise_is_removed_from_the_reconstruction_target():
 
 @pytest.mark.compile
 def test_impossible_operating_point_is_invalid_not_fatal():
-    d = {"runs": 3, "seed": 2, "fault_free_share": 0.0, "dt": 1e-3, "horizon": 5.0, "T_r": 3.0,
+    d = {"runs": 3, "seed": 2, "fault_free_share": 0.0, "dt": 1e-3, "horizon": 5.0, "T_r": 3.0, "engine": "scalar",
          "controllers": ["ismc"], "plant": {"model": "family", "speed": {"dist": "choice", "values": [2.0, 5.5]},
                                             "load": 0.0},
          "faults": {"onset": {"dist": "uniform", "low": 1.0, "high": 2.0}},
@@ -413,7 +413,7 @@ def test_adaptive_threshold_refused_for_too_large_a_set_is_invalid_with_the_reas
     error dynamics are unstable on a sampled plant, so the threshold (theory §4.8) refuses it; the
     draws are stored invalid with that reason, none is lost.  The default gain (the min-max gain
     over the sampled plants, §4.9) runs them."""
-    d = {"runs": 2, "seed": 2, "fault_free_share": 0.0, "dt": 1e-3, "horizon": 3.0, "T_r": 2.0,
+    d = {"runs": 2, "seed": 2, "fault_free_share": 0.0, "dt": 1e-3, "horizon": 3.0, "T_r": 2.0, "engine": "scalar",
          "controllers": ["ismc"], "plant": {"model": "family", "speed": {"dist": "uniform", "low": 1.0, "high": 4.5},
                                             "load": 0.0},
          "faults": {"onset": 1.0}, "detection": {"threshold": "adaptive"}}
