@@ -354,8 +354,8 @@ def _cmd_simulate(args) -> int:
 def _cmd_design(args) -> int:
     from .design.controller import design_controller
     from .design.observer import design_observer
-
     from .design.thresholds import UncertaintySet
+    from .sim.simulate import designs_for_scenario
 
     plant, mon, scn = _plant_and_monitored(args)
     unc = None if args.dA_radius is None else UncertaintySet(dA_radius=args.dA_radius, dB_radius=args.dB_radius,
@@ -365,17 +365,12 @@ def _cmd_design(args) -> int:
         extra["robust_input_weight"] = args.robust_input_weight
     if extra and unc is not None:
         extra["uncertainty"] = unc                   # the model error's rows for the robust gain (§4.9)
-    if scn is not None:
-        obs = design_observer(plant, mon, dt=scn.dt, **{**scn.observer_options, **extra})
+    if scn is not None:                              # the scenario's designs, the command line's options over its own
+        obs, ctrl = designs_for_scenario(scn.replace(monitored=mon), observer_options=extra, calibrate=False)
     else:
-        obs = design_observer(plant, mon, dt=args.dt, **extra)  # defaults sized to the plant (theory §4.7)
+        obs, ctrl = design_observer(plant, mon, dt=args.dt, **extra), None  # sized to the plant (theory §4.7)
     reports = [obs.report] + ([obs.parity.report] if obs.parity is not None else [])   # theory §4.12
-    if scn is not None and scn.controller is not None:
-        opts = dict(monitored=mon, T_r=scn.T_r, variant=scn.controller, dt=scn.dt)
-        opts.update(scn.controller_options)
-        ctrl = design_controller(plant, **opts)
-        if ctrl.state_source == "estimate":          # the observer-controller loop (theory §5.8)
-            ctrl = design_controller(plant, observer=obs, **opts)
+    if ctrl is not None:
         reports.append(ctrl.report)
     elif scn is None and plant.n_inputs > 0:
         from .errors import DesignError

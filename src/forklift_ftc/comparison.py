@@ -10,13 +10,11 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from .design.controller import VARIANTS, design_controller
-from .design.calibration import with_calibration
-from .design.observer import design_observer
+from .design.controller import VARIANTS
 from .errors import ParameterError
 from .metrics import Metrics, MetricWindows, evaluate
 from .sim.scenario import Scenario
-from .sim.simulate import SimResult, check_engine, simulate
+from .sim.simulate import SimResult, check_engine, designs_for_scenario, simulate
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,14 +67,7 @@ def run_case(scenario: Scenario, *, variants=None, plot_every: int = 10, engine:
         bad = [v for v in variants if v not in VARIANTS]
         if bad or not variants:
             raise ParameterError(f"variants must be a non-empty subset of {VARIANTS}, got {variants}")
-    obs = design_observer(scenario.plant, scenario.monitored, dt=scenario.dt, **scenario.observer_options)
-    if scenario.calibration is not None:                     # a threshold calibrated on healthy data (§4.14)
-        obs = with_calibration(obs, scenario.calibration)
-    ctrl = None
-    if scenario.controller is not None:
-        opts = dict(monitored=scenario.monitored, T_r=scenario.T_r, variant=scenario.controller, dt=scenario.dt)
-        opts.update(scenario.controller_options)
-        ctrl = design_controller(scenario.plant, **opts)
+    obs, ctrl = designs_for_scenario(scenario)
     base_scn = scenario.fault_free()
     base = simulate(base_scn, observer=obs, controller=None if ctrl is None else ctrl.with_variant("noftc"),
                     engine=engine)

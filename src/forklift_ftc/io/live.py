@@ -260,8 +260,13 @@ class Monitor:
             from ..design.controller import design_controller
 
             if scn is not None and scn.controller is not None:
-                ctrl = design_controller(plant, monitored=self.monitored, T_r=scn.T_r, variant=scn.controller,
-                                         dt=float(dt), **scn.controller_options)
+                from ..sim.simulate import designs_for_scenario
+
+                # the scenario's controller for the loop that runs here (its plant, sensors, dt and
+                # discretisation), with the log's observer (the estimate's loop checked, theory §5.8)
+                loop = scn.replace(plant=plant, monitored=self.monitored, dt=float(dt), faults=(),
+                                   uncertainty=None, discretisation=discretisation)
+                _, ctrl = designs_for_scenario(loop, observer=obs)
             else:
                 ctrl = design_controller(plant, monitored=self.monitored, dt=float(dt))
         self.ftc = bool(ftc)

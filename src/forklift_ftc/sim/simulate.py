@@ -206,18 +206,61 @@ def noise_block(noise_faults, k0: int, k1: int, nn: int) -> np.ndarray:
     return out[0]
 
 
-def resolve_designs(scenario: Scenario, observer, controller, *, observe: bool = True):
-    """The observer and controller a scenario runs with (designed from its options if not given;
-    a run that does not evaluate the observer, ``observe=False``, does not need it valid at dt)."""
+def designs_for_scenario(scenario: Scenario, *, observer: ObserverDesign | None = None,
+                         controller: ControllerDesign | None = None, observer_options: dict | None = None,
+                         controller_options: dict | None = None, observe: bool = True, calibrate: bool = True):
+    """The observer and controller a scenario runs with: the one recipe that designs them from
+    the scenario's fields (used by :func:`simulate`, :func:`simulate_batch`,
+    :func:`~forklift_ftc.comparison.run_case`, ``forklift-ftc design`` and ``monitor``).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its plant, monitored sensors, dt, observer options, controller variant and options, T_r,
+        discretisation and calibration.
+    observer : ObserverDesign, optional
+        Run with this observer (checked: the scenario's dimensions, designed for its dt) instead of
+        ``design_observer(scenario.plant, scenario.monitored, dt=scenario.dt,
+        **{**scenario.observer_options, **observer_options})`` followed, where the scenario has a
+        calibration and ``calibrate``, by :func:`~forklift_ftc.design.calibration.with_calibration`
+        (theory §4.14).
+    controller : ControllerDesign, optional
+        Run with this controller (checked: the scenario's variant and T_r) instead of
+        ``design_controller(scenario.plant, monitored=scenario.monitored, T_r=scenario.T_r,
+        variant=scenario.controller, dt=scenario.dt, **{**scenario.controller_options,
+        **controller_options})``.  Ignored (None comes back) for an open-loop scenario
+        (``scenario.controller is None``).
+    observer_options, controller_options : dict, optional
+        Options over the scenario's own (only where that design is made here).
+    observe : bool
+        False for a run that does not evaluate the observer (the observer is then designed with
+        ``check_rate=False``: it need not be valid at dt).
+    calibrate : bool
+        Apply the scenario's calibration to a designed observer (False: the design's own threshold).
+
+    Returns
+    -------
+    (ObserverDesign, ControllerDesign or None)
+        A designed controller fed by the estimate (``state_source == "estimate"``, theory §5.8) is
+        designed with the observer (its report holds the observer-controller loop check, kept as
+        ``loop_check``) where the scenario is sampled by ZOH; the loop of every estimate
+        controller is checked at the scenario's dt and discretisation
+        (:func:`check_designed_loop`: a failing loop raises DesignError unless the controller was
+        designed with ``check_faulty_loops=False``).
+    """
     plant = scenario.plant
     dt = scenario.dt
     if observer is None:
-        opts = scenario.observer_options if observe else {**scenario.observer_options, "check_rate": False}
+        opts = {**scenario.observer_options, **(observer_options or {})}
+        if not observe:
+            opts["check_rate"] = False
         observer = design_observer(plant, scenario.monitored, dt=dt, **opts)
-        if scenario.calibration is not None:                 # a threshold calibrated on healthy data (§4.14)
+        if calibrate and scenario.calibration is not None:   # a threshold calibrated on healthy data (§4.14)
             from ..design.calibration import with_calibration
 
             observer = with_calibration(observer, scenario.calibration)
+    elif observer_options:
+        raise ParameterError("observer_options apply to an observer designed here; an observer was given")
     elif not isinstance(observer, ObserverDesign):
         raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
     elif observer.plant.A.shape != plant.A.shape or observer.plant.C.shape != plant.C.shape:
@@ -226,15 +269,19 @@ def resolve_designs(scenario: Scenario, observer, controller, *, observe: bool =
         raise ParameterError(f"observer was designed (loop gain checked) for dt = {observer.dt}, "
                              f"the scenario runs at dt = {dt}; design it for the scenario's dt")
     if scenario.controller is None:
-        controller = None
-    elif controller is not None and not isinstance(controller, ControllerDesign):
-        raise ArgumentTypeError(f"controller must be a ControllerDesign, got {type(controller).__name__}")
-    elif controller is None:
+        return observer, None
+    if controller is None:
         opts = dict(monitored=scenario.monitored, T_r=scenario.T_r, variant=scenario.controller, dt=dt)
         opts.update(scenario.controller_options)
+        opts.update(controller_options or {})
         controller = design_controller(plant, **opts)
-        if controller.state_source == "estimate":
-            check_designed_loop(scenario, observer, controller)
+        if controller.state_source == "estimate" and scenario.discretisation == "zoh":
+            # the observer-controller loop (theory §5.8) checked by the design, in its report
+            controller = design_controller(plant, observer=observer, **opts)
+    elif controller_options:
+        raise ParameterError("controller_options apply to a controller designed here; a controller was given")
+    elif not isinstance(controller, ControllerDesign):
+        raise ArgumentTypeError(f"controller must be a ControllerDesign, got {type(controller).__name__}")
     else:
         if controller.variant != scenario.controller:
             raise ParameterError(f"controller was designed as variant {controller.variant!r}, scenario "
@@ -245,9 +292,14 @@ def resolve_designs(scenario: Scenario, observer, controller, *, observe: bool =
             raise ParameterError(f"controller was designed with T_r = {controller.T_r} s, scenario "
                                  f"{scenario.name!r} has T_r = {scenario.T_r} s (the metrics measure recovery "
                                  "from the scenario's T_r); design the controller with the scenario's T_r")
-        if controller.state_source == "estimate":
-            check_designed_loop(scenario, observer, controller)
+    if controller.state_source == "estimate":
+        check_designed_loop(scenario, observer, controller)
     return observer, controller
+
+
+def resolve_designs(scenario: Scenario, observer, controller, *, observe: bool = True):
+    """:func:`designs_for_scenario` with the given designs (None: designed from the scenario)."""
+    return designs_for_scenario(scenario, observer=observer, controller=controller, observe=observe)
 
 
 def check_designed_loop(scenario: Scenario, observer: ObserverDesign, controller: ControllerDesign):
