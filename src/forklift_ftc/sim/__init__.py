@@ -9,10 +9,10 @@ from .banks import BankRun, run_bank
 from .batch import simulate_batch
 from .diagnose import Diagnosis, diagnose
 from .scenario import Scenario, Step, Theta
-from .simulate import SimResult, SimState, simulate
+from .simulate import SimResult, SimState, designs_for_scenario, simulate
 
-__all__ = ["Scenario", "Step", "Theta", "SimResult", "SimState", "simulate", "simulate_batch", "Diagnosis",
-           "diagnose", "BankRun", "run_bank"]
+__all__ = ["Scenario", "Step", "Theta", "SimResult", "SimState", "simulate", "designs_for_scenario", "simulate_batch",
+           "Diagnosis", "diagnose", "BankRun", "run_bank"]
 
 __getattr__ = renamed(__name__, {k: "forklift_ftc.paper" for k in (
     "PAPER_SCENARIOS", "paper_scenario", "IsolationStudy", "forklift_scenario", "isolation_study", "STUDY_PATTERNS")})
