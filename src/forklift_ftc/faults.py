@@ -31,10 +31,10 @@ import numpy as np
 from ._validate import as_float, as_int
 from .errors import ArgumentTypeError, ParameterError
 
-# kernel codes (runtime/kernel.py reads these)
-GAIN, STUCK, BIAS, DRIFT, NOISE, DROPOUT, SATURATION = range(7)
-#: number of columns of the compiled fault table: kind, sensor, t0, t1, p1, p2
-FAULT_COLUMNS = 6
+from .runtime.schema import FAULT_COLUMNS, FaultKind  # noqa: F401  (FAULT_COLUMNS: re-exported)
+
+# the kernel codes of the fault kinds (runtime/schema.py)
+GAIN, STUCK, BIAS, DRIFT, NOISE, DROPOUT, SATURATION = FaultKind
 
 
 def _window(start, end) -> tuple[float, float]:

@@ -12,6 +12,7 @@ from .design.controller import ControllerDesign
 from .design.observer import ObserverDesign
 from .errors import ArgumentTypeError, DimensionError, ParameterError
 from .runtime import kernel as K
+from .runtime import schema as S
 from .models.discrete import check_discretisation, increment_form
 from .runtime.layout import initial_state, make_layout, pack_parameters
 from .sim.scenario import Step, Theta, steps_table
@@ -91,14 +92,14 @@ class RealtimeFTC:
         self.u = self._W[lay.W_slices["u"]]
         self.f_hat = self._W[lay.W_slices["fd"]]
         self.J = self._W[lay.W_slices["Jt"]]
-        ds = lay.X_slices["dstate"].start
-        self.flags = self._X[ds:ds + q]
+        self.flags = lay.view(self._X, "dstate", "flag")
         self.rho = self._X[lay.X_slices["rho"]]
         self._p = p
         self._m = m
         if controller is None:
-            o = opar + lay.P_slices["sig"].start + 4 * n_ref + 3
-            self._u_in = self._B[o:o + 4 * m:4]            # a view: the value column of the input rows
+            w = S.SIGNAL_COLUMNS
+            o = opar + lay.P_slices["sig"].start + w * n_ref + S.SIG_VAL
+            self._u_in = self._B[o:o + w * m:w]            # a view: the value column of the input rows
         else:
             self._u_in = None
         saved = self._B.copy()
@@ -144,17 +145,15 @@ class RealtimeFTC:
 
         Corrections then stop, and the sliding surface is re-initialised (bumpless) at the next step.
         """
-        q = len(self.observer.monitored)
-        ds = self._layout.X_slices["dstate"].start
-        self._X[ds:ds + q] = 0.0
-        self._X[ds + q:ds + 3 * q] = -1.0
+        lay = self._layout
+        lay.view(self._X, "dstate", "flag")[:] = 0.0
+        lay.view(self._X, "dstate", "onset")[:] = -1.0
+        lay.view(self._X, "dstate", "flag_time")[:] = -1.0
 
     @property
     def flag_times(self) -> np.ndarray:
         """Latch time of each flag [s] (NaN: not flagged)."""
-        q = len(self.observer.monitored)
-        ds = self._layout.X_slices["dstate"].start
-        ft = self._X[ds + 2 * q:ds + 3 * q].copy()
+        ft = self._layout.view(self._X, "dstate", "flag_time").copy()
         ft[ft < 0] = np.nan
         return ft
 

@@ -11,9 +11,6 @@ from .designs import _CACHE_LOCK, prepare_run, spec_plant
 from .draws import draw_run
 from .spec import CampaignSpec, Fixed
 
-#: Columns of a fault-table row (the kernel's ``ftab`` block: kind, sensor, window, ..., noise column).
-_FTAB_COLS = 6
-
 
 def _engine_kw(engine: str, spec: CampaignSpec, role: str) -> dict:
     """``engine=...``, and for the simd engine the role's fixed ``structure``, for
@@ -78,7 +75,7 @@ def _structure(spec: CampaignSpec, role: str) -> dict:
     """:func:`campaign_structure` uncached.  With the calibrated diagnoser (theory §4.14) the
     structure is that of the threshold shape it scales, without the scale ``op[OP_JSCALE]``: one
     kernel serves the calibration runs, the calibrated runs and every calibration seed."""
-    from ..runtime import kernel as K
+    from ..runtime import schema as S
     scaled = spec.needs_calibration
     if scaled:
         from .calibrate import shape_spec
@@ -104,29 +101,29 @@ def _structure(spec: CampaignSpec, role: str) -> dict:
                 sl = lay.P_slices[block]
                 same = np.flatnonzero(np.all(Ps[:, sl] == Ps[0, sl], axis=0))
                 if block == "op" and not isinstance(spec.detection.J, Fixed):
-                    same = same[same != K.OP_J]
+                    same = same[same != S.OP_J]
                 if block == "thr" and not isinstance(spec.detection.J, Fixed):   # J0 = floor J + noise level
-                    o_j0 = 4 * K.THR_POLES + 2 * lay.dims["q"] * K.THR_POLES
-                    same = same[(same < o_j0) | (same >= o_j0 + lay.dims["q"])]
+                    j0 = S.thr_slices(lay.dims["q"])["J0"]
+                    same = same[(same < j0.start) | (same >= j0.stop)]
                 if block == "op" and scaled:                 # the calibrated scale: 1 in the calibration runs
-                    same = same[same != K.OP_JSCALE]
+                    same = same[same != S.OP_JSCALE]
                 if block == "par" and not isinstance(spec.detection.J, Fixed):   # h = floor J + noise level
-                    npr = K.par_size(lay.dims["p"], lay.dims["m"])
-                    same = same[same % npr != npr - 1]
+                    npr = S.par_size(lay.dims["p"], lay.dims["m"])
+                    same = same[same % npr != S.par_row_slices(lay.dims["p"], lay.dims["m"])["h"].start]
                 if same.size:
                     out[block] = same.tolist()
         elif role == "baseline":
-            out["op"] = [K.OP_OBS]                           # no observer in any baseline
+            out["op"] = [S.OP_OBS]                           # no observer in any baseline
         nf = lay.dims["nf"]
         r_noise = 1 + ("noise" in spec.fault_types)
-        w = _FTAB_COLS
+        w = S.FAULT_COLUMNS                                  # a fault-table row (schema FT_*)
         if role == "baseline":                               # neutral rows: a zero bias, a zero-sd noise
             ft = list(range(w * r_noise))
         else:
-            ft = [0 * w + 5]                                 # the fault row: no noise column (-1)
+            ft = [0 * w + S.FT_P2]                           # the fault row: no noise column (-1)
             if "noise" in spec.fault_types:
-                ft += [1 * w + 0, 1 * w + 5]                 # the fault-noise row: kind Noise, column 0
+                ft += [1 * w + S.FT_KIND, 1 * w + S.FT_P2]   # the fault-noise row: kind Noise, column 0
         for r in range(r_noise, nf):                         # measurement noise: all but the sd
-            ft += [r * w + 0, r * w + 1, r * w + 2, r * w + 3, r * w + 5]
+            ft += [r * w + c for c in (S.FT_KIND, S.FT_SENSOR, S.FT_T0, S.FT_T1, S.FT_P2)]
         out["ftab"] = [j for j in ft if j < w * nf]
     return out

@@ -4,7 +4,7 @@ One kernel, many uses: the single run, the batch (``run_batch``, parallel over r
 real-time stepper (``rt_step``) all call the same ``process`` / ``advance_*`` functions, so they
 give the same numbers.  With ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python.
 
-Data (built by :mod:`forklift_ftc.runtime.layout`):
+Data (laid out as :mod:`forklift_ftc.runtime.schema` defines, packed by :mod:`forklift_ftc.runtime.layout`):
 
 * ``P`` (float64): every parameter block (plant truth, observer and controller gains, tables),
   at the offsets ``I[OFF_P + P_*]``;
@@ -28,62 +28,28 @@ import math
 import numpy as np
 from numba import njit, prange
 
+# the layouts of P, X, W, I and of their sub-blocks, and the fault codes: all in .schema
+from .schema import (  # noqa: F401  (re-exported: the kernel's names of the layout)
+    CP_FTC, CP_KAPF, CP_KF, CP_KTH, CP_ON, CP_SIG0, CP_TAU, CP_THKNOWN, CP_TR, CP_USESW, CP_XHAT, DIMS,
+    FAULT_COLUMNS, FT_KIND, FT_P1, FT_P2, FT_SENSOR, FT_T0, FT_T1, FaultKind, N_CP, N_OP, OFF_P, OFF_S, OFF_W,
+    OFF_X, OP_AF, OP_DELTA, OP_EPSL, OP_ETA, OP_FHMODE, OP_J, OP_JSCALE, OP_LAM, OP_OBS, OP_RHOMAX, OP_RHOMIN,
+    OP_TD, OP_THMODE, PAR_EPS, PAR_F0, PAR_GAIN, PAR_LAM, PAR_ON, PAR_WARM, P_AN, P_AP, P_AS, P_BN, P_BP, P_BS,
+    P_C, P_CINV, P_CP, P_DT, P_FIELDS, P_FTAB, P_H, P_K, P_K0, P_L, P_N0, P_OP, P_PAR, P_SIG, P_SS, P_SSABK,
+    P_SSBI, P_TH, P_THR, P_WF, RECORD, SIGNAL_COLUMNS, SIG_CH, SIG_T0, SIG_T1, SIG_VAL, THETA_COLUMNS, THR_ED,
+    THR_GD, THR_HU, THR_HX, THR_KX, THR_POLES, WTHR_S, WTHR_SIZE, WTHR_U, WTHR_X, W_CLEAN, W_DX, W_DXH, W_ET,
+    W_EY, W_F, W_FD, W_FH, W_FIELDS, W_INV, W_JT, W_NU, W_R, W_S, W_SG, W_TH, W_U, W_UNORM, W_XC, W_Y, W_YM,
+    W_YU, X_DSTATE, X_FIELDS, X_INTEG, X_PAR, X_RHO, X_SIGOFF, X_WTHR, X_X, X_XH, X_XS, X_YHOLD, X_Z,
+    dstate_offsets, par_size, thr_offsets, xpar_offsets)
+
 #: index cast: unsigned indices skip numba's negative-index wrap-around, which blocks vectorisation
 U = np.uint64
 
-# fault kinds (faults.py)
-_GAIN, _STUCK, _BIAS, _DRIFT, _NOISE, _DROPOUT, _SAT = 0, 1, 2, 3, 4, 5, 6
-
-# observer parameter vector layout (block "op")
-# OP_JSCALE: the calibrated scale of every threshold the decision tests (theory §4.14; 1: none)
-OP_AF, OP_DELTA, OP_LAM, OP_EPSL, OP_ETA, OP_RHOMIN, OP_RHOMAX, OP_J, OP_TD, OP_THMODE, OP_FHMODE, OP_OBS, \
-    OP_JSCALE = range(13)
-N_OP = 13
-# controller parameter vector layout (block "cp")
-# CP_XHAT: 1 = the controller feeds back the observer's plant-state estimate x_hat (theory §5.8)
-CP_ON, CP_TAU, CP_KTH, CP_KF, CP_KAPF, CP_SIG0, CP_TR, CP_USESW, CP_FTC, CP_THKNOWN, CP_XHAT = range(11)
-N_CP = 11
-#: number of first-order filters of the adaptive threshold (theory §4.8): block "thr" of P holds
-#: ``[ed, gd, hx, hu (THR_POLES each), kx, ku (q, THR_POLES each), J0 (q), hs (THR_POLES), ks (q, THR_POLES)]``
-#: with ``ed = exp(-a dt)``, ``gd = (1 - ed) / a`` per filter pole a; X block "wthr" the filter
-#: states ``[wx, wu, ws (THR_POLES each)]`` driven by the bound of ``||x||``,
-#: ``||x_hat|| + hx . wx + hu . wu + hs . ws``, by ``||u||`` and by ``||x_hat||``
-THR_POLES = 4
-#: exact parity relations (theory §4.12): block "par" of P holds per monitored channel
-#: ``[on, gain, lam, eps, warm, F0 (p), F1 (p), G (m), h]`` (``par_size``; ``warm``: the warm-up in
-#: samples); X block "par" the states ``[g, v1, v2, age (q each), y_prev (p)]`` (``age``: samples
-#: since the recursion (re)started; ``y_prev``: the last reading less ``H theta``, NaN at the
-#: start); W block "fd" the decision statistic of each channel (the relation's ``f_hat`` where the
-#: channel has one, else the observer's), which the record logs as ``f_hat``
-PAR_ON, PAR_GAIN, PAR_LAM, PAR_EPS, PAR_WARM, PAR_F0 = range(6)
-
-
-@njit(cache=True)
-def par_size(p, m):
-    """Entries of one channel's parity relation in block "par": ``[on, gain, lam, eps, warm, F0, F1, G, h]``."""
-    return 6 + 2 * p + m
-
+# fault kinds as plain ints (compile-time constants of the numba code)
+_GAIN, _STUCK, _BIAS, _DRIFT, _NOISE, _DROPOUT, _SAT = (int(k) for k in FaultKind)
 
 # status codes
 STATUS_OK, STATUS_DIVERGED = 0, 1
 DIVERGENCE_LIMIT = 1e6
-
-# ---- the layout: names in order; the constants below index the offset tables in I ----------
-DIMS = ("n", "m", "p", "q", "d", "nf", "ns", "nn")
-P_FIELDS = ("Ap", "Bp", "C", "H", "th", "An", "Bn", "L", "Dt", "Wf", "op",
-            "K0", "K", "N0", "As", "Bs", "Ss", "SsBi", "SsAbk", "Cinv", "cp", "sig", "ftab", "thr", "par")
-(P_AP, P_BP, P_C, P_H, P_TH, P_AN, P_BN, P_L, P_DT, P_WF, P_OP,
- P_K0, P_K, P_N0, P_AS, P_BS, P_SS, P_SSBI, P_SSABK, P_CINV, P_CP, P_SIG, P_FTAB, P_THR, P_PAR) = range(25)
-X_FIELDS = ("x", "z", "xh", "rho", "xs", "integ", "sig_off", "yhold", "dstate", "wthr", "par")
-X_X, X_Z, X_XH, X_RHO, X_XS, X_INTEG, X_SIGOFF, X_YHOLD, X_DSTATE, X_WTHR, X_PAR = range(11)
-W_FIELDS = ("y", "f", "y_used", "e_y", "s", "nu", "f_hat", "x_c", "e_t", "u", "r", "sigma", "theta",
-            "y_m", "invalid", "dxh", "dx", "clean", "Jt", "unorm", "fd")
-(W_Y, W_F, W_YU, W_EY, W_S, W_NU, W_FH, W_XC, W_ET, W_U, W_R, W_SG, W_TH,
- W_YM, W_INV, W_DXH, W_DX, W_CLEAN, W_JT, W_UNORM, W_FD) = range(21)
-OFF_P = len(DIMS)
-OFF_X = OFF_P + len(P_FIELDS)
-OFF_W = OFF_X + len(X_FIELDS)
-OFF_S = OFF_W + len(W_FIELDS)          # q monitored sensor indices, then p slots
 
 FASTMATH = {"reassoc", "contract", "nsz"}   # no 'nnan'/'ninf': NaN marks dropouts and divergence
 

@@ -164,8 +164,7 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
     rec = np.full((rows, cols["_width"]), np.nan)
     rows = K.replay(k0, dt, np.ascontiguousarray(Y), np.ascontiguousarray(Uin), Un, X, P, lay.I, W, log_every, rec, 0)
     rec = rec[:rows]
-    ds = X[lay.X_slices["dstate"]]
-    ft = ds[2 * q:3 * q].copy()
+    ft = lay.view(X, "dstate", "flag_time").copy()
     ft[ft < 0] = np.nan
     kept = np.flatnonzero((k0 + np.arange(Y.shape[0])) % log_every == 0)[:rows]
     return Diagnosis(t=rec[:, 0], f_hat=rec[:, cols["f_hat"]], flags=rec[:, cols["flags"]], rho=rec[:, cols["rho"]],

@@ -13,6 +13,7 @@ from ..design.observer import ObserverDesign, design_observer
 from ..errors import ArgumentTypeError, DimensionError, ParameterError
 from ..faults import Noise, compile_faults
 from ..runtime import kernel as K
+from ..runtime import schema as S
 from ..models.discrete import increment_form
 from ..runtime.layout import Layout, make_layout, pack_parameters, record_columns
 from ..runtime.layout import initial_state as initial_state_vector
@@ -46,18 +47,12 @@ class SimState:
             raise ParameterError(f"initial_state.k must be a step index >= 0, got {self.k!r}")
 
     def view(self, name: str) -> np.ndarray:
-        """A read-only copy of one part: x, z, xh, rho, xs, integ, sig_off, yhold or dstate."""
-        n, m, p, q = self.dims
-        sizes = {"x": n, "z": p, "xh": n + p, "rho": q, "xs": n, "integ": m, "sig_off": m, "yhold": p,
-                 "dstate": 4 * q + 2}
-        if name not in sizes:
-            raise ParameterError(f"unknown state part {name!r}; known: {', '.join(sizes)}")
-        o = 0
-        for key, size in sizes.items():
-            if key == name:
-                return self.X[o:o + size].copy()
-            o += size
-        raise AssertionError  # unreachable
+        """A copy of one part (the blocks of :data:`forklift_ftc.runtime.schema.X_FIELDS`): x, z, xh,
+        rho, xs, integ, sig_off, yhold, dstate, wthr or par."""
+        slices, _ = S.block_slices(S.X_FIELDS, S.x_sizes(*self.dims))
+        if name not in slices:
+            raise ParameterError(f"unknown state part {name!r}; known: {', '.join(slices)}")
+        return self.X[slices[name]].copy()
 
     def copy(self) -> "SimState":
         return SimState(self.k, self.X.copy(), tuple(self.dims))
@@ -121,10 +116,10 @@ class SimResult:
 
     def reconstruction_target(self) -> np.ndarray:
         """What ``f_hat`` estimates, shape (K, q): ``f_S``, or ``f_S + F_S^T H theta`` in theta mode 2 (§4.5)."""
-        S = list(self.observer.monitored)
-        target = self.f[:, S]
+        mon = list(self.observer.monitored)
+        target = self.f[:, mon]
         if self.observer.theta_mode == 2:
-            target = target + self.theta() @ self.scenario.plant.H[S, :].T
+            target = target + self.theta() @ self.scenario.plant.H[mon, :].T
         return target
 
     def plot(self, **kw):
@@ -300,8 +295,7 @@ def result_from_record(scenario, observer, controller, rec, final: SimState, log
     dims = layout.dims
     q = dims["q"]
     cols = record_columns(dims["n"], dims["m"], dims["p"], q)
-    ds = final.X[layout.X_slices["dstate"]]
-    ft = ds[2 * q:3 * q].copy()
+    ft = layout.view(final.X, "dstate", "flag_time").copy()
     ft[ft < 0] = np.nan
     g = {name: rec[:, sl] for name, sl in cols.items() if name != "_width"}
     return SimResult(scenario=scenario, observer=observer, controller=controller, t=g["t"][:, 0], x=g["x"],
