@@ -81,6 +81,7 @@ from numba.extending import intrinsic
 
 from ..errors import ParameterError
 from . import kernel as K
+from . import schema as S
 from .layout import make_layout
 
 #: lanes (runs) per chunk (a multiple of the 4-double AVX2 vector).  Measured on the 2-core AMD EPYC
@@ -328,9 +329,7 @@ class _Gen:
     # yhold, which phase a sets to it)
     READ_LATER = frozenset({"nu", "s", "u", "r", "theta"})
     #: the record columns after t, in order: (block X or W, field, its size as a dimension name)
-    RECORD = (("X", "x", "n"), ("W", "y", "p"), ("W", "f", "p"), ("W", "fd", "q"), ("X", "dstate", "q"),
-              ("X", "rho", "q"), ("W", "u", "m"), ("W", "r", "m"), ("X", "xs", "n"), ("W", "sigma", "m"),
-              ("W", "nu", "q"), ("W", "Jt", "q"))
+    RECORD = tuple((blk, field, size) for _, blk, field, size in S.RECORD)
     recorded = frozenset(f for blk, f, _ in RECORD if blk == "W")
 
     logging = True                       # whether the body being generated serves a logged step
@@ -418,14 +417,14 @@ class _Gen:
     def theta_shared(self, j):
         """Whether all four parameters of theta_j are shared by the batch (then theta_j(t) is one
         value per step, computed before the lane loops: no per-lane sin, store and reload)."""
-        return self.L > 1 and all(self.oP["th"] + 4 * j + c in self.shared for c in range(4))
+        return self.L > 1 and all(self.oP["th"] + S.THETA_COLUMNS * j + c in self.shared for c in range(S.THETA_COLUMNS))
 
     def theta_step(self):
         """The shared theta_j(t) as ``thv{j}``, once per step (scalar code before the lane loops):
         lane_sin, or math.sin beyond SIN_LIMIT, as the lane loop and its fix-up compute it per lane."""
         for j in range(self.d):
             if self.theta_shared(j):
-                b = 4 * j
+                b = S.THETA_COLUMNS * j
                 arg = self.let(f"{self.P('th', b + 2)} * t + {self.P('th', b + 3)}", "arg")
                 s = self.let(f"math.sin({arg}) if abs({arg}) > SIN_LIMIT else lane_sin({arg})", "sn")
                 self.e(f"thv{j} = {self.P('th', b)} + {self.P('th', b + 1)} * {s}")
@@ -441,7 +440,7 @@ class _Gen:
         for j in range(self.d):
             if self.theta_shared(j):
                 continue
-            b = 4 * j
+            b = S.THETA_COLUMNS * j
             arg = self.let(f"{self.P('th', b + 2)} * t + {self.P('th', b + 3)}", "arg")
             s = self.let(f"lane_sin({arg})", "sn")
             self.sW("theta", j, f"{self.P('th', b)} + {self.P('th', b + 1)} * {s}")
@@ -457,17 +456,17 @@ class _Gen:
         self.e("# measure")
         rows = []
         for r in range(nf):
-            b = 6 * r
-            kind = self.val(self.P("ftab", b), "fk")
-            ch = self.val(self.P("ftab", b + 1), "fch")
-            t0 = self.val(self.P("ftab", b + 2), "ft0")
-            t1 = self.val(self.P("ftab", b + 3), "ft1")
-            p4 = self.val(self.P("ftab", b + 4), "fp")
+            b = S.FAULT_COLUMNS * r
+            kind = self.val(self.P("ftab", b + S.FT_KIND), "fk")
+            ch = self.val(self.P("ftab", b + S.FT_SENSOR), "fch")
+            t0 = self.val(self.P("ftab", b + S.FT_T0), "ft0")
+            t1 = self.val(self.P("ftab", b + S.FT_T1), "ft1")
+            p4 = self.val(self.P("ftab", b + S.FT_P1), "fp")
             act = self.let(f"({t0} <= t) & (t < {t1})", "fact")
             nz = "0.0"
             noisy = not _is_literal(kind) or int(float(kind)) == K._NOISE
             if nn and noisy:
-                col = self.val(self.P("ftab", b + 5), "fcol")
+                col = self.val(self.P("ftab", b + S.FT_P2), "fcol")
                 if _is_literal(col):
                     j = int(float(col))
                     if 0 <= j < nn:
@@ -557,14 +556,16 @@ class _Gen:
         jscale = self.P("op", K.OP_JSCALE)
         if not _is_literal(jscale):
             jscale = self.let(jscale, "jsc")
-        KT = K.THR_POLES
+        KT = S.THR_POLES
+        t_kx, t_ku, t_j0, _, t_ks, _ = (int(v) for v in S.thr_offsets(q))
+        d_fl, d_on, d_ft, d_ftc, d_ini, _ = (int(v) for v in S.dstate_offsets(q))
         ds = []
         for i in range(q):
-            d0 = self.old("dstate", i, "ds")
-            terms = [(self.P("thr", 4 * KT + i * KT + k), self.X("wthr", k)) for k in range(KT)] \
-                + [(self.P("thr", 4 * KT + q * KT + i * KT + k), self.X("wthr", KT + k)) for k in range(KT)] \
-                + [(self.P("thr", 5 * KT + 2 * q * KT + q + i * KT + k), self.X("wthr", 2 * KT + k)) for k in range(KT)]
-            J0 = self.P("thr", 4 * KT + 2 * q * KT + i)
+            d0 = self.old("dstate", d_fl + i, "ds")
+            terms = [(self.P("thr", t_kx + i * KT + k), self.X("wthr", S.WTHR_X + k)) for k in range(KT)] \
+                + [(self.P("thr", t_ku + i * KT + k), self.X("wthr", S.WTHR_U + k)) for k in range(KT)] \
+                + [(self.P("thr", t_ks + i * KT + k), self.X("wthr", S.WTHR_S + k)) for k in range(KT)]
+            J0 = self.P("thr", t_j0 + i)
             if any(a != "0.0" for a, _ in terms):      # the model-error part, >= 0 (kernel.process)
                 dyn = self.dot(terms)
                 J = self.let(f"{J0} + {self.sel(f'{dyn} > 0.0', dyn, '0.0')}", "J")
@@ -579,8 +580,8 @@ class _Gen:
             if off:
                 ds.append(d0)
                 continue
-            tex = self.old("dstate", q + i, "tex")
-            ftm = self.old("dstate", 2 * q + i, "ftm")
+            tex = self.old("dstate", d_on + i, "tex")
+            ftm = self.old("dstate", d_ft + i, "ftm")
             nl = self.let(f"not ({d0} > 0.5)", "nl")
             inv = isn[oS[i]]
             cinv = self.let(f"{nl} & {inv}", "cinv")
@@ -598,9 +599,9 @@ class _Gen:
             fn = self.sel(fire, "t", ftm)
             if obsb is not None:
                 dn, tex2, fn = self.sel(obsb, dn, d0), self.sel(obsb, tex2, tex), self.sel(obsb, fn, ftm)
-            self.sX("dstate", i, dn)
-            self.sX("dstate", q + i, tex2)
-            self.sX("dstate", 2 * q + i, fn)
+            self.sX("dstate", d_fl + i, dn)
+            self.sX("dstate", d_on + i, tex2)
+            self.sX("dstate", d_ft + i, fn)
             ds.append(dn)
         # controller (§5)
         self.e("# controller")
@@ -609,22 +610,23 @@ class _Gen:
         for j in range(m):
             v = "0.0"
             for r in range(ns):
-                b = 4 * r
-                hit = self.let(f"({self.P('sig', b + 2)} == {float(j)}) & ({self.P('sig', b)} <= t) & "
-                               f"(t < {self.P('sig', b + 1)})", "shit")
-                a = self.let(f"{v} + {self.P('sig', b + 3)}")
+                b = S.SIGNAL_COLUMNS * r
+                hit = self.let(f"({self.P('sig', b + S.SIG_CH)} == {float(j)}) & ({self.P('sig', b + S.SIG_T0)} <= t) & "
+                               f"(t < {self.P('sig', b + S.SIG_T1)})", "shit")
+                a = self.let(f"{v} + {self.P('sig', b + S.SIG_VAL)}")
                 v = self.sel(hit, a, v)
             sig.append(self.let(v, "sig"))
         after = self.let(f"({self.P('cp', K.CP_FTC)} > 0.5) & (t >= {self.P('cp', K.CP_TR)})", "after")
-        init0 = self.old("dstate", 4 * q, "ini")
+        d_fl, _, _, d_ftc, d_ini, _ = (int(v) for v in S.dstate_offsets(q))
+        init0 = self.old("dstate", d_ini, "ini")
         changed = self.let(f"{init0} < 0.5", "chg")
         corr = []
         for i in range(q):
             ci = self.sel(f"{after} & ({ds[i]} > 0.5)", "1.0", "0.0")
-            old = self.old("dstate", 3 * q + i, "cold")
+            old = self.old("dstate", d_ftc + i, "cold")
             ch2 = self.let(f"{changed} | ({ci} != {old})", "chg")
             changed = ch2
-            self.sX("dstate", 3 * q + i, self.sel(on, ci, old))
+            self.sX("dstate", d_ftc + i, self.sel(on, ci, old))
             corr.append(ci)
         thknown = self.let(f"{self.P('cp', K.CP_THKNOWN)} > 0.5", "thk")
         ym = []
@@ -664,7 +666,7 @@ class _Gen:
             off.append(o_new)
             integ.append(i_new)
         ini1 = self.sel(changed, "1.0", init0)
-        self.sX("dstate", 4 * q, self.sel(on, ini1, init0))
+        self.sX("dstate", d_ini, self.sel(on, ini1, init0))
         sg = []
         for j in range(m):
             v = self.dot([(self.P("Ss", j * n + i), et[i]) for i in range(n)], start=f"-{off[j]} - {integ[j]}")
@@ -721,7 +723,8 @@ class _Gen:
         for j in range(p):
             g = self.less_h_theta(ys[j], j, th)
             yc.append(g if g == ys[j] else self.sel(f"{thm} == 2.0", ys[j], g))
-        yp = [self.old("par", 4 * q + j, "yp") for j in range(p)]
+        s_g, s_v1, s_v2, s_age, s_yp = (int(v) for v in S.xpar_offsets(q))
+        yp = [self.old("par", s_yp + j, "yp") for j in range(p)]
         up = [self.let(self.W("u", j), "up") for j in range(m)]
         stat, hpar = [], []
         for i in range(q):
@@ -749,18 +752,18 @@ class _Gen:
             terms += [(self.P("par", b + K.PAR_F0 + 2 * p + j), up[j]) for j in range(m)]
             e_ = self.dot(terms)
             eps = self.let(self.P("par", b + K.PAR_EPS), "peps")
-            g0, v10, v20 = (self.old("par", k * q + i, "pst") for k in range(3))
+            g0, v10, v20 = (self.old("par", o + i, "pst") for o in (s_g, s_v1, s_v2))
             g1 = self.let(f"{self.P('par', b + K.PAR_LAM)} * {g0} + {self.P('par', b + K.PAR_GAIN)} * {e_}", "pg")
             v11 = self.let(f"{eps} * {v10} + (1.0 - {eps}) * {g1}", "pv")
             v21 = self.let(f"{eps} * {v20} + (1.0 - {eps}) * {v11}", "pv")
             keep = bad if obsb is None else self.let(f"{bad} | (not {obsb})", "pbad")
             news = [g1, v11, v21] if keep == "False" else \
                 [self.sel(keep, o, nw) for o, nw in ((g0, g1), (v10, v11), (v20, v21))]
-            for k in range(3):
-                self.sX("par", k * q + i, news[k])
-            age0 = self.old("par", 3 * q + i, "page")
+            for o, new in zip((s_g, s_v1, s_v2), news):
+                self.sX("par", o + i, new)
+            age0 = self.old("par", s_age + i, "page")
             age1 = self.let(f"{age0} + 1.0", "page") if keep == "False" else self.sel(keep, "0.0", f"{age0} + 1.0")
-            self.sX("par", 3 * q + i, age1)
+            self.sX("par", s_age + i, age1)
             warmed = self.let(f"{age1} >= {self.P('par', b + K.PAR_WARM)}", "pwarm")
             st = news[2] if ons[i] == "1.0" else self.sel(f"{ons[i]} > 0.5", news[2], fh[i])
             if obsb is not None:
@@ -769,7 +772,7 @@ class _Gen:
             stat.append(st)
             hpar.append((ons[i], self.val(self.P("par", b + npr - 1), "ph"), warmed))
         for j in range(p):
-            self.sX("par", 4 * q + j, yc[j])
+            self.sX("par", s_yp + j, yc[j])
         return stat, hpar
 
     def phase_b(self):
@@ -828,22 +831,23 @@ class _Gen:
         # observer
         xh = [load("xh", i, "xh") for i in range(N)]
         # adaptive-threshold filters (kernel.advance_algorithm, theory §4.8), unless no run has one
-        KT = K.THR_POLES
-        gd = [self.val(self.P("thr", KT + k), "gd") for k in range(KT)]
+        KT = S.THR_POLES
+        gd = [self.val(self.P("thr", S.THR_GD + k), "gd") for k in range(KT)]
         if any(g != "0.0" for g in gd):
             # the filters ws on ||x_hat|| only where some run has sampled plants (hs or ks not all 0)
-            o_hs = 4 * KT + 2 * q * KT + q
-            use_ws = any(self.P("thr", o_hs + j) != "0.0" for j in range(KT + q * KT))
-            ws = [load("wthr", j, "wt") for j in range(3 * KT if use_ws else 2 * KT)]
+            sl = S.thr_slices(q)
+            o_hs = sl["hs"].start
+            use_ws = any(self.P("thr", j) != "0.0" for j in range(o_hs, sl["ks"].stop))      # hs, ks
+            ws = [load("wthr", j, "wt") for j in range(S.WTHR_SIZE if use_ws else S.WTHR_S)]
             bxh = self.let(f"math.sqrt({self.dot([(xh[i], xh[i]) for i in range(n)])})", "bxh")
-            bx = self.dot([(self.P("thr", 2 * KT + k), ws[k]) for k in range(KT)]
-                          + [(self.P("thr", 3 * KT + k), ws[KT + k]) for k in range(KT)]
-                          + ([(self.P("thr", o_hs + k), ws[2 * KT + k]) for k in range(KT)] if use_ws else []),
+            bx = self.dot([(self.P("thr", S.THR_HX + k), ws[S.WTHR_X + k]) for k in range(KT)]
+                          + [(self.P("thr", S.THR_HU + k), ws[S.WTHR_U + k]) for k in range(KT)]
+                          + ([(self.P("thr", o_hs + k), ws[S.WTHR_S + k]) for k in range(KT)] if use_ws else []),
                           start=bxh)
             bu = self.let(f"abs({uu[0]})" if m == 1 else f"math.sqrt({self.dot([(v, v) for v in uu])})", "bu")
-            banks = ((0, bx), (KT, bu), (2 * KT, bxh)) if use_ws else ((0, bx), (KT, bu))
+            banks = ((S.WTHR_X, bx), (S.WTHR_U, bu), (S.WTHR_S, bxh)) if use_ws else ((S.WTHR_X, bx), (S.WTHR_U, bu))
             for k in range(KT):
-                ed = self.val(self.P("thr", k), "ed")
+                ed = self.val(self.P("thr", S.THR_ED + k), "ed")
                 for base, b in banks:
                     w = ws[base + k]
                     self.sX("wthr", base + k, keep(self.let(f"{ed} * {w} + {gd[k]} * {b}", "wtn"), w))
@@ -1093,22 +1097,23 @@ def literal_classes(I: np.ndarray) -> np.ndarray:
     for j in (K.CP_ON, K.CP_USESW, K.CP_FTC, K.CP_THKNOWN, K.CP_XHAT):
         out[g.oP["cp"] + j] = LIT_INT
     for r in range(g.nf):
-        for c in (0, 1, 5):                                  # kind, sensor, noise column
-            out[g.oP["ftab"] + 6 * r + c] = LIT_INT
+        for c in (S.FT_KIND, S.FT_SENSOR, S.FT_P2):          # kind, sensor, noise column
+            out[g.oP["ftab"] + S.FAULT_COLUMNS * r + c] = LIT_INT
     for r in range(g.ns):
-        out[g.oP["sig"] + 4 * r + 2] = LIT_INT               # the input a reference step drives
+        out[g.oP["sig"] + S.SIGNAL_COLUMNS * r + S.SIG_CH] = LIT_INT     # the input a reference step drives
     # the adaptive threshold's filter coefficients and weights (not J0): all zero for a fixed
     # threshold, which then folds the filters away (theory §4.8)
     o = g.oP["thr"]
-    out[o:o + 4 * K.THR_POLES + 2 * g.q * K.THR_POLES] = LIT_UNIT
-    o += 4 * K.THR_POLES + 2 * g.q * K.THR_POLES + g.q                 # hs, after J0
-    out[o:o + K.THR_POLES + g.q * K.THR_POLES] = LIT_UNIT          # hs, ks
+    sl = S.thr_slices(g.q)
+    out[o:o + sl["J0"].start] = LIT_UNIT                    # ed, gd, hx, hu, kx, ku
+    out[o + sl["hs"].start:o + sl["ks"].stop] = LIT_UNIT     # hs, ks
     # the parity relations (theory §4.12): which channels have one, and the structure of F0, F1, G
-    npr = K.par_size(g.p, g.m)
+    npr = int(S.par_size(g.p, g.m))
+    rs = S.par_row_slices(g.p, g.m)
     for i in range(g.q):
         b = g.oP["par"] + i * npr
-        out[b + K.PAR_ON] = LIT_INT
-        out[b + K.PAR_F0:b + npr - 1] = LIT_UNIT
+        out[b + S.PAR_ON] = LIT_INT
+        out[b + rs["F0"].start:b + rs["G"].stop] = LIT_UNIT
     return out
 
 
@@ -1162,7 +1167,7 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
     throws = []
     for j in range(g.d):
         if not g.theta_shared(j):
-            throws += [g.PR + g.oP["th"] + 4 * j, g.WR + g.oW["theta"] + j, 0, 0]
+            throws += [g.PR + g.oP["th"] + S.THETA_COLUMNS * j, g.WR + g.oW["theta"] + j, 0, 0]
     return _TEMPLATE.format(version=GENERATOR_VERSION, I=[int(v) for v in I], L=lanes, shared=list(shared), nX=g.nX, NB=g.NB,
                             ACT=g.ACT, DIV=g.DIV, nn=g.nn, nblock=NOISE_BLOCK, rec=g.record_rows(), throws=throws, theta=theta,
                             theta_step=theta_step, pre=pre, phase_a=pa, phase_a_log=pa_log, phase_b=pb, phase_c=pc, divlim=K.DIVERGENCE_LIMIT)

@@ -59,9 +59,9 @@ def signal_value(P, o_sig, ns, t, j):
     """Sum of the rows ``[t0, t1, channel, value]`` of the signal table active at t for channel j."""
     v = 0.0
     for r in range(ns):
-        b = o_sig + 4 * r
-        if int(P[U(b + 2)]) == j and P[U(b)] <= t < P[U(b + 1)]:
-            v += P[U(b + 3)]
+        b = o_sig + SIGNAL_COLUMNS * r
+        if int(P[U(b + SIG_CH)]) == j and P[U(b + SIG_T0)] <= t < P[U(b + SIG_T1)]:
+            v += P[U(b + SIG_VAL)]
     return v
 
 
@@ -72,7 +72,7 @@ def theta_eval(t, P, I, W):
     o_th = I[U(OFF_P + P_TH)]
     w_th = I[U(OFF_W + W_TH)]
     for j in range(d):
-        b = o_th + 4 * j
+        b = o_th + THETA_COLUMNS * j
         W[U(w_th + j)] = P[U(b)] + P[U(b + 1)] * math.sin(P[U(b + 2)] * t + P[U(b + 3)])
 
 
@@ -96,24 +96,24 @@ def measure(k, t, X, P, I, W, noise):
             hth += P[U(o_h + i * d + j)] * W[U(w_th + j)]
         rd = c
         for r in range(nf):
-            b = o_f + 6 * r
-            if int(P[U(b + 1)]) != i or not (P[U(b + 2)] <= t < P[U(b + 3)]):
+            b = o_f + FAULT_COLUMNS * r
+            if int(P[U(b + FT_SENSOR)]) != i or not (P[U(b + FT_T0)] <= t < P[U(b + FT_T1)]):
                 continue
-            kind = int(P[U(b)])
+            kind = int(P[U(b + FT_KIND)])
             if kind == _GAIN:
-                rd = P[U(b + 4)] * rd
+                rd = P[U(b + FT_P1)] * rd
             elif kind == _STUCK:
-                rd = P[U(b + 4)]
+                rd = P[U(b + FT_P1)]
             elif kind == _BIAS:
-                rd = rd + P[U(b + 4)]
+                rd = rd + P[U(b + FT_P1)]
             elif kind == _DRIFT:
-                rd = rd + P[U(b + 4)] * (t - P[U(b + 2)])
+                rd = rd + P[U(b + FT_P1)] * (t - P[U(b + FT_T0)])
             elif kind == _NOISE:
-                rd = rd + P[U(b + 4)] * noise[U(k), U(int(P[U(b + 5)]))]
+                rd = rd + P[U(b + FT_P1)] * noise[U(k), U(int(P[U(b + FT_P2)]))]
             elif kind == _DROPOUT:
                 rd = math.nan
             elif kind == _SAT:
-                lim = P[U(b + 4)]
+                lim = P[U(b + FT_P1)]
                 raw = rd + hth
                 if raw > lim:
                     raw = lim
@@ -187,33 +187,36 @@ def process(t, dt, X, P, I, W):
     o_par, w_fd, x_par = I[U(OFF_P + P_PAR)], I[U(OFF_W + W_FD)], I[U(OFF_X + X_PAR)]
     npr = par_size(p, m)
     KT = THR_POLES
+    t_kx, t_ku, t_j0, _, t_ks, _ = thr_offsets(q)
+    d_fl, d_on, d_ft, d_ftc, d_ini, _ = dstate_offsets(q)
+    _, _, _, p_age, _ = xpar_offsets(q)
     for i in range(q):
         dyn = 0.0                            # the model-error part, >= 0 (its discretisation may dip below)
         for k in range(KT):
-            dyn += P[U(o_thr + 4 * KT + i * KT + k)] * X[U(x_w + k)]
+            dyn += P[U(o_thr + t_kx + i * KT + k)] * X[U(x_w + WTHR_X + k)]
         for k in range(KT):
-            dyn += P[U(o_thr + 4 * KT + q * KT + i * KT + k)] * X[U(x_w + KT + k)]
+            dyn += P[U(o_thr + t_ku + i * KT + k)] * X[U(x_w + WTHR_U + k)]
         for k in range(KT):
-            dyn += P[U(o_thr + 5 * KT + 2 * q * KT + q + i * KT + k)] * X[U(x_w + 2 * KT + k)]
-        J = P[U(o_thr + 4 * KT + 2 * q * KT + i)] + (dyn if dyn > 0.0 else 0.0)
+            dyn += P[U(o_thr + t_ks + i * KT + k)] * X[U(x_w + WTHR_S + k)]
+        J = P[U(o_thr + t_j0 + i)] + (dyn if dyn > 0.0 else 0.0)
         if P[U(o_par + i * npr + PAR_ON)] > 0.5:
             J = P[U(o_par + i * npr + npr - 1)]
         J *= P[U(o_op + OP_JSCALE)]              # the calibrated scale (theory §4.14)
         W[U(w_jt + i)] = J
-        if X[U(x_ds + i)] > 0.5 or not observe:
+        if X[U(x_ds + d_fl + i)] > 0.5 or not observe:
             continue
         if W[U(w_inv + I[U(oS + i)])] > 0.5:
-            X[U(x_ds + i)] = 1.0
-            X[U(x_ds + 2 * q + i)] = t
+            X[U(x_ds + d_fl + i)] = 1.0
+            X[U(x_ds + d_ft + i)] = t
         elif abs(W[U(w_fd + i)]) > J and (P[U(o_par + i * npr + PAR_ON)] < 0.5 or
-                                          X[U(x_par + 3 * q + i)] >= P[U(o_par + i * npr + PAR_WARM)]):
-            if X[U(x_ds + q + i)] < 0.0:
-                X[U(x_ds + q + i)] = t
-            if t - X[U(x_ds + q + i)] >= T_d - 1e-9 * dt:
-                X[U(x_ds + i)] = 1.0
-                X[U(x_ds + 2 * q + i)] = t
+                                          X[U(x_par + p_age + i)] >= P[U(o_par + i * npr + PAR_WARM)]):
+            if X[U(x_ds + d_on + i)] < 0.0:
+                X[U(x_ds + d_on + i)] = t
+            if t - X[U(x_ds + d_on + i)] >= T_d - 1e-9 * dt:
+                X[U(x_ds + d_fl + i)] = 1.0
+                X[U(x_ds + d_ft + i)] = t
         else:
-            X[U(x_ds + q + i)] = -1.0
+            X[U(x_ds + d_on + i)] = -1.0
     # --- controller (§5) ---------------------------------------------------------------------
     if P[U(o_cp + CP_ON)] < 0.5:
         for j in range(m):                   # open loop: the signal table is the input itself
@@ -223,12 +226,12 @@ def process(t, dt, X, P, I, W):
         input_norm(I, W)
         return
     after = P[U(o_cp + CP_FTC)] > 0.5 and t >= P[U(o_cp + CP_TR)]
-    changed = X[U(x_ds + 4 * q)] < 0.5
+    changed = X[U(x_ds + d_ini)] < 0.5
     for i in range(q):
-        ci = 1.0 if (after and X[U(x_ds + i)] > 0.5) else 0.0
-        if ci != X[U(x_ds + 3 * q + i)]:
+        ci = 1.0 if (after and X[U(x_ds + d_fl + i)] > 0.5) else 0.0
+        if ci != X[U(x_ds + d_ftc + i)]:
             changed = True
-        X[U(x_ds + 3 * q + i)] = ci
+        X[U(x_ds + d_ftc + i)] = ci
     # corrected measurement x_c = C^-1 (y - H theta - sum_{corrected i} e_S(i) f_hat_i)   (§5.1),
     # or the observer's estimate x_c = x_hat (the first n entries of xh, before this step's update)
     thknown = P[U(o_cp + CP_THKNOWN)] > 0.5
@@ -239,7 +242,7 @@ def process(t, dt, X, P, I, W):
                 v -= P[U(o_h + i * d + j)] * W[U(w_th + j)]
         W[U(w_ym + i)] = v
     for i in range(q):
-        if X[U(x_ds + 3 * q + i)] > 0.5:
+        if X[U(x_ds + d_ftc + i)] > 0.5:
             W[U(w_ym + I[U(oS + i)])] -= W[U(w_fh + i)]
     xhat = P[U(o_cp + CP_XHAT)] > 0.5        # x_c = x_hat, the observer's plant-state estimate (§5.8)
     for i in range(n):
@@ -261,7 +264,7 @@ def process(t, dt, X, P, I, W):
                 v += P[U(o_ss + j * n + i)] * W[U(w_et + i)]
             X[U(x_off + j)] = v
             X[U(x_int + j)] = 0.0
-        X[U(x_ds + 4 * q)] = 1.0
+        X[U(x_ds + d_ini)] = 1.0
     snorm = 0.0
     for j in range(m):
         v = -X[U(x_off + j)] - X[U(x_int + j)]
@@ -306,6 +309,7 @@ def parity(X, P, I, W, observe):
     x_par, w_fd, w_fh = I[U(OFF_X + X_PAR)], I[U(OFF_W + W_FD)], I[U(OFF_W + W_FH)]
     w_y, w_u, w_th = I[U(OFF_W + W_Y)], I[U(OFF_W + W_U)], I[U(OFF_W + W_TH)]
     npr = par_size(p, m)
+    s_g, s_v1, s_v2, s_age, s_yp = xpar_offsets(q)
     known = int(P[U(o_op + OP_THMODE)]) != 2
     anyp = False
     for i in range(q):
@@ -313,10 +317,10 @@ def parity(X, P, I, W, observe):
         if P[U(b + PAR_ON)] < 0.5 or not observe:
             eps = P[U(b + PAR_EPS)]
             if eps > 0.0 and observe:        # the decision smoothing of theory §4.13
-                v1 = eps * X[U(x_par + q + i)] + (1.0 - eps) * W[U(w_fh + i)]
-                X[U(x_par + q + i)] = v1
-                X[U(x_par + 2 * q + i)] = eps * X[U(x_par + 2 * q + i)] + (1.0 - eps) * v1
-                W[U(w_fd + i)] = X[U(x_par + 2 * q + i)]
+                v1 = eps * X[U(x_par + s_v1 + i)] + (1.0 - eps) * W[U(w_fh + i)]
+                X[U(x_par + s_v1 + i)] = v1
+                X[U(x_par + s_v2 + i)] = eps * X[U(x_par + s_v2 + i)] + (1.0 - eps) * v1
+                W[U(w_fd + i)] = X[U(x_par + s_v2 + i)]
             else:
                 W[U(w_fd + i)] = W[U(w_fh + i)]
             continue
@@ -332,7 +336,7 @@ def parity(X, P, I, W, observe):
             if known:
                 for jj in range(d):
                     yj -= P[U(o_h + j * d + jj)] * W[U(w_th + jj)]
-            yp = X[U(x_par + 4 * q + j)]
+            yp = X[U(x_par + s_yp + j)]
             if math.isnan(yj) or math.isnan(yp):
                 ok = False
             e += f0 * yj
@@ -341,22 +345,22 @@ def parity(X, P, I, W, observe):
             e += P[U(b + PAR_F0 + 2 * p + j)] * W[U(w_u + j)]
         if ok:
             eps = P[U(b + PAR_EPS)]
-            g = P[U(b + PAR_LAM)] * X[U(x_par + i)] + P[U(b + PAR_GAIN)] * e
-            v1 = eps * X[U(x_par + q + i)] + (1.0 - eps) * g
-            X[U(x_par + i)] = g
-            X[U(x_par + q + i)] = v1
-            X[U(x_par + 2 * q + i)] = eps * X[U(x_par + 2 * q + i)] + (1.0 - eps) * v1
-            X[U(x_par + 3 * q + i)] += 1.0
+            g = P[U(b + PAR_LAM)] * X[U(x_par + s_g + i)] + P[U(b + PAR_GAIN)] * e
+            v1 = eps * X[U(x_par + s_v1 + i)] + (1.0 - eps) * g
+            X[U(x_par + s_g + i)] = g
+            X[U(x_par + s_v1 + i)] = v1
+            X[U(x_par + s_v2 + i)] = eps * X[U(x_par + s_v2 + i)] + (1.0 - eps) * v1
+            X[U(x_par + s_age + i)] += 1.0
         else:
-            X[U(x_par + 3 * q + i)] = 0.0
-        W[U(w_fd + i)] = X[U(x_par + 2 * q + i)]
+            X[U(x_par + s_age + i)] = 0.0
+        W[U(w_fd + i)] = X[U(x_par + s_v2 + i)]
     if anyp:
         for j in range(p):
             yj = W[U(w_y + j)]
             if known:
                 for jj in range(d):
                     yj -= P[U(o_h + j * d + jj)] * W[U(w_th + jj)]
-            X[U(x_par + 4 * q + j)] = yj
+            X[U(x_par + s_yp + j)] = yj
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -405,26 +409,26 @@ def advance_algorithm(dt, X, P, I, W):
     # adaptive-threshold filters (§4.8): w' = -a w + b, b = bound of ||x|| or ||u||, exact for a held b
     o_thr, x_w = I[U(OFF_P + P_THR)], I[U(OFF_X + X_WTHR)]
     KT = THR_POLES
-    if P[U(o_thr + KT)] != 0.0:              # gd of the first filter: 0 for a fixed threshold
+    if P[U(o_thr + THR_GD)] != 0.0:          # gd of the first filter: 0 for a fixed threshold
         bxh = 0.0
         for i in range(n):
             bxh += X[U(x_xh + i)] * X[U(x_xh + i)]
         bxh = math.sqrt(bxh)
         bx = bxh
-        o_hs = o_thr + 4 * KT + 2 * q * KT + q
+        o_hs = o_thr + thr_offsets(q)[3]
         for k in range(KT):                  # + the bound of the estimation error ||x - x_hat||
-            bx += P[U(o_thr + 2 * KT + k)] * X[U(x_w + k)]
+            bx += P[U(o_thr + THR_HX + k)] * X[U(x_w + WTHR_X + k)]
         for k in range(KT):
-            bx += P[U(o_thr + 3 * KT + k)] * X[U(x_w + KT + k)]
+            bx += P[U(o_thr + THR_HU + k)] * X[U(x_w + WTHR_U + k)]
         for k in range(KT):
-            bx += P[U(o_hs + k)] * X[U(x_w + 2 * KT + k)]
+            bx += P[U(o_hs + k)] * X[U(x_w + WTHR_S + k)]
         bu = W[U(I[U(OFF_W + W_UNORM)])]
         for k in range(KT):
-            ed = P[U(o_thr + k)]
-            gd = P[U(o_thr + KT + k)]
-            X[U(x_w + k)] = ed * X[U(x_w + k)] + gd * bx
-            X[U(x_w + KT + k)] = ed * X[U(x_w + KT + k)] + gd * bu
-            X[U(x_w + 2 * KT + k)] = ed * X[U(x_w + 2 * KT + k)] + gd * bxh
+            ed = P[U(o_thr + THR_ED + k)]
+            gd = P[U(o_thr + THR_GD + k)]
+            X[U(x_w + WTHR_X + k)] = ed * X[U(x_w + WTHR_X + k)] + gd * bx
+            X[U(x_w + WTHR_U + k)] = ed * X[U(x_w + WTHR_U + k)] + gd * bu
+            X[U(x_w + WTHR_S + k)] = ed * X[U(x_w + WTHR_S + k)] + gd * bxh
     # observer (§4.1): xh' = Ab xh + Bb u + [mode 0] Hb theta + L e_y + Fb nu, Ab etc. by blocks
     for i in range(n):
         v = 0.0
