@@ -314,3 +314,16 @@ def test_a_nominal_family_with_the_structured_error_keeps_its_plants_exact():
     assert obs.parity is not None and obs.parity.channels == (1, 2)
     none = campaign_from_dict({"runs": 2, "seed": 1, "dt": 1e-3, "plant": fam, "uncertainty": {"model": "none"}})
     assert len(D.uncertainty_set(none, key).plant_errors()) == len(pts)
+
+
+def test_auto_engine_is_the_lane_engine_unless_a_noisy_campaign_is_too_small_to_pay_its_compile():
+    """engine = "auto": the lane engine (equal to the scalar one to rounding, noise included:
+    test_campaign_engines) wherever its compile pays: noise-free, or from 1e8 simulated steps on."""
+    from forklift_ftc.campaign.loader import AUTO_SIMD_STEPS
+
+    noisy = {"seed": 1, "noise": {"sd": 0.001}, "controllers": ["ismc"], "horizon": 10.0, "dt": 1e-3}
+    per_run = 2 * 10.0 / 1e-3
+    assert campaign_from_dict({**noisy, "runs": 4}).engine == "scalar"
+    assert campaign_from_dict({**noisy, "runs": int(AUTO_SIMD_STEPS / per_run) + 1}).engine == "simd"
+    assert campaign_from_dict({**noisy, "runs": 4, "noise": {"sd": 0.0}}).engine == "simd"
+    assert campaign_from_dict({**noisy, "runs": 4, "engine": "simd"}).engine == "simd"

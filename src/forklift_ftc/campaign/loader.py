@@ -35,6 +35,10 @@ from .spec import (
 )
 
 ENGINES = ("auto", "simd", "scalar")
+#: simulated steps (runs x (controllers + baseline) x horizon / dt) from which "auto" picks the lane
+#: engine for a noisy campaign: at about 200 ns per scalar step that is 20 s, the lane kernels'
+#: compile time (the lane engine runs a noisy run in about half the scalar time, docs/campaigns.md)
+AUTO_SIMD_STEPS = 1e8
 THRESHOLD_MODES = ("calibrated", "adaptive", "fixed")
 TOP_KEYS = {"name", "description", "runs", "seed", "fault_free_share", "dt", "sample_time", "discretisation",
             "horizon", "T_r", "log_dt", "engine",
@@ -363,9 +367,13 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
     if engine not in ENGINES:
         raise ctx.err("engine", f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
     if engine == "auto":
+        # the lane engine equals the scalar one to rounding, noise included (flags exactly), and is
+        # faster per run; a noisy campaign too small to pay for its kernel compiles (about 25 s)
+        # stays on the scalar engine
         noisy = (bool(noise.sensors) and not (isinstance(noise.sd, Fixed) and not noise.sd.value > 0)) \
             or "noise" in ftype.outcomes()
-        engine = "scalar" if noisy else "simd"
+        steps = runs * (len(ctrls) + 1) * horizon / dt
+        engine = "scalar" if noisy and steps < AUTO_SIMD_STEPS else "simd"
     execution = ExecutionSpec(_number(et, "chunk_size", 50, ctx, "execution.chunk_size", low=1, integer=True),
                               _number(et, "max_log_mb", 512.0, ctx, "execution.max_log_mb", low=1.0))
     rpt = _table(d, "report", ctx)
