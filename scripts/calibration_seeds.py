@@ -35,7 +35,7 @@ def main(argv=None) -> int:
     from forklift_ftc.campaign import load_campaign_spec, wilson_interval
     from forklift_ftc.campaign.calibrate import calibration_seed, healthy_scores
     from forklift_ftc.campaign.draws import is_fault_free
-    from forklift_ftc.design.calibration import calibrate_threshold, far_law
+    from forklift_ftc.design.calibration import calibrate_threshold, conformal_rank, far_law
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("spec")
@@ -82,8 +82,7 @@ def main(argv=None) -> int:
         print(f"seed {s:3d}: q = {cal.scale:.4f}, test FAR {k}/{ts.size} = {k / ts.size:.4f} [{lo:.4f}, {hi:.4f}]"
               + (f", shifted FAR {row['shifted_far']:.4f}" if shifted is not None else "") + f" ({row['s']:.0f} s)")
     fars = np.array([r["far"] for r in rows])
-    law = far_law(c.runs, rows and calibrate_threshold(np.arange(1, c.runs + 1, dtype=float), alpha=c.alpha,
-                                                       mode=c.mode, delta=c.delta, unit_s=1.0).k)
+    law = far_law(c.runs, conformal_rank(c.runs, c.alpha, mode=c.mode, delta=c.delta))
     above = int((fars > c.alpha).sum())
     wilson_above = int(sum(r["lo"] > c.alpha for r in rows))
     summary = {"spec": a.spec, "alpha": c.alpha, "mode": c.mode, "delta": c.delta, "n": c.runs, "seeds": a.seeds,

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ForkliftFTCError
+from .io.logs import FORMATS as LOG_FORMATS
 
 EXIT_USAGE = 2
 
@@ -156,7 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="signal map: read a field log of any format (CSV, Parquet, MF4, CAN asc/blf/candump/trc) "
                         "through it, resampled onto dt (forklift_ftc.io.signals); without it: the CSV layout above")
     g.add_argument("--dbc", type=Path, help="DBC that decodes a CAN log (default: the map's [log] dbc)")
-    g.add_argument("--format", choices=("csv", "parquet", "mf4", "asc", "blf", "candump", "trc"),
+    g.add_argument("--format", choices=tuple(LOG_FORMATS),
                    help="log format (default: from the file's suffix)")
     g.add_argument("--dt", type=_positive_float, help="observer step [s] the log is resampled onto "
                    "(default: the map's, else the median record interval)")
@@ -236,7 +237,7 @@ def _add_calibrate_parser(sub) -> None:
                     help="with --logs: the signal map the logs are read through (without it: CSV logs t, y_<sensor>, "
                          "u_<input>)")
     ca.add_argument("--dbc", type=Path, help="with --signals: DBC of CAN logs (default: the map's)")
-    ca.add_argument("--format", choices=("csv", "parquet", "mf4", "asc", "blf", "candump", "trc"),
+    ca.add_argument("--format", choices=tuple(LOG_FORMATS),
                     help="with --signals: log format (default: from the suffix)")
     ca.add_argument("--dt", type=_positive_float, help="with --signals: observer step [s] (as diagnose --dt)")
     ca.add_argument("--timeout", type=_positive_float, metavar="S", help="with --signals: dropout timeout [s]")

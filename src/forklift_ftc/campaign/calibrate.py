@@ -169,8 +169,9 @@ def calibrate_campaign(spec: CampaignSpec, *, threads: int | None = None, progre
                               f"{list(cal.sensors)}, the campaign decides with the adaptive threshold of "
                               f"{list(spec.monitored)}")
         return cal
-    from .progress import Progress
     import sys
+
+    from .progress import Progress
 
     bar = Progress(c.runs, enabled=progress, stream=sys.stderr if stream is None else stream,
                    label=f"calibration {spec.name}")
@@ -195,9 +196,6 @@ def calibrate_campaign(spec: CampaignSpec, *, threads: int | None = None, progre
     except (DesignError, ForkliftFTCError) as exc:
         raise ConfigError(f"{spec.source}: [calibration] {' '.join(str(exc).split())}"
                           + (f" ({msg})" if msg else "")) from None
-    if not math.isfinite(cal.scale):
-        raise ConfigError(f"{spec.source}: [calibration] the chosen score is infinite: more than the allowed share of "
-                          "healthy calibration runs diverged")
     return cal
 
 

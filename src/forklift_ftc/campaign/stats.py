@@ -333,7 +333,11 @@ def oracle_threshold(df, *, far_max: float = 0.01, confidence: float = 0.95) -> 
     if not len(ff) or not len(fy):
         return {}
     det = np.nan_to_num(fy["det_level"].to_numpy(dtype=float), nan=-np.inf)
-    pre = np.array([r.get(f"hl_{s}", np.nan) for r, s in zip(fy.to_dict("records"), fy["fault_sensor"])], dtype=float)
+    pre = np.full(len(fy), np.nan)                 # the faulty channel's level before its onset
+    for s in fy["fault_sensor"].unique():
+        if f"hl_{s}" in fy.columns:
+            sel = (fy["fault_sensor"] == s).to_numpy()
+            pre[sel] = fy.loc[sel, f"hl_{s}"].to_numpy(dtype=float)
     pre = np.nan_to_num(pre, nan=-np.inf)
     fs = np.sort(fa)
     n_ok = int(math.floor(far_max * fs.size + 1e-9))          # at most n_ok fault-free rows above J

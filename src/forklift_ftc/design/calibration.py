@@ -241,8 +241,9 @@ class ThresholdCalibration:
     def report(self) -> DesignReport:
         """The calibration as a design report (checks and quantities)."""
         s = np.asarray(self.scores, dtype=float)
-        checks = (Check("enough calibration units", self.k <= self.n, self.n,
-                        f">= the n that rank k needs for alpha = {self.alpha:g}", "§4.14"),)
+        # the chosen rank is the k-th score: the in-sample rate above it is (n - k) / n by construction
+        checks = (Check("scale is the rank-k calibration score", bool(np.sort(s)[self.k - 1] == self.scale)
+                        if s.size >= self.k else False, self.scale, f"s_({self.k}) of the {self.n} scores", "§4.14"),)
         q = {"scale q": self.scale, "alpha": self.alpha, "mode": self.mode, "n": self.n, "k": self.k,
              "unit": f"{self.unit} of {self.unit_s:g} s", "false-alarm probability": self.far,
              "score quantiles (50, 90, 99 %)": [float(np.quantile(s, x)) for x in (0.5, 0.9, 0.99)] if s.size else [],
