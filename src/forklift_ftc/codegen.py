@@ -1,0 +1,355 @@
+"""C code for a vehicle ECU from a design, and a Python wrapper that runs it (theory §6.3).
+
+``generate_c`` prints the run-time step of a design (observer, thresholds, decisions, ISMC: the
+numba kernel's ``theta_eval`` / ``process`` / ``advance_algorithm``, from their one definition in
+:mod:`forklift_ftc.runtime.step`) as a C99 project: ``ftc.h`` (the state and workspace structures,
+``ftc_init / ftc_step / ftc_reset``), ``ftc.c`` (the specialised step; the gains as ``const``
+data), ``main.c`` (streams a CSV log through the step) and a ``Makefile``.  :class:`CStep` builds
+the shared library and calls it through ctypes on the kernel's own flat arrays, so a scenario, a
+log or a campaign run can go through the C step.
+
+Everything here sits at the edge (files, a compiler): the printer itself is
+:mod:`forklift_ftc.runtime.print_c`.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import datetime
+import os
+import shutil
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import ArgumentTypeError, ParameterError
+from .realtime import RealtimeFTC
+from .runtime.print_c import CPrinter
+
+#: the compiler flags the generated Makefile and :func:`build` use
+CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2")
+
+
+class CompilerError(ParameterError):
+    """No C compiler, or the generated C did not compile."""
+
+
+@dataclass(frozen=True)
+class CProject:
+    """A generated C project.
+
+    Attributes
+    ----------
+    files : dict      file name -> text (ftc.h, ftc.c, main.c, Makefile)
+    real : str        "double" or "float"
+    dims : dict       n, m, p, q, d of the design
+    sensors, monitored, inputs : tuple of str
+    dt : float        sample time [s]
+    observer_only : bool   no controller: the input is read from the log (main.c) or given
+    """
+
+    files: dict
+    real: str
+    dims: dict
+    sensors: tuple
+    monitored: tuple
+    inputs: tuple
+    dt: float
+    observer_only: bool
+    layout: object = field(repr=False)
+
+    def write(self, out) -> Path:
+        """Write the files into directory ``out`` (created); return it."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        for name, text in self.files.items():
+            (out / name).write_text(text)
+        return out
+
+
+def generate_c(observer, controller=None, *, theta=None, reference=(), discretisation="zoh", real="double",
+               description="") -> CProject:
+    """The C99 project of a design's run-time step.
+
+    Parameters
+    ----------
+    observer : ObserverDesign      its ``dt`` [s] is the step's sample time
+    controller : ControllerDesign, optional   None: observer only (the input comes from the caller)
+    theta : Theta, optional        the known output disturbance model
+    reference : sequence of Step   the commanded reference r(t) (piecewise constant, as const data)
+    discretisation : {"zoh", "euler"}   the observer's model over a sample (as :class:`RealtimeFTC`)
+    real : {"double", "float"}     the scalar type of the build
+    description : str              what produced the design (printed in the files' comment header)
+
+    Returns
+    -------
+    CProject
+    """
+    rt = RealtimeFTC(observer, controller, theta=theta, reference=reference, discretisation=discretisation)
+    return generate_c_packed(rt._layout, rt._P, observer=observer, controller=controller, real=real,
+                             description=description, discretisation=discretisation)
+
+
+def generate_c_packed(layout, P, *, observer, controller=None, real="double", description="",
+                      discretisation="zoh") -> CProject:
+    """:func:`generate_c` from a run already packed for the kernel (``layout``, ``P`` (nP,), as
+    :func:`forklift_ftc.sim.simulate.pack_run` or :class:`RealtimeFTC` make them); the C reads the
+    observer's, the controller's and the reference's blocks of P, never the simulated truth."""
+    if real not in ("double", "float"):
+        raise ParameterError(f"real must be 'double' or 'float', got {real!r}")
+    if len(observer.monitored) == 0:
+        raise ParameterError("the design monitors no sensor: there is no step to print")
+    pr = CPrinter(layout, P, dt=observer.dt, rho0=observer.rho0, real=real)
+    plant = observer.plant
+    banner = _banner(observer, controller, real=real, description=description, discretisation=discretisation)
+    h, c = pr.sources(header_name="ftc.h", banner=banner)
+    sensors = tuple(plant.sensor_names)
+    inputs = tuple(getattr(plant, "input_names", None) or [f"u{j + 1}" for j in range(plant.n_inputs)])
+    monitored = tuple(observer.monitored_names)
+    files = {"ftc.h": h, "ftc.c": c,
+             "main.c": _main_c(sensors, monitored, inputs, observer_only=controller is None, real=real),
+             "Makefile": _makefile()}
+    return CProject(files, real, dict(layout.dims), sensors, monitored, inputs, float(observer.dt),
+                    controller is None, layout)
+
+
+def _banner(observer, controller, *, real, description, discretisation):
+    plant = observer.plant
+    lines = [f"   forklift-ftc {__version__}, generated {datetime.date.today().isoformat()}",
+             f"   design: {description}" if description else "   design: (given objects)",
+             f"   sensors {list(plant.sensor_names)}, monitored {list(observer.monitored_names)}, dt = {observer.dt:g} s,"
+             f" {real} precision, plant model {discretisation}",
+             f"   observer: a_f = {observer.aug.a_f:g}, fhat_mode = {observer.fhat_mode}, T_d = {observer.T_d:g} s,"
+             f" threshold {'adaptive' if getattr(observer, 'threshold', None) is not None else 'fixed'}"
+             f"{', calibrated' if getattr(observer, 'calibration', None) is not None else ''}"
+             f"{', parity relations' if getattr(observer, 'parity', None) is not None else ''}",
+             ("   controller: " + (f"{controller.variant}, T_r = {controller.T_r:g} s, x_c from the "
+                                   f"{getattr(controller, 'state_source', 'measurement')}")
+              if controller is not None else "   controller: none (observer only; the input is given)"),
+             "   Do not edit: regenerate with `forklift-ftc codegen`."]
+    return "\n".join(lines)
+
+
+def _main_c(sensors, monitored, inputs, *, observer_only, real):
+    p, m, q = len(sensors), len(inputs), len(monitored)
+    cols_in = ["t"] + list(sensors) + (list(inputs) if observer_only else [])
+    cols_out = (["t"] + [f"u_{u}" for u in inputs] + [f"fhat_{s}" for s in monitored] + [f"J_{s}" for s in monitored]
+                + [f"flag_{s}" for s in monitored])
+    fmt = "%.17g" if real == "double" else "%.9g"
+    lines = [
+        "/* main.c: streams a CSV log through the step (stdin -> stdout). Printed by forklift_ftc.codegen.",
+        f"   input  columns: {','.join(cols_in)}   (a header line first; an empty field or nan = dropout)",
+        f"   output columns: {','.join(cols_out)} */",
+        "#include <math.h>", "#include <stdio.h>", "#include <stdlib.h>", "#include <string.h>", '#include "ftc.h"', "",
+        f"#define N_IN {len(cols_in)}", "",
+        "static int parse(char *line, double v[N_IN]) {",
+        "    int k = 0;", "    char *s = line;",
+        "    while (k < N_IN) {",
+        "        char *end;", "        double d = strtod(s, &end);",
+        "        if (end == s) {", "            d = NAN;", "        }",
+        "        v[k++] = d;",
+        "        s = strchr(end, ',');",
+        "        if (s == NULL) {", "            break;", "        }",
+        "        ++s;", "    }",
+        "    return k;", "}", "",
+        "int main(void) {",
+        "    static ftc_state_t x;", "    static ftc_work_t w;",
+        "    char line[8192];", "    double v[N_IN];", "    ftc_real y[FTC_P];", "    long row = 0;", "    int i;",
+        "    ftc_init(&x, &w);",
+        "    if (fgets(line, sizeof line, stdin) == NULL) {", "        return 1;", "    }",
+        f'    printf("{",".join(cols_out)}\\n");',
+        "    while (fgets(line, sizeof line, stdin) != NULL) {",
+        "        ++row;",
+        "        if (parse(line, v) != N_IN) {",
+        '            fprintf(stderr, "row %ld: expected %d columns\\n", row, N_IN);', "            return 2;", "        }",
+        "        for (i = 0; i < FTC_P; ++i) {", "            y[i] = (ftc_real)v[1 + i];", "        }",
+    ]
+    if observer_only:
+        lines += [
+            "        for (i = 0; i < FTC_P; ++i) {", "            w.y[i] = y[i];", "        }",
+            "        ftc_process(&x, &w, (ftc_real)v[0]);",
+            "        {", "            double un = 0.0;",
+            "            for (i = 0; i < FTC_M; ++i) {",
+            f"                w.u[i] = (ftc_real)v[1 + FTC_P + i];", "                un += v[1 + FTC_P + i] * v[1 + FTC_P + i];",
+            "            }", "            w.unorm[0] = (ftc_real)sqrt(un);", "        }",
+            "        ftc_advance(&x, &w);",
+        ]
+    else:
+        lines += ["        ftc_step(&x, &w, y, (ftc_real)v[0]);"]
+    lines += [
+        f'        printf("{fmt}", v[0]);',
+        f'        for (i = 0; i < FTC_M; ++i) printf(",{fmt}", (double)w.u[i]);',
+        f'        for (i = 0; i < FTC_Q; ++i) printf(",{fmt}", (double)w.fd[i]);',
+        f'        for (i = 0; i < FTC_Q; ++i) printf(",{fmt}", (double)w.Jt[i]);',
+        '        for (i = 0; i < FTC_Q; ++i) printf(",%d", x.flag[i] > 0.5);',
+        '        printf("\\n");',
+        "    }", "    return 0;", "}", ""]
+    del p, m, q
+    return "\n".join(lines)
+
+
+def _makefile():
+    flags = " ".join(CFLAGS)
+    return "\n".join([
+        "# Makefile printed by forklift_ftc.codegen: `make` builds ftc_main and libftc.so; `make stack` the stack use",
+        "CC ?= cc", f"CFLAGS ?= {flags}", "", ".PHONY: all stack clean", "", "all: ftc_main libftc.so", "",
+        "ftc_main: main.c ftc.c ftc.h", "\t$(CC) $(CFLAGS) -o $@ main.c ftc.c -lm", "",
+        "libftc.so: ftc.c ftc.h", "\t$(CC) $(CFLAGS) -fPIC -shared -o $@ ftc.c -lm", "",
+        "stack: ftc.c ftc.h", "\t$(CC) $(CFLAGS) -fstack-usage -c -o ftc.o ftc.c && cat ftc.su", "",
+        "clean:", "\trm -f ftc_main libftc.so ftc.o ftc.su", ""])
+
+
+def find_compiler() -> str:
+    """The C compiler: ``$CC``, else cc, gcc or clang on the PATH."""
+    for cc in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if cc and shutil.which(cc):
+            return cc
+    raise CompilerError("no C compiler found: set CC or install cc/gcc/clang")
+
+
+def build(project_dir, *, cc=None, target="libftc.so", extra_flags=()) -> Path:
+    """Compile the project in ``project_dir`` (as its Makefile does) into ``target`` (a shared
+    library ``libftc.so`` or the program ``ftc_main``); return its path.
+
+    Raises
+    ------
+    CompilerError   no compiler, or the compiler's message where the code does not compile
+    """
+    d = Path(project_dir)
+    cc = cc or find_compiler()
+    if target == "libftc.so":
+        cmd = [cc, *CFLAGS, *extra_flags, "-fPIC", "-shared", "-o", target, "ftc.c", "-lm"]
+    elif target == "ftc_main":
+        cmd = [cc, *CFLAGS, *extra_flags, "-o", target, "main.c", "ftc.c", "-lm"]
+    else:
+        raise ParameterError(f"target must be 'libftc.so' or 'ftc_main', got {target!r}")
+    r = subprocess.run(cmd, cwd=d, capture_output=True, text=True)
+    if r.returncode != 0:
+        first = (r.stderr.strip().splitlines() or ["(no message)"])[0]
+        raise CompilerError(f"{' '.join(cmd)} failed in {d}: {first}")
+    return d / target
+
+
+class CStep:
+    """The generated C step, loaded through ctypes.
+
+    Parameters
+    ----------
+    project : CProject
+    directory : path   where the project is written and built
+
+    The C structures are the kernel's flat X and W arrays (float64 for a double build, float32 for
+    a single one): :attr:`X`, :attr:`W` are those arrays, and the named views ``u``, ``f_hat``
+    (the estimates the flags test), ``J``, ``flags`` are views into them.
+    """
+
+    def __init__(self, project: CProject, directory):
+        if not isinstance(project, CProject):
+            raise ArgumentTypeError(f"project must be a CProject, got {type(project).__name__}")
+        self.project = project
+        d = project.write(directory)
+        self.path = build(d)
+        self._lib = ctypes.CDLL(str(self.path.resolve()))
+        dtype = np.float64 if project.real == "double" else np.float32
+        creal = ctypes.c_double if project.real == "double" else ctypes.c_float
+        lay = project.layout
+        self.dtype = dtype
+        self.X = np.zeros(lay.nX, dtype=dtype)
+        self.W = np.zeros(lay.nW, dtype=dtype)
+        self._y = np.zeros(lay.dims["p"], dtype=dtype)
+        vp = ctypes.c_void_p
+        for name, args in (("ftc_init", [vp, vp]), ("ftc_reset", [vp, vp]), ("ftc_step", [vp, vp, vp, creal]),
+                           ("ftc_process", [vp, vp, creal]), ("ftc_advance", [vp, vp])):
+            f = getattr(self._lib, name)
+            f.argtypes = args
+            f.restype = None
+        self._px = self.X.ctypes.data
+        self._pw = self.W.ctypes.data
+        self._py = self._y.ctypes.data
+        self.reset()
+        self.u = self.W[lay.W_slices["u"]]
+        self.f_hat = self.W[lay.W_slices["fd"]]
+        self.J = self.W[lay.W_slices["Jt"]]
+        self.flags = lay.view(self.X, "dstate", "flag")
+
+    def reset(self):
+        """``ftc_init``: the initial state, a zero workspace."""
+        self._lib.ftc_init(self._px, self._pw)
+
+    def step(self, y, t: float) -> np.ndarray:
+        """``ftc_step`` on sample ``y`` (p,) at time ``t`` [s]; returns the command ``u`` (a view)."""
+        self._y[:] = y
+        self._lib.ftc_step(self._px, self._pw, self._py, t)
+        return self.u
+
+    def process(self, t: float):
+        """``ftc_process`` on the reading already in W["y"] (the first half of a step)."""
+        self._lib.ftc_process(self._px, self._pw, t)
+
+    def advance(self):
+        """``ftc_advance`` (the second half of a step)."""
+        self._lib.ftc_advance(self._px, self._pw)
+
+    def _check(self, X, W):
+        if self.project.real != "double" or X.dtype != np.float64 or W.dtype != np.float64:
+            raise ArgumentTypeError("the kernel's arrays run through a double build only (float64 X, W)")
+        if X.shape != self.X.shape or W.shape != self.W.shape or not (X.flags.c_contiguous and W.flags.c_contiguous):
+            raise ArgumentTypeError(f"X, W must be contiguous of shapes {self.X.shape}, {self.W.shape}, got "
+                                    f"{X.shape}, {W.shape}")
+
+    def process_arrays(self, X: np.ndarray, W: np.ndarray, t: float):
+        """``ftc_process`` in place on the kernel's own flat arrays ``X`` (nX,) and ``W`` (nW,)
+        (the reading in W["y"], theta in W["theta"])."""
+        self._check(X, W)
+        self._lib.ftc_process(X.ctypes.data, W.ctypes.data, t)
+
+    def advance_arrays(self, X: np.ndarray, W: np.ndarray):
+        """``ftc_advance`` in place on the kernel's own flat arrays."""
+        self._check(X, W)
+        self._lib.ftc_advance(X.ctypes.data, W.ctypes.data)
+
+
+def simulate_c(scenario, directory, *, observer=None, controller=None):
+    """Run a scenario closed loop with the generated C step (double) in place of the kernel's
+    ``process`` / ``advance_algorithm``; the simulated truth (faults, measurement, plant) and the
+    record are the kernel's own.  Returns the :class:`~forklift_ftc.sim.simulate.SimResult`, as
+    :func:`forklift_ftc.simulate` does (every step recorded), and the :class:`CStep`.
+
+    A Python loop over the steps (about 10 us per step): for checks, not for campaigns.
+    """
+    from .runtime import kernel as K
+    from .sim.simulate import (SimState, initial_state_vector, noise_block, pack_run, record_columns,
+                               resolve_designs, result_from_record)
+
+    observer, controller = resolve_designs(scenario, observer, controller)
+    spec = pack_run(scenario, observer, controller)
+    lay = spec.layout
+    cs = CStep(generate_c_packed(lay, spec.P, observer=observer, controller=controller,
+                                 discretisation=scenario.discretisation), directory)
+    dims = tuple(lay.dims[k] for k in ("n", "m", "p", "q"))
+    k1 = scenario.n_steps
+    X = initial_state_vector(lay, observer.rho0)
+    W = np.zeros(lay.nW)
+    P, I = spec.P, lay.I
+    noise = noise_block(spec.noise_faults, 0, k1, lay.dims["nn"])
+    rec = np.full((k1, record_columns(*dims)["_width"]), np.nan)
+    dt = scenario.dt
+    status = K.STATUS_OK
+    k = 0
+    while k < k1:
+        t = k * dt
+        K.theta_eval(t, P, I, W)
+        K.measure(k, t, X, P, I, W, noise)
+        cs.process_arrays(X, W, t)
+        K._fault_equivalent(I, W)
+        K.record(rec, k, t, X, I, W)
+        cs.advance_arrays(X, W)
+        status = K.advance_plant(dt, X, P, I, W)
+        k += 1
+        if status != K.STATUS_OK:
+            break
+    final = SimState(k, X, dims)
+    return result_from_record(scenario, observer, controller, rec[:k], final, 1, status, lay), cs

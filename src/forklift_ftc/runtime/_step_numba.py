@@ -1,0 +1,398 @@
+"""The step of theory §6 as numba functions: PRINTED by runtime/print_numba.py from the definition in
+runtime/step.py. Do not edit: change step.py and run `python -m forklift_ftc.runtime.print_numba --write`."""
+# flake8: noqa
+import math
+
+from numba import njit
+
+from .schema import (CP_FTC, CP_KAPF, CP_KF, CP_KTH, CP_ON, CP_SIG0, CP_TAU, CP_THKNOWN, CP_TR, CP_USESW, CP_XHAT, OFF_P, OFF_S, OFF_W, OFF_X, OP_AF, OP_DELTA, OP_EPSL, OP_ETA, OP_FHMODE, OP_JSCALE, OP_LAM, OP_OBS, OP_RHOMAX, OP_RHOMIN, OP_TD, OP_THMODE, dstate_offsets, par_size, thr_offsets, xpar_offsets)
+
+U = __import__('numpy').uint64
+FASTMATH = {"reassoc", "contract", "nsz"}   # no nnan/ninf: NaN marks dropouts and divergence
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def theta_eval(t, P, I, W):
+    """theta_j(t) = bias + amplitude sin(omega t + phase) into W[theta] (printed from runtime/step.py)."""
+    n, m, p, q, d, ns = I[0], I[1], I[2], I[3], I[4], I[6]
+    wo_theta = I[U(OFF_W + 12)]
+    po_th = I[U(OFF_P + 4)]
+    for j in range(d):
+        W[U(wo_theta + j)] = P[U(po_th + j * 4)] + P[U(po_th + 1 + j * 4)] * math.sin(P[U(po_th + 2 + j * 4)] * t + P[U(po_th + 3 + j * 4)])
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def process(t, dt, X, P, I, W):
+    """The algorithm at time t from the raw reading W[y] (and W[theta]) (printed from runtime/step.py)."""
+    n, m, p, q, d, ns = I[0], I[1], I[2], I[3], I[4], I[6]
+    wo_y = I[U(OFF_W + 0)]
+    wo_invalid = I[U(OFF_W + 14)]
+    wo_y_used = I[U(OFF_W + 2)]
+    xo_yhold = I[U(OFF_X + 7)]
+    po_op = I[U(OFF_P + 10)]
+    wo_e_y = I[U(OFF_W + 3)]
+    xo_z = I[U(OFF_X + 1)]
+    xo_xh = I[U(OFF_X + 2)]
+    wo_s = I[U(OFF_W + 4)]
+    wo_nu = I[U(OFF_W + 5)]
+    wo_f_hat = I[U(OFF_W + 6)]
+    po_Dt = I[U(OFF_P + 8)]
+    po_Wf = I[U(OFF_P + 9)]
+    xo_rho = I[U(OFF_X + 3)]
+    po_H = I[U(OFF_P + 3)]
+    wo_theta = I[U(OFF_W + 12)]
+    po_par = I[U(OFF_P + 24)]
+    xo_par = I[U(OFF_X + 10)]
+    wo_fd = I[U(OFF_W + 20)]
+    wo_u = I[U(OFF_W + 9)]
+    po_thr = I[U(OFF_P + 23)]
+    xo_wthr = I[U(OFF_X + 9)]
+    wo_Jt = I[U(OFF_W + 18)]
+    xo_dstate = I[U(OFF_X + 8)]
+    po_cp = I[U(OFF_P + 20)]
+    po_sig = I[U(OFF_P + 21)]
+    wo_r = I[U(OFF_W + 10)]
+    wo_sigma = I[U(OFF_W + 11)]
+    wo_y_m = I[U(OFF_W + 13)]
+    po_Cinv = I[U(OFF_P + 19)]
+    wo_x_c = I[U(OFF_W + 7)]
+    wo_e_t = I[U(OFF_W + 8)]
+    xo_xs = I[U(OFF_X + 4)]
+    po_Ss = I[U(OFF_P + 16)]
+    xo_sig_off = I[U(OFF_X + 6)]
+    xo_integ = I[U(OFF_X + 5)]
+    po_K0 = I[U(OFF_P + 11)]
+    po_K = I[U(OFF_P + 12)]
+    po_N0 = I[U(OFF_P + 13)]
+    po_SsBi = I[U(OFF_P + 17)]
+    wo_unorm = I[U(OFF_W + 19)]
+    e0 = par_size(p, m)
+    e1 = xpar_offsets(q)[1]
+    e2 = xpar_offsets(q)[2]
+    e3 = xpar_offsets(q)[4]
+    e4 = xpar_offsets(q)[0]
+    e5 = xpar_offsets(q)[3]
+    e6 = thr_offsets(q)[0]
+    e7 = thr_offsets(q)[1]
+    e8 = thr_offsets(q)[4]
+    e9 = thr_offsets(q)[2]
+    e10 = dstate_offsets(q)[0]
+    e11 = dstate_offsets(q)[2]
+    e12 = dstate_offsets(q)[1]
+    e13 = dstate_offsets(q)[4]
+    e14 = dstate_offsets(q)[3]
+    # --- dropout hold (conditioning)
+    for i in range(p):
+        yi = W[U(wo_y + i)]
+        if math.isnan(yi):
+            W[U(wo_invalid + i)] = 1.0
+            W[U(wo_y_used + i)] = X[U(xo_yhold + i)]
+        else:
+            W[U(wo_invalid + i)] = 0.0
+            W[U(wo_y_used + i)] = yi
+            X[U(xo_yhold + i)] = yi
+    # --- observer outputs: e_y = z - Cb xh, s = Dt e_y, nu, f_hat = nu + Wf e_y (theory 4.1, 4.5)
+    delta_ = P[U(po_op + OP_DELTA)]
+    thmode = int(P[U(po_op + OP_THMODE)])
+    full = P[U(po_op + OP_FHMODE)] < 0.5
+    observe = P[U(po_op + OP_OBS)] > 0.5
+    for i in range(p):
+        W[U(wo_e_y + i)] = X[U(xo_z + i)] - X[U(xo_xh + (n + i))]
+    for i in range(q):
+        if not observe:
+            W[U(wo_s + i)] = 0.0
+            W[U(wo_nu + i)] = 0.0
+            W[U(wo_f_hat + i)] = 0.0
+        else:
+            si = 0.0
+            fi = 0.0
+            for j in range(p):
+                si = si + P[U(po_Dt + i * p + j)] * W[U(wo_e_y + j)]
+                fi = fi + P[U(po_Wf + i * p + j)] * W[U(wo_e_y + j)]
+            W[U(wo_s + i)] = si
+            nui = X[U(xo_rho + i)] * si / (abs(si) + delta_)
+            W[U(wo_nu + i)] = nui
+            fi = nui + fi if full else nui
+            if thmode == 1:
+                for j in range(d):
+                    fi = fi - P[U(po_H + I[U(OFF_S + i)] * d + j)] * W[U(wo_theta + j)]
+            W[U(wo_f_hat + i)] = fi
+    # --- exact parity relations (theory 4.12) and the decision smoothing (4.13)
+    known = int(P[U(po_op + OP_THMODE)]) != 2
+    anyp = False
+    for i in range(q):
+        if P[U(po_par + i * e0)] < 0.5 or not observe:
+            eps = P[U(po_par + 3 + i * e0)]
+            if eps > 0.0 and observe:
+                v1 = eps * X[U(xo_par + e1 + i)] + (1.0 - eps) * W[U(wo_f_hat + i)]
+                X[U(xo_par + e1 + i)] = v1
+                X[U(xo_par + e2 + i)] = eps * X[U(xo_par + e2 + i)] + (1.0 - eps) * v1
+                W[U(wo_fd + i)] = X[U(xo_par + e2 + i)]
+            else:
+                W[U(wo_fd + i)] = W[U(wo_f_hat + i)]
+        else:
+            anyp = True
+            ok = True
+            e = 0.0
+            for j in range(p):
+                if not (P[U(po_par + 5 + i * e0 + j)] == 0.0 and P[U(po_par + (5 + p) + i * e0 + j)] == 0.0):
+                    yj = W[U(wo_y + j)]
+                    if known:
+                        for jj in range(d):
+                            yj = yj - P[U(po_H + j * d + jj)] * W[U(wo_theta + jj)]
+                    yp = X[U(xo_par + e3 + j)]
+                    if math.isnan(yj) or math.isnan(yp):
+                        ok = False
+                    e = e + P[U(po_par + 5 + i * e0 + j)] * yj
+                    e = e + P[U(po_par + (5 + p) + i * e0 + j)] * yp
+            for j in range(m):
+                e = e + P[U(po_par + (5 + 2 * p) + i * e0 + j)] * W[U(wo_u + j)]
+            if ok:
+                eps = P[U(po_par + 3 + i * e0)]
+                g = P[U(po_par + 2 + i * e0)] * X[U(xo_par + e4 + i)] + P[U(po_par + 1 + i * e0)] * e
+                v1 = eps * X[U(xo_par + e1 + i)] + (1.0 - eps) * g
+                X[U(xo_par + e4 + i)] = g
+                X[U(xo_par + e1 + i)] = v1
+                X[U(xo_par + e2 + i)] = eps * X[U(xo_par + e2 + i)] + (1.0 - eps) * v1
+                X[U(xo_par + e5 + i)] = X[U(xo_par + e5 + i)] + 1.0
+            else:
+                X[U(xo_par + e5 + i)] = 0.0
+            W[U(wo_fd + i)] = X[U(xo_par + e2 + i)]
+    if anyp:
+        for j in range(p):
+            yj = W[U(wo_y + j)]
+            if known:
+                for jj in range(d):
+                    yj = yj - P[U(po_H + j * d + jj)] * W[U(wo_theta + jj)]
+            X[U(xo_par + e3 + j)] = yj
+    # --- detection and isolation, latched (theory 4.6), against J_i(t) (4.8) or h_i (4.12)
+    T_d_ = P[U(po_op + OP_TD)]
+    for i in range(q):
+        dyn = 0.0
+        for k in range(4):
+            dyn = dyn + P[U(po_thr + e6 + i * 4 + k)] * X[U(xo_wthr + k)]
+        for k in range(4):
+            dyn = dyn + P[U(po_thr + e7 + i * 4 + k)] * X[U(xo_wthr + 4 + k)]
+        for k in range(4):
+            dyn = dyn + P[U(po_thr + e8 + i * 4 + k)] * X[U(xo_wthr + 8 + k)]
+        J = P[U(po_thr + e9 + i)] + (dyn if dyn > 0.0 else 0.0)
+        if P[U(po_par + i * e0)] > 0.5:
+            J = P[U(po_par + (e0 - 1) + i * e0)]
+        J = J * P[U(po_op + OP_JSCALE)]
+        W[U(wo_Jt + i)] = J
+        if not (X[U(xo_dstate + e10 + i)] > 0.5 or not observe):
+            if W[U(wo_invalid + I[U(OFF_S + i)])] > 0.5:
+                X[U(xo_dstate + e10 + i)] = 1.0
+                X[U(xo_dstate + e11 + i)] = t
+            else:
+                if abs(W[U(wo_fd + i)]) > J and (P[U(po_par + i * e0)] < 0.5 or X[U(xo_par + e5 + i)] >= P[U(po_par + 4 + i * e0)]):
+                    if X[U(xo_dstate + e12 + i)] < 0.0:
+                        X[U(xo_dstate + e12 + i)] = t
+                    if t - X[U(xo_dstate + e12 + i)] >= T_d_ - 1e-09 * dt:
+                        X[U(xo_dstate + e10 + i)] = 1.0
+                        X[U(xo_dstate + e11 + i)] = t
+                else:
+                    X[U(xo_dstate + e12 + i)] = -1.0
+    # --- controller (theory 5)
+    if P[U(po_cp + CP_ON)] < 0.5:
+        for j in range(m):
+            v = 0.0
+            for rr in range(ns):
+                if int(P[U(po_sig + 2 + rr * 4)]) == j and (P[U(po_sig + rr * 4)] <= t and t < P[U(po_sig + 1 + rr * 4)]):
+                    v = v + P[U(po_sig + 3 + rr * 4)]
+            W[U(wo_u + j)] = v
+            W[U(wo_r + j)] = W[U(wo_u + j)]
+            W[U(wo_sigma + j)] = 0.0
+    else:
+        after = P[U(po_cp + CP_FTC)] > 0.5 and t >= P[U(po_cp + CP_TR)]
+        changed = X[U(xo_dstate + e13)] < 0.5
+        for i in range(q):
+            ci = 1.0 if after and X[U(xo_dstate + e10 + i)] > 0.5 else 0.0
+            if ci != X[U(xo_dstate + e14 + i)]:
+                changed = True
+            X[U(xo_dstate + e14 + i)] = ci
+        # --- x_c = C^-1 (y - H theta - sum over corrected i of e_S(i) f_hat_i) (5.1), or x_hat (5.8)
+        thknown = P[U(po_cp + CP_THKNOWN)] > 0.5
+        for i in range(p):
+            v = W[U(wo_y_used + i)]
+            if thknown:
+                for j in range(d):
+                    v = v - P[U(po_H + i * d + j)] * W[U(wo_theta + j)]
+            W[U(wo_y_m + i)] = v
+        for i in range(q):
+            if X[U(xo_dstate + e14 + i)] > 0.5:
+                W[U(wo_y_m + I[U(OFF_S + i)])] = W[U(wo_y_m + I[U(OFF_S + i)])] - W[U(wo_f_hat + i)]
+        xhat = P[U(po_cp + CP_XHAT)] > 0.5
+        for i in range(n):
+            if xhat:
+                v = X[U(xo_xh + i)]
+            else:
+                v = 0.0
+                for j in range(p):
+                    v = v + P[U(po_Cinv + i * p + j)] * W[U(wo_y_m + j)]
+            W[U(wo_x_c + i)] = v
+            W[U(wo_e_t + i)] = v - X[U(xo_xs + i)]
+        for j in range(m):
+            v = 0.0
+            for rr in range(ns):
+                if int(P[U(po_sig + 2 + rr * 4)]) == j and (P[U(po_sig + rr * 4)] <= t and t < P[U(po_sig + 1 + rr * 4)]):
+                    v = v + P[U(po_sig + 3 + rr * 4)]
+            W[U(wo_r + j)] = v
+        # --- bumpless re-initialisation when the corrected set changes: t0 := t, integral := 0 (5.3)
+        if changed:
+            for j in range(m):
+                v = 0.0
+                for i in range(n):
+                    v = v + P[U(po_Ss + j * n + i)] * W[U(wo_e_t + i)]
+                X[U(xo_sig_off + j)] = v
+                X[U(xo_integ + j)] = 0.0
+            X[U(xo_dstate + e13)] = 1.0
+        snorm = 0.0
+        for j in range(m):
+            v = -X[U(xo_sig_off + j)] - X[U(xo_integ + j)]
+            for i in range(n):
+                v = v + P[U(po_Ss + j * n + i)] * W[U(wo_e_t + i)]
+            W[U(wo_sigma + j)] = v
+            snorm = snorm + v * v
+        snorm = math.sqrt(snorm)
+        gain = P[U(po_cp + CP_TAU)] + P[U(po_cp + CP_KTH)]
+        if after:
+            fn = 0.0
+            for i in range(q):
+                fn = fn + W[U(wo_f_hat + i)] * W[U(wo_f_hat + i)]
+            gain = gain + (P[U(po_cp + CP_KF)] * math.sqrt(fn) + P[U(po_cp + CP_KAPF)])
+        use_sw = P[U(po_cp + CP_USESW)] > 0.5
+        den = snorm + P[U(po_cp + CP_SIG0)]
+        for j in range(m):
+            v = 0.0
+            for i in range(n):
+                v = v - (P[U(po_K0 + j * n + i)] * W[U(wo_x_c + i)] + P[U(po_K + j * n + i)] * W[U(wo_e_t + i)])
+            for jj in range(m):
+                v = v + P[U(po_N0 + j * m + jj)] * W[U(wo_r + jj)]
+            if use_sw and den > 0.0:
+                for jj in range(m):
+                    v = v - P[U(po_SsBi + j * m + jj)] * gain * W[U(wo_sigma + jj)] / den
+            W[U(wo_u + j)] = v
+    v = 0.0
+    for j in range(m):
+        v = v + W[U(wo_u + j)] * W[U(wo_u + j)]
+    W[U(wo_unorm)] = math.sqrt(v)
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def advance_algorithm(dt, X, P, I, W):
+    """Forward-Euler update of the algorithm's states (printed from runtime/step.py)."""
+    n, m, p, q, d, ns = I[0], I[1], I[2], I[3], I[4], I[6]
+    po_op = I[U(OFF_P + 10)]
+    po_cp = I[U(OFF_P + 20)]
+    po_SsAbk = I[U(OFF_P + 18)]
+    wo_e_t = I[U(OFF_W + 8)]
+    xo_integ = I[U(OFF_X + 5)]
+    po_As = I[U(OFF_P + 14)]
+    xo_xs = I[U(OFF_X + 4)]
+    po_Bs = I[U(OFF_P + 15)]
+    wo_r = I[U(OFF_W + 10)]
+    wo_dxh = I[U(OFF_W + 15)]
+    po_thr = I[U(OFF_P + 23)]
+    xo_xh = I[U(OFF_X + 2)]
+    xo_wthr = I[U(OFF_X + 9)]
+    wo_unorm = I[U(OFF_W + 19)]
+    po_An = I[U(OFF_P + 5)]
+    po_Bn = I[U(OFF_P + 6)]
+    wo_u = I[U(OFF_W + 9)]
+    po_L = I[U(OFF_P + 7)]
+    wo_e_y = I[U(OFF_W + 3)]
+    po_C = I[U(OFF_P + 2)]
+    po_H = I[U(OFF_P + 3)]
+    wo_theta = I[U(OFF_W + 12)]
+    wo_nu = I[U(OFF_W + 5)]
+    wo_s = I[U(OFF_W + 4)]
+    xo_rho = I[U(OFF_X + 3)]
+    xo_z = I[U(OFF_X + 1)]
+    wo_y_used = I[U(OFF_W + 2)]
+    e0 = thr_offsets(q)[3]
+    a_f_ = P[U(po_op + OP_AF)]
+    thmode = int(P[U(po_op + OP_THMODE)])
+    if P[U(po_cp + CP_ON)] > 0.5:
+        # --- surface integral: integ' = Ss (A_s - B K) e_t; reference model: xs' = A_s xs + B_s r
+        for j in range(m):
+            v = 0.0
+            for i in range(n):
+                v = v + P[U(po_SsAbk + j * n + i)] * W[U(wo_e_t + i)]
+            X[U(xo_integ + j)] = X[U(xo_integ + j)] + dt * v
+        for i in range(n):
+            v = 0.0
+            for jj in range(n):
+                v = v + P[U(po_As + i * n + jj)] * X[U(xo_xs + jj)]
+            for j in range(m):
+                v = v + P[U(po_Bs + i * m + j)] * W[U(wo_r + j)]
+            W[U(wo_dxh + i)] = v
+        for i in range(n):
+            X[U(xo_xs + i)] = X[U(xo_xs + i)] + dt * W[U(wo_dxh + i)]
+    if P[U(po_op + OP_OBS)] >= 0.5:
+        # --- adaptive-threshold filters (theory 4.8): w' = -a w + b, exact for a held b
+        if P[U(po_thr + 4)] != 0.0:
+            bxh = 0.0
+            for i in range(n):
+                bxh = bxh + X[U(xo_xh + i)] * X[U(xo_xh + i)]
+            bxh = math.sqrt(bxh)
+            bx = bxh
+            for k in range(4):
+                bx = bx + P[U(po_thr + 8 + k)] * X[U(xo_wthr + k)]
+            for k in range(4):
+                bx = bx + P[U(po_thr + 12 + k)] * X[U(xo_wthr + 4 + k)]
+            for k in range(4):
+                bx = bx + P[U(po_thr + e0 + k)] * X[U(xo_wthr + 8 + k)]
+            bu = W[U(wo_unorm)]
+            for k in range(4):
+                ed = P[U(po_thr + k)]
+                gd = P[U(po_thr + 4 + k)]
+                X[U(xo_wthr + k)] = ed * X[U(xo_wthr + k)] + gd * bx
+                X[U(xo_wthr + 4 + k)] = ed * X[U(xo_wthr + 4 + k)] + gd * bu
+                X[U(xo_wthr + 8 + k)] = ed * X[U(xo_wthr + 8 + k)] + gd * bxh
+        # --- observer (theory 4.1): xh' = Ab xh + Bb u + [mode 0] Hb theta + L e_y + Fb nu
+        for i in range(n):
+            v = 0.0
+            for jj in range(n):
+                v = v + P[U(po_An + i * n + jj)] * X[U(xo_xh + jj)]
+            for j in range(m):
+                v = v + P[U(po_Bn + i * m + j)] * W[U(wo_u + j)]
+            for j in range(p):
+                v = v + P[U(po_L + i * p + j)] * W[U(wo_e_y + j)]
+            W[U(wo_dxh + i)] = v
+        for r in range(p):
+            v = -X[U(xo_xh + (n + r))]
+            for jj in range(n):
+                v = v + P[U(po_C + r * n + jj)] * X[U(xo_xh + jj)]
+            if thmode == 0:
+                for j in range(d):
+                    v = v + P[U(po_H + r * d + j)] * W[U(wo_theta + j)]
+            sl = I[U(OFF_S + q + r)]
+            if sl >= 0:
+                v = v + W[U(wo_nu + sl)]
+            v = v * a_f_
+            for j in range(p):
+                v = v + P[U(po_L + (n + r) * p + j)] * W[U(wo_e_y + j)]
+            W[U(wo_dxh + (n + r))] = v
+        for i in range(n + p):
+            X[U(xo_xh + i)] = X[U(xo_xh + i)] + dt * W[U(wo_dxh + i)]
+        # --- adaptive gains (theory 4.4): rho' = eta |s| tanh((|s| - lam)/eps_l), projected
+        lam_ = P[U(po_op + OP_LAM)]
+        eps_l_ = P[U(po_op + OP_EPSL)]
+        eta_ = P[U(po_op + OP_ETA)]
+        rmin_ = P[U(po_op + OP_RHOMIN)]
+        rmax_ = P[U(po_op + OP_RHOMAX)]
+        for i in range(q):
+            a = abs(W[U(wo_s + i)])
+            if eps_l_ > 0.0:
+                sw = math.tanh((a - lam_) / eps_l_)
+            else:
+                sw = 1.0 if a > lam_ else (-1.0) if a < lam_ else 0.0
+            ri = X[U(xo_rho + i)] + dt * eta_ * a * sw
+            X[U(xo_rho + i)] = rmin_ if ri < rmin_ else rmax_ if ri > rmax_ else ri
+        # --- software output filter (theory 3): z' = -a_f z + a_f y
+        for i in range(p):
+            X[U(xo_z + i)] = X[U(xo_z + i)] + dt * a_f_ * (W[U(wo_y_used + i)] - X[U(xo_z + i)])
+
+
+SOURCE_HASH = '53a0efb9defd0ed8'

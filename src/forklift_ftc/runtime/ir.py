@@ -1,0 +1,715 @@
+"""A small intermediate representation of the run-time step, and the pass that specialises it.
+
+The step of theory §6 is defined once (:mod:`.step`) as a program of this IR: statements
+(assignment, ``for`` over a dimension, ``if``/``else``) over scalar expressions that read and
+write named arrays.  Printers turn the program into source for a target:
+
+* :mod:`.print_numba`: numba loops over the run-time dimensions on the kernel's flat arrays
+  (one compiled kernel serves every design);
+* :mod:`.print_c`: C99 for one design, after :func:`specialise` has unrolled every loop, folded
+  every quantity that depends on the design only (dimensions, switches, structural zeros and
+  ones of the gains) and dropped the dead branches.
+
+Floating-point order: a sum is accumulated left to right in the order the program writes it
+(``v = 0; v = v + a0; v = v + a1 ...``); specialisation drops exact zero terms (``0 * x``,
+``x + 0``) and unit factors and never reorders, so a specialised program computes the same
+numbers as the generic one wherever no dropped term is infinite or NaN.
+
+Arrays live in one of five spaces: ``"P"`` (parameters, read-only), ``"I"`` (integer
+structure: the monitored indices and slots), ``"X"`` (the evolving state), ``"W"`` (the step's
+workspace and outputs) and ``"in"`` (arguments).  An array is a strided view of its block:
+``flat = block offset + sub + sum(index_k * stride_k)``.
+
+Nothing here knows the step, the paper or the forklift.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import dataclass, field
+
+
+#: the names of the array arguments (the spaces of :class:`Arr`)
+SPACES = ("X", "P", "I", "W")
+
+
+# ---- expressions --------------------------------------------------------------------------------
+class Expr:
+    """A scalar expression (float, int or bool)."""
+
+    __slots__ = ()
+
+    # arithmetic
+    def __add__(self, o):
+        return Bin("+", self, wrap(o))
+
+    def __radd__(self, o):
+        return Bin("+", wrap(o), self)
+
+    def __sub__(self, o):
+        return Bin("-", self, wrap(o))
+
+    def __rsub__(self, o):
+        return Bin("-", wrap(o), self)
+
+    def __mul__(self, o):
+        return Bin("*", self, wrap(o))
+
+    def __rmul__(self, o):
+        return Bin("*", wrap(o), self)
+
+    def __truediv__(self, o):
+        return Bin("/", self, wrap(o))
+
+    def __rtruediv__(self, o):
+        return Bin("/", wrap(o), self)
+
+    def __neg__(self):
+        return Neg(self)
+
+    # comparisons (== and != are the methods eq / ne: Expr objects stay hashable)
+    def __lt__(self, o):
+        return Cmp("<", self, wrap(o))
+
+    def __le__(self, o):
+        return Cmp("<=", self, wrap(o))
+
+    def __gt__(self, o):
+        return Cmp(">", self, wrap(o))
+
+    def __ge__(self, o):
+        return Cmp(">=", self, wrap(o))
+
+    def eq(self, o):
+        return Cmp("==", self, wrap(o))
+
+    def ne(self, o):
+        return Cmp("!=", self, wrap(o))
+
+    def __getitem__(self, idx):
+        raise TypeError("only arrays can be indexed")
+
+
+def wrap(v) -> Expr:
+    """A Python number as a constant; an Expr as it is."""
+    if isinstance(v, Expr):
+        return v
+    if isinstance(v, bool):
+        return Const(v)
+    if isinstance(v, (int, float)):
+        return Const(v)
+    raise TypeError(f"cannot use {type(v).__name__} in an IR expression")
+
+
+@dataclass(frozen=True, eq=False)
+class Const(Expr):
+    value: object
+
+
+@dataclass(frozen=True, eq=False)
+class Sym(Expr):
+    """A named scalar: ``kind`` "dim" (a dimension), "arg" (a function argument), "local" (a
+    variable of the function), "loop" (a loop index), "index" (an integer derived from the
+    dimensions, see :class:`Ext`)."""
+
+    name: str
+    kind: str
+    ctype: str = "double"
+
+
+@dataclass(frozen=True, eq=False)
+class Ext(Expr):
+    """An integer the printers spell as ``source`` (numba) and the specialiser computes as
+    ``fn(dims)`` (a dict of the dimensions)."""
+
+    source: str
+    fn: object
+
+
+@dataclass(frozen=True, eq=False)
+class Bin(Expr):
+    op: str
+    a: Expr
+    b: Expr
+
+
+@dataclass(frozen=True, eq=False)
+class Neg(Expr):
+    a: Expr
+
+
+@dataclass(frozen=True, eq=False)
+class Cmp(Expr):
+    op: str
+    a: Expr
+    b: Expr
+
+
+@dataclass(frozen=True, eq=False)
+class Logic(Expr):
+    """``and`` / ``or`` of two conditions (short-circuit), ``not`` of one (b is None)."""
+
+    op: str
+    a: Expr
+    b: Expr | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Call(Expr):
+    """A function of the target's maths library: abs, sqrt, tanh, sin, isnan, int."""
+
+    fn: str
+    args: tuple
+
+
+@dataclass(frozen=True, eq=False)
+class Select(Expr):
+    """``a if cond else b``."""
+
+    cond: Expr
+    a: Expr
+    b: Expr
+
+
+def land(a, b):
+    return Logic("and", wrap(a), wrap(b))
+
+
+def lor(a, b):
+    return Logic("or", wrap(a), wrap(b))
+
+
+def lnot(a):
+    return Logic("not", wrap(a))
+
+
+def fabs(a):
+    return Call("abs", (wrap(a),))
+
+
+def sqrt(a):
+    return Call("sqrt", (wrap(a),))
+
+
+def tanh(a):
+    return Call("tanh", (wrap(a),))
+
+
+def sin(a):
+    return Call("sin", (wrap(a),))
+
+
+def isnan(a):
+    return Call("isnan", (wrap(a),))
+
+
+def to_int(a):
+    return Call("int", (wrap(a),))
+
+
+def select(cond, a, b):
+    return Select(wrap(cond), wrap(a), wrap(b))
+
+
+NAN = Const(math.nan)
+
+
+@dataclass(frozen=True, eq=False)
+class Arr:
+    """A named strided view of block ``block`` of space ``space``.
+
+    ``shape`` and ``strides``: tuples of integer expressions (dimensions, constants, Ext);
+    ``sub``: the offset of the view in its block.  ``arr[i]`` / ``arr[i, j]`` is a :class:`Ref`.
+    """
+
+    name: str
+    space: str
+    block: str
+    shape: tuple
+    strides: tuple
+    sub: Expr = field(default_factory=lambda: Const(0))
+    ctype: str = "double"
+    doc: str = ""
+
+    def __getitem__(self, idx):
+        if not isinstance(idx, tuple):
+            idx = (idx,)
+        if len(idx) != len(self.shape):
+            raise TypeError(f"array {self.name} has {len(self.shape)} indices, got {len(idx)}")
+        return Ref(self, tuple(wrap(i) for i in idx))
+
+
+@dataclass(frozen=True, eq=False)
+class Ref(Expr):
+    arr: Arr
+    idx: tuple
+
+
+# ---- statements ---------------------------------------------------------------------------------
+@dataclass(eq=False)
+class Assign:
+    target: object          # Ref or Sym (local)
+    value: Expr
+
+
+@dataclass(eq=False)
+class For:
+    var: Sym
+    stop: Expr
+    body: list
+
+
+@dataclass(eq=False)
+class If:
+    cond: Expr
+    body: list
+    orelse: list
+
+
+@dataclass(eq=False)
+class Comment:
+    text: str
+
+
+@dataclass(eq=False)
+class Function:
+    """A function of the program: ``args`` (names of scalar arguments, in order), ``body``."""
+
+    name: str
+    args: tuple
+    body: list
+    doc: str = ""
+
+
+@dataclass(eq=False)
+class Program:
+    """The functions, the dimensions and the arrays they use."""
+
+    functions: dict
+    dims: tuple
+    arrays: dict
+
+    def function(self, name: str) -> Function:
+        return self.functions[name]
+
+
+class Builder:
+    """Writes a :class:`Program` with Python control flow as context managers::
+
+        b = Builder()
+        n, = b.dims("n")
+        with b.function("f", ("t",)):
+            v = b.local("v")
+            b.set(v, 0.0)
+            with b.loop("i", n) as i:
+                b.set(v, v + A[i] * x[i])
+    """
+
+    def __init__(self):
+        self._functions = {}
+        self._dims = []
+        self._arrays = {}
+        self._stack = None
+        self._last_if = None
+
+    # declarations
+    def dims(self, *names):
+        out = []
+        for nm in names:
+            s = Sym(nm, "dim", "int")
+            self._dims.append(s)
+            out.append(s)
+        return tuple(out)
+
+    def array(self, name, space, block, shape, strides=None, sub=0, *, ctype="double", doc=""):
+        shape = tuple(wrap(s) for s in shape)
+        if strides is None:                      # row-major
+            strides = []
+            acc = Const(1)
+            for s in reversed(shape):
+                strides.append(acc)
+                acc = s if (isinstance(acc, Const) and acc.value == 1) else Bin("*", acc, s)
+            strides = tuple(reversed(strides))
+        a = Arr(name, space, block, shape, tuple(wrap(s) for s in strides), wrap(sub), ctype, doc)
+        if name in self._arrays:
+            raise ValueError(f"array {name!r} declared twice")
+        self._arrays[name] = a
+        return a
+
+    def local(self, name, ctype="double"):
+        return Sym(name, "local", ctype)
+
+    def index(self, name, source, fn):
+        """An integer derived from the dimensions (see :class:`Ext`), bound to ``name``."""
+        return Ext(source if source else name, fn)
+
+    # structure
+    @contextlib.contextmanager
+    def function(self, name, args=(), doc=""):
+        body = []
+        self._stack = [body]
+        yield tuple(Sym(a, "arg") for a in args if a not in SPACES)
+        self._functions[name] = Function(name, tuple(args), body, doc)
+        self._stack = None
+
+    def _emit(self, stmt):
+        self._stack[-1].append(stmt)
+        self._last_if = stmt if isinstance(stmt, If) else None
+
+    def set(self, target, value):
+        if not isinstance(target, (Ref, Sym)):
+            raise TypeError("assign to an array element or a local")
+        self._emit(Assign(target, wrap(value)))
+
+    def comment(self, text):
+        self._emit(Comment(text))
+
+    @contextlib.contextmanager
+    def loop(self, var, stop):
+        v = Sym(var, "loop", "int")
+        body = []
+        self._stack.append(body)
+        yield v
+        self._stack.pop()
+        self._emit(For(v, wrap(stop), body))
+
+    @contextlib.contextmanager
+    def when(self, cond):
+        body = []
+        self._stack.append(body)
+        yield
+        self._stack.pop()
+        self._emit(If(wrap(cond), body, []))
+
+    @contextlib.contextmanager
+    def otherwise(self):
+        node = self._last_if
+        if node is None:
+            raise SyntaxError("otherwise() must follow when()")
+        body = []
+        self._stack.append(body)
+        yield
+        self._stack.pop()
+        node.orelse = body
+        self._last_if = None
+
+    def program(self) -> Program:
+        return Program(dict(self._functions), tuple(self._dims), dict(self._arrays))
+
+
+# ---- specialisation ------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class Elem(Expr):
+    """One element of an array after specialisation: ``arr`` at integer indices ``idx``, flat
+    position ``flat`` in its space; ``value`` its design-time value for P and I (None for X, W)."""
+
+    arr: Arr
+    idx: tuple
+    flat: int
+    value: object = None
+
+
+@dataclass
+class Unrolled:
+    """A specialised function: straight-line statements (Assign, If, Comment) over :class:`Elem`
+    and dynamic locals; ``locals`` the locals it assigns (name -> ctype)."""
+
+    name: str
+    args: tuple
+    body: list
+    locals: dict
+
+
+class _Dyn:
+    """Marker: a local whose value is only known at run time."""
+
+
+_DYN = _Dyn()
+
+
+def _is_num(v):
+    return isinstance(v, (bool, int, float)) and not isinstance(v, Expr)
+
+
+def _c(v):
+    return v if isinstance(v, Expr) else Const(v)
+
+
+class Specialiser:
+    """Unrolls and folds a :class:`Program` for one design.
+
+    Parameters
+    ----------
+    program : Program
+    dims : dict       the dimensions, name -> int
+    offsets : dict    (space, block) -> the block's offset in its space
+    values : dict     space -> the flat design-time array of the space ("P", "I"); reads of other
+                      spaces stay run-time reads
+    args : dict       arguments known at design time (name -> number); the others stay symbols
+    """
+
+    def __init__(self, program, *, dims, offsets, values, args=None):
+        self.program = program
+        self.dims = dict(dims)
+        self.offsets = offsets
+        self.values = values
+        self.args = dict(args or {})
+
+    # integer / static evaluation
+    def _int(self, e, env):
+        v = num(self._eval(e, env))
+        if v is None:
+            raise ValueError(f"index is not known at design time: {e}")
+        return int(v)
+
+    def _elem(self, ref, env):
+        a = ref.arr
+        idx = tuple(self._int(i, env) for i in ref.idx)
+        for k, (i, s) in enumerate(zip(idx, a.shape)):
+            ext = self._int(s, env)
+            if not 0 <= i < ext:
+                raise IndexError(f"{a.name}{list(idx)}: index {k} out of range {ext}")
+        flat = self.offsets[(a.space, a.block)] + self._int(a.sub, env)
+        for i, s in zip(idx, a.strides):
+            flat += i * self._int(s, env)
+        vals = self.values.get(a.space)
+        if vals is not None:
+            v = vals[flat]
+            v = int(v) if a.ctype == "int" else float(v)
+            return Elem(a, idx, flat, v)
+        return Elem(a, idx, flat, None)
+
+    def _eval(self, e, env):
+        """A number where ``e`` is a constant, else a folded Expr (Elem of P/I: design-time known,
+        see :func:`num`)."""
+        if isinstance(e, Const):
+            return e.value
+        if isinstance(e, Sym):
+            if e.kind in ("dim",):
+                return self.dims[e.name]
+            if e.kind == "arg":
+                return self.args.get(e.name, e)
+            if e.kind in ("loop",):
+                return env[e.name]
+            if e.kind == "local":
+                v = env.get(e.name, _DYN)
+                return e if v is _DYN else v
+            raise ValueError(f"unknown symbol kind {e.kind}")
+        if isinstance(e, Ext):
+            return int(e.fn(self.dims))
+        if isinstance(e, Ref):
+            return self._elem(e, env)
+        if isinstance(e, Bin):
+            a, b = self._eval(e.a, env), self._eval(e.b, env)
+            if _is_num(a) and _is_num(b):
+                return _binop(e.op, a, b)
+            return _fold_bin(e.op, a, b)
+        if isinstance(e, Neg):
+            a = self._eval(e.a, env)
+            return -a if _is_num(a) else Neg(_c(a))
+        if isinstance(e, Cmp):
+            a, b = self._eval(e.a, env), self._eval(e.b, env)
+            va, vb = num(a), num(b)
+            if va is not None and vb is not None:
+                return _cmp(e.op, va, vb)
+            return Cmp(e.op, _c(a), _c(b))
+        if isinstance(e, Logic):
+            a = self._eval(e.a, env)
+            va = num(a)
+            if e.op == "not":
+                return (not va) if va is not None else Logic("not", _c(a))
+            if va is not None:                   # short-circuit at design time
+                if e.op == "and" and not va:
+                    return False
+                if e.op == "or" and va:
+                    return True
+                b = self._eval(e.b, env)
+                vb = num(b)
+                return bool(vb) if vb is not None else b
+            b = self._eval(e.b, env)
+            vb = num(b)
+            if vb is not None:
+                if e.op == "and":
+                    return a if vb else False
+                return True if vb else a
+            return Logic(e.op, _c(a), _c(b))
+        if isinstance(e, Call):
+            args = [self._eval(x, env) for x in e.args]
+            if all(_is_num(x) for x in args) or (e.fn in ("int", "isnan") and all(num(x) is not None for x in args)):
+                return _call(e.fn, [num(x) for x in args])
+            return Call(e.fn, tuple(_c(x) for x in args))
+        if isinstance(e, Select):
+            c = self._eval(e.cond, env)
+            vc = num(c)
+            if vc is not None:
+                return self._eval(e.a if vc else e.b, env)
+            return Select(_c(c), _c(self._eval(e.a, env)), _c(self._eval(e.b, env)))
+        raise TypeError(f"cannot evaluate {type(e).__name__}")
+
+    def _static_space(self, space):
+        return space in self.values
+
+    # statements
+    def run(self, name) -> Unrolled:
+        fn = self.program.functions[name]
+        out = []
+        env = {}
+        locs = {}
+        self._stmts(fn.body, env, out, locs)
+        return Unrolled(fn.name, tuple(a for a in fn.args if a not in self.args), out, locs)
+
+    def _assigned(self, stmts, acc):
+        for s in stmts:
+            if isinstance(s, Assign) and isinstance(s.target, Sym):
+                acc[s.target.name] = s.target
+            elif isinstance(s, For):
+                self._assigned(s.body, acc)
+            elif isinstance(s, If):
+                self._assigned(s.body, acc)
+                self._assigned(s.orelse, acc)
+        return acc
+
+    def _materialise(self, sym, env, out, locs):
+        v = env.get(sym.name, _DYN)
+        if v is not _DYN:
+            out.append(Assign(sym, _c(v)))
+            locs[sym.name] = sym.ctype
+            env[sym.name] = _DYN
+
+    def _stmts(self, stmts, env, out, locs):
+        for s in stmts:
+            if isinstance(s, Comment):
+                out.append(s)
+            elif isinstance(s, Assign):
+                v = self._eval(s.value, env)
+                if isinstance(s.target, Sym):
+                    if num(v) is not None:
+                        env[s.target.name] = v
+                    else:
+                        env[s.target.name] = _DYN
+                        locs[s.target.name] = s.target.ctype
+                        if not (isinstance(v, Sym) and v.name == s.target.name):
+                            out.append(Assign(s.target, v))
+                else:
+                    el = self._elem(s.target, env)
+                    if self._static_space(el.arr.space):
+                        raise ValueError(f"the step writes the read-only array {el.arr.name}")
+                    out.append(Assign(el, _c(v)))
+            elif isinstance(s, For):
+                stop = self._int(s.stop, env)
+                for i in range(stop):
+                    env[s.var.name] = i
+                    self._stmts(s.body, env, out, locs)
+                env.pop(s.var.name, None)
+            elif isinstance(s, If):
+                c = self._eval(s.cond, env)
+                if num(c) is not None:
+                    self._stmts(s.body if num(c) else s.orelse, env, out, locs)
+                    continue
+                # locals assigned in a branch are run-time values after it
+                changed = self._assigned(s.body, {})
+                self._assigned(s.orelse, changed)
+                for sym in changed.values():
+                    self._materialise(sym, env, out, locs)
+                body, orelse = [], []
+                e1 = dict(env)
+                self._stmts(s.body, e1, body, locs)
+                e2 = dict(env)
+                self._stmts(s.orelse, e2, orelse, locs)
+                for e in (e1, e2):                     # a branch may have made a local static again
+                    for nm, sym in changed.items():
+                        if e.get(nm, _DYN) is not _DYN:   # known again at the branch's end
+                            (body if e is e1 else orelse).append(Assign(sym, _c(e[nm])))
+                            locs[nm] = sym.ctype
+                for nm in changed:
+                    env[nm] = _DYN
+                if body or orelse:
+                    if not body:
+                        out.append(If(Logic("not", c), orelse, []))
+                    else:
+                        out.append(If(c, body, orelse))
+            else:
+                raise TypeError(f"unknown statement {type(s).__name__}")
+
+
+def _binop(op, a, b):
+    if op == "+":
+        return a + b
+    if op == "-":
+        return a - b
+    if op == "*":
+        return a * b
+    if op == "/":
+        return a / b
+    raise ValueError(op)
+
+
+def _cmp(op, a, b):
+    return {"<": a < b, "<=": a <= b, ">": a > b, ">=": a >= b, "==": a == b, "!=": a != b}[op]
+
+
+def _call(fn, args):
+    x = args[0]
+    if fn == "abs":
+        return abs(x)
+    if fn == "sqrt":
+        return math.sqrt(x)
+    if fn == "tanh":
+        return math.tanh(x)
+    if fn == "sin":
+        return math.sin(x)
+    if fn == "isnan":
+        return math.isnan(x)
+    if fn == "int":
+        return int(x)
+    raise ValueError(fn)
+
+
+def num(x):
+    """The design-time value of a folded operand (a number, a P/I element, or arithmetic of
+    those), or None where it is only known at run time."""
+    if _is_num(x):
+        return x
+    if isinstance(x, Elem):
+        return x.value
+    if isinstance(x, Const):
+        return x.value
+    if isinstance(x, Bin):
+        a, b = num(x.a), num(x.b)
+        return None if a is None or b is None else _binop(x.op, a, b)
+    if isinstance(x, Neg):
+        a = num(x.a)
+        return None if a is None else -a
+    if isinstance(x, Call):
+        args = [num(a) for a in x.args]
+        return None if any(a is None for a in args) else _call(x.fn, args)
+    return None
+
+
+def _fold_bin(op, a, b):
+    """``a op b`` with at most one side a plain number: exact zeros and units dropped, never reordered."""
+    va, vb = num(a), num(b)
+    if isinstance(va, bool) or isinstance(vb, bool):
+        return Bin(op, _c(a), _c(b))
+    if op == "+":
+        if va == 0:
+            return b
+        if vb == 0:
+            return a
+    elif op == "-":
+        if vb == 0:
+            return a
+        if va == 0:
+            return Neg(_c(b))
+    elif op == "*":
+        if va == 0 or vb == 0:
+            return 0.0
+        if va == 1:
+            return b
+        if vb == 1:
+            return a
+    elif op == "/":
+        if vb == 1:
+            return a
+    return Bin(op, _c(a), _c(b))

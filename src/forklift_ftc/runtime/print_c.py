@@ -1,0 +1,343 @@
+"""Print the step (:mod:`.step`) as C99 for one design: a header and a source file.
+
+The step's program is specialised for the design (:class:`.ir.Specialiser`): every loop is
+unrolled over the design's dimensions, every switch of the design is decided (dead branches
+dropped) and every exact zero and unit of the gains is folded; the gains stay named constants of
+one ``static const`` structure.  The result is straight-line C with no heap, no recursion and no
+global mutable state: the caller owns the state ``ftc_state_t`` and the workspace ``ftc_work_t``.
+
+Both structures hold only ``ftc_real`` arrays in the order of the kernel's flat X and W arrays
+(:mod:`.schema`; blocks of size zero are left out), so a pointer to a float64 X or W of the numba
+kernel is a pointer to the C structure of a double build: the Python wrapper
+(:mod:`forklift_ftc.codegen`) runs the C step on the kernel's own arrays.
+
+Floating-point order: as the definition writes it, term by term (see :mod:`.ir`); compile without
+``-ffast-math`` to keep it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import schema as S
+from .ir import (Assign, Bin, Call, Cmp, Comment, Const, Elem, If, Logic, Neg, Select, Specialiser, Sym)
+from .step import program
+
+_PREC = {"||": 1, "&&": 2, "cmp": 4, "+": 5, "-": 5, "*": 6, "/": 6, "unary": 7}
+
+
+class CTypes:
+    """The scalar type of a build: ``double`` or ``float`` (the maths functions and literals follow)."""
+
+    def __init__(self, real: str):
+        if real not in ("double", "float"):
+            raise ValueError(f"real must be 'double' or 'float', got {real!r}")
+        self.real = real
+        self.suffix = "f" if real == "float" else ""
+
+    def lit(self, v) -> str:
+        if isinstance(v, bool):
+            return "1" if v else "0"
+        if isinstance(v, (int, np.integer)):
+            return f"{int(v)}"
+        v = float(v)
+        if self.suffix and math.isfinite(v):       # single precision: beyond its range, as the float would be
+            if abs(v) > 3.4028234663852886e38:
+                v = math.copysign(math.inf, v)
+            elif 0.0 < abs(v) < 1.1754943508222875e-38:
+                v = 0.0
+        if math.isnan(v):
+            return "NAN"
+        if math.isinf(v):
+            return "INFINITY" if v > 0 else "(-INFINITY)"
+        s = repr(v)
+        if "e" not in s and "." not in s:
+            s += ".0"
+        s = s + self.suffix
+        return f"({s})" if s.startswith("-") else s
+
+    def fn(self, name: str) -> str:
+        base = {"abs": "fabs", "sqrt": "sqrt", "tanh": "tanh", "sin": "sin"}[name]
+        return base + self.suffix
+
+
+def _fields(fields, sizes, parts):
+    """``[(name, size, block, offset in block)]`` of a C structure in the order of the flat array;
+    ``parts``: block -> [(part name, start, size)] for blocks with named sub-blocks."""
+    out = []
+    for blk in fields:
+        n = sizes[blk]
+        if blk in parts:
+            for nm, start, sz in parts[blk]:
+                out.append((nm, sz, blk, start))
+        else:
+            out.append((blk, n, blk, 0))
+    return out
+
+
+def state_fields(n, m, p, q):
+    """The fields of ``ftc_state_t`` (X), with the plant's own state ``x`` (used by simulations only)."""
+    KT = S.THR_POLES
+    dsl = S.dstate_slices(q)
+    xsl = S.xpar_slices(q, p)
+    size = S.x_sizes(n, m, p, q)
+    parts = {
+        "dstate": [(k, v.start, v.stop - v.start) for k, v in dsl.items()]
+        + [("spare", dsl["init"].stop, size["dstate"] - dsl["init"].stop)],
+        "wthr": [("wthr_x", S.WTHR_X, KT), ("wthr_u", S.WTHR_U, KT), ("wthr_s", S.WTHR_S, KT)],
+        "par": [("par_" + k, v.start, v.stop - v.start) for k, v in xsl.items()],
+    }
+    return _fields(S.X_FIELDS, size, parts)
+
+
+def work_fields(n, m, p, q, d):
+    return _fields(S.W_FIELDS, S.w_sizes(n, m, p, q, d), {})
+
+
+class CPrinter:
+    """Prints the specialised step of one packed design.
+
+    Parameters
+    ----------
+    layout : .layout.Layout
+    P : ndarray (nP,)    the packed parameters (:func:`.layout.pack_parameters`)
+    dt : float           the sample time [s]
+    rho0 : float         the adaptive gains' initial value
+    real : {"double", "float"}
+    """
+
+    def __init__(self, layout, P, *, dt, rho0, real="double"):
+        self.layout = layout
+        self.dt = float(dt)
+        self.rho0 = float(rho0)
+        self.P = np.asarray(P, dtype=float)
+        self.t = CTypes(real)
+        dims = layout.dims
+        offsets = {}
+        for k, sl in layout.P_slices.items():
+            offsets[("P", k)] = sl.start
+        for k, sl in layout.X_slices.items():
+            offsets[("X", k)] = sl.start
+        for k, sl in layout.W_slices.items():
+            offsets[("W", k)] = sl.start
+        offsets[("I", "S")] = S.OFF_S
+        self.spec = Specialiser(program(), dims=dims, offsets=offsets,
+                                values={"P": self.P, "I": np.asarray(layout.I)})
+        self.gains = {}                       # name -> Arr of the P arrays the step reads
+        self.functions = {name: self.spec.run(name) for name in ("theta_eval", "process", "advance_algorithm")}
+
+    # expressions
+    def expr(self, e, prec=0) -> str:
+        t = self.t
+        if isinstance(e, Const):
+            return t.lit(e.value)
+        if isinstance(e, (bool, int, float, np.floating, np.integer)):
+            return t.lit(e)
+        if isinstance(e, Sym):
+            return "FTC_DT" if e.name == "dt" else e.name
+        if isinstance(e, Elem):
+            a = e.arr
+            idx = "".join(f"[{i}]" for i in e.idx)
+            if a.space in ("X", "W") and not e.idx:
+                idx = "[0]"                       # a one-entry field of the structure
+            if a.space == "P":
+                self.gains[a.name] = a
+                return f"G.{a.name}{idx}"
+            if a.space == "X":
+                return f"x->{a.name}{idx}"
+            if a.space == "W":
+                return f"w->{a.name}{idx}"
+            raise ValueError(f"cannot print an element of space {a.space}")
+        if isinstance(e, Bin):
+            p = _PREC[e.op]
+            s = f"{self.expr(e.a, p)} {e.op} {self.expr(e.b, p + 1)}"
+            return f"({s})" if p < prec else s
+        if isinstance(e, Neg):
+            s = f"-{self.expr(e.a, _PREC['unary'] + 1)}"
+            return f"({s})" if _PREC["unary"] < prec else s
+        if isinstance(e, Cmp):
+            p = _PREC["cmp"]
+            s = f"{self.expr(e.a, p + 1)} {e.op} {self.expr(e.b, p + 1)}"
+            return f"({s})" if p < prec else s
+        if isinstance(e, Logic):
+            if e.op == "not":
+                return f"!{self.expr(e.a, _PREC['unary'] + 1)}"
+            op = "&&" if e.op == "and" else "||"
+            p = _PREC[op]
+            s = f"{self.expr(e.a, p)} {op} {self.expr(e.b, p + 1)}"
+            return f"({s})" if p < prec else s
+        if isinstance(e, Call):
+            if e.fn == "int":
+                return f"(int){self.expr(e.args[0], _PREC['unary'] + 1)}"
+            if e.fn == "isnan":
+                return f"isnan({self.expr(e.args[0])})"
+            return f"{t.fn(e.fn)}({', '.join(self.expr(a) for a in e.args)})"
+        if isinstance(e, Select):
+            return f"({self.expr(e.cond, 1)} ? {self.expr(e.a, 1)} : {self.expr(e.b, 1)})"
+        raise TypeError(f"cannot print {type(e).__name__}")
+
+    def stmts(self, stmts, ind, out):
+        for s in stmts:
+            if isinstance(s, Comment):
+                out.append(f"{ind}/* {s.text} */")
+            elif isinstance(s, Assign):
+                tgt = s.target.name if isinstance(s.target, Sym) else self.expr(s.target)
+                v = s.value
+                if (isinstance(v, Bin) and v.op in "+-" and isinstance(v.a, type(s.target))
+                        and self.expr(v.a) == tgt):
+                    out.append(f"{ind}{tgt} {v.op}= {self.expr(v.b, _PREC[v.op] + 1)};")
+                else:
+                    out.append(f"{ind}{tgt} = {self.expr(v)};")
+            elif isinstance(s, If):
+                out.append(f"{ind}if ({self.expr(s.cond)}) {{")
+                self.stmts(s.body, ind + "    ", out)
+                if s.orelse:
+                    out.append(f"{ind}}} else {{")
+                    self.stmts(s.orelse, ind + "    ", out)
+                out.append(f"{ind}}}")
+            else:
+                raise TypeError(type(s).__name__)
+
+    def function(self, name, signature) -> list:
+        fn = self.functions[name]
+        body = []
+        self.stmts(fn.body, "    ", body)
+        out = [signature + " {"]
+        types = {"double": self.t.real, "int": "int", "bool": "int"}
+        by_type = {}
+        for nm, ct in fn.locals.items():
+            by_type.setdefault(types[ct], []).append(nm)
+        for ct, names in by_type.items():
+            out.append(f"    {ct} {', '.join(names)};")
+        text = "\n".join(body)
+        if "t)" in signature and not _mentions(text, "t"):
+            out.append("    (void)t;")
+        for ptr in ("x", "w"):
+            if f"*{ptr}" in signature and f"{ptr}->" not in text:
+                out.append(f"    (void){ptr};")
+        out += body
+        out.append("}")
+        return out
+
+    # the files
+    def sources(self, *, header_name="ftc.h", banner=""):
+        """``(header text, source text)``."""
+        lay = self.layout
+        d = lay.dims
+        n, m, p, q, dd = d["n"], d["m"], d["p"], d["q"], d["d"]
+        real = self.t.real
+        fns = []
+        fns += self.function("theta_eval", "static void theta_eval(ftc_work_t *w, " + real + " t)")
+        fns.append("")
+        fns += self.function("process", "void ftc_process(ftc_state_t *x, ftc_work_t *w, " + real + " t)")
+        fns.append("")
+        fns += self.function("advance_algorithm", "void ftc_advance(ftc_state_t *x, ftc_work_t *w)")
+        # the header
+        xf = [f for f in state_fields(n, m, p, q) if f[1] > 0]
+        wf = [f for f in work_fields(n, m, p, q, dd) if f[1] > 0]
+        nX, nW = lay.nX, lay.nW
+        h = [f"/* {header_name}: the run-time step of a forklift-ftc design, printed by forklift_ftc.runtime.print_c.",
+             banner.rstrip(), "*/", "#ifndef FTC_H", "#define FTC_H", "",
+             f"typedef {real} ftc_real;", "",
+             f"#define FTC_N {n}        /* plant states */", f"#define FTC_M {m}        /* inputs */",
+             f"#define FTC_P {p}        /* sensors */", f"#define FTC_Q {q}        /* monitored sensors */",
+             f"#define FTC_D {dd}        /* known disturbances */",
+             f"#define FTC_NX {nX}      /* entries of ftc_state_t */", f"#define FTC_NW {nW}      /* entries of ftc_work_t */",
+             "", "/* the evolving state: the caller owns it (init, then step) */", "typedef struct {"]
+        docs_x = {"x": "the plant's state (simulation only; the step does not use it)", "z": "filtered outputs",
+                  "xh": "observer state [x_hat; z_hat]", "rho": "adaptive injection gains",
+                  "xs": "reference-model state", "integ": "sliding-surface integral", "sig_off": "surface offset",
+                  "yhold": "last valid reading (dropout hold)", "flag": "latched fault flags (0/1)",
+                  "onset": "time the statistic began to exceed its threshold [s] (-1: not)",
+                  "flag_time": "time each flag was raised [s] (-1: never)", "ftc": "corrected set of the controller",
+                  "init": "surface offset initialised (0/1)", "spare": "unused",
+                  "wthr_x": "threshold filter states (bound of ||x||)", "wthr_u": "threshold filter states (||u||)",
+                  "wthr_s": "threshold filter states (||x_hat||)", "par_g": "parity relation states",
+                  "par_v1": "decision smoothing, stage 1", "par_v2": "decision smoothing, stage 2",
+                  "par_age": "samples since a relation (re)started", "par_y_prev": "previous reading less H theta"}
+        for nm, sz, _, _ in xf:
+            h.append(f"    ftc_real {nm}[{sz}];  /* {docs_x.get(nm, '')} */")
+        h += ["} ftc_state_t;", "", "/* the workspace and outputs of one step (u, fd = the tested f_hat, Jt, ...) */",
+              "typedef struct {"]
+        docs_w = {"y": "raw reading (NaN = dropout)", "f": "true fault (simulation only)", "y_used": "held reading",
+                  "e_y": "output error", "s": "sliding output", "nu": "injection", "f_hat": "observer's fault estimate",
+                  "x_c": "state fed back", "e_t": "tracking error", "u": "control input", "r": "reference",
+                  "sigma": "sliding surface", "theta": "known disturbance", "y_m": "corrected measurement",
+                  "invalid": "dropout marks (0/1)", "dxh": "scratch: state derivative", "dx": "simulation only",
+                  "clean": "simulation only", "Jt": "threshold tested at this step", "unorm": "||u||",
+                  "fd": "the fault estimate the decision tests"}
+        for nm, sz, _, _ in wf:
+            h.append(f"    ftc_real {nm}[{sz}];  /* {docs_w.get(nm, '')} */")
+        h += ["} ftc_work_t;", "",
+              "/* the initial state (no flags, rho = rho0) and a zero workspace */",
+              "void ftc_init(ftc_state_t *x, ftc_work_t *w);",
+              "/* back to the initial state */", "void ftc_reset(ftc_state_t *x, ftc_work_t *w);",
+              "/* one sample: y[FTC_P] measured at time t [s] (NaN = dropout); then w->u is the command, w->fd the",
+              "   estimates the flags test, w->Jt their thresholds, x->flag the latched flags; the states advance by",
+              "   FTC_DT */",
+              "void ftc_step(ftc_state_t *x, ftc_work_t *w, const ftc_real y[FTC_P], ftc_real t);",
+              "/* the two halves of ftc_step, for a diagnosis of logged inputs: ftc_process, then set w->u and",
+              "   w->unorm[0] to the applied input and its norm, then ftc_advance */",
+              f"void ftc_process(ftc_state_t *x, ftc_work_t *w, {real} t);",
+              "void ftc_advance(ftc_state_t *x, ftc_work_t *w);", "", "#endif", ""]
+        # the gains (only those the specialised step reads, whole arrays)
+        g = ["/* the design's gains and switches: constants */", "static const struct {"]
+        ginit = []
+        for nm, a in sorted(self.gains.items()):
+            shape = tuple(int(self.spec._int(s, {})) for s in a.shape)
+            vals = self._gain_values(a, shape)
+            dims_txt = "".join(f"[{k}]" for k in shape)
+            g.append(f"    ftc_real {nm}{dims_txt};" + (f"  /* {a.doc} */" if a.doc else ""))
+            ginit.append(f"    {self._init(vals)},  /* {nm} */")
+        g.append("} G = {")
+        g += ginit
+        g.append("};")
+        X0 = self._initial_state()
+        x0 = ["static const ftc_state_t FTC_X0 = {"]
+        for nm, sz, blk, start in xf:
+            o = lay.X_slices[blk].start + start
+            x0.append(f"    {self._init(X0[o:o + sz])},  /* {nm} */")
+        x0.append("};")
+        w0 = ["static const ftc_work_t FTC_W0 = {"]
+        for nm, sz, _, _ in wf:
+            w0.append(f"    {self._init(np.zeros(sz))},")
+        w0.append("};")
+        body = [f"/* ftc.c: the run-time step of a forklift-ftc design, printed by forklift_ftc.runtime.print_c.",
+                banner.rstrip(), "*/", "#include <math.h>", f'#include "{header_name}"', "",
+                f"#define FTC_DT {self.t.lit(self.dt)}  /* sample time [s] */", ""]
+        body += g + [""] + x0 + [""] + w0 + [""] + fns + [
+            "",
+            "void ftc_init(ftc_state_t *x, ftc_work_t *w) {", "    *x = FTC_X0;", "    *w = FTC_W0;", "}", "",
+            "void ftc_reset(ftc_state_t *x, ftc_work_t *w) {", "    ftc_init(x, w);", "}", "",
+            "void ftc_step(ftc_state_t *x, ftc_work_t *w, const ftc_real y[FTC_P], ftc_real t) {",
+            "    int i;", "    for (i = 0; i < FTC_P; ++i) {", "        w->y[i] = y[i];", "    }",
+            "    theta_eval(w, t);", "    ftc_process(x, w, t);", "    ftc_advance(x, w);", "}", ""]
+        return "\n".join(h), "\n".join(body)
+
+    def _gain_values(self, a, shape):
+        base = self.layout.P_slices[a.block].start + int(self.spec._int(a.sub, {}))
+        strides = [int(self.spec._int(s, {})) for s in a.strides]
+        out = np.empty(shape)
+        for idx in np.ndindex(*shape) if shape else [()]:
+            out[idx] = self.P[base + sum(i * s for i, s in zip(idx, strides))]
+        return out
+
+    def _init(self, vals) -> str:
+        v = np.asarray(vals, dtype=float)
+        if v.ndim == 0:
+            return self.t.lit(float(v))
+        return "{" + ", ".join(self._init(x) for x in v) + "}"
+
+    def _initial_state(self):
+        from .layout import initial_state
+
+        return initial_state(self.layout, self.rho0)
+
+
+def _mentions(text: str, name: str) -> bool:
+    import re
+
+    return re.search(r"(?<![\w.>])" + re.escape(name) + r"(?!\w)", text) is not None if name.isidentifier() \
+        else name in text
