@@ -88,6 +88,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="single-run engine: the scalar kernel (default) or the kernel generated for the "
                         "scenario (faster per step; compiles once per structure, about 13 s)")
 
+    g = sub.add_parser("codegen", help="print a design's run-time step as a C99 project for an ECU (theory §6.3)")
+    gsrc = g.add_mutually_exclusive_group(required=True)
+    gsrc.add_argument("--config", type=Path, help="scenario file: its observer, controller, reference and theta")
+    gsrc.add_argument("--plant", type=Path, help="plant file: its default observer only (the input comes from "
+                                                 "the log, main.c reads it)")
+    g.add_argument("--monitored", help="comma-separated monitored sensors (default: the file's)")
+    g.add_argument("--dt", type=_positive_float, default=1e-3, help="sample time [s] (with --plant; default 1e-3)")
+    g.add_argument("--out", type=Path, required=True, help="directory for ftc.h, ftc.c, main.c and the Makefile")
+    g.add_argument("--float", choices=("double", "single"), default="double", help="scalar type of the build")
+    g.add_argument("--build", action="store_true", help="also compile it (cc, -Werror) and print the stack use "
+                                                        "of ftc_step and the library's undefined symbols")
+    g.add_argument("--json", action="store_true", help="print the summary as JSON")
+
     d = sub.add_parser("design", help="print the observer and controller design reports")
     src = d.add_mutually_exclusive_group()
     src.add_argument("--config", type=Path, help="scenario file (default: the paper's design)")
@@ -350,6 +363,41 @@ def _cmd_simulate(args) -> int:
         print(calibration_summary({"statement": scn.calibration.statement(),
                                    "warnings": scn.calibration.check_range(dt=[scn.dt])}))
     return code
+
+
+def _cmd_codegen(args) -> int:
+    from .codegen import generate_c, inspect_build
+    from .design.observer import design_observer
+    from .sim.simulate import designs_for_scenario
+
+    plant, mon, scn = _plant_and_monitored(args)
+    real = "float" if args.float == "single" else "double"
+    if scn is not None:
+        scn = scn.replace(monitored=mon)
+        obs, ctrl = designs_for_scenario(scn)
+        proj = generate_c(obs, ctrl, theta=scn.theta, reference=scn.reference, discretisation=scn.discretisation,
+                          real=real, description=f"scenario {args.config}")
+    else:
+        obs = design_observer(plant, mon, dt=args.dt)            # sized to the plant (theory §4.7)
+        proj = generate_c(obs, None, real=real, description=f"plant {args.plant}, default observer")
+    out = proj.write(args.out)
+    summary = {"out": str(out), "files": sorted(proj.files), "real": real, "dt": proj.dt, "dims": proj.dims,
+               "sensors": list(proj.sensors), "monitored": list(proj.monitored), "observer_only": proj.observer_only}
+    if args.build:
+        summary["build"] = inspect_build(out)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"wrote {', '.join(summary['files'])} to {out} ({real}; n={proj.dims['n']}, m={proj.dims['m']}, "
+              f"p={proj.dims['p']}, monitored {', '.join(proj.monitored)}; dt = {proj.dt:g} s)")
+        print(f"  build: make -C {out}    run: {out}/ftc_main < log.csv > out.csv")
+        if args.build:
+            b = summary["build"]
+            print(f"  compiled with {b['compiler']}: {' '.join(b['flags'])}")
+            print(f"  stack per call: " + ", ".join(f"{k} {v} B" for k, v in b["stack_bytes"].items()))
+            print(f"  undefined symbols of ftc.o: {', '.join(b['undefined']) or 'none'}; heap calls: "
+                  f"{', '.join(b['heap']) or 'none'}")
+    return 0
 
 
 def _cmd_design(args) -> int:
@@ -765,7 +813,7 @@ def _campaign_report(root, html_path, as_json: bool) -> int:
     return 0
 
 
-COMMANDS = {"reproduce": _cmd_reproduce, "isolate": _cmd_isolate, "schedule": _cmd_schedule, "simulate": _cmd_simulate, "design": _cmd_design, "check": _cmd_check,
+COMMANDS = {"codegen": _cmd_codegen, "reproduce": _cmd_reproduce, "isolate": _cmd_isolate, "schedule": _cmd_schedule, "simulate": _cmd_simulate, "design": _cmd_design, "check": _cmd_check,
             "diagnose": _cmd_diagnose, "monitor": _cmd_monitor, "campaign": _cmd_campaign, "calibrate": _cmd_calibrate}
 
 

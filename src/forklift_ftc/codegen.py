@@ -165,6 +165,9 @@ def _main_c(sensors, monitored, inputs, *, observer_only, real):
         "        ++row;",
         "        if (parse(line, v) != N_IN) {",
         '            fprintf(stderr, "row %ld: expected %d columns\\n", row, N_IN);', "            return 2;", "        }",
+        "        if (isnan(v[0])) {",
+        '            fprintf(stderr, "row %ld: the time (column 1) is not a number\\n", row);', "            return 2;",
+        "        }",
         "        for (i = 0; i < FTC_P; ++i) {", "            y[i] = (ftc_real)v[1 + i];", "        }",
     ]
     if observer_only:
@@ -233,6 +236,34 @@ def build(project_dir, *, cc=None, target="libftc.so", extra_flags=()) -> Path:
     return d / target
 
 
+def inspect_build(project_dir, *, cc=None) -> dict:
+    """Compile ``ftc.c`` of a written project to an object with ``-fstack-usage`` and read it back:
+    the compiler and flags, the stack use of each function [bytes] (from the ``.su`` file), the
+    object's undefined symbols (``nm -u``) and which of them are heap calls (malloc, calloc,
+    realloc, free).  Also builds ``ftc_main`` (raises :class:`CompilerError` where either fails)."""
+    d = Path(project_dir)
+    cc = cc or find_compiler()
+    cmd = [cc, *CFLAGS, "-fstack-usage", "-c", "-o", "ftc.o", "ftc.c"]
+    r = subprocess.run(cmd, cwd=d, capture_output=True, text=True)
+    if r.returncode != 0:
+        first = (r.stderr.strip().splitlines() or ["(no message)"])[0]
+        raise CompilerError(f"{' '.join(cmd)} failed in {d}: {first}")
+    build(d, cc=cc, target="ftc_main")
+    stack = {}
+    su = d / "ftc.su"
+    if su.exists():
+        for line in su.read_text().splitlines():
+            parts = line.split()
+            if len(parts) >= 2 and parts[-2].isdigit():
+                stack[parts[0].split(":")[-1]] = int(parts[-2])
+    undefined = []
+    if shutil.which("nm"):
+        r = subprocess.run(["nm", "-u", "ftc.o"], cwd=d, capture_output=True, text=True)
+        undefined = sorted({ln.split()[-1] for ln in r.stdout.splitlines() if ln.strip()})
+    heap = [s for s in undefined if s.split("@")[0] in ("malloc", "calloc", "realloc", "free")]
+    return {"compiler": cc, "flags": list(CFLAGS), "stack_bytes": stack, "undefined": undefined, "heap": heap}
+
+
 class CStep:
     """The generated C step, loaded through ctypes.
 
@@ -294,15 +325,17 @@ class CStep:
         self._lib.ftc_advance(self._px, self._pw)
 
     def _check(self, X, W):
-        if self.project.real != "double" or X.dtype != np.float64 or W.dtype != np.float64:
-            raise ArgumentTypeError("the kernel's arrays run through a double build only (float64 X, W)")
+        if X.dtype != self.dtype or W.dtype != self.dtype:
+            raise ArgumentTypeError(f"X and W must be {np.dtype(self.dtype).name} arrays for a {self.project.real} "
+                                    f"build, got {X.dtype} and {W.dtype}")
         if X.shape != self.X.shape or W.shape != self.W.shape or not (X.flags.c_contiguous and W.flags.c_contiguous):
             raise ArgumentTypeError(f"X, W must be contiguous of shapes {self.X.shape}, {self.W.shape}, got "
                                     f"{X.shape}, {W.shape}")
 
     def process_arrays(self, X: np.ndarray, W: np.ndarray, t: float):
-        """``ftc_process`` in place on the kernel's own flat arrays ``X`` (nX,) and ``W`` (nW,)
-        (the reading in W["y"], theta in W["theta"])."""
+        """``ftc_process`` in place on flat arrays laid out as the kernel's ``X`` (nX,) and ``W``
+        (nW,) (the reading in W["y"], theta in W["theta"]), of the build's type (float64: the kernel's
+        own arrays)."""
         self._check(X, W)
         self._lib.ftc_process(X.ctypes.data, W.ctypes.data, t)
 
@@ -312,12 +345,14 @@ class CStep:
         self._lib.ftc_advance(X.ctypes.data, W.ctypes.data)
 
 
-def simulate_c(scenario, directory, *, observer=None, controller=None):
-    """Run a scenario closed loop with the generated C step (double) in place of the kernel's
-    ``process`` / ``advance_algorithm``; the simulated truth (faults, measurement, plant) and the
+def simulate_c(scenario, directory, *, observer=None, controller=None, real="double"):
+    """Run a scenario closed loop with the generated C step in place of the kernel's ``process``
+    / ``advance_algorithm``; the simulated truth (faults, measurement, plant, in float64) and the
     record are the kernel's own.  Returns the :class:`~forklift_ftc.sim.simulate.SimResult`, as
     :func:`forklift_ftc.simulate` does (every step recorded), and the :class:`CStep`.
 
+    ``real="float"``: the algorithm's states and workspace are held in float32 between steps, as
+    on a single-precision ECU (the plant's own state stays float64).
     A Python loop over the steps (about 10 us per step): for checks, not for campaigns.
     """
     from .runtime import kernel as K
@@ -327,8 +362,10 @@ def simulate_c(scenario, directory, *, observer=None, controller=None):
     observer, controller = resolve_designs(scenario, observer, controller)
     spec = pack_run(scenario, observer, controller)
     lay = spec.layout
-    cs = CStep(generate_c_packed(lay, spec.P, observer=observer, controller=controller,
+    cs = CStep(generate_c_packed(lay, spec.P, observer=observer, controller=controller, real=real,
                                  discretisation=scenario.discretisation), directory)
+    single = real == "float"
+    xs = lay.X_slices["x"]
     dims = tuple(lay.dims[k] for k in ("n", "m", "p", "q"))
     k1 = scenario.n_steps
     X = initial_state_vector(lay, observer.rho0)
@@ -343,10 +380,27 @@ def simulate_c(scenario, directory, *, observer=None, controller=None):
         t = k * dt
         K.theta_eval(t, P, I, W)
         K.measure(k, t, X, P, I, W, noise)
-        cs.process_arrays(X, W, t)
+        if single:
+            x_plant = X[xs].copy()
+            cs.X[:] = X
+            cs.W[:] = W
+            cs.process_arrays(cs.X, cs.W, t)
+            X[:] = cs.X
+            W[:] = cs.W
+            X[xs] = x_plant
+        else:
+            cs.process_arrays(X, W, t)
         K._fault_equivalent(I, W)
         K.record(rec, k, t, X, I, W)
-        cs.advance_arrays(X, W)
+        if single:
+            cs.X[:] = X
+            cs.W[:] = W
+            cs.advance_arrays(cs.X, cs.W)
+            X[:] = cs.X
+            W[:] = cs.W
+            X[xs] = x_plant
+        else:
+            cs.advance_arrays(X, W)
         status = K.advance_plant(dt, X, P, I, W)
         k += 1
         if status != K.STATUS_OK:

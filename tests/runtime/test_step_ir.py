@@ -1,0 +1,155 @@
+"""The step defined once (runtime/step.py) and its printers: numba (the kernel) and C99 (codegen)."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+import forklift_ftc as ff
+from forklift_ftc import codegen
+from forklift_ftc.faults import Bias
+from forklift_ftc.runtime import _step_numba, kernel, print_numba
+from forklift_ftc.runtime.ir import Builder, Specialiser
+
+from tests.helpers import paper_case, quadruple_tank
+
+needs_cc = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
+                              reason="no C compiler on this machine")
+
+
+def test_printed_numba_module_is_the_definition():
+    """_step_numba.py is what print_numba makes of step.py today, and the kernel runs it."""
+    assert print_numba.TARGET.read_text() == print_numba.source(), \
+        "run: python -m forklift_ftc.runtime.print_numba --write"
+    for name in ("theta_eval", "process", "advance_algorithm"):
+        assert getattr(kernel, name) is getattr(_step_numba, name)
+
+
+def test_specialiser_keeps_order_and_folds_only_exact_zeros_and_units():
+    b = Builder()
+    n, = b.dims("n")
+    A = b.array("A", "P", "A", (n,))
+    x = b.array("x", "X", "x", (n,))
+    y = b.array("y", "W", "y", (1,))
+    v = b.local("v")
+    with b.function("f", ("X", "P", "W")):
+        b.set(v, 0.0)
+        with b.loop("i", n) as i:
+            b.set(v, v + A[i] * x[i])
+        with b.when(A[1] > 0.5):                 # decided at design time
+            b.set(v, v * 2.0)
+        b.set(y[0], v)
+    prog = b.program()
+    sp = Specialiser(prog, dims={"n": 4}, offsets={("P", "A"): 0, ("X", "x"): 0, ("W", "y"): 0},
+                     values={"P": np.array([0.0, 1.0, 0.0, 3.0])})
+    fn = sp.run("f")
+    from forklift_ftc.runtime.print_c import CPrinter
+
+    pr = CPrinter.__new__(CPrinter)                    # the expression printer alone
+    pr.t = __import__("forklift_ftc.runtime.print_c", fromlist=["CTypes"]).CTypes("double")
+    pr.gains = {}
+    out = []
+    pr.stmts(fn.body, "", out)
+    text = "\n".join(out)
+    # A[0] = A[2] = 0 are dropped, A[1] = 1 is a unit; A[3] stays named; the sum keeps its order
+    assert text.splitlines() == ["v = x->x[1];", "v += G.A[3] * x->x[3];", "v = v * 2.0;", "w->y[0] = v;"]
+
+
+@pytest.fixture(scope="module")
+def s1():
+    scn = paper_case("S1")
+    return scn, ff.simulate(scn)
+
+
+@needs_cc
+def test_c_step_equals_the_kernel_closed_loop(s1, tmp_path):
+    """The generated C (double) in the loop in place of the kernel's algorithm: the same run to
+    rounding (the C keeps the definition's order without fast-math, numba reassociates: 1e-15
+    per operation, grown by the loop to ~1e-13 of each signal's peak), flags and flag times equal."""
+    scn, ref = s1
+    res, _ = codegen.simulate_c(scn, tmp_path / "s1")
+    for f in ("x", "u", "rho", "sigma", "J"):
+        a, b = getattr(ref, f), getattr(res, f)
+        assert np.allclose(b, a, rtol=0, atol=1e-10 * np.max(np.abs(a))), f
+    a, b = ref.f_hat, res.f_hat
+    assert np.allclose(b, a, rtol=0, atol=1e-10 * np.max(np.abs(a)))
+    assert np.array_equal(ref.flags, res.flags)
+    np.testing.assert_array_equal(ref.flag_times, res.flag_times)
+
+
+@needs_cc
+def test_c_step_two_input_plant(tmp_path):
+    """The quadruple tank (two inputs, theta through H, a square-root norm of sigma): C = kernel."""
+    pl = quadruple_tank().replace(H=[[0.1], [0.0], [0.05], [0.0]])
+    ctrl = ff.design_controller(pl, monitored=["h3"], reference_poles=(-0.1, -0.12, -0.14, -0.16),
+                                error_poles=(-0.3, -0.35, -0.4, -0.45), tracked=("h1", "h2"), T_r=30.0,
+                                tau=0.05, kappa_th=0.01)
+    obs = ff.design_observer(pl, ["h3"], dt=1e-2, poles=(-1.0, -1.1, -1.2, -1.3), kappa=5.0)
+    scn = ff.Scenario(plant=pl, monitored=["h3"], controller="ismc", theta=ff.Theta(amplitude=0.2, omega=0.05),
+                      horizon=60.0, dt=1e-2, T_r=30.0, faults=(Bias("h3", 0.5, start=20.0),),
+                      reference=(ff.Step(5.0, 60.0, 1.0, 0), ff.Step(5.0, 60.0, 0.5, 1)))
+    ref = ff.simulate(scn, observer=obs, controller=ctrl)
+    res, _ = codegen.simulate_c(scn, tmp_path / "qt", observer=obs, controller=ctrl)
+    for f in ("x", "u", "f_hat"):
+        a, b = getattr(ref, f), getattr(res, f)
+        assert np.allclose(b, a, rtol=0, atol=1e-9 * max(1.0, np.max(np.abs(a)))), f
+    np.testing.assert_array_equal(ref.flag_times, res.flag_times)
+    assert ref.flag_times[0] == pytest.approx(20.0, abs=0.5)
+
+
+@needs_cc
+def test_c_build_has_no_heap_and_reports_stack(s1, tmp_path):
+    scn, _ = s1
+    obs, ctrl = ff.sim.designs_for_scenario(scn)
+    proj = codegen.generate_c(obs, ctrl, theta=scn.theta, reference=scn.reference, description="S1")
+    proj.write(tmp_path)
+    info = codegen.inspect_build(tmp_path)
+    assert info["heap"] == []
+    assert {"ftc_step", "ftc_process", "ftc_advance"} <= set(info["stack_bytes"])
+    src = proj.files["ftc.c"]
+    assert "static const struct" in src and "malloc" not in src
+    # every gain the step reads is a nonzero constant: the structural zeros are folded away
+    P = ff.realtime.RealtimeFTC.from_scenario(scn, obs, ctrl)
+    for m in re.finditer(r"G\.L\[(\d+)\]\[(\d+)\]", src):
+        assert obs.L[int(m.group(1)), int(m.group(2))] != 0.0
+    del P
+
+
+@needs_cc
+def test_single_precision_flags_s1_within_one_step(s1, tmp_path):
+    scn, ref = s1
+    res, _ = codegen.simulate_c(scn, tmp_path / "f32", real="float")
+    assert np.all(np.isnan(res.flag_times) == np.isnan(ref.flag_times))
+    ok = ~np.isnan(ref.flag_times)
+    assert np.all(np.abs(res.flag_times[ok] - ref.flag_times[ok]) <= scn.dt * 1.0001)
+
+
+@needs_cc
+def test_main_c_streams_a_log_as_the_wrapper_steps(s1, tmp_path):
+    """ftc_main reads a CSV (t, y...) and prints (t, u, f_hat, J, flags) equal to the ctypes step."""
+    scn, ref = s1
+    obs, ctrl = ff.sim.designs_for_scenario(scn)
+    proj = codegen.generate_c(obs, ctrl, theta=scn.theta, reference=scn.reference)
+    d = proj.write(tmp_path / "p")
+    exe = codegen.build(d, target="ftc_main")
+    k = 300
+    lines = ["t," + ",".join(proj.sensors)]
+    for i in range(k):
+        y = ["" if (i == 50 and j == 0) else repr(float(v)) for j, v in enumerate(ref.y[i])]   # one dropout
+        lines.append(f"{float(ref.t[i])!r}," + ",".join(y))
+    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True, text=True, check=True)
+    out = np.genfromtxt(r.stdout.splitlines()[1:], delimiter=",")
+    cs = codegen.CStep(proj, tmp_path / "lib")
+    q = len(proj.monitored)
+    for i in range(k):
+        y = ref.y[i].copy()
+        if i == 50:
+            y[0] = np.nan
+        cs.step(y, ref.t[i])
+        np.testing.assert_allclose(out[i, 1:2], cs.u, rtol=1e-15, atol=0)
+        np.testing.assert_allclose(out[i, 2:2 + q], cs.f_hat, rtol=1e-15, atol=0)
+        assert np.array_equal(out[i, 2 + 2 * q:], cs.flags > 0.5)
