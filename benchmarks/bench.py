@@ -187,6 +187,116 @@ def live_latency(seconds: float = 2.0) -> dict:
     return mon.latency()
 
 
+_C_DRIVER = r"""/* bench driver: the generated step over recorded samples in a C loop (best of 3) */
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "ftc.h"
+
+int main(int argc, char **argv) {
+    static ftc_state_t x;
+    static ftc_work_t w;
+    long k, K, rep;
+    double dt, best = 1e300, check = 0.0;
+    double *Y;
+    FILE *f;
+    if (argc != 4) {
+        return 2;
+    }
+    K = atol(argv[2]);
+    dt = atof(argv[3]);
+    Y = malloc(sizeof(double) * (size_t)K * FTC_P);
+    f = fopen(argv[1], "rb");
+    if (Y == NULL || f == NULL || fread(Y, sizeof(double), (size_t)K * FTC_P, f) != (size_t)K * FTC_P) {
+        return 3;
+    }
+    fclose(f);
+    for (rep = 0; rep < 3; ++rep) {
+        struct timespec a, b;
+        double s;
+        ftc_init(&x, &w);
+        clock_gettime(CLOCK_MONOTONIC, &a);
+        for (k = 0; k < K; ++k) {
+            ftc_step(&x, &w, Y + k * FTC_P, (double)k * dt);
+        }
+        clock_gettime(CLOCK_MONOTONIC, &b);
+        s = (double)(b.tv_sec - a.tv_sec) + 1e-9 * (double)(b.tv_nsec - a.tv_nsec);
+        if (s < best) {
+            best = s;
+        }
+        check += w.u[0];
+    }
+    printf("%.4f %.17g\n", best * 1e9 / (double)K, check);
+    free(Y);
+    return 0;
+}
+"""
+
+
+def c_step_bench(scn, obs, ctrl, *, quick: bool) -> dict | None:
+    """The generated C step (forklift_ftc.codegen) against the numba scalar kernel's algorithm, both
+    in a compiled loop over the same recorded samples of S1 (the algorithm only: no plant), and the
+    C step called per sample through ctypes beside RealtimeFTC.  None without a C compiler."""
+    import subprocess
+    import tempfile
+
+    from numba import njit
+
+    from forklift_ftc import codegen
+    from forklift_ftc.runtime import kernel as K
+
+    try:
+        cc = codegen.find_compiler()
+    except codegen.CompilerError:
+        return None
+    res = ff.simulate(scn)
+    Y = np.ascontiguousarray(res.y)
+    k = Y.shape[0]
+    rt = RealtimeFTC.from_scenario(scn, obs, ctrl)
+
+    @njit(cache=False)
+    def numba_loop(Y, dt, X, P, I, W):
+        s = 0.0
+        w_u = I[K.OFF_W + K.W_U]
+        for kk in range(Y.shape[0]):
+            K.rt_step(Y[kk], kk * dt, dt, X, P, I, W)
+            s += W[w_u]
+        return s
+
+    X0 = rt._X.copy()
+    best_nb = np.inf
+    for _ in range(3):
+        X, W = X0.copy(), np.zeros_like(rt._W)
+        t0 = time.perf_counter()
+        numba_loop(Y, scn.dt, X, rt._P, rt._layout.I, W)
+        best_nb = min(best_nb, time.perf_counter() - t0)
+    with tempfile.TemporaryDirectory() as d:
+        proj = codegen.generate_c(obs, ctrl, theta=scn.theta, reference=scn.reference, description="bench S1")
+        proj.write(d)
+        Path(d, "bench.c").write_text(_C_DRIVER)
+        Y.tofile(Path(d, "y.bin"))
+        subprocess.run([cc, *codegen.CFLAGS, "-o", "bench", "bench.c", "ftc.c", "-lm"], cwd=d, check=True)
+        out = subprocess.run([str(Path(d, "bench")), "y.bin", str(k), repr(scn.dt)], cwd=d, check=True,
+                             capture_output=True, text=True).stdout.split()
+        ns_c = float(out[0])
+        cs = codegen.CStep(proj, Path(d, "lib"))
+        calls = min(k, 20000 if quick else 100000)
+        lat = np.empty(calls)
+        clock = time.perf_counter_ns
+        for i in range(calls):
+            t0 = clock()
+            cs.step(Y[i], i * scn.dt)
+            lat[i] = clock() - t0
+        overhead = np.median([(lambda a=clock(): clock() - a)() for _ in range(2000)])
+        info = codegen.inspect_build(d)
+    return {"ns_c": ns_c, "ns_numba": best_nb / k * 1e9, "steps": k, "wrap_med": float(np.median(lat) - overhead),
+            "wrap_p99": float(np.percentile(lat, 99) - overhead), "calls": calls, "compiler": cc,
+            "stack": info["stack_bytes"].get("ftc_step", 0) + max(info["stack_bytes"].get("ftc_process", 0),
+                                                                   info["stack_bytes"].get("ftc_advance", 0)),
+            "heap": info["heap"]}
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
@@ -288,6 +398,7 @@ def main():
     overhead = np.median([(lambda a=clock(): clock() - a)() for _ in range(2000)])
     rt_med, rt_p99 = float(np.median(lat) - overhead), float(np.percentile(lat, 99) - overhead)
     live = live_latency(1.0 if quick else 2.0)
+    cb = c_step_bench(scn.replace(horizon=2.0 if quick else scn.horizon), obs, ctrl, quick=quick)
 
     # --- floor ----------------------------------------------------------------------------------------
     from forklift_ftc.runtime.layout import record_columns
@@ -325,6 +436,16 @@ def main():
          live["p50_us"] * 1e3, f"{live['n']} samples of S1 at 1 kHz on a python-can virtual bus, "
                                f"p99 {live['p99_us']:.0f} us"),
     ]
+    if cb is not None:
+        rows += [
+            ("(g) generated C step (`forklift-ftc codegen`), in a C loop over recorded samples (algorithm only)",
+             cb["ns_c"], f"{cb['steps']} samples, {cb['compiler']} {' '.join(ff.codegen.CFLAGS[-1:])}, stack "
+                         f"{cb['stack']} B per step, heap calls: {', '.join(cb['heap']) or 'none'}"),
+            ("(g') the numba scalar kernel's step (`rt_step`), in a numba loop over the same samples",
+             cb["ns_numba"], f"{cb['steps']} samples"),
+            ("(g'') generated C step per call from Python (ctypes `CStep.step`), median", cb["wrap_med"],
+             f"{cb['calls']} calls, p99 {cb['wrap_p99']:.0f} ns"),
+        ]
     lines = ["# Benchmarks", "",
              f"Machine: {platform.processor() or platform.machine()}, {cores} cores, Python {platform.python_version()}, "
              f"numba {__import__('numba').__version__}, python-control {__import__('control').__version__}. "
@@ -351,7 +472,11 @@ def main():
               f"**{ns_batch_noise / ns_free2:.2f}x** ({ns_batch_noise:.1f} against {ns_free2:.1f} ns per scenario-step, best of 5 in turns; target <= 1.5x)",
               f"- adaptive threshold (theory §4.8) vs fixed J, simd batch: **{ns_batch_thr / ns_batch:.2f}x** "
               f"({ns_batch_thr:.1f} ns per scenario-step)",
-              f"- real-time step median: **{rt_med / 1000:.2f} us** (target <= 1.5 us), p99 {rt_p99 / 1000:.2f} us", "",
+              f"- real-time step median: **{rt_med / 1000:.2f} us** (target <= 1.5 us), p99 {rt_p99 / 1000:.2f} us",
+              *([f"- numba scalar step vs generated C step (same samples, compiled loops): "
+                 f"**{cb['ns_numba'] / cb['ns_c']:.2f}x** (target <= 1.2x); C through ctypes vs RealtimeFTC per call: "
+                 f"{cb['wrap_med'] / rt_med:.2f}x"] if cb is not None else
+                ["- generated C step: no C compiler on this machine"]), "",
               f"Floor: the kernel does {macs} multiply-adds per step (counted loop by loop in `kernel_macs`, dense "
               f"blocks, Euler updates included); measured peak multiply-add rate (single-thread dgemm) {fma / 1e9:.2f} G/s per core -> {floor_single:.1f} ns per step on one core, "
               f"{floor_batch:.1f} ns per scenario-step on {cores} cores.  The generated batch kernel compiles out the "

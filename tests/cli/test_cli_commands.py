@@ -139,3 +139,18 @@ def test_cli_schedule_comparison(capsys):
     assert doc
     assert main(["schedule", "--load", "-5"]) == 2
     assert "load" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(__import__("shutil").which("cc") is None, reason="no C compiler on this machine")
+def test_cli_codegen_plant_file_builds_observer_only_c(tmp_path, capsys):
+    """`codegen --plant`: the default observer as a C project that compiles with -Werror, no heap;
+    main.c reads the input from the log (observer only)."""
+    f = tmp_path / "motor.toml"
+    f.write_text(PLANT_FILE)
+    out = tmp_path / "c"
+    assert main(["codegen", "--plant", str(f), "--dt", "1e-3", "--out", str(out), "--build", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["observer_only"] and info["build"]["heap"] == [] and (out / "ftc_main").exists()
+    assert "input  columns: t,speed,current,sum,u1 " in (out / "main.c").read_text()     # y, then the input
+    assert main(["codegen", "--plant", str(f), "--out", str(out), "--float", "half"]) == 2
+    assert "half" in capsys.readouterr().err
