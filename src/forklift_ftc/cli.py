@@ -88,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="single-run engine: the scalar kernel (default) or the kernel generated for the "
                         "scenario (faster per step; compiles once per structure, about 13 s)")
 
-    g = sub.add_parser("codegen", help="print a design's run-time step as a C99 project for an ECU (theory §6.3)")
+    g = sub.add_parser("codegen", help="print a design's run-time step as a C99 project for an ECU (theory §6.1)")
     gsrc = g.add_mutually_exclusive_group(required=True)
     gsrc.add_argument("--config", type=Path, help="scenario file: its observer, controller, reference and theta")
     gsrc.add_argument("--plant", type=Path, help="plant file: its default observer only (the input comes from "

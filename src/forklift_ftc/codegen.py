@@ -1,4 +1,4 @@
-"""C code for a vehicle ECU from a design, and a Python wrapper that runs it (theory §6.3).
+"""C code for a vehicle ECU from a design, and a Python wrapper that runs it (theory §6.1).
 
 ``generate_c`` prints the run-time step of a design (observer, thresholds, decisions, ISMC: the
 numba kernel's ``theta_eval`` / ``process`` / ``advance_algorithm``, from their one definition in
