@@ -3,6 +3,7 @@ not tuned on: the literature plants, and a seeded random-plant sweep.
 
     python scripts/anyplant_sweep.py                      # literature table (about 20 s)
     python scripts/anyplant_sweep.py --random 200 --seed 0   # random sweep (about 20 min on 2 cores)
+    python scripts/anyplant_sweep.py --random 200 --plants random-0-75,random-0-104:y3 --verbose   # a few cases
 
 Literature: for each plant of ``forklift_ftc.models.literature`` and each of its sensors: the existence
 check; where it passes, ``design_observer(plant, [s], dt=dt)`` and ``design_controller(plant,
@@ -98,7 +99,7 @@ def literature() -> int:
     return 0
 
 
-def random_sweep(count: int, seed: int, verbose: bool) -> int:
+def random_sweep(count: int, seed: int, verbose: bool, cases=None) -> int:
     warnings.filterwarnings("ignore", message='Input "a" has an eigenvalue pair')     # scipy's Schur solvers
     from forklift_ftc.anyplant import sweep
 
@@ -108,10 +109,11 @@ def random_sweep(count: int, seed: int, verbose: bool) -> int:
         if verbose:
             f = v.figures
             print(f"  {v.plant} n={v.n} m={v.m} p={v.p} {v.sensor} dt={v.dt:.2e}: {v.verdict}"
-                  + (f" (err {f['err']:.2g}, {f['loop']}, x_c {f['source']})" if "err" in f else "")
+                  + (f" (err {f['err']:.2g}, {f['loop']}, x_c {f['source']}"
+                     + (" fallback" if f.get("source_why") else "") + ")" if "err" in f else "")
                   + (f": {v.why}" if v.why else ""), flush=True)
 
-    rows = sweep(seed, count, progress=show)
+    rows = sweep(seed, count, progress=show, cases=cases)
     feasible = [v for v in rows if v.feasible]
     passed = [v for v in feasible if v.passed]
     structural = [v for v in feasible if v.verdict == "refused (structural)"]
@@ -136,9 +138,15 @@ def main(argv=None) -> int:
     ap.add_argument("--random", type=int, default=0, metavar="N", help="run the random sweep over N plants")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--verbose", action="store_true", help="one line per case as it is made")
+    ap.add_argument("--plants", default=None, metavar="LIST",
+                    help="with --random: only these cases, comma-separated plant names (every sensor) or "
+                         "plant:sensor, e.g. random-0-75,random-0-104:y3")
     a = ap.parse_args(argv)
+    if a.plants is not None and not a.random:
+        ap.error("--plants selects cases of the random sweep: give --random N too")
     if a.random:
-        return random_sweep(a.random, a.seed, a.verbose)
+        cases = None if a.plants is None else [c.strip() for c in a.plants.split(",") if c.strip()]
+        return random_sweep(a.random, a.seed, a.verbose, cases)
     return literature()
 
 

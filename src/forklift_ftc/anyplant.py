@@ -67,7 +67,8 @@ class CaseVerdict:
     verdict : str        "pass", "infeasible", "refused (structural)" or "FAIL"
     why : str            the failed existence checks, the refusal, or what failed ("" on a pass)
     figures : dict       err (relative), flag_delay_s, t_recover_s, growth, t_f, T_r, horizon,
-                         loop (the faulty-loop method), source (x_c), wall_s
+                         loop (the faulty-loop method), source (x_c), source_why (why x_c is the
+                         estimate where the corrected measurement was refused, else ""), wall_s
     """
 
     plant: str
@@ -157,6 +158,7 @@ def check_case(plant, sensor, *, dt: float, bias: float = 0.1, max_steps: int = 
 
     ctrl = dataclasses.replace(ctrl, T_r=T_r)
     fig = {"t_f": t_f, "T_r": T_r, "horizon": horizon, "horizon_capped": capped, "source": ctrl.state_source,
+           "source_why": ctrl.report.quantities["defaults"].get("state_source", ""),
            "loop": ctrl.report.quantities.get("faulty_loop_synthesis", {}).get("method", "pole placement").split(" (")[0]}
 
     def scenario(r, faults):
@@ -209,23 +211,49 @@ def check_case(plant, sensor, *, dt: float, bias: float = 0.1, max_steps: int = 
     return CaseVerdict(**head, verdict="FAIL" if why else "pass", why="; ".join(why), figures=fig)
 
 
-def sweep(seed: int = 0, count: int = 200, *, progress=None) -> list[CaseVerdict]:
+def sweep(seed: int = 0, count: int = 200, *, progress=None, cases=None) -> list[CaseVerdict]:
     """Every sensor of every plant of ``random_plants(seed, count)`` through :func:`check_case`.
 
     Parameters
     ----------
     seed, count : int
     progress : callable, optional   called with each CaseVerdict as it is made
+    cases : sequence of str, optional
+        Only these: a plant name (``"random-0-75"``, every sensor) or a plant and a sensor
+        (``"random-0-104:y3"``).  Each must name a plant of the draw (and a sensor of it).
 
     Returns
     -------
     list of CaseVerdict
     """
+    from .errors import ParameterError
     from .models.random_plants import random_plants
 
+    plants = random_plants(seed, count)
+    wanted = None
+    if cases is not None:
+        by_name = {rp.plant.name: rp.plant for rp in plants}
+        wanted = {}
+        for c in cases:
+            pname, _, sname = str(c).partition(":")
+            if pname not in by_name:
+                raise ParameterError(f"cases: {pname!r} is not a plant of random_plants({seed}, {count}) "
+                                     f"(random-{seed}-0 .. random-{seed}-{count - 1}), got {c!r}")
+            if sname and sname not in by_name[pname].sensor_names:
+                raise ParameterError(f"cases: plant {pname!r} has sensors {list(by_name[pname].sensor_names)}, "
+                                     f"got {c!r}")
+            if sname:
+                if wanted.get(pname, set()) is not None:
+                    wanted.setdefault(pname, set()).add(sname)
+            else:
+                wanted[pname] = None                 # every sensor
     out = []
-    for rp in random_plants(seed, count):
+    for rp in plants:
+        if wanted is not None and rp.plant.name not in wanted:
+            continue
         for name in rp.plant.sensor_names:
+            if wanted is not None and wanted[rp.plant.name] is not None and name not in wanted[rp.plant.name]:
+                continue
             v = check_case(rp.plant, name, dt=rp.dt)
             out.append(v)
             if progress is not None:

@@ -353,7 +353,7 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_design(args) -> int:
-    from .design.controller import design_controller
+    from .design.controller import design_controller, with_observer_loop
     from .design.observer import design_observer
     from .design.thresholds import UncertaintySet
     from .sim.simulate import designs_for_scenario
@@ -378,8 +378,8 @@ def _cmd_design(args) -> int:
 
         def default_controller(**kw):
             c = design_controller(plant, monitored=mon, dt=args.dt, **kw)
-            if c.state_source == "estimate":         # C not left-invertible: the observer-controller loop (§5.8)
-                c = design_controller(plant, monitored=mon, dt=args.dt, observer=obs, **kw)
+            if c.state_source == "estimate":         # x_c = x_hat: the observer-controller loop (§5.8)
+                c = with_observer_loop(c, obs)
             return c
         try:          # the default design (the faulty-loop search where pole placement fails, theory §5.9)
             reports.append(default_controller().report)

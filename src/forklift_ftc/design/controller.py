@@ -46,6 +46,7 @@ class ControllerDesign:
     loop_check : DesignReport or None   the observer-controller loop check (§5.8), when the design
                               was given an observer
     loop_observer : ObserverDesign or None   the observer ``loop_check`` was made with
+    monitored : tuple[int]    the monitored sensors (indices) the faulty loops were designed for
     """
 
     plant: LinearPlant
@@ -71,6 +72,7 @@ class ControllerDesign:
     check_faulty_loops: bool = True
     loop_check: DesignReport | None = None
     loop_observer: object = None
+    monitored: tuple = ()
 
     @property
     def K_tot(self) -> np.ndarray:
@@ -115,8 +117,14 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     ----------
     plant : LinearPlant
         Nominal plant.  With ``state_source="measurement"`` the controller needs C square and
-        invertible (state from the sensors, §5.1); with ``"estimate"`` (the default ``"auto"``
-        where C is not square or not invertible) it feeds back the observer's estimate (§5.8).
+        invertible (state from the sensors, §5.1); with ``"estimate"`` it feeds back the
+        observer's estimate (§5.8).  The default ``"auto"`` takes the measurement where C is
+        square and invertible, else the estimate; and where the corrected-measurement design is
+        refused because no gain keeps every faulty loop before T_r stable (the faulty-loop
+        synthesis of §5.9 left at its default, condition ``"faulty-loop synthesis"``) and an
+        observer exists (``observer`` given, or the existence check passes), the estimate: the
+        report's ``defaults["state_source"]`` then says ``"x_c = estimate because: <the
+        refusal>"``.  An explicit ``state_source="measurement"`` raises the refusal.
     monitored : sequence of sensor names/indices (required)
         The monitored sensors (S): before T_r the loop runs on their faulty signals, so the
         robustness check fails each of them in turn (theory §5.5).
@@ -136,10 +144,11 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     observer : ObserverDesign, optional
         The observer the controller will run with: the observer-controller loop of theory §5.8
         (nominal and faulty, sampled at ``observer.dt``, ZOH) is then checked
-        (:func:`~forklift_ftc.design.loop.check_loop`), its report kept as ``loop_check`` and its
-        checks added to the report; a failing loop raises :class:`DesignError` naming the loop and
-        the eigenvalue (unless ``check_faulty_loops=False``).  Without it an ``"estimate"``
-        controller's loop is checked by ``simulate`` (at the scenario's dt and discretisation).
+        (:func:`with_observer_loop`), its report kept as ``loop_check`` and its checks added to
+        the report; a failing loop raises :class:`DesignError` naming the loop and the eigenvalue
+        (unless ``check_faulty_loops=False``).  The gains do not depend on it.  Without it an
+        ``"estimate"`` controller's loop is checked by ``simulate`` (at the scenario's dt and
+        discretisation).
     dt : float, optional
         The sample time [s] the controller runs at.  Where the poles come from the rule of theory
         §5.7 it caps their speed (``omega_c = min(omega_p, 0.04 / (3 dt))``: the fastest error pole
@@ -152,6 +161,102 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     ControllerDesign
     """
     o = ControllerOptions.build(options, overrides, what="controller options")
+    if observer is not None:
+        from .observer import ObserverDesign
+
+        if not isinstance(observer, ObserverDesign):
+            raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
+    try:
+        ctrl = _design(plant, o, monitored=monitored, T_r=T_r, variant=variant, dt=dt)
+    except DesignError as exc:
+        why = _estimate_fallback(plant, o, monitored, exc, observer)
+        if why is None:
+            raise
+        try:
+            ctrl = _design(plant, o.replace(state_source="estimate"), monitored=monitored, T_r=T_r, variant=variant,
+                           dt=dt, fallback=why)
+        except DesignError as exc2:
+            raise DesignError(f"{exc2} (the default design fed back the estimate, theory §5.8, because: {why})",
+                              condition=exc2.condition, details=exc2.details) from None
+    return ctrl if observer is None else with_observer_loop(ctrl, observer)
+
+
+def _estimate_fallback(plant, o: ControllerOptions, monitored, exc: DesignError, observer) -> str | None:
+    """Why the default design feeds back the observer's estimate instead (theory §5.8), or None.
+
+    Only the default path falls back: ``state_source`` left ``"auto"`` (an explicit
+    ``"measurement"`` raises), ``faulty_loop_synthesis`` left ``None``, and the refusal is the
+    faulty-loop synthesis of §5.9 (neither the search nor the LMI found a gain keeping every loop
+    with a monitored sensor lost or at 0.3 stable, condition ``"faulty-loop synthesis"``), where an
+    observer exists (``observer`` given, or :func:`~forklift_ftc.design.checks.check_existence`
+    passes).  With Algorithm A the estimate does not use the monitored sensors (§4.3), so their
+    faults do not reach the loop; that loop is checked as one (§5.8)."""
+    if o.state_source != "auto" or o.faulty_loop_synthesis is not None or exc.condition != "faulty-loop synthesis":
+        return None
+    if observer is None:
+        from .checks import check_existence
+
+        if not check_existence(plant, monitored).passed:
+            return None
+    return str(exc)
+
+
+def with_observer_loop(controller: ControllerDesign, observer) -> ControllerDesign:
+    """``controller`` with its observer-controller loop (theory §5.8) checked with ``observer``.
+
+    The loop (nominal and each monitored sensor at each of ``controller.fault_gains``, sampled
+    at ``observer.dt``, ZOH) is checked by :func:`~forklift_ftc.design.loop.check_loop`; the
+    gains are unchanged, the report gets the loop's checks and ``loop_eigenvalues``, and the
+    design keeps the loop report as ``loop_check`` and the observer as ``loop_observer``
+    (``simulate`` reuses it at the same dt and discretisation).  What
+    ``design_controller(..., observer=observer)`` returns.
+
+    Parameters
+    ----------
+    controller : ControllerDesign
+    observer : ObserverDesign      monitoring the controller's monitored sensors
+
+    Returns
+    -------
+    ControllerDesign
+
+    Raises
+    ------
+    DesignError
+        A loop is unstable (named, with its eigenvalue), unless the controller was designed with
+        ``check_faulty_loops=False``.
+    """
+    import dataclasses
+
+    from .loop import check_loop, failure_message
+    from .observer import ObserverDesign
+
+    if not isinstance(controller, ControllerDesign):
+        raise ArgumentTypeError(f"controller must be a ControllerDesign, got {type(controller).__name__}")
+    if not isinstance(observer, ObserverDesign):
+        raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
+    plant = controller.plant
+    if controller.monitored and set(observer.monitored) != set(controller.monitored):
+        raise ParameterError(f"the observer monitors {list(observer.monitored_names)}, the controller "
+                             f"{[plant.sensor_names[i] for i in controller.monitored]}: they must monitor the same "
+                             "sensors")
+    loop_check = check_loop(plant, observer, controller)
+    if not loop_check.passed and controller.check_faulty_loops:
+        why = controller.report.quantities.get("defaults", {}).get("state_source")
+        raise DesignError("controller design: the observer-controller loop is unstable: " +
+                          failure_message(loop_check) + " (theory §5.8); or pass check_faulty_loops=False" +
+                          (f" ({why})" if why else ""),
+                          condition=loop_check.failed()[0].name, details={"loops": loop_check.quantities["loops"]})
+    q = {k: v for k, v in controller.report.quantities.items() if k != "loop_check"}
+    q["loop_eigenvalues"] = {k: v["eigenvalue"] for k, v in loop_check.quantities["loops"].items()}
+    report = DesignReport(title=controller.report.title, checks=tuple(controller.report.checks) + loop_check.checks,
+                          quantities=q)
+    return dataclasses.replace(controller, report=report, loop_check=loop_check, loop_observer=observer)
+
+
+def _design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, fallback: str | None = None):
+    """:func:`design_controller` without its observer (``with_observer_loop``) and its estimate
+    fallback; ``fallback``: the reason the estimate is fed back (recorded in the report)."""
     reference_poles, error_poles, K0, K, Ss, tracked = o.reference_poles, o.error_poles, o.K0, o.K, o.Ss, o.tracked
     fault_gains, tau, kappa_th, k_f, kappa_f, sigma0 = o.fault_gains, o.tau, o.kappa_th, o.k_f, o.kappa_f, o.sigma0
     check_faulty_loops, reference_lqr, error_lqr = o.check_faulty_loops, o.reference_lqr, o.error_lqr
@@ -173,11 +278,6 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
         raise DesignError(f"state_source='measurement' needs the state from the sensors: C must be square and "
                           f"invertible, got C with shape {C.shape}; state_source='estimate' (or 'auto') feeds back "
                           "the observer's estimate (theory §5.8)", condition="C invertible")
-    if observer is not None:
-        from .observer import ObserverDesign
-
-        if not isinstance(observer, ObserverDesign):
-            raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
     Cinv = np.linalg.inv(C) if invertible else np.zeros((n, p))
     from .checks import ctrb_rank, uncontrollable_modes
     from .defaults import CONTROLLER_DERIVED, balance, controller_values, needs_balancing, preset_values
@@ -357,31 +457,14 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
                           " (theory §5.5); choose faster error poles, faulty_loop_synthesis='lmi' (§5.9), or pass "
                           "check_faulty_loops=False",
                           condition=checks[-1].name, details={"cases": bad})
-    # the observer-controller loop (§5.8): checked here when the observer is given
-    loop_check = None
     if source == "estimate":
         extra["state_source"] = "estimate (x_c = observer's x_hat, theory §5.8)"
-    if observer is not None:
-        from .loop import check_loop, failure_message
-
-        if set(observer.monitored) != set(mon):
-            raise ParameterError(f"the observer monitors {list(observer.monitored_names)}, the controller "
-                                 f"{[plant.sensor_names[i] for i in mon]}: they must monitor the same sensors")
-        probe = ControllerDesign(plant=plant, K0=K0, K=K, N0=N0, As=As, Bs=Bs, Ss=Ss, SsB_inv=SsB_inv, Cinv=Cinv,
-                                 tracked=tracked, tau=tau, kappa_th=kappa_th, k_f=k_f, kappa_f=kappa_f, sigma0=sigma0,
-                                 T_r=T_r, variant=variant, report=None, state_source=source,
-                                 fault_gains=tuple(fault_gains))
-        loop_check = check_loop(plant, observer, probe)
-        checks.extend(loop_check.checks)
-        extra["loop_eigenvalues"] = {k: v["eigenvalue"] for k, v in loop_check.quantities["loops"].items()}
-        if not loop_check.passed and check_faulty_loops:
-            raise DesignError("controller design: the observer-controller loop is unstable: " +
-                              failure_message(loop_check) + " (theory §5.8); or pass check_faulty_loops=False",
-                              condition=loop_check.failed()[0].name,
-                              details={"loops": loop_check.quantities["loops"]})
-    elif source == "estimate":
         extra["loop_check"] = ("not run here (no observer given): simulate() checks the observer-controller "
                                "loop, or call design.loop.check_loop (theory §5.8)")
+    if fallback is not None:             # the default's fallback (design_controller): why x_c is the estimate
+        defaults = {**defaults, "state_source": f"x_c = estimate because: {fallback}"}
+        extra["state_source"] += ("; the default where the corrected-measurement design (§5.1) is refused: "
+                                  "defaults['state_source'] says why")
     report = DesignReport(
         title=f"Integral SMC design for {plant.name} ({variant})", checks=tuple(checks),
         quantities={"K0": K0.ravel() if m == 1 else K0, "K": K.ravel() if m == 1 else K,
@@ -395,7 +478,7 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
                             tracked=tracked, tau=tau, kappa_th=kappa_th, k_f=k_f, kappa_f=kappa_f, sigma0=sigma0,
                             T_r=T_r, variant=variant, report=report, state_source=source,
                             fault_gains=tuple(fault_gains), check_faulty_loops=bool(check_faulty_loops),
-                            loop_check=loop_check, loop_observer=observer)
+                            monitored=tuple(mon))
 
 
 def _synthesise(plant, mon, fault_gains, synth, alpha, K0, K, placed, check_faulty_loops, sc):
