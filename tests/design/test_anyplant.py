@@ -422,3 +422,56 @@ def test_tracked_dc_gain_is_not_refused_for_a_large_reference_gain():
     assert ctrl.tracked == (0,)
     dc = -np.linalg.solve(ctrl.As, ctrl.Bs)[list(ctrl.tracked)]
     np.testing.assert_allclose(dc, np.eye(1), rtol=1e-4)
+
+
+def test_refused_corrected_measurement_falls_back_to_the_estimate(monkeypatch):
+    """Issue 23, the faulty-loop synthesis class: on ``random-0-118`` (2 states, C = 2 x 2, an
+    unstable pair at 5.7 rad/s, y1 monitored) no gain keeps the loop with y1 lost at the accepted
+    decay rate (the best static feedback from y2 alone decays at 0.039 1/s, the search accepts
+    0.057), so the corrected-measurement ISMC is refused.  The default then feeds back the
+    observer's estimate (theory §5.8), says why, and the case passes the end-to-end check.  The
+    search runs from its fixed starts only (the 16 random ones cost 2 s and find nothing here)."""
+    import forklift_ftc.design.controller as dc
+    from forklift_ftc.anyplant import check_case
+    from forklift_ftc.models.random_plants import random_plants
+
+    monkeypatch.setattr(dc, "SEARCH_RANDOM_STARTS", 0)
+    r = random_plants(0, 119)[118]
+    v = check_case(r.plant, "y1", dt=r.dt)
+    assert v.verdict == "pass", v.why
+    assert v.figures["source"] == "estimate" and v.figures["err"] <= 0.02
+    assert v.figures["source_why"].startswith("x_c = estimate because: controller design: no gain keeps every "
+                                              "faulty loop before T_r")
+
+
+def test_estimate_fallback_only_on_the_default_path(monkeypatch):
+    """The fallback of ``design_controller`` (theory §5.8) is the default's only: an explicit
+    ``state_source="measurement"`` or ``faulty_loop_synthesis`` raises the refusal, another refusal
+    is not caught, and a plant with no observer for the monitored sensor keeps the refusal.  The
+    synthesis is replaced by its refusal (the real one is the test above)."""
+    import forklift_ftc.design.controller as dc
+    from forklift_ftc.models.random_plants import random_plants
+
+    def refuse(*a, **k):
+        raise ff.DesignError("controller design: no gain keeps every faulty loop (stub)",
+                             condition="faulty-loop synthesis")
+
+    monkeypatch.setattr(dc, "_synthesise", refuse)
+    r = random_plants(0, 119)[118]
+    plant, dt = r.plant, r.dt
+    for kw in ({"state_source": "measurement"}, {"faulty_loop_synthesis": "auto"}):
+        with pytest.raises(ff.DesignError, match=r"\(stub\)") as info:
+            ff.design_controller(plant, monitored=["y1"], T_r=1.0, dt=dt, **kw)
+        assert info.value.condition == "faulty-loop synthesis"
+    ctrl = ff.design_controller(plant, monitored=["y1"], T_r=1.0, dt=dt)
+    assert ctrl.state_source == "estimate"
+    assert ctrl.report.quantities["defaults"]["state_source"] == ("x_c = estimate because: controller design: no "
+                                                                  "gain keeps every faulty loop (stub)")
+    # with the observer given, its loop is checked (theory §5.8): the same gains
+    obs = ff.design_observer(plant, ["y1"], dt=dt)
+    with_obs = ff.design_controller(plant, monitored=["y1"], T_r=1.0, dt=dt, observer=obs)
+    assert with_obs.loop_check.passed and with_obs.loop_observer is obs
+    np.testing.assert_array_equal(with_obs.K_tot, ctrl.K_tot)
+    # the pitch model with theta monitored: no observer exists, the refusal stands
+    with pytest.raises(ff.DesignError, match=r"\(stub\)"):
+        ff.design_controller(pitch(), monitored=["theta"], T_r=10.0, tracked=("theta",))

@@ -406,7 +406,7 @@ def _design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, fallbac
         placed = faulty_loops(K0 + K)
         if synth in ("lmi", "search") or any(w[2] >= 0 for w in placed):
             synthesis, K_new = _synthesise(plant, mon, fault_gains, synth, o.faulty_loop_alpha, K0, K, placed,
-                                           check_faulty_loops, sc)
+                                           check_faulty_loops, sc, dt)
             if K_new is not None:
                 K = K_new
         else:
@@ -481,13 +481,15 @@ def _design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, fallbac
                             monitored=tuple(mon))
 
 
-def _synthesise(plant, mon, fault_gains, synth, alpha, K0, K, placed, check_faulty_loops, sc):
+def _synthesise(plant, mon, fault_gains, synth, alpha, K0, K, placed, check_faulty_loops, sc, dt=None):
     """The faulty-loop synthesis of theory §5.9: ``(report entry, new K or None)``.
 
     ``"lmi"``: the LMI; ``"search"``: the search from the pole-placed gain, then LQR gains;
     ``"auto"``: the search, then the LMI, and where both fail the LMI's diagnosis (which loop,
     and whether no controller exists) with the search's best point.  With ``"auto"`` and the
-    check off a failure keeps the pole-placed gain and reports the verdict."""
+    check off a failure keeps the pole-placed gain and reports the verdict.  With ``dt`` an
+    answer must also keep every loop stable sampled at dt (ZOH): the search skips the answers
+    that do not, and an LMI answer that does not is a failure."""
     from .faulty_lmi import search_faulty_loop_gain, synthesise_faulty_loop_gain
 
     from .defaults import plant_frequency
@@ -504,7 +506,8 @@ def _synthesise(plant, mon, fault_gains, synth, alpha, K0, K, placed, check_faul
     if synth in ("search", "auto"):
         starts = [("pole placement", K0 + K)] + _lqr_starts(A, B, sc)
         try:
-            sol = search_faulty_loop_gain(plant, mon, fault_gains, alpha=alpha, starts=starts, accept_alpha=accept)
+            sol = search_faulty_loop_gain(plant, mon, fault_gains, alpha=alpha, starts=starts, accept_alpha=accept,
+                                          dt=dt)
         except DesignError as exc:
             if synth == "search":
                 raise
@@ -529,6 +532,20 @@ def _synthesise(plant, mon, fault_gains, synth, alpha, K0, K, placed, check_faul
                      "verdict": text, "blocking": exc.details["blocking"]}, None)
         raise DesignError(text, condition="faulty-loop synthesis",
                           details={**exc.details, "search_best": best}) from None
+    if dt is not None:                               # the LMI is continuous-time: its answer checked at dt
+        from .faulty_lmi import loop_cases, sampled_loop_radius
+
+        Cinv = np.linalg.inv(plant.C)
+        gammas = [Cinv @ M @ plant.C for *_, M in loop_cases(plant, mon, fault_gains)]
+        r_dt = sampled_loop_radius(plant, sol.K_tot, gammas, dt)
+        if not r_dt < 1.0:
+            text = (f"controller design: the LMI of theory §5.9 keeps every faulty loop before T_r Hurwitz, but "
+                    f"sampled at dt = {dt:g} s (ZOH) a loop has spectral radius {r_dt:.6g} >= 1" +
+                    (f"; {search_err}" if search_err is not None else ""))
+            if not check_faulty_loops and synth == "auto":
+                return ({"method": "search and LMI (theory §5.9) failed; the pole-placed K kept", **head,
+                         "verdict": text}, None)
+            raise DesignError(text, condition="faulty-loop synthesis", details={"sampled_radius": r_dt})
     return ({"method": f"LMI (theory §5.9, {synth!r})", **head, "solver": sol.solver, "status": sol.status,
              "solve_time_s": sol.solve_time, "wall_time_s": sol.wall_time, "norm_Y": sol.t,
              "norm_K_tot": float(np.linalg.norm(sol.K_tot, 2)),

@@ -303,8 +303,18 @@ def _search_objective(A, B, gammas, K_start, target, radius, m, n):
     return f
 
 
+def sampled_loop_radius(plant, K_tot, gammas, dt: float) -> float:
+    """The largest spectral radius of the corrected-measurement loops sampled at ``dt`` (ZOH,
+    the increment form of theory §6): ``I + dt (A_e - B_e K_tot Gamma_i)`` over ``gammas``."""
+    from ..models.discrete import increment_form
+
+    Ae, Be = increment_form(plant.A, plant.B, dt)
+    n = Ae.shape[0]
+    return float(max(np.abs(np.linalg.eigvals(np.eye(n) + dt * (Ae - Be @ K_tot @ G))).max() for G in gammas))
+
+
 def search_faulty_loop_gain(plant, monitored, fault_gains, *, alpha: float, starts, accept_alpha: float | None = None,
-                            max_iter: int = 500) -> FaultyLoopSearch:
+                            max_iter: int = 500, dt: float | None = None) -> FaultyLoopSearch:
     """A gain ``K_tot`` with every loop of :func:`loop_cases` at ``max Re eig <= -alpha``, found by
     local optimisation from each start in turn (theory §5.9).
 
@@ -330,6 +340,10 @@ def search_faulty_loop_gain(plant, monitored, fault_gains, *, alpha: float, star
         Decay rate [1/s] an answer must verify (default ``alpha``); a start whose answer reaches
         it but not ``alpha`` is kept only if no later start reaches ``alpha``.
     max_iter : int             optimiser iterations per start
+    dt : float, optional
+        The sample time [s]: an answer is taken only where every loop sampled at ``dt`` (ZOH,
+        :func:`sampled_loop_radius`) is stable too (a lightly damped fast pole of the continuous
+        answer can be unstable at the sample time).
 
     Raises
     ------
@@ -360,9 +374,18 @@ def search_faulty_loop_gain(plant, monitored, fault_gains, *, alpha: float, star
             worst = {lab: float(np.linalg.eigvals(A - B @ K @ G).real.max())
                      for (lab, _, _, _), G in zip(cases, gammas)}
             top = max(worst.values())
-            tried.append((f"{name}, aim {aim:.3g}", top))
+            label = f"{name}, aim {aim:.3g}"
+            ok_dt = True
+            if dt is not None and np.isfinite(top) and top <= -accept * (1.0 - DECAY_RTOL):
+                r_dt = sampled_loop_radius(plant, K, gammas, dt)
+                ok_dt = r_dt < 1.0
+                if not ok_dt:
+                    label += f" (unstable sampled at dt = {dt:g} s: radius {r_dt:.6g})"
+            tried.append((label, top))
             if best is None or top < best[0]:
                 best = (top, worst)
+            if not ok_dt:
+                continue
             if np.isfinite(top) and top <= -accept * (1.0 - DECAY_RTOL) and (kept is None or top < kept[0]):
                 kept = (top, K, worst, name, int(res.nit))
             if kept is not None and kept[0] <= -alpha * (1.0 - DECAY_RTOL):
@@ -376,6 +399,11 @@ def search_faulty_loop_gain(plant, monitored, fault_gains, *, alpha: float, star
                                 tried=tuple(tried), wall_time=time.perf_counter() - t0)
     worst = best[1]
     bad = "; ".join(f"{lab}: {v:+.4g}" for lab, v in worst.items() if not v <= -accept * (1.0 - DECAY_RTOL))
+    at_dt = sum("unstable sampled at dt" in t for t, _ in tried)
+    bad = bad or f"every loop reached it, but unstable sampled at dt = {dt:g} s"
     raise DesignError(f"controller design: the search of theory §5.9 found no gain keeping every loop before T_r at "
-                      f"max Re eig <= {-accept:.4g} from {len(tried)} start(s); best point reached: {bad}",
+                      f"max Re eig <= {-accept:.4g}" + (" and stable sampled at dt" if dt is not None else "") +
+                      f" from {len(tried)} start(s)" +
+                      (f" ({at_dt} answer(s) unstable sampled at dt = {dt:g} s)" if at_dt else "") +
+                      f"; best point reached: {bad}",
                       condition="faulty-loop search", details={"best": worst, "tried": tried, "alpha": accept})

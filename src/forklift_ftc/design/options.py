@@ -223,8 +223,11 @@ class ControllerOptions(DesignOptions):
         by ``design_controller(..., observer=obs)``, and by ``simulate`` before a run with a
         controller not yet checked with that observer at the scenario's dt.  ``"auto"`` (the
         default): ``"measurement"`` where C is square and invertible (the forklift, every plant
-        that measures its state), else ``"estimate"``.  ``check_faulty_loops=False`` reports a
-        failing loop without raising.
+        that measures its state), else ``"estimate"``; and ``"estimate"`` where the
+        corrected-measurement design is refused by the default faulty-loop synthesis (neither the
+        search nor the LMI of §5.9 keeps every faulty loop stable) and an observer exists, the
+        report's ``defaults["state_source"]`` saying why (an explicit ``"measurement"`` raises
+        that refusal).  ``check_faulty_loops=False`` reports a failing loop without raising.
     faulty_loop_synthesis : {"none", "lmi", "search", "auto"} or None
         How ``K = K_tot - K0`` is found on the corrected-measurement path (theory §5.9).
         ``"none"``: pole placement or LQR of the error poles, then the faulty-loop check of §5.5.
