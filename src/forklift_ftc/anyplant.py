@@ -160,6 +160,8 @@ def check_case(plant, sensor, *, dt: float, bias: float = 0.1, max_steps: int = 
     fig = {"t_f": t_f, "T_r": T_r, "horizon": horizon, "horizon_capped": capped, "source": ctrl.state_source,
            "source_why": ctrl.report.quantities["defaults"].get("state_source", ""),
            "loop": ctrl.report.quantities.get("faulty_loop_synthesis", {}).get("method", "pole placement").split(" (")[0]}
+    if fig["source_why"]:                            # the corrected measurement refused: no faulty loop of its own
+        fig["loop"] = "none (x_c = estimate)"
 
     def scenario(r, faults):
         steps = tuple(Step(0.0, math.inf, float(r[j]), channel=j) for j in range(plant.n_inputs))
