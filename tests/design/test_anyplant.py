@@ -475,3 +475,22 @@ def test_estimate_fallback_only_on_the_default_path(monkeypatch):
     # the pitch model with theta monitored: no observer exists, the refusal stands
     with pytest.raises(ff.DesignError, match=r"\(stub\)"):
         ff.design_controller(pitch(), monitored=["theta"], T_r=10.0, tracked=("theta",))
+
+
+def test_synthesised_gain_is_stable_at_the_sample_time():
+    """Issue 23, ``random-0-131`` y1 (4 states, C 4 x 4, dt = 1e-2): the search of theory §5.9
+    answered with every loop Hurwitz (decay 0.15) but a lightly damped pair at 7.1 rad/s, radius
+    1.0009 sampled at dt, and the run diverged.  With ``dt`` the search takes only answers whose
+    loops (nominal and faulty) are stable sampled at dt (ZOH)."""
+    from forklift_ftc.design.faulty_lmi import loop_cases, sampled_loop_radius
+    from forklift_ftc.models.random_plants import random_plants
+
+    r = random_plants(0, 132)[131]
+    plant, dt = r.plant, r.dt
+    ctrl = ff.design_controller(plant, monitored=["y1"], T_r=1.0, dt=dt)
+    assert ctrl.state_source == "measurement"
+    assert ctrl.report.quantities["faulty_loop_synthesis"]["method"].startswith("search")
+    Ci = np.linalg.inv(plant.C)
+    gammas = [Ci @ M @ plant.C for *_, M in loop_cases(plant, [0], ctrl.fault_gains)]
+    assert sampled_loop_radius(plant, ctrl.K_tot, gammas, dt) < 1.0
+    assert all(np.linalg.eigvals(plant.A - plant.B @ ctrl.K_tot @ G).real.max() < 0 for G in gammas)
