@@ -114,10 +114,13 @@ class Ops:
 
     def __init__(self, backend: str):
         self.backend = backend
+        self.g = None
         if backend == "casadi":
             import casadi as ca
 
             self.ca = ca
+        elif backend == "own":
+            pass
         else:
             import symengine as se
 
@@ -128,6 +131,12 @@ class Ops:
     def _cmp(self, op, a, b):
         if _c(a) and _c(b):
             return {"lt": a < b, "le": a <= b, "gt": a > b, "ge": a >= b, "ne": a != b}[op]
+        if self.backend == "own":
+            if op == "ne":
+                return self.g.node("!=", tuple(v if isinstance(v, Node) else self.g.const(v) for v in (a, b)))
+            return {"lt": lambda: a < b, "le": lambda: a <= b, "gt": lambda: a > b, "ge": lambda: a >= b}[op]() \
+                if isinstance(a, Node) else {"lt": lambda: b > a, "le": lambda: b >= a, "gt": lambda: b < a,
+                                             "ge": lambda: b <= a}[op]()
         if self.backend == "casadi":
             return {"lt": lambda: a < b, "le": lambda: a <= b, "gt": lambda: a > b, "ge": lambda: a >= b,
                     "ne": lambda: self.ca.ne(a, b)}[op]()
@@ -156,6 +165,8 @@ class Ops:
             return b
         if b is True:
             return a
+        if self.backend == "own":
+            return self.g.node("and", (a, b))
         return self.ca.logic_and(a, b) if self.backend == "casadi" else self.se.And(a, b)
 
     def or_(self, a, b):
@@ -165,16 +176,22 @@ class Ops:
             return b
         if b is False:
             return a
+        if self.backend == "own":
+            return self.g.node("or", (a, b))
         return self.ca.logic_or(a, b) if self.backend == "casadi" else self.se.Or(a, b)
 
     def not_(self, a):
         if isinstance(a, bool):
             return not a
+        if self.backend == "own":
+            return self.g.node("not", (a,))
         return self.ca.logic_not(a) if self.backend == "casadi" else self.se.Not(a)
 
     def isnan(self, x):
         if _c(x):
             return math.isnan(x)
+        if self.backend == "own":
+            return self.g.node("isnan", (x,))
         if self.backend == "casadi":       # CasADi folds x != x to 0: |x| < inf is false for NaN (and +-Inf)
             return self.ca.logic_not(self.ca.fabs(x) < self.ca.inf)
         return self.se.Ne(self._isnan(x), 0)
@@ -186,6 +203,9 @@ class Ops:
             return b
         if a is b or (_c(a) and _c(b) and a == b):
             return a
+        if self.backend == "own":
+            a, b = (v if isinstance(v, Node) else self.g.const(v) for v in (a, b))
+            return self.g.node("select", (c, a, b))
         if self.backend == "casadi":
             return self.ca.if_else(c, a, b)
         return self.se.Piecewise((a, c), (b, True))
@@ -193,9 +213,17 @@ class Ops:
     def _f(self, name, x):
         if _c(x):
             return getattr(math, name)(x)
+        if self.backend == "own":
+            return self.g.node(name, (x,))
         if self.backend == "casadi":
             return getattr(self.ca, name)(x)
         return {"sqrt": self.se.sqrt, "tanh": self.se.tanh, "sin": self.se.sin, "fabs": abs}[name](x)
+
+    def label(self, v, name):
+        """Name a signal in the printed C (the own IR only; the libraries print their own names)."""
+        if self.backend == "own" and isinstance(v, Node) and v.op not in ("sym", "const") and v.name is None:
+            v.name = name
+        return v
 
     def sqrt(self, x):
         return self._f("sqrt", x)
@@ -239,7 +267,7 @@ def trace_step(ops: Ops, lay, P: np.ndarray, dt: float, y, t, X, u_prev):
     th = []
     for j in range(d):
         b = po["th"] + S.THETA_COLUMNS * j
-        th.append(add(P[b], mul(P[b + 1], ops.sin(add(mul(P[b + 2], t), P[b + 3])))))
+        th.append(ops.label(add(P[b], mul(P[b + 1], ops.sin(add(mul(P[b + 2], t), P[b + 3])))), f"theta_{j}"))
 
     def h_theta(i):
         return dot((P[po["H"] + i * d + j], th[j]) for j in range(d))
@@ -260,8 +288,8 @@ def trace_step(ops: Ops, lay, P: np.ndarray, dt: float, y, t, X, u_prev):
     inv, yu = [], []
     for i in range(p):
         nan = ops.isnan(y[i])
-        inv.append(ops.if_else(nan, 1.0, 0.0))
-        yu.append(ops.if_else(nan, X[xo["yhold"] + i], y[i]))
+        inv.append(ops.label(ops.if_else(nan, 1.0, 0.0), f"invalid_{i}"))
+        yu.append(ops.label(ops.if_else(nan, X[xo["yhold"] + i], y[i]), f"y_used_{i}"))
         X[xo["yhold"] + i] = yu[i]
     # --- observer outputs
     op, x_xh, x_rho = po["op"], xo["xh"], xo["rho"]
@@ -269,7 +297,7 @@ def trace_step(ops: Ops, lay, P: np.ndarray, dt: float, y, t, X, u_prev):
     thmode = int(P[op + S.OP_THMODE])
     full = P[op + S.OP_FHMODE] < 0.5
     observe = P[op + S.OP_OBS] > 0.5
-    ey = [sub(X[xo["z"] + i], X[x_xh + n + i]) for i in range(p)]
+    ey = [ops.label(sub(X[xo["z"] + i], X[x_xh + n + i]), f"e_y_{i}") for i in range(p)]
     s, nu, fh = [], [], []
     for i in range(q):
         if not observe:
@@ -277,14 +305,14 @@ def trace_step(ops: Ops, lay, P: np.ndarray, dt: float, y, t, X, u_prev):
             continue
         si = dot((P[po["Dt"] + i * p + j], ey[j]) for j in range(p))
         fi = dot((P[po["Wf"] + i * p + j], ey[j]) for j in range(p))
-        s.append(si)
+        s.append(ops.label(si, f"s_{i}"))
         nui = div(mul(X[x_rho + i], si), add(ops.fabs(si), delta))
-        nu.append(nui)
+        nu.append(ops.label(nui, f"nu_{i}"))
         fi = add(nui, fi) if full else nui
         if thmode == 1:
             for j in range(d):
                 fi = sub(fi, mul(P[po["H"] + mon[i] * d + j], th[j]))
-        fh.append(fi)
+        fh.append(ops.label(fi, f"f_hat_{i}"))
     # --- parity relations (and the decision smoothing)
     npr = int(S.par_size(p, m))
     s_g, s_v1, s_v2, s_age, s_yp = (int(v) for v in S.xpar_offsets(q))
@@ -318,6 +346,8 @@ def trace_step(ops: Ops, lay, P: np.ndarray, dt: float, y, t, X, u_prev):
             e = add(e, mul(f1, yp))
         for j in range(m):
             e = add(e, mul(P[b + S.PAR_F0 + 2 * p + j], u_prev[j]))
+        e = ops.label(e, f"parity_e_{i}")
+        ok = ops.label(ok, f"parity_ok_{i}") if not isinstance(ok, bool) else ok
         eps = P[b + S.PAR_EPS]
         g = add(mul(P[b + S.PAR_LAM], X[x_par + s_g + i]), mul(P[b + S.PAR_GAIN], e))
         v1 = add(mul(eps, X[x_par + s_v1 + i]), mul(1.0 - eps, g))
@@ -325,7 +355,7 @@ def trace_step(ops: Ops, lay, P: np.ndarray, dt: float, y, t, X, u_prev):
         for off, new in ((s_g, g), (s_v1, v1), (s_v2, v2)):
             X[x_par + off + i] = ops.if_else(ok, new, X[x_par + off + i])
         X[x_par + s_age + i] = ops.if_else(ok, add(X[x_par + s_age + i], 1.0), 0.0)
-        fd.append(X[x_par + s_v2 + i])
+        fd.append(ops.label(X[x_par + s_v2 + i], f"f_dec_{i}"))
     if anyp:
         for j in range(p):
             X[x_par + s_yp + j] = sub(y[j], h_theta(j)) if known else y[j]
@@ -345,7 +375,7 @@ def trace_step(ops: Ops, lay, P: np.ndarray, dt: float, y, t, X, u_prev):
         if par_on:
             J = P[o_par + i * npr + npr - 1]
         J = mul(J, P[op + S.OP_JSCALE])
-        Js.append(J)
+        Js.append(ops.label(J, f"J_{i}"))
         if not observe:
             continue
         fl, on, ft = X[x_ds + d_fl + i], X[x_ds + d_on + i], X[x_ds + d_ft + i]
@@ -382,9 +412,9 @@ def trace_step(ops: Ops, lay, P: np.ndarray, dt: float, y, t, X, u_prev):
         xc, et = [], []
         for i in range(n):
             v = X[x_xh + i] if xhat else dot((P[po["Cinv"] + i * p + j], ym[j]) for j in range(p))
-            xc.append(v)
-            et.append(sub(v, X[x_xs + i]))
-        r = [signal_value(j) for j in range(m)]
+            xc.append(ops.label(v, f"x_c_{i}"))
+            et.append(ops.label(sub(v, X[x_xs + i]), f"e_t_{i}"))
+        r = [ops.label(signal_value(j), f"r_{j}") for j in range(m)]
         for j in range(m):
             v = dot((P[po["Ss"] + j * n + i], et[i]) for i in range(n))
             X[x_off + j] = ops.if_else(changed, v, X[x_off + j])
@@ -395,9 +425,9 @@ def trace_step(ops: Ops, lay, P: np.ndarray, dt: float, y, t, X, u_prev):
         for j in range(m):
             v = sub(neg(X[x_off + j]), X[x_int + j])
             v = dot(((P[po["Ss"] + j * n + i], et[i]) for i in range(n)), v)
-            sg.append(v)
+            sg.append(ops.label(v, f"sigma_{j}"))
             snorm = add(snorm, mul(v, v))
-        snorm = ops.sqrt(snorm)
+        snorm = ops.label(ops.sqrt(snorm), "sigma_norm")
         gain = P[cp + S.CP_TAU] + P[cp + S.CP_KTH]
         if after is not False:
             fn = 0.0
@@ -405,7 +435,8 @@ def trace_step(ops: Ops, lay, P: np.ndarray, dt: float, y, t, X, u_prev):
                 fn = add(fn, mul(fh[i], fh[i]))
             gain = ops.if_else(after, add(gain, add(mul(P[cp + S.CP_KF], ops.sqrt(fn)), P[cp + S.CP_KAPF])), gain)
         use_sw = P[cp + S.CP_USESW] > 0.5
-        den = add(snorm, P[cp + S.CP_SIG0])
+        gain = ops.label(gain, "sw_gain")
+        den = ops.label(add(snorm, P[cp + S.CP_SIG0]), "sigma_den")
         u = []
         for j in range(m):
             v = 0.0
@@ -417,8 +448,8 @@ def trace_step(ops: Ops, lay, P: np.ndarray, dt: float, y, t, X, u_prev):
                 for jj in range(m):
                     vs = sub(vs, div(mul(mul(P[po["SsBi"] + j * m + jj], gain), sg[jj]), den))
                 v = ops.if_else(ops.gt(den, 0.0), vs, v)
-            u.append(v)
-    unorm = ops.sqrt(dot((uj, uj) for uj in u)) if m else 0.0
+            u.append(ops.label(v, f"u_{j}"))
+    unorm = ops.label(ops.sqrt(dot((uj, uj) for uj in u)), "u_norm") if m else 0.0
     # --- advance_algorithm
     a_f = P[op + S.OP_AF]
     if P[cp + S.CP_ON] > 0.5:
@@ -435,11 +466,11 @@ def trace_step(ops: Ops, lay, P: np.ndarray, dt: float, y, t, X, u_prev):
     if not observe:
         return X, u, fd, flags, Js
     if P[o_thr + S.THR_GD] != 0.0:
-        bxh = ops.sqrt(dot((X[x_xh + i], X[x_xh + i]) for i in range(n)))
+        bxh = ops.label(ops.sqrt(dot((X[x_xh + i], X[x_xh + i]) for i in range(n))), "xhat_norm")
         o_hs = o_thr + int(S.thr_offsets(q)[3])
         bx = dot(((P[o_thr + S.THR_HX + k], X[x_w + S.WTHR_X + k]) for k in range(KT)), bxh)
         bx = dot(((P[o_thr + S.THR_HU + k], X[x_w + S.WTHR_U + k]) for k in range(KT)), bx)
-        bx = dot(((P[o_hs + k], X[x_w + S.WTHR_S + k]) for k in range(KT)), bx)
+        bx = ops.label(dot(((P[o_hs + k], X[x_w + S.WTHR_S + k]) for k in range(KT)), bx), "x_bound")
         for k in range(KT):
             ed, gd = P[o_thr + S.THR_ED + k], P[o_thr + S.THR_GD + k]
             for off, drive in ((S.WTHR_X, bx), (S.WTHR_U, unorm), (S.WTHR_S, bxh)):
@@ -449,7 +480,7 @@ def trace_step(ops: Ops, lay, P: np.ndarray, dt: float, y, t, X, u_prev):
         v = dot((P[po["An"] + i * n + jj], X[x_xh + jj]) for jj in range(n))
         v = dot(((P[po["Bn"] + i * m + j], u[j]) for j in range(m)), v)
         v = dot(((P[po["L"] + i * p + j], ey[j]) for j in range(p)), v)
-        dxh.append(v)
+        dxh.append(ops.label(v, f"dxh_{i}"))
     for rr in range(p):
         v = neg(X[x_xh + n + rr])
         v = dot(((P[po["C"] + rr * n + jj], X[x_xh + jj]) for jj in range(n)), v)
@@ -459,7 +490,7 @@ def trace_step(ops: Ops, lay, P: np.ndarray, dt: float, y, t, X, u_prev):
             v = add(v, nu[slots[rr]])
         v = mul(v, a_f)
         v = dot(((P[po["L"] + (n + rr) * p + j], ey[j]) for j in range(p)), v)
-        dxh.append(v)
+        dxh.append(ops.label(v, f"dxh_{n + rr}"))
     for i in range(n + p):
         X[x_xh + i] = add(X[x_xh + i], mul(dt, dxh[i]))
     lam, eps_l, eta = P[op + S.OP_LAM], P[op + S.OP_EPSL], P[op + S.OP_ETA]
@@ -597,6 +628,161 @@ def build_symengine(lay, P, dt, workdir: Path) -> list:
     return res
 
 
+
+# ---------------------------------------------------------------------------------------------
+# (c) a small IR of our own, for comparison: a hash-consed DAG (common subexpressions by
+# construction), the traced order of every sum kept, names of the signals carried to the C
+# ---------------------------------------------------------------------------------------------
+
+
+class Node:
+    """One operation of the graph: ``op`` on ``args`` (``val``: a constant's value or a symbol's name)."""
+
+    __slots__ = ("g", "op", "args", "val", "id", "name")
+
+    def __init__(self, g, op, args, val, id_):
+        self.g, self.op, self.args, self.val, self.id, self.name = g, op, args, val, id_, None
+
+    __hash__ = object.__hash__
+
+    def _b(self, op, other, rev=False):
+        o = other if isinstance(other, Node) else self.g.const(other)
+        return self.g.node(op, (o, self) if rev else (self, o))
+
+    def __add__(self, o): return self._b("+", o)
+    def __radd__(self, o): return self._b("+", o, True)
+    def __sub__(self, o): return self._b("-", o)
+    def __rsub__(self, o): return self._b("-", o, True)
+    def __mul__(self, o): return self._b("*", o)
+    def __rmul__(self, o): return self._b("*", o, True)
+    def __truediv__(self, o): return self._b("/", o)
+    def __rtruediv__(self, o): return self._b("/", o, True)
+    def __neg__(self): return self.g.node("neg", (self,))
+    def __lt__(self, o): return self._b("<", o)
+    def __le__(self, o): return self._b("<=", o)
+    def __gt__(self, o): return self._b(">", o)
+    def __ge__(self, o): return self._b(">=", o)
+
+
+class Graph:
+    """The node store: equal (op, args, value) give the same node."""
+
+    def __init__(self):
+        self.nodes, self.memo = [], {}
+
+    def node(self, op, args, val=None):
+        key = (op, tuple(a.id for a in args), val)
+        n = self.memo.get(key)
+        if n is None:
+            n = Node(self, op, tuple(args), val, len(self.nodes))
+            self.memo[key] = n
+            self.nodes.append(n)
+        return n
+
+    def const(self, v):
+        return self.node("const", (), repr(float(v)))
+
+    def sym(self, name):
+        return self.node("sym", (), name)
+
+
+_INFIX = {"+": "+", "-": "-", "*": "*", "/": "/", "<": "<", "<=": "<=", ">": ">", ">=": ">=", "!=": "!=",
+          "and": "&&", "or": "||"}
+
+
+def _lit(v: str) -> str:
+    f = float(v)
+    if math.isnan(f):
+        return "NAN"
+    if math.isinf(f):
+        return "HUGE_VAL" if f > 0 else "(-HUGE_VAL)"
+    return v if ("." in v or "e" in v) else v + ".0"
+
+
+def own_c(outs, sym_src) -> str:
+    """C99 of the graph's outputs: one ``const double`` per named or shared node, the rest inline,
+    every binary operation parenthesised in the traced order."""
+    flat = [(oname, i, v) for oname, vals in zip(OUT_NAMES, outs) for i, v in enumerate(vals)]
+    uses, seen, stack = {}, set(), [v for _, _, v in flat if isinstance(v, Node)]
+    while stack:
+        n = stack.pop()
+        if n.id in seen:
+            continue
+        seen.add(n.id)
+        for a in n.args:
+            uses[a.id] = uses.get(a.id, 0) + 1
+            stack.append(a)
+    g = next(v for _, _, v in flat if isinstance(v, Node)).g
+    text, body, taken = {}, [], {}
+
+    def ref(n):
+        return text[n.id]
+
+    for n in g.nodes:
+        if n.id not in seen:
+            continue
+        if n.op == "sym":
+            text[n.id] = n.val
+            continue
+        if n.op == "const":
+            text[n.id] = _lit(n.val)
+            continue
+        a = [ref(x) for x in n.args]
+        if n.op in _INFIX:
+            e = f"({a[0]} {_INFIX[n.op]} {a[1]})"
+        elif n.op == "neg":
+            e = f"(-{a[0]})"
+        elif n.op == "not":
+            e = f"(!{a[0]})"
+        elif n.op == "select":
+            e = f"({a[0]} ? {a[1]} : {a[2]})"
+        else:
+            e = f"{n.op}({', '.join(a)})"
+        if n.name is not None or uses.get(n.id, 0) > 1:
+            base = n.name or f"t{n.id}"
+            k = taken.get(base, 0)
+            taken[base] = k + 1
+            nm = base if k == 0 else f"{base}_{k}"
+            body.append(f"    const double {nm} = {e[1:-1] if e.startswith('(') and e.endswith(')') else e};")
+            text[n.id] = nm
+        else:
+            text[n.id] = e
+    used = {n.val for n in g.nodes if n.op == "sym" and n.id in seen}
+    lines = ["#include <math.h>", "", "/* the real-time step of forklift-ftc (runtime.kernel.rt_step), traced into a small IR */",
+             "void ftc_step_se(const double *y, double t, const double *X, const double *u_prev,",
+             "                 double *X_next, double *u, double *f_hat, double *flags, double *J)", "{"]
+    lines += [f"    const double {nm} = {src};" for nm, src in sym_src if nm in used and nm != "t"]
+    lines += body
+    for oname, i, v in flat:
+        lines.append(f"    {oname}[{i}] = {ref(v) if isinstance(v, Node) else _lit(repr(float(v)))};")
+    lines.append("}")
+    return "\n".join(lines) + "\n"
+
+
+def build_own(lay, P, dt, workdir: Path) -> dict:
+    dims = lay.dims
+    p, m = dims["p"], dims["m"]
+    xn = state_names(lay)
+    t0 = time.perf_counter()
+    g = Graph()
+    ops = Ops("own")
+    ops.g = g
+    y = [g.sym(f"y_{i}") for i in range(p)]
+    X = [g.sym(nm) for nm in xn]
+    up = [g.sym(f"u_prev_{j}") for j in range(m)]
+    outs = trace_step(ops, lay, P, dt, y, g.sym("t"), X, up)
+    t_trace = time.perf_counter() - t0
+    names = [(f"y_{i}", f"y[{i}]") for i in range(p)] + [(nm, f"X[{k}]") for k, nm in enumerate(xn)] + \
+            [(f"u_prev_{j}", f"u_prev[{j}]") for j in range(m)]
+    t1 = time.perf_counter()
+    txt = own_c(outs, names)
+    t_gen = time.perf_counter() - t1
+    path = workdir / "ftc_step_own.c"
+    path.write_text(txt)
+    return {"name": "own IR (hash-consed DAG) + own C printer", "c": path, "trace_s": t_trace, "build_s": t_trace,
+            "gen_s": t_gen, "define": "BACKEND_SE", "defs": {}, "n_nodes_own": len(g.nodes)}
+
+
 # ---------------------------------------------------------------------------------------------
 # the C driver: a check run writing every step's outputs, and a timed loop
 # ---------------------------------------------------------------------------------------------
@@ -687,8 +873,9 @@ int main(int argc, char **argv)
 
 
 def compile_build(b: dict, lay, dt: float, workdir: Path, cc: str = "gcc") -> None:
+    flags = b.get("cflags", ["-O2"])
     dims = lay.dims
-    tag = b["c"].stem
+    tag = b["c"].stem + b.get("tag", "")
     hdr = workdir / f"dims_{tag}"
     hdr.mkdir(exist_ok=True)
     defs = {"NP": dims["p"], "NX": lay.nX, "NM": dims["m"], "NQ": dims["q"], "DT": repr(float(dt)), **b["defs"]}
@@ -696,10 +883,10 @@ def compile_build(b: dict, lay, dt: float, workdir: Path, cc: str = "gcc") -> No
     (workdir / "driver.c").write_text(DRIVER)
     obj = workdir / f"{tag}.o"
     t0 = time.perf_counter()
-    subprocess.run([cc, "-O2", "-c", str(b["c"]), "-o", str(obj)], check=True)
+    subprocess.run([cc, *flags, "-c", str(b["c"]), "-o", str(obj)], check=True)
     b["compile_s"] = time.perf_counter() - t0
     exe = workdir / f"{tag}.exe"
-    subprocess.run([cc, "-O2", f"-D{b['define']}", f"-I{hdr}", str(workdir / "driver.c"), str(obj), "-o", str(exe),
+    subprocess.run([cc, *flags, f"-D{b['define']}", f"-I{hdr}", str(workdir / "driver.c"), str(obj), "-o", str(exe),
                     "-lm"], check=True)
     b["exe"] = exe
     txt = b["c"].read_text()
@@ -708,7 +895,7 @@ def compile_build(b: dict, lay, dt: float, workdir: Path, cc: str = "gcc") -> No
 
 
 def run_check(b: dict, lay, Y: np.ndarray, X0: np.ndarray, workdir: Path) -> np.ndarray:
-    yf, xf, of = workdir / "y.bin", workdir / "x0.bin", workdir / f"{b['c'].stem}.out"
+    yf, xf, of = workdir / "y.bin", workdir / "x0.bin", workdir / f"{b['c'].stem}{b.get('tag', '')}.out"
     Y.astype(np.float64).tofile(yf)
     X0.astype(np.float64).tofile(xf)
     subprocess.run([str(b["exe"]), "check", str(yf), str(xf), str(of)], check=True)
@@ -854,20 +1041,23 @@ def compare(lay, got: np.ndarray, ref: np.ndarray) -> dict:
     c += m
     out["f_hat"] = rel_diff(got[:, c:c + q], ref[:, c:c + q])
     out["flags_equal"] = bool(np.array_equal(got[:, c + q:c + 2 * q], ref[:, c + q:c + 2 * q]))
+    raised = ref[-1, c + q:c + 2 * q] > 0.5
+    out["flags_raised"] = int(raised.sum())
+    first = [int(np.argmax(ref[:, c + q + i] > 0.5)) for i in range(q) if raised[i]]
+    out["first_flag_step"] = min(first) if first else None
     out["J"] = rel_diff(got[:, c + 2 * q:], ref[:, c + 2 * q:])
     out["nan_mismatch"] = int((np.isnan(got) != np.isnan(ref)).sum())
     return out
 
 
 def excerpt(path: Path, n: int = 15) -> str:
-    """n representative lines from the middle of the step's body (the observer / controller part)."""
+    """n representative lines from the middle of the step's function body (the C as printed)."""
     lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
-    body = [i for i, ln in enumerate(lines) if ("ftc_step" in ln and "(" in ln and ln.rstrip().endswith(")")) or
-            ln.startswith("static int casadi_f0") or ln.startswith("void ftc_step_se")]
-    start = body[-1] if body else 0
-    seg = lines[start:]
+    head = next(i for i, ln in enumerate(lines) if ln.startswith(("static int casadi_f0", "void ftc_step_se")))
+    end = next(i for i in range(head, len(lines)) if lines[i] == "}")
+    seg = lines[head:end]
     mid = max(0, len(seg) // 2 - n // 2)
-    return "\n".join(ln[:160] + (" ..." if len(ln) > 160 else "") for ln in seg[mid:mid + n])
+    return "\n".join(ln[:150] + (" ..." if len(ln) > 150 else "") for ln in seg[mid:mid + n])
 
 
 def versions() -> dict:
@@ -896,15 +1086,18 @@ def run_case(builder, n_check: int, n_bench: int, repeats: int, workdir: Path, l
     lay = rt._layout
     Y = Y.copy()
     j = list(rt.observer.plant.sensor_names).index(drop)
-    k0 = int(0.9 * Y.shape[0])
+    k0 = int(0.3 * Y.shape[0])                         # before the fault and T_r: the replay stays near its loop
     Y[k0:k0 + max(10, Y.shape[0] // 1000), j] = np.nan     # a short dropout: the hold and the flag
     log(f"[{title}] designs and measurements in {time.perf_counter() - t0:.1f} s; {Y.shape[0]} steps")
     from forklift_ftc.runtime.layout import initial_state
 
     X0 = initial_state(lay, rt.observer.rho0)
     ref = reference_run(rt, Y)
+    # the replay feeds recorded y: from T_r on the corrected loop's u no longer reaches that plant, the loop is
+    # open and rounding differences grow (see the FMA row); the figures before T_r are the IR's own
+    k_tr = min(Y.shape[0], int(rt.controller.T_r / rt.dt)) if rt.controller is not None else Y.shape[0]
     builds = []
-    for mk in (build_casadi, build_symengine):
+    for mk in (build_casadi, build_symengine, build_own):
         t1 = time.perf_counter()
         try:
             got = mk(lay, rt._P, rt.dt, workdir)
@@ -912,10 +1105,15 @@ def run_case(builder, n_check: int, n_bench: int, repeats: int, workdir: Path, l
             log(f"  {mk.__name__} failed: {type(exc).__name__}: {exc}")
             continue
         builds += got if isinstance(got, list) else [got]
+        if mk is build_own:                                # the rounding floor: the same C with FMA contraction
+            builds.append({**got, "name": "own IR, gcc -O2 -march=native -ffp-contract=fast (FMA)", "tag": "_fma",
+                           "cflags": ["-O2", "-march=native", "-ffp-contract=fast"]})
         log(f"  {mk.__name__}: {time.perf_counter() - t1:.1f} s")
     for b in builds:
         compile_build(b, lay, rt.dt, workdir)
-        b["check"] = compare(lay, run_check(b, lay, Y, X0, workdir), ref)
+        got = run_check(b, lay, Y, X0, workdir)
+        b["check"] = compare(lay, got, ref)
+        b["check_pre"] = compare(lay, got[:k_tr], ref[:k_tr])
         b["ns"] = run_bench(b, workdir, n_bench, repeats)
         b["excerpt"] = excerpt(b["c"])
         log(f"  {b['name']}: {b['lines']} lines, compile {b['compile_s']:.2f} s, "
@@ -925,7 +1123,7 @@ def run_case(builder, n_check: int, n_bench: int, repeats: int, workdir: Path, l
     log(f"  numba rt_step loop {statistics.median(nb):.1f} ns/step, RealtimeFTC.step from Python {py:.0f} ns/step")
     for b in builds:
         shutil.copy(b["c"], workdir / f"{Path(title.split()[0]).name}_{b['c'].name}")
-    return {"title": title, "builds": builds, "numba_ns": nb, "python_ns": py, "n_check": Y.shape[0],
+    return {"title": title, "builds": builds, "numba_ns": nb, "python_ns": py, "n_check": Y.shape[0], "k_tr": k_tr,
             "nX": lay.nX, "dims": lay.dims}
 
 
@@ -944,26 +1142,32 @@ def fmt_md(results: list, ver: dict, cmd: str, n_bench: int, repeats: int) -> st
          "the state and time branches are `if_else` (CasADi) or `Piecewise` (SymEngine). "
          f"ns/step: the generated C called {n_bench:,} times in a C loop (the recorded y cycled), `gcc -O2`. "
          "Check: the C build against `RealtimeFTC.step` at every step of the case's simulated measurements "
-         "(with a short dropout added near the end): the largest difference relative to the largest magnitude "
+         "(with a short dropout added at 30 % of the run, before the fault): the largest difference relative to the largest magnitude "
          "of each block.", ""]
     for r in results:
         L += [f"## {r['title']}", "",
               f"{r['n_check']:,} checked steps, X has {r['nX']} entries. Reference timings on this machine: numba "
               f"`rt_step` in a numba loop **{statistics.median(r['numba_ns']):.0f} ns/step**; `RealtimeFTC.step` "
-              f"called from Python {r['python_ns']:.0f} ns/step.", "",
-              "| IR / printer | trace [s] | CSE / Function [s] | C generation [s] | C lines | C bytes | gcc -O2 [s] "
-              "| object [bytes] | ns/step (C loop) | max rel. diff u | f_hat | state | J | flags equal |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              f"called from Python {r['python_ns']:.0f} ns/step. Flags RealtimeFTC raised over the checked steps: "
+              f"{r['builds'][0]['check']['flags_raised'] if r['builds'] else '?'} (the first at step "
+              f"{r['builds'][0]['check']['first_flag_step'] if r['builds'] else '?'}).", "",
+              "| IR / printer | trace [s] | CSE / Function [s] | C generation [s] | C lines | C bytes | gcc [s] "
+              f"| object [bytes] | ns/step (C loop) | max rel. diff u, f_hat, state, J: steps < {r['k_tr']:,} (t < T_r) "
+              "| u, f_hat, state: all steps | flags equal (all steps) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for b in r["builds"]:
-            c = b["check"]
-            L.append(f"| {b['name']} | {b['trace_s']:.2f} | {b['build_s'] - b['trace_s']:.2f} | {b['gen_s']:.2f} | "
+            c, cp = b["check"], b["check_pre"]
+            L.append(f"| {b['name']} | {b['trace_s']:.3f} | {b['build_s'] - b['trace_s']:.3f} | {b['gen_s']:.3f} | "
                      f"{b['lines']:,} | {b['bytes']:,} | {b['compile_s']:.2f} | {b['obj_bytes']:,} | "
-                     f"{statistics.median(b['ns']):.1f} | {c['u']:.1e} | {c['f_hat']:.1e} | {c['state']:.1e} | "
-                     f"{c['J']:.1e} | {'yes' if c['flags_equal'] else 'NO'} |")
+                     f"{statistics.median(b['ns']):.1f} | {cp['u']:.1e}, {cp['f_hat']:.1e}, {cp['state']:.1e}, "
+                     f"{cp['J']:.1e} | {c['u']:.1e}, {c['f_hat']:.1e}, {c['state']:.1e} | "
+                     f"{'yes' if c['flags_equal'] else 'NO'} |")
         L.append("")
         for b in r["builds"]:
+            if "tag" in b:
+                continue
             extra = (f"{b['n_nodes']} SX nodes, {b['n_instructions']} instructions" if "n_nodes" in b
-                     else f"{b['n_cse']} common subexpressions")
+                     else f"{b['n_nodes_own']} nodes" if "n_nodes_own" in b else f"{b['n_cse']} common subexpressions")
             L += [f"{b['name']} ({extra}), 15 lines from the middle of the step:", "", "```c", b["excerpt"], "```", ""]
     return "\n".join(L)
 
