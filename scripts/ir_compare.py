@@ -1,11 +1,13 @@
-"""Choose the IR of the run-time step by measurement (issue #24, item 1): CasADi SX against SymEngine.
+"""Choose the IR of the run-time step by measurement (issue #24, item 1): CasADi SX, SymEngine and a small own IR.
 
 Not part of the package nor of ``make test``.  It needs casadi, symengine and sympy besides the
 project's dependencies, in a venv of its own::
 
     python3 -m venv /work/irvenv
     /work/irvenv/bin/pip install casadi symengine sympy numpy scipy numba  # + the project's deps
-    PYTHONPATH=src /work/irvenv/bin/python scripts/ir_compare.py --out docs/codegen_ir_choice.md
+    PYTHONPATH=src /work/irvenv/bin/python scripts/ir_compare.py --keep /tmp/ircmp --out /tmp/ircmp.md
+
+(the note docs/codegen_ir_choice.md quotes its tables; ``--out`` writes only the tables).
 
 For each case (the paper's S1 at dt = 1e-4, and mass-chain-4 with an adaptive threshold and exact
 parity relations at dt = 1e-3) it
@@ -19,7 +21,8 @@ parity relations at dt = 1e-3) it
    flags, J)`` (``u_prev``: the previous command, which the parity relations read), as
    (a) a CasADi SX Function (C by ``casadi.CodeGenerator``) and (b) SymEngine expressions
    (common subexpressions by ``symengine.cse``; C by ``symengine.ccode`` and by SymPy's
-   ``C99CodePrinter`` on the sympified expressions);
+   ``C99CodePrinter`` on the sympified expressions) and (c) a small IR of our own (:class:`Graph`:
+   a hash-consed DAG, the traced order kept, the signals named; C by :func:`own_c`);
 2. measures the trace time, the C generation time, lines and bytes of C, the ``gcc -O2`` compile
    time and the ns per step of the generated C called in a C loop (``clock_gettime``), beside the
    numba ``rt_step`` called in a numba loop and ``RealtimeFTC.step`` called from Python;
