@@ -124,3 +124,29 @@ def test_realtime_reset_and_latches():
     np.testing.assert_array_equal(rt.flag_times, res.flag_times)
     with pytest.raises(ff.DimensionError, match="shape"):
         rt.check_sample(np.zeros(5))
+
+
+def test_batch_engine_auto_takes_the_lanes_from_the_threshold_on(monkeypatch):
+    """engine="auto" (the default): the scalar engine below AUTO_SIMD_STEPS simulated steps (bit-equal
+    to single runs), the lane engine from it on (here stopped at its kernel's compile)."""
+    import forklift_ftc as ff
+    from forklift_ftc.runtime import batch_kernel as BK
+    from forklift_ftc.sim import batch as B
+    from tests.helpers import paper_case
+
+    scn = paper_case("S1").replace(horizon=0.05)
+    a = B.simulate_batch([scn, scn], log_every=5)[0]
+    b = ff.simulate(scn, log_every=5)
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.f_hat, b.f_hat)
+
+    class Compiled(Exception):
+        pass
+
+    def stop(*args, **kw):
+        raise Compiled
+
+    monkeypatch.setattr(BK, "kernel_for", stop)
+    monkeypatch.setattr(B, "AUTO_SIMD_STEPS", 2 * scn.n_steps)
+    with pytest.raises(Compiled):
+        B.simulate_batch([scn, scn], log_every=5)
+    B.simulate_batch([scn], log_every=5)              # one run: below the threshold, scalar

@@ -36,9 +36,9 @@ from .spec import (
 
 ENGINES = ("auto", "simd", "scalar")
 #: simulated steps (runs x (controllers + baseline) x horizon / dt) from which "auto" picks the lane
-#: engine for a noisy campaign: at about 200 ns per scalar step that is 20 s, the lane kernels'
-#: compile time (the lane engine runs a noisy run in about half the scalar time, docs/campaigns.md)
-AUTO_SIMD_STEPS = 1e8
+#: engine for a noisy campaign: the batch engine's threshold (its compile time at the scalar
+#: engine's rate; the lane engine runs a noisy run in about half the scalar time, docs/campaigns.md)
+from ..sim.batch import AUTO_SIMD_STEPS  # noqa: E402
 THRESHOLD_MODES = ("calibrated", "adaptive", "fixed")
 TOP_KEYS = {"name", "description", "runs", "seed", "fault_free_share", "dt", "sample_time", "discretisation",
             "horizon", "T_r", "log_dt", "engine",

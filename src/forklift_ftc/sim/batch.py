@@ -53,12 +53,16 @@ def _design_key(scn: Scenario):
             scn.controller, scn.T_r, repr(sorted(scn.controller_options.items())), id(scn.calibration))
 
 
-#: the batch engines (see the module docstring)
-ENGINES = ("scalar", "simd")
+#: the batch engines (see the module docstring); "auto" picks one of the others
+ENGINES = ("auto", "scalar", "simd")
+#: simulated steps of a batch (the sum of its runs' steps) from which engine "auto" takes the lane
+#: engine: at about 250 ns per scalar scenario-step on 2 cores that is 25 s, the lane kernels'
+#: compile time for a new structure; below it the scalar engine (no compile) finishes first
+AUTO_SIMD_STEPS = 1e8
 
 
 def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: int = 100,
-                   threads: int | None = None, engine: str = "scalar", structure="auto",
+                   threads: int | None = None, engine: str = "auto", structure="auto",
                    observe=True, lanes: int | None = None) -> list:
     """Simulate N scenarios in one compiled, parallel call (theory §6 for each run).
 
@@ -73,11 +77,13 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
         Log decimation (default 100 steps).
     threads : int, optional
         Worker threads (default: numba's, i.e. all cores).
-    engine : {"scalar", "simd"}
-        ``"scalar"`` (default): one scalar kernel call per run (equal to single runs to the bit);
+    engine : {"auto", "scalar", "simd"}
+        ``"scalar"``: one scalar kernel call per run (equal to single runs to the bit);
         ``"simd"``: the step vectorised across runs (about 10x faster; equal to single runs to
         rounding, as above).  The first simd call for a new layout compiles
-        its kernel (about 13-25 s; cached on disk after).
+        its kernel (about 13-25 s; cached on disk after).  ``"auto"`` (default): ``"simd"`` from
+        :data:`AUTO_SIMD_STEPS` simulated steps (all runs together) on, where it finishes first
+        even with its compile, else ``"scalar"``.
     structure : "auto", "none" or dict, simd engine only
         What the simd kernel may compile in (:func:`..runtime.batch_kernel.batch_structure`):
         parameters that every run of the batch shares are read once per call for all lanes, and
@@ -111,6 +117,8 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
     if engine not in ENGINES:
         raise ParameterError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
     N = len(scenarios)
+    if engine == "auto":
+        engine = "simd" if sum(s.n_steps for s in scenarios) >= AUTO_SIMD_STEPS else "scalar"
     L = BK.LANES if lanes is None else as_int("lanes", lanes, low=1)
     for name, seq in (("observers", observers), ("controllers", controllers)):
         if seq is not None and len(seq) != N:
