@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import ctypes
 import datetime
-import os
 import shutil
 import subprocess
 from dataclasses import dataclass, field
@@ -27,15 +26,8 @@ import numpy as np
 from . import __version__
 from .errors import ArgumentTypeError, ParameterError
 from .realtime import RealtimeFTC
+from .runtime.ckernel import CFLAGS, CompilerError, compile_c, find_compiler  # noqa: F401 (re-exported)
 from .runtime.print_c import CPrinter
-
-#: the compiler flags the generated Makefile and :func:`build` use
-CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2")
-
-
-class CompilerError(ParameterError):
-    """No C compiler, or the generated C did not compile."""
-
 
 @dataclass(frozen=True)
 class CProject:
@@ -205,14 +197,6 @@ def _makefile():
         "clean:", "\trm -f ftc_main libftc.so ftc.o ftc.su", ""])
 
 
-def find_compiler() -> str:
-    """The C compiler: ``$CC``, else cc, gcc or clang on the PATH."""
-    for cc in (os.environ.get("CC"), "cc", "gcc", "clang"):
-        if cc and shutil.which(cc):
-            return cc
-    raise CompilerError("no C compiler found: set CC or install cc/gcc/clang")
-
-
 def build(project_dir, *, cc=None, target="libftc.so", extra_flags=()) -> Path:
     """Compile the project in ``project_dir`` (as its Makefile does) into ``target`` (a shared
     library ``libftc.so`` or the program ``ftc_main``); return its path.
@@ -221,19 +205,11 @@ def build(project_dir, *, cc=None, target="libftc.so", extra_flags=()) -> Path:
     ------
     CompilerError   no compiler, or the compiler's message where the code does not compile
     """
-    d = Path(project_dir)
-    cc = cc or find_compiler()
     if target == "libftc.so":
-        cmd = [cc, *CFLAGS, *extra_flags, "-fPIC", "-shared", "-o", target, "ftc.c", "-lm"]
-    elif target == "ftc_main":
-        cmd = [cc, *CFLAGS, *extra_flags, "-o", target, "main.c", "ftc.c", "-lm"]
-    else:
-        raise ParameterError(f"target must be 'libftc.so' or 'ftc_main', got {target!r}")
-    r = subprocess.run(cmd, cwd=d, capture_output=True, text=True)
-    if r.returncode != 0:
-        first = (r.stderr.strip().splitlines() or ["(no message)"])[0]
-        raise CompilerError(f"{' '.join(cmd)} failed in {d}: {first}")
-    return d / target
+        return compile_c(project_dir, ["ftc.c"], target, cc=cc, extra_flags=extra_flags)
+    if target == "ftc_main":
+        return compile_c(project_dir, ["main.c", "ftc.c"], target, shared=False, cc=cc, extra_flags=extra_flags)
+    raise ParameterError(f"target must be 'libftc.so' or 'ftc_main', got {target!r}")
 
 
 def inspect_build(project_dir, *, cc=None) -> dict:
@@ -390,7 +366,7 @@ def simulate_c(scenario, directory, *, observer=None, controller=None, real="dou
             X[xs] = x_plant
         else:
             cs.process_arrays(X, W, t)
-        K._fault_equivalent(I, W)
+        K.fault_equivalent(I, W)
         K.record(rec, k, t, X, I, W)
         if single:
             cs.X[:] = X

@@ -97,7 +97,7 @@ BAD = [
     ("unknown observer option", 'runs = 4\nseed = 1\n[observer]\nkapa = 5.0\n', "[observer.kapa] observer options has unknown option(s) ['kapa']"),
     ("log_dt not multiple", "runs = 4\nseed = 1\ndt = 1e-3\nlog_dt = 1.5e-3\n", "[log_dt] must be a whole multiple of dt"),
     ("zero J", 'runs = 4\nseed = 1\n[detection]\nJ = 0.0\n', "[detection.J] value = 0 is at or below 0"),
-    ("unknown engine", 'runs = 4\nseed = 1\nengine = "gpu"\n', "[engine] unknown engine 'gpu'; known: auto, simd, scalar"),
+    ("unknown engine", 'runs = 4\nseed = 1\nengine = "gpu"\n', "[engine] unknown engine 'gpu'; known: auto, simd, scalar, c"),
     ("not TOML", "runs = = 4\n", "not valid TOML"),
 ]
 

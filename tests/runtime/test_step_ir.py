@@ -153,3 +153,24 @@ def test_main_c_streams_a_log_as_the_wrapper_steps(s1, tmp_path):
         np.testing.assert_allclose(out[i, 1:2], cs.u, rtol=1e-15, atol=0)
         np.testing.assert_allclose(out[i, 2:2 + q], cs.f_hat, rtol=1e-15, atol=0)
         assert np.array_equal(out[i, 2 + 2 * q:], cs.flags > 0.5)
+
+
+@needs_cc
+def test_generic_c_kernel_equals_the_scalar_engine_on_a_noisy_batch():
+    """engine="c": the whole step (truth included) printed as generic C over the kernel's arrays;
+    a noisy batch (in-kernel noise streams, a stuck fault, a dropout) equals the scalar engine to
+    rounding, flags and flag times exactly."""
+    from forklift_ftc.faults import Dropout, Noise, Stuck
+    from forklift_ftc.sim.batch import simulate_batch
+
+    scn = paper_case("S1").replace(horizon=6.0)
+    scns = [scn.replace(faults=(Noise("p", sd=0.002, start=0.0, seed=7), Stuck("delta", value=0.03, start=4.5))),
+            scn.replace(faults=scn.faults + (Dropout("p", start=2.0, end=2.06), Noise("gamma", sd=0.001, seed=8)))]
+    A = simulate_batch(scns, engine="scalar", log_every=1)
+    B = simulate_batch(scns, engine="c", log_every=1)
+    for a, b in zip(A, B):
+        for f in ("x", "u", "f_hat", "rho"):
+            x, y = getattr(a, f), getattr(b, f)
+            assert np.allclose(y, x, rtol=0, atol=1e-10 * np.nanmax(np.abs(x)), equal_nan=True), f
+        np.testing.assert_array_equal(a.flag_times, b.flag_times)
+    assert not np.isnan(A[0].flag_times).all()

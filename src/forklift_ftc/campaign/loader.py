@@ -34,7 +34,7 @@ from .spec import (
     UncertaintySpec,
 )
 
-ENGINES = ("auto", "simd", "scalar")
+ENGINES = ("auto", "simd", "scalar", "c")
 #: simulated steps (runs x (controllers + baseline) x horizon / dt) from which "auto" picks the lane
 #: engine for a noisy campaign: the batch engine's threshold (its compile time at the scalar
 #: engine's rate; the lane engine runs a noisy run in about half the scalar time, docs/campaigns.md)

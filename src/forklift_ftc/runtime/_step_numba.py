@@ -14,7 +14,7 @@ FASTMATH = {"reassoc", "contract", "nsz"}   # no nnan/ninf: NaN marks dropouts a
 @njit(cache=True, fastmath=FASTMATH)
 def theta_eval(t, P, I, W):
     """theta_j(t) = bias + amplitude sin(omega t + phase) into W[theta] (printed from runtime/step.py)."""
-    n, m, p, q, d, ns = I[0], I[1], I[2], I[3], I[4], I[6]
+    n, m, p, q, d, nf, ns, nn = I[0], I[1], I[2], I[3], I[4], I[5], I[6], I[7]
     wo_theta = I[U(OFF_W + 12)]
     po_th = I[U(OFF_P + 4)]
     for j in range(d):
@@ -24,7 +24,7 @@ def theta_eval(t, P, I, W):
 @njit(cache=True, fastmath=FASTMATH)
 def process(t, dt, X, P, I, W):
     """The algorithm at time t from the raw reading W[y] (and W[theta]) (printed from runtime/step.py)."""
-    n, m, p, q, d, ns = I[0], I[1], I[2], I[3], I[4], I[6]
+    n, m, p, q, d, nf, ns, nn = I[0], I[1], I[2], I[3], I[4], I[5], I[6], I[7]
     wo_y = I[U(OFF_W + 0)]
     wo_invalid = I[U(OFF_W + 14)]
     wo_y_used = I[U(OFF_W + 2)]
@@ -184,15 +184,14 @@ def process(t, dt, X, P, I, W):
             if W[U(wo_invalid + I[U(OFF_S + i)])] > 0.5:
                 X[U(xo_dstate + e10 + i)] = 1.0
                 X[U(xo_dstate + e11 + i)] = t
+            elif abs(W[U(wo_fd + i)]) > J and (P[U(po_par + i * e0)] < 0.5 or X[U(xo_par + e5 + i)] >= P[U(po_par + 4 + i * e0)]):
+                if X[U(xo_dstate + e12 + i)] < 0.0:
+                    X[U(xo_dstate + e12 + i)] = t
+                if t - X[U(xo_dstate + e12 + i)] >= T_d_ - 1e-09 * dt:
+                    X[U(xo_dstate + e10 + i)] = 1.0
+                    X[U(xo_dstate + e11 + i)] = t
             else:
-                if abs(W[U(wo_fd + i)]) > J and (P[U(po_par + i * e0)] < 0.5 or X[U(xo_par + e5 + i)] >= P[U(po_par + 4 + i * e0)]):
-                    if X[U(xo_dstate + e12 + i)] < 0.0:
-                        X[U(xo_dstate + e12 + i)] = t
-                    if t - X[U(xo_dstate + e12 + i)] >= T_d_ - 1e-09 * dt:
-                        X[U(xo_dstate + e10 + i)] = 1.0
-                        X[U(xo_dstate + e11 + i)] = t
-                else:
-                    X[U(xo_dstate + e12 + i)] = -1.0
+                X[U(xo_dstate + e12 + i)] = -1.0
     # --- controller (theory 5)
     if P[U(po_cp + CP_ON)] < 0.5:
         for j in range(m):
@@ -282,7 +281,7 @@ def process(t, dt, X, P, I, W):
 @njit(cache=True, fastmath=FASTMATH)
 def advance_algorithm(dt, X, P, I, W):
     """Forward-Euler update of the algorithm's states (printed from runtime/step.py)."""
-    n, m, p, q, d, ns = I[0], I[1], I[2], I[3], I[4], I[6]
+    n, m, p, q, d, nf, ns, nn = I[0], I[1], I[2], I[3], I[4], I[5], I[6], I[7]
     po_op = I[U(OFF_P + 10)]
     po_cp = I[U(OFF_P + 20)]
     po_SsAbk = I[U(OFF_P + 18)]
@@ -395,4 +394,90 @@ def advance_algorithm(dt, X, P, I, W):
             X[U(xo_z + i)] = X[U(xo_z + i)] + dt * a_f_ * (W[U(wo_y_used + i)] - X[U(xo_z + i)])
 
 
-SOURCE_HASH = '53a0efb9defd0ed8'
+@njit(cache=True, fastmath=FASTMATH)
+def measure(k, t, X, P, I, W, noise):
+    """Sensor readings of the simulated plant: faults act on c = C x, then + H theta (printed from runtime/step.py)."""
+    n, m, p, q, d, nf, ns, nn = I[0], I[1], I[2], I[3], I[4], I[5], I[6], I[7]
+    po_C = I[U(OFF_P + 2)]
+    xo_x = I[U(OFF_X + 0)]
+    po_H = I[U(OFF_P + 3)]
+    wo_theta = I[U(OFF_W + 12)]
+    po_ftab = I[U(OFF_P + 22)]
+    wo_y = I[U(OFF_W + 0)]
+    wo_clean = I[U(OFF_W + 17)]
+    for i in range(p):
+        c = 0.0
+        for jj in range(n):
+            c = c + P[U(po_C + i * n + jj)] * X[U(xo_x + jj)]
+        hth = 0.0
+        for j in range(d):
+            hth = hth + P[U(po_H + i * d + j)] * W[U(wo_theta + j)]
+        rd = c
+        for r in range(nf):
+            if not (int(P[U(po_ftab + 1 + r * 6)]) != i or not (P[U(po_ftab + 2 + r * 6)] <= t and t < P[U(po_ftab + 3 + r * 6)])):
+                kind = int(P[U(po_ftab + r * 6)])
+                if kind == 0:
+                    rd = P[U(po_ftab + 4 + r * 6)] * rd
+                elif kind == 1:
+                    rd = P[U(po_ftab + 4 + r * 6)]
+                elif kind == 2:
+                    rd = rd + P[U(po_ftab + 4 + r * 6)]
+                elif kind == 3:
+                    rd = rd + P[U(po_ftab + 4 + r * 6)] * (t - P[U(po_ftab + 2 + r * 6)])
+                elif kind == 4:
+                    rd = rd + P[U(po_ftab + 4 + r * 6)] * noise[U(k), U(int(P[U(po_ftab + 5 + r * 6)]))]
+                elif kind == 5:
+                    rd = math.nan
+                elif kind == 6:
+                    lim = P[U(po_ftab + 4 + r * 6)]
+                    raw = rd + hth
+                    if raw > lim:
+                        raw = lim
+                    elif raw < -lim:
+                        raw = -lim
+                    rd = raw - hth
+        W[U(wo_y + i)] = rd + hth
+        W[U(wo_clean + i)] = c + hth
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def fault_equivalent(I, W):
+    """f = conditioned signal - (C x + H theta): the additive-equivalent fault (printed from runtime/step.py)."""
+    n, m, p, q, d, nf, ns, nn = I[0], I[1], I[2], I[3], I[4], I[5], I[6], I[7]
+    wo_f = I[U(OFF_W + 1)]
+    wo_y_used = I[U(OFF_W + 2)]
+    wo_clean = I[U(OFF_W + 17)]
+    for i in range(p):
+        W[U(wo_f + i)] = W[U(wo_y_used + i)] - W[U(wo_clean + i)]
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def advance_plant(dt, X, P, I, W):
+    """Forward-Euler update of the simulated truth x' = (A + dA) x + (B + dB) u; returns the status (1: a plant or observer state left +-DIVERGENCE_LIMIT or is not finite) (printed from runtime/step.py)."""
+    n, m, p, q, d, nf, ns, nn = I[0], I[1], I[2], I[3], I[4], I[5], I[6], I[7]
+    po_Ap = I[U(OFF_P + 0)]
+    xo_x = I[U(OFF_X + 0)]
+    po_Bp = I[U(OFF_P + 1)]
+    wo_u = I[U(OFF_W + 9)]
+    wo_dx = I[U(OFF_W + 16)]
+    xo_xh = I[U(OFF_X + 2)]
+    for i in range(n):
+        v = 0.0
+        for jj in range(n):
+            v = v + P[U(po_Ap + i * n + jj)] * X[U(xo_x + jj)]
+        for j in range(m):
+            v = v + P[U(po_Bp + i * m + j)] * W[U(wo_u + j)]
+        W[U(wo_dx + i)] = v
+    status = 0
+    for i in range(n):
+        xi = X[U(xo_x + i)] + dt * W[U(wo_dx + i)]
+        X[U(xo_x + i)] = xi
+        if not abs(xi) < 1000000.0:
+            status = 1
+    for i in range(n + p):
+        if not abs(X[U(xo_xh + i)]) < 1000000.0:
+            status = 1
+    return status
+
+
+SOURCE_HASH = 'd95738f139fa1d99'

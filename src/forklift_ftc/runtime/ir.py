@@ -30,8 +30,9 @@ import math
 from dataclasses import dataclass, field
 
 
-#: the names of the array arguments (the spaces of :class:`Arr`)
-SPACES = ("X", "P", "I", "W")
+#: the names of the array arguments (the spaces of :class:`Arr`); "noise" is a 2-D array
+#: (steps, channels) indexed ``noise[k, j]``
+SPACES = ("X", "P", "I", "W", "noise")
 
 
 # ---- expressions --------------------------------------------------------------------------------
@@ -274,12 +275,14 @@ class Comment:
 
 @dataclass(eq=False)
 class Function:
-    """A function of the program: ``args`` (names of scalar arguments, in order), ``body``."""
+    """A function of the program: ``args`` (names of its arguments, in order; the array spaces
+    among them are arrays), ``body``, and ``ret`` the local it returns (None: nothing)."""
 
     name: str
     args: tuple
     body: list
     doc: str = ""
+    ret: object = None
 
 
 @dataclass(eq=False)
@@ -349,9 +352,14 @@ class Builder:
     def function(self, name, args=(), doc=""):
         body = []
         self._stack = [body]
-        yield tuple(Sym(a, "arg") for a in args if a not in SPACES)
-        self._functions[name] = Function(name, tuple(args), body, doc)
+        self._ret = None
+        yield tuple(Sym(a, "arg", "int" if a == "k" else "double") for a in args if a not in SPACES)
+        self._functions[name] = Function(name, tuple(args), body, doc, self._ret)
         self._stack = None
+
+    def returns(self, local):
+        """The function returns ``local`` (an int or float local) at its end."""
+        self._ret = local
 
     def _emit(self, stmt):
         self._stack[-1].append(stmt)

@@ -44,9 +44,10 @@ from .schema import (  # noqa: F401  (re-exported: the kernel's names of the lay
     W_YU, X_DSTATE, X_FIELDS, X_INTEG, X_PAR, X_RHO, X_SIGOFF, X_WTHR, X_X, X_XH, X_XS, X_YHOLD, X_Z,
     dstate_offsets, par_size, thr_offsets, xpar_offsets)
 
-# the algorithm's part of the step (theta, process, advance_algorithm): printed from its one
-# definition, runtime/step.py, by runtime/print_numba.py (C for a vehicle ECU: runtime/print_c.py)
-from ._step_numba import advance_algorithm, process, theta_eval  # noqa: F401,E402
+# the step (theta, measure, process, fault_equivalent, advance_algorithm, advance_plant): printed
+# from its one definition, runtime/step.py, by runtime/print_numba.py (C: runtime/print_c.py)
+from ._step_numba import (advance_algorithm, advance_plant, fault_equivalent, measure,  # noqa: F401,E402
+                          process, theta_eval)
 
 #: index cast: unsigned indices skip numba's negative-index wrap-around, which blocks vectorisation
 U = np.uint64
@@ -54,88 +55,10 @@ U = np.uint64
 # fault kinds as plain ints (compile-time constants of the numba code)
 _GAIN, _STUCK, _BIAS, _DRIFT, _NOISE, _DROPOUT, _SAT = (int(k) for k in FaultKind)
 
-# status codes
-STATUS_OK, STATUS_DIVERGED = 0, 1
-DIVERGENCE_LIMIT = 1e6
+# status codes (re-exported from .schema)
+from .schema import DIVERGENCE_LIMIT, STATUS_DIVERGED, STATUS_OK  # noqa: F401,E402
 
 FASTMATH = {"reassoc", "contract", "nsz"}   # no 'nnan'/'ninf': NaN marks dropouts and divergence
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def measure(k, t, X, P, I, W, noise):
-    """Sensor readings of the simulated plant: faults act on ``c = C x``, then ``+ H theta`` (§2).
-
-    Writes the raw measurement into W[U(y)] (NaN on dropout) and ``C x + H theta`` into W[U(clean)].
-    ``noise`` is this run's (chunk_steps, nn) sample array, row ``k`` relative to the chunk.
-    """
-    n, p, d, nf = I[0], I[2], I[4], I[5]
-    o_c, o_h, o_f = I[U(OFF_P + P_C)], I[U(OFF_P + P_H)], I[U(OFF_P + P_FTAB)]
-    x0 = I[U(OFF_X + X_X)]
-    w_th, w_y, w_cl = I[U(OFF_W + W_TH)], I[U(OFF_W + W_Y)], I[U(OFF_W + W_CLEAN)]
-    for i in range(p):
-        c = 0.0
-        for jj in range(n):
-            c += P[U(o_c + i * n + jj)] * X[U(x0 + jj)]
-        hth = 0.0
-        for j in range(d):
-            hth += P[U(o_h + i * d + j)] * W[U(w_th + j)]
-        rd = c
-        for r in range(nf):
-            b = o_f + FAULT_COLUMNS * r
-            if int(P[U(b + FT_SENSOR)]) != i or not (P[U(b + FT_T0)] <= t < P[U(b + FT_T1)]):
-                continue
-            kind = int(P[U(b + FT_KIND)])
-            if kind == _GAIN:
-                rd = P[U(b + FT_P1)] * rd
-            elif kind == _STUCK:
-                rd = P[U(b + FT_P1)]
-            elif kind == _BIAS:
-                rd = rd + P[U(b + FT_P1)]
-            elif kind == _DRIFT:
-                rd = rd + P[U(b + FT_P1)] * (t - P[U(b + FT_T0)])
-            elif kind == _NOISE:
-                rd = rd + P[U(b + FT_P1)] * noise[U(k), U(int(P[U(b + FT_P2)]))]
-            elif kind == _DROPOUT:
-                rd = math.nan
-            elif kind == _SAT:
-                lim = P[U(b + FT_P1)]
-                raw = rd + hth
-                if raw > lim:
-                    raw = lim
-                elif raw < -lim:
-                    raw = -lim
-                rd = raw - hth
-        W[U(w_y + i)] = rd + hth
-        W[U(w_cl + i)] = c + hth
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def advance_plant(dt, X, P, I, W):
-    """Forward-Euler update of the simulated truth ``x' = (A + dA) x + (B + dB) u``.
-
-    Returns the status: 1 (diverged) if a plant or observer state left +-1e6 or is not finite.
-    """
-    n, m, p = I[0], I[1], I[2]
-    x0, xh0 = I[U(OFF_X + X_X)], I[U(OFF_X + X_XH)]
-    o_ap, o_bp = I[U(OFF_P + P_AP)], I[U(OFF_P + P_BP)]
-    w_u, w_dx = I[U(OFF_W + W_U)], I[U(OFF_W + W_DX)]
-    for i in range(n):
-        v = 0.0
-        for jj in range(n):
-            v += P[U(o_ap + i * n + jj)] * X[U(x0 + jj)]
-        for j in range(m):
-            v += P[U(o_bp + i * m + j)] * W[U(w_u + j)]
-        W[U(w_dx + i)] = v
-    status = STATUS_OK
-    for i in range(n):
-        xi = X[U(x0 + i)] + dt * W[U(w_dx + i)]
-        X[U(x0 + i)] = xi
-        if not (abs(xi) < DIVERGENCE_LIMIT):
-            status = STATUS_DIVERGED
-    for i in range(n + p):
-        if not (abs(X[U(xh0 + i)]) < DIVERGENCE_LIMIT):
-            status = STATUS_DIVERGED
-    return status
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -167,15 +90,6 @@ def record(rec, row, t, X, I, W):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _fault_equivalent(I, W):
-    """f = conditioned signal - (C x + H theta): the additive-equivalent fault (§2)."""
-    p = I[2]
-    w_f, w_yu, w_cl = I[U(OFF_W + W_F)], I[U(OFF_W + W_YU)], I[U(OFF_W + W_CLEAN)]
-    for i in range(p):
-        W[U(w_f + i)] = W[U(w_yu + i)] - W[U(w_cl + i)]
-
-
-@njit(cache=True, fastmath=FASTMATH)
 def run(k0, k1, dt, X, P, I, W, noise, kn0, log_every, rec, row0):
     """Run steps k0 .. k1-1 of one run; record every ``log_every``-th step from row ``row0``.
 
@@ -190,7 +104,7 @@ def run(k0, k1, dt, X, P, I, W, noise, kn0, log_every, rec, row0):
         theta_eval(t, P, I, W)
         measure(k - kn0, t, X, P, I, W, noise)
         process(t, dt, X, P, I, W)
-        _fault_equivalent(I, W)
+        fault_equivalent(I, W)
         if k % log_every == 0 and row < rec.shape[0]:
             record(rec, row, t, X, I, W)
             row += 1

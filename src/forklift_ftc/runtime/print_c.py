@@ -193,6 +193,10 @@ class CPrinter:
             elif isinstance(s, If):
                 out.append(f"{ind}if ({self.expr(s.cond)}) {{")
                 self.stmts(s.body, ind + "    ", out)
+                while len(s.orelse) == 1 and isinstance(s.orelse[0], If):     # else { if } -> else if
+                    s = s.orelse[0]
+                    out.append(f"{ind}}} else if ({self.expr(s.cond)}) {{")
+                    self.stmts(s.body, ind + "    ", out)
                 if s.orelse:
                     out.append(f"{ind}}} else {{")
                     self.stmts(s.orelse, ind + "    ", out)
@@ -341,3 +345,152 @@ def _mentions(text: str, name: str) -> bool:
 
     return re.search(r"(?<![\w.>])" + re.escape(name) + r"(?!\w)", text) is not None if name.isidentifier() \
         else name in text
+
+
+# ---- the generic C kernel: loops over run-time dimensions on the kernel's flat arrays -------------
+class GenericCPrinter(CPrinter):
+    """Prints the whole program (the algorithm and the simulated truth) as C over the kernel's flat
+    arrays, as :mod:`.print_numba` prints it for numba: one compiled library serves every design
+    (``forklift_ftc.codegen.KernelC``).  The integers the schema derives from the dimensions (the
+    :class:`.ir.Ext` of the program) come in the array ``E`` (:meth:`ext_values`)."""
+
+    def __init__(self):                          # noqa: D107 (no design: nothing to specialise)
+        self.t = CTypes("double")
+        self.prog = program()
+        self.exts = {}                           # Ext source -> index into E
+        self.gains = {}
+
+    def ext_values(self, dims) -> np.ndarray:
+        """``E`` for a layout's dimensions (int64, in the order of :attr:`exts`)."""
+        out = np.zeros(max(1, len(self.exts)), dtype=np.int64)
+        for src, (k, e) in self.exts.items():
+            out[k] = int(e.fn(dims))
+        return out
+
+    def expr(self, e, prec=0) -> str:
+        from .ir import Arr, Ext, Ref  # noqa: F401
+
+        if isinstance(e, Ext):
+            if e.source.isidentifier():
+                return f"{int(e.fn({}))}"
+            if e.source not in self.exts:
+                self.exts[e.source] = (len(self.exts), e)
+            return f"E[{self.exts[e.source][0]}]"
+        if isinstance(e, Sym):
+            return e.name
+        if isinstance(e, Ref):
+            a = e.arr
+            if a.space == "noise":
+                return f"noise[({self.expr(e.idx[0])}) * nn + ({self.expr(e.idx[1])})]"
+            parts = ["OFF_S" if a.space == "I" else f"{a.space.lower()}o_{a.block}"]
+            if not (isinstance(a.sub, Const) and a.sub.value == 0):
+                parts.append(self.expr(a.sub, _PREC["+"] + 1))
+            for i, s in zip(e.idx, a.strides):
+                if isinstance(i, Const) and i.value == 0:
+                    continue
+                if isinstance(s, Const) and s.value == 1:
+                    parts.append(self.expr(i, _PREC["+"] + 1))
+                else:
+                    parts.append(f"{self.expr(i, _PREC['*'])} * {self.expr(s, _PREC['*'] + 1)}")
+            self._blocks.add((a.space, a.block))
+            return f"{a.space}[{' + '.join(parts)}]"
+        return super().expr(e, prec)
+
+    def generic_stmts(self, stmts, ind, out, locs):
+        from .ir import For
+
+        for s in stmts:
+            if isinstance(s, For):
+                locs[s.var.name] = "int"
+                out.append(f"{ind}for ({s.var.name} = 0; {s.var.name} < {self.expr(s.stop)}; ++{s.var.name}) {{")
+                self.generic_stmts(s.body, ind + "    ", out, locs)
+                out.append(f"{ind}}}")
+            elif isinstance(s, If):
+                out.append(f"{ind}if ({self.expr(s.cond)}) {{")
+                self.generic_stmts(s.body, ind + "    ", out, locs)
+                while len(s.orelse) == 1 and isinstance(s.orelse[0], If):
+                    s = s.orelse[0]
+                    out.append(f"{ind}}} else if ({self.expr(s.cond)}) {{")
+                    self.generic_stmts(s.body, ind + "    ", out, locs)
+                if s.orelse:
+                    out.append(f"{ind}}} else {{")
+                    self.generic_stmts(s.orelse, ind + "    ", out, locs)
+                out.append(f"{ind}}}")
+            elif isinstance(s, Assign) and isinstance(s.target, Sym):
+                locs[s.target.name] = s.target.ctype
+                out.append(f"{ind}{s.target.name} = {self.expr(s.value)};")
+            else:
+                self.stmts([s], ind, out)
+
+    _ARGS = {"t": "double t", "dt": "double dt", "k": "int64_t k", "X": "double *restrict X",
+             "P": "const double *restrict P", "I": "const int64_t *restrict I", "W": "double *restrict W",
+             "noise": "const double *restrict noise"}
+
+    def generic_function(self, fn) -> list:
+        self._blocks = set()
+        body, locs = [], {}
+        self.generic_stmts(fn.body, "    ", body, locs)
+        if fn.ret is not None:
+            body.append(f"    return {fn.ret.name};")
+        args = ", ".join([self._ARGS[a] for a in fn.args] + ["const int64_t *restrict E"])
+        out = [f"/* {fn.doc} */", f"static {'int' if fn.ret is not None else 'void'} {fn.name}({args}) {{"]
+        out.append("    const int64_t " + ", ".join(f"{d} = I[{k}]" for k, d in enumerate(S.DIMS)) + ";")
+        for space, block in sorted(self._blocks):
+            if space == "I":
+                continue
+            fields = {"P": S.P_FIELDS, "X": S.X_FIELDS, "W": S.W_FIELDS}[space]
+            out.append(f"    const int64_t {space.lower()}o_{block} = I[OFF_{space} + {fields.index(block)}];")
+        types = {"double": "double", "int": "int64_t", "bool": "int"}
+        by_type = {}
+        for nm, ct in locs.items():
+            by_type.setdefault(types[ct], []).append(nm)
+        for ct, names in sorted(by_type.items()):
+            out.append(f"    {ct} {', '.join(names)};")
+        used = "\n".join(body)
+        dims_used = [d for d in S.DIMS if _mentions(used, d)]
+        unused = [d for d in S.DIMS if d not in dims_used] + [a for a in fn.args if not _mentions(used, a)]
+        if "E[" not in used:
+            unused.append("E")
+        out += [f"    (void){u};" for u in unused]
+        out += body
+        out.append("}")
+        return out
+
+    def source(self) -> str:
+        """The C source of the generic kernel (``ftc_kernel.c``)."""
+        fns = []
+        for fn in self.prog.functions.values():
+            fns += self.generic_function(fn) + [""]
+        rec = ["/* one log row [t, x, y, f, f_hat, flags, rho, u, r, xs, sigma, nu, J] (schema.RECORD) */",
+               "static void record(double *restrict rec, int64_t width, int64_t row, double t, const double *restrict X,",
+               "                   const int64_t *restrict I, const double *restrict W) {",
+               "    const int64_t " + ", ".join(f"{d} = I[{k}]" for k, d in enumerate(S.DIMS)) + ";",
+               "    int64_t c = 1, i;", "    double *r = rec + row * width;", "    (void)d; (void)nf; (void)ns; (void)nn;",
+               "    r[0] = t;"]
+        for col, space, fld, dim in S.RECORD:
+            fields = S.X_FIELDS if space == "X" else S.W_FIELDS
+            rec.append(f"    for (i = 0; i < {dim}; ++i) r[c + i] = {space}[I[OFF_{space} + {fields.index(fld)}] + i];"
+                       f"  /* {col} */")
+            rec.append(f"    c += {dim};")
+        rec.append("}")
+        run = [
+            "/* steps k0 .. k1-1 of one run (kernel.run): returns the next row; *k_end, *status as the kernel's */",
+            "int64_t ftc_run(int64_t k0, int64_t k1, double dt, double *restrict X, const double *restrict P,",
+            "                const int64_t *restrict I, double *restrict W, const double *restrict noise, int64_t kn0,",
+            "                int64_t log_every, double *restrict rec, int64_t rows, int64_t width, int64_t row0,",
+            "                const int64_t *restrict E, int64_t *k_end, int64_t *status) {",
+            "    int64_t k = k0, row = row0;", "    int st = 0;",
+            "    while (k < k1) {", "        double t = (double)k * dt;",
+            "        theta_eval(t, P, I, W, E);", "        measure(k - kn0, t, X, P, I, W, noise, E);",
+            "        process(t, dt, X, P, I, W, E);", "        fault_equivalent(I, W, E);",
+            "        if (k % log_every == 0 && row < rows) {", "            record(rec, width, row, t, X, I, W);",
+            "            ++row;", "        }",
+            "        advance_algorithm(dt, X, P, I, W, E);", "        st = advance_plant(dt, X, P, I, W, E);",
+            "        ++k;", "        if (st != 0) {", "            break;", "        }", "    }",
+            "    *k_end = k;", "    *status = st;", "    return row;", "}", ""]
+        head = ["/* ftc_kernel.c: the whole step (theory §6) over the kernel's flat arrays, printed by",
+                "   forklift_ftc.runtime.print_c.GenericCPrinter from runtime/step.py. Do not edit. */",
+                "#include <math.h>", "#include <stdint.h>", "",
+                f"#define OFF_P {S.OFF_P}", f"#define OFF_X {S.OFF_X}", f"#define OFF_W {S.OFF_W}",
+                f"#define OFF_S {S.OFF_S}", ""]
+        return "\n".join(head + fns + rec + [""] + run)

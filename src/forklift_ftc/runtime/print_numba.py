@@ -70,6 +70,8 @@ def expr(e: Expr, f: _Fn, prec: int = 0) -> str:
     if isinstance(e, Ext):
         return f.ext(e)
     if isinstance(e, Ref):
+        if e.arr.space == "noise":                  # the 2-D (steps, channels) array of noise samples
+            return f"noise[U({expr(e.idx[0], f)}), U({expr(e.idx[1], f)})]"
         return f"{e.arr.space}[U({index(e, f)})]"
     if isinstance(e, Bin):
         p = _PREC[e.op]
@@ -131,6 +133,10 @@ def _stmts(stmts, f: _Fn, ind: str, out: list):
         elif isinstance(s, If):
             out.append(f"{ind}if {expr(s.cond, f)}:")
             _stmts(s.body, f, ind + "    ", out)
+            while len(s.orelse) == 1 and isinstance(s.orelse[0], If):     # else: if -> elif
+                s = s.orelse[0]
+                out.append(f"{ind}elif {expr(s.cond, f)}:")
+                _stmts(s.body, f, ind + "    ", out)
             if s.orelse:
                 out.append(f"{ind}else:")
                 _stmts(s.orelse, f, ind + "    ", out)
@@ -142,9 +148,11 @@ def print_function(fn, names: set) -> str:
     f = _Fn()
     body = []
     _stmts(fn.body, f, "    ", body)
+    if fn.ret is not None:
+        body.append(f"    return {fn.ret.name}")
     head = [f"@njit(cache=True, fastmath=FASTMATH)", f"def {fn.name}({', '.join(fn.args)}):",
             f'    """{fn.doc} (printed from runtime/step.py)."""']
-    head.append("    n, m, p, q, d, ns = I[0], I[1], I[2], I[3], I[4], I[6]")
+    head.append("    " + ", ".join(S.DIMS) + " = " + ", ".join(f"I[{k}]" for k in range(len(S.DIMS))))
     for (space, block), name in f.blocks.items():
         off, fields, _ = _SPACE_TABLE[space]
         head.append(f"    {name} = I[U({off} + {fields.index(block)})]")

@@ -28,6 +28,12 @@ import enum
 from numba import njit
 
 
+# ---- run status ---------------------------------------------------------------------------------
+#: status of a run: ok, or diverged (a plant or observer state left +-DIVERGENCE_LIMIT or is not finite)
+STATUS_OK, STATUS_DIVERGED = 0, 1
+DIVERGENCE_LIMIT = 1e6
+
+
 # ---- fault kinds -------------------------------------------------------------------------------
 class FaultKind(enum.IntEnum):
     """Code of a fault kind in column 0 of the fault table (theory §2; :mod:`forklift_ftc.faults`)."""

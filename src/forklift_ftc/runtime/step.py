@@ -8,7 +8,15 @@ Three functions, on the arrays of :mod:`.schema`:
   thresholds J_i(t) (§4.8) with the calibrated scale (§4.14), the latched flags (§4.6), the
   corrected measurement or the estimate, the sliding surface and the ISMC input (§5), ``||u||``;
 * ``advance_algorithm(dt, X, P, I, W)``: the forward-Euler update of the algorithm's states
-  (reference model, surface integral, threshold filters, observer, adaptive gains, output filter).
+  (reference model, surface integral, threshold filters, observer, adaptive gains, output filter);
+
+and the simulated truth around it (simulations only, never printed for an ECU):
+
+* ``measure(k, t, X, P, I, W, noise)``: the sensors' readings ``C x + H theta`` with the faults of
+  the fault table acting on ``C x`` (theory §2), ``noise[k, j]`` the run's noise samples;
+* ``fault_equivalent(I, W)``: ``f = y_used - (C x + H theta)``, the additive-equivalent fault;
+* ``advance_plant(dt, X, P, I, W)``: ``x += dt (Ap x + Bp u)`` (the truth in increment form);
+  returns the run's status (diverged where a plant or observer state leaves +-1e6).
 
 The printers make the numba kernel's functions (:mod:`.print_numba`, used by :mod:`.kernel`) and
 the C of ``forklift-ftc codegen`` (:mod:`.print_c`) from this one definition.  The order of every
@@ -20,7 +28,7 @@ from __future__ import annotations
 import functools
 
 from . import schema as S
-from .ir import (Builder, Ext, fabs, isnan, land, lnot, lor, select, sin, sqrt, tanh, to_int)
+from .ir import (NAN, Builder, Ext, fabs, isnan, land, lnot, lor, select, sin, sqrt, tanh, to_int)
 
 
 def _ext(source):
@@ -36,7 +44,7 @@ def _ext(source):
 def program():
     """The step as an :class:`.ir.Program` (built once)."""
     b = Builder()
-    n, m, p, q, d, ns = b.dims("n", "m", "p", "q", "d", "ns")
+    n, m, p, q, d, nf, ns, nn = b.dims("n", "m", "p", "q", "d", "nf", "ns", "nn")
     N = n + p
     KT = S.THR_POLES
 
@@ -482,4 +490,92 @@ def program():
             b.comment("software output filter (theory 3): z' = -a_f z + a_f y")
             with b.loop("i", p) as i:
                 b.set(z[i], z[i] + dt * a_f_ * (yu[i] - z[i]))
+
+    # ---- the simulated truth ---------------------------------------------------------------------
+    xp = X("x", (n,))
+    Ap = P("Ap", (n, n), doc="the truth, increment form (x += dt (Ap x + Bp u))")
+    Bp = P("Bp", (n, m))
+    ft = {c: P(f"ft_{c}", (nf,), "ftab", getattr(S, f"FT_{c.upper()}"), (S.FAULT_COLUMNS,))
+          for c in ("kind", "sensor", "t0", "t1", "p1", "p2")}
+    f_ = W("f", (p,))
+    dx = W("dx", (n,))
+    clean = W("clean", (p,))
+    noise = b.array("noise", "noise", "noise", (b.local("chunk", "int"), nn))
+    kinds = S.FaultKind
+    with b.function("measure", ("k", "t", "X", "P", "I", "W", "noise"),
+                    doc="Sensor readings of the simulated plant: faults act on c = C x, then + H theta") as (k, t):
+        c, hth, rd, lim, raw = (b.local(nm) for nm in ("c", "hth", "rd", "lim", "raw"))
+        kind = b.local("kind", "int")
+        with b.loop("i", p) as i:
+            b.set(c, 0.0)
+            with b.loop("jj", n) as jj:
+                b.set(c, c + C[i, jj] * xp[jj])
+            b.set(hth, 0.0)
+            with b.loop("j", d) as j:
+                b.set(hth, hth + H[i, j] * theta[j])
+            b.set(rd, c)
+            with b.loop("r", nf) as r:
+                with b.when(lnot(lor(to_int(ft["sensor"][r]).ne(i), lnot(land(ft["t0"][r] <= t, t < ft["t1"][r]))))):
+                    b.set(kind, to_int(ft["kind"][r]))
+                    p1 = ft["p1"][r]
+                    cases = [
+                        (kinds.GAIN, lambda: b.set(rd, p1 * rd)),
+                        (kinds.STUCK, lambda: b.set(rd, p1)),
+                        (kinds.BIAS, lambda: b.set(rd, rd + p1)),
+                        (kinds.DRIFT, lambda: b.set(rd, rd + p1 * (t - ft["t0"][r]))),
+                        (kinds.NOISE, lambda: b.set(rd, rd + p1 * noise[k, to_int(ft["p2"][r])])),
+                        (kinds.DROPOUT, lambda: b.set(rd, NAN)),
+                    ]
+
+                    def saturate():
+                        b.set(lim, p1)
+                        b.set(raw, rd + hth)
+                        with b.when(raw > lim):
+                            b.set(raw, lim)
+                        with b.otherwise():
+                            with b.when(raw < -lim):
+                                b.set(raw, -lim)
+                        b.set(rd, raw - hth)
+
+                    def chain(rest):
+                        code, act = rest[0]
+                        with b.when(kind.eq(int(code))):
+                            act()
+                        with b.otherwise():
+                            if len(rest) > 1:
+                                chain(rest[1:])
+                            else:
+                                with b.when(kind.eq(int(kinds.SATURATION))):
+                                    saturate()
+                    chain(cases)
+            b.set(y[i], rd + hth)
+            b.set(clean[i], c + hth)
+
+    with b.function("fault_equivalent", ("I", "W"),
+                    doc="f = conditioned signal - (C x + H theta): the additive-equivalent fault"):
+        with b.loop("i", p) as i:
+            b.set(f_[i], yu[i] - clean[i])
+
+    with b.function("advance_plant", ("dt", "X", "P", "I", "W"),
+                    doc="Forward-Euler update of the simulated truth x' = (A + dA) x + (B + dB) u; returns the "
+                        "status (1: a plant or observer state left +-DIVERGENCE_LIMIT or is not finite)") as (dt,):
+        status = b.local("status", "int")
+        xi = b.local("xi")
+        with b.loop("i", n) as i:
+            b.set(v, 0.0)
+            with b.loop("jj", n) as jj:
+                b.set(v, v + Ap[i, jj] * xp[jj])
+            with b.loop("j", m) as j:
+                b.set(v, v + Bp[i, j] * u[j])
+            b.set(dx[i], v)
+        b.set(status, S.STATUS_OK)
+        with b.loop("i", n) as i:
+            b.set(xi, xp[i] + dt * dx[i])
+            b.set(xp[i], xi)
+            with b.when(lnot(fabs(xi) < S.DIVERGENCE_LIMIT)):
+                b.set(status, S.STATUS_DIVERGED)
+        with b.loop("i", N) as i:
+            with b.when(lnot(fabs(xh[i]) < S.DIVERGENCE_LIMIT)):
+                b.set(status, S.STATUS_DIVERGED)
+        b.returns(status)
     return b.program()

@@ -54,7 +54,7 @@ def _design_key(scn: Scenario):
 
 
 #: the batch engines (see the module docstring); "auto" picks one of the others
-ENGINES = ("auto", "scalar", "simd")
+ENGINES = ("auto", "scalar", "simd", "c")
 #: simulated steps of a batch (the sum of its runs' steps) from which engine "auto" takes the lane
 #: engine: at about 250 ns per scalar scenario-step on 2 cores that is 25 s, the lane kernels'
 #: compile time for a new structure; below it the scalar engine (no compile) finishes first
@@ -83,7 +83,9 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
         rounding, as above).  The first simd call for a new layout compiles
         its kernel (about 13-25 s; cached on disk after).  ``"auto"`` (default): ``"simd"`` from
         :data:`AUTO_SIMD_STEPS` simulated steps (all runs together) on, where it finishes first
-        even with its compile, else ``"scalar"``.
+        even with its compile, else ``"scalar"``.  ``"c"``: the scalar engine's step printed as
+        C (:mod:`..runtime.ckernel`, theory §6.1), one run after the other on one core: equal to
+        the scalar engine to rounding (a check of the C, not a faster path).
     structure : "auto", "none" or dict, simd engine only
         What the simd kernel may compile in (:func:`..runtime.batch_kernel.batch_structure`):
         parameters that every run of the batch shares are read once per call for all lanes, and
@@ -191,6 +193,11 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
             shared = _structure(lay, Ps, structure)
             Xs = _run_simd(lay, Xs, Ps, k1s, dt, nn, keys, log_every, recs, rows, status, kend, shared, L,
                            threads)
+        elif engine == "c":
+            from ..runtime.ckernel import kernel_c
+
+            _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, keys, log_every, recs, rows, status, kend, threads,
+                        run_batch=kernel_c().run_batch)
         else:
             _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, keys, log_every, recs, rows, status, kend, threads)
     finally:
@@ -205,8 +212,11 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
     return out
 
 
-def _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, keys, log_every, recs, rows, status, kend, threads=None) -> None:
-    """The scalar engine: ``kernel.run_batch`` over chunks of steps (noise drawn per chunk)."""
+def _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, keys, log_every, recs, rows, status, kend, threads=None,
+                run_batch=None) -> None:
+    """The scalar engine: ``kernel.run_batch`` (or ``run_batch``, the C kernel's) over chunks of
+    steps (noise drawn per chunk)."""
+    run_batch = K.run_batch if run_batch is None else run_batch
     N = Xs.shape[0]
     Ws = np.zeros((N, lay.nW))
     kcur = np.zeros(N, dtype=np.int64)
@@ -219,7 +229,7 @@ def _run_scalar(lay, Xs, Ps, k1s, kmax, dt, nn, keys, log_every, recs, rows, sta
         if nn:
             fill_streams(karr, idx, c0, noises)
         ends = np.minimum(k1s, c1)   # a run ends at its own horizon
-        K.run_batch(kcur, ends, dt, Xs, Ps, lay.I, Ws, noises, c0, log_every, recs, rows, status, kend)
+        run_batch(kcur, ends, dt, Xs, Ps, lay.I, Ws, noises, c0, log_every, recs, rows, status, kend)
         kcur = kend.copy()
 
 

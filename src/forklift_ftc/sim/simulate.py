@@ -357,9 +357,9 @@ def result_from_record(scenario, observer, controller, rec, final: SimState, log
 
 
 def check_engine(engine) -> str:
-    """``engine`` if it names a single-run engine ("scalar" or "simd"), else ParameterError."""
-    if not isinstance(engine, str) or engine not in ("scalar", "simd"):
-        raise ParameterError(f"engine must be 'scalar' or 'simd', got {engine!r}")
+    """``engine`` if it names a single-run engine ("scalar", "simd" or "c"), else ParameterError."""
+    if not isinstance(engine, str) or engine not in ("scalar", "simd", "c"):
+        raise ParameterError(f"engine must be 'scalar', 'simd' or 'c', got {engine!r}")
     return engine
 
 
@@ -390,7 +390,9 @@ def simulate(scenario: Scenario, *, observer: ObserverDesign | None = None,
         observer states and gains stay at their initial values).  Only for runs whose loop does not use it -- open loop, or ``"noftc"`` -- e.g.
         fault-free reference trajectories, which it gives at a fraction of the cost; the plant
         trajectory is then the same as with the observer.
-    engine : {"scalar", "simd"}
+    engine : {"scalar", "simd", "c"}
+        ``"c"``: the scalar kernel's step printed as C and compiled (theory §6.1,
+        :mod:`..runtime.ckernel`; needs a C compiler): equal to ``"scalar"`` to rounding.
         ``"scalar"`` (default): the kernel of :mod:`..runtime.kernel`.  ``"simd"``: the kernel
         generated for this run's layout and parameters (:mod:`..runtime.batch_kernel` with one
         lane: dimensions unrolled, the structural zeros and ones of the matrices compiled in),
@@ -445,6 +447,11 @@ def simulate(scenario: Scenario, *, observer: ObserverDesign | None = None,
     rec = np.full((n_rows, width), np.nan)
     W = np.zeros(lay.nW)
     X = state.X
-    k_end, rows, status = K.run(k0, k1, dt, X, spec.P, lay.I, W, noise, k0, log_every, rec, 0)
+    if engine == "c":                              # the same step printed as C (theory §6.1)
+        from ..runtime.ckernel import kernel_c
+
+        k_end, rows, status = kernel_c().run(k0, k1, dt, X, spec.P, lay.I, W, noise, k0, log_every, rec, 0)
+    else:
+        k_end, rows, status = K.run(k0, k1, dt, X, spec.P, lay.I, W, noise, k0, log_every, rec, 0)
     final = SimState(int(k_end), X, dims)
     return result_from_record(scenario, observer, controller, rec[:rows], final, log_every, status, lay)
