@@ -174,3 +174,21 @@ def test_generic_c_kernel_equals_the_scalar_engine_on_a_noisy_batch():
             assert np.allclose(y, x, rtol=0, atol=1e-10 * np.nanmax(np.abs(x)), equal_nan=True), f
         np.testing.assert_array_equal(a.flag_times, b.flag_times)
     assert not np.isnan(A[0].flag_times).all()
+
+
+@needs_cc
+def test_log_diagnosis_through_the_c_step(s1):
+    """diagnose(engine="c"): the replay of a log (the observer with logged inputs, a parity-relation
+    design, a dropout) through the C step equals the numba replay to rounding, the same flags."""
+    from forklift_ftc.sim.diagnose import diagnose
+
+    scn, res = s1
+    obs = ff.design_observer(scn.plant, list(scn.monitored), dt=scn.dt, parity=True)
+    y = res.y.copy()
+    y[3000:3040, 3] = np.nan                         # a 40 ms dropout of p
+    a = diagnose(obs, y, res.u, theta=scn.theta)
+    b = diagnose(obs, y, res.u, theta=scn.theta, engine="c")
+    assert np.allclose(b.f_hat, a.f_hat, rtol=0, atol=1e-10 * np.nanmax(np.abs(a.f_hat)), equal_nan=True)
+    np.testing.assert_array_equal(a.flag_times, b.flag_times)
+    with pytest.raises(ff.errors.ParameterError, match="engine"):
+        diagnose(obs, y, res.u, engine="gpu")

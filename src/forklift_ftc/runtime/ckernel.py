@@ -83,6 +83,9 @@ class KernelC:
         vp, i64, dbl = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
         f.argtypes = [i64, i64, dbl, vp, vp, vp, vp, vp, i64, i64, vp, i64, i64, i64, vp, vp, vp]
         f.restype = i64
+        g = self._lib.ftc_replay
+        g.argtypes = [i64, dbl, vp, vp, vp, i64, vp, vp, vp, vp, i64, vp, i64, i64, i64, vp]
+        g.restype = i64
         self._E = {}
 
     def _ext(self, I):
@@ -107,6 +110,18 @@ class KernelC:
                                 rec.shape[0], rec.shape[1], int(row0), E.ctypes.data, ctypes.byref(k_end),
                                 ctypes.byref(status))
         return int(k_end.value), int(row), int(status.value)
+
+    def replay(self, k0, dt, Y, Uin, Un, X, P, I, W, log_every, rec, row0):
+        """:func:`.kernel.replay` in C: returns the next row."""
+        arrs = (("Y", Y, np.float64), ("Uin", Uin, np.float64), ("Un", Un, np.float64), ("X", X, np.float64),
+                ("P", P, np.float64), ("W", W, np.float64), ("rec", rec, np.float64), ("I", I, np.int64))
+        for name, a, dt_ in arrs:
+            if a.dtype != dt_ or not a.flags.c_contiguous:
+                raise ParameterError(f"{name} must be a C-contiguous {np.dtype(dt_).name} array")
+        return int(self._lib.ftc_replay(int(k0), float(dt), Y.ctypes.data, Uin.ctypes.data, Un.ctypes.data, Y.shape[0],
+                                        X.ctypes.data, P.ctypes.data, I.ctypes.data, W.ctypes.data, int(log_every),
+                                        rec.ctypes.data, rec.shape[0], rec.shape[1], int(row0),
+                                        self._ext(I).ctypes.data))
 
     def run_batch(self, k0, k1, dt, Xs, Ps, I, Ws, noises, kn0, log_every, recs, rows, status, kend):
         """:func:`.kernel.run_batch` in C, one run after the other."""

@@ -85,7 +85,8 @@ class Diagnosis:
 
 
 def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: float = 0.0,
-             log_every: int = 1, discretisation: str = "zoh", input_hold: str = "zoh") -> Diagnosis:
+             log_every: int = 1, discretisation: str = "zoh", input_hold: str = "zoh",
+             engine: str = "scalar") -> Diagnosis:
     """Run ``observer`` over recorded measurements and inputs sampled every ``observer.dt``.
 
     Parameters
@@ -112,7 +113,12 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
         the log's rate; ``"foh"`` linear from one sample to the next, for a log recorded slower
         than the loop that computed the input (:func:`forklift_ftc.models.discrete.input_increments`).
         Only with ``discretisation="zoh"``.
+    engine : {"scalar", "c"}
+        ``"scalar"`` (default): the numba kernel's replay; ``"c"``: the same step printed as C
+        (theory §6.1, :mod:`..runtime.ckernel`; needs a C compiler), equal to it to rounding.
     """
+    if engine not in ("scalar", "c"):
+        raise ParameterError(f"engine must be 'scalar' or 'c', got {engine!r}")
     if not isinstance(observer, ObserverDesign):
         raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
     plant = observer.plant
@@ -162,7 +168,14 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
     first = -(-k0 // log_every) * log_every
     rows = max(0, -(-(k0 + Y.shape[0] - first) // log_every))
     rec = np.full((rows, cols["_width"]), np.nan)
-    rows = K.replay(k0, dt, np.ascontiguousarray(Y), np.ascontiguousarray(Uin), Un, X, P, lay.I, W, log_every, rec, 0)
+    if engine == "c":
+        from ..runtime.ckernel import kernel_c
+
+        replay = kernel_c().replay
+    else:
+        replay = K.replay
+    rows = replay(k0, dt, np.ascontiguousarray(Y), np.ascontiguousarray(Uin), np.ascontiguousarray(Un), X, P, lay.I, W,
+                  log_every, rec, 0)
     rec = rec[:rows]
     ft = lay.view(X, "dstate", "flag_time").copy()
     ft[ft < 0] = np.nan
