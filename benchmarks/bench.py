@@ -264,6 +264,26 @@ def c_step_bench(scn, obs, ctrl, *, quick: bool) -> dict | None:
             s += W[w_u]
         return s
 
+    # the whole single run (truth, algorithm, record) in the generic kernels over run-time dimensions:
+    # numba's scalar kernel against its C print (runtime/ckernel.py), same packed run
+    from forklift_ftc.runtime.ckernel import kernel_c
+    from forklift_ftc.runtime.layout import initial_state
+    from forklift_ftc.sim.simulate import pack_run, record_columns
+
+    spec = pack_run(scn, obs, ctrl)
+    lay = spec.layout
+    kc = kernel_c()
+    width = record_columns(*(lay.dims[c] for c in "nmpq"))["_width"]
+    runs = {}
+    for name, fn in (("numba", K.run), ("c", kc.run)):
+        best = np.inf
+        for _ in range(3):
+            X, W = initial_state(lay, obs.rho0), np.zeros(lay.nW)
+            rec = np.zeros((k // 100 + 1, width))
+            t0 = time.perf_counter()
+            fn(0, k, scn.dt, X, spec.P, lay.I, W, np.zeros((1, 1)), 0, 100, rec, 0)
+            best = min(best, time.perf_counter() - t0)
+        runs[name] = best / k * 1e9
     X0 = rt._X.copy()
     best_nb = np.inf
     for _ in range(3):
@@ -290,7 +310,7 @@ def c_step_bench(scn, obs, ctrl, *, quick: bool) -> dict | None:
             lat[i] = clock() - t0
         overhead = np.median([(lambda a=clock(): clock() - a)() for _ in range(2000)])
         info = codegen.inspect_build(d)
-    return {"ns_c": ns_c, "ns_numba": best_nb / k * 1e9, "steps": k, "wrap_med": float(np.median(lat) - overhead),
+    return {"ns_run_numba": runs["numba"], "ns_run_c": runs["c"], "ns_c": ns_c, "ns_numba": best_nb / k * 1e9, "steps": k, "wrap_med": float(np.median(lat) - overhead),
             "wrap_p99": float(np.percentile(lat, 99) - overhead), "calls": calls, "compiler": cc,
             "stack": info["stack_bytes"].get("ftc_step", 0) + max(info["stack_bytes"].get("ftc_process", 0),
                                                                    info["stack_bytes"].get("ftc_advance", 0)),
@@ -445,6 +465,10 @@ def main():
              cb["ns_numba"], f"{cb['steps']} samples"),
             ("(g'') generated C step per call from Python (ctypes `CStep.step`), median", cb["wrap_med"],
              f"{cb['calls']} calls, p99 {cb['wrap_p99']:.0f} ns"),
+            ("(h) single run, the scalar kernel's loop printed as C (`engine=\"c\"`, generic: run-time dimensions)",
+             cb["ns_run_c"], f"{cb['steps']} steps, beside (h') in the same process"),
+            ("(h') single run, the numba scalar kernel (`kernel.run`), the same packed run", cb["ns_run_numba"],
+             f"{cb['steps']} steps"),
         ]
     lines = ["# Benchmarks", "",
              f"Machine: {platform.processor() or platform.machine()}, {cores} cores, Python {platform.python_version()}, "
@@ -474,8 +498,10 @@ def main():
               f"({ns_batch_thr:.1f} ns per scenario-step)",
               f"- real-time step median: **{rt_med / 1000:.2f} us** (target <= 1.5 us), p99 {rt_p99 / 1000:.2f} us",
               *([f"- numba scalar step vs generated C step (same samples, compiled loops): "
-                 f"**{cb['ns_numba'] / cb['ns_c']:.2f}x** (target <= 1.2x); C through ctypes vs RealtimeFTC per call: "
-                 f"{cb['wrap_med'] / rt_med:.2f}x"] if cb is not None else
+                 f"**{cb['ns_numba'] / cb['ns_c']:.2f}x** (target <= 1.2x; the C is specialised to the design, the "
+                 f"numba step is generic); C through ctypes vs RealtimeFTC per call: {cb['wrap_med'] / rt_med:.2f}x; "
+                 f"numba scalar single run vs its generic C print: {cb['ns_run_numba'] / cb['ns_run_c']:.2f}x; "
+                 f"numba one-lane single run (c) vs the specialised C step alone (g): {ns_single / cb['ns_c']:.2f}x"] if cb is not None else
                 ["- generated C step: no C compiler on this machine"]), "",
               f"Floor: the kernel does {macs} multiply-adds per step (counted loop by loop in `kernel_macs`, dense "
               f"blocks, Euler updates included); measured peak multiply-add rate (single-thread dgemm) {fma / 1e9:.2f} G/s per core -> {floor_single:.1f} ns per step on one core, "
