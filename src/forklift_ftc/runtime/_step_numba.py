@@ -22,102 +22,24 @@ def theta_eval(t, P, I, W):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def process(t, dt, X, P, I, W):
-    """The algorithm at time t from the raw reading W[y] (and W[theta]) (printed from runtime/step.py)."""
+def parity(X, P, I, W, observe):
+    """The exact parity relations of theory 4.12 at this sample, from the raw reading W[y] less H theta, the previous one (X[par] y_prev) and the previous input (W[u] still holds it): e = F0 . y + F1 . y_prev + G . u_prev, g = lam g + gain e, two low-pass stages v = eps v + (1 - eps) in; a NaN in a sensor the relation uses (now or before) leaves its states as they are and restarts its warm-up (age := 0). W[fd] gets v2 on a channel with a relation, the observer's f_hat elsewhere (through the two stages where the row's eps is set: the decision smoothing of theory 4.13) (printed from runtime/step.py)."""
     n, m, p, q, d, nf, ns, nn = I[0], I[1], I[2], I[3], I[4], I[5], I[6], I[7]
-    wo_y = I[U(OFF_W + 0)]
-    wo_invalid = I[U(OFF_W + 14)]
-    wo_y_used = I[U(OFF_W + 2)]
-    xo_yhold = I[U(OFF_X + 7)]
     po_op = I[U(OFF_P + 10)]
-    wo_e_y = I[U(OFF_W + 3)]
-    xo_z = I[U(OFF_X + 1)]
-    xo_xh = I[U(OFF_X + 2)]
-    wo_s = I[U(OFF_W + 4)]
-    wo_nu = I[U(OFF_W + 5)]
-    wo_f_hat = I[U(OFF_W + 6)]
-    po_Dt = I[U(OFF_P + 8)]
-    po_Wf = I[U(OFF_P + 9)]
-    xo_rho = I[U(OFF_X + 3)]
-    po_H = I[U(OFF_P + 3)]
-    wo_theta = I[U(OFF_W + 12)]
     po_par = I[U(OFF_P + 24)]
     xo_par = I[U(OFF_X + 10)]
+    wo_f_hat = I[U(OFF_W + 6)]
     wo_fd = I[U(OFF_W + 20)]
+    wo_y = I[U(OFF_W + 0)]
+    po_H = I[U(OFF_P + 3)]
+    wo_theta = I[U(OFF_W + 12)]
     wo_u = I[U(OFF_W + 9)]
-    po_thr = I[U(OFF_P + 23)]
-    xo_wthr = I[U(OFF_X + 9)]
-    wo_Jt = I[U(OFF_W + 18)]
-    xo_dstate = I[U(OFF_X + 8)]
-    po_cp = I[U(OFF_P + 20)]
-    po_sig = I[U(OFF_P + 21)]
-    wo_r = I[U(OFF_W + 10)]
-    wo_sigma = I[U(OFF_W + 11)]
-    wo_y_m = I[U(OFF_W + 13)]
-    po_Cinv = I[U(OFF_P + 19)]
-    wo_x_c = I[U(OFF_W + 7)]
-    wo_e_t = I[U(OFF_W + 8)]
-    xo_xs = I[U(OFF_X + 4)]
-    po_Ss = I[U(OFF_P + 16)]
-    xo_sig_off = I[U(OFF_X + 6)]
-    xo_integ = I[U(OFF_X + 5)]
-    po_K0 = I[U(OFF_P + 11)]
-    po_K = I[U(OFF_P + 12)]
-    po_N0 = I[U(OFF_P + 13)]
-    po_SsBi = I[U(OFF_P + 17)]
-    wo_unorm = I[U(OFF_W + 19)]
     e0 = par_size(p, m)
     e1 = xpar_offsets(q)[1]
     e2 = xpar_offsets(q)[2]
     e3 = xpar_offsets(q)[4]
     e4 = xpar_offsets(q)[0]
     e5 = xpar_offsets(q)[3]
-    e6 = thr_offsets(q)[0]
-    e7 = thr_offsets(q)[1]
-    e8 = thr_offsets(q)[4]
-    e9 = thr_offsets(q)[2]
-    e10 = dstate_offsets(q)[0]
-    e11 = dstate_offsets(q)[2]
-    e12 = dstate_offsets(q)[1]
-    e13 = dstate_offsets(q)[4]
-    e14 = dstate_offsets(q)[3]
-    # --- dropout hold (conditioning)
-    for i in range(p):
-        yi = W[U(wo_y + i)]
-        if math.isnan(yi):
-            W[U(wo_invalid + i)] = 1.0
-            W[U(wo_y_used + i)] = X[U(xo_yhold + i)]
-        else:
-            W[U(wo_invalid + i)] = 0.0
-            W[U(wo_y_used + i)] = yi
-            X[U(xo_yhold + i)] = yi
-    # --- observer outputs: e_y = z - Cb xh, s = Dt e_y, nu, f_hat = nu + Wf e_y (theory 4.1, 4.5)
-    delta_ = P[U(po_op + OP_DELTA)]
-    thmode = int(P[U(po_op + OP_THMODE)])
-    full = P[U(po_op + OP_FHMODE)] < 0.5
-    observe = P[U(po_op + OP_OBS)] > 0.5
-    for i in range(p):
-        W[U(wo_e_y + i)] = X[U(xo_z + i)] - X[U(xo_xh + (n + i))]
-    for i in range(q):
-        if not observe:
-            W[U(wo_s + i)] = 0.0
-            W[U(wo_nu + i)] = 0.0
-            W[U(wo_f_hat + i)] = 0.0
-        else:
-            si = 0.0
-            fi = 0.0
-            for j in range(p):
-                si = si + P[U(po_Dt + i * p + j)] * W[U(wo_e_y + j)]
-                fi = fi + P[U(po_Wf + i * p + j)] * W[U(wo_e_y + j)]
-            W[U(wo_s + i)] = si
-            nui = X[U(xo_rho + i)] * si / (abs(si) + delta_)
-            W[U(wo_nu + i)] = nui
-            fi = nui + fi if full else nui
-            if thmode == 1:
-                for j in range(d):
-                    fi = fi - P[U(po_H + I[U(OFF_S + i)] * d + j)] * W[U(wo_theta + j)]
-            W[U(wo_f_hat + i)] = fi
-    # --- exact parity relations (theory 4.12) and the decision smoothing (4.13)
     known = int(P[U(po_op + OP_THMODE)]) != 2
     anyp = False
     for i in range(q):
@@ -165,33 +87,129 @@ def process(t, dt, X, P, I, W):
                 for jj in range(d):
                     yj = yj - P[U(po_H + j * d + jj)] * W[U(wo_theta + jj)]
             X[U(xo_par + e3 + j)] = yj
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def process(t, dt, X, P, I, W):
+    """The algorithm at time t from the raw reading W[y] (and W[theta]) (printed from runtime/step.py)."""
+    n, m, p, q, d, nf, ns, nn = I[0], I[1], I[2], I[3], I[4], I[5], I[6], I[7]
+    wo_y = I[U(OFF_W + 0)]
+    wo_invalid = I[U(OFF_W + 14)]
+    wo_y_used = I[U(OFF_W + 2)]
+    xo_yhold = I[U(OFF_X + 7)]
+    po_op = I[U(OFF_P + 10)]
+    wo_e_y = I[U(OFF_W + 3)]
+    xo_z = I[U(OFF_X + 1)]
+    xo_xh = I[U(OFF_X + 2)]
+    wo_s = I[U(OFF_W + 4)]
+    wo_nu = I[U(OFF_W + 5)]
+    wo_f_hat = I[U(OFF_W + 6)]
+    po_Dt = I[U(OFF_P + 8)]
+    po_Wf = I[U(OFF_P + 9)]
+    xo_rho = I[U(OFF_X + 3)]
+    po_H = I[U(OFF_P + 3)]
+    wo_theta = I[U(OFF_W + 12)]
+    po_thr = I[U(OFF_P + 23)]
+    xo_wthr = I[U(OFF_X + 9)]
+    po_par = I[U(OFF_P + 24)]
+    wo_Jt = I[U(OFF_W + 18)]
+    xo_dstate = I[U(OFF_X + 8)]
+    wo_fd = I[U(OFF_W + 20)]
+    xo_par = I[U(OFF_X + 10)]
+    po_cp = I[U(OFF_P + 20)]
+    po_sig = I[U(OFF_P + 21)]
+    wo_u = I[U(OFF_W + 9)]
+    wo_r = I[U(OFF_W + 10)]
+    wo_sigma = I[U(OFF_W + 11)]
+    wo_y_m = I[U(OFF_W + 13)]
+    po_Cinv = I[U(OFF_P + 19)]
+    wo_x_c = I[U(OFF_W + 7)]
+    wo_e_t = I[U(OFF_W + 8)]
+    xo_xs = I[U(OFF_X + 4)]
+    po_Ss = I[U(OFF_P + 16)]
+    xo_sig_off = I[U(OFF_X + 6)]
+    xo_integ = I[U(OFF_X + 5)]
+    po_K0 = I[U(OFF_P + 11)]
+    po_K = I[U(OFF_P + 12)]
+    po_N0 = I[U(OFF_P + 13)]
+    po_SsBi = I[U(OFF_P + 17)]
+    wo_unorm = I[U(OFF_W + 19)]
+    e0 = thr_offsets(q)[0]
+    e1 = thr_offsets(q)[1]
+    e2 = thr_offsets(q)[4]
+    e3 = thr_offsets(q)[2]
+    e4 = par_size(p, m)
+    e5 = dstate_offsets(q)[0]
+    e6 = dstate_offsets(q)[2]
+    e7 = xpar_offsets(q)[3]
+    e8 = dstate_offsets(q)[1]
+    e9 = dstate_offsets(q)[4]
+    e10 = dstate_offsets(q)[3]
+    # --- dropout hold (conditioning)
+    for i in range(p):
+        yi = W[U(wo_y + i)]
+        if math.isnan(yi):
+            W[U(wo_invalid + i)] = 1.0
+            W[U(wo_y_used + i)] = X[U(xo_yhold + i)]
+        else:
+            W[U(wo_invalid + i)] = 0.0
+            W[U(wo_y_used + i)] = yi
+            X[U(xo_yhold + i)] = yi
+    # --- observer outputs: e_y = z - Cb xh, s = Dt e_y, nu, f_hat = nu + Wf e_y (theory 4.1, 4.5)
+    delta_ = P[U(po_op + OP_DELTA)]
+    thmode = int(P[U(po_op + OP_THMODE)])
+    full = P[U(po_op + OP_FHMODE)] < 0.5
+    observe = P[U(po_op + OP_OBS)] > 0.5
+    for i in range(p):
+        W[U(wo_e_y + i)] = X[U(xo_z + i)] - X[U(xo_xh + (n + i))]
+    for i in range(q):
+        if not observe:
+            W[U(wo_s + i)] = 0.0
+            W[U(wo_nu + i)] = 0.0
+            W[U(wo_f_hat + i)] = 0.0
+        else:
+            si = 0.0
+            fi = 0.0
+            for j in range(p):
+                si = si + P[U(po_Dt + i * p + j)] * W[U(wo_e_y + j)]
+                fi = fi + P[U(po_Wf + i * p + j)] * W[U(wo_e_y + j)]
+            W[U(wo_s + i)] = si
+            nui = X[U(xo_rho + i)] * si / (abs(si) + delta_)
+            W[U(wo_nu + i)] = nui
+            fi = nui + fi if full else nui
+            if thmode == 1:
+                for j in range(d):
+                    fi = fi - P[U(po_H + I[U(OFF_S + i)] * d + j)] * W[U(wo_theta + j)]
+            W[U(wo_f_hat + i)] = fi
+    # --- exact parity relations (theory 4.12) and the decision smoothing (4.13)
+    parity(X, P, I, W, observe)
     # --- detection and isolation, latched (theory 4.6), against J_i(t) (4.8) or h_i (4.12)
     T_d_ = P[U(po_op + OP_TD)]
     for i in range(q):
         dyn = 0.0
         for k in range(4):
-            dyn = dyn + P[U(po_thr + e6 + i * 4 + k)] * X[U(xo_wthr + k)]
+            dyn = dyn + P[U(po_thr + e0 + i * 4 + k)] * X[U(xo_wthr + k)]
         for k in range(4):
-            dyn = dyn + P[U(po_thr + e7 + i * 4 + k)] * X[U(xo_wthr + 4 + k)]
+            dyn = dyn + P[U(po_thr + e1 + i * 4 + k)] * X[U(xo_wthr + 4 + k)]
         for k in range(4):
-            dyn = dyn + P[U(po_thr + e8 + i * 4 + k)] * X[U(xo_wthr + 8 + k)]
-        J = P[U(po_thr + e9 + i)] + (dyn if dyn > 0.0 else 0.0)
-        if P[U(po_par + i * e0)] > 0.5:
-            J = P[U(po_par + (e0 - 1) + i * e0)]
+            dyn = dyn + P[U(po_thr + e2 + i * 4 + k)] * X[U(xo_wthr + 8 + k)]
+        J = P[U(po_thr + e3 + i)] + (dyn if dyn > 0.0 else 0.0)
+        if P[U(po_par + i * e4)] > 0.5:
+            J = P[U(po_par + (e4 - 1) + i * e4)]
         J = J * P[U(po_op + OP_JSCALE)]
         W[U(wo_Jt + i)] = J
-        if not (X[U(xo_dstate + e10 + i)] > 0.5 or not observe):
+        if not (X[U(xo_dstate + e5 + i)] > 0.5 or not observe):
             if W[U(wo_invalid + I[U(OFF_S + i)])] > 0.5:
-                X[U(xo_dstate + e10 + i)] = 1.0
-                X[U(xo_dstate + e11 + i)] = t
-            elif abs(W[U(wo_fd + i)]) > J and (P[U(po_par + i * e0)] < 0.5 or X[U(xo_par + e5 + i)] >= P[U(po_par + 4 + i * e0)]):
-                if X[U(xo_dstate + e12 + i)] < 0.0:
-                    X[U(xo_dstate + e12 + i)] = t
-                if t - X[U(xo_dstate + e12 + i)] >= T_d_ - 1e-09 * dt:
-                    X[U(xo_dstate + e10 + i)] = 1.0
-                    X[U(xo_dstate + e11 + i)] = t
+                X[U(xo_dstate + e5 + i)] = 1.0
+                X[U(xo_dstate + e6 + i)] = t
+            elif abs(W[U(wo_fd + i)]) > J and (P[U(po_par + i * e4)] < 0.5 or X[U(xo_par + e7 + i)] >= P[U(po_par + 4 + i * e4)]):
+                if X[U(xo_dstate + e8 + i)] < 0.0:
+                    X[U(xo_dstate + e8 + i)] = t
+                if t - X[U(xo_dstate + e8 + i)] >= T_d_ - 1e-09 * dt:
+                    X[U(xo_dstate + e5 + i)] = 1.0
+                    X[U(xo_dstate + e6 + i)] = t
             else:
-                X[U(xo_dstate + e12 + i)] = -1.0
+                X[U(xo_dstate + e8 + i)] = -1.0
     # --- controller (theory 5)
     if P[U(po_cp + CP_ON)] < 0.5:
         for j in range(m):
@@ -204,12 +222,12 @@ def process(t, dt, X, P, I, W):
             W[U(wo_sigma + j)] = 0.0
     else:
         after = P[U(po_cp + CP_FTC)] > 0.5 and t >= P[U(po_cp + CP_TR)]
-        changed = X[U(xo_dstate + e13)] < 0.5
+        changed = X[U(xo_dstate + e9)] < 0.5
         for i in range(q):
-            ci = 1.0 if after and X[U(xo_dstate + e10 + i)] > 0.5 else 0.0
-            if ci != X[U(xo_dstate + e14 + i)]:
+            ci = 1.0 if after and X[U(xo_dstate + e5 + i)] > 0.5 else 0.0
+            if ci != X[U(xo_dstate + e10 + i)]:
                 changed = True
-            X[U(xo_dstate + e14 + i)] = ci
+            X[U(xo_dstate + e10 + i)] = ci
         # --- x_c = C^-1 (y - H theta - sum over corrected i of e_S(i) f_hat_i) (5.1), or x_hat (5.8)
         thknown = P[U(po_cp + CP_THKNOWN)] > 0.5
         for i in range(p):
@@ -219,7 +237,7 @@ def process(t, dt, X, P, I, W):
                     v = v - P[U(po_H + i * d + j)] * W[U(wo_theta + j)]
             W[U(wo_y_m + i)] = v
         for i in range(q):
-            if X[U(xo_dstate + e14 + i)] > 0.5:
+            if X[U(xo_dstate + e10 + i)] > 0.5:
                 W[U(wo_y_m + I[U(OFF_S + i)])] = W[U(wo_y_m + I[U(OFF_S + i)])] - W[U(wo_f_hat + i)]
         xhat = P[U(po_cp + CP_XHAT)] > 0.5
         for i in range(n):
@@ -245,7 +263,7 @@ def process(t, dt, X, P, I, W):
                     v = v + P[U(po_Ss + j * n + i)] * W[U(wo_e_t + i)]
                 X[U(xo_sig_off + j)] = v
                 X[U(xo_integ + j)] = 0.0
-            X[U(xo_dstate + e13)] = 1.0
+            X[U(xo_dstate + e9)] = 1.0
         snorm = 0.0
         for j in range(m):
             v = -X[U(xo_sig_off + j)] - X[U(xo_integ + j)]
@@ -480,4 +498,4 @@ def advance_plant(dt, X, P, I, W):
     return status
 
 
-SOURCE_HASH = 'd95738f139fa1d99'
+SOURCE_HASH = '1f1160f6dac54278'

@@ -274,6 +274,15 @@ class Comment:
 
 
 @dataclass(eq=False)
+class CallFn:
+    """A call of another function of the program: ``args`` the caller's values of the callee's
+    scalar arguments (in its order; the arrays are passed through).  The specialiser inlines it."""
+
+    name: str
+    args: tuple
+
+
+@dataclass(eq=False)
 class Function:
     """A function of the program: ``args`` (names of its arguments, in order; the array spaces
     among them are arrays), ``body``, and ``ret`` the local it returns (None: nothing)."""
@@ -353,8 +362,9 @@ class Builder:
         body = []
         self._stack = [body]
         self._ret = None
-        yield tuple(Sym(a, "arg", "int" if a == "k" else "double") for a in args if a not in SPACES)
-        self._functions[name] = Function(name, tuple(args), body, doc, self._ret)
+        specs = [a.split(":") if ":" in a else (a, "int" if a == "k" else "double") for a in args]   # "name:ctype"
+        yield tuple(Sym(a, "arg", ct) for a, ct in specs if a not in SPACES)
+        self._functions[name] = Function(name, tuple(a for a, _ in specs), body, doc, self._ret)
         self._stack = None
 
     def returns(self, local):
@@ -372,6 +382,12 @@ class Builder:
 
     def comment(self, text):
         self._emit(Comment(text))
+
+    def call(self, name, *args):
+        """Call function ``name`` (defined before) with the values of its scalar arguments."""
+        if name not in self._functions:
+            raise NameError(f"function {name!r} is not defined (yet)")
+        self._emit(CallFn(name, tuple(wrap(a) for a in args)))
 
     @contextlib.contextmanager
     def loop(self, var, stop):
@@ -497,7 +513,7 @@ class Specialiser:
             if e.kind in ("dim",):
                 return self.dims[e.name]
             if e.kind == "arg":
-                return self.args.get(e.name, e)
+                return self.args.get(e.name, e)     # known at design time, a caller's value, or a symbol
             if e.kind in ("loop",):
                 return env[e.name]
             if e.kind == "local":
@@ -604,6 +620,14 @@ class Specialiser:
                     if self._static_space(el.arr.space):
                         raise ValueError(f"the step writes the read-only array {el.arr.name}")
                     out.append(Assign(el, _c(v)))
+            elif isinstance(s, CallFn):
+                fn = self.program.functions[s.name]
+                scalars = [a for a in fn.args if a not in SPACES]
+                inner = {a: self._eval(v, env) for a, v in zip(scalars, s.args)}
+                saved = self.args
+                self.args = {**self.args, **{k: v for k, v in inner.items()}}
+                self._stmts(fn.body, {}, out, locs)
+                self.args = saved
             elif isinstance(s, For):
                 stop = self._int(s.stop, env)
                 for i in range(stop):

@@ -1,60 +1,51 @@
-"""Run-time loop of the exact parity relations (theory §4.12): multiplies and adds only, no
-allocation per sample; compiled once (numba, cached)."""
+"""Run-time loop of the exact parity relations over a log (theory §4.12): the kernel's own
+``parity`` step (printed from runtime/step.py) sample by sample, and the baseline's decision
+rule; multiplies and adds only, no allocation per sample; compiled once (numba, cached)."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit
 
+from ._step_numba import parity
+from .schema import OFF_P, OFF_W, OFF_X, PAR_ON, PAR_WARM, P_PAR, W_FD, W_U, W_Y, X_PAR, par_size, xpar_offsets
+
 
 @njit(cache=True)
-def parity_loop(F0, F1, G, coef, used, sens, Y, U, w, t, out, flag_t):
-    """Run ``R`` relations over ``Y`` (N, p) / ``U`` (N, m); write their ``f_hat`` (N, R) to
-    ``out`` and the latched flag times (R,) to ``flag_t`` (NaN stays where never flagged).
+def parity_replay(Y, U, X, P, I, W, sens, w, t, out, flag_t):
+    """Run the relations packed in P block "par" (one row per monitored channel, :mod:`.schema`)
+    over ``Y`` (N, p) (``H theta`` already removed) and ``U`` (N, m); write each channel's
+    ``f_hat`` (the relation's second smoothing stage) to ``out`` (N, q) and the latched flag times
+    (q,) to ``flag_t`` (NaN stays where never flagged).
 
-    Relation r: ``e_k = F0[r] . y_k + F1[r] . y_{k-1} + G[r] . u_{k-1}``; ``g = lam g + gain e``
-    (``coef[r] = [gain, lam, eps, h, warm]``); two low-pass stages ``v = eps v + (1 - eps) in``;
-    the decision ``|f_hat| > h`` held for ``w`` further samples, once ``warm`` samples have been
-    run since the last (re)start.  A sample where a sensor of the relation (``used[r]``) reads
-    NaN now or before leaves its states as they are and restarts the warm-up; a NaN reading of
-    its monitored sensor ``sens[r]`` counts as above the threshold.
+    The decision: ``|f_hat| > h`` once ``warm`` samples have run since the relation's last
+    (re)start, or a NaN reading of the channel's sensor ``sens[r]``, held for ``w`` further samples.
     """
-    N, p = Y.shape
-    R = F0.shape[0]
-    m = U.shape[1]
-    g = np.zeros(R)
-    v1 = np.zeros(R)
-    v2 = np.zeros(R)
-    cnt = np.zeros(R, dtype=np.int64)
-    age = np.zeros(R)
+    N = Y.shape[0]
+    m, p, q = I[1], I[2], I[3]
+    w_y, w_u, w_fd = I[OFF_W + W_Y], I[OFF_W + W_U], I[OFF_W + W_FD]
+    o_par, x_par = I[OFF_P + P_PAR], I[OFF_X + X_PAR]
+    npr = par_size(p, m)
+    s_age = xpar_offsets(q)[3]
+    cnt = np.zeros(q, dtype=np.int64)
     for k in range(N):
-        for r in range(R):
-            gain = coef[r, 0]
-            lam = coef[r, 1]
-            eps = coef[r, 2]
-            ok = k > 0
-            if ok:
-                for i in range(p):
-                    if used[r, i] and (Y[k, i] != Y[k, i] or Y[k - 1, i] != Y[k - 1, i]):
-                        ok = False
-            if ok:
-                e = 0.0
-                for i in range(p):
-                    if used[r, i]:
-                        e += F0[r, i] * Y[k, i] + F1[r, i] * Y[k - 1, i]
-                for i in range(m):
-                    e += G[r, i] * U[k - 1, i]
-                g[r] = lam * g[r] + gain * e
-                v1[r] = eps * v1[r] + (1.0 - eps) * g[r]
-                v2[r] = eps * v2[r] + (1.0 - eps) * v1[r]
-                age[r] += 1.0
-            else:
-                age[r] = 0.0
-            out[k, r] = v2[r]
-            miss = Y[k, sens[r]] != Y[k, sens[r]]
-            if miss or (abs(v2[r]) > coef[r, 3] and age[r] >= coef[r, 4]):
+        for i in range(p):
+            W[w_y + i] = Y[k, i]
+        parity(X, P, I, W, True)
+        for r in range(q):
+            b = o_par + r * npr
+            if P[b + PAR_ON] < 0.5:
+                continue
+            v2 = W[w_fd + r]
+            out[k, r] = v2
+            miss = math.isnan(Y[k, sens[r]])
+            if miss or (abs(v2) > P[b + npr - 1] and X[x_par + s_age + r] >= P[b + PAR_WARM]):
                 cnt[r] += 1
             else:
                 cnt[r] = 0
-            if cnt[r] > w and flag_t[r] != flag_t[r]:
+            if cnt[r] > w and math.isnan(flag_t[r]):
                 flag_t[r] = t[k]
+        for j in range(m):                     # the relation reads the previous input at the next sample
+            W[w_u + j] = U[k, j]

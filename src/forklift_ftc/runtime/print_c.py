@@ -397,10 +397,15 @@ class GenericCPrinter(CPrinter):
         return super().expr(e, prec)
 
     def generic_stmts(self, stmts, ind, out, locs):
-        from .ir import For
+        from .ir import SPACES, CallFn, For
 
         for s in stmts:
-            if isinstance(s, For):
+            if isinstance(s, CallFn):
+                callee = self.prog.function(s.name)
+                vals = iter(s.args)
+                args = [a if a in SPACES else self.expr(next(vals)) for a in callee.args]
+                out.append(f"{ind}{s.name}({', '.join(args + ['E'])});")
+            elif isinstance(s, For):
                 locs[s.var.name] = "int"
                 out.append(f"{ind}for ({s.var.name} = 0; {s.var.name} < {self.expr(s.stop)}; ++{s.var.name}) {{")
                 self.generic_stmts(s.body, ind + "    ", out, locs)
@@ -424,7 +429,7 @@ class GenericCPrinter(CPrinter):
 
     _ARGS = {"t": "double t", "dt": "double dt", "k": "int64_t k", "X": "double *restrict X",
              "P": "const double *restrict P", "I": "const int64_t *restrict I", "W": "double *restrict W",
-             "noise": "const double *restrict noise"}
+             "noise": "const double *restrict noise", "observe": "int observe"}
 
     def generic_function(self, fn) -> list:
         self._blocks = set()
@@ -449,7 +454,7 @@ class GenericCPrinter(CPrinter):
         used = "\n".join(body)
         dims_used = [d for d in S.DIMS if _mentions(used, d)]
         unused = [d for d in S.DIMS if d not in dims_used] + [a for a in fn.args if not _mentions(used, a)]
-        if "E[" not in used:
+        if "E[" not in used and ", E)" not in used:
             unused.append("E")
         out += [f"    (void){u};" for u in unused]
         out += body

@@ -16,7 +16,8 @@ import math
 from pathlib import Path
 
 from . import schema as S
-from .ir import Arr, Assign, Bin, Call, Cmp, Comment, Const, Expr, Ext, For, If, Logic, Neg, Ref, Select, Sym
+from .ir import SPACES, Arr, Assign, Bin, Call, CallFn, Cmp, Comment, Const, Expr, Ext, For, If, Logic, Neg, Ref, \
+    Select, Sym
 from .step import program
 
 TARGET = Path(__file__).with_name("_step_numba.py")
@@ -127,6 +128,11 @@ def _stmts(stmts, f: _Fn, ind: str, out: list):
         elif isinstance(s, Assign):
             tgt = s.target.name if isinstance(s.target, Sym) else expr(s.target, f)
             out.append(f"{ind}{tgt} = {expr(s.value, f)}")
+        elif isinstance(s, CallFn):
+            callee = program().function(s.name)
+            vals = iter(s.args)
+            args = [a if a in SPACES else expr(next(vals), f) for a in callee.args]
+            out.append(f"{ind}{s.name}({', '.join(args)})")
         elif isinstance(s, For):
             out.append(f"{ind}for {s.var.name} in range({expr(s.stop, f)}):")
             _stmts(s.body, f, ind + "    ", out)

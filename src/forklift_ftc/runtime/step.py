@@ -200,50 +200,15 @@ def program():
             b.set(v, v + u[j] * u[j])
         b.set(unorm, sqrt(v))
 
-    with b.function("process", ("t", "dt", "X", "P", "I", "W"),
-                    doc="The algorithm at time t from the raw reading W[y] (and W[theta])") as (t, dt):
-        yi, si, fi, nui = (b.local(k) for k in ("yi", "si", "fi", "nui"))
-        observe, full, known = b.local("observe", "bool"), b.local("full", "bool"), b.local("known", "bool")
-        thmode = b.local("thmode", "int")
-        b.comment("dropout hold (conditioning)")
-        with b.loop("i", p) as i:
-            b.set(yi, y[i])
-            with b.when(isnan(yi)):
-                b.set(inv[i], 1.0)
-                b.set(yu[i], yhold[i])
-            with b.otherwise():
-                b.set(inv[i], 0.0)
-                b.set(yu[i], yi)
-                b.set(yhold[i], yi)
-        b.comment("observer outputs: e_y = z - Cb xh, s = Dt e_y, nu, f_hat = nu + Wf e_y (theory 4.1, 4.5)")
-        delta_ = b.local("delta_")
-        b.set(delta_, delta)
-        b.set(thmode, to_int(theta_mode))
-        b.set(full, fhat_mode < 0.5)
-        b.set(observe, obs_on > 0.5)
-        with b.loop("i", p) as i:
-            b.set(ey[i], z[i] - xh[n + i])
-        with b.loop("i", q) as i:
-            with b.when(lnot(observe)):
-                b.set(s_[i], 0.0)
-                b.set(nu[i], 0.0)
-                b.set(fh[i], 0.0)
-            with b.otherwise():
-                b.set(si, 0.0)
-                b.set(fi, 0.0)
-                with b.loop("j", p) as j:
-                    b.set(si, si + Dt[i, j] * ey[j])
-                    b.set(fi, fi + Wf[i, j] * ey[j])
-                b.set(s_[i], si)
-                b.set(nui, rho[i] * si / (fabs(si) + delta_))
-                b.set(nu[i], nui)
-                b.set(fi, select(full, nui + fi, nui))
-                with b.when(thmode.eq(1)):             # paper-literal: subtract F_S^T H theta
-                    with b.loop("j", d) as j:
-                        b.set(fi, fi - H[mon[i], j] * theta[j])
-                b.set(fh[i], fi)
-
-        b.comment("exact parity relations (theory 4.12) and the decision smoothing (4.13)")
+    with b.function("parity", ("X", "P", "I", "W", "observe:bool"),
+                    doc="The exact parity relations of theory 4.12 at this sample, from the raw reading W[y] less "
+                        "H theta, the previous one (X[par] y_prev) and the previous input (W[u] still holds it): "
+                        "e = F0 . y + F1 . y_prev + G . u_prev, g = lam g + gain e, two low-pass stages "
+                        "v = eps v + (1 - eps) in; a NaN in a sensor the relation uses (now or before) leaves its "
+                        "states as they are and restarts its warm-up (age := 0). W[fd] gets v2 on a channel with a "
+                        "relation, the observer's f_hat elsewhere (through the two stages where the row's eps is set: "
+                        "the decision smoothing of theory 4.13)") as (observe,):
+        known = b.local("known", "bool")
         eps, v1, g, e, yj, yp = (b.local(k) for k in ("eps", "v1", "g", "e", "yj", "yp"))
         anyp, ok = b.local("anyp", "bool"), b.local("ok", "bool")
         b.set(known, to_int(theta_mode).ne(2))
@@ -293,6 +258,52 @@ def program():
                     with b.loop("jj", d) as jj:
                         b.set(yj, yj - H[j, jj] * theta[jj])
                 b.set(pyp[j], yj)
+
+    with b.function("process", ("t", "dt", "X", "P", "I", "W"),
+                    doc="The algorithm at time t from the raw reading W[y] (and W[theta])") as (t, dt):
+        yi, si, fi, nui = (b.local(k) for k in ("yi", "si", "fi", "nui"))
+        observe, full = b.local("observe", "bool"), b.local("full", "bool")
+        thmode = b.local("thmode", "int")
+        b.comment("dropout hold (conditioning)")
+        with b.loop("i", p) as i:
+            b.set(yi, y[i])
+            with b.when(isnan(yi)):
+                b.set(inv[i], 1.0)
+                b.set(yu[i], yhold[i])
+            with b.otherwise():
+                b.set(inv[i], 0.0)
+                b.set(yu[i], yi)
+                b.set(yhold[i], yi)
+        b.comment("observer outputs: e_y = z - Cb xh, s = Dt e_y, nu, f_hat = nu + Wf e_y (theory 4.1, 4.5)")
+        delta_ = b.local("delta_")
+        b.set(delta_, delta)
+        b.set(thmode, to_int(theta_mode))
+        b.set(full, fhat_mode < 0.5)
+        b.set(observe, obs_on > 0.5)
+        with b.loop("i", p) as i:
+            b.set(ey[i], z[i] - xh[n + i])
+        with b.loop("i", q) as i:
+            with b.when(lnot(observe)):
+                b.set(s_[i], 0.0)
+                b.set(nu[i], 0.0)
+                b.set(fh[i], 0.0)
+            with b.otherwise():
+                b.set(si, 0.0)
+                b.set(fi, 0.0)
+                with b.loop("j", p) as j:
+                    b.set(si, si + Dt[i, j] * ey[j])
+                    b.set(fi, fi + Wf[i, j] * ey[j])
+                b.set(s_[i], si)
+                b.set(nui, rho[i] * si / (fabs(si) + delta_))
+                b.set(nu[i], nui)
+                b.set(fi, select(full, nui + fi, nui))
+                with b.when(thmode.eq(1)):             # paper-literal: subtract F_S^T H theta
+                    with b.loop("j", d) as j:
+                        b.set(fi, fi - H[mon[i], j] * theta[j])
+                b.set(fh[i], fi)
+
+        b.comment("exact parity relations (theory 4.12) and the decision smoothing (4.13)")
+        b.call("parity", observe)
 
         b.comment("detection and isolation, latched (theory 4.6), against J_i(t) (4.8) or h_i (4.12)")
         dyn, J, T_d_ = b.local("dyn"), b.local("J"), b.local("T_d_")

@@ -143,29 +143,24 @@ def run_parity(diag: ParityDiagnoser, y, u, *, t0: float = 0.0, theta=None) -> P
     ``diag.dt`` from ``t0`` [s]; ``theta``: the known output disturbance (a
     :class:`~forklift_ftc.sim.scenario.Theta` or None), removed as ``H theta`` from ``y``.  NaN in
     ``y`` marks a dropout."""
-    from ..runtime.parity import parity_loop
+    from types import SimpleNamespace
+
+    from ..runtime.layout import initial_state, make_layout, parity_block
+    from ..runtime.parity import parity_replay
 
     if not isinstance(diag, ParityDiagnoser):
         raise ArgumentTypeError(f"diag must be a ParityDiagnoser, got {type(diag).__name__}")
     plant = diag.plant
     t, Y, U = log_arrays(plant, y, u, dt=diag.dt, t0=t0, theta=theta)
-    q = len(diag.monitored)
-    rels = [r for r in diag.relations if r is not None]
-    nr = len(rels)
-    F0 = np.array([r.F0 for r in rels]).reshape(nr, plant.n_sensors)
-    F1 = np.array([r.F1 for r in rels]).reshape(nr, plant.n_sensors)
-    G = np.array([r.G for r in rels]).reshape(nr, plant.n_inputs)
-    coef = np.array([[r.gain, r.lam, r.eps, diag.h[r.channel], r.warm] for r in rels]).reshape(nr, 5)
-    used = np.zeros((nr, plant.n_sensors), dtype=np.bool_)
-    for k, r in enumerate(rels):
-        used[k, list(r.sensors)] = True
-    sens = np.array([r.sensor for r in rels], dtype=np.int64)
-    out = np.empty((Y.shape[0], nr))
-    ft = np.full(nr, np.nan)
-    parity_loop(F0, F1, G, coef, used, sens, Y, U, kalman_persistence(diag.T_d, diag.dt), t, out, ft)
-    f_hat = np.full((Y.shape[0], q), np.nan)
+    n, m, p, q = plant.n_states, plant.n_inputs, plant.n_sensors, len(diag.monitored)
+    lay = make_layout(n=n, m=m, p=p, q=q, d=0, nf=0, ns=0, nn=0, monitored=list(diag.monitored))
+    P = np.zeros(lay.nP)         # only the relations' block: the step's parity part reads nothing else
+    P[lay.P_slices["par"]] = parity_block(SimpleNamespace(decision_eps=None, parity=diag), q, p, m, diag.dt)
+    X = initial_state(lay, 0.0)
+    W = np.zeros(lay.nW)
+    sens = np.array(diag.monitored, dtype=np.int64)
+    out = np.full((Y.shape[0], q), np.nan)
     flags = np.full(q, np.nan)
-    for k, r in enumerate(rels):
-        f_hat[:, r.channel] = out[:, k]
-        flags[r.channel] = ft[k]
+    parity_replay(Y, U, X, P, lay.I, W, sens, kalman_persistence(diag.T_d, diag.dt), t, out, flags)
+    f_hat = out
     return ParityRun(t=t, f_hat=f_hat, flag_times=flags)
