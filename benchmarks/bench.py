@@ -310,7 +310,31 @@ def c_step_bench(scn, obs, ctrl, *, quick: bool) -> dict | None:
             lat[i] = clock() - t0
         overhead = np.median([(lambda a=clock(): clock() - a)() for _ in range(2000)])
         info = codegen.inspect_build(d)
-    return {"ns_run_numba": runs["numba"], "ns_run_c": runs["c"], "ns_c": ns_c, "ns_numba": best_nb / k * 1e9, "steps": k, "wrap_med": float(np.median(lat) - overhead),
+        # a whole simulated run in C, specialised to this run (truth included), beside the numba
+        # kernel generated for the same run (engine="simd", one lane), both without design time
+        import ctypes
+
+        sim = codegen.generate_c_packed(lay, spec.P, observer=obs, controller=ctrl, truth=True)
+        sd = Path(d, "sim")
+        sim.write(sd)
+        lib = ctypes.CDLL(str(codegen.compile_c(sd, ["ftc.c"], "libsim.so")))
+        lib.ftc_simulate.restype = ctypes.c_long
+        lib.ftc_simulate.argtypes = [ctypes.c_void_p] * 3 + [ctypes.c_long, ctypes.c_void_p]
+        Uo = np.zeros((k, lay.dims["m"]))
+        Nz = np.zeros((k, max(1, lay.dims["nn"])))
+        best_sim = np.inf
+        for _ in range(3):
+            X, W = initial_state(lay, obs.rho0), np.zeros(lay.nW)
+            t0 = time.perf_counter()
+            lib.ftc_simulate(X.ctypes.data, W.ctypes.data, Nz.ctypes.data, k, Uo.ctypes.data)
+            best_sim = min(best_sim, time.perf_counter() - t0)
+        ff.simulate(scn, observer=obs, controller=ctrl, log_every=100, engine="simd")      # compile
+        best_lane = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            ff.simulate(scn, observer=obs, controller=ctrl, log_every=100, engine="simd")
+            best_lane = min(best_lane, time.perf_counter() - t0)
+    return {"ns_sim_c": best_sim / k * 1e9, "ns_sim_lane": best_lane / k * 1e9,"ns_run_numba": runs["numba"], "ns_run_c": runs["c"], "ns_c": ns_c, "ns_numba": best_nb / k * 1e9, "steps": k, "wrap_med": float(np.median(lat) - overhead),
             "wrap_p99": float(np.percentile(lat, 99) - overhead), "calls": calls, "compiler": cc,
             "stack": info["stack_bytes"].get("ftc_step", 0) + max(info["stack_bytes"].get("ftc_process", 0),
                                                                    info["stack_bytes"].get("ftc_advance", 0)),
@@ -469,6 +493,10 @@ def main():
              cb["ns_run_c"], f"{cb['steps']} steps, beside (h') in the same process"),
             ("(h') single run, the numba scalar kernel (`kernel.run`), the same packed run", cb["ns_run_numba"],
              f"{cb['steps']} steps"),
+            ("(i) single run in C specialised to the run (`generate_c_packed(truth=True)`, `ftc_simulate`)",
+             cb["ns_sim_c"], f"{cb['steps']} steps"),
+            ("(i') single run, the numba one-lane kernel generated for the run (`engine=\"simd\"`, no design time)",
+             cb["ns_sim_lane"], f"{cb['steps']} steps"),
         ]
     lines = ["# Benchmarks", "",
              f"Machine: {platform.processor() or platform.machine()}, {cores} cores, Python {platform.python_version()}, "
@@ -501,7 +529,8 @@ def main():
                  f"**{cb['ns_numba'] / cb['ns_c']:.2f}x** (target <= 1.2x; the C is specialised to the design, the "
                  f"numba step is generic); C through ctypes vs RealtimeFTC per call: {cb['wrap_med'] / rt_med:.2f}x; "
                  f"numba scalar single run vs its generic C print: {cb['ns_run_numba'] / cb['ns_run_c']:.2f}x; "
-                 f"numba one-lane single run (c) vs the specialised C step alone (g): {ns_single / cb['ns_c']:.2f}x"] if cb is not None else
+                 f"numba single run vs the generated C single run, both specialised to the run (i') / (i): "
+                 f"**{cb['ns_sim_lane'] / cb['ns_sim_c']:.2f}x** (target <= 1.2x)"] if cb is not None else
                 ["- generated C step: no C compiler on this machine"]), "",
               f"Floor: the kernel does {macs} multiply-adds per step (counted loop by loop in `kernel_macs`, dense "
               f"blocks, Euler updates included); measured peak multiply-add rate (single-thread dgemm) {fma / 1e9:.2f} G/s per core -> {floor_single:.1f} ns per step on one core, "

@@ -86,15 +86,17 @@ def generate_c(observer, controller=None, *, theta=None, reference=(), discretis
 
 
 def generate_c_packed(layout, P, *, observer, controller=None, real="double", description="",
-                      discretisation="zoh") -> CProject:
+                      discretisation="zoh", truth=False) -> CProject:
     """:func:`generate_c` from a run already packed for the kernel (``layout``, ``P`` (nP,), as
-    :func:`forklift_ftc.sim.simulate.pack_run` or :class:`RealtimeFTC` make them); the C reads the
-    observer's, the controller's and the reference's blocks of P, never the simulated truth."""
+    :func:`forklift_ftc.sim.simulate.pack_run` or :class:`RealtimeFTC` make them); the step reads
+    the observer's, the controller's and the reference's blocks of P.  ``truth=True`` (a packed
+    simulation run) adds the run's simulated truth, specialised too, and ``ftc_simulate`` (a whole
+    run in C, for benchmarks and checks; never an ECU's code)."""
     if real not in ("double", "float"):
         raise ParameterError(f"real must be 'double' or 'float', got {real!r}")
     if len(observer.monitored) == 0:
         raise ParameterError("the design monitors no sensor: there is no step to print")
-    pr = CPrinter(layout, P, dt=observer.dt, rho0=observer.rho0, real=real)
+    pr = CPrinter(layout, P, dt=observer.dt, rho0=observer.rho0, real=real, truth=truth)
     plant = observer.plant
     banner = _banner(observer, controller, real=real, description=description, discretisation=discretisation)
     h, c = pr.sources(header_name="ftc.h", banner=banner)

@@ -192,3 +192,33 @@ def test_log_diagnosis_through_the_c_step(s1):
     np.testing.assert_array_equal(a.flag_times, b.flag_times)
     with pytest.raises(ff.errors.ParameterError, match="engine"):
         diagnose(obs, y, res.u, engine="gpu")
+
+
+@needs_cc
+def test_specialised_c_simulation_of_a_run_equals_the_kernel(tmp_path):
+    """generate_c_packed(truth=True): the run's truth specialised too (only its fault rows left,
+    their windows at run time); ftc_simulate's commands equal the kernel's run to rounding."""
+    import ctypes
+
+    from forklift_ftc.runtime.layout import initial_state
+    from forklift_ftc.sim.simulate import pack_run, resolve_designs
+
+    scn = paper_case("S2").replace(horizon=6.0)
+    obs, ctrl = resolve_designs(scn, None, None)
+    spec = pack_run(scn, obs, ctrl)
+    lay = spec.layout
+    proj = codegen.generate_c_packed(lay, spec.P, observer=obs, controller=ctrl, truth=True)
+    assert "ftc_simulate" in proj.files["ftc.c"] and "G.ft_kind" not in proj.files["ftc.c"]   # kinds decided
+    d = proj.write(tmp_path)
+    lib = ctypes.CDLL(str(codegen.compile_c(d, ["ftc.c"], "libsim.so")))
+    lib.ftc_simulate.restype = ctypes.c_long
+    lib.ftc_simulate.argtypes = [ctypes.c_void_p] * 3 + [ctypes.c_long, ctypes.c_void_p]
+    k = scn.n_steps
+    X, W = initial_state(lay, obs.rho0), np.zeros(lay.nW)
+    U = np.zeros((k, lay.dims["m"]))
+    Nz = np.zeros((k, 1))
+    assert lib.ftc_simulate(X.ctypes.data, W.ctypes.data, Nz.ctypes.data, k, U.ctypes.data) == k
+    ref = ff.simulate(scn, observer=obs, controller=ctrl, log_every=1)
+    assert np.allclose(U, ref.u, rtol=0, atol=1e-10 * np.max(np.abs(ref.u)))
+    flags = lay.view(X, "dstate", "flag_time")
+    np.testing.assert_array_equal(np.where(flags < 0, np.nan, flags), ref.flag_times)

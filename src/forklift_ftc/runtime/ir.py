@@ -443,6 +443,7 @@ class Unrolled:
     args: tuple
     body: list
     locals: dict
+    ret: object = None          # the returned value (an Expr or a number), None: nothing
 
 
 class _Dyn:
@@ -523,6 +524,8 @@ class Specialiser:
         if isinstance(e, Ext):
             return int(e.fn(self.dims))
         if isinstance(e, Ref):
+            if e.arr.space == "noise":               # run-time rows (the step k): a residual read
+                return Ref(e.arr, tuple(_c(self._eval(i, env)) for i in e.idx))
             return self._elem(e, env)
         if isinstance(e, Bin):
             a, b = self._eval(e.a, env), self._eval(e.b, env)
@@ -542,7 +545,11 @@ class Specialiser:
             a = self._eval(e.a, env)
             va = num(a)
             if e.op == "not":
-                return (not va) if va is not None else Logic("not", _c(a))
+                if va is not None:
+                    return not va
+                if isinstance(a, Logic) and a.op == "not":       # not not c -> c
+                    return a.a
+                return Logic("not", _c(a))
             if va is not None:                   # short-circuit at design time
                 if e.op == "and" and not va:
                     return False
@@ -581,7 +588,10 @@ class Specialiser:
         env = {}
         locs = {}
         self._stmts(fn.body, env, out, locs)
-        return Unrolled(fn.name, tuple(a for a in fn.args if a not in self.args), out, locs)
+        ret = None if fn.ret is None else self._eval(fn.ret, env)
+        out = _prune_unread(out, ret)
+        locs = {k: v for k, v in locs.items() if _assigns(out, k)}
+        return Unrolled(fn.name, tuple(a for a in fn.args if a not in self.args), out, locs, ret)
 
     def _assigned(self, stmts, acc):
         for s in stmts:
@@ -663,6 +673,83 @@ class Specialiser:
                         out.append(If(c, body, orelse))
             else:
                 raise TypeError(f"unknown statement {type(s).__name__}")
+
+
+def _reads(e, acc):
+    """Add the names of the locals that expression ``e`` reads to ``acc``."""
+    if isinstance(e, Sym):
+        acc.add(e.name)
+    elif isinstance(e, (Bin, Cmp)):
+        _reads(e.a, acc)
+        _reads(e.b, acc)
+    elif isinstance(e, Neg):
+        _reads(e.a, acc)
+    elif isinstance(e, Logic):
+        _reads(e.a, acc)
+        if e.b is not None:
+            _reads(e.b, acc)
+    elif isinstance(e, Call):
+        for a in e.args:
+            _reads(a, acc)
+    elif isinstance(e, Select):
+        _reads(e.cond, acc)
+        _reads(e.a, acc)
+        _reads(e.b, acc)
+    elif isinstance(e, (Ref, Elem)):
+        for i in e.idx:
+            _reads(i, acc)
+    return acc
+
+
+def _stmt_reads(stmts, acc):
+    for s in stmts:
+        if isinstance(s, Assign):
+            _reads(s.value, acc)
+        elif isinstance(s, If):
+            _reads(s.cond, acc)
+            _stmt_reads(s.body, acc)
+            _stmt_reads(s.orelse, acc)
+    return acc
+
+
+def _drop_unread(stmts, read):
+    out = []
+    for s in stmts:
+        if isinstance(s, Assign) and isinstance(s.target, Sym) and s.target.name not in read:
+            continue
+        if isinstance(s, If):
+            body, orelse = _drop_unread(s.body, read), _drop_unread(s.orelse, read)
+            if not body and not orelse:
+                continue
+            s = If(s.cond, body, orelse) if body else If(Logic("not", s.cond), orelse, [])
+        out.append(s)
+    return out
+
+
+def _prune_unread(stmts, ret=None):
+    """Drop the assignments of locals that nothing reads (after specialisation a switch decided at
+    design time leaves some), until none is left."""
+    while True:
+        read = _stmt_reads(stmts, set())
+        if ret is not None and not _is_num(ret):
+            _reads(ret, read)
+        new = _drop_unread(stmts, read)
+        if _count(new) == _count(stmts):
+            return new
+        stmts = new
+
+
+def _count(stmts):
+    return sum(1 + (_count(s.body) + _count(s.orelse) if isinstance(s, If) else 0) for s in stmts)
+
+
+def _assigns(stmts, name):
+    for s in stmts:
+        if isinstance(s, Assign) and isinstance(s.target, Sym) and s.target.name == name:
+            return True
+        if isinstance(s, If) and (_assigns(s.body, name) or _assigns(s.orelse, name)):
+            return True
+    return False
 
 
 def _binop(op, a, b):

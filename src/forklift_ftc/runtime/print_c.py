@@ -108,7 +108,7 @@ class CPrinter:
     real : {"double", "float"}
     """
 
-    def __init__(self, layout, P, *, dt, rho0, real="double"):
+    def __init__(self, layout, P, *, dt, rho0, real="double", truth=False):
         self.layout = layout
         self.dt = float(dt)
         self.rho0 = float(rho0)
@@ -126,7 +126,11 @@ class CPrinter:
         self.spec = Specialiser(program(), dims=dims, offsets=offsets,
                                 values={"P": self.P, "I": np.asarray(layout.I)})
         self.gains = {}                       # name -> Arr of the P arrays the step reads
-        self.functions = {name: self.spec.run(name) for name in ("theta_eval", "process", "advance_algorithm")}
+        names = ("theta_eval", "process", "advance_algorithm")
+        if truth:                             # the simulated truth too, for a C single run (never an ECU's)
+            names += ("measure", "fault_equivalent", "advance_plant")
+        self.truth = truth
+        self.functions = {name: self.spec.run(name) for name in names}
 
     # expressions
     def expr(self, e, prec=0) -> str:
@@ -137,6 +141,10 @@ class CPrinter:
             return t.lit(e)
         if isinstance(e, Sym):
             return "FTC_DT" if e.name == "dt" else e.name
+        from .ir import Ref
+
+        if isinstance(e, Ref) and e.arr.space == "noise":
+            return f"noise[({self.expr(e.idx[0])}) * FTC_NN + {self.expr(e.idx[1])}]"
         if isinstance(e, Elem):
             a = e.arr
             idx = "".join(f"[{i}]" for i in e.idx)
@@ -215,12 +223,14 @@ class CPrinter:
             by_type.setdefault(types[ct], []).append(nm)
         for ct, names in by_type.items():
             out.append(f"    {ct} {', '.join(names)};")
+        if fn.ret is not None:
+            body.append(f"    return {self.expr(fn.ret)};")
         text = "\n".join(body)
-        if "t)" in signature and not _mentions(text, "t"):
-            out.append("    (void)t;")
-        for ptr in ("x", "w"):
-            if f"*{ptr}" in signature and f"{ptr}->" not in text:
-                out.append(f"    (void){ptr};")
+        import re
+
+        for par in re.findall(r"(\w+)\s*(?:\[[^\]]*\])?\s*[,)]", signature.split("(", 1)[1]):
+            if not (_mentions(text, par) or f"{par}->" in text):
+                out.append(f"    (void){par};")
         out += body
         out.append("}")
         return out
@@ -238,6 +248,25 @@ class CPrinter:
         fns += self.function("process", "void ftc_process(ftc_state_t *x, ftc_work_t *w, " + real + " t)")
         fns.append("")
         fns += self.function("advance_algorithm", "void ftc_advance(ftc_state_t *x, ftc_work_t *w)")
+        if self.truth:
+            fns.append("")
+            fns += self.function("measure", "static void ftc_measure(ftc_state_t *x, ftc_work_t *w, const double *noise, "
+                                            "long k, " + real + " t)")
+            fns.append("")
+            fns += self.function("fault_equivalent", "static void ftc_fault_equivalent(ftc_work_t *w)")
+            fns.append("")
+            fns += self.function("advance_plant", "static int ftc_advance_plant(ftc_state_t *x, ftc_work_t *w)")
+            fns += ["", "/* a whole simulated run, steps 0 .. k1-1 (simulation only): noise (k1, FTC_NN) the run's noise",
+                    "   samples, u_out (k1, FTC_M) the commands; returns the steps done (fewer where the run diverged) */",
+                    "long ftc_simulate(ftc_state_t *x, ftc_work_t *w, const double *noise, long k1, double *u_out) {",
+                    "    long k;", "    int i;",
+                    "    for (k = 0; k < k1; ++k) {", f"        const {real} t = ({real})k * FTC_DT;",
+                    "        theta_eval(w, t);", "        ftc_measure(x, w, noise, k, t);", "        ftc_process(x, w, t);",
+                    "        ftc_fault_equivalent(w);",
+                    "        for (i = 0; i < FTC_M; ++i) {", "            u_out[k * FTC_M + i] = w->u[i];", "        }",
+                    "        ftc_advance(x, w);",
+                    "        if (ftc_advance_plant(x, w) != 0) {", "            return k + 1;", "        }", "    }",
+                    "    return k1;", "}"]
         # the header
         xf = [f for f in state_fields(n, m, p, q) if f[1] > 0]
         wf = [f for f in work_fields(n, m, p, q, dd) if f[1] > 0]
@@ -248,6 +277,7 @@ class CPrinter:
              f"#define FTC_N {n}        /* plant states */", f"#define FTC_M {m}        /* inputs */",
              f"#define FTC_P {p}        /* sensors */", f"#define FTC_Q {q}        /* monitored sensors */",
              f"#define FTC_D {dd}        /* known disturbances */",
+             f"#define FTC_NN {max(1, d['nn'])}       /* noise channels of a simulated run */",
              f"#define FTC_NX {nX}      /* entries of ftc_state_t */", f"#define FTC_NW {nW}      /* entries of ftc_work_t */",
              "", "/* the evolving state: the caller owns it (init, then step) */", "typedef struct {"]
         docs_x = {"x": "the plant's state (simulation only; the step does not use it)", "z": "filtered outputs",
@@ -285,7 +315,10 @@ class CPrinter:
               "/* the two halves of ftc_step, for a diagnosis of logged inputs: ftc_process, then set w->u and",
               "   w->unorm[0] to the applied input and its norm, then ftc_advance */",
               f"void ftc_process(ftc_state_t *x, ftc_work_t *w, {real} t);",
-              "void ftc_advance(ftc_state_t *x, ftc_work_t *w);", "", "#endif", ""]
+              "void ftc_advance(ftc_state_t *x, ftc_work_t *w);",
+              *(["/* a simulated run (simulation builds only) */",
+                 "long ftc_simulate(ftc_state_t *x, ftc_work_t *w, const double *noise, long k1, double *u_out);"]
+                if self.truth else []), "", "#endif", ""]
         # the gains (only those the specialised step reads, whole arrays)
         g = ["/* the design's gains and switches: constants */", "static const struct {"]
         ginit = []
