@@ -401,7 +401,7 @@ def _cmd_codegen(args) -> int:
 
 
 def _cmd_design(args) -> int:
-    from .design.controller import design_controller, with_observer_loop
+    from .design.controller import controller_for_loop
     from .design.observer import design_observer
     from .design.thresholds import UncertaintySet
     from .sim.simulate import designs_for_scenario
@@ -424,11 +424,8 @@ def _cmd_design(args) -> int:
     elif scn is None and plant.n_inputs > 0:
         from .errors import DesignError
 
-        def default_controller(**kw):
-            c = design_controller(plant, monitored=mon, dt=args.dt, **kw)
-            if c.state_source == "estimate":         # x_c = x_hat: the observer-controller loop (§5.8)
-                c = with_observer_loop(c, obs)
-            return c
+        def default_controller(**kw):                # x_c = x_hat: the observer-controller loop checked (§5.8)
+            return controller_for_loop(plant, observer=obs, monitored=mon, dt=args.dt, **kw)
         try:          # the default design (the faulty-loop search where pole placement fails, theory §5.9)
             reports.append(default_controller().report)
         except DesignError:                          # report the failing checks instead of stopping

@@ -201,6 +201,19 @@ def _estimate_fallback(plant, o: ControllerOptions, monitored, exc: DesignError,
     return str(exc)
 
 
+def controller_for_loop(plant, *, observer=None, **options) -> ControllerDesign:
+    """The default controller for the loop that runs with ``observer``: ``design_controller(plant,
+    **options)``, and where it feeds back the observer's estimate (theory §5.8: ``C`` not
+    invertible, or the corrected measurement refused, §5.9) its observer-controller loop checked
+    with ``observer`` (:func:`with_observer_loop`; no re-design).  ``observer=None``: no loop check
+    here (``simulate`` checks the loop it runs).  The one default path of the scenario recipe, the
+    CLI and the live monitor."""
+    c = design_controller(plant, **options)
+    if c.state_source == "estimate" and observer is not None:
+        c = with_observer_loop(c, observer)
+    return c
+
+
 def with_observer_loop(controller: ControllerDesign, observer) -> ControllerDesign:
     """``controller`` with its observer-controller loop (theory §5.8) checked with ``observer``.
 

@@ -257,7 +257,7 @@ class Monitor:
         obs, self.calibration = apply_calibration(obs, calibration, descriptors=desc)
         ctrl = None
         if ftc:
-            from ..design.controller import design_controller
+            from ..design.controller import controller_for_loop
 
             if scn is not None and scn.controller is not None:
                 from ..sim.simulate import designs_for_scenario
@@ -268,7 +268,7 @@ class Monitor:
                                    uncertainty=None, discretisation=discretisation)
                 _, ctrl = designs_for_scenario(loop, observer=obs)
             else:
-                ctrl = design_controller(plant, monitored=self.monitored, dt=float(dt))
+                ctrl = controller_for_loop(plant, observer=obs, monitored=self.monitored, dt=float(dt))
         self.ftc = bool(ftc)
         self.runtime = RealtimeFTC(obs, ctrl, theta=theta, reference=scn.reference if (ftc and scn is not None) else (),
                                    discretisation=discretisation)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validate import as_float, as_int
-from ..design.controller import ControllerDesign, design_controller, with_observer_loop
+from ..design.controller import ControllerDesign, controller_for_loop
 from ..design.observer import ObserverDesign, design_observer
 from ..errors import ArgumentTypeError, DimensionError, ParameterError
 from ..faults import Noise, compile_faults
@@ -269,10 +269,9 @@ def designs_for_scenario(scenario: Scenario, *, observer: ObserverDesign | None 
         opts = dict(monitored=scenario.monitored, T_r=scenario.T_r, variant=scenario.controller, dt=dt)
         opts.update(scenario.controller_options)
         opts.update(controller_options or {})
-        controller = design_controller(plant, **opts)
-        if controller.state_source == "estimate" and scenario.discretisation == "zoh":
-            # the observer-controller loop (theory §5.8) checked with the design's observer, in its report
-            controller = with_observer_loop(controller, observer)
+        # the observer-controller loop (theory §5.8) checked with the design's observer, in its report
+        controller = controller_for_loop(plant, observer=observer if scenario.discretisation == "zoh" else None,
+                                         **opts)
     elif controller_options:
         raise ParameterError("controller_options apply to a controller designed here; a controller was given")
     elif not isinstance(controller, ControllerDesign):
