@@ -73,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--observer-preset", default="default",
                    help="observer option set: " + ", ".join(OBSERVER_PRESETS) + " (theory §8 rows; lmi = Algorithm B)")
     r.add_argument("--json", action="store_true", help="print metrics.json to stdout instead of the table")
-    r.add_argument("--engine", choices=("scalar", "simd"), default="scalar",
+    r.add_argument("--engine", choices=("scalar", "simd", "c"), default="scalar",
                    help="single-run engine (as for simulate; simd compiles once per scenario structure)")
 
     s = sub.add_parser("simulate", help="simulate a user scenario from a TOML file")
@@ -84,9 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--log-every", type=int, default=None, metavar="K",
                    help="log every K-th step for figures/CSV (default: 1 ms); 1 gives logs that "
                         "'diagnose' replays exactly")
-    s.add_argument("--engine", choices=("scalar", "simd"), default="scalar",
-                   help="single-run engine: the scalar kernel (default) or the kernel generated for the "
-                        "scenario (faster per step; compiles once per structure, about 13 s)")
+    s.add_argument("--engine", choices=("scalar", "simd", "c"), default="scalar",
+                   help="single-run engine: the scalar kernel (default), the kernel generated for the "
+                        "scenario (faster per step; compiles once per structure, about 13 s) or the scalar "
+                        "step printed as C (a check of the C, theory §6.1; needs a C compiler)")
 
     g = sub.add_parser("codegen", help="print a design's run-time step as a C99 project for an ECU (theory §6.1)")
     gsrc = g.add_mutually_exclusive_group(required=True)
