@@ -98,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--dt", type=_positive_float, default=1e-3, help="sample time [s] (with --plant; default 1e-3)")
     g.add_argument("--out", type=Path, required=True, help="directory for ftc.h, ftc.c, main.c and the Makefile")
     g.add_argument("--float", choices=("double", "single"), default="double", help="scalar type of the build")
+    g.add_argument("--reference", choices=("input", "table"), default="input",
+                   help="where ftc_step's reference comes from: its argument r (default; an ECU's driver command, "
+                        "with no controller the applied input) or the scenario's steps compiled in")
     g.add_argument("--build", action="store_true", help="also compile it (cc, -Werror) and print the stack use "
                                                         "of ftc_step and the library's undefined symbols")
     g.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -376,13 +379,16 @@ def _cmd_codegen(args) -> int:
     if scn is not None:
         scn = scn.replace(monitored=mon)
         obs, ctrl = designs_for_scenario(scn)
-        proj = generate_c(obs, ctrl, theta=scn.theta, reference=scn.reference, discretisation=scn.discretisation,
-                          real=real, description=f"scenario {args.config}")
+        proj = generate_c(obs, ctrl, theta=scn.theta, reference=scn.reference if args.reference == "table" else (),
+                          discretisation=scn.discretisation, real=real, reference_source=args.reference,
+                          description=f"scenario {args.config}, reference from the {args.reference}")
     else:
         obs = design_observer(plant, mon, dt=args.dt)            # sized to the plant (theory §4.7)
-        proj = generate_c(obs, None, real=real, description=f"plant {args.plant}, default observer")
+        proj = generate_c(obs, None, real=real, reference_source=args.reference,
+                          description=f"plant {args.plant}, default observer")
     out = proj.write(args.out)
-    summary = {"out": str(out), "files": sorted(proj.files), "real": real, "dt": proj.dt, "dims": proj.dims,
+    summary = {"out": str(out), "files": sorted(proj.files), "real": real, "reference": proj.reference,
+               "dt": proj.dt, "dims": proj.dims,
                "sensors": list(proj.sensors), "monitored": list(proj.monitored), "observer_only": proj.observer_only}
     if args.build:
         summary["build"] = inspect_build(out)

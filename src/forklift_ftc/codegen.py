@@ -41,6 +41,8 @@ class CProject:
     sensors, monitored, inputs : tuple of str
     dt : float        sample time [s]
     observer_only : bool   no controller: the input is read from the log (main.c) or given
+    reference : str   "input": ``ftc_step`` takes the reference (or, observer only, the applied
+                      input) as an argument; "table": the scenario's steps compiled in
     """
 
     files: dict
@@ -52,6 +54,7 @@ class CProject:
     dt: float
     observer_only: bool
     layout: object = field(repr=False)
+    reference: str = "table"
 
     def write(self, out) -> Path:
         """Write the files into directory ``out`` (created); return it."""
@@ -63,7 +66,7 @@ class CProject:
 
 
 def generate_c(observer, controller=None, *, theta=None, reference=(), discretisation="zoh", real="double",
-               description="") -> CProject:
+               description="", reference_source="table") -> CProject:
     """The C99 project of a design's run-time step.
 
     Parameters
@@ -75,18 +78,27 @@ def generate_c(observer, controller=None, *, theta=None, reference=(), discretis
     discretisation : {"zoh", "euler"}   the observer's model over a sample (as :class:`RealtimeFTC`)
     real : {"double", "float"}     the scalar type of the build
     description : str              what produced the design (printed in the files' comment header)
+    reference_source : {"table", "input"}
+        ``"table"``: ``reference`` compiled in as constants; ``"input"``: ``ftc_step`` takes the
+        reference ``r`` (m,) as an argument (an ECU's driver command), and with no controller the
+        input applied to the plant (``reference`` must then be empty)
 
     Returns
     -------
     CProject
     """
+    if reference_source not in ("table", "input"):
+        raise ParameterError(f"reference_source must be 'table' or 'input', got {reference_source!r}")
+    if reference_source == "input" and tuple(reference):
+        raise ParameterError("reference_source='input' takes r as the step's argument: give no reference table")
     rt = RealtimeFTC(observer, controller, theta=theta, reference=reference, discretisation=discretisation)
     return generate_c_packed(rt._layout, rt._P, observer=observer, controller=controller, real=real,
-                             description=description, discretisation=discretisation)
+                             description=description, discretisation=discretisation,
+                             reference_source=reference_source)
 
 
 def generate_c_packed(layout, P, *, observer, controller=None, real="double", description="",
-                      discretisation="zoh", truth=False) -> CProject:
+                      discretisation="zoh", truth=False, reference_source="table") -> CProject:
     """:func:`generate_c` from a run already packed for the kernel (``layout``, ``P`` (nP,), as
     :func:`forklift_ftc.sim.simulate.pack_run` or :class:`RealtimeFTC` make them); the step reads
     the observer's, the controller's and the reference's blocks of P.  ``truth=True`` (a packed
@@ -96,7 +108,7 @@ def generate_c_packed(layout, P, *, observer, controller=None, real="double", de
         raise ParameterError(f"real must be 'double' or 'float', got {real!r}")
     if len(observer.monitored) == 0:
         raise ParameterError("the design monitors no sensor: there is no step to print")
-    pr = CPrinter(layout, P, dt=observer.dt, rho0=observer.rho0, real=real, truth=truth)
+    pr = CPrinter(layout, P, dt=observer.dt, rho0=observer.rho0, real=real, truth=truth, reference=reference_source)
     plant = observer.plant
     banner = _banner(observer, controller, real=real, description=description, discretisation=discretisation)
     h, c = pr.sources(header_name="ftc.h", banner=banner)
@@ -104,10 +116,11 @@ def generate_c_packed(layout, P, *, observer, controller=None, real="double", de
     inputs = tuple(getattr(plant, "input_names", None) or [f"u{j + 1}" for j in range(plant.n_inputs)])
     monitored = tuple(observer.monitored_names)
     files = {"ftc.h": h, "ftc.c": c,
-             "main.c": _main_c(sensors, monitored, inputs, observer_only=controller is None, real=real),
+             "main.c": _main_c(sensors, monitored, inputs, observer_only=controller is None, real=real,
+                               reference=reference_source),
              "Makefile": _makefile()}
     return CProject(files, real, dict(layout.dims), sensors, monitored, inputs, float(observer.dt),
-                    controller is None, layout)
+                    controller is None, layout, reference_source)
 
 
 def _banner(observer, controller, *, real, description, discretisation):
@@ -127,9 +140,11 @@ def _banner(observer, controller, *, real, description, discretisation):
     return "\n".join(lines)
 
 
-def _main_c(sensors, monitored, inputs, *, observer_only, real):
+def _main_c(sensors, monitored, inputs, *, observer_only, real, reference="table"):
     p, m, q = len(sensors), len(inputs), len(monitored)
-    cols_in = ["t"] + list(sensors) + (list(inputs) if observer_only else [])
+    by_arg = reference == "input"
+    cols_in = ["t"] + list(sensors) + (list(inputs) if observer_only else
+                                       [f"r_{u}" for u in inputs] if by_arg else [])
     cols_out = (["t"] + [f"u_{u}" for u in inputs] + [f"fhat_{s}" for s in monitored] + [f"J_{s}" for s in monitored]
                 + [f"flag_{s}" for s in monitored])
     fmt = "%.17g" if real == "double" else "%.9g"
@@ -164,7 +179,13 @@ def _main_c(sensors, monitored, inputs, *, observer_only, real):
         "        }",
         "        for (i = 0; i < FTC_P; ++i) {", "            y[i] = (ftc_real)v[1 + i];", "        }",
     ]
-    if observer_only:
+    if by_arg:                  # the reference (observer only: the applied input) is the step's argument
+        lines += [
+            "        {", "            ftc_real r[FTC_M];",
+            "            for (i = 0; i < FTC_M; ++i) {", "                r[i] = (ftc_real)v[1 + FTC_P + i];", "            }",
+            "            ftc_step(&x, &w, y, r, (ftc_real)v[0]);", "        }",
+        ]
+    elif observer_only:
         lines += [
             "        for (i = 0; i < FTC_P; ++i) {", "            w.y[i] = y[i];", "        }",
             "        ftc_process(&x, &w, (ftc_real)v[0]);",
@@ -270,8 +291,11 @@ class CStep:
         self.W = np.zeros(lay.nW, dtype=dtype)
         self._y = np.zeros(lay.dims["p"], dtype=dtype)
         vp = ctypes.c_void_p
-        for name, args in (("ftc_init", [vp, vp]), ("ftc_reset", [vp, vp]), ("ftc_step", [vp, vp, vp, creal]),
-                           ("ftc_process", [vp, vp, creal]), ("ftc_advance", [vp, vp])):
+        by_arg = project.reference == "input"
+        self._r = np.zeros(lay.dims["m"], dtype=dtype)
+        for name, args in (("ftc_init", [vp, vp]), ("ftc_reset", [vp, vp]),
+                           ("ftc_step", [vp, vp, vp] + ([vp] if by_arg else []) + [creal]),
+                           ("ftc_process", [vp, vp] + ([vp] if by_arg else []) + [creal]), ("ftc_advance", [vp, vp])):
             f = getattr(self._lib, name)
             f.argtypes = args
             f.restype = None
@@ -288,10 +312,21 @@ class CStep:
         """``ftc_init``: the initial state, a zero workspace."""
         self._lib.ftc_init(self._px, self._pw)
 
-    def step(self, y, t: float) -> np.ndarray:
-        """``ftc_step`` on sample ``y`` (p,) at time ``t`` [s]; returns the command ``u`` (a view)."""
+    def step(self, y, t: float, r=None) -> np.ndarray:
+        """``ftc_step`` on sample ``y`` (p,) at time ``t`` [s]; returns the command ``u`` (a view).
+        ``r`` (m,): the reference (observer only: the applied input) of a build whose reference is
+        the step's argument (``reference_source="input"``); None for a build with the table."""
         self._y[:] = y
-        self._lib.ftc_step(self._px, self._pw, self._py, t)
+        if self.project.reference == "input":
+            if r is None:
+                raise ParameterError("this build takes the reference r (m,) as the step's argument: give r")
+            self._r[:] = r
+            self._lib.ftc_step(self._px, self._pw, self._py, self._r.ctypes.data, t)
+        else:
+            if r is not None:
+                raise ParameterError("this build has its reference compiled in (reference_source='table'): "
+                                     "give no r")
+            self._lib.ftc_step(self._px, self._pw, self._py, t)
         return self.u
 
     def process(self, t: float):
@@ -313,8 +348,10 @@ class CStep:
     def process_arrays(self, X: np.ndarray, W: np.ndarray, t: float):
         """``ftc_process`` in place on flat arrays laid out as the kernel's ``X`` (nX,) and ``W``
         (nW,) (the reading in W["y"], theta in W["theta"]), of the build's type (float64: the kernel's
-        own arrays)."""
+        own arrays); a build with the reference compiled in."""
         self._check(X, W)
+        if self.project.reference != "table":
+            raise ParameterError("process_arrays needs a build with the reference compiled in (reference_source='table')")
         self._lib.ftc_process(X.ctypes.data, W.ctypes.data, t)
 
     def advance_arrays(self, X: np.ndarray, W: np.ndarray):

@@ -222,3 +222,23 @@ def test_specialised_c_simulation_of_a_run_equals_the_kernel(tmp_path):
     assert np.allclose(U, ref.u, rtol=0, atol=1e-10 * np.max(np.abs(ref.u)))
     flags = lay.view(X, "dstate", "flag_time")
     np.testing.assert_array_equal(np.where(flags < 0, np.nan, flags), ref.flag_times)
+
+
+@needs_cc
+def test_reference_as_the_steps_argument_equals_the_compiled_table(s1, tmp_path):
+    """reference_source="input" (the ECU's default in `codegen`): ftc_step takes r; fed the value
+    the compiled table gives at each step, it computes the same numbers bit for bit."""
+    scn, ref = s1
+    obs, ctrl = ff.sim.designs_for_scenario(scn)
+    table = codegen.CStep(codegen.generate_c(obs, ctrl, theta=scn.theta, reference=scn.reference), tmp_path / "t")
+    arg = codegen.CStep(codegen.generate_c(obs, ctrl, theta=scn.theta, reference_source="input"), tmp_path / "a")
+    w_r = table.project.layout.W_slices["r"]
+    for k in range(6000):                               # through the reference step at 2 s and the fault at 4 s
+        table.step(ref.y[k], ref.t[k])
+        arg.step(ref.y[k], ref.t[k], r=table.W[w_r])
+        assert np.array_equal(table.u, arg.u) and np.array_equal(table.f_hat, arg.f_hat)
+    assert np.array_equal(table.X, arg.X, equal_nan=True)
+    with pytest.raises(ff.errors.ParameterError, match="give r"):
+        arg.step(ref.y[0], 0.0)
+    with pytest.raises(ff.errors.ParameterError, match="no reference table"):
+        codegen.generate_c(obs, ctrl, reference=scn.reference, reference_source="input")

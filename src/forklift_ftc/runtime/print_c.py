@@ -108,7 +108,9 @@ class CPrinter:
     real : {"double", "float"}
     """
 
-    def __init__(self, layout, P, *, dt, rho0, real="double", truth=False):
+    def __init__(self, layout, P, *, dt, rho0, real="double", truth=False, reference="table"):
+        if truth and reference != "table":
+            raise ValueError("a simulated run (truth=True) takes its reference from the packed table")
         self.layout = layout
         self.dt = float(dt)
         self.rho0 = float(rho0)
@@ -123,7 +125,9 @@ class CPrinter:
         for k, sl in layout.W_slices.items():
             offsets[("W", k)] = sl.start
         offsets[("I", "S")] = S.OFF_S
-        self.spec = Specialiser(program(), dims=dims, offsets=offsets,
+        offsets[("in", "r")] = 0
+        self.reference = reference
+        self.spec = Specialiser(program(reference), dims=dims, offsets=offsets,
                                 values={"P": self.P, "I": np.asarray(layout.I)})
         self.gains = {}                       # name -> Arr of the P arrays the step reads
         names = ("theta_eval", "process", "advance_algorithm")
@@ -157,6 +161,8 @@ class CPrinter:
                 return f"x->{a.name}{idx}"
             if a.space == "W":
                 return f"w->{a.name}{idx}"
+            if a.space == "in":
+                return f"r{idx}"
             raise ValueError(f"cannot print an element of space {a.space}")
         if isinstance(e, Bin):
             p = _PREC[e.op]
@@ -245,7 +251,8 @@ class CPrinter:
         fns = []
         fns += self.function("theta_eval", "static void theta_eval(ftc_work_t *w, " + real + " t)")
         fns.append("")
-        fns += self.function("process", "void ftc_process(ftc_state_t *x, ftc_work_t *w, " + real + " t)")
+        rarg = "const ftc_real r[FTC_M], " if self.reference == "input" else ""
+        fns += self.function("process", "void ftc_process(ftc_state_t *x, ftc_work_t *w, " + rarg + real + " t)")
         fns.append("")
         fns += self.function("advance_algorithm", "void ftc_advance(ftc_state_t *x, ftc_work_t *w)")
         if self.truth:
@@ -308,13 +315,15 @@ class CPrinter:
               "/* the initial state (no flags, rho = rho0) and a zero workspace */",
               "void ftc_init(ftc_state_t *x, ftc_work_t *w);",
               "/* back to the initial state */", "void ftc_reset(ftc_state_t *x, ftc_work_t *w);",
+              *(["/* r[FTC_M]: the reference command of the controller (with no controller: the input applied to",
+                 "   the plant, u = r) */"] if rarg else []),
               "/* one sample: y[FTC_P] measured at time t [s] (NaN = dropout); then w->u is the command, w->fd the",
               "   estimates the flags test, w->Jt their thresholds, x->flag the latched flags; the states advance by",
               "   FTC_DT */",
-              "void ftc_step(ftc_state_t *x, ftc_work_t *w, const ftc_real y[FTC_P], ftc_real t);",
+              f"void ftc_step(ftc_state_t *x, ftc_work_t *w, const ftc_real y[FTC_P], {rarg}ftc_real t);",
               "/* the two halves of ftc_step, for a diagnosis of logged inputs: ftc_process, then set w->u and",
               "   w->unorm[0] to the applied input and its norm, then ftc_advance */",
-              f"void ftc_process(ftc_state_t *x, ftc_work_t *w, {real} t);",
+              f"void ftc_process(ftc_state_t *x, ftc_work_t *w, {rarg}{real} t);",
               "void ftc_advance(ftc_state_t *x, ftc_work_t *w);",
               *(["/* a simulated run (simulation builds only) */",
                  "long ftc_simulate(ftc_state_t *x, ftc_work_t *w, const double *noise, long k1, double *u_out);"]
@@ -348,9 +357,9 @@ class CPrinter:
             "",
             "void ftc_init(ftc_state_t *x, ftc_work_t *w) {", "    *x = FTC_X0;", "    *w = FTC_W0;", "}", "",
             "void ftc_reset(ftc_state_t *x, ftc_work_t *w) {", "    ftc_init(x, w);", "}", "",
-            "void ftc_step(ftc_state_t *x, ftc_work_t *w, const ftc_real y[FTC_P], ftc_real t) {",
+            f"void ftc_step(ftc_state_t *x, ftc_work_t *w, const ftc_real y[FTC_P], {rarg}ftc_real t) {{",
             "    int i;", "    for (i = 0; i < FTC_P; ++i) {", "        w->y[i] = y[i];", "    }",
-            "    theta_eval(w, t);", "    ftc_process(x, w, t);", "    ftc_advance(x, w);", "}", ""]
+            "    theta_eval(w, t);", f"    ftc_process(x, w, {'r, ' if rarg else ''}t);", "    ftc_advance(x, w);", "}", ""]
         return "\n".join(h), "\n".join(body)
 
     def _gain_values(self, a, shape):

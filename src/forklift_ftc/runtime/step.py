@@ -40,9 +40,18 @@ def _ext(source):
     return Ext(source, fn)
 
 
-@functools.lru_cache(maxsize=1)
-def program():
-    """The step as an :class:`.ir.Program` (built once)."""
+#: where the step's reference r(t) comes from: "table", the packed signal table of steps (the
+#: kernels: a scenario's reference, or an observer-only stepper's input rows); "input", an argument
+#: ``r`` (m,) of the step, the command of a vehicle's driver or the input of an observer-only
+#: diagnoser (the C of an ECU, :mod:`.print_c`)
+REFERENCES = ("table", "input")
+
+
+@functools.lru_cache(maxsize=2)
+def program(reference: str = "table"):
+    """The step as an :class:`.ir.Program` (built once per ``reference``, :data:`REFERENCES`)."""
+    if reference not in REFERENCES:
+        raise ValueError(f"reference must be one of {REFERENCES}, got {reference!r}")
     b = Builder()
     n, m, p, q, d, nf, ns, nn = b.dims("n", "m", "p", "q", "d", "nf", "ns", "nn")
     N = n + p
@@ -187,8 +196,14 @@ def program():
         with b.loop("j", d) as j:
             b.set(theta[j], th_bias[j] + th_amp[j] * sin(th_omega[j] * t + th_phase[j]))
 
+    r_in = b.array("r_in", "in", "r", (m,))
+
     def signal(t, j):
-        """v := the sum of the signal-table rows active at t for channel j."""
+        """v := the reference of channel j at t: the sum of the signal-table rows active at t, or
+        the step's argument r[j]."""
+        if reference == "input":
+            b.set(v, r_in[j])
+            return
         b.set(v, 0.0)
         with b.loop("rr", ns) as rr:
             with b.when(land(to_int(sig_ch[rr]).eq(j), land(sig_t0[rr] <= t, t < sig_t1[rr]))):
