@@ -271,9 +271,11 @@ class CStep:
     project : CProject
     directory : path   where the project is written and built
 
-    The C structures are the kernel's flat X and W arrays (float64 for a double build, float32 for
-    a single one): :attr:`X`, :attr:`W` are those arrays, and the named views ``u``, ``f_hat``
-    (the estimates the flags test), ``J``, ``flags`` are views into them.
+    The C structures are laid out as the kernel's flat X and W arrays. In a double build they are
+    those arrays (float64): :attr:`X`, :attr:`W`. In a single build :attr:`W` is float32 and the
+    state is a structured array :attr:`state` (float32 fields, the time-valued ones float64,
+    ``print_c.TIME_STATES``); :meth:`load_state` / :meth:`store_state` copy it from / to a flat
+    float64 X.  ``u``, ``f_hat`` (the estimates the flags test), ``J``, ``flags`` are views.
     """
 
     def __init__(self, project: CProject, directory):
@@ -287,26 +289,66 @@ class CStep:
         creal = ctypes.c_double if project.real == "double" else ctypes.c_float
         lay = project.layout
         self.dtype = dtype
-        self.X = np.zeros(lay.nX, dtype=dtype)
+        from .runtime.print_c import TIME_STATES, state_fields
+
+        self._fields = [f for f in state_fields(*(lay.dims[c] for c in "nmpq")) if f[1] > 0]
+        if project.real == "double":
+            self.X = np.zeros(lay.nX, dtype=dtype)
+            self.state = None
+            px = self.X
+        else:                               # the C struct: float32 arrays, the times float64 (C alignment)
+            sdt = np.dtype([(nm, np.float64 if nm in TIME_STATES else np.float32, (sz,))
+                            for nm, sz, _, _ in self._fields], align=True)
+            self.state = np.zeros(1, dtype=sdt)
+            self.X = None
+            px = self.state
         self.W = np.zeros(lay.nW, dtype=dtype)
         self._y = np.zeros(lay.dims["p"], dtype=dtype)
         vp = ctypes.c_void_p
         by_arg = project.reference == "input"
         self._r = np.zeros(lay.dims["m"], dtype=dtype)
         for name, args in (("ftc_init", [vp, vp]), ("ftc_reset", [vp, vp]),
-                           ("ftc_step", [vp, vp, vp] + ([vp] if by_arg else []) + [creal]),
-                           ("ftc_process", [vp, vp] + ([vp] if by_arg else []) + [creal]), ("ftc_advance", [vp, vp])):
+                           ("ftc_step", [vp, vp, vp] + ([vp] if by_arg else []) + [ctypes.c_double]),
+                           ("ftc_process", [vp, vp] + ([vp] if by_arg else []) + [ctypes.c_double]),
+                           ("ftc_advance", [vp, vp])):
             f = getattr(self._lib, name)
             f.argtypes = args
             f.restype = None
-        self._px = self.X.ctypes.data
+        self._px = px.ctypes.data
         self._pw = self.W.ctypes.data
         self._py = self._y.ctypes.data
+        for name in ("ftc_sizeof_state", "ftc_sizeof_work"):
+            getattr(self._lib, name).restype = ctypes.c_ulong
+        want = (px.dtype.itemsize * px.size, self.W.nbytes)
+        got = (self._lib.ftc_sizeof_state(), self._lib.ftc_sizeof_work())
+        if got != want:
+            raise CompilerError(f"the compiled structures have {got} bytes, the wrapper expects {want}")
         self.reset()
         self.u = self.W[lay.W_slices["u"]]
         self.f_hat = self.W[lay.W_slices["fd"]]
         self.J = self.W[lay.W_slices["Jt"]]
-        self.flags = lay.view(self.X, "dstate", "flag")
+        self.flags = lay.view(self.X, "dstate", "flag") if self.X is not None else self.state["flag"][0]
+        del creal
+
+    def load_state(self, X: np.ndarray):
+        """Copy a flat float64 state ``X`` (nX,) of the kernel's layout into the C state."""
+        if self.X is not None:
+            self.X[:] = X
+            return
+        lay = self.project.layout
+        for nm, sz, blk, start in self._fields:
+            o = lay.X_slices[blk].start + start
+            self.state[nm][0] = X[o:o + sz]
+
+    def store_state(self, X: np.ndarray):
+        """Copy the C state into a flat float64 ``X`` (nX,) of the kernel's layout."""
+        if self.X is not None:
+            X[:] = self.X
+            return
+        lay = self.project.layout
+        for nm, sz, blk, start in self._fields:
+            o = lay.X_slices[blk].start + start
+            X[o:o + sz] = self.state[nm][0]
 
     def reset(self):
         """``ftc_init``: the initial state, a zero workspace."""
@@ -329,15 +371,25 @@ class CStep:
             self._lib.ftc_step(self._px, self._pw, self._py, t)
         return self.u
 
-    def process(self, t: float):
-        """``ftc_process`` on the reading already in W["y"] (the first half of a step)."""
-        self._lib.ftc_process(self._px, self._pw, t)
+    def process(self, t: float, r=None):
+        """``ftc_process`` on the reading already in W["y"] (the first half of a step); ``r`` as
+        for :meth:`step`."""
+        if self.project.reference == "input":
+            if r is None:
+                raise ParameterError("this build takes the reference r (m,) as the step's argument: give r")
+            self._r[:] = r
+            self._lib.ftc_process(self._px, self._pw, self._r.ctypes.data, t)
+        else:
+            self._lib.ftc_process(self._px, self._pw, t)
 
     def advance(self):
         """``ftc_advance`` (the second half of a step)."""
         self._lib.ftc_advance(self._px, self._pw)
 
     def _check(self, X, W):
+        if self.project.real != "double":
+            raise ArgumentTypeError("the kernel's flat arrays run through a double build only (a single build's "
+                                    "state holds float64 times: use load_state / process / store_state)")
         if X.dtype != self.dtype or W.dtype != self.dtype:
             raise ArgumentTypeError(f"X and W must be {np.dtype(self.dtype).name} arrays for a {self.project.real} "
                                     f"build, got {X.dtype} and {W.dtype}")
@@ -397,10 +449,10 @@ def simulate_c(scenario, directory, *, observer=None, controller=None, real="dou
         K.measure(k, t, X, P, I, W, noise)
         if single:
             x_plant = X[xs].copy()
-            cs.X[:] = X
+            cs.load_state(X)
             cs.W[:] = W
-            cs.process_arrays(cs.X, cs.W, t)
-            X[:] = cs.X
+            cs.process(t)
+            cs.store_state(X)
             W[:] = cs.W
             X[xs] = x_plant
         else:
@@ -408,10 +460,10 @@ def simulate_c(scenario, directory, *, observer=None, controller=None, real="dou
         K.fault_equivalent(I, W)
         K.record(rec, k, t, X, I, W)
         if single:
-            cs.X[:] = X
+            cs.load_state(X)
             cs.W[:] = W
-            cs.advance_arrays(cs.X, cs.W)
-            X[:] = cs.X
+            cs.advance()
+            cs.store_state(X)
             W[:] = cs.W
             X[xs] = x_plant
         else:

@@ -242,3 +242,30 @@ def test_reference_as_the_steps_argument_equals_the_compiled_table(s1, tmp_path)
         arg.step(ref.y[0], 0.0)
     with pytest.raises(ff.errors.ParameterError, match="no reference table"):
         codegen.generate_c(obs, ctrl, reference=scn.reference, reference_source="input")
+
+
+@needs_cc
+def test_single_precision_keeps_time_in_double_after_hours(s1, tmp_path):
+    """A float build's clock is double (TIME_STATES, TIME_GAINS): 200,000 s into operation, where a
+    float's resolution (16 ms) is 16 dt, the observer-only float build still flags the fault at
+    the double build's step (a float clock would place it up to 8 ms off)."""
+    scn, ref = s1
+    obs = ff.design_observer(scn.plant, list(scn.monitored), dt=scn.dt)
+    f64 = codegen.CStep(codegen.generate_c(obs, reference_source="input"), tmp_path / "d")
+    f32 = codegen.CStep(codegen.generate_c(obs, reference_source="input", real="float"), tmp_path / "f")
+    assert f32.state is not None and f32.state.dtype["onset"].base == np.float64
+    from forklift_ftc.sim.scenario import known_disturbance
+
+    t0 = 200000.0
+    y = ref.y - known_disturbance(scn.plant, scn.theta, ref.t)     # theta removed: the clock's origin moves
+    for k in range(4600):
+        for c in (f64, f32):
+            c.step(y[k], t0 + ref.t[k], r=ref.u[k])
+
+    def flag_time(c):
+        X = np.zeros(c.project.layout.nX)
+        c.store_state(X)
+        return c.project.layout.view(X, "dstate", "flag_time")[0]
+
+    a, b = flag_time(f64), flag_time(f32)
+    assert a > t0 + 4.0 and abs(b - a) <= 1e-9

@@ -60,7 +60,14 @@ class CTypes:
 
     def fn(self, name: str) -> str:
         base = {"abs": "fabs", "sqrt": "sqrt", "tanh": "tanh", "sin": "sin"}[name]
-        return base + self.suffix
+        return base if name == "sin" else base + self.suffix      # theta's phase: in double (TIME_GAINS)
+
+
+#: the time-valued quantities, kept in double in a single-precision build (a float clock's resolution
+#: passes dt after dt * 2^24 s): the states onset and flag_time, the gains T_d, T_r, the reference's
+#: windows and theta's frequency and phase (sin is evaluated in double)
+TIME_STATES = ("onset", "flag_time")
+TIME_GAINS = ("T_d", "T_r", "sig_t0", "sig_t1", "ft_t0", "ft_t1", "th_omega", "th_phase")
 
 
 def _fields(fields, sizes, parts):
@@ -249,16 +256,16 @@ class CPrinter:
         n, m, p, q, dd = d["n"], d["m"], d["p"], d["q"], d["d"]
         real = self.t.real
         fns = []
-        fns += self.function("theta_eval", "static void theta_eval(ftc_work_t *w, " + real + " t)")
+        fns += self.function("theta_eval", "static void theta_eval(ftc_work_t *w, double t)")
         fns.append("")
         rarg = "const ftc_real r[FTC_M], " if self.reference == "input" else ""
-        fns += self.function("process", "void ftc_process(ftc_state_t *x, ftc_work_t *w, " + rarg + real + " t)")
+        fns += self.function("process", "void ftc_process(ftc_state_t *x, ftc_work_t *w, " + rarg + "double t)")
         fns.append("")
         fns += self.function("advance_algorithm", "void ftc_advance(ftc_state_t *x, ftc_work_t *w)")
         if self.truth:
             fns.append("")
             fns += self.function("measure", "static void ftc_measure(ftc_state_t *x, ftc_work_t *w, const double *noise, "
-                                            "long k, " + real + " t)")
+                                            "long k, double t)")
             fns.append("")
             fns += self.function("fault_equivalent", "static void ftc_fault_equivalent(ftc_work_t *w)")
             fns.append("")
@@ -267,7 +274,7 @@ class CPrinter:
                     "   samples, u_out (k1, FTC_M) the commands; returns the steps done (fewer where the run diverged) */",
                     "long ftc_simulate(ftc_state_t *x, ftc_work_t *w, const double *noise, long k1, double *u_out) {",
                     "    long k;", "    int i;",
-                    "    for (k = 0; k < k1; ++k) {", f"        const {real} t = ({real})k * FTC_DT;",
+                    "    for (k = 0; k < k1; ++k) {", "        const double t = (double)k * FTC_DT;",
                     "        theta_eval(w, t);", "        ftc_measure(x, w, noise, k, t);", "        ftc_process(x, w, t);",
                     "        ftc_fault_equivalent(w);",
                     "        for (i = 0; i < FTC_M; ++i) {", "            u_out[k * FTC_M + i] = w->u[i];", "        }",
@@ -299,7 +306,8 @@ class CPrinter:
                   "par_v1": "decision smoothing, stage 1", "par_v2": "decision smoothing, stage 2",
                   "par_age": "samples since a relation (re)started", "par_y_prev": "previous reading less H theta"}
         for nm, sz, _, _ in xf:
-            h.append(f"    ftc_real {nm}[{sz}];  /* {docs_x.get(nm, '')} */")
+            ty = "double" if nm in TIME_STATES else "ftc_real"      # time in double (TIME_STATES)
+            h.append(f"    {ty} {nm}[{sz}];  /* {docs_x.get(nm, '')} */")
         h += ["} ftc_state_t;", "", "/* the workspace and outputs of one step (u, fd = the tested f_hat, Jt, ...) */",
               "typedef struct {"]
         docs_w = {"y": "raw reading (NaN = dropout)", "f": "true fault (simulation only)", "y_used": "held reading",
@@ -315,15 +323,17 @@ class CPrinter:
               "/* the initial state (no flags, rho = rho0) and a zero workspace */",
               "void ftc_init(ftc_state_t *x, ftc_work_t *w);",
               "/* back to the initial state */", "void ftc_reset(ftc_state_t *x, ftc_work_t *w);",
+              "/* the structures' sizes in bytes (for a wrapper's check) */",
+              "unsigned long ftc_sizeof_state(void);", "unsigned long ftc_sizeof_work(void);",
               *(["/* r[FTC_M]: the reference command of the controller (with no controller: the input applied to",
                  "   the plant, u = r) */"] if rarg else []),
               "/* one sample: y[FTC_P] measured at time t [s] (NaN = dropout); then w->u is the command, w->fd the",
               "   estimates the flags test, w->Jt their thresholds, x->flag the latched flags; the states advance by",
               "   FTC_DT */",
-              f"void ftc_step(ftc_state_t *x, ftc_work_t *w, const ftc_real y[FTC_P], {rarg}ftc_real t);",
+              f"void ftc_step(ftc_state_t *x, ftc_work_t *w, const ftc_real y[FTC_P], {rarg}double t);",
               "/* the two halves of ftc_step, for a diagnosis of logged inputs: ftc_process, then set w->u and",
               "   w->unorm[0] to the applied input and its norm, then ftc_advance */",
-              f"void ftc_process(ftc_state_t *x, ftc_work_t *w, {rarg}{real} t);",
+              f"void ftc_process(ftc_state_t *x, ftc_work_t *w, {rarg}double t);",
               "void ftc_advance(ftc_state_t *x, ftc_work_t *w);",
               *(["/* a simulated run (simulation builds only) */",
                  "long ftc_simulate(ftc_state_t *x, ftc_work_t *w, const double *noise, long k1, double *u_out);"]
@@ -335,8 +345,9 @@ class CPrinter:
             shape = tuple(int(self.spec._int(s, {})) for s in a.shape)
             vals = self._gain_values(a, shape)
             dims_txt = "".join(f"[{k}]" for k in shape)
-            g.append(f"    ftc_real {nm}{dims_txt};" + (f"  /* {a.doc} */" if a.doc else ""))
-            ginit.append(f"    {self._init(vals)},  /* {nm} */")
+            timed = nm in TIME_GAINS
+            g.append(f"    {'double' if timed else 'ftc_real'} {nm}{dims_txt};" + (f"  /* {a.doc} */" if a.doc else ""))
+            ginit.append(f"    {self._init(vals, double=timed)},  /* {nm} */")
         g.append("} G = {")
         g += ginit
         g.append("};")
@@ -344,7 +355,7 @@ class CPrinter:
         x0 = ["static const ftc_state_t FTC_X0 = {"]
         for nm, sz, blk, start in xf:
             o = lay.X_slices[blk].start + start
-            x0.append(f"    {self._init(X0[o:o + sz])},  /* {nm} */")
+            x0.append(f"    {self._init(X0[o:o + sz], double=nm in TIME_STATES)},  /* {nm} */")
         x0.append("};")
         w0 = ["static const ftc_work_t FTC_W0 = {"]
         for nm, sz, _, _ in wf:
@@ -357,7 +368,9 @@ class CPrinter:
             "",
             "void ftc_init(ftc_state_t *x, ftc_work_t *w) {", "    *x = FTC_X0;", "    *w = FTC_W0;", "}", "",
             "void ftc_reset(ftc_state_t *x, ftc_work_t *w) {", "    ftc_init(x, w);", "}", "",
-            f"void ftc_step(ftc_state_t *x, ftc_work_t *w, const ftc_real y[FTC_P], {rarg}ftc_real t) {{",
+            "unsigned long ftc_sizeof_state(void) {", "    return (unsigned long)sizeof(ftc_state_t);", "}", "",
+            "unsigned long ftc_sizeof_work(void) {", "    return (unsigned long)sizeof(ftc_work_t);", "}", "",
+            f"void ftc_step(ftc_state_t *x, ftc_work_t *w, const ftc_real y[FTC_P], {rarg}double t) {{",
             "    int i;", "    for (i = 0; i < FTC_P; ++i) {", "        w->y[i] = y[i];", "    }",
             "    theta_eval(w, t);", f"    ftc_process(x, w, {'r, ' if rarg else ''}t);", "    ftc_advance(x, w);", "}", ""]
         return "\n".join(h), "\n".join(body)
@@ -370,11 +383,11 @@ class CPrinter:
             out[idx] = self.P[base + sum(i * s for i, s in zip(idx, strides))]
         return out
 
-    def _init(self, vals) -> str:
+    def _init(self, vals, double=False) -> str:
         v = np.asarray(vals, dtype=float)
         if v.ndim == 0:
-            return self.t.lit(float(v))
-        return "{" + ", ".join(self._init(x) for x in v) + "}"
+            return (CTypes("double") if double else self.t).lit(float(v))
+        return "{" + ", ".join(self._init(x, double) for x in v) + "}"
 
     def _initial_state(self):
         from .layout import initial_state
