@@ -296,7 +296,7 @@ def c_step_bench(scn, obs, ctrl, *, quick: bool) -> dict | None:
         proj.write(d)
         Path(d, "bench.c").write_text(_C_DRIVER)
         Y.tofile(Path(d, "y.bin"))
-        subprocess.run([cc, *codegen.CFLAGS, "-o", "bench", "bench.c", "ftc.c", "-lm"], cwd=d, check=True)
+        codegen.compile_c(d, ["bench.c", "ftc.c"], "bench", shared=False, cc=cc)
         out = subprocess.run([str(Path(d, "bench")), "y.bin", str(k), repr(scn.dt)], cwd=d, check=True,
                              capture_output=True, text=True).stdout.split()
         ns_c = float(out[0])

@@ -242,11 +242,7 @@ def inspect_build(project_dir, *, cc=None) -> dict:
     realloc, free).  Also builds ``ftc_main`` (raises :class:`CompilerError` where either fails)."""
     d = Path(project_dir)
     cc = cc or find_compiler()
-    cmd = [cc, *CFLAGS, "-fstack-usage", "-c", "-o", "ftc.o", "ftc.c"]
-    r = subprocess.run(cmd, cwd=d, capture_output=True, text=True)
-    if r.returncode != 0:
-        first = (r.stderr.strip().splitlines() or ["(no message)"])[0]
-        raise CompilerError(f"{' '.join(cmd)} failed in {d}: {first}")
+    compile_c(d, ["ftc.c"], "ftc.o", link=False, cc=cc, extra_flags=("-fstack-usage",))
     build(d, cc=cc, target="ftc_main")
     stack = {}
     su = d / "ftc.su"

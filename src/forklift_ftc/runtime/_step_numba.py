@@ -233,8 +233,8 @@ def process(t, dt, X, P, I, W):
         for i in range(p):
             v = W[U(wo_y_used + i)]
             if thknown:
-                for j in range(d):
-                    v = v - P[U(po_H + i * d + j)] * W[U(wo_theta + j)]
+                for jj in range(d):
+                    v = v - P[U(po_H + i * d + jj)] * W[U(wo_theta + jj)]
             W[U(wo_y_m + i)] = v
         for i in range(q):
             if X[U(xo_dstate + e10 + i)] > 0.5:
@@ -498,4 +498,4 @@ def advance_plant(dt, X, P, I, W):
     return status
 
 
-SOURCE_HASH = '1f1160f6dac54278'
+SOURCE_HASH = '72aacfe8f942ed7c'

@@ -40,13 +40,17 @@ def find_compiler() -> str:
     raise CompilerError("no C compiler found: set CC or install cc/gcc/clang (the C engine and codegen need one)")
 
 
-def compile_c(directory, sources, output, *, shared=True, cc=None, extra_flags=()) -> Path:
-    """Compile ``sources`` (file names in ``directory``) with :data:`CFLAGS` into ``output``
-    (a shared library, or a program with ``shared=False``); raises :class:`CompilerError` with the
-    compiler's first message."""
+def compile_c(directory, sources, output, *, shared=True, link=True, cc=None, extra_flags=()) -> Path:
+    """Compile ``sources`` (file names in ``directory``) with :data:`CFLAGS` into ``output``: a
+    shared library, a program (``shared=False``) or an object (``link=False``, one source);
+    raises :class:`CompilerError` with the compiler's first message."""
     d = Path(directory)
     cc = cc or find_compiler()
-    cmd = [cc, *CFLAGS, *extra_flags, *(["-fPIC", "-shared"] if shared else []), "-o", str(output), *sources, "-lm"]
+    if link:
+        cmd = [cc, *CFLAGS, *extra_flags, *(["-fPIC", "-shared"] if shared else []), "-o", str(output), *sources,
+               "-lm"]
+    else:
+        cmd = [cc, *CFLAGS, *extra_flags, "-c", "-o", str(output), *sources]
     r = subprocess.run(cmd, cwd=d, capture_output=True, text=True)
     if r.returncode != 0:
         first = (r.stderr.strip().splitlines() or ["(no message)"])[0]

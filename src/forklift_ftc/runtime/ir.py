@@ -352,10 +352,6 @@ class Builder:
     def local(self, name, ctype="double"):
         return Sym(name, "local", ctype)
 
-    def index(self, name, source, fn):
-        """An integer derived from the dimensions (see :class:`Ext`), bound to ``name``."""
-        return Ext(source if source else name, fn)
-
     # structure
     @contextlib.contextmanager
     def function(self, name, args=(), doc=""):
@@ -420,6 +416,74 @@ class Builder:
 
     def program(self) -> Program:
         return Program(dict(self._functions), tuple(self._dims), dict(self._arrays))
+
+
+# ---- printing ------------------------------------------------------------------------------------
+class ExprPrinter:
+    """Prints IR expressions with the fewest parentheses that keep their order (binary operators
+    are left-associative: ``a - (b - c)`` keeps its parentheses, so no sum is re-associated).
+
+    A target gives its leaves (:meth:`leaf`: constants, symbols, array elements), its function
+    calls (:meth:`call`), ``if``-expressions (:meth:`select`), logical negation (:meth:`negate`)
+    and the tokens of :data:`LOGIC`; :data:`NEG_INNER` is the precedence the operand of a unary
+    minus is printed at (above ``neg`` where ``--x`` means something else)."""
+
+    PREC = {"or": 1, "and": 2, "not": 3, "cmp": 4, "+": 5, "-": 5, "*": 6, "/": 6, "neg": 7}
+    LOGIC = {"and": "and", "or": "or"}
+    NEG_INNER = 7
+
+    def leaf(self, e, prec):                     # pragma: no cover - every target defines it
+        raise TypeError(f"cannot print {type(e).__name__}")
+
+    def call(self, e) -> str:                    # pragma: no cover
+        raise NotImplementedError
+
+    def select(self, e, prec) -> str:            # pragma: no cover
+        raise NotImplementedError
+
+    def negate(self, e, prec) -> str:            # pragma: no cover
+        raise NotImplementedError
+
+    def expr(self, e, prec: int = 0) -> str:
+        """The source of ``e``, parenthesised where its precedence is below ``prec``."""
+        P = self.PREC
+        if isinstance(e, Bin):
+            p = P[e.op]
+            s = f"{self.expr(e.a, p)} {e.op} {self.expr(e.b, p + 1)}"
+        elif isinstance(e, Neg):
+            p = P["neg"]
+            s = f"-{self.expr(e.a, self.NEG_INNER)}"
+        elif isinstance(e, Cmp):
+            p = P["cmp"]
+            s = f"{self.expr(e.a, p + 1)} {e.op} {self.expr(e.b, p + 1)}"
+        elif isinstance(e, Logic) and e.op != "not":
+            p = P[e.op]
+            s = f"{self.expr(e.a, p)} {self.LOGIC[e.op]} {self.expr(e.b, p + 1)}"
+        elif isinstance(e, Logic):
+            return self.negate(e, prec)
+        elif isinstance(e, Call):
+            return self.call(e)
+        elif isinstance(e, Select):
+            return self.select(e, prec)
+        else:
+            return self.leaf(e, prec)
+        return f"({s})" if p < prec else s
+
+    def flat(self, base: str, ref) -> str:
+        """The flat index of an array element: ``base + sub + sum(index_k * stride_k)`` (zero
+        terms and unit strides left out)."""
+        a, P = ref.arr, self.PREC
+        parts = [base]
+        if not (isinstance(a.sub, Const) and a.sub.value == 0):
+            parts.append(self.expr(a.sub, P["+"] + 1))
+        for i, st in zip(ref.idx, a.strides):
+            if isinstance(i, Const) and i.value == 0:
+                continue
+            if isinstance(st, Const) and st.value == 1:
+                parts.append(self.expr(i, P["+"] + 1))
+            else:
+                parts.append(f"{self.expr(i, P['*'])} * {self.expr(st, P['*'] + 1)}")
+        return " + ".join(parts)
 
 
 # ---- specialisation ------------------------------------------------------------------------------

@@ -18,14 +18,13 @@ Floating-point order: as the definition writes it, term by term (see :mod:`.ir`)
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 
 from . import schema as S
-from .ir import (Assign, Bin, Call, Cmp, Comment, Const, Elem, If, Logic, Neg, Select, Specialiser, Sym)
+from .ir import SPACES, Assign, Bin, CallFn, Comment, Const, Elem, ExprPrinter, Ext, For, If, Ref, Specialiser, Sym
 from .step import program
-
-_PREC = {"||": 1, "&&": 2, "cmp": 4, "+": 5, "-": 5, "*": 6, "/": 6, "unary": 7}
 
 
 class CTypes:
@@ -103,7 +102,7 @@ def work_fields(n, m, p, q, d):
     return _fields(S.W_FIELDS, S.w_sizes(n, m, p, q, d), {})
 
 
-class CPrinter:
+class CPrinter(ExprPrinter):
     """Prints the specialised step of one packed design.
 
     Parameters
@@ -114,6 +113,9 @@ class CPrinter:
     rho0 : float         the adaptive gains' initial value
     real : {"double", "float"}
     """
+
+    LOGIC = {"and": "&&", "or": "||"}
+    NEG_INNER = 8                             # -(-x), !(!c): C's -- and !! would read otherwise
 
     def __init__(self, layout, P, *, dt, rho0, real="double", truth=False, reference="table"):
         if truth and reference != "table":
@@ -143,8 +145,8 @@ class CPrinter:
         self.truth = truth
         self.functions = {name: self.spec.run(name) for name in names}
 
-    # expressions
-    def expr(self, e, prec=0) -> str:
+    # expressions (operators: ir.ExprPrinter)
+    def leaf(self, e, prec) -> str:
         t = self.t
         if isinstance(e, Const):
             return t.lit(e.value)
@@ -152,8 +154,6 @@ class CPrinter:
             return t.lit(e)
         if isinstance(e, Sym):
             return "FTC_DT" if e.name == "dt" else e.name
-        from .ir import Ref
-
         if isinstance(e, Ref) and e.arr.space == "noise":
             return f"noise[({self.expr(e.idx[0])}) * FTC_NN + {self.expr(e.idx[1])}]"
         if isinstance(e, Elem):
@@ -171,33 +171,20 @@ class CPrinter:
             if a.space == "in":
                 return f"r{idx}"
             raise ValueError(f"cannot print an element of space {a.space}")
-        if isinstance(e, Bin):
-            p = _PREC[e.op]
-            s = f"{self.expr(e.a, p)} {e.op} {self.expr(e.b, p + 1)}"
-            return f"({s})" if p < prec else s
-        if isinstance(e, Neg):
-            s = f"-{self.expr(e.a, _PREC['unary'] + 1)}"
-            return f"({s})" if _PREC["unary"] < prec else s
-        if isinstance(e, Cmp):
-            p = _PREC["cmp"]
-            s = f"{self.expr(e.a, p + 1)} {e.op} {self.expr(e.b, p + 1)}"
-            return f"({s})" if p < prec else s
-        if isinstance(e, Logic):
-            if e.op == "not":
-                return f"!{self.expr(e.a, _PREC['unary'] + 1)}"
-            op = "&&" if e.op == "and" else "||"
-            p = _PREC[op]
-            s = f"{self.expr(e.a, p)} {op} {self.expr(e.b, p + 1)}"
-            return f"({s})" if p < prec else s
-        if isinstance(e, Call):
-            if e.fn == "int":
-                return f"(int){self.expr(e.args[0], _PREC['unary'] + 1)}"
-            if e.fn == "isnan":
-                return f"isnan({self.expr(e.args[0])})"
-            return f"{t.fn(e.fn)}({', '.join(self.expr(a) for a in e.args)})"
-        if isinstance(e, Select):
-            return f"({self.expr(e.cond, 1)} ? {self.expr(e.a, 1)} : {self.expr(e.b, 1)})"
         raise TypeError(f"cannot print {type(e).__name__}")
+
+    def call(self, e) -> str:
+        if e.fn == "int":
+            return f"(int){self.expr(e.args[0], self.NEG_INNER)}"
+        if e.fn == "isnan":
+            return f"isnan({self.expr(e.args[0])})"
+        return f"{self.t.fn(e.fn)}({', '.join(self.expr(a) for a in e.args)})"
+
+    def select(self, e, prec) -> str:
+        return f"({self.expr(e.cond, 1)} ? {self.expr(e.a, 1)} : {self.expr(e.b, 1)})"
+
+    def negate(self, e, prec) -> str:
+        return f"!{self.expr(e.a, self.NEG_INNER)}"
 
     def stmts(self, stmts, ind, out):
         for s in stmts:
@@ -208,7 +195,7 @@ class CPrinter:
                 v = s.value
                 if (isinstance(v, Bin) and v.op in "+-" and isinstance(v.a, type(s.target))
                         and self.expr(v.a) == tgt):
-                    out.append(f"{ind}{tgt} {v.op}= {self.expr(v.b, _PREC[v.op] + 1)};")
+                    out.append(f"{ind}{tgt} {v.op}= {self.expr(v.b, self.PREC[v.op] + 1)};")
                 else:
                     out.append(f"{ind}{tgt} = {self.expr(v)};")
             elif isinstance(s, If):
@@ -239,8 +226,6 @@ class CPrinter:
         if fn.ret is not None:
             body.append(f"    return {self.expr(fn.ret)};")
         text = "\n".join(body)
-        import re
-
         for par in re.findall(r"(\w+)\s*(?:\[[^\]]*\])?\s*[,)]", signature.split("(", 1)[1]):
             if not (_mentions(text, par) or f"{par}->" in text):
                 out.append(f"    (void){par};")
@@ -396,8 +381,6 @@ class CPrinter:
 
 
 def _mentions(text: str, name: str) -> bool:
-    import re
-
     return re.search(r"(?<![\w.>])" + re.escape(name) + r"(?!\w)", text) is not None if name.isidentifier() \
         else name in text
 
@@ -422,9 +405,7 @@ class GenericCPrinter(CPrinter):
             out[k] = int(e.fn(dims))
         return out
 
-    def expr(self, e, prec=0) -> str:
-        from .ir import Arr, Ext, Ref  # noqa: F401
-
+    def leaf(self, e, prec) -> str:
         if isinstance(e, Ext):
             if e.source.isidentifier():
                 return f"{int(e.fn({}))}"
@@ -437,23 +418,11 @@ class GenericCPrinter(CPrinter):
             a = e.arr
             if a.space == "noise":
                 return f"noise[({self.expr(e.idx[0])}) * nn + ({self.expr(e.idx[1])})]"
-            parts = ["OFF_S" if a.space == "I" else f"{a.space.lower()}o_{a.block}"]
-            if not (isinstance(a.sub, Const) and a.sub.value == 0):
-                parts.append(self.expr(a.sub, _PREC["+"] + 1))
-            for i, s in zip(e.idx, a.strides):
-                if isinstance(i, Const) and i.value == 0:
-                    continue
-                if isinstance(s, Const) and s.value == 1:
-                    parts.append(self.expr(i, _PREC["+"] + 1))
-                else:
-                    parts.append(f"{self.expr(i, _PREC['*'])} * {self.expr(s, _PREC['*'] + 1)}")
             self._blocks.add((a.space, a.block))
-            return f"{a.space}[{' + '.join(parts)}]"
-        return super().expr(e, prec)
+            return f"{a.space}[{self.flat('OFF_S' if a.space == 'I' else f'{a.space.lower()}o_{a.block}', e)}]"
+        return super().leaf(e, prec)
 
     def generic_stmts(self, stmts, ind, out, locs):
-        from .ir import SPACES, CallFn, For
-
         for s in stmts:
             if isinstance(s, CallFn):
                 callee = self.prog.function(s.name)

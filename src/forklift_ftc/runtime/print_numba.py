@@ -16,18 +16,18 @@ import math
 from pathlib import Path
 
 from . import schema as S
-from .ir import SPACES, Arr, Assign, Bin, Call, CallFn, Cmp, Comment, Const, Expr, Ext, For, If, Logic, Neg, Ref, \
-    Select, Sym
+from .ir import SPACES, Arr, Assign, CallFn, Comment, Const, ExprPrinter, Ext, For, If, Ref, Sym
 from .step import program
 
 TARGET = Path(__file__).with_name("_step_numba.py")
 
 _SPACE_TABLE = {"P": ("OFF_P", S.P_FIELDS, "po"), "X": ("OFF_X", S.X_FIELDS, "xo"), "W": ("OFF_W", S.W_FIELDS, "wo")}
-_PREC = {"or": 1, "and": 2, "not": 3, "cmp": 4, "+": 5, "-": 5, "*": 6, "/": 6, "neg": 7}
+_CALLS = {"abs": "abs", "int": "int", "sqrt": "math.sqrt", "tanh": "math.tanh", "sin": "math.sin",
+          "isnan": "math.isnan"}
 
 
-class _Fn:
-    """State of printing one function: the offsets and derived integers it hoists."""
+class NumbaPrinter(ExprPrinter):
+    """Prints one function as numba source; keeps the offsets and derived integers it hoists."""
 
     def __init__(self):
         self.blocks = {}          # (space, block) -> local name
@@ -50,6 +50,62 @@ class _Fn:
             self.exts[e.source] = f"e{len(self.exts)}"
         return self.exts[e.source]
 
+    def leaf(self, e, prec):
+        if isinstance(e, Const):
+            s = _num(e.value)
+            return f"({s})" if s.startswith("-") and prec > 0 else s
+        if isinstance(e, Sym):
+            return e.name
+        if isinstance(e, Ext):
+            return self.ext(e)
+        if isinstance(e, Ref):
+            if e.arr.space == "noise":              # the 2-D (steps, channels) array of noise samples
+                return f"noise[U({self.expr(e.idx[0])}), U({self.expr(e.idx[1])})]"
+            return f"{e.arr.space}[U({self.flat(self.base(e.arr), e)})]"
+        raise TypeError(f"cannot print {type(e).__name__}")
+
+    def call(self, e) -> str:
+        return f"{_CALLS[e.fn]}({', '.join(self.expr(a) for a in e.args)})"
+
+    def select(self, e, prec) -> str:
+        s = f"{self.expr(e.a, 1)} if {self.expr(e.cond, 1)} else {self.expr(e.b, 0)}"
+        return f"({s})" if prec > 0 else s
+
+    def negate(self, e, prec) -> str:
+        p = self.PREC["not"]
+        s = f"not {self.expr(e.a, p)}"
+        return f"({s})" if p < prec else s
+
+    def stmts(self, stmts, ind: str, out: list):
+        if not stmts:
+            out.append(f"{ind}pass")
+        for s in stmts:
+            if isinstance(s, Comment):
+                out.append(f"{ind}# --- {s.text}")
+            elif isinstance(s, Assign):
+                tgt = s.target.name if isinstance(s.target, Sym) else self.expr(s.target)
+                out.append(f"{ind}{tgt} = {self.expr(s.value)}")
+            elif isinstance(s, CallFn):
+                callee = program().function(s.name)
+                vals = iter(s.args)
+                args = [a if a in SPACES else self.expr(next(vals)) for a in callee.args]
+                out.append(f"{ind}{s.name}({', '.join(args)})")
+            elif isinstance(s, For):
+                out.append(f"{ind}for {s.var.name} in range({self.expr(s.stop)}):")
+                self.stmts(s.body, ind + "    ", out)
+            elif isinstance(s, If):
+                out.append(f"{ind}if {self.expr(s.cond)}:")
+                self.stmts(s.body, ind + "    ", out)
+                while len(s.orelse) == 1 and isinstance(s.orelse[0], If):     # else: if -> elif
+                    s = s.orelse[0]
+                    out.append(f"{ind}elif {self.expr(s.cond)}:")
+                    self.stmts(s.body, ind + "    ", out)
+                if s.orelse:
+                    out.append(f"{ind}else:")
+                    self.stmts(s.orelse, ind + "    ", out)
+            else:
+                raise TypeError(type(s).__name__)
+
 
 def _num(v) -> str:
     if isinstance(v, bool):
@@ -61,99 +117,10 @@ def _num(v) -> str:
     return repr(float(v))
 
 
-def expr(e: Expr, f: _Fn, prec: int = 0) -> str:
-    """Python source of ``e`` (parenthesised where its precedence is below ``prec``)."""
-    if isinstance(e, Const):
-        s = _num(e.value)
-        return f"({s})" if s.startswith("-") and prec > 0 else s
-    if isinstance(e, Sym):
-        return e.name
-    if isinstance(e, Ext):
-        return f.ext(e)
-    if isinstance(e, Ref):
-        if e.arr.space == "noise":                  # the 2-D (steps, channels) array of noise samples
-            return f"noise[U({expr(e.idx[0], f)}), U({expr(e.idx[1], f)})]"
-        return f"{e.arr.space}[U({index(e, f)})]"
-    if isinstance(e, Bin):
-        p = _PREC[e.op]
-        s = f"{expr(e.a, f, p)} {e.op} {expr(e.b, f, p + 1)}"     # left-associative: the order is kept
-        return f"({s})" if p < prec else s
-    if isinstance(e, Neg):
-        s = f"-{expr(e.a, f, _PREC['neg'])}"
-        return f"({s})" if _PREC["neg"] < prec else s
-    if isinstance(e, Cmp):
-        p = _PREC["cmp"]
-        s = f"{expr(e.a, f, p + 1)} {e.op} {expr(e.b, f, p + 1)}"
-        return f"({s})" if p < prec else s
-    if isinstance(e, Logic):
-        if e.op == "not":
-            p = _PREC["not"]
-            s = f"not {expr(e.a, f, p)}"
-        else:
-            p = _PREC[e.op]
-            s = f"{expr(e.a, f, p)} {e.op} {expr(e.b, f, p + 1)}"
-        return f"({s})" if p < prec else s
-    if isinstance(e, Call):
-        name = {"abs": "abs", "int": "int", "sqrt": "math.sqrt", "tanh": "math.tanh", "sin": "math.sin",
-                "isnan": "math.isnan"}[e.fn]
-        return f"{name}({', '.join(expr(a, f) for a in e.args)})"
-    if isinstance(e, Select):
-        s = f"{expr(e.a, f, 1)} if {expr(e.cond, f, 1)} else {expr(e.b, f, 0)}"
-        return f"({s})" if prec > 0 else s
-    raise TypeError(f"cannot print {type(e).__name__}")
-
-
-def index(r: Ref, f: _Fn) -> str:
-    """The flat index of an array element: ``base + sub + sum(i_k * stride_k)``."""
-    a = r.arr
-    parts = [f.base(a)]
-    if not (isinstance(a.sub, Const) and a.sub.value == 0):
-        parts.append(expr(a.sub, f, _PREC["+"] + 1))
-    for i, s in zip(r.idx, a.strides):
-        if isinstance(i, Const) and i.value == 0:
-            continue
-        if isinstance(s, Const) and s.value == 1:
-            parts.append(expr(i, f, _PREC["+"] + 1))
-        else:
-            parts.append(f"{expr(i, f, _PREC['*'])} * {expr(s, f, _PREC['*'] + 1)}")
-    return " + ".join(parts)
-
-
-def _stmts(stmts, f: _Fn, ind: str, out: list):
-    if not stmts:
-        out.append(f"{ind}pass")
-    for s in stmts:
-        if isinstance(s, Comment):
-            out.append(f"{ind}# --- {s.text}")
-        elif isinstance(s, Assign):
-            tgt = s.target.name if isinstance(s.target, Sym) else expr(s.target, f)
-            out.append(f"{ind}{tgt} = {expr(s.value, f)}")
-        elif isinstance(s, CallFn):
-            callee = program().function(s.name)
-            vals = iter(s.args)
-            args = [a if a in SPACES else expr(next(vals), f) for a in callee.args]
-            out.append(f"{ind}{s.name}({', '.join(args)})")
-        elif isinstance(s, For):
-            out.append(f"{ind}for {s.var.name} in range({expr(s.stop, f)}):")
-            _stmts(s.body, f, ind + "    ", out)
-        elif isinstance(s, If):
-            out.append(f"{ind}if {expr(s.cond, f)}:")
-            _stmts(s.body, f, ind + "    ", out)
-            while len(s.orelse) == 1 and isinstance(s.orelse[0], If):     # else: if -> elif
-                s = s.orelse[0]
-                out.append(f"{ind}elif {expr(s.cond, f)}:")
-                _stmts(s.body, f, ind + "    ", out)
-            if s.orelse:
-                out.append(f"{ind}else:")
-                _stmts(s.orelse, f, ind + "    ", out)
-        else:
-            raise TypeError(type(s).__name__)
-
-
 def print_function(fn, names: set) -> str:
-    f = _Fn()
+    f = NumbaPrinter()
     body = []
-    _stmts(fn.body, f, "    ", body)
+    f.stmts(fn.body, "    ", body)
     if fn.ret is not None:
         body.append(f"    return {fn.ret.name}")
     head = [f"@njit(cache=True, fastmath=FASTMATH)", f"def {fn.name}({', '.join(fn.args)}):",

@@ -190,6 +190,12 @@ def program(reference: str = "table"):
     fd = W("fd", (q,))
 
     v = b.local("v")
+
+    def less_h_theta(local, row, when):
+        """local -= H[row, :] theta, where ``when`` (theta mode known, or the controller's switch)."""
+        with b.when(when):
+            with b.loop("jj", d) as jj:
+                b.set(local, local - H[row, jj] * theta[jj])
     # ---------------------------------------------------------------------------------------------
     with b.function("theta_eval", ("t", "P", "I", "W"),
                     doc="theta_j(t) = bias + amplitude sin(omega t + phase) into W[theta]") as (t,):
@@ -245,9 +251,7 @@ def program(reference: str = "table"):
                 with b.loop("j", p) as j:
                     with b.when(lnot(land(par_F0[i, j].eq(0.0), par_F1[i, j].eq(0.0)))):
                         b.set(yj, y[j])
-                        with b.when(known):
-                            with b.loop("jj", d) as jj:
-                                b.set(yj, yj - H[j, jj] * theta[jj])
+                        less_h_theta(yj, j, known)
                         b.set(yp, pyp[j])
                         with b.when(lor(isnan(yj), isnan(yp))):
                             b.set(ok, False)
@@ -269,9 +273,7 @@ def program(reference: str = "table"):
         with b.when(anyp):
             with b.loop("j", p) as j:
                 b.set(yj, y[j])
-                with b.when(known):
-                    with b.loop("jj", d) as jj:
-                        b.set(yj, yj - H[j, jj] * theta[jj])
+                less_h_theta(yj, j, known)
                 b.set(pyp[j], yj)
 
     with b.function("process", ("t", "dt", "X", "P", "I", "W"),
@@ -372,9 +374,7 @@ def program(reference: str = "table"):
             b.set(thknown, thknown_p > 0.5)
             with b.loop("i", p) as i:
                 b.set(v, yu[i])
-                with b.when(thknown):
-                    with b.loop("j", d) as j:
-                        b.set(v, v - H[i, j] * theta[j])
+                less_h_theta(v, i, thknown)
                 b.set(ym[i], v)
             with b.loop("i", q) as i:
                 with b.when(ftc[i] > 0.5):
