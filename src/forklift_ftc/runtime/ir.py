@@ -221,7 +221,9 @@ class Arr:
     """A named strided view of block ``block`` of space ``space``.
 
     ``shape`` and ``strides``: tuples of integer expressions (dimensions, constants, Ext);
-    ``sub``: the offset of the view in its block.  ``arr[i]`` / ``arr[i, j]`` is a :class:`Ref`.
+    ``sub``: the offset of the view in its block.  ``ctype``: "double", "int" (structure) or "time"
+    (a time or a rate of time: a single-precision print keeps it in double).  ``arr[i]`` /
+    ``arr[i, j]`` is a :class:`Ref`.
     """
 
     name: str

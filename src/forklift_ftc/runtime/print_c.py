@@ -62,11 +62,10 @@ class CTypes:
         return base if name == "sin" else base + self.suffix      # theta's phase: in double (TIME_GAINS)
 
 
-#: the time-valued quantities, kept in double in a single-precision build (a float clock's resolution
-#: passes dt after dt * 2^24 s): the states onset and flag_time, the gains T_d, T_r, the reference's
-#: windows and theta's frequency and phase (sin is evaluated in double)
-TIME_STATES = ("onset", "flag_time")
-TIME_GAINS = ("T_d", "T_r", "sig_t0", "sig_t1", "ft_t0", "ft_t1", "th_omega", "th_phase")
+#: the time-valued states and gains (the step's arrays of ctype "time", runtime/step.py), kept in
+#: double in a single-precision build; theta's sin is evaluated in double too
+TIME_STATES = tuple(a.name for a in program().arrays.values() if a.space == "X" and a.ctype == "time")
+TIME_GAINS = tuple(a.name for a in program().arrays.values() if a.space == "P" and a.ctype == "time")
 
 
 def _fields(fields, sizes, parts):

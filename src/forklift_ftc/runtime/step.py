@@ -57,19 +57,21 @@ def program(reference: str = "table"):
     N = n + p
     KT = S.THR_POLES
 
-    def P(name, shape, block=None, sub=0, strides=None, doc=""):
-        return b.array(name, "P", block or name, shape, strides, sub, doc=doc)
+    # ctype "time": a time [s] or a rate of time (theta's frequency and phase); a single-precision
+    # build keeps these in double (a float clock's resolution passes dt after dt 2^24 s)
+    def P(name, shape, block=None, sub=0, strides=None, doc="", ctype="double"):
+        return b.array(name, "P", block or name, shape, strides, sub, doc=doc, ctype=ctype)
 
-    def Pscalar(name, block, entry):
-        return b.array(name, "P", block, (), (), _ext(entry))[()]
+    def Pscalar(name, block, entry, ctype="double"):
+        return b.array(name, "P", block, (), (), _ext(entry), ctype=ctype)[()]
 
     # parameters: the plant model and the observer
     C = P("C", (p, n), doc="sensor matrix")
     H = P("H", (p, d), doc="known-disturbance map")
     th_bias = P("th_bias", (d,), "th", 0, (S.THETA_COLUMNS,))
     th_amp = P("th_amp", (d,), "th", 1, (S.THETA_COLUMNS,))
-    th_omega = P("th_omega", (d,), "th", 2, (S.THETA_COLUMNS,))
-    th_phase = P("th_phase", (d,), "th", 3, (S.THETA_COLUMNS,))
+    th_omega = P("th_omega", (d,), "th", 2, (S.THETA_COLUMNS,), ctype="time")
+    th_phase = P("th_phase", (d,), "th", 3, (S.THETA_COLUMNS,), ctype="time")
     An = P("An", (n, n), doc="the observer's plant model, increment form (x += dt (An x + Bn u))")
     Bn = P("Bn", (n, m))
     L = P("L", (N, p), doc="observer gain")
@@ -82,7 +84,7 @@ def program(reference: str = "table"):
     eta = Pscalar("eta", "op", "OP_ETA")
     rho_min = Pscalar("rho_min", "op", "OP_RHOMIN")
     rho_max = Pscalar("rho_max", "op", "OP_RHOMAX")
-    T_d = Pscalar("T_d", "op", "OP_TD")
+    T_d = Pscalar("T_d", "op", "OP_TD", ctype="time")
     theta_mode = Pscalar("theta_mode", "op", "OP_THMODE")
     fhat_mode = Pscalar("fhat_mode", "op", "OP_FHMODE")
     obs_on = Pscalar("observe", "op", "OP_OBS")
@@ -103,14 +105,14 @@ def program(reference: str = "table"):
     k_f = Pscalar("k_f", "cp", "CP_KF")
     kappa_f = Pscalar("kappa_f", "cp", "CP_KAPF")
     sigma0 = Pscalar("sigma0", "cp", "CP_SIG0")
-    T_r = Pscalar("T_r", "cp", "CP_TR")
+    T_r = Pscalar("T_r", "cp", "CP_TR", ctype="time")
     use_sw_p = Pscalar("use_switching", "cp", "CP_USESW")
     ftc_p = Pscalar("ftc_on", "cp", "CP_FTC")
     thknown_p = Pscalar("theta_known", "cp", "CP_THKNOWN")
     xhat_p = Pscalar("x_from_estimate", "cp", "CP_XHAT")
     # the reference (signal table rows [t0, t1, channel, value])
-    sig_t0 = P("sig_t0", (ns,), "sig", S.SIG_T0, (S.SIGNAL_COLUMNS,))
-    sig_t1 = P("sig_t1", (ns,), "sig", S.SIG_T1, (S.SIGNAL_COLUMNS,))
+    sig_t0 = P("sig_t0", (ns,), "sig", S.SIG_T0, (S.SIGNAL_COLUMNS,), ctype="time")
+    sig_t1 = P("sig_t1", (ns,), "sig", S.SIG_T1, (S.SIGNAL_COLUMNS,), ctype="time")
     sig_ch = P("sig_ch", (ns,), "sig", S.SIG_CH, (S.SIGNAL_COLUMNS,))
     sig_val = P("sig_val", (ns,), "sig", S.SIG_VAL, (S.SIGNAL_COLUMNS,))
     # the adaptive threshold (block "thr")
@@ -140,8 +142,8 @@ def program(reference: str = "table"):
     slot = b.array("slot", "I", "S", (p,), None, q, ctype="int")
 
     # state
-    def X(name, shape, block=None, sub=0):
-        return b.array(name, "X", block or name, shape, None, sub)
+    def X(name, shape, block=None, sub=0, ctype="double"):
+        return b.array(name, "X", block or name, shape, None, sub, ctype=ctype)
 
     z = X("z", (p,))
     xh = X("xh", (N,))
@@ -152,8 +154,8 @@ def program(reference: str = "table"):
     yhold = X("yhold", (p,))
     d_fl, d_on, d_ft, d_ftc, d_ini = (_ext(f"dstate_offsets(q)[{k}]") for k in range(5))
     flag = X("flag", (q,), "dstate", d_fl)
-    onset = X("onset", (q,), "dstate", d_on)
-    ftime = X("flag_time", (q,), "dstate", d_ft)
+    onset = X("onset", (q,), "dstate", d_on, ctype="time")
+    ftime = X("flag_time", (q,), "dstate", d_ft, ctype="time")
     ftc = X("ftc", (q,), "dstate", d_ftc)
     init = X("init", (), "dstate", d_ini)[()]
     wx = X("wthr_x", (KT,), "wthr", S.WTHR_X)
@@ -521,7 +523,8 @@ def program(reference: str = "table"):
     xp = X("x", (n,))
     Ap = P("Ap", (n, n), doc="the truth, increment form (x += dt (Ap x + Bp u))")
     Bp = P("Bp", (n, m))
-    ft = {c: P(f"ft_{c}", (nf,), "ftab", getattr(S, f"FT_{c.upper()}"), (S.FAULT_COLUMNS,))
+    ft = {c: P(f"ft_{c}", (nf,), "ftab", getattr(S, f"FT_{c.upper()}"), (S.FAULT_COLUMNS,),
+               ctype="time" if c in ("t0", "t1") else "double")
           for c in ("kind", "sensor", "t0", "t1", "p1", "p2")}
     f_ = W("f", (p,))
     dx = W("dx", (n,))
