@@ -318,7 +318,7 @@ def trace_step(ops: Ops, lay, P: np.ndarray, dt: float, y, t, X, u_prev):
         fh.append(ops.label(fi, f"f_hat_{i}"))
     # --- parity relations (and the decision smoothing)
     npr = int(S.par_size(p, m))
-    s_g, s_v1, s_v2, s_age, s_yp = (int(v) for v in S.xpar_offsets(q))
+    s_g, s_v1, s_v2, s_age, _, s_yp = (int(v) for v in S.xpar_offsets(q))
     x_par, o_par = xo["par"], po["par"]
     known = thmode != 2
     anyp = False

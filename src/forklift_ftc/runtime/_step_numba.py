@@ -37,7 +37,7 @@ def parity(X, P, I, W, observe):
     e0 = par_size(p, m)
     e1 = xpar_offsets(q)[1]
     e2 = xpar_offsets(q)[2]
-    e3 = xpar_offsets(q)[4]
+    e3 = xpar_offsets(q)[5]
     e4 = xpar_offsets(q)[0]
     e5 = xpar_offsets(q)[3]
     known = int(P[U(po_op + OP_THMODE)]) != 2
@@ -57,7 +57,7 @@ def parity(X, P, I, W, observe):
             ok = True
             e = 0.0
             for j in range(p):
-                if not (P[U(po_par + 5 + i * e0 + j)] == 0.0 and P[U(po_par + (5 + p) + i * e0 + j)] == 0.0):
+                if not (P[U(po_par + 7 + i * e0 + j)] == 0.0 and P[U(po_par + (7 + p) + i * e0 + j)] == 0.0):
                     yj = W[U(wo_y + j)]
                     if known:
                         for jj in range(d):
@@ -65,10 +65,10 @@ def parity(X, P, I, W, observe):
                     yp = X[U(xo_par + e3 + j)]
                     if math.isnan(yj) or math.isnan(yp):
                         ok = False
-                    e = e + P[U(po_par + 5 + i * e0 + j)] * yj
-                    e = e + P[U(po_par + (5 + p) + i * e0 + j)] * yp
+                    e = e + P[U(po_par + 7 + i * e0 + j)] * yj
+                    e = e + P[U(po_par + (7 + p) + i * e0 + j)] * yp
             for j in range(m):
-                e = e + P[U(po_par + (5 + 2 * p) + i * e0 + j)] * W[U(wo_u + j)]
+                e = e + P[U(po_par + (7 + 2 * p) + i * e0 + j)] * W[U(wo_u + j)]
             if ok:
                 eps = P[U(po_par + 3 + i * e0)]
                 g = P[U(po_par + 2 + i * e0)] * X[U(xo_par + e4 + i)] + P[U(po_par + 1 + i * e0)] * e
@@ -114,8 +114,8 @@ def process(t, dt, X, P, I, W):
     po_par = I[U(OFF_P + 24)]
     wo_Jt = I[U(OFF_W + 18)]
     xo_dstate = I[U(OFF_X + 8)]
-    wo_fd = I[U(OFF_W + 20)]
     xo_par = I[U(OFF_X + 10)]
+    wo_fd = I[U(OFF_W + 20)]
     po_cp = I[U(OFF_P + 20)]
     po_sig = I[U(OFF_P + 21)]
     wo_u = I[U(OFF_W + 9)]
@@ -142,9 +142,10 @@ def process(t, dt, X, P, I, W):
     e5 = dstate_offsets(q)[0]
     e6 = dstate_offsets(q)[2]
     e7 = xpar_offsets(q)[3]
-    e8 = dstate_offsets(q)[1]
-    e9 = dstate_offsets(q)[4]
-    e10 = dstate_offsets(q)[3]
+    e8 = xpar_offsets(q)[4]
+    e9 = dstate_offsets(q)[1]
+    e10 = dstate_offsets(q)[4]
+    e11 = dstate_offsets(q)[3]
     # --- dropout hold (conditioning)
     for i in range(p):
         yi = W[U(wo_y + i)]
@@ -183,7 +184,7 @@ def process(t, dt, X, P, I, W):
             W[U(wo_f_hat + i)] = fi
     # --- exact parity relations (theory 4.12) and the decision smoothing (4.13)
     parity(X, P, I, W, observe)
-    # --- detection and isolation, latched (theory 4.6), against J_i(t) (4.8) or h_i (4.12)
+    # --- detection and isolation, latched (theory 4.6), against J_i(t) (4.8) or h_i (4.12); a channel with a sequential decision (4.13) also flags once its CUSUM cg = max(0, cg + |fd| / J - 1) exceeds cus, and by the CUSUM alone where conly is set
     T_d_ = P[U(po_op + OP_TD)]
     for i in range(q):
         dyn = 0.0
@@ -202,14 +203,29 @@ def process(t, dt, X, P, I, W):
             if W[U(wo_invalid + I[U(OFF_S + i)])] > 0.5:
                 X[U(xo_dstate + e5 + i)] = 1.0
                 X[U(xo_dstate + e6 + i)] = t
-            elif abs(W[U(wo_fd + i)]) > J and (P[U(po_par + i * e4)] < 0.5 or X[U(xo_par + e7 + i)] >= P[U(po_par + 4 + i * e4)]):
-                if X[U(xo_dstate + e8 + i)] < 0.0:
-                    X[U(xo_dstate + e8 + i)] = t
-                if t - X[U(xo_dstate + e8 + i)] >= T_d_ - 1e-09 * dt:
+            else:
+                warmed = P[U(po_par + i * e4)] < 0.5 or X[U(xo_par + e7 + i)] >= P[U(po_par + 4 + i * e4)]
+                above = abs(W[U(wo_fd + i)]) > J and warmed
+                fire = False
+                if P[U(po_par + 5 + i * e4)] > 0.0:
+                    cgi = 0.0
+                    if warmed:
+                        cgi = X[U(xo_par + e8 + i)] + abs(W[U(wo_fd + i)]) / J - 1.0
+                        cgi = cgi if cgi > 0.0 else 0.0
+                    X[U(xo_par + e8 + i)] = cgi
+                    fire = cgi > P[U(po_par + 5 + i * e4)]
+                    if P[U(po_par + 6 + i * e4)] > 0.5:
+                        above = False
+                if above:
+                    if X[U(xo_dstate + e9 + i)] < 0.0:
+                        X[U(xo_dstate + e9 + i)] = t
+                    if t - X[U(xo_dstate + e9 + i)] >= T_d_ - 1e-09 * dt:
+                        fire = True
+                else:
+                    X[U(xo_dstate + e9 + i)] = -1.0
+                if fire:
                     X[U(xo_dstate + e5 + i)] = 1.0
                     X[U(xo_dstate + e6 + i)] = t
-            else:
-                X[U(xo_dstate + e8 + i)] = -1.0
     # --- controller (theory 5)
     if P[U(po_cp + CP_ON)] < 0.5:
         for j in range(m):
@@ -222,12 +238,12 @@ def process(t, dt, X, P, I, W):
             W[U(wo_sigma + j)] = 0.0
     else:
         after = P[U(po_cp + CP_FTC)] > 0.5 and t >= P[U(po_cp + CP_TR)]
-        changed = X[U(xo_dstate + e9)] < 0.5
+        changed = X[U(xo_dstate + e10)] < 0.5
         for i in range(q):
             ci = 1.0 if after and X[U(xo_dstate + e5 + i)] > 0.5 else 0.0
-            if ci != X[U(xo_dstate + e10 + i)]:
+            if ci != X[U(xo_dstate + e11 + i)]:
                 changed = True
-            X[U(xo_dstate + e10 + i)] = ci
+            X[U(xo_dstate + e11 + i)] = ci
         # --- x_c = C^-1 (y - H theta - sum over corrected i of e_S(i) f_hat_i) (5.1), or x_hat (5.8)
         thknown = P[U(po_cp + CP_THKNOWN)] > 0.5
         for i in range(p):
@@ -237,7 +253,7 @@ def process(t, dt, X, P, I, W):
                     v = v - P[U(po_H + i * d + jj)] * W[U(wo_theta + jj)]
             W[U(wo_y_m + i)] = v
         for i in range(q):
-            if X[U(xo_dstate + e10 + i)] > 0.5:
+            if X[U(xo_dstate + e11 + i)] > 0.5:
                 W[U(wo_y_m + I[U(OFF_S + i)])] = W[U(wo_y_m + I[U(OFF_S + i)])] - W[U(wo_f_hat + i)]
         xhat = P[U(po_cp + CP_XHAT)] > 0.5
         for i in range(n):
@@ -263,7 +279,7 @@ def process(t, dt, X, P, I, W):
                     v = v + P[U(po_Ss + j * n + i)] * W[U(wo_e_t + i)]
                 X[U(xo_sig_off + j)] = v
                 X[U(xo_integ + j)] = 0.0
-            X[U(xo_dstate + e9)] = 1.0
+            X[U(xo_dstate + e10)] = 1.0
         snorm = 0.0
         for j in range(m):
             v = -X[U(xo_sig_off + j)] - X[U(xo_integ + j)]
@@ -498,4 +514,4 @@ def advance_plant(dt, X, P, I, W):
     return status
 
 
-SOURCE_HASH = '72aacfe8f942ed7c'
+SOURCE_HASH = '4db33f9a328413f8'

@@ -557,6 +557,7 @@ class _Gen:
         KT = S.THR_POLES
         t_kx, t_ku, t_j0, _, t_ks, _ = (int(v) for v in S.thr_offsets(q))
         d_fl, d_on, d_ft, d_ftc, d_ini, _ = (int(v) for v in S.dstate_offsets(q))
+        npr, s_cg = K.par_size(self.p, self.m), int(S.xpar_offsets(q)[4])
         ds = []
         for i in range(q):
             d0 = self.old("dstate", d_fl + i, "ds")
@@ -584,14 +585,33 @@ class _Gen:
             inv = isn[oS[i]]
             cinv = self.let(f"{nl} & {inv}", "cinv")
             exc = self.let(f"abs({stat[i]}) > {J}", "exc")
+            ok_w = "True"
             if hpar[i] is not None:              # a relation decides only once warmed up
                 on_i, _, warmed = hpar[i]
                 ok_w = warmed if on_i == "1.0" else self.let(f"({warmed}) | (not ({on_i} > 0.5))", "pwok")
                 exc = self.let(f"{exc} & {ok_w}", "exc")
+            Tdi = Td
+            cus = self.val(self.P("par", i * npr + K.PAR_CUS), "pcus")
+            if cus != "0.0":                     # the sequential decision (kernel.process, theory §4.13)
+                cg0 = self.old("par", s_cg + i, "pcg")
+                inc = self.let(f"{cg0} + abs({stat[i]}) / {J} - 1.0", "pcg")
+                cg1 = self.sel(f"{inc} > 0.0", inc, "0.0")
+                if ok_w != "True":
+                    cg1 = self.sel(ok_w, cg1, "0.0")
+                act = "True" if _is_literal(cus) else self.let(f"{cus} > 0.0", "pact")
+                upd = f"{nl} & (not {inv})" + ("" if obsb is None else f" & {obsb}")
+                upd = upd if act == "True" else f"{upd} & {act}"
+                self.sX("par", s_cg + i, self.sel(upd, cg1, cg0))
+                cfire = self.let(f"{act} & ({cg1} > {cus})", "cfire")
+                conly = self.val(self.P("par", i * npr + K.PAR_CONLY), "pconly")
+                if conly != "0.0":                # the CUSUM alone decides (no persistence)
+                    exc = "False" if conly == "1.0" else self.let(f"{exc} & (not ({act} & ({conly} > 0.5)))", "exc")
             cexc = self.let(f"{nl} & (not {inv}) & {exc}", "cexc")
             coth = self.let(f"{nl} & (not {inv}) & (not {exc})", "coth")
             tex1 = self.sel(f"{cexc} & ({tex} < 0.0)", "t", tex)
-            fire = self.let(f"{cinv} | ({cexc} & (t - {tex1} >= {Td} - 1e-9 * dt))", "fire")
+            fire = self.let(f"{cinv} | ({cexc} & (t - {tex1} >= {Tdi} - 1e-9 * dt))", "fire")
+            if cus != "0.0":
+                fire = self.let(f"{fire} | ({nl} & (not {inv}) & {cfire})", "fire")
             tex2 = self.sel(coth, "-1.0", tex1)
             dn = self.sel(fire, "1.0", d0)
             fn = self.sel(fire, "t", ftm)
@@ -710,26 +730,56 @@ class _Gen:
         per lane, a NaN reading enters as 0 (a sensor the relation does not use may drop out)."""
         m, p, q = self.m, self.p, self.q
         npr = K.par_size(p, m)
-        ons = [self.val(self.P("par", i * npr + K.PAR_ON), "pon") for i in range(q)]
-        if off or all(o == "0.0" for o in ons):
+        if off:
             for i in range(q):
                 self.sW("fd", i, fh[i])
             return list(fh), [None] * q
+        ons = [self.val(self.P("par", i * npr + K.PAR_ON), "pon") for i in range(q)]
+        s_g, s_v1, s_v2, s_age, _, s_yp = (int(v) for v in S.xpar_offsets(q))
+
+        def smoothing(i):
+            """The decision smoothing of a row without a relation (kernel.parity, theory §4.13):
+            ``(fd, v1, v2)`` with the states kept where the lane's eps is 0 (None: no lane smooths)."""
+            eps = self.val(self.P("par", i * npr + K.PAR_EPS), "peps")
+            if eps == "0.0":
+                return None
+            v10, v20 = (self.old("par", o + i, "pst") for o in (s_v1, s_v2))
+            v11 = self.let(f"{eps} * {v10} + (1.0 - {eps}) * {fh[i]}", "pv")
+            v21 = self.let(f"{eps} * {v20} + (1.0 - {eps}) * {v11}", "pv")
+            if _is_literal(eps) and obsb is None:
+                return v21, v11, v21
+            c = self.let(f"({eps} > 0.0)" + ("" if obsb is None else f" & {obsb}"), "psm")
+            return self.sel(c, v21, fh[i]), self.sel(c, v11, v10), self.sel(c, v21, v20)
+
+        if all(o == "0.0" for o in ons):
+            stat = []
+            for i in range(q):
+                sm = smoothing(i)
+                if sm is not None:
+                    self.sX("par", s_v1 + i, sm[1])
+                    self.sX("par", s_v2 + i, sm[2])
+                stat.append(fh[i] if sm is None else sm[0])
+                self.sW("fd", i, stat[-1])
+            return stat, [None] * q
         self.e("# exact parity relations")
         thm = self.let(self.P("op", K.OP_THMODE), "thm")
         yc = []
         for j in range(p):
             g = self.less_h_theta(ys[j], j, th)
             yc.append(g if g == ys[j] else self.sel(f"{thm} == 2.0", ys[j], g))
-        s_g, s_v1, s_v2, s_age, s_yp = (int(v) for v in S.xpar_offsets(q))
         yp = [self.old("par", s_yp + j, "yp") for j in range(p)]
         up = [self.let(self.W("u", j), "up") for j in range(m)]
         stat, hpar = [], []
         for i in range(q):
             b = i * npr
             if ons[i] == "0.0":
-                self.sW("fd", i, fh[i])
-                stat.append(fh[i])
+                sm = smoothing(i)
+                if sm is not None:
+                    self.sX("par", s_v1 + i, sm[1])
+                    self.sX("par", s_v2 + i, sm[2])
+                st = fh[i] if sm is None else sm[0]
+                self.sW("fd", i, st)
+                stat.append(st)
                 hpar.append(None)
                 continue
             terms, bad = [], "False"
@@ -757,13 +807,17 @@ class _Gen:
             keep = bad if obsb is None else self.let(f"{bad} | (not {obsb})", "pbad")
             news = [g1, v11, v21] if keep == "False" else \
                 [self.sel(keep, o, nw) for o, nw in ((g0, g1), (v10, v11), (v20, v21))]
+            sm = None if ons[i] == "1.0" else smoothing(i)     # the lanes without a relation here smooth
+            if sm is not None:
+                ison = self.let(f"{ons[i]} > 0.5", "pison")
+                news = [news[0]] + [self.sel(ison, nw, sv) for nw, sv in ((news[1], sm[1]), (news[2], sm[2]))]
             for o, new in zip((s_g, s_v1, s_v2), news):
                 self.sX("par", o + i, new)
             age0 = self.old("par", s_age + i, "page")
             age1 = self.let(f"{age0} + 1.0", "page") if keep == "False" else self.sel(keep, "0.0", f"{age0} + 1.0")
             self.sX("par", s_age + i, age1)
             warmed = self.let(f"{age1} >= {self.P('par', b + K.PAR_WARM)}", "pwarm")
-            st = news[2] if ons[i] == "1.0" else self.sel(f"{ons[i]} > 0.5", news[2], fh[i])
+            st = news[2] if ons[i] == "1.0" else self.sel(f"{ons[i]} > 0.5", news[2], fh[i] if sm is None else sm[0])
             if obsb is not None:
                 st = self.sel(obsb, st, fh[i])
             self.sW("fd", i, st)

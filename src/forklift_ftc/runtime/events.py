@@ -8,8 +8,10 @@ channel's parity relation where it has one, §4.12), its threshold ``J_i(t)`` (o
 sensors were missing, and keeps watching after an event:
 
 * **onset** -- the persistence rule of the kernel: ``|stat_i| > J_i`` without interruption for
-  ``T_d`` (cause ``"threshold"``), or a missing sample of the channel's sensor (cause
-  ``"dropout"``, at once); so the first event of a channel starts when its flag latches;
+  ``T_d`` (cause ``"threshold"``), or, on a channel with a sequential decision (theory §4.13),
+  its CUSUM ``g_i = max(0, g_i + |stat_i| / J_i - 1)`` above ``h_i`` (``g_i`` restarts from 0
+  after every event); or a missing sample of the channel's sensor (cause ``"dropout"``, at
+  once); so the first event of a channel starts when its flag latches;
 * **end** of a dropout -- the first sample at which the sensor's record is back; the channel's
   threshold test then waits ``settle`` (the observer's slowest time constant) while the
   reconstruction re-converges from the held samples;
@@ -63,6 +65,10 @@ class TimelineRule:
                               its test waits until ``warm`` + 1 samples in a row had all of
                               ``uses`` present, as the kernel's flags do (theory §4.12)
     uses : tuple[tuple[int]]  per channel, the sensors its parity relation reads (empty: none)
+    cusum : tuple[float]      per channel, the threshold ``h`` of its sequential decision [J x
+                              samples] (0: none; empty: 0 for every channel)
+    persistence : tuple[bool] per channel, whether the persistence rule decides beside the
+                              sequential decision (empty: everywhere)
     """
 
     sensors: tuple
@@ -74,6 +80,8 @@ class TimelineRule:
     settle: float = 0.0
     warm: tuple = ()
     uses: tuple = ()
+    cusum: tuple = ()
+    persistence: tuple = ()
 
     def __post_init__(self):
         q = len(self.sensors)
@@ -89,13 +97,25 @@ class TimelineRule:
             object.__setattr__(self, "warm", (0,) * q)
         if not self.uses:
             object.__setattr__(self, "uses", ((),) * q)
+        if not self.cusum:
+            object.__setattr__(self, "cusum", (0.0,) * q)
+        if len(self.cusum) != q or not all(isinstance(h, (int, float)) and math.isfinite(h) and h >= 0
+                                           for h in self.cusum):
+            raise ParameterError(f"timeline cusum must be {q} finite thresholds >= 0 (one per sensor), got "
+                                 f"{self.cusum!r}")
+        if not self.persistence:
+            object.__setattr__(self, "persistence", (True,) * q)
+        if len(self.persistence) != q:
+            raise DimensionError(f"timeline persistence needs one entry per sensor ({q}), got {self.persistence!r}")
+        object.__setattr__(self, "persistence", tuple(bool(v) or h == 0 for v, h in zip(self.persistence,
+                                                                                          self.cusum)))
         if len(self.warm) != q or len(self.uses) != q:
             raise DimensionError(f"warm and uses need one entry per sensor ({q}), got {len(self.warm)} and "
                                  f"{len(self.uses)}")
 
     def to_dict(self) -> dict:
         return {"release": self.release, "hold_s": self.hold, "settle_s": self.settle, "T_d_s": self.T_d,
-                "dt_s": self.dt}
+                "dt_s": self.dt, "cusum": list(self.cusum), "persistence": list(self.persistence)}
 
 
 @dataclass(eq=False)
@@ -175,9 +195,13 @@ def timeline_rule(observer, *, dt: float | None = None, release: float = RELEASE
                 continue
             used = np.flatnonzero((np.asarray(r.F0) != 0) | (np.asarray(r.F1) != 0))
             warm[r.channel], uses[r.channel] = int(r.warm), tuple(int(j) for j in used)
+    cus = getattr(observer, "decision_cusum", None)
+    cus = (0.0,) * q if cus is None else tuple(float(h) for h in cus)
+    pers = getattr(observer, "decision_persistence", None)
+    pers = (True,) * q if pers is None else tuple(bool(v) for v in pers)
     return TimelineRule(sensors=tuple(observer.monitored_names), columns=tuple(int(i) for i in observer.monitored),
                         dt=dt, T_d=T_d, release=float(release), hold=hold, settle=settle, warm=tuple(warm),
-                        uses=tuple(uses))
+                        uses=tuple(uses), cusum=cus, persistence=pers)
 
 
 class EventTracker:
@@ -202,6 +226,7 @@ class EventTracker:
         self._since = [None] * q             # first sample of the run above J (onset) or below r J (release)
         self._settle_until = [0.0] * q
         self._ok = [0] * q                   # samples in a row with every sensor of the parity relation present
+        self._g = [0.0] * q                  # the sequential decision's statistic (theory §4.13)
         self._current: list = [None] * q     # the active event of each channel
         self.events: list[TimelineEvent] = []
 
@@ -251,6 +276,7 @@ class EventTracker:
                 ok[i] = 0 if any(missing[j] for j in uses) else ok[i] + 1
             st = state[i]
             if missing[col]:
+                self._g[i] = 0.0
                 if st != _DROPOUT:
                     if st == _THRESHOLD:
                         changed.append(self._close(i, t))
@@ -266,18 +292,27 @@ class EventTracker:
                     continue
                 state[i] = st = _IDLE
             if warm[i] > 0 and ok[i] <= warm[i]:     # the parity relation is still warming up (theory §4.12)
-                since[i] = None
+                since[i], self._g[i] = None, 0.0
                 continue
             s = stat[i]
             if st == _IDLE:
-                if abs(s) > J[i]:
+                fire = False
+                above = abs(s) > J[i]
+                if r.cusum[i] > 0:                 # the sequential decision (theory §4.13), as the kernel's
+                    g = self._g[i] + abs(s) / J[i] - 1.0
+                    self._g[i] = g = g if g > 0.0 else 0.0
+                    fire = g > r.cusum[i]
+                    above = above and r.persistence[i]
+                if above:
                     if since[i] is None:
                         since[i] = t
                     if t - since[i] >= r.T_d - eps:
-                        changed.append(self._open(i, t, "threshold"))
-                        state[i], since[i] = _THRESHOLD, None
+                        fire = True
                 elif since[i] is not None:
                     since[i] = None
+                if fire:
+                    changed.append(self._open(i, t, "threshold"))
+                    state[i], since[i], self._g[i] = _THRESHOLD, None, 0.0
             elif abs(s) < r.release * J[i]:
                 if since[i] is None:
                     since[i] = t

@@ -102,18 +102,22 @@ def thr_slices(q: int) -> dict:
 
 
 # ---- P block "par": the exact parity relations (theory §4.12) ----------------------------------
-#: per monitored channel ``[on, gain, lam, eps, warm, F0 (p), F1 (p), G (m), h]`` (``par_size``; ``warm``: the
-#: warm-up in samples); X block "par" the states ``[g, v1, v2, age (q each), y_prev (p)]`` (``age``: samples
-#: since the recursion (re)started; ``y_prev``: the last reading less ``H theta``, NaN at the
-#: start); W block "fd" the decision statistic of each channel (the relation's ``f_hat`` where the
-#: channel has one, else the observer's), which the record logs as ``f_hat``
-PAR_ON, PAR_GAIN, PAR_LAM, PAR_EPS, PAR_WARM, PAR_F0 = range(6)
+#: per monitored channel ``[on, gain, lam, eps, warm, cus, conly, F0 (p), F1 (p), G (m), h]`` (``par_size``;
+#: ``warm``: the warm-up in samples; ``cus``: the threshold of the channel's sequential decision of theory
+#: §4.13, in units of J x samples, 0: none; ``conly``: 1 where that decision alone decides, 0 where the
+#: persistence rule decides too); X block "par" the states
+#: ``[g, v1, v2, age, cg (q each), y_prev (p)]`` (``age``: samples since the recursion (re)started;
+#: ``cg``: the sequential decision's statistic; ``y_prev``: the last reading less ``H theta``, NaN at
+#: the start); W block "fd" the decision statistic of each channel (the relation's ``f_hat`` where
+#: the channel has one, else the observer's), which the record logs as ``f_hat``
+PAR_ON, PAR_GAIN, PAR_LAM, PAR_EPS, PAR_WARM, PAR_CUS, PAR_CONLY, PAR_F0 = range(8)
 
 
 @njit(cache=True)
 def par_size(p, m):
-    """Entries of one channel's parity relation in block "par": ``[on, gain, lam, eps, warm, F0, F1, G, h]``."""
-    return 6 + 2 * p + m
+    """Entries of one channel's parity relation in block "par": ``[on, gain, lam, eps, warm, cus, conly, F0, F1, G,
+    h]``."""
+    return 8 + 2 * p + m
 
 
 def par_row_slices(p: int, m: int) -> dict:
@@ -125,16 +129,16 @@ def par_row_slices(p: int, m: int) -> dict:
 
 @njit(cache=True)
 def xpar_offsets(q):
-    """Offsets in X block "par" of the states ``(g, v1, v2, age, y_prev)`` (q entries each but
+    """Offsets in X block "par" of the states ``(g, v1, v2, age, cg, y_prev)`` (q entries each but
     y_prev, p entries)."""
-    return 0, q, 2 * q, 3 * q, 4 * q
+    return 0, q, 2 * q, 3 * q, 4 * q, 5 * q
 
 
 def xpar_slices(q: int, p: int) -> dict:
-    """Named slices of X block "par": g, v1, v2, age, y_prev."""
-    g, v1, v2, age, yp = (int(v) for v in xpar_offsets(q))
-    return {"g": slice(g, v1), "v1": slice(v1, v2), "v2": slice(v2, age), "age": slice(age, yp),
-            "y_prev": slice(yp, yp + p)}
+    """Named slices of X block "par": g, v1, v2, age, cg, y_prev."""
+    g, v1, v2, age, cg, yp = (int(v) for v in xpar_offsets(q))
+    return {"g": slice(g, v1), "v1": slice(v1, v2), "v2": slice(v2, age), "age": slice(age, cg),
+            "cg": slice(cg, yp), "y_prev": slice(yp, yp + p)}
 
 
 # ---- X block "dstate": flags and the discrete state (theory §4.6, §5.3) ------------------------
@@ -185,7 +189,7 @@ def p_sizes(n: int, m: int, p: int, q: int, d: int, nf: int, ns: int) -> dict:
 def x_sizes(n: int, m: int, p: int, q: int) -> dict:
     """Sizes of the blocks of X, in the order of :data:`X_FIELDS`."""
     return {"x": n, "z": p, "xh": n + p, "rho": q, "xs": n, "integ": m, "sig_off": m, "yhold": p,
-            "dstate": int(dstate_offsets(q)[5]), "wthr": WTHR_SIZE, "par": int(xpar_offsets(q)[4]) + p}
+            "dstate": int(dstate_offsets(q)[5]), "wthr": WTHR_SIZE, "par": int(xpar_offsets(q)[5]) + p}
 
 
 def w_sizes(n: int, m: int, p: int, q: int, d: int) -> dict:

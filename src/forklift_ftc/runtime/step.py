@@ -133,6 +133,8 @@ def program(reference: str = "table"):
     par_lam = P("par_lam", (q,), "par", S.PAR_LAM, (npr,))
     par_eps = P("par_eps", (q,), "par", S.PAR_EPS, (npr,))
     par_warm = P("par_warm", (q,), "par", S.PAR_WARM, (npr,))
+    par_cus = P("par_cus", (q,), "par", S.PAR_CUS, (npr,))
+    par_conly = P("par_conly", (q,), "par", S.PAR_CONLY, (npr,))
     par_F0 = P("par_F0", (q, p), "par", S.PAR_F0, (npr, 1))
     par_F1 = P("par_F1", (q, p), "par", S.PAR_F0 + p, (npr, 1))
     par_G = P("par_G", (q, m), "par", S.PAR_F0 + 2 * p, (npr, 1))
@@ -161,11 +163,12 @@ def program(reference: str = "table"):
     wx = X("wthr_x", (KT,), "wthr", S.WTHR_X)
     wu = X("wthr_u", (KT,), "wthr", S.WTHR_U)
     ws = X("wthr_s", (KT,), "wthr", S.WTHR_S)
-    s_g, s_v1, s_v2, s_age, s_yp = (_ext(f"xpar_offsets(q)[{k}]") for k in range(5))
+    s_g, s_v1, s_v2, s_age, s_cg, s_yp = (_ext(f"xpar_offsets(q)[{k}]") for k in range(6))
     pg = X("par_g", (q,), "par", s_g)
     pv1 = X("par_v1", (q,), "par", s_v1)
     pv2 = X("par_v2", (q,), "par", s_v2)
     page = X("par_age", (q,), "par", s_age)
+    pcg = X("par_cg", (q,), "par", s_cg)
     pyp = X("par_y_prev", (p,), "par", s_yp)
 
     # workspace
@@ -324,8 +327,11 @@ def program(reference: str = "table"):
         b.comment("exact parity relations (theory 4.12) and the decision smoothing (4.13)")
         b.call("parity", observe)
 
-        b.comment("detection and isolation, latched (theory 4.6), against J_i(t) (4.8) or h_i (4.12)")
-        dyn, J, T_d_ = b.local("dyn"), b.local("J"), b.local("T_d_")
+        b.comment("detection and isolation, latched (theory 4.6), against J_i(t) (4.8) or h_i (4.12); a channel "
+                  "with a sequential decision (4.13) also flags once its CUSUM cg = max(0, cg + |fd| / J - 1) "
+                  "exceeds cus, and by the CUSUM alone where conly is set")
+        dyn, J, T_d_, cgi = b.local("dyn"), b.local("J"), b.local("T_d_"), b.local("cgi")
+        above, warmed, fire = b.local("above", "bool"), b.local("warmed", "bool"), b.local("fire", "bool")
         b.set(T_d_, T_d)
         with b.loop("i", q) as i:
             b.set(dyn, 0.0)                 # the model-error part, >= 0 (its discretisation may dip below)
@@ -345,14 +351,28 @@ def program(reference: str = "table"):
                     b.set(flag[i], 1.0)
                     b.set(ftime[i], t)
                 with b.otherwise():
-                    with b.when(land(fabs(fd[i]) > J, lor(par_on[i] < 0.5, page[i] >= par_warm[i]))):
+                    b.set(warmed, lor(par_on[i] < 0.5, page[i] >= par_warm[i]))
+                    b.set(above, land(fabs(fd[i]) > J, warmed))
+                    b.set(fire, False)
+                    with b.when(par_cus[i] > 0.0):
+                        b.set(cgi, 0.0)
+                        with b.when(warmed):
+                            b.set(cgi, pcg[i] + fabs(fd[i]) / J - 1.0)
+                            b.set(cgi, select(cgi > 0.0, cgi, 0.0))
+                        b.set(pcg[i], cgi)
+                        b.set(fire, cgi > par_cus[i])
+                        with b.when(par_conly[i] > 0.5):
+                            b.set(above, False)
+                    with b.when(above):
                         with b.when(onset[i] < 0.0):
                             b.set(onset[i], t)
                         with b.when(t - onset[i] >= T_d_ - 1e-9 * dt):
-                            b.set(flag[i], 1.0)
-                            b.set(ftime[i], t)
+                            b.set(fire, True)
                     with b.otherwise():
                         b.set(onset[i], -1.0)
+                    with b.when(fire):
+                        b.set(flag[i], 1.0)
+                        b.set(ftime[i], t)
 
         b.comment("controller (theory 5)")
         after, changed = b.local("after", "bool"), b.local("changed", "bool")

@@ -195,6 +195,10 @@ SMOOTH_GATE = 0.5
 #: the noise estimate: windows of this length [s] (at least 200 samples), the quietest fraction of them
 #: (a window's MAD estimate scatters by about 6 % at 200 samples: the 20 % quantile reads that much low)
 NOISE_WINDOW_S, NOISE_QUANTILE = 1.0, 0.2
+#: the sequential decision of a noisy channel (theory §4.13): its threshold is CUSUM_MARGIN times the
+#: largest value its statistic reaches on the noise-only replay (of at least CUSUM_REPLAY samples), at
+#: least T_d / dt (a reconstruction at 2 J then flags after T_d, as the persistence rule does)
+CUSUM_MARGIN, CUSUM_REPLAY = 2.0, 20000
 #: the weights of the input directions tried for a log's robust gain without a model-error ball
 #: (theory §4.13): the unit state rows beside them keep the gain regular (the input directions
 #: alone drive the eigenvalues to the disk's edge, too fast for the sample times of logs)
@@ -367,35 +371,75 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
     if not np.any(sd > 0) or thr_noise or all(has_rel):
         rep["smoothing_rad_s"] = np.zeros(q)
         return obs, rep
-    K = max(4000, int(round(20.0 / dt)))
+    K = max(CUSUM_REPLAY, int(round(20.0 / dt)))
     rng = np.random.default_rng(seed)
     yn = rng.standard_normal((K, p)) * sd[None, :]
-    noise_only = dataclasses.replace(obs, parity=None, decision_eps=None)
+    noise_only = dataclasses.replace(obs, parity=None, decision_eps=None, decision_cusum=None)
     f0 = diagnose(noise_only, yn, np.zeros((K, m))).f_hat[K // 5:]
     cap = SMOOTH_CAP / dt
-    grid = np.logspace(np.log10(cap), np.log10(cap) - 4.0, 81)
+    grid = np.concatenate(([math.inf], np.logspace(np.log10(cap), np.log10(cap) - 4.0, 81)))
     J = float(obs.J)
-    eps, omega, level = np.zeros(q), np.zeros(q), np.zeros(q)
+    h_min = float(obs.T_d) / dt
+    eps, omega, level, hs = np.zeros(q), np.zeros(q), np.zeros(q), np.zeros(q)
+    pers = np.ones(q, dtype=bool)
+    delay = np.full(q, np.nan)
+    step = np.full(max(64, int(4.0 * h_min) + 64), 2.0)           # a reconstruction stepping to 2 J, in J
     for i in range(q):
         if has_rel[i]:
             continue
         x = np.nan_to_num(f0[:, i])
         level[i] = ns * float(np.std(x))
         if level[i] <= SMOOTH_GATE * J:
-            continue                                      # the raw f_hat is quiet enough
+            continue                                      # the raw f_hat is quiet enough: the persistence rule
+        best = None
         for w in grid:
-            e = math.exp(-w * dt)
-            v = lfilter([1.0 - e], [1.0, -e], lfilter([1.0 - e], [1.0, -e], x))
-            eps[i], omega[i], level[i] = e, w, ns * float(np.std(v[v.size // 10:]))
-            if level[i] <= J:
-                break
-        if level[i] > J:
-            rep["warnings"].append(f"{obs.monitored_names[i]}: {ns:g} sd of the noise response is {level[i]:.3g} > J = "
-                                   f"{J:g} even at {omega[i]:.3g} rad/s: false flags are likely; raise [observer] J")
+            e = 0.0 if math.isinf(w) else math.exp(-w * dt)
+            v, r = x, step
+            if e > 0:
+                v = lfilter([1.0 - e], [1.0, -e], lfilter([1.0 - e], [1.0, -e], x))[x.size // 10:]
+                r = lfilter([1.0 - e], [1.0, -e], lfilter([1.0 - e], [1.0, -e], step))
+            lv = ns * float(np.std(v))
+            ok = lv <= J                                  # the persistence rule's noise criterion (§4.8)
+            k = math.inf
+            if ok:                                        # the persistence rule: T_d after the statistic passes J
+                above = np.flatnonzero(r > 1.0)
+                k = above[0] + h_min if above.size else math.inf
+            mx = _cusum_max(np.abs(v) / J - 1.0)
+            h = max(h_min, CUSUM_MARGIN * mx)
+            if np.mean(np.abs(v)) < J:                    # else the CUSUM drifts up on noise alone
+                g = _cusum(r - 1.0)
+                if np.any(g > h):
+                    k = min(k, int(np.argmax(g > h)))
+            key = (0.0, lv) if k <= 2 * h_min else (1.0, k, not ok, mx)   # the quietest within 2 T_d, else the fastest
+            if math.isfinite(k) and (best is None or key < best[0]):
+                best = (key, e, (0.0 if math.isinf(w) else w), h, lv, ok, k)
+        if best is None:
+            rep["warnings"].append(f"{obs.monitored_names[i]}: the noise response exceeds J = {J:g} even at "
+                                   f"{grid[-1]:.3g} rad/s: false flags are likely; raise [observer] J")
+            continue
+        _, eps[i], omega[i], hs[i], level[i], pers[i], k = best
+        delay[i] = k * dt
     rep["smoothing_rad_s"], rep["decision_noise"] = omega, level
+    rep["cusum_h"], rep["persistence"], rep["delay_2J_s"] = hs, pers, delay
+    changes = {}
     if np.any(eps > 0):
-        obs = dataclasses.replace(obs, decision_eps=tuple(float(e) for e in eps))
-    return obs, rep
+        changes["decision_eps"] = tuple(float(e) for e in eps)
+    if np.any(hs > 0):
+        changes["decision_cusum"] = tuple(float(h) for h in hs)
+        changes["decision_persistence"] = tuple(bool(v) for v in pers)
+    return (dataclasses.replace(obs, **changes) if changes else obs), rep
+
+
+def _cusum(x) -> np.ndarray:
+    """``g_k = max(0, g_{k-1} + x_k)`` from ``g = 0``, all k (Lindley's recursion in closed form:
+    the partial sums less their running minimum, 0 included)."""
+    s = np.cumsum(np.asarray(x, dtype=float))
+    return s - np.minimum(np.minimum.accumulate(s), 0.0)
+
+
+def _cusum_max(x) -> float:
+    """The largest value of :func:`_cusum` over ``x`` (0 for an empty ``x``)."""
+    return float(np.max(_cusum(x))) if np.size(x) else 0.0
 
 
 def log_design_json(report: dict | None) -> dict | None:

@@ -1,0 +1,111 @@
+"""The sequential decision of a noisy log (theory §4.13): the kernel's CUSUM on ``|f_hat| / J``
+beside (or in place of) the persistence rule, the same decision in the lane kernel, the generic C
+and the event timeline, and the log design that chooses it from the noise-only replay."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+
+import numpy as np
+import pytest
+
+import forklift_ftc as ff
+from forklift_ftc.runtime.events import timeline, timeline_rule
+from forklift_ftc.sim.batch import simulate_batch
+from forklift_ftc.sim.diagnose import _cusum, design_for_log, diagnose
+
+from tests.helpers import MON
+
+DT = 1e-2
+
+
+def _bias_log(plant, *, F, t0=1.0, T=3.0, sensor=0, sd=0.0, seed=0):
+    """A log of the paper plant at rest with a constant bias F on one sensor from t0, plus white noise."""
+    K = int(round(T / DT))
+    t = np.arange(K) * DT
+    y = np.random.default_rng(seed).normal(0.0, sd, (K, plant.n_sensors)) if sd else np.zeros((K, plant.n_sensors))
+    y[t >= t0 - 1e-12, sensor] += F
+    return t, y, np.zeros((K, plant.n_inputs))
+
+
+def _first_cusum_alarm(f, J, h):
+    """Index of the first sample at which max(0, g + |f| / J - 1) exceeds h (numpy, independent of the kernel)."""
+    g = _cusum(np.abs(f) / J - 1.0)
+    hit = np.flatnonzero(g > h)
+    return int(hit[0]) if hit.size else None
+
+
+@pytest.mark.parametrize("persistence", [False, True])
+def test_kernel_flags_where_the_cusum_of_the_reconstruction_crosses_h(persistence):
+    """A constant bias of 1.5 J on gamma: the kernel flags at the first sample where the CUSUM of the
+    raw reconstruction exceeds h (or T_d after |f_hat| passes J, when the persistence rule decides
+    too and comes first); the healthy channels stay unflagged; the timeline's first event is the flag."""
+    plant = ff.paper.paper_plant()
+    obs = ff.design_observer(plant, MON, dt=DT)
+    t, y, u = _bias_log(plant, F=1.5 * obs.J)
+    raw = diagnose(obs, y, u)
+    q = len(MON)
+    h = 6.0
+    seq = dataclasses.replace(obs, decision_cusum=(h,) * q, decision_persistence=(persistence,) * q)
+    d = diagnose(seq, y, u)
+    np.testing.assert_array_equal(d.f_hat, raw.f_hat)            # the statistic itself is unchanged
+    k = _first_cusum_alarm(raw.f_hat[:, 0], raw.J[:, 0], h)
+    assert k is not None
+    want = t[k]
+    if persistence:
+        want = min(want, raw.flag_times[0])
+    assert d.flag_times[0] == pytest.approx(want, abs=1e-9)
+    assert np.all(np.isnan(d.flag_times[1:]))
+    if not persistence:
+        assert d.flag_times[0] > raw.flag_times[0]                 # 1.5 J: the persistence rule is faster here
+    ev = [e for e in timeline(timeline_rule(seq), d.t, d.f_hat, d.J, np.isnan(y)) if e.cause == "threshold"]
+    assert ev and ev[0].sensor == MON[0] and ev[0].onset_s == pytest.approx(d.flag_times[0])
+
+
+def test_lanes_and_generic_c_run_the_same_decision_and_smoothing():
+    """The lane kernel (and the generic C, where a compiler is installed) give the scalar kernel's
+    flags, flag times and smoothed statistic for a design with the decision smoothing and the
+    sequential decision on every channel (the persistence rule off on one)."""
+    scn = ff.paper.paper_scenario("S8", dt=1e-3, horizon=6.0)
+    obs = ff.design_observer(scn.plant, scn.monitored, dt=scn.dt, **dict(scn.observer_options or {}))
+    seq = dataclasses.replace(obs, decision_eps=(0.9, 0.0, 0.8), decision_cusum=(30.0, 20.0, 25.0),
+                              decision_persistence=(True, False, True))
+    engines = ["scalar", "simd"] + (["c"] if shutil.which("cc") or shutil.which("gcc") else [])
+    for observers in ([seq, obs], [seq, seq]):         # per-lane parameters, and shared ones (literals)
+        out = {e: simulate_batch([scn, scn], observers=observers, engine=e, log_every=1) for e in engines}
+        ref = out["scalar"]
+        assert np.isfinite(ref[0].flag_times).all()
+        for e in engines[1:]:
+            for a, b in zip(ref, out[e]):
+                np.testing.assert_array_equal(a.flag_times, b.flag_times)
+                np.testing.assert_allclose(b.f_hat, a.f_hat, rtol=0, atol=1e-12 * max(1.0, np.abs(a.f_hat).max()))
+
+
+def test_noisy_log_design_flags_a_2J_fault_within_2_T_d_and_stays_quiet_on_noise():
+    """At 100 Hz with sensors of sd 0.001 (f_hat's noise alone passes J: the persistence rule on the raw
+    reconstruction would flag noise), the log design chooses the sequential decision: a 2 J bias is
+    flagged within 2 T_d, and a 200 s noise-only log of another seed raises no event."""
+    plant = ff.paper.paper_plant()
+    t, y, u = _bias_log(plant, F=0.0, T=200.0, sd=0.001, seed=11)
+    obs, rep = design_for_log(plant, MON, dt=DT, y=y, u=u)
+    assert obs.decision_cusum is not None and all(h >= obs.T_d / DT for h in obs.decision_cusum if h > 0)
+    assert any(h > 0 for h in obs.decision_cusum)
+    assert rep["delay_2J_s"][0] <= 2 * obs.T_d + 1e-9
+    d = diagnose(obs, y, u)
+    assert not any(e.cause == "threshold" for e in d.events), [e.to_dict() for e in d.events]
+    assert np.all(np.isnan(d.flag_times))
+    t2, y2, u2 = _bias_log(plant, F=2.0 * obs.J, T=4.0, sd=0.001, seed=12)
+    d2 = diagnose(obs, y2, u2)
+    assert d2.faulty() == [MON[0]]
+    assert 1.0 <= d2.flag_times[0] <= 1.0 + 2 * obs.T_d + 1e-9
+
+
+def test_bad_sequential_decision_parameters_are_refused():
+    plant = ff.paper.paper_plant()
+    obs = ff.design_observer(plant, MON, dt=DT)
+    t, y, u = _bias_log(plant, F=0.0, T=0.5)
+    with pytest.raises(ff.errors.ParameterError, match="decision_cusum"):
+        diagnose(dataclasses.replace(obs, decision_cusum=(-1.0,) * len(MON)), y, u)
+    with pytest.raises(ff.errors.ParameterError, match="decision_cusum"):
+        diagnose(dataclasses.replace(obs, decision_cusum=(1.0,)), y, u)
