@@ -47,6 +47,8 @@ class RealtimeFTC:
     J : ndarray (q,)        the threshold ``f_hat`` was tested against at the last step (J_i(t),
                             or a parity relation's h_i)
     rho : ndarray (q,)      adaptive gains
+    f_obs : ndarray (q,)    the observer's own fault estimates (before a relation or the decision
+                            smoothing), which a sequential decision accumulates (theory §4.13)
     """
 
     def __init__(self, observer: ObserverDesign, controller: ControllerDesign | None = None, *,
@@ -91,6 +93,7 @@ class RealtimeFTC:
         self._X[:] = initial_state(lay, observer.rho0)
         self.u = self._W[lay.W_slices["u"]]
         self.f_hat = self._W[lay.W_slices["fd"]]
+        self.f_obs = self._W[lay.W_slices["f_hat"]]
         self.J = self._W[lay.W_slices["Jt"]]
         self.flags = lay.view(self._X, "dstate", "flag")
         self.rho = self._X[lay.X_slices["rho"]]

@@ -44,7 +44,7 @@ def test_quantised_channel_adds_its_lsb():
 
 def test_log_design_gain_and_the_smoothing_is_the_two_stage_filter_of_f_hat():
     """Without a loop rate the gain is the input-robust one (§4.9 with the input directions); at
-    the loop's own rate the options' gain; a smoothed channel is decided on the two low-pass stages
+    the loop's own rate the options' gain; with noise the kernel decides on the two low-pass stages
     of the unsmoothed f_hat, to rounding."""
     plant = ff.paper.paper_plant()
     K = 1500
@@ -57,9 +57,8 @@ def test_log_design_gain_and_the_smoothing_is_the_two_stage_filter_of_f_hat():
     obs, rep = design_for_log(plant, MON, dt=DT, y=y, u=u)
     assert obs.report.quantities["gain_synthesis"]["input_weight"] > 0
     assert rep["noise_source"] == "estimated from the log" and np.all(rep["noise_sd"] > 0)
-    pers = np.asarray(rep["persistence"])                  # where the persistence rule decides, its noise is within J
-    assert np.all(rep["decision_noise"][pers & (rep["cusum_h"] > 0)] <= obs.J)
-    obs = dataclasses.replace(obs, decision_eps=(0.8, 0.0, 0.6))     # the smoothing, whatever the design chose
+    assert obs.decision_eps is not None and any(e > 0 for e in obs.decision_eps)
+    assert np.all(rep["decision_noise"][np.asarray(obs.decision_eps) > 0] <= obs.J)
     raw = diagnose(dataclasses.replace(obs, decision_eps=None), y, u)
     sm = diagnose(obs, y, u)
     for i, e in enumerate(obs.decision_eps):

@@ -36,31 +36,32 @@ def _first_cusum_alarm(f, J, h):
     return int(hit[0]) if hit.size else None
 
 
-@pytest.mark.parametrize("persistence", [False, True])
-def test_kernel_flags_where_the_cusum_of_the_reconstruction_crosses_h(persistence):
+@pytest.mark.parametrize("eps", [0.0, 0.8])
+def test_kernel_flags_at_the_cusum_of_the_raw_reconstruction_or_the_persistence_rule(eps):
     """A constant bias of 1.5 J on gamma: the kernel flags at the first sample where the CUSUM of the
-    raw reconstruction exceeds h (or T_d after |f_hat| passes J, when the persistence rule decides
-    too and comes first); the healthy channels stay unflagged; the timeline's first event is the flag."""
+    observer's raw reconstruction exceeds h, or where the persistence rule on the (smoothed) statistic
+    fires, whichever comes first; the healthy channels stay unflagged; the statistic and the record's
+    f_obs are the design's without the CUSUM; the timeline's first event is the flag."""
     plant = ff.paper.paper_plant()
     obs = ff.design_observer(plant, MON, dt=DT)
-    t, y, u = _bias_log(plant, F=1.5 * obs.J)
-    raw = diagnose(obs, y, u)
     q = len(MON)
-    h = 6.0
-    seq = dataclasses.replace(obs, decision_cusum=(h,) * q, decision_persistence=(persistence,) * q)
-    d = diagnose(seq, y, u)
-    np.testing.assert_array_equal(d.f_hat, raw.f_hat)            # the statistic itself is unchanged
-    k = _first_cusum_alarm(raw.f_hat[:, 0], raw.J[:, 0], h)
-    assert k is not None
-    want = t[k]
-    if persistence:
-        want = min(want, raw.flag_times[0])
-    assert d.flag_times[0] == pytest.approx(want, abs=1e-9)
-    assert np.all(np.isnan(d.flag_times[1:]))
-    if not persistence:
-        assert d.flag_times[0] > raw.flag_times[0]                 # 1.5 J: the persistence rule is faster here
-    ev = [e for e in timeline(timeline_rule(seq), d.t, d.f_hat, d.J, np.isnan(y)) if e.cause == "threshold"]
-    assert ev and ev[0].sensor == MON[0] and ev[0].onset_s == pytest.approx(d.flag_times[0])
+    sm = dataclasses.replace(obs, decision_eps=(eps,) * q if eps else None)
+    t, y, u = _bias_log(plant, F=1.5 * obs.J)
+    base = diagnose(sm, y, u)                                      # the persistence rule alone
+    for h in (1.0, 6.0, 40.0):                                     # CUSUM first, ..., persistence first
+        seq = dataclasses.replace(sm, decision_cusum=(h,) * q)
+        d = diagnose(seq, y, u)
+        np.testing.assert_array_equal(d.f_hat, base.f_hat)
+        np.testing.assert_array_equal(d.f_obs, base.f_obs)
+        k = _first_cusum_alarm(base.f_obs[:, 0], base.J[:, 0], h)
+        want = min(t[k] if k is not None else np.inf, base.flag_times[0])
+        assert d.flag_times[0] == pytest.approx(want, abs=1e-9)
+        assert np.all(np.isnan(d.flag_times[1:]))
+        ev = [e for e in d.events if e.cause == "threshold"]
+        assert ev and ev[0].sensor == MON[0] and ev[0].onset_s == pytest.approx(d.flag_times[0])
+    if eps:
+        np.testing.assert_array_equal(base.f_obs, diagnose(obs, y, u).f_hat)   # f_obs: before the smoothing
+    assert diagnose(dataclasses.replace(sm, decision_cusum=(1.0,) * q), y, u).flag_times[0] < base.flag_times[0]
 
 
 def test_lanes_and_generic_c_run_the_same_decision_and_smoothing():
@@ -69,8 +70,7 @@ def test_lanes_and_generic_c_run_the_same_decision_and_smoothing():
     sequential decision on every channel (the persistence rule off on one)."""
     scn = ff.paper.paper_scenario("S8", dt=1e-3, horizon=6.0)
     obs = ff.design_observer(scn.plant, scn.monitored, dt=scn.dt, **dict(scn.observer_options or {}))
-    seq = dataclasses.replace(obs, decision_eps=(0.9, 0.0, 0.8), decision_cusum=(30.0, 20.0, 25.0),
-                              decision_persistence=(True, False, True))
+    seq = dataclasses.replace(obs, decision_eps=(0.9, 0.0, 0.8), decision_cusum=(30.0, 20.0, 0.0))
     engines = ["scalar", "simd"] + (["c"] if shutil.which("cc") or shutil.which("gcc") else [])
     for observers in ([seq, obs], [seq, seq]):         # per-lane parameters, and shared ones (literals)
         out = {e: simulate_batch([scn, scn], observers=observers, engine=e, log_every=1) for e in engines}
@@ -79,26 +79,34 @@ def test_lanes_and_generic_c_run_the_same_decision_and_smoothing():
         for e in engines[1:]:
             for a, b in zip(ref, out[e]):
                 np.testing.assert_array_equal(a.flag_times, b.flag_times)
-                np.testing.assert_allclose(b.f_hat, a.f_hat, rtol=0, atol=1e-12 * max(1.0, np.abs(a.f_hat).max()))
+                for name in ("f_hat", "f_obs"):
+                    ra, rb = getattr(a, name), getattr(b, name)
+                    np.testing.assert_allclose(rb, ra, rtol=0, atol=1e-12 * max(1.0, np.abs(ra).max()))
 
 
-def test_noisy_log_design_flags_a_2J_fault_within_2_T_d_and_stays_quiet_on_noise():
-    """At 100 Hz with sensors of sd 0.001 (f_hat's noise alone passes J: the persistence rule on the raw
-    reconstruction would flag noise), the log design chooses the sequential decision: a 2 J bias is
-    flagged within 2 T_d, and a 200 s noise-only log of another seed raises no event."""
+def test_noisy_log_design_adds_the_cusum_and_stays_quiet_on_noise():
+    """At 100 Hz with sensors of sd 0.001 (f_hat's noise alone passes J), the log design keeps the
+    smoothed persistence rule and adds the sequential decision on the raw reconstruction, with h at
+    least 2 T_d / dt (a reconstruction at 2 J accumulates h in 2 T_d): a 3 J bias is flagged within
+    2 T_d, sooner than by the smoothed persistence rule alone, and a 200 s noise-only log of another
+    seed raises no event."""
     plant = ff.paper.paper_plant()
     t, y, u = _bias_log(plant, F=0.0, T=200.0, sd=0.001, seed=11)
     obs, rep = design_for_log(plant, MON, dt=DT, y=y, u=u)
-    assert obs.decision_cusum is not None and all(h >= obs.T_d / DT for h in obs.decision_cusum if h > 0)
-    assert any(h > 0 for h in obs.decision_cusum)
-    assert rep["delay_2J_s"][0] <= 2 * obs.T_d + 1e-9
+    assert obs.decision_cusum is not None and any(h > 0 for h in obs.decision_cusum)
+    assert all(h == 0 or h >= 2 * obs.T_d / DT - 1e-9 for h in obs.decision_cusum)
+    np.testing.assert_array_equal(rep["cusum_h"], obs.decision_cusum)
+    smoothed = np.asarray(obs.decision_eps) > 0
+    assert np.all((np.asarray(obs.decision_cusum) > 0) == smoothed)    # both where the raw noise passes J / 2
     d = diagnose(obs, y, u)
     assert not any(e.cause == "threshold" for e in d.events), [e.to_dict() for e in d.events]
     assert np.all(np.isnan(d.flag_times))
-    t2, y2, u2 = _bias_log(plant, F=2.0 * obs.J, T=4.0, sd=0.001, seed=12)
+    t2, y2, u2 = _bias_log(plant, F=3.0 * obs.J, T=4.0, sd=0.001, seed=12)
     d2 = diagnose(obs, y2, u2)
     assert d2.faulty() == [MON[0]]
     assert 1.0 <= d2.flag_times[0] <= 1.0 + 2 * obs.T_d + 1e-9
+    late = diagnose(dataclasses.replace(obs, decision_cusum=None), y2, u2).flag_times[0]
+    assert late > d2.flag_times[0]                                   # the smoothing alone is later
 
 
 def test_bad_sequential_decision_parameters_are_refused():

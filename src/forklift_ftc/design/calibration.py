@@ -367,6 +367,11 @@ def with_calibration(observer, calibration: ThresholdCalibration | None):
         if calibration.shape != shape:
             raise ParameterError(f"the calibration scales the {calibration.shape} threshold, the observer has the {shape} one "
                                  "(calibrate with the design that will decide)")
+        cus = getattr(observer, "decision_cusum", None)
+        if cus is not None and any(h > 0 for h in cus):
+            raise ParameterError("the calibration's score is the persistence rule's (theory §4.14); the observer decides "
+                                 "by the sequential decision of §4.13 (decision_cusum) on some channel: calibrate the "
+                                 "observer without it")
         names = tuple(observer.monitored_names)
         if calibration.sensors and tuple(calibration.sensors) != names:
             raise ParameterError(f"the calibration is for sensors {list(calibration.sensors)}, the observer monitors "

@@ -67,13 +67,10 @@ class ObserverDesign:
         :func:`forklift_ftc.sim.diagnose.design_for_log`, for the ``dt`` of the design.
     decision_cusum : tuple of q floats or None
         The sequential decision of theory §4.13 (a log's noise): a channel with a value ``h > 0``
-        is also flagged once ``g = max(0, g + |stat| / J - 1)`` per sample exceeds ``h`` [units of
-        J x samples] (0: the persistence rule alone); None: none.  Set by
+        is also flagged (beside the persistence rule on its statistic) once the CUSUM of the
+        observer's own reconstruction, ``g = max(0, g + |f_hat| / J - 1)`` per sample, exceeds
+        ``h`` [units of J x samples] (0: the persistence rule alone); None: none.  Set by
         :func:`forklift_ftc.sim.diagnose.design_for_log`, for the ``dt`` of the design.
-    decision_persistence : tuple of q bools or None
-        Per channel, whether the persistence rule (``|stat| > J`` for ``T_d``) decides beside the
-        sequential decision (False: the CUSUM alone, where the statistic's noise would raise the
-        persistence rule's false flags); None: everywhere.
     calibration : ThresholdCalibration or None
         A threshold calibrated on healthy data (theory §4.14,
         :func:`forklift_ftc.design.calibration.with_calibration`): every threshold the decision
@@ -107,7 +104,6 @@ class ObserverDesign:
     parity: object = None
     decision_eps: tuple | None = None
     decision_cusum: tuple | None = None
-    decision_persistence: tuple | None = None
     calibration: object = None
 
     @property

@@ -554,7 +554,7 @@ class Monitor:
         miss = self._missing
         for i, v in enumerate(y.tolist()):
             miss[i] = v != v
-        changed = self._tracker.update(t_k, rt.f_hat.tolist(), rt.J.tolist(), miss)
+        changed = self._tracker.update(t_k, rt.f_hat.tolist(), rt.J.tolist(), miss, rt.f_obs.tolist())
         for ev in changed:
             if ev.index == len(self.events):
                 self.events.append(ev.to_dict())

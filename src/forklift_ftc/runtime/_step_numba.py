@@ -57,7 +57,7 @@ def parity(X, P, I, W, observe):
             ok = True
             e = 0.0
             for j in range(p):
-                if not (P[U(po_par + 7 + i * e0 + j)] == 0.0 and P[U(po_par + (7 + p) + i * e0 + j)] == 0.0):
+                if not (P[U(po_par + 6 + i * e0 + j)] == 0.0 and P[U(po_par + (6 + p) + i * e0 + j)] == 0.0):
                     yj = W[U(wo_y + j)]
                     if known:
                         for jj in range(d):
@@ -65,10 +65,10 @@ def parity(X, P, I, W, observe):
                     yp = X[U(xo_par + e3 + j)]
                     if math.isnan(yj) or math.isnan(yp):
                         ok = False
-                    e = e + P[U(po_par + 7 + i * e0 + j)] * yj
-                    e = e + P[U(po_par + (7 + p) + i * e0 + j)] * yp
+                    e = e + P[U(po_par + 6 + i * e0 + j)] * yj
+                    e = e + P[U(po_par + (6 + p) + i * e0 + j)] * yp
             for j in range(m):
-                e = e + P[U(po_par + (7 + 2 * p) + i * e0 + j)] * W[U(wo_u + j)]
+                e = e + P[U(po_par + (6 + 2 * p) + i * e0 + j)] * W[U(wo_u + j)]
             if ok:
                 eps = P[U(po_par + 3 + i * e0)]
                 g = P[U(po_par + 2 + i * e0)] * X[U(xo_par + e4 + i)] + P[U(po_par + 1 + i * e0)] * e
@@ -184,7 +184,7 @@ def process(t, dt, X, P, I, W):
             W[U(wo_f_hat + i)] = fi
     # --- exact parity relations (theory 4.12) and the decision smoothing (4.13)
     parity(X, P, I, W, observe)
-    # --- detection and isolation, latched (theory 4.6), against J_i(t) (4.8) or h_i (4.12); a channel with a sequential decision (4.13) also flags once its CUSUM cg = max(0, cg + |fd| / J - 1) exceeds cus, and by the CUSUM alone where conly is set
+    # --- detection and isolation, latched (theory 4.6), against J_i(t) (4.8) or h_i (4.12); a channel with a sequential decision (4.13) also flags once the CUSUM of the observer's own f_hat, cg = max(0, cg + |f_hat| / J - 1), exceeds cus
     T_d_ = P[U(po_op + OP_TD)]
     for i in range(q):
         dyn = 0.0
@@ -210,12 +210,10 @@ def process(t, dt, X, P, I, W):
                 if P[U(po_par + 5 + i * e4)] > 0.0:
                     cgi = 0.0
                     if warmed:
-                        cgi = X[U(xo_par + e8 + i)] + abs(W[U(wo_fd + i)]) / J - 1.0
+                        cgi = X[U(xo_par + e8 + i)] + abs(W[U(wo_f_hat + i)]) / J - 1.0
                         cgi = cgi if cgi > 0.0 else 0.0
                     X[U(xo_par + e8 + i)] = cgi
                     fire = cgi > P[U(po_par + 5 + i * e4)]
-                    if P[U(po_par + 6 + i * e4)] > 0.5:
-                        above = False
                 if above:
                     if X[U(xo_dstate + e9 + i)] < 0.0:
                         X[U(xo_dstate + e9 + i)] = t
@@ -514,4 +512,4 @@ def advance_plant(dt, X, P, I, W):
     return status
 
 
-SOURCE_HASH = '4db33f9a328413f8'
+SOURCE_HASH = '370b6982b017986b'

@@ -590,11 +590,10 @@ class _Gen:
                 on_i, _, warmed = hpar[i]
                 ok_w = warmed if on_i == "1.0" else self.let(f"({warmed}) | (not ({on_i} > 0.5))", "pwok")
                 exc = self.let(f"{exc} & {ok_w}", "exc")
-            Tdi = Td
             cus = self.val(self.P("par", i * npr + K.PAR_CUS), "pcus")
             if cus != "0.0":                     # the sequential decision (kernel.process, theory §4.13)
                 cg0 = self.old("par", s_cg + i, "pcg")
-                inc = self.let(f"{cg0} + abs({stat[i]}) / {J} - 1.0", "pcg")
+                inc = self.let(f"{cg0} + abs({fh[i]}) / {J} - 1.0", "pcg")
                 cg1 = self.sel(f"{inc} > 0.0", inc, "0.0")
                 if ok_w != "True":
                     cg1 = self.sel(ok_w, cg1, "0.0")
@@ -603,13 +602,10 @@ class _Gen:
                 upd = upd if act == "True" else f"{upd} & {act}"
                 self.sX("par", s_cg + i, self.sel(upd, cg1, cg0))
                 cfire = self.let(f"{act} & ({cg1} > {cus})", "cfire")
-                conly = self.val(self.P("par", i * npr + K.PAR_CONLY), "pconly")
-                if conly != "0.0":                # the CUSUM alone decides (no persistence)
-                    exc = "False" if conly == "1.0" else self.let(f"{exc} & (not ({act} & ({conly} > 0.5)))", "exc")
             cexc = self.let(f"{nl} & (not {inv}) & {exc}", "cexc")
             coth = self.let(f"{nl} & (not {inv}) & (not {exc})", "coth")
             tex1 = self.sel(f"{cexc} & ({tex} < 0.0)", "t", tex)
-            fire = self.let(f"{cinv} | ({cexc} & (t - {tex1} >= {Tdi} - 1e-9 * dt))", "fire")
+            fire = self.let(f"{cinv} | ({cexc} & (t - {tex1} >= {Td} - 1e-9 * dt))", "fire")
             if cus != "0.0":
                 fire = self.let(f"{fire} | ({nl} & (not {inv}) & {cfire})", "fire")
             tex2 = self.sel(coth, "-1.0", tex1)

@@ -9,9 +9,10 @@ sensors were missing, and keeps watching after an event:
 
 * **onset** -- the persistence rule of the kernel: ``|stat_i| > J_i`` without interruption for
   ``T_d`` (cause ``"threshold"``), or, on a channel with a sequential decision (theory §4.13),
-  its CUSUM ``g_i = max(0, g_i + |stat_i| / J_i - 1)`` above ``h_i`` (``g_i`` restarts from 0
-  after every event); or a missing sample of the channel's sensor (cause ``"dropout"``, at
-  once); so the first event of a channel starts when its flag latches;
+  the CUSUM of the observer's own reconstruction ``g_i = max(0, g_i + |f_obs_i| / J_i - 1)``
+  above ``h_i`` (``g_i`` restarts from 0 after every event); or a missing sample of the
+  channel's sensor (cause ``"dropout"``, at once); so the first event of a channel starts when
+  its flag latches;
 * **end** of a dropout -- the first sample at which the sensor's record is back; the channel's
   threshold test then waits ``settle`` (the observer's slowest time constant) while the
   reconstruction re-converges from the held samples;
@@ -66,9 +67,8 @@ class TimelineRule:
                               ``uses`` present, as the kernel's flags do (theory §4.12)
     uses : tuple[tuple[int]]  per channel, the sensors its parity relation reads (empty: none)
     cusum : tuple[float]      per channel, the threshold ``h`` of its sequential decision [J x
-                              samples] (0: none; empty: 0 for every channel)
-    persistence : tuple[bool] per channel, whether the persistence rule decides beside the
-                              sequential decision (empty: everywhere)
+                              samples], on the observer's own reconstruction (0: none; empty: 0 for
+                              every channel)
     """
 
     sensors: tuple
@@ -81,7 +81,6 @@ class TimelineRule:
     warm: tuple = ()
     uses: tuple = ()
     cusum: tuple = ()
-    persistence: tuple = ()
 
     def __post_init__(self):
         q = len(self.sensors)
@@ -103,19 +102,14 @@ class TimelineRule:
                                            for h in self.cusum):
             raise ParameterError(f"timeline cusum must be {q} finite thresholds >= 0 (one per sensor), got "
                                  f"{self.cusum!r}")
-        if not self.persistence:
-            object.__setattr__(self, "persistence", (True,) * q)
-        if len(self.persistence) != q:
-            raise DimensionError(f"timeline persistence needs one entry per sensor ({q}), got {self.persistence!r}")
-        object.__setattr__(self, "persistence", tuple(bool(v) or h == 0 for v, h in zip(self.persistence,
-                                                                                          self.cusum)))
+
         if len(self.warm) != q or len(self.uses) != q:
             raise DimensionError(f"warm and uses need one entry per sensor ({q}), got {len(self.warm)} and "
                                  f"{len(self.uses)}")
 
     def to_dict(self) -> dict:
         return {"release": self.release, "hold_s": self.hold, "settle_s": self.settle, "T_d_s": self.T_d,
-                "dt_s": self.dt, "cusum": list(self.cusum), "persistence": list(self.persistence)}
+                "dt_s": self.dt, "cusum": list(self.cusum)}
 
 
 @dataclass(eq=False)
@@ -197,11 +191,10 @@ def timeline_rule(observer, *, dt: float | None = None, release: float = RELEASE
             warm[r.channel], uses[r.channel] = int(r.warm), tuple(int(j) for j in used)
     cus = getattr(observer, "decision_cusum", None)
     cus = (0.0,) * q if cus is None else tuple(float(h) for h in cus)
-    pers = getattr(observer, "decision_persistence", None)
-    pers = (True,) * q if pers is None else tuple(bool(v) for v in pers)
+
     return TimelineRule(sensors=tuple(observer.monitored_names), columns=tuple(int(i) for i in observer.monitored),
                         dt=dt, T_d=T_d, release=float(release), hold=hold, settle=settle, warm=tuple(warm),
-                        uses=tuple(uses), cusum=cus, persistence=pers)
+                        uses=tuple(uses), cusum=cus)
 
 
 class EventTracker:
@@ -247,7 +240,7 @@ class EventTracker:
         self._current[i] = None
         return ev
 
-    def update(self, t: float, stat, J, missing) -> list:
+    def update(self, t: float, stat, J, missing, f_obs=None) -> list:
         """Take the sample at time ``t`` [s].
 
         Parameters
@@ -260,6 +253,9 @@ class EventTracker:
             Its threshold per channel (the kernel's logged ``J``).
         missing : sequence of p bools
             Per sensor of the sample (``rule.columns`` index it): its record is missing (NaN).
+        f_obs : sequence of q floats, optional
+            The observer's own reconstruction (the kernel's logged ``f_obs``), which a channel's
+            sequential decision accumulates (``rule.cusum``); None: ``stat``.
 
         Returns
         -------
@@ -297,13 +293,11 @@ class EventTracker:
             s = stat[i]
             if st == _IDLE:
                 fire = False
-                above = abs(s) > J[i]
                 if r.cusum[i] > 0:                 # the sequential decision (theory §4.13), as the kernel's
-                    g = self._g[i] + abs(s) / J[i] - 1.0
+                    g = self._g[i] + abs(s if f_obs is None else f_obs[i]) / J[i] - 1.0
                     self._g[i] = g = g if g > 0.0 else 0.0
                     fire = g > r.cusum[i]
-                    above = above and r.persistence[i]
-                if above:
+                if abs(s) > J[i]:
                     if since[i] is None:
                         since[i] = t
                     if t - since[i] >= r.T_d - eps:
@@ -326,7 +320,7 @@ class EventTracker:
         return changed
 
 
-def timeline(rule: TimelineRule, t, stat, J, missing) -> list[TimelineEvent]:
+def timeline(rule: TimelineRule, t, stat, J, missing, f_obs=None) -> list[TimelineEvent]:
     """The events of a recorded run: :meth:`EventTracker.update` over its samples in order.
 
     Parameters
@@ -335,6 +329,8 @@ def timeline(rule: TimelineRule, t, stat, J, missing) -> list[TimelineEvent]:
     t : (K,) sample times [s]
     stat, J : (K, q) the statistic the flags test and its threshold (a Diagnosis' ``f_hat``, ``J``)
     missing : (K, p) bool, per sample and sensor: missing (NaN)
+    f_obs : (K, q), optional, the observer's own reconstruction (a Diagnosis' ``f_obs``), which the
+        sequential decisions of ``rule.cusum`` accumulate; None: ``stat``
     """
     t = np.asarray(t, dtype=float)
     S = np.asarray(stat, dtype=float)
@@ -346,11 +342,17 @@ def timeline(rule: TimelineRule, t, stat, J, missing) -> list[TimelineEvent]:
             or (q and M.shape[1] <= max(rule.columns)):
         raise DimensionError(f"stat and J must be ({K}, {q}) and missing ({K}, p), got {S.shape}, {Jv.shape} "
                              f"and {M.shape}")
+    R = None
+    if f_obs is not None and any(h > 0 for h in rule.cusum):
+        R = np.asarray(f_obs, dtype=float)
+        if R.shape != (K, q):
+            raise DimensionError(f"f_obs must be ({K}, {q}), got {R.shape}")
     tr = EventTracker(rule)
     none = [False] * M.shape[1]
     gaps = set(np.flatnonzero(M.any(axis=1)).tolist())
-    for k, (tk, sk, jk) in enumerate(zip(t.tolist(), S.tolist(), Jv.tolist())):
-        tr.update(tk, sk, jk, M[k].tolist() if k in gaps else none)
+    rows = R.tolist() if R is not None else [None] * K
+    for k, (tk, sk, jk, rk) in enumerate(zip(t.tolist(), S.tolist(), Jv.tolist(), rows)):
+        tr.update(tk, sk, jk, M[k].tolist() if k in gaps else none, rk)
     return tr.events
 
 

@@ -36,7 +36,7 @@ from .schema import (  # noqa: F401  (re-exported: the kernel's names of the lay
     CP_FTC, CP_KAPF, CP_KF, CP_KTH, CP_ON, CP_SIG0, CP_TAU, CP_THKNOWN, CP_TR, CP_USESW, CP_XHAT, DIMS,
     FAULT_COLUMNS, FT_KIND, FT_P1, FT_P2, FT_SENSOR, FT_T0, FT_T1, FaultKind, N_CP, N_OP, OFF_P, OFF_S, OFF_W,
     OFF_X, OP_AF, OP_DELTA, OP_EPSL, OP_ETA, OP_FHMODE, OP_J, OP_JSCALE, OP_LAM, OP_OBS, OP_RHOMAX, OP_RHOMIN,
-    OP_TD, OP_THMODE, PAR_CONLY, PAR_CUS, PAR_EPS, PAR_F0, PAR_GAIN, PAR_LAM, PAR_ON, PAR_WARM, P_AN, P_AP, P_AS, P_BN, P_BP, P_BS,
+    OP_TD, OP_THMODE, PAR_CUS, PAR_EPS, PAR_F0, PAR_GAIN, PAR_LAM, PAR_ON, PAR_WARM, P_AN, P_AP, P_AS, P_BN, P_BP, P_BS,
     P_C, P_CINV, P_CP, P_DT, P_FIELDS, P_FTAB, P_H, P_K, P_K0, P_L, P_N0, P_OP, P_PAR, P_SIG, P_SS, P_SSABK,
     P_SSBI, P_TH, P_THR, P_WF, RECORD, SIGNAL_COLUMNS, SIG_CH, SIG_T0, SIG_T1, SIG_VAL, THETA_COLUMNS, THR_ED,
     THR_GD, THR_HU, THR_HX, THR_KX, THR_POLES, WTHR_S, WTHR_SIZE, WTHR_U, WTHR_X, W_CLEAN, W_DX, W_DXH, W_ET,
@@ -71,8 +71,9 @@ def _put(rec, row, c, V, v0, size):
 
 @njit(cache=True, fastmath=FASTMATH)
 def record(rec, row, t, X, I, W):
-    """Write one log row ``[t, x, y, f, f_hat, flags, rho, u, r, xs, sigma, nu, J]`` (``f_hat``: the
-    reconstruction the decision tests, W[fd]; ``J``: its threshold)."""
+    """Write one log row ``[t, x, y, f, f_hat, flags, rho, u, r, xs, sigma, nu, J, f_obs]`` (schema.RECORD;
+    ``f_hat``: the reconstruction the decision tests, W[fd]; ``J``: its threshold; ``f_obs``: the
+    observer's own reconstruction, W[f_hat])."""
     n, m, p, q = I[0], I[1], I[2], I[3]
     rec[U(row), 0] = t
     c = _put(rec, row, 1, X, I[U(OFF_X + X_X)], n)
@@ -86,7 +87,8 @@ def record(rec, row, t, X, I, W):
     c = _put(rec, row, c, X, I[U(OFF_X + X_XS)], n)
     c = _put(rec, row, c, W, I[U(OFF_W + W_SG)], m)
     c = _put(rec, row, c, W, I[U(OFF_W + W_NU)], q)
-    _put(rec, row, c, W, I[U(OFF_W + W_JT)], q)
+    c = _put(rec, row, c, W, I[U(OFF_W + W_JT)], q)
+    _put(rec, row, c, W, I[U(OFF_W + W_FH)], q)
 
 
 @njit(cache=True, fastmath=FASTMATH)

@@ -188,10 +188,9 @@ def threshold_block(observer, q: int, dt: float) -> np.ndarray:
 
 def parity_block(observer, q: int, p: int, m: int, dt: float, *, input_map=None) -> np.ndarray:
     """The kernel's "par" block (see :func:`.schema.par_size`): the observer's exact parity
-    relations (theory §4.12, ``observer.parity``), one row ``[on, gain, lam, eps, warm, cus, conly, F0, F1, G, h]``
+    relations (theory §4.12, ``observer.parity``), one row ``[on, gain, lam, eps, warm, cus, F0, F1, G, h]``
     per monitored channel (all zero for a channel without one, or an observer without relations, but
-    ``eps`` = the observer's ``decision_eps``, ``cus`` its ``decision_cusum`` and ``conly`` 1 where its
-    ``decision_persistence`` is False, theory §4.13);
+    ``eps`` = the observer's ``decision_eps`` and ``cus`` its ``decision_cusum``, theory §4.13);
     ``G @ input_map`` where the kernel's ``m`` inputs map to the plant's by ``input_map``
     (m_plant, m).
 
@@ -219,12 +218,6 @@ def parity_block(observer, q: int, p: int, m: int, dt: float, *, input_map=None)
             raise ParameterError(f"the observer's decision_cusum must be {q} finite values >= 0 (one per monitored "
                                  f"channel), got {observer.decision_cusum!r}")
         out[:, S.PAR_CUS] = cus
-        pers = getattr(observer, "decision_persistence", None)
-        if pers is not None:
-            if len(pers) != q:
-                raise ParameterError(f"the observer's decision_persistence must have {q} entries (one per monitored "
-                                     f"channel), got {pers!r}")
-            out[:, S.PAR_CONLY] = [0.0 if bool(v) or h == 0 else 1.0 for v, h in zip(pers, cus)]
     par = getattr(observer, "parity", None)
     if par is None:
         return out.ravel()

@@ -489,7 +489,7 @@ class GenericCPrinter(CPrinter):
         fns = []
         for fn in self.prog.functions.values():
             fns += self.generic_function(fn) + [""]
-        rec = ["/* one log row [t, x, y, f, f_hat, flags, rho, u, r, xs, sigma, nu, J] (schema.RECORD) */",
+        rec = ["/* one log row [t, x, y, f, f_hat, flags, rho, u, r, xs, sigma, nu, J, f_obs] (schema.RECORD) */",
                "static void record(double *restrict rec, int64_t width, int64_t row, double t, const double *restrict X,",
                "                   const int64_t *restrict I, const double *restrict W) {",
                "    const int64_t " + ", ".join(f"{d} = I[{k}]" for k, d in enumerate(S.DIMS)) + ";",

@@ -102,22 +102,20 @@ def thr_slices(q: int) -> dict:
 
 
 # ---- P block "par": the exact parity relations (theory §4.12) ----------------------------------
-#: per monitored channel ``[on, gain, lam, eps, warm, cus, conly, F0 (p), F1 (p), G (m), h]`` (``par_size``;
+#: per monitored channel ``[on, gain, lam, eps, warm, cus, F0 (p), F1 (p), G (m), h]`` (``par_size``;
 #: ``warm``: the warm-up in samples; ``cus``: the threshold of the channel's sequential decision of theory
-#: §4.13, in units of J x samples, 0: none; ``conly``: 1 where that decision alone decides, 0 where the
-#: persistence rule decides too); X block "par" the states
+#: §4.13 on the observer's own ``f_hat``, in units of J x samples, 0: none); X block "par" the states
 #: ``[g, v1, v2, age, cg (q each), y_prev (p)]`` (``age``: samples since the recursion (re)started;
 #: ``cg``: the sequential decision's statistic; ``y_prev``: the last reading less ``H theta``, NaN at
 #: the start); W block "fd" the decision statistic of each channel (the relation's ``f_hat`` where
 #: the channel has one, else the observer's), which the record logs as ``f_hat``
-PAR_ON, PAR_GAIN, PAR_LAM, PAR_EPS, PAR_WARM, PAR_CUS, PAR_CONLY, PAR_F0 = range(8)
+PAR_ON, PAR_GAIN, PAR_LAM, PAR_EPS, PAR_WARM, PAR_CUS, PAR_F0 = range(7)
 
 
 @njit(cache=True)
 def par_size(p, m):
-    """Entries of one channel's parity relation in block "par": ``[on, gain, lam, eps, warm, cus, conly, F0, F1, G,
-    h]``."""
-    return 8 + 2 * p + m
+    """Entries of one channel's parity relation in block "par": ``[on, gain, lam, eps, warm, cus, F0, F1, G, h]``."""
+    return 7 + 2 * p + m
 
 
 def par_row_slices(p: int, m: int) -> dict:
@@ -211,10 +209,12 @@ def block_slices(fields, sizes: dict) -> tuple:
 # ---- the record ---------------------------------------------------------------------------------
 #: the columns of a record row after ``t`` (one column), in order: (column name, block X or W,
 #: field, its size as a dimension name); ``f_hat`` logs W[fd] (the reconstruction the decision
-#: tests), ``flags`` the flags of X[dstate], ``J`` W[Jt]
+#: tests), ``flags`` the flags of X[dstate], ``J`` W[Jt], ``f_obs`` W[f_hat] (the observer's own
+#: reconstruction, which the sequential decision of theory §4.13 accumulates)
 RECORD = (("x", "X", "x", "n"), ("y", "W", "y", "p"), ("f", "W", "f", "p"), ("f_hat", "W", "fd", "q"),
           ("flags", "X", "dstate", "q"), ("rho", "X", "rho", "q"), ("u", "W", "u", "m"), ("r", "W", "r", "m"),
-          ("xs", "X", "xs", "n"), ("sigma", "W", "sigma", "m"), ("nu", "W", "nu", "q"), ("J", "W", "Jt", "q"))
+          ("xs", "X", "xs", "n"), ("sigma", "W", "sigma", "m"), ("nu", "W", "nu", "q"), ("J", "W", "Jt", "q"),
+          ("f_obs", "W", "f_hat", "q"))
 
 
 def record_columns(n: int, m: int, p: int, q: int) -> dict:

@@ -134,7 +134,6 @@ def program(reference: str = "table"):
     par_eps = P("par_eps", (q,), "par", S.PAR_EPS, (npr,))
     par_warm = P("par_warm", (q,), "par", S.PAR_WARM, (npr,))
     par_cus = P("par_cus", (q,), "par", S.PAR_CUS, (npr,))
-    par_conly = P("par_conly", (q,), "par", S.PAR_CONLY, (npr,))
     par_F0 = P("par_F0", (q, p), "par", S.PAR_F0, (npr, 1))
     par_F1 = P("par_F1", (q, p), "par", S.PAR_F0 + p, (npr, 1))
     par_G = P("par_G", (q, m), "par", S.PAR_F0 + 2 * p, (npr, 1))
@@ -328,8 +327,8 @@ def program(reference: str = "table"):
         b.call("parity", observe)
 
         b.comment("detection and isolation, latched (theory 4.6), against J_i(t) (4.8) or h_i (4.12); a channel "
-                  "with a sequential decision (4.13) also flags once its CUSUM cg = max(0, cg + |fd| / J - 1) "
-                  "exceeds cus, and by the CUSUM alone where conly is set")
+                  "with a sequential decision (4.13) also flags once the CUSUM of the observer's own f_hat, "
+                  "cg = max(0, cg + |f_hat| / J - 1), exceeds cus")
         dyn, J, T_d_, cgi = b.local("dyn"), b.local("J"), b.local("T_d_"), b.local("cgi")
         above, warmed, fire = b.local("above", "bool"), b.local("warmed", "bool"), b.local("fire", "bool")
         b.set(T_d_, T_d)
@@ -357,12 +356,10 @@ def program(reference: str = "table"):
                     with b.when(par_cus[i] > 0.0):
                         b.set(cgi, 0.0)
                         with b.when(warmed):
-                            b.set(cgi, pcg[i] + fabs(fd[i]) / J - 1.0)
+                            b.set(cgi, pcg[i] + fabs(fh[i]) / J - 1.0)
                             b.set(cgi, select(cgi > 0.0, cgi, 0.0))
                         b.set(pcg[i], cgi)
                         b.set(fire, cgi > par_cus[i])
-                        with b.when(par_conly[i] > 0.5):
-                            b.set(above, False)
                     with b.when(above):
                         with b.when(onset[i] < 0.0):
                             b.set(onset[i], t)

@@ -33,6 +33,8 @@ class Diagnosis:
     J : (K, q) detection threshold J_i(t) per sample (theory §4.8)
     missing : (K, p) bool, the sensors' samples that were missing (NaN) in the log
     rule : TimelineRule, the event timeline's rules (theory §4.6.1)
+    f_obs : (K, q) the observer's own reconstruction (before a channel's relation or smoothing), which
+                   a sequential decision accumulates (theory §4.13)
     events : list[TimelineEvent]  every event of every monitored sensor, by onset
         (:func:`forklift_ftc.runtime.events.timeline` over the samples, computed when first read):
         the flags latch at their first event, the timeline goes on (exact with ``log_every = 1``;
@@ -48,6 +50,7 @@ class Diagnosis:
     J: np.ndarray | None = None
     missing: np.ndarray | None = None
     rule: object = None
+    f_obs: np.ndarray | None = None
 
     def faulty(self) -> list[str]:
         """Names of the sensors whose flag latched."""
@@ -60,7 +63,7 @@ class Diagnosis:
 
         if self.rule is None or self.J is None or self.missing is None:
             raise ParameterError("this Diagnosis has no timeline rule (build it with forklift_ftc.diagnose)")
-        return timeline(self.rule, self.t, self.f_hat, self.J, self.missing)
+        return timeline(self.rule, self.t, self.f_hat, self.J, self.missing, self.f_obs)
 
     def to_dataframe(self):
         """A pandas DataFrame indexed by t with ``fhat_<sensor>``, ``flag_<sensor>`` (latched),
@@ -182,7 +185,8 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
     kept = np.flatnonzero((k0 + np.arange(Y.shape[0])) % log_every == 0)[:rows]
     return Diagnosis(t=rec[:, 0], f_hat=rec[:, cols["f_hat"]], flags=rec[:, cols["flags"]], rho=rec[:, cols["rho"]],
                      flag_times=ft, sensors=observer.monitored_names, J=rec[:, cols["J"]],
-                     missing=np.isnan(Y[kept]), rule=timeline_rule(observer, dt=dt * log_every))
+                     missing=np.isnan(Y[kept]), rule=timeline_rule(observer, dt=dt * log_every),
+                     f_obs=rec[:, cols["f_obs"]])
 
 
 # ----------------------------------------------------------------------------------------------
@@ -197,8 +201,9 @@ SMOOTH_GATE = 0.5
 NOISE_WINDOW_S, NOISE_QUANTILE = 1.0, 0.2
 #: the sequential decision of a noisy channel (theory §4.13): its threshold is CUSUM_MARGIN times the
 #: largest value its statistic reaches on the noise-only replay (of at least CUSUM_REPLAY samples), at
-#: least T_d / dt (a reconstruction at 2 J then flags after T_d, as the persistence rule does)
-CUSUM_MARGIN, CUSUM_REPLAY = 2.0, 20000
+#: least CUSUM_MIN_TD T_d / dt (a reconstruction at 2 J then flags after 2 T_d at the latest: the
+#: replay has the log's noise but not its model error, which adds a slow bias to the healthy f_hat)
+CUSUM_MARGIN, CUSUM_REPLAY, CUSUM_MIN_TD = 2.0, 20000, 2.0
 #: the weights of the input directions tried for a log's robust gain without a model-error ball
 #: (theory §4.13): the unit state rows beside them keep the gain regular (the input directions
 #: alone drive the eigenvalues to the disk's edge, too fast for the sample times of logs)
@@ -272,8 +277,11 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
       exact relation are then decided on ``f_hat`` through two low-pass stages, of the widest
       bandwidth (at most ``SMOOTH_CAP / dt``) at which ``n_sigma`` standard deviations of the
       smoothed noise response stay within ``J`` (measured on a seeded noise-only replay of the
-      designed observer).  Not where ``uncertainty`` gives ``noise_sd`` (its threshold of §4.8
-      then carries the noise).
+      designed observer), and also by the sequential decision of §4.13 on the raw ``f_hat``
+      (a CUSUM of ``|f_hat| / J - 1`` over ``h = max(CUSUM_MIN_TD T_d / dt, CUSUM_MARGIN x``
+      its largest value on the replay``)``), which flags an abrupt fault without the smoothing's
+      delay.  Not where ``uncertainty`` gives ``noise_sd`` (its threshold of §4.8 then carries
+      the noise).
 
     Parameters
     ----------
@@ -297,7 +305,8 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
         The design, and the report: ``gain`` (what was chosen and why), ``input_step`` (m,),
         ``noise_sd`` (p,), ``noise_source`` ("given", "estimated from the log", "none"),
         ``smoothing_rad_s`` (q,; 0 = none), ``decision_noise`` (q,; n_sigma std of the smoothed
-        statistic on noise alone), ``warnings``.
+        statistic on noise alone), ``cusum_h`` (q,; the sequential decision's threshold [J x
+        samples], 0 = none), ``warnings``.
     """
     import dataclasses
     import math
@@ -317,7 +326,7 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
         if not np.all(np.isfinite(sd_given)) or np.any(sd_given < 0):
             raise ParameterError(f"noise_sd must be >= 0 and finite per sensor, got {noise_sd!r}")
     rep = {"gain": None, "input_step": None, "noise_sd": None, "noise_source": "none", "smoothing_rad_s": None,
-           "decision_noise": None, "warnings": []}
+           "decision_noise": None, "cusum_h": None, "warnings": []}
     Y = None if y is None else np.asarray(y, dtype=float)
     U = None if u is None else np.asarray(u, dtype=float).reshape(-1, m)
     if U is not None and U.shape[0] >= 2:
@@ -369,7 +378,7 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
     has_rel = [obs.parity is not None and obs.parity.relations[i] is not None for i in range(q)]
     thr_noise = obs.threshold is not None and unc.noise_sd > 0
     if not np.any(sd > 0) or thr_noise or all(has_rel):
-        rep["smoothing_rad_s"] = np.zeros(q)
+        rep["smoothing_rad_s"], rep["cusum_h"] = np.zeros(q), np.zeros(q)
         return obs, rep
     K = max(CUSUM_REPLAY, int(round(20.0 / dt)))
     rng = np.random.default_rng(seed)
@@ -377,56 +386,40 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
     noise_only = dataclasses.replace(obs, parity=None, decision_eps=None, decision_cusum=None)
     f0 = diagnose(noise_only, yn, np.zeros((K, m))).f_hat[K // 5:]
     cap = SMOOTH_CAP / dt
-    grid = np.concatenate(([math.inf], np.logspace(np.log10(cap), np.log10(cap) - 4.0, 81)))
+    grid = np.logspace(np.log10(cap), np.log10(cap) - 4.0, 81)
     J = float(obs.J)
-    h_min = float(obs.T_d) / dt
+    n_td = float(obs.T_d) / dt                                   # T_d in samples
     eps, omega, level, hs = np.zeros(q), np.zeros(q), np.zeros(q), np.zeros(q)
-    pers = np.ones(q, dtype=bool)
-    delay = np.full(q, np.nan)
-    step = np.full(max(64, int(4.0 * h_min) + 64), 2.0)           # a reconstruction stepping to 2 J, in J
     for i in range(q):
         if has_rel[i]:
             continue
         x = np.nan_to_num(f0[:, i])
         level[i] = ns * float(np.std(x))
         if level[i] <= SMOOTH_GATE * J:
-            continue                                      # the raw f_hat is quiet enough: the persistence rule
-        best = None
+            continue                                      # the raw f_hat is quiet enough
+        # the sequential decision on the raw reconstruction (abrupt faults, §4.13)
+        r = np.abs(x) / J - 1.0
+        if np.mean(r) < 0.0:                              # else the CUSUM drifts up on noise alone
+            hs[i] = max(CUSUM_MIN_TD * n_td, CUSUM_MARGIN * _cusum_max(r))
+        else:
+            rep["warnings"].append(f"{obs.monitored_names[i]}: the raw reconstruction's noise exceeds J = {J:g} on "
+                                   f"average: no sequential decision")
+        # the persistence rule on the smoothed reconstruction (slow faults)
         for w in grid:
-            e = 0.0 if math.isinf(w) else math.exp(-w * dt)
-            v, r = x, step
-            if e > 0:
-                v = lfilter([1.0 - e], [1.0, -e], lfilter([1.0 - e], [1.0, -e], x))[x.size // 10:]
-                r = lfilter([1.0 - e], [1.0, -e], lfilter([1.0 - e], [1.0, -e], step))
-            lv = ns * float(np.std(v))
-            ok = lv <= J                                  # the persistence rule's noise criterion (§4.8)
-            k = math.inf
-            if ok:                                        # the persistence rule: T_d after the statistic passes J
-                above = np.flatnonzero(r > 1.0)
-                k = above[0] + h_min if above.size else math.inf
-            mx = _cusum_max(np.abs(v) / J - 1.0)
-            h = max(h_min, CUSUM_MARGIN * mx)
-            if np.mean(np.abs(v)) < J:                    # else the CUSUM drifts up on noise alone
-                g = _cusum(r - 1.0)
-                if np.any(g > h):
-                    k = min(k, int(np.argmax(g > h)))
-            key = (0.0, lv) if k <= 2 * h_min else (1.0, k, not ok, mx)   # the quietest within 2 T_d, else the fastest
-            if math.isfinite(k) and (best is None or key < best[0]):
-                best = (key, e, (0.0 if math.isinf(w) else w), h, lv, ok, k)
-        if best is None:
-            rep["warnings"].append(f"{obs.monitored_names[i]}: the noise response exceeds J = {J:g} even at "
-                                   f"{grid[-1]:.3g} rad/s: false flags are likely; raise [observer] J")
-            continue
-        _, eps[i], omega[i], hs[i], level[i], pers[i], k = best
-        delay[i] = k * dt
-    rep["smoothing_rad_s"], rep["decision_noise"] = omega, level
-    rep["cusum_h"], rep["persistence"], rep["delay_2J_s"] = hs, pers, delay
+            e = math.exp(-w * dt)
+            v = lfilter([1.0 - e], [1.0, -e], lfilter([1.0 - e], [1.0, -e], x))
+            eps[i], omega[i], level[i] = e, w, ns * float(np.std(v[v.size // 10:]))
+            if level[i] <= J:
+                break
+        if level[i] > J:
+            rep["warnings"].append(f"{obs.monitored_names[i]}: {ns:g} sd of the noise response is {level[i]:.3g} > J = "
+                                   f"{J:g} even at {omega[i]:.3g} rad/s: false flags are likely; raise [observer] J")
+    rep["smoothing_rad_s"], rep["decision_noise"], rep["cusum_h"] = omega, level, hs
     changes = {}
     if np.any(eps > 0):
         changes["decision_eps"] = tuple(float(e) for e in eps)
     if np.any(hs > 0):
         changes["decision_cusum"] = tuple(float(h) for h in hs)
-        changes["decision_persistence"] = tuple(bool(v) for v in pers)
     return (dataclasses.replace(obs, **changes) if changes else obs), rep
 
 
@@ -451,13 +444,17 @@ def log_design_json(report: dict | None) -> dict | None:
 
 def log_design_summary(report: dict) -> str:
     """One line on the report of :func:`design_for_log`: the gain, the noise and where it came from,
-    the decision smoothing per channel, the warnings."""
+    the decision smoothing and the sequential decision's threshold per channel, the warnings."""
     sd = report.get("noise_sd")
     sd = "none" if sd is None or not np.any(np.asarray(sd) > 0) else \
         "sd " + ", ".join(f"{v:.3g}" for v in np.asarray(sd, dtype=float))
     sm = report.get("smoothing_rad_s")
     sm = "none" if sm is None or not np.any(np.asarray(sm) > 0) else \
         ", ".join(f"{v:.3g}" for v in np.asarray(sm, dtype=float)) + " rad/s"
-    line = f"design for the log: {report.get('gain')}; noise {sd} ({report.get('noise_source')}); smoothing {sm}"
+    hs = report.get("cusum_h")
+    hs = "none" if hs is None or not np.any(np.asarray(hs) > 0) else \
+        ", ".join(f"{v:.3g}" for v in np.asarray(hs, dtype=float)) + " J samples"
+    line = (f"design for the log: {report.get('gain')}; noise {sd} ({report.get('noise_source')}); smoothing {sm}; "
+            f"sequential decision {hs}")
     warn = report.get("warnings") or []
     return line + ("" if not warn else "; warnings: " + " | ".join(warn))

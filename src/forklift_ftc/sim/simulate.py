@@ -79,6 +79,9 @@ class SimResult:
     final_state : SimState to continue the run
     J : (K, q) detection threshold J_i(t) each flag was tested against (theory §4.8; constant
         ``observer.J`` without an adaptive threshold)
+    f_obs : (K, q) the observer's own reconstruction (before a channel's parity relation or decision
+        smoothing; ``f_hat`` is the statistic the flags test), which a sequential decision accumulates
+        (theory §4.13)
     """
 
     scenario: Scenario
@@ -101,6 +104,7 @@ class SimResult:
     final_state: SimState
     log_every: int
     J: np.ndarray | None = None
+    f_obs: np.ndarray | None = None
 
     @property
     def monitored_names(self) -> tuple[str, ...]:
@@ -352,7 +356,7 @@ def result_from_record(scenario, observer, controller, rec, final: SimState, log
     return SimResult(scenario=scenario, observer=observer, controller=controller, t=g["t"][:, 0], x=g["x"],
                      y=g["y"], f=g["f"], f_hat=g["f_hat"], flags=g["flags"], rho=g["rho"], u=g["u"], r=g["r"],
                      xs=g["xs"], sigma=g["sigma"], nu=g["nu"], flag_times=ft, status=STATUS_NAMES[int(status)],
-                     final_state=final, log_every=log_every, J=g["J"])
+                     final_state=final, log_every=log_every, J=g["J"], f_obs=g["f_obs"])
 
 
 def check_engine(engine) -> str:
