@@ -109,7 +109,7 @@ class TimelineRule:
 
     def to_dict(self) -> dict:
         return {"release": self.release, "hold_s": self.hold, "settle_s": self.settle, "T_d_s": self.T_d,
-                "dt_s": self.dt, "cusum": list(self.cusum)}
+                "dt_s": self.dt}
 
 
 @dataclass(eq=False)
