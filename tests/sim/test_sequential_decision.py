@@ -66,22 +66,23 @@ def test_kernel_flags_at_the_cusum_of_the_raw_reconstruction_or_the_persistence_
 
 def test_lanes_and_generic_c_run_the_same_decision_and_smoothing():
     """The lane kernel (and the generic C, where a compiler is installed) give the scalar kernel's
-    flags, flag times and smoothed statistic for a design with the decision smoothing and the
-    sequential decision on every channel (the persistence rule off on one)."""
+    flags, flag times, smoothed statistic and raw reconstruction for designs with the decision
+    smoothing and the sequential decision; one batch holds both kinds of lane parameter: per lane
+    (gamma's smoothing and CUSUM, delta's smoothing) and shared (p's CUSUM, delta's none: literals)."""
     scn = ff.paper.paper_scenario("S8", dt=1e-3, horizon=6.0)
     obs = ff.design_observer(scn.plant, scn.monitored, dt=scn.dt, **dict(scn.observer_options or {}))
     seq = dataclasses.replace(obs, decision_eps=(0.9, 0.0, 0.8), decision_cusum=(30.0, 20.0, 0.0))
+    other = dataclasses.replace(obs, decision_cusum=(0.0, 20.0, 0.0))
     engines = ["scalar", "simd"] + (["c"] if shutil.which("cc") or shutil.which("gcc") else [])
-    for observers in ([seq, obs], [seq, seq]):         # per-lane parameters, and shared ones (literals)
-        out = {e: simulate_batch([scn, scn], observers=observers, engine=e, log_every=1) for e in engines}
-        ref = out["scalar"]
-        assert np.isfinite(ref[0].flag_times).all()
-        for e in engines[1:]:
-            for a, b in zip(ref, out[e]):
-                np.testing.assert_array_equal(a.flag_times, b.flag_times)
-                for name in ("f_hat", "f_obs"):
-                    ra, rb = getattr(a, name), getattr(b, name)
-                    np.testing.assert_allclose(rb, ra, rtol=0, atol=1e-12 * max(1.0, np.abs(ra).max()))
+    out = {e: simulate_batch([scn, scn], observers=[seq, other], engine=e, log_every=1) for e in engines}
+    ref = out["scalar"]
+    assert np.isfinite(ref[0].flag_times).all()
+    for e in engines[1:]:
+        for a, b in zip(ref, out[e]):
+            np.testing.assert_array_equal(a.flag_times, b.flag_times)
+            for name in ("f_hat", "f_obs"):
+                ra, rb = getattr(a, name), getattr(b, name)
+                np.testing.assert_allclose(rb, ra, rtol=0, atol=1e-12 * max(1.0, np.abs(ra).max()))
 
 
 def test_noisy_log_design_adds_the_cusum_and_stays_quiet_on_noise():
