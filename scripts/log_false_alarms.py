@@ -35,7 +35,7 @@ def main(argv=None) -> int:
         for s in range(a.logs):
             y = y0 + np.random.default_rng(1000 + s).normal(0.0, a.noise, y0.shape)
             obs, rep = design_for_log(scn.plant, scn.monitored, dt=1.0 / rate, observer_options=scn.observer_options,
-                                      y=y, u=u)
+                                      y=y, u=u, theta=scn.theta, discretisation=scn.discretisation)
             kw = dict(theta=scn.theta, t0=float(t[0]), discretisation=scn.discretisation)
             n = sum(e.cause == "threshold" for e in diagnose(obs, y, u, **kw).events)
             events += n

@@ -49,7 +49,7 @@ def main(argv=None) -> int:
             for s in range(a.seeds):
                 y = y0 + np.random.default_rng(100 * s + rate).normal(0.0, a.noise, y0.shape)
                 obs, _ = design_for_log(scn.plant, scn.monitored, dt=1.0 / rate, observer_options=scn.observer_options,
-                                        y=y, u=u)
+                                        y=y, u=u, theta=scn.theta, discretisation=scn.discretisation)
                 d = diagnose(obs, y, u, theta=scn.theta, t0=float(t[0]), discretisation=scn.discretisation)
                 tol = 0.25 if name == "S4" else 2 * obs.T_d + 1.0 / rate
                 got = dict(zip(d.sensors, d.flag_times))

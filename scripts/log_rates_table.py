@@ -41,7 +41,7 @@ def main(argv=None) -> int:
                 if noise:
                     y += np.random.default_rng(a.seed + rate).normal(0.0, noise, y.shape)
                 obs, rep = design_for_log(plant, scn.monitored, dt=1.0 / rate, observer_options=scn.observer_options,
-                                          y=y, u=u)
+                                          y=y, u=u, theta=scn.theta, discretisation=scn.discretisation)
                 d = diagnose(obs, y, u, theta=scn.theta, t0=float(t[0]), discretisation=scn.discretisation)
                 got = {s: (None if not np.isfinite(f) else float(f)) for s, f in zip(d.sensors, d.flag_times)}
                 tol = 0.25 if name == "S4" else 2 * obs.T_d + 1.0 / rate

@@ -496,7 +496,9 @@ def _cmd_diagnose(args) -> int:
     dt = float(t[1] - t[0])
     opts = scn.observer_options if scn is not None else {}
     obs, design_info = design_for_log(plant, mon, dt=dt, observer_options=opts, y=y, u=u,   # for the log (§4.13)
-                                      loop_dt=scn.dt if scn is not None else None)
+                                      loop_dt=scn.dt if scn is not None else None,
+                                      theta=scn.theta if scn is not None else None,
+                                      discretisation=scn.discretisation if scn is not None else "zoh")
     obs, cal = apply_calibration(obs, calibration, descriptors=log_descriptors(
         plant, obs.monitored_names, dt=dt, y=y, u=u, noise_sd=design_info["noise_sd"]))
     res = diagnose(obs, y, u, theta=scn.theta if scn is not None else None, t0=float(t[0]),

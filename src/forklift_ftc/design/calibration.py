@@ -354,6 +354,9 @@ def with_calibration(observer, calibration: ThresholdCalibration | None):
 
     The scale multiplies every threshold the kernel tests (``J_i(t)`` or the fixed ``J``, and the
     exact relations' ``h``, theory §4.12); the observer's own threshold stays the design's bound.
+    The calibrated decision is the persistence rule the score was computed for: a log design's
+    sequential decision (``decision_cusum``, theory §4.13) is off under a calibration (its false
+    alarms are not what the score bounds).
 
     Raises
     ------
@@ -367,15 +370,12 @@ def with_calibration(observer, calibration: ThresholdCalibration | None):
         if calibration.shape != shape:
             raise ParameterError(f"the calibration scales the {calibration.shape} threshold, the observer has the {shape} one "
                                  "(calibrate with the design that will decide)")
-        cus = getattr(observer, "decision_cusum", None)
-        if cus is not None and any(h > 0 for h in cus):
-            raise ParameterError("the calibration's score is the persistence rule's (theory §4.14); the observer decides "
-                                 "by the sequential decision of §4.13 (decision_cusum) on some channel: calibrate the "
-                                 "observer without it")
         names = tuple(observer.monitored_names)
         if calibration.sensors and tuple(calibration.sensors) != names:
             raise ParameterError(f"the calibration is for sensors {list(calibration.sensors)}, the observer monitors "
                                  f"{list(names)}")
+        # the score is the persistence rule's: a log design's sequential decision (§4.13) is not what it bounds
+        return dataclasses.replace(observer, calibration=calibration, decision_cusum=None)
     return dataclasses.replace(observer, calibration=calibration)
 
 

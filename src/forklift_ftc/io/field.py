@@ -289,7 +289,8 @@ def diagnose_log(log, signals, *, scenario=None, plant=None, monitored=None, obs
                                                          order_tolerance=order_tolerance)
     obs, design_info = design_for_log(plant, tuple(monitored), dt=dt, observer_options=observer_options,
                                       y=y, u=u, noise_sd=smap.noise_sd(plant),
-                                      loop_dt=None if scenario is None else scenario.dt)
+                                      loop_dt=None if scenario is None else scenario.dt, theta=theta,
+                                      discretisation=discretisation)
     obs, cal = apply_calibration(obs, calibration, descriptors=log_descriptors(
         plant, obs.monitored_names, dt=dt, y=y, u=u, noise_sd=design_info["noise_sd"]))
     diag = diagnose(obs, y, u, theta=theta, t0=float(tg[0]), discretisation=discretisation, input_hold=input_hold)
@@ -391,6 +392,10 @@ def apply_calibration(observer, calibration, *, descriptors=None) -> tuple:
     except ParameterError as exc:
         raise ConfigError(f"{file or 'the calibration'}: {exc}") from None
     warns = cal.check_range(**descriptors) if descriptors else []
+    cus = getattr(observer, "decision_cusum", None)
+    if cus is not None and any(h > 0 for h in cus):
+        warns = warns + ["the log design's sequential decision (theory §4.13) is off: the calibration's score is the "
+                         "persistence rule's"]
     entry = {"file": file, "source": cal.source, "scale": cal.scale, "shape": cal.shape, "alpha": cal.alpha, "mode": cal.mode,
              "delta": cal.delta, "n": cal.n, "k": cal.k, "unit": cal.unit, "unit_s": cal.unit_s,
              "statement": cal.statement(), "warnings": warns}

@@ -204,6 +204,8 @@ NOISE_WINDOW_S, NOISE_QUANTILE = 1.0, 0.2
 #: least CUSUM_MIN_TD T_d / dt (a reconstruction at 2 J then flags after 2 T_d at the latest: the
 #: replay has the log's noise but not its model error, which adds a slow bias to the healthy f_hat)
 CUSUM_MARGIN, CUSUM_REPLAY, CUSUM_MIN_TD = 2.0, 20000, 2.0
+#: the noise response is measured along a log of at least this many samples (else on a noise-only replay)
+REPLAY_MIN_LOG = 200
 #: the weights of the input directions tried for a log's robust gain without a model-error ball
 #: (theory §4.13): the unit state rows beside them keep the gain regular (the input directions
 #: alone drive the eigenvalues to the disk's edge, too fast for the sample times of logs)
@@ -258,7 +260,8 @@ def estimate_noise(y, dt: float) -> np.ndarray:
 
 
 def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None, u=None, noise_sd=None,
-                   loop_dt: float | None = None, n_sigma: float | None = None, seed: int = 0):
+                   loop_dt: float | None = None, n_sigma: float | None = None, seed: int = 0,
+                   theta: Theta | None = None, discretisation: str = "zoh"):
     """The default observer for a recorded (or live) log at sample time ``dt`` (theory §4.13).
 
     What a log brings that a simulation at the loop's own rate does not, made part of the design:
@@ -276,12 +279,14 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
       where given, else estimated from ``y`` (:func:`estimate_noise`); the channels without an
       exact relation are then decided on ``f_hat`` through two low-pass stages, of the widest
       bandwidth (at most ``SMOOTH_CAP / dt``) at which ``n_sigma`` standard deviations of the
-      smoothed noise response stay within ``J`` (measured on a seeded noise-only replay of the
-      designed observer), and also by the sequential decision of §4.13 on the raw ``f_hat``
+      smoothed noise response stay within ``J``, and also by the sequential decision of §4.13 on the raw ``f_hat``
       (a CUSUM of ``|f_hat| / J - 1`` over ``h = max(CUSUM_MIN_TD T_d / dt, CUSUM_MARGIN x``
       its largest value on the replay``)``), which flags an abrupt fault without the smoothing's
-      delay.  Not where ``uncertainty`` gives ``noise_sd`` (its threshold of §4.8 then carries
-      the noise).
+      delay.  The noise response is measured along the log itself (the designed observer over
+      ``y`` with seeded noise of the sensors' sd added, less it over ``y``, repeated to at least
+      ``CUSUM_REPLAY`` samples: the adaptive gains follow the log's own trajectory), or, without a
+      log of ``REPLAY_MIN_LOG`` samples (``monitor``), on a noise-only replay.  Not where
+      ``uncertainty`` gives ``noise_sd`` (its threshold of §4.8 then carries the noise).
 
     Parameters
     ----------
@@ -297,7 +302,9 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
         (a scenario's ``dt``): a log at that rate holds its input over each sample, and keeps the
         options' gain; None (unknown, a truck's log): the input may move within a sample
     n_sigma : float, optional   default: the options' ``n_sigma`` (4)
-    seed : int                  of the noise-only replay
+    seed : int                  of the noise added to measure the noise response
+    theta : Theta, optional     the log's known output disturbance (as :func:`diagnose` takes it)
+    discretisation : {"zoh", "euler"}   of the observer's model over a sample (as :func:`diagnose`)
 
     Returns
     -------
@@ -306,7 +313,8 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
         ``noise_sd`` (p,), ``noise_source`` ("given", "estimated from the log", "none"),
         ``smoothing_rad_s`` (q,; 0 = none), ``decision_noise`` (q,; n_sigma std of the smoothed
         statistic on noise alone), ``cusum_h`` (q,; the sequential decision's threshold [J x
-        samples], 0 = none), ``warnings``.
+        samples], 0 = none), ``noise_response`` (where the noise response was measured),
+        ``warnings``.
     """
     import dataclasses
     import math
@@ -326,7 +334,7 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
         if not np.all(np.isfinite(sd_given)) or np.any(sd_given < 0):
             raise ParameterError(f"noise_sd must be >= 0 and finite per sensor, got {noise_sd!r}")
     rep = {"gain": None, "input_step": None, "noise_sd": None, "noise_source": "none", "smoothing_rad_s": None,
-           "decision_noise": None, "cusum_h": None, "warnings": []}
+           "decision_noise": None, "cusum_h": None, "noise_response": None, "warnings": []}
     Y = None if y is None else np.asarray(y, dtype=float)
     U = None if u is None else np.asarray(u, dtype=float).reshape(-1, m)
     if U is not None and U.shape[0] >= 2:
@@ -380,11 +388,24 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
     if not np.any(sd > 0) or thr_noise or all(has_rel):
         rep["smoothing_rad_s"], rep["cusum_h"] = np.zeros(q), np.zeros(q)
         return obs, rep
-    K = max(CUSUM_REPLAY, int(round(20.0 / dt)))
     rng = np.random.default_rng(seed)
-    yn = rng.standard_normal((K, p)) * sd[None, :]
     noise_only = dataclasses.replace(obs, parity=None, decision_eps=None, decision_cusum=None)
-    f0 = diagnose(noise_only, yn, np.zeros((K, m))).f_hat[K // 5:]
+    if Y is not None and U is not None and Y.shape[0] >= REPLAY_MIN_LOG and U.shape[0] == Y.shape[0]:
+        # the noise response along the log's own trajectory (the adaptive gains follow the log): the
+        # designed observer over the log with added noise of the estimated sd, less it over the log
+        kw = dict(theta=theta, discretisation=discretisation)
+        base = np.nan_to_num(diagnose(noise_only, Y, U, **kw).f_hat)
+        parts = []
+        for _ in range(max(1, math.ceil(CUSUM_REPLAY / Y.shape[0]))):
+            fn = diagnose(noise_only, Y + rng.standard_normal(Y.shape) * sd[None, :], U, **kw).f_hat
+            parts.append((np.nan_to_num(fn) - base)[Y.shape[0] // 5:])
+        f0 = np.concatenate(parts)
+        rep["noise_response"] = "the log with added noise, less the log"
+    else:                                                     # no log (monitor): a noise-only replay
+        K = max(CUSUM_REPLAY, int(round(20.0 / dt)))
+        yn = rng.standard_normal((K, p)) * sd[None, :]
+        f0 = diagnose(noise_only, yn, np.zeros((K, m))).f_hat[K // 5:]
+        rep["noise_response"] = "a noise-only replay"
     cap = SMOOTH_CAP / dt
     grid = np.logspace(np.log10(cap), np.log10(cap) - 4.0, 81)
     J = float(obs.J)
