@@ -204,6 +204,9 @@ NOISE_WINDOW_S, NOISE_QUANTILE = 1.0, 0.2
 #: least CUSUM_MIN_TD T_d / dt (a reconstruction at 2 J then flags after 2 T_d at the latest: the
 #: replay has the log's noise but not its model error, which adds a slow bias to the healthy f_hat)
 CUSUM_MARGIN, CUSUM_REPLAY, CUSUM_MIN_TD = 2.0, 20000, 2.0
+#: ... and is set only where the raw reconstruction's noise (n_sigma sd) stays within CUSUM_MAX_NOISE J
+#: (its increments |f_hat| / J - 1 then drift down by at least 0.6 per sample: the margin holds)
+CUSUM_MAX_NOISE = 2.0
 #: the noise response is measured along a log of at least this many samples (else on a noise-only replay)
 REPLAY_MIN_LOG = 200
 #: the weights of the input directions tried for a log's robust gain without a model-error ball
@@ -398,13 +401,15 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
         parts = []
         for _ in range(max(1, math.ceil(CUSUM_REPLAY / Y.shape[0]))):
             fn = diagnose(noise_only, Y + rng.standard_normal(Y.shape) * sd[None, :], U, **kw).f_hat
-            parts.append((np.nan_to_num(fn) - base)[Y.shape[0] // 5:])
-        f0 = np.concatenate(parts)
+            parts.append(np.nan_to_num(fn) - base)
+        f_all = np.concatenate(parts)                         # with the observer's start (the CUSUM's maximum)
+        f0 = np.concatenate([a[Y.shape[0] // 5:] for a in parts])
         rep["noise_response"] = "the log with added noise, less the log"
     else:                                                     # no log (monitor): a noise-only replay
         K = max(CUSUM_REPLAY, int(round(20.0 / dt)))
         yn = rng.standard_normal((K, p)) * sd[None, :]
-        f0 = diagnose(noise_only, yn, np.zeros((K, m))).f_hat[K // 5:]
+        f_all = np.nan_to_num(diagnose(noise_only, yn, np.zeros((K, m))).f_hat)
+        f0 = f_all[K // 5:]
         rep["noise_response"] = "a noise-only replay"
     cap = SMOOTH_CAP / dt
     grid = np.logspace(np.log10(cap), np.log10(cap) - 4.0, 81)
@@ -419,12 +424,8 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
         if level[i] <= SMOOTH_GATE * J:
             continue                                      # the raw f_hat is quiet enough
         # the sequential decision on the raw reconstruction (abrupt faults, §4.13)
-        r = np.abs(x) / J - 1.0
-        if np.mean(r) < 0.0:                              # else the CUSUM drifts up on noise alone
-            hs[i] = max(CUSUM_MIN_TD * n_td, CUSUM_MARGIN * _cusum_max(r))
-        else:
-            rep["warnings"].append(f"{obs.monitored_names[i]}: the raw reconstruction's noise exceeds J = {J:g} on "
-                                   f"average: no sequential decision")
+        if level[i] <= CUSUM_MAX_NOISE * J:               # else its increments drift down too slowly
+            hs[i] = max(CUSUM_MIN_TD * n_td, CUSUM_MARGIN * _cusum_max(np.abs(f_all[:, i]) / J - 1.0))
         # the persistence rule on the smoothed reconstruction (slow faults)
         for w in grid:
             e = math.exp(-w * dt)
