@@ -97,6 +97,9 @@ def test_noisy_log_design_adds_the_cusum_and_stays_quiet_on_noise():
     assert obs.decision_cusum is not None and any(h > 0 for h in obs.decision_cusum)
     assert all(h == 0 or h >= 2 * obs.T_d / DT - 1e-9 for h in obs.decision_cusum)
     np.testing.assert_array_equal(rep["cusum_h"], obs.decision_cusum)
+    assert rep["noise_response"] == "the log with added noise, less the log"
+    _, rep_map = design_for_log(plant, MON, dt=DT, noise_sd=0.001)           # no log (a monitor's start)
+    assert rep_map["noise_response"] == "a noise-only replay" and np.any(rep_map["cusum_h"] > 0)
     smoothed = np.asarray(obs.decision_eps) > 0
     assert np.all((np.asarray(obs.decision_cusum) > 0) == smoothed)    # both where the raw noise passes J / 2
     d = diagnose(obs, y, u)
