@@ -512,4 +512,65 @@ def advance_plant(dt, X, P, I, W):
     return status
 
 
-SOURCE_HASH = '370b6982b017986b'
+@njit(cache=True, fastmath=FASTMATH)
+def record(rec, row, t, X, I, W):
+    """One log row [t, x, y, f, f_hat, flags, rho, u, r, xs, sigma, nu, J, f_obs] (printed from schema.RECORD)."""
+    n, m, p, q, d, nf, ns, nn = I[0], I[1], I[2], I[3], I[4], I[5], I[6], I[7]
+    r = U(row)
+    rec[r, 0] = t
+    c = 1
+    o = I[U(OFF_X + 0)]   # x: X[x]
+    for i in range(n):
+        rec[r, U(c + i)] = X[U(o + i)]
+    c += n
+    o = I[U(OFF_W + 0)]   # y: W[y]
+    for i in range(p):
+        rec[r, U(c + i)] = W[U(o + i)]
+    c += p
+    o = I[U(OFF_W + 1)]   # f: W[f]
+    for i in range(p):
+        rec[r, U(c + i)] = W[U(o + i)]
+    c += p
+    o = I[U(OFF_W + 20)]   # f_hat: W[fd]
+    for i in range(q):
+        rec[r, U(c + i)] = W[U(o + i)]
+    c += q
+    o = I[U(OFF_X + 8)]   # flags: X[dstate]
+    for i in range(q):
+        rec[r, U(c + i)] = X[U(o + i)]
+    c += q
+    o = I[U(OFF_X + 3)]   # rho: X[rho]
+    for i in range(q):
+        rec[r, U(c + i)] = X[U(o + i)]
+    c += q
+    o = I[U(OFF_W + 9)]   # u: W[u]
+    for i in range(m):
+        rec[r, U(c + i)] = W[U(o + i)]
+    c += m
+    o = I[U(OFF_W + 10)]   # r: W[r]
+    for i in range(m):
+        rec[r, U(c + i)] = W[U(o + i)]
+    c += m
+    o = I[U(OFF_X + 4)]   # xs: X[xs]
+    for i in range(n):
+        rec[r, U(c + i)] = X[U(o + i)]
+    c += n
+    o = I[U(OFF_W + 11)]   # sigma: W[sigma]
+    for i in range(m):
+        rec[r, U(c + i)] = W[U(o + i)]
+    c += m
+    o = I[U(OFF_W + 5)]   # nu: W[nu]
+    for i in range(q):
+        rec[r, U(c + i)] = W[U(o + i)]
+    c += q
+    o = I[U(OFF_W + 18)]   # J: W[Jt]
+    for i in range(q):
+        rec[r, U(c + i)] = W[U(o + i)]
+    c += q
+    o = I[U(OFF_W + 6)]   # f_obs: W[f_hat]
+    for i in range(q):
+        rec[r, U(c + i)] = W[U(o + i)]
+    c += q
+
+
+SOURCE_HASH = '22e7a803b76b624e'

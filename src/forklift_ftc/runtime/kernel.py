@@ -18,8 +18,8 @@ Order within a step (§6): faults -> y -> dropout hold -> e_y, s, nu, f_hat -> p
 x_c, sigma, u -> record -> Euler update of every state.  Nothing allocates inside a step.
 
 The algorithm (``theta_eval``, ``process``, ``advance_algorithm``) is defined once, as an IR program
-in :mod:`.step`, and printed into ``_step_numba.py`` (:mod:`.print_numba`); this module adds the
-simulated truth (faults, measurement, plant), the record and the run loops.  The observer update
+in :mod:`.step`, and printed into ``_step_numba.py`` (:mod:`.print_numba`), with the record row
+of :data:`.schema.RECORD`; this module adds the run loops.  The observer update
 uses the structure of the augmentation (§3): ``Ab = [[A, 0], [a_f C, -a_f I]]``, ``Bb = [B; 0]``,
 ``Hb = [0; a_f H]``, ``Fb = [0; a_f F_S]``.
 """
@@ -45,9 +45,10 @@ from .schema import (  # noqa: F401  (re-exported: the kernel's names of the lay
     dstate_offsets, par_size, thr_offsets, xpar_offsets)
 
 # the step (theta, measure, process, fault_equivalent, advance_algorithm, advance_plant): printed
-# from its one definition, runtime/step.py, by runtime/print_numba.py (C: runtime/print_c.py)
+# from its one definition, runtime/step.py, by runtime/print_numba.py (C: runtime/print_c.py); the
+# record row from schema.RECORD
 from ._step_numba import (advance_algorithm, advance_plant, fault_equivalent, measure,  # noqa: F401,E402
-                          process, theta_eval)
+                          process, record, theta_eval)
 
 #: index cast: unsigned indices skip numba's negative-index wrap-around, which blocks vectorisation
 U = np.uint64
@@ -59,36 +60,6 @@ _GAIN, _STUCK, _BIAS, _DRIFT, _NOISE, _DROPOUT, _SAT = (int(k) for k in FaultKin
 from .schema import DIVERGENCE_LIMIT, STATUS_DIVERGED, STATUS_OK  # noqa: F401,E402
 
 FASTMATH = {"reassoc", "contract", "nsz"}   # no 'nnan'/'ninf': NaN marks dropouts and divergence
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def _put(rec, row, c, V, v0, size):
-    """Copy ``V[v0:v0+size]`` into ``rec[row, c:c+size]``; return the next column."""
-    for i in range(size):
-        rec[U(row), U(c + i)] = V[U(v0 + i)]
-    return c + size
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def record(rec, row, t, X, I, W):
-    """Write one log row ``[t, x, y, f, f_hat, flags, rho, u, r, xs, sigma, nu, J, f_obs]`` (schema.RECORD;
-    ``f_hat``: the reconstruction the decision tests, W[fd]; ``J``: its threshold; ``f_obs``: the
-    observer's own reconstruction, W[f_hat])."""
-    n, m, p, q = I[0], I[1], I[2], I[3]
-    rec[U(row), 0] = t
-    c = _put(rec, row, 1, X, I[U(OFF_X + X_X)], n)
-    c = _put(rec, row, c, W, I[U(OFF_W + W_Y)], p)
-    c = _put(rec, row, c, W, I[U(OFF_W + W_F)], p)
-    c = _put(rec, row, c, W, I[U(OFF_W + W_FD)], q)            # the decision's reconstruction
-    c = _put(rec, row, c, X, I[U(OFF_X + X_DSTATE)], q)        # the flags
-    c = _put(rec, row, c, X, I[U(OFF_X + X_RHO)], q)
-    c = _put(rec, row, c, W, I[U(OFF_W + W_U)], m)
-    c = _put(rec, row, c, W, I[U(OFF_W + W_R)], m)
-    c = _put(rec, row, c, X, I[U(OFF_X + X_XS)], n)
-    c = _put(rec, row, c, W, I[U(OFF_W + W_SG)], m)
-    c = _put(rec, row, c, W, I[U(OFF_W + W_NU)], q)
-    c = _put(rec, row, c, W, I[U(OFF_W + W_JT)], q)
-    _put(rec, row, c, W, I[U(OFF_W + W_FH)], q)
 
 
 @njit(cache=True, fastmath=FASTMATH)

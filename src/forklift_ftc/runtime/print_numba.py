@@ -135,11 +135,25 @@ def print_function(fn, names: set) -> str:
     return "\n".join(head + body) + "\n"
 
 
+def print_record() -> str:
+    """``record(rec, row, t, X, I, W)``: one log row, ``t`` then the columns of :data:`.schema.RECORD`
+    in order, each a copy of its X or W field."""
+    lines = ["@njit(cache=True, fastmath=FASTMATH)", "def record(rec, row, t, X, I, W):",
+             '    """One log row [t, ' + ", ".join(c for c, *_ in S.RECORD) + '] (printed from schema.RECORD)."""',
+             "    " + ", ".join(S.DIMS) + " = " + ", ".join(f"I[{k}]" for k in range(len(S.DIMS))),
+             "    r = U(row)", "    rec[r, 0] = t", "    c = 1"]
+    for col, space, field, dim in S.RECORD:
+        off, fields = ("OFF_X", S.X_FIELDS) if space == "X" else ("OFF_W", S.W_FIELDS)
+        lines += [f"    o = I[U({off} + {fields.index(field)})]   # {col}: {space}[{field}]",
+                  f"    for i in range({dim}):", f"        rec[r, U(c + i)] = {space}[U(o + i)]", f"    c += {dim}"]
+    return "\n".join(lines) + "\n"
+
+
 def source() -> str:
     """The module text of the printed step."""
     prog = program()
     names = set()
-    fns = "\n\n".join(print_function(fn, names) for fn in prog.functions.values())
+    fns = "\n\n".join([print_function(fn, names) for fn in prog.functions.values()] + [print_record()])
     imports = ", ".join(sorted({"OFF_P", "OFF_S", "OFF_W", "OFF_X", "dstate_offsets", "par_size", "thr_offsets",
                                 "xpar_offsets"} | names))
     text = (
