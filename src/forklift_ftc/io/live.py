@@ -305,6 +305,8 @@ class Monitor:
         # --- the event timeline (theory §4.6.1), the offline diagnosis' tracker ---
         self.timeline_rule = timeline_rule(obs, dt=self.dt)
         self._tracker = EventTracker(self.timeline_rule)
+        # the raw reconstruction, for the timeline's sequential decisions only (§4.13)
+        self._f_obs = self.runtime.f_obs if any(h > 0 for h in self.timeline_rule.cusum) else None
         self._missing = [False] * plant.n_sensors
 
     # ------------------------------------------------------------------------------------------
@@ -554,7 +556,8 @@ class Monitor:
         miss = self._missing
         for i, v in enumerate(y.tolist()):
             miss[i] = v != v
-        changed = self._tracker.update(t_k, rt.f_hat.tolist(), rt.J.tolist(), miss, rt.f_obs.tolist())
+        changed = self._tracker.update(t_k, rt.f_hat.tolist(), rt.J.tolist(), miss,
+                                       None if self._f_obs is None else self._f_obs.tolist())
         for ev in changed:
             if ev.index == len(self.events):
                 self.events.append(ev.to_dict())

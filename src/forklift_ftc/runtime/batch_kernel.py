@@ -747,24 +747,16 @@ class _Gen:
             c = self.let(f"({eps} > 0.0)" + ("" if obsb is None else f" & {obsb}"), "psm")
             return self.sel(c, v21, fh[i]), self.sel(c, v11, v10), self.sel(c, v21, v20)
 
-        if all(o == "0.0" for o in ons):
-            stat = []
-            for i in range(q):
-                sm = smoothing(i)
-                if sm is not None:
-                    self.sX("par", s_v1 + i, sm[1])
-                    self.sX("par", s_v2 + i, sm[2])
-                stat.append(fh[i] if sm is None else sm[0])
-                self.sW("fd", i, stat[-1])
-            return stat, [None] * q
-        self.e("# exact parity relations")
-        thm = self.let(self.P("op", K.OP_THMODE), "thm")
-        yc = []
-        for j in range(p):
-            g = self.less_h_theta(ys[j], j, th)
-            yc.append(g if g == ys[j] else self.sel(f"{thm} == 2.0", ys[j], g))
-        yp = [self.old("par", s_yp + j, "yp") for j in range(p)]
-        up = [self.let(self.W("u", j), "up") for j in range(m)]
+        relations = any(o != "0.0" for o in ons)         # some run of the batch has a relation
+        if relations:
+            self.e("# exact parity relations")
+            thm = self.let(self.P("op", K.OP_THMODE), "thm")
+            yc = []
+            for j in range(p):
+                g = self.less_h_theta(ys[j], j, th)
+                yc.append(g if g == ys[j] else self.sel(f"{thm} == 2.0", ys[j], g))
+            yp = [self.old("par", s_yp + j, "yp") for j in range(p)]
+            up = [self.let(self.W("u", j), "up") for j in range(m)]
         stat, hpar = [], []
         for i in range(q):
             b = i * npr
@@ -819,8 +811,9 @@ class _Gen:
             self.sW("fd", i, st)
             stat.append(st)
             hpar.append((ons[i], self.val(self.P("par", b + npr - 1), "ph"), warmed))
-        for j in range(p):
-            self.sX("par", s_yp + j, yc[j])
+        if relations:
+            for j in range(p):
+                self.sX("par", s_yp + j, yc[j])
         return stat, hpar
 
     def phase_b(self):

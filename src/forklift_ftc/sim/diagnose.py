@@ -200,9 +200,9 @@ SMOOTH_GATE = 0.5
 #: (a window's MAD estimate scatters by about 6 % at 200 samples: the 20 % quantile reads that much low)
 NOISE_WINDOW_S, NOISE_QUANTILE = 1.0, 0.2
 #: the sequential decision of a noisy channel (theory §4.13): its threshold is CUSUM_MARGIN times the
-#: largest value its statistic reaches on the noise-only replay (of at least CUSUM_REPLAY samples), at
-#: least CUSUM_MIN_TD T_d / dt (a reconstruction at 2 J then flags after 2 T_d at the latest: the
-#: replay has the log's noise but not its model error, which adds a slow bias to the healthy f_hat)
+#: largest value its statistic reaches on the measured noise response (of at least CUSUM_REPLAY
+#: samples), at least CUSUM_MIN_TD T_d / dt (a reconstruction at 2 J then flags after 2 T_d at the
+#: latest: the noise response lacks the log's model error, a slow bias of the healthy f_hat)
 CUSUM_MARGIN, CUSUM_REPLAY, CUSUM_MIN_TD = 2.0, 20000, 2.0
 #: ... and is set only where the raw reconstruction's noise (n_sigma sd) stays within CUSUM_MAX_NOISE J
 #: (its increments |f_hat| / J - 1 then drift down by at least 0.6 per sample: the margin holds)
@@ -284,7 +284,8 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
       bandwidth (at most ``SMOOTH_CAP / dt``) at which ``n_sigma`` standard deviations of the
       smoothed noise response stay within ``J``, and also by the sequential decision of §4.13 on the raw ``f_hat``
       (a CUSUM of ``|f_hat| / J - 1`` over ``h = max(CUSUM_MIN_TD T_d / dt, CUSUM_MARGIN x``
-      its largest value on the replay``)``), which flags an abrupt fault without the smoothing's
+      its largest value on the noise response``)``; where the raw noise stays within
+      ``CUSUM_MAX_NOISE J``), which flags an abrupt fault without the smoothing's
       delay.  The noise response is measured along the log itself (the designed observer over
       ``y`` with seeded noise of the sensors' sd added, less it over ``y``, repeated to at least
       ``CUSUM_REPLAY`` samples: the adaptive gains follow the log's own trajectory), or, without a
@@ -467,16 +468,14 @@ def log_design_json(report: dict | None) -> dict | None:
 def log_design_summary(report: dict) -> str:
     """One line on the report of :func:`design_for_log`: the gain, the noise and where it came from,
     the decision smoothing and the sequential decision's threshold per channel, the warnings."""
-    sd = report.get("noise_sd")
-    sd = "none" if sd is None or not np.any(np.asarray(sd) > 0) else \
-        "sd " + ", ".join(f"{v:.3g}" for v in np.asarray(sd, dtype=float))
-    sm = report.get("smoothing_rad_s")
-    sm = "none" if sm is None or not np.any(np.asarray(sm) > 0) else \
-        ", ".join(f"{v:.3g}" for v in np.asarray(sm, dtype=float)) + " rad/s"
-    hs = report.get("cusum_h")
-    hs = "none" if hs is None or not np.any(np.asarray(hs) > 0) else \
-        ", ".join(f"{v:.3g}" for v in np.asarray(hs, dtype=float)) + " J samples"
-    line = (f"design for the log: {report.get('gain')}; noise {sd} ({report.get('noise_source')}); smoothing {sm}; "
-            f"sequential decision {hs}")
+    def per_channel(key, prefix="", unit=""):
+        v = report.get(key)
+        if v is None or not np.any(np.asarray(v) > 0):
+            return "none"
+        return prefix + ", ".join(f"{x:.3g}" for x in np.asarray(v, dtype=float)) + unit
+
+    line = (f"design for the log: {report.get('gain')}; noise {per_channel('noise_sd', 'sd ')} "
+            f"({report.get('noise_source')}); smoothing {per_channel('smoothing_rad_s', unit=' rad/s')}; "
+            f"sequential decision {per_channel('cusum_h', unit=' J samples')}")
     warn = report.get("warnings") or []
     return line + ("" if not warn else "; warnings: " + " | ".join(warn))
