@@ -55,13 +55,13 @@ def kernel_macs(n, m, p, q, d) -> int:
 
 
 def _step_bodies(I, shared, lanes) -> list:
-    """The generated kernel's step bodies (theta once per step and per lane, phases a, b and the gains), as
-    source text, in the order generate_source emits them."""
-    from forklift_ftc.runtime import batch_kernel as BK
+    """The lane kernel's step bodies as printed from the step's definition (runtime.print_lanes):
+    the per-step values before the lane loops, then the lane loops of a step that is not logged
+    (99 of 100 in the benchmark), as source text."""
+    from forklift_ftc.runtime.print_lanes import LanePrinter
 
-    g = BK._Gen(np.asarray(I), lanes, dict(shared))
-    g.logging = False                      # a step that is not logged (99 of 100 in the benchmark)
-    return [g.body(fn, 3)[1] for fn in (g.theta_step, g.theta_body, g.phase_a, g.phase_b, g.gains_body)]
+    pr = LanePrinter(np.asarray(I), lanes, dict(shared)).print_all()
+    return ["\n".join(pr.step)] + ["\n".join(pr.bodies[k]) for k in ("theta", "output", "update", "gains")]
 
 
 def generated_multiplies(I, shared, lanes) -> int:

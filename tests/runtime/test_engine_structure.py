@@ -79,7 +79,8 @@ def test_shared_theta_once_per_step_equals_scalar(phase):
     Ps = np.stack([pack_run(s, *resolve_designs(s, None, None)).P for s in scns])
     I = pack_run(scns[0], *resolve_designs(scns[0], None, None)).layout.I
     src = BK.generate_source(I, 16, BK.batch_structure(Ps, BK.literal_classes(I)))
-    assert "thv" in src and "TH_ROWS = np.array([]" in src           # no per-lane theta rows left
+    # theta's sine once per step, before the lane loops; none in a lane loop, so no fix-up loop
+    assert "SIN_LIMIT, math.sin(" in src and "nbig +=" not in src and "if nbig > 0.0" not in src
     for s, b in zip(scns, simulate_batch(scns, log_every=3, engine="simd")):
         _close(b, ff.simulate(s, log_every=3))
         # the lanes' theta is the one evaluation of H theta(t): y = C x + f + H theta

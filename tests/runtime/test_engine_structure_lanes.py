@@ -13,6 +13,8 @@ import pytest
 import forklift_ftc as ff
 from forklift_ftc.faults import Bias
 from forklift_ftc.runtime import batch_kernel as BK
+from forklift_ftc.runtime.schema import CP_XHAT
+from forklift_ftc.sim.simulate import pack_run
 from forklift_ftc.sim.batch import simulate_batch
 
 from tests.helpers import RUN_FIELDS, assert_same_run, quadruple_tank
@@ -84,8 +86,11 @@ def test_estimate_state_source_lane_kernel_equals_scalar():
     for s, c, b in zip(scns, ctrls, batch):
         assert_same_run(b, ff.simulate(s, observer=obs, controller=c), atol=1e-9, relative=True)
     assert not np.allclose(batch[0].u, batch[1].u)
-    src = BK.generate_source(*_batch_layout_and_structure(scns, obs, ctrls))
-    assert "select(xhf" in src                       # the mixed batch selects x_c per lane
+    I, lanes, shared = _batch_layout_and_structure(scns, obs, ctrls)
+    src = BK.generate_source(I, lanes, shared)
+    rows = BK.buffer_rows(I)
+    xhat = rows["P"] + pack_run(scns[0], obs, ctrls[0]).layout.P_slices["cp"].start + CP_XHAT
+    assert f"Bc[U({xhat * lanes} + l)]" in src       # the mixed batch reads x_c's source per lane
 
 
 def _batch_layout_and_structure(scns, obs, ctrls):

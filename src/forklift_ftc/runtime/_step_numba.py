@@ -311,6 +311,30 @@ def process(t, dt, X, P, I, W):
 
 
 @njit(cache=True, fastmath=FASTMATH)
+def adapt_gains(dt, X, P, I, W):
+    """The adaptive gains' forward-Euler update (theory 4.4), from W[s]; part of advance_algorithm (a lane kernel runs it in a loop of its own) (printed from runtime/step.py)."""
+    n, m, p, q, d, nf, ns, nn = I[0], I[1], I[2], I[3], I[4], I[5], I[6], I[7]
+    po_op = I[U(OFF_P + 10)]
+    wo_s = I[U(OFF_W + 4)]
+    xo_rho = I[U(OFF_X + 3)]
+    if P[U(po_op + OP_OBS)] >= 0.5:
+        # --- adaptive gains (theory 4.4): rho' = eta |s| tanh((|s| - lam)/eps_l), projected
+        lam_ = P[U(po_op + OP_LAM)]
+        eps_l_ = P[U(po_op + OP_EPSL)]
+        eta_ = P[U(po_op + OP_ETA)]
+        rmin_ = P[U(po_op + OP_RHOMIN)]
+        rmax_ = P[U(po_op + OP_RHOMAX)]
+        for i in range(q):
+            a = abs(W[U(wo_s + i)])
+            if eps_l_ > 0.0:
+                sw = math.tanh((a - lam_) / eps_l_)
+            else:
+                sw = 1.0 if a > lam_ else (-1.0) if a < lam_ else 0.0
+            ri = X[U(xo_rho + i)] + dt * eta_ * a * sw
+            X[U(xo_rho + i)] = rmin_ if ri < rmin_ else rmax_ if ri > rmax_ else ri
+
+
+@njit(cache=True, fastmath=FASTMATH)
 def advance_algorithm(dt, X, P, I, W):
     """Forward-Euler update of the algorithm's states (printed from runtime/step.py)."""
     n, m, p, q, d, nf, ns, nn = I[0], I[1], I[2], I[3], I[4], I[5], I[6], I[7]
@@ -337,8 +361,6 @@ def advance_algorithm(dt, X, P, I, W):
     po_H = I[U(OFF_P + 3)]
     wo_theta = I[U(OFF_W + 12)]
     wo_nu = I[U(OFF_W + 5)]
-    wo_s = I[U(OFF_W + 4)]
-    xo_rho = I[U(OFF_X + 3)]
     xo_z = I[U(OFF_X + 1)]
     wo_y_used = I[U(OFF_W + 2)]
     e0 = thr_offsets(q)[3]
@@ -407,23 +429,10 @@ def advance_algorithm(dt, X, P, I, W):
             W[U(wo_dxh + (n + r))] = v
         for i in range(n + p):
             X[U(xo_xh + i)] = X[U(xo_xh + i)] + dt * W[U(wo_dxh + i)]
-        # --- adaptive gains (theory 4.4): rho' = eta |s| tanh((|s| - lam)/eps_l), projected
-        lam_ = P[U(po_op + OP_LAM)]
-        eps_l_ = P[U(po_op + OP_EPSL)]
-        eta_ = P[U(po_op + OP_ETA)]
-        rmin_ = P[U(po_op + OP_RHOMIN)]
-        rmax_ = P[U(po_op + OP_RHOMAX)]
-        for i in range(q):
-            a = abs(W[U(wo_s + i)])
-            if eps_l_ > 0.0:
-                sw = math.tanh((a - lam_) / eps_l_)
-            else:
-                sw = 1.0 if a > lam_ else (-1.0) if a < lam_ else 0.0
-            ri = X[U(xo_rho + i)] + dt * eta_ * a * sw
-            X[U(xo_rho + i)] = rmin_ if ri < rmin_ else rmax_ if ri > rmax_ else ri
         # --- software output filter (theory 3): z' = -a_f z + a_f y
         for i in range(p):
             X[U(xo_z + i)] = X[U(xo_z + i)] + dt * a_f_ * (W[U(wo_y_used + i)] - X[U(xo_z + i)])
+    adapt_gains(dt, X, P, I, W)
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -573,4 +582,4 @@ def record(rec, row, t, X, I, W):
     c += q
 
 
-SOURCE_HASH = '22e7a803b76b624e'
+SOURCE_HASH = '9ade58afd3026541'

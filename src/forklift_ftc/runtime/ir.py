@@ -536,16 +536,19 @@ class Specialiser:
     dims : dict       the dimensions, name -> int
     offsets : dict    (space, block) -> the block's offset in its space
     values : dict     space -> the flat design-time array of the space ("P", "I"); reads of other
-                      spaces stay run-time reads
+                      spaces stay run-time reads, and so do the entries of a sequence that are None
+                      (the lane kernels: a parameter that differs between the lanes)
     args : dict       arguments known at design time (name -> number); the others stay symbols
+    omit : iterable   functions whose calls are left out (a target that runs them apart)
     """
 
-    def __init__(self, program, *, dims, offsets, values, args=None):
+    def __init__(self, program, *, dims, offsets, values, args=None, omit=()):
         self.program = program
         self.dims = dict(dims)
         self.offsets = offsets
         self.values = values
         self.args = dict(args or {})
+        self.omit = frozenset(omit)
 
     # integer / static evaluation
     def _int(self, e, env):
@@ -565,11 +568,10 @@ class Specialiser:
         for i, s in zip(idx, a.strides):
             flat += i * self._int(s, env)
         vals = self.values.get(a.space)
-        if vals is not None:
-            v = vals[flat]
+        v = None if vals is None else vals[flat]
+        if v is not None:                    # known at design time (None: a run-time read of P)
             v = int(v) if a.ctype == "int" else float(v)
-            return Elem(a, idx, flat, v)
-        return Elem(a, idx, flat, None)
+        return Elem(a, idx, flat, v)
 
     def _eval(self, e, env):
         """A number where ``e`` is a constant, else a folded Expr (Elem of P/I: design-time known,
@@ -697,6 +699,8 @@ class Specialiser:
                         raise ValueError(f"the step writes the read-only array {el.arr.name}")
                     out.append(Assign(el, _c(v)))
             elif isinstance(s, CallFn):
+                if s.name in self.omit:
+                    continue
                 fn = self.program.functions[s.name]
                 scalars = [a for a in fn.args if a not in SPACES]
                 inner = {a: self._eval(v, env) for a, v in zip(scalars, s.args)}

@@ -449,9 +449,27 @@ def program(reference: str = "table"):
         input_norm()
 
     # ---------------------------------------------------------------------------------------------
+    with b.function("adapt_gains", ("dt", "X", "P", "I", "W"),
+                    doc="The adaptive gains' forward-Euler update (theory 4.4), from W[s]; part of "
+                        "advance_algorithm (a lane kernel runs it in a loop of its own)") as (dt,):
+        a, sw, ri = (b.local(k) for k in ("a", "sw", "ri"))
+        with b.when(obs_on >= 0.5):                    # no observer: rho stays as it is
+            b.comment("adaptive gains (theory 4.4): rho' = eta |s| tanh((|s| - lam)/eps_l), projected")
+            lam_, eps_l_, eta_, rmin_, rmax_ = (b.local(k) for k in ("lam_", "eps_l_", "eta_", "rmin_", "rmax_"))
+            for loc, val in ((lam_, lam), (eps_l_, eps_l), (eta_, eta), (rmin_, rho_min), (rmax_, rho_max)):
+                b.set(loc, val)
+            with b.loop("i", q) as i:
+                b.set(a, fabs(s_[i]))
+                with b.when(eps_l_ > 0.0):
+                    b.set(sw, tanh((a - lam_) / eps_l_))
+                with b.otherwise():
+                    b.set(sw, select(a > lam_, 1.0, select(a < lam_, -1.0, 0.0)))
+                b.set(ri, rho[i] + dt * eta_ * a * sw)
+                b.set(rho[i], select(ri < rmin_, rmin_, select(ri > rmax_, rmax_, ri)))
+
     with b.function("advance_algorithm", ("dt", "X", "P", "I", "W"),
                     doc="Forward-Euler update of the algorithm's states") as (dt,):
-        bxh, bx, bu, ed, gd, a, sw, ri = (b.local(k) for k in ("bxh", "bx", "bu", "ed", "gd", "a", "sw", "ri"))
+        bxh, bx, bu, ed, gd = (b.local(k) for k in ("bxh", "bx", "bu", "ed", "gd"))
         thmode = b.local("thmode", "int")
         sl = b.local("sl", "int")
         a_f_ = b.local("a_f_")
@@ -520,21 +538,10 @@ def program(reference: str = "table"):
                 b.set(dxh[n + r], v)
             with b.loop("i", N) as i:
                 b.set(xh[i], xh[i] + dt * dxh[i])
-            b.comment("adaptive gains (theory 4.4): rho' = eta |s| tanh((|s| - lam)/eps_l), projected")
-            lam_, eps_l_, eta_, rmin_, rmax_ = (b.local(k) for k in ("lam_", "eps_l_", "eta_", "rmin_", "rmax_"))
-            for loc, val in ((lam_, lam), (eps_l_, eps_l), (eta_, eta), (rmin_, rho_min), (rmax_, rho_max)):
-                b.set(loc, val)
-            with b.loop("i", q) as i:
-                b.set(a, fabs(s_[i]))
-                with b.when(eps_l_ > 0.0):
-                    b.set(sw, tanh((a - lam_) / eps_l_))
-                with b.otherwise():
-                    b.set(sw, select(a > lam_, 1.0, select(a < lam_, -1.0, 0.0)))
-                b.set(ri, rho[i] + dt * eta_ * a * sw)
-                b.set(rho[i], select(ri < rmin_, rmin_, select(ri > rmax_, rmax_, ri)))
             b.comment("software output filter (theory 3): z' = -a_f z + a_f y")
             with b.loop("i", p) as i:
                 b.set(z[i], z[i] + dt * a_f_ * (yu[i] - z[i]))
+        b.call("adapt_gains", dt)
 
     # ---- the simulated truth ---------------------------------------------------------------------
     xp = X("x", (n,))

@@ -1,0 +1,401 @@
+"""Print the step (:mod:`.step`) as the bodies of numba loops over SIMD lanes, one lane per run.
+
+The lane kernel of :mod:`.batch_kernel` runs ``LANES`` runs side by side: every operation of the
+step is a loop over the lanes, innermost, on a lane-chunk buffer ``Bc`` whose row ``r`` holds
+entry ``r`` of every lane's X, W and P (``Bc[r * LANES + l]``).  This module prints those loop
+bodies from the one definition of the step, for one layout and one batch structure:
+
+1. **Specialise** (:class:`.ir.Specialiser`) the step's functions for the layout, with the
+   parameters the batch shares as compiled-in literals (``shared``: structural zeros and ones of
+   the matrices, fault kinds, sensors, modes; :func:`.batch_kernel.batch_structure`) and every
+   other parameter left a run-time read.  Loops are unrolled, the decided switches and their dead
+   branches dropped, exact zeros and units folded; the order of every sum is the definition's.
+2. **If-convert**: the branches left (per-lane fault kinds and windows, dropout, latching,
+   re-initialisation, controller or observer on/off per lane ...) become straight-line code.
+   Both sides are computed and every value that a branch assigns is merged with one ``select``
+   (an LLVM select, no control flow: the lanes stay vectorised).  Both sides are pure: a
+   division by zero or the NaN of a dropout on the side not taken is discarded by the select.
+3. **Place** each value by what it depends on: on the batch's shared parameters only (computed
+   once per kernel call, before the step loop), on the time as well (once per step, before the
+   lane loops: a theta or a fault window the runs share), or on a lane (inside the lane loop).
+4. **Store** only what is read later: the state X where it changed; a workspace entry W where a
+   later lane loop or the next step reads it from the buffer, or, on a logged step, the record.
+   A state whose new value is a select that may keep the old one is loaded ``+ zero`` (a run-time
+   0.0), else the x86 back end turns the store of the select into a masked store (slow on AMD Zen).
+
+The step is printed as four lane loops (:data:`SEGMENTS`): theta, the algorithm's output and
+the simulated measurement, the algorithm's and the plant's update, and the adaptive gains (their
+tanh runs without the register pressure of the observer update).  A sine in a lane loop is the
+branch-free :func:`.batch_kernel.lane_sin` (within 2 ulp of the C library below ``SIN_LIMIT``);
+lanes whose argument is beyond it are recomputed with ``math.sin`` by a fix-up loop printed from
+the same definition.  ``tanh`` is :func:`.batch_kernel.lane_tanh`.
+
+Nothing here knows the paper or the forklift.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import schema as S
+from .ir import Bin, Call, Cmp, Comment, Const, Elem, If, Logic, Neg, Ref, Select, Specialiser, Sym, Assign
+from .layout import make_layout
+from .step import program
+
+#: where a value is computed: once per kernel call, once per step, per lane
+CALL, STEP, LANE = 0, 1, 2
+
+#: the lane loops of one step, in order: (name, the step's functions it runs in sequence)
+SEGMENTS = (("theta", ("theta_eval",)),
+            ("output", ("measure", "process", "fault_equivalent")),
+            ("update", ("advance_algorithm", "advance_plant")),
+            ("gains", ("adapt_gains",)))
+
+_FUNCTIONS = tuple(f for _, fns in SEGMENTS for f in fns)
+
+
+def _lit(v) -> str:
+    """A number or a bool as numba source (integers as floats: the lanes hold every value as a
+    float64, and the integers of the step are small)."""
+    if isinstance(v, (bool, np.bool_)):
+        return "True" if v else "False"
+    v = float(v)
+    if math.isnan(v):
+        return "NAN"
+    if math.isinf(v):
+        return "INF" if v > 0 else "(-INF)"
+    s = repr(v + 0.0)
+    return f"({s})" if s.startswith("-") else s
+
+
+class _Value:
+    """A printed operand: its source text, where it is computed, whether it is a condition."""
+
+    __slots__ = ("text", "level", "cond")
+
+    def __init__(self, text, level, cond=False):
+        self.text, self.level, self.cond = text, level, cond
+
+
+class LanePrinter:
+    """The lane-loop bodies of the step for layout ``I``, ``lanes`` lanes and the batch structure
+    ``shared`` ({parameter index: literal, or None: the same run-time value in every lane}).
+
+    Call :meth:`print_all` once; the attributes :attr:`pre` (once per call), :attr:`step` (once per
+    step), :attr:`bodies` (name -> lane-loop body, per :data:`SEGMENTS`, ``"output_log"`` the
+    output loop of a logged step, ``"theta_fix"`` the fix-up) and :attr:`fixup` (whether any lane
+    computes a sine) are then the printed source (un-indented lines).
+    """
+
+    def __init__(self, I, lanes: int, shared=None):
+        I = np.asarray(I, dtype=np.int64)
+        n, m, p, q, d, nf, ns, nn = (int(v) for v in I[:S.OFF_P])
+        monitored = [int(v) for v in I[S.OFF_S:S.OFF_S + q]]
+        lay = make_layout(n=n, m=m, p=p, q=q, d=d, nf=nf, ns=ns, nn=nn, monitored=monitored)
+        if not np.array_equal(lay.I, I):
+            from ..errors import ParameterError
+            raise ParameterError("I is not a layout made by runtime.layout.make_layout")
+        self.layout = lay
+        self.L = int(lanes)
+        self.nn = nn
+        self.shared = dict(shared or {})
+        self.rows = {"X": 0, "W": lay.nX, "P": lay.nX + lay.nW}
+        self.ACT = lay.nX + lay.nW + lay.nP
+        self.DIV = self.ACT + 1
+        self.NB = self.DIV + 1
+        values = [None] * lay.nP
+        for j, v in self.shared.items():
+            if v is not None:
+                values[int(j)] = float(v)
+        offsets = {("I", "S"): S.OFF_S}
+        for space, sl in (("P", lay.P_slices), ("X", lay.X_slices), ("W", lay.W_slices)):
+            for k, s in sl.items():
+                offsets[(space, k)] = s.start
+        spec = Specialiser(program("table"), dims=lay.dims, offsets=offsets, values={"P": values, "I": I},
+                           omit=("adapt_gains",))          # its own lane loop (SEGMENTS)
+        self.fns = {name: spec.run(name) for name in _FUNCTIONS}
+        # the record's rows of the lane buffer (kernel.record's columns after t)
+        base = {"X": (0, lay.X_slices), "W": (lay.nX, lay.W_slices)}
+        self.record = [base[blk][0] + base[blk][1][f].start + k for _, blk, f, size in S.RECORD
+                       for k in range(lay.dims[size])]
+        self.recorded_w = {r - lay.nX for r in self.record if r >= lay.nX}
+
+    # ---- the whole print ----------------------------------------------------------------------
+    def print_all(self):
+        """Print every lane loop: a first pass finds what each loop reads from the buffer before
+        writing it and which states a select may keep, the second prints with those stores."""
+        self._plan = None
+        self._emit_all()
+        plan = {"rbw": {}, "zero": set()}
+        for name, seg in self._segs.items():
+            plan["rbw"][name] = seg["rbw"]
+            plan["zero"] |= seg["zero"]
+        self._plan = plan
+        self._emit_all()
+        return self
+
+    def _emit_all(self):
+        self.pre, self.step, self._hoisted = [], [], {}
+        self._tmp = 0
+        self.bodies, self._segs = {}, {}
+        self._forward = {}                # W entries a loop leaves lane-invariant: used as they are later
+        for name, fns in SEGMENTS:
+            if name == "output":
+                self._segment("output_log", fns, logging=True)
+            self._segment(name, fns, logging=False)
+            if name == "theta":
+                self._segment("theta_fix", fns, logging=False, exact_sin=True)
+        self.fixup = any("lane_sin(" in ln for ln in self.bodies["theta"])
+
+    # ---- one lane loop ------------------------------------------------------------------------
+    def _segment(self, name, fns, *, logging, exact_sin=False):
+        seg = {"lines": [], "env": {}, "loads": {}, "rbw": set(), "zero": set(), "merged": set(),
+               "logging": logging, "exact_sin": exact_sin, "name": name.split("_")[0]}
+        self._seg = seg
+        ret = None
+        for fn in fns:
+            u = self.fns[fn]
+            seg["locals"] = {}
+            self._stmts(u.body)
+            if u.ret is not None:
+                ret = self._ex(u.ret)
+        # stores: X where changed, W where read later
+        lines = seg["lines"]
+        for (space, flat), v in seg["env"].items():
+            if space == "X":
+                if v.text != seg["loads"].get(("X", flat)):
+                    lines.append(f"{self._ref('X', flat)} = {v.text}")
+            elif self._store_w(flat, v, seg):
+                lines.append(f"{self._ref('W', flat)} = {v.text}")
+        if ret is not None:                       # the plant's status: the lane's divergence row
+            dv = self._bind(_Value(f"select({ret.text} > 0.5, 1.0, 0.0)", ret.level))
+            lines.append(f"Bc[U({self.DIV * self.L} + l)] = {dv.text}")
+            lines.append(f"ndiv += {dv.text} * Bc[U({self.ACT * self.L} + l)]")
+        self.bodies[name] = lines
+        self._segs[name] = seg
+
+    def _store_w(self, flat, v, seg):
+        """Whether the lane loop stores its final value of W entry ``flat``."""
+        if seg["logging"] and flat in self.recorded_w:
+            return True
+        plan = self._plan
+        if plan is None:
+            return True
+        rbw = plan["rbw"]
+        read_later = any(flat in r for r in rbw.values())
+        if not read_later:
+            return flat in self.recorded_w and seg["name"] != "output"
+        if v.level < LANE and seg["name"] == "theta" and not any(flat in rbw[s] for s in ("theta",)):
+            self._forward[flat] = v           # the same in every lane: later loops use it as it is
+            return False
+        return True
+
+    # ---- statements: if-conversion --------------------------------------------------------------
+    def _stmts(self, stmts):
+        seg = self._seg
+        for s in stmts:
+            if isinstance(s, Comment):
+                continue
+            if isinstance(s, Assign):
+                v = self._bind(self._ex(s.value))
+                if isinstance(s.target, Sym):
+                    seg["locals"][s.target.name] = v
+                else:
+                    self._write(s.target, v)
+            elif isinstance(s, If):
+                c = self._bind(self._ex(s.cond))
+                env0, loc0 = dict(seg["env"]), dict(seg["locals"])
+                self._stmts(s.body)
+                env1, loc1 = seg["env"], seg["locals"]
+                seg["env"], seg["locals"] = dict(env0), dict(loc0)
+                self._stmts(s.orelse)
+                env2, loc2 = seg["env"], seg["locals"]
+                seg["env"] = self._merge(c, env0, env1, env2, state=True)
+                seg["locals"] = self._merge(c, loc0, loc1, loc2, state=False)
+            else:
+                raise TypeError(f"cannot print {type(s).__name__} in a lane loop")
+
+    def _merge(self, c, base, a, b, *, state):
+        out = dict(base)
+        for key in dict.fromkeys([*a, *b]):
+            va, vb = a.get(key), b.get(key)
+            if va is base.get(key) and vb is base.get(key):
+                continue
+            if state:                            # an entry one side leaves: its value at the loop's start
+                va = va if va is not None else self._load(*key)
+                vb = vb if vb is not None else self._load(*key)
+            elif va is None or vb is None:       # a local of one side only: that side's
+                out[key] = va if vb is None else vb
+                continue
+            if va.text == vb.text:
+                out[key] = va
+                continue
+            m = self._bind(_Value(f"select({c.text}, {va.text}, {vb.text})",
+                                  max(c.level, va.level, vb.level), va.cond), force=True)
+            self._seg["merged"].add(m.text)
+            out[key] = m
+        return out
+
+    # ---- arrays -------------------------------------------------------------------------------
+    def _ref(self, space, flat):
+        return f"Bc[U({(self.rows[space] + flat) * self.L} + l)]"
+
+    def _load(self, space, flat):
+        """The value of X/W entry ``flat`` at the start of the lane loop (a load, once)."""
+        seg = self._seg
+        key = (space, flat)
+        if space == "W" and flat in self._forward:
+            return self._forward[flat]
+        name = seg["loads"].get(key)
+        if name is None:
+            if space == "W":
+                seg["rbw"].add(flat)
+            plan = self._plan
+            zero = plan is not None and space == "X" and flat in plan["zero"]
+            name = self._new("x" if space == "X" else "w")
+            seg["lines"].append(f"{name} = {self._ref(space, flat)}" + (" + zero" if zero else ""))
+            seg["loads"][key] = name
+        return _Value(name, LANE)
+
+    def _write(self, el, v):
+        seg = self._seg
+        if el.arr.space not in ("X", "W"):
+            raise ValueError(f"the step writes {el.arr.name} of space {el.arr.space}")
+        key = (el.arr.space, el.flat)
+        if el.arr.space == "X" and v.text in seg["merged"] and key in seg["loads"]:
+            seg["zero"].add(el.flat)
+        seg["env"][key] = v
+
+    # ---- expressions --------------------------------------------------------------------------
+    def _new(self, prefix="v"):
+        self._tmp += 1
+        return f"{prefix}{self._tmp}"
+
+    def _bind(self, v, force=False):
+        """``v`` as a name (or itself where it is a name or a literal already), computed where its
+        level says: before the step loop, before the lane loops, or in the lane loop."""
+        if not force and (v.text.isidentifier() or v.text in ("True", "False") or _is_number(v.text)):
+            return v
+        if v.level == LANE:
+            name = self._new()
+            self._seg["lines"].append(f"{name} = {v.text}")
+            return _Value(name, LANE, v.cond)
+        name = self._hoisted.get(v.text)
+        if name is None:
+            name = self._hoisted[v.text] = self._new("h" if v.level == CALL else "hs")
+            (self.pre if v.level == CALL else self.step).append(f"{name} = {v.text}")
+        return _Value(name, v.level, v.cond)
+
+    def _ex(self, e) -> _Value:
+        if isinstance(e, (bool, int, float, np.bool_, np.integer, np.floating)):
+            return _Value(_lit(e), CALL, isinstance(e, (bool, np.bool_)))
+        if isinstance(e, Const):
+            return self._ex(e.value)
+        if isinstance(e, Sym):
+            if e.kind == "local":
+                v = self._seg["locals"].get(e.name)
+                if v is None:
+                    raise ValueError(f"local {e.name} read before it is set")
+                return v
+            if e.name == "t":
+                return _Value("t", STEP)
+            if e.name == "dt":
+                return _Value("dt", CALL)
+            if e.name == "k":
+                return _Value("k", STEP)
+            raise ValueError(f"unknown argument {e.name}")
+        if isinstance(e, Elem):
+            a = e.arr
+            if a.space in ("P", "I"):
+                if e.value is not None:
+                    return self._ex(e.value)
+                j = e.flat
+                if j in self.shared and self.L > 1:       # one value for every lane: loaded once per call
+                    return self._bind(_Value(f"Bc[U({(self.rows['P'] + j) * self.L})]", CALL))
+                seg = self._seg
+                key = ("P", j)
+                name = seg["loads"].get(key)
+                if name is None:
+                    name = self._new("p")
+                    seg["lines"].append(f"{name} = {self._ref('P', j)}")
+                    seg["loads"][key] = name
+                return _Value(name, LANE)
+            v = self._seg["env"].get((a.space, e.flat))
+            return v if v is not None else self._load(a.space, e.flat)
+        if isinstance(e, Ref) and e.arr.space == "noise":
+            return self._noise(e)
+        if isinstance(e, Bin):
+            a, b = self._ex(e.a), self._ex(e.b)
+            return _Value(f"({a.text} {e.op} {b.text})", max(a.level, b.level))
+        if isinstance(e, Neg):
+            a = self._ex(e.a)
+            return _Value(f"(-{a.text})", a.level)
+        if isinstance(e, Cmp):
+            a, b = self._ex(e.a), self._ex(e.b)
+            return _Value(f"({a.text} {e.op} {b.text})", max(a.level, b.level), True)
+        if isinstance(e, Logic):
+            a = self._ex(e.a)
+            if e.op == "not":
+                return _Value(f"(not {a.text})", a.level, True)
+            b = self._ex(e.b)
+            op = "&" if e.op == "and" else "|"
+            return _Value(f"({a.text} {op} {b.text})", max(a.level, b.level), True)
+        if isinstance(e, Select):
+            c, a, b = self._ex(e.cond), self._ex(e.a), self._ex(e.b)
+            if a.text == b.text:
+                return a
+            return _Value(f"select({c.text}, {a.text}, {b.text})", max(c.level, a.level, b.level), a.cond)
+        if isinstance(e, Call):
+            return self._call(e)
+        raise TypeError(f"cannot print {type(e).__name__} in a lane loop")
+
+    def _call(self, e) -> _Value:
+        x = self._ex(e.args[0])
+        fn = e.fn
+        if fn == "int":                          # the step's integers are held as floats
+            return x
+        if fn == "abs":
+            return _Value(f"abs({x.text})", x.level)
+        if fn == "sqrt":
+            return _Value(f"math.sqrt({x.text})", x.level)
+        if fn == "isnan":
+            return _Value(f"math.isnan({x.text})", x.level, True)
+        if fn == "tanh":
+            return _Value(f"lane_tanh({x.text})", x.level)
+        if fn == "sin":
+            x = self._bind(x)
+            if x.level < LANE or self._seg["exact_sin"] or self._seg["name"] != "theta":
+                # outside the vector loop (or in the fix-up): exact beyond SIN_LIMIT
+                return _Value(f"select(abs({x.text}) > SIN_LIMIT, math.sin({x.text}), lane_sin({x.text}))", x.level)
+            self._seg["lines"].append(f"nbig += select(abs({x.text}) > SIN_LIMIT, 1.0, 0.0)")
+            return _Value(f"lane_sin({x.text})", LANE)
+        raise ValueError(f"no lane form of {fn}")
+
+    def _noise(self, e) -> _Value:
+        """``noise[k, col]``: the lane's sample of noise channel ``col`` at this step (the kernel's
+        noise block ``nzb``, drawn a block of steps at a time); 0.0 where the column is not a
+        channel (a run without noise)."""
+        col = e.idx[1]
+        cv = col.value if isinstance(col, Const) else (col.value if isinstance(col, Elem) else None)
+
+        def sample(j):
+            return self._bind(_Value(f"nzb[U(nzo + {j * self.L} + l)]", LANE))
+
+        if cv is not None:
+            j = int(cv)
+            return sample(j) if 0 <= j < self.nn else _Value("0.0", CALL)
+        c = self._bind(self._ex(col))
+        v = _Value("0.0", CALL)
+        for j in range(self.nn):                 # a per-lane column: a select over the channels
+            v = self._bind(_Value(f"select({c.text} == {float(j)}, {sample(j).text}, {v.text})", LANE))
+        return v
+
+
+def _is_number(text):
+    try:
+        float(text)
+    except ValueError:
+        return text in ("NAN", "INF", "(-INF)") or (text.startswith("(-") and _is_number(text[2:-1]))
+    return True
