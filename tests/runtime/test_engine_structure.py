@@ -66,21 +66,26 @@ def test_same_sensor_batch_and_single_run_engine_equal_scalar():
 
 
 @pytest.mark.compile
-@pytest.mark.parametrize("phase", [0.3, 2.0e6])          # 2e6: beyond SIN_LIMIT, math.sin instead
-def test_shared_theta_once_per_step_equals_scalar(phase):
+@pytest.mark.parametrize("phases", [(2.0e6,) * 3, (2.0e6, 0.3, 2.0e6 + 1.0)])    # 2e6: beyond SIN_LIMIT
+def test_theta_once_per_step_or_per_lane_equals_scalar(phases):
     """Runs that share theta get it computed once per step, before the lane loops (no per-lane
-    sin, store and reload), on both sides of SIN_LIMIT; every run still equals the scalar
-    kernel, on logged and on unlogged steps (log_every 3)."""
-    base = paper_case("S1", horizon=1.5).replace(theta=ff.Theta(amplitude=0.7, omega=3.0, phase=phase))
-    assert abs(3.0 * 1.5 + phase) > BK.SIN_LIMIT or phase < 1.0
-    scns = [base.replace(faults=(Gain("gamma", gain=g, start=0.4),)) for g in (0.3, 0.6, 0.9)]
+    sine, store and reload); runs with their own theta get it in a lane loop, where the lanes
+    whose argument is beyond SIN_LIMIT are recomputed with math.sin by the fix-up loop.  Every run
+    equals the scalar kernel, on logged and on unlogged steps (log_every 3), on both sides of
+    SIN_LIMIT."""
+    base = paper_case("S1", horizon=1.5)
+    scns = [base.replace(theta=ff.Theta(amplitude=0.7, omega=3.0, phase=ph), faults=(Gain("gamma", gain=g, start=0.4),))
+            for g, ph in zip((0.3, 0.6, 0.9), phases)]
+    assert any(abs(3.0 * 1.5 + ph) > BK.SIN_LIMIT for ph in phases)
     from forklift_ftc.sim.simulate import pack_run, resolve_designs
 
     Ps = np.stack([pack_run(s, *resolve_designs(s, None, None)).P for s in scns])
     I = pack_run(scns[0], *resolve_designs(scns[0], None, None)).layout.I
     src = BK.generate_source(I, 16, BK.batch_structure(Ps, BK.literal_classes(I)))
-    # theta's sine once per step, before the lane loops; none in a lane loop, so no fix-up loop
-    assert "SIN_LIMIT, math.sin(" in src and "nbig +=" not in src and "if nbig > 0.0" not in src
+    if len(set(phases)) == 1:        # theta's sine once per step, before the lane loops: no fix-up loop
+        assert "SIN_LIMIT, math.sin(" in src and "nbig +=" not in src and "if nbig > 0.0" not in src
+    else:                            # per lane, branch-free, and the fix-up loop
+        assert "lane_sin(" in src and "nbig +=" in src and "if nbig > 0.0" in src
     for s, b in zip(scns, simulate_batch(scns, log_every=3, engine="simd")):
         _close(b, ff.simulate(s, log_every=3))
         # the lanes' theta is the one evaluation of H theta(t): y = C x + f + H theta

@@ -21,46 +21,31 @@ with the SAME offsets ``I`` as the scalar kernel (:func:`.layout.make_layout`), 
 packing is shared: ``Xl[I[OFF_X + X_RHO] + i, r]`` is run r's ``rho_i``.  One buffer for all
 blocks lets the compiler prove that the rows do not overlap (no runtime alias checks).
 
-Specialisation
---------------
+Printed from the step's definition
+----------------------------------
 The lane loops are only fast when everything inside them is straight-line code: a dot product
 with a runtime length inside a lane loop keeps its accumulators in memory (measured: ~2 G
 multiply-adds/s on this kind of core against ~6.5 with constant lengths).  So the kernel is
 *generated* for one layout (the offsets ``I`` -- dimensions, table sizes, monitored set -- and
-``LANES``): :func:`kernel_for` writes a Python module with the step unrolled over the
-dimensions (same equations, same order of operations as :mod:`.kernel`; per-lane branches --
-fault kinds and windows, dropout, flag latching, re-initialisation of the surface, controller
-on/off, theta mode, divergence -- become per-lane selects) and compiles it with numba
-(``cache=True``: a layout compiles once per machine).  Generated modules live in
-``$FORKLIFT_FTC_KERNEL_DIR`` (default ``$XDG_CACHE_HOME/forklift_ftc/lane_kernels``).
-
-It is also specialised to what the runs of a batch share (``shared``, from
-:func:`batch_structure` or a caller's fixed choice): a shared parameter that is a small integer
-is compiled in as a literal, so the structural zeros of C, C^-1, A, H and the gains vanish from
-the dot products, ones become copies, and shared fault kinds, sensors, controller and observer
-modes fold their selects away (a fault row whose sensor differs between runs reads its lane's
-sensor once instead of being applied to every sensor); any other shared parameter is loaded
-once per kernel call, before the step loop (a broadcast), instead of once per lane, and a theta
-whose parameters the runs share is computed once per step, before the lane loops.  With one lane
-(``simulate(engine="simd")``) the dot products are summed as balanced trees (a single run has
-no other lanes to overlap the dependency chains with) and parameters are read where used.  The
-adaptive gains (with their tanh) run in a lane loop of their own.
-
-Stores
-------
-On the 2-core Zen 1 machine this was tuned on, a 256-bit store costs two store-data slots, and
-the stores (with the spills) bound the step more than its multiplications do: removing 16 of
-them per lane-step saved 8 %.  So the workspace is only written where something reads it: a
-later lane loop (nu, s, u, r, theta) or the record.  A step that is not logged runs a copy of
-phase a without the record-only stores (y, f, f_hat, sigma).  Phase a advances the surface
-integral itself, where e_t is at hand.  Phase b recomputes e_y from z and xh and reads y_used as
-the dropout-hold state.  Each of these computes the same operations on the same operands as
-before: the results do not change.
+``LANES``) and for what the runs of a batch share (``shared``, from :func:`batch_structure`):
+:mod:`.print_lanes` prints the loop bodies from the step's one definition (:mod:`.step`),
+specialised to the layout with the shared small integers compiled in as literals (so the
+structural zeros of C, C^-1, A, H and the gains vanish from the dot products, ones become copies,
+and shared fault kinds, sensors, controller and observer modes fold their branches away), the
+branches left converted into per-lane selects, the values that only depend on shared parameters
+computed once per kernel call and those that also depend on the time once per step (a theta or a
+fault window the runs share), and the workspace stored only where a later loop or the record
+reads it.  This module keeps the loops around them (:data:`_TEMPLATE`: the chunk's steps, the
+noise drawn a block of steps at a time, the record, the end of each run) and compiles the module
+with numba (``cache=True``: a layout compiles once per machine; the file name is a hash of its
+source).  Generated modules live in ``$FORKLIFT_FTC_KERNEL_DIR`` (default
+``$XDG_CACHE_HOME/forklift_ftc/lane_kernels``).
 
 Elementary functions: ``math.sin`` and ``math.tanh`` are library calls that do not vectorise;
 :func:`lane_sin` and :func:`lane_tanh` are branch-free versions (within 2 and 3 ulp of the C library,
 checked in the tests) compiled without ``reassoc`` so that their argument reductions are kept.
-A theta argument beyond ``SIN_LIMIT`` falls back to ``math.sin`` for that lane.
+A theta argument beyond ``SIN_LIMIT`` falls back to ``math.sin`` for that lane (a fix-up loop
+printed from the same definition).
 """
 
 from __future__ import annotations
