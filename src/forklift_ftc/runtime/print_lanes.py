@@ -54,6 +54,9 @@ SEGMENTS = (("theta", ("theta_eval",)),
             ("gains", ("adapt_gains",)))
 
 _FUNCTIONS = tuple(f for _, fns in SEGMENTS for f in fns)
+#: each printed loop's place in the step (the logged output loop and theta's fix-up loop stand
+#: where their loops stand)
+_ORDER = {name: k for k, (name, _) in enumerate(SEGMENTS)}
 
 
 def _lit(v) -> str:
@@ -128,9 +131,10 @@ class LanePrinter:
         writing it and which states a select may keep, the second prints with those stores."""
         self._plan = None
         self._emit_all()
-        plan = {"rbw": {}, "zero": set()}
+        plan = {"rbw": {}, "written": {}, "zero": set()}
         for name, seg in self._segs.items():
             plan["rbw"][name] = seg["rbw"]
+            plan["written"][name] = {flat for space, flat in seg["env"] if space == "W"}
             plan["zero"] |= seg["zero"]
         self._plan = plan
         self._emit_all()
@@ -152,7 +156,7 @@ class LanePrinter:
     # ---- one lane loop ------------------------------------------------------------------------
     def _segment(self, name, fns, *, logging, exact_sin=False):
         seg = {"lines": [], "env": {}, "loads": {}, "rbw": set(), "zero": set(), "merged": set(),
-               "logging": logging, "exact_sin": exact_sin, "name": name.split("_")[0]}
+               "logging": logging, "exact_sin": exact_sin, "name": name.split("_")[0], "key": name}
         self._seg = seg
         ret = None
         for fn in fns:
@@ -177,18 +181,22 @@ class LanePrinter:
         self._segs[name] = seg
 
     def _store_w(self, flat, v, seg):
-        """Whether the lane loop stores its final value of W entry ``flat``."""
+        """Whether the lane loop stores its final value ``v`` of W entry ``flat``: where the record
+        reads it (a logged step), or a loop reads it from the buffer (a later loop of this step, or
+        an earlier one at the next step).  A value the same in every lane that only later loops
+        read, and no other loop writes, is not stored: they use it as it is."""
         if seg["logging"] and flat in self.recorded_w:
             return True
         plan = self._plan
         if plan is None:
             return True
-        rbw = plan["rbw"]
-        read_later = any(flat in r for r in rbw.values())
-        if not read_later:
-            return flat in self.recorded_w and seg["name"] != "output"
-        if v.level < LANE and seg["name"] == "theta" and not any(flat in rbw[s] for s in ("theta",)):
-            self._forward[flat] = v           # the same in every lane: later loops use it as it is
+        me = _ORDER[seg["name"]]
+        readers = {_ORDER[s.split("_")[0]] for s, r in plan["rbw"].items() if flat in r}
+        if not readers:
+            return flat in self.recorded_w and seg["name"] != "output"    # the record of a later logged step
+        writers = {_ORDER[s.split("_")[0]] for s, w in plan["written"].items() if flat in w}
+        if v.level < LANE and min(readers) > me and writers == {me}:
+            self._forward[flat] = v
             return False
         return True
 

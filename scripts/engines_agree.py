@@ -1,0 +1,127 @@
+"""How closely the engines agree: the numba scalar kernel (the reference), the lane kernels printed
+for a single run (one lane) and for a batch, and the C print of the step (``engine="c"``).
+
+Cases: the paper's S1-S8 (each alone, and all eight in one lane batch, which mixes their fault
+kinds, sensors and windows per lane); a noisy campaign chunk (48 runs of S1 with white noise on
+every sensor and a fault of a random kind on a random sensor at a random time); the quadruple
+tank (two inputs, theta through H).  For every signal of a run the largest difference is divided
+by that signal's peak over the run; flags and flag times must be equal.
+
+    python scripts/engines_agree.py [--dt 1e-3] [--runs 48]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+
+import numpy as np
+
+import forklift_ftc as ff
+from forklift_ftc.faults import Bias, Drift, Dropout, Gain, Noise, Saturation, Stuck
+from forklift_ftc.models.literature import quadruple_tank
+from forklift_ftc.paper import paper_scenario
+from forklift_ftc.sim.batch import simulate_batch
+
+SIGNALS = ("x", "y", "f", "f_hat", "rho", "u", "r", "xs", "sigma", "nu", "J", "f_obs")
+
+
+def worst(a, b) -> tuple:
+    """(largest difference as a fraction of the signal's peak, its signal, whether flags and flag
+    times are equal) of run ``a`` against the reference run ``b``."""
+    out, where = 0.0, ""
+    for f in SIGNALS:
+        x, y = np.asarray(getattr(a, f), float), np.asarray(getattr(b, f), float)
+        both = np.isnan(x) & np.isnan(y)
+        if np.any(np.isnan(x) != np.isnan(y)):
+            return math.inf, f + " (NaN)", False
+        peak = np.max(np.abs(np.where(both, 0.0, y)), initial=0.0)
+        d = np.max(np.abs(np.where(both, 0.0, x - y)), initial=0.0)
+        r = d / peak if peak > 0 else d
+        if r > out:
+            out, where = r, f
+    same = np.array_equal(a.flags, b.flags) and np.array_equal(a.flag_times, b.flag_times, equal_nan=True)
+    return out, where, same
+
+
+def report(name, pairs):
+    rows = [worst(a, b) for a, b in pairs]
+    r = max(rows, key=lambda t: t[0])
+    ok = all(t[2] for t in rows)
+    print(f"  {name:<34s} worst {r[0]:.2e} ({r[1]}), flags and flag times {'equal' if ok else 'DIFFER'}"
+          f" in {sum(t[2] for t in rows)}/{len(rows)} runs")
+    return r[0], ok
+
+
+def noisy_chunk(runs: int, dt: float):
+    rng = np.random.default_rng(11)
+    base = paper_scenario("S1", dt=dt).replace(horizon=3.0)
+    sensors = base.plant.sensor_names
+    kinds = (lambda s, t: Bias(s, float(rng.uniform(-0.1, 0.1)), start=t),
+             lambda s, t: Gain(s, gain=float(rng.uniform(0.2, 0.9)), start=t),
+             lambda s, t: Stuck(s, value=float(rng.uniform(-0.05, 0.05)), start=t),
+             lambda s, t: Drift(s, rate=float(rng.uniform(-0.05, 0.05)), start=t),
+             lambda s, t: Dropout(s, start=t, end=t + 0.2),
+             lambda s, t: Saturation(s, limit=float(rng.uniform(0.005, 0.05)), start=t))
+    out = []
+    for r in range(runs):
+        s = sensors[int(rng.integers(len(sensors)))]
+        fault = kinds[int(rng.integers(len(kinds)))](s, float(rng.uniform(0.5, 2.0)))
+        noise = tuple(Noise(x, sd=1e-3, seed=100 * r + j) for j, x in enumerate(sensors))
+        out.append(base.replace(faults=(fault,) + noise))
+    return out
+
+
+def tank():
+    pl = quadruple_tank(kc=1.0).replace(sensor_names=("h1", "h2", "h3", "h4"), H=[[0.1], [0.0], [0.05], [0.0]])
+    ctrl = ff.design_controller(pl, monitored=["h3"], reference_poles=(-0.1, -0.12, -0.14, -0.16),
+                                error_poles=(-0.3, -0.35, -0.4, -0.45), tracked=("h1", "h2"), T_r=30.0,
+                                tau=0.05, kappa_th=0.01)
+    obs = ff.design_observer(pl, ["h3"], dt=1e-2, poles=(-1.0, -1.1, -1.2, -1.3), kappa=5.0)
+    scn = ff.Scenario(plant=pl, monitored=["h3"], controller="ismc", theta=ff.Theta(amplitude=0.2, omega=0.05),
+                      horizon=60.0, dt=1e-2, T_r=30.0, faults=(Bias("h3", 0.5, start=20.0),),
+                      reference=(ff.Step(5.0, 60.0, 1.0, 0), ff.Step(5.0, 60.0, 0.5, 1)))
+    return scn, obs, ctrl
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dt", type=float, default=1e-3)
+    ap.add_argument("--runs", type=int, default=48)
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    worst_all, all_ok = 0.0, True
+
+    def add(res):
+        nonlocal worst_all, all_ok
+        worst_all, all_ok = max(worst_all, res[0]), all_ok and res[1]
+
+    names = [f"S{i}" for i in range(1, 9)]
+    scns = [paper_scenario(nm, dt=args.dt) for nm in names]
+    ref = [ff.simulate(s) for s in scns]
+    print(f"paper S1-S8 at dt = {args.dt:g}, against the numba scalar kernel:")
+    add(report("lanes, one run each (1 lane)", zip([ff.simulate(s, engine="simd") for s in scns], ref)))
+    add(report("lanes, the eight in one batch", zip(simulate_batch(scns, engine="simd"), ref)))
+    add(report("C (double), engine='c'", zip([ff.simulate(s, engine="c") for s in scns], ref)))
+
+    chunk = noisy_chunk(args.runs, args.dt)
+    ref = [ff.simulate(s) for s in chunk]
+    print(f"noisy campaign chunk: {len(chunk)} runs of S1, noise on every sensor, a random fault each:")
+    add(report("lanes, one batch", zip(simulate_batch(chunk, engine="simd"), ref)))
+    add(report("scalar batch", zip(simulate_batch(chunk, engine="scalar"), ref)))
+    add(report("C (double), one batch", zip(simulate_batch(chunk, engine="c"), ref)))
+
+    scn, obs, ctrl = tank()
+    ref = ff.simulate(scn, observer=obs, controller=ctrl)
+    print("quadruple tank (two inputs, theta through H):")
+    add(report("lanes (1 lane)", [(ff.simulate(scn, observer=obs, controller=ctrl, engine="simd"), ref)]))
+    add(report("C (double)", [(ff.simulate(scn, observer=obs, controller=ctrl, engine="c"), ref)]))
+    print(f"worst of all: {worst_all:.2e} of a signal's peak; flags and flag times "
+          f"{'equal everywhere' if all_ok else 'DIFFER somewhere'} ({time.perf_counter() - t0:.0f} s)")
+    return 0 if all_ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
