@@ -133,6 +133,8 @@ def process(t, dt, X, P, I, W):
     po_K = I[U(OFF_P + 12)]
     po_N0 = I[U(OFF_P + 13)]
     po_SsBi = I[U(OFF_P + 17)]
+    po_SsAbk = I[U(OFF_P + 18)]
+    wo_dinteg = I[U(OFF_W + 21)]
     wo_unorm = I[U(OFF_W + 19)]
     e0 = thr_offsets(q)[0]
     e1 = thr_offsets(q)[1]
@@ -304,6 +306,12 @@ def process(t, dt, X, P, I, W):
                 for jj in range(m):
                     v = v - P[U(po_SsBi + j * m + jj)] * gain * W[U(wo_sigma + jj)] / den
             W[U(wo_u + j)] = v
+        # --- the surface integral's rate Ss (A_s - B K) e_t, which advance_algorithm integrates
+        for j in range(m):
+            v = 0.0
+            for i in range(n):
+                v = v + P[U(po_SsAbk + j * n + i)] * W[U(wo_e_t + i)]
+            W[U(wo_dinteg + j)] = v
     v = 0.0
     for j in range(m):
         v = v + W[U(wo_u + j)] * W[U(wo_u + j)]
@@ -340,9 +348,8 @@ def advance_algorithm(dt, X, P, I, W):
     n, m, p, q, d, nf, ns, nn = I[0], I[1], I[2], I[3], I[4], I[5], I[6], I[7]
     po_op = I[U(OFF_P + 10)]
     po_cp = I[U(OFF_P + 20)]
-    po_SsAbk = I[U(OFF_P + 18)]
-    wo_e_t = I[U(OFF_W + 8)]
     xo_integ = I[U(OFF_X + 5)]
+    wo_dinteg = I[U(OFF_W + 21)]
     po_As = I[U(OFF_P + 14)]
     xo_xs = I[U(OFF_X + 4)]
     po_Bs = I[U(OFF_P + 15)]
@@ -352,27 +359,24 @@ def advance_algorithm(dt, X, P, I, W):
     xo_xh = I[U(OFF_X + 2)]
     xo_wthr = I[U(OFF_X + 9)]
     wo_unorm = I[U(OFF_W + 19)]
+    wo_e_y = I[U(OFF_W + 3)]
+    xo_z = I[U(OFF_X + 1)]
     po_An = I[U(OFF_P + 5)]
     po_Bn = I[U(OFF_P + 6)]
     wo_u = I[U(OFF_W + 9)]
     po_L = I[U(OFF_P + 7)]
-    wo_e_y = I[U(OFF_W + 3)]
     po_C = I[U(OFF_P + 2)]
     po_H = I[U(OFF_P + 3)]
     wo_theta = I[U(OFF_W + 12)]
     wo_nu = I[U(OFF_W + 5)]
-    xo_z = I[U(OFF_X + 1)]
-    wo_y_used = I[U(OFF_W + 2)]
+    xo_yhold = I[U(OFF_X + 7)]
     e0 = thr_offsets(q)[3]
     a_f_ = P[U(po_op + OP_AF)]
     thmode = int(P[U(po_op + OP_THMODE)])
     if P[U(po_cp + CP_ON)] > 0.5:
-        # --- surface integral: integ' = Ss (A_s - B K) e_t; reference model: xs' = A_s xs + B_s r
+        # --- surface integral: integ' = Ss (A_s - B K) e_t (its rate from process); reference model: xs' = A_s xs + B_s r
         for j in range(m):
-            v = 0.0
-            for i in range(n):
-                v = v + P[U(po_SsAbk + j * n + i)] * W[U(wo_e_t + i)]
-            X[U(xo_integ + j)] = X[U(xo_integ + j)] + dt * v
+            X[U(xo_integ + j)] = X[U(xo_integ + j)] + dt * W[U(wo_dinteg + j)]
         for i in range(n):
             v = 0.0
             for jj in range(n):
@@ -403,7 +407,9 @@ def advance_algorithm(dt, X, P, I, W):
                 X[U(xo_wthr + k)] = ed * X[U(xo_wthr + k)] + gd * bx
                 X[U(xo_wthr + 4 + k)] = ed * X[U(xo_wthr + 4 + k)] + gd * bu
                 X[U(xo_wthr + 8 + k)] = ed * X[U(xo_wthr + 8 + k)] + gd * bxh
-        # --- observer (theory 4.1): xh' = Ab xh + Bb u + [mode 0] Hb theta + L e_y + Fb nu
+        # --- observer (theory 4.1): xh' = Ab xh + Bb u + [mode 0] Hb theta + L e_y + Fb nu; e_y = z - Cb xh again from the states (process left them as they were: the same numbers), so that a target which runs this update apart need not keep process's e_y
+        for i in range(p):
+            W[U(wo_e_y + i)] = X[U(xo_z + i)] - X[U(xo_xh + (n + i))]
         for i in range(n):
             v = 0.0
             for jj in range(n):
@@ -429,9 +435,9 @@ def advance_algorithm(dt, X, P, I, W):
             W[U(wo_dxh + (n + r))] = v
         for i in range(n + p):
             X[U(xo_xh + i)] = X[U(xo_xh + i)] + dt * W[U(wo_dxh + i)]
-        # --- software output filter (theory 3): z' = -a_f z + a_f y
+        # --- software output filter (theory 3): z' = -a_f z + a_f y, y the used reading (the hold state: process set it to this step's y_used)
         for i in range(p):
-            X[U(xo_z + i)] = X[U(xo_z + i)] + dt * a_f_ * (W[U(wo_y_used + i)] - X[U(xo_z + i)])
+            X[U(xo_z + i)] = X[U(xo_z + i)] + dt * a_f_ * (X[U(xo_yhold + i)] - X[U(xo_z + i)])
     adapt_gains(dt, X, P, I, W)
 
 
@@ -582,4 +588,4 @@ def record(rec, row, t, X, I, W):
     c += q
 
 
-SOURCE_HASH = '9ade58afd3026541'
+SOURCE_HASH = 'e319ed2db850055b'

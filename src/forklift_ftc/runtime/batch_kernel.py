@@ -359,7 +359,7 @@ LITERAL_MAX = 8
 
 
 #: literal classes of the parameters (:func:`literal_classes`)
-LIT_NEVER, LIT_UNIT, LIT_INT = 0, 1, 2
+LIT_NEVER, LIT_UNIT, LIT_INT, LIT_ZERO = 0, 1, 2, 3
 #: matrix blocks: only their zeros and (minus) ones are structure worth a compiled kernel
 _MATRIX_BLOCKS = ("Ap", "Bp", "C", "H", "An", "Bn", "L", "Dt", "Wf", "K0", "K", "N0", "As", "Bs", "Ss", "SsBi",
                   "SsAbk", "Cinv")
@@ -383,8 +383,10 @@ def literal_classes(I: np.ndarray) -> np.ndarray:
     ``LIT_UNIT`` for the matrix entries (compiled in when 0, 1 or -1: the structure of the
     plant, design and gains), ``LIT_INT`` for the discrete fields (observer and controller modes,
     fault kinds, sensors and noise columns, reference channels: compiled in when a small
-    integer), ``LIT_NEVER`` for times, magnitudes and gains, which stay run-time values whatever
-    their value, so that a batch with other fault times or magnitudes reuses the same kernel.
+    integer), ``LIT_ZERO`` for the values whose 0 switches a feature off (the decision smoothing,
+    the sequential decision, the boundary layer of the adaptive gains: compiled in when 0),
+    ``LIT_NEVER`` for times, magnitudes and gains, which stay run-time values whatever their
+    value, so that a batch with other fault times or magnitudes reuses the same kernel.
     """
     lay = _layout(I)
     oP = {f: sl.start for f, sl in lay.P_slices.items()}
@@ -415,6 +417,10 @@ def literal_classes(I: np.ndarray) -> np.ndarray:
         b = oP["par"] + i * npr
         out[b + S.PAR_ON] = LIT_INT
         out[b + rs["F0"].start:b + rs["G"].stop] = LIT_UNIT
+        # 0 switches a feature off: the decision smoothing (eps) and the sequential decision (its h)
+        out[b + S.PAR_EPS] = LIT_ZERO
+        out[b + S.PAR_CUS] = LIT_ZERO
+    out[oP["op"] + S.OP_EPSL] = LIT_ZERO         # the adaptive gains' boundary layer: 0 is the sign
     return out
 
 
@@ -431,7 +437,8 @@ def batch_structure(Ps: np.ndarray, classes: np.ndarray | None = None) -> tuple:
     -------
     tuple of (j, literal)   for every parameter index j with the same value in every run:
         ``literal`` is that value when its class allows it (an integer with ``|v| <= LITERAL_MAX``,
-        or 0/1/-1 for matrix entries; compiled in), else None (read once per kernel call for all lanes).
+        0/1/-1 for matrix entries, 0 for a switch; compiled in), else None (read once per kernel
+        call for all lanes).
     """
     Ps = np.asarray(Ps, dtype=float)
     if Ps.ndim != 2 or Ps.shape[0] < 1:
@@ -444,7 +451,8 @@ def batch_structure(Ps: np.ndarray, classes: np.ndarray | None = None) -> tuple:
         v = float(Ps[0, j])
         cls = LIT_INT if classes is None else int(classes[j])
         ok = math.isfinite(v) and v == round(v) and (
-            (cls == LIT_INT and abs(v) <= LITERAL_MAX) or (cls == LIT_UNIT and abs(v) <= 1.0))
+            (cls == LIT_INT and abs(v) <= LITERAL_MAX) or (cls == LIT_UNIT and abs(v) <= 1.0)
+            or (cls == LIT_ZERO and v == 0.0))
         out.append((int(j), v + 0.0 if ok else None))        # + 0.0: -0.0 -> 0.0
     return tuple(out)
 

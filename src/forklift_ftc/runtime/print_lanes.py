@@ -74,12 +74,15 @@ def _lit(v) -> str:
 
 
 class _Value:
-    """A printed operand: its source text, where it is computed, whether it is a condition."""
+    """A printed operand: its source text, where it is computed, whether it is a condition; or,
+    with ``text`` None, a merge of two values not printed yet (``lazy`` = (condition, if true, if
+    false)): it is printed where something reads it, so that a branch's temporaries that nothing
+    reads after it cost nothing."""
 
-    __slots__ = ("text", "level", "cond")
+    __slots__ = ("text", "level", "cond", "lazy")
 
-    def __init__(self, text, level, cond=False):
-        self.text, self.level, self.cond = text, level, cond
+    def __init__(self, text, level, cond=False, lazy=None):
+        self.text, self.level, self.cond, self.lazy = text, level, cond, lazy
 
 
 class LanePrinter:
@@ -135,7 +138,7 @@ class LanePrinter:
         for name, seg in self._segs.items():
             plan["rbw"][name] = seg["rbw"]
             plan["written"][name] = {flat for space, flat in seg["env"] if space == "W"}
-            plan["zero"] |= seg["zero"]
+            plan["zero"] |= {(name,) + key for key in seg["zero"]}
         self._plan = plan
         self._emit_all()
         return self
@@ -156,7 +159,7 @@ class LanePrinter:
     # ---- one lane loop ------------------------------------------------------------------------
     def _segment(self, name, fns, *, logging, exact_sin=False):
         seg = {"lines": [], "env": {}, "loads": {}, "rbw": set(), "zero": set(), "merged": set(),
-               "logging": logging, "exact_sin": exact_sin, "name": name.split("_")[0], "key": name}
+               "logging": logging, "exact_sin": exact_sin, "name": name.split("_")[0], "key": name, "cse": {}}
         self._seg = seg
         ret = None
         for fn in fns:
@@ -168,12 +171,17 @@ class LanePrinter:
         # stores: X where changed, W where read later
         lines = seg["lines"]
         for (space, flat), v in seg["env"].items():
+            v = self._use(v)
             if space == "X":
-                if v.text != seg["loads"].get(("X", flat)):
-                    lines.append(f"{self._ref('X', flat)} = {v.text}")
-            elif self._store_w(flat, v, seg):
-                lines.append(f"{self._ref('W', flat)} = {v.text}")
+                store = v.text != seg["loads"].get(("X", flat))
+            else:
+                store = self._store_w(flat, v, seg)
+            if store:
+                lines.append(f"{self._ref(space, flat)} = {v.text}")
+                if v.text in seg["merged"] and (space, flat) in seg["loads"]:
+                    seg["zero"].add((space, flat))      # a select that may keep the loaded value
         if ret is not None:                       # the plant's status: the lane's divergence row
+            ret = self._use(ret)
             dv = self._bind(_Value(f"select({ret.text} > 0.5, 1.0, 0.0)", ret.level))
             lines.append(f"Bc[U({self.DIV * self.L} + l)] = {dv.text}")
             lines.append(f"ndiv += {dv.text} * Bc[U({self.ACT * self.L} + l)]")
@@ -237,14 +245,21 @@ class LanePrinter:
             elif va is None or vb is None:       # a local of one side only: that side's
                 out[key] = va if vb is None else vb
                 continue
-            if va.text == vb.text:
+            if va is vb or (va.text is not None and va.text == vb.text):
                 out[key] = va
                 continue
-            m = self._bind(_Value(f"select({c.text}, {va.text}, {vb.text})",
-                                  max(c.level, va.level, vb.level), va.cond), force=True)
-            self._seg["merged"].add(m.text)
-            out[key] = m
+            out[key] = _Value(None, max(c.level, va.level, vb.level), va.cond, lazy=(c, va, vb))
         return out
+
+    def _use(self, v):
+        """``v`` printed (a lazy merge becomes one select, printed once)."""
+        if v.text is None:
+            c, a, b = v.lazy
+            a, b = self._use(a), self._use(b)
+            m = (a if a.text == b.text else
+                 self._bind(_Value(f"select({c.text}, {a.text}, {b.text})", v.level, v.cond), force=True))
+            v.text, v.level, v.lazy = m.text, m.level, None
+        return v
 
     # ---- arrays -------------------------------------------------------------------------------
     def _ref(self, space, flat):
@@ -261,7 +276,7 @@ class LanePrinter:
             if space == "W":
                 seg["rbw"].add(flat)
             plan = self._plan
-            zero = plan is not None and space == "X" and flat in plan["zero"]
+            zero = plan is not None and (seg["key"],) + key in plan["zero"]
             name = self._new("x" if space == "X" else "w")
             seg["lines"].append(f"{name} = {self._ref(space, flat)}" + (" + zero" if zero else ""))
             seg["loads"][key] = name
@@ -272,8 +287,6 @@ class LanePrinter:
         if el.arr.space not in ("X", "W"):
             raise ValueError(f"the step writes {el.arr.name} of space {el.arr.space}")
         key = (el.arr.space, el.flat)
-        if el.arr.space == "X" and v.text in seg["merged"] and key in seg["loads"]:
-            seg["zero"].add(el.flat)
         seg["env"][key] = v
 
     # ---- expressions --------------------------------------------------------------------------
@@ -287,9 +300,16 @@ class LanePrinter:
         if not force and (v.text.isidentifier() or v.text in ("True", "False") or _is_number(v.text)):
             return v
         if v.level == LANE:
+            seg = self._seg
+            hit = seg["cse"].get(v.text)           # the same pure expression of the same names: one value
+            if hit is not None:
+                return hit
             name = self._new()
-            self._seg["lines"].append(f"{name} = {v.text}")
-            return _Value(name, LANE, v.cond)
+            seg["lines"].append(f"{name} = {v.text}")
+            if v.text.startswith("select("):
+                seg["merged"].add(name)
+            out = seg["cse"][v.text] = _Value(name, LANE, v.cond)
+            return out
         name = self._hoisted.get(v.text)
         if name is None:
             name = self._hoisted[v.text] = self._new("h" if v.level == CALL else "hs")
@@ -306,7 +326,7 @@ class LanePrinter:
                 v = self._seg["locals"].get(e.name)
                 if v is None:
                     raise ValueError(f"local {e.name} read before it is set")
-                return v
+                return self._use(v)
             if e.name == "t":
                 return _Value("t", STEP)
             if e.name == "dt":
@@ -331,7 +351,7 @@ class LanePrinter:
                     seg["loads"][key] = name
                 return _Value(name, LANE)
             v = self._seg["env"].get((a.space, e.flat))
-            return v if v is not None else self._load(a.space, e.flat)
+            return self._use(v) if v is not None else self._load(a.space, e.flat)
         if isinstance(e, Ref) and e.arr.space == "noise":
             return self._noise(e)
         if isinstance(e, Bin):

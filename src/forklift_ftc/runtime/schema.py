@@ -165,9 +165,9 @@ P_FIELDS = ("Ap", "Bp", "C", "H", "th", "An", "Bn", "L", "Dt", "Wf", "op",
 X_FIELDS = ("x", "z", "xh", "rho", "xs", "integ", "sig_off", "yhold", "dstate", "wthr", "par")
 X_X, X_Z, X_XH, X_RHO, X_XS, X_INTEG, X_SIGOFF, X_YHOLD, X_DSTATE, X_WTHR, X_PAR = range(11)
 W_FIELDS = ("y", "f", "y_used", "e_y", "s", "nu", "f_hat", "x_c", "e_t", "u", "r", "sigma", "theta",
-            "y_m", "invalid", "dxh", "dx", "clean", "Jt", "unorm", "fd")
+            "y_m", "invalid", "dxh", "dx", "clean", "Jt", "unorm", "fd", "dinteg")
 (W_Y, W_F, W_YU, W_EY, W_S, W_NU, W_FH, W_XC, W_ET, W_U, W_R, W_SG, W_TH,
- W_YM, W_INV, W_DXH, W_DX, W_CLEAN, W_JT, W_UNORM, W_FD) = range(21)
+ W_YM, W_INV, W_DXH, W_DX, W_CLEAN, W_JT, W_UNORM, W_FD, W_DINTEG) = range(22)
 OFF_P = len(DIMS)
 OFF_X = OFF_P + len(P_FIELDS)
 OFF_W = OFF_X + len(X_FIELDS)
@@ -194,7 +194,7 @@ def w_sizes(n: int, m: int, p: int, q: int, d: int) -> dict:
     """Sizes of the blocks of W, in the order of :data:`W_FIELDS`."""
     return {"y": p, "f": p, "y_used": p, "e_y": p, "s": q, "nu": q, "f_hat": q, "x_c": n, "e_t": n, "u": m, "r": m,
             "sigma": m, "theta": d, "y_m": p, "invalid": p, "dxh": n + p, "dx": n, "clean": p,
-            "Jt": q, "unorm": 1, "fd": q}
+            "Jt": q, "unorm": 1, "fd": q, "dinteg": m}
 
 
 def block_slices(fields, sizes: dict) -> tuple:

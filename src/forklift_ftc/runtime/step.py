@@ -192,6 +192,7 @@ def program(reference: str = "table"):
     Jt = W("Jt", (q,))
     unorm = W("unorm", (1,))[0]
     fd = W("fd", (q,))
+    dinteg = W("dinteg", (m,))
 
     v = b.local("v")
 
@@ -446,6 +447,12 @@ def program(reference: str = "table"):
                     with b.loop("jj", m) as jj:
                         b.set(v, v - SsBi[j, jj] * gain * sg[jj] / den)
                 b.set(u[j], v)
+            b.comment("the surface integral's rate Ss (A_s - B K) e_t, which advance_algorithm integrates")
+            with b.loop("j", m) as j:
+                b.set(v, 0.0)
+                with b.loop("i", n) as i:
+                    b.set(v, v + SsAbk[j, i] * et[i])
+                b.set(dinteg[j], v)
         input_norm()
 
     # ---------------------------------------------------------------------------------------------
@@ -476,12 +483,10 @@ def program(reference: str = "table"):
         b.set(a_f_, a_f)
         b.set(thmode, to_int(theta_mode))
         with b.when(cp_on > 0.5):
-            b.comment("surface integral: integ' = Ss (A_s - B K) e_t; reference model: xs' = A_s xs + B_s r")
+            b.comment("surface integral: integ' = Ss (A_s - B K) e_t (its rate from process); reference model: "
+                      "xs' = A_s xs + B_s r")
             with b.loop("j", m) as j:
-                b.set(v, 0.0)
-                with b.loop("i", n) as i:
-                    b.set(v, v + SsAbk[j, i] * et[i])
-                b.set(integ[j], integ[j] + dt * v)
+                b.set(integ[j], integ[j] + dt * dinteg[j])
             with b.loop("i", n) as i:
                 b.set(v, 0.0)
                 with b.loop("jj", n) as jj:
@@ -512,7 +517,11 @@ def program(reference: str = "table"):
                     b.set(wx[k], ed * wx[k] + gd * bx)
                     b.set(wu[k], ed * wu[k] + gd * bu)
                     b.set(ws[k], ed * ws[k] + gd * bxh)
-            b.comment("observer (theory 4.1): xh' = Ab xh + Bb u + [mode 0] Hb theta + L e_y + Fb nu")
+            b.comment("observer (theory 4.1): xh' = Ab xh + Bb u + [mode 0] Hb theta + L e_y + Fb nu; e_y = z - Cb xh "
+                      "again from the states (process left them as they were: the same numbers), so that a target "
+                      "which runs this update apart need not keep process's e_y")
+            with b.loop("i", p) as i:
+                b.set(ey[i], z[i] - xh[n + i])
             with b.loop("i", n) as i:
                 b.set(v, 0.0)
                 with b.loop("jj", n) as jj:
@@ -538,9 +547,10 @@ def program(reference: str = "table"):
                 b.set(dxh[n + r], v)
             with b.loop("i", N) as i:
                 b.set(xh[i], xh[i] + dt * dxh[i])
-            b.comment("software output filter (theory 3): z' = -a_f z + a_f y")
+            b.comment("software output filter (theory 3): z' = -a_f z + a_f y, y the used reading (the hold state: "
+                      "process set it to this step's y_used)")
             with b.loop("i", p) as i:
-                b.set(z[i], z[i] + dt * a_f_ * (yu[i] - z[i]))
+                b.set(z[i], z[i] + dt * a_f_ * (yhold[i] - z[i]))
         b.call("adapt_gains", dt)
 
     # ---- the simulated truth ---------------------------------------------------------------------
