@@ -5,7 +5,8 @@ Cases: the paper's S1-S8 (each alone, and all eight in one lane batch, which mix
 kinds, sensors and windows per lane); a noisy campaign chunk (48 runs of S1 with white noise on
 every sensor and a fault of a random kind on a random sensor at a random time); the quadruple
 tank (two inputs, theta through H).  For every signal of a run the largest difference is divided
-by that signal's peak over the run; flags and flag times must be equal.
+by that signal's peak over the run (and, as the tests measure it, by max(1, peak)); flags and
+flag times must be equal.
 
     python scripts/engines_agree.py [--dt 1e-3] [--runs 48]
 """
@@ -30,8 +31,9 @@ SIGNALS = ("x", "y", "f", "f_hat", "rho", "u", "r", "xs", "sigma", "nu", "J", "f
 
 def worst(a, b) -> tuple:
     """(largest difference as a fraction of the signal's peak, its signal, whether flags and flag
-    times are equal) of run ``a`` against the reference run ``b``."""
-    out, where = 0.0, ""
+    times are equal, largest difference relative to max(1, peak) as the tests measure it) of run
+    ``a`` against the reference run ``b``."""
+    out, where, unit = 0.0, "", 0.0
     for f in SIGNALS:
         x, y = np.asarray(getattr(a, f), float), np.asarray(getattr(b, f), float)
         both = np.isnan(x) & np.isnan(y)
@@ -40,18 +42,20 @@ def worst(a, b) -> tuple:
         peak = np.max(np.abs(np.where(both, 0.0, y)), initial=0.0)
         d = np.max(np.abs(np.where(both, 0.0, x - y)), initial=0.0)
         r = d / peak if peak > 0 else d
+        unit = max(unit, d / max(1.0, peak))
         if r > out:
             out, where = r, f
     same = np.array_equal(a.flags, b.flags) and np.array_equal(a.flag_times, b.flag_times, equal_nan=True)
-    return out, where, same
+    return out, where, same, unit
 
 
 def report(name, pairs):
     rows = [worst(a, b) for a, b in pairs]
     r = max(rows, key=lambda t: t[0])
     ok = all(t[2] for t in rows)
-    print(f"  {name:<34s} worst {r[0]:.2e} ({r[1]}), flags and flag times {'equal' if ok else 'DIFFER'}"
-          f" in {sum(t[2] for t in rows)}/{len(rows)} runs")
+    unit = max(t[3] for t in rows)
+    print(f"  {name:<34s} worst {r[0]:.2e} of the peak ({r[1]}), {unit:.1e} of max(1, peak); flags and flag "
+          f"times {'equal' if ok else 'DIFFER'} in {sum(t[2] for t in rows)}/{len(rows)} runs")
     return r[0], ok
 
 
@@ -103,15 +107,15 @@ def main(argv=None) -> int:
     ref = [ff.simulate(s) for s in scns]
     print(f"paper S1-S8 at dt = {args.dt:g}, against the numba scalar kernel:")
     add(report("lanes, one run each (1 lane)", zip([ff.simulate(s, engine="simd") for s in scns], ref)))
-    add(report("lanes, the eight in one batch", zip(simulate_batch(scns, engine="simd"), ref)))
+    add(report("lanes, the eight in one batch", zip(simulate_batch(scns, engine="simd", log_every=1), ref)))
     add(report("C (double), engine='c'", zip([ff.simulate(s, engine="c") for s in scns], ref)))
 
     chunk = noisy_chunk(args.runs, args.dt)
     ref = [ff.simulate(s) for s in chunk]
     print(f"noisy campaign chunk: {len(chunk)} runs of S1, noise on every sensor, a random fault each:")
-    add(report("lanes, one batch", zip(simulate_batch(chunk, engine="simd"), ref)))
-    add(report("scalar batch", zip(simulate_batch(chunk, engine="scalar"), ref)))
-    add(report("C (double), one batch", zip(simulate_batch(chunk, engine="c"), ref)))
+    add(report("lanes, one batch", zip(simulate_batch(chunk, engine="simd", log_every=1), ref)))
+    add(report("scalar batch", zip(simulate_batch(chunk, engine="scalar", log_every=1), ref)))
+    add(report("C (double), one batch", zip(simulate_batch(chunk, engine="c", log_every=1), ref)))
 
     scn, obs, ctrl = tank()
     ref = ff.simulate(scn, observer=obs, controller=ctrl)

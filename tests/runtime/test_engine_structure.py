@@ -63,6 +63,12 @@ def test_same_sensor_batch_and_single_run_engine_equal_scalar():
     one = ff.simulate(scns[0], log_every=3, engine="simd")
     _close(one, ff.simulate(scns[0], log_every=3))
     assert np.isfinite(one.flag_times[0])                # the bias on gamma is flagged
+    # two lane chunks (the same structure, so the same kernel): on one thread or two, bit for bit
+    big = scns * 5
+    for a, b in zip(simulate_batch(big, log_every=3, engine="simd", threads=1),
+                    simulate_batch(big, log_every=3, engine="simd", threads=2)):
+        for f in ("x", "f_hat", "rho", "u", "nu", "flag_times"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
 
 
 @pytest.mark.compile

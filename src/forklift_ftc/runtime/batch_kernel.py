@@ -57,8 +57,10 @@ import os
 import sys
 import tempfile
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import numba
 import numpy as np
 from llvmlite import ir
 from numba import njit, types
@@ -237,7 +239,7 @@ shared parameters (index, literal or None = read from lane 0): {shared}
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from forklift_ftc.runtime.batch_kernel import lane_sin, lane_tanh, select, SIN_LIMIT, FASTMATH, ERROR_MODEL
 from forklift_ftc.runtime.rng import fill_pair, pair_workspace
@@ -256,7 +258,7 @@ DIV = {DIV}
 REC = np.array({rec}, dtype=np.int64)
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model=ERROR_MODEL)
+@njit(cache=True, nogil=True, fastmath=FASTMATH, error_model=ERROR_MODEL)
 def chunk_run(kn0, k1, dt, Bc, keyc, onc, runs, log_every, recs, rows, status, kend, Xout, zero):
     """Advance one lane chunk from step kn0 (see batch_kernel.run_lanes)."""
     nrows = recs.shape[1]
@@ -336,18 +338,13 @@ def chunk_run(kn0, k1, dt, Bc, keyc, onc, runs, log_every, recs, rows, status, k
                     first = False
 
 
-@njit(cache=True, parallel=True)
-def run_chunks(kn0, k1, dt, B, keys, on, runs, log_every, recs, rows, status, kend, Xout, zero):
-    """Every lane chunk c from step kn0, in parallel over the chunks."""
-    for c in prange(B.shape[0]):
-        chunk_run(kn0, k1, dt, B[c], keys[c], on[c], runs[c], log_every, recs, rows, status, kend, Xout, zero)
 '''
 
 
 _RNG_SOURCE = (Path(__file__).with_name("rng.py")).read_bytes()
 #: what a generated module imports besides its own text: runtime.rng and this module (lane_sin,
 #: lane_tanh, select, the fast-math flags), part of the kernel cache key
-_DEPENDENCY_SOURCE = _RNG_SOURCE + Path(__file__).read_bytes() + repr((FASTMATH, ERROR_MODEL, SIN_LIMIT)).encode()
+_DEPENDENCY_SOURCE = _RNG_SOURCE + Path(__file__).read_bytes() + repr((sorted(FASTMATH), ERROR_MODEL, SIN_LIMIT)).encode()
 #: steps of noise a lane kernel draws at a time (even: whole pairs; NOISE_BLOCK * nn * LANES * 8 B
 #: stays in the L1 cache beside the lane buffer)
 NOISE_BLOCK = 16
@@ -504,7 +501,7 @@ def kernel_for(I: np.ndarray, lanes: int = LANES, shared=()):
     """The compiled lane kernel module for layout ``I`` and the batch structure ``shared``
     (:func:`batch_structure`), generated and imported on first use.
 
-    Returns the module; its ``run_chunks`` is the entry point (see :func:`run_lanes`).
+    Returns the module; its ``chunk_run`` advances one lane chunk (see :func:`run_lanes`).
     """
     lanes = int(lanes)
     if lanes < 1:
@@ -602,4 +599,20 @@ def run_lanes(mod, kn0: int, k1: np.ndarray, dt: float, B: np.ndarray, keys: np.
     rows, status, kend : ndarray (N,) int64   next record row, status (0 ok, 1 diverged), step reached
     Xout : ndarray (N, nX)       each run's state where it stopped in this call
     """
-    mod.run_chunks(int(kn0), k1, float(dt), B, keys, on, runs, int(log_every), recs, rows, status, kend, Xout, 0.0)
+    def chunk(c):
+        mod.chunk_run(int(kn0), k1, float(dt), B[c], keys[c], on[c], runs[c], int(log_every), recs, rows, status,
+                      kend, Xout, 0.0)
+
+    # the chunks in parallel on numba's thread count, each a call of the compiled chunk_run (it
+    # releases the GIL).  Not a prange: numba's cache of a parallel caller of chunk_run held other
+    # machine code than chunk_run's own, and a cached batch's results differed from a freshly
+    # compiled one's in the last bits (2026-12-24)
+    C = B.shape[0]
+    workers = min(C, numba.get_num_threads())
+    if workers <= 1:
+        for c in range(C):
+            chunk(c)
+        return
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        for _ in pool.map(chunk, range(C)):
+            pass
