@@ -79,15 +79,13 @@ def noisy_chunk(runs: int, dt: float):
 
 
 def tank():
+    """The quadruple tank with the levels as sensors, theta through H, a bias on h3 and the default
+    designs of the scenario."""
     pl = quadruple_tank(kc=1.0).replace(sensor_names=("h1", "h2", "h3", "h4"), H=[[0.1], [0.0], [0.05], [0.0]])
-    ctrl = ff.design_controller(pl, monitored=["h3"], reference_poles=(-0.1, -0.12, -0.14, -0.16),
-                                error_poles=(-0.3, -0.35, -0.4, -0.45), tracked=("h1", "h2"), T_r=30.0,
-                                tau=0.05, kappa_th=0.01)
-    obs = ff.design_observer(pl, ["h3"], dt=1e-2, poles=(-1.0, -1.1, -1.2, -1.3), kappa=5.0)
     scn = ff.Scenario(plant=pl, monitored=["h3"], controller="ismc", theta=ff.Theta(amplitude=0.2, omega=0.05),
                       horizon=60.0, dt=1e-2, T_r=30.0, faults=(Bias("h3", 0.5, start=20.0),),
                       reference=(ff.Step(5.0, 60.0, 1.0, 0), ff.Step(5.0, 60.0, 0.5, 1)))
-    return scn, obs, ctrl
+    return (scn,) + ff.sim.designs_for_scenario(scn)
 
 
 def main(argv=None) -> int:

@@ -15,6 +15,8 @@ bodies from the one definition of the step, for one layout and one batch structu
    Both sides are computed and every value that a branch assigns is merged with one ``select``
    (an LLVM select, no control flow: the lanes stay vectorised).  Both sides are pure: a
    division by zero or the NaN of a dropout on the side not taken is discarded by the select.
+   A merge is printed where something reads it (a branch's temporaries that nothing reads after
+   it cost nothing), and an expression printed twice in a loop is one value.
 3. **Place** each value by what it depends on: on the batch's shared parameters only (computed
    once per kernel call, before the step loop), on the time as well (once per step, before the
    lane loops: a theta or a fault window the runs share), or on a lane (inside the lane loop).
@@ -39,6 +41,7 @@ import math
 
 import numpy as np
 
+from ..errors import ParameterError
 from . import schema as S
 from .ir import Bin, Call, Cmp, Comment, Const, Elem, If, Logic, Neg, Ref, Select, Specialiser, Sym, Assign
 from .layout import make_layout
@@ -101,7 +104,6 @@ class LanePrinter:
         monitored = [int(v) for v in I[S.OFF_S:S.OFF_S + q]]
         lay = make_layout(n=n, m=m, p=p, q=q, d=d, nf=nf, ns=ns, nn=nn, monitored=monitored)
         if not np.array_equal(lay.I, I):
-            from ..errors import ParameterError
             raise ParameterError("I is not a layout made by runtime.layout.make_layout")
         self.layout = lay
         self.L = int(lanes)
