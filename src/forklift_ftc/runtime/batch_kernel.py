@@ -295,7 +295,7 @@ def chunk_run(kn0, k1, dt, Bc, keyc, onc, runs, log_every, recs, rows, status, k
 {theta_fix}
         if k % log_every == 0:
             for l in range(LANES):
-{phase_a_log}
+{output_log}
             for l in range(LANES):
                 if act[l]:
                     r = runs[l]
@@ -307,12 +307,12 @@ def chunk_run(kn0, k1, dt, Bc, keyc, onc, runs, log_every, recs, rows, status, k
                         rows[r] = w + 1
         else:                            # the same step without the stores only the record reads
             for l in range(LANES):
-{phase_a}
+{output}
         ndiv = 0.0
         for l in range(LANES):
-{phase_b}
+{update}
         for l in range(LANES):
-{phase_c}
+{gains}
         k += 1
         if ndiv > 0.0 or k == nxt:
             kstop = k
@@ -471,9 +471,9 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
     return _TEMPLATE.format(I=[int(v) for v in lay.I], L=int(lanes), shared=list(shared), nX=lay.nX, NB=pr.NB,
                             ACT=pr.ACT, DIV=pr.DIV, nn=lay.dims["nn"], nblock=NOISE_BLOCK, rec=pr.record,
                             pre=block(pr.pre, 1, ""), theta_step=block(pr.step, 2), theta=block(pr.bodies["theta"], 3),
-                            theta_fix=fix, phase_a_log=block(pr.bodies["output_log"], 4),
-                            phase_a=block(pr.bodies["output"], 4), phase_b=block(pr.bodies["update"], 3),
-                            phase_c=block(pr.bodies["gains"], 3), divlim=S.DIVERGENCE_LIMIT)
+                            theta_fix=fix, output_log=block(pr.bodies["output_log"], 4),
+                            output=block(pr.bodies["output"], 4), update=block(pr.bodies["update"], 3),
+                            gains=block(pr.bodies["gains"], 3), divlim=S.DIVERGENCE_LIMIT)
 
 
 def buffer_rows(I: np.ndarray) -> dict:

@@ -8,7 +8,9 @@ Three functions, on the arrays of :mod:`.schema`:
   thresholds J_i(t) (§4.8) with the calibrated scale (§4.14), the latched flags (§4.6), the
   corrected measurement or the estimate, the sliding surface and the ISMC input (§5), ``||u||``;
 * ``advance_algorithm(dt, X, P, I, W)``: the forward-Euler update of the algorithm's states
-  (reference model, surface integral, threshold filters, observer, adaptive gains, output filter);
+  (surface integral, reference model, threshold filters, observer, output filter, then the
+  adaptive gains: ``adapt_gains(dt, X, P, I, W)``, a function of its own so that a lane kernel
+  can run it in a loop of its own);
 
 and the simulated truth around it (simulations only, never printed for an ECU):
 
