@@ -6,7 +6,9 @@ kinds, sensors and windows per lane); a noisy campaign chunk (48 runs of S1 with
 every sensor and a fault of a random kind on a random sensor at a random time); the quadruple
 tank (two inputs, theta through H).  For every signal of a run the largest difference is divided
 by that signal's peak over the run (and, as the tests measure it, by max(1, peak)); flags and
-flag times must be equal.
+flag times must be equal.  Beside each case, the conditioning: how far the scalar kernel's own run
+moves when one input moves by one ulp (theta's amplitude; the noise's sd), the size of difference
+that rounding alone makes.
 
     python scripts/engines_agree.py [--dt 1e-3] [--runs 48]
 """
@@ -14,6 +16,7 @@ flag times must be equal.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 import time
@@ -57,6 +60,21 @@ def report(name, pairs):
     print(f"  {name:<34s} worst {r[0]:.2e} of the peak ({r[1]}), {unit:.1e} of max(1, peak); flags and flag "
           f"times {'equal' if ok else 'DIFFER'} in {sum(t[2] for t in rows)}/{len(rows)} runs")
     return r[0], ok
+
+
+def one_ulp(s):
+    """``s`` with one input moved by one ulp: theta's amplitude, else the first noise's sd."""
+    if s.theta is not None:
+        th = s.theta
+        return s.replace(theta=dataclasses.replace(th, amplitude=float(np.nextafter(th.amplitude, math.inf))))
+    return s.replace(faults=tuple(dataclasses.replace(f, sd=float(np.nextafter(f.sd, math.inf)))
+                                  if isinstance(f, Noise) else f for f in s.faults))
+
+
+def conditioning(name, scns, refs, **designs):
+    r = max(worst(ff.simulate(one_ulp(s), **designs), b)[0] for s, b in zip(scns, refs))
+    print(f"  {name:<34s} {r:.2e} of the peak")
+    return r
 
 
 def noisy_chunk(runs: int, dt: float):
@@ -107,6 +125,7 @@ def main(argv=None) -> int:
     add(report("lanes, one run each (1 lane)", zip([ff.simulate(s, engine="simd") for s in scns], ref)))
     add(report("lanes, the eight in one batch", zip(simulate_batch(scns, engine="simd", log_every=1), ref)))
     add(report("C (double), engine='c'", zip([ff.simulate(s, engine="c") for s in scns], ref)))
+    conditioning("1 ulp of theta's amplitude", scns, ref)
 
     chunk = noisy_chunk(args.runs, args.dt)
     ref = [ff.simulate(s) for s in chunk]
@@ -114,12 +133,14 @@ def main(argv=None) -> int:
     add(report("lanes, one batch", zip(simulate_batch(chunk, engine="simd", log_every=1), ref)))
     add(report("scalar batch", zip(simulate_batch(chunk, engine="scalar", log_every=1), ref)))
     add(report("C (double), one batch", zip(simulate_batch(chunk, engine="c", log_every=1), ref)))
+    conditioning("1 ulp of theta's amplitude", chunk[:8], ref[:8])
 
     scn, obs, ctrl = tank()
     ref = ff.simulate(scn, observer=obs, controller=ctrl)
     print("quadruple tank (two inputs, theta through H):")
     add(report("lanes (1 lane)", [(ff.simulate(scn, observer=obs, controller=ctrl, engine="simd"), ref)]))
     add(report("C (double)", [(ff.simulate(scn, observer=obs, controller=ctrl, engine="c"), ref)]))
+    conditioning("1 ulp of theta's amplitude", [scn], [ref], observer=obs, controller=ctrl)
     print(f"worst of all: {worst_all:.2e} of a signal's peak; flags and flag times "
           f"{'equal everywhere' if all_ok else 'DIFFER somewhere'} ({time.perf_counter() - t0:.0f} s)")
     return 0 if all_ok else 1
