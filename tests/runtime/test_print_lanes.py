@@ -91,3 +91,22 @@ def test_a_layout_not_made_by_make_layout_is_refused(mixed):
     bad[0] += 1
     with pytest.raises(ValueError, match="make_layout"):
         LanePrinter(bad, 16)
+
+
+def test_a_switch_is_compiled_in_only_where_the_batch_shares_its_zero(mixed):
+    """The decision smoothing's eps, the sequential decision's h and the boundary layer eps_l: 0
+    turns the feature off and is compiled in (its branch folds away); any other shared value stays
+    a run-time value, so a batch with another smoothing reuses the kernel."""
+    from forklift_ftc.runtime import schema as S
+
+    lay, I, _, _ = mixed
+    cls = BK.literal_classes(I)
+    par = lay.P_slices["par"].start
+    npr = int(S.par_size(lay.dims["p"], lay.dims["m"]))
+    eps = [par + i * npr + S.PAR_EPS for i in range(lay.dims["q"])]
+    epsl = lay.P_slices["op"].start + S.OP_EPSL
+    assert all(cls[j] == BK.LIT_ZERO for j in eps + [epsl])
+    Ps = np.zeros((2, lay.nP))
+    Ps[:, eps[1]] = 0.3
+    st = dict(BK.batch_structure(Ps, cls))
+    assert st[eps[0]] == 0.0 and st[eps[1]] is None
