@@ -69,7 +69,7 @@ from numba.extending import intrinsic
 from ..errors import ParameterError
 from . import kernel as K
 from . import schema as S
-from .layout import make_layout
+from .layout import layout_of
 from .print_lanes import LanePrinter
 
 #: lanes (runs) per chunk (a multiple of the 4-double AVX2 vector).  Measured on the 2-core AMD EPYC
@@ -362,18 +362,6 @@ _MATRIX_BLOCKS = ("Ap", "Bp", "C", "H", "An", "Bn", "L", "Dt", "Wf", "K0", "K", 
                   "SsAbk", "Cinv")
 
 
-def _layout(I: np.ndarray):
-    """The layout whose offsets are ``I`` (refused where ``I`` is not one of make_layout's)."""
-    I = np.asarray(I, dtype=np.int64)
-    if I.ndim != 1 or I.size < S.OFF_S:
-        raise ParameterError(f"I must be a layout's offsets (runtime.layout.make_layout), got shape {I.shape}")
-    n, m, p, q, d, nf, ns, nn = (int(v) for v in I[:S.OFF_P])
-    lay = make_layout(n=n, m=m, p=p, q=q, d=d, nf=nf, ns=ns, nn=nn, monitored=[int(v) for v in I[S.OFF_S:S.OFF_S + q]])
-    if not np.array_equal(lay.I, I):
-        raise ParameterError("I is not a layout made by runtime.layout.make_layout")
-    return lay
-
-
 def literal_classes(I: np.ndarray) -> np.ndarray:
     """Which shared parameters of layout ``I`` may be compiled in, shape (nP,) int8.
 
@@ -385,7 +373,7 @@ def literal_classes(I: np.ndarray) -> np.ndarray:
     ``LIT_NEVER`` for times, magnitudes and gains, which stay run-time values whatever their
     value, so that a batch with other fault times or magnitudes reuses the same kernel.
     """
-    lay = _layout(I)
+    lay = layout_of(I)
     oP = {f: sl.start for f, sl in lay.P_slices.items()}
     nf, ns, p, m, q = (lay.dims[k] for k in ("nf", "ns", "p", "m", "q"))
     out = np.full(lay.nP, LIT_NEVER, dtype=np.int8)
@@ -458,7 +446,7 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
     """The Python source of the lane kernel for the layout ``I`` (int64 offsets), ``lanes`` and the
     batch's shared parameters ``shared`` (:func:`batch_structure`; empty: nothing shared): the
     template's loops around the step's bodies printed from its definition (:mod:`.print_lanes`)."""
-    lay = _layout(I)
+    lay = layout_of(I)
     pr = LanePrinter(lay.I, int(lanes), dict(shared)).print_all()
 
     def block(lines, indent, empty="pass"):
@@ -478,7 +466,7 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
 
 def buffer_rows(I: np.ndarray) -> dict:
     """Row offsets of a lane-chunk buffer: ``{"X": 0, "W": nX, "P": nX + nW, "ACT": .., "DIV": .., "NB": ..}``."""
-    lay = _layout(I)
+    lay = layout_of(I)
     ACT = lay.nX + lay.nW + lay.nP
     return {"X": 0, "W": lay.nX, "P": lay.nX + lay.nW, "ACT": ACT, "DIV": ACT + 1, "NB": ACT + 2, "nX": lay.nX,
             "nW": lay.nW, "nP": lay.nP}

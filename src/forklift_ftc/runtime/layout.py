@@ -77,6 +77,20 @@ def _make_layout(n, m, p, q, d, nf, ns, nn, monitored) -> Layout:
     return Layout(dims, I, Ps, Xs, Ws, nP, nX, nW)
 
 
+def layout_of(I) -> Layout:
+    """The layout whose offset table is ``I`` (int64, as :attr:`Layout.I`); a table that
+    :func:`make_layout` does not make is refused."""
+    I = np.asarray(I, dtype=np.int64)
+    if I.ndim != 1 or I.size < S.OFF_S:
+        raise ParameterError(f"I must be a layout's offset table (runtime.layout.make_layout), got shape {I.shape}")
+    n, m, p, q, d, nf, ns, nn = (int(v) for v in I[:S.OFF_P])
+    lay = make_layout(n=n, m=m, p=p, q=q, d=d, nf=nf, ns=ns, nn=nn,
+                      monitored=[int(v) for v in I[S.OFF_S:S.OFF_S + q]])
+    if not np.array_equal(lay.I, I):
+        raise ParameterError("I is not a layout made by runtime.layout.make_layout")
+    return lay
+
+
 def pack_parameters(layout: Layout, *, Ap, Bp, An, Bn, plant, theta_table, observer, controller, sig_tab, ftab,
                     dt: float, observe: bool = True, parity_input=None) -> np.ndarray:
     """Fill P for one run.

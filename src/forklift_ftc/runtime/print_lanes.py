@@ -41,10 +41,9 @@ import math
 
 import numpy as np
 
-from ..errors import ParameterError
 from . import schema as S
 from .ir import Bin, Call, Cmp, Comment, Const, Elem, If, Logic, Neg, Ref, Select, Specialiser, Sym, Assign
-from .layout import make_layout
+from .layout import layout_of
 from .step import program
 
 #: where a value is computed: once per kernel call, once per step, per lane
@@ -99,15 +98,11 @@ class LanePrinter:
     """
 
     def __init__(self, I, lanes: int, shared=None):
-        I = np.asarray(I, dtype=np.int64)
-        n, m, p, q, d, nf, ns, nn = (int(v) for v in I[:S.OFF_P])
-        monitored = [int(v) for v in I[S.OFF_S:S.OFF_S + q]]
-        lay = make_layout(n=n, m=m, p=p, q=q, d=d, nf=nf, ns=ns, nn=nn, monitored=monitored)
-        if not np.array_equal(lay.I, I):
-            raise ParameterError("I is not a layout made by runtime.layout.make_layout")
+        lay = layout_of(I)
+        I = lay.I
         self.layout = lay
         self.L = int(lanes)
-        self.nn = nn
+        self.nn = lay.dims["nn"]
         self.shared = dict(shared or {})
         self.rows = {"X": 0, "W": lay.nX, "P": lay.nX + lay.nW}
         self.ACT = lay.nX + lay.nW + lay.nP
@@ -408,7 +403,7 @@ class LanePrinter:
         noise block ``nzb``, drawn a block of steps at a time); 0.0 where the column is not a
         channel (a run without noise)."""
         col = e.idx[1]
-        cv = col.value if isinstance(col, Const) else (col.value if isinstance(col, Elem) else None)
+        cv = col.value if isinstance(col, (Const, Elem)) else None
 
         def sample(j):
             return self._bind(_Value(f"nzb[U(nzo + {j * self.L} + l)]", LANE))
