@@ -291,6 +291,26 @@ def c_step_bench(scn, obs, ctrl, *, quick: bool) -> dict | None:
         t0 = time.perf_counter()
         numba_loop(Y, scn.dt, X, rt._P, rt._layout.I, W)
         best_nb = min(best_nb, time.perf_counter() - t0)
+    # RealtimeFTC's own kernel (the step printed for the design, theory §6.1) in a numba loop
+    rt_kernel = rt._step
+    ju = rt._layout.nX + rt._layout.W_slices["u"].start
+
+    @njit(cache=False)
+    def rt_loop(Y, dt, B):
+        s = 0.0
+        for kk in range(Y.shape[0]):
+            rt_kernel(Y[kk], kk * dt, B)
+            s += B[ju]
+        return s
+
+    B0 = rt._B.copy()
+    rt_loop(Y[:10], scn.dt, B0.copy())
+    best_rt = np.inf
+    for _ in range(3):
+        B = B0.copy()
+        t0 = time.perf_counter()
+        rt_loop(Y, scn.dt, B)
+        best_rt = min(best_rt, time.perf_counter() - t0)
     with tempfile.TemporaryDirectory() as d:
         proj = codegen.generate_c(obs, ctrl, theta=scn.theta, reference=scn.reference, description="bench S1")
         proj.write(d)
@@ -334,7 +354,7 @@ def c_step_bench(scn, obs, ctrl, *, quick: bool) -> dict | None:
             t0 = time.perf_counter()
             ff.simulate(scn, observer=obs, controller=ctrl, log_every=100, engine="simd")
             best_lane = min(best_lane, time.perf_counter() - t0)
-    return {"ns_sim_c": best_sim / k * 1e9, "ns_sim_lane": best_lane / k * 1e9,"ns_run_numba": runs["numba"], "ns_run_c": runs["c"], "ns_c": ns_c, "ns_numba": best_nb / k * 1e9, "steps": k, "wrap_med": float(np.median(lat) - overhead),
+    return {"ns_sim_c": best_sim / k * 1e9, "ns_sim_lane": best_lane / k * 1e9,"ns_run_numba": runs["numba"], "ns_run_c": runs["c"], "ns_c": ns_c, "ns_numba": best_nb / k * 1e9, "ns_rt_loop": best_rt / k * 1e9, "steps": k, "wrap_med": float(np.median(lat) - overhead),
             "wrap_p99": float(np.percentile(lat, 99) - overhead), "calls": calls, "compiler": cc,
             "stack": info["stack_bytes"].get("ftc_step", 0) + max(info["stack_bytes"].get("ftc_process", 0),
                                                                    info["stack_bytes"].get("ftc_advance", 0)),
@@ -483,10 +503,12 @@ def main():
     if cb is not None:
         rows += [
             ("(g) generated C step (`forklift-ftc codegen`), in a C loop over recorded samples (algorithm only)",
-             cb["ns_c"], f"{cb['steps']} samples, {cb['compiler']} {' '.join(ff.codegen.CFLAGS[-1:])}, stack "
+             cb["ns_c"], f"{cb['steps']} samples, {cb['compiler']} {' '.join(ff.codegen.CFLAGS[-2:])}, stack "
                          f"{cb['stack']} B per step, heap calls: {', '.join(cb['heap']) or 'none'}"),
             ("(g') the numba scalar kernel's step (`rt_step`), in a numba loop over the same samples",
              cb["ns_numba"], f"{cb['steps']} samples"),
+            ("(g''') `RealtimeFTC`'s kernel (the step printed for the design, IEEE in the definition's order), "
+             "in a numba loop over the same samples", cb["ns_rt_loop"], f"{cb['steps']} samples"),
             ("(g'') generated C step per call from Python (ctypes `CStep.step`), median", cb["wrap_med"],
              f"{cb['calls']} calls, p99 {cb['wrap_p99']:.0f} ns"),
             ("(h) single run, the scalar kernel's loop printed as C (`engine=\"c\"`, generic: run-time dimensions)",
@@ -524,10 +546,12 @@ def main():
               f"**{ns_batch_noise / ns_free2:.2f}x** ({ns_batch_noise:.1f} against {ns_free2:.1f} ns per scenario-step, best of 5 in turns; target <= 1.5x)",
               f"- adaptive threshold (theory §4.8) vs fixed J, simd batch: **{ns_batch_thr / ns_batch:.2f}x** "
               f"({ns_batch_thr:.1f} ns per scenario-step)",
-              f"- real-time step median: **{rt_med / 1000:.2f} us** (target <= 1.5 us), p99 {rt_p99 / 1000:.2f} us",
+              f"- real-time step median: **{rt_med / 1000:.2f} us** (target <= 1 us), p99 {rt_p99 / 1000:.2f} us",
               *([f"- numba scalar step vs generated C step (same samples, compiled loops): "
                  f"**{cb['ns_numba'] / cb['ns_c']:.2f}x** (target <= 1.2x; the C is specialised to the design, the "
-                 f"numba step is generic); C through ctypes vs RealtimeFTC per call: {cb['wrap_med'] / rt_med:.2f}x; "
+                 f"numba step is generic); RealtimeFTC's printed kernel vs the generated C step, both specialised "
+                 f"(g''') / (g): **{cb['ns_rt_loop'] / cb['ns_c']:.2f}x**; "
+                 f"C through ctypes vs RealtimeFTC per call: {cb['wrap_med'] / rt_med:.2f}x; "
                  f"numba scalar single run vs its generic C print: {cb['ns_run_numba'] / cb['ns_run_c']:.2f}x; "
                  f"numba single run vs the generated C single run, both specialised to the run (i') / (i): "
                  f"**{cb['ns_sim_lane'] / cb['ns_sim_c']:.2f}x** (target <= 1.2x)"] if cb is not None else

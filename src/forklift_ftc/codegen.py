@@ -25,7 +25,7 @@ import numpy as np
 
 from . import __version__
 from .errors import ArgumentTypeError, ParameterError
-from .realtime import RealtimeFTC
+from .realtime import pack_realtime
 from .runtime.ckernel import CFLAGS, CompilerError, compile_c, find_compiler  # noqa: F401 (re-exported)
 from .runtime.print_c import CPrinter
 
@@ -91,8 +91,8 @@ def generate_c(observer, controller=None, *, theta=None, reference=(), discretis
         raise ParameterError(f"reference_source must be 'table' or 'input', got {reference_source!r}")
     if reference_source == "input" and tuple(reference):
         raise ParameterError("reference_source='input' takes r as the step's argument: give no reference table")
-    rt = RealtimeFTC(observer, controller, theta=theta, reference=reference, discretisation=discretisation)
-    return generate_c_packed(rt._layout, rt._P, observer=observer, controller=controller, real=real,
+    layout, P, _ = pack_realtime(observer, controller, theta=theta, reference=reference, discretisation=discretisation)
+    return generate_c_packed(layout, P, observer=observer, controller=controller, real=real,
                              description=description, discretisation=discretisation,
                              reference_source=reference_source)
 

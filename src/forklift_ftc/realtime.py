@@ -11,7 +11,7 @@ import numpy as np
 from .design.controller import ControllerDesign
 from .design.observer import ObserverDesign
 from .errors import ArgumentTypeError, DimensionError, ParameterError
-from .runtime import kernel as K
+from .runtime import batch_kernel as BK
 from .runtime import schema as S
 from .models.discrete import check_discretisation, increment_form
 from .runtime.layout import initial_state, make_layout, pack_parameters
@@ -53,60 +53,36 @@ class RealtimeFTC:
 
     def __init__(self, observer: ObserverDesign, controller: ControllerDesign | None = None, *,
                  theta: Theta | None = None, reference=(), discretisation: str = "zoh"):
-        if not isinstance(observer, ObserverDesign):
-            raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
-        if controller is not None and not isinstance(controller, ControllerDesign):
-            raise ArgumentTypeError(f"controller must be a ControllerDesign or None, got {type(controller).__name__}")
-        if theta is not None and not isinstance(theta, Theta):
-            raise ArgumentTypeError(f"theta must be a Theta or None, got {type(theta).__name__}")
-        ref = tuple(reference)
-        for s in ref:
-            if not isinstance(s, Step):
-                raise ArgumentTypeError(f"reference must hold Step objects, got {type(s).__name__}")
-        plant = observer.plant
-        n, m, p, q, d = plant.n_states, plant.n_inputs, plant.n_sensors, len(observer.monitored), plant.n_disturbances
         self.observer, self.controller, self.dt = observer, controller, observer.dt
-        sig = steps_table(ref, m)
-        n_ref = sig.shape[0]
-        if controller is None:
-            # observer only: one always-active row per input carries the applied input (set_input)
-            sig = np.vstack([sig, [[-np.inf, np.inf, float(j), 0.0] for j in range(m)]])
-        self._layout = make_layout(n=n, m=m, p=p, q=q, d=d, nf=0, ns=sig.shape[0], nn=0,
-                                   monitored=list(observer.monitored))
-        th = theta.table(d) if theta is not None else np.zeros((d, 4))
-        An, Bn = increment_form(plant.A, plant.B, observer.dt, discretisation=check_discretisation(discretisation))
-        self._P = pack_parameters(self._layout, Ap=An, Bp=Bn, An=An, Bn=Bn, plant=plant, theta_table=th,
-                                  observer=observer, controller=controller, sig_tab=sig, ftab=np.zeros((0, 6)),
-                                  dt=observer.dt)
+        self._layout, self._P, n_ref = pack_realtime(observer, controller, theta=theta, reference=reference,
+                                                     discretisation=discretisation)
         lay = self._layout
-        # one buffer B = [dt, X, W, P] and I extended by the offsets: a 4-argument call
-        ox = 1
-        ow = ox + lay.nX
-        opar = ow + lay.nW
-        self._B = np.zeros(opar + lay.nP)
-        self._B[0] = self.dt
-        self._B[opar:] = self._P
-        self._I = np.ascontiguousarray(np.concatenate([lay.I, [ox, ow, opar, lay.nP]]).astype(np.int64))
-        self._y = np.zeros(p)
-        self._X = self._B[ox:ow]
-        self._W = self._B[ow:opar]
-        self._X[:] = initial_state(lay, observer.rho0)
+        # the step printed for this layout and this design's structure (its zeros, ones, modes and
+        # switches compiled in, every gain a run-time read): the scalar kernel's arithmetic in the
+        # definition's order, specialised (theory §6.1); generated and compiled once per structure
+        shared = BK.batch_structure(self._P[None, :], BK.literal_classes(lay.I))
+        self._step = BK.realtime_kernel_for(lay.I, shared).rt_step
+        rows = BK.buffer_rows(lay.I)
+        self._B = BK.realtime_buffer(lay.I, initial_state(lay, observer.rho0), self._P, self.dt)
+        self._X = self._B[rows["X"]:rows["X"] + lay.nX]
+        self._W = self._B[rows["W"]:rows["W"] + lay.nW]
+        Pv = self._B[rows["P"]:rows["P"] + lay.nP]
         self.u = self._W[lay.W_slices["u"]]
         self.f_hat = self._W[lay.W_slices["fd"]]
         self.f_obs = self._W[lay.W_slices["f_hat"]]
         self.J = self._W[lay.W_slices["Jt"]]
         self.flags = lay.view(self._X, "dstate", "flag")
         self.rho = self._X[lay.X_slices["rho"]]
-        self._p = p
-        self._m = m
+        self._p = lay.dims["p"]
+        m = lay.dims["m"]
         if controller is None:
             w = S.SIGNAL_COLUMNS
-            o = opar + lay.P_slices["sig"].start + w * n_ref + S.SIG_VAL
-            self._u_in = self._B[o:o + w * m:w]            # a view: the value column of the input rows
+            o = lay.P_slices["sig"].start + w * n_ref + S.SIG_VAL
+            self._u_in = Pv[o:o + w * m:w]            # a view: the value column of the input rows
         else:
             self._u_in = None
         saved = self._B.copy()
-        K.rt_step_packed(self._y, 0.0, self._B, self._I)          # compile now, then restore
+        self._step(np.zeros(self._p), 0.0, self._B)          # compile (or load) now, then restore
         self._B[:] = saved
 
     def step(self, y, t: float) -> np.ndarray:
@@ -116,7 +92,7 @@ class RealtimeFTC:
         The states then advance by ``dt`` (call at ``t, t + dt, ...``).  ``y`` must be a
         float64 array of shape (p,) (see :meth:`check_sample`); it is not validated here.
         """
-        K.rt_step_packed(y, t, self._B, self._I)
+        self._step(y, t, self._B)
         return self.u
 
     def set_input(self, u) -> None:
@@ -170,3 +146,39 @@ class RealtimeFTC:
                 f"monitored={list(self.observer.monitored_names)}, controller={self.controller is not None})")
 
 
+
+
+def pack_realtime(observer: ObserverDesign, controller: ControllerDesign | None = None, *,
+                  theta: Theta | None = None, reference=(), discretisation: str = "zoh"):
+    """The layout and parameter vector of a real-time step (no simulated plant, no fault table).
+
+    Returns
+    -------
+    layout : Layout
+    P : ndarray (nP,)
+    n_ref : int   rows of the reference table; with no controller, ``m`` more rows follow that carry
+        the applied input (:meth:`RealtimeFTC.set_input`)
+    """
+    if not isinstance(observer, ObserverDesign):
+        raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
+    if controller is not None and not isinstance(controller, ControllerDesign):
+        raise ArgumentTypeError(f"controller must be a ControllerDesign or None, got {type(controller).__name__}")
+    if theta is not None and not isinstance(theta, Theta):
+        raise ArgumentTypeError(f"theta must be a Theta or None, got {type(theta).__name__}")
+    ref = tuple(reference)
+    for s in ref:
+        if not isinstance(s, Step):
+            raise ArgumentTypeError(f"reference must hold Step objects, got {type(s).__name__}")
+    plant = observer.plant
+    n, m, p, q, d = plant.n_states, plant.n_inputs, plant.n_sensors, len(observer.monitored), plant.n_disturbances
+    sig = steps_table(ref, m)
+    n_ref = sig.shape[0]
+    if controller is None:
+        # observer only: one always-active row per input carries the applied input (set_input)
+        sig = np.vstack([sig, [[-np.inf, np.inf, float(j), 0.0] for j in range(m)]])
+    layout = make_layout(n=n, m=m, p=p, q=q, d=d, nf=0, ns=sig.shape[0], nn=0, monitored=list(observer.monitored))
+    th = theta.table(d) if theta is not None else np.zeros((d, 4))
+    An, Bn = increment_form(plant.A, plant.B, observer.dt, discretisation=check_discretisation(discretisation))
+    P = pack_parameters(layout, Ap=An, Bp=Bn, An=An, Bn=Bn, plant=plant, theta_table=th, observer=observer,
+                        controller=controller, sig_tab=sig, ftab=np.zeros((0, 6)), dt=observer.dt)
+    return layout, P, n_ref

@@ -159,7 +159,9 @@ def test_main_c_streams_a_log_as_the_wrapper_steps(s1, tmp_path):
 def test_generic_c_kernel_equals_the_scalar_engine_on_a_noisy_batch():
     """engine="c": the whole step (truth included) printed as generic C over the kernel's arrays;
     a noisy batch (in-kernel noise streams, a stuck fault, a dropout) equals the scalar engine to
-    rounding, flags and flag times exactly."""
+    rounding, flags and flag times exactly; and bit for bit, since both compute every sum in the
+    definition's order with IEEE rounding (no reassociation, no contraction; the C library's sin
+    and tanh)."""
     from forklift_ftc.faults import Dropout, Noise, Stuck
     from forklift_ftc.sim.batch import simulate_batch
 
@@ -173,6 +175,8 @@ def test_generic_c_kernel_equals_the_scalar_engine_on_a_noisy_batch():
             x, y = getattr(a, f), getattr(b, f)
             assert np.allclose(y, x, rtol=0, atol=1e-10 * np.nanmax(np.abs(x)), equal_nan=True), f
         np.testing.assert_array_equal(a.flag_times, b.flag_times)
+        for f in ("x", "y", "u", "f_hat", "f_obs", "rho", "J", "sigma", "nu", "flags"):
+            np.testing.assert_array_equal(getattr(b, f), getattr(a, f), err_msg=f)
     assert not np.isnan(A[0].flag_times).all()
 
 

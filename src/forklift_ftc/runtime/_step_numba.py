@@ -8,7 +8,7 @@ from numba import njit
 from .schema import (CP_FTC, CP_KAPF, CP_KF, CP_KTH, CP_ON, CP_SIG0, CP_TAU, CP_THKNOWN, CP_TR, CP_USESW, CP_XHAT, OFF_P, OFF_S, OFF_W, OFF_X, OP_AF, OP_DELTA, OP_EPSL, OP_ETA, OP_FHMODE, OP_JSCALE, OP_LAM, OP_OBS, OP_RHOMAX, OP_RHOMIN, OP_TD, OP_THMODE, dstate_offsets, par_size, thr_offsets, xpar_offsets)
 
 U = __import__('numpy').uint64
-FASTMATH = {"reassoc", "contract", "nsz"}   # no nnan/ninf: NaN marks dropouts and divergence
+FASTMATH = {'nsz'}   # see runtime.print_numba.FASTMATH
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -588,4 +588,4 @@ def record(rec, row, t, X, I, W):
     c += q
 
 
-SOURCE_HASH = 'e319ed2db850055b'
+SOURCE_HASH = '9f12ecb3780f937c'

@@ -25,7 +25,7 @@ from ..errors import ParameterError
 from .print_c import GenericCPrinter
 
 #: the compiler flags of every C build of the project (the generated Makefile's too)
-CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2")
+CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2", "-ffp-contract=off")
 
 
 class CompilerError(ParameterError):

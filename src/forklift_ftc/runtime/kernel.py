@@ -59,7 +59,7 @@ _GAIN, _STUCK, _BIAS, _DRIFT, _NOISE, _DROPOUT, _SAT = (int(k) for k in FaultKin
 # status codes (re-exported from .schema)
 from .schema import DIVERGENCE_LIMIT, STATUS_DIVERGED, STATUS_OK  # noqa: F401,E402
 
-FASTMATH = {"reassoc", "contract", "nsz"}   # no 'nnan'/'ninf': NaN marks dropouts and divergence
+from .print_numba import FASTMATH  # noqa: E402  (the scalar kernel's flags: IEEE, in the definition's order)
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -147,16 +147,3 @@ def replay(k0, dt, Y, Uin, Un, X, P, I, W, log_every, rec, row0):
             row += 1
         advance_algorithm(dt, X, P, I, W)
     return row
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def rt_step_packed(y, t, B, I):
-    """``rt_step`` with the state, workspace and parameters in one buffer, for the lowest call
-    overhead from Python.
-
-    ``B`` = ``[dt, X, W, P]``; the last four entries of ``I`` are the offsets of X, W, P and the
-    length of P in B (see :class:`forklift_ftc.realtime.RealtimeFTC`).
-    """
-    L = I.shape[0]
-    ox, ow, op_, npar = I[L - 4], I[L - 3], I[L - 2], I[L - 1]
-    rt_step(y, t, B[0], B[ox:ow], B[op_:op_ + npar], I, B[ow:op_])

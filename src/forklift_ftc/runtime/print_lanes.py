@@ -55,10 +55,12 @@ SEGMENTS = (("theta", ("theta_eval",)),
             ("update", ("advance_algorithm", "advance_plant")),
             ("gains", ("adapt_gains",)))
 
-_FUNCTIONS = tuple(f for _, fns in SEGMENTS for f in fns)
-#: each printed loop's place in the step (the logged output loop and theta's fix-up loop stand
-#: where their loops stand)
-_ORDER = {name: k for k, (name, _) in enumerate(SEGMENTS)}
+#: the real-time step's loops (one lane, :func:`.batch_kernel.realtime_kernel_for`): the measured
+#: sample in, no simulated plant
+REALTIME_SEGMENTS = (("theta", ("theta_eval",)),
+                     ("output", ("process",)),
+                     ("update", ("advance_algorithm",)),
+                     ("gains", ("adapt_gains",)))
 
 
 def _lit(v) -> str:
@@ -97,13 +99,20 @@ class LanePrinter:
     computes a sine) are then the printed source (un-indented lines).
     """
 
-    def __init__(self, I, lanes: int, shared=None):
+    def __init__(self, I, lanes: int, shared=None, *, segments=SEGMENTS, keep=(), exact=False):
         lay = layout_of(I)
         I = lay.I
         self.layout = lay
         self.L = int(lanes)
         self.nn = lay.dims["nn"]
         self.shared = dict(shared or {})
+        self.segments = tuple(segments)
+        # each printed loop's place in the step (the logged output loop and theta's fix-up loop
+        # stand where their loops stand)
+        self.order = {name: k for k, (name, _) in enumerate(self.segments)}
+        self.keep = {lay.W_slices[f].start + k for f in keep
+                     for k in range(lay.W_slices[f].stop - lay.W_slices[f].start)}
+        self.exact = bool(exact)
         self.rows = {"X": 0, "W": lay.nX, "P": lay.nX + lay.nW}
         self.ACT = lay.nX + lay.nW + lay.nP
         self.DIV = self.ACT + 1
@@ -118,7 +127,7 @@ class LanePrinter:
                 offsets[(space, k)] = s.start
         spec = Specialiser(program("table"), dims=lay.dims, offsets=offsets, values={"P": values, "I": I},
                            omit=("adapt_gains",))          # its own lane loop (SEGMENTS)
-        self.fns = {name: spec.run(name) for name in _FUNCTIONS}
+        self.fns = {name: spec.run(name) for _, fns in self.segments for name in fns}
         # the record's rows of the lane buffer (kernel.record's columns after t)
         base = {"X": (0, lay.X_slices), "W": (lay.nX, lay.W_slices)}
         self.record = [base[blk][0] + base[blk][1][f].start + k for _, blk, f, size in S.RECORD
@@ -145,11 +154,11 @@ class LanePrinter:
         self._tmp = 0
         self.bodies, self._segs = {}, {}
         self._forward = {}                # W entries a loop leaves lane-invariant: used as they are later
-        for name, fns in SEGMENTS:
-            if name == "output":
+        for name, fns in self.segments:
+            if name == "output" and not self.exact:
                 self._segment("output_log", fns, logging=True)
             self._segment(name, fns, logging=False)
-            if name == "theta":
+            if name == "theta" and not self.exact:
                 self._segment("theta_fix", fns, logging=False, exact_sin=True)
         self.fixup = any("lane_sin(" in ln for ln in self.bodies["theta"])
 
@@ -190,16 +199,17 @@ class LanePrinter:
         reads it (a logged step), or a loop reads it from the buffer (a later loop of this step, or
         an earlier one at the next step).  A value the same in every lane that only later loops
         read, and no other loop writes, is not stored: they use it as it is."""
-        if seg["logging"] and flat in self.recorded_w:
+        if (seg["logging"] and flat in self.recorded_w) or flat in self.keep:
             return True
         plan = self._plan
         if plan is None:
             return True
-        me = _ORDER[seg["name"]]
-        readers = {_ORDER[s.split("_")[0]] for s, r in plan["rbw"].items() if flat in r}
+        order = self.order
+        me = order[seg["name"]]
+        readers = {order[s.split("_")[0]] for s, r in plan["rbw"].items() if flat in r}
         if not readers:
             return flat in self.recorded_w and seg["name"] != "output"    # the record of a later logged step
-        writers = {_ORDER[s.split("_")[0]] for s, w in plan["written"].items() if flat in w}
+        writers = {order[s.split("_")[0]] for s, w in plan["written"].items() if flat in w}
         if v.level < LANE and min(readers) > me and writers == {me}:
             self._forward[flat] = v
             return False
@@ -388,7 +398,9 @@ class LanePrinter:
         if fn == "isnan":
             return _Value(f"math.isnan({x.text})", x.level, True)
         if fn == "tanh":
-            return _Value(f"lane_tanh({x.text})", x.level)
+            return _Value(f"{'math.tanh' if self.exact else 'lane_tanh'}({x.text})", x.level)
+        if fn == "sin" and self.exact:
+            return _Value(f"math.sin({x.text})", x.level)
         if fn == "sin":
             x = self._bind(x)
             if x.level < LANE or self._seg["exact_sin"] or self._seg["name"] != "theta":

@@ -22,6 +22,13 @@ from .step import program
 TARGET = Path(__file__).with_name("_step_numba.py")
 
 _SPACE_TABLE = {"P": ("OFF_P", S.P_FIELDS, "po"), "X": ("OFF_X", S.X_FIELDS, "xo"), "W": ("OFF_W", S.W_FIELDS, "wo")}
+#: fast-math flags of the scalar kernel: only ``nsz`` (the sign of a zero).  No reassociation and
+#: no contraction into fused multiply-adds: every sum is computed in the definition's order with
+#: IEEE rounding, as the C print computes it (ISO C, ``-ffp-contract=off``), so the scalar kernel,
+#: the one-lane real-time kernel and the C step give the same bits.  No nnan/ninf: NaN marks
+#: dropouts and divergence.
+FASTMATH = {"nsz"}
+
 _CALLS = {"abs": "abs", "int": "int", "sqrt": "math.sqrt", "tanh": "math.tanh", "sin": "math.sin",
           "isnan": "math.isnan"}
 
@@ -164,7 +171,7 @@ def source() -> str:
         "from numba import njit\n\n"
         f"from .schema import ({imports})\n\n"
         "U = __import__('numpy').uint64\n"
-        'FASTMATH = {"reassoc", "contract", "nsz"}   # no nnan/ninf: NaN marks dropouts and divergence\n\n\n'
+        f"FASTMATH = {{{', '.join(repr(f) for f in sorted(FASTMATH))}}}   # see runtime.print_numba.FASTMATH\n\n\n"
         + fns)
     digest = hashlib.sha256(text.encode()).hexdigest()[:16]
     return text + f"\n\nSOURCE_HASH = {digest!r}\n"
