@@ -9,7 +9,7 @@ from scipy import stats
 import forklift_ftc as ff
 from forklift_ftc.faults import Noise
 from forklift_ftc.runtime import rng
-from forklift_ftc.runtime.batch_kernel import lane_log
+from forklift_ftc.runtime.elementary import lane_log
 from tests.helpers import paper_case
 
 

@@ -15,6 +15,7 @@ import forklift_ftc as ff
 from forklift_ftc.errors import ArgumentTypeError, ParameterError
 from forklift_ftc.faults import Bias, Drift, Dropout, Gain, Noise, Saturation, Stuck
 from forklift_ftc.runtime import batch_kernel as BK
+from forklift_ftc.runtime import elementary as EL
 from forklift_ftc.sim.batch import simulate_batch
 
 from tests.helpers import TOL, assert_same_run, paper_case
@@ -123,13 +124,13 @@ def test_lane_elementary_functions_are_within_3_ulp():
     xt = np.concatenate([rng.uniform(-1, 1, 20000), rng.uniform(-25, 25, 20000), rng.uniform(-1e-6, 1e-6, 2000),
                          np.linspace(0.545, 0.552, 2001), np.linspace(0.17, 0.18, 2001),   # k = 0 -> 1
                          [0.0, 1e-300, -1e-300, 19.0, 20.0, 21.0, -30.0]])
-    got = np.array([BK.lane_tanh(v) for v in xt])
+    got = np.array([EL.lane_tanh(v) for v in xt])
     assert _ulps(got, np.tanh(xt)) <= 3.0
     xs = np.concatenate([rng.uniform(-4, 4, 20000), rng.uniform(-2e3, 2e3, 20000), rng.uniform(-1e6, 1e6, 2000),
                          [0.0, math.pi, -math.pi / 2, 1e-300]])
-    got = np.array([BK.lane_sin(v) for v in xs])
+    got = np.array([EL.lane_sin(v) for v in xs])
     assert float(np.max(np.abs(got - np.sin(xs)))) <= 2.3e-16
-    assert math.isnan(BK.lane_tanh(math.nan)) and math.isnan(BK.lane_sin(math.nan))
+    assert math.isnan(EL.lane_tanh(math.nan)) and math.isnan(EL.lane_sin(math.nan))
 
 
 def test_generated_source_is_deterministic_and_checked():

@@ -5,10 +5,11 @@ import math
 
 from numba import njit
 
+# IEEE in the definition's order; the step's sine and tanh, the same bits in every target
+from .elementary import FASTMATH, ftc_sin, lane_tanh
 from .schema import (CP_FTC, CP_KAPF, CP_KF, CP_KTH, CP_ON, CP_SIG0, CP_TAU, CP_THKNOWN, CP_TR, CP_USESW, CP_XHAT, OFF_P, OFF_S, OFF_W, OFF_X, OP_AF, OP_DELTA, OP_EPSL, OP_ETA, OP_FHMODE, OP_JSCALE, OP_LAM, OP_OBS, OP_RHOMAX, OP_RHOMIN, OP_TD, OP_THMODE, dstate_offsets, par_size, thr_offsets, xpar_offsets)
 
 U = __import__('numpy').uint64
-FASTMATH = {'nsz'}   # see runtime.print_numba.FASTMATH
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -18,7 +19,7 @@ def theta_eval(t, P, I, W):
     wo_theta = I[U(OFF_W + 12)]
     po_th = I[U(OFF_P + 4)]
     for j in range(d):
-        W[U(wo_theta + j)] = P[U(po_th + j * 4)] + P[U(po_th + 1 + j * 4)] * math.sin(P[U(po_th + 2 + j * 4)] * t + P[U(po_th + 3 + j * 4)])
+        W[U(wo_theta + j)] = P[U(po_th + j * 4)] + P[U(po_th + 1 + j * 4)] * ftc_sin(P[U(po_th + 2 + j * 4)] * t + P[U(po_th + 3 + j * 4)])
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -335,7 +336,7 @@ def adapt_gains(dt, X, P, I, W):
         for i in range(q):
             a = abs(W[U(wo_s + i)])
             if eps_l_ > 0.0:
-                sw = math.tanh((a - lam_) / eps_l_)
+                sw = lane_tanh((a - lam_) / eps_l_)
             else:
                 sw = 1.0 if a > lam_ else (-1.0) if a < lam_ else 0.0
             ri = X[U(xo_rho + i)] + dt * eta_ * a * sw
@@ -588,4 +589,4 @@ def record(rec, row, t, X, I, W):
     c += q
 
 
-SOURCE_HASH = '9f12ecb3780f937c'
+SOURCE_HASH = '146726b8b0070f5a'

@@ -62,173 +62,29 @@ from pathlib import Path
 
 import numba
 import numpy as np
-from llvmlite import ir
-from numba import njit, types
-from numba.extending import intrinsic
 
 from ..errors import ParameterError
 from . import schema as S
 from .layout import layout_of
+from . import elementary as EL
 from .print_lanes import REALTIME_SEGMENTS, LanePrinter
-from .print_numba import FASTMATH as SCALAR_FASTMATH
 
 #: lanes (runs) per chunk (a multiple of the 4-double AVX2 vector).  Measured on the 2-core AMD EPYC
 #: (Zen 1) dev machine, one core, paper S1: 4 lanes 154, 8 lanes 159, 16 lanes 150-158 ns per
 #: lane-step (no measurable difference; the step is instruction-bound, not cache-bound); 16 keeps
 #: the number of chunks (and per-chunk bookkeeping) low.
 LANES = 16
-#: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
-SIN_LIMIT = 1.0e6
-#: numba options of the lane kernels: reassociation and fused multiply-adds (measured 2026-12-24,
-#: one core, 16 lanes of S1: 52 ns per lane-step with them, 93 without, 67 and 83 with one of the
-#: two), so a batch of many lanes agrees with the scalar kernel to rounding, not bit for bit (the
-#: scalar kernel, the real-time kernel and the C step compute in the definition's order:
-#: :data:`.print_numba.FASTMATH`); no nnan/ninf: NaN marks dropouts and divergence; the numpy
-#: error model, so that a division by zero on a lane whose result is not selected yields inf/nan
-#: instead of raising (and does not block vectorisation)
-FASTMATH = {"reassoc", "contract", "nsz"}
-ERROR_MODEL = "numpy"
-#: elementary functions: fma contraction only (reassociation would undo the argument reductions)
-MATH_FASTMATH = {"contract"}
-
-U = np.uint64
-
-
-# ---- bit casts ---------------------------------------------------------------------------------
-@intrinsic
-def _bits_to_f64(typingctx, b):
-    """The float64 with the bit pattern of the int64 ``b``."""
-    if not isinstance(b, types.Integer):
-        return None
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.DoubleType())
-
-    return types.float64(types.int64), codegen
-
-
-@intrinsic
-def _f64_to_bits(typingctx, x):
-    """The bit pattern of the float64 ``x`` as an int64."""
-    if not isinstance(x, types.Float):
-        return None
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.IntType(64))
-
-    return types.int64(types.float64), codegen
-
-
-@intrinsic
-def select(typingctx, c, a, b):
-    """``a if c else b`` as one LLVM ``select`` (no branch: Python's conditional expression is
-    lowered as control flow, into which LLVM sinks the work of one side, and the vectoriser then
-    predicates it with masked loads and stores, which are slow)."""
-    if not isinstance(c, types.Boolean) or not isinstance(a, (types.Float, types.Boolean)) or a != b:
-        return None
-
-    def codegen(context, builder, signature, args):
-        return builder.select(args[0], args[1], args[2])
-
-    return a(c, a, b), codegen
-
-
-# ---- branch-free elementary functions ------------------------------------------------------------
-# pi/2 = _PIO2_1 + _PIO2_2 + _PIO2_3 (to 1e-37); _PIO2_1 and _PIO2_2 have 33 significant bits, so
-# k * _PIO2_1 and k * _PIO2_2 are exact for |k| < 2**20 (|x| < 1.6e6)
-_PIO2_1, _PIO2_2, _PIO2_3 = 1.5707963267341256, 6.077100506303966e-11, 2.0222662487959506e-21
-_TWO_OVER_PI = 0.6366197723675814
-# ln 2 = _LN2_HI + _LN2_LO; _LN2_HI has 32 significant bits
-_LN2_HI, _LN2_LO, _INV_LN2 = 0.6931471803691238, 1.9082149292705877e-10, 1.4426950408889634
-# x + 1.5 * 2**52 rounds x to an integer held in the low mantissa bits
-_ROUND = 6755399441055744.0
-_ROUND_BITS = 0x4338000000000000
-_F = [1.0 / math.factorial(k) for k in range(19)]
-(_F2, _F3, _F4, _F5, _F6, _F7, _F8, _F9, _F10, _F11, _F12, _F13, _F14, _F15, _F16, _F17, _F18) = _F[2:19]
-
-
-@njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
-def lane_tanh(x):
-    """tanh(x), branch-free (vectorises), within 3 ulp of the C library's tanh.
-
-    With y = 2 |x| = k ln2 + r (|r| <= ln2/2) and exp(r) = P(r)/P(-r), P the [6/6] Pade
-    approximant (relative error < 1e-18 on that range; P = E + O with E, O its even and odd
-    parts, integer coefficients), ``tanh |x| = (e^y - 1)/(e^y + 1)
-    = ((s - 1) E + (s + 1) O) / ((s + 1) E + (s - 1) O)``, s = 2^k: one division and no
-    cancellation near 0 (k = 0 gives O/E).  |x| is clipped at 20 (tanh(20) = 1 in double).
-    """
-    a = abs(x)
-    y = 2.0 * select(a > 20.0, 20.0, a)
-    big = y * _INV_LN2 + _ROUND                  # k = round(y / ln2), in the low mantissa bits
-    kf = big - _ROUND
-    r = (y - kf * _LN2_HI) - kf * _LN2_LO
-    z = r * r
-    E = ((z + 840.0) * z + 75600.0) * z + 665280.0
-    O = r * ((42.0 * z + 10080.0) * z + 332640.0)
-    s = _bits_to_f64((_f64_to_bits(big) - _ROUND_BITS + 1023) << 52)
-    t = ((s - 1.0) * E + (s + 1.0) * O) / ((s + 1.0) * E + (s - 1.0) * O)
-    return select(x < 0.0, -t, t)
-
-
-@njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
-def lane_sincos(x):
-    """(sin x, cos x), branch-free (vectorises), each within 2 ulp of the C library for |x| < 1.6e6.
-
-    ``x = k pi/2 + r`` (|r| <= pi/4, three-part pi/2), Taylor polynomials of sin r and cos r to
-    r^17 / r^18, then the quadrant k mod 4 picks and signs them."""
-    big = x * _TWO_OVER_PI + _ROUND
-    kf = big - _ROUND
-    r = ((x - kf * _PIO2_1) - kf * _PIO2_2) - kf * _PIO2_3
-    z = r * r
-    s = r + r * z * (-_F3 + z * (_F5 + z * (-_F7 + z * (_F9 + z * (-_F11 + z * (_F13 + z * (-_F15 + z * _F17)))))))
-    c = 1.0 - 0.5 * z + z * z * (_F4 + z * (-_F6 + z * (_F8 + z * (-_F10 + z * (_F12 + z * (-_F14 + z * (_F16 - z * _F18)))))))
-    qd = (_f64_to_bits(big) - _ROUND_BITS) & 3
-    odd = (qd & 1) == 1
-    sv = select(odd, c, s)
-    cv = select(odd, -s, c)
-    return select(qd >= 2, -sv, sv), select(qd >= 2, -cv, cv)
-
-
-@njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
-def lane_sin(x):
-    """sin(x), branch-free (vectorises), within 2 ulp of the C library's sin for |x| < 1.6e6
-    (the sine of :func:`lane_sincos`; the unused cosine is dropped by the compiler)."""
-    return lane_sincos(x)[0]
-
-
-_SQRT2 = math.sqrt(2.0)
-_MANT = (1 << 52) - 1
-_ONE_BITS = 1023 << 52
-
-
-@njit(cache=True, fastmath=MATH_FASTMATH, error_model=ERROR_MODEL)
-def lane_log(x):
-    """ln(x) for normal x > 0, branch-free (vectorises), within 2 ulp of the C library's log.
-
-    ``x = 2^e m`` with m in [sqrt(1/2), sqrt(2)) (exponent and mantissa from the bits),
-    ``ln m = 2 atanh(f)``, ``f = (m - 1)/(m + 1)``, |f| <= 0.1716: the odd series to f^21
-    (truncation < 1e-18), then ``e ln2`` added in two parts.
-    """
-    b = _f64_to_bits(x)
-    e = (b >> 52) - 1023
-    m = _bits_to_f64((b & _MANT) | _ONE_BITS)
-    hi = m > _SQRT2
-    m = select(hi, 0.5 * m, m)
-    ef = float(e) + select(hi, 1.0, 0.0)
-    f = (m - 1.0) / (m + 1.0)
-    s = f * f
-    p = 2.0 / 21.0
-    p = 2.0 / 19.0 + s * p
-    p = 2.0 / 17.0 + s * p
-    p = 2.0 / 15.0 + s * p
-    p = 2.0 / 13.0 + s * p
-    p = 2.0 / 11.0 + s * p
-    p = 2.0 / 9.0 + s * p
-    p = 2.0 / 7.0 + s * p
-    p = 2.0 / 5.0 + s * p
-    p = 2.0 / 3.0 + s * p
-    lm = 2.0 * f + f * s * p
-    return ef * _LN2_HI + (ef * _LN2_LO + lm)
+#: numba options of the lane kernels: the scalar kernel's (:data:`.elementary.FASTMATH`): IEEE
+#: arithmetic in the definition's order, so that a lane computes the scalar kernel's bits.  The
+#: lane loops vectorise without reassociation since their two reductions over the lanes (a lane
+#: diverged, a theta argument beyond SIN_LIMIT) are integer sums.  Measured 2026-12-24, one core,
+#: 16 lanes of S1: 51-53 ns per lane-step, against 50-56 with reassociation and contraction (which
+#: a float reduction needed: 93 without them).  The numpy error model
+#: (:data:`.elementary.ERROR_MODEL`): a division by zero on a lane whose result is not selected
+#: yields inf/nan instead of raising (and does not block vectorisation).
+FASTMATH = EL.FASTMATH
+ERROR_MODEL = EL.ERROR_MODEL
+SIN_LIMIT = EL.SIN_LIMIT
 
 
 # ---- code generation: the loop bodies are printed from the step's definition (.print_lanes) ----
@@ -245,7 +101,7 @@ import math
 import numpy as np
 from numba import njit
 
-from forklift_ftc.runtime.batch_kernel import lane_sin, lane_tanh, select, SIN_LIMIT, FASTMATH, ERROR_MODEL
+from forklift_ftc.runtime.elementary import lane_sin, lane_tanh, select, SIN_LIMIT, FASTMATH, ERROR_MODEL
 from forklift_ftc.runtime.rng import fill_pair, pair_workspace
 
 U = np.uint64
@@ -292,7 +148,7 @@ def chunk_run(kn0, k1, dt, Bc, keyc, onc, runs, log_every, recs, rows, status, k
         if NN > 0 and (kb == 0 or k == kn0):     # drawn here, a block of steps at a time (it stays in L1)
             for jp in range(NOISE_BLOCK // 2):
                 fill_pair(keyc, onc, (k - kb) // 2 + jp, nzb, 2 * jp * NN * LANES, nzbad, nzwords, nzt)
-        nbig = 0.0
+        nbig = 0
 {theta_step}
         for l in range(LANES):
 {theta}
@@ -312,13 +168,13 @@ def chunk_run(kn0, k1, dt, Bc, keyc, onc, runs, log_every, recs, rows, status, k
         else:                            # the same step without the stores only the record reads
             for l in range(LANES):
 {output}
-        ndiv = 0.0
+        ndiv = 0
         for l in range(LANES):
 {update}
         for l in range(LANES):
 {gains}
         k += 1
-        if ndiv > 0.0 or k == nxt:
+        if ndiv > 0 or k == nxt:
             kstop = k
             first = True
             for l in range(LANES):
@@ -355,8 +211,7 @@ import math
 import numpy as np
 from numba import njit
 
-from forklift_ftc.runtime.batch_kernel import select, ERROR_MODEL
-from forklift_ftc.runtime.print_numba import FASTMATH
+from forklift_ftc.runtime.elementary import ftc_sin, lane_tanh, select, FASTMATH, ERROR_MODEL
 
 U = np.uint64
 NAN = math.nan
@@ -377,7 +232,7 @@ def rt_step(y, t, Bc):
 {pre}
     for i in range(NY):
         Bc[U(WY + i)] = y[U(i)]
-    nbig = 0.0
+    nbig = 0
 {theta_step}
 {theta}
 {output}
@@ -390,7 +245,7 @@ _RNG_SOURCE = (Path(__file__).with_name("rng.py")).read_bytes()
 #: what a generated module imports besides its own text: runtime.rng and this module (lane_sin,
 #: lane_tanh, select, the fast-math flags), part of the kernel cache key
 _DEPENDENCY_SOURCE = (_RNG_SOURCE + Path(__file__).read_bytes()
-                      + repr((sorted(FASTMATH), sorted(SCALAR_FASTMATH), ERROR_MODEL, SIN_LIMIT)).encode())
+                      + Path(EL.__file__).read_bytes() + repr((sorted(FASTMATH), ERROR_MODEL, SIN_LIMIT)).encode())
 #: steps of noise a lane kernel draws at a time (even: whole pairs; NOISE_BLOCK * nn * LANES * 8 B
 #: stays in the L1 cache beside the lane buffer)
 NOISE_BLOCK = 16

@@ -844,10 +844,12 @@ def _call(fn, args):
         return abs(x)
     if fn == "sqrt":
         return math.sqrt(x)
-    if fn == "tanh":
-        return math.tanh(x)
+    if fn == "tanh":                 # the step's tanh and sine, as every target computes them
+        from .elementary import lane_tanh
+        return float(lane_tanh(float(x)))
     if fn == "sin":
-        return math.sin(x)
+        from .elementary import ftc_sin
+        return float(ftc_sin(float(x)))
     if fn == "isnan":
         return math.isnan(x)
     if fn == "int":

@@ -59,7 +59,7 @@ _GAIN, _STUCK, _BIAS, _DRIFT, _NOISE, _DROPOUT, _SAT = (int(k) for k in FaultKin
 # status codes (re-exported from .schema)
 from .schema import DIVERGENCE_LIMIT, STATUS_DIVERGED, STATUS_OK  # noqa: F401,E402
 
-from .print_numba import FASTMATH  # noqa: E402  (the scalar kernel's flags: IEEE, in the definition's order)
+from .elementary import FASTMATH  # noqa: E402  (IEEE in the definition's order, as every target)
 
 
 @njit(cache=True, fastmath=FASTMATH)

@@ -22,6 +22,7 @@ import re
 
 import numpy as np
 
+from . import elementary as EL
 from . import schema as S
 from .ir import SPACES, Assign, Bin, CallFn, Comment, Const, Elem, ExprPrinter, Ext, For, If, Ref, Specialiser, Sym
 from .step import program
@@ -58,8 +59,11 @@ class CTypes:
         return f"({s})" if s.startswith("-") else s
 
     def fn(self, name: str) -> str:
-        base = {"abs": "fabs", "sqrt": "sqrt", "tanh": "tanh", "sin": "sin"}[name]
-        return base if name == "sin" else base + self.suffix      # theta's phase: in double (TIME_GAINS)
+        if name == "sin":              # theta's phase: in double (TIME_GAINS); the step's sine
+            return "ftc_sin"
+        if name == "tanh":             # the step's tanh in double (the numba kernels' bits); tanhf in float
+            return "tanhf" if self.suffix else "ftc_tanh"
+        return {"abs": "fabs", "sqrt": "sqrt"}[name] + self.suffix
 
 
 #: the time-valued states and gains (the step's arrays of ctype "time", runtime/step.py), kept in
@@ -346,7 +350,8 @@ class CPrinter(ExprPrinter):
             w0.append(f"    {self._init(np.zeros(sz))},")
         w0.append("};")
         body = [f"/* ftc.c: the run-time step of a forklift-ftc design, printed by forklift_ftc.runtime.print_c.",
-                banner.rstrip(), "*/", "#include <math.h>", f'#include "{header_name}"', "",
+                banner.rstrip(), "*/", "#include <math.h>", "#include <stdint.h>", "#include <string.h>",
+                f'#include "{header_name}"', "", EL.c_source(), "",
                 f"#define FTC_DT {self.t.lit(self.dt)}  /* sample time [s] */", ""]
         body += g + [""] + x0 + [""] + w0 + [""] + fns + [
             "",
@@ -532,7 +537,7 @@ class GenericCPrinter(CPrinter):
             "            ++row;", "        }", "        advance_algorithm(dt, X, P, I, W, E);", "    }", "    return row;", "}", ""]
         head = ["/* ftc_kernel.c: the whole step (theory §6) over the kernel's flat arrays, printed by",
                 "   forklift_ftc.runtime.print_c.GenericCPrinter from runtime/step.py. Do not edit. */",
-                "#include <math.h>", "#include <stdint.h>", "",
+                "#include <math.h>", "#include <stdint.h>", "#include <string.h>", "", EL.c_source(), "",
                 f"#define OFF_P {S.OFF_P}", f"#define OFF_X {S.OFF_X}", f"#define OFF_W {S.OFF_W}",
                 f"#define OFF_S {S.OFF_S}", ""]
         return "\n".join(head + fns + rec + [""] + run)

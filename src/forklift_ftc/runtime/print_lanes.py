@@ -190,7 +190,7 @@ class LanePrinter:
             ret = self._use(ret)
             dv = self._bind(_Value(f"select({ret.text} > 0.5, 1.0, 0.0)", ret.level))
             lines.append(f"Bc[U({self.DIV * self.L} + l)] = {dv.text}")
-            lines.append(f"ndiv += {dv.text} * Bc[U({self.ACT * self.L} + l)]")
+            lines.append(f"ndiv += int({dv.text} * Bc[U({self.ACT * self.L} + l)] > 0.5)")
         self.bodies[name] = lines
         self._segs[name] = seg
 
@@ -398,15 +398,15 @@ class LanePrinter:
         if fn == "isnan":
             return _Value(f"math.isnan({x.text})", x.level, True)
         if fn == "tanh":
-            return _Value(f"{'math.tanh' if self.exact else 'lane_tanh'}({x.text})", x.level)
+            return _Value(f"lane_tanh({x.text})", x.level)
         if fn == "sin" and self.exact:
-            return _Value(f"math.sin({x.text})", x.level)
+            return _Value(f"ftc_sin({x.text})", x.level)
         if fn == "sin":
             x = self._bind(x)
             if x.level < LANE or self._seg["exact_sin"] or self._seg["name"] != "theta":
                 # outside the vector loop (or in the fix-up): exact beyond SIN_LIMIT
                 return _Value(f"select(abs({x.text}) > SIN_LIMIT, math.sin({x.text}), lane_sin({x.text}))", x.level)
-            self._seg["lines"].append(f"nbig += select(abs({x.text}) > SIN_LIMIT, 1.0, 0.0)")
+            self._seg["lines"].append(f"nbig += int(abs({x.text}) > SIN_LIMIT)")
             return _Value(f"lane_sin({x.text})", LANE)
         raise ValueError(f"no lane form of {fn}")
 

@@ -17,19 +17,13 @@ from pathlib import Path
 
 from . import schema as S
 from .ir import SPACES, Arr, Assign, CallFn, Comment, Const, ExprPrinter, Ext, For, If, Ref, Sym
+from .elementary import FASTMATH
 from .step import program
 
 TARGET = Path(__file__).with_name("_step_numba.py")
 
 _SPACE_TABLE = {"P": ("OFF_P", S.P_FIELDS, "po"), "X": ("OFF_X", S.X_FIELDS, "xo"), "W": ("OFF_W", S.W_FIELDS, "wo")}
-#: fast-math flags of the scalar kernel: only ``nsz`` (the sign of a zero).  No reassociation and
-#: no contraction into fused multiply-adds: every sum is computed in the definition's order with
-#: IEEE rounding, as the C print computes it (ISO C, ``-ffp-contract=off``), so the scalar kernel,
-#: the one-lane real-time kernel and the C step give the same bits.  No nnan/ninf: NaN marks
-#: dropouts and divergence.
-FASTMATH = {"nsz"}
-
-_CALLS = {"abs": "abs", "int": "int", "sqrt": "math.sqrt", "tanh": "math.tanh", "sin": "math.sin",
+_CALLS = {"abs": "abs", "int": "int", "sqrt": "math.sqrt", "tanh": "lane_tanh", "sin": "ftc_sin",
           "isnan": "math.isnan"}
 
 
@@ -169,9 +163,10 @@ def source() -> str:
         "# flake8: noqa\n"
         "import math\n\n"
         "from numba import njit\n\n"
+        "# IEEE in the definition's order; the step's sine and tanh, the same bits in every target\n"
+        "from .elementary import FASTMATH, ftc_sin, lane_tanh\n"
         f"from .schema import ({imports})\n\n"
-        "U = __import__('numpy').uint64\n"
-        f"FASTMATH = {{{', '.join(repr(f) for f in sorted(FASTMATH))}}}   # see runtime.print_numba.FASTMATH\n\n\n"
+        "U = __import__('numpy').uint64\n\n\n"
         + fns)
     digest = hashlib.sha256(text.encode()).hexdigest()[:16]
     return text + f"\n\nSOURCE_HASH = {digest!r}\n"

@@ -19,7 +19,7 @@ machine.  Nothing is carried from one pair of samples to the next, so a stream i
 whatever the chunking of the steps, the engine (scalar, or the lane kernels, which draw the samples
 inside their step loop with :func:`fill_pair`), the number of threads or the order in which runs
 are computed.  The only elementary function (in the rare wedge and tail steps) is the project's own
-``ln`` polynomial (:func:`~forklift_ftc.runtime.batch_kernel.lane_log`): the stream does not depend
+``ln`` polynomial (:func:`~forklift_ftc.runtime.elementary.lane_log`): the stream does not depend
 on the C library either.  Values in a layer are quantised to ``X[i] 2^-21``; the exponential tail's
 32-bit uniforms bound |n| by R + 33 ln 2 / R < 9.7.
 
@@ -42,7 +42,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from .batch_kernel import ERROR_MODEL, MATH_FASTMATH, _bits_to_f64, lane_log
+from .elementary import ERROR_MODEL, MATH_FASTMATH, _bits_to_f64, lane_log
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
