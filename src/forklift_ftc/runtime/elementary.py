@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from llvmlite import ir
 from numba import njit, types
@@ -75,6 +76,17 @@ def select(typingctx, c, a, b):
     return a(c, a, b), codegen
 
 
+if numba.config.DISABLE_JIT:     # NUMBA_DISABLE_JIT=1: the same bit casts and select in Python
+    def _bits_to_f64(b):         # noqa: F811
+        return float(np.array(int(b) & 0xFFFFFFFFFFFFFFFF, dtype=np.uint64).view(np.float64))
+
+    def _f64_to_bits(x):         # noqa: F811
+        return int(np.array(float(x), dtype=np.float64).view(np.int64))
+
+    def select(c, a, b):         # noqa: F811
+        return a if c else b
+
+
 # ---- branch-free elementary functions ------------------------------------------------------------
 # pi/2 = _PIO2_1 + _PIO2_2 + _PIO2_3 (to 1e-37); _PIO2_1 and _PIO2_2 have 33 significant bits, so
 # k * _PIO2_1 and k * _PIO2_2 are exact for |k| < 2**20 (|x| < 1.6e6)
@@ -95,9 +107,12 @@ def lane_tanh(x):
 
     With y = 2 |x| = k ln2 + r (|r| <= ln2/2) and exp(r) = P(r)/P(-r), P the [6/6] Pade
     approximant (relative error < 1e-18 on that range; P = E + O with E, O its even and odd
-    parts, integer coefficients), ``tanh |x| = (e^y - 1)/(e^y + 1)
-    = ((s - 1) E + (s + 1) O) / ((s + 1) E + (s - 1) O)``, s = 2^k: one division and no
-    cancellation near 0 (k = 0 gives O/E).  |x| is clipped at 20 (tanh(20) = 1 in double).
+    parts, integer coefficients), s = 2^k: for k <= 2, ``tanh |x| = (e^y - 1)/(e^y + 1) =
+    ((s - 1) E + (s + 1) O) / ((s + 1) E + (s - 1) O)`` (no cancellation near 0: k = 0 gives
+    O/E); beyond, ``1 - 2 B / (s A + B)`` with A = E + O, B = E - O (the subtracted term is below
+    0.2, so its rounding costs less than an ulp of the result).  One division; measured within
+    3 ulp of the C library for k <= 2 and 2 ulp beyond, without fused multiply-adds.  |x| is
+    clipped at 20 (tanh(20) = 1 in double).
     """
     a = abs(x)
     y = 2.0 * select(a > 20.0, 20.0, a)
@@ -108,7 +123,11 @@ def lane_tanh(x):
     E = ((z + 840.0) * z + 75600.0) * z + 665280.0
     O = r * ((42.0 * z + 10080.0) * z + 332640.0)
     s = _bits_to_f64((_f64_to_bits(big) - _ROUND_BITS + 1023) << 52)
-    t = ((s - 1.0) * E + (s + 1.0) * O) / ((s + 1.0) * E + (s - 1.0) * O)
+    small = kf <= 2.0
+    B = E - O
+    q = (select(small, (s - 1.0) * E + (s + 1.0) * O, 2.0 * B)
+         / select(small, (s + 1.0) * E + (s - 1.0) * O, s * (E + O) + B))
+    t = select(small, q, 1.0 - q)
     return select(x < 0.0, -t, t)
 
 
@@ -206,7 +225,7 @@ def c_source() -> str:
         "static inline double ftc_from_bits(int64_t b) { double x; memcpy(&x, &b, sizeof x); return x; }",
         "static inline int64_t ftc_to_bits(double x) { int64_t b; memcpy(&b, &x, sizeof b); return b; }",
         "",
-        "/* tanh(x) within 3 ulp: 2|x| = k ln2 + r, exp(r) by its [6/6] Pade approximant */",
+        "/* tanh(x) within 3 ulp: 2|x| = k ln2 + r, exp(r) by its [6/6] Pade approximant P(r)/P(-r) */",
         "static inline double ftc_tanh(double x) {",
         "    double a = fabs(x);",
         f"    double y = 2.0 * (a > 20.0 ? 20.0 : a);",
@@ -217,7 +236,11 @@ def c_source() -> str:
         "    double E = ((z + 840.0) * z + 75600.0) * z + 665280.0;",
         "    double O = r * ((42.0 * z + 10080.0) * z + 332640.0);",
         f"    double s = ftc_from_bits((int64_t)(((uint64_t)(ftc_to_bits(big) - {_ROUND_BITS}LL + 1023)) << 52));",
-        "    double t = ((s - 1.0) * E + (s + 1.0) * O) / ((s + 1.0) * E + (s - 1.0) * O);",
+        "    int small = kf <= 2.0;",
+        "    double B = E - O;",
+        "    double q = (small ? (s - 1.0) * E + (s + 1.0) * O : 2.0 * B)",
+        "               / (small ? (s + 1.0) * E + (s - 1.0) * O : s * (E + O) + B);",
+        "    double t = small ? q : 1.0 - q;",
         "    return x < 0.0 ? -t : t;",
         "}",
         "",
