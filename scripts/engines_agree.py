@@ -1,14 +1,16 @@
 """How closely the engines agree: the numba scalar kernel (the reference), the lane kernels printed
 for a single run (one lane) and for a batch, and the C print of the step (``engine="c"``).
 
-Cases: the paper's S1-S8 (each alone, and all eight in one lane batch, which mixes their fault
-kinds, sensors and windows per lane); a noisy campaign chunk (48 runs of S1 with white noise on
-every sensor and a fault of a random kind on a random sensor at a random time); the quadruple
-tank (two inputs, theta through H).  For every signal of a run the largest difference is divided
-by that signal's peak over the run (and, as the tests measure it, by max(1, peak)); flags and
-flag times must be equal.  Beside each case, the conditioning: how far the scalar kernel's own run
-moves when one input moves by one ulp (theta's amplitude; the noise's sd), the size of difference
-that rounding alone makes.
+Every target computes the step in the definition's order with IEEE rounding and the step's own
+sine and tanh (theory §6.1), so the expected answer is 0: the same bits.  Cases: the paper's
+S1-S8 (each alone, and all eight in one lane batch, which mixes their fault kinds, sensors and
+windows per lane); a noisy campaign chunk (48 runs of S1 with white noise on every sensor and a
+fault of a random kind on a random sensor at a random time); the quadruple tank (two inputs,
+theta through H).  For every signal of a run the largest difference is divided by that signal's
+peak over the run (and, as the tests measure it, by max(1, peak)); flags and flag times must be
+equal.  Beside each case, the conditioning: how far the scalar kernel's own run moves when one
+input moves by one ulp (theta's amplitude), the size of difference that any rounding apart
+would make.
 
     python scripts/engines_agree.py [--dt 1e-3] [--runs 48]
 """

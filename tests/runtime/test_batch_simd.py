@@ -64,10 +64,13 @@ def test_batch_has_a_partial_lane_chunk(scenarios):
 
 @pytest.mark.compile
 def test_every_simd_run_equals_the_single_run(scenarios, batch7):
+    """Every lane equals its single run on the scalar kernel, to the bit: both compute the step in
+    the definition's order with IEEE rounding and the step's own sine and tanh (theory §6.1)."""
     statuses = []
     for s, b in zip(scenarios, batch7):
         a = ff.simulate(s, log_every=7)
         assert_same_run(b, a)
+        assert_same_run(b, a, atol=0.0)
         statuses.append(b.status)
     assert statuses.count("diverged") == 1 and statuses[13] == "diverged"
     assert batch7[13].final_state.k < scenarios[13].n_steps

@@ -41,11 +41,14 @@ with numba (``cache=True``: a layout compiles once per machine; the file name is
 source).  Generated modules live in ``$FORKLIFT_FTC_KERNEL_DIR`` (default
 ``$XDG_CACHE_HOME/forklift_ftc/lane_kernels``).
 
-Elementary functions: ``math.sin`` and ``math.tanh`` are library calls that do not vectorise;
-:func:`lane_sin` and :func:`lane_tanh` are branch-free versions (within 2 and 3 ulp of the C library,
-checked in the tests) compiled without ``reassoc`` so that their argument reductions are kept.
-A theta argument beyond ``SIN_LIMIT`` falls back to ``math.sin`` for that lane (a fix-up loop
-printed from the same definition).
+Elementary functions: the step's sine and tanh are its own branch-free functions
+(:mod:`.elementary`), which vectorise and compute the same bits in every target; a theta
+argument beyond ``SIN_LIMIT`` falls back to ``math.sin`` for that lane (a fix-up loop printed
+from the same definition).  The lanes compute in the definition's order with IEEE rounding
+(:data:`FASTMATH`), so a lane gives the scalar kernel's bits.
+
+The real-time step (:func:`realtime_kernel_for`, :class:`forklift_ftc.realtime.RealtimeFTC`) is
+the same printer at one lane over the algorithm's functions only (no simulated plant).
 """
 
 from __future__ import annotations
@@ -242,8 +245,8 @@ def rt_step(y, t, Bc):
 
 
 _RNG_SOURCE = (Path(__file__).with_name("rng.py")).read_bytes()
-#: what a generated module imports besides its own text: runtime.rng and this module (lane_sin,
-#: lane_tanh, select, the fast-math flags), part of the kernel cache key
+#: what a generated module imports besides its own text: runtime.rng, runtime.elementary (the sine,
+#: tanh, select, the fast-math flags) and this module, part of the kernel cache key
 _DEPENDENCY_SOURCE = (_RNG_SOURCE + Path(__file__).read_bytes()
                       + Path(EL.__file__).read_bytes() + repr((sorted(FASTMATH), ERROR_MODEL, SIN_LIMIT)).encode())
 #: steps of noise a lane kernel draws at a time (even: whole pairs; NOISE_BLOCK * nn * LANES * 8 B

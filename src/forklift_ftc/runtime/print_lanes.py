@@ -28,9 +28,14 @@ bodies from the one definition of the step, for one layout and one batch structu
 The step is printed as four lane loops (:data:`SEGMENTS`): theta, the algorithm's output and
 the simulated measurement, the algorithm's and the plant's update, and the adaptive gains (their
 tanh runs without the register pressure of the observer update).  A sine in a lane loop is the
-branch-free :func:`.batch_kernel.lane_sin` (within 2 ulp of the C library below ``SIN_LIMIT``);
-lanes whose argument is beyond it are recomputed with ``math.sin`` by a fix-up loop printed from
-the same definition.  ``tanh`` is :func:`.batch_kernel.lane_tanh`.
+branch-free :func:`.elementary.lane_sin` (the step's sine below ``SIN_LIMIT``); lanes whose
+argument is beyond it are recomputed with ``math.sin`` by a fix-up loop printed from the same
+definition, as :func:`.elementary.ftc_sin` does.  ``tanh`` is :func:`.elementary.lane_tanh`.
+
+With ``segments=REALTIME_SEGMENTS``, one lane and ``exact=True`` the same printer makes the
+real-time step (:func:`.batch_kernel.realtime_kernel_for`): no logged variant, no fix-up loop
+(the sine is :func:`.elementary.ftc_sin`), and the workspace entries named in ``keep`` (the
+outputs the caller reads) stored at every step.
 
 Nothing here knows the paper or the forklift.
 """
@@ -92,6 +97,10 @@ class _Value:
 class LanePrinter:
     """The lane-loop bodies of the step for layout ``I``, ``lanes`` lanes and the batch structure
     ``shared`` ({parameter index: literal, or None: the same run-time value in every lane}).
+
+    ``segments`` are the lane loops to print (:data:`SEGMENTS`, or :data:`REALTIME_SEGMENTS`),
+    ``keep`` the W fields stored at every step whoever reads them, ``exact`` the one-lane form
+    (no logged output loop, no theta fix-up loop: the sine is :func:`.elementary.ftc_sin`).
 
     Call :meth:`print_all` once; the attributes :attr:`pre` (once per call), :attr:`step` (once per
     step), :attr:`bodies` (name -> lane-loop body, per :data:`SEGMENTS`, ``"output_log"`` the
