@@ -1,7 +1,12 @@
 """Real-time stepper: the observer and FTC controller one sensor sample at a time.
 
-``RealtimeFTC.step(y, t)`` runs the same compiled ``process`` / ``advance_algorithm`` code as the
-simulation kernel on preallocated arrays: after construction nothing is allocated per call.
+``RealtimeFTC.step(y, t)`` runs the step printed for its design (theory §6.1): the lane printer
+at one lane over theta, ``process``, ``advance_algorithm`` and ``adapt_gains``, with the design's
+structure (its zeros, ones, modes and switches) compiled in and every gain a run-time read.  It
+computes the simulation kernel's bits in the definition's order, on one preallocated buffer:
+after construction nothing is allocated per call.  The kernel is generated and compiled once per
+structure (a few seconds) and cached on disk beside the lane kernels, so a second stepper of the
+same structure, in this process or a later one, loads it.
 """
 
 from __future__ import annotations
