@@ -67,9 +67,9 @@ import numba
 import numpy as np
 
 from ..errors import ParameterError
+from . import elementary as EL
 from . import schema as S
 from .layout import layout_of
-from . import elementary as EL
 from .print_lanes import REALTIME_SEGMENTS, LanePrinter
 
 #: lanes (runs) per chunk (a multiple of the 4-double AVX2 vector).  Measured on the 2-core AMD EPYC
@@ -81,8 +81,9 @@ LANES = 16
 #: arithmetic in the definition's order, so that a lane computes the scalar kernel's bits.  The
 #: lane loops vectorise without reassociation since their two reductions over the lanes (a lane
 #: diverged, a theta argument beyond SIN_LIMIT) are integer sums.  Measured 2026-12-24, one core,
-#: 16 lanes of S1: 51-53 ns per lane-step, against 50-56 with reassociation and contraction (which
-#: a float reduction needed: 93 without them).  The numpy error model
+#: 16 lanes of S1, interleaved runs: 51-61 ns per lane-step, against 50-67 with reassociation and
+#: contraction (equal within this machine's spread; with the float reductions of before, the update
+#: loop did not vectorise without them: 93).  The numpy error model
 #: (:data:`.elementary.ERROR_MODEL`): a division by zero on a lane whose result is not selected
 #: yields inf/nan instead of raising (and does not block vectorisation).
 FASTMATH = EL.FASTMATH

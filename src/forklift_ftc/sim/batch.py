@@ -8,11 +8,11 @@ changes nothing: padded rows are never active).  Two engines advance them:
 * ``"simd"``: :mod:`..runtime.batch_kernel`, the same step vectorised across runs (one SIMD lane
   per run, chunks of ``batch_kernel.LANES`` runs, parallel over the chunks) and specialised to
   what the runs share (``structure``), about 8x faster;
-  each run equals the same run simulated alone to rounding (<= 1e-12 relative on the paper's
-  plant over 20 s; more on long horizons of loops that amplify rounding, see
-  :func:`.simulate.simulate`'s ``engine``; flags and flag times equal unless f_hat meets its
-  threshold within that rounding): its sin/tanh and sums are within a few ulp of the scalar
-  kernel's, so it is not the default, which keeps batch == single run to the bit.
+  each run equals the same run simulated alone to the bit: every engine computes the step in
+  the definition's order with IEEE rounding and the step's own sine and tanh (theory §6.1; the
+  one exception, a structural zero times an infinite or NaN value, which the lanes fold away,
+  does not arise in a run that has not diverged).  It is not the default below
+  :data:`AUTO_SIMD_STEPS` only because a new structure compiles its kernel first.
 
 A run that diverges is flagged in its status and stops; the others finish.
 """
@@ -84,8 +84,8 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
         its kernel (about 13-25 s; cached on disk after).  ``"auto"`` (default): ``"simd"`` from
         :data:`AUTO_SIMD_STEPS` simulated steps (all runs together) on, where it finishes first
         even with its compile, else ``"scalar"``.  ``"c"``: the scalar engine's step printed as
-        C (:mod:`..runtime.ckernel`, theory §6.1), one run after the other on one core: equal to
-        the scalar engine to rounding (a check of the C, not a faster path).
+        C (:mod:`..runtime.ckernel`, theory §6.1), one run after the other on one core: the scalar
+        engine's bits (a check of the C, not a faster path).
     structure : "auto", "none" or dict, simd engine only
         What the simd kernel may compile in (:func:`..runtime.batch_kernel.batch_structure`):
         parameters that every run of the batch shares are read once per call for all lanes, and
@@ -93,15 +93,15 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
         channels, modes) become literals, so that their terms vanish.  ``"auto"`` (default): every
         parameter the runs of this batch share; ``"none"``: nothing; a dict ``{block: None |
         indices}`` (blocks of :data:`..runtime.kernel.P_FIELDS`, indices within the block, None:
-        the whole block): only those, which must then be equal in every run (checked).  Results
-        agree with single runs to rounding whatever the structure; a fixed dict makes them the
-        same to the bit for every batch made of runs of the same kind (a campaign's chunks).
+        the whole block): only those, which must then be equal in every run (checked).  The results
+        are the same bits whatever the structure (what it compiles in is exact); a fixed dict
+        makes every batch of runs of the same kind (a campaign's chunks) reuse one kernel.
     observe : bool or sequence of bool
         Per run (or for all): False skips the observer (see :func:`simulate`; only for open-loop
         or ``"noftc"`` runs).  A simd batch in which no run observes compiles without it.
     lanes : int, optional, simd engine only
         Runs per lane chunk (default :data:`..runtime.batch_kernel.LANES`); 1 gives the one-lane
-        kernel that ``simulate(engine="simd")`` uses.  Results depend on it only to rounding.
+        kernel that ``simulate(engine="simd")`` uses.  The results do not depend on it.
 
     Returns
     -------

@@ -118,7 +118,7 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
         Only with ``discretisation="zoh"``.
     engine : {"scalar", "c"}
         ``"scalar"`` (default): the numba kernel's replay; ``"c"``: the same step printed as C
-        (theory §6.1, :mod:`..runtime.ckernel`; needs a C compiler), equal to it to rounding.
+        (theory §6.1, :mod:`..runtime.ckernel`; needs a C compiler): the same bits.
     """
     if engine not in ("scalar", "c"):
         raise ParameterError(f"engine must be 'scalar' or 'c', got {engine!r}")

@@ -395,16 +395,13 @@ def simulate(scenario: Scenario, *, observer: ObserverDesign | None = None,
         trajectory is then the same as with the observer.
     engine : {"scalar", "simd", "c"}
         ``"c"``: the scalar kernel's step printed as C and compiled (theory §6.1,
-        :mod:`..runtime.ckernel`; needs a C compiler): equal to ``"scalar"`` to rounding.
-        ``"scalar"`` (default): the kernel of :mod:`..runtime.kernel`.  ``"simd"``: the kernel
-        generated for this run's layout and parameters (:mod:`..runtime.batch_kernel` with one
-        lane: dimensions unrolled, the structural zeros and ones of the matrices compiled in),
-        about 4x faster per step; equal to the scalar engine to rounding (the same equations,
-        summed in another order: <= 1e-12 relative on the paper's plant over 20 s; the
-        difference grows with the horizon and the loop's sensitivity to rounding, e.g. 4e-11 in
-        u and 3e-12 in x on a 2-input quadruple tank over 30,000 steps, where the NumPy reference
-        and the scalar kernel differ by 1.5e-12 in x), flags and flag times equal unless f_hat meets its
-        threshold within that rounding.  Its first use for a new structure compiles the kernel
+        :mod:`..runtime.ckernel`; needs a C compiler).  ``"scalar"`` (default): the kernel of
+        :mod:`..runtime.kernel`.  ``"simd"``: the kernel generated for this run's layout and
+        parameters (:mod:`..runtime.batch_kernel` with one lane: dimensions unrolled, the
+        structural zeros and ones of the matrices compiled in), about 4x faster per step.  All
+        three give the same bits: each computes the step in the definition's order with IEEE
+        rounding and the step's own sine and tanh (theory §6.1).  The simd engine's first use for
+        a new structure compiles the kernel
         (about 13 s, cached on disk).  Whole runs only (no ``t_end`` / ``initial_state``).
 
     Returns
