@@ -80,10 +80,10 @@ LANES = 16
 #: numba options of the lane kernels: the scalar kernel's (:data:`.elementary.FASTMATH`): IEEE
 #: arithmetic in the definition's order, so that a lane computes the scalar kernel's bits.  The
 #: lane loops vectorise without reassociation since their two reductions over the lanes (a lane
-#: diverged, a theta argument beyond SIN_LIMIT) are integer sums.  Measured 2026-12-24, one core,
-#: 16 lanes of S1, interleaved runs: 51-61 ns per lane-step, against 50-67 with reassociation and
-#: contraction (equal within this machine's spread; with the float reductions of before, the update
-#: loop did not vectorise without them: 93).  The numpy error model
+#: diverged, a theta argument beyond SIN_LIMIT) are integer sums (with float sums the update loop
+#: did not vectorise: 93 against 52 ns per lane-step).  Measured 2026-12-24, 128 runs of S1 on 2
+#: cores, three interleaved pairs: 58-65 ns per lane-step against 52-58 with reassociation and
+#: contraction (which change the bits).  The numpy error model
 #: (:data:`.elementary.ERROR_MODEL`): a division by zero on a lane whose result is not selected
 #: yields inf/nan instead of raising (and does not block vectorisation).
 FASTMATH = EL.FASTMATH
