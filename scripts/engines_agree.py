@@ -1,7 +1,8 @@
 """How closely the engines agree: the numba scalar kernel (the reference), the lane kernels printed
 for a single run (one lane) and for a batch, and the C print of the step (``engine="c"``).
 
-Every target computes the step in the definition's order with IEEE rounding and the step's own
+The real-time stepper (``RealtimeFTC``) is checked on S1-S8 too, sample by sample over each
+run's measurements.  Every target computes the step in the definition's order with IEEE rounding and the step's own
 sine and tanh (theory §6.1), so the expected answer is 0: the same bits.  Cases: the paper's
 S1-S8 (each alone, and all eight in one lane batch, which mixes their fault kinds, sensors and
 windows per lane); a noisy campaign chunk (48 runs of S1 with white noise on every sensor and a
@@ -79,6 +80,27 @@ def conditioning(name, scns, refs, **designs):
     return r
 
 
+def realtime(scns):
+    """RealtimeFTC (the step printed for the design, one sample at a time) over each run's
+    measurements against the scalar kernel's u, f_hat and flags at every step."""
+    worst_r, same = 0.0, True
+    for s in scns:
+        r = ff.simulate(s, log_every=1)
+        rt = ff.RealtimeFTC.from_scenario(s, r.observer, r.controller)
+        Y = np.ascontiguousarray(r.y)
+        U, F, FL = np.empty_like(r.u), np.empty_like(r.f_hat), np.empty_like(r.flags)
+        for k in range(r.t.size):
+            U[k] = rt.step(Y[k], k * s.dt)
+            F[k], FL[k] = rt.f_hat, rt.flags
+        for a, b in ((U, r.u), (F, r.f_hat)):
+            peak = np.max(np.abs(b))
+            worst_r = max(worst_r, np.max(np.abs(a - b)) / (peak if peak > 0 else 1.0))
+        same = same and np.array_equal(FL, r.flags) and np.array_equal(rt.flag_times, r.flag_times, equal_nan=True)
+    print(f"  {'RealtimeFTC, sample by sample':<34s} worst {worst_r:.2e} of the peak (u, f_hat); flags and flag "
+          f"times {'equal' if same else 'DIFFER'} in {len(scns)} runs")
+    return worst_r, same
+
+
 def noisy_chunk(runs: int, dt: float):
     rng = np.random.default_rng(11)
     base = paper_scenario("S1", dt=dt).replace(horizon=3.0)
@@ -127,6 +149,7 @@ def main(argv=None) -> int:
     add(report("lanes, one run each (1 lane)", zip([ff.simulate(s, engine="simd") for s in scns], ref)))
     add(report("lanes, the eight in one batch", zip(simulate_batch(scns, engine="simd", log_every=1), ref)))
     add(report("C (double), engine='c'", zip([ff.simulate(s, engine="c") for s in scns], ref)))
+    add(realtime(scns))
     conditioning("1 ulp of theta's amplitude", scns, ref)
 
     chunk = noisy_chunk(args.runs, args.dt)
