@@ -110,3 +110,27 @@ def test_a_switch_is_compiled_in_only_where_the_batch_shares_its_zero(mixed):
     Ps[:, eps[1]] = 0.3
     st = dict(BK.batch_structure(Ps, cls))
     assert st[eps[0]] == 0.0 and st[eps[1]] is None
+
+
+def test_the_real_time_step_is_printed_for_its_design():
+    """RealtimeFTC's step (batch_kernel.generate_realtime_source): straight-line code for the
+    design's dimensions (the only loop copies the sample in), no simulated plant, and every matrix
+    entry it reads a nonzero gain of the design (the structural zeros are compiled out)."""
+    from forklift_ftc.realtime import pack_realtime
+
+    scn = paper_case("S1")
+    obs, ctrl = resolve_designs(scn, None, None)
+    lay, P, _ = pack_realtime(obs, ctrl, theta=scn.theta, reference=scn.reference)
+    shared = BK.batch_structure(P[None, :], BK.literal_classes(lay.I))
+    src = BK.generate_realtime_source(lay.I, shared)
+    body = src[src.index("def rt_step"):]
+    assert re.findall(r"\bfor \w+ in range\((\w+)\)", body) == ["NY"]
+    assert "if " not in body.replace('"""', "").split("dt = Bc")[1]       # branches: selects
+    rows = BK.buffer_rows(lay.I)
+    reads = {int(k) for k in re.findall(r"Bc\[U\((\d+) \+ l\)\]", body)}
+    matrices = {j for f in ("An", "Bn", "L", "C", "H", "Wf", "K", "Ss", "As", "Bs")
+                for j in range(lay.P_slices[f].start, lay.P_slices[f].stop)}
+    read_p = {k - rows["P"] for k in reads if rows["P"] <= k < rows["P"] + lay.nP}
+    assert read_p & matrices, "the gains are run-time reads"
+    assert all(P[j] != 0.0 for j in read_p & matrices)
+    assert not any(rows["P"] + lay.nP <= k < rows["NB"] for k in reads)     # no act/div rows: no plant
