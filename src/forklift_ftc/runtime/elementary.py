@@ -25,6 +25,7 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
+#: the numba fast-math flags of every kernel of the step (see the module docstring)
 FASTMATH = {"nsz"}
 
 #: |argument| of a theta sine above which the lane falls back to math.sin (exact range reduction)
@@ -109,8 +110,8 @@ def lane_tanh(x):
     approximant (relative error < 1e-18 on that range; P = E + O with E, O its even and odd
     parts, integer coefficients), s = 2^k: for k <= 2, ``tanh |x| = (e^y - 1)/(e^y + 1) =
     ((s - 1) E + (s + 1) O) / ((s + 1) E + (s - 1) O)`` (no cancellation near 0: k = 0 gives
-    O/E); beyond, ``1 - 2 B / (s A + B)`` with A = E + O, B = E - O (the subtracted term is below
-    0.2, so its rounding costs less than an ulp of the result).  One division; measured within
+    O/E); beyond, ``1 - 2 B / (s A + B)`` with A = E + O, B = E - O (the subtracted term is at
+    most 0.3, so its rounding costs less than an ulp of the result).  One division; measured within
     3 ulp of the C library for k <= 2 and 2 ulp beyond, without fused multiply-adds.  |x| is
     clipped at 20 (tanh(20) = 1 in double).
     """
