@@ -229,14 +229,12 @@ WY = {wy}
 def rt_step(y, t, Bc):
     """One sample: y (NY,) measured at time t [s] into the workspace, then the step's output
     (u, f_hat, flags, J) and the algorithm's states advanced by dt.  ``Bc`` = [X, W, P, act, div,
-    dt, zero] (batch_kernel.realtime_buffer)."""
+    dt] (batch_kernel.realtime_buffer)."""
     l = 0
     dt = Bc[U(NB)]
-    zero = Bc[U(NB + 1)]
 {pre}
     for i in range(NY):
         Bc[U(WY + i)] = y[U(i)]
-    nbig = 0
 {theta_step}
 {theta}
 {output}
@@ -347,6 +345,11 @@ def batch_structure(Ps: np.ndarray, classes: np.ndarray | None = None) -> tuple:
     return tuple(out)
 
 
+def _block(lines, indent, empty="pass"):
+    """Printed lines indented ``indent`` levels into a template slot (``empty`` if there are none)."""
+    return "\n".join("    " * indent + ln for ln in (lines or [empty]))
+
+
 def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
     """The Python source of the lane kernel for the layout ``I`` (int64 offsets), ``lanes`` and the
     batch's shared parameters ``shared`` (:func:`batch_structure`; empty: nothing shared): the
@@ -354,19 +357,17 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
     lay = layout_of(I)
     pr = LanePrinter(lay.I, int(lanes), dict(shared)).print_all()
 
-    def block(lines, indent, empty="pass"):
-        return "\n".join("    " * indent + ln for ln in (lines or [empty]))
 
     fix = ""
     if pr.fixup:                     # lanes whose theta argument is beyond SIN_LIMIT: math.sin
         fix = ("        if nbig > 0.0:\n            for l in range(LANES):\n"
-               + block(pr.bodies["theta_fix"], 4))
+               + _block(pr.bodies["theta_fix"], 4))
     return _TEMPLATE.format(I=[int(v) for v in lay.I], L=int(lanes), shared=list(shared), nX=lay.nX, NB=pr.NB,
                             ACT=pr.ACT, DIV=pr.DIV, nn=lay.dims["nn"], nblock=NOISE_BLOCK, rec=pr.record,
-                            pre=block(pr.pre, 1, ""), theta_step=block(pr.step, 2), theta=block(pr.bodies["theta"], 3),
-                            theta_fix=fix, output_log=block(pr.bodies["output_log"], 4),
-                            output=block(pr.bodies["output"], 4), update=block(pr.bodies["update"], 3),
-                            gains=block(pr.bodies["gains"], 3), divlim=S.DIVERGENCE_LIMIT)
+                            pre=_block(pr.pre, 1, ""), theta_step=_block(pr.step, 2), theta=_block(pr.bodies["theta"], 3),
+                            theta_fix=fix, output_log=_block(pr.bodies["output_log"], 4),
+                            output=_block(pr.bodies["output"], 4), update=_block(pr.bodies["update"], 3),
+                            gains=_block(pr.bodies["gains"], 3), divlim=S.DIVERGENCE_LIMIT)
 
 
 def buffer_rows(I: np.ndarray) -> dict:
@@ -416,14 +417,12 @@ def generate_realtime_source(I: np.ndarray, shared=()) -> str:
     pr = LanePrinter(lay.I, 1, dict(shared), segments=REALTIME_SEGMENTS, keep=("u", "fd", "f_hat", "Jt"),
                      exact=True).print_all()
 
-    def block(lines, empty="pass"):
-        return "\n".join("    " + ln for ln in (lines or [empty]))
 
     return _RT_TEMPLATE.format(I=[int(v) for v in lay.I], shared=list(shared), NB=pr.NB, ny=lay.dims["p"],
-                               wy=lay.nX + lay.W_slices["y"].start, pre=block(pr.pre, ""),
-                               theta_step=block(pr.step, ""), theta=block(pr.bodies["theta"]),
-                               output=block(pr.bodies["output"]), update=block(pr.bodies["update"]),
-                               gains=block(pr.bodies["gains"]))
+                               wy=lay.nX + lay.W_slices["y"].start, pre=_block(pr.pre, 1, ""),
+                               theta_step=_block(pr.step, 1, ""), theta=_block(pr.bodies["theta"], 1),
+                               output=_block(pr.bodies["output"], 1), update=_block(pr.bodies["update"], 1),
+                               gains=_block(pr.bodies["gains"], 1))
 
 
 def realtime_kernel_for(I: np.ndarray, shared=()):
@@ -436,16 +435,15 @@ def realtime_kernel_for(I: np.ndarray, shared=()):
 
 
 def realtime_buffer(I: np.ndarray, X: np.ndarray, P: np.ndarray, dt: float) -> np.ndarray:
-    """The buffer of :func:`realtime_kernel_for`'s ``rt_step``: ``[X, W, P, act, div, dt, zero]``,
-    shape (NB + 2,), with X (nX,) and P (nP,) copied in, W zero."""
+    """The buffer of :func:`realtime_kernel_for`'s ``rt_step``: ``[X, W, P, act, div, dt]``, shape
+    (NB + 1,), with X (nX,) and P (nP,) copied in, W zero (the act and div rows are unused)."""
     rows = buffer_rows(I)
     if np.shape(X) != (rows["nX"],) or np.shape(P) != (rows["nP"],):
         raise ParameterError(f"X/P have shapes {np.shape(X)}/{np.shape(P)}; the layout needs "
                              f"({rows['nX']},)/({rows['nP']},)")
-    B = np.zeros(rows["NB"] + 2)
+    B = np.zeros(rows["NB"] + 1)
     B[rows["X"]:rows["X"] + rows["nX"]] = X
     B[rows["P"]:rows["P"] + rows["nP"]] = P
-    B[rows["ACT"]] = 1.0
     B[rows["NB"]] = float(dt)
     return B
 

@@ -292,7 +292,8 @@ class LanePrinter:
             if space == "W":
                 seg["rbw"].add(flat)
             plan = self._plan
-            zero = plan is not None and (seg["key"],) + key in plan["zero"]
+            # (one lane: no vector store to keep unmasked)
+            zero = not self.exact and plan is not None and (seg["key"],) + key in plan["zero"]
             name = self._new("x" if space == "X" else "w")
             seg["lines"].append(f"{name} = {self._ref(space, flat)}" + (" + zero" if zero else ""))
             seg["loads"][key] = name
