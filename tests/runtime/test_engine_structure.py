@@ -88,8 +88,9 @@ def test_theta_once_per_step_or_per_lane_equals_scalar(phases):
     Ps = np.stack([pack_run(s, *resolve_designs(s, None, None)).P for s in scns])
     I = pack_run(scns[0], *resolve_designs(scns[0], None, None)).layout.I
     src = BK.generate_source(I, 16, BK.batch_structure(Ps, BK.literal_classes(I)))
-    if len(set(phases)) == 1:        # theta's sine once per step, before the lane loops: no fix-up loop
-        assert "SIN_LIMIT, math.sin(" in src and "nbig +=" not in src and "if nbig > 0.0" not in src
+    if len(set(phases)) == 1:        # theta's sine once per step, before the lane loops (the step's
+        # ftc_sin, with its branch: no libm sine called to be discarded): no fix-up loop
+        assert "ftc_sin(" in src and "math.sin(" not in src and "nbig +=" not in src and "if nbig > 0.0" not in src
     else:                            # per lane, branch-free, and the fix-up loop
         assert "lane_sin(" in src and "nbig +=" in src and "if nbig > 0.0" in src
     for s, b in zip(scns, simulate_batch(scns, log_every=3, engine="simd")):

@@ -80,7 +80,7 @@ def test_shared_theta_is_computed_once_per_step_and_not_stored():
     lay, I, shared = _batch([base.replace(faults=(Bias("gamma", b, start=0.3),)) for b in (0.01, 0.02)])
     pr = LanePrinter(I, 16, dict(shared)).print_all()
     row = BK.buffer_rows(I)["W"] + lay.W_slices["theta"].start
-    assert any("math.sin(" in ln for ln in pr.step)
+    assert any("ftc_sin(" in ln for ln in pr.step)        # the step's sine, once per step
     assert pr.bodies["theta"] == [] and not pr.fixup
     assert not any(f"Bc[U({row * 16} + l)]" in ln for b in pr.bodies.values() for ln in b)
 

@@ -105,7 +105,7 @@ import math
 import numpy as np
 from numba import njit
 
-from forklift_ftc.runtime.elementary import lane_sin, lane_tanh, select, SIN_LIMIT, FASTMATH, ERROR_MODEL
+from forklift_ftc.runtime.elementary import ftc_sin, lane_sin, lane_tanh, select, SIN_LIMIT, FASTMATH, ERROR_MODEL
 from forklift_ftc.runtime.rng import fill_pair, pair_workspace
 
 U = np.uint64
