@@ -439,11 +439,16 @@ def main():
     # all four timed in turns (5 each, the best of each) so that they see the same machine: the
     # ratios, not the times, are the figures (on a shared VM single timings vary by 20-30 %; timed
     # apart, or the best of 3 turns, the noisy ratio moved between 1.3 and 1.6 from run to run)
+    # The dense floor's multiply-add rate (dgemm) is measured in the same turns, so that the batch and
+    # its floor are the best of the same stretches of machine time (this VM runs in a fast and a
+    # slow regime, about 1.7x apart, for minutes at a time)
     best = dict.fromkeys(variants, np.inf)
+    fma = 0.0
     for _ in range(5):
         for name, (ss, oo) in variants.items():
             best[name] = min(best[name], time_it(lambda: simulate_batch(
                 ss, observers=oo, controllers=ctrl_n, log_every=100, engine="simd"), repeat=1))
+        fma = max(fma, fma_throughput())
     ns_batch, ns_batch_euler, ns_batch_noise, ns_batch_thr = (best[k] / steps_batch * 1e9 for k in variants)
     ns_free2 = ns_batch
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
@@ -469,7 +474,6 @@ def main():
 
     width = record_columns(dims["n"], dims["m"], dims["p"], dims["q"])["_width"]
     macs = kernel_macs(**dims)
-    fma = fma_throughput()
     floor_single = macs / fma * 1e9
     floor_batch = floor_single / cores
     from forklift_ftc.runtime import batch_kernel as BK
@@ -557,7 +561,7 @@ def main():
                  f"**{cb['ns_sim_lane'] / cb['ns_sim_c']:.2f}x** (target <= 1.2x)"] if cb is not None else
                 ["- generated C step: no C compiler on this machine"]), "",
               f"Floor: the kernel does {macs} multiply-adds per step (counted loop by loop in `kernel_macs`, dense "
-              f"blocks, Euler updates included); measured peak multiply-add rate (single-thread dgemm) {fma / 1e9:.2f} G/s per core -> {floor_single:.1f} ns per step on one core, "
+              f"blocks, Euler updates included); measured peak multiply-add rate (single-thread dgemm, the best of five taken in the batch's turns) {fma / 1e9:.2f} G/s per core -> {floor_single:.1f} ns per step on one core, "
               f"{floor_batch:.1f} ns per scenario-step on {cores} cores.  The generated batch kernel compiles out the "
               f"structural zeros and ones the runs share (C = I, C^-1 = I, sparse A, H, ...) and executes {muls} "
               f"multiplications per step: {floor_exec:.1f} ns per scenario-step on {cores} cores.  The kernel also "
