@@ -367,7 +367,7 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
     if engine not in ENGINES:
         raise ctx.err("engine", f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
     if engine == "auto":
-        # the lane engine equals the scalar one to rounding, noise included (flags exactly), and is
+        # the lane engine gives the scalar one's bits, noise included, and is
         # faster per run; a noisy campaign too small to pay for its kernel compiles (about 25 s)
         # stays on the scalar engine
         noisy = (bool(noise.sensors) and not (isinstance(noise.sd, Fixed) and not noise.sd.value > 0)) \

@@ -4,8 +4,9 @@ once into a shared library and called through ctypes on the scalar kernel's own 
 It runs what :func:`.kernel.run` runs (theta, measure, process, fault_equivalent, record,
 advance_algorithm, advance_plant), from the same definition (:mod:`.step`), so a single run, a
 batch or a campaign chunk can go through C (``simulate_batch(engine="c")``).  The C keeps the
-definition's order of operations (no fast-math); the numba kernel reassociates, so the two agree
-to rounding.  The library is cached in the kernel directory (:func:`.batch_kernel.kernel_dir`)
+definition's order of operations (ISO C, ``-ffp-contract=off``), as the numba kernel does (IEEE
+arithmetic, :data:`.elementary.FASTMATH`), with the step's own tanh and sine: the two give the
+same bits (``scripts/engines_agree.py``).  The library is cached in the kernel directory (:func:`.batch_kernel.kernel_dir`)
 under the hash of its source.
 """
 
