@@ -342,15 +342,14 @@ def c_step_bench(scn, obs, ctrl, *, quick: bool) -> dict | None:
         lib.ftc_simulate.argtypes = [ctypes.c_void_p] * 3 + [ctypes.c_long, ctypes.c_void_p]
         Uo = np.zeros((k, lay.dims["m"]))
         Nz = np.zeros((k, max(1, lay.dims["nn"])))
-        best_sim = np.inf
-        for _ in range(3):
+        ff.simulate(scn, observer=obs, controller=ctrl, log_every=100, engine="simd")      # compile
+        # the two in turns (5 each, the best of each), so that their ratio sees the same machine
+        best_sim = best_lane = np.inf
+        for _ in range(5):
             X, W = initial_state(lay, obs.rho0), np.zeros(lay.nW)
             t0 = time.perf_counter()
             lib.ftc_simulate(X.ctypes.data, W.ctypes.data, Nz.ctypes.data, k, Uo.ctypes.data)
             best_sim = min(best_sim, time.perf_counter() - t0)
-        ff.simulate(scn, observer=obs, controller=ctrl, log_every=100, engine="simd")      # compile
-        best_lane = np.inf
-        for _ in range(3):
             t0 = time.perf_counter()
             ff.simulate(scn, observer=obs, controller=ctrl, log_every=100, engine="simd")
             best_lane = min(best_lane, time.perf_counter() - t0)
