@@ -39,6 +39,26 @@ def test_increment_form_is_the_exact_zoh_step():
         increment_form(A, B, T, discretisation="tustin")
 
 
+def test_increment_form_is_computed_once_per_plant_and_handed_out_as_copies():
+    """A batch asks for the same plant's increments once per run: the second call is the first's
+    numbers (one matrix exponential), in arrays of its own, so that a caller that writes into its
+    matrices changes no later call; another T, or a matrix that differs in one entry, is its own."""
+    rng = np.random.default_rng(5)
+    A, B = rng.standard_normal((5, 5)), rng.standard_normal((5, 2))
+    A_e, B_e = increment_form(A, B, 1e-3)
+    ref_A, ref_B = A_e.copy(), B_e.copy()
+    A_e[:] = 0.0
+    B_e[:] = 0.0
+    again_A, again_B = increment_form(np.asfortranarray(A), B, 1e-3)        # the same matrix, another memory order
+    np.testing.assert_array_equal(again_A, ref_A)
+    np.testing.assert_array_equal(again_B, ref_B)
+    A2 = A.copy()
+    A2[2, 3] += 0.5
+    E = sla.expm(np.block([[A2, B], [np.zeros((2, 7))]]) * 1e-3)
+    np.testing.assert_allclose(np.eye(5) + 1e-3 * increment_form(A2, B, 1e-3)[0], E[:5, :5], rtol=1e-12, atol=1e-14)
+    assert not np.array_equal(increment_form(A, B, 2e-3)[0], ref_A)
+
+
 @pytest.mark.parametrize("hold", ["zoh", "foh"])
 def test_input_increments_against_an_ode_solution(hold):
     rng = np.random.default_rng(4)

@@ -16,6 +16,8 @@ earlier behaviour, exact only as ``T -> 0``.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.linalg as sla
 
@@ -79,7 +81,17 @@ def increment_form(A, B, T: float, *, discretisation: str = "zoh") -> tuple[np.n
         raise ParameterError(f"A must be (n, n) and B (n, m), got A {A.shape}, B {B.shape}")
     if discretisation == "euler":
         return A.copy(), B.copy()
-    n = A.shape[0]
+    A_e, B_e = _zoh_increments(A.tobytes(), A.shape[0], B.tobytes(), B.shape[1], T)
+    return A_e.copy(), B_e.copy()
+
+
+@functools.lru_cache(maxsize=256)
+def _zoh_increments(a: bytes, n: int, b: bytes, m: int, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ZOH ``(A_e, B_e)`` of the (n, n) ``A`` and (n, m) ``B`` given by their bytes: one matrix
+    exponential per distinct (A, B, T), however many runs of a batch share the plant (pack_run
+    asks for the truth's and the observer model's increments once per run)."""
+    A = np.frombuffer(a, dtype=float).reshape(n, n)
+    B = np.frombuffer(b, dtype=float).reshape(n, m)
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n] = A * T
     M[:n, n:] = np.eye(n) * T
