@@ -3,16 +3,16 @@
 Every run is packed exactly as :func:`simulate` packs it (padded to common table sizes, which
 changes nothing: padded rows are never active).  Two engines advance them:
 
-* ``"scalar"`` (default): the scalar ``kernel.run`` per run, parallel over runs; each run equals
+* ``"scalar"``: the scalar ``kernel.run`` per run, parallel over runs; each run equals
   the same run simulated alone to the bit;
 * ``"simd"``: :mod:`..runtime.batch_kernel`, the same step vectorised across runs (one SIMD lane
   per run, chunks of ``batch_kernel.LANES`` runs, parallel over the chunks) and specialised to
-  what the runs share (``structure``), about 8x faster;
+  what the runs share (``structure``), about 15x faster (``make bench``);
   each run equals the same run simulated alone to the bit: every engine computes the step in
   the definition's order with IEEE rounding and the step's own sine and tanh (theory §6.1; the
   one exception, a structural zero times an infinite or NaN value, which the lanes fold away,
-  does not arise in a run that has not diverged).  It is not the default below
-  :data:`AUTO_SIMD_STEPS` only because a new structure compiles its kernel first.
+  does not arise in a run that has not diverged).  The default, ``"auto"``, takes it from
+  :data:`AUTO_SIMD_STEPS` steps on; below, a new structure's compile would cost more than it saves.
 
 A run that diverges is flagged in its status and stops; the others finish.
 """
@@ -56,9 +56,14 @@ def _design_key(scn: Scenario):
 #: the batch engines (see the module docstring); "auto" picks one of the others
 ENGINES = ("auto", "scalar", "simd", "c")
 #: simulated steps of a batch (the sum of its runs' steps) from which engine "auto" takes the lane
-#: engine: at about 250 ns per scalar scenario-step on 2 cores that is 25 s, the lane kernels'
-#: compile time for a new structure; below it the scalar engine (no compile) finishes first
-AUTO_SIMD_STEPS = 1e8
+#: engine.  Measured 2026-12-24 on the 2-core AMD EPYC (``make bench``, S1): the scalar batch
+#: 400-490 ns per scenario-step, the lanes 26-29 ns, and a new structure's lane kernel 9-11 s to
+#: compile (numba's typing and lowering, then LLVM): the lanes finish first from about 2.3e7
+#: steps on (10 s / 0.43 us); below that the scalar engine (no compile) does.  3e7 leaves room
+#: for a slower compile; it was 1e8 when the lane kernels took about 25 s to compile.  Checked
+#: end to end the same day: 150 runs of S1 x 20 s (3e7 steps) took 14.8 s scalar, 10.2 s simd
+#: with a cold kernel cache.
+AUTO_SIMD_STEPS = 3e7
 
 
 def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: int = 100,
@@ -79,9 +84,9 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
         Worker threads (default: numba's, i.e. all cores).
     engine : {"auto", "scalar", "simd"}
         ``"scalar"``: one scalar kernel call per run (equal to single runs to the bit);
-        ``"simd"``: the step vectorised across runs (about 10x faster; equal to single runs to
-        rounding, as above).  The first simd call for a new layout compiles
-        its kernel (about 13-25 s; cached on disk after).  ``"auto"`` (default): ``"simd"`` from
+        ``"simd"``: the step vectorised across runs (about 15x faster; the same bits, as above).
+        The first simd call for a new structure compiles its kernel (about 10 s; cached on disk
+        after).  ``"auto"`` (default): ``"simd"`` from
         :data:`AUTO_SIMD_STEPS` simulated steps (all runs together) on, where it finishes first
         even with its compile, else ``"scalar"``.  ``"c"``: the scalar engine's step printed as
         C (:mod:`..runtime.ckernel`, theory §6.1), one run after the other on one core: the scalar
