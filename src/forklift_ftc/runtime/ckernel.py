@@ -6,8 +6,8 @@ advance_algorithm, advance_plant), from the same definition (:mod:`.step`), so a
 batch or a campaign chunk can go through C (``simulate_batch(engine="c")``).  The C keeps the
 definition's order of operations (ISO C, ``-ffp-contract=off``), as the numba kernel does (IEEE
 arithmetic, :data:`.elementary.FASTMATH`), with the step's own tanh and sine: the two give the
-same bits (``scripts/engines_agree.py``).  The library is cached in the kernel directory (:func:`.batch_kernel.kernel_dir`)
-under the hash of its source.
+same bits (``scripts/engines_agree.py``).  The library is cached in the kernel directory
+(:func:`.batch_kernel.kernel_dir`) under the hash of its source.
 """
 
 from __future__ import annotations
