@@ -90,7 +90,7 @@ def test_estimate_state_source_lane_kernel_equals_scalar():
     src = BK.generate_source(I, lanes, shared)
     rows = BK.buffer_rows(I)
     xhat = rows["P"] + pack_run(scns[0], obs, ctrls[0]).layout.P_slices["cp"].start + CP_XHAT
-    assert f"Bc[U({xhat * lanes} + l)]" in src       # the mixed batch reads x_c's source per lane
+    assert f"Bc[{xhat * lanes} + l]" in src       # the mixed batch reads x_c's source per lane
 
 
 def _batch_layout_and_structure(scns, obs, ctrls):

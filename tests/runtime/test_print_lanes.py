@@ -50,10 +50,10 @@ def test_per_lane_fault_rows_are_read_per_lane_and_shared_ones_compiled_in(mixed
     ftab = rows["P"] + lay.P_slices["ftab"].start
     text = "\n".join(pr.bodies["output"])
     # row 0's kind differs between the runs: read in the lane loop; its sensor too
-    assert f"Bc[U({ftab * 16} + l)]" in text
-    assert f"Bc[U({(ftab + 1) * 16} + l)]" in text
+    assert f"Bc[{ftab * 16} + l]" in text
+    assert f"Bc[{(ftab + 1) * 16} + l]" in text
     # the times are never compiled in: the same start in no two runs here, so per lane as well
-    assert f"Bc[U({(ftab + 2) * 16} + l)]" in text
+    assert f"Bc[{(ftab + 2) * 16} + l]" in text
 
 
 def test_workspace_is_stored_only_where_it_is_read_later(mixed):
@@ -64,7 +64,7 @@ def test_workspace_is_stored_only_where_it_is_read_later(mixed):
 
     def stored(body, field, k=0):
         row = rows["W"] + lay.W_slices[field].start + k
-        return any(ln.startswith(f"Bc[U({row * 16} + l)] =") for ln in body)
+        return any(ln.startswith(f"Bc[{row * 16} + l] =") for ln in body)
 
     assert stored(pr.bodies["output_log"], "y") and not stored(pr.bodies["output"], "y")
     assert stored(pr.bodies["output_log"], "s") and stored(pr.bodies["output"], "s")
@@ -82,7 +82,7 @@ def test_shared_theta_is_computed_once_per_step_and_not_stored():
     row = BK.buffer_rows(I)["W"] + lay.W_slices["theta"].start
     assert any("ftc_sin(" in ln for ln in pr.step)        # the step's sine, once per step
     assert pr.bodies["theta"] == [] and not pr.fixup
-    assert not any(f"Bc[U({row * 16} + l)]" in ln for b in pr.bodies.values() for ln in b)
+    assert not any(f"Bc[{row * 16} + l]" in ln for b in pr.bodies.values() for ln in b)
 
 
 def test_a_layout_not_made_by_make_layout_is_refused(mixed):
@@ -127,7 +127,7 @@ def test_the_real_time_step_is_printed_for_its_design():
     assert re.findall(r"\bfor \w+ in range\((\w+)\)", body) == ["NY"]
     assert "if " not in body.replace('"""', "").split("dt = Bc")[1]       # branches: selects
     rows = BK.buffer_rows(lay.I)
-    reads = {int(k) for k in re.findall(r"Bc\[U\((\d+) \+ l\)\]", body)}
+    reads = {int(k) for k in re.findall(r"Bc\[(\d+) \+ l\]", body)}
     matrices = {j for f in ("An", "Bn", "L", "C", "H", "Wf", "K", "Ss", "As", "Bs")
                 for j in range(lay.P_slices[f].start, lay.P_slices[f].stop)}
     read_p = {k - rows["P"] for k in reads if rows["P"] <= k < rows["P"] + lay.nP}

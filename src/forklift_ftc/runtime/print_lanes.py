@@ -200,8 +200,8 @@ class LanePrinter:
         if ret is not None:                       # the plant's status: the lane's divergence row
             ret = self._use(ret)
             dv = self._bind(_Value(f"select({ret.text} > 0.5, 1.0, 0.0)", ret.level))
-            lines.append(f"Bc[U({self.DIV * self.L} + l)] = {dv.text}")
-            lines.append(f"ndiv += int({dv.text} * Bc[U({self.ACT * self.L} + l)] > 0.5)")
+            lines.append(f"Bc[{self.DIV * self.L} + l] = {dv.text}")
+            lines.append(f"ndiv += int({dv.text} * Bc[{self.ACT * self.L} + l] > 0.5)")
         self.bodies[name] = lines
         self._segs[name] = seg
 
@@ -281,7 +281,7 @@ class LanePrinter:
 
     # ---- arrays -------------------------------------------------------------------------------
     def _ref(self, space, flat):
-        return f"Bc[U({(self.rows[space] + flat) * self.L} + l)]"
+        return f"Bc[{(self.rows[space] + flat) * self.L} + l]"
 
     def _load(self, space, flat):
         """The value of X/W entry ``flat`` at the start of the lane loop (a load, once)."""
@@ -360,7 +360,7 @@ class LanePrinter:
                     return self._ex(e.value)
                 j = e.flat
                 if j in self.shared and self.L > 1:       # one value for every lane: loaded once per call
-                    return self._bind(_Value(f"Bc[U({(self.rows['P'] + j) * self.L})]", CALL))
+                    return self._bind(_Value(f"Bc[{(self.rows['P'] + j) * self.L}]", CALL))
                 seg = self._seg
                 key = ("P", j)
                 name = seg["loads"].get(key)
