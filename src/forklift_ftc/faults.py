@@ -276,7 +276,8 @@ def compile_faults(faults, plant, n_steps: int) -> tuple[np.ndarray, np.ndarray]
         col = -1
         if isinstance(f, Noise):
             col = len(noise_cols)
-            noise_cols.append(f.samples(n_steps))
+            # (the packers ask for the table alone, n_steps = 0: no stream to open per fault and run)
+            noise_cols.append(f.samples(n_steps) if n_steps > 0 else np.zeros(0))
         rows.extend(f.rows(idx, col))
     table = np.array(rows, dtype=float).reshape(-1, FAULT_COLUMNS)
     noise = np.stack(noise_cols, axis=1) if noise_cols else np.zeros((n_steps, 0))

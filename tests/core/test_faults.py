@@ -218,6 +218,11 @@ def test_compile_faults_table(paper):
     assert table.shape == (4, 6)
     assert noise.shape == (100, 1)
     np.testing.assert_array_equal(table[:, 1], [0, 4, 4, 3])
+    table0, noise0 = compile_faults([Gain("gamma", gain=0.3, start=4.0),      # the table alone (the packers)
+                                     Bias("delta", windows=((1, 2, 0.1), (3, 4, 0.2))),
+                                     Noise("p", sd=0.1, seed=1)], paper, 0)
+    np.testing.assert_array_equal(table0, table)
+    assert noise0.shape == (0, 1)
 
 
 # ----------------------------------------------------------------------------------------------
