@@ -76,9 +76,9 @@ def test_same_sensor_batch_and_single_run_engine_equal_scalar():
 def test_theta_once_per_step_or_per_lane_equals_scalar(phases):
     """Runs that share theta get it computed once per step, before the lane loops (no per-lane
     sine, store and reload); runs with their own theta get it in a lane loop, where the lanes
-    whose argument is beyond SIN_LIMIT are recomputed with math.sin by the fix-up loop.  Every run
-    equals the scalar kernel, on logged and on unlogged steps (log_every 3), on both sides of
-    SIN_LIMIT."""
+    whose argument is beyond SIN_LIMIT are recomputed by the fix-up loop (ftc_sin: the C
+    library's sin there).  Every run equals the scalar kernel, on logged and on unlogged steps
+    (log_every 3), on both sides of SIN_LIMIT."""
     base = paper_case("S1", horizon=1.5)
     scns = [base.replace(theta=ff.Theta(amplitude=0.7, omega=3.0, phase=ph), faults=(Gain("gamma", gain=g, start=0.4),))
             for g, ph in zip((0.3, 0.6, 0.9), phases)]

@@ -29,10 +29,10 @@ The step is printed as four lane loops (:data:`SEGMENTS`): theta, the algorithm'
 the simulated measurement, the algorithm's and the plant's update, and the adaptive gains (their
 tanh runs without the register pressure of the observer update).  A sine in a lane loop is the
 branch-free :func:`.elementary.lane_sin` (the step's sine below ``SIN_LIMIT``); lanes whose
-argument is beyond it are recomputed with ``math.sin`` by a fix-up loop printed from the same
-definition, as :func:`.elementary.ftc_sin` does.  A sine the lanes share (theta of a batch
-whose runs share it, once per step outside the vector loop) is :func:`.elementary.ftc_sin`
-itself.  ``tanh`` is :func:`.elementary.lane_tanh`.
+argument is beyond it are recomputed by a fix-up loop printed from the same definition.  Every
+other sine (the fix-up's, one the lanes share, computed once per step outside the vector loop,
+and the one-lane real-time step's) is :func:`.elementary.ftc_sin` itself, the same function with
+its branch.  ``tanh`` is :func:`.elementary.lane_tanh`.
 
 With ``segments=REALTIME_SEGMENTS``, one lane and ``exact=True`` the same printer makes the
 real-time step (:func:`.batch_kernel.realtime_kernel_for`): no logged variant, no fix-up loop
@@ -411,17 +411,13 @@ class LanePrinter:
             return _Value(f"math.isnan({x.text})", x.level, True)
         if fn == "tanh":
             return _Value(f"lane_tanh({x.text})", x.level)
-        if fn == "sin" and self.exact:
-            return _Value(f"ftc_sin({x.text})", x.level)
         if fn == "sin":
-            x = self._bind(x)
-            if x.level < LANE:
-                # shared by the lanes, once per step outside the vector loop: the step's sine with its
-                # branch (a select would call the C library's sin at every step, to discard it)
+            if self.exact or x.level < LANE or self._seg["exact_sin"] or self._seg["name"] != "theta":
+                # one lane, a sine the lanes share (once per step, outside the vector loop), the
+                # fix-up or a lane sine outside theta: the step's sine with its branch
                 return _Value(f"ftc_sin({x.text})", x.level)
-            if self._seg["exact_sin"] or self._seg["name"] != "theta":
-                # in the fix-up (or a lane sine outside theta): exact beyond SIN_LIMIT
-                return _Value(f"select(abs({x.text}) > SIN_LIMIT, math.sin({x.text}), lane_sin({x.text}))", x.level)
+            # theta's vector loop: branch-free; lanes beyond SIN_LIMIT are redone by the fix-up
+            x = self._bind(x)
             self._seg["lines"].append(f"nbig += int(abs({x.text}) > SIN_LIMIT)")
             return _Value(f"lane_sin({x.text})", LANE)
         raise ValueError(f"no lane form of {fn}")
