@@ -45,6 +45,7 @@ Nothing here knows the paper or the forklift.
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 
@@ -202,7 +203,7 @@ class LanePrinter:
             dv = self._bind(_Value(f"select({ret.text} > 0.5, 1.0, 0.0)", ret.level))
             lines.append(f"Bc[{self.DIV * self.L} + l] = {dv.text}")
             lines.append(f"ndiv += int({dv.text} * Bc[{self.ACT * self.L} + l] > 0.5)")
-        self.bodies[name] = lines
+        self.bodies[name] = demand_order(lines)
         self._segs[name] = seg
 
     def _store_w(self, flat, v, seg):
@@ -440,6 +441,79 @@ class LanePrinter:
         for j in range(self.nn):                 # a per-lane column: a select over the channels
             v = self._bind(_Value(f"select({c.text} == {float(j)}, {sample(j).text}, {v.text})", LANE))
         return v
+
+
+#: a name the printer gives a lane value (:meth:`LanePrinter._new`: a value, a state, workspace
+#: or parameter load); the hoisted ``h``/``hs`` names are computed outside the lane loops
+_LANE_NAME = re.compile(r"\b[vxwp]\d+\b")
+_DEF = re.compile(r"^([vxwp]\d+) = (.*)$")
+_LOAD = re.compile(r"^(Bc\[\d+ \+ l\])( \+ zero)?$")
+_STORE = re.compile(r"^(Bc\[\d+ \+ l\]) = ")
+
+
+def demand_order(lines):
+    """A lane loop's body with each value printed just before its first use.
+
+    The printer emits a loop's loads where the step first reads them and its stores at the end;
+    printed in that order, values computed early and read late stay live across the body (about
+    200 spilled 4-lane vectors in S1's kernel).  Here the statements that are not definitions (the
+    stores, in their order, and the integer counts ``ndiv``/``nbig``) are kept in order, and
+    before each one every value it reads that is not printed yet is printed, its operands first
+    (depth first, in the order the expression reads them).  Every load of a buffer entry is
+    printed before the store to that entry, so each load still reads the value at the loop's
+    start.  Only the order of the statements changes, not one operation or operand: the bits are
+    the same.  Measured on S1's kernel (AMD Zen 1): spilled vectors 209 -> 89 stored, 138 -> 105
+    reloaded.
+
+    Parameters
+    ----------
+    lines : list of str   a straight-line body as :class:`LanePrinter` prints it (``name = expr``
+        definitions, ``Bc[.. + l] = name`` stores, ``ndiv``/``nbig`` counts)
+
+    Returns
+    -------
+    list of str   the same statements, reordered
+    """
+    defs, loads = {}, {}
+    for ln in lines:
+        m = _DEF.match(ln)
+        if m:
+            defs[m.group(1)] = (ln, m.group(2))
+            ld = _LOAD.match(m.group(2))
+            if ld:
+                loads.setdefault(ld.group(1), []).append(m.group(1))
+    out, done = [], set()
+
+    def emit(root):                       # depth first, iterative (a sum's chain can be long)
+        stack = [(root, False)]
+        while stack:
+            name, ready = stack.pop()
+            if name in done or name not in defs:
+                continue
+            if ready:
+                done.add(name)
+                out.append(defs[name][0])
+                continue
+            stack.append((name, True))
+            for u in reversed(_LANE_NAME.findall(defs[name][1])):
+                if u not in done:
+                    stack.append((u, False))
+
+    for ln in lines:
+        m = _DEF.match(ln)
+        if m and defs.get(m.group(1), (None,))[0] == ln:
+            continue
+        st = _STORE.match(ln)
+        for name in (loads.get(st.group(1), []) if st else []):
+            emit(name)
+        for u in _LANE_NAME.findall(ln):
+            emit(u)
+        out.append(ln)
+    for name in defs:                     # (a value nothing reads: kept, in its place at the end)
+        emit(name)
+    if len(out) != len(lines):
+        raise AssertionError(f"demand_order: {len(lines)} statements in, {len(out)} out")
+    return out
 
 
 def _is_number(text):
