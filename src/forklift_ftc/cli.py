@@ -86,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "'diagnose' replays exactly")
     s.add_argument("--engine", choices=("scalar", "simd", "c"), default="scalar",
                    help="single-run engine: the scalar kernel (default), the kernel generated for the "
-                        "scenario (faster per step; compiles once per structure, about 13 s) or the scalar "
+                        "scenario (faster per step; compiles once per structure, about 4 s) or the scalar "
                         "step printed as C (a check of the C, theory §6.1; needs a C compiler)")
 
     g = sub.add_parser("codegen", help="print a design's run-time step as a C99 project for an ECU (theory §6.1)")

@@ -368,7 +368,7 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
         raise ctx.err("engine", f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
     if engine == "auto":
         # the lane engine gives the scalar one's bits, noise included, and is faster per run; a
-        # noisy campaign too small to pay for its kernel compiles (about 10 s each) stays on the
+        # noisy campaign too small to pay for its kernel compiles (about 4 s each) stays on the
         # scalar engine
         noisy = (bool(noise.sensors) and not (isinstance(noise.sd, Fixed) and not noise.sd.value > 0)) \
             or "noise" in ftype.outcomes()

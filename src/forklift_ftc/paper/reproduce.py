@@ -40,7 +40,7 @@ def reproduce(scenarios=("all",), *, dt: float = 1e-4, variants=None, plot_every
         Decimation of the kept trajectories (default: a 1 ms log).
     engine : {"scalar", "simd"}
         The single-run engine (:func:`run_case`): ``"simd"`` compiles a kernel per scenario and
-        variant structure the first time (about 13 s each, cached on disk), then runs faster.
+        variant structure the first time (about 4 s each, cached on disk), then runs faster.
     **scenario_changes
         Passed to :func:`paper_scenario` (e.g. ``physical=True``, ``uncertainty=False``).
 

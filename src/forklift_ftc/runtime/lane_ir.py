@@ -14,9 +14,13 @@ called as the compiled numba functions they are).  The kernel's fast-math flags 
 instruction by numba's own pass over the module, and LLVM optimises and vectorises the lane loop
 around it as before: the same operations in the same order, so the same bits.
 
-The values hoisted out of the lane loops (``h``: once per kernel call, ``hs``: once per step) live
-in a float64 array ``H`` (conditions as 0.0/1.0), written by the ``pre`` and ``step`` blocks and
-read by the bodies, as the compiled numba kernel kept them on its stack.
+The values hoisted out of the lane loops (``h``: once per kernel call, ``hs``: once per step) are
+returned by the ``pre`` and ``step`` blocks as tuples of float64 (``Hc``, ``Hs``; conditions as
+0.0/1.0) and passed to the bodies: the intrinsics are inlined where they are called, so those are
+SSA values of the kernel, as numba's own locals were, and LLVM keeps them (in registers or
+spilled once per call) as it did.  Measured on S1's kernel (AMD Zen 1): the same instruction
+count as the numba-lowered kernel of the same statements (3946 against 3944), compile 11.5 -> 3.5-5
+s in fresh processes.
 
 Nothing here knows the paper or the forklift.
 """

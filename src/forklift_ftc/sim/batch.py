@@ -56,14 +56,14 @@ def _design_key(scn: Scenario):
 #: the batch engines (see the module docstring); "auto" picks one of the others
 ENGINES = ("auto", "scalar", "simd", "c")
 #: simulated steps of a batch (the sum of its runs' steps) from which engine "auto" takes the lane
-#: engine.  Measured 2026-12-24 on the 2-core AMD EPYC (``make bench``, S1): the scalar batch
-#: 400-490 ns per scenario-step, the lanes 26-29 ns, and a new structure's lane kernel 9-11 s to
-#: compile (numba's typing and lowering, then LLVM): the lanes finish first from about 2.3e7
-#: steps on (10 s / 0.43 us); below that the scalar engine (no compile) does.  3e7 leaves room
-#: for a slower compile; it was 1e8 when the lane kernels took about 25 s to compile.  Checked
-#: end to end the same day: 150 runs of S1 x 20 s (3e7 steps) took 14.8 s scalar, 10.2 s simd
-#: with a cold kernel cache.
-AUTO_SIMD_STEPS = 3e7
+#: engine.  Measured on the 2-core AMD EPYC (``make bench``, S1): the scalar batch 400-490 ns per
+#: scenario-step, the lanes 26-29 ns, and a new structure's lane kernel 3-4 s to compile since its
+#: bodies are lowered straight to LLVM IR (:mod:`..runtime.lane_ir`; 9-12 s before, as numba
+#: source): the lanes finish first from about 7e6 steps on (3 s / 0.43 us).  1e7 leaves room for
+#: a slower compile; it was 3e7 with the 10 s compile and 1e8 with the 25 s one.  Checked end to
+#: end on 2026-12-24 with a cold kernel cache: 50 runs of S1 x 20 s (1e7 steps) took 5.1 s
+#: scalar, 2.9 s simd; 75 runs 8.5 s against 3.3 s.
+AUTO_SIMD_STEPS = 1e7
 
 
 def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: int = 100,
@@ -85,7 +85,7 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
     engine : {"auto", "scalar", "simd"}
         ``"scalar"``: one scalar kernel call per run (equal to single runs to the bit);
         ``"simd"``: the step vectorised across runs (about 15x faster; the same bits, as above).
-        The first simd call for a new structure compiles its kernel (about 10 s; cached on disk
+        The first simd call for a new structure compiles its kernel (about 4 s; cached on disk
         after).  ``"auto"`` (default): ``"simd"`` from
         :data:`AUTO_SIMD_STEPS` simulated steps (all runs together) on, where it finishes first
         even with its compile, else ``"scalar"``.  ``"c"``: the scalar engine's step printed as

@@ -402,7 +402,7 @@ def simulate(scenario: Scenario, *, observer: ObserverDesign | None = None,
         three give the same bits: each computes the step in the definition's order with IEEE
         rounding and the step's own sine and tanh (theory §6.1).  The simd engine's first use for
         a new structure compiles the kernel
-        (about 13 s, cached on disk).  Whole runs only (no ``t_end`` / ``initial_state``).
+        (about 4 s, cached on disk).  Whole runs only (no ``t_end`` / ``initial_state``).
 
     Returns
     -------
