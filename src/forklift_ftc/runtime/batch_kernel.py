@@ -38,7 +38,9 @@ fault window the runs share), and the workspace stored only where a later loop o
 reads it.  This module keeps the loops around them (:data:`_TEMPLATE`: the chunk's steps, the
 noise drawn a block of steps at a time, the record, the end of each run) and compiles the module
 with numba (``cache=True``: a layout compiles once per machine; the file name is a hash of its
-source).  Generated modules live in ``$FORKLIFT_FTC_KERNEL_DIR`` (default
+source).  The printed statements sit in the module as data, each block lowered straight to LLVM
+IR as one numba intrinsic (:mod:`.lane_ir`) called in the template's loops: numba types a handful
+of calls, not thousands of operations (a lane kernel compiles in 3-4 s instead of 9-12).  Generated modules live in ``$FORKLIFT_FTC_KERNEL_DIR`` (default
 ``$XDG_CACHE_HOME/forklift_ftc/lane_kernels``).
 
 Elementary functions: the step's sine and tanh are its own branch-free functions
@@ -241,7 +243,7 @@ def rt_step(y, t, Bc):
     dt = Bc[U(NB)]
     for i in range(NY):
         Bc[U(WY + i)] = y[U(i)]
-    step_block(Bc, (), (), Bc, 0, t, dt, 0.0, 0)
+    step_block(Bc, (), (), Bc, 0, t, dt, 0.0, 0)     # (no noise block: the buffer stands in)
 
 
 # the step's statements as the lane printer printed them at one lane (runtime.print_lanes): the
@@ -376,8 +378,9 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
     if pr.fixup:                     # lanes whose theta argument is beyond SIN_LIMIT: the step's sine
         theta_fix_loop = ("        if nbig > 0.0:\n            for l in range(LANES):\n"
                           "                theta_fix_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l)\n")
-    return _TEMPLATE.format(theta_loop=theta_loop, theta_fix_loop=theta_fix_loop,I=[int(v) for v in lay.I], L=int(lanes), shared=list(shared), nX=lay.nX, NB=pr.NB,
+    return _TEMPLATE.format(I=[int(v) for v in lay.I], L=int(lanes), shared=list(shared), nX=lay.nX, NB=pr.NB,
                             ACT=pr.ACT, DIV=pr.DIV, nn=lay.dims["nn"], nblock=NOISE_BLOCK, rec=pr.record,
+                            theta_loop=theta_loop, theta_fix_loop=theta_fix_loop,
                             pre=_lines(pr.pre), step=_lines(pr.step), theta=_lines(b["theta"]),
                             theta_fix=_lines(b["theta_fix"] if pr.fixup else []),
                             output_log=_lines(b["output_log"]), output=_lines(b["output"]),
@@ -430,8 +433,6 @@ def generate_realtime_source(I: np.ndarray, shared=()) -> str:
     lay = layout_of(I)
     pr = LanePrinter(lay.I, 1, dict(shared), segments=REALTIME_SEGMENTS, keep=("u", "fd", "f_hat", "Jt"),
                      exact=True).print_all()
-
-
     b = pr.bodies
     # the shared values first: they read the parameters and dt only, not the sample
     lines = list(pr.pre) + list(pr.step) + [ln for k in ("theta", "output", "update", "gains") for ln in b[k]]

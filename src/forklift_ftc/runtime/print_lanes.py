@@ -24,6 +24,8 @@ bodies from the one definition of the step, for one layout and one batch structu
    later lane loop or the next step reads it from the buffer, or, on a logged step, the record.
    A state whose new value is a select that may keep the old one is loaded ``+ zero`` (a run-time
    0.0), else the x86 back end turns the store of the select into a masked store (slow on AMD Zen).
+5. **Order** each loop's statements by demand (:func:`demand_order`): every value printed just
+   before its first use, so that fewer values stay live across the body.
 
 The step is printed as four lane loops (:data:`SEGMENTS`): theta, the algorithm's output and
 the simulated measurement, the algorithm's and the plant's update, and the adaptive gains (their
@@ -463,7 +465,8 @@ def demand_order(lines):
     printed before the store to that entry, so each load still reads the value at the loop's
     start.  Only the order of the statements changes, not one operation or operand: the bits are
     the same.  Measured on S1's kernel (AMD Zen 1): spilled vectors 209 -> 89 stored, 138 -> 105
-    reloaded.
+    reloaded; the run time moved by 0.83-1.04x in in-process A/B runs of S1, S4, S7 and noisy S1
+    (most below 1, within this machine's noise).
 
     Parameters
     ----------
