@@ -165,3 +165,43 @@ def test_a_statement_outside_the_language_is_refused_by_name(line, offending):
     low = _Lowering(None, builder, {"Bc": fn.args[0], "l": fn.args[1]}, {})
     with pytest.raises(ParameterError, match=re.escape(offending)):
         low.statement(line)
+
+
+_NOJIT_CODE = """
+import sys
+import numpy as np
+import forklift_ftc as ff
+from forklift_ftc.realtime import RealtimeFTC
+from forklift_ftc.sim.batch import simulate_batch
+
+scn = ff.paper.paper_scenario("S1", dt=1e-3).replace(horizon=0.05)
+scns = [scn.replace(faults=(ff.faults.Gain("gamma", gain=g, start=0.01), ff.faults.Noise("p", sd=1e-3, seed=3)))
+        for g in (0.3, 0.6)]
+runs = simulate_batch(scns, log_every=1, engine="simd")
+obs = ff.design_observer(scn.plant, scn.monitored, dt=1e-3)
+rt = RealtimeFTC.from_scenario(scn, obs, ff.design_controller(scn.plant, monitored=scn.monitored))
+u = [rt.step(np.full(6, 0.01 * k), k * 1e-3).copy() for k in range(20)]
+np.savez(sys.argv[1], x=np.stack([r.x for r in runs]), f=np.stack([r.f_hat for r in runs]), u=np.stack(u))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.compile
+def test_with_numba_disabled_the_blocks_run_as_python_and_give_the_same_bits(tmp_path):
+    """``NUMBA_DISABLE_JIT=1``: the lane kernel and the real-time step run their printed statements
+    as plain Python (:func:`lane_ir.block`'s fallback) and give the compiled kernels' bits."""
+    import os
+    import subprocess
+    import sys
+
+    out = {}
+    for nojit in ("0", "1"):
+        env = dict(os.environ, NUMBA_DISABLE_JIT=nojit, FORKLIFT_FTC_KERNEL_DIR=str(tmp_path / f"k{nojit}"))
+        path = tmp_path / f"r{nojit}.npz"
+        proc = subprocess.run([sys.executable, "-c", _NOJIT_CODE, str(path)], env=env, capture_output=True,
+                              text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        out[nojit] = np.load(path)
+    for k in ("x", "f", "u"):
+        assert out["0"][k].size > 0
+        np.testing.assert_array_equal(out["1"][k], out["0"][k])

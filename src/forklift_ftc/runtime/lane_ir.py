@@ -22,6 +22,9 @@ spilled once per call) as it did.  Measured on S1's kernel (AMD Zen 1): the same
 count as the numba-lowered kernel of the same statements (3946 against 3944), compile 11.5 -> 3.5-5
 s in fresh processes.
 
+With ``NUMBA_DISABLE_JIT=1`` a block is the same statements as a plain Python function (the
+kernels then run as Python, as numba's own functions do), which gives the compiled bits.
+
 Nothing here knows the paper or the forklift.
 """
 
@@ -29,7 +32,9 @@ from __future__ import annotations
 
 import ast
 import math
+import re
 
+import numba
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
@@ -239,6 +244,25 @@ class _Lowering:
         raise ParameterError(f"lane IR: cannot lower the call {ast.unparse(node)!r}")
 
 
+def _python_block(lines, hidx, count, out):
+    """:func:`block` as plain Python, for ``NUMBA_DISABLE_JIT=1`` (the kernels then run as Python:
+    the same statements, executed one by one, with the step's elementary functions in Python)."""
+    defined = {ast.parse(ln).body[0].targets[0].id for ln in lines if isinstance(ast.parse(ln).body[0], ast.Assign)
+               and isinstance(ast.parse(ln).body[0].targets[0], ast.Name)}
+    text = "\n".join(lines)
+    head = []
+    for name, (space, j, cond) in hidx.items():
+        if name not in defined and re.search(rf"\b{name}\b", text):
+            head.append(f"{name} = ({space}[{j}] != 0.0)" if cond else f"{name} = {space}[{j}]")
+    tail = (f"return ({''.join(f'float({n}), ' for n in out)})" if out is not None
+            else f"return {count}" if count else "return 0")
+    src = ("def run_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l):\n"
+           + "".join(f"    {ln}\n" for ln in head + ([f"{count} = 0"] if count else []) + list(lines) + [tail]))
+    ns = {"select": EL.select, "math": math, "U": int, **_NUMBA_FUNCTIONS, **_CONSTANTS}
+    exec(compile(src, "<lane_ir block>", "exec"), ns)
+    return ns["run_block"]
+
+
 def _tuple_type(n):
     return types.UniTuple(types.float64, n) if n else types.Tuple(())
 
@@ -274,6 +298,8 @@ def block(lines, hidx, *, count=None, returns=None):
         ast.parse(ln)
     out = sorted((j, n) for n, (sp, j, _) in hidx.items() if sp == returns) if returns else []
     out = [n for _, n in out]
+    if numba.config.DISABLE_JIT:
+        return _python_block(lines, hidx, count, out if returns else None)
 
     @intrinsic
     def run_block(typingctx, Bc, Hc, Hs, nzb, nzo, t, dt, zero, l):
