@@ -97,12 +97,16 @@ def thr_offsets(q):
 
 @functools.lru_cache(maxsize=None)
 def thr_slices(q: int) -> Mapping:
-    """Named slices of P block "thr": ed, gd, hx, hu, kx, ku, J0, hs, ks (kx, ku, ks: row-major (q, THR_POLES))."""
+    """Named slices of P block "thr": ed, gd, hx, hu, kx, ku, J0, hs, ks (kx, ku, ks: row-major (q, THR_POLES)).
+
+    Like the other ``*_slices`` helpers: computed once per dimension and handed out read-only (the
+    packers ask for them at every run)."""
     kx, ku, j0, hs, ks, size = (int(v) for v in thr_offsets(q))
     KT = THR_POLES
-    return MappingProxyType({"ed": slice(THR_ED, THR_ED + KT), "gd": slice(THR_GD, THR_GD + KT), "hx": slice(THR_HX, THR_HX + KT),
-            "hu": slice(THR_HU, THR_HU + KT), "kx": slice(kx, ku), "ku": slice(ku, j0), "J0": slice(j0, hs),
-            "hs": slice(hs, ks), "ks": slice(ks, size)})
+    return MappingProxyType({
+        "ed": slice(THR_ED, THR_ED + KT), "gd": slice(THR_GD, THR_GD + KT), "hx": slice(THR_HX, THR_HX + KT),
+        "hu": slice(THR_HU, THR_HU + KT), "kx": slice(kx, ku), "ku": slice(ku, j0), "J0": slice(j0, hs),
+        "hs": slice(hs, ks), "ks": slice(ks, size)})
 
 
 # ---- P block "par": the exact parity relations (theory §4.12) ----------------------------------
@@ -127,7 +131,7 @@ def par_row_slices(p: int, m: int) -> Mapping:
     """Named slices of one channel's row of P block "par": F0, F1, G, h (the scalars: ``PAR_*``)."""
     npr = int(par_size(p, m))
     return MappingProxyType({"F0": slice(PAR_F0, PAR_F0 + p), "F1": slice(PAR_F0 + p, PAR_F0 + 2 * p),
-            "G": slice(PAR_F0 + 2 * p, npr - 1), "h": slice(npr - 1, npr)})
+                             "G": slice(PAR_F0 + 2 * p, npr - 1), "h": slice(npr - 1, npr)})
 
 
 @njit(cache=True)
@@ -142,7 +146,7 @@ def xpar_slices(q: int, p: int) -> Mapping:
     """Named slices of X block "par": g, v1, v2, age, cg, y_prev."""
     g, v1, v2, age, cg, yp = (int(v) for v in xpar_offsets(q))
     return MappingProxyType({"g": slice(g, v1), "v1": slice(v1, v2), "v2": slice(v2, age), "age": slice(age, cg),
-            "cg": slice(cg, yp), "y_prev": slice(yp, yp + p)})
+                             "cg": slice(cg, yp), "y_prev": slice(yp, yp + p)})
 
 
 # ---- X block "dstate": flags and the discrete state (theory §4.6, §5.3) ------------------------
@@ -159,8 +163,8 @@ def dstate_offsets(q):
 def dstate_slices(q: int) -> Mapping:
     """Named slices of X block "dstate": flag, onset, flag_time, ftc, init."""
     fl, on, ft, ftc, ini, _ = (int(v) for v in dstate_offsets(q))
-    return MappingProxyType({"flag": slice(fl, on), "onset": slice(on, ft), "flag_time": slice(ft, ftc), "ftc": slice(ftc, ini),
-            "init": slice(ini, ini + 1)})
+    return MappingProxyType({"flag": slice(fl, on), "onset": slice(on, ft), "flag_time": slice(ft, ftc),
+                             "ftc": slice(ftc, ini), "init": slice(ini, ini + 1)})
 
 
 # ---- the blocks of P, X and W and the offset tables of I ---------------------------------------
