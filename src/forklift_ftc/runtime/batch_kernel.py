@@ -372,9 +372,8 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
     b = pr.bodies
     theta_loop = theta_fix_loop = ""
     if b["theta"]:                   # theta per lane (a theta the lanes share is a value of the step)
-        count = "nbig += " if any(ln.startswith("nbig +=") for ln in b["theta"]) else ""
         theta_loop = ("        for l in range(LANES):\n"
-                      f"            {count}theta_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l)\n")
+                      "            nbig += theta_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l)\n")
     if pr.fixup:                     # lanes whose theta argument is beyond SIN_LIMIT: the step's sine
         theta_fix_loop = ("        if nbig > 0.0:\n            for l in range(LANES):\n"
                           "                theta_fix_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l)\n")

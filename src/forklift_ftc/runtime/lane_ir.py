@@ -247,13 +247,11 @@ class _Lowering:
 def _python_block(lines, hidx, count, out):
     """:func:`block` as plain Python, for ``NUMBA_DISABLE_JIT=1`` (the kernels then run as Python:
     the same statements, executed one by one, with the step's elementary functions in Python)."""
-    defined = {ast.parse(ln).body[0].targets[0].id for ln in lines if isinstance(ast.parse(ln).body[0], ast.Assign)
-               and isinstance(ast.parse(ln).body[0].targets[0], ast.Name)}
-    text = "\n".join(lines)
-    head = []
-    for name, (space, j, cond) in hidx.items():
-        if name not in defined and re.search(rf"\b{name}\b", text):
-            head.append(f"{name} = ({space}[{j}] != 0.0)" if cond else f"{name} = {space}[{j}]")
+    nodes = [ast.parse(ln).body[0] for ln in lines]
+    defined = {n.targets[0].id for n in nodes if isinstance(n, ast.Assign) and isinstance(n.targets[0], ast.Name)}
+    used = set(re.findall(r"\b\w+\b", "\n".join(lines)))
+    head = [f"{name} = ({space}[{j}] != 0.0)" if cond else f"{name} = {space}[{j}]"
+            for name, (space, j, cond) in hidx.items() if name in used and name not in defined]
     tail = (f"return ({''.join(f'float({n}), ' for n in out)})" if out is not None
             else f"return {count}" if count else "return 0")
     src = ("def run_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l):\n"
