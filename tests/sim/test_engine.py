@@ -34,6 +34,40 @@ def test_batch_equals_single_runs_to_the_bit():
         assert b.final_state.k == s.n_steps
 
 
+def test_a_batch_packs_each_design_once_and_every_run_as_packed_alone():
+    """pack_run's ``designs`` dict (one batch's): the design part of P is packed once per design,
+    dt, discretisation and observe, and each run's P is bit-equal to its packing alone; a run's P
+    is its own copy."""
+    from forklift_ftc.runtime.layout import RUN_BLOCKS
+    from forklift_ftc.sim.simulate import pack_run, resolve_designs
+
+    base = paper_case("S1", horizon=1.0)
+    obs, ctrl = resolve_designs(base, None, None)
+    obs_smc, ctrl_smc = resolve_designs(base.replace(controller="smc"), None, None)
+    runs = [(base, obs, ctrl, True),
+            (base.replace(faults=(Gain("gamma", gain=0.5, start=0.3),), uncertainty=None, theta=ff.Theta(amplitude=2.0)),
+             obs, ctrl, True),
+            (base.replace(reference=(ff.Step(0.2, 1.0, 0.1),)), obs, ctrl, True),
+            (base.replace(discretisation="euler"), obs, ctrl, True),
+            (base, obs, ctrl, False),
+            (base.replace(controller="smc"), obs_smc, ctrl_smc, True)]
+    cache = {}
+    packed = [pack_run(s, o, c, observe=ob, nf=2, ns=2, designs=cache) for s, o, c, ob in runs]
+    for (s, o, c, ob), sp in zip(runs, packed):
+        alone = pack_run(s, o, c, observe=ob, nf=2, ns=2)
+        assert np.array_equal(sp.P, alone.P, equal_nan=True)
+    assert len(cache) == 4                     # (obs, ctrl) exact and euler, observe off, the SMC pair
+    assert not np.array_equal(packed[0].P, packed[1].P)          # the run blocks differ
+    lay = packed[0].layout
+    run_part = np.zeros(lay.nP, dtype=bool)
+    for name in RUN_BLOCKS:
+        run_part[lay.P_slices[name]] = True
+    assert np.array_equal(packed[0].P[~run_part], packed[1].P[~run_part])   # the design part is shared
+    packed[0].P[:] = 7.0                       # a run's P is a copy: the next run of that design is not
+    again = pack_run(base, obs, ctrl, nf=2, ns=2, designs=cache)
+    assert np.array_equal(again.P, pack_run(base, obs, ctrl, nf=2, ns=2).P, equal_nan=True)
+
+
 def test_batch_is_independent_of_thread_count():
     scns = _batch_scenarios()
     one = simulate_batch(scns, log_every=50, threads=1)

@@ -91,9 +91,14 @@ def layout_of(I) -> Layout:
     return lay
 
 
+#: the blocks of P that belong to the run (truth, theta, reference steps, faults); the rest is the
+#: design's (:func:`pack_design`)
+RUN_BLOCKS = ("Ap", "Bp", "th", "sig", "ftab")
+
+
 def pack_parameters(layout: Layout, *, Ap, Bp, An, Bn, plant, theta_table, observer, controller, sig_tab, ftab,
                     dt: float, observe: bool = True, parity_input=None) -> np.ndarray:
-    """Fill P for one run.
+    """Fill P for one run: :func:`pack_design`, then :func:`put_run_blocks`.
 
     Parameters
     ----------
@@ -116,6 +121,28 @@ def pack_parameters(layout: Layout, *, Ap, Bp, An, Bn, plant, theta_table, obser
         :func:`forklift_ftc.sim.diagnose.diagnose`): the map ``u = parity_input @ W[u]`` for the
         input term of the parity relations; None: W[u] is the plant's input.
     """
+    P = pack_design(layout, An=An, Bn=Bn, plant=plant, observer=observer, controller=controller, dt=dt,
+                    observe=observe, parity_input=parity_input)
+    return put_run_blocks(P, layout, Ap=Ap, Bp=Bp, theta_table=theta_table, sig_tab=sig_tab, ftab=ftab)
+
+
+def put_run_blocks(P: np.ndarray, layout: Layout, *, Ap, Bp, theta_table, sig_tab, ftab) -> np.ndarray:
+    """Write the run's blocks (:data:`RUN_BLOCKS`) into P (nP,), in place; returns P.  The
+    arguments are those of :func:`pack_parameters`."""
+    blocks = layout.P_slices
+    dims = layout.dims
+    for name, arr in (("Ap", Ap), ("Bp", Bp), ("th", theta_table), ("sig", _pad(sig_tab, dims["ns"], S.SIGNAL_COLUMNS)),
+                      ("ftab", _pad(ftab, dims["nf"], S.FAULT_COLUMNS))):
+        P[blocks[name]] = np.asarray(arr, dtype=float).ravel()
+    return P
+
+
+def pack_design(layout: Layout, *, An, Bn, plant, observer, controller, dt: float, observe: bool = True,
+                parity_input=None) -> np.ndarray:
+    """P (nP,) with the design's blocks filled (the observer's model, its gains, options and
+    threshold, the controller, the parity relations) and the run's (:data:`RUN_BLOCKS`) zero.
+    The arguments are those of :func:`pack_parameters`; runs of one design share this part (a
+    batch packs it once, :func:`forklift_ftc.sim.simulate.pack_run`)."""
     blocks = layout.P_slices
     dims = layout.dims
     P = np.zeros(layout.nP)
@@ -123,11 +150,8 @@ def pack_parameters(layout: Layout, *, Ap, Bp, An, Bn, plant, theta_table, obser
     def put(name, arr):
         P[blocks[name]] = np.asarray(arr, dtype=float).ravel()
 
-    put("Ap", Ap)
-    put("Bp", Bp)
     put("C", plant.C)
     put("H", plant.H)
-    put("th", theta_table)
     put("An", An)
     put("Bn", Bn)
     put("L", observer.L)
@@ -166,8 +190,6 @@ def pack_parameters(layout: Layout, *, Ap, Bp, An, Bn, plant, theta_table, obser
     put("cp", cp)
     put("thr", threshold_block(observer, dims["q"], dt))
     put("par", parity_block(observer, dims["q"], dims["p"], dims["m"], dt, input_map=parity_input))
-    put("sig", _pad(sig_tab, dims["ns"], S.SIGNAL_COLUMNS))
-    put("ftab", _pad(ftab, dims["nf"], S.FAULT_COLUMNS))
     return P
 
 
@@ -274,6 +296,7 @@ def initial_state(layout: Layout, rho0: float) -> np.ndarray:
     return X
 
 
-def record_columns(n: int, m: int, p: int, q: int) -> dict:
-    """Column slices of a record row (see :func:`kernel.record`): :func:`.schema.record_columns`."""
+def record_columns(n: int, m: int, p: int, q: int):
+    """Column slices of a record row (see :func:`kernel.record`): :func:`.schema.record_columns`
+    (read-only)."""
     return S.record_columns(n, m, p, q)

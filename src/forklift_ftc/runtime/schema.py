@@ -228,12 +228,14 @@ RECORD = (("x", "X", "x", "n"), ("y", "W", "y", "p"), ("f", "W", "f", "p"), ("f_
           ("f_obs", "W", "f_hat", "q"))
 
 
-def record_columns(n: int, m: int, p: int, q: int) -> dict:
-    """Column slices of a record row (see :func:`.kernel.record`), and ``"_width"``."""
+@functools.lru_cache(maxsize=None)
+def record_columns(n: int, m: int, p: int, q: int) -> MappingProxyType:
+    """Column slices of a record row (see :func:`.kernel.record`), and ``"_width"``; computed once
+    per dimension and handed out read-only."""
     dims = {"n": n, "m": m, "p": p, "q": q}
     out, o = {"t": slice(0, 1)}, 1
     for name, _, _, dim in RECORD:
         out[name] = slice(o, o + dims[dim])
         o += dims[dim]
     out["_width"] = o
-    return out
+    return MappingProxyType(out)

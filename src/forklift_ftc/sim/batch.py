@@ -159,7 +159,8 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
             raise ParameterError(f"observe must be a bool or hold one bool per scenario ({N}), got {len(observe)}")
     for s, (od, cd), ob in zip(scenarios, designs, observe):
         check_observe(ob, s, cd)
-    specs = [pack_run(s, od, cd, nf=nf, ns=ns, nn=nn, observe=ob)
+    packed = {}                          # the design part of P, packed once per design (pack_run)
+    specs = [pack_run(s, od, cd, nf=nf, ns=ns, nn=nn, observe=ob, designs=packed)
              for s, (od, cd), ob in zip(scenarios, designs, observe)]
     dims0 = specs[0].layout.dims
     core = ("n", "m", "p", "q", "d")
@@ -177,7 +178,11 @@ def simulate_batch(scenarios, *, observers=None, controllers=None, log_every: in
     if N * n_rows * width > MAX_LOG_ENTRIES:
         raise ParameterError(f"the batch log would hold {N} x {n_rows} x {width} entries "
                              f"({N * n_rows * width * 8 / 1e9:.1f} GB); raise log_every or split the batch")
-    Xs = np.stack([initial_state_vector(lay, od.rho0) for od, _ in designs])
+    x0 = {}                              # one initial state per rho0 (by its bits)
+    for od, _ in designs:
+        x0.setdefault(np.float64(od.rho0).tobytes(), od.rho0)
+    x0 = {k: initial_state_vector(lay, v) for k, v in x0.items()}
+    Xs = np.stack([x0[np.float64(od.rho0).tobytes()] for od, _ in designs])
     Ps = np.ascontiguousarray(np.stack([sp.P for sp in specs]))
     recs = np.empty((N, n_rows, width))   # every logged row is written whole; results see rows[:count]
     rows = np.zeros(N, dtype=np.int64)

@@ -34,7 +34,7 @@ class Theta:
 
     def table(self, d: int) -> np.ndarray:
         """Kernel table, shape (d, 4): ``[bias, amplitude, omega, phase]`` per channel."""
-        return np.tile([self.bias, self.amplitude, self.omega, self.phase], (d, 1)).astype(float)
+        return np.array([[self.bias, self.amplitude, self.omega, self.phase]] * d, dtype=float).reshape(d, 4)
 
     def values(self, t, d: int) -> np.ndarray:
         """``theta(t)`` of the ``d`` channels: (K, d) for times ``t`` (K,) [s], (d,) for a scalar

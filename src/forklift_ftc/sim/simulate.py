@@ -15,7 +15,7 @@ from ..faults import Noise, compile_faults
 from ..runtime import kernel as K
 from ..runtime import schema as S
 from ..models.discrete import increment_form
-from ..runtime.layout import Layout, make_layout, pack_parameters, record_columns
+from ..runtime.layout import Layout, make_layout, pack_design, put_run_blocks, record_columns
 from ..runtime.layout import initial_state as initial_state_vector
 from .scenario import Scenario, steps_table
 
@@ -164,8 +164,15 @@ class RunSpec:
 
 
 def pack_run(scenario: Scenario, observer: ObserverDesign, controller: ControllerDesign | None, *,
-             nf: int | None = None, ns: int | None = None, nn: int | None = None, observe: bool = True) -> RunSpec:
-    """Pack one run for the kernel; the table sizes may be padded up (for batches)."""
+             nf: int | None = None, ns: int | None = None, nn: int | None = None, observe: bool = True,
+             designs: dict | None = None) -> RunSpec:
+    """Pack one run for the kernel; the table sizes may be padded up (for batches).
+
+    ``designs``, a dict the caller keeps (one batch's), holds the design part of P
+    (:func:`~forklift_ftc.runtime.layout.pack_design`) by the designs, plant, dt and layout it was
+    packed for: runs of one design then copy it and write only their own blocks.  The packed P
+    is the same as without it.
+    """
     plant = scenario.plant
     n, m, p, q, d = plant.n_states, plant.n_inputs, plant.n_sensors, len(observer.monitored), plant.n_disturbances
     ftab, _ = compile_faults(scenario.faults, plant, 0)
@@ -176,10 +183,22 @@ def pack_run(scenario: Scenario, observer: ObserverDesign, controller: Controlle
     nn = len(noise_faults) if nn is None else nn
     layout = make_layout(n=n, m=m, p=p, q=q, d=d, nf=nf, ns=ns, nn=nn, monitored=list(observer.monitored))
     Ap, Bp = truth_increments(scenario)
-    An, Bn = increment_form(plant.A, plant.B, scenario.dt, discretisation=scenario.discretisation)
     th = scenario.theta.table(d) if scenario.theta is not None else np.zeros((d, 4))
-    P = pack_parameters(layout, Ap=Ap, Bp=Bp, An=An, Bn=Bn, plant=plant, theta_table=th, observer=observer,
-                        controller=controller, sig_tab=sig_tab, ftab=ftab, dt=scenario.dt, observe=observe)
+    # the key holds the objects themselves beside their ids, so that no id is reused while the
+    # dict lives
+    key = (id(observer), id(controller), id(plant), scenario.dt, scenario.discretisation, bool(observe),
+           layout.I.tobytes())
+    hit = designs.get(key) if designs is not None else None
+    if hit is None:
+        An, Bn = increment_form(plant.A, plant.B, scenario.dt, discretisation=scenario.discretisation)
+        P0 = pack_design(layout, An=An, Bn=Bn, plant=plant, observer=observer, controller=controller,
+                         dt=scenario.dt, observe=observe)
+        if designs is not None:
+            designs[key] = ((observer, controller, plant), P0)
+        P = P0.copy() if designs is not None else P0
+    else:
+        P = hit[1].copy()
+    put_run_blocks(P, layout, Ap=Ap, Bp=Bp, theta_table=th, sig_tab=sig_tab, ftab=ftab)
     return RunSpec(layout, P, noise_faults, observer.rho0)
 
 
