@@ -86,6 +86,23 @@ def fma_throughput() -> float:
     return float(out.stdout.strip())
 
 
+def cpu_name() -> str:
+    """The CPU as /proc/cpuinfo names it (model name, family/model, AVX-512 or AVX2), where there
+    is one; else the platform's machine name."""
+    try:
+        info = {}
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            k, _, v = line.partition(":")
+            info.setdefault(k.strip(), v.strip())
+            if not line.strip() and info:
+                break
+        flags = info.get("flags", "").split()
+        simd = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
+        return f"{info['model name']} (family {info['cpu family']}, model {info['model']}, {simd})"
+    except (OSError, KeyError):
+        return platform.processor() or platform.machine()
+
+
 def time_it(fn, *, repeat=3):
     best = np.inf
     for _ in range(repeat):
@@ -524,7 +541,7 @@ def main():
              cb["ns_sim_lane"], f"{cb['steps']} steps"),
         ]
     lines = ["# Benchmarks", "",
-             f"Machine: {platform.processor() or platform.machine()}, {cores} cores, Python {platform.python_version()}, "
+             f"Machine: {cpu_name()}, {cores} cores, Python {platform.python_version()}, "
              f"numba {__import__('numba').__version__}, python-control {__import__('control').__version__}. "
              f"Case: paper S1 closed loop (6-state plant, 12-state observer, ISMC), dt = {DT}.  "
              f"Command: `make bench`{' --quick' if quick else ''}.", "",
