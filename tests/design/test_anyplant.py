@@ -211,6 +211,28 @@ def test_derived_observer_respects_the_sample_time():
     assert w[0] >= w[1] >= w[2]
 
 
+def test_a_plant_too_fast_for_the_sample_time_is_refused_with_a_sample_time_that_works():
+    """A fast unstable mode (+50 1/s) at dt = 10 ms: the sample time caps the rule's observer far
+    below the plant, so no derived observer holds.  The refusal is a DesignError (no overflow of
+    the hold at the long sample times the rate check probes, no warning) naming a sample time at
+    which the rule's observer holds, and it does hold there."""
+    import re
+    import warnings
+
+    plant = ff.LinearPlant(A=[[50.0, 1.0, 0.0], [0.0, 17.5, 1.0], [0.0, 0.0, -42.0]], B=[[0.0], [0.0], [1.0]],
+                           C=np.eye(3), sensor_names=["a", "b", "c"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ff.DesignError, match="the sample time caps the observer") as info:
+            ff.design_observer(plant, ["b"], dt=1e-2)
+    msg = str(info.value)
+    assert "unstable at +50" in msg and "\n" not in msg
+    dt_ok = float(re.search(r"sample at dt <= ([0-9.e+-]+) s \(the rule's observer holds there\)", msg).group(1))
+    assert dt_ok < 1e-2
+    obs = ff.design_observer(plant, ["b"], dt=dt_ok)
+    assert obs.report.passed and obs.report.quantities["max_sample_time_s"] >= dt_ok
+
+
 def _scaled(plant, S):
     S = np.asarray(S, dtype=float)
     return plant.replace(A=plant.A * S[:, None] / S[None, :], B=plant.B * S[:, None], C=plant.C / S[None, :])

@@ -9,6 +9,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 import scipy.linalg as sla
 
@@ -18,7 +20,8 @@ from ..models.plant import LinearPlant
 from ..models.discrete import increment_form
 from .augment import AugmentedSystem, augment
 from .checks import smo_existence_checks
-from .defaults import LEGACY_OBSERVER, OBSERVER_DERIVED, balance, needs_balancing, observer_candidates, observer_values, preset_values
+from .defaults import (LEGACY_OBSERVER, OBSERVER_DERIVED, balance, needs_balancing, observer_candidates, observer_cap,
+                       observer_values, plant_frequency, preset_values)
 from .options import ObserverOptions
 from .placement import place, place_default
 from .report import Check, DesignReport
@@ -296,7 +299,32 @@ def _design_with_defaults(plant, monitored, dt, o: ObserverOptions, Lo=None) -> 
             if exc.condition != "sampled error system stable at dt":
                 raise
             last = exc
-    raise last
+    wp, _ = plant_frequency(plant.A)
+    cap = observer_cap(dt, delta, rho_min)
+    if 3.0 * wp <= cap:
+        raise last
+    # the sample time capped the rule's observer below the plant's own speed: halving cannot help,
+    # a faster sample (or explicit options) can
+    grow = float(np.linalg.eigvals(np.asarray(plant.A, dtype=float)).real.max())
+    dt_ok = None                         # the first of dt/2, dt/4, ... where the rule's own observer holds
+    for k in range(1, 13):
+        w, _ = next(iter(observer_candidates(plant, dt / 2 ** k, delta=delta, rho_min=rho_min)))
+        filled = {kk: v for kk, v in observer_values(plant, w).items() if kk in missing}
+        try:
+            _design(plant, monitored, dt / 2 ** k, o.replace(**filled), {"source": "probe"}, Lo)
+        except DesignError:
+            continue
+        dt_ok = dt / 2 ** k
+        break
+    advice = (f"sample at dt <= {dt_ok:.3g} s (the rule's observer holds there)" if dt_ok is not None
+              else f"sample at dt <= {dt * cap / (3.0 * wp):.3g} s (where the rule's poles are not capped)")
+    raise DesignError(
+        f"observer design with derived defaults: no observer the rule gives at dt = {dt:g} s has a stable sampled "
+        f"error system; the sample time caps the observer at omega_cap = {cap:.3g} rad/s, below 3 x the plant's "
+        f"fastest mode ({wp:.3g} rad/s" + (f", unstable at +{grow:.3g} 1/s" if grow > 0 else "") + f"): {advice}, "
+        f"or give poles, a_f and kappa (theory §4.7); the spectral radius of I + dt (Ab_e - L Cb) is "
+        f"{_short(last.details.get('value'))} at the slowest candidate",
+        condition=last.condition, details={**last.details, "omega_cap": cap, "omega_p": wp, "dt_suggested": dt_ok})
 
 
 def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dict, Lo=None) -> "ObserverDesign":
@@ -756,10 +784,14 @@ def discrete_error_radius(plant: LinearPlant, aug: AugmentedSystem, L: np.ndarra
     the sample time ``dt``.  Below 1: the linear part of the observer converges at that rate.
     """
     n = plant.n_states
-    A_e, _ = increment_form(plant.A, plant.B, dt)
-    Ab = np.array(aug.Ab, dtype=float)
-    Ab[:n, :n] = A_e
-    return float(np.abs(np.linalg.eigvals(np.eye(Ab.shape[0]) + dt * (Ab - L @ aug.Cb))).max())
+    with np.errstate(over="ignore", invalid="ignore"):      # a fast unstable plant at a long dt
+        A_e, _ = increment_form(plant.A, plant.B, dt)
+        Ab = np.array(aug.Ab, dtype=float)
+        Ab[:n, :n] = A_e
+        M = np.eye(Ab.shape[0]) + dt * (Ab - L @ aug.Cb)
+    if not np.isfinite(M).all():        # its hold overflows double: the sampled error grows without bound
+        return math.inf
+    return float(np.abs(np.linalg.eigvals(M)).max())
 
 
 def _rate_check(plant, aug, L, *, dt, kappa, rho_min, delta, hard: bool = True) -> tuple[Check, float]:
