@@ -326,6 +326,29 @@ def test_random_plants_pass_the_end_to_end_check():
             assert v.figures["err"] <= 0.02
 
 
+def test_error_gain_of_a_large_reference_gain_is_placed_on_the_plant():
+    """One input moving ten slow, weakly reached modes (``random-5-3`` of the sweep): the
+    reference gain K0 is the decay-rate Riccati gain and large (|K0| ~ 1e7), so A_s = A - B K0 has
+    entries of ~1e7 and a placement on (A_s, B) failed.  The error gain is placed as the total gain
+    on (A, B), less K0: the same closed loop, A_s - B K = A - B K_tot, with the error decay asked
+    for, and the case passes end to end."""
+    from forklift_ftc.anyplant import check_case
+    from forklift_ftc.models.random_plants import random_plants
+
+    r = random_plants(5, 4)[3]
+    plant = r.plant
+    assert (plant.n_states, plant.n_inputs) == (10, 1)
+    ctrl = ff.design_controller(plant, monitored=["y1"], T_r=1.0, dt=r.dt)
+    assert np.linalg.norm(ctrl.K0) > 1e6                          # the case the old form failed on
+    ev_tot = np.linalg.eigvals(plant.A - plant.B @ ctrl.K_tot)
+    sigma = float(np.abs(np.real(ctrl.report.quantities["defaults"]["error_poles"])).min())
+    assert ev_tot.real.max() < 0.0
+    notes = ctrl.report.quantities["defaults"].get("placement", {})
+    assert ev_tot.real.max() <= -0.99 * sigma / 2 ** 8 and ("error" in notes or ev_tot.real.max() <= -0.99 * sigma)
+    v = check_case(plant, "y1", dt=r.dt)
+    assert v.verdict == "pass", v.why
+
+
 def test_random_plants_are_seeded():
     from forklift_ftc.models.random_plants import random_plants
 
