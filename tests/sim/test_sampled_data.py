@@ -59,6 +59,23 @@ def test_increment_form_is_computed_once_per_plant_and_handed_out_as_copies():
     assert not np.array_equal(increment_form(A, B, 2e-3)[0], ref_A)
 
 
+def test_a_hold_beyond_double_precision_is_refused_by_name():
+    """A truth whose zero-order hold overflows double (|dA| 1e6 at dt = 1 ms: e^1000) is refused
+    with one line naming the truth and the uncertainty, and no numpy warning escapes; the
+    observer's rate check reads such a hold as unstable (radius inf)."""
+    import warnings
+
+    scn = ff.paper.paper_scenario("S1", dt=1e-3)
+    n, m = scn.plant.A.shape[0], scn.plant.B.shape[1]
+    huge = scn.replace(uncertainty=ff.Uncertainty(1e6 * np.eye(n), np.zeros((n, m))))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ParameterError, match=r"truth A \+ dA \(with the uncertainty: max \|dA\| = 1e\+06\).*overflows"):
+            ff.simulate(huge, t_end=0.01)
+        with pytest.raises(ParameterError, match="overflows double precision"):
+            increment_form(1e6 * np.eye(2), np.ones((2, 1)), 1e-3)
+
+
 @pytest.mark.parametrize("hold", ["zoh", "foh"])
 def test_input_increments_against_an_ode_solution(hold):
     rng = np.random.default_rng(4)

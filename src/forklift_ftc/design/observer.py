@@ -784,12 +784,15 @@ def discrete_error_radius(plant: LinearPlant, aug: AugmentedSystem, L: np.ndarra
     the sample time ``dt``.  Below 1: the linear part of the observer converges at that rate.
     """
     n = plant.n_states
-    with np.errstate(over="ignore", invalid="ignore"):      # a fast unstable plant at a long dt
+    try:
         A_e, _ = increment_form(plant.A, plant.B, dt)
-        Ab = np.array(aug.Ab, dtype=float)
-        Ab[:n, :n] = A_e
+    except ParameterError:              # the hold overflows double (a fast unstable plant at a long dt):
+        return math.inf                 # the sampled error grows without bound
+    Ab = np.array(aug.Ab, dtype=float)
+    Ab[:n, :n] = A_e
+    with np.errstate(over="ignore", invalid="ignore"):
         M = np.eye(Ab.shape[0]) + dt * (Ab - L @ aug.Cb)
-    if not np.isfinite(M).all():        # its hold overflows double: the sampled error grows without bound
+    if not np.isfinite(M).all():
         return math.inf
     return float(np.abs(np.linalg.eigvals(M)).max())
 

@@ -17,6 +17,7 @@ earlier behaviour, exact only as ``T -> 0``.
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 import scipy.linalg as sla
@@ -82,6 +83,10 @@ def increment_form(A, B, T: float, *, discretisation: str = "zoh") -> tuple[np.n
     if discretisation == "euler":
         return A.copy(), B.copy()
     A_e, B_e = _zoh_increments(A.tobytes(), A.shape[0], B.tobytes(), B.shape[1], T)
+    if not (np.isfinite(A_e).all() and np.isfinite(B_e).all()):
+        w = float(np.abs(np.linalg.eigvals(A)).max()) if np.isfinite(A).all() else math.inf
+        raise ParameterError(f"the zero-order hold of A over T = {T:g} s overflows double precision (max |eig(A)| = "
+                             f"{w:.3g} 1/s, e^(|A| T) beyond 1e308): sample faster or check A")
     return A_e.copy(), B_e.copy()
 
 
@@ -95,8 +100,9 @@ def _zoh_increments(a: bytes, n: int, b: bytes, m: int, T: float) -> tuple[np.nd
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n] = A * T
     M[:n, n:] = np.eye(n) * T
-    Psi = sla.expm(M)[:n, n:]                                   # int_0^T e^{A s} ds
-    return A @ Psi / T, Psi @ B / T
+    with np.errstate(over="ignore", invalid="ignore"):         # an overflow is refused by the caller
+        Psi = sla.expm(M)[:n, n:]                               # int_0^T e^{A s} ds
+        return A @ Psi / T, Psi @ B / T
 
 
 #: How the input moves between samples in a log: held (the actuator's ZOH) or linear (FOH).

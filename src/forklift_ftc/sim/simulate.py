@@ -208,7 +208,11 @@ def truth_increments(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     unc = scenario.uncertainty
     Ap = scenario.plant.A + (unc.dA if unc is not None else 0.0)
     Bp = scenario.plant.B + (unc.dB if unc is not None else 0.0)
-    return increment_form(Ap, Bp, scenario.dt, discretisation=scenario.discretisation)
+    try:
+        return increment_form(Ap, Bp, scenario.dt, discretisation=scenario.discretisation)
+    except ParameterError as exc:
+        extra = "" if unc is None else f" (with the uncertainty: max |dA| = {float(np.abs(unc.dA).max()):.3g})"
+        raise ParameterError(f"the scenario's truth A + dA{extra}: {exc}") from None
 
 
 def noise_block(noise_faults, k0: int, k1: int, nn: int) -> np.ndarray:
