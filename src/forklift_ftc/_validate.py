@@ -23,6 +23,7 @@ def as_matrix(name: str, value, *, shape: tuple[int | None, int | None] | None =
     shape : tuple of (int or None), optional
         Expected shape; ``None`` entries are free.
     """
+    _refuse_booleans(name, value, "matrix")
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -45,6 +46,7 @@ def as_matrix(name: str, value, *, shape: tuple[int | None, int | None] | None =
 
 def as_vector(name: str, value, *, size: int | None = None) -> np.ndarray:
     """Return ``value`` as a finite, read-only 1-D float64 array (optionally of length ``size``)."""
+    _refuse_booleans(name, value, "vector")
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -60,6 +62,50 @@ def as_vector(name: str, value, *, size: int | None = None) -> np.ndarray:
     check_finite(name, arr)
     arr.setflags(write=False)
     return arr
+
+
+def _bool_at(value, index=()):
+    """The index of the first boolean in a (nested) sequence or array, None if it holds none."""
+    if isinstance(value, (bool, np.bool_)):
+        return index
+    if isinstance(value, np.ndarray):
+        if value.dtype == bool:
+            return (0,) * value.ndim if value.size else None
+        if value.dtype != object:
+            return None
+    if isinstance(value, (list, tuple, np.ndarray)):
+        for i, v in enumerate(value):
+            at = _bool_at(v, index + (i,))
+            if at is not None:
+                return at
+    return None
+
+
+def _refuse_booleans(name: str, value, what: str) -> None:
+    """Raise :class:`ArgumentTypeError` if ``value`` holds a boolean (true/false is not a number
+    here: numpy would read it as 1/0)."""
+    at = _bool_at(value)
+    if at is not None:
+        where = f" at index {at}" if at else ""
+        raise ArgumentTypeError(f"{name} must be a numeric {what}, got a boolean (true/false){where}")
+
+
+def as_poles(name: str, value) -> np.ndarray:
+    """Return ``value``, a sequence of poles (real or complex numbers), as a 1-D complex array.
+
+    Only the form is checked (a string, a boolean, a nested list or a non-number is refused with
+    a message naming ``name``); the count and the sign are the designer's to check."""
+    if isinstance(value, (str, bytes, dict)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise ArgumentTypeError(f"{name} must be a list of numbers (the poles, real or complex), got "
+                                f"{type(value).__name__} ({value!r})")
+    arr = np.asarray(value, dtype=object).ravel() if isinstance(value, np.ndarray) else list(value)
+    for i, v in enumerate(arr):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, complex, np.number)):
+            raise ArgumentTypeError(f"{name} must be a list of numbers (the poles, real or complex), got "
+                                    f"{type(v).__name__} ({v!r}) at index {i}")
+    if isinstance(value, np.ndarray) and value.ndim != 1:
+        raise DimensionError(f"{name} must be a flat list of poles, got an array with shape {value.shape}")
+    return np.asarray(value, dtype=complex).reshape(-1)
 
 
 def check_finite(name: str, arr: np.ndarray) -> None:

@@ -95,12 +95,14 @@ def build_parser() -> argparse.ArgumentParser:
     gsrc.add_argument("--plant", type=Path, help="plant file: its default observer only (the input comes from "
                                                  "the log, main.c reads it)")
     g.add_argument("--monitored", help="comma-separated monitored sensors (default: the file's)")
-    g.add_argument("--dt", type=_positive_float, default=1e-3, help="sample time [s] (with --plant; default 1e-3)")
+    g.add_argument("--dt", type=_positive_float, default=None,
+                   help="sample time [s] (with --plant; default 1e-3; a --config scenario gives its own)")
     g.add_argument("--out", type=Path, required=True, help="directory for ftc.h, ftc.c, main.c and the Makefile")
     g.add_argument("--float", choices=("double", "single"), default="double", help="scalar type of the build")
     g.add_argument("--reference", choices=("input", "table"), default="input",
                    help="where ftc_step's reference comes from: its argument r (default; an ECU's driver command, "
-                        "with no controller the applied input) or the scenario's steps compiled in")
+                        "with no controller the applied input) or the scenario's steps compiled in (table: with "
+                        "--config)")
     g.add_argument("--build", action="store_true", help="also compile it (cc, -Werror) and print the stack use "
                                                         "of ftc_step and the library's undefined symbols")
     g.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -113,14 +115,17 @@ def build_parser() -> argparse.ArgumentParser:
                      help="a plant from the literature (forklift_ftc.models.literature): "
                           + ", ".join(LITERATURE_NAMES) + " (monitored: --monitored, default its first sensor)")
     d.add_argument("--monitored", help="comma-separated monitored sensors (with --plant)")
-    d.add_argument("--dt", type=_positive_float, default=1e-4,
-                   help="sample step for the loop gain (with --plant or --literature)")
+    d.add_argument("--dt", type=_positive_float, default=None,
+                   help="sample step for the loop gain (with --plant or --literature; default 1e-4; a scenario "
+                        "gives its own)")
     d.add_argument("--compare", action="store_true", help="also compare Algorithm A with Algorithm B (LMI)")
-    d.add_argument("--alpha", type=_positive_float, default=2.0, help="decay rate of Algorithm B (with --compare)")
+    d.add_argument("--alpha", type=_positive_float, default=None,
+                   help="decay rate of Algorithm B (with --compare; default 2)")
     d.add_argument("--dA-radius", type=_nonneg_float, default=None,
                    help="bound of ||dA||_2: also design the adaptive threshold (theory §4.8) and print its report")
-    d.add_argument("--dB-radius", type=_nonneg_float, default=0.0, help="bound of ||dB||_2 (with --dA-radius)")
-    d.add_argument("--noise-sd", type=_nonneg_float, default=0.0,
+    d.add_argument("--dB-radius", type=_nonneg_float, default=None,
+                   help="bound of ||dB||_2 (with --dA-radius; default 0)")
+    d.add_argument("--noise-sd", type=_nonneg_float, default=None,
                    help="largest sensor-noise standard deviation, every sensor (with --dA-radius)")
     d.add_argument("--gain-synthesis", choices=("place", "robust"), default=None,
                    help="Algorithm A's healthy-sensor gain: pole placement, or the robust LMI of theory §4.9 "
@@ -167,7 +172,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--parity", action="store_true",
                    help="also run the exact parity relations (theory §4.12: the state rows no model error reaches, "
                         "from [observer] uncertainty in --config) over the log and print their flags (CSV logs)")
-    g.add_argument("--kalman-ref", type=_positive_float, default=1.0,
+    g.add_argument("--kalman-ref", type=_positive_float, default=None,
                    help="typical ||x|| and ||u|| that turn the uncertainty radii into the filter's process noise "
                         "(with --kalman; default 1)")
     g.add_argument("--signals", type=Path, metavar="MAP.toml",
@@ -258,17 +263,18 @@ def _add_calibrate_parser(sub) -> None:
                     help="with --signals: log format (default: from the suffix)")
     ca.add_argument("--dt", type=_positive_float, help="with --signals: observer step [s] (as diagnose --dt)")
     ca.add_argument("--timeout", type=_positive_float, metavar="S", help="with --signals: dropout timeout [s]")
-    ca.add_argument("--input-hold", choices=("zoh", "foh"), default="zoh", help="as diagnose --input-hold")
-    ca.add_argument("--segment", type=_positive_float, default=DEFAULT_SEGMENT_S, metavar="S",
+    ca.add_argument("--input-hold", choices=("zoh", "foh"), default=None,
+                    help="with --logs: as diagnose --input-hold (default zoh)")
+    ca.add_argument("--segment", type=_positive_float, default=None, metavar="S",
                     help=f"with --logs: length of a calibration segment [s] (default {DEFAULT_SEGMENT_S:g}; a shorter "
                          "tail of a log is dropped)")
-    ca.add_argument("--alpha", type=_positive_float, default=0.01,
+    ca.add_argument("--alpha", type=_positive_float, default=None,
                     help="with --logs: stated false-alarm probability per segment, in (0, 1) (default 0.01)")
-    ca.add_argument("--mode", choices=("pac", "marginal"), default="pac",
+    ca.add_argument("--mode", choices=("pac", "marginal"), default=None,
                     help="with --logs: 'pac' (default: P(false-alarm rate > alpha) <= delta) or 'marginal' "
                          "(on average <= alpha)")
-    ca.add_argument("--delta", type=_positive_float, default=0.05, help="with --logs --mode pac: the PAC level "
-                                                                         "(default 0.05)")
+    ca.add_argument("--delta", type=_positive_float, default=None, help="with --logs --mode pac: the PAC level "
+                                                                          "(default 0.05)")
     ca.add_argument("--threads", type=int, metavar="N", help="with --campaign: engine threads (default: all cores)")
 
 
@@ -311,8 +317,14 @@ def _plant_and_monitored(args):
     else:
         scn = load_config(args.config) if args.config else paper_scenario("S1")
         plant, mon = scn.plant, scn.monitored
-    if args.monitored:
-        mon = tuple(s.strip() for s in args.monitored.split(",") if s.strip())
+    if args.monitored is not None:
+        mon = tuple(s.strip() for s in args.monitored.split(","))
+        if not any(mon):
+            raise ParameterError(f"no monitored sensors: --monitored {args.monitored!r} names none (give "
+                                 "comma-separated sensor names, or leave it out for the file's)")
+        if not all(mon):
+            raise ParameterError(f"--monitored must be comma-separated sensor names, got {args.monitored!r} "
+                                 "(an empty name)")
     if not mon:
         raise ParameterError("no monitored sensors: give --monitored or a non-empty 'monitored' list in the file")
     return plant, mon, scn
@@ -374,6 +386,13 @@ def _cmd_codegen(args) -> int:
     from .design.observer import design_observer
     from .sim.simulate import designs_for_scenario
 
+    from .errors import ParameterError
+
+    if args.config is not None and args.dt is not None:
+        raise ParameterError("--dt applies to --plant: a --config scenario is generated at its own dt")
+    if args.plant is not None and args.reference == "table":
+        raise ParameterError("--reference table compiles a scenario's reference steps in: it needs --config (a plant "
+                             "file has none)")
     plant, mon, scn = _plant_and_monitored(args)
     real = "float" if args.float == "single" else "double"
     if scn is not None:
@@ -383,7 +402,7 @@ def _cmd_codegen(args) -> int:
                           discretisation=scn.discretisation, real=real, reference_source=args.reference,
                           description=f"scenario {args.config}, reference from the {args.reference}")
     else:
-        obs = design_observer(plant, mon, dt=args.dt)            # sized to the plant (theory §4.7)
+        obs = design_observer(plant, mon, dt=1e-3 if args.dt is None else args.dt)   # sized to the plant (§4.7)
         proj = generate_c(obs, None, real=real, reference_source=args.reference,
                           description=f"plant {args.plant}, default observer")
     out = proj.write(args.out)
@@ -413,9 +432,23 @@ def _cmd_design(args) -> int:
     from .design.thresholds import UncertaintySet
     from .sim.simulate import designs_for_scenario
 
+    from .errors import ParameterError
+
+    if args.plant is None and args.literature is None and args.dt is not None:
+        raise ParameterError("--dt applies to --plant and --literature: the scenario (--config, default the paper's "
+                             "S1) is designed at its own dt")
+    if args.alpha is not None and not args.compare:
+        raise ParameterError("--alpha is the decay rate of Algorithm B in the comparison: it needs --compare")
+    if args.dA_radius is None:
+        given = [o for o, v in (("--dB-radius", args.dB_radius), ("--noise-sd", args.noise_sd)) if v is not None]
+        if given:
+            many = len(given) > 1
+            raise ParameterError(f"{', '.join(given)} {'bound' if many else 'bounds'} the uncertainty set of the "
+                                 f"adaptive threshold: {'they need' if many else 'it needs'} --dA-radius")
+    dt = 1e-4 if args.dt is None else args.dt
     plant, mon, scn = _plant_and_monitored(args)
-    unc = None if args.dA_radius is None else UncertaintySet(dA_radius=args.dA_radius, dB_radius=args.dB_radius,
-                                                             noise_sd=args.noise_sd)
+    unc = None if args.dA_radius is None else UncertaintySet(dA_radius=args.dA_radius, dB_radius=args.dB_radius or 0.0,
+                                                             noise_sd=args.noise_sd or 0.0)
     extra = {} if args.gain_synthesis is None else {"gain_synthesis": args.gain_synthesis}
     if args.robust_input_weight is not None:
         extra["robust_input_weight"] = args.robust_input_weight
@@ -424,7 +457,7 @@ def _cmd_design(args) -> int:
     if scn is not None:                              # the scenario's designs, the command line's options over its own
         obs, ctrl = designs_for_scenario(scn.replace(monitored=mon), observer_options=extra, calibrate=False)
     else:
-        obs, ctrl = design_observer(plant, mon, dt=args.dt, **extra), None  # sized to the plant (theory §4.7)
+        obs, ctrl = design_observer(plant, mon, dt=dt, **extra), None  # sized to the plant (theory §4.7)
     reports = [obs.report] + ([obs.parity.report] if obs.parity is not None else [])   # theory §4.12
     if ctrl is not None:
         reports.append(ctrl.report)
@@ -432,7 +465,7 @@ def _cmd_design(args) -> int:
         from .errors import DesignError
 
         def default_controller(**kw):                # x_c = x_hat: the observer-controller loop checked (§5.8)
-            return controller_for_loop(plant, observer=obs, monitored=mon, dt=args.dt, **kw)
+            return controller_for_loop(plant, observer=obs, monitored=mon, dt=dt, **kw)
         try:          # the default design (the faulty-loop search where pole placement fails, theory §5.9)
             reports.append(default_controller().report)
         except DesignError:                          # report the failing checks instead of stopping
@@ -442,8 +475,8 @@ def _cmd_design(args) -> int:
 
         opts = dict(scn.observer_options) if scn is not None else {}
         opts.pop("method", None)
-        reports.append(compare_observer_designs(plant, mon, dt=scn.dt if scn is not None else args.dt,
-                                                alpha=args.alpha, **opts))
+        reports.append(compare_observer_designs(plant, mon, dt=scn.dt if scn is not None else dt,
+                                                alpha=2.0 if args.alpha is None else args.alpha, **opts))
     if unc is not None:
         from .design.thresholds import design_threshold
 
@@ -475,6 +508,10 @@ def _cmd_diagnose(args) -> int:
     from .io.config import load_log_csv
     from .sim.diagnose import design_for_log, diagnose, log_design_json
 
+    if args.kalman_ref is not None and not args.kalman:
+        from .errors import ParameterError
+
+        raise ParameterError("--kalman-ref scales the Kalman bias filter's process noise: it needs --kalman")
     plant, mon, scn = _plant_and_monitored(args)
     if args.signals is not None:
         if args.kalman or args.cusum or args.parity:
@@ -518,7 +555,7 @@ def _cmd_diagnose(args) -> int:
         from .sim.diagnosers import run_kalman
 
         kd = design_kalman_diagnoser(plant, mon, dt=dt, uncertainty=opts.get("uncertainty"), J=obs.J, T_d=obs.T_d,
-                                     x_ref=args.kalman_ref, u_ref=args.kalman_ref)
+                                     x_ref=args.kalman_ref or 1.0, u_ref=args.kalman_ref or 1.0)
         kr = run_kalman(kd, y, u, t0=float(t[0]), theta=scn.theta if scn is not None else None)
         verdict["kalman"] = {"flags": {s: (None if not np.isfinite(ft) else float(ft))
                                        for s, ft in zip(kd.monitored_names, kr.flag_times)},
@@ -704,10 +741,12 @@ def _cmd_calibrate(args) -> int:
     if args.campaign is not None:
         given = [o for o, v in (("--config", args.config), ("--plant", args.plant), ("--monitored", args.monitored),
                                 ("--signals", args.signals), ("--dbc", args.dbc), ("--format", args.format),
-                                ("--dt", args.dt), ("--timeout", args.timeout)) if v is not None]
+                                ("--dt", args.dt), ("--timeout", args.timeout), ("--input-hold", args.input_hold),
+                                ("--segment", args.segment), ("--alpha", args.alpha), ("--mode", args.mode),
+                                ("--delta", args.delta)) if v is not None]
         if given:
-            raise ParameterError(f"{', '.join(given)} apply to --logs; a campaign's [calibration] table says what "
-                                 "it calibrates")
+            raise ParameterError(f"{', '.join(given)} {'apply' if len(given) > 1 else 'applies'} to --logs; a "
+                                 "campaign's [calibration] table says what it calibrates")
         if args.threads is not None and args.threads < 1:
             raise ParameterError(f"--threads must be >= 1, got {args.threads}")
         from .campaign import load_campaign_spec
@@ -727,8 +766,14 @@ def _cmd_calibrate(args) -> int:
         from .io.field import calibrate_logs
 
         plant, mon, scn = _plant_and_monitored(args)
-        kw = dict(segment_s=args.segment, alpha=args.alpha, mode=args.mode, delta=args.delta,
-                  input_hold=args.input_hold, dbc=args.dbc, format=args.format, dt=args.dt, timeout=args.timeout)
+        if args.delta is not None and args.mode == "marginal":
+            raise ParameterError("--delta is the PAC level of --mode pac; --mode marginal has none")
+        from .io.field import DEFAULT_SEGMENT_S
+
+        kw = dict(segment_s=DEFAULT_SEGMENT_S if args.segment is None else args.segment,
+                  alpha=0.01 if args.alpha is None else args.alpha, mode=args.mode or "pac",
+                  delta=0.05 if args.delta is None else args.delta, input_hold=args.input_hold or "zoh",
+                  dbc=args.dbc, format=args.format, dt=args.dt, timeout=args.timeout)
         if args.signals is not None:        # as diagnose --signals (_diagnose_field_log) designs for the log
             cal = calibrate_logs(args.logs, args.signals, plant=plant, monitored=mon,
                                  theta=scn.theta if scn is not None else None,

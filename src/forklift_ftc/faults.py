@@ -233,16 +233,47 @@ FAULT_TYPES = {"gain": Gain, "stuck": Stuck, "bias": Bias, "drift": Drift, "nois
                "dropout": Dropout, "saturation": Saturation}
 
 
+#: the keys of a fault table (TOML, dict) besides ``type``, ``sensor``, ``start`` and ``end``, by type
+FAULT_KEYS = {"gain": ("gain",), "stuck": ("value",), "bias": ("value", "windows"), "drift": ("rate",),
+              "noise": ("sd", "seed"), "dropout": (), "saturation": ("limit",)}
+#: the magnitude key a fault table must give, by type (a bias gives ``value`` or ``windows``)
+FAULT_MAGNITUDE = {"gain": "gain", "stuck": "value", "drift": "rate", "noise": "sd", "saturation": "limit"}
+_MAGNITUDE_MEANING = {"gain": "the reading's factor, gain * c", "value": "the stuck reading",
+                      "rate": "the drift rate per second", "sd": "the noise standard deviation",
+                      "limit": "the saturation limit, > 0"}
+
+
 def fault_from_dict(d: dict) -> _Fault:
-    """Build a fault from a dict ``{"type": "gain", "sensor": "gamma", ...}`` (as in TOML)."""
+    """Build a fault from a dict ``{"type": "gain", "sensor": "gamma", ...}`` (as in TOML).
+
+    Unlike the classes, whose magnitudes have defaults, a dict must give the magnitude of its
+    type (:data:`FAULT_MAGNITUDE`; a bias its ``value`` or ``windows``) and no key that the type
+    does not take (:data:`FAULT_KEYS`).
+    """
     if not isinstance(d, dict):
         raise ArgumentTypeError(f"a fault must be a table/dict, got {type(d).__name__}")
     d = dict(d)
     kind = d.pop("type", None)
     if kind not in FAULT_TYPES:
         raise ParameterError(f"fault type must be one of {sorted(FAULT_TYPES)}, got {kind!r}")
+    known = ("type", "sensor", "start", "end") + FAULT_KEYS[kind]
+    unknown = sorted(set(d) - set(known))
+    if unknown:
+        raise ParameterError(f"fault of type {kind!r}: unknown key(s) {unknown}; known: {sorted(known)}")
     if "sensor" not in d:
         raise ParameterError(f"fault of type {kind!r} needs a 'sensor'")
+    _check_sensor(d["sensor"])
+    if kind == "bias" and "windows" in d:
+        both = [k for k in ("value", "start", "end") if k in d]
+        if both:
+            raise ParameterError(f"fault of type 'bias' on sensor {d['sensor']!r}: windows = [[t0, t1, value], ...] "
+                                 f"replaces {', '.join(repr(k) for k in both)}: give one or the other")
+    else:
+        _window(d.get("start", 0.0), d.get("end", math.inf))
+    need = FAULT_MAGNITUDE.get(kind)
+    if need is not None and need not in d:
+        raise ParameterError(f"fault of type {kind!r} on sensor {d['sensor']!r} needs the key {need!r} "
+                             f"({_MAGNITUDE_MEANING[need]}); it gives {sorted(d)}")
     cls = FAULT_TYPES[kind]
     try:
         return cls(**d)

@@ -215,6 +215,27 @@ class MetricWindows:
         object.__setattr__(self, "avg_s", as_float("avg_s", self.avg_s, low=0.0, low_open=True))
 
 
+def _diverged_message(what: str, run: SimResult) -> str:
+    """Why a run that stopped early ("diverged") cannot be compared with a run that did not:
+    where it stopped and what drove it there (the faults with their values, else the rest)."""
+    from .runtime.schema import DIVERGENCE_LIMIT
+
+    scn = run.scenario
+    variant = run.controller.variant if run.controller is not None else "open loop"
+    t_end = float(run.t[-1]) if run.t.size else 0.0
+    faults = []
+    for f in scn.faults:
+        d = f.to_dict()
+        vals = ", ".join(f"{k} = {v:g}" for k, v in d.items()
+                         if k not in ("type", "sensor", "start", "end", "seed") and isinstance(v, (int, float)))
+        faults.append(f"{d['type']} on {d['sensor']}" + (f" ({vals})" if vals else ""))
+    cause = (f"a fault value too large for the loop? faults: {'; '.join(faults)}" if faults
+             else "the reference, the uncertainty or the design drive it out")
+    return (f"{what} of scenario {scn.name!r} ({variant}) diverged after t = {t_end:.4g} s of {scn.horizon:g} s: "
+            f"a plant or observer state left +-{DIVERGENCE_LIMIT:g} or is not finite ({cause}); "
+            "the metrics need both runs logged at the same times")
+
+
 def evaluate(result: SimResult, baseline: SimResult, *, windows: MetricWindows | None = None) -> Metrics:
     """Metrics of ``result`` against the fault-free ``baseline`` (theory §6).
 
@@ -234,6 +255,9 @@ def evaluate(result: SimResult, baseline: SimResult, *, windows: MetricWindows |
         raise ArgumentTypeError(f"windows must be a MetricWindows, got {type(windows).__name__}")
     settle_s, tol_fraction = windows.settle_s, windows.tol_fraction
     if result.t.shape != baseline.t.shape or not np.allclose(result.t, baseline.t):
+        for what, run in (("the run", result), ("the fault-free baseline", baseline)):
+            if run.status != "ok":       # stopped early: its log ends where its state left the finite range
+                raise ParameterError(_diverged_message(what, run))
         raise ParameterError("result and baseline must be logged at the same times (same dt, horizon, log_every)")
     scn = result.scenario
     plant = scn.plant

@@ -449,6 +449,7 @@ def _observer_options(obs: dict, ctx: _Ctx) -> dict:
             ObserverOptions.check_keys(opts, what="observer options", reserved=("J", "T_d"), reserved_by="[detection]")
         except ForkliftFTCError as exc:
             raise ctx.err(f"observer.{bad[0]}", str(exc)) from None
+    _check_poles(ObserverOptions, opts, "observer", ctx)
     return {k: (tuple(v) if isinstance(v, list) else v) for k, v in opts.items()}
 
 
@@ -461,4 +462,17 @@ def _controller_options(cd: dict, ctx: _Ctx) -> dict:
             ControllerOptions.check_keys(cd, what="controller options", reserved_by="the campaign's T_r and controllers")
         except ForkliftFTCError as exc:
             raise ctx.err(f"controller_design.{bad[0]}", str(exc)) from None
+    _check_poles(ControllerOptions, cd, "controller_design", ctx)
     return {k: (tuple(v) if isinstance(v, list) else v) for k, v in cd.items()}
+
+
+def _check_poles(cls, opts: dict, table: str, ctx: _Ctx) -> None:
+    """The form of the pole options of a design table (a list of numbers), named by key."""
+    from .._validate import as_poles
+
+    for name in cls._POLE_OPTIONS:
+        if opts.get(name) is not None:
+            try:
+                as_poles(name, opts[name])
+            except ForkliftFTCError as exc:
+                raise ctx.err(f"{table}.{name}", str(exc)) from None

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..plots.html import CSS, fmt, mpl, num, png_base64, table
 from .stats import faulty_rows, summarise
 from .store import CampaignStore, load_results
@@ -190,13 +191,31 @@ def _fig_operating(df, primary):
 # report
 # =============================================================================================
 
+def _read_spec_json(path: Path) -> dict:
+    """The normalised spec a campaign directory stores (``campaign.json``; {} where it has none),
+    read as :meth:`CampaignStore.read` reads the manifest: a corrupt file is a one-line error."""
+    if not path.exists():
+        return {}
+    try:
+        rep = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:          # ValueError: not UTF-8 or not JSON
+        raise ParameterError(f"{path}: unreadable campaign spec: {exc}") from None
+    if not isinstance(rep, dict):
+        raise ParameterError(f"{path}: not a forklift-ftc campaign spec (expected a JSON object, got a JSON "
+                             f"{type(rep).__name__})")
+    return rep
+
+
 def campaign_summary(root) -> tuple[dict, object, dict]:
     """(summary, rows DataFrame, manifest) of the campaign in ``root``."""
     store = CampaignStore.read(root)
     df = load_results(root)
     spec = store.manifest["spec"]
-    rep = json.loads((Path(root) / "campaign.json").read_text()) if (Path(root) / "campaign.json").exists() else {}
+    rep = _read_spec_json(Path(root) / "campaign.json")
     rpt = rep.get("report", {})
+    if not isinstance(rpt, dict):
+        raise ParameterError(f"{Path(root) / 'campaign.json'}: [report] must be a table (a JSON object), "
+                             f"got a JSON {type(rpt).__name__}")
     if df.empty:
         summary = {"runs_done": 0, "runs_planned": store.n_runs, "partial": True}
     else:

@@ -20,7 +20,7 @@ import sys
 import threading
 import time
 
-from ..errors import ConfigError, ForkliftFTCError, ParameterError
+from ..errors import ArgumentTypeError, ConfigError, ForkliftFTCError, ParameterError
 from .designs import (PreparedRun, cusum_for, designs_for, family_points, kalman_for, parity_for, plant_keys,
                       prepare_run)
 from .draws import (
@@ -332,6 +332,8 @@ def run_campaign(spec: CampaignSpec, out, *, resume: bool = False, scheduler=Non
     from .store import CampaignStore
 
     stream = sys.stderr if stream is None else stream
+    if isinstance(scheduler, str):
+        check_scheduler_address(scheduler)              # before the directory is created
     store = CampaignStore.open(out, spec, resume=resume, spec_text=spec_text)
     with store.locked():
         size = int(chunk_size or spec.execution.chunk_size)
@@ -378,6 +380,39 @@ def _calibrated(spec: CampaignSpec, store, threads, progress: bool, stream) -> C
     return with_campaign_calibration(spec, cal)
 
 
+#: the address schemes of a Dask scheduler (distributed's communication backends)
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+
+
+def check_scheduler_address(address) -> str:
+    """``address`` if it is a Dask scheduler address, ``host:port`` or ``scheme://host:port``
+    (scheme one of :data:`SCHEDULER_SCHEMES`, port 1-65535; or the ``inproc://...`` address of a
+    cluster in this process); :class:`ParameterError` otherwise."""
+    expected = (f"a Dask scheduler address host:port or scheme://host:port (scheme {', '.join(SCHEDULER_SCHEMES)}; "
+                "e.g. tcp://10.0.0.5:8786)")
+    if not isinstance(address, str):
+        raise ArgumentTypeError(f"scheduler must be {expected} or a distributed.Client, got "
+                                f"{type(address).__name__}")
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    if scheme == "inproc" and rest:          # a LocalCluster(processes=False) of this process
+        return address
+    host, colon, port = rest.rpartition(":")
+    why = None
+    if scheme not in SCHEDULER_SCHEMES:
+        why = f"unknown scheme {scheme!r}"
+    elif not colon or not port:
+        why = "no port"
+    elif not host or "/" in host:
+        why = "no host" if not host else f"host {host!r} is not a host name"
+    elif not port.isdigit() or not 1 <= int(port) <= 65535:
+        why = f"port {port!r} is not a number in 1-65535"
+    if why is not None:
+        raise ParameterError(f"scheduler must be {expected}, got {address!r} ({why})")
+    return address
+
+
 def _run_dask(spec, ranges, scheduler, threads, store, bar) -> None:
     try:
         from distributed import Client, as_completed
@@ -387,8 +422,10 @@ def _run_dask(spec, ranges, scheduler, threads, store, bar) -> None:
     if own:
         try:
             client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise ParameterError(f"cannot connect to the Dask scheduler at {scheduler!r}: {exc}") from None
+        except Exception as exc:  # noqa: BLE001 - OSError, TimeoutError, distributed's own: any failure to connect
+            msg = " ".join(str(exc).split()) or type(exc).__name__
+            raise ParameterError(f"cannot connect to the Dask scheduler at {scheduler!r}: {msg} (the campaign in "
+                                 f"{store.root} is resumable: rerun with --resume)") from None
     else:
         client = scheduler
     try:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import as_float, as_matrix
+from .._validate import as_float, as_matrix, as_poles
 from ..errors import ArgumentTypeError, DesignError, ParameterError
 from ..models.plant import LinearPlant
 from .augment import resolve_monitored
@@ -765,7 +765,7 @@ def _gain(name, value, m, n):
 
 
 def _poles(name, poles, n):
-    arr = np.asarray(poles, dtype=complex)
+    arr = as_poles(name, poles)
     if arr.ndim != 1 or arr.size != n:
         raise ParameterError(f"{name} must hold n = {n} poles, got {arr.size}")
     if not np.all(np.isfinite(arr)) or np.any(arr.real >= 0):

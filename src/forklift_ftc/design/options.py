@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 from ..errors import ArgumentTypeError, ParameterError
 from .._deprecated import renamed
+from .._validate import as_poles
 
 # The forklift's tuned poles used to be the defaults here; they are its design preset now
 # (forklift_ftc.forklift.model).  The option defaults are None: the plant's preset, else derived
@@ -74,6 +75,14 @@ class DesignOptions:
             cls.check_keys(overrides, what=what)
             base = dataclasses.replace(base, **overrides)
         return base
+
+    #: the options that hold poles: their form (a list of numbers) is checked on construction
+    _POLE_OPTIONS = ()
+
+    def __post_init__(self):
+        for name in self._POLE_OPTIONS:
+            if getattr(self, name) is not None:
+                as_poles(name, getattr(self, name))
 
     def replace(self, **changes):
         """A copy with some options changed (names checked)."""
@@ -183,6 +192,8 @@ class ObserverOptions(DesignOptions):
     robust_input_weight: float = 0.0
     parity: object = "auto"
 
+    _POLE_OPTIONS = ("poles",)
+
 
 @dataclass(frozen=True, eq=False)
 class ControllerOptions(DesignOptions):
@@ -269,6 +280,8 @@ class ControllerOptions(DesignOptions):
     state_source: str = "auto"
     faulty_loop_synthesis: str | None = None
     faulty_loop_alpha: float | None = None
+
+    _POLE_OPTIONS = ("reference_poles", "error_poles")
 
 
 #: arguments of the design functions that are not options (named in the error hint)

@@ -24,7 +24,8 @@ Layout (every key optional except where noted; see ``examples/*.toml``)::
     end = 16.0
     value = 0.1
 
-    [[faults]]               # one table per fault; type = gain|stuck|bias|drift|noise|dropout|saturation
+    [[faults]]               # one table per fault; type = gain|stuck|bias|drift|noise|dropout|saturation,
+                             # with its magnitude key (gain, value, rate, sd, limit; a bias: value or windows)
     type = "gain"
     sensor = "gamma"
     gain = 0.3
@@ -64,6 +65,7 @@ import numpy as np
 from .._validate import as_float
 from ..errors import ConfigError, ForkliftFTCError
 from ..design.observer import observer_options
+from ..design.options import ControllerOptions, ObserverOptions
 from ..faults import fault_from_dict
 from ..models.named import NAMED_PLANTS, default_named_plant
 from ..models.plant import LinearPlant
@@ -113,6 +115,70 @@ def read_toml(path, what: str = "file") -> dict:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
 
 
+def read_csv_table(path, text: str, *, sep: str | None = ","):
+    """The pandas DataFrame of the CSV ``text`` of the file ``path`` (``sep=None``: the separator
+    sniffed from the first line), checked as a table.
+
+    The one place the CSV log readers (:func:`load_log_csv`, :func:`forklift_ftc.io.logs.read_log`)
+    parse a CSV: pandas would rename a repeated column name (``y.1``) and fill a row shorter than
+    the header with empty cells; here both are errors.
+
+    Raises
+    ------
+    ConfigError
+        Not a CSV table (pandas' reason), a row with more fields than the header, two columns of
+        one name, a row with fewer fields than the header (a truncated line): the message names the
+        file and the column or the line.
+    """
+    import csv
+    import io
+    import re
+    import warnings
+
+    import pandas as pd
+
+    path = Path(path)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", pd.errors.ParserWarning)   # a row longer than the header
+            if sep is None:
+                df = pd.read_csv(io.StringIO(text), sep=None, engine="python", index_col=False)
+            else:
+                df = pd.read_csv(io.StringIO(text), sep=sep, index_col=False)
+    except Exception as exc:  # noqa: BLE001 - pandas' ParserError / ParserWarning / EmptyDataError, csv.Error
+        msg = " ".join(str(exc).split()) or type(exc).__name__
+        raise ConfigError(f"{path}: not a CSV log: {msg if len(msg) <= 200 else msg[:197] + '...'}") from None
+    lines = (ln for ln in io.StringIO(text) if ln.strip())
+    delim = csv.Sniffer().sniff(next(lines, ",")).delimiter if sep is None else sep   # as pandas sniffs
+    if len(delim) == 1:
+        reader = csv.reader(io.StringIO(text), delimiter=delim)
+        rows = ((reader.line_num, rec) for rec in reader)
+    else:                                  # a regular-expression separator (pandas' python engine)
+        pat = re.compile(delim)
+        rows = ((i, pat.split(ln.strip())) for i, ln in enumerate(io.StringIO(text), start=1))
+    header = None
+    try:
+        for line, rec in rows:
+            if not rec or (len(rec) == 1 and not rec[0].strip()):
+                continue                   # a blank line (pandas skips it)
+            if header is None:
+                header = [c.strip() for c in rec]
+                seen: dict = {}
+                for i, c in enumerate(header):
+                    if c in seen:
+                        raise ConfigError(f"{path}: two columns are named {c!r} (columns {seen[c] + 1} and {i + 1}); "
+                                          f"expected unique column names")
+                    seen[c] = i
+                if len(delim) != 1:
+                    break                  # a regex split does not honour quotes: the header only
+            elif len(rec) < len(header):
+                raise ConfigError(f"{path}: line {line}: expected {len(header)} fields as in the header, got "
+                                  f"{len(rec)} (a truncated row; an empty cell is nothing between two separators)")
+    except csv.Error as exc:
+        raise ConfigError(f"{path}: not a CSV log: {exc}") from None
+    return df
+
+
 def _kind(v) -> str:
     """The TOML name of a parsed value's type (for messages)."""
     if isinstance(v, bool):
@@ -159,13 +225,17 @@ def _err(source: str, key: str, msg: str) -> ConfigError:
 def plant_from_dict(d: dict, *, source: str = "config") -> LinearPlant:
     """A :class:`LinearPlant` from a ``[plant]`` table (A, B, C, H as nested lists, names)."""
     if not isinstance(d, dict):
-        raise _err(source, "plant", f"must be a table or a preset name, got {type(d).__name__}")
+        raise _err(source, "plant", f"must be a table of matrices (A, B, C, ...), got {_kind(d)}")
     unknown = set(d) - PLANT_KEYS
     if unknown:
         raise _err(source, "plant", f"unknown key(s) {sorted(unknown)}; known: {sorted(PLANT_KEYS)}")
     for k in ("A", "B", "C"):
         if k not in d:
             raise _err(source, "plant", f"missing matrix {k}")
+    B = d["B"]
+    if isinstance(B, list) and B and not any(isinstance(row, list) for row in B):
+        raise _err(source, "plant", f"B must be a nested list of n rows, one per state (shape (n, m)), got a flat "
+                                    f"list of {len(B)} numbers; one input: B = [[b1], [b2], ...]")
     try:
         return LinearPlant(A=d["A"], B=d["B"], C=d["C"], H=d.get("H"), state_names=d.get("state_names"),
                            input_names=d.get("input_names"), sensor_names=d.get("sensor_names"),
@@ -224,6 +294,8 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
         unc = d.get("uncertainty", scale)
         if not isinstance(unc, (bool, int, float)):
             raise ConfigError(f"must be a number (scale) or true/false, got {unc!r}")
+        if not isinstance(unc, bool):      # the size of the model error (||dA|| = scale, theory §1.4)
+            unc = as_float("scale", unc, low=0.0)
         if unc is True and realised and not scale:
             raise ConfigError(f"true needs a default scale, which plant = {spec!r} has not: give the scale")
         if unc and not realised:
@@ -274,8 +346,10 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
         if not isinstance(preset, str):
             raise ConfigError(f"preset must be a preset name (a string), got {_kind(preset)}")
         obs = observer_options(preset, **obs)
+        _check_option_values(ObserverOptions, obs)
         key = "controller_design"
         cd = dict(d.get("controller_design", {}))
+        _check_option_values(ControllerOptions, cd)
         key = "horizon"
         horizon = as_float("horizon", d.get("horizon", 20.0), low=0.0, low_open=True)
         key = "dt"
@@ -306,6 +380,12 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
     except (ForkliftFTCError, KeyError, TypeError, ValueError, AttributeError) as exc:
         msg = f"missing key {exc}" if isinstance(exc, KeyError) and not isinstance(exc, ForkliftFTCError) else str(exc)
         raise _err(source, key, msg) from None
+
+
+def _check_option_values(cls, opts: dict) -> None:
+    """The values of a design-option table that the option class checks on construction (the
+    form of the poles); its unknown keys are the Scenario's to name."""
+    cls(**{k: v for k, v in opts.items() if k in cls.names()})
 
 
 def _calibration_of(table: dict, source: str, observer_opts: dict, monitored):
@@ -343,8 +423,9 @@ PLANT_FILE_KEYS = PLANT_KEYS | {"monitored", "plant"}
 
 
 def load_plant_file(path) -> tuple[LinearPlant, tuple | None]:
-    """Read a plant file: the matrices and names at top level (or under ``[plant]``) and an
-    optional ``monitored`` list.  Returns ``(plant, monitored or None)``.
+    """Read a plant file: the matrices (nested lists, one per row: a single input's B is
+    ``[[b1], [b2], ...]``) and names at top level or under ``[plant]`` (not both), and an optional
+    ``monitored`` sensor name or list.  Returns ``(plant, monitored or None)``.
 
     Example::
 
@@ -360,14 +441,24 @@ def load_plant_file(path) -> tuple[LinearPlant, tuple | None]:
     unknown = set(data) - PLANT_FILE_KEYS
     if unknown:
         raise ConfigError(f"{path}: unknown key(s) {sorted(unknown)}; known: {sorted(PLANT_FILE_KEYS)}")
+    if "plant" in data and not isinstance(data["plant"], dict):
+        names = ", ".join(repr(n) for n in NAMED_PLANTS) or "none registered"
+        raise ConfigError(f"{path}: [plant] in a plant file must be a table of matrices (A, B, C, ...), got "
+                          f"{_kind(data['plant'])}; a named plant ({names}) is chosen in a scenario file (--config) "
+                          "as plant = \"<name>\"")
+    top = sorted(set(data) & PLANT_KEYS)
+    if "plant" in data and top:
+        raise ConfigError(f"{path}: give the matrices and names either at top level or in a [plant] table, not "
+                          f"both (top level: {top})")
     table = data.get("plant", {k: v for k, v in data.items() if k in PLANT_KEYS})
     plant = plant_from_dict(table, source=str(path))
     mon = data.get("monitored")
-    if isinstance(mon, str):
-        mon = (mon,)
+    if isinstance(mon, str):           # one sensor, as in a scenario file
+        mon = [mon]
     if mon is not None:
         if not isinstance(mon, list) or not mon:
-            raise ConfigError(f"{path}: [monitored] must be a non-empty list of sensor names, got {mon!r}")
+            raise ConfigError(f"{path}: [monitored] must be a sensor name or a non-empty list of sensor names, got "
+                              f"{_kind(mon) if mon != [] else 'an empty array'}")
         try:
             for s in mon:
                 plant.sensor_index(s)
@@ -386,23 +477,16 @@ def load_log_csv(path, plant: LinearPlant) -> tuple[np.ndarray, np.ndarray, np.n
     Raises
     ------
     ConfigError
-        Unreadable or not UTF-8, not CSV, a missing column, a non-numeric cell, t not uniformly
-        sampled, increasing and >= 0, an Inf in y or a missing/non-finite u (the message names the
-        file, the column and the row).
+        Unreadable or not UTF-8, not CSV (:func:`read_csv_table`: also two columns of one name, a
+        truncated row), a missing column, a non-numeric cell, t not uniformly sampled, increasing
+        and >= 0, an Inf in y or a missing/non-finite u, a value of y or u of magnitude
+        :data:`~forklift_ftc.io.logs.VALUE_LIMIT` or more (the message names the file, the column
+        and the row).
     """
-    import io
-    import warnings
-
     import pandas as pd
 
     path = Path(path)
-    text = read_text(path, "log")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error", pd.errors.ParserWarning)   # a row longer than the header
-            df = pd.read_csv(io.StringIO(text), index_col=False)
-    except (ValueError, pd.errors.ParserError, pd.errors.ParserWarning) as exc:
-        raise ConfigError(f"{path}: not a CSV log: {' '.join(str(exc).split())}") from None
+    df = read_csv_table(path, read_text(path, "log"))
     need = ["t"] + [f"y_{s}" for s in plant.sensor_names] + [f"u_{s}" for s in plant.input_names]
     missing = [c for c in need if c not in df.columns]
     if missing:
@@ -439,4 +523,15 @@ def load_log_csv(path, plant: LinearPlant) -> tuple[np.ndarray, np.ndarray, np.n
             r, j = (int(v) for v in np.argwhere(~ok)[0])
             c = need[1 + j] if name == "y" else need[1 + plant.n_sensors + j]
             raise ConfigError(f"{path}: column {c}, line {r + 2}: expected {expect}, got {arr[r, j]}")
+    from .logs import INPUT_LIMIT, VALUE_LIMIT, beyond_limit
+
+    for j, c in enumerate(need[1:]):
+        sensor = j < plant.n_sensors
+        col = y[:, j] if sensor else u[:, j - plant.n_sensors]
+        lim = VALUE_LIMIT if sensor else INPUT_LIMIT
+        r = beyond_limit(col, lim)
+        if r >= 0:
+            why = ("the engine's state limit; a larger value is no usable measurement" if sensor
+                   else "beyond it the step's products overflow")
+            raise ConfigError(f"{path}: column {c}, line {r + 2}: expected |value| < {lim:g} ({why}), got {col[r]:g}")
     return t, y, u

@@ -240,10 +240,14 @@ def _read_mapped(log, smap: SignalMap, plant, *, dbc, format, dt, timeout, stric
                              strict_order=bool(rs.get("strict_order", False) if strict_order is None else strict_order),
                              order_tolerance=float(rs.get("order_tolerance", 0.0) if order_tolerance is None
                                                    else order_tolerance), source=str(log),
-                             labels={r.spec.key: f"channel {r.spec.channel!r} ({r.spec.key})" for r in resolved})
+                             labels={r.spec.key: f"channel {r.spec.channel!r} ({r.spec.key}"
+                                     + (f", delay {r.spec.delay:g} s" if r.spec.delay else "") + ")"
+                                     for r in resolved})
+    empty = raw.info.get("empty_cells", {})
     for r in resolved:
         rep.channels[r.spec.key] = {"channel": r.spec.channel, "log_unit": r.log_unit, "plant_unit": r.plant_unit,
-                                    "factor": r.factor, "delay_s": r.spec.delay, **rep.channels[r.spec.key]}
+                                    "factor": r.factor, "delay_s": r.spec.delay, **rep.channels[r.spec.key],
+                                    "empty_cells": int(empty.get(r.spec.channel, 0))}
     y = np.column_stack([vals[f"sensors.{s}"] for s in plant.sensor_names])
     u = np.column_stack([vals[f"inputs.{s}"] for s in plant.input_names])
     return tg, y, u, float(dt), rep, raw, resolved, fmt

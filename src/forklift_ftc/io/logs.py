@@ -27,7 +27,15 @@ Every problem is a :class:`~forklift_ftc.errors.ConfigError` whose one-line mess
 file and, where it applies, the line, the channel or the CAN frame.  A CAN log whose frames the
 DBC does not define, frames whose length does not match their message, a line of a text CAN log
 that is no record of its format, a truncated or corrupt MF4: all are errors, not silently
-skipped data.  Library warnings (asammdf, python-can) are captured, never printed.
+skipped data.  So are, in a CSV / Parquet / MF4 log: two columns of one name, a CSV row with
+fewer fields than the header (a truncated line; :func:`forklift_ftc.io.config.read_csv_table`), a
+time below 0 (the times are the log's own, from 0; absolute clock times are large and positive),
+an Inf value.  An empty cell (NaN) is no record of that channel: not an error, counted per
+channel in ``info["empty_cells"]`` (the resampling report repeats it).  A sensor value of magnitude
+:data:`VALUE_LIMIT` or more in the plant's unit (an input: :data:`INPUT_LIMIT`) is refused where the
+signal map converts it
+(:meth:`forklift_ftc.io.signals.SignalMap.resolve`).  Library warnings (asammdf, python-can) are
+captured, never printed.
 """
 
 from __future__ import annotations
@@ -44,8 +52,27 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from ..runtime.schema import DIVERGENCE_LIMIT
 
-__all__ = ["FORMATS", "CAN_FORMATS", "RawChannel", "RawLog", "read_log", "format_of", "load_dbc", "dbc_channels"]
+__all__ = ["FORMATS", "CAN_FORMATS", "RawChannel", "RawLog", "read_log", "format_of", "load_dbc", "dbc_channels",
+           "VALUE_LIMIT", "INPUT_LIMIT", "beyond_limit"]
+
+#: a logged sensor value must be below this in magnitude, in the plant's unit: the engine's state
+#: limit (the observer's estimate of a larger measurement is a diverged run); a larger value is an
+#: error naming the file and the column
+VALUE_LIMIT = DIVERGENCE_LIMIT
+#: a logged input must be below this in magnitude (an input enters only through B: any size a plant's
+#: units give is valid, but beyond this the products of the step overflow double)
+INPUT_LIMIT = 1e150
+
+
+def beyond_limit(values, limit: float = VALUE_LIMIT) -> int:
+    """The index of the first of ``values`` whose magnitude is ``limit`` or more (Inf included; NaN,
+    a missing sample, is not), -1 where there is none."""
+    v = np.asarray(values, dtype=float)
+    with np.errstate(invalid="ignore"):
+        bad = np.abs(v) >= limit
+    return int(np.argmax(bad)) if bad.any() else -1
 
 #: format name -> file suffixes
 FORMATS = {"csv": (".csv", ".txt", ".tsv"), "parquet": (".parquet", ".pq"), "mf4": (".mf4", ".mdf", ".mf3", ".dat"),
@@ -73,7 +100,9 @@ class RawLog:
     """The channels of one log file (:func:`read_log`).
 
     ``info`` holds what the reader counted: for CAN logs ``frames``, ``frames_decoded``,
-    ``frames_unknown_id`` (ids the DBC does not define, ignored) and ``unknown_ids``.
+    ``frames_unknown_id`` (ids the DBC does not define, ignored) and ``unknown_ids``; for CSV,
+    Parquet and MF4 logs ``empty_cells``, channel -> its number of empty cells (NaN: no record),
+    for the channels that have any.
     """
 
     path: Path
@@ -223,21 +252,9 @@ def _read_table(path, fmt, want, *, sep, time_column, time_unit, rate) -> RawLog
 
     units: dict = {}
     if fmt == "csv":
-        import io
+        from .config import read_csv_table, read_text
 
-        from .config import read_text
-
-        text = read_text(path, "log")
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("error", pd.errors.ParserWarning)
-                if sep is None:
-                    df = pd.read_csv(io.StringIO(text), sep=None, engine="python", index_col=False)
-                else:
-                    df = pd.read_csv(io.StringIO(text), sep=sep, index_col=False)
-        except (ValueError, TypeError, pd.errors.ParserError, pd.errors.ParserWarning, pd.errors.EmptyDataError,
-                Exception) as exc:  # noqa: BLE001 - the python engine's sniffer raises csv.Error too
-            raise ConfigError(f"{path}: not a CSV log: {_short(exc)}") from None
+        df = read_csv_table(path, read_text(path, "log"), sep=sep)
     else:
         try:
             import pyarrow.parquet as pq
@@ -291,17 +308,28 @@ def _read_table(path, fmt, want, *, sep, time_column, time_unit, rate) -> RawLog
         if not np.isfinite(t).all():
             r = int(np.argmax(~np.isfinite(t)))
             raise ConfigError(f"{path}: column {names[tcol]!r}, row {r + 1}: expected a finite time, got "
-                              f"{df[tcol].iloc[r]!r}")
+                              f"{t[r]}")
+        if (t < 0).any():
+            r = int(np.argmax(t < 0))
+            raise ConfigError(f"{path}: column {names[tcol]!r}, row {r + 1}: expected times >= 0, got "
+                              f"{t[r]:g} {tu}")
         t = t * TIME_UNITS[tu]
-    chans = {}
+    chans, empty = {}, {}
     for c in df.columns:
         if c == tcol or (want is not None and names[c] not in want):
             continue
         v = _numeric(path, df[c], names[c])
-        keep = np.isfinite(v)                      # an empty cell: no sample of this channel
+        if np.isinf(v).any():
+            r = int(np.argmax(np.isinf(v)))
+            raise ConfigError(f"{path}: column {names[c]!r}, row {r + 1}: expected a number or an empty cell (no "
+                              f"record), got {v[r]}")
+        keep = ~np.isnan(v)                        # an empty cell: no sample of this channel
+        if not keep.all():
+            empty[names[c]] = int(np.count_nonzero(~keep))
         chans[names[c]] = RawChannel(names[c], t[keep], v[keep], units.get(c))
     avail = [names[c] for c in df.columns if c != tcol]
-    return RawLog(path=path, format=fmt, channels=chans, info={"rows": int(len(df)), "available": avail})
+    return RawLog(path=path, format=fmt, channels=chans,
+                  info={"rows": int(len(df)), "available": avail, "empty_cells": empty})
 
 
 def _numeric(path, col, name) -> np.ndarray:
@@ -331,7 +359,7 @@ def _read_mf4(path, want) -> RawLog:
     head = path.read_bytes()[:64]
     if not head.startswith(b"MDF     "):
         raise ConfigError(f"{path}: not an MDF file (it does not start with the 'MDF' identification block)")
-    chans = {}
+    chans, empty = {}, {}
     with _captured("asammdf", "canmatrix") as logged:
         failed = None
         with _quiet_unraisable():    # asammdf's __del__ of a half-opened file raises in the collector
@@ -361,7 +389,17 @@ def _read_mf4(path, want) -> RawLog:
                         raise ConfigError(f"{path}: channel {ch.name!r}: {v.size} samples but {t.size} timestamps")
                     name = ch.name if ch.name not in chans else f"{ch.name}@{gi}"
                     v = v.astype(float)
-                    keep = np.isfinite(v)
+                    with np.errstate(invalid="ignore"):
+                        checks = ((~np.isfinite(t), "a finite time", t), (t < 0, "times >= 0", t),
+                                  (np.isinf(v), "a number or NaN (no sample), not Inf", v))
+                    for bad, expect, arr in checks:
+                        if bad.any():
+                            i = int(np.argmax(bad))
+                            raise ConfigError(f"{path}: channel {ch.name!r}, sample {i + 1}: expected {expect}, "
+                                              f"got {arr[i]:g}")
+                    keep = ~np.isnan(v)                   # NaN: no sample
+                    if not keep.all():
+                        empty[name] = int(np.count_nonzero(~keep))
                     chans[name] = RawChannel(name, t[keep], v[keep], sig.unit or None)
         except ConfigError:
             raise
@@ -376,7 +414,8 @@ def _read_mf4(path, want) -> RawLog:
     size = path.stat().st_size
     if want is None and not chans:
         raise ConfigError(f"{path}: the MF4 file ({size} bytes) holds no numeric channel")
-    return RawLog(path=path, format="mf4", channels=chans, info={"bytes": size, "available": avail})
+    return RawLog(path=path, format="mf4", channels=chans, info={"bytes": size, "available": avail,
+                                                                 "empty_cells": empty})
 
 
 # ----------------------------------------------------------------------------------------------

@@ -79,7 +79,7 @@ def write_field_report(d, out) -> dict:
           "when f_hat is zero-mean and changes sign often; unknown otherwise (docs/field_logs.md).</p>")
     rep = v["resampling"]
     ch = rep.get("channels", {})
-    keys = ("held", "dropped", "stale", "reordered", "duplicates", "superseded")
+    keys = ("held", "dropped", "stale", "reordered", "duplicates", "superseded", "outside_grid", "empty_cells")
     crow = [[html.escape(k), html.escape(str(c.get("channel", ""))), html.escape(str(c.get("log_unit", ""))),
              html.escape(str(c.get("plant_unit", "")))] + [c.get(x, "–") for x in keys] for k, c in ch.items()]
     parts.append("<h2>Resampling</h2><p class=note>" + html.escape(d.report.summary()) + "</p>"

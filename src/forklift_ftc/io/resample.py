@@ -13,6 +13,8 @@ The rule (:func:`resample`), per channel:
    earliest record of all mapped channels becomes t = 0 (``time_origin`` in the report).
 3. **Grid.**  ``t_k = k dt`` for the k >= 0 from the first grid time at which every mapped
    channel has a record to the last grid time at or before the last record of any channel.
+   A channel whose last record is older than the timeout at the first grid time (no grid time
+   would hold its data: a delay that moves it off the log) is an error naming it.
 4. **Hold.**  The value at ``t_k`` is the record nearest to ``t_k``: the last record at or
    before ``t_k``, unless the first record after ``t_k`` is nearer and less than ``dt / 2`` after
    it (of two equally near, the earlier; times to 1e-6 dt, or to the float64 resolution of
@@ -21,13 +23,18 @@ The rule (:func:`resample`), per channel:
    0.3 ms after its sample time is that sample's, not the next one's), a faster channel its
    record nearest to ``t_k``, and a slower one its last record, held until the next one is
    nearer.  A grid time that reuses the record of the grid time before is ``held``; records that
-   no grid time picks (several within one step: a log faster than ``dt``) are ``superseded``.
+   no grid time picks (several within one step: a log faster than ``dt``) are ``superseded``,
+   those before the first grid time's record or after the last one's ``outside_grid`` (a
+   channel that starts before the others, or a record less the map's delay before t = 0): every
+   record is held at some grid time, ``superseded`` or ``outside_grid``.
 5. **Timeout.**  A record older than ``timeout`` (default ``2.5 dt``) at ``t_k`` is a dropout: NaN
    for a sensor (``dropped``; the observer holds the last good sample and flags the sensor,
    theory §4.6), for an input the record is still held (the observer needs a finite u) and counted
    as ``stale``.
 
-Only the inputs of the resampling are reported, never changed in place.
+Only the inputs of the resampling are reported, never changed in place.  The log reader's
+empty cells (no record of that channel, held as rule 4 says) are counted per channel as
+``empty_cells`` by :func:`forklift_ftc.io.field.diagnose_log` and named in :meth:`ResampleReport.summary`.
 """
 
 from __future__ import annotations
@@ -147,8 +154,9 @@ class ResampleReport:
     channels: dict = field(default_factory=dict)
 
     def totals(self) -> dict:
-        keys = ("records", "held", "dropped", "stale", "reordered", "duplicates", "superseded")
-        return {k: int(sum(c[k] for c in self.channels.values())) for k in keys}
+        keys = ("records", "held", "dropped", "stale", "reordered", "duplicates", "superseded", "outside_grid",
+                "empty_cells")
+        return {k: int(sum(c.get(k, 0) for c in self.channels.values())) for k in keys}
 
     def to_dict(self) -> dict:
         return {"dt": self.dt, "t0": self.t0, "t_end": self.t0 + (self.samples - 1) * self.dt,
@@ -161,7 +169,15 @@ class ResampleReport:
         return (f"resampled {len(self.channels)} channel(s) onto {self.samples} samples of dt = {self.dt:g} s "
                 f"from t = {self.t0:g} s: {tot['held']} held, {tot['dropped']} dropped (older than "
                 f"{self.timeout:g} s), {tot['stale']} stale inputs held, {tot['reordered']} reordered, "
-                f"{tot['duplicates']} duplicate timestamps, {tot['superseded']} superseded records")
+                f"{tot['duplicates']} duplicate timestamps, {tot['superseded']} superseded records, "
+                f"{tot['outside_grid']} records outside the grid" + self._empty_cells())
+
+    def _empty_cells(self) -> str:
+        """'; empty cells ...' per channel that had any (none: "")."""
+        per = [(f"{c['channel']} ({k})" if c.get("channel") else k) + f" {c['empty_cells']}"
+               for k, c in self.channels.items() if c.get("empty_cells")]
+        return ("; empty cells (no record: the record before is held, a dropout past the timeout): "
+                + ", ".join(per)) if per else ""
 
 
 def default_dt(times) -> float:
@@ -236,6 +252,16 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
         raise ConfigError(f"{source}: the mapped channels overlap for {max(0.0, end - start):.3g} s only "
                           f"(from {start:.6g} to {end:.6g} s), fewer than 2 samples of dt = {dt:g} s")
     tg = (k0 + np.arange(K)) * dt
+    for name, (ts, _) in sorted_ch.items():
+        if rule.stale(ts[-1], tg[0]):
+            what = (labels or {}).get(name, f"channel {name!r}")
+            late = max(sorted_ch, key=lambda k: sorted_ch[k][0][0])
+            who = (labels or {}).get(late, f"channel {late!r}")
+            raise ConfigError(f"{source}: {what}: its records (t = {ts[0]:.12g} to {ts[-1]:.12g} s) all lie more "
+                              f"than the timeout {timeout:g} s before the first grid time t = {tg[0]:.6g} s (the first "
+                              f"at which every channel has a record; {who} starts at {sorted_ch[late][0][0]:.6g} s): "
+                              f"no grid time would hold its data; expected channels that overlap in time (does a "
+                              f"delay move it off the log?)")
     sens = set(sensors)
     out = {}
     for name, (ts, vs) in sorted_ch.items():
@@ -246,7 +272,8 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
         held = np.zeros(K, dtype=bool)
         held[1:] = idx[1:] == idx[:-1]
         held &= ~stale
-        in_range = int(idx[-1] + 1 - np.searchsorted(ts, ts[idx[0]], side="left"))
+        before = int(np.searchsorted(ts, ts[idx[0]], side="left"))
+        in_range = int(idx[-1] + 1 - before)
         used = int(np.unique(idx).size)
         st = stats[name]
         if name in sens:
@@ -255,6 +282,7 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
         else:
             st.update(dropped=0, stale=int(np.count_nonzero(stale)))
         st.update(held=int(np.count_nonzero(held)), superseded=max(0, in_range - used),
+                  outside_grid=before + int(ts.size - 1 - idx[-1]),
                   first=float(ts[0]), last=float(ts[-1]), max_age_s=float(age.max()))
         out[name] = val
     rep = ResampleReport(dt=dt, t0=float(tg[0]), samples=int(K), timeout=timeout, time_origin=origin,

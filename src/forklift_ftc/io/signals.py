@@ -23,15 +23,17 @@ A signal map is a TOML file::
 
 Per entry: ``channel`` (required), ``unit`` (the channel's unit; default the unit the file
 states), ``plant_unit`` (default the plant's, ``LinearPlant.units``), ``scale`` and ``offset``
-(in the channel's unit), ``sign`` (+1 / -1), ``delay`` [s] (a known measurement delay: the value
-logged at time t was measured at t - delay) and, for a sensor, ``noise_sd`` (its noise standard
+(in the channel's unit), ``sign`` (+1 / -1), ``delay`` [s] (>= 0: a known measurement delay: the
+value logged at time t was measured at t - delay) and, for a sensor, ``noise_sd`` (its noise standard
 deviation in the plant's unit; without it the log's design estimates it, theory §4.13).  The value the observer sees is::
 
     y = sign * k * (scale * raw + offset),   k = the factor from ``unit`` to ``plant_unit``
 
 Units: :data:`UNITS` (angle, angular rate, speed, acceleration, length, dimensionless, ...); a
 unit outside the table, or two units of different kinds, is an error, as is a unit the map states
-that contradicts the unit the file states.
+that contradicts the unit the file states.  So is a value ``y`` of magnitude
+:data:`~forklift_ftc.io.logs.VALUE_LIMIT` (1e6, the engine's state limit) or more in the plant's
+unit: no usable measurement (:meth:`SignalMap.resolve`).
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from .logs import INPUT_LIMIT, VALUE_LIMIT, beyond_limit
 
 __all__ = ["UNITS", "SignalSpec", "SignalMap", "load_signal_map", "signal_map_from_dict", "unit_factor",
            "normalise_unit"]
@@ -191,7 +194,8 @@ class SignalMap:
 
     def resolve(self, plant, raw) -> list[Resolved]:
         """Bind the map to ``plant`` and the read log ``raw`` (a :class:`~forklift_ftc.io.logs.RawLog`):
-        channels present, units convertible; the values converted to the plant's units."""
+        channels present, units convertible; the values converted to the plant's units, each below
+        :data:`~forklift_ftc.io.logs.VALUE_LIMIT` in magnitude."""
         self.check_plant(plant)
         out = []
         for e in self.entries():
@@ -231,7 +235,18 @@ class SignalMap:
                                       f"is not in the unit table; state unit = \"...\" in the map "
                                       f"(known: {', '.join(UNITS)})")
                 factor = unit_factor(log_unit, pu, where=f"{where}: channel {e.channel!r}")
-            v = e.sign * factor * (e.scale * np.asarray(ch.v, dtype=float) + e.offset)
+            with np.errstate(over="ignore", invalid="ignore"):
+                v = e.sign * factor * (e.scale * np.asarray(ch.v, dtype=float) + e.offset)
+            lim = VALUE_LIMIT if e.role == "sensors" else INPUT_LIMIT
+            i = beyond_limit(v, lim)
+            if i >= 0:
+                unit = f" {pu}" if pu else ""
+                got = f"{ch.v[i]:g}" + (f" {log_unit}" if log_unit else "") + (
+                    f" (= {v[i]:g}{unit} after the map's conversion)" if v[i] != ch.v[i] else "")
+                raise ConfigError(f"{raw.path}: channel {e.channel!r} (expected by {where}), t = {ch.t[i]:g} s: "
+                                  f"expected |value| < {lim:g}{unit} (" + ("the engine's state limit; a larger value "
+                                  "is no usable measurement" if lim == VALUE_LIMIT else "beyond it the step's "
+                                  "products overflow") + f"), got {got}")
             out.append(Resolved(spec=e, t=np.asarray(ch.t, dtype=float) - e.delay, v=v, log_unit=log_unit,
                                 plant_unit=pu, factor=factor))
         return out
@@ -322,7 +337,7 @@ def signal_map_from_dict(d: dict, *, source: str = "signal map", base=None) -> S
                     raise ConfigError(f"{source}: [{key}.sign] expected 1 or -1, got {s!r}")
                 kw["sign"] = float(s)
             if "delay" in entry:
-                kw["delay"] = _num(source, f"{key}.delay", entry["delay"])
+                kw["delay"] = _num(source, f"{key}.delay", entry["delay"], nonneg=True)
             if "noise_sd" in entry:
                 if role != "sensors":
                     raise ConfigError(f"{source}: [{key}.noise_sd] is for sensors, not {role}")
