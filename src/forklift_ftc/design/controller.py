@@ -343,14 +343,20 @@ def _design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, fallbac
     else:
         K0 = _gain("K0", K0, m, n)
     As = A - B @ K0
-    # the error gain K is placed as the total gain K0 + K on (A, B), less K0: the same closed loop
-    # A_s - B K = A - B (K0 + K) as a placement on (A_s, B), without A_s's conditioning (where K0 is
-    # large, one input moving slow modes far, A_s's entries are large and its placement failed)
     if K is None and error_lqr is not None:
         K = _lqr("error_lqr", As, B, error_lqr)
     elif K is None:
-        K = _place("error", A, B, _poles("error_poles", error_poles, n), sc,
-                   riccati if "error_poles" in derived_keys else None) - K0
+        notes = riccati if "error_poles" in derived_keys else None
+        try:
+            K = _place("error", As, B, _poles("error_poles", error_poles, n), sc, notes)
+        except DesignError as exc:
+            # where K0 is large (one input moving slow modes far) A_s's entries are large and its
+            # placement fails: the total gain K0 + K placed on (A, B), less K0, is the same closed
+            # loop A_s - B K = A - B (K0 + K) without A_s's conditioning
+            K = _place("error", A, B, _poles("error_poles", error_poles, n), sc, notes) - K0
+            if notes is not None:
+                notes["error"] = (f"placed as the total gain on (A, B), less K0 (the placement on A_s = A - B K0 "
+                                  f"failed: {exc})" + (f"; {notes['error']}" if "error" in notes else ""))
     else:
         K = _gain("K", K, m, n)
     # tracked states and feed-forward
@@ -581,9 +587,8 @@ def _sampled_error_gain(A, B, K0, K, dt, error_poles, sc):
     The continuous design ``K`` is kept where the sampled state feedback ``I + dt (A_e - B_e
     K_tot)`` is stable.  Where it is not (a badly non-normal plant: ``K_tot`` cancels entries of
     ``A`` far larger than its eigenvalues, and the ZOH model differs from ``A`` by more than the
-    margin), the error poles mapped by ``z = exp(s dt)`` are placed on the sampled pair: the total
-    gain on ``(A_e, B_e)``, less ``K0``, as the continuous error gain is (the default-pole placement,
-    with its Riccati fallback); where that is
+    margin), the error poles mapped by ``z = exp(s dt)`` are placed on the sampled pair
+    ``(A_e - B_e K0, B_e)`` (the default-pole placement, with its Riccati fallback); where that is
     refused or not stable, the discrete-time LQR gain of the balanced sampled pair (``Q = I``,
     ``R = I``), stable by construction.  The reference model ``A_s = A - B K0`` is unchanged."""
     import scipy.linalg as sla
@@ -601,7 +606,7 @@ def _sampled_error_gain(A, B, K0, K, dt, error_poles, sc):
     tried = []
     try:
         notes = {}
-        Kp = _place("sampled error", Ae, Be, (np.exp(poles * dt) - 1.0) / dt, sc, notes) - K0    # as the error gain
+        Kp = _place("sampled error", Ae - Be @ K0, Be, (np.exp(poles * dt) - 1.0) / dt, sc, notes)
         r = _sampled_radius(Ae, Be, K0 + Kp, dt)
         if r < 1.0:
             return ({**head, "method": "error poles mapped by z = exp(s dt), placed on the ZOH pair"
