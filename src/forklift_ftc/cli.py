@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ForkliftFTCError
+from .errors import ForkliftFTCError, ParameterError
 from .io.logs import FORMATS as LOG_FORMATS
 
 EXIT_USAGE = 2
@@ -302,7 +302,6 @@ def _add_campaign_parser(sub) -> None:
 
 def _plant_and_monitored(args):
     """(plant, monitored, scenario or None) from --config / --plant / --monitored (default: paper)."""
-    from .errors import ParameterError
     from .io.config import load_config, load_plant_file
     from .paper.scenarios import paper_scenario
 
@@ -360,7 +359,6 @@ def _write(cases, args, *, dt, table, doc, write) -> int:
 
 
 def _cmd_simulate(args) -> int:
-    from .errors import ParameterError
     from .comparison import metrics_document, metrics_table, run_case
     from .io.config import load_config
     from .io.results import write_case_outputs, write_metrics_json
@@ -385,8 +383,6 @@ def _cmd_codegen(args) -> int:
     from .codegen import generate_c, inspect_build
     from .design.observer import design_observer
     from .sim.simulate import designs_for_scenario
-
-    from .errors import ParameterError
 
     if args.config is not None and args.dt is not None:
         raise ParameterError("--dt applies to --plant: a --config scenario is generated at its own dt")
@@ -431,8 +427,6 @@ def _cmd_design(args) -> int:
     from .design.observer import design_observer
     from .design.thresholds import UncertaintySet
     from .sim.simulate import designs_for_scenario
-
-    from .errors import ParameterError
 
     if args.plant is None and args.literature is None and args.dt is not None:
         raise ParameterError("--dt applies to --plant and --literature: the scenario (--config, default the paper's "
@@ -509,22 +503,16 @@ def _cmd_diagnose(args) -> int:
     from .sim.diagnose import design_for_log, diagnose, log_design_json
 
     if args.kalman_ref is not None and not args.kalman:
-        from .errors import ParameterError
-
         raise ParameterError("--kalman-ref scales the Kalman bias filter's process noise: it needs --kalman")
     plant, mon, scn = _plant_and_monitored(args)
     if args.signals is not None:
         if args.kalman or args.cusum or args.parity:
-            from .errors import ParameterError
-
             raise ParameterError("--kalman, --cusum and --parity run on CSV logs (without --signals) for now")
         return _diagnose_field_log(args, plant, mon, scn)
     given = [o for o, v in (("--dbc", args.dbc), ("--format", args.format), ("--dt", args.dt),
                             ("--timeout", args.timeout), ("--order-tolerance", args.order_tolerance),
                             ("--strict-order", args.strict_order or None)) if v is not None]
     if given:
-        from .errors import ParameterError
-
         raise ParameterError(f"{', '.join(given)} need --signals MAP.toml (a field log read through a signal map)")
     from .io.field import apply_calibration, load_calibration, log_descriptors
 
@@ -564,7 +552,6 @@ def _cmd_diagnose(args) -> int:
                                            for j, s in enumerate(kd.monitored_names)}}
     if args.cusum:
         from .design.decisions import design_cusum
-        from .errors import ParameterError
         from .sim.diagnosers import run_cusum
 
         if obs.threshold is None:
@@ -736,8 +723,6 @@ def _cmd_schedule(args) -> int:
 def _cmd_calibrate(args) -> int:
     """calibrate: forklift_ftc.io.field.calibrate_logs (--logs) or
     forklift_ftc.campaign.calibrate.calibrate_campaign (--campaign); prints the statement, writes --out."""
-    from .errors import ParameterError
-
     if args.campaign is not None:
         given = [o for o, v in (("--config", args.config), ("--plant", args.plant), ("--monitored", args.monitored),
                                 ("--signals", args.signals), ("--dbc", args.dbc), ("--format", args.format),
@@ -791,8 +776,6 @@ def _cmd_calibrate(args) -> int:
 
 
 def _cmd_campaign(args) -> int:
-    from .errors import ParameterError
-
     if args.campaign_command == "report":
         return _campaign_report(args.dir, args.html, args.json)
     from .campaign import load_campaign_spec, run_campaign
