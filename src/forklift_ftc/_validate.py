@@ -108,6 +108,24 @@ def as_poles(name: str, value) -> np.ndarray:
     return np.asarray(value, dtype=complex).reshape(-1)
 
 
+#: the largest magnitude a plant entry, a step value or a logged input may have: the products of
+#: two such numbers (1e150 squared is 1e300) still fit in double; beyond it a step, a rank test or
+#: a zero-order hold overflows
+MAGNITUDE_LIMIT = 1e150
+
+
+def check_magnitude(name: str, arr, limit: float = MAGNITUDE_LIMIT) -> None:
+    """Raise :class:`ParameterError` if a finite ``arr`` holds an entry of magnitude ``limit`` or
+    more (names the first such entry)."""
+    a = np.abs(np.asarray(arr, dtype=float))
+    bad = a >= limit
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        at = f"[{', '.join(map(str, idx))}]" if idx else ""
+        raise ParameterError(f"{name}{at} = {float(np.asarray(arr, dtype=float)[idx]):.6g}: must be below {limit:g} in "
+                             "magnitude (beyond it products of two such numbers overflow double)")
+
+
 def check_finite(name: str, arr: np.ndarray) -> None:
     """Raise :class:`NonFiniteError` if ``arr`` holds NaN or Inf (names the first bad entry)."""
     bad = ~np.isfinite(arr)

@@ -106,7 +106,7 @@ def metrics_table(cases: dict, *, reference: dict | None = None) -> str:
     """A text table like theory §8 (main variant), with reference values where given
     (``{name: {"rms_error": [...], "t_recover_s": float}}``, e.g. the paper's ``SPEC_REFERENCE``)."""
     head = (f"{'scn':<5}{'t_detect':>9}{'t_conv':>15}{'RMS err (RMS f)':>33}{'max false':>10}{'T_rec':>7}"
-            f"{'T_rec10':>8}{'peak u':>8}{'chatter u':>10}{'  T_rec smc/noftc':>18}   §8 RMS / T_rec")
+            f"{'T_rec10':>8}{'peak u':>9}{'chatter u':>10}{'  T_rec smc/noftc':>18}   §8 RMS / T_rec")
     lines = [head, "-" * len(head)]
     for name, case in cases.items():
         m: Metrics = case.metrics[case.main]
@@ -116,10 +116,17 @@ def metrics_table(cases: dict, *, reference: dict | None = None) -> str:
         other = " / ".join(_f(case.metrics[v].t_recover_s) for v in ("smc", "noftc") if v in case.metrics)
         ref = reference.get(name) if reference else None
         rtxt = "" if ref is None else (" / ".join(f"{x:.4f}" for x in ref["rms_error"][:2]) + f"  {ref['t_recover_s']:.2f}")
-        lines.append(f"{name:<5}{_f(m.t_detect_s):>9}{tc:>15}{rms:>33}{m.max_false_fhat:>10.4f}{_f(m.t_recover_s):>7}"
-                     f"{_f(m.t_recover10_s):>8}{m.peak_u:>8.3f}{m.chatter_u_pp:>10.2g}{other:>18}   {rtxt}")
+        lines.append(f"{name:<5}{_f(m.t_detect_s):>9}{tc:>15}{rms:>33}{_fixed(m.max_false_fhat, 4):>10}{_f(m.t_recover_s):>7}"
+                     f"{_f(m.t_recover10_s):>8}{_fixed(m.peak_u, 3):>9}{m.chatter_u_pp:>10.2g}{other:>18}   {rtxt}"
+                     + ("" if m.status == "ok" else f"   (run {m.status})"))
     return "\n".join(lines)
 
 
 def _f(v) -> str:
     return "never" if v is None else f"{v:.2f}"
+
+
+def _fixed(v: float, digits: int) -> str:
+    """``v`` with ``digits`` decimals where that fits a table column, else in 3 significant digits
+    (a diverged run's peak input)."""
+    return f"{v:.{digits}f}" if abs(v) < 1e4 else f"{v:.3g}"

@@ -257,3 +257,37 @@ def test_fault_from_dict_errors_are_package_errors():
     with pytest.raises(ParameterError) as info:
         fault_from_dict({"type": "drift", "sensor": "gamma"})
     assert isinstance(info.value, ForkliftFTCError) and "'rate'" in str(info.value)
+
+
+# -- 12. magnitudes whose products overflow double (session 10 of the fuzz's leftovers) ----------
+def test_plant_entry_beyond_the_magnitude_limit_is_refused(tmp_path, capsys):
+    """A plant entry of 1e300 leaked an overflow warning from the rank test and got an
+    'unobservable' verdict; it is refused by name, in files and in the API."""
+    p = write_toml(tmp_path, PLANT.replace("[[-1.0, 1.0], [0.0, -2.0]]", "[[-1e300, 1.0], [0.0, -2.0]]"),
+                   "plant.toml")
+    code, out, err = run_cli(["check", "--plant", p], capsys)
+    assert_one_line_error(code, out, err, r"plant\.toml: \[plant\] A\[0, 0\] = -1e\+300: must be below 1e\+150 in "
+                                          r"magnitude", "check")
+    import forklift_ftc as ff
+
+    with pytest.raises(ParameterError, match=r"H\[1, 0\] = 2e\+150"):
+        ff.LinearPlant(A=[[-1.0, 0.0], [0.0, -2.0]], B=[[1.0], [1.0]], C=[[1.0, 0.0], [0.0, 1.0]], H=[[0.0], [2e150]])
+    ff.LinearPlant(A=[[-1e149]], B=[[1.0]], C=[[1.0]])       # below the limit: a plant
+
+
+def test_reference_value_beyond_the_magnitude_limit_is_refused(tmp_path, capsys):
+    """A reference step of 1e300 exited 0 with a 300-digit peak input in the table."""
+    code, out, err = _simulate(tmp_path, BASE + "[[reference]]\nstart = 0.1\nvalue = 1e300\n", capsys)
+    assert_one_line_error(code, out, err, r"bad\.toml: \[reference\] step value = 1e\+300: must be below 1e\+150",
+                          "simulate")
+
+
+def test_a_diverged_run_is_named_in_the_table_with_its_peak_input_in_three_digits(tmp_path, capsys):
+    """A reference of 1e9 (a valid number) drives the closed loop past the state limit: the run is
+    a result (exit 0), and the table says it diverged and prints its peak input in a column."""
+    code, out, err = _simulate(tmp_path, BASE + "[[reference]]\nstart = 0.1\nvalue = 1e9\n", capsys)
+    assert code == 0, err
+    row = next(ln for ln in out.splitlines() if ln.startswith("bad"))
+    assert row.endswith("(run diverged)")
+    peak = json.loads((tmp_path / "out" / "metrics.json").read_text())["scenarios"]["bad"]["peak_u"]
+    assert peak > 1e6 and f"{peak:.3g}" in row and len(row) < 200

@@ -15,6 +15,7 @@ from forklift_ftc.models.literature import b747_lateral as b747
 from forklift_ftc.models.literature import b747_lateral_heading as b747_heading
 from forklift_ftc.models.literature import ctms_dc_motor, helicopter, mass_chain
 from forklift_ftc.models.literature import ctms_pendulum as pendulum
+from forklift_ftc.models.discrete import increment_form
 from forklift_ftc.models.literature import ctms_pitch as pitch
 from forklift_ftc.models.literature import quadruple_tank as quadtank
 
@@ -211,26 +212,59 @@ def test_derived_observer_respects_the_sample_time():
     assert w[0] >= w[1] >= w[2]
 
 
-def test_a_plant_too_fast_for_the_sample_time_is_refused_with_a_sample_time_that_works():
+def test_a_plant_too_fast_for_the_sample_time_gets_an_observer_on_its_sampled_model():
     """A fast unstable mode (+50 1/s) at dt = 10 ms: the sample time caps the rule's observer far
-    below the plant, so no derived observer holds.  The refusal is a DesignError (no overflow of
-    the hold at the long sample times the rate check probes, no warning) naming a sample time at
-    which the rule's observer holds, and it does hold there."""
-    import re
+    below the plant, and every candidate designed on A is unstable at dt.  Designed on the sampled
+    model (the increment form A_e the kernel integrates), the rule's poles are the sampled error
+    system's (radius max |1 + dt lambda| < 1), no warning leaks, and a run with the exact truth
+    reconstructs a constant bias; the same design refuses a forward-Euler run."""
     import warnings
+
+    from forklift_ftc.design.observer import SAMPLED_MODEL
 
     plant = ff.LinearPlant(A=[[50.0, 1.0, 0.0], [0.0, 17.5, 1.0], [0.0, 0.0, -42.0]], B=[[0.0], [0.0], [1.0]],
                            C=np.eye(3), sensor_names=["a", "b", "c"])
+    dt = 1e-2
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        with pytest.raises(ff.DesignError, match="the sample time caps the observer") as info:
-            ff.design_observer(plant, ["b"], dt=1e-2)
+        obs = ff.design_observer(plant, ["b"], dt=dt)
+    q = obs.report.quantities
+    assert obs.report.passed and q["observer_model"] == SAMPLED_MODEL == "zoh"
+    assert "designed on the sampled model" in q["defaults"]["why"]
+    A_e, _ = increment_form(plant.A, plant.B, dt)
+    M = np.array(obs.aug.Ab)
+    M[:3, :3] = A_e
+    lam = np.linalg.eigvals(M - obs.L @ np.array(obs.aug.Cb))
+    assert np.allclose(np.sort_complex(lam), np.sort_complex(q["requested_poles"]), rtol=1e-6, atol=1e-6)
+    assert np.abs(1.0 + dt * lam).max() < 1.0
+    scn = ff.Scenario(plant=plant, monitored=("b",), controller=None, theta=None, dt=dt, horizon=20.0,
+                      faults=(ff.faults.Bias("b", value=0.1, start=5.0),))
+    res = ff.simulate(scn, observer=obs)
+    assert res.status == "ok" and np.abs(res.f_hat[res.t > 15.0, 0] - 0.1).max() < 1e-6
+    with pytest.raises(ff.ParameterError, match="sampled model.*euler"):
+        ff.simulate(scn.replace(discretisation="euler"), observer=obs)
+
+
+def test_the_capped_refusal_names_a_sample_time_that_works(monkeypatch):
+    """Where no observer holds at dt, also on the sampled model (here: that design taken away),
+    the refusal says the sample time capped the rule's observer and names the first of dt/2, dt/4,
+    ... at which the rule's observer holds, and it does hold there."""
+    import re
+
+    from forklift_ftc.design import observer as O
+
+    monkeypatch.setattr(O, "_sampled_model_design", lambda *a, **k: None)
+    plant = ff.LinearPlant(A=[[50.0, 1.0, 0.0], [0.0, 17.5, 1.0], [0.0, 0.0, -42.0]], B=[[0.0], [0.0], [1.0]],
+                           C=np.eye(3), sensor_names=["a", "b", "c"])
+    with pytest.raises(ff.DesignError, match="the sample time caps the observer") as info:
+        ff.design_observer(plant, ["b"], dt=1e-2)
     msg = str(info.value)
     assert "unstable at +50" in msg and "\n" not in msg
     dt_ok = float(re.search(r"sample at dt <= ([0-9.e+-]+) s \(the rule's observer holds there\)", msg).group(1))
     assert dt_ok < 1e-2
     obs = ff.design_observer(plant, ["b"], dt=dt_ok)
     assert obs.report.passed and obs.report.quantities["max_sample_time_s"] >= dt_ok
+    assert "observer_model" not in obs.report.quantities
 
 
 def _scaled(plant, S):

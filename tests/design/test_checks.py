@@ -135,3 +135,15 @@ def test_multi_input_ismc_on_a_literature_plant():
                        faults=(ff.faults.Bias("h1", value=0.5, start=100.0),))
     res = ff.simulate(scn5, observer=obs5, log_every=10)
     assert np.abs(res.f_hat[res.t > 180.0, 0] - 0.5).max() < 0.005
+
+
+def test_sensors_that_see_every_state_make_a_stiff_plant_observable():
+    """A fast mode at -1e20 beside one at -2: C alone has rank n, so (A, C) is observable; the
+    observability matrix's powers of A (entries 1e20) used to swamp C's rows and give rank 1."""
+    from forklift_ftc.design.checks import obsv_rank
+
+    A = np.array([[-1e20, 1.0], [-0.02, -2.0]])
+    C = np.array([[0.0, 1.0], [1.0, 1.0]])
+    assert obsv_rank(A, C) == 2
+    assert obsv_rank(A, C[:1]) == 2                     # current alone: the stiff mode couples in
+    assert obsv_rank(np.diag([-1.0, -2.0]), np.array([[1.0, 0.0]])) == 1     # and a rank-deficient pair stays so

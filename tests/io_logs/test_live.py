@@ -331,3 +331,34 @@ def test_bad_monitor_inputs(tmp_path):
                           r"badstate.dbc: message FTC_STATE has no signal\(s\) \['active_p'\]", "monitor")
     assert_one_line_error(*run_cli(base + ["--interface", "virtual", "--dt", "1e-3", "--every", "0"]),
                           r"every must be >= 1", "monitor")
+
+
+def test_a_decoded_value_beyond_the_limit_is_a_counted_dropout_live_and_an_error_offline(window, tmp_path):
+    """A map that scales the steering angle by 1e8 (so every angle of 0.573 deg or more is 1e6 rad
+    or more, the engine's state limit): offline the log is refused by name; live each such record
+    is counted ``beyond_limit`` and is a dropout of delta (NaN: the observer holds), and the loop
+    goes on to its last frame."""
+    from forklift_ftc.errors import ConfigError
+
+    text = MAP.read_text().replace('delta = { channel = "STEER.angle", delay = 0.0003 }',
+                                   'delta = { channel = "STEER.angle", delay = 0.0003, scale = 1e8 }')
+    text = text.replace('dbc = "forklift.dbc"', f'dbc = "{DBC.as_posix()}"')
+    assert "scale = 1e8" in text
+    bad_map = tmp_path / "can_scaled.toml"
+    bad_map.write_text(text)
+    with pytest.raises(ConfigError, match="delta.*1e\\+06 rad"):
+        diagnose_log(window["path"], bad_map)
+    frames = window["frames"]
+    steer = load_dbc(DBC).get_message_by_name("STEER")
+    angles = [steer.decode(f.data)["angle"] for f in frames if f.arbitration_id == steer.frame_id]
+    beyond = sum(abs(np.deg2rad(1e8 * a)) >= 1e6 for a in angles)
+    assert 100 < beyond < len(angles)
+    clock = FakeClock(frames[0].timestamp)
+    mon = Monitor(ListBus(frames, clock), bad_map, dt=DT, clock=clock)
+    s = mon.run(duration=frames[-1].timestamp - frames[0].timestamp)
+    ch = s["channels"]["sensors.delta"]
+    assert ch["beyond_limit"] == beyond and s["channels"]["sensors.gamma"]["beyond_limit"] == 0
+    assert beyond - 5 <= ch["dropped"] <= beyond + 5            # one tick per record, give or take the hold
+    assert s["t_last"] == pytest.approx(T1 - DT)
+    assert ("delta", "dropout") in [(e["sensor"], e["cause"]) for e in s["events"]]
+    assert f"{beyond} beyond the value limit" in mon.summary_text()

@@ -40,6 +40,8 @@ def obsv_rank(A: np.ndarray, C: np.ndarray) -> int:
     if C.shape[0] == 0:
         return 0
     A, C = balanced_pair(A, C)
+    if np.linalg.matrix_rank(C) == n:        # the sensors alone see every state (and A's powers,
+        return n                             # huge on a stiff plant, would swamp C's rows)
     blocks, M = [], C
     for _ in range(n):
         blocks.append(M)

@@ -299,6 +299,10 @@ def _design_with_defaults(plant, monitored, dt, o: ObserverOptions, Lo=None) -> 
             if exc.condition != "sampled error system stable at dt":
                 raise
             last = exc
+    if method != "B":
+        d = _sampled_model_design(plant, monitored, dt, o, missing, delta=delta, rho_min=rho_min, Lo=Lo)
+        if d is not None:
+            return d
     wp, _ = plant_frequency(plant.A)
     cap = observer_cap(dt, delta, rho_min)
     if 3.0 * wp <= cap:
@@ -327,9 +331,53 @@ def _design_with_defaults(plant, monitored, dt, o: ObserverOptions, Lo=None) -> 
         condition=last.condition, details={**last.details, "omega_cap": cap, "omega_p": wp, "dt_suggested": dt_ok})
 
 
-def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dict, Lo=None) -> "ObserverDesign":
+#: the report's ``observer_model`` of a design made on the sampled model (:func:`_sampled_model_design`)
+SAMPLED_MODEL = "zoh"
+
+
+def _sampled_model_design(plant, monitored, dt, o: ObserverOptions, missing, *, delta, rho_min, Lo=None):
+    """The rule's observer designed on the sampled model, where no candidate designed on ``A``
+    holds at ``dt`` (theory §4.7), or None.
+
+    The kernel integrates ``x += dt (A_e x + B_e u)`` with ``A_e, B_e`` the increment form of the
+    zero-order hold (:func:`~forklift_ftc.models.discrete.increment_form`), so the sampled error
+    system is ``I + dt (Ab_e - L Cb)``.  Where the gain is large against A (a badly conditioned
+    plant), the poles placed for ``Ab - L Cb`` move far when A_e replaces A, and none of the rule's
+    candidates is stable at ``dt``.  Algorithm A on the plant ``(A_e, B_e, C)`` places the poles of
+    ``Ab_e - L Cb`` itself: the sampled error system has the radius ``max |1 + dt lambda|`` of the
+    rule's poles, and the contract (P, the Lyapunov inequality) holds for the model the kernel
+    runs.  The design holds at this ``dt`` with the exact (ZOH) discretisation only: its report
+    says ``observer_model = "zoh"``, and a run with ``discretisation="euler"`` refuses it.
+    """
+    try:
+        A_e, B_e = increment_form(plant.A, plant.B, dt)
+    except ParameterError:
+        return None
+    ps = plant.replace(A=A_e, B=B_e)
+    for w, why in observer_candidates(plant, dt, delta=delta, rho_min=rho_min):
+        filled = {k: v for k, v in observer_values(plant, w).items() if k in missing}
+        why = (why + "; every candidate designed on A was unstable at dt (a gain that large against A moves the "
+               "poles when the kernel's increment form A_e replaces A): designed on the sampled model (A_e, B_e)")
+        try:
+            d = _design(ps, monitored, dt, o.replace(**filled),
+                        {**filled, "source": "derived from the plant and dt (theory §4.7)", "why": why}, Lo,
+                        sampled=True)
+        except DesignError as exc:
+            if exc.condition != "sampled error system stable at dt":
+                return None
+            continue
+        q = dict(d.report.quantities)
+        q["observer_model"] = SAMPLED_MODEL
+        report = DesignReport(title=d.report.title, checks=d.report.checks, quantities=q)
+        return dataclasses.replace(d, plant=plant, aug=augment(plant, d.monitored, a_f=d.aug.a_f), report=report)
+    return None
+
+
+def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dict, Lo=None,
+            sampled: bool = False) -> "ObserverDesign":
     """Algorithm A or B with every sized option set (``poles``/``kappa`` may be None for B); a given
-    ``Lo`` replaces Algorithm A's step 2."""
+    ``Lo`` replaces Algorithm A's step 2.  ``sampled``: ``plant`` is already the sampled model
+    (:func:`_sampled_model_design`): the rate check takes its A as the kernel's."""
     a_f, poles, kappa, delta, lam, eps_l, eta = o.a_f, o.poles, o.kappa, o.delta, o.lam, o.eps_l, o.eta
     rho0, rho_min, rho_max, J, T_d = o.rho0, o.rho_min, o.rho_max, o.J, o.T_d
     theta_mode, fhat_mode, method, alpha, check_rate = o.theta_mode, o.fhat_mode, o.method, o.alpha, o.check_rate
@@ -418,7 +466,7 @@ def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dic
     return _algorithm_a_steps(plant, aug, Lo, poles=poles, existence=checks, dt=dt, kappa=kappa, delta=delta,
                              lam=lam, eps_l=eps_l, eta=eta, rho0=rho0, rho_min=rho_min, rho_max=rho_max, J=J,
                              T_d=T_d, theta_mode=theta_mode, fhat_mode=fhat_mode, check_rate=check_rate,
-                             defaults=defaults, robust=robust, given=given)
+                             defaults=defaults, robust=robust, given=given, sampled=sampled)
 
 
 def _healthy_gain(plant, aug, C_h, poles, o: ObserverOptions, defaults: dict):
@@ -448,7 +496,8 @@ def _healthy_gain(plant, aug, C_h, poles, o: ObserverOptions, defaults: dict):
 def _algorithm_a_steps(plant: LinearPlant, aug: AugmentedSystem, Lo: np.ndarray, *, poles, existence, dt: float,
                       kappa: float, delta: float, lam: float, eps_l: float, eta: float, rho0: float, rho_min: float,
                       rho_max: float, J: float, T_d: float, theta_mode: int, fhat_mode: str, check_rate: bool = True,
-                      defaults: dict | None = None, robust: dict | None = None, given: bool = False) -> ObserverDesign:
+                      defaults: dict | None = None, robust: dict | None = None, given: bool = False,
+                      sampled: bool = False) -> ObserverDesign:
     """Algorithm A steps 3-7 (theory §4.3) once the healthy-sensor gain ``Lo`` is known, with the
     contract, the rate and tuning checks and the report: the one place where ``L``, ``P``, ``D``,
     ``Dt`` and ``Wf`` (per ``fhat_mode``, §4.5) are computed from ``Lo``.
@@ -477,6 +526,9 @@ def _algorithm_a_steps(plant: LinearPlant, aug: AugmentedSystem, Lo: np.ndarray,
         The report entry of the robust gain (``gain_synthesis="robust"``).
     given : bool
         ``Lo`` was given by the caller (report quantity ``Lo_source``).
+    sampled : bool
+        ``plant.A`` is the increment form of the zero-order hold at ``dt`` (the sampled model the
+        kernel runs, :func:`_sampled_model_design`): the rate check takes it as it is.
 
     Returns
     -------
@@ -534,7 +586,7 @@ def _algorithm_a_steps(plant: LinearPlant, aug: AugmentedSystem, Lo: np.ndarray,
               "lambda_min(Q) > 0 (of T^-T Q T^-1 equilibrated)", "§4.3 step 6"),
     ]
     rate_check, max_dt = _rate_check(plant, aug, L, dt=dt, kappa=kappa, rho_min=rho_min, delta=delta,
-                                     hard=check_rate)
+                                     hard=check_rate, sampled=sampled)
     checks += [rate_check]
     checks += _tuning_checks(dt=dt, kappa=kappa, a_f=a_f, rho_max=rho_max, delta=delta, eta=eta, lam=lam)
     _raise_failed(checks[-8:-2])
@@ -797,10 +849,18 @@ def discrete_error_radius(plant: LinearPlant, aug: AugmentedSystem, L: np.ndarra
     return float(np.abs(np.linalg.eigvals(M)).max())
 
 
-def _rate_check(plant, aug, L, *, dt, kappa, rho_min, delta, hard: bool = True) -> tuple[Check, float]:
+def _rate_check(plant, aug, L, *, dt, kappa, rho_min, delta, hard: bool = True,
+                sampled: bool = False) -> tuple[Check, float]:
     """The sampled error system is stable at ``dt``; and the slowest sample time that keeps both it
     and the loop gain at ``rho_min`` (``g <= 2``) valid [s].  ``hard=False``: the check is reported
-    as passed-by-request (the run will not evaluate the observer)."""
+    as passed-by-request (the run will not evaluate the observer).  ``sampled``: ``aug.Ab`` holds
+    the sampled model of ``dt`` already (the design holds at that ``dt`` only: it is the slowest)."""
+    if sampled:
+        radius = float(np.abs(np.linalg.eigvals(np.eye(aug.Ab.shape[0]) + dt * (aug.Ab - L @ aug.Cb))).max())
+        check = Check("sampled error system stable at dt", radius < 1.0 or not hard, radius,
+                      "spectral radius of I + dt (Ab_e - L Cb) < 1", "§4.4, §6",
+                      f"the observer designed on the sampled model of dt = {dt:g} s is unstable there")
+        return check, float(dt)
     radius = discrete_error_radius(plant, aug, L, dt)
     dt_g = 2.0 / (kappa + aug.a_f * rho_min / delta)            # g(rho_min) = 2
     lo, hi = 0.0, dt_g

@@ -38,7 +38,10 @@ timestamp) seen so far.
 **Defects never stop the loop.**  A frame of an id the DBC does not define is counted
 (``unknown_id``); a frame of a mapped message whose length is not the DBC's, or that does not
 decode, is counted (``malformed``) and is a record without a value: a dropout of its sensors at the
-tick that holds it (its inputs keep their last good value); a missing frame is a held sample and,
+tick that holds it (its inputs keep their last good value); a decoded value that a log would be
+refused for (:meth:`~forklift_ftc.io.signals.SignalMap.resolve`: a sensor value at the state limit,
+an input at its limit or NaN) is counted ``beyond_limit``, a dropout of that sensor or the input's
+last good value kept; a missing frame is a held sample and,
 past the timeout, a dropout; a frame that arrives after its tick ran and that rule 4 gives to that
 tick or an earlier one (at or before it, or after it and nearer than the record it held) is
 counted ``late`` (there the live sample can differ from the offline one; the record is held
@@ -77,7 +80,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..runtime.events import EventTracker, sensor_verdict, timeline_rule
 from .field import apply_calibration, load_calibration, resolve_design_inputs
-from .logs import RawChannel, RawLog, dbc_channels, load_dbc
+from .logs import INPUT_LIMIT, VALUE_LIMIT, RawChannel, RawLog, dbc_channels, load_dbc
 from .resample import HoldRule, time_origin
 from .signals import SignalMap, load_signal_map
 
@@ -89,7 +92,8 @@ DIAG_MESSAGE = "FTC_DIAG"
 STATE_MESSAGE = "FTC_STATE"
 #: the corrected command (with ftc=True)
 CMD_MESSAGE = "FTC_CMD"
-_COUNTS = ("records", "held", "dropped", "stale", "missing", "superseded", "reordered", "late", "malformed")
+_COUNTS = ("records", "held", "dropped", "stale", "missing", "superseded", "reordered", "late", "malformed",
+           "beyond_limit")
 
 
 def open_bus(interface: str, channel, **kwargs):
@@ -419,6 +423,14 @@ class Monitor:
                 v = math.nan
             else:
                 v = ch.sign * ch.factor * (ch.scale * float(vals[ch.signal]) + ch.offset)
+                # the offline rule of SignalMap.resolve, where a log is refused: a sensor value at
+                # the engine's state limit or beyond is no measurement (a dropout), an input beyond
+                # its limit (or NaN) keeps the last good record
+                if ch.sensor and abs(v) >= VALUE_LIMIT or not ch.sensor and not abs(v) < INPUT_LIMIT:
+                    cnt["beyond_limit"] += 1
+                    if not ch.sensor:
+                        continue
+                    v = math.nan
             cnt["records"] += 1
             if self._k_done is not None and self._late(c, t):
                 cnt["late"] += 1
@@ -752,5 +764,7 @@ class Monitor:
         return (f"monitor: {s['ticks']} ticks of dt = {s['dt']:g} s{span} ({s['ticks_by_deadline']} by deadline); "
                 f"frames: {fr['received']} received, {fr['decoded']} decoded, {fr['unknown_id']} unknown id, "
                 f"{fr['malformed']} malformed, {fr['late']} late; samples: {tot['held']} held, {tot['dropped']} "
-                f"dropped, {tot['stale']} stale inputs, {tot['missing']} missing; sensors: {flags}; "
+                f"dropped, {tot['stale']} stale inputs, {tot['missing']} missing"
+                + (f", {tot['beyond_limit']} beyond the value limit" if tot["beyond_limit"] else "")
+                + f"; sensors: {flags}; "
                 f"{s['sent']} frames sent, {s['send_errors']} send errors{lat_s}")

@@ -51,6 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._validate import MAGNITUDE_LIMIT
 from ..errors import ConfigError
 from ..runtime.schema import DIVERGENCE_LIMIT
 
@@ -63,7 +64,7 @@ __all__ = ["FORMATS", "CAN_FORMATS", "RawChannel", "RawLog", "read_log", "format
 VALUE_LIMIT = DIVERGENCE_LIMIT
 #: a logged input must be below this in magnitude (an input enters only through B: any size a plant's
 #: units give is valid, but beyond this the products of the step overflow double)
-INPUT_LIMIT = 1e150
+INPUT_LIMIT = MAGNITUDE_LIMIT
 
 
 def beyond_limit(values, limit: float = VALUE_LIMIT) -> int:

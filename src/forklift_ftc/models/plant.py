@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validate import as_matrix, as_names, index_of
+from .._validate import as_matrix, as_names, check_magnitude, index_of
 from ..errors import ArgumentTypeError, DimensionError
 
 
@@ -69,6 +69,8 @@ class LinearPlant:
             H.setflags(write=False)
         else:
             H = as_matrix("H", self.H, shape=(p, None), allow_vector=True)
+        for nm, M in (("A", A), ("B", B), ("C", C), ("H", H)):
+            check_magnitude(nm, M)
         if not isinstance(self.name, str):
             raise ArgumentTypeError(f"name must be a string, got {type(self.name).__name__}")
         object.__setattr__(self, "A", A)

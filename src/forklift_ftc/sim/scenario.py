@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validate import as_float
+from .._validate import as_float, check_magnitude
 from ..design.controller import VARIANTS
 from ..errors import ArgumentTypeError, ParameterError
 from ..faults import _Fault
@@ -86,6 +86,7 @@ class Step:
         object.__setattr__(self, "start", t0)
         object.__setattr__(self, "end", t1)
         object.__setattr__(self, "value", as_float("value", self.value))
+        check_magnitude("step value", self.value)
         if isinstance(self.channel, bool) or not isinstance(self.channel, (int, np.integer)) or self.channel < 0:
             raise ParameterError(f"step channel must be an input index >= 0, got {self.channel!r}")
 
