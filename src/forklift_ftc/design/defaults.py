@@ -25,9 +25,10 @@ Observer (Algorithm A)::
 the sample rate, and the injection keeps ``rho_max >= rho_ref`` at the loop gain ``g = 1.8`` of
 §4.4 (so ``g <= 2`` always holds at ``rho_min``).  If the sampled error system
 ``I + dt (Ab_e - L Cb)`` is still unstable at ``dt`` (fast lightly damped modes), ``omega_o`` is
-halved, up to 8 times, and the report says so (where none holds because the sample time capped
-``omega_o`` below ``3 omega_p``, the refusal names the first of ``dt/2, dt/4, ...`` at which the rule's
-observer holds).  Where the poles are given explicitly
+halved, up to 8 times, and the report says so; where none holds, Algorithm A designs on the sampled
+model ``(A_e, B_e, C)`` the kernel integrates (``design.observer._sampled_model_design``; report
+``observer_model = "zoh"``); where that fails too because the sample time capped ``omega_o`` below
+``3 omega_p``, the refusal names the first of ``dt/2, dt/4, ...`` at which the rule's observer holds.  Where the poles are given explicitly
 (Algorithm A) and ``a_f`` / ``kappa`` are not, these keep the fixed 10 rad/s and 50 1/s
 (:data:`LEGACY_OBSERVER`) that pole-tuned designs were made with.  Three times the plant's speed keeps the
 observer faster than the loop (below).
