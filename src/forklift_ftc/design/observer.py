@@ -341,9 +341,9 @@ def _sampled_model_design(plant, monitored, dt, o: ObserverOptions, missing, *, 
 
     The kernel integrates ``x += dt (A_e x + B_e u)`` with ``A_e, B_e`` the increment form of the
     zero-order hold (:func:`~forklift_ftc.models.discrete.increment_form`), so the sampled error
-    system is ``I + dt (Ab_e - L Cb)``.  Where the gain is large against A (a badly conditioned
-    plant), the poles placed for ``Ab - L Cb`` move far when A_e replaces A, and none of the rule's
-    candidates is stable at ``dt``.  Algorithm A on the plant ``(A_e, B_e, C)`` places the poles of
+    system is ``I + dt (Ab_e - L Cb)``.  Where the plant is fast for ``dt`` (``A_e`` far from A) or
+    the gain is large against A (a badly conditioned plant), the poles placed for ``Ab - L Cb``
+    move far when A_e replaces A, and none of the rule's candidates is stable at ``dt``.  Algorithm A on the plant ``(A_e, B_e, C)`` places the poles of
     ``Ab_e - L Cb`` itself: the sampled error system has the radius ``max |1 + dt lambda|`` of the
     rule's poles, and the contract (P, the Lyapunov inequality) holds for the model the kernel
     runs.  The design holds at this ``dt`` with the exact (ZOH) discretisation only: its report
@@ -356,8 +356,9 @@ def _sampled_model_design(plant, monitored, dt, o: ObserverOptions, missing, *, 
     ps = plant.replace(A=A_e, B=B_e)
     for w, why in observer_candidates(plant, dt, delta=delta, rho_min=rho_min):
         filled = {k: v for k, v in observer_values(plant, w).items() if k in missing}
-        why = (why + "; every candidate designed on A was unstable at dt (a gain that large against A moves the "
-               "poles when the kernel's increment form A_e replaces A): designed on the sampled model (A_e, B_e)")
+        why = (why + "; every candidate designed on A was unstable at dt (the kernel integrates the increment form "
+               "A_e of the hold, A + O(dt |A|^2), and the poles placed for A moved): designed on the sampled "
+               "model (A_e, B_e)")
         try:
             d = _design(ps, monitored, dt, o.replace(**filled),
                         {**filled, "source": "derived from the plant and dt (theory §4.7)", "why": why}, Lo,
