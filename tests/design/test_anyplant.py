@@ -573,3 +573,19 @@ def test_synthesised_gain_is_stable_at_the_sample_time():
     gammas = [Ci @ M @ plant.C for *_, M in loop_cases(plant, [0], ctrl.fault_gains)]
     assert sampled_loop_radius(plant, ctrl.K_tot, gammas, dt) < 1.0
     assert all(np.linalg.eigvals(plant.A - plant.B @ ctrl.K_tot @ G).real.max() < 0 for G in gammas)
+
+
+def test_a_badly_conditioned_observer_is_designed_on_the_sampled_model_and_passes_end_to_end():
+    """``random-11-2`` y5 of the sweep (3 states, 2 inputs, 5 sensors, dt = 8.9 ms): every rule
+    candidate designed on A had a sampled error radius above 1 (1.001), and the rate check asked
+    for dt <= 4e-6 s; designed on the sampled model the case passes end to end (reconstruction,
+    flag, recovery)."""
+    from forklift_ftc.anyplant import check_case
+    from forklift_ftc.models.random_plants import random_plants
+
+    r = next(r for r in random_plants(11, 3) if r.plant.name == "random-11-2")
+    obs = ff.design_observer(r.plant, ["y5"], dt=r.dt)
+    assert obs.report.quantities["observer_model"] == "zoh"
+    v = check_case(r.plant, "y5", dt=r.dt)
+    assert v.verdict == "pass", v.why
+    assert v.figures["err"] <= 0.02
