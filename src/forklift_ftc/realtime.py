@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .design.controller import ControllerDesign
-from .design.observer import ObserverDesign
+from .design.observer import ObserverDesign, check_observer_model
 from .errors import ArgumentTypeError, DimensionError, ParameterError
 from .runtime import batch_kernel as BK
 from .runtime import schema as S
@@ -184,6 +184,7 @@ def pack_realtime(observer: ObserverDesign, controller: ControllerDesign | None 
     layout = make_layout(n=n, m=m, p=p, q=q, d=d, nf=0, ns=sig.shape[0], nn=0, monitored=list(observer.monitored))
     th = theta.table(d) if theta is not None else np.zeros((d, 4))
     An, Bn = increment_form(plant.A, plant.B, observer.dt, discretisation=check_discretisation(discretisation))
+    check_observer_model(observer, discretisation, "the real-time step")
     P = pack_parameters(layout, Ap=An, Bp=Bn, An=An, Bn=Bn, plant=plant, theta_table=th, observer=observer,
                         controller=controller, sig_tab=sig, ftab=np.zeros((0, 6)), dt=observer.dt)
     return layout, P, n_ref

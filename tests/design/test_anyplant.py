@@ -243,6 +243,15 @@ def test_a_plant_too_fast_for_the_sample_time_gets_an_observer_on_its_sampled_mo
     assert res.status == "ok" and np.abs(res.f_hat[res.t > 15.0, 0] - 0.1).max() < 1e-6
     with pytest.raises(ff.ParameterError, match="sampled model.*euler"):
         ff.simulate(scn.replace(discretisation="euler"), observer=obs)
+    with pytest.raises(ff.ParameterError, match="the real-time step runs discretisation='euler'"):
+        ff.RealtimeFTC(obs, discretisation="euler")
+    ff.RealtimeFTC(obs)                                   # the exact model: a real-time step
+    from forklift_ftc.sim.diagnose import diagnose
+
+    y, u = res.y[:50], np.zeros((50, 1))
+    with pytest.raises(ff.ParameterError, match="the log diagnosis runs discretisation='euler'"):
+        diagnose(obs, y, u, discretisation="euler")
+    assert np.array_equal(diagnose(obs, y, u).f_hat.shape, (50, 1))
 
 
 def test_the_capped_refusal_names_a_sample_time_that_works(monkeypatch):

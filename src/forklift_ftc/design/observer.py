@@ -335,6 +335,17 @@ def _design_with_defaults(plant, monitored, dt, o: ObserverOptions, Lo=None) -> 
 SAMPLED_MODEL = "zoh"
 
 
+def check_observer_model(observer: "ObserverDesign", discretisation: str, where: str) -> None:
+    """Raise ParameterError where ``observer`` was designed on the sampled model
+    (:func:`_sampled_model_design`, which holds with the exact discretisation only) and ``where``
+    (a scenario, the real-time step, a log diagnosis) runs another ``discretisation``."""
+    if discretisation != SAMPLED_MODEL and observer.report.quantities.get("observer_model") == SAMPLED_MODEL:
+        raise ParameterError(f"{where}: the observer was designed on the sampled model (the increment form of the "
+                             f"zero-order hold at dt = {observer.dt:g} s, theory §4.7), which holds with the exact "
+                             f"discretisation only; {where} runs discretisation={discretisation!r}: run it with "
+                             "'zoh' or give the observer poles, a_f and kappa")
+
+
 def _sampled_model_design(plant, monitored, dt, o: ObserverOptions, missing, *, delta, rho_min, Lo=None):
     """The rule's observer designed on the sampled model, where no candidate designed on ``A``
     holds at ``dt`` (theory §4.7), or None.

@@ -8,7 +8,7 @@ from functools import cached_property
 import numpy as np
 
 from .._validate import as_float, as_int
-from ..design.observer import ObserverDesign
+from ..design.observer import ObserverDesign, check_observer_model
 from ..errors import ArgumentTypeError, DimensionError, ParameterError
 from ..models.discrete import INPUT_HOLDS, check_discretisation, increment_form, input_increments
 from ..runtime import kernel as K
@@ -147,6 +147,7 @@ def diagnose(observer: ObserverDesign, y, u, *, theta: Theta | None = None, t0: 
     t0 = as_float("t0", t0, low=0.0)
     k0 = int(round(t0 / dt))
     check_discretisation(discretisation)
+    check_observer_model(observer, discretisation, "the log diagnosis")
     if input_hold not in INPUT_HOLDS:
         raise ParameterError(f"input_hold must be one of {INPUT_HOLDS}, got {input_hold!r}")
     An, Bn = increment_form(plant.A, plant.B, dt, discretisation=discretisation)

@@ -9,7 +9,7 @@ import numpy as np
 
 from .._validate import as_float, as_int
 from ..design.controller import ControllerDesign, controller_for_loop
-from ..design.observer import SAMPLED_MODEL, ObserverDesign, design_observer
+from ..design.observer import ObserverDesign, check_observer_model, design_observer
 from ..errors import ArgumentTypeError, DimensionError, ParameterError
 from ..faults import Noise, compile_faults
 from ..runtime import kernel as K
@@ -174,12 +174,7 @@ def pack_run(scenario: Scenario, observer: ObserverDesign, controller: Controlle
     is the same as without it.
     """
     plant = scenario.plant
-    if scenario.discretisation != "zoh" and observer.report.quantities.get("observer_model") == SAMPLED_MODEL:
-        raise ParameterError(f"scenario {scenario.name!r}: the observer was designed on the sampled model (the "
-                             f"increment form of the zero-order hold at dt = {observer.dt:g} s, theory §4.7), which "
-                             f"holds with the exact discretisation only; the scenario runs "
-                             f"discretisation={scenario.discretisation!r}: run it with 'zoh' or give the observer "
-                             "poles, a_f and kappa")
+    check_observer_model(observer, scenario.discretisation, f"scenario {scenario.name!r}")
     n, m, p, q, d = plant.n_states, plant.n_inputs, plant.n_sensors, len(observer.monitored), plant.n_disturbances
     ftab, _ = compile_faults(scenario.faults, plant, 0)
     noise_faults = tuple(f for f in scenario.faults if isinstance(f, Noise))
