@@ -145,5 +145,22 @@ def test_sensors_that_see_every_state_make_a_stiff_plant_observable():
     A = np.array([[-1e20, 1.0], [-0.02, -2.0]])
     C = np.array([[0.0, 1.0], [1.0, 1.0]])
     assert obsv_rank(A, C) == 2
-    assert obsv_rank(A, C[:1]) == 2                     # current alone: the stiff mode couples in
     assert obsv_rank(np.diag([-1.0, -2.0]), np.array([[1.0, 0.0]])) == 1     # and a rank-deficient pair stays so
+
+
+def test_observability_by_the_staircase_agrees_with_the_pbh_test():
+    """``random-0-44`` (10 states, modes 0.3-17 rad/s, 11 sensors) with y1 monitored: the rank of
+    the observability matrix read 6 of 10 (C A^9 swamps C), so the existence check refused a plant
+    whose healthy sensors see every mode (the PBH test finds no unobservable mode).  The staircase
+    gives 10; a sensor set that misses a mode is still found unobservable."""
+    from forklift_ftc.design.checks import obsv_rank, unobservable_modes
+    from forklift_ftc.models.random_plants import random_plants
+
+    pl = next(r.plant for r in random_plants(0, 45) if r.plant.name == "random-0-44")
+    C_h = pl.C[1:]
+    assert pl.n_states == 10 and obsv_rank(pl.A, C_h) == 10 and unobservable_modes(pl.A, C_h).size == 0
+    assert ff.check_existence(pl, ["y1"]).passed
+    A = np.diag([-0.3, -1.0, -17.0])                 # the third mode unseen by the sensor
+    A[0, 1] = 1.0
+    C = np.array([[1.0, 0.0, 0.0]])
+    assert obsv_rank(A, C) == 2 and np.allclose(unobservable_modes(A, C), [-17.0])

@@ -34,20 +34,37 @@ def balanced_pair(A: np.ndarray, C: np.ndarray, F: np.ndarray | None = None):
 
 
 def obsv_rank(A: np.ndarray, C: np.ndarray) -> int:
-    """Rank of the observability matrix of ``(A, C)`` (SVD, relative tolerance, on the
-    :func:`balanced_pair`)."""
+    """Dimension of the observable subspace of ``(A, C)`` (n: observable), by the orthogonal
+    staircase on the :func:`balanced_pair`.
+
+    The observable subspace is the smallest A^T-invariant subspace holding the rows of C: its
+    orthonormal basis grows by the directions of ``C^T`` (step 1), then of ``A^T`` applied to the
+    directions found last, each step keeping what its SVD shows outside the basis found so far
+    above ``n eps 1e3`` times that step's own scale (``||C||``, then ``||A||``).  The rank of the
+    observability matrix ``[C; C A; ...; C A^(n-1)]`` instead compares ``C A^(n-1)`` with ``C``:
+    on a 10-state plant with modes from 0.3 to 17 rad/s it read rank 6 where the PBH test
+    (:func:`unobservable_modes`) and this staircase find every mode observed."""
     n = A.shape[0]
     if C.shape[0] == 0:
         return 0
     A, C = balanced_pair(A, C)
-    if np.linalg.matrix_rank(C) == n:        # the sensors alone see every state (and A's powers,
-        return n                             # huge on a stiff plant, would swamp C's rows)
-    blocks, M = [], C
-    for _ in range(n):
-        blocks.append(M)
-        M = M @ A
-    O = np.vstack(blocks)
-    return int(np.linalg.matrix_rank(O, tol=max(O.shape) * np.finfo(float).eps * max(1.0, np.linalg.norm(O, 2)) * 1e3))
+    eps = np.finfo(float).eps
+    tol = n * eps * 1e3 * max(1.0, np.linalg.norm(C, 2))
+    tol_a = n * eps * 1e3 * max(1.0, np.linalg.norm(A, 2))
+    rest = np.eye(n)                     # orthonormal basis of what is not found yet
+    V = C.T                              # the directions to test next
+    k = 0
+    while k < n:
+        U, sv, _ = np.linalg.svd(rest.T @ V, full_matrices=True)
+        r = int(np.sum(sv > tol))
+        if r == 0:
+            break
+        new = rest @ U[:, :r]
+        rest = rest @ U[:, r:]
+        k += r
+        V = A.T @ new
+        tol = tol_a
+    return k
 
 
 def unobservable_modes(A: np.ndarray, C: np.ndarray, *, tol: float = 1e-8) -> np.ndarray:
