@@ -11,11 +11,11 @@ import pytest
 import forklift_ftc as ff
 from forklift_ftc.design.defaults import DESIGN_PRESETS, balance, spread
 from forklift_ftc.faults import Bias
+from forklift_ftc.models.discrete import increment_form
 from forklift_ftc.models.literature import b747_lateral as b747
 from forklift_ftc.models.literature import b747_lateral_heading as b747_heading
 from forklift_ftc.models.literature import ctms_dc_motor, helicopter, mass_chain
 from forklift_ftc.models.literature import ctms_pendulum as pendulum
-from forklift_ftc.models.discrete import increment_form
 from forklift_ftc.models.literature import ctms_pitch as pitch
 from forklift_ftc.models.literature import quadruple_tank as quadtank
 
