@@ -164,3 +164,17 @@ def test_observability_by_the_staircase_agrees_with_the_pbh_test():
     A[0, 1] = 1.0
     C = np.array([[1.0, 0.0, 0.0]])
     assert obsv_rank(A, C) == 2 and np.allclose(unobservable_modes(A, C), [-17.0])
+
+
+def test_a_double_eigenvalue_with_one_input_is_uncontrollable_by_the_staircase_and_pbh():
+    """Two modes at the same eigenvalue (two independent eigenvectors) cannot both be moved by one
+    input: ``random-5-10`` of the sweep (10 states, its unstable real mode drawn twice) is
+    uncontrollable by the PBH test and by the staircase, as a diagonal example is."""
+    from forklift_ftc.design.checks import ctrb_rank, uncontrollable_modes
+    from forklift_ftc.models.random_plants import random_plants
+
+    pl = next(r.plant for r in random_plants(5, 11) if r.plant.name == "random-5-10")
+    assert ctrb_rank(pl.A, pl.B) < 10 and uncontrollable_modes(pl.A, pl.B).size > 0
+    A = np.diag([-1.0, -1.0, -3.0])
+    assert ctrb_rank(A, np.array([[1.0], [1.0], [1.0]])) == 2
+    assert ctrb_rank(A, np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])) == 3

@@ -33,6 +33,10 @@ def balanced_pair(A: np.ndarray, C: np.ndarray, F: np.ndarray | None = None):
     return Ab, Cb, Fb / np.where(c > 0, c, 1.0)[None, :]
 
 
+#: relative tolerance of the rank decisions (the staircase's steps, the PBH test's singular values)
+_RANK_TOL = 1e-8
+
+
 def obsv_rank(A: np.ndarray, C: np.ndarray) -> int:
     """Dimension of the observable subspace of ``(A, C)`` (n: observable), by the orthogonal
     staircase on the :func:`balanced_pair`.
@@ -40,17 +44,20 @@ def obsv_rank(A: np.ndarray, C: np.ndarray) -> int:
     The observable subspace is the smallest A^T-invariant subspace holding the rows of C: its
     orthonormal basis grows by the directions of ``C^T`` (step 1), then of ``A^T`` applied to the
     directions found last, each step keeping what its SVD shows outside the basis found so far
-    above ``n eps 1e3`` times that step's own scale (``||C||``, then ``||A||``).  The rank of the
-    observability matrix ``[C; C A; ...; C A^(n-1)]`` instead compares ``C A^(n-1)`` with ``C``:
-    on a 10-state plant with modes from 0.3 to 17 rad/s it read rank 6 where the PBH test
-    (:func:`unobservable_modes`) and this staircase find every mode observed."""
+    above ``1e-8`` times that step's own scale (``||C||``, then ``||A||``: the relative tolerance
+    of the PBH test, :func:`unobservable_modes`).  The rank of the observability matrix
+    ``[C; C A; ...; C A^(n-1)]`` instead compares ``C A^(n-1)`` with ``C``: on a 10-state plant with
+    modes from 0.3 to 17 rad/s it read rank 6 where the PBH test and this staircase find every
+    mode observed.  On the 430 seeded random plants of seeds 0, 5, 6 and 11-14 (2,127 sensor
+    sets) the staircase agrees with the PBH test for every relative tolerance from 1e-10 to 1e-7,
+    for observability and controllability; at ``n eps 1e3`` it called a plant with a double
+    eigenvalue and one input controllable, which the PBH test does not."""
     n = A.shape[0]
     if C.shape[0] == 0:
         return 0
     A, C = balanced_pair(A, C)
-    eps = np.finfo(float).eps
-    tol = n * eps * 1e3 * max(1.0, np.linalg.norm(C, 2))
-    tol_a = n * eps * 1e3 * max(1.0, np.linalg.norm(A, 2))
+    tol = _RANK_TOL * max(1.0, np.linalg.norm(C, 2))
+    tol_a = _RANK_TOL * max(1.0, np.linalg.norm(A, 2))
     rest = np.eye(n)                     # orthonormal basis of what is not found yet
     V = C.T                              # the directions to test next
     k = 0
@@ -67,7 +74,7 @@ def obsv_rank(A: np.ndarray, C: np.ndarray) -> int:
     return k
 
 
-def unobservable_modes(A: np.ndarray, C: np.ndarray, *, tol: float = 1e-8) -> np.ndarray:
+def unobservable_modes(A: np.ndarray, C: np.ndarray, *, tol: float = _RANK_TOL) -> np.ndarray:
     """Eigenvalues ``s`` of A with ``rank [sI - A; C] < n`` (PBH test, on the :func:`balanced_pair`)."""
     n = A.shape[0]
     if C.shape[0]:
@@ -187,7 +194,7 @@ def ctrb_rank(A: np.ndarray, B: np.ndarray) -> int:
     return obsv_rank(A.T, B.T)
 
 
-def uncontrollable_modes(A: np.ndarray, B: np.ndarray, *, tol: float = 1e-8) -> np.ndarray:
+def uncontrollable_modes(A: np.ndarray, B: np.ndarray, *, tol: float = _RANK_TOL) -> np.ndarray:
     """Eigenvalues ``s`` of A with ``rank [sI - A, B] < n`` (PBH test)."""
     return unobservable_modes(A.T, B.T, tol=tol)
 
