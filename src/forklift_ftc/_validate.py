@@ -117,12 +117,12 @@ MAGNITUDE_LIMIT = 1e150
 def check_magnitude(name: str, arr, limit: float = MAGNITUDE_LIMIT) -> None:
     """Raise :class:`ParameterError` if a finite ``arr`` holds an entry of magnitude ``limit`` or
     more (names the first such entry)."""
-    a = np.abs(np.asarray(arr, dtype=float))
-    bad = a >= limit
+    a = np.asarray(arr, dtype=float)
+    bad = np.abs(a) >= limit
     if bad.any():
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
         at = f"[{', '.join(map(str, idx))}]" if idx else ""
-        raise ParameterError(f"{name}{at} = {float(np.asarray(arr, dtype=float)[idx]):.6g}: must be below {limit:g} in "
+        raise ParameterError(f"{name}{at} = {float(a[idx]):.6g}: must be below {limit:g} in "
                              "magnitude (beyond it products of two such numbers overflow double)")
 
 

@@ -289,16 +289,9 @@ def _design_with_defaults(plant, monitored, dt, o: ObserverOptions, Lo=None) -> 
     dt = as_float("dt", dt, low=0.0, low_open=True)
     delta = as_float("delta", o.delta, low=0.0, low_open=True)
     rho_min = as_float("rho_min", o.rho_min, low=0.0)
-    last = None
-    for w, why in observer_candidates(plant, dt, delta=delta, rho_min=rho_min):
-        filled = {k: v for k, v in observer_values(plant, w).items() if k in missing}
-        try:
-            return _design(plant, monitored, dt, o.replace(**filled),
-                           {**filled, "source": "derived from the plant and dt (theory §4.7)", "why": why}, Lo)
-        except DesignError as exc:
-            if exc.condition != "sampled error system stable at dt":
-                raise
-            last = exc
+    d, last = _rule_candidates(plant, monitored, dt, o, missing, delta=delta, rho_min=rho_min, Lo=Lo)
+    if d is not None:
+        return d
     if method != "B":
         d = _sampled_model_design(plant, monitored, dt, o, missing, delta=delta, rho_min=rho_min, Lo=Lo)
         if d is not None:
@@ -364,25 +357,41 @@ def _sampled_model_design(plant, monitored, dt, o: ObserverOptions, missing, *, 
         A_e, B_e = increment_form(plant.A, plant.B, dt)
     except ParameterError:
         return None
-    ps = plant.replace(A=A_e, B=B_e)
+    note = ("; every candidate designed on A was unstable at dt (the kernel integrates the increment form A_e of "
+            "the hold, A + O(dt |A|^2), and the poles placed for A moved): designed on the sampled model (A_e, B_e)")
+    try:
+        d, _ = _rule_candidates(plant, monitored, dt, o, missing, delta=delta, rho_min=rho_min, Lo=Lo,
+                                model=plant.replace(A=A_e, B=B_e), note=note)
+    except DesignError:                   # another check fails there: the refusal of the design on A stands
+        return None
+    if d is None:
+        return None
+    q = dict(d.report.quantities)
+    q["observer_model"] = SAMPLED_MODEL
+    report = DesignReport(title=d.report.title, checks=d.report.checks, quantities=q)
+    return dataclasses.replace(d, plant=plant, aug=augment(plant, d.monitored, a_f=d.aug.a_f), report=report)
+
+
+def _rule_candidates(plant, monitored, dt, o: ObserverOptions, missing, *, delta, rho_min, Lo=None, model=None,
+                     note: str = ""):
+    """The first of the rule's candidates (:func:`~.defaults.observer_candidates` of ``plant``)
+    whose design holds at ``dt``, designed on ``model`` (default ``plant``; given: the sampled
+    model, :func:`_sampled_model_design`), with ``note`` added to the report's reason.
+
+    Returns ``(design or None, the last "sampled error system stable at dt" refusal)``; any
+    other refusal is raised."""
+    last = None
     for w, why in observer_candidates(plant, dt, delta=delta, rho_min=rho_min):
         filled = {k: v for k, v in observer_values(plant, w).items() if k in missing}
-        why = (why + "; every candidate designed on A was unstable at dt (the kernel integrates the increment form "
-               "A_e of the hold, A + O(dt |A|^2), and the poles placed for A moved): designed on the sampled "
-               "model (A_e, B_e)")
         try:
-            d = _design(ps, monitored, dt, o.replace(**filled),
-                        {**filled, "source": "derived from the plant and dt (theory §4.7)", "why": why}, Lo,
-                        sampled=True)
+            return _design(plant if model is None else model, monitored, dt, o.replace(**filled),
+                           {**filled, "source": "derived from the plant and dt (theory §4.7)", "why": why + note},
+                           Lo, sampled=model is not None), last
         except DesignError as exc:
             if exc.condition != "sampled error system stable at dt":
-                return None
-            continue
-        q = dict(d.report.quantities)
-        q["observer_model"] = SAMPLED_MODEL
-        report = DesignReport(title=d.report.title, checks=d.report.checks, quantities=q)
-        return dataclasses.replace(d, plant=plant, aug=augment(plant, d.monitored, a_f=d.aug.a_f), report=report)
-    return None
+                raise
+            last = exc
+    return None, last
 
 
 def _design(plant: LinearPlant, monitored, dt, o: ObserverOptions, defaults: dict, Lo=None,
@@ -840,20 +849,23 @@ def certificate_margins(A11, P1, P2, C, *, a_f: float, kappa: float, Q1=None) ->
     return _equilibrated_min(PT), _equilibrated_min(QT)
 
 
-def discrete_error_radius(plant: LinearPlant, aug: AugmentedSystem, L: np.ndarray, dt: float) -> float:
+def discrete_error_radius(plant: LinearPlant, aug: AugmentedSystem, L: np.ndarray, dt: float, *,
+                          sampled: bool = False) -> float:
     """Spectral radius of the sampled error system ``I + dt (Ab_e - L Cb)`` (theory §4.4, §6).
 
     ``Ab_e`` is ``Ab`` with the plant block in the increment form of the zero-order hold
     (:func:`forklift_ftc.models.discrete.increment_form`): the observer as the kernel runs it at
     the sample time ``dt``.  Below 1: the linear part of the observer converges at that rate.
+    ``sampled``: ``aug`` was built on the sampled model already (``Ab_e = Ab``).
     """
     n = plant.n_states
-    try:
-        A_e, _ = increment_form(plant.A, plant.B, dt)
-    except ParameterError:              # the hold overflows double (a fast unstable plant at a long dt):
-        return math.inf                 # the sampled error grows without bound
     Ab = np.array(aug.Ab, dtype=float)
-    Ab[:n, :n] = A_e
+    if not sampled:
+        try:
+            A_e, _ = increment_form(plant.A, plant.B, dt)
+        except ParameterError:          # the hold overflows double (a fast unstable plant at a long dt):
+            return math.inf             # the sampled error grows without bound
+        Ab[:n, :n] = A_e
     with np.errstate(over="ignore", invalid="ignore"):
         M = np.eye(Ab.shape[0]) + dt * (Ab - L @ aug.Cb)
     if not np.isfinite(M).all():
@@ -868,7 +880,7 @@ def _rate_check(plant, aug, L, *, dt, kappa, rho_min, delta, hard: bool = True,
     as passed-by-request (the run will not evaluate the observer).  ``sampled``: ``aug.Ab`` holds
     the sampled model of ``dt`` already (the design holds at that ``dt`` only: it is the slowest)."""
     if sampled:
-        radius = float(np.abs(np.linalg.eigvals(np.eye(aug.Ab.shape[0]) + dt * (aug.Ab - L @ aug.Cb))).max())
+        radius = discrete_error_radius(plant, aug, L, dt, sampled=True)
         check = Check("sampled error system stable at dt", radius < 1.0 or not hard, radius,
                       "spectral radius of I + dt (Ab_e - L Cb) < 1", "§4.4, §6",
                       f"the observer designed on the sampled model of dt = {dt:g} s is unstable there")
