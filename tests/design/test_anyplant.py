@@ -472,6 +472,31 @@ def test_sampled_state_feedback_is_designed_for_the_zoh_plant():
     assert ctrl.loop_check.passed and check_loop(plant, obs, ctrl).passed
 
 
+def test_the_surface_integrates_the_error_dynamics_the_sampled_gain_was_placed_for():
+    """``random-11-22`` (2 states 1e4 apart, modes at 28 rad/s, dt = 0.69 ms): the error gain is
+    placed on the ZOH pair (theory §5.8), and its continuous ``A_s - B K`` has an eigenvalue at
+    -1.6e4 1/s, nothing like the loop the kernel runs.  A surface integrating that rate drifted far
+    beyond the boundary layer; the switching term then kept the fault-free loop in a limit cycle
+    (the input +-1900) and no sensor case recovered.  The surface integrates the sampled error
+    system ``Ss (A_e - B_e K_tot)`` instead, and every sensor case passes end to end."""
+    from forklift_ftc.anyplant import check_case
+    from forklift_ftc.models.discrete import increment_form
+    from forklift_ftc.models.random_plants import random_plants
+
+    r = next(r for r in random_plants(11, 23) if r.plant.name == "random-11-22")
+    plant, dt = r.plant, r.dt
+    ctrl = ff.design_controller(plant, monitored=["y1"], T_r=1.0, dt=dt)
+    assert "radius" in ctrl.report.quantities["defaults"]["sampled_design"] and ctrl.error_dt == dt
+    Ae, Be = increment_form(plant.A, plant.B, dt)
+    np.testing.assert_allclose(ctrl.surface_rate, ctrl.Ss @ (Ae - Be @ ctrl.K_tot), rtol=1e-12)
+    cont = ff.design_controller(plant, monitored=["y1"], T_r=1.0)     # no dt: the continuous design's rate
+    assert cont.error_dt is None
+    np.testing.assert_array_equal(cont.surface_rate, cont.Ss @ (cont.As - plant.B @ cont.K))
+    for s in plant.sensor_names:
+        v = check_case(plant, s, dt=dt)
+        assert v.verdict == "pass", (s, v.why)
+
+
 def test_loop_eigenvalues_follow_the_separation_on_a_large_gain():
     """``random-0-43`` (5 states, 6 sensors, dt = 1e-4): ``||K_tot||`` 2.6e10, ``||L||`` 2.4e7.  The
     state feedback and the observer's error system are stable at dt, and by the separation of

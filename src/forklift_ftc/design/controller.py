@@ -47,6 +47,8 @@ class ControllerDesign:
                               was given an observer
     loop_observer : ObserverDesign or None   the observer ``loop_check`` was made with
     monitored : tuple[int]    the monitored sensors (indices) the faulty loops were designed for
+    error_dt : float or None  the sample time [s] ``K`` was placed for on the ZOH pair (theory §5.8,
+                              report ``defaults["sampled_design"]``); None: designed in continuous time
     """
 
     plant: LinearPlant
@@ -73,11 +75,27 @@ class ControllerDesign:
     loop_check: DesignReport | None = None
     loop_observer: object = None
     monitored: tuple = ()
+    error_dt: float | None = None
 
     @property
     def K_tot(self) -> np.ndarray:
         """``K0 + K``: the gain on the measured state in the loop before T_r."""
         return self.K0 + self.K
+
+    @property
+    def surface_rate(self) -> np.ndarray:
+        """(m, n) the rate the surface integral of §5.3 integrates, ``Ss (A_s - B K)`` per unit of
+        ``e_t``: the error dynamics ``K`` was designed for.  Where ``K`` was placed on the ZOH pair
+        (``error_dt`` set, theory §5.8) it is ``Ss (A_e - B_e K_tot)``, the increment form of the
+        sampled error system at ``error_dt``: the continuous ``A_s - B K`` of such a gain is not the
+        loop the kernel runs (its eigenvalues can be far from the placed ones), and a surface that
+        integrates it drifts by far more than the boundary layer ``sigma0`` holds."""
+        if self.error_dt is None:
+            return self.Ss @ (self.As - self.plant.B @ self.K)
+        from ..models.discrete import increment_form
+
+        Ae, Be = increment_form(self.plant.A, self.plant.B, self.error_dt)
+        return self.Ss @ (Ae - Be @ self.K_tot)
 
     def with_variant(self, variant: str) -> "ControllerDesign":
         """The same gains as another comparison variant ("ismc", "smc", "noftc")."""
@@ -500,7 +518,7 @@ def _design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, fallbac
                             tracked=tracked, tau=tau, kappa_th=kappa_th, k_f=k_f, kappa_f=kappa_f, sigma0=sigma0,
                             T_r=T_r, variant=variant, report=report, state_source=source,
                             fault_gains=tuple(fault_gains), check_faulty_loops=bool(check_faulty_loops),
-                            monitored=tuple(mon))
+                            monitored=tuple(mon), error_dt=dt if sampled is not None and "radius" in sampled else None)
 
 
 def _synthesise(plant, mon, fault_gains, synth, alpha, K0, K, placed, check_faulty_loops, sc, dt=None):

@@ -54,7 +54,7 @@ class NumpyLoop:
         self.initialised = False
         if controller is not None:
             c = controller
-            self.SsAbk = c.Ss @ (c.As - pl.B @ c.K)
+            self.SsAbk = c.surface_rate
 
     # --- signals --------------------------------------------------------------------------------
     def theta(self, t):

@@ -185,7 +185,7 @@ def pack_design(layout: Layout, *, An, Bn, plant, observer, controller, dt: floa
         put("Bs", c.Bs)
         put("Ss", c.Ss)
         put("SsBi", c.SsB_inv)
-        put("SsAbk", c.Ss @ (c.As - plant.B @ c.K))
+        put("SsAbk", c.surface_rate)
         put("Cinv", c.Cinv)
     put("cp", cp)
     put("thr", threshold_block(observer, dims["q"], dt))

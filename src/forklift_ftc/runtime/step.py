@@ -99,7 +99,7 @@ def program(reference: str = "table"):
     Bs = P("Bs", (n, m))
     Ss = P("Ss", (m, n), doc="sliding surface")
     SsBi = P("SsBi", (m, m), doc="(Ss B)^-1")
-    SsAbk = P("SsAbk", (m, n), doc="Ss (As - B K)")
+    SsAbk = P("SsAbk", (m, n), doc="the surface integral's rate (ControllerDesign.surface_rate)")
     Cinv = P("Cinv", (n, p))
     cp_on = Pscalar("ctrl_on", "cp", "CP_ON")
     tau = Pscalar("tau", "cp", "CP_TAU")
