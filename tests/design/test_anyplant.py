@@ -478,7 +478,8 @@ def test_the_surface_integrates_the_error_dynamics_the_sampled_gain_was_placed_f
     -1.6e4 1/s, nothing like the loop the kernel runs.  A surface integrating that rate drifted far
     beyond the boundary layer; the switching term then kept the fault-free loop in a limit cycle
     (the input +-1900) and no sensor case recovered.  The surface integrates the sampled error
-    system ``Ss (A_e - B_e K_tot)`` instead, and every sensor case passes end to end."""
+    system ``Ss (A_e - B_e K_tot)`` instead, and every sensor case passes end to end; so does
+    ``random-5-23`` y1, which failed the same way."""
     from forklift_ftc.anyplant import check_case
     from forklift_ftc.models.discrete import increment_form
     from forklift_ftc.models.random_plants import random_plants
@@ -495,6 +496,10 @@ def test_the_surface_integrates_the_error_dynamics_the_sampled_gain_was_placed_f
     for s in plant.sensor_names:
         v = check_case(plant, s, dt=dt)
         assert v.verdict == "pass", (s, v.why)
+    r = next(r for r in random_plants(5, 24) if r.plant.name == "random-5-23")    # 3 inputs, B's rows 1e6 apart
+    assert ff.design_controller(r.plant, monitored=["y1"], T_r=1.0, dt=r.dt).error_dt == r.dt
+    v = check_case(r.plant, "y1", dt=r.dt)
+    assert v.verdict == "pass", v.why
 
 
 def test_loop_eigenvalues_follow_the_separation_on_a_large_gain():
