@@ -211,6 +211,33 @@ def test_falls_back_to_scs_when_clarabel_errors(small, monkeypatch):
     assert_B_contract(obs, 1.0)
 
 
+def test_what_a_solver_prints_to_stdout_is_captured_not_printed(capfd):
+    """SCS's C code prints "Failure:error in project_cones" to the standard output whatever
+    ``verbose`` says (``design_controller`` on ``random-12-36`` y3, whose faulty-loop LMI it
+    solves); on the CLI's stdout that line corrupted ``design --json``.  The solve runs with file
+    descriptor 1 captured, C stdio included, and the text goes into the attempt's label."""
+    import ctypes
+    import os
+
+    with lmi_mod.solver_output() as out:
+        os.write(1, b"Failure:error in project_cones\n")
+        ctypes.CDLL(None).printf(b"buffered by the C library\n")
+    assert "Failure:error in project_cones" in out[0] and "buffered by the C library" in out[0]
+
+    class Talking:                               # a problem whose solver talks and finds no point
+        status = "infeasible"
+
+        def solve(self, solver, **options):
+            os.write(1, f"{solver} says: error in project_cones\n".encode())
+
+    res = lmi_mod.solve_verified(Talking(), accept=None, solvers=("SCS",))
+    assert res.result is None and res.status == "infeasible"
+    assert res.attempts[0][0] == "SCS [printed: SCS says: error in project_cones]"
+    assert capfd.readouterr().out == ""
+    print("stdout works again")
+    assert capfd.readouterr().out == "stdout works again\n"
+
+
 def test_no_solver_succeeds_raises_with_every_verdict(small, monkeypatch):
     import cvxpy as cp
 

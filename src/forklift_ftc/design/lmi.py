@@ -22,6 +22,11 @@ solution is verified numerically (:func:`lmi_contract`), independently of the so
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+import tempfile
+import threading
 import time
 import warnings
 from dataclasses import dataclass
@@ -146,11 +151,63 @@ def lmi_contract(Ab: np.ndarray, Fb: np.ndarray, Cb: np.ndarray, P: np.ndarray, 
     return values, failures
 
 
-def _solve_once(problem, solver: str, options: dict) -> None:
-    """Solve ``problem`` with one solver and option set (module-level so tests can replace it)."""
-    with warnings.catch_warnings():
+_CAPTURE_LOCK = threading.Lock()
+
+
+def _flush_c_stdio() -> None:
+    """Flush the C library's buffered streams (where a solver's ``printf`` waits), where ctypes
+    can reach the C library."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError, TypeError):
+        pass
+
+
+@contextlib.contextmanager
+def solver_output():
+    """Capture what is written to the process's standard output (file descriptor 1) meanwhile.
+
+    SCS's C code prints lines such as ``Failure:error in project_cones`` to the standard output
+    whatever ``verbose`` says; printed there they would corrupt the CLI's JSON and CSV output.
+    Yields a list that receives the captured text (one string) when the block ends, so that the
+    caller records it (:func:`solve_verified` puts it in the attempt's outcome).  Where file
+    descriptor 1 cannot be duplicated (no standard output) nothing is captured.  Captures are
+    serialised (a process has one descriptor 1)."""
+    out: list = []
+    with _CAPTURE_LOCK:
+        try:
+            sys.stdout.flush()
+        except (AttributeError, ValueError, OSError):
+            pass
+        _flush_c_stdio()
+        try:
+            saved = os.dup(1)
+        except OSError:
+            yield out
+            return
+        try:
+            with tempfile.TemporaryFile() as tmp:
+                os.dup2(tmp.fileno(), 1)
+                try:
+                    yield out
+                finally:
+                    _flush_c_stdio()
+                    os.dup2(saved, 1)
+                    tmp.seek(0)
+                    out.append(tmp.read().decode("utf-8", "replace"))
+        finally:
+            os.close(saved)
+
+
+def _solve_once(problem, solver: str, options: dict) -> str:
+    """Solve ``problem`` with one solver and option set (module-level so tests can replace it);
+    returns what the solver printed to the standard output (:func:`solver_output`), "" if nothing."""
+    with warnings.catch_warnings(), solver_output() as printed:
         warnings.simplefilter("ignore")          # "Solution may be inaccurate": the status says it
         problem.solve(solver=solver, **options)
+    return "".join(printed).strip()
 
 
 @dataclass(frozen=True)
@@ -204,11 +261,13 @@ def solve_verified(problem, accept, solvers=LMI_SOLVERS) -> SolveOutcome:
         last_solver = solver
         label = solver if k == 0 else f"{solver} (retry with {', '.join(f'{a}={b:g}' for a, b in options.items())})"
         try:
-            _solve_once(problem, solver, options)
+            printed = _solve_once(problem, solver, options)
         except cp.error.SolverError as exc:
             last_status = "solver_error"
             attempts.append((label, f"solver_error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"))
             continue
+        if printed:                              # the solver's own words, kept in the attempt's label
+            label = f"{label} [printed: {' / '.join(ln.strip() for ln in printed.splitlines() if ln.strip())}]"
         status = str(problem.status)
         last_status = status
         if status in VERDICTS:
