@@ -12,6 +12,7 @@ from ..models.plant import LinearPlant
 from .augment import resolve_monitored
 from .options import ControllerOptions
 from .placement import place, place_default
+from .loop import BIAS_AMPLIFICATION_LIMIT, bias_amplification
 from .report import Check, DesignReport
 
 #: ControllerOptions.faulty_loop_synthesis (theory §5.9)
@@ -184,39 +185,63 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
 
         if not isinstance(observer, ObserverDesign):
             raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
+    def estimate(why):
+        return _design(plant, o.replace(state_source="estimate"), monitored=monitored, T_r=T_r, variant=variant,
+                       dt=dt, fallback=why)
+
     try:
         ctrl = _design(plant, o, monitored=monitored, T_r=T_r, variant=variant, dt=dt)
     except DesignError as exc:
-        why = _estimate_fallback(plant, o, monitored, exc, observer)
+        why = _estimate_fallback(plant, o, monitored, observer, str(exc)) \
+            if exc.condition == "faulty-loop synthesis" else None
         if why is None:
             raise
         try:
-            ctrl = _design(plant, o.replace(state_source="estimate"), monitored=monitored, T_r=T_r, variant=variant,
-                           dt=dt, fallback=why)
+            ctrl = estimate(why)
         except DesignError as exc2:
             raise DesignError(f"{exc2} (the default design fed back the estimate, theory §5.8, because: {why})",
                               condition=exc2.condition, details=exc2.details) from None
+    else:
+        amp = ctrl.report.quantities.get("bias_amplification", {})
+        over = {k: v for k, v in amp.items() if not v <= BIAS_AMPLIFICATION_LIMIT}
+        why = None
+        if over and ctrl.check_faulty_loops:
+            name, worst = max(over.items(), key=lambda kv: kv[1])
+            why = _estimate_fallback(plant, o, monitored, observer,
+                                     f"the corrected measurement turns a bias on sensor {name} into a state excursion "
+                                     f"{worst:.3g} times the error it puts into x_c before T_r (bias amplification > "
+                                     f"{BIAS_AMPLIFICATION_LIMIT:g}, theory §5.9)")
+        if why is not None:
+            try:
+                ctrl = estimate(why)
+            except DesignError:          # the estimate's design refused: the corrected measurement stays
+                pass
     return ctrl if observer is None else with_observer_loop(ctrl, observer)
 
 
-def _estimate_fallback(plant, o: ControllerOptions, monitored, exc: DesignError, observer) -> str | None:
-    """Why the default design feeds back the observer's estimate instead (theory §5.8), or None.
+def _estimate_fallback(plant, o: ControllerOptions, monitored, observer, why: str) -> str | None:
+    """``why`` where the default design feeds back the observer's estimate instead (theory §5.8,
+    §5.9), else None.
 
     Only the default path falls back: ``state_source`` left ``"auto"`` (an explicit
-    ``"measurement"`` raises), ``faulty_loop_synthesis`` left ``None``, and the refusal is the
-    faulty-loop synthesis of §5.9 (neither the search nor the LMI found a gain keeping every loop
-    with a monitored sensor lost or at 0.3 stable, condition ``"faulty-loop synthesis"``), where an
-    observer exists (``observer`` given, or :func:`~forklift_ftc.design.checks.check_existence`
-    passes).  With Algorithm A the estimate does not use the monitored sensors (§4.3), so their
-    faults do not reach the loop; that loop is checked as one (§5.8)."""
-    if o.state_source != "auto" or o.faulty_loop_synthesis is not None or exc.condition != "faulty-loop synthesis":
+    ``"measurement"`` keeps the corrected measurement, or raises its refusal) and
+    ``faulty_loop_synthesis`` left ``None``, where an observer exists (``observer`` given, or
+    :func:`~forklift_ftc.design.checks.check_existence` passes).  The reasons: the faulty-loop
+    synthesis of §5.9 refused (neither the search nor the LMI found a gain keeping every loop with
+    a monitored sensor lost or at 0.3 stable, condition ``"faulty-loop synthesis"``), or the
+    corrected-measurement loop amplifies a monitored sensor's bias beyond
+    :data:`~forklift_ftc.design.loop.BIAS_AMPLIFICATION_LIMIT`
+    (:func:`~forklift_ftc.design.loop.bias_amplification`).  With Algorithm A the estimate does not
+    use the monitored sensors (§4.3), so their faults do not reach the loop; that loop is checked
+    as one (§5.8)."""
+    if o.state_source != "auto" or o.faulty_loop_synthesis is not None:
         return None
     if observer is None:
         from .checks import check_existence
 
         if not check_existence(plant, monitored).passed:
             return None
-    return str(exc)
+    return why
 
 
 def controller_for_loop(plant, *, observer=None, **options) -> ControllerDesign:
@@ -497,6 +522,8 @@ def _design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, fallbac
                           " (theory §5.5); choose faster error poles, faulty_loop_synthesis='lmi' (§5.9), or pass "
                           "check_faulty_loops=False",
                           condition=checks[-1].name, details={"cases": bad})
+    if source == "measurement" and not bad:        # a monitored sensor's bias before T_r (§5.9)
+        extra["bias_amplification"] = {plant.sensor_names[i]: bias_amplification(plant, K_tot, Cinv, i) for i in mon}
     if source == "estimate":
         extra["state_source"] = "estimate (x_c = observer's x_hat, theory §5.8)"
         extra["loop_check"] = ("not run here (no observer given): simulate() checks the observer-controller "

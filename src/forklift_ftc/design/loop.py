@@ -233,6 +233,67 @@ _REMEDY_FAULTY = ("; the plant-state estimate (or the measurement) leans on this
                   "estimate does not use the monitored sensors (Algorithm A, §4.3), or other error poles")
 
 
+#: the largest bias amplification (:func:`bias_amplification`) the default controller accepts on the
+#: corrected-measurement path before it feeds back the estimate instead (theory §5.9).  Measured on
+#: the 168 corrected-measurement designs of the random plants of seeds 0, 12 and 13
+#: (``docs/any_plant.md``): median 1.2, 90 % below 66, five at 85-139, then a gap up to 762; the
+#: four whose bias transient left the state limit lie at 762 and 4.9e3-8e3 (seed 6's one at
+#: 1.0e4), and pass with the estimate fed back.  The limit sits in the gap.
+BIAS_AMPLIFICATION_LIMIT = 300.0
+
+
+def bias_amplification(plant, K_tot, Cinv, sensor: int) -> float:
+    """How far a constant bias on ``sensor`` moves the plant before T_r on the corrected-measurement
+    path, relative to the error it puts into ``x_c`` (theory §5.9).
+
+    A bias ``b`` on sensor ``i`` makes ``x_c = C^-1 (y + b e_i)`` wrong by ``d = C^-1 e_i b``; the
+    nominal loop ``x' = (A - B K_tot) x - B K_tot d`` then moves the state by ``delta(t)`` from
+    ``delta(0) = 0``.  The figure is ``max_t ||S delta(t)||_inf / ||S d||_inf`` with ``S`` the
+    state balancing of :func:`~forklift_ftc.design.defaults.balance` (so it does not depend on the
+    state units): about 1 where the loop moves the plant by the error it believes (the steady state
+    of a unit-DC-gain loop), far above where a large non-normal gain turns the bias into a transient
+    far larger than the fault.  ``max_t`` is taken on 25 logarithmically spaced times per decade
+    from ``0.01 / rho`` to ``20 / sigma`` (``rho``, ``sigma``: the largest modulus and the slowest
+    decay of ``A - B K_tot``) and the steady state.
+
+    Parameters
+    ----------
+    plant : LinearPlant
+    K_tot : ndarray (m, n)      the gain on ``x_c`` before T_r (``ControllerDesign.K_tot``)
+    Cinv : ndarray (n, p)       ``C^-1`` (``ControllerDesign.Cinv``)
+    sensor : int                the sensor's index
+
+    Returns
+    -------
+    float   (inf where the nominal loop is not Hurwitz)
+    """
+    import scipy.linalg as sla
+
+    from .defaults import balance
+
+    A, B = plant.A, plant.B
+    s = balance(A, B, plant.C)
+    K, ci = np.asarray(K_tot, dtype=float), np.asarray(Cinv, dtype=float)[:, sensor]
+    Acl = (A - B @ K) * s[:, None] / s[None, :]
+    d = s * ci
+    g = -(B * s[:, None]) @ (K @ ci)
+    ref = float(np.abs(d).max())
+    if ref == 0.0:
+        return 0.0
+    ev = np.linalg.eigvals(Acl)
+    sigma, rho = -float(ev.real.max()), float(np.abs(ev).max())
+    if not sigma > 0.0:
+        return math.inf
+    n = Acl.shape[0]
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n], M[:n, n] = Acl, g
+    peak = float(np.abs(np.linalg.solve(Acl, -g)).max())
+    lo, hi = math.log10(0.01 / rho), math.log10(20.0 / sigma)
+    for t in np.logspace(lo, hi, max(2, int(math.ceil(25 * (hi - lo))))):
+        peak = max(peak, float(np.abs(sla.expm(M * t)[:n, n]).max()))
+    return peak / ref
+
+
 def failure_message(report: DesignReport) -> str:
     """The failed loops of a :func:`check_loop` report, one sentence each."""
     return "; ".join(c.detail for c in report.failed())
