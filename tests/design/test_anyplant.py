@@ -562,6 +562,45 @@ def test_refused_corrected_measurement_falls_back_to_the_estimate(monkeypatch):
                                               "faulty loop before T_r")
 
 
+def test_bias_amplification_of_a_first_order_loop_is_its_dc_gain():
+    """The contract of ``bias_amplification`` where the answer is known: for ``x' = a x + b u``,
+    ``y = c x`` and ``u = -k x_c`` the bias response is monotone, so its peak is its steady state
+    and the figure is ``|b k / (b k - a)|`` (here 9 / 10), whatever the unit of x (x scaled by s:
+    ``b -> s b``, ``c -> c / s``, ``k -> k / s``)."""
+    from forklift_ftc.design.loop import bias_amplification
+
+    for sc in (1.0, 1e-4, 3e5):
+        plant = ff.LinearPlant(A=[[-1.0]], B=[[sc]], C=[[2.0 / sc]])
+        amp = bias_amplification(plant, np.array([[9.0 / sc]]), np.array([[sc / 2.0]]), 0)
+        assert amp == pytest.approx(0.9, rel=1e-9)
+
+
+def test_a_corrected_measurement_that_amplifies_a_bias_feeds_back_the_estimate():
+    """``random-13-33`` (7 states, one input, C square, cond(C) large, dt = 8.4 ms): the
+    corrected-measurement loop's faulty loops are all stable, but a bias of 0.1 on y2 before T_r
+    moved the plant 7e3 times the error it put into x_c, past the state limit ("run diverged").
+    The default design reports that bias amplification and, above the limit, feeds back the
+    estimate (theory §5.9), whose Algorithm A estimate does not read the monitored sensor; the case
+    then passes end to end.  An explicit ``state_source="measurement"`` keeps the corrected
+    measurement and reports the figure."""
+    from forklift_ftc.anyplant import check_case
+    from forklift_ftc.design.loop import BIAS_AMPLIFICATION_LIMIT
+    from forklift_ftc.models.random_plants import random_plants
+
+    r = next(r for r in random_plants(13, 34) if r.plant.name == "random-13-33")
+    meas = ff.design_controller(r.plant, monitored=["y2"], T_r=1.0, dt=r.dt, state_source="measurement")
+    assert meas.state_source == "measurement"
+    assert meas.report.quantities["bias_amplification"]["y2"] > 10 * BIAS_AMPLIFICATION_LIMIT
+    auto = ff.design_controller(r.plant, monitored=["y2"], T_r=1.0, dt=r.dt)
+    assert auto.state_source == "estimate"
+    assert "bias amplification" in auto.report.quantities["defaults"]["state_source"]
+    v = check_case(r.plant, "y2", dt=r.dt)
+    assert v.verdict == "pass", v.why
+    fork = ff.design_controller(ff.paper.paper_scenario("S1").plant, monitored=["gamma", "p", "delta"])
+    assert fork.state_source == "measurement"                                  # the paper's design stays
+    assert max(fork.report.quantities["bias_amplification"].values()) < BIAS_AMPLIFICATION_LIMIT
+
+
 def test_estimate_fallback_only_on_the_default_path(monkeypatch):
     """The fallback of ``design_controller`` (theory §5.8) is the default's only: an explicit
     ``state_source="measurement"`` or ``faulty_loop_synthesis`` raises the refusal, another refusal

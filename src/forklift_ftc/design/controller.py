@@ -143,7 +143,11 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
         synthesis of §5.9 left at its default, condition ``"faulty-loop synthesis"``) and an
         observer exists (``observer`` given, or the existence check passes), the estimate: the
         report's ``defaults["state_source"]`` then says ``"x_c = estimate because: <the
-        refusal>"``.  An explicit ``state_source="measurement"`` raises the refusal.
+        refusal>"``.  An explicit ``state_source="measurement"`` raises the refusal.  Likewise
+        where the corrected-measurement loop turns a monitored sensor's bias into a state
+        excursion more than :data:`~forklift_ftc.design.loop.BIAS_AMPLIFICATION_LIMIT` times the
+        error it puts into ``x_c`` (the report's ``bias_amplification``, theory §5.9); an explicit
+        ``"measurement"`` keeps that design.
     monitored : sequence of sensor names/indices (required)
         The monitored sensors (S): before T_r the loop runs on their faulty signals, so the
         robustness check fails each of them in turn (theory §5.5).

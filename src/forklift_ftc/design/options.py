@@ -236,9 +236,11 @@ class ControllerOptions(DesignOptions):
         default): ``"measurement"`` where C is square and invertible (the forklift, every plant
         that measures its state), else ``"estimate"``; and ``"estimate"`` where the
         corrected-measurement design is refused by the default faulty-loop synthesis (neither the
-        search nor the LMI of §5.9 keeps every faulty loop stable) and an observer exists, the
-        report's ``defaults["state_source"]`` saying why (an explicit ``"measurement"`` raises
-        that refusal).  ``check_faulty_loops=False`` reports a failing loop without raising.
+        search nor the LMI of §5.9 keeps every faulty loop stable), or amplifies a monitored
+        sensor's bias more than ``design.loop.BIAS_AMPLIFICATION_LIMIT`` times (the report's
+        ``bias_amplification``, §5.9), and an observer exists, the report's
+        ``defaults["state_source"]`` saying why (an explicit ``"measurement"`` raises that refusal,
+        or keeps the amplifying design).  ``check_faulty_loops=False`` reports a failing loop without raising.
     faulty_loop_synthesis : {"none", "lmi", "search", "auto"} or None
         How ``K = K_tot - K0`` is found on the corrected-measurement path (theory §5.9).
         ``"none"``: pole placement or LQR of the error poles, then the faulty-loop check of §5.5.
