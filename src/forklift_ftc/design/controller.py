@@ -10,9 +10,9 @@ from .._validate import as_float, as_matrix, as_poles
 from ..errors import ArgumentTypeError, DesignError, ParameterError
 from ..models.plant import LinearPlant
 from .augment import resolve_monitored
+from .loop import BIAS_AMPLIFICATION_LIMIT, bias_amplification
 from .options import ControllerOptions
 from .placement import place, place_default
-from .loop import BIAS_AMPLIFICATION_LIMIT, bias_amplification
 from .report import Check, DesignReport
 
 #: ControllerOptions.faulty_loop_synthesis (theory §5.9)
@@ -217,8 +217,9 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
                                      f"{BIAS_AMPLIFICATION_LIMIT:g}, theory §5.9)")
         if why is not None:
             try:
-                ctrl = estimate(why)
-            except DesignError:          # the estimate's design refused: the corrected measurement stays
+                est = estimate(why)
+                return est if observer is None else with_observer_loop(est, observer)
+            except DesignError:          # the estimate's design or loop refused: the corrected measurement stays
                 pass
     return ctrl if observer is None else with_observer_loop(ctrl, observer)
 
