@@ -528,7 +528,8 @@ def _design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, fallbac
                           "check_faulty_loops=False",
                           condition=checks[-1].name, details={"cases": bad})
     if source == "measurement" and not bad:        # a monitored sensor's bias before T_r (§5.9)
-        extra["bias_amplification"] = {plant.sensor_names[i]: bias_amplification(plant, K_tot, Cinv, i) for i in mon}
+        extra["bias_amplification"] = {plant.sensor_names[i]: bias_amplification(plant, K_tot, Cinv, i, scale=sc_all)
+                                       for i in mon}
     if source == "estimate":
         extra["state_source"] = "estimate (x_c = observer's x_hat, theory §5.8)"
         extra["loop_check"] = ("not run here (no observer given): simulate() checks the observer-controller "

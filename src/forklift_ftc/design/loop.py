@@ -240,9 +240,12 @@ _REMEDY_FAULTY = ("; the plant-state estimate (or the measurement) leans on this
 #: four whose bias transient left the state limit lie at 762 and 4.9e3-8e3 (seed 6's one at
 #: 1.0e4), and pass with the estimate fed back.  The limit sits in the gap.
 BIAS_AMPLIFICATION_LIMIT = 300.0
+#: times per decade of :func:`bias_amplification`'s grid (12: a peak between two grid times is
+#: missed by at most the transient's change over a factor 1.21 in time)
+_BIAS_TIMES_PER_DECADE = 12
 
 
-def bias_amplification(plant, K_tot, Cinv, sensor: int) -> float:
+def bias_amplification(plant, K_tot, Cinv, sensor: int, *, scale=None) -> float:
     """How far a constant bias on ``sensor`` moves the plant before T_r on the corrected-measurement
     path, relative to the error it puts into ``x_c`` (theory §5.9).
 
@@ -252,7 +255,7 @@ def bias_amplification(plant, K_tot, Cinv, sensor: int) -> float:
     state balancing of :func:`~forklift_ftc.design.defaults.balance` (so it does not depend on the
     state units): about 1 where the loop moves the plant by the error it believes (the steady state
     of a unit-DC-gain loop), far above where a large non-normal gain turns the bias into a transient
-    far larger than the fault.  ``max_t`` is taken on 25 logarithmically spaced times per decade
+    far larger than the fault.  ``max_t`` is taken on 12 logarithmically spaced times per decade
     from ``0.01 / rho`` to ``20 / sigma`` (``rho``, ``sigma``: the largest modulus and the slowest
     decay of ``A - B K_tot``) and the steady state.
 
@@ -262,17 +265,16 @@ def bias_amplification(plant, K_tot, Cinv, sensor: int) -> float:
     K_tot : ndarray (m, n)      the gain on ``x_c`` before T_r (``ControllerDesign.K_tot``)
     Cinv : ndarray (n, p)       ``C^-1`` (``ControllerDesign.Cinv``)
     sensor : int                the sensor's index
+    scale : ndarray (n,), optional   ``balance(A, B, C)`` where the caller has it (computed here if not)
 
     Returns
     -------
     float   (inf where the nominal loop is not Hurwitz)
     """
-    import scipy.linalg as sla
-
     from .defaults import balance
 
     A, B = plant.A, plant.B
-    s = balance(A, B, plant.C)
+    s = balance(A, B, plant.C) if scale is None else np.asarray(scale, dtype=float)
     K, ci = np.asarray(K_tot, dtype=float), np.asarray(Cinv, dtype=float)[:, sensor]
     Acl = (A - B @ K) * s[:, None] / s[None, :]
     d = s * ci
@@ -284,14 +286,29 @@ def bias_amplification(plant, K_tot, Cinv, sensor: int) -> float:
     sigma, rho = -float(ev.real.max()), float(np.abs(ev).max())
     if not sigma > 0.0:
         return math.inf
-    n = Acl.shape[0]
-    M = np.zeros((n + 1, n + 1))
-    M[:n, :n], M[:n, n] = Acl, g
     peak = float(np.abs(np.linalg.solve(Acl, -g)).max())
     lo, hi = math.log10(0.01 / rho), math.log10(20.0 / sigma)
-    for t in np.logspace(lo, hi, max(2, int(math.ceil(25 * (hi - lo))))):
-        peak = max(peak, float(np.abs(sla.expm(M * t)[:n, n]).max()))
-    return peak / ref
+    ts = np.logspace(lo, hi, max(2, int(math.ceil(_BIAS_TIMES_PER_DECADE * (hi - lo)))))
+    return max(peak, float(np.abs(_step_response(Acl, g, ts)).max())) / ref
+
+
+def _step_response(Acl, g, ts) -> np.ndarray:
+    """(T, n) ``delta(t) = int_0^t exp(Acl s) ds g`` at the times ``ts``: by the eigenvectors
+    where they are well conditioned (``delta(t) = V diag((e^(lambda t) - 1) / lambda) V^-1 g``,
+    cond(V) < 1e6: error about ``1e-16 cond(V)`` of the response), else by the matrix
+    exponential of ``[[Acl, g], [0, 0]] t``, every time in one call."""
+    n = Acl.shape[0]
+    lam, V = np.linalg.eig(Acl)
+    if np.linalg.cond(V) < 1e6:
+        w = np.linalg.solve(V, g.astype(complex))
+        z = lam[None, :] * ts[:, None]
+        phi = np.where(np.abs(z) > 1e-8, np.expm1(z) / np.where(lam == 0, 1.0, lam)[None, :], ts[:, None])
+        return ((phi * w[None, :]) @ V.T).real
+    import scipy.linalg as sla
+
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n], M[:n, n] = Acl, g
+    return sla.expm(M[None] * ts[:, None, None])[:, :n, n]
 
 
 def failure_message(report: DesignReport) -> str:
