@@ -238,8 +238,10 @@ _REMEDY_FAULTY = ("; the plant-state estimate (or the measurement) leans on this
 #: the 168 corrected-measurement designs of the random plants of seeds 0, 12 and 13
 #: (``docs/any_plant.md``): median 1.2, 90 % below 66, five at 85-139, then a gap up to 762; the
 #: four whose bias transient left the state limit lie at 762 and 4.9e3-8e3 (seed 6's one at
-#: 1.0e4), and pass with the estimate fed back.  The limit sits in the gap.
-BIAS_AMPLIFICATION_LIMIT = 300.0
+#: 1.0e4), and pass with the estimate fed back.  The literature's 4-mass chain, pole-placed with one
+#: input at its end, gives 307 (q1) and 229 (v1) at dt = 1e-2 and passes with the corrected
+#: measurement.  The limit sits between, 1.5 times from either side.
+BIAS_AMPLIFICATION_LIMIT = 500.0
 #: times per decade of :func:`bias_amplification`'s grid (12: a peak between two grid times is
 #: missed by at most the transient's change over a factor 1.21 in time)
 _BIAS_TIMES_PER_DECADE = 12
