@@ -573,19 +573,20 @@ def test_bias_amplification_of_a_first_order_loop_is_its_dc_gain():
         plant = ff.LinearPlant(A=[[-1.0]], B=[[sc]], C=[[2.0 / sc]])
         amp = bias_amplification(plant, np.array([[9.0 / sc]]), np.array([[sc / 2.0]]), 0)
         assert amp == pytest.approx(0.9, rel=1e-9)
-    # the response by the eigenvectors (well conditioned) and by the matrix exponential (a
-    # near-Jordan block, cond(V) ~ 1e8) against the exponential of [[A, g], [0, 0]] t, time by time
+    # the step response by the eigenvectors (well conditioned) and by the matrix exponential (a
+    # near-Jordan block, cond(V) ~ 1e10) against the exponential of [[A, g], [0, 0]] t, time by time
     import scipy.linalg as sla
 
-    from forklift_ftc.design.loop import _step_response
+    from forklift_ftc.models.discrete import lti_response
 
     ts = np.logspace(-2, 1.5, 30)
-    for A in (np.array([[-1.0, 5.0], [0.0, -3.0]]), np.array([[-1.0, 1e4], [0.0, -1.0001]])):
+    for A in (np.array([[-1.0, 5.0], [0.0, -3.0]]), np.array([[-1.0, 1e4], [0.0, -1.000001]])):
         g = np.array([1.0, 2.0])
         M = np.zeros((3, 3))
         M[:2, :2], M[:2, 2] = A, g
         ref = np.array([sla.expm(M * t)[:2, 2] for t in ts])
-        np.testing.assert_allclose(_step_response(A, g, ts), ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
+        got = lti_response(A, g[:, None], np.eye(2), ts, step=True)[:, :, 0]
+        np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
 
 
 def test_a_corrected_measurement_that_amplifies_a_bias_feeds_back_the_estimate():

@@ -44,7 +44,7 @@ import math
 import numpy as np
 
 from ..errors import ArgumentTypeError, ParameterError
-from ..models.discrete import check_discretisation, increment_form
+from ..models.discrete import check_discretisation, increment_form, lti_response
 from .report import Check, DesignReport
 
 #: what the controller feeds back (ControllerOptions.state_source)
@@ -291,26 +291,8 @@ def bias_amplification(plant, K_tot, Cinv, sensor: int, *, scale=None) -> float:
     peak = float(np.abs(np.linalg.solve(Acl, -g)).max())
     lo, hi = math.log10(0.01 / rho), math.log10(20.0 / sigma)
     ts = np.logspace(lo, hi, max(2, int(math.ceil(_BIAS_TIMES_PER_DECADE * (hi - lo)))))
-    return max(peak, float(np.abs(_step_response(Acl, g, ts)).max())) / ref
-
-
-def _step_response(Acl, g, ts) -> np.ndarray:
-    """(T, n) ``delta(t) = int_0^t exp(Acl s) ds g`` at the times ``ts``: by the eigenvectors
-    where they are well conditioned (``delta(t) = V diag((e^(lambda t) - 1) / lambda) V^-1 g``,
-    cond(V) < 1e6: error about ``1e-16 cond(V)`` of the response), else by the matrix
-    exponential of ``[[Acl, g], [0, 0]] t``, every time in one call."""
-    n = Acl.shape[0]
-    lam, V = np.linalg.eig(Acl)
-    if np.linalg.cond(V) < 1e6:
-        w = np.linalg.solve(V, g.astype(complex))
-        z = lam[None, :] * ts[:, None]
-        phi = np.where(np.abs(z) > 1e-8, np.expm1(z) / np.where(lam == 0, 1.0, lam)[None, :], ts[:, None])
-        return ((phi * w[None, :]) @ V.T).real
-    import scipy.linalg as sla
-
-    M = np.zeros((n + 1, n + 1))
-    M[:n, :n], M[:n, n] = Acl, g
-    return sla.expm(M[None] * ts[:, None, None])[:, :n, n]
+    delta = lti_response(Acl, g[:, None], np.eye(Acl.shape[0]), ts, step=True)        # (T, n, 1)
+    return max(peak, float(np.abs(delta).max())) / ref
 
 
 def failure_message(report: DesignReport) -> str:

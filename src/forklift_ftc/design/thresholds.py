@@ -39,6 +39,7 @@ import scipy.linalg as sla
 
 from .._validate import as_float
 from ..errors import ArgumentTypeError, DesignError, ParameterError
+from ..models.discrete import lti_response
 from ..models.plant import LinearPlant
 from .observer import ObserverDesign
 from .report import Check, DesignReport
@@ -310,12 +311,8 @@ def sliding_error_system(observer: ObserverDesign, E) -> tuple[np.ndarray, np.nd
 
 
 def _impulse_response(As, Bs, Cs, taus) -> np.ndarray:
-    """(T, rows of Cs, columns of Bs) ``Cs exp(As tau) Bs`` on the grid ``taus`` (by the
-    eigen-decomposition where it is well conditioned, else one matrix exponential per time)."""
-    w, V = np.linalg.eig(As)
-    if np.linalg.cond(V) < 1e8:
-        return np.einsum("ik,tk,kj->tij", Cs @ V, np.exp(np.outer(taus, w)), np.linalg.solve(V, Bs)).real
-    return np.array([Cs @ sla.expm(As * t) @ Bs for t in taus])
+    """(T, rows of Cs, columns of Bs) ``Cs exp(As tau) Bs`` on the grid ``taus``."""
+    return lti_response(As, Bs, Cs, taus)
 
 
 def _envelope(g: np.ndarray, taus: np.ndarray, poles: np.ndarray) -> np.ndarray:

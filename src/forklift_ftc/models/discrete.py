@@ -148,3 +148,28 @@ def input_increments(A, B, T: float, u, *, hold: str = "zoh") -> np.ndarray:
     if hold == "foh" and U.shape[0] > 1:
         W[:-1] += (U[1:] - U[:-1]) @ (Gamma2 / T).T
     return W / T
+
+
+def lti_response(A, B, C, ts, *, step: bool = False) -> np.ndarray:
+    """(T, rows of C, columns of B) the impulse response ``C exp(A t) B`` or, with ``step=True``,
+    the step response ``C int_0^t exp(A s) ds B`` at the times ``ts`` [s].
+
+    By the eigen-decomposition ``A = V diag(w) V^-1`` where ``V`` is well conditioned (cond < 1e8:
+    ``exp(w t)``, or ``(exp(w t) - 1) / w``, and ``t`` where ``|w t| <= 1e-8``); else by the
+    matrix exponential (of ``[[A, B], [0, 0]] t`` for the step), every time in one call.
+    """
+    ts = np.asarray(ts, dtype=float)
+    w, V = np.linalg.eig(A)
+    if np.linalg.cond(V) < 1e8:
+        z = np.outer(ts, w)
+        if step:
+            k = np.where(np.abs(z) > 1e-8, np.expm1(z) / np.where(w == 0, 1.0, w)[None, :], ts[:, None])
+        else:
+            k = np.exp(z)
+        return np.einsum("ik,tk,kj->tij", C @ V, k, np.linalg.solve(V, B)).real
+    if not step:
+        return np.array([C @ E @ B for E in sla.expm(A[None] * ts[:, None, None])])
+    n, m = A.shape[0], B.shape[1]
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    return np.array([C @ E[:n, n:] for E in sla.expm(M[None] * ts[:, None, None])])
