@@ -70,9 +70,27 @@ def generated_multiplies(I, shared, lanes) -> int:
     return sum(b.count(" * ") for b in _step_bodies(I, shared, lanes))
 
 
-def fma_throughput() -> float:
+def _avx512() -> bool:
+    try:
+        return "avx512f" in Path("/proc/cpuinfo").read_text().split()
+    except OSError:
+        return False
+
+
+def fma_throughput() -> tuple[float, str]:
     """Measured peak multiply-adds per second of ONE core: a single-threaded BLAS dgemm
-    (n^3 multiply-adds for n x n), run in a subprocess with the BLAS thread count set to 1."""
+    (n^3 multiply-adds for n x n), run in a subprocess with the BLAS thread count set to 1.
+
+    OpenBLAS picks its kernels by the CPU it recognises: on an AMD Zen 5 (AVX-512) it picks its
+    AVX2 "Haswell" kernels, which reach about 60 % of the core's peak (32 against 53 G/s
+    measured, 2026-12-24).  Where the CPU has AVX-512, the dgemm is also run with OpenBLAS's
+    AVX-512 kernels (``OPENBLAS_CORETYPE=SkylakeX``) and the faster of the two is the peak, so
+    that the floor is the machine's and not the BLAS build's.
+
+    Returns
+    -------
+    (rate in multiply-adds per second, the OpenBLAS core type that reached it)
+    """
     import subprocess
     import sys
 
@@ -82,8 +100,12 @@ def fma_throughput() -> float:
             "best = min((lambda t: (a @ b, time.perf_counter() - t)[1])(time.perf_counter()) for _ in range(5))\n"
             "print(n ** 3 / best)\n")
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    return float(out.stdout.strip())
+    best = (0.0, "")
+    for core in ([None, "SkylakeX"] if _avx512() else [None]):
+        e = dict(env, OPENBLAS_CORETYPE=core) if core else env
+        out = subprocess.run([sys.executable, "-c", code], env=e, capture_output=True, text=True, check=True)
+        best = max(best, (float(out.stdout.strip()), core or "the BLAS's own choice"))
+    return best
 
 
 def cpu_name() -> str:
@@ -459,12 +481,12 @@ def main():
     # its floor are the best of the same stretches of machine time (this VM runs in a fast and a
     # slow regime, about 1.7x apart, for minutes at a time)
     best = dict.fromkeys(variants, np.inf)
-    fma = 0.0
+    fma, fma_core = 0.0, ""
     for _ in range(5):
         for name, (ss, oo) in variants.items():
             best[name] = min(best[name], time_it(lambda: simulate_batch(
                 ss, observers=oo, controllers=ctrl_n, log_every=100, engine="simd"), repeat=1))
-        fma = max(fma, fma_throughput())
+        fma, fma_core = max((fma, fma_core), fma_throughput())
     ns_batch, ns_batch_euler, ns_batch_noise, ns_batch_thr = (best[k] / steps_batch * 1e9 for k in variants)
     ns_free2 = ns_batch
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
@@ -577,7 +599,7 @@ def main():
                  f"**{cb['ns_sim_lane'] / cb['ns_sim_c']:.2f}x** (target <= 1.2x)"] if cb is not None else
                 ["- generated C step: no C compiler on this machine"]), "",
               f"Floor: the kernel does {macs} multiply-adds per step (counted loop by loop in `kernel_macs`, dense "
-              f"blocks, Euler updates included); measured peak multiply-add rate (single-thread dgemm, the best of five taken in the batch's turns) {fma / 1e9:.2f} G/s per core -> {floor_single:.1f} ns per step on one core, "
+              f"blocks, Euler updates included); measured peak multiply-add rate (single-thread dgemm, the best of five taken in the batch's turns, OpenBLAS kernels: {fma_core}) {fma / 1e9:.2f} G/s per core -> {floor_single:.1f} ns per step on one core, "
               f"{floor_batch:.1f} ns per scenario-step on {cores} cores.  The generated batch kernel compiles out the "
               f"structural zeros and ones the runs share (C = I, C^-1 = I, sparse A, H, ...) and executes {muls} "
               f"multiplications per step: {floor_exec:.1f} ns per scenario-step on {cores} cores.  The kernel also "
