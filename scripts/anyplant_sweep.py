@@ -4,6 +4,7 @@ not tuned on: the literature plants, and a seeded random-plant sweep.
     python scripts/anyplant_sweep.py                      # literature table (about 20 s)
     python scripts/anyplant_sweep.py --random 200 --seed 0   # random sweep (about 20 min on 2 cores)
     python scripts/anyplant_sweep.py --random 200 --plants random-0-75,random-0-104:y3 --verbose   # a few cases
+    python scripts/anyplant_sweep.py --random 40 --seed 12 --fault gain   # a gain fault (x 0.5) instead of the bias
 
 Literature: for each plant of ``forklift_ftc.models.literature`` and each of its sensors: the existence
 check; where it passes, ``design_observer(plant, [s], dt=dt)`` and ``design_controller(plant,
@@ -99,7 +100,7 @@ def literature() -> int:
     return 0
 
 
-def random_sweep(count: int, seed: int, verbose: bool, cases=None) -> int:
+def random_sweep(count: int, seed: int, verbose: bool, cases=None, fault: str = "bias") -> int:
     warnings.filterwarnings("ignore", message='Input "a" has an eigenvalue pair')     # scipy's Schur solvers
     from forklift_ftc.anyplant import sweep
 
@@ -113,14 +114,16 @@ def random_sweep(count: int, seed: int, verbose: bool, cases=None) -> int:
                      + (" fallback" if f.get("source_why") else "") + ")" if "err" in f else "")
                   + (f": {v.why}" if v.why else ""), flush=True)
 
-    rows = sweep(seed, count, progress=show, cases=cases)
+    rows = sweep(seed, count, progress=show, cases=cases, fault=fault)
     feasible = [v for v in rows if v.feasible]
+    inapplicable = [v for v in rows if v.verdict == "inapplicable"]
     passed = [v for v in feasible if v.passed]
     structural = [v for v in feasible if v.verdict == "refused (structural)"]
     fails = [v for v in feasible if not v.passed]
     plants = {v.plant for v in rows}
-    print(f"random sweep, seed {seed}: {len(plants)} plants, {len(rows)} plant-sensor cases, {len(feasible)} feasible "
-          f"(existence check passes), {len(rows) - len(feasible)} infeasible")
+    print(f"random sweep, seed {seed}, {fault} fault: {len(plants)} plants, {len(rows)} plant-sensor cases, "
+          f"{len(feasible)} feasible (existence check passes), {len(rows) - len(feasible) - len(inapplicable)} infeasible"
+          + (f", {len(inapplicable)} inapplicable (the gain fault's signal near zero)" if inapplicable else ""))
     print(f"pass: {len(passed)}/{len(feasible)} = {100 * len(passed) / max(1, len(feasible)):.1f} % of the feasible "
           f"cases ({len(structural)} of them structural refusals); {time.perf_counter() - t0:.0f} s")
     if fails:
@@ -138,6 +141,8 @@ def main(argv=None) -> int:
     ap.add_argument("--random", type=int, default=0, metavar="N", help="run the random sweep over N plants")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--verbose", action="store_true", help="one line per case as it is made")
+    ap.add_argument("--fault", choices=("bias", "gain"), default="bias",
+                    help="with --random: the fault injected on the monitored sensor (a gain fault scales the reading by 0.5)")
     ap.add_argument("--plants", default=None, metavar="LIST",
                     help="with --random: only these cases, comma-separated plant names (every sensor) or "
                          "plant:sensor, e.g. random-0-75,random-0-104:y3")
@@ -146,7 +151,7 @@ def main(argv=None) -> int:
         ap.error("--plants selects cases of the random sweep: give --random N too")
     if a.random:
         cases = None if a.plants is None else [c.strip() for c in a.plants.split(",") if c.strip()]
-        return random_sweep(a.random, a.seed, a.verbose, cases)
+        return random_sweep(a.random, a.seed, a.verbose, cases, a.fault)
     return literature()
 
 

@@ -11,8 +11,10 @@ argument:
    *structural refusal* where it proves that no design of this form exists (the faulty-loop
    diagnosis "no controller of this form exists": a mode the remaining sensors cannot detect);
    any other refusal fails the case;
-3. simulates the closed loop (ISMC) with a constant bias on the monitored sensor from ``t_f``,
-   and the fault-free loop without FTC as the baseline, with reference steps from 0 s.  The times
+3. simulates the closed loop (ISMC) with a fault on the monitored sensor from ``t_f`` (by default
+   a constant bias; ``fault="gain"``: the reading scaled by ``gain``, a fault that follows the
+   signal and changes the loop's gain before ``T_r``), and the fault-free loop without FTC as the
+   baseline, with reference steps from 0 s.  The times
    follow the designed loop, not the plant: ``tau = 1 / sigma`` with ``sigma`` the slowest decay
    rate of the observer error system and of the nominal loop ``A - B K_tot`` (both continuous;
    the sampled loop's ``-log(radius) / dt`` where the error gain was designed for the ZOH plant),
@@ -26,11 +28,20 @@ argument:
    fault-free peak is 1 (a first fault-free run measures it): the bias of ``bias = 0.1`` sensor
    units is then a tenth of the signals' scale and ``J = 0.02`` below it, whatever the plant;
 4. passes when (a) the steady-state reconstruction error (last 20 % of the time after the
-   fault) is at most 2 % of the bias, (b) the flag falls in ``(t_f, T_r)``, (c) the monitored
+   fault) is at most 2 % of the bias (of a gain fault: of the largest true fault ``f`` over the
+   same window, the additive equivalent ``(gain - 1) y``), (b) the flag falls in ``(t_f, T_r)``, (c) the monitored
    output recovers after ``T_r`` (``Metrics.t_recover_s``: within 5 % of its fault-free peak up to
    the horizon) and (d) the loop stays bounded: the largest state deviation from the baseline
    over the last fifth of the run is no larger than over the fifth before it (or below 1e-6 of
    the baseline's peak).
+
+A gain fault needs a signal to scale.  Its reference is the bias case's, scaled again so that the
+monitored output is 1 at ``t_f`` in the fault-free run (a gain of 0.5 is then a fault of -0.5 at
+its onset), or less where that would take the run's largest state above ``GAIN_STATE_LIMIT`` =
+1e4 (a hundredth of the runs' divergence limit).  Where that output is below ``GAIN_OPERATING_POINT`` = 1e-3 of the outputs' peak (the
+reference direction gives it no steady state), or the true fault's largest value over the last
+20 % is below ``2 J``, the case is *inapplicable* and left out of the pass rate, as an infeasible
+one is.
 
 :func:`sweep` runs every sensor of every plant of
 :func:`~forklift_ftc.models.random_plants.random_plants`.
@@ -48,7 +59,8 @@ from .design.checks import check_existence
 from .design.controller import design_controller
 from .design.observer import design_observer
 from .errors import DesignError
-from .faults import Bias
+from .errors import ParameterError
+from .faults import Bias, Gain
 from .metrics import evaluate
 from .sim.scenario import Scenario, Step
 from .sim.simulate import simulate
@@ -64,7 +76,8 @@ class CaseVerdict:
     Attributes
     ----------
     plant : str, sensor : str, n : int, m : int, p : int, dt : float
-    verdict : str        "pass", "infeasible", "refused (structural)" or "FAIL"
+    verdict : str        "pass", "infeasible", "refused (structural)", "inapplicable" (a gain
+                         fault on an output that settles near zero) or "FAIL"
     why : str            the failed existence checks, the refusal, or what failed ("" on a pass)
     figures : dict       err (relative), flag_delay_s, t_recover_s, growth, t_f, T_r, horizon,
                          loop (the faulty-loop method), source (x_c), source_why (why x_c is the
@@ -83,8 +96,8 @@ class CaseVerdict:
 
     @property
     def feasible(self) -> bool:
-        """The existence check passed (the case counts in the pass rate)."""
-        return self.verdict != "infeasible"
+        """The existence check passed and the fault applies (the case counts in the pass rate)."""
+        return self.verdict not in ("infeasible", "inapplicable")
 
     @property
     def passed(self) -> bool:
@@ -103,7 +116,18 @@ def _reference(plant, ctrl, s: int) -> np.ndarray:
     return r / float(np.abs(G @ r).max())
 
 
-def check_case(plant, sensor, *, dt: float, bias: float = 0.1, max_steps: int = 400_000) -> CaseVerdict:
+#: the fault kinds :func:`check_case` injects
+FAULTS = ("bias", "gain")
+#: a gain fault's case: the least monitored output at t_f, relative to the outputs' peak, that is
+#: scaled up to 1 (module text)
+GAIN_OPERATING_POINT = 1e-3
+#: a gain fault's case: the largest state the rescaled fault-free run may reach (a hundredth of the
+#: runs' divergence limit of 1e6, so that the fault's transient has room)
+GAIN_STATE_LIMIT = 1e4
+
+
+def check_case(plant, sensor, *, dt: float, bias: float = 0.1, fault: str = "bias", gain: float = 0.5,
+               max_steps: int = 400_000) -> CaseVerdict:
     """Check one plant-sensor case end to end (module text).
 
     Parameters
@@ -111,13 +135,20 @@ def check_case(plant, sensor, *, dt: float, bias: float = 0.1, max_steps: int = 
     plant : LinearPlant
     sensor : str or int          the monitored sensor
     dt : float                   sample time [s]
-    bias : float                 the constant sensor bias [sensor unit]
+    bias : float                 the constant sensor bias [sensor unit] (``fault="bias"``)
+    fault : {"bias", "gain"}     the fault injected from ``t_f`` (module text, step 3)
+    gain : float                 the gain fault's factor (``fault="gain"``): the reading is
+                                 ``gain * y`` [-]
     max_steps : int              most samples of one run
 
     Returns
     -------
     CaseVerdict
     """
+    if fault not in FAULTS:
+        raise ParameterError(f"fault must be one of {', '.join(FAULTS)}, got {fault!r}")
+    if fault == "gain" and not (math.isfinite(gain) and gain != 1.0):
+        raise ParameterError(f"gain must be a finite factor other than 1, got {gain!r}")
     t0 = time.perf_counter()
     s = plant.sensor_index(sensor)
     name = plant.sensor_names[s]
@@ -179,7 +210,21 @@ def check_case(plant, sensor, *, dt: float, bias: float = 0.1, max_steps: int = 
         if base.status == "ok" and np.isfinite(peak_y) and peak_y > 0:
             r = r / peak_y
             base = simulate(scenario(r, ()).fault_free(), observer=obs, controller=ctrl.with_variant("noftc"))
-        res = simulate(scenario(r, (Bias(name, bias, start=t_f),)), observer=obs, controller=ctrl)
+        if fault == "gain" and base.status == "ok":  # the monitored output at the fault's onset set to 1
+            y_on = float(np.abs(base.y[np.searchsorted(base.t, t_f), s]))
+            if not y_on >= GAIN_OPERATING_POINT:
+                fig.update(y_onset=y_on, wall_s=time.perf_counter() - t0)
+                return CaseVerdict(**head, verdict="inapplicable", figures=fig,
+                                   why=f"the monitored output at t_f is {y_on:.3g} of the outputs' peak (below "
+                                       f"{GAIN_OPERATING_POINT:g}): no operating point for a gain fault")
+            # at most so far that the baseline's largest state stays a hundredth of the divergence limit
+            x_peak = float(np.abs(base.x).max())
+            scale = min(1.0 / y_on, GAIN_STATE_LIMIT / x_peak) if x_peak > 0 else 1.0 / y_on
+            if scale > 1.0:
+                r = r * scale
+                base = simulate(scenario(r, ()).fault_free(), observer=obs, controller=ctrl.with_variant("noftc"))
+        inject = Bias(name, bias, start=t_f) if fault == "bias" else Gain(name, gain=gain, start=t_f)
+        res = simulate(scenario(r, (inject,)), observer=obs, controller=ctrl)
     except DesignError as exc:                       # simulate's loop check (estimate source)
         fig["wall_s"] = time.perf_counter() - t0
         return CaseVerdict(**head, verdict="FAIL", why=f"loop check refused [{exc.condition}]: {exc}", figures=fig)
@@ -190,7 +235,17 @@ def check_case(plant, sensor, *, dt: float, bias: float = 0.1, max_steps: int = 
         return CaseVerdict(**head, verdict="FAIL", why=f"run {res.status}", figures=fig)
     t = res.t
     late = t >= horizon - 0.2 * (horizon - t_f)
-    err = float(np.abs(res.f_hat[late, 0] - bias).max() / bias)
+    if fault == "bias":
+        err = float(np.abs(res.f_hat[late, 0] - bias).max() / bias)
+    else:
+        f_true = res.f[late, s]
+        size = float(np.abs(f_true).max())
+        if not size >= 2.0 * obs.J:
+            fig.update(fault_size=size)
+            return CaseVerdict(**head, verdict="inapplicable", figures=fig,
+                               why=f"the gain fault's largest value {size:.3g} over the last fifth is below 2 J = "
+                                   f"{2.0 * obs.J:.3g} (the monitored output settles near zero)")
+        err = float(np.abs(res.f_hat[late, 0] - f_true).max() / size)
     flag = float(res.flag_times[0])
     ev = evaluate(res, base)
     dev = np.abs(res.x - base.x)
@@ -213,7 +268,7 @@ def check_case(plant, sensor, *, dt: float, bias: float = 0.1, max_steps: int = 
     return CaseVerdict(**head, verdict="FAIL" if why else "pass", why="; ".join(why), figures=fig)
 
 
-def sweep(seed: int = 0, count: int = 200, *, progress=None, cases=None) -> list[CaseVerdict]:
+def sweep(seed: int = 0, count: int = 200, *, progress=None, cases=None, fault: str = "bias") -> list[CaseVerdict]:
     """Every sensor of every plant of ``random_plants(seed, count)`` through :func:`check_case`.
 
     Parameters
@@ -223,12 +278,12 @@ def sweep(seed: int = 0, count: int = 200, *, progress=None, cases=None) -> list
     cases : sequence of str, optional
         Only these: a plant name (``"random-0-75"``, every sensor) or a plant and a sensor
         (``"random-0-104:y3"``).  Each must name a plant of the draw (and a sensor of it).
+    fault : {"bias", "gain"}   the fault of :func:`check_case`
 
     Returns
     -------
     list of CaseVerdict
     """
-    from .errors import ParameterError
     from .models.random_plants import random_plants
 
     plants = random_plants(seed, count)
@@ -256,7 +311,7 @@ def sweep(seed: int = 0, count: int = 200, *, progress=None, cases=None) -> list
         for name in rp.plant.sensor_names:
             if wanted is not None and wanted[rp.plant.name] is not None and name not in wanted[rp.plant.name]:
                 continue
-            v = check_case(rp.plant, name, dt=rp.dt)
+            v = check_case(rp.plant, name, dt=rp.dt, fault=fault)
             out.append(v)
             if progress is not None:
                 progress(v)

@@ -681,3 +681,23 @@ def test_a_badly_conditioned_observer_is_designed_on_the_sampled_model_and_passe
     v = check_case(r.plant, "y5", dt=r.dt)
     assert v.verdict == "pass", v.why
     assert v.figures["err"] <= 0.02
+
+
+def test_a_gain_fault_on_a_random_plant_is_reconstructed_and_the_loop_recovers():
+    """``check_case(..., fault="gain")``: the reading halves from t_f, the monitored output put at 1
+    there, so the fault is the signal-dependent -0.5 y; it is reconstructed to 2 % of its size,
+    flagged before T_r, and the loop recovers (the corrected measurement fed back: a gain fault
+    changes the loop's gain before T_r, which a bias does not).  Bad fault arguments are refused."""
+    from forklift_ftc.anyplant import check_case
+    from forklift_ftc.models.random_plants import random_plants
+
+    r = random_plants(12, 33)[32]
+    assert (r.plant.n_states, r.plant.n_sensors) == (2, 2)
+    for s in r.plant.sensor_names:
+        v = check_case(r.plant, s, dt=r.dt, fault="gain")
+        assert v.verdict == "pass", (s, v.why)
+        assert v.figures["source"] == "measurement" and v.figures["err"] <= 0.02
+    with pytest.raises(ff.errors.ParameterError, match="fault must be one of bias, gain"):
+        check_case(r.plant, "y1", dt=r.dt, fault="drift")
+    with pytest.raises(ff.errors.ParameterError, match="gain must be a finite factor other than 1"):
+        check_case(r.plant, "y1", dt=r.dt, fault="gain", gain=1.0)
