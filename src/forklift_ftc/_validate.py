@@ -23,7 +23,7 @@ def as_matrix(name: str, value, *, shape: tuple[int | None, int | None] | None =
     shape : tuple of (int or None), optional
         Expected shape; ``None`` entries are free.
     """
-    _refuse_booleans(name, value, "matrix")
+    _refuse_non_numbers(name, value, "matrix")
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -46,7 +46,7 @@ def as_matrix(name: str, value, *, shape: tuple[int | None, int | None] | None =
 
 def as_vector(name: str, value, *, size: int | None = None) -> np.ndarray:
     """Return ``value`` as a finite, read-only 1-D float64 array (optionally of length ``size``)."""
-    _refuse_booleans(name, value, "vector")
+    _refuse_non_numbers(name, value, "vector")
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -64,30 +64,36 @@ def as_vector(name: str, value, *, size: int | None = None) -> np.ndarray:
     return arr
 
 
-def _bool_at(value, index=()):
-    """The index of the first boolean in a (nested) sequence or array, None if it holds none."""
+def _non_number_at(value, index=()):
+    """``(index, what)`` of the first boolean or string in a (nested) sequence or array (``what``:
+    "a boolean (true/false)" or "a string ('1')", for messages); None if it holds neither."""
     if isinstance(value, (bool, np.bool_)):
-        return index
+        return index, "a boolean (true/false)"
+    if isinstance(value, (str, bytes)):
+        return index, f"a string ({str(value) if isinstance(value, str) else value!r})"   # np.str_: its text
     if isinstance(value, np.ndarray):
-        if value.dtype == bool:
-            return (0,) * value.ndim if value.size else None
+        if value.dtype.kind in "bUS":
+            return _non_number_at(value.flat[0], (0,) * value.ndim) if value.size else None
         if value.dtype != object:
             return None
+        if value.ndim == 0:
+            return _non_number_at(value.item(), index)
     if isinstance(value, (list, tuple, np.ndarray)):
         for i, v in enumerate(value):
-            at = _bool_at(v, index + (i,))
+            at = _non_number_at(v, index + (i,))
             if at is not None:
                 return at
     return None
 
 
-def _refuse_booleans(name: str, value, what: str) -> None:
-    """Raise :class:`ArgumentTypeError` if ``value`` holds a boolean (true/false is not a number
-    here: numpy would read it as 1/0)."""
-    at = _bool_at(value)
-    if at is not None:
+def _refuse_non_numbers(name: str, value, what: str) -> None:
+    """Raise :class:`ArgumentTypeError` if ``value`` holds a boolean or a string (true/false and
+    "1" are no numbers here: numpy would read them as 1/0 and 1.0)."""
+    found = _non_number_at(value)
+    if found is not None:
+        at, kind = found
         where = f" at index {at}" if at else ""
-        raise ArgumentTypeError(f"{name} must be a numeric {what}, got a boolean (true/false){where}")
+        raise ArgumentTypeError(f"{name} must be a numeric {what}, got {kind}{where}")
 
 
 def as_poles(name: str, value) -> np.ndarray:

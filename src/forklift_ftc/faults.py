@@ -45,6 +45,33 @@ def _window(start, end) -> tuple[float, float]:
     return t0, t1
 
 
+def _bias_windows(windows) -> tuple:
+    """``windows`` as ``(t0, t1, value)`` float triples, each checked (t0, t1 as a fault's start, end;
+    no string or boolean taken for a number, no element dropped)."""
+    if isinstance(windows, (str, bytes, dict)):
+        rows = None
+    else:
+        try:
+            rows = list(windows)
+        except TypeError:
+            rows = None
+    if rows is None:
+        raise ArgumentTypeError(f"Bias windows must be a sequence of (t0, t1, value), got "
+                                f"{type(windows).__name__} ({windows!r})")
+    out = []
+    for i, w in enumerate(rows, start=1):
+        seq = isinstance(w, (list, tuple)) or (isinstance(w, np.ndarray) and w.ndim == 1)
+        if not seq:
+            raise ArgumentTypeError(f"Bias windows must be a sequence of (t0, t1, value): window {i} is "
+                                    f"{type(w).__name__} ({w!r})")
+        if len(w) != 3:
+            raise ArgumentTypeError(f"Bias windows must be a sequence of (t0, t1, value): window {i} has {len(w)} "
+                                    f"element(s), expected 3, got {list(w)!r}")
+        t0, t1 = _window(w[0], w[1])
+        out.append((t0, t1, as_float("bias value", w[2])))
+    return tuple(out)
+
+
 def _check_sensor(sensor):
     if isinstance(sensor, bool) or not isinstance(sensor, (str, int, np.integer)):
         raise ArgumentTypeError(f"sensor must be a sensor name or index, got {type(sensor).__name__} ({sensor!r})")
@@ -131,18 +158,12 @@ class Bias(_Fault):
         if windows is None:
             if value is None:
                 raise ParameterError("Bias needs a value (with start/end) or windows=((t0, t1, value), ...)")
-            windows = ((start, end, value),)
+            windows = ((start, end, as_float("value", value)),)
         elif value is not None:
             raise ParameterError("Bias takes either value or windows, not both")
-        try:
-            wins = tuple((float(w[0]), float(w[1]), float(w[2])) for w in windows)
-        except (TypeError, ValueError, IndexError):
-            raise ArgumentTypeError(f"Bias windows must be a sequence of (t0, t1, value), got {windows!r}") from None
+        wins = _bias_windows(windows)
         if not wins:
             raise ParameterError("Bias windows must not be empty")
-        for t0, t1, v in wins:
-            _window(t0, t1)
-            as_float("bias value", v)
         order = sorted(wins)
         for (a0, a1, _), (b0, _, _) in zip(order, order[1:]):
             if b0 < a1:

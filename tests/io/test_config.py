@@ -138,7 +138,7 @@ end = 3.0
 
 [[faults]]
 type = "bias"
-sensor = 4
+sensor = "delta"
 windows = [[4.0, 5.0, 0.1], [6.0, 7.0, -0.1]]
 
 [[faults]]
@@ -209,7 +209,7 @@ def test_full_faults_types_and_params(full):
     assert (f[0].sensor, f[0].gain, f[0].start, f[0].end) == ("gamma", 0.5, 2.0, 9.0)
     assert (f[1].sensor, f[1].value, f[1].start, f[1].end) == ("p", 0.04, 4.0, math.inf)
     assert f[2].sensor == "delta" and f[2].windows() == [(1.0, 3.0)]
-    assert f[3].sensor == 4 and f[3].windows() == [(4.0, 5.0), (6.0, 7.0)]
+    assert f[3].sensor == "delta" and f[3].windows() == [(4.0, 5.0), (6.0, 7.0)]
     assert (f[4].sensor, f[4].rate, f[4].start) == ("gamma", 0.02, 4.0)
     assert (f[5].sensor, f[5].sd, f[5].seed, f[5].start) == ("p", 0.005, 5, 4.0)
     assert (f[6].sensor, f[6].start, f[6].end) == ("delta", 9.0, 9.5)

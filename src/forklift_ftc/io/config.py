@@ -47,6 +47,10 @@ file and the key, e.g. ``case.toml: [faults] must be an array of tables ([[fault
 a number (3)``.  A fault that starts after the horizon is accepted (it never acts); so is the
 default ``T_r`` of 8 s with a shorter horizon, but a ``T_r`` written at or beyond the horizon is
 an error for the "ismc" and "smc" controllers (:func:`~forklift_ftc.sim.scenario.check_switch_time`).
+A file names sensors by name (``monitored``: each once; the Python API also takes 0-based
+indices), a number is a TOML number (not a string, not true/false), and what would do nothing is
+an error: a ``[theta]`` table on a plant without H, an ``[observer]`` option of the other design
+method (``alpha``: method B; ``poles``, ``kappa``: method A) or ``n_sigma`` without ``uncertainty``.
 
 The named plants come from :mod:`forklift_ftc.models.named`, where the packages that build them
 register them when they are imported (this module imports none of them); a file that names no
@@ -115,13 +119,20 @@ def read_toml(path, what: str = "file") -> dict:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
 
 
+#: the cells a CSV log reader takes as NaN (no sample) besides an empty one: the literal NaN
+NA_CELLS = ("", "nan", "NaN")
+
+
 def read_csv_table(path, text: str, *, sep: str | None = ","):
     """The pandas DataFrame of the CSV ``text`` of the file ``path`` (``sep=None``: the separator
     sniffed from the first line), checked as a table.
 
     The one place the CSV log readers (:func:`load_log_csv`, :func:`forklift_ftc.io.logs.read_log`)
     parse a CSV: pandas would rename a repeated column name (``y.1``) and fill a row shorter than
-    the header with empty cells; here both are errors.
+    the header with empty cells; here both are errors.  Only an empty cell and :data:`NA_CELLS`
+    are NaN (no sample), not pandas' other NA strings (``NA``, ``null``, ``N/A``, ``None``, ...:
+    a non-numeric cell, which the readers refuse).  ``df.attrs["lines"]`` holds the file's line
+    number of each row (the header and blank lines counted).
 
     Raises
     ------
@@ -142,9 +153,11 @@ def read_csv_table(path, text: str, *, sep: str | None = ","):
         with warnings.catch_warnings():
             warnings.simplefilter("error", pd.errors.ParserWarning)   # a row longer than the header
             if sep is None:
-                df = pd.read_csv(io.StringIO(text), sep=None, engine="python", index_col=False)
+                df = pd.read_csv(io.StringIO(text), sep=None, engine="python", index_col=False,
+                                 keep_default_na=False, na_values=list(NA_CELLS))
             else:
-                df = pd.read_csv(io.StringIO(text), sep=sep, index_col=False)
+                df = pd.read_csv(io.StringIO(text), sep=sep, index_col=False, keep_default_na=False,
+                                 na_values=list(NA_CELLS))
     except Exception as exc:  # noqa: BLE001 - pandas' ParserError / ParserWarning / EmptyDataError, csv.Error
         msg = " ".join(str(exc).split()) or type(exc).__name__
         raise ConfigError(f"{path}: not a CSV log: {msg if len(msg) <= 200 else msg[:197] + '...'}") from None
@@ -156,7 +169,7 @@ def read_csv_table(path, text: str, *, sep: str | None = ","):
     else:                                  # a regular-expression separator (pandas' python engine)
         pat = re.compile(delim)
         rows = ((i, pat.split(ln.strip())) for i, ln in enumerate(io.StringIO(text), start=1))
-    header = None
+    header, row_lines = None, []
     try:
         for line, rec in rows:
             if not rec or (len(rec) == 1 and not rec[0].strip()):
@@ -169,13 +182,14 @@ def read_csv_table(path, text: str, *, sep: str | None = ","):
                         raise ConfigError(f"{path}: two columns are named {c!r} (columns {seen[c] + 1} and {i + 1}); "
                                           f"expected unique column names")
                     seen[c] = i
-                if len(delim) != 1:
-                    break                  # a regex split does not honour quotes: the header only
-            elif len(rec) < len(header):
+                continue
+            row_lines.append(line)
+            if len(delim) == 1 and len(rec) < len(header):     # a regex split does not honour quotes
                 raise ConfigError(f"{path}: line {line}: expected {len(header)} fields as in the header, got "
                                   f"{len(rec)} (a truncated row; an empty cell is nothing between two separators)")
     except csv.Error as exc:
         raise ConfigError(f"{path}: not a CSV log: {exc}") from None
+    df.attrs["lines"] = row_lines if len(row_lines) == len(df) else list(range(2, len(df) + 2))
     return df
 
 
@@ -313,6 +327,7 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
         if not isinstance(th.get("enabled", True), bool):
             raise ConfigError(f"enabled must be true or false, got {_kind(th['enabled'])}")
         theta = Theta(**{k: v for k, v in th.items() if k != "enabled"}) if th.get("enabled", True) else None
+        _check_theta_has_effect(th, plant)
         key = "reference"
         ref = d.get("reference", [{"start": 2.0, "end": 16.0, "value": 0.1}] if "reference" not in d else [])
         for i, r in enumerate(ref):
@@ -323,6 +338,11 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
                            channel=r.get("channel", 0)) for r in ref)
         key = "faults"
         fl = d.get("faults", [])
+        for i, f in enumerate(fl):         # a file names sensors (fault_from_dict also takes an index)
+            if "sensor" in f and not isinstance(f["sensor"], str):
+                known = ", ".join(repr(s) for s in plant.sensor_names)
+                raise ConfigError(f"entry {i + 1}: sensor: expected a sensor name (a string: {known}), got "
+                                  f"{_kind(f['sensor'])}")
         faults = tuple(fault_from_dict(f) for f in fl)
         for f in faults:
             plant.sensor_index(f.sensor)
@@ -333,8 +353,7 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
             monitored = (monitored,)
         if not isinstance(monitored, (list, tuple)):
             raise ConfigError(f"must be a sensor name or a list of sensor names, got {monitored!r}")
-        for sname in monitored:
-            plant.sensor_index(sname)
+        monitored = _monitored_names(plant, monitored)
         key = "controller"
         ctrl = d.get("controller", "ismc")
         if not isinstance(ctrl, str):
@@ -345,8 +364,10 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
         preset = obs.pop("preset", "default")
         if not isinstance(preset, str):
             raise ConfigError(f"preset must be a preset name (a string), got {_kind(preset)}")
+        given = dict(obs)
         obs = observer_options(preset, **obs)
         _check_option_values(ObserverOptions, obs)
+        _check_observer_table(given, obs)
         key = "controller_design"
         cd = dict(d.get("controller_design", {}))
         _check_option_values(ControllerOptions, cd)
@@ -386,6 +407,58 @@ def _check_option_values(cls, opts: dict) -> None:
     """The values of a design-option table that the option class checks on construction (the
     form of the poles); its unknown keys are the Scenario's to name."""
     cls(**{k: v for k, v in opts.items() if k in cls.names()})
+
+
+#: the [observer] options that one design method alone uses (theory §4.3), by option
+_METHOD_ONLY = {"alpha": ("B", "the decay rate of Algorithm B's LMI"),
+                "poles": ("A", "Algorithm A's observer poles"),
+                "kappa": ("A", "Algorithm A's filtered-output decay rate")}
+
+
+def _check_observer_table(given: dict, opts: dict) -> None:
+    """What the design would take unchecked or ignore in the options ``given`` in an ``[observer]``
+    table (``opts``: with the preset expanded): ``check_rate`` must be a boolean, ``n_sigma`` a
+    number >= 0, and every option must act (:data:`_METHOD_ONLY`; ``n_sigma`` needs ``uncertainty``)."""
+    if "check_rate" in given and not isinstance(given["check_rate"], bool):
+        raise ConfigError(f"check_rate must be true or false, got {_kind(given['check_rate'])}")
+    if "n_sigma" in given:
+        as_float("n_sigma", given["n_sigma"], low=0.0)
+        if opts.get("uncertainty") is None:
+            raise ConfigError("n_sigma (the noise level of the uncertainty-aware threshold) does nothing without "
+                              "uncertainty: give uncertainty = {...} or leave n_sigma out")
+    method = opts.get("method", "A")
+    method = method.upper() if isinstance(method, str) else method      # a bad method: the design names it
+    for key, (only, what) in _METHOD_ONLY.items():
+        if key in given and method in ("A", "B") and method != only:
+            raise ConfigError(f"{key} ({what}) does nothing with method {method!r}: give method = \"{only}\" or "
+                              f"leave {key} out")
+
+
+def _check_theta_has_effect(th: dict, plant: LinearPlant) -> None:
+    """A ``[theta]`` table on a plant without H (no disturbance channel: theta enters the sensors
+    through H alone, theory §1.4) has no effect: refused, as are its values with ``enabled = false``."""
+    if not th or plant.n_disturbances:
+        return
+    if th.get("enabled", True):
+        raise ConfigError("has no effect: theta enters the sensors through H (y = C x + H theta) and the plant has "
+                          "no H; give the plant an H or leave [theta] out")
+    values = [f"{k} = {th[k]!r}" for k in sorted(set(th) - {"enabled"})]
+    if values:
+        raise ConfigError(f"{', '.join(values)} {'does' if len(values) == 1 else 'do'} nothing: theta is off "
+                          f"(enabled = false) and the plant has no H; leave {'it' if len(values) == 1 else 'them'} out")
+
+
+def _monitored_names(plant: LinearPlant, monitored) -> tuple:
+    """The ``monitored`` list of a file as a tuple: names (strings; the 0-based index the Python
+    API also takes is no name in a file) of sensors of ``plant``, each once."""
+    known = ", ".join(repr(s) for s in plant.sensor_names)
+    for s in monitored:
+        if not isinstance(s, str):
+            raise ConfigError(f"expected sensor names (strings: {known}), got {_kind(s)}")
+        plant.sensor_index(s)                   # an unknown name: the known ones
+    if len(set(monitored)) != len(monitored):
+        raise ConfigError(f"names a sensor twice: {list(monitored)}; expected each sensor once")
+    return tuple(monitored)
 
 
 def _calibration_of(table: dict, source: str, observer_opts: dict, monitored):
@@ -460,11 +533,9 @@ def load_plant_file(path) -> tuple[LinearPlant, tuple | None]:
             raise ConfigError(f"{path}: [monitored] must be a sensor name or a non-empty list of sensor names, got "
                               f"{_kind(mon) if mon != [] else 'an empty array'}")
         try:
-            for s in mon:
-                plant.sensor_index(s)
+            mon = _monitored_names(plant, mon)
         except ForkliftFTCError as exc:
             raise ConfigError(f"{path}: [monitored] {exc}") from None
-        mon = tuple(mon)
     return plant, mon
 
 
@@ -472,13 +543,16 @@ def load_log_csv(path, plant: LinearPlant) -> tuple[np.ndarray, np.ndarray, np.n
     """Read a recorded log: CSV with a ``t`` column, ``y_<sensor>`` for every sensor and
     ``u_<input>`` for every input (the layout ``SimResult.to_dataframe().to_csv`` writes).
 
-    Returns ``(t (K,), y (K, p), u (K, m))``; empty cells / NaN in y mark dropouts.
+    Returns ``(t (K,), y (K, p), u (K, m))``; empty cells / NaN in y mark dropouts.  Other
+    columns (``simulate --csv`` writes ``x_*``, ``f_*``, ``fhat_*``, ...) are not read, but a
+    ``y_`` / ``u_`` column of a sensor / input the plant does not have is an error.
 
     Raises
     ------
     ConfigError
         Unreadable or not UTF-8, not CSV (:func:`read_csv_table`: also two columns of one name, a
-        truncated row), a missing column, a non-numeric cell, t not uniformly sampled, increasing
+        truncated row), a missing column, a ``y_`` / ``u_`` column the plant does not have, a
+        non-numeric cell (``NA``, ``null``: not a dropout), t not uniformly sampled, increasing
         and >= 0, an Inf in y or a missing/non-finite u, a value of y or u of magnitude
         :data:`~forklift_ftc.io.logs.VALUE_LIMIT` or more (the message names the file, the column
         and the row).
@@ -491,38 +565,45 @@ def load_log_csv(path, plant: LinearPlant) -> tuple[np.ndarray, np.ndarray, np.n
     missing = [c for c in need if c not in df.columns]
     if missing:
         raise ConfigError(f"{path}: missing column(s) {missing}; a log needs {need}")
+    signals = {"y_": ("sensor", plant.sensor_names), "u_": ("input", plant.input_names)}
+    for c in df.columns:
+        what, names = signals.get(str(c)[:2], (None, ()))
+        if what is not None and c not in need:
+            raise ConfigError(f"{path}: column {c}: the plant has no {what} {str(c)[2:]!r}; expected {what}s "
+                              f"{list(names)} (the columns {need})")
     if len(df) < 2:
         raise ConfigError(f"{path}: a log needs at least 2 samples, got {len(df)}")
+    line = df.attrs["lines"]   # the file's line of each row: the header and blank lines counted
     cols = {}
-    for c in need:             # line numbers count the header as line 1
+    for c in need:
         col = df[c]
         if pd.api.types.is_bool_dtype(col) or not pd.api.types.is_numeric_dtype(col):
             bad = col.index if pd.api.types.is_bool_dtype(col) else \
                 col.index[pd.to_numeric(col, errors="coerce").isna() & col.notna()]
             r = int(bad[0]) if len(bad) else 0
-            raise ConfigError(f"{path}: column {c}, line {r + 2}: expected a number, got {str(col.iloc[r])!r}")
+            raise ConfigError(f"{path}: column {c}, line {line[r]}: expected a number, got {str(col.iloc[r])!r}")
         cols[c] = col.to_numpy(dtype=float)
     t = cols["t"]
     y = np.column_stack([cols[c] for c in need[1:1 + plant.n_sensors]])
     u = np.column_stack([cols[c] for c in need[1 + plant.n_sensors:]])
     if not np.all(np.isfinite(t)):
         r = int(np.argmax(~np.isfinite(t)))
-        raise ConfigError(f"{path}: column t, line {r + 2}: expected a finite time, got {t[r]}")
+        raise ConfigError(f"{path}: column t, line {line[r]}: expected a finite time, got {t[r]}")
     if t[0] < 0:
-        raise ConfigError(f"{path}: column t, line 2: expected times >= 0, got {t[0]:g}")
+        raise ConfigError(f"{path}: column t, line {line[0]}: expected times >= 0, got {t[0]:g}")
     dts = np.diff(t)
     if dts.min() <= 0 or (dts.max() - dts.min()) > 1e-6 * dts.mean():
         med = float(np.median(dts))
         odd = (dts <= 0) if dts.min() <= 0 else (np.abs(dts - med) > 1e-6 * abs(med))
         r = int(np.argmax(odd)) + 1
-        raise ConfigError(f"{path}: column t, line {r + 2}: expected uniformly sampled, increasing times, got "
+        raise ConfigError(f"{path}: column t, line {line[r]}: expected uniformly sampled, increasing times, got "
                           f"t = {t[r]:.6g} after {t[r - 1]:.6g} (steps from {dts.min():.6g} to {dts.max():.6g} s)")
     for name, arr, ok, expect in (("y", y, ~np.isinf(y), "a number or an empty cell (dropout), not Inf"),
                                   ("u", u, np.isfinite(u), "a finite number")):
         if not ok.all():
             r, j = (int(v) for v in np.argwhere(~ok)[0])
             c = need[1 + j] if name == "y" else need[1 + plant.n_sensors + j]
-            raise ConfigError(f"{path}: column {c}, line {r + 2}: expected {expect}, got {arr[r, j]}")
+            raise ConfigError(f"{path}: column {c}, line {line[r]}: expected {expect}, got {arr[r, j]}")
     from .logs import INPUT_LIMIT, VALUE_LIMIT, beyond_limit
 
     for j, c in enumerate(need[1:]):
@@ -533,5 +614,5 @@ def load_log_csv(path, plant: LinearPlant) -> tuple[np.ndarray, np.ndarray, np.n
         if r >= 0:
             why = ("the engine's state limit; a larger value is no usable measurement" if sensor
                    else "beyond it the step's products overflow")
-            raise ConfigError(f"{path}: column {c}, line {r + 2}: expected |value| < {lim:g} ({why}), got {col[r]:g}")
+            raise ConfigError(f"{path}: column {c}, line {line[r]}: expected |value| < {lim:g} ({why}), got {col[r]:g}")
     return t, y, u
