@@ -132,6 +132,31 @@ def test_timestamps_going_backwards(tmp_path):
         assert '"reordered": 7' in out.replace("\n", "").replace("  ", "")
 
 
+def test_timestamp_far_from_the_others(small, tmp_path):
+    """One candump frame stamped 99999999.0051 s among frames of 0 .. 0.1 s: the grid from 0 to 1e8 s
+    (1e11 samples, 745 GiB) is refused before it is built, naming the record."""
+    lines = small["candump"].read_text().splitlines()
+    i = next(i for i, ln in enumerate(lines) if i > 40 and " 100#" in ln)           # an IMU_RATES frame
+    lines[i] = "(99999999.005100)" + lines[i][lines[i].index(")") + 1:]
+    bad = _write(tmp_path / "far.log", "\n".join(lines) + "\n")
+    assert_one_line_error(*_diag("--log", bad, "--signals", LOGS / "can.toml"),
+                          rf"{bad}: the grid of dt = 0.001 s from t = 0 to 1e\+08 s would hold \d+ samples, more than "
+                          r"100 per record of the channel with the most records .*; the largest gap between two records: "
+                          r"channel 'IMU_RATES\.\w+' \(sensors\.\w+, delay 0.00015 s\), record \d+ at t = 99999999.005 s",
+                          "diagnose")
+
+
+def test_dbc_in_the_map_of_a_csv_log(tmp_path):
+    """[log] dbc applies to CAN logs only: in the map of a CSV log it is an error, not ignored."""
+    rows = ["time_ms;yaw_rate [deg/s];roll_rate [deg/s];sideslip [deg];roll_angle [deg];steer_angle [deg];"
+            "steer_rate [rad/s];motor_cmd"] + [f"{k};0;0;0;0;0;0;0" for k in range(10)]
+    log = _write(tmp_path / "log.csv", "\n".join(rows) + "\n")
+    m = _write(tmp_path / "csv.toml", (LOGS / "csv.toml").read_text().replace("[log]\n", '[log]\ndbc = "nope.dbc"\n'))
+    assert_one_line_error(*_diag("--log", log, "--signals", m),
+                          rf"{m}: \[log\] dbc applies to CAN logs \(asc, blf, candump, trc\), {log} is a csv file",
+                          "diagnose")
+
+
 def test_options_and_formats(small, tmp_path):
     assert_one_line_error(*_diag("--log", small["mf4"], "--signals", LOGS / "mf4.toml", "--dbc", LOGS / "forklift.dbc"),
                           "only for CAN logs", "diagnose")

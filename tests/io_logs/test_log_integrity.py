@@ -1,7 +1,8 @@
 """No logged record is silently lost, ignored or altered: negative times, repeated column names,
 Inf, truncated rows, values beyond the engine's state limit and delays that move a channel off
-the log are one-line errors naming the file and the column / key; empty cells and the records the
-grid does not use are counted in the resampling report (forklift_ftc.io)."""
+the log, and timestamps that do not fill the grid (one far from the others, a time unit wrong by
+1000) are one-line errors naming the file and the column / key / record; empty cells and the
+records the grid does not use are counted in the resampling report (forklift_ftc.io)."""
 
 from __future__ import annotations
 
@@ -184,3 +185,111 @@ def test_records_outside_the_grid_are_counted():
     for k in ("a", "b"):
         assert c[k]["records"] == len(set(v[k])) + c[k]["superseded"] + c[k]["outside_grid"], k
     assert rep.totals()["outside_grid"] == 4 and "4 records outside the grid" in rep.summary()
+
+
+# 6. records that do not fill the grid -------------------------------------------------------------
+
+def test_timestamp_far_from_the_others_is_an_error(tmp_path):
+    """The last row at 1e7 ms: a grid of 1e7 samples, nearly all dropouts (1e9 ms: the process was
+    killed for memory); refused before the grid is built, naming the record."""
+    lines = _truck()
+    lines[-1] = "1e7" + lines[-1][lines[-1].index(";"):]
+    log = _write(tmp_path, lines)
+    assert_one_line_error(*_diag_mapped(log),
+                          rf"{log}: the grid of dt = 0.001 s from t = 0.001 to 10000 s would hold 10000000 samples, "
+                          r"more than 100 per record of the channel with the most records \(channel 'yaw_rate' "
+                          r"\(sensors.gamma\): 20 records, .*; the largest gap between two records: channel 'yaw_rate' "
+                          r"\(sensors.gamma\), record 20 at t = 10000 s, 1e\+04 s after the record before", "diagnose")
+
+
+def test_time_unit_wrong_by_1000_is_an_error(tmp_path):
+    """The map's time_unit "s" on a log in ms: one record per 1000 grid samples (else 19001 samples,
+    nearly all dropouts, without a complaint); "us": 1000 records per grid sample (else 3 s of log
+    diagnosed on 2 samples, the other records superseded)."""
+    csv_map = (LOGS / "csv.toml").read_text()
+    seconds = write_toml(tmp_path, csv_map.replace('time_unit = "ms"', 'time_unit = "s"'), "s.toml")
+    assert_one_line_error(*_diag_mapped(_write(tmp_path, _truck()), seconds),
+                          r"from t = 0.25 to 19.25 s would hold 19001 samples, more than 100 per record of the channel "
+                          r"with the most records \(channel 'yaw_rate' \(sensors.gamma\): 20 records, median record "
+                          r"interval 1 s\)", "diagnose")
+    micro = write_toml(tmp_path, csv_map.replace('time_unit = "ms"', 'time_unit = "us"'), "us.toml")
+    log = _write(tmp_path, _truck(rows=3000), "long.csv")
+    assert_one_line_error(*_diag_mapped(log, micro),
+                          rf"{log}: the grid of dt = 0.001 s from t = 0.001 to 0.002 s would hold 2 samples for 1000 "
+                          r"records of channel 'yaw_rate' \(sensors.gamma\) in its span, more than 100 per sample "
+                          r"\(median record interval 1e-06 s\): all but one per sample would be superseded; expected",
+                          "diagnose")
+
+
+def test_grid_mostly_without_records_is_an_error():
+    """Every channel at 100 Hz on a grid of 1 ms with the default timeout (2.5 ms): each without a
+    record over 3/4 of the grid; an error.  With a timeout that fits the records, or with one
+    channel that fills the grid (the other's dropouts are the diagnosis'), the grid is built."""
+    t = np.arange(50) * 1e-2
+    slow = {"a": (t, np.zeros(50)), "b": (t, np.ones(50))}
+    with pytest.raises(ConfigError, match=r"x.csv: the grid of dt = 0.001 s from t = 0 to 0.49 s would hold 491 "
+                                          r"samples for 100 records, and every channel is without a record \(one "
+                                          r"within the timeout 0.0025 s\) over most of it: the most complete, channel "
+                                          r"'a', over 75 % \(its median record interval 0.01 s\); the largest gap"):
+        resample(slow, 1e-3, sensors={"a", "b"}, source="x.csv")
+    tg, v, rep = resample(slow, 1e-3, sensors={"a", "b"}, timeout=0.0101)
+    assert tg.size == 491 and rep.totals()["dropped"] == 0
+    fast = np.arange(500) * 1e-3
+    tg, v, rep = resample({"a": (fast, np.zeros(500)), "b": slow["b"]}, 1e-3, sensors={"a", "b"})
+    assert tg.size == 500 and rep.channels["b"]["dropped"] == np.count_nonzero(np.isnan(v["b"])) == 350
+
+# 7. plain CSV logs: unknown y_ / u_ columns, line numbers, NA strings -------------------------------
+
+def _plain(tmp_path, rows, name="plain.csv"):
+    """``forklift-ftc diagnose --plant`` (PLAIN_PLANT) of the plain-layout log ``rows``."""
+    plant = write_toml(tmp_path, PLAIN_PLANT, "plant.toml")
+    log = _write(tmp_path, rows, name)
+    return log, run_cli(["diagnose", "--plant", plant, "--log", log, "--out", tmp_path / "o"])
+
+
+def test_unknown_sensor_or_input_column_is_an_error(tmp_path):
+    """A y_ / u_ column of a signal the plant does not have was ignored; simulate's other columns are
+    not read."""
+    rows = PLAIN.splitlines()
+    for extra, pattern in (("y_bogus", r"column y_bogus: the plant has no sensor 'bogus'; expected sensors "
+                                       r"\['a', 'b'\]"),
+                           ("u_u2", r"column u_u2: the plant has no input 'u2'; expected inputs \['u1'\]")):
+        log, res = _plain(tmp_path, [rows[0] + f",{extra}"] + [r + ",1.0" for r in rows[1:]])
+        assert_one_line_error(*res, rf"{log}: {pattern}", "diagnose")
+    code, _, err = _plain(tmp_path, [rows[0] + ",x_a,f_b,fhat_b"] + [r + ",1.0,0.0,0.0" for r in rows[1:]])[1]
+    assert code == 0, err
+
+
+def test_line_numbers_count_blank_lines(tmp_path):
+    """After two blank lines the bad cell on line 6 was reported on line 4 (the row's index + 2)."""
+    rows = PLAIN.splitlines()
+    rows[3:3] = ["", ""]
+    rows[5] = rows[5].replace(",0.0,", ",abc,", 1)
+    log, res = _plain(tmp_path, rows)
+    assert_one_line_error(*res, rf"{log}: column y_a, line 6: expected a number, got 'abc'", "diagnose")
+    rows[5] = rows[5].replace("abc", "inf")
+    log, res = _plain(tmp_path, rows)
+    assert_one_line_error(*res, rf"{log}: column y_a, line 6: expected a number or an empty cell", "diagnose")
+
+
+@pytest.mark.parametrize("cell", ["NA", "null", "N/A", "#N/A", "None", "NULL", "n/a", "<NA>"])
+def test_na_strings_are_not_dropouts(tmp_path, cell):
+    """pandas reads NA, null, N/A, ... as NaN: a dropout (an empty record in a mapped log) made up
+    from text; they are errors as 'abc' is, in both readers.  An empty cell and nan / NaN stay
+    the documented dropout (no record)."""
+    rows = PLAIN.splitlines()
+    log, res = _plain(tmp_path, rows[:3] + [rows[3].replace(",0.0,", f",{cell},", 1)] + rows[4:])
+    assert_one_line_error(*res, rf"{log}: column y_a, line 4: expected a number, got '{cell}'", "diagnose")
+    with pytest.raises(ConfigError, match=rf"b.csv: column 'yaw', row 2: expected a number, got '{cell}'"):
+        read_log(_write(tmp_path, ["t,yaw,v", "0,1,2", f"0.001,{cell},2", "0.002,1,2"], "b.csv"))
+
+
+def test_empty_and_nan_cells_stay_dropouts_in_a_plain_log(tmp_path):
+    """An empty cell, nan and NaN: the documented dropout (NaN in y)."""
+    rows = PLAIN.splitlines()
+    for k, cell in ((2, ""), (3, "nan"), (4, "NaN")):
+        rows[k] = rows[k].replace(",0.0,", f",{cell},", 1)
+    plant = LinearPlant(A=[[-1.0, 0.0], [0.0, -2.0]], B=[[1.0], [1.0]], C=np.eye(2), sensor_names=["a", "b"],
+                        input_names=["u1"])
+    _, y, _ = load_log_csv(_write(tmp_path, rows, "plain.csv"), plant)
+    assert list(np.isnan(y[:, 0])) == [False, True, True, True, False, False]

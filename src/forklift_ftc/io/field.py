@@ -225,6 +225,9 @@ def _read_mapped(log, smap: SignalMap, plant, *, dbc, format, dt, timeout, stric
     dbc_path = dbc if dbc is not None else (smap.dbc_path() if fmt in CAN_FORMATS else None)
     if dbc is not None and fmt not in CAN_FORMATS:
         raise ConfigError(f"{log}: --dbc is only for CAN logs ({', '.join(CAN_FORMATS)}); this is a {fmt} file")
+    if "dbc" in smap.log and fmt not in CAN_FORMATS:
+        raise ConfigError(f"{smap.source}: [log] dbc applies to CAN logs ({', '.join(CAN_FORMATS)}), {log} is a {fmt} "
+                          f"file")
     opts = {k: smap.log[k] for k in ("sep", "time_column", "time_unit", "rate") if k in smap.log}
     if opts and fmt not in ("csv", "parquet"):
         raise ConfigError(f"{smap.source}: [log] {sorted(opts)} apply to CSV / Parquet logs, this is a {fmt} file")

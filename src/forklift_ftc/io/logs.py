@@ -30,8 +30,9 @@ that is no record of its format, a truncated or corrupt MF4: all are errors, not
 skipped data.  So are, in a CSV / Parquet / MF4 log: two columns of one name, a CSV row with
 fewer fields than the header (a truncated line; :func:`forklift_ftc.io.config.read_csv_table`), a
 time below 0 (the times are the log's own, from 0; absolute clock times are large and positive),
-an Inf value.  An empty cell (NaN) is no record of that channel: not an error, counted per
-channel in ``info["empty_cells"]`` (the resampling report repeats it).  A sensor value of magnitude
+an Inf value, a text cell (pandas' NA strings ``NA``, ``null``, ``N/A``, ... included).  An empty
+cell (or ``nan`` / ``NaN``) is no record of that channel: not an error, counted per channel in
+``info["empty_cells"]`` (the resampling report repeats it).  A sensor value of magnitude
 :data:`VALUE_LIMIT` or more in the plant's unit (an input: :data:`INPUT_LIMIT`) is refused where the
 signal map converts it
 (:meth:`forklift_ftc.io.signals.SignalMap.resolve`).  Library warnings (asammdf, python-can) are

@@ -14,7 +14,15 @@ The rule (:func:`resample`), per channel:
 3. **Grid.**  ``t_k = k dt`` for the k >= 0 from the first grid time at which every mapped
    channel has a record to the last grid time at or before the last record of any channel.
    A channel whose last record is older than the timeout at the first grid time (no grid time
-   would hold its data: a delay that moves it off the log) is an error naming it.
+   would hold its data: a delay that moves it off the log) is an error naming it.  So is, before
+   the grid is built, a grid that does not fit the records: one of more than
+   :data:`MAX_RATE_RATIO` samples per record of the channel with the most records, one over more
+   than :data:`MAX_EMPTY_FRACTION` of whose span every channel is without a record (the time from
+   the timeout after a record to the next one, or to the grid's end; the message names the largest
+   gap between two records: channel, record, times), or one with more than :data:`MAX_RATE_RATIO`
+   records of a channel per sample in its span (all but one superseded): one bad timestamp far
+   from the others, a time unit wrong by 1000, a dt or timeout that does not fit the record
+   interval.
 4. **Hold.**  The value at ``t_k`` is the record nearest to ``t_k``: the last record at or
    before ``t_k``, unless the first record after ``t_k`` is nearer and less than ``dt / 2`` after
    it (of two equally near, the earlier; times to 1e-6 dt, or to the float64 resolution of
@@ -52,6 +60,12 @@ DEFAULT_TIMEOUT_STEPS = 2.5
 #: clock times above this [s] are taken as absolute (epoch) and moved to start at 0
 ABSOLUTE_TIME_S = 1e6
 _EPS = 1e-6      # of dt: "at or before" tolerance for rounding of delays and time units
+#: rule 3: the grid's rate and the records' may differ by at most this factor: samples per record of the
+#: channel with the most records, records of a channel per sample in the grid's span
+MAX_RATE_RATIO = 100
+#: rule 3: every channel without a record (older than the timeout) over more than this fraction of the
+#: grid's span is an error
+MAX_EMPTY_FRACTION = 0.5
 
 
 def time_origin(first: float) -> float:
@@ -180,15 +194,16 @@ class ResampleReport:
                 + ", ".join(per)) if per else ""
 
 
+def _median_interval(ts) -> float:
+    """The median interval between the distinct times of the sorted array ``ts`` (inf: fewer than two)."""
+    d = np.diff(ts)
+    d = d[d > 0]
+    return float(np.median(d)) if d.size else np.inf
+
+
 def default_dt(times) -> float:
     """The median record interval of the fastest channel, rounded to 3 significant digits."""
-    best = np.inf
-    for t in times:
-        t = np.sort(np.asarray(t, dtype=float))
-        d = np.diff(t)
-        d = d[d > 0]
-        if d.size:
-            best = min(best, float(np.median(d)))
+    best = min((_median_interval(np.sort(np.asarray(t, dtype=float))) for t in times), default=np.inf)
     if not np.isfinite(best):
         raise ConfigError("cannot tell the sample time: no channel has two records at different times; give dt")
     return float(f"{best:.3g}")
@@ -211,12 +226,19 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
     Returns
     -------
     (t (K,), values dict name -> (K,), ResampleReport)
+
+    Raises
+    ------
+    ConfigError
+        A bad ``dt``, ``timeout`` or ``order_tolerance``, a channel without records, a step back
+        under ``strict_order``, fewer than 2 grid samples, a channel off the grid, records that do
+        not fill the grid (rule 3); the message names ``source`` and the channel.
     """
     rule = HoldRule.make(dt, timeout, source=source)          # validates dt and timeout
     dt, timeout = rule.dt, rule.timeout
     if order_tolerance < 0:
         raise ConfigError(f"{source}: order_tolerance must be >= 0 s, got {order_tolerance!r}")
-    sorted_ch, stats = {}, {}
+    sorted_ch, stats, orders = {}, {}, {}
     for name, (t, v) in channels.items():
         t = np.asarray(t, dtype=float)
         v = np.asarray(v, dtype=float)
@@ -235,7 +257,7 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
         order = np.argsort(t, kind="stable")
         ts, vs = t[order], v[order]
         dup = int(np.count_nonzero(np.diff(ts) == 0))
-        sorted_ch[name] = (ts, vs)
+        sorted_ch[name], orders[name] = (ts, vs), order
         stats[name] = {"records": int(t.size), "reordered": int(np.count_nonzero(back)), "duplicates": dup}
     first = min(ts[0] for ts, _ in sorted_ch.values())
     big = max(max(abs(ts[0]), abs(ts[-1])) for ts, _ in sorted_ch.values())
@@ -251,17 +273,19 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
     if K < 2:
         raise ConfigError(f"{source}: the mapped channels overlap for {max(0.0, end - start):.3g} s only "
                           f"(from {start:.6g} to {end:.6g} s), fewer than 2 samples of dt = {dt:g} s")
-    tg = (k0 + np.arange(K)) * dt
+    t_first = k0 * dt
     for name, (ts, _) in sorted_ch.items():
-        if rule.stale(ts[-1], tg[0]):
+        if rule.stale(ts[-1], t_first):
             what = (labels or {}).get(name, f"channel {name!r}")
             late = max(sorted_ch, key=lambda k: sorted_ch[k][0][0])
             who = (labels or {}).get(late, f"channel {late!r}")
             raise ConfigError(f"{source}: {what}: its records (t = {ts[0]:.12g} to {ts[-1]:.12g} s) all lie more "
-                              f"than the timeout {timeout:g} s before the first grid time t = {tg[0]:.6g} s (the first "
-                              f"at which every channel has a record; {who} starts at {sorted_ch[late][0][0]:.6g} s): "
-                              f"no grid time would hold its data; expected channels that overlap in time (does a "
-                              f"delay move it off the log?)")
+                              f"than the timeout {timeout:g} s before the first grid time t = {t_first:.6g} s (the "
+                              f"first at which every channel has a record; {who} starts at "
+                              f"{sorted_ch[late][0][0]:.6g} s): no grid time would hold its data; expected channels "
+                              f"that overlap in time (does a delay move it off the log?)")
+    _check_grid_fits(sorted_ch, orders, rule, k0, k1, source=source, labels=labels)
+    tg = (k0 + np.arange(K)) * dt
     sens = set(sensors)
     out = {}
     for name, (ts, vs) in sorted_ch.items():
@@ -288,3 +312,66 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
     rep = ResampleReport(dt=dt, t0=float(tg[0]), samples=int(K), timeout=timeout, time_origin=origin,
                          strict_order=bool(strict_order), order_tolerance=float(order_tolerance), channels=stats)
     return tg, out, rep
+
+
+def _check_grid_fits(sorted_ch, orders, rule: HoldRule, k0: int, k1: int, *, source: str, labels=None) -> None:
+    """Rule 3: the grid ``t_k = k dt``, ``k0 <= k <= k1``, fits the records; checked before it is built.
+
+    Parameters
+    ----------
+    sorted_ch : dict name -> (t, v), each channel sorted by time (after the time origin)
+    orders : dict name -> the file order of each sorted record (``argsort`` of the file's times)
+    rule : the grid's HoldRule (dt, timeout)
+    k0, k1 : the first and last grid index
+    source, labels : as :func:`resample`
+
+    Raises
+    ------
+    ConfigError
+        The grid holds more than :data:`MAX_RATE_RATIO` samples per record of the channel with the
+        most records, or every channel is without a record over more than
+        :data:`MAX_EMPTY_FRACTION` of its span (the message names the largest gap between two
+        records of a channel), or a channel has more than :data:`MAX_RATE_RATIO` records per grid
+        sample in the grid's span.
+    """
+    def what(name):
+        return (labels or {}).get(name, f"channel {name!r}")
+
+    def interval(name):
+        return f"median record interval {_median_interval(sorted_ch[name][0]):.3g} s"
+
+    dt, timeout = rule.dt, rule.timeout
+    t0, t1, K = k0 * dt, k1 * dt, k1 - k0 + 1
+    count, inside, empty = {}, {}, {}
+    for name, (ts, _) in sorted_ch.items():
+        count[name] = ts.size
+        inside[name] = int(np.count_nonzero((ts >= t0 - rule.eps) & (ts <= t1 + rule.eps)))
+        gaps = np.minimum(ts[1:], t1) - np.maximum(ts[:-1] + timeout, t0)     # more than the timeout after a record
+        empty[name] = (float(np.sum(gaps[gaps > 0])) + max(0.0, t1 - ts[-1] - timeout)) / (t1 - t0)
+    most, busiest, best = max(count, key=count.get), max(inside, key=inside.get), min(empty, key=empty.get)
+    gap = True
+    if K > MAX_RATE_RATIO * count[most]:
+        why = (f", more than {MAX_RATE_RATIO} per record of the channel with the most records ({what(most)}: "
+               f"{count[most]} records, {interval(most)})")
+    elif empty[best] > MAX_EMPTY_FRACTION:
+        why = (f" for {sum(count.values())} records, and every channel is without a record (one within the timeout "
+               f"{timeout:g} s) over most of it: the most complete, {what(best)}, over {100 * empty[best]:.3g} % (its "
+               f"{interval(best)})")
+    elif inside[busiest] > MAX_RATE_RATIO * K:
+        why, gap = (f" for {inside[busiest]} records of {what(busiest)} in its span, more than {MAX_RATE_RATIO} per "
+                    f"sample ({interval(busiest)}): all but one per sample would be superseded"), False
+    else:
+        return
+    steps = {k: np.diff(ts) for k, (ts, _) in sorted_ch.items() if ts.size > 1}
+    if gap and steps:
+        g = max(steps, key=lambda k: steps[k].max())
+        j = int(np.argmax(steps[g]))
+        ts = sorted_ch[g][0]
+        med = _median_interval(ts)
+        why += (f"; the largest gap between two records: {what(g)}, record {int(orders[g][j + 1]) + 1} at t = "
+                f"{ts[j + 1]:.12g} s, {ts[j + 1] - ts[j]:.3g} s after the record before"
+                + (f" ({(ts[j + 1] - ts[j]) / med:.3g} times its median record interval {med:.3g} s)"
+                   if np.isfinite(med) else ""))
+    raise ConfigError(f"{source}: the grid of dt = {dt:g} s from t = {t0:.6g} to {t1:.6g} s would hold {K} "
+                      f"samples{why}; expected a grid that fits the records (a bad timestamp? a time unit wrong by "
+                      f"1000? a dt or timeout that does not fit the record interval?)")
