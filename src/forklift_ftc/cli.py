@@ -47,6 +47,26 @@ def _nonneg_float(text: str) -> float:
     return _number_arg(text, positive=False)
 
 
+def _out_dir(text: str) -> Path:
+    """An output directory: absent (created later) or a directory, under no regular file."""
+    p = Path(text)
+    for q in (p, *p.parents):
+        if q.exists():
+            if not q.is_dir():
+                raise argparse.ArgumentTypeError(f"must be a directory, given a file: {text}" if q == p else
+                                                 f"must be a directory, given {text} under the file {q}")
+            break
+    return p
+
+
+def _out_file(text: str) -> Path:
+    """An output file: absent (created) or a file, not a directory."""
+    p = Path(text)
+    if p.is_dir():
+        raise argparse.ArgumentTypeError(f"must be a file to write, given a directory: {text}")
+    return p
+
+
 
 #: names of forklift_ftc.models.literature's plants, for --literature (kept in step by a test)
 LITERATURE_NAMES = ("dc-motor", "pitch", "b747", "b747-heading", "quadruple-tank", "pendulum", "helicopter",
@@ -66,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--discretisation", choices=("zoh", "euler"), default="zoh",
                    help="truth and observer model over a sample: exact with the input held (zoh, default) or "
                         "forward Euler (the behaviour before sampled-data truth)")
-    r.add_argument("--out", type=Path, default=Path("out"), help="output directory (default ./out)")
+    r.add_argument("--out", type=_out_dir, default=Path("out"), help="output directory (default ./out)")
     r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     r.add_argument("--physical", action="store_true", help="use A_phys (restoring aligning torque)")
     r.add_argument("--no-uncertainty", action="store_true", help="simulate without dA, dB")
@@ -78,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="simulate a user scenario from a TOML file")
     s.add_argument("--config", type=Path, required=True, help="scenario file (see examples/*.toml)")
-    s.add_argument("--out", type=Path, default=Path("out"), help="output directory (default ./out)")
+    s.add_argument("--out", type=_out_dir, default=Path("out"), help="output directory (default ./out)")
     s.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     s.add_argument("--csv", action="store_true", help="also write the trajectories as CSV")
     s.add_argument("--log-every", type=int, default=None, metavar="K",
@@ -97,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--monitored", help="comma-separated monitored sensors (default: the file's)")
     g.add_argument("--dt", type=_positive_float, default=None,
                    help="sample time [s] (with --plant; default 1e-3; a --config scenario gives its own)")
-    g.add_argument("--out", type=Path, required=True, help="directory for ftc.h, ftc.c, main.c and the Makefile")
+    g.add_argument("--out", type=_out_dir, required=True, help="directory for ftc.h, ftc.c, main.c and the Makefile")
     g.add_argument("--float", choices=("double", "single"), default="double", help="scalar type of the build")
     g.add_argument("--reference", choices=("input", "table"), default="input",
                    help="where ftc_step's reference comes from: its argument r (default; an ECU's driver command, "
@@ -154,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--config", type=Path, help="scenario file giving plant, monitored set, observer options, theta")
     src.add_argument("--plant", type=Path, help="plant file (no output disturbance assumed)")
     g.add_argument("--monitored", help="comma-separated monitored sensors")
-    g.add_argument("--out", type=Path, help="write the diagnosis as CSV into this directory (with --signals also "
+    g.add_argument("--out", type=_out_dir, help="write the diagnosis as CSV into this directory (with --signals also "
                    "diagnosis.parquet, verdict.json, fhat.png, signals.png and a self-contained report.html)")
     g.add_argument("--no-figures", action="store_true", help="with --signals --out: skip the PNG figures and the "
                    "HTML page")
@@ -211,8 +231,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                        "--config scenario's)")
     mo.add_argument("--timeout", type=_positive_float, metavar="S",
                     help="a held sample older than S seconds is a dropout (default: the map's, else 2.5 dt)")
-    mo.add_argument("--lag", type=float, metavar="S", help="a sample whose frames are not all there runs S seconds "
-                                                           "after its time (default: the timeout)")
+    mo.add_argument("--lag", type=_nonneg_float, metavar="S",
+                    help="a sample whose frames are not all there runs S seconds after its time (default: the timeout)")
     mo.add_argument("--duration", type=_positive_float, metavar="S", help="stop after S seconds (default: run until "
                                                                         "SIGINT / SIGTERM)")
     mo.add_argument("--every", type=int, default=1, metavar="K",
@@ -249,7 +269,7 @@ def _add_calibrate_parser(sub) -> None:
     src.add_argument("--logs", type=Path, nargs="+", metavar="LOG",
                      help="healthy logs (no sensor fault anywhere), read and designed for as diagnose does")
     src.add_argument("--campaign", type=Path, metavar="SPEC.toml", help="a campaign spec with a [calibration] table")
-    ca.add_argument("--out", type=Path, required=True, help="the calibration file to write (JSON)")
+    ca.add_argument("--out", type=_out_file, required=True, help="the calibration file to write (JSON)")
     des = ca.add_mutually_exclusive_group()
     des.add_argument("--config", type=Path, help="with --logs: the scenario file diagnose will use (plant, monitored "
                                                  "set, observer options, theta)")
@@ -285,7 +305,7 @@ def _add_campaign_parser(sub) -> None:
     cr = csub.add_parser("run", help="run a campaign spec (TOML) into --out; --resume completes an interrupted one")
     cr.add_argument("spec", type=Path, nargs="?", help="campaign spec (see examples/campaign_*.toml); with "
                                                        "--resume it defaults to the one stored in --out")
-    cr.add_argument("--out", type=Path, required=True, help="campaign directory (manifest + Parquet chunks)")
+    cr.add_argument("--out", type=_out_dir, required=True, help="campaign directory (manifest + Parquet chunks)")
     cr.add_argument("--resume", action="store_true", help="complete the campaign in --out (no lost or duplicated run)")
     cr.add_argument("--scheduler", metavar="ADDRESS", help="run the chunks on this Dask scheduler (tcp://host:8786)")
     cr.add_argument("--chunk-size", type=int, metavar="N", help="runs per chunk file (default from the spec; no "
@@ -665,6 +685,8 @@ def _cmd_monitor(args) -> int:
 
     from .io.live import Monitor, open_bus
 
+    if args.every < 1:
+        raise ParameterError(f"--every must be >= 1, got {args.every}")
     plant, mon, scn = _plant_and_monitored(args)
     scenario = scn if args.config is not None else None
     bus = open_bus(args.interface, args.channel)
@@ -748,6 +770,21 @@ def _cmd_calibrate(args) -> int:
     else:
         if args.threads is not None:
             raise ParameterError("--threads applies to --campaign")
+        if args.signals is None:
+            given = [o for o, v in (("--dbc", args.dbc), ("--format", args.format), ("--dt", args.dt),
+                                    ("--timeout", args.timeout)) if v is not None]
+            if given:
+                raise ParameterError(f"{', '.join(given)} {'need' if len(given) > 1 else 'needs'} --signals MAP.toml "
+                                     "(logs read through a signal map): a CSV log of the plain layout is read as it is")
+        for opt, v in (("--alpha", args.alpha), ("--delta", args.delta)):     # > 0 already (_positive_float)
+            if v is not None and not v < 1.0:
+                raise ParameterError(f"{opt} must lie in (0, 1), got {v:g}")
+        seen = {}                            # one file given twice would count its segments twice
+        for log in args.logs:
+            first = seen.setdefault(log.resolve(), log)
+            if first is not log:
+                raise ParameterError(f"--logs must name each healthy log once, given {first} twice"
+                                     + ("" if str(first) == str(log) else f" (also as {log})"))
         from .io.field import calibrate_logs
 
         plant, mon, scn = _plant_and_monitored(args)

@@ -10,12 +10,21 @@ log or a campaign run can go through the C step.
 
 Everything here sits at the edge (files, a compiler): the printer itself is
 :mod:`forklift_ftc.runtime.print_c`.
+
+Signal names: the generated C indexes the sensors and inputs by position (no C identifier is made
+from a name); the names appear only in comments (written through
+:func:`~forklift_ftc.runtime.print_c.c_comment`, so ``*/`` or a trigraph in a name cannot end or
+change one) and in the CSV header ``main.c`` prints (a C string literal,
+:func:`~forklift_ftc.runtime.print_c.c_string`).  A name that would corrupt that header (a comma,
+a double quote, a control character such as a line break) is refused (:data:`CSV_UNSAFE`), not
+escaped: a quoted or altered column name would not be the name the plant file gives.
 """
 
 from __future__ import annotations
 
 import ctypes
 import datetime
+import re
 import shutil
 import subprocess
 from dataclasses import dataclass, field
@@ -27,7 +36,11 @@ from . import __version__
 from .errors import ArgumentTypeError, ParameterError
 from .realtime import pack_realtime
 from .runtime.ckernel import CFLAGS, CompilerError, compile_c, find_compiler  # noqa: F401 (re-exported)
-from .runtime.print_c import CPrinter
+from .runtime.print_c import CPrinter, c_comment, c_string
+
+#: characters a sensor or input name cannot hold in the CSV header of ``main.c``: the separator,
+#: the double quote and the control characters (line breaks, tab; C0, DEL, C1, U+2028/2029)
+CSV_UNSAFE = re.compile(r'[,"\x00-\x1f\x7f-\x9f\u2028\u2029]')
 
 @dataclass(frozen=True)
 class CProject:
@@ -61,7 +74,7 @@ class CProject:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         for name, text in self.files.items():
-            (out / name).write_text(text)
+            (out / name).write_text(text, encoding="utf-8")
         return out
 
 
@@ -103,17 +116,30 @@ def generate_c_packed(layout, P, *, observer, controller=None, real="double", de
     :func:`forklift_ftc.sim.simulate.pack_run` or :class:`RealtimeFTC` make them); the step reads
     the observer's, the controller's and the reference's blocks of P.  ``truth=True`` (a packed
     simulation run) adds the run's simulated truth, specialised too, and ``ftc_simulate`` (a whole
-    run in C, for benchmarks and checks; never an ECU's code)."""
+    run in C, for benchmarks and checks; never an ECU's code).
+
+    Raises
+    ------
+    ParameterError
+        A sensor or input name holds a character of :data:`CSV_UNSAFE` (it would corrupt the CSV
+        header ``main.c`` prints): the message names it.
+    """
     if real not in ("double", "float"):
         raise ParameterError(f"real must be 'double' or 'float', got {real!r}")
     if len(observer.monitored) == 0:
         raise ParameterError("the design monitors no sensor: there is no step to print")
-    pr = CPrinter(layout, P, dt=observer.dt, rho0=observer.rho0, real=real, truth=truth, reference=reference_source)
     plant = observer.plant
-    banner = _banner(observer, controller, real=real, description=description, discretisation=discretisation)
-    h, c = pr.sources(header_name="ftc.h", banner=banner)
     sensors = tuple(plant.sensor_names)
     inputs = tuple(getattr(plant, "input_names", None) or [f"u{j + 1}" for j in range(plant.n_inputs)])
+    for kind, names in (("sensor", sensors), ("input", inputs)):
+        bad = [s for s in names if CSV_UNSAFE.search(s)]
+        if bad:
+            raise ParameterError(f"{kind} names must hold no comma, double quote or control character (line break, "
+                                 f"tab): they are columns of the CSV header main.c prints; got "
+                                 f"{', '.join(map(repr, bad))} (rename them in the plant)")
+    pr = CPrinter(layout, P, dt=observer.dt, rho0=observer.rho0, real=real, truth=truth, reference=reference_source)
+    banner = _banner(observer, controller, real=real, description=description, discretisation=discretisation)
+    h, c = pr.sources(header_name="ftc.h", banner=banner)
     monitored = tuple(observer.monitored_names)
     files = {"ftc.h": h, "ftc.c": c,
              "main.c": _main_c(sensors, monitored, inputs, observer_only=controller is None, real=real,
@@ -148,10 +174,11 @@ def _main_c(sensors, monitored, inputs, *, observer_only, real, reference="table
     cols_out = (["t"] + [f"u_{u}" for u in inputs] + [f"fhat_{s}" for s in monitored] + [f"J_{s}" for s in monitored]
                 + [f"flag_{s}" for s in monitored])
     fmt = "%.17g" if real == "double" else "%.9g"
+    header = c_string(",".join(cols_out) + "\n")
     lines = [
         "/* main.c: streams a CSV log through the step (stdin -> stdout). Printed by forklift_ftc.codegen.",
-        f"   input  columns: {','.join(cols_in)}   (a header line first; an empty field or nan = dropout)",
-        f"   output columns: {','.join(cols_out)} */",
+        f"   input  columns: {c_comment(','.join(cols_in))}   (a header line first; an empty field or nan = dropout)",
+        f"   output columns: {c_comment(','.join(cols_out))} */",
         "#include <math.h>", "#include <stdio.h>", "#include <stdlib.h>", "#include <string.h>", '#include "ftc.h"', "",
         f"#define N_IN {len(cols_in)}", "",
         "static int parse(char *line, double v[N_IN]) {",
@@ -169,7 +196,7 @@ def _main_c(sensors, monitored, inputs, *, observer_only, real, reference="table
         "    char line[8192];", "    double v[N_IN];", "    ftc_real y[FTC_P];", "    long row = 0;", "    int i;",
         "    ftc_init(&x, &w);",
         "    if (fgets(line, sizeof line, stdin) == NULL) {", "        return 1;", "    }",
-        f'    printf("{",".join(cols_out)}\\n");',
+        f"    fputs({header}, stdout);",
         "    while (fgets(line, sizeof line, stdin) != NULL) {",
         "        ++row;",
         "        if (parse(line, v) != N_IN) {",

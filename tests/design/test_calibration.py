@@ -134,3 +134,52 @@ def test_realtime_stepper_decides_with_the_calibrated_threshold(noisy_run):
         if flagged is None and rt.flags.any():
             flagged = float(ref.t[k])
     assert flagged == pytest.approx(float(np.nanmin(ref.flag_times)))
+
+
+@pytest.mark.parametrize("change, pattern", [
+    ({"alpha": 5}, r"alpha must lie in \(0, 1\), got 5"),
+    ({"delta": 0.0}, r"delta must lie in \(0, 1\), got 0"),
+    ({"k": 100}, r"k must be a rank 1 <= k <= n = 20, got 100"),
+    ({"k": 0}, r"k must be >= 1, got 0"),
+    ({"n": 20.0}, r"n must be an integer, got float"),
+    ({"scores": []}, r"scores must hold the n = 20 calibration scores, got 0"),
+    ({"scores": ["x"] * 20}, r"scores\[0\] must be a number, got 'x'"),
+    ({"scale": 1.0}, r"scale must be the rank-k score scores\[19\] = .* \(k = 20\), got 1.0"),
+    ({"k": 19, "scale": None}, r"k must be the rank the marginal rule gives for n = 20, alpha = 0.06 \(k = 20\), "
+                               r"got 19"),
+    ({"bogus": 1}, r"unknown keys \['bogus'\]"),
+    ({"sensors": "gamma"}, r"sensors must be a list of sensor names, got 'gamma'"),
+    ({"ranges": {"dt": [1e-3]}}, r"ranges.dt must be a list of 2 numbers, got \[0.001\]"),
+    ({"unit": "hour"}, r"unit must be 'run' or 'segment', got 'hour'"),
+])
+def test_calibration_file_contradictions_are_refused(tmp_path, change, pattern):
+    """A calibration file is the one calibrate wrote: each value valid, k the rule's rank of n
+    (alpha, mode, delta), scale the k-th of the n sorted scores, no unknown key; one error naming the
+    file and the key."""
+    rng = np.random.default_rng(3)
+    cal = calibrate_threshold(rng.gamma(4.0, 0.01, size=20), alpha=0.06, mode="marginal", sensors=MON,
+                              unit="segment", unit_s=0.5, ranges={"dt": [1e-3]})
+    d = cal.to_dict()
+    p = tmp_path / "cal.json"
+    p.write_text(json.dumps(d))
+    assert ThresholdCalibration.load(p) == cal                       # the file as written loads
+    d.update(change)
+    if d["scale"] is None:                                           # the rank-k score of the wrong k
+        d["scale"] = d["scores"][d["k"] - 1]
+    p.write_text(json.dumps(d))
+    with pytest.raises(ConfigError, match=f"^{tmp_path / 'cal.json'}: " + pattern) as info:
+        ThresholdCalibration.load(p)
+    assert "\n" not in str(info.value)
+
+
+def test_calibration_scores_must_be_sorted_and_a_direct_object_consistent():
+    cal = calibrate_threshold(np.linspace(0.1, 1.0, 20), alpha=0.06, mode="marginal", unit_s=1.0)
+    d = cal.to_dict()
+    with pytest.raises(ConfigError, match=r"^f.json: scores must be sorted ascending .* scores\[1\] = 0.952632 < "
+                                          r"scores\[0\] = 1"):
+        ThresholdCalibration.from_dict({**d, "scores": d["scores"][::-1]}, source="f.json")
+    with pytest.raises(ConfigError, match=r"^f.json: scores must be >= 0 \(inf allowed\), scores\[0\] is -1"):
+        ThresholdCalibration.from_dict({**d, "scores": [-1.0] + d["scores"][1:]}, source="f.json")
+    with pytest.raises(ParameterError, match=r"k must be a rank 1 <= k <= n = 1, got 2"):
+        ThresholdCalibration(scale=1.0, alpha=0.01, mode="pac", delta=0.05, n=1, k=2, unit="run", unit_s=1.0,
+                             scores=(1.0,), sensors=())

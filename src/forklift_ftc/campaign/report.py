@@ -43,6 +43,13 @@ def _med(d: dict, unit: str = "") -> str:
 _table = table
 
 
+def _legend(ax, **kw) -> None:
+    """``ax.legend(**kw)`` where the axes hold a labelled artist (a small campaign can leave a
+    figure without one: no empty legend, no matplotlib warning)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**kw)
+
+
 # =============================================================================================
 # figures
 # =============================================================================================
@@ -69,7 +76,7 @@ def _fig_roc(summary: dict, J_spec: float | None):
     ax[0].set_xlim(-0.02, 1.02)
     ax[0].set_ylim(-0.02, 1.02)
     ax[0].grid(alpha=0.3)
-    ax[0].legend(fontsize=8, loc="lower right")
+    _legend(ax[0], fontsize=8, loc="lower right")
     ax[0].set_title("ROC over the threshold J (T_d fixed)")
     ax[1].semilogx(J, pd_, "-", label="Pd(J)")
     ax[1].fill_between(J, pdl, pdh, alpha=0.25)
@@ -80,7 +87,7 @@ def _fig_roc(summary: dict, J_spec: float | None):
     ax[1].set_xlabel("threshold J [sensor unit]")
     ax[1].set_ylabel("probability (95 % Wilson band)")
     ax[1].grid(alpha=0.3, which="both")
-    ax[1].legend(fontsize=8)
+    _legend(ax[1], fontsize=8)
     ax[1].set_title("Pd and Pfa vs J")
     fig.tight_layout()
     return fig
@@ -102,7 +109,7 @@ def _fig_size(summary: dict):
     ax.set_ylabel("detection probability (95 % Wilson)")
     ax.set_ylim(-0.03, 1.03)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    _legend(ax, fontsize=8)
     ax.set_title("Detection probability vs fault size")
     fig.tight_layout()
     return fig
@@ -133,7 +140,7 @@ def _fig_delay(df, primary: str):
     ax.set_xlabel("detection delay t_flag - onset [s] (floored at 1e-4)")
     ax.set_ylabel("share of detected runs")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    _legend(ax, fontsize=8)
     ax.set_title(f"Detection delay by fault type ({primary})")
     fig.tight_layout()
     return fig
@@ -153,7 +160,7 @@ def _fig_comparison(df, variants, T_r):
     ax[0].set_xlabel("recovery time T_rec after max(T_r, onset) [s]")
     ax[0].set_ylabel("share of runs recovered by then")
     ax[0].grid(alpha=0.3)
-    ax[0].legend(fontsize=8)
+    _legend(ax[0], fontsize=8)
     ax[0].set_title("Recovery (faults present at T_r)")
     if any(d.size for d in data):
         ax[1].boxplot([d if d.size else [np.nan] for d in data], tick_labels=variants, showfliers=False)
@@ -181,7 +188,7 @@ def _fig_operating(df, primary):
     ax.set_xlabel("speed [m/s]")
     ax.set_ylabel("cargo load [kg]")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    _legend(ax, fontsize=8)
     ax.set_title("Operating points of the faulty runs")
     fig.tight_layout()
     return fig

@@ -180,6 +180,22 @@ class ThresholdCalibration:
         object.__setattr__(self, "scale", as_float("scale", self.scale, low=0.0, low_open=True))
         if self.shape not in ("adaptive", "fixed"):
             raise ParameterError(f"shape must be 'adaptive' or 'fixed', got {self.shape!r}")
+        for name in ("alpha", "delta"):               # probabilities, as conformal_rank takes them
+            v = as_float(name, getattr(self, name))
+            if not 0.0 < v < 1.0:
+                raise ParameterError(f"{name} must lie in (0, 1), got {v:g}")
+            object.__setattr__(self, name, v)
+        if self.mode not in MODES:
+            raise ParameterError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.unit not in ("run", "segment"):
+            raise ParameterError(f"unit must be 'run' or 'segment', got {self.unit!r}")
+        object.__setattr__(self, "unit_s", as_float("unit_s", self.unit_s, low=0.0, low_open=True))
+        n = as_int("n", self.n, low=1)
+        k = as_int("k", self.k, low=1)
+        if k > n:
+            raise ParameterError(f"k must be a rank 1 <= k <= n = {n}, got {k}")
+        if len(self.scores) != n:
+            raise ParameterError(f"scores must hold the n = {n} calibration scores, got {len(self.scores)}")
 
     @property
     def far(self) -> dict:
@@ -268,6 +284,11 @@ class ThresholdCalibration:
 
     @classmethod
     def from_dict(cls, d: dict, *, source: str = "calibration") -> "ThresholdCalibration":
+        """The calibration :meth:`to_dict` wrote, checked: every key known (``far`` and
+        ``statement`` are derived from the others and not read back), each value valid, the scores
+        sorted, ``k`` the rank the rule (``n``, ``alpha``, ``mode``, ``delta``) gives and ``scale``
+        the k-th score (to rounding).  A file that fails is a :class:`ConfigError` naming
+        ``source`` and the key."""
         if not isinstance(d, dict) or d.get("format") != FORMAT:
             got = d.get("format") if isinstance(d, dict) else type(d).__name__
             raise ConfigError(f"{source}: not a threshold calibration (format {FORMAT!r} expected, got {got!r})")
@@ -275,14 +296,46 @@ class ThresholdCalibration:
         missing = {"scale", "alpha", "mode", "delta", "n", "k", "unit", "unit_s", "scores", "sensors"} - set(d)
         if missing:
             raise ConfigError(f"{source}: missing keys {sorted(missing)}")
+        unknown = set(d) - keys - {"format", "far", "statement"}
+        if unknown:
+            raise ConfigError(f"{source}: unknown keys {sorted(unknown)} (a calibration file holds "
+                              f"{sorted(keys | {'format', 'far', 'statement'})})")
         kw = {k: v for k, v in d.items() if k in keys}
-        kw["scores"] = tuple(float(x) for x in kw["scores"])
-        kw["sensors"] = tuple(kw["sensors"])
-        kw["ranges"] = {k: (float(a), float(b)) for k, (a, b) in kw.get("ranges", {}).items()}
         try:
-            return cls(**kw)
+            kw["scores"] = _numbers(source, "scores", kw["scores"])
+            if not isinstance(kw["sensors"], list) or not all(isinstance(x, str) for x in kw["sensors"]):
+                raise ConfigError(f"{source}: sensors must be a list of sensor names, got {kw['sensors']!r}")
+            kw["sensors"] = tuple(kw["sensors"])
+            rg = kw.get("ranges", {})
+            if not isinstance(rg, dict):
+                raise ConfigError(f"{source}: ranges must be an object descriptor -> [min, max], got {rg!r}")
+            kw["ranges"] = {k: _numbers(source, f"ranges.{k}", v, size=2) for k, v in rg.items()}
+            if not isinstance(kw.get("source", ""), str):
+                raise ConfigError(f"{source}: source must be a string, got {kw['source']!r}")
+            cal = cls(**kw)
         except (ParameterError, TypeError) as exc:
             raise ConfigError(f"{source}: {exc}") from None
+        s = np.asarray(cal.scores)
+        bad = np.flatnonzero(np.isnan(s) | (s < 0))
+        if bad.size:
+            raise ConfigError(f"{source}: scores must be >= 0 (inf allowed), scores[{bad[0]}] is {s[bad[0]]:g}")
+        down = np.flatnonzero(np.diff(s) < 0)
+        if down.size:
+            i = int(down[0])
+            raise ConfigError(f"{source}: scores must be sorted ascending (as calibrate writes them), scores[{i + 1}] "
+                              f"= {s[i + 1]:.6g} < scores[{i}] = {s[i]:.6g}")
+        try:
+            rank = conformal_rank(cal.n, cal.alpha, mode=cal.mode, delta=cal.delta)
+        except DesignError as exc:
+            raise ConfigError(f"{source}: n = {cal.n} does not fit alpha = {cal.alpha:g}: {exc}") from None
+        if cal.k != rank:
+            raise ConfigError(f"{source}: k must be the rank the {cal.mode} rule gives for n = {cal.n}, alpha = "
+                              f"{cal.alpha:g}" + (f", delta = {cal.delta:g}" if cal.mode == "pac" else "")
+                              + f" (k = {rank}), got {cal.k}")
+        if not math.isclose(cal.scale, s[cal.k - 1], rel_tol=1e-9):
+            raise ConfigError(f"{source}: scale must be the rank-k score scores[{cal.k - 1}] = {float(s[cal.k - 1])!r} "
+                              f"(k = {cal.k}), got {cal.scale!r}")
+        return cal
 
     @classmethod
     def load(cls, path) -> "ThresholdCalibration":
@@ -297,6 +350,17 @@ class ThresholdCalibration:
         except (OSError, json.JSONDecodeError) as exc:
             raise ConfigError(f"{p}: cannot read the calibration ({exc})") from None
         return cls.from_dict(d, source=str(p))
+
+
+def _numbers(source: str, key: str, value, *, size: int | None = None) -> tuple:
+    """A JSON list of numbers (``size`` of them where given) as a tuple of floats."""
+    if not isinstance(value, list) or (size is not None and len(value) != size):
+        want = f"a list of {size} numbers" if size is not None else "a list of numbers"
+        raise ConfigError(f"{source}: {key} must be {want}, got {value!r}")
+    for i, x in enumerate(value):
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise ConfigError(f"{source}: {key}[{i}] must be a number, got {x!r}")
+    return tuple(float(x) for x in value)
 
 
 def calibrate_threshold(scores, *, alpha: float = 0.01, mode: str = "pac", delta: float = 0.05, sensors=(),

@@ -873,6 +873,25 @@ def discrete_error_radius(plant: LinearPlant, aug: AugmentedSystem, L: np.ndarra
     return float(np.abs(np.linalg.eigvals(M)).max())
 
 
+def _rounded_decay(plant: LinearPlant, aug: AugmentedSystem, L: np.ndarray, dt: float):
+    """``(Re lambda, dt |Re lambda|)`` of the slowest mode of the error system ``Ab_e - L Cb`` where
+    every mode decays but ``dt`` is so small that ``1 + dt lambda`` cannot be told from 1 in double
+    precision (``dt |Re lambda|`` below ``1e3 eps``): the sampled spectral radius rounds to 1 there
+    although the sampled system is stable; None otherwise."""
+    n = plant.n_states
+    Ab = np.array(aug.Ab, dtype=float)
+    try:
+        Ab[:n, :n], _ = increment_form(plant.A, plant.B, dt)
+    except ParameterError:
+        return None
+    lam = np.linalg.eigvals(Ab - L @ aug.Cb)
+    if not np.isfinite(lam).all() or lam.real.max() >= 0.0:
+        return None
+    slow = float(lam.real.max())
+    res = dt * abs(slow)
+    return (slow, res) if res < 1e3 * np.finfo(float).eps else None
+
+
 def _rate_check(plant, aug, L, *, dt, kappa, rho_min, delta, hard: bool = True,
                 sampled: bool = False) -> tuple[Check, float]:
     """The sampled error system is stable at ``dt``; and the slowest sample time that keeps both it
@@ -901,11 +920,18 @@ def _rate_check(plant, aug, L, *, dt, kappa, rho_min, delta, hard: bool = True,
         max_dt = lo
     else:
         max_dt = dt_g
+    why = (f"dt = {dt:g} s is too slow for this observer: the slowest valid sample time is {max_dt:.3g} s "
+           "(stable sampled error system, loop gain g <= 2 at rho_min); sample faster or choose slower "
+           "observer poles and kappa")
+    tiny = _rounded_decay(plant, aug, L, dt) if radius >= 1.0 else None
+    if tiny is not None:
+        eps = np.finfo(float).eps
+        why = (f"dt = {dt:g} s is too small to represent this observer's dynamics in double precision: dt |Re lambda| "
+               f"= {tiny[1]:.2g} for its slowest error mode (Re lambda = {tiny[0]:.4g} 1/s) is below the rounding of "
+               f"1 + dt lambda (eps = {eps:.2g}), so the sampled spectral radius rounds to 1; sample slower: dt >= "
+               f"about {eps / abs(tiny[0]):.2g} s resolves it (the slowest valid sample time is {max_dt:.3g} s)")
     check = Check("sampled error system stable at dt", radius < 1.0 or not hard, radius,
-                  "spectral radius of I + dt (Ab_e - L Cb) < 1", "§4.4, §6",
-                  f"dt = {dt:g} s is too slow for this observer: the slowest valid sample time is {max_dt:.3g} s "
-                  "(stable sampled error system, loop gain g <= 2 at rho_min); sample faster or choose slower "
-                  "observer poles and kappa")
+                  "spectral radius of I + dt (Ab_e - L Cb) < 1", "§4.4, §6", why)
     return check, float(max_dt)
 
 

@@ -274,7 +274,7 @@ class CPrinter(ExprPrinter):
         wf = [f for f in work_fields(n, m, p, q, dd) if f[1] > 0]
         nX, nW = lay.nX, lay.nW
         h = [f"/* {header_name}: the run-time step of a forklift-ftc design, printed by forklift_ftc.runtime.print_c.",
-             banner.rstrip(), "*/", "#ifndef FTC_H", "#define FTC_H", "",
+             c_comment_lines(banner.rstrip()), "*/", "#ifndef FTC_H", "#define FTC_H", "",
              f"typedef {real} ftc_real;", "",
              f"#define FTC_N {n}        /* plant states */", f"#define FTC_M {m}        /* inputs */",
              f"#define FTC_P {p}        /* sensors */", f"#define FTC_Q {q}        /* monitored sensors */",
@@ -350,8 +350,8 @@ class CPrinter(ExprPrinter):
             w0.append(f"    {self._init(np.zeros(sz))},")
         w0.append("};")
         body = [f"/* ftc.c: the run-time step of a forklift-ftc design, printed by forklift_ftc.runtime.print_c.",
-                banner.rstrip(), "*/", "#include <math.h>", "#include <stdint.h>", "#include <string.h>",
-                f'#include "{header_name}"', "", EL.c_source(), "",
+                c_comment_lines(banner.rstrip()), "*/", "#include <math.h>", "#include <stdint.h>",
+                "#include <string.h>", f'#include "{header_name}"', "", EL.c_source(), "",
                 f"#define FTC_DT {self.t.lit(self.dt)}  /* sample time [s] */", ""]
         body += g + [""] + x0 + [""] + w0 + [""] + fns + [
             "",
@@ -382,6 +382,39 @@ class CPrinter(ExprPrinter):
         from .layout import initial_state
 
         return initial_state(self.layout, self.rho0)
+
+
+def c_comment(text: str) -> str:
+    """``text`` (one line) as it may stand inside a C block comment: ``/*`` and ``*/`` broken by a
+    backslash (``/\\*``, ``*\\/``), trigraphs broken (``?\\?=``; C99 reads them in comments too)
+    and every non-printable character (a line break, a tab, a control character) written as its
+    Python escape (``\\n``).  Printable text without those sequences is returned as it is."""
+    text = re.sub(r"(?<=/)(?=\*)|(?<=\*)(?=/)", r"\\", text)
+    text = re.sub(r"\?(?=\?[=(/)'<!>-])", "?\\\\", text)
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in text)
+
+
+def c_comment_lines(text: str) -> str:
+    """A multi-line ``text`` (``\\n`` between its lines) for a C block comment: :func:`c_comment`
+    of each line."""
+    return "\n".join(c_comment(line) for line in text.split("\n"))
+
+
+def c_string(text: str) -> str:
+    """``text`` as a C string literal (with its quotes): printable ASCII as it is but ``\\``, ``"``
+    and ``?`` (trigraphs) escaped, ``\\n`` / ``\\t`` / ``\\r`` as their escapes, every other
+    character as the octal escapes of its UTF-8 bytes (the program prints the text's UTF-8)."""
+    out = []
+    for ch in text:
+        if ch in '\\"?':
+            out.append("\\" + ch)
+        elif ch in "\n\t\r":
+            out.append({"\n": "\\n", "\t": "\\t", "\r": "\\r"}[ch])
+        elif " " <= ch <= "~":
+            out.append(ch)
+        else:
+            out.extend(f"\\{b:03o}" for b in ch.encode("utf-8"))
+    return '"' + "".join(out) + '"'
 
 
 def _mentions(text: str, name: str) -> bool:
