@@ -779,12 +779,6 @@ def _cmd_calibrate(args) -> int:
         for opt, v in (("--alpha", args.alpha), ("--delta", args.delta)):     # > 0 already (_positive_float)
             if v is not None and not v < 1.0:
                 raise ParameterError(f"{opt} must lie in (0, 1), got {v:g}")
-        seen = {}                            # one file given twice would count its segments twice
-        for log in args.logs:
-            first = seen.setdefault(log.resolve(), log)
-            if first is not log:
-                raise ParameterError(f"--logs must name each healthy log once, given {first} twice"
-                                     + ("" if str(first) == str(log) else f" (also as {log})"))
         from .io.field import calibrate_logs
 
         plant, mon, scn = _plant_and_monitored(args)

@@ -81,7 +81,7 @@ def test_calibrate_probabilities_name_their_option(files, extra, pattern):
 ])
 def test_calibrate_refuses_a_log_given_twice(files, logs, shown):
     r = run_cli(["calibrate", "--logs", *logs, "--plant", "plant.toml", "--out", "c.json"])
-    assert_one_line_error(*r, r"--logs must name each healthy log once, " + shown, "calibrate")
+    assert_one_line_error(*r, r"logs must name each healthy log once, " + shown, "calibrate")   # io.field.calibrate_logs
     assert not (files / "c.json").exists()
 
 

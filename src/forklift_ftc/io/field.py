@@ -491,6 +491,12 @@ def calibrate_logs(logs, signals=None, *, segment_s: float = DEFAULT_SEGMENT_S, 
     paths = [logs] if isinstance(logs, (str, Path)) else list(logs)
     if not paths:
         raise ParameterError("logs must name at least one healthy log")
+    seen = {}                                   # one file given twice would count its segments twice
+    for log in paths:
+        first = seen.setdefault(Path(log).resolve(), log)
+        if first is not log:
+            raise ParameterError(f"logs must name each healthy log once, given {first} twice"
+                                 + ("" if str(first) == str(log) else f" (also as {log})"))
     segment_s = as_float("segment_s", segment_s, low=0.0, low_open=True)
     smap = None if signals is None else (signals if isinstance(signals, SignalMap) else load_signal_map(signals))
     if smap is None:
