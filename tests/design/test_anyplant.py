@@ -652,13 +652,15 @@ def test_synthesised_gain_is_stable_at_the_sample_time():
     """Issue 23, ``random-0-131`` y1 (4 states, C 4 x 4, dt = 1e-2): the search of theory §5.9
     answered with every loop Hurwitz (decay 0.15) but a lightly damped pair at 7.1 rad/s, radius
     1.0009 sampled at dt, and the run diverged.  With ``dt`` the search takes only answers whose
-    loops (nominal and faulty) are stable sampled at dt (ZOH)."""
+    loops (nominal and faulty) are stable sampled at dt (ZOH).  (The corrected measurement named:
+    its loop is stable for y1 only up to a gain of 1.03, so the default feeds back the estimate,
+    theory §5.9.)"""
     from forklift_ftc.design.faulty_lmi import loop_cases, sampled_loop_radius
     from forklift_ftc.models.random_plants import random_plants
 
     r = random_plants(0, 132)[131]
     plant, dt = r.plant, r.dt
-    ctrl = ff.design_controller(plant, monitored=["y1"], T_r=1.0, dt=dt)
+    ctrl = ff.design_controller(plant, monitored=["y1"], T_r=1.0, dt=dt, state_source="measurement")
     assert ctrl.state_source == "measurement"
     assert ctrl.report.quantities["faulty_loop_synthesis"]["method"].startswith("search")
     Ci = np.linalg.inv(plant.C)
@@ -701,3 +703,61 @@ def test_a_gain_fault_on_a_random_plant_is_reconstructed_and_the_loop_recovers()
         check_case(r.plant, "y1", dt=r.dt, fault="drift")
     with pytest.raises(ff.errors.ParameterError, match="gain must be a finite factor other than 1"):
         check_case(r.plant, "y1", dt=r.dt, fault="gain", gain=1.0)
+
+
+def test_sensor_gain_margin_of_a_triple_integrator_is_its_routh_interval():
+    """The contract of ``sensor_gain_margin`` where the answer is known: three integrators,
+    ``C = I``, ``u = -[1 3 3] x_c`` (poles at -1, triple).  With x1 read as ``g x1`` the
+    characteristic polynomial is ``s^3 + 3 s^2 + 3 s + g``: stable for ``0 < g < 9`` (Routh; the
+    crossing at ``w = sqrt(3)``); with x3 read as ``g x3`` it is ``s^3 + 3 g s^2 + 3 s + 1``: stable
+    for ``g > 1/9``.  The same in other state units (x scaled by s)."""
+    from forklift_ftc.design.loop import sensor_gain_margin
+    from forklift_ftc.models.discrete import lti_frequency_response
+
+    A = np.diag([1.0, 1.0], 1)
+    B = np.array([[0.0], [0.0], [1.0]])
+    K = np.array([[1.0, 3.0, 3.0]])
+    for sc in (np.ones(3), np.array([1e-4, 1.0, 3e5])):
+        S, Si = np.diag(sc), np.diag(1.0 / sc)
+        plant = ff.LinearPlant(A=S @ A @ Si, B=S @ B, C=Si)
+        lo, hi = sensor_gain_margin(plant, K @ Si, S, 0)
+        assert lo == pytest.approx(0.0, abs=1e-9) and hi == pytest.approx(9.0, rel=1e-7)
+        lo, hi = sensor_gain_margin(plant, K @ Si, S, 2)
+        assert lo == pytest.approx(1.0 / 9.0, rel=1e-7) and hi == math.inf
+    # the response by the eigenvectors and by one solve per frequency (a near-Jordan block)
+    ws = np.logspace(-2, 3, 40)
+    for Am in (np.array([[-1.0, 5.0], [0.0, -3.0]]), np.array([[-1.0, 1e4], [0.0, -1.000001]])):
+        b, c = np.array([[1.0], [2.0]]), np.array([[1.0, -1.0]])
+        ref = np.array([c @ np.linalg.solve(1j * w * np.eye(2) - Am, b) for w in ws])
+        np.testing.assert_allclose(lti_frequency_response(Am, b, c, ws), ref, rtol=1e-9)
+
+
+def test_a_corrected_measurement_that_a_sensor_gain_destabilises_feeds_back_the_estimate():
+    """``random-13-1`` (7 states, 2 inputs, C square): the corrected-measurement design keeps the
+    loops with y5 lost or at 0.3 stable, but y5 read 1.2 % high already destabilises it (the
+    nominal loop's complementary sensitivity at y5 peaks near 94), and with y5 at half its
+    reading the FTC loop after T_r grew without bound (``check_case(..., fault="gain")``).  The
+    default design reports each monitored sensor's gain margin and, where it does not cover
+    [0, 2], feeds back the estimate (theory §5.9).  An explicit ``state_source="measurement"``
+    keeps the corrected measurement.  The forklift's margins cover [0, 2]: it keeps it."""
+    from forklift_ftc.design.loop import SENSOR_GAIN_RANGE
+    from forklift_ftc.models.random_plants import random_plants
+
+    r = random_plants(13, 2)[1]
+    pl = r.plant
+    meas = ff.design_controller(pl, monitored=["y5"], T_r=1.0, dt=r.dt, state_source="measurement")
+    lo, hi = meas.report.quantities["sensor_gain_margin"]["y5"]
+    assert lo < 0.0 < 1.0 < hi < SENSOR_GAIN_RANGE[1]
+    s = pl.sensor_index("y5")
+    for g, stable in ((hi * 0.999, True), (hi * 1.001, False)):       # the margin is where the loop turns
+        M = np.eye(pl.n_sensors)
+        M[s, s] = g
+        assert (np.linalg.eigvals(pl.A - pl.B @ meas.K_tot @ meas.Cinv @ M @ pl.C).real.max() < 0) == stable
+    dflt = ff.design_controller(pl, monitored=["y5"], T_r=1.0, dt=r.dt)
+    assert dflt.state_source == "estimate"
+    assert "sensor gain margin" in dflt.report.quantities["defaults"]["state_source"]
+    scn = ff.paper.paper_scenario("S1", dt=1e-4)
+    fk = ff.design_controller(scn.plant, monitored=scn.monitored)
+    assert fk.state_source == "measurement"
+    for lo, hi in fk.report.quantities["sensor_gain_margin"].values():
+        assert lo < SENSOR_GAIN_RANGE[0] and hi > SENSOR_GAIN_RANGE[1]

@@ -103,13 +103,15 @@ def test_uncontrollable_plant_is_a_design_error():
 def test_multi_input_ismc_on_a_literature_plant():
     """Two-input ISMC (default surface S_s = pinv(B), S_s B = I) on the linearised quadruple-tank process
     (``helpers.quadruple_tank``, Johansson 2000, operating point P-).  All four levels are
-    measured; a fifth sensor (tank-1 + tank-3 level sum) gives the redundancy the observer needs."""
+    measured; a fifth sensor (tank-1 + tank-3 level sum) gives the redundancy the observer needs.
+    The corrected measurement named: with these poles its loop is stable for h3 only up to a gain
+    of 1.04, so the default would feed back the estimate (theory §5.9)."""
     pl = quadruple_tank()
     # h1 is seen by no other level (nothing flows into h1's sensors): monitoring it needs an extra
     # sensor; with the four level sensors, monitor h3 (it feeds h1, so h1, h2, h4 observe it)
     ctrl = ff.design_controller(pl, monitored=["h3"], reference_poles=(-0.1, -0.12, -0.14, -0.16),
                                 error_poles=(-0.3, -0.35, -0.4, -0.45), tracked=("h1", "h2"), T_r=150.0,
-                                tau=0.05, kappa_th=0.01)
+                                tau=0.05, kappa_th=0.01, state_source="measurement")
     np.testing.assert_allclose(ctrl.Ss @ pl.B, np.eye(2), atol=1e-12)
     assert ctrl.report.quantities["defaults"]["source"].startswith("derived")
     np.testing.assert_allclose(np.sort(np.linalg.eigvals(ctrl.As - pl.B @ ctrl.K).real), [-0.45, -0.4, -0.35, -0.3])

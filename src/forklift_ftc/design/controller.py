@@ -10,7 +10,7 @@ from .._validate import as_float, as_matrix, as_poles
 from ..errors import ArgumentTypeError, DesignError, ParameterError
 from ..models.plant import LinearPlant
 from .augment import resolve_monitored
-from .loop import BIAS_AMPLIFICATION_LIMIT, bias_amplification
+from .loop import BIAS_AMPLIFICATION_LIMIT, SENSOR_GAIN_RANGE, bias_amplification, sensor_gain_margin
 from .options import ControllerOptions
 from .placement import place, place_default
 from .report import Check, DesignReport
@@ -146,8 +146,11 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
         refusal>"``.  An explicit ``state_source="measurement"`` raises the refusal.  Likewise
         where the corrected-measurement loop turns a monitored sensor's bias into a state
         excursion more than :data:`~forklift_ftc.design.loop.BIAS_AMPLIFICATION_LIMIT` times the
-        error it puts into ``x_c`` (the report's ``bias_amplification``, theory §5.9); an explicit
-        ``"measurement"`` keeps that design.
+        error it puts into ``x_c`` (the report's ``bias_amplification``, theory §5.9), and where
+        that loop does not stay stable for every gain of a monitored sensor in
+        :data:`~forklift_ftc.design.loop.SENSOR_GAIN_RANGE` (0 to 2: the sensor lost to twice its
+        reading, the report's ``sensor_gain_margin``, theory §5.9); an explicit ``"measurement"``
+        keeps that design.
     monitored : sequence of sensor names/indices (required)
         The monitored sensors (S): before T_r the loop runs on their faulty signals, so the
         robustness check fails each of them in turn (theory §5.5).
@@ -206,15 +209,24 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
             raise DesignError(f"{exc2} (the default design fed back the estimate, theory §5.8, because: {why})",
                               condition=exc2.condition, details=exc2.details) from None
     else:
-        amp = ctrl.report.quantities.get("bias_amplification", {})
+        q = ctrl.report.quantities
+        amp = q.get("bias_amplification", {})
         over = {k: v for k, v in amp.items() if not v <= BIAS_AMPLIFICATION_LIMIT}
-        why = None
-        if over and ctrl.check_faulty_loops:
+        g_min, g_max = SENSOR_GAIN_RANGE
+        short = {k: v for k, v in q.get("sensor_gain_margin", {}).items() if not (v[0] < g_min and v[1] > g_max)}
+        reasons = []
+        if over:
             name, worst = max(over.items(), key=lambda kv: kv[1])
-            why = _estimate_fallback(plant, o, monitored, observer,
-                                     f"the corrected measurement turns a bias on sensor {name} into a state excursion "
-                                     f"{worst:.3g} times the error it puts into x_c before T_r (bias amplification > "
-                                     f"{BIAS_AMPLIFICATION_LIMIT:g}, theory §5.9)")
+            reasons.append(f"the corrected measurement turns a bias on sensor {name} into a state excursion {worst:.3g} "
+                           f"times the error it puts into x_c before T_r (bias amplification > "
+                           f"{BIAS_AMPLIFICATION_LIMIT:g}, theory §5.9)")
+        if short:
+            name, (lo, hi) = min(short.items(), key=lambda kv: min(kv[1][1] - g_max, g_min - kv[1][0]))
+            reasons.append(f"the corrected-measurement loop before T_r is stable only for gains of sensor {name} in "
+                           f"({lo:.3g}, {hi:.3g}), not over [{g_min:g}, {g_max:g}] (sensor gain margin, theory §5.9)")
+        why = None
+        if reasons and ctrl.check_faulty_loops:
+            why = _estimate_fallback(plant, o, monitored, observer, "; ".join(reasons))
         if why is not None:
             try:
                 est = estimate(why)
@@ -236,7 +248,9 @@ def _estimate_fallback(plant, o: ControllerOptions, monitored, observer, why: st
     a monitored sensor lost or at 0.3 stable, condition ``"faulty-loop synthesis"``), or the
     corrected-measurement loop amplifies a monitored sensor's bias beyond
     :data:`~forklift_ftc.design.loop.BIAS_AMPLIFICATION_LIMIT`
-    (:func:`~forklift_ftc.design.loop.bias_amplification`).  With Algorithm A the estimate does not
+    (:func:`~forklift_ftc.design.loop.bias_amplification`), or loses stability at a monitored
+    sensor's gain within :data:`~forklift_ftc.design.loop.SENSOR_GAIN_RANGE`
+    (:func:`~forklift_ftc.design.loop.sensor_gain_margin`).  With Algorithm A the estimate does not
     use the monitored sensors (§4.3), so their faults do not reach the loop; that loop is checked
     as one (§5.8)."""
     if o.state_source != "auto" or o.faulty_loop_synthesis is not None:
@@ -529,6 +543,8 @@ def _design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, fallbac
                           condition=checks[-1].name, details={"cases": bad})
     if source == "measurement" and not bad:        # a monitored sensor's bias before T_r (§5.9)
         extra["bias_amplification"] = {plant.sensor_names[i]: bias_amplification(plant, K_tot, Cinv, i, scale=sc_all)
+                                       for i in mon}
+        extra["sensor_gain_margin"] = {plant.sensor_names[i]: sensor_gain_margin(plant, K_tot, Cinv, i, scale=sc_all)
                                        for i in mon}
     if source == "estimate":
         extra["state_source"] = "estimate (x_c = observer's x_hat, theory §5.8)"

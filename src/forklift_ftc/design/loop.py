@@ -44,7 +44,7 @@ import math
 import numpy as np
 
 from ..errors import ArgumentTypeError, ParameterError
-from ..models.discrete import check_discretisation, increment_form, lti_response
+from ..models.discrete import check_discretisation, increment_form, lti_frequency_response, lti_response
 from .report import Check, DesignReport
 
 #: what the controller feeds back (ControllerOptions.state_source)
@@ -293,6 +293,75 @@ def bias_amplification(plant, K_tot, Cinv, sensor: int, *, scale=None) -> float:
     ts = np.logspace(lo, hi, max(2, int(math.ceil(_BIAS_TIMES_PER_DECADE * (hi - lo)))))
     delta = lti_response(Acl, g[:, None], np.eye(Acl.shape[0]), ts, step=True)        # (T, n, 1)
     return max(peak, float(np.abs(delta).max())) / ref
+
+
+#: the sensor gains over which the default controller's corrected-measurement loop before T_r must
+#: stay stable (theory §5.9): from the sensor lost (0) to twice its reading, the classical 6 dB gain
+#: margin.  Where a monitored sensor's :func:`sensor_gain_margin` does not cover it, the default
+#: design feeds back the estimate (which does not use the monitored sensors, §4.3).
+SENSOR_GAIN_RANGE = (0.0, 2.0)
+#: frequencies per decade of :func:`sensor_gain_margin`'s grid
+_MARGIN_POINTS_PER_DECADE = 60
+
+
+def sensor_gain_margin(plant, K_tot, Cinv, sensor: int, *, scale=None) -> tuple[float, float]:
+    """The sensor gains ``(g_lo, g_hi)`` around 1 between which the corrected-measurement loop
+    before T_r stays Hurwitz (theory §5.9).
+
+    With sensor ``i`` read as ``g y_i``, ``x_c = C^-1 M_g C x`` and the loop is
+    ``A - B K_tot C^-1 M_g C = A_cl - (g - 1) b c`` (``A_cl = A - B K_tot``, ``b = B K_tot C^-1 e_i``,
+    ``c = C_i``), whose characteristic polynomial is that of ``A_cl`` times ``1 + (g - 1) T(s)``
+    with ``T(s) = c (s I - A_cl)^-1 b``, the nominal loop's complementary sensitivity at that
+    sensor.  An eigenvalue crosses the imaginary axis at ``g = 1 - 1 / T(j w)`` where ``T(j w)`` is
+    real: at ``w = 0`` and where ``Im T`` changes sign on a grid of 60 frequencies per decade, three
+    decades beyond the loop's eigenvalue moduli (refined by three secant steps).  The nearest
+    crossings below and above 1 bound the interval (``-inf``/``inf`` where there is none).  The
+    figure does not depend on the state coordinates (taken in the balanced ones, ``scale``).
+
+    Parameters
+    ----------
+    plant : LinearPlant
+    K_tot : ndarray (m, n)      the gain on ``x_c`` before T_r (``ControllerDesign.K_tot``)
+    Cinv : ndarray (n, p)       ``C^-1`` (``ControllerDesign.Cinv``)
+    sensor : int                the sensor's index
+    scale : ndarray (n,), optional   ``balance(A, B, C)`` where the caller has it
+
+    Returns
+    -------
+    (g_lo, g_hi) : float   ``(nan, nan)`` where the nominal loop is not Hurwitz
+    """
+    from .defaults import balance
+
+    A, B, C = plant.A, plant.B, plant.C
+    s = balance(A, B, C) if scale is None else np.asarray(scale, dtype=float)
+    K, ci = np.asarray(K_tot, dtype=float), np.asarray(Cinv, dtype=float)[:, sensor]
+    Acl = (A - B @ K) * s[:, None] / s[None, :]
+    b = ((B * s[:, None]) @ (K @ ci))[:, None]
+    c = (C[sensor] / s)[None, :]
+    ev = np.linalg.eigvals(Acl)
+    if not ev.real.max() < 0.0:
+        return math.nan, math.nan
+    mags = np.abs(ev)
+    lo, hi = math.log10(mags.min() / 1e3), math.log10(mags.max() * 1e3)
+    ws = np.logspace(lo, hi, max(2, int(math.ceil(_MARGIN_POINTS_PER_DECADE * (hi - lo)))))
+    T = lti_frequency_response(Acl, b, c, ws)[:, 0, 0]
+    t0 = float(np.real(lti_frequency_response(Acl, b, c, [0.0])[0, 0, 0]))
+    k = np.nonzero(np.sign(T.imag[:-1]) * np.sign(T.imag[1:]) < 0)[0]
+    wa, wb, ta, tb = ws[k], ws[k + 1], T.imag[k], T.imag[k + 1]
+    for _ in range(3):                               # secant steps on Im T, every bracket at once
+        if not k.size:
+            break
+        wm = wa - ta * (wb - wa) / (tb - ta)
+        tm = lti_frequency_response(Acl, b, c, wm)[:, 0, 0].imag
+        left = np.sign(tm) == np.sign(ta)
+        wa, ta = np.where(left, wm, wa), np.where(left, tm, ta)
+        wb, tb = np.where(left, wb, wm), np.where(left, tb, tm)
+    wx = wa - ta * (wb - wa) / (tb - ta) if k.size else np.zeros(0)
+    re = np.concatenate([[t0], lti_frequency_response(Acl, b, c, wx)[:, 0, 0].real if k.size else []])
+    re = re[re != 0.0]
+    g = 1.0 - 1.0 / re
+    below, above = g[g < 1.0], g[g > 1.0]
+    return (float(below.max()) if below.size else -math.inf, float(above.min()) if above.size else math.inf)
 
 
 def failure_message(report: DesignReport) -> str:

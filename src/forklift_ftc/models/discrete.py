@@ -173,3 +173,20 @@ def lti_response(A, B, C, ts, *, step: bool = False) -> np.ndarray:
     M = np.zeros((n + m, n + m))
     M[:n, :n], M[:n, n:] = A, B
     return np.array([C @ E[:n, n:] for E in sla.expm(M[None] * ts[:, None, None])])
+
+
+def lti_frequency_response(A, B, C, ws) -> np.ndarray:
+    """(W, rows of C, columns of B) the frequency response ``C (j w I - A)^-1 B`` at the angular
+    frequencies ``ws`` [rad/s].
+
+    By the eigen-decomposition ``A = V diag(l) V^-1`` where ``V`` is well conditioned (cond < 1e8:
+    ``sum_k (C V)_k (V^-1 B)_k / (j w - l_k)``, every frequency at once), else by one solve per
+    frequency.
+    """
+    ws = np.asarray(ws, dtype=float)
+    lam, V = np.linalg.eig(A)
+    if np.linalg.cond(V) < 1e8:
+        k = 1.0 / (1j * ws[:, None] - lam[None, :])
+        return np.einsum("ik,wk,kj->wij", C @ V, k, np.linalg.solve(V, B))
+    n = A.shape[0]
+    return np.array([C @ np.linalg.solve(1j * w * np.eye(n) - A, B) for w in ws])
