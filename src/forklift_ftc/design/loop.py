@@ -247,6 +247,19 @@ BIAS_AMPLIFICATION_LIMIT = 500.0
 _BIAS_TIMES_PER_DECADE = 12
 
 
+def _balanced_sensor_loop(plant, K_tot, Cinv, sensor: int, scale):
+    """The corrected-measurement loop of one sensor in the balanced state coordinates ``S x``
+    (``scale``, else :func:`~forklift_ftc.design.defaults.balance`): ``A - B K_tot`` (n, n), the
+    error a unit error of the sensor puts into ``x_c``, ``S C^-1 e_i`` (n,), its input path
+    ``S B K_tot C^-1 e_i`` (n,), and the scale (n,)."""
+    from .defaults import balance
+
+    A, B = plant.A, plant.B
+    s = balance(A, B, plant.C) if scale is None else np.asarray(scale, dtype=float)
+    K, ci = np.asarray(K_tot, dtype=float), np.asarray(Cinv, dtype=float)[:, sensor]
+    return (A - B @ K) * s[:, None] / s[None, :], s * ci, (B * s[:, None]) @ (K @ ci), s
+
+
 def bias_amplification(plant, K_tot, Cinv, sensor: int, *, scale=None) -> float:
     """How far a constant bias on ``sensor`` moves the plant before T_r on the corrected-measurement
     path, relative to the error it puts into ``x_c`` (theory §5.9).
@@ -273,14 +286,8 @@ def bias_amplification(plant, K_tot, Cinv, sensor: int, *, scale=None) -> float:
     -------
     float   (inf where the nominal loop is not Hurwitz)
     """
-    from .defaults import balance
-
-    A, B = plant.A, plant.B
-    s = balance(A, B, plant.C) if scale is None else np.asarray(scale, dtype=float)
-    K, ci = np.asarray(K_tot, dtype=float), np.asarray(Cinv, dtype=float)[:, sensor]
-    Acl = (A - B @ K) * s[:, None] / s[None, :]
-    d = s * ci
-    g = -(B * s[:, None]) @ (K @ ci)
+    Acl, d, bk, _ = _balanced_sensor_loop(plant, K_tot, Cinv, sensor, scale)
+    g = -bk
     ref = float(np.abs(d).max())
     if ref == 0.0:
         return 0.0
@@ -330,14 +337,9 @@ def sensor_gain_margin(plant, K_tot, Cinv, sensor: int, *, scale=None) -> tuple[
     -------
     (g_lo, g_hi) : float   ``(nan, nan)`` where the nominal loop is not Hurwitz
     """
-    from .defaults import balance
-
-    A, B, C = plant.A, plant.B, plant.C
-    s = balance(A, B, C) if scale is None else np.asarray(scale, dtype=float)
-    K, ci = np.asarray(K_tot, dtype=float), np.asarray(Cinv, dtype=float)[:, sensor]
-    Acl = (A - B @ K) * s[:, None] / s[None, :]
-    b = ((B * s[:, None]) @ (K @ ci))[:, None]
-    c = (C[sensor] / s)[None, :]
+    Acl, _, bk, s = _balanced_sensor_loop(plant, K_tot, Cinv, sensor, scale)
+    b = bk[:, None]
+    c = (plant.C[sensor] / s)[None, :]
     ev = np.linalg.eigvals(Acl)
     if not ev.real.max() < 0.0:
         return math.nan, math.nan
