@@ -100,7 +100,7 @@ def literature() -> int:
     return 0
 
 
-def random_sweep(count: int, seed: int, verbose: bool, cases=None, fault: str = "bias") -> int:
+def random_sweep(count: int, seed: int, verbose: bool, cases=None, fault: str = "bias", gain: float = 0.5) -> int:
     warnings.filterwarnings("ignore", message='Input "a" has an eigenvalue pair')     # scipy's Schur solvers
     from forklift_ftc.anyplant import sweep
 
@@ -114,14 +114,15 @@ def random_sweep(count: int, seed: int, verbose: bool, cases=None, fault: str = 
                      + (" fallback" if f.get("source_why") else "") + ")" if "err" in f else "")
                   + (f": {v.why}" if v.why else ""), flush=True)
 
-    rows = sweep(seed, count, progress=show, cases=cases, fault=fault)
+    rows = sweep(seed, count, progress=show, cases=cases, fault=fault, gain=gain)
     feasible = [v for v in rows if v.feasible]
     inapplicable = [v for v in rows if v.verdict == "inapplicable"]
     passed = [v for v in feasible if v.passed]
     structural = [v for v in feasible if v.verdict == "refused (structural)"]
     fails = [v for v in feasible if not v.passed]
     plants = {v.plant for v in rows}
-    print(f"random sweep, seed {seed}, {fault} fault: {len(plants)} plants, {len(rows)} plant-sensor cases, "
+    what = f"gain fault x{gain:g}" if fault == "gain" else f"{fault} fault"
+    print(f"random sweep, seed {seed}, {what}: {len(plants)} plants, {len(rows)} plant-sensor cases, "
           f"{len(feasible)} feasible (existence check passes), {len(rows) - len(feasible) - len(inapplicable)} infeasible"
           + (f", {len(inapplicable)} inapplicable (the gain fault's signal near zero)" if inapplicable else ""))
     print(f"pass: {len(passed)}/{len(feasible)} = {100 * len(passed) / max(1, len(feasible)):.1f} % of the feasible "
@@ -142,16 +143,19 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--verbose", action="store_true", help="one line per case as it is made")
     ap.add_argument("--fault", choices=("bias", "gain"), default="bias",
-                    help="with --random: the fault injected on the monitored sensor (a gain fault scales the reading by 0.5)")
+                    help="with --random: the fault injected on the monitored sensor (a gain fault scales the reading by --gain)")
+    ap.add_argument("--gain", type=float, default=0.5, help="with --fault gain: the reading's factor (default 0.5)")
     ap.add_argument("--plants", default=None, metavar="LIST",
                     help="with --random: only these cases, comma-separated plant names (every sensor) or "
                          "plant:sensor, e.g. random-0-75,random-0-104:y3")
     a = ap.parse_args(argv)
+    if a.gain != 0.5 and a.fault != "gain":
+        ap.error("--gain is the gain fault's factor: give --fault gain too")
     if a.plants is not None and not a.random:
         ap.error("--plants selects cases of the random sweep: give --random N too")
     if a.random:
         cases = None if a.plants is None else [c.strip() for c in a.plants.split(",") if c.strip()]
-        return random_sweep(a.random, a.seed, a.verbose, cases, a.fault)
+        return random_sweep(a.random, a.seed, a.verbose, cases, a.fault, a.gain)
     return literature()
 
 

@@ -268,7 +268,8 @@ def check_case(plant, sensor, *, dt: float, bias: float = 0.1, fault: str = "bia
     return CaseVerdict(**head, verdict="FAIL" if why else "pass", why="; ".join(why), figures=fig)
 
 
-def sweep(seed: int = 0, count: int = 200, *, progress=None, cases=None, fault: str = "bias") -> list[CaseVerdict]:
+def sweep(seed: int = 0, count: int = 200, *, progress=None, cases=None, fault: str = "bias",
+          gain: float = 0.5) -> list[CaseVerdict]:
     """Every sensor of every plant of ``random_plants(seed, count)`` through :func:`check_case`.
 
     Parameters
@@ -279,6 +280,7 @@ def sweep(seed: int = 0, count: int = 200, *, progress=None, cases=None, fault: 
         Only these: a plant name (``"random-0-75"``, every sensor) or a plant and a sensor
         (``"random-0-104:y3"``).  Each must name a plant of the draw (and a sensor of it).
     fault : {"bias", "gain"}   the fault of :func:`check_case`
+    gain : float             the gain fault's factor (``fault="gain"``)
 
     Returns
     -------
@@ -311,7 +313,7 @@ def sweep(seed: int = 0, count: int = 200, *, progress=None, cases=None, fault: 
         for name in rp.plant.sensor_names:
             if wanted is not None and wanted[rp.plant.name] is not None and name not in wanted[rp.plant.name]:
                 continue
-            v = check_case(rp.plant, name, dt=rp.dt, fault=fault)
+            v = check_case(rp.plant, name, dt=rp.dt, fault=fault, gain=gain)
             out.append(v)
             if progress is not None:
                 progress(v)
