@@ -524,6 +524,9 @@ def _cmd_diagnose(args) -> int:
 
     if args.kalman_ref is not None and not args.kalman:
         raise ParameterError("--kalman-ref scales the Kalman bias filter's process noise: it needs --kalman")
+    if args.no_figures and (args.signals is None or args.out is None):
+        raise ParameterError("--no-figures skips the figures diagnose --signals --out writes: it does nothing without "
+                             "both")
     plant, mon, scn = _plant_and_monitored(args)
     if args.signals is not None:
         if args.kalman or args.cusum or args.parity:
@@ -687,6 +690,9 @@ def _cmd_monitor(args) -> int:
 
     if args.every < 1:
         raise ParameterError(f"--every must be >= 1, got {args.every}")
+    if args.no_lines and args.every != 1:
+        raise ParameterError(f"--every {args.every} sets how often a JSON line is printed: it does nothing with "
+                             "--no-lines")
     plant, mon, scn = _plant_and_monitored(args)
     scenario = scn if args.config is not None else None
     bus = open_bus(args.interface, args.channel)

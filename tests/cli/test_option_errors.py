@@ -114,3 +114,16 @@ def test_design_dt_below_double_precision_is_not_too_slow(files, dt):
     assert_one_line_error(*r, rf"dt = {dt} s is too small to represent this observer's dynamics in double "
                               r"precision: .* rounds to 1; sample slower", "design")
     assert "too slow" not in r[2] and "sample faster" not in r[2]
+
+
+@pytest.mark.parametrize("argv, pattern, cmd", [
+    (["diagnose", "--log", "a.csv", "--plant", "plant.toml", "--no-figures"],
+     r"error: --no-figures skips the figures diagnose --signals --out writes: it does nothing without both$",
+     "diagnose"),
+    (["monitor", "--interface", "virtual", "--channel", "x", "--signals", "none.toml", "--plant", "plant.toml",
+      "--every", "5", "--no-lines"], r"error: --every 5 sets how often a JSON line is printed: it does nothing with "
+                                     r"--no-lines$", "monitor"),
+])
+def test_options_that_would_do_nothing_are_refused(files, argv, pattern, cmd):
+    r = run_cli(argv)
+    assert_one_line_error(*r, pattern, cmd)
