@@ -37,6 +37,13 @@ def _load(tmp_path, text, name="case.toml"):
     return load_config(write_toml(tmp_path, text, name))
 
 
+def _simulate_refuses(tmp_path, capsys, text, pattern):
+    """``forklift-ftc simulate --config bad.toml`` with ``text``: one line naming bad.toml, exit 2."""
+    cfg = write_toml(tmp_path, text, "bad.toml")
+    code, out, err = run_cli(["simulate", "--config", cfg, "--out", tmp_path / "out", "--no-figures"], capsys)
+    assert_one_line_error(code, out, err, r"bad\.toml: " + pattern, "simulate")
+
+
 def test_the_base_file_is_valid(tmp_path):
     scn = _load(tmp_path, BASE)
     assert scn.monitored == ("speed",) and scn.plant.n_disturbances == 0
@@ -49,9 +56,7 @@ def test_the_base_file_is_valid(tmp_path):
     ("C = [[1.0, 0.0]", 'C = [["1", "0"]', r"\[plant\] C must be a numeric matrix, got a string \('1'\)"),
 ])
 def test_matrix_strings_refused_in_a_scenario(tmp_path, capsys, old, new, pattern):
-    cfg = write_toml(tmp_path, BASE.replace(old, new), "bad.toml")
-    code, out, err = run_cli(["simulate", "--config", cfg, "--out", tmp_path / "out", "--no-figures"], capsys)
-    assert_one_line_error(code, out, err, r"bad\.toml: " + pattern, "simulate")
+    _simulate_refuses(tmp_path, capsys, BASE.replace(old, new), pattern)
     assert not (tmp_path / "out").exists()
 
 
@@ -72,9 +77,7 @@ def test_matrix_strings_refused_in_a_plant_file_and_the_api(tmp_path, capsys):
     ("windows = [[0.1, 0.2, 0.5, 9]]\n", r"window 1 has 4 element\(s\), expected 3, got \[0.1, 0.2, 0.5, 9\]"),
 ])
 def test_bias_values_are_numbers_and_windows_triples(tmp_path, capsys, body, pattern):
-    cfg = write_toml(tmp_path, HEAD + BIAS + body + DC_PLANT, "bad.toml")
-    code, out, err = run_cli(["simulate", "--config", cfg, "--out", tmp_path / "out", "--no-figures"], capsys)
-    assert_one_line_error(code, out, err, r"bad\.toml: \[faults\] .*" + pattern, "simulate")
+    _simulate_refuses(tmp_path, capsys, HEAD + BIAS + body + DC_PLANT, r"\[faults\] .*" + pattern)
 
 
 def test_bias_class_checks_values_and_window_length():
@@ -100,9 +103,7 @@ def test_check_rate_must_be_a_boolean(tmp_path, value):
     ("enabled = false\namplitude = 5.0\n", r"\[theta\] amplitude = 5.0 does nothing: theta is off"),
 ])
 def test_theta_without_h_is_refused(tmp_path, capsys, table, pattern):
-    cfg = write_toml(tmp_path, BASE + "[theta]\n" + table, "bad.toml")
-    code, out, err = run_cli(["simulate", "--config", cfg, "--out", tmp_path / "out", "--no-figures"], capsys)
-    assert_one_line_error(code, out, err, r"bad\.toml: " + pattern, "simulate")
+    _simulate_refuses(tmp_path, capsys, BASE + "[theta]\n" + table, pattern)
 
 
 def test_theta_switched_off_without_h_and_on_with_h_are_accepted(tmp_path):
@@ -157,9 +158,7 @@ def test_plant_file_monitored_is_a_tuple_of_names(tmp_path):
     ("n_sigma = 3\n", r"\[observer\] n_sigma .* does nothing without uncertainty"),
 ])
 def test_observer_options_that_do_nothing_or_are_out_of_range(tmp_path, capsys, table, pattern):
-    cfg = write_toml(tmp_path, BASE + "[observer]\n" + table, "bad.toml")
-    code, out, err = run_cli(["simulate", "--config", cfg, "--out", tmp_path / "out", "--no-figures"], capsys)
-    assert_one_line_error(code, out, err, r"bad\.toml: " + pattern, "simulate")
+    _simulate_refuses(tmp_path, capsys, BASE + "[observer]\n" + table, pattern)
 
 
 def test_observer_options_that_act_are_accepted():
