@@ -99,3 +99,21 @@ def _batch_layout_and_structure(scns, obs, ctrls):
     specs = [pack_run(s, obs, c) for s, c in zip(scns, ctrls)]
     I = specs[0].layout.I
     return I, BK.LANES, BK.batch_structure(np.array([sp.P for sp in specs]), BK.literal_classes(I))
+
+
+def test_the_gains_and_the_state_update_share_a_lane_loop_only_where_they_commute():
+    """The generator fuses the gains' adaptation into the update's lane loop only where neither
+    body writes a buffer row the other reads or writes and their names are disjoint; S1's kernel
+    is fused, and fused or not its batch equals the scalar kernel (the lane tests above)."""
+    ok = BK.bodies_commute(["v1 = Bc[16 + l]", "Bc[32 + l] = v1"], ["v2 = (Bc[48 + l] == Bc[0])", "Bc[64 + l] = v2"])
+    assert ok
+    assert not BK.bodies_commute(["v1 = Bc[16 + l]", "Bc[32 + l] = v1"], ["v2 = Bc[32 + l]", "Bc[64 + l] = v2"])
+    assert not BK.bodies_commute(["v1 = Bc[16 + l]", "Bc[32 + l] = v1"], ["v2 = Bc[48 + l]", "Bc[16 + l] = v2"])
+    assert not BK.bodies_commute(["Bc[32 + l] = 1.0"], ["Bc[32 + l] = 2.0"])
+    assert not BK.bodies_commute(["v1 = Bc[16 + l]", "Bc[32 + l] = v1"], ["v1 = Bc[48 + l]", "Bc[64 + l] = v1"])
+    scn = ff.paper.paper_scenario("S1", dt=1e-3)
+    obs = ff.design_observer(scn.plant, scn.monitored, dt=1e-3)
+    ctrl = ff.design_controller(scn.plant, monitored=scn.monitored)
+    spec = pack_run(scn, obs, ctrl)
+    src = BK.generate_source(spec.layout.I, BK.LANES, BK.batch_structure(spec.P[None, :], BK.literal_classes(spec.layout.I)))
+    assert BK._ADVANCE_FUSED in src and BK._ADVANCE_LOOPS not in src

@@ -59,6 +59,7 @@ import hashlib
 import importlib.util
 import math
 import os
+import re
 import sys
 import tempfile
 import threading
@@ -167,11 +168,7 @@ def chunk_run(kn0, k1, dt, Bc, keyc, onc, runs, log_every, recs, rows, status, k
             for l in range(LANES):
                 output_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l)
         ndiv = 0
-        for l in range(LANES):
-            ndiv += update_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l)
-        for l in range(LANES):
-            gains_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l)
-        k += 1
+{advance_loop}        k += 1
         if ndiv > 0 or k == nxt:
             kstop = k
             first = True
@@ -215,6 +212,7 @@ output_log_block = block(OUTPUT_LOG, HIDX)
 output_block = block(OUTPUT, HIDX)
 update_block = block(UPDATE, HIDX, count="ndiv")
 gains_block = block(GAINS, HIDX)
+advance_block = block(GAINS + UPDATE, HIDX, count="ndiv")
 '''
 
 
@@ -363,6 +361,34 @@ def _lines(lines) -> str:
     return "(\n" + "".join(f"    {ln!r},\n" for ln in lines) + ")"
 
 
+_STORE = re.compile(r"Bc\[(\d+) \+ l\] =(?!=)")
+_LOAD = re.compile(r"Bc\[(\d+)(?: \+ l)?\](?! =(?!=))")
+_DEFINES = re.compile(r"^(\w+) = ")
+
+#: the step's last two lane loops, the state update and then the gains' adaptation, as two loops
+_ADVANCE_LOOPS = ("        for l in range(LANES):\n"
+                  "            ndiv += update_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l)\n"
+                  "        for l in range(LANES):\n"
+                  "            gains_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l)\n")
+#: ... and as one loop, the gains first
+_ADVANCE_FUSED = ("        for l in range(LANES):\n"
+                  "            ndiv += advance_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l)\n")
+
+
+def bodies_commute(first, second) -> bool:
+    """Whether two printed lane bodies compute the same bits in either order, or interleaved: neither
+    writes a buffer row (``Bc[r + l] = ...``) that the other reads or writes, and they define no
+    name in common.  (They read the hoisted values and the parameters, which neither writes.)"""
+    def rows(lines):
+        text = "\n".join(lines)
+        stores = {int(v) for v in _STORE.findall(text)}
+        return stores, {int(v) for v in _LOAD.findall(text)}
+
+    (s1, l1), (s2, l2) = rows(first), rows(second)
+    names = [{m.group(1) for m in map(_DEFINES.match, lines) if m} for lines in (first, second)]
+    return not (s1 & (s2 | l2) or s2 & l1 or names[0] & names[1])
+
+
 def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
     """The Python source of the lane kernel for the layout ``I`` (int64 offsets), ``lanes`` and the
     batch's shared parameters ``shared`` (:func:`batch_structure`; empty: nothing shared): the
@@ -377,7 +403,13 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
     if pr.fixup:                     # lanes whose theta argument is beyond SIN_LIMIT: the step's sine
         theta_fix_loop = ("        if nbig > 0.0:\n            for l in range(LANES):\n"
                           "                theta_fix_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l)\n")
+    # the gains' adaptation reads what the output loop wrote and the state update does not touch
+    # it: one lane loop, the adaptation first, lets its tanh's latency (a chain of about a hundred
+    # cycles per gain) run under the update's multiply-adds (5 % of a lane step, measured on S1,
+    # AMD Zen 5); the same operations on the same values, so the same bits
+    fused = bodies_commute(b["gains"], b["update"])
     return _TEMPLATE.format(I=[int(v) for v in lay.I], L=int(lanes), shared=list(shared), nX=lay.nX, NB=pr.NB,
+                            advance_loop=_ADVANCE_FUSED if fused else _ADVANCE_LOOPS,
                             ACT=pr.ACT, DIV=pr.DIV, nn=lay.dims["nn"], nblock=NOISE_BLOCK, rec=pr.record,
                             theta_loop=theta_loop, theta_fix_loop=theta_fix_loop,
                             pre=_lines(pr.pre), step=_lines(pr.step), theta=_lines(b["theta"]),
