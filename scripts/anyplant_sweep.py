@@ -5,6 +5,7 @@ not tuned on: the literature plants, and a seeded random-plant sweep.
     python scripts/anyplant_sweep.py --random 200 --seed 0   # random sweep (about 20 min on 2 cores)
     python scripts/anyplant_sweep.py --random 200 --plants random-0-75,random-0-104:y3 --verbose   # a few cases
     python scripts/anyplant_sweep.py --random 40 --seed 12 --fault gain   # a gain fault (x 0.5) instead of the bias
+    python scripts/anyplant_sweep.py --random 40 --seed 12 --fault drift  # a ramp through the bias at T_r
 
 Literature: for each plant of ``forklift_ftc.models.literature`` and each of its sensors: the existence
 check; where it passes, ``design_observer(plant, [s], dt=dt)`` and ``design_controller(plant,
@@ -142,7 +143,7 @@ def main(argv=None) -> int:
     ap.add_argument("--random", type=int, default=0, metavar="N", help="run the random sweep over N plants")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--verbose", action="store_true", help="one line per case as it is made")
-    ap.add_argument("--fault", choices=("bias", "gain"), default="bias",
+    ap.add_argument("--fault", choices=("bias", "gain", "drift"), default="bias",
                     help="with --random: the fault injected on the monitored sensor (a gain fault scales the reading by --gain)")
     ap.add_argument("--gain", type=float, default=0.5, help="with --fault gain: the reading's factor (default 0.5)")
     ap.add_argument("--plants", default=None, metavar="LIST",

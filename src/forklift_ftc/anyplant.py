@@ -13,7 +13,10 @@ argument:
    any other refusal fails the case;
 3. simulates the closed loop (ISMC) with a fault on the monitored sensor from ``t_f`` (by default
    a constant bias; ``fault="gain"``: the reading scaled by ``gain``, a fault that follows the
-   signal and changes the loop's gain before ``T_r``), and the fault-free loop without FTC as the
+   signal and changes the loop's gain before ``T_r``; ``fault="drift"``: a ramp from ``t_f`` at the
+   rate ``bias / (T_r - t_f)``, so that it equals the bias at ``T_r`` and keeps growing to the
+   horizon: 37/12 of the bias there, more where the adaptive gain's settling sets the horizon),
+   and the fault-free loop without FTC as the
    baseline, with reference steps from 0 s.  The times
    follow the designed loop, not the plant: ``tau = 1 / sigma`` with ``sigma`` the slowest decay
    rate of the observer error system and of the nominal loop ``A - B K_tot`` (both continuous;
@@ -28,8 +31,8 @@ argument:
    fault-free peak is 1 (a first fault-free run measures it): the bias of ``bias = 0.1`` sensor
    units is then a tenth of the signals' scale and ``J = 0.02`` below it, whatever the plant;
 4. passes when (a) the steady-state reconstruction error (last 20 % of the time after the
-   fault) is at most 2 % of the bias (of a gain fault: of the largest true fault ``f`` over the
-   same window, the additive equivalent ``(gain - 1) y``), (b) the flag falls in ``(t_f, T_r)``, (c) the monitored
+   fault) is at most 2 % of the bias (of a gain fault or a drift: of the largest true fault ``f``
+   over the same window, for a gain fault the additive equivalent ``(gain - 1) y``), (b) the flag falls in ``(t_f, T_r)``, (c) the monitored
    output recovers after ``T_r`` (``Metrics.t_recover_s``: within 5 % of its fault-free peak up to
    the horizon) and (d) the loop stays bounded: the largest state deviation from the baseline
    over the last fifth of the run is no larger than over the fifth before it (or below 1e-6 of
@@ -60,7 +63,7 @@ from .design.controller import design_controller
 from .design.observer import design_observer
 from .errors import DesignError
 from .errors import ParameterError
-from .faults import Bias, Gain
+from .faults import Bias, Drift, Gain
 from .metrics import evaluate
 from .sim.scenario import Scenario, Step
 from .sim.simulate import simulate
@@ -117,7 +120,7 @@ def _reference(plant, ctrl, s: int) -> np.ndarray:
 
 
 #: the fault kinds :func:`check_case` injects
-FAULTS = ("bias", "gain")
+FAULTS = ("bias", "gain", "drift")
 #: a gain fault's case: the least monitored output at t_f, relative to the outputs' peak, that is
 #: scaled up to 1 (module text)
 GAIN_OPERATING_POINT = 1e-3
@@ -136,7 +139,7 @@ def check_case(plant, sensor, *, dt: float, bias: float = 0.1, fault: str = "bia
     sensor : str or int          the monitored sensor
     dt : float                   sample time [s]
     bias : float                 the constant sensor bias [sensor unit] (``fault="bias"``)
-    fault : {"bias", "gain"}     the fault injected from ``t_f`` (module text, step 3)
+    fault : {"bias", "gain", "drift"}   the fault injected from ``t_f`` (module text, step 3)
     gain : float                 the gain fault's factor (``fault="gain"``): the reading is
                                  ``gain * y`` [-]
     max_steps : int              most samples of one run
@@ -223,7 +226,8 @@ def check_case(plant, sensor, *, dt: float, bias: float = 0.1, fault: str = "bia
             if scale > 1.0:
                 r = r * scale
                 base = simulate(scenario(r, ()).fault_free(), observer=obs, controller=ctrl.with_variant("noftc"))
-        inject = Bias(name, bias, start=t_f) if fault == "bias" else Gain(name, gain=gain, start=t_f)
+        inject = (Bias(name, bias, start=t_f) if fault == "bias" else Gain(name, gain=gain, start=t_f)
+                  if fault == "gain" else Drift(name, rate=bias / (T_r - t_f), start=t_f))
         res = simulate(scenario(r, (inject,)), observer=obs, controller=ctrl)
     except DesignError as exc:                       # simulate's loop check (estimate source)
         fig["wall_s"] = time.perf_counter() - t0

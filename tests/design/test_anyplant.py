@@ -699,10 +699,26 @@ def test_a_gain_fault_on_a_random_plant_is_reconstructed_and_the_loop_recovers()
         v = check_case(r.plant, s, dt=r.dt, fault="gain")
         assert v.verdict == "pass", (s, v.why)
         assert v.figures["source"] == "measurement" and v.figures["err"] <= 0.02
-    with pytest.raises(ff.errors.ParameterError, match="fault must be one of bias, gain"):
-        check_case(r.plant, "y1", dt=r.dt, fault="drift")
+    with pytest.raises(ff.errors.ParameterError, match="fault must be one of bias, gain, drift"):
+        check_case(r.plant, "y1", dt=r.dt, fault="stuck")
     with pytest.raises(ff.errors.ParameterError, match="gain must be a finite factor other than 1"):
         check_case(r.plant, "y1", dt=r.dt, fault="gain", gain=1.0)
+
+
+def test_a_drift_on_a_random_plant_is_followed_and_the_loop_recovers():
+    """``check_case(..., fault="drift")``: the reading ramps from t_f at the rate that makes the
+    fault the bias case's at T_r, and keeps ramping to the horizon.  The ramp is reconstructed to
+    2 % of its size over the last fifth, flagged before T_r, and the loop recovers and stays
+    bounded."""
+    from forklift_ftc.anyplant import check_case
+    from forklift_ftc.models.random_plants import random_plants
+
+    r = random_plants(12, 33)[32]
+    for s in r.plant.sensor_names:
+        v = check_case(r.plant, s, dt=r.dt, fault="drift")
+        assert v.verdict == "pass", (s, v.why)
+        f = v.figures
+        assert f["err"] <= 0.02 and f["t_f"] < f["t_f"] + f["flag_delay_s"] < f["T_r"]
 
 
 def test_sensor_gain_margin_of_a_triple_integrator_is_its_routh_interval():
