@@ -57,7 +57,6 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
-import math
 import os
 import re
 import sys
@@ -143,6 +142,7 @@ def chunk_run(kn0, k1, dt, Bc, keyc, onc, runs, log_every, recs, rows, status, k
             first = False
     Hc = pre_block(Bc, (), (), nzb, 0, 0.0, dt, zero, 0)     # the values of the call (lane_ir)
     k = kn0
+    kl = kn0 % log_every                 # k % log_every, counted (no integer division per step)
     while k < kstop:
         t = k * dt
         kb = k % NOISE_BLOCK
@@ -152,7 +152,7 @@ def chunk_run(kn0, k1, dt, Bc, keyc, onc, runs, log_every, recs, rows, status, k
                 fill_pair(keyc, onc, (k - kb) // 2 + jp, nzb, 2 * jp * NN * LANES, nzbad, nzwords, nzt)
         nbig = 0
         Hs = step_block(Bc, Hc, (), nzb, nzo, t, dt, zero, 0)    # and of the step
-{theta_loop}{theta_fix_loop}        if k % log_every == 0:
+{theta_loop}{theta_fix_loop}        if kl == 0:
             for l in range(LANES):
                 output_log_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l)
             for l in range(LANES):
@@ -169,6 +169,9 @@ def chunk_run(kn0, k1, dt, Bc, keyc, onc, runs, log_every, recs, rows, status, k
                 output_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l)
         ndiv = 0
 {advance_loop}        k += 1
+        kl += 1
+        if kl == log_every:
+            kl = 0
         if ndiv > 0 or k == nxt:
             kstop = k
             first = True
@@ -342,16 +345,14 @@ def batch_structure(Ps: np.ndarray, classes: np.ndarray | None = None) -> tuple:
         raise ParameterError(f"Ps must be an (N, nP) array with N >= 1, got shape {Ps.shape}")
     if classes is not None and np.shape(classes) != (Ps.shape[1],):
         raise ParameterError(f"classes must have shape ({Ps.shape[1]},), got {np.shape(classes)}")
-    same = np.all(Ps == Ps[0], axis=0)
-    out = []
-    for j in np.flatnonzero(same):
-        v = float(Ps[0, j])
-        cls = LIT_INT if classes is None else int(classes[j])
-        ok = math.isfinite(v) and v == round(v) and (
-            (cls == LIT_INT and abs(v) <= LITERAL_MAX) or (cls == LIT_UNIT and abs(v) <= 1.0)
-            or (cls == LIT_ZERO and v == 0.0))
-        out.append((int(j), v + 0.0 if ok else None))        # + 0.0: -0.0 -> 0.0
-    return tuple(out)
+    js = np.flatnonzero(np.all(Ps == Ps[0], axis=0))
+    v = Ps[0, js] + 0.0                                      # + 0.0: -0.0 -> 0.0
+    cls = np.full(js.size, LIT_INT) if classes is None else np.asarray(classes)[js]
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(v) & (v == np.round(v)) & (
+            ((cls == LIT_INT) & (np.abs(v) <= LITERAL_MAX)) | ((cls == LIT_UNIT) & (np.abs(v) <= 1.0))
+            | ((cls == LIT_ZERO) & (v == 0.0)))
+    return tuple((j, x if o else None) for j, x, o in zip(js.tolist(), v.tolist(), ok.tolist()))
 
 
 def _lines(lines) -> str:
