@@ -110,6 +110,7 @@ def test_the_gains_and_the_state_update_share_a_lane_loop_only_where_they_commut
     assert not BK.bodies_commute(["v1 = Bc[16 + l]", "Bc[32 + l] = v1"], ["v2 = Bc[32 + l]", "Bc[64 + l] = v2"])
     assert not BK.bodies_commute(["v1 = Bc[16 + l]", "Bc[32 + l] = v1"], ["v2 = Bc[48 + l]", "Bc[16 + l] = v2"])
     assert not BK.bodies_commute(["Bc[32 + l] = 1.0"], ["Bc[32 + l] = 2.0"])
+    assert not BK.bodies_commute(["Bc[32] = 1.0"], ["v1 = Bc[32 + l]"])
     assert not BK.bodies_commute(["v1 = Bc[16 + l]", "Bc[32 + l] = v1"], ["v1 = Bc[48 + l]", "Bc[64 + l] = v1"])
     scn = ff.paper.paper_scenario("S1", dt=1e-3)
     obs = ff.design_observer(scn.plant, scn.monitored, dt=1e-3)

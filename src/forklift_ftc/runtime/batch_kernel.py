@@ -362,7 +362,7 @@ def _lines(lines) -> str:
     return "(\n" + "".join(f"    {ln!r},\n" for ln in lines) + ")"
 
 
-_STORE = re.compile(r"Bc\[(\d+) \+ l\] =(?!=)")
+_STORE = re.compile(r"Bc\[(\d+)(?: \+ l)?\] =(?!=)")
 _LOAD = re.compile(r"Bc\[(\d+)(?: \+ l)?\](?! =(?!=))")
 _DEFINES = re.compile(r"^(\w+) = ")
 
@@ -378,7 +378,8 @@ _ADVANCE_FUSED = ("        for l in range(LANES):\n"
 
 def bodies_commute(first, second) -> bool:
     """Whether two printed lane bodies compute the same bits in either order, or interleaved: neither
-    writes a buffer row (``Bc[r + l] = ...``) that the other reads or writes, and they define no
+    writes a buffer entry (``Bc[r + l] = ...``, ``Bc[r] = ...``) that the other reads or writes (rows
+    compared by their first entry, which every load and store of a row names), and they define no
     name in common.  (They read the hoisted values and the parameters, which neither writes.)"""
     def rows(lines):
         text = "\n".join(lines)
