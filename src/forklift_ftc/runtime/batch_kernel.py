@@ -407,7 +407,7 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
                           "                theta_fix_block(Bc, Hc, Hs, nzb, nzo, t, dt, zero, l)\n")
     # the gains' adaptation reads what the output loop wrote and the state update does not touch
     # it: one lane loop, the adaptation first, lets its tanh's latency (a chain of about a hundred
-    # cycles per gain) run under the update's multiply-adds (5 % of a lane step, measured on S1,
+    # cycles per gain) run under the update's multiply-adds (3-5 % of a lane step, measured on S1,
     # AMD Zen 5); the same operations on the same values, so the same bits
     fused = bodies_commute(b["gains"], b["update"])
     return _TEMPLATE.format(I=[int(v) for v in lay.I], L=int(lanes), shared=list(shared), nX=lay.nX, NB=pr.NB,
