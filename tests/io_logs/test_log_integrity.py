@@ -238,6 +238,48 @@ def test_grid_mostly_without_records_is_an_error():
     tg, v, rep = resample({"a": (fast, np.zeros(500)), "b": slow["b"]}, 1e-3, sensors={"a", "b"})
     assert tg.size == 500 and rep.channels["b"]["dropped"] == np.count_nonzero(np.isnan(v["b"])) == 350
 
+def test_a_log_that_pauses_or_is_decimated_on_purpose_passes_with_the_bounds_raised(tmp_path):
+    """The grid-fit bounds are the default, not a wall: a log whose channels pause over 0.3 s of its
+    0.5 s is refused, and read with ``max_empty_fraction`` raised, its grid times without a record
+    NaN and counted as dropouts; a channel with 1000 records per grid sample is refused, and read
+    with ``max_rate_ratio`` raised, the records no grid time picks counted as superseded.  The
+    signal map's ``[resample]`` keys reach ``diagnose`` (the same log and map, through the CLI);
+    values out of range are one-line errors naming the key."""
+    t = np.concatenate([np.arange(100) * 1e-3, 0.4 + np.arange(100) * 1e-3])      # 0.1 s, a 0.3 s pause, 0.1 s
+    paused = {"a": (t, np.zeros(t.size)), "b": (t, np.ones(t.size))}
+    with pytest.raises(ConfigError, match=r"over 59.8 % .*max_rate_ratio / max_empty_fraction relax the check"):
+        resample(paused, 1e-3, sensors={"a", "b"}, source="x.csv")
+    tg, v, rep = resample(paused, 1e-3, sensors={"a", "b"}, max_empty_fraction=0.9)
+    gap = np.isnan(v["a"])
+    assert tg.size == 500 and rep.channels["a"]["dropped"] == np.count_nonzero(gap) == 298
+    assert np.all(np.isnan(v["b"]) == gap) and not gap[:100].any() and not gap[-100:].any()
+    fast = {"a": (np.arange(20000) * 1e-6, np.arange(20000) * 1.0)}                  # 1 MHz on a 1 ms grid
+    with pytest.raises(ConfigError, match=r"more than 100 per sample"):
+        resample(fast, 1e-3, sensors={"a"})
+    tg, v, rep = resample(fast, 1e-3, sensors={"a"}, max_rate_ratio=2000)
+    c = rep.channels["a"]
+    assert tg.size == 20 and np.array_equal(v["a"], np.arange(20) * 1000.0)
+    assert c["records"] == tg.size + c["superseded"] + c["outside_grid"]
+    for bad, msg in (({"max_rate_ratio": 0.5}, r"\[resample.max_rate_ratio\] expected a number >= 1, got 0.5"),
+                     ({"max_empty_fraction": 2}, r"\[resample.max_empty_fraction\] expected a fraction in \[0, 1\], got 2"),
+                     ({"max_empty_fraction": "yes"}, r"\[resample.max_empty_fraction\] expected a finite number, got 'yes'")):
+        with pytest.raises(ConfigError, match=msg):
+            signal_map_from_dict({**MAP, "resample": bad}, source="m.toml")
+    for kw in ({"max_rate_ratio": 0.0}, {"max_empty_fraction": -0.1}, {"max_rate_ratio": True}):
+        with pytest.raises(ConfigError, match=f"x.csv: {next(iter(kw))} must be"):
+            resample(paused, 1e-3, source="x.csv", **kw)
+    # through the map and the CLI: the truck log paused over 300 of its 400 ms
+    lines = _truck(rows=100)
+    lines = lines[:51] + [f"{350.25 + k:.4f}" + ln[ln.index(";"):] for k, ln in enumerate(lines[51:])]
+    log = _write(tmp_path, lines)
+    code, _, err = _diag_mapped(log)
+    assert code == 2 and "max_empty_fraction" in err
+    relaxed = write_toml(tmp_path, (LOGS / "csv.toml").read_text().replace(
+        "timeout = 0.0025", "timeout = 0.0025\nmax_empty_fraction = 0.9"), "relaxed.toml")
+    code, out, err = _diag_mapped(log, relaxed)
+    assert code == 0, err
+
+
 # 7. plain CSV logs: unknown y_ / u_ columns, line numbers, NA strings -------------------------------
 
 def _plain(tmp_path, rows, name="plain.csv"):

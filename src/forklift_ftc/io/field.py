@@ -243,6 +243,7 @@ def _read_mapped(log, smap: SignalMap, plant, *, dbc, format, dt, timeout, stric
                              strict_order=bool(rs.get("strict_order", False) if strict_order is None else strict_order),
                              order_tolerance=float(rs.get("order_tolerance", 0.0) if order_tolerance is None
                                                    else order_tolerance), source=str(log),
+                             **{k: rs[k] for k in ("max_rate_ratio", "max_empty_fraction") if k in rs},
                              labels={r.spec.key: f"channel {r.spec.channel!r} ({r.spec.key}"
                                      + (f", delay {r.spec.delay:g} s" if r.spec.delay else "") + ")"
                                      for r in resolved})

@@ -22,7 +22,9 @@ The rule (:func:`resample`), per channel:
    gap between two records: channel, record, times), or one with more than :data:`MAX_RATE_RATIO`
    records of a channel per sample in its span (all but one superseded): one bad timestamp far
    from the others, a time unit wrong by 1000, a dt or timeout that does not fit the record
-   interval.
+   interval.  Where the log is right (decimated further on purpose, or paused over most of its
+   span), ``max_rate_ratio`` and ``max_empty_fraction`` (a signal map's ``[resample]`` keys)
+   raise the two bounds; the grid times without a record are dropouts either way, counted.
 4. **Hold.**  The value at ``t_k`` is the record nearest to ``t_k``: the last record at or
    before ``t_k``, unless the first record after ``t_k`` is nearer and less than ``dt / 2`` after
    it (of two equally near, the earlier; times to 1e-6 dt, or to the float64 resolution of
@@ -210,7 +212,8 @@ def default_dt(times) -> float:
 
 
 def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, strict_order: bool = False,
-             order_tolerance: float = 0.0, source: str = "log", labels=None):
+             order_tolerance: float = 0.0, source: str = "log", labels=None, max_rate_ratio: float = MAX_RATE_RATIO,
+             max_empty_fraction: float = MAX_EMPTY_FRACTION):
     """Put channels on the uniform grid of step ``dt`` (rule in the module docstring).
 
     Parameters
@@ -222,6 +225,14 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
         (inputs) are held.
     source : the file, for messages.
     labels : dict name -> how messages name the channel (default ``channel 'name'``).
+    max_rate_ratio : float >= 1
+        Rule 3's bound on grid samples per record of the busiest channel and on records of a
+        channel per grid sample (default :data:`MAX_RATE_RATIO`); raise it for a log decimated
+        further on purpose.
+    max_empty_fraction : float in [0, 1]
+        Rule 3's bound on the share of the grid over which every channel is without a record
+        (default :data:`MAX_EMPTY_FRACTION`; 1: no bound); raise it for a log that pauses on
+        purpose.  The grid times without a record are dropouts either way, counted per channel.
 
     Returns
     -------
@@ -238,6 +249,11 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
     dt, timeout = rule.dt, rule.timeout
     if order_tolerance < 0:
         raise ConfigError(f"{source}: order_tolerance must be >= 0 s, got {order_tolerance!r}")
+    if isinstance(max_rate_ratio, bool) or not (isinstance(max_rate_ratio, (int, float)) and max_rate_ratio >= 1):
+        raise ConfigError(f"{source}: max_rate_ratio must be a number >= 1, got {max_rate_ratio!r}")
+    if isinstance(max_empty_fraction, bool) or not (isinstance(max_empty_fraction, (int, float))
+                                                    and 0 <= max_empty_fraction <= 1):
+        raise ConfigError(f"{source}: max_empty_fraction must be a fraction in [0, 1], got {max_empty_fraction!r}")
     sorted_ch, stats, orders = {}, {}, {}
     for name, (t, v) in channels.items():
         t = np.asarray(t, dtype=float)
@@ -284,7 +300,8 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
                               f"first at which every channel has a record; {who} starts at "
                               f"{sorted_ch[late][0][0]:.6g} s): no grid time would hold its data; expected channels "
                               f"that overlap in time (does a delay move it off the log?)")
-    _check_grid_fits(sorted_ch, orders, rule, k0, k1, source=source, labels=labels)
+    _check_grid_fits(sorted_ch, orders, rule, k0, k1, source=source, labels=labels, max_rate_ratio=max_rate_ratio,
+                     max_empty_fraction=max_empty_fraction)
     tg = (k0 + np.arange(K)) * dt
     sens = set(sensors)
     out = {}
@@ -314,7 +331,8 @@ def resample(channels, dt: float, *, sensors=(), timeout: float | None = None, s
     return tg, out, rep
 
 
-def _check_grid_fits(sorted_ch, orders, rule: HoldRule, k0: int, k1: int, *, source: str, labels=None) -> None:
+def _check_grid_fits(sorted_ch, orders, rule: HoldRule, k0: int, k1: int, *, source: str, labels=None,
+                     max_rate_ratio: float = MAX_RATE_RATIO, max_empty_fraction: float = MAX_EMPTY_FRACTION) -> None:
     """Rule 3: the grid ``t_k = k dt``, ``k0 <= k <= k1``, fits the records; checked before it is built.
 
     Parameters
@@ -323,15 +341,15 @@ def _check_grid_fits(sorted_ch, orders, rule: HoldRule, k0: int, k1: int, *, sou
     orders : dict name -> the file order of each sorted record (``argsort`` of the file's times)
     rule : the grid's HoldRule (dt, timeout)
     k0, k1 : the first and last grid index
-    source, labels : as :func:`resample`
+    source, labels, max_rate_ratio, max_empty_fraction : as :func:`resample`
 
     Raises
     ------
     ConfigError
-        The grid holds more than :data:`MAX_RATE_RATIO` samples per record of the channel with the
+        The grid holds more than ``max_rate_ratio`` samples per record of the channel with the
         most records, or every channel is without a record over more than
-        :data:`MAX_EMPTY_FRACTION` of its span (the message names the largest gap between two
-        records of a channel), or a channel has more than :data:`MAX_RATE_RATIO` records per grid
+        ``max_empty_fraction`` of its span (the message names the largest gap between two
+        records of a channel), or a channel has more than ``max_rate_ratio`` records per grid
         sample in the grid's span.
     """
     def what(name):
@@ -350,15 +368,15 @@ def _check_grid_fits(sorted_ch, orders, rule: HoldRule, k0: int, k1: int, *, sou
         empty[name] = (float(np.sum(gaps[gaps > 0])) + max(0.0, t1 - ts[-1] - timeout)) / (t1 - t0)
     most, busiest, best = max(count, key=count.get), max(inside, key=inside.get), min(empty, key=empty.get)
     gap = True
-    if K > MAX_RATE_RATIO * count[most]:
-        why = (f", more than {MAX_RATE_RATIO} per record of the channel with the most records ({what(most)}: "
+    if K > max_rate_ratio * count[most]:
+        why = (f", more than {max_rate_ratio:g} per record of the channel with the most records ({what(most)}: "
                f"{count[most]} records, {interval(most)})")
-    elif empty[best] > MAX_EMPTY_FRACTION:
+    elif empty[best] > max_empty_fraction:
         why = (f" for {sum(count.values())} records, and every channel is without a record (one within the timeout "
                f"{timeout:g} s) over most of it: the most complete, {what(best)}, over {100 * empty[best]:.3g} % (its "
                f"{interval(best)})")
-    elif inside[busiest] > MAX_RATE_RATIO * K:
-        why, gap = (f" for {inside[busiest]} records of {what(busiest)} in its span, more than {MAX_RATE_RATIO} per "
+    elif inside[busiest] > max_rate_ratio * K:
+        why, gap = (f" for {inside[busiest]} records of {what(busiest)} in its span, more than {max_rate_ratio:g} per "
                     f"sample ({interval(busiest)}): all but one per sample would be superseded"), False
     else:
         return
@@ -374,4 +392,5 @@ def _check_grid_fits(sorted_ch, orders, rule: HoldRule, k0: int, k1: int, *, sou
                    if np.isfinite(med) else ""))
     raise ConfigError(f"{source}: the grid of dt = {dt:g} s from t = {t0:.6g} to {t1:.6g} s would hold {K} "
                       f"samples{why}; expected a grid that fits the records (a bad timestamp? a time unit wrong by "
-                      f"1000? a dt or timeout that does not fit the record interval?)")
+                      f"1000? a dt or timeout that does not fit the record interval? where the log is right, a "
+                      f"signal map's [resample] max_rate_ratio / max_empty_fraction relax the check)")

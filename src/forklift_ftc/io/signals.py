@@ -12,6 +12,8 @@ A signal map is a TOML file::
     timeout = 0.0025           # [s] a held sample older than this is a dropout (default 2.5 dt)
     strict_order = false       # true: timestamps going backwards are an error
     order_tolerance = 0.0      # [s] backward steps up to this are sorted even when strict
+    max_rate_ratio = 100       # the grid-fit check (rule 3): grid samples per record, records per sample
+    max_empty_fraction = 0.5   # ... and the share of the grid every channel may be without a record
 
     [sensors]                  # every sensor of the plant
     gamma = { channel = "IMU.yaw_rate", unit = "deg/s" }
@@ -76,7 +78,7 @@ _ALIASES = {
 }
 _ENTRY_KEYS = {"channel", "unit", "plant_unit", "scale", "offset", "sign", "delay", "noise_sd"}
 _LOG_KEYS = {"format", "dbc", "sep", "time_column", "time_unit", "rate"}
-_RESAMPLE_KEYS = {"dt", "timeout", "strict_order", "order_tolerance"}
+_RESAMPLE_KEYS = {"dt", "timeout", "strict_order", "order_tolerance", "max_rate_ratio", "max_empty_fraction"}
 _TOP_KEYS = {"log", "resample", "sensors", "inputs"}
 
 
@@ -300,6 +302,16 @@ def signal_map_from_dict(d: dict, *, source: str = "signal map", base=None) -> S
         res["timeout"] = _num(source, "resample.timeout", res["timeout"], positive=True)
     if "order_tolerance" in res:
         res["order_tolerance"] = _num(source, "resample.order_tolerance", res["order_tolerance"], nonneg=True)
+    if "max_rate_ratio" in res:
+        res["max_rate_ratio"] = _num(source, "resample.max_rate_ratio", res["max_rate_ratio"], positive=True)
+        if res["max_rate_ratio"] < 1:
+            raise ConfigError(f"{source}: [resample.max_rate_ratio] expected a number >= 1, got "
+                              f"{tables['resample']['max_rate_ratio']!r}")
+    if "max_empty_fraction" in res:
+        res["max_empty_fraction"] = _num(source, "resample.max_empty_fraction", res["max_empty_fraction"], nonneg=True)
+        if res["max_empty_fraction"] > 1:
+            raise ConfigError(f"{source}: [resample.max_empty_fraction] expected a fraction in [0, 1], got "
+                              f"{tables['resample']['max_empty_fraction']!r}")
     if "strict_order" in res and not isinstance(res["strict_order"], bool):
         raise ConfigError(f"{source}: [resample.strict_order] expected true or false, got {res['strict_order']!r}")
     roles = {}
