@@ -118,3 +118,26 @@ def test_the_gains_and_the_state_update_share_a_lane_loop_only_where_they_commut
     spec = pack_run(scn, obs, ctrl)
     src = BK.generate_source(spec.layout.I, BK.LANES, BK.batch_structure(spec.P[None, :], BK.literal_classes(spec.layout.I)))
     assert BK._ADVANCE_FUSED in src and BK._ADVANCE_LOOPS not in src
+
+
+def test_one_lane_kernels_compile_with_the_slp_vectorizer_and_leave_numba_config_as_it_was():
+    """The one-lane kernel (a single run) and the real-time step are compiled at import with LLVM's
+    SLP vectorizer (``SLP_LANES``), for the argument types their callers pass (one specialisation,
+    no second compile at the call); numba's own switch is back to its value afterwards.  The
+    batch's 16-lane kernel is not.  Their bits are the scalar kernel's (the engine tests)."""
+    import numba
+
+    before = numba.config.SLP_VECTORIZE
+    scn = ff.paper.paper_scenario("S2", dt=1e-3).replace(horizon=0.05)
+    obs = ff.design_observer(scn.plant, scn.monitored, dt=1e-3)
+    ctrl = ff.design_controller(scn.plant, monitored=scn.monitored)
+    one = ff.simulate(scn, observer=obs, controller=ctrl, engine="simd")
+    assert numba.config.SLP_VECTORIZE == before
+    spec = pack_run(scn, obs, ctrl)
+    shared = BK.batch_structure(spec.P[None, :], BK.literal_classes(spec.layout.I))
+    mod = BK.kernel_for(spec.layout.I, 1, shared)
+    assert mod.SLP and len(mod.chunk_run.signatures) == 1
+    assert "\nSLP = False " in BK.generate_source(spec.layout.I, BK.LANES, shared)
+    rt = ff.RealtimeFTC.from_scenario(scn, obs, ctrl)
+    assert len(rt._step.signatures) == 1 and numba.config.SLP_VECTORIZE == before
+    assert_same_run(one, ff.simulate(scn, observer=obs, controller=ctrl, engine="scalar"))

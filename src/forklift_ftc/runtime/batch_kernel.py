@@ -67,6 +67,7 @@ from pathlib import Path
 
 import numba
 import numpy as np
+from numba import types as nt
 
 from ..errors import ParameterError
 from . import elementary as EL
@@ -110,6 +111,7 @@ from forklift_ftc.runtime.lane_ir import block, hoisted_names
 from forklift_ftc.runtime.rng import fill_pair, pair_workspace
 
 LANES = {L}
+SLP = {slp}           # compiled with LLVM's SLP vectorizer (batch_kernel.SLP_LANES)
 NN = {nn}
 NOISE_BLOCK = {nblock}
 NX = {nX}
@@ -231,6 +233,7 @@ from forklift_ftc.runtime.elementary import FASTMATH, ERROR_MODEL
 from forklift_ftc.runtime.lane_ir import block
 
 U = np.uint64
+SLP = True            # compiled with LLVM's SLP vectorizer (batch_kernel.SLP_LANES)
 NB = {NB}
 NY = {ny}
 WY = {wy}
@@ -411,6 +414,7 @@ def generate_source(I: np.ndarray, lanes: int = LANES, shared=()) -> str:
     # AMD Zen 5); the same operations on the same values, so the same bits
     fused = bodies_commute(b["gains"], b["update"])
     return _TEMPLATE.format(I=[int(v) for v in lay.I], L=int(lanes), shared=list(shared), nX=lay.nX, NB=pr.NB,
+                            slp=int(lanes) in SLP_LANES,
                             advance_loop=_ADVANCE_FUSED if fused else _ADVANCE_LOOPS,
                             ACT=pr.ACT, DIV=pr.DIV, nn=lay.dims["nn"], nblock=NOISE_BLOCK, rec=pr.record,
                             theta_loop=theta_loop, theta_fix_loop=theta_fix_loop,
@@ -452,7 +456,8 @@ def kernel_for(I: np.ndarray, lanes: int = LANES, shared=()):
         raise ParameterError(f"lanes must be >= 1, got {lanes}")
     shared = tuple(shared)
     return _module(("lanes", tuple(int(v) for v in I), lanes, shared),
-                   lambda: generate_source(np.asarray(I), lanes, shared))
+                   lambda: generate_source(np.asarray(I), lanes, shared),
+                   slp=("chunk_run", _CHUNK_RUN_SIGNATURE) if lanes in SLP_LANES else None)
 
 
 def generate_realtime_source(I: np.ndarray, shared=()) -> str:
@@ -479,7 +484,8 @@ def realtime_kernel_for(I: np.ndarray, shared=()):
     the lane kernels).  Its ``rt_step(y, t, Bc)`` runs one sample on a :func:`realtime_buffer`."""
     shared = tuple(shared)
     return _module(("realtime", tuple(int(v) for v in I), shared),
-                   lambda: generate_realtime_source(np.asarray(I), shared))
+                   lambda: generate_realtime_source(np.asarray(I), shared),
+                   slp=("rt_step", (_A1(nt.float64), nt.float64, _A1(nt.float64))))
 
 
 def realtime_buffer(I: np.ndarray, X: np.ndarray, P: np.ndarray, dt: float) -> np.ndarray:
@@ -496,9 +502,47 @@ def realtime_buffer(I: np.ndarray, X: np.ndarray, P: np.ndarray, dt: float) -> n
     return B
 
 
-def _module(key, make_source):
+#: lane counts whose kernels LLVM's SLP vectorizer compiles (numba leaves it off by default): the
+#: one-lane kernel of a single run is straight-line scalar code, in which it packs independent
+#: operations into vector instructions -- 12 % faster on S1 (118 -> 104 ns per step, AMD Zen 5),
+#: the real-time step 3-6 % -- while the 16-lane batch, whose lane loops the loop vectorizer
+#: already vectorises, was 5 % slower with it.  The vectorizer packs the same IEEE operations on
+#: the same values (no reassociation without the fast-math flags that allow it), so the bits
+#: are unchanged.
+SLP_LANES = (1,)
+
+
+def _A1(dtype):
+    return nt.Array(dtype, 1, "C")
+
+
+#: ``chunk_run``'s argument types as :func:`run_lanes` passes them (compiled eagerly under SLP; a
+#: call with other types compiles its own specialisation, without it)
+_CHUNK_RUN_SIGNATURE = (nt.int64, _A1(nt.int64), nt.float64, _A1(nt.float64), _A1(nt.uint64), _A1(nt.float64),
+                        _A1(nt.int64), nt.int64, nt.Array(nt.float64, 3, "C"), _A1(nt.int64), _A1(nt.int64),
+                        _A1(nt.int64), nt.Array(nt.float64, 2, "C"), nt.float64)
+
+
+def _compile_with_slp(dispatcher, signature) -> None:
+    """Compile (or load from numba's cache) ``dispatcher`` for ``signature`` with LLVM's SLP
+    vectorizer on (:data:`SLP_LANES`); numba reads the switch whenever it builds a pass manager, so
+    it is set for this compilation only, under numba's compiler lock."""
+    from numba.core.compiler_lock import global_compiler_lock
+
+    with global_compiler_lock:
+        old = numba.config.SLP_VECTORIZE
+        numba.config.SLP_VECTORIZE = 1
+        try:
+            dispatcher.compile(signature)
+        finally:
+            numba.config.SLP_VECTORIZE = old
+
+
+def _module(key, make_source, slp=None):
     """The generated module for ``key``: imported once per process; its source written once to
-    :func:`kernel_dir` under a name hashed from the source (numba caches it there)."""
+    :func:`kernel_dir` under a name hashed from the source (numba caches it there).  ``slp``:
+    ``(function name, argument types)`` compiled at once with LLVM's SLP vectorizer
+    (:func:`_compile_with_slp`)."""
     with _LOCK:
         mod = _LOADED.get(key)
         if mod is not None:
@@ -528,6 +572,8 @@ def _module(key, make_source):
         mod = importlib.util.module_from_spec(spec)
         sys.modules[name] = mod
         spec.loader.exec_module(mod)
+        if slp is not None and not numba.config.DISABLE_JIT:
+            _compile_with_slp(getattr(mod, slp[0]), slp[1])
         _LOADED[key] = mod
         return mod
 
