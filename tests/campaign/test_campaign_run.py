@@ -217,13 +217,14 @@ def test_dask_cluster_gives_the_local_results(tmp_path, reference):
 
 def test_campaign_structure_is_fixed_by_the_spec():
     from forklift_ftc.campaign.runner import campaign_structure
+    from forklift_ftc.runtime.schema import N_CP
 
     spec = small_spec()
     base, runs = campaign_structure(spec, "baseline"), campaign_structure(spec, "runs")
     assert base["ftab"][:12] == list(range(12))         # the neutral bias and noise rows, whole
     assert 5 in runs["ftab"] and 1 not in runs["ftab"]    # the fault's sensor varies, its noise column not
     assert len(runs["L"]) == 12 * 6                       # one design: the observer gain is shared
-    assert len(runs.get("cp", [])) < 10                   # ismc, smc and noftc differ in their flags
+    assert len(runs.get("cp", [])) < N_CP                 # ismc, smc and noftc differ in their flags
     with pytest.raises(ParameterError, match="role"):
         campaign_structure(spec, "all")
 

@@ -41,6 +41,8 @@ class ControllerDesign:
     variant : str             "ismc" (proposed), "smc" (regular: no switching term), "noftc"
     report : DesignReport
     state_source : str        "measurement" (x_c = C^-1 (y_m corrected), §5.1) or "estimate"
+    corrected_sensor : str    what a corrected sensor reads after T_r (§5.1): "reconstruction"
+                              (``y_m - f_hat``) or "output_estimate" (``c_i x_hat``)
                               (x_c = the observer's x_hat, §5.8); "auto" resolved at design time
     fault_gains : tuple       sensor gains of the faulty-loop checks (§5.5, §5.8)
     check_faulty_loops : bool whether a failing loop check raises (also in ``simulate``)
@@ -71,6 +73,7 @@ class ControllerDesign:
     variant: str
     report: DesignReport
     state_source: str = "measurement"
+    corrected_sensor: str = "reconstruction"
     fault_gains: tuple = (0.0, 0.3)
     check_faulty_loops: bool = True
     loop_check: DesignReport | None = None
@@ -236,6 +239,10 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
     return ctrl if observer is None else with_observer_loop(ctrl, observer)
 
 
+#: what a corrected sensor may read after T_r (ControllerOptions.corrected_sensor)
+CORRECTED_SENSORS = ("auto", "reconstruction", "output_estimate")
+
+
 def _estimate_fallback(plant, o: ControllerOptions, monitored, observer, why: str) -> str | None:
     """``why`` where the default design feeds back the observer's estimate instead (theory §5.8,
     §5.9), else None.
@@ -354,6 +361,16 @@ def _design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, fallbac
                           f"invertible, got C with shape {C.shape}; state_source='estimate' (or 'auto') feeds back "
                           "the observer's estimate (theory §5.8)", condition="C invertible")
     Cinv = np.linalg.inv(C) if invertible else np.zeros((n, p))
+    corrected = o.corrected_sensor
+    if corrected not in CORRECTED_SENSORS:
+        raise ParameterError(f"corrected_sensor must be one of {CORRECTED_SENSORS}, got {corrected!r}")
+    corrected_why = None
+    if corrected == "auto":
+        preset = getattr(plant, "design_preset", None)
+        corrected = "reconstruction" if preset is not None else "output_estimate"
+        corrected_why = (f"{corrected}: " + (f"the design preset {preset!r} keeps the paper's law (theory §5.1, §8)"
+                                             if preset is not None else
+                                             "c_i x_hat after T_r, no preset (theory §5.1)"))
     from .checks import ctrb_rank, uncontrollable_modes
     from .defaults import CONTROLLER_DERIVED, balance, controller_values, needs_balancing, preset_values
 
@@ -550,6 +567,8 @@ def _design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, fallbac
         extra["state_source"] = "estimate (x_c = observer's x_hat, theory §5.8)"
         extra["loop_check"] = ("not run here (no observer given): simulate() checks the observer-controller "
                                "loop, or call design.loop.check_loop (theory §5.8)")
+    if corrected_why is not None:
+        defaults = {**defaults, "corrected_sensor": corrected_why}
     if fallback is not None:             # the default's fallback (design_controller): why x_c is the estimate
         defaults = {**defaults, "state_source": f"x_c = estimate because: {fallback}"}
         extra["state_source"] += ("; the default where the corrected-measurement design (§5.1) is refused: "
@@ -565,7 +584,7 @@ def _design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, fallbac
         arr.setflags(write=False)
     return ControllerDesign(plant=plant, K0=K0, K=K, N0=N0, As=As, Bs=Bs, Ss=Ss, SsB_inv=SsB_inv, Cinv=Cinv,
                             tracked=tracked, tau=tau, kappa_th=kappa_th, k_f=k_f, kappa_f=kappa_f, sigma0=sigma0,
-                            T_r=T_r, variant=variant, report=report, state_source=source,
+                            T_r=T_r, variant=variant, report=report, state_source=source, corrected_sensor=corrected,
                             fault_gains=tuple(fault_gains), check_faulty_loops=bool(check_faulty_loops),
                             monitored=tuple(mon), error_dt=dt if sampled is not None and "radius" in sampled else None)
 

@@ -241,6 +241,14 @@ class ControllerOptions(DesignOptions):
         ``bias_amplification``, §5.9), and an observer exists, the report's
         ``defaults["state_source"]`` saying why (an explicit ``"measurement"`` raises that refusal,
         or keeps the amplifying design).  ``check_faulty_loops=False`` reports a failing loop without raising.
+    corrected_sensor : {"auto", "reconstruction", "output_estimate"}
+        What a corrected sensor reads after ``T_r`` on the corrected-measurement path (theory
+        §5.1).  ``"reconstruction"``: ``y_m,i - H_i theta - f_hat_i``, the paper's law.
+        ``"output_estimate"``: ``c_i x_hat``, the observer's estimate of the sensor's fault-free
+        reading -- what the reconstruction gives in ideal sliding, without the reconstruction's
+        dynamics in the loop.  ``"auto"`` (the default): ``"reconstruction"`` on a plant with a design
+        preset (the forklift's, whose acceptance figures are the paper's, theory §8), else
+        ``"output_estimate"``; the report's ``defaults["corrected_sensor"]`` says which.
     faulty_loop_synthesis : {"none", "lmi", "search", "auto"} or None
         How ``K = K_tot - K0`` is found on the corrected-measurement path (theory §5.9).
         ``"none"``: pole placement or LQR of the error poles, then the faulty-loop check of §5.5.
@@ -280,6 +288,7 @@ class ControllerOptions(DesignOptions):
     reference_lqr: object = None
     error_lqr: object = None
     state_source: str = "auto"
+    corrected_sensor: str = "auto"
     faulty_loop_synthesis: str | None = None
     faulty_loop_alpha: float | None = None
 

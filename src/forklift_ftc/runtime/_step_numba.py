@@ -7,7 +7,7 @@ from numba import njit
 
 # IEEE in the definition's order; the step's sine and tanh, the same bits in every target
 from .elementary import FASTMATH, ftc_sin, lane_tanh
-from .schema import (CP_FTC, CP_KAPF, CP_KF, CP_KTH, CP_ON, CP_SIG0, CP_TAU, CP_THKNOWN, CP_TR, CP_USESW, CP_XHAT, OFF_P, OFF_S, OFF_W, OFF_X, OP_AF, OP_DELTA, OP_EPSL, OP_ETA, OP_FHMODE, OP_JSCALE, OP_LAM, OP_OBS, OP_RHOMAX, OP_RHOMIN, OP_TD, OP_THMODE, dstate_offsets, par_size, thr_offsets, xpar_offsets)
+from .schema import (CP_CORR, CP_FTC, CP_KAPF, CP_KF, CP_KTH, CP_ON, CP_SIG0, CP_TAU, CP_THKNOWN, CP_TR, CP_USESW, CP_XHAT, OFF_P, OFF_S, OFF_W, OFF_X, OP_AF, OP_DELTA, OP_EPSL, OP_ETA, OP_FHMODE, OP_JSCALE, OP_LAM, OP_OBS, OP_RHOMAX, OP_RHOMIN, OP_TD, OP_THMODE, dstate_offsets, par_size, thr_offsets, xpar_offsets)
 
 U = __import__('numpy').uint64
 
@@ -123,6 +123,7 @@ def process(t, dt, X, P, I, W):
     wo_r = I[U(OFF_W + 10)]
     wo_sigma = I[U(OFF_W + 11)]
     wo_y_m = I[U(OFF_W + 13)]
+    po_C = I[U(OFF_P + 2)]
     po_Cinv = I[U(OFF_P + 19)]
     wo_x_c = I[U(OFF_W + 7)]
     wo_e_t = I[U(OFF_W + 8)]
@@ -255,7 +256,13 @@ def process(t, dt, X, P, I, W):
             W[U(wo_y_m + i)] = v
         for i in range(q):
             if X[U(xo_dstate + e11 + i)] > 0.5:
-                W[U(wo_y_m + I[U(OFF_S + i)])] = W[U(wo_y_m + I[U(OFF_S + i)])] - W[U(wo_f_hat + i)]
+                if P[U(po_cp + CP_CORR)] > 0.5:
+                    v = 0.0
+                    for j in range(n):
+                        v = v + P[U(po_C + I[U(OFF_S + i)] * n + j)] * X[U(xo_xh + j)]
+                    W[U(wo_y_m + I[U(OFF_S + i)])] = v
+                else:
+                    W[U(wo_y_m + I[U(OFF_S + i)])] = W[U(wo_y_m + I[U(OFF_S + i)])] - W[U(wo_f_hat + i)]
         xhat = P[U(po_cp + CP_XHAT)] > 0.5
         for i in range(n):
             if xhat:
@@ -589,4 +596,4 @@ def record(rec, row, t, X, I, W):
     c += q
 
 
-SOURCE_HASH = '146726b8b0070f5a'
+SOURCE_HASH = 'c0c13a0fb34fea2c'

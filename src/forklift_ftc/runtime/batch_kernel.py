@@ -300,7 +300,7 @@ def literal_classes(I: np.ndarray) -> np.ndarray:
     out[oP["op"] + S.OP_JSCALE] = LIT_UNIT      # the calibrated scale: 1 (none) folds its product away
     for j in (S.OP_THMODE, S.OP_FHMODE, S.OP_OBS):
         out[oP["op"] + j] = LIT_INT
-    for j in (S.CP_ON, S.CP_USESW, S.CP_FTC, S.CP_THKNOWN, S.CP_XHAT):
+    for j in (S.CP_ON, S.CP_USESW, S.CP_FTC, S.CP_THKNOWN, S.CP_XHAT, S.CP_CORR):
         out[oP["cp"] + j] = LIT_INT
     for r in range(nf):
         for c in (S.FT_KIND, S.FT_SENSOR, S.FT_P2):          # kind, sensor, noise column

@@ -178,6 +178,7 @@ def pack_design(layout: Layout, *, An, Bn, plant, observer, controller, dt: floa
         cp[S.CP_FTC] = 0.0 if c.variant == "noftc" else 1.0
         cp[S.CP_THKNOWN] = 0.0 if observer.theta_mode == 2 else 1.0
         cp[S.CP_XHAT] = 1.0 if getattr(c, "state_source", "measurement") == "estimate" else 0.0
+        cp[S.CP_CORR] = 1.0 if getattr(c, "corrected_sensor", "reconstruction") == "output_estimate" else 0.0
         put("K0", c.K0)
         put("K", c.K)
         put("N0", c.N0)

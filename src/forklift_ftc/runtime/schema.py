@@ -66,8 +66,9 @@ OP_AF, OP_DELTA, OP_LAM, OP_EPSL, OP_ETA, OP_RHOMIN, OP_RHOMAX, OP_J, OP_TD, OP_
 N_OP = 13
 # ---- P block "cp": the controller's parameters -------------------------------------------------
 # CP_XHAT: 1 = the controller feeds back the observer's plant-state estimate x_hat (theory §5.8)
-CP_ON, CP_TAU, CP_KTH, CP_KF, CP_KAPF, CP_SIG0, CP_TR, CP_USESW, CP_FTC, CP_THKNOWN, CP_XHAT = range(11)
-N_CP = 11
+# CP_CORR: 1 = a corrected sensor reads the observer's output estimate c_i x_hat after T_r (§5.1)
+CP_ON, CP_TAU, CP_KTH, CP_KF, CP_KAPF, CP_SIG0, CP_TR, CP_USESW, CP_FTC, CP_THKNOWN, CP_XHAT, CP_CORR = range(12)
+N_CP = 12
 
 # ---- P block "thr": the adaptive threshold (theory §4.8) ---------------------------------------
 #: number of first-order filters of the adaptive threshold: block "thr" of P holds

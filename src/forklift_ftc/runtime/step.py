@@ -112,6 +112,7 @@ def program(reference: str = "table"):
     ftc_p = Pscalar("ftc_on", "cp", "CP_FTC")
     thknown_p = Pscalar("theta_known", "cp", "CP_THKNOWN")
     xhat_p = Pscalar("x_from_estimate", "cp", "CP_XHAT")
+    corr_p = Pscalar("corrected_reads_estimate", "cp", "CP_CORR")
     # the reference (signal table rows [t0, t1, channel, value])
     sig_t0 = P("sig_t0", (ns,), "sig", S.SIG_T0, (S.SIGNAL_COLUMNS,), ctype="time")
     sig_t1 = P("sig_t1", (ns,), "sig", S.SIG_T1, (S.SIGNAL_COLUMNS,), ctype="time")
@@ -400,7 +401,13 @@ def program(reference: str = "table"):
                 b.set(ym[i], v)
             with b.loop("i", q) as i:
                 with b.when(ftc[i] > 0.5):
-                    b.set(ym[mon[i]], ym[mon[i]] - fh[i])
+                    with b.when(corr_p > 0.5):             # c_i x_hat: the reading in ideal sliding
+                        b.set(v, 0.0)
+                        with b.loop("j", n) as j:
+                            b.set(v, v + C[mon[i], j] * xh[j])
+                        b.set(ym[mon[i]], v)
+                    with b.otherwise():                    # y_m - f_hat: the paper's law
+                        b.set(ym[mon[i]], ym[mon[i]] - fh[i])
             b.set(xhat, xhat_p > 0.5)
             with b.loop("i", n) as i:
                 with b.when(xhat):
