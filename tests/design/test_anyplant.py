@@ -705,6 +705,38 @@ def test_a_gain_fault_on_a_random_plant_is_reconstructed_and_the_loop_recovers()
         check_case(r.plant, "y1", dt=r.dt, fault="gain", gain=1.0)
 
 
+def test_a_lost_sensor_after_T_r_is_read_as_the_observer_output_estimate_by_default():
+    """A sensor lost (gain 0) on ``random-13-33`` y1: after T_r the paper's corrected reading
+    ``y_m - f_hat`` is ``-f_hat`` for that sensor, so the loop closes through the reconstruction's
+    dynamics and settles into an oscillation that ``f_hat`` lags (50 % off).  The default reads the
+    corrected sensor as ``c_i x_hat`` (the reconstruction's value in ideal sliding): reconstructed
+    to 1e-12 and the loop recovers.  The forklift's design preset keeps the paper's law; a bad
+    value is refused."""
+    import dataclasses
+
+    import forklift_ftc.anyplant as AP
+    from forklift_ftc.models.random_plants import random_plants
+
+    r = random_plants(13, 34)[33]
+    assert r.plant.name == "random-13-33" and r.plant.design_preset is None
+    ctrl = ff.design_controller(r.plant, monitored=["y1"], T_r=1.0, dt=r.dt)
+    assert ctrl.corrected_sensor == "output_estimate" and ctrl.state_source == "measurement"
+    assert "no preset" in ctrl.report.quantities["defaults"]["corrected_sensor"]
+    v = AP.check_case(r.plant, "y1", dt=r.dt, fault="gain", gain=0.0)
+    assert v.verdict == "pass" and v.figures["err"] <= 1e-6, v.why
+    design = AP.design_controller
+    try:                                     # the same case with the paper's law
+        AP.design_controller = lambda *a, **k: dataclasses.replace(design(*a, **k), corrected_sensor="reconstruction")
+        w = AP.check_case(r.plant, "y1", dt=r.dt, fault="gain", gain=0.0)
+    finally:
+        AP.design_controller = design
+    assert w.verdict == "FAIL" and w.figures["err"] > 0.1, w.why
+    scn = ff.paper.paper_scenario("S1", dt=1e-3)
+    assert ff.design_controller(scn.plant, monitored=scn.monitored).corrected_sensor == "reconstruction"
+    with pytest.raises(ff.errors.ParameterError, match="corrected_sensor must be one of"):
+        ff.design_controller(r.plant, monitored=["y1"], corrected_sensor="measured")
+
+
 def test_a_drift_on_a_random_plant_is_followed_and_the_loop_recovers():
     """``check_case(..., fault="drift")``: the reading ramps from t_f at the rate that makes the
     fault the bias case's at T_r, and keeps ramping to the horizon.  The ramp is reconstructed to

@@ -56,3 +56,32 @@ def test_kernel_equals_numpy_reference_from_the_estimate(variant):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
     assert 0.5 < res.flag_times[0] < 2.0
     np.testing.assert_allclose(ref.flag_time, res.flag_times)
+
+
+@pytest.mark.parametrize("corrected", ["output_estimate", "reconstruction"])
+def test_kernel_equals_numpy_reference_with_either_corrected_reading(corrected):
+    """The corrected-measurement path on the DC motor (no design preset, C = I): after the flag and
+    T_r the corrected sensor reads ``c_i x_hat`` (the default there) or ``y_m - f_hat`` (the
+    paper's); the kernel equals the NumPy loop to 1e-9 at every step in both, and they differ."""
+    import dataclasses
+    import math
+
+    from forklift_ftc.faults import Gain
+    from forklift_ftc.models.literature import ctms_dc_motor
+
+    pl = ctms_dc_motor()
+    obs = ff.design_observer(pl, ["omega"], dt=1e-3)
+    ctrl = ff.design_controller(pl, monitored=["omega"], T_r=1.0, dt=1e-3, corrected_sensor=corrected)
+    assert ctrl.state_source == "measurement" and ctrl.corrected_sensor == corrected
+    scn = ff.Scenario(plant=pl, faults=(Gain("omega", gain=0.5, start=0.3),), monitored=("omega",), dt=1e-3,
+                      horizon=3.0, theta=None, T_r=1.0, reference=(ff.Step(0.0, math.inf, 1.0),))
+    res = ff.simulate(scn, observer=obs, controller=ctrl)
+    ref = NumpyLoop(scn, obs, ctrl)
+    t, x, u, fh = ref.run(scn.n_steps)
+    for a, b in ((x, res.x), (u, res.u), (fh, res.f_hat)):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+    assert 0.3 < res.flag_times[0] < 1.0
+    swapped = dataclasses.replace(ctrl, corrected_sensor="reconstruction" if corrected == "output_estimate"
+                                  else "output_estimate")
+    other = ff.simulate(scn, observer=obs, controller=swapped)
+    assert np.abs(other.u[t > 1.0] - res.u[t > 1.0]).max() > 1e-9
