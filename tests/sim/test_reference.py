@@ -9,6 +9,17 @@ from forklift_ftc.reference import NumpyLoop
 from tests.helpers import paper_case
 
 
+def _kernel_against_numpy(scn, obs, ctrl, *, tol=1e-9):
+    """Simulate ``scn`` with the kernel and with the NumPy loop; assert x, u and f_hat equal to
+    ``tol`` at every step; return the kernel's result, the loop and its time grid."""
+    res = ff.simulate(scn, observer=obs, controller=ctrl)
+    ref = NumpyLoop(scn, obs, ctrl)
+    t, x, u, fh = ref.run(scn.n_steps)
+    for a, b in ((x, res.x), (u, res.u), (fh, res.f_hat)):
+        np.testing.assert_allclose(a, b, rtol=tol, atol=tol)
+    return res, ref, t
+
+
 @pytest.mark.parametrize("name,variant", [("S1", "ismc"), ("S3", "smc"), ("S6", "ismc"), ("S5", "noftc")])
 def test_kernel_equals_numpy_reference(name, variant):
     scn = paper_case(name, horizon=10.0, controller=variant)
@@ -49,11 +60,7 @@ def test_kernel_equals_numpy_reference_from_the_estimate(variant):
     assert ctrl.state_source == "estimate"
     scn = ff.Scenario(plant=pl, faults=(Bias("phi", 0.05, start=0.5),), monitored=("phi",), dt=1e-3, horizon=4.0,
                       theta=None, T_r=2.0, reference=(ff.Step(0.0, math.inf, 0.2),), controller=variant)
-    res = ff.simulate(scn, observer=obs, controller=ctrl)
-    ref = NumpyLoop(scn, obs, ctrl)
-    t, x, u, fh = ref.run(scn.n_steps)
-    for a, b in ((x, res.x), (u, res.u), (fh, res.f_hat)):
-        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+    res, ref, _ = _kernel_against_numpy(scn, obs, ctrl)
     assert 0.5 < res.flag_times[0] < 2.0
     np.testing.assert_allclose(ref.flag_time, res.flag_times)
 
@@ -75,11 +82,7 @@ def test_kernel_equals_numpy_reference_with_either_corrected_reading(corrected):
     assert ctrl.state_source == "measurement" and ctrl.corrected_sensor == corrected
     scn = ff.Scenario(plant=pl, faults=(Gain("omega", gain=0.5, start=0.3),), monitored=("omega",), dt=1e-3,
                       horizon=3.0, theta=None, T_r=1.0, reference=(ff.Step(0.0, math.inf, 1.0),))
-    res = ff.simulate(scn, observer=obs, controller=ctrl)
-    ref = NumpyLoop(scn, obs, ctrl)
-    t, x, u, fh = ref.run(scn.n_steps)
-    for a, b in ((x, res.x), (u, res.u), (fh, res.f_hat)):
-        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+    res, _, t = _kernel_against_numpy(scn, obs, ctrl)
     assert 0.3 < res.flag_times[0] < 1.0
     swapped = dataclasses.replace(ctrl, corrected_sensor="reconstruction" if corrected == "output_estimate"
                                   else "output_estimate")
