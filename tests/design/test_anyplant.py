@@ -726,7 +726,8 @@ def test_a_lost_sensor_after_T_r_is_read_as_the_observer_output_estimate_by_defa
     assert v.verdict == "pass" and v.figures["err"] <= 1e-6, v.why
     design = AP.design_controller
     try:                                     # the same case with the paper's law
-        AP.design_controller = lambda *a, **k: dataclasses.replace(design(*a, **k), corrected_sensor="reconstruction")
+        AP.design_controller = lambda *a, **k: dataclasses.replace(design(*a, **k), corrected_sensor="reconstruction",
+                                                                    k_f=1.0)
         w = AP.check_case(r.plant, "y1", dt=r.dt, fault="gain", gain=0.0)
     finally:
         AP.design_controller = design
@@ -735,6 +736,42 @@ def test_a_lost_sensor_after_T_r_is_read_as_the_observer_output_estimate_by_defa
     assert ff.design_controller(scn.plant, monitored=scn.monitored).corrected_sensor == "reconstruction"
     with pytest.raises(ff.errors.ParameterError, match="corrected_sensor must be one of"):
         ff.design_controller(r.plant, monitored=["y1"], corrected_sensor="measured")
+
+
+def test_the_fault_term_is_on_only_where_the_loop_reads_the_reconstruction():
+    """``k_f`` left None: 1 where x_c reads ``f_hat`` after T_r (the paper's corrected measurement,
+    the forklift), 0 where x_c is the estimate or reads a corrected sensor as ``c_i x_hat``; an
+    explicit value is kept.  On ``random-0-45`` y4 lost (x_c the estimate, nothing of f_hat in the
+    loop) the term's switching, growing with |f_hat|, keeps the deviation growing and spoils the
+    reconstruction (1.6 %); without it the case passes, reconstructed to 1e-6."""
+    import functools
+
+    import forklift_ftc.anyplant as AP
+    from forklift_ftc.models.literature import ctms_dc_motor
+    from forklift_ftc.models.random_plants import random_plants
+
+    pl = ctms_dc_motor()
+    for kw, kf, why in (({}, 0.0, "c_i x_hat"), ({"state_source": "estimate"}, 0.0, "the estimate"),
+                        ({"corrected_sensor": "reconstruction"}, 1.0, "reads the reconstruction"),
+                        ({"k_f": 2.5}, 2.5, None)):
+        c = ff.design_controller(pl, monitored=["omega"], T_r=1.0, dt=1e-3, **kw)
+        assert c.k_f == kf, kw
+        got = c.report.quantities["defaults"].get("k_f")
+        assert (got is None) if why is None else (why in got), (kw, got)
+    scn = ff.paper.paper_scenario("S1", dt=1e-3)
+    assert ff.design_controller(scn.plant, monitored=scn.monitored).k_f == 1.0
+    r = random_plants(0, 46)[45]
+    assert r.plant.name == "random-0-45"
+    v = AP.check_case(r.plant, "y4", dt=r.dt, fault="gain", gain=0.0)
+    assert v.figures["source"] == "estimate"
+    assert v.verdict == "pass" and v.figures["err"] <= 1e-6, v.why
+    design = AP.design_controller
+    try:                                     # the same case with the fault term on
+        AP.design_controller = functools.partial(design, k_f=1.0)
+        w = AP.check_case(r.plant, "y4", dt=r.dt, fault="gain", gain=0.0)
+    finally:
+        AP.design_controller = design
+    assert w.verdict == "FAIL" and w.figures["growth"] > 1.05 and w.figures["err"] > 1e-3, w.why
 
 
 def test_a_drift_on_a_random_plant_is_followed_and_the_loop_recovers():

@@ -384,6 +384,13 @@ def _design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, fallbac
                           condition="(A, B) controllable", details={"uncontrollable_modes": um})
     tau = as_float("tau", tau, low=0.0)
     kappa_th = as_float("kappa_th", kappa_th, low=0.0)
+    k_f_why = None
+    if k_f is None:                      # the fault term only where x_c reads f_hat after T_r (§5.4)
+        reads_fhat = source == "measurement" and corrected == "reconstruction"
+        k_f = 1.0 if reads_fhat else 0.0
+        how = "the estimate" if source == "estimate" else "corrected sensors read c_i x_hat"
+        k_f_why = f"{k_f:g}: " + ("x_c reads the reconstruction f_hat after T_r" if reads_fhat
+                                  else f"x_c does not read f_hat after T_r ({how})") + " (theory §5.4)"
     k_f = as_float("k_f", k_f, low=0.0)
     kappa_f = as_float("kappa_f", kappa_f, low=0.0)
     sigma0 = as_float("sigma0", sigma0, low=0.0)
@@ -569,6 +576,8 @@ def _design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, fallbac
                                "loop, or call design.loop.check_loop (theory §5.8)")
     if corrected_why is not None:
         defaults = {**defaults, "corrected_sensor": corrected_why}
+    if k_f_why is not None:
+        defaults = {**defaults, "k_f": k_f_why}
     if fallback is not None:             # the default's fallback (design_controller): why x_c is the estimate
         defaults = {**defaults, "state_source": f"x_c = estimate because: {fallback}"}
         extra["state_source"] += ("; the default where the corrected-measurement design (§5.1) is refused: "

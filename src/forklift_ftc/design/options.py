@@ -216,8 +216,16 @@ class ControllerOptions(DesignOptions):
         forklift), else the first m.
     fault_gains : sequence of float
         Sensor gains tried in the faulty-loop check (0 = signal lost, 0.3 = Table-1 gain).
-    tau, kappa_th, k_f, kappa_f, sigma0 : float
-        Switching-term gains and boundary layer (§5.4).
+    tau, kappa_th, kappa_f, sigma0 : float
+        Switching-term gains and boundary layer (§5.4), in the input's units where ``Ss B = I``.
+    k_f : float or None
+        Gain of the fault term ``k_f ||f_hat||`` of the switching gain after ``T_r`` (§5.4): the
+        input's unit per unit of ``f_hat``.  ``None`` (the default): 1 where ``x_c`` reads the
+        reconstruction after ``T_r`` (the corrected-measurement path with ``corrected_sensor``
+        ``"reconstruction"``: the forklift's), else 0 -- where ``x_c`` is the estimate or reads a
+        corrected sensor as ``c_i x_hat`` the reconstruction's error does not enter the loop, and the
+        term would only scale the switching with the fault's size; the report's
+        ``defaults["k_f"]`` says which.
     check_faulty_loops : bool
         Raise :class:`DesignError` if a faulty loop before T_r is not Hurwitz (§5.5).
     reference_lqr, error_lqr : (Q, R) or None
@@ -281,7 +289,7 @@ class ControllerOptions(DesignOptions):
     fault_gains: tuple = (0.0, 0.3)
     tau: float = 0.5
     kappa_th: float = 0.1
-    k_f: float = 1.0
+    k_f: float | None = None
     kappa_f: float = 0.1
     sigma0: float = 0.01
     check_faulty_loops: bool = True
