@@ -705,7 +705,7 @@ def test_a_gain_fault_on_a_random_plant_is_reconstructed_and_the_loop_recovers()
         check_case(r.plant, "y1", dt=r.dt, fault="gain", gain=1.0)
 
 
-def test_a_lost_sensor_after_T_r_is_read_as_the_observer_output_estimate_by_default():
+def test_a_lost_sensor_after_T_r_is_read_as_the_observer_output_estimate_by_default(monkeypatch):
     """A sensor lost (gain 0) on ``random-13-33`` y1: after T_r the paper's corrected reading
     ``y_m - f_hat`` is ``-f_hat`` for that sensor, so the loop closes through the reconstruction's
     dynamics and settles into an oscillation that ``f_hat`` lags (50 % off).  The default reads the
@@ -724,13 +724,10 @@ def test_a_lost_sensor_after_T_r_is_read_as_the_observer_output_estimate_by_defa
     assert "no preset" in ctrl.report.quantities["defaults"]["corrected_sensor"]
     v = AP.check_case(r.plant, "y1", dt=r.dt, fault="gain", gain=0.0)
     assert v.verdict == "pass" and v.figures["err"] <= 1e-6, v.why
-    design = AP.design_controller
-    try:                                     # the same case with the paper's law
-        AP.design_controller = lambda *a, **k: dataclasses.replace(design(*a, **k), corrected_sensor="reconstruction",
-                                                                    k_f=1.0)
-        w = AP.check_case(r.plant, "y1", dt=r.dt, fault="gain", gain=0.0)
-    finally:
-        AP.design_controller = design
+    design = AP.design_controller            # the same case with the paper's law
+    monkeypatch.setattr(AP, "design_controller", lambda *a, **k: dataclasses.replace(
+        design(*a, **k), corrected_sensor="reconstruction", k_f=1.0))
+    w = AP.check_case(r.plant, "y1", dt=r.dt, fault="gain", gain=0.0)
     assert w.verdict == "FAIL" and w.figures["err"] > 0.1, w.why
     scn = ff.paper.paper_scenario("S1", dt=1e-3)
     assert ff.design_controller(scn.plant, monitored=scn.monitored).corrected_sensor == "reconstruction"
@@ -738,7 +735,7 @@ def test_a_lost_sensor_after_T_r_is_read_as_the_observer_output_estimate_by_defa
         ff.design_controller(r.plant, monitored=["y1"], corrected_sensor="measured")
 
 
-def test_the_fault_term_is_on_only_where_the_loop_reads_the_reconstruction():
+def test_the_fault_term_is_on_only_where_the_loop_reads_the_reconstruction(monkeypatch):
     """``k_f`` left None: 1 where x_c reads ``f_hat`` after T_r (the paper's corrected measurement,
     the forklift), 0 where x_c is the estimate or reads a corrected sensor as ``c_i x_hat``; an
     explicit value is kept.  On ``random-0-45`` y4 lost (x_c the estimate, nothing of f_hat in the
@@ -765,12 +762,8 @@ def test_the_fault_term_is_on_only_where_the_loop_reads_the_reconstruction():
     v = AP.check_case(r.plant, "y4", dt=r.dt, fault="gain", gain=0.0)
     assert v.figures["source"] == "estimate"
     assert v.verdict == "pass" and v.figures["err"] <= 1e-6, v.why
-    design = AP.design_controller
-    try:                                     # the same case with the fault term on
-        AP.design_controller = functools.partial(design, k_f=1.0)
-        w = AP.check_case(r.plant, "y4", dt=r.dt, fault="gain", gain=0.0)
-    finally:
-        AP.design_controller = design
+    monkeypatch.setattr(AP, "design_controller", functools.partial(AP.design_controller, k_f=1.0))
+    w = AP.check_case(r.plant, "y4", dt=r.dt, fault="gain", gain=0.0)    # the same case, the fault term on
     assert w.verdict == "FAIL" and w.figures["growth"] > 1.05 and w.figures["err"] > 1e-3, w.why
 
 

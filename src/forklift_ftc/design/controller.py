@@ -41,9 +41,10 @@ class ControllerDesign:
     variant : str             "ismc" (proposed), "smc" (regular: no switching term), "noftc"
     report : DesignReport
     state_source : str        "measurement" (x_c = C^-1 (y_m corrected), §5.1) or "estimate"
-    corrected_sensor : str    what a corrected sensor reads after T_r (§5.1): "reconstruction"
-                              (``y_m - f_hat``) or "output_estimate" (``c_i x_hat``)
                               (x_c = the observer's x_hat, §5.8); "auto" resolved at design time
+    corrected_sensor : str    what a corrected sensor reads after T_r (§5.1): "reconstruction"
+                              (``y_m - f_hat``) or "output_estimate" (``c_i x_hat``); "auto"
+                              resolved at design time
     fault_gains : tuple       sensor gains of the faulty-loop checks (§5.5, §5.8)
     check_faulty_loops : bool whether a failing loop check raises (also in ``simulate``)
     loop_check : DesignReport or None   the observer-controller loop check (§5.8), when the design

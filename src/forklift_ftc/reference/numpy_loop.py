@@ -138,9 +138,11 @@ class NumpyLoop:
         ym = y - (pl.H @ theta if obs.theta_mode != 2 else 0.0)
         ym = ym.copy()
         for i in range(len(S)):
-            if corr[i] and c.corrected_sensor == "output_estimate":
+            if not corr[i]:
+                continue
+            if c.corrected_sensor == "output_estimate":
                 ym[S[i]] = pl.C[S[i]] @ self.xh[:n]                 # the corrected sensor reads c_i x_hat (5.1)
-            elif corr[i]:
+            else:
                 ym[S[i]] -= f_hat[i]                                # x_c = C^-1 (y_m - sum e_S f_hat)
         x_c = self.xh[:n].copy() if c.state_source == "estimate" else c.Cinv @ ym   # §5.8 / §5.1
         e_t = x_c - self.xs

@@ -246,7 +246,7 @@ def process(t, dt, X, P, I, W):
             if ci != X[U(xo_dstate + e11 + i)]:
                 changed = True
             X[U(xo_dstate + e11 + i)] = ci
-        # --- x_c = C^-1 (y - H theta - sum over corrected i of e_S(i) f_hat_i) (5.1), or x_hat (5.8)
+        # --- x_c = C^-1 (y - H theta - sum over corrected i of e_S(i) f_hat_i) (5.1), a corrected entry read as c_S(i) x_hat instead where CP_CORR is set (5.1), or x_hat (5.8)
         thknown = P[U(po_cp + CP_THKNOWN)] > 0.5
         for i in range(p):
             v = W[U(wo_y_used + i)]
@@ -596,4 +596,4 @@ def record(rec, row, t, X, I, W):
     c += q
 
 
-SOURCE_HASH = 'c0c13a0fb34fea2c'
+SOURCE_HASH = 'e429858c23bee3d6'

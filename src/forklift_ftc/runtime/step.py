@@ -393,7 +393,8 @@ def program(reference: str = "table"):
                 with b.when(ci.ne(ftc[i])):
                     b.set(changed, True)
                 b.set(ftc[i], ci)
-            b.comment("x_c = C^-1 (y - H theta - sum over corrected i of e_S(i) f_hat_i) (5.1), or x_hat (5.8)")
+            b.comment("x_c = C^-1 (y - H theta - sum over corrected i of e_S(i) f_hat_i) (5.1), a corrected "
+                      "entry read as c_S(i) x_hat instead where CP_CORR is set (5.1), or x_hat (5.8)")
             b.set(thknown, thknown_p > 0.5)
             with b.loop("i", p) as i:
                 b.set(v, yu[i])
