@@ -7,6 +7,7 @@ per process (at most ``_CACHE_MAX`` entries per cache, oldest evicted first).
 
 from __future__ import annotations
 
+import json
 import threading
 from dataclasses import dataclass
 
@@ -42,23 +43,52 @@ def _plant(key):
     def build():
         if key[0] == "paper":
             return paper_plant(physical=key[1])
+        if key[0] == "linear":
+            from ..io.config import plant_from_dict
+
+            return plant_from_dict(json.loads(key[1]), source="campaign [plant]")
         return family_plant(key[1], key[2], aligning_sign=key[3])
     return _cached(_PLANTS, key, build)
+
+
+def linear_table(plant) -> dict:
+    """A :class:`~forklift_ftc.models.plant.LinearPlant` as the table a campaign spec keeps
+    (:attr:`~.spec.PlantSpec.linear`): A, B, C (and H where the plant has one) as nested lists of
+    floats, the state, input and sensor names and the name; :func:`table_plant` inverts it exactly."""
+    t = {"A": plant.A.tolist(), "B": plant.B.tolist(), "C": plant.C.tolist(),
+         "state_names": list(plant.state_names), "input_names": list(plant.input_names),
+         "sensor_names": list(plant.sensor_names), "name": plant.name}
+    if plant.n_disturbances:
+        t["H"] = plant.H.tolist()
+    return t
+
+
+def _linear_key(table: dict) -> tuple:
+    return ("linear", json.dumps(table, sort_keys=True, separators=(",", ":")))
+
+
+def table_plant(table: dict):
+    """The plant of a :func:`linear_table` (cached)."""
+    return _plant(_linear_key(table))
 
 
 def model_plant(model: str, aligning_sign: int = 1):
     """A plant of the campaign plant model ``model`` ("paper", "paper-phys", or "family" at its
     base point), for what every plant of the model shares: the dimensions, the state and sensor
-    names and the output matrix C (cached)."""
+    names and the output matrix C (cached).  A linear plant: :func:`table_plant`."""
     if model == "family":
         from ..forklift.family import BASE_SPEED
 
         return _plant(("family", BASE_SPEED, 0.0, aligning_sign))
+    if model == "linear":
+        raise ParameterError("a linear campaign plant is read from its table (table_plant(spec.plant.linear))")
     return _plant(("paper", model == "paper-phys"))
 
 
 def spec_plant(spec: CampaignSpec):
-    """:func:`model_plant` of a spec's ``[plant]``."""
+    """The plant of a spec's ``[plant]``: :func:`model_plant` of a forklift model, or the linear plant."""
+    if spec.plant.model == "linear":
+        return table_plant(spec.plant.linear)
     return model_plant(spec.plant.model, spec.plant.aligning_sign)
 
 
@@ -67,6 +97,9 @@ def plant_keys(spec: CampaignSpec, draw: RunDraw) -> tuple:
     ps = spec.plant
     if ps.model in ("paper", "paper-phys"):
         k = ("paper", ps.model == "paper-phys")
+        return k, k
+    if ps.model == "linear":
+        k = _linear_key(ps.linear)
         return k, k
     true = ("family", draw.speed, draw.load_kg, ps.aligning_sign)
     if ps.design == "operating-point":
@@ -196,7 +229,14 @@ def designs_for(spec: CampaignSpec, plant_key, J: float, variant: str, diagnoser
         opts = dict(monitored=spec.monitored, T_r=spec.T_r, variant=variant, dt=spec.dt)
         opts.update(spec.controller_design)
         return design_controller(plant, **opts)
-    return obs, _cached(_CONTROLLERS, ckey, build_c)
+    ctrl = _cached(_CONTROLLERS, ckey, build_c)
+    if ctrl.state_source == "estimate" and spec.discretisation == "zoh":
+        # a controller fed by the estimate: its observer-controller loop (theory §5.8) checked with
+        # this observer, as the scenario recipe does (controller_for_loop); the runs reuse the check
+        from ..design.controller import with_observer_loop
+
+        ctrl = _cached(_CONTROLLERS, ("loop", ckey, okey), lambda: with_observer_loop(ctrl, obs))
+    return obs, ctrl
 
 
 def kalman_for(spec: CampaignSpec, plant_key, J: float):
@@ -262,7 +302,7 @@ def prepare_run(spec: CampaignSpec, draw: RunDraw) -> PreparedRun:
         unc = Uncertainty(dA=tplant.A - dplant.A + draw.dA, dB=tplant.B - dplant.B + draw.dB)
         theta = Theta(amplitude=draw.theta_amp, omega=draw.theta_omega, phase=draw.theta_phase) \
             if draw.theta_on else None
-        ref = (Step(spec.reference.start, spec.reference.end, draw.ref_value),)
+        ref = (Step(spec.reference.start, spec.reference.end, draw.ref_value, spec.reference.channel),)
         faults = fault_table(spec, draw)
         common = dict(plant=dplant, monitored=spec.monitored, horizon=spec.horizon, dt=spec.dt,
                       uncertainty=unc, theta=theta, reference=ref, T_r=spec.T_r, discretisation=spec.discretisation)

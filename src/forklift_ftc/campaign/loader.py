@@ -2,7 +2,7 @@
 
 :func:`load_campaign_spec` (a file), :func:`campaign_from_toml` (text), :func:`campaign_from_dict`
 (a parsed table); the layout of the file is documented in :mod:`forklift_ftc.campaign.spec`.
-Sensor and state names are checked against the campaign plant's own (:func:`.designs.model_plant`).
+Sensor and state names are checked against the campaign plant's own (:func:`.designs.spec_plant`).
 Every error is a :class:`~forklift_ftc.errors.ConfigError` naming the file and the key.
 """
 
@@ -17,6 +17,7 @@ from .distributions import Fixed, _Ctx, _fmt, _num, parse_distribution
 from .spec import (
     CAMPAIGN_FAULT_TYPES,
     DEFAULT_MAGNITUDES,
+    LINEAR_PLANT_KEYS,
     PLANT_MODELS,
     SBW_KINEMATIC_ROWS,
     UNCERTAINTY_MODELS,
@@ -45,11 +46,11 @@ TOP_KEYS = {"name", "description", "runs", "seed", "fault_free_share", "dt", "sa
             "controllers", "monitored", "plant", "uncertainty", "theta", "noise", "reference", "detection",
             "faults", "observer", "controller_design", "execution", "report", "calibration"}
 SECTION_KEYS = {
-    "plant": {"model", "speed", "load", "aligning_sign", "design", "design_speed", "design_load"},
+    "plant": {"model", "speed", "load", "aligning_sign", "design", "design_speed", "design_load", *LINEAR_PLANT_KEYS},
     "uncertainty": {"model", "scale", "dA_radius", "dB_radius", "norm", "fill", "dA_rows", "dB_rows"},
     "theta": {"enabled", "amplitude", "omega", "phase"},
     "noise": {"sd", "sensors"},
-    "reference": {"value", "start", "end"},
+    "reference": {"value", "start", "end", "input"},
     "detection": {"J", "T_d", "roc", "threshold", "n_sigma", "diagnosers", "kalman"},
     "faults": {"type", "sensor", "onset", "duration", "sign", "magnitude"},
     "execution": {"chunk_size", "max_log_mb"},
@@ -119,16 +120,80 @@ def _names(v, key: str, ctx: _Ctx, known: tuple, *, what: str = "sensor") -> tup
     return tuple(v)
 
 
-def _plant_names(d: dict) -> tuple[tuple, tuple]:
-    """(state names, sensor names) of the campaign's plant model, from its plant
-    (:func:`.designs.model_plant`); an invalid ``[plant]`` reads as the paper's plant here (the
-    error is raised where ``[plant]`` is checked)."""
-    from .designs import model_plant
+def _plant_section(d: dict, ctx: _Ctx):
+    """``[plant]`` -> (PlantSpec, a plant of the model for the names and dimensions, the plant
+    file's monitored sensors or None).
 
-    pt = d.get("plant", {})
-    model = pt.get("model", "paper") if isinstance(pt, dict) else "paper"
-    plant = model_plant(model if isinstance(model, str) and model in PLANT_MODELS else "paper")
-    return tuple(plant.state_names), tuple(plant.sensor_names)
+    A forklift model (``model`` = "paper", "paper-phys", "family") or the user's own linear plant
+    (``model = "linear"``, implied by ``file`` or the matrices): a plant file
+    (:func:`~forklift_ftc.io.config.load_plant_file`, a relative path read from the campaign file's
+    folder) or the matrices inline (:func:`~forklift_ftc.io.config.plant_from_dict`, as a scenario
+    file's ``[plant]``).  The linear plant is kept in the spec as a table (:attr:`PlantSpec.linear`),
+    so the runs, the designs and the hash read the plant, not the file.
+    """
+    from ..io.config import PLANT_KEYS, load_plant_file, plant_from_dict
+    from .designs import linear_table, model_plant, table_plant
+
+    pt = _table(d, "plant", ctx)
+    given = sorted(set(pt) & set(LINEAR_PLANT_KEYS))
+    model = pt.get("model", "linear" if given else "paper")
+    if model not in PLANT_MODELS:
+        raise ctx.err("plant.model", f"unknown plant model {model!r}; known: {', '.join(PLANT_MODELS)}")
+    if model != "linear":
+        if given:
+            raise ctx.err(f"plant.{given[0]}", f"gives a linear plant (model = \"linear\"), got model = {model!r}: "
+                                               "leave model out or choose the forklift model or your plant")
+        from ..forklift.family import BASE_SPEED, LOAD_MAX, V_MAX
+
+        if model == "family":
+            speed = parse_distribution(pt.get("speed", BASE_SPEED), ctx=ctx, key="plant.speed", low=0.0,
+                                       low_open=True, high=V_MAX, what=f"a speed must lie in (0, {V_MAX:g}] m/s")
+            load = parse_distribution(pt.get("load", 0.0), ctx=ctx, key="plant.load", low=0.0, high=LOAD_MAX,
+                                      what=f"a cargo load must lie in [0, {LOAD_MAX:g}] kg")
+            sign = pt.get("aligning_sign", 1)
+            if sign not in (1, -1) or isinstance(sign, bool):
+                raise ctx.err("plant.aligning_sign", f"must be 1 (printed) or -1 (physical), got {sign!r}")
+            design = pt.get("design", "nominal")
+            if design not in ("nominal", "operating-point"):
+                raise ctx.err("plant.design", f"must be 'nominal' or 'operating-point', got {design!r}")
+            dsp = _number(pt, "design_speed", BASE_SPEED, ctx, "plant.design_speed", low=0.0, low_open=True,
+                          high=V_MAX)
+            dld = _number(pt, "design_load", 0.0, ctx, "plant.design_load", low=0.0, high=LOAD_MAX)
+            ps = PlantSpec(model, speed, load, int(sign), design, dsp, dld)
+        else:
+            bad = sorted(set(pt) - {"model"})
+            if bad:
+                raise ctx.err(f"plant.{bad[0]}", f"applies only to model = 'family' (speed and load need the "
+                                                 f"forklift family), got model = {model!r}")
+            ps = PlantSpec(model)
+        return ps, model_plant(ps.model, ps.aligning_sign), None
+    bad = sorted(set(pt) - set(LINEAR_PLANT_KEYS) - {"model"})
+    if bad:
+        raise ctx.err(f"plant.{bad[0]}", "applies only to the forklift family (model = 'family'), got a linear plant")
+    mats = sorted(set(pt) & PLANT_KEYS)
+    monitored = None
+    if "file" in pt:
+        if mats:
+            raise ctx.err(f"plant.{mats[0]}", "give the plant either as a file or as matrices, not both")
+        f = pt["file"]
+        if not isinstance(f, str) or not f:
+            raise ctx.err("plant.file", f"must be the path of a plant file (a string), got {f!r}")
+        path = Path(f)
+        if ctx.source not in ("campaign", "") and not path.is_absolute():
+            path = Path(ctx.source).parent / path
+        try:
+            plant, monitored = load_plant_file(path)
+        except ForkliftFTCError as exc:
+            raise ctx.err("plant.file", " ".join(str(exc).split())) from None
+    else:
+        if not mats:
+            raise ctx.err("plant", "model = 'linear' needs the plant: file = \"plant.toml\" or the matrices A, B, C")
+        try:
+            plant = plant_from_dict({k: pt[k] for k in mats}, source=ctx.source)
+        except ForkliftFTCError as exc:
+            raise ctx.err("plant", " ".join(str(exc).split()).removeprefix(f"{ctx.source}: ")) from None
+    table = linear_table(plant)
+    return PlantSpec("linear", linear=table), table_plant(table), monitored
 
 
 def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
@@ -190,42 +255,29 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
                 check_switch_time(T_r, horizon, c)
         except ForkliftFTCError as exc:
             raise ctx.err("T_r", str(exc)) from None
-    states, sensors = _plant_names(d)
-    monitored = _names(d.get("monitored", ["gamma", "p", "delta"]), "monitored", ctx, sensors)
-
-    # plant ----------------------------------------------------------------------------------
-    pt = _table(d, "plant", ctx)
-    model = pt.get("model", "paper")
-    if model not in PLANT_MODELS:
-        raise ctx.err("plant.model", f"unknown plant model {model!r}; known: {', '.join(PLANT_MODELS)}")
-    from ..forklift.family import BASE_SPEED, LOAD_MAX, V_MAX
-
-    if model == "family":
-        speed = parse_distribution(pt.get("speed", BASE_SPEED), ctx=ctx, key="plant.speed", low=0.0,
-                                   low_open=True, high=V_MAX, what=f"a speed must lie in (0, {V_MAX:g}] m/s")
-        load = parse_distribution(pt.get("load", 0.0), ctx=ctx, key="plant.load", low=0.0, high=LOAD_MAX,
-                                  what=f"a cargo load must lie in [0, {LOAD_MAX:g}] kg")
-        sign = pt.get("aligning_sign", 1)
-        if sign not in (1, -1) or isinstance(sign, bool):
-            raise ctx.err("plant.aligning_sign", f"must be 1 (printed) or -1 (physical), got {sign!r}")
-        design = pt.get("design", "nominal")
-        if design not in ("nominal", "operating-point"):
-            raise ctx.err("plant.design", f"must be 'nominal' or 'operating-point', got {design!r}")
-        dsp = _number(pt, "design_speed", BASE_SPEED, ctx, "plant.design_speed", low=0.0, low_open=True, high=V_MAX)
-        dld = _number(pt, "design_load", 0.0, ctx, "plant.design_load", low=0.0, high=LOAD_MAX)
-        plant = PlantSpec(model, speed, load, int(sign), design, dsp, dld)
+    plant, model_pl, file_monitored = _plant_section(d, ctx)
+    linear = plant.model == "linear"
+    states, sensors = tuple(model_pl.state_names), tuple(model_pl.sensor_names)
+    if "monitored" in d:
+        monitored = _names(d["monitored"], "monitored", ctx, sensors)
+    elif file_monitored is not None:
+        monitored = tuple(file_monitored)
+    elif linear:
+        raise ctx.err("monitored", f"is required with a linear plant whose file names none: the sensors to "
+                                   f"monitor, of {', '.join(sensors)}")
     else:
-        bad = sorted(set(pt) - {"model"})
-        if bad:
-            raise ctx.err(f"plant.{bad[0]}", f"applies only to model = 'family' (speed and load need the "
-                                             f"forklift family), got model = {model!r}")
-        plant = PlantSpec(model)
+        monitored = ("gamma", "p", "delta")
+    if not monitored:
+        raise ctx.err("monitored", "must name at least one sensor")
 
     # uncertainty ----------------------------------------------------------------------------
     ut = _table(d, "uncertainty", ctx)
-    um = ut.get("model", "paper")
+    um = ut.get("model", "none" if linear else "paper")
     if um not in UNCERTAINTY_MODELS:
         raise ctx.err("uncertainty.model", f"unknown uncertainty model {um!r}; known: {', '.join(UNCERTAINTY_MODELS)}")
+    if um == "paper" and linear:
+        raise ctx.err("uncertainty.model", "'paper' is the forklift's structured model error (theory §1.4); for a "
+                                           "linear plant choose 'ball' (a bound on ||dA||, ||dB||) or 'none'")
     scale = parse_distribution(ut.get("scale", 0.1), ctx=ctx, key="uncertainty.scale", low=0.0,
                                what="a scale must be >= 0")
     rA = _number(ut, "dA_radius", 0.1, ctx, "uncertainty.dA_radius", low=0.0)
@@ -236,9 +288,10 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
     fill = ut.get("fill", "volume")
     if fill not in ("volume", "surface"):
         raise ctx.err("uncertainty.fill", f"must be 'volume' or 'surface', got {fill!r}")
-    dA_rows = _names(ut.get("dA_rows", [s for s in states if s not in SBW_KINEMATIC_ROWS]),
+    dA_rows = _names(ut.get("dA_rows", list(states) if linear else [s for s in states if s not in SBW_KINEMATIC_ROWS]),
                      "uncertainty.dA_rows", ctx, states, what="state")
-    dB_rows = _names(ut.get("dB_rows", ["delta_dot"]), "uncertainty.dB_rows", ctx, states, what="state")
+    dB_rows = _names(ut.get("dB_rows", list(states) if linear else ["delta_dot"]), "uncertainty.dB_rows", ctx, states,
+                     what="state")
     if um != "ball":
         for k in ("dA_radius", "dB_radius", "norm", "fill", "dA_rows", "dB_rows"):
             if k in ut:
@@ -249,6 +302,12 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
 
     # theta, noise, reference -------------------------------------------------------------------
     tt = _table(d, "theta", ctx)
+    if not model_pl.n_disturbances:
+        on = [k for k, v in tt.items() if not (k == "enabled" and v is False)]
+        if on:
+            raise ctx.err(f"theta.{on[0]}", "has no effect: theta enters the sensors through H (y = C x + H theta) "
+                                            "and the plant has no H; give the plant an H or leave [theta] out")
+        tt = {"enabled": False}
     theta = ThetaSpec(
         enabled=parse_distribution(tt.get("enabled", True), ctx=ctx, key="theta.enabled", kind="bool"),
         amplitude=parse_distribution(tt.get("amplitude", 1.0), ctx=ctx, key="theta.amplitude"),
@@ -264,7 +323,14 @@ def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
     r1 = _number(rt, "end", 16.0, ctx, "reference.end", allow_inf=True)
     if not r1 > r0:
         raise ctx.err("reference.end", f"must be > start = {r0:g}, got {r1:g}")
-    reference = ReferenceSpec(parse_distribution(rt.get("value", 0.1), ctx=ctx, key="reference.value"), r0, r1)
+    ch = rt.get("input", 0)
+    inputs = tuple(model_pl.input_names)
+    if isinstance(ch, str) and ch in inputs:
+        ch = inputs.index(ch)
+    elif isinstance(ch, bool) or not isinstance(ch, int) or not 0 <= ch < len(inputs):
+        raise ctx.err("reference.input", f"must be an input name ({', '.join(inputs)}) or an index 0..{len(inputs) - 1}, "
+                                         f"got {ch!r}")
+    reference = ReferenceSpec(parse_distribution(rt.get("value", 0.1), ctx=ctx, key="reference.value"), r0, r1, ch)
 
     # detection ----------------------------------------------------------------------------
     dtab = _table(d, "detection", ctx)

@@ -34,10 +34,15 @@ Layout (every table and key optional except ``runs`` and ``seed``; units in brac
     engine = "auto"              # batch engine: "simd", "scalar" or "auto" (simd unless the runs carry
                                  # noise, whose lane packing is slower today); part of the results
     controllers = ["ismc", "smc", "noftc"]   # compared on the same draws; the first is the primary
-    monitored = ["gamma", "p", "delta"]
+    monitored = ["gamma", "p", "delta"]      # default: these (forklift), a plant file's monitored
 
     [plant]
-    model = "paper"              # "paper", "paper-phys" or "family" (speed and load below)
+    model = "paper"              # "paper", "paper-phys" or "family" (speed and load below), or
+                                 # your own plant (model = "linear", implied by the keys):
+    # file = "my_plant.toml"     #   a plant file (matrices, names, optional monitored), relative to
+                                 #   this file (the default of the top-level monitored), or
+    # A = [[...]], B = [[...]], C = [[...]], H = [[...]], state_names = [...], input_names = [...],
+    # sensor_names = [...], name = "..."    the matrices inline, as a scenario file's [plant]
     speed = 2.7778               # family: [m/s], a distribution
     load = {dist = "uniform", low = 0.0, high = 3500.0}   # family: cargo [kg]
     aligning_sign = 1            # family: +1 printed, -1 physical (theory §1.3)
@@ -47,16 +52,17 @@ Layout (every table and key optional except ``runs`` and ``seed``; units in brac
     design_load = 0.0            # [kg]
 
     [uncertainty]                # model error of the truth (the design uses the nominal plant)
-    model = "ball"               # "none", "paper" (theory §1.4 times scale) or "ball"
+    model = "ball"               # "none", "paper" (theory §1.4 times scale; forklift plants only)
+                                 # or "ball"; default "paper", for a linear plant "none"
     scale = 0.1                  # paper: a distribution
     dA_radius = 0.1              # ball: bound on ||dA||
     dB_radius = 0.1              # ball: bound on ||dB||
     norm = "spectral"            # "spectral" (2-norm) or "frobenius"
     fill = "volume"              # "volume": radius = bound U^(1/k); "surface": radius = bound
-    dA_rows = ["gamma", "beta", "p", "delta_dot"]   # perturbed rows (default: all but psi, delta)
-    dB_rows = ["delta_dot"]
+    dA_rows = ["gamma", "beta", "p", "delta_dot"]   # perturbed rows (default: all but psi, delta;
+    dB_rows = ["delta_dot"]                         #   a linear plant: every state, both matrices)
 
-    [theta]
+    [theta]                      # theta enters the sensors through H (off for a plant without H)
     enabled = {dist = "choice", values = [true, false], weights = [0.8, 0.2]}
     amplitude = 1.0
     omega = 2.0                  # [rad/s]
@@ -66,10 +72,11 @@ Layout (every table and key optional except ``runs`` and ``seed``; units in brac
     sd = {dist = "uniform", low = 0.0, high = 0.002}
     sensors = "all"              # or a list of sensor names
 
-    [reference]                  # commanded wheel angle r = value on [start, end)
-    value = 0.1                  # [rad], a distribution
+    [reference]                  # commanded r = value on [start, end) (the forklift: wheel angle)
+    value = 0.1                  # [reference unit; the forklift: rad], a distribution
     start = 2.0
     end = 16.0
+    input = 0                    # the reference's input channel: an input name or index (default 0)
 
     [detection]
     J = 0.02                     # threshold on |f_hat| (a distribution; ROC covers a sweep anyway)
@@ -133,7 +140,9 @@ from .distributions import (
 CAMPAIGN_FAULT_TYPES = ("gain", "stuck", "bias", "drift", "noise", "dropout", "saturation")
 #: Fault types whose parameter carries a sign (``faults.sign``).
 SIGNED_TYPES = ("stuck", "bias", "drift")
-PLANT_MODELS = ("paper", "paper-phys", "family")
+PLANT_MODELS = ("paper", "paper-phys", "family", "linear")
+#: the keys of ``[plant]`` that give a user's plant (``model = "linear"``): a plant file or the matrices
+LINEAR_PLANT_KEYS = ("file", "A", "B", "C", "H", "state_names", "input_names", "sensor_names", "name")
 UNCERTAINTY_MODELS = ("none", "paper", "ball")
 #: Default magnitude per fault type (theory §2 values lie inside).
 DEFAULT_MAGNITUDES = {
@@ -168,6 +177,9 @@ class PlantSpec:
     design: str = "nominal"
     design_speed: float = 10.0 / 3.6
     design_load: float = 0.0
+    #: ``model = "linear"``: the plant as a table (A, B, C, H as nested lists of floats, the names
+    #: filled in), the one copy the runs, the designs and the hash read; None for the forklift models
+    linear: dict | None = None
 
 
 @dataclass(frozen=True)
@@ -204,11 +216,13 @@ class NoiseSpec:
 
 @dataclass(frozen=True)
 class ReferenceSpec:
-    """Commanded wheel angle ``value`` on ``[start, end)`` (``[reference]``)."""
+    """Commanded ``value`` on ``[start, end)`` for input channel ``channel`` (``[reference]``; the
+    forklift: the wheel angle)."""
 
     value: Distribution = Fixed(0.1)
     start: float = 2.0
     end: float = 16.0
+    channel: int = 0
 
 
 @dataclass(frozen=True)
@@ -410,6 +424,7 @@ from .loader import (  # noqa: E402
 
 __all__ = ["CampaignSpec", "PlantSpec", "UncertaintySpec", "ThetaSpec", "NoiseSpec", "ReferenceSpec", "DetectionSpec",
            "FaultSpec", "CalibrationSpec", "ExecutionSpec", "ReportSpec", "CAMPAIGN_FAULT_TYPES", "SIGNED_TYPES", "PLANT_MODELS",
+           "LINEAR_PLANT_KEYS",
            "UNCERTAINTY_MODELS", "DEFAULT_MAGNITUDES", "MAGNITUDE_MEANING", "SBW_KINEMATIC_ROWS",
            # re-exported from .distributions and .loader (defined here before the split)
            "DIST_NAMES", "Distribution", "Fixed", "Uniform", "LogUniform", "Normal", "Choice", "parse_distribution",
