@@ -26,7 +26,7 @@ from tests.helpers import EXAMPLES, write_toml
 
 @pytest.mark.parametrize("name", ["campaign_paper.toml", "campaign_paper_10k.toml", "campaign_family.toml",
                                   "campaign_family_operating_point.toml",
-                                  "campaign_smoke.toml"])
+                                  "campaign_smoke.toml", "campaign_dc_motor.toml"])
 def test_examples_load(name):
     spec = load_campaign_spec(EXAMPLES / name)
     assert spec.runs >= 1 and spec.controllers[0] == "ismc"
