@@ -817,18 +817,21 @@ def _cmd_campaign(args) -> int:
         return _campaign_report(args.dir, args.html, args.json)
     from .campaign import load_campaign_spec, run_campaign
 
-    spec_path = args.spec
+    spec_path, base_dir = args.spec, None
     if spec_path is None:
         if not args.resume:
             raise ParameterError("campaign run needs a SPEC file (or --resume with --out holding a campaign)")
         spec_path = args.out / "campaign.toml"
         if not spec_path.exists():
             raise ParameterError(f"{args.out} holds no campaign.toml to resume from; give the SPEC file")
+        from .campaign import CampaignStore
+
+        base_dir = CampaignStore.read(args.out).manifest.get("spec_dir")   # its relative paths' folder
     for name in ("chunk_size", "threads", "max_chunks"):
         v = getattr(args, name)
         if v is not None and v < (0 if name == "max_chunks" else 1):
             raise ParameterError(f"--{name.replace('_', '-')} must be >= {0 if name == 'max_chunks' else 1}, got {v}")
-    spec = load_campaign_spec(spec_path)
+    spec = load_campaign_spec(spec_path, base_dir=base_dir)
     try:
         store = run_campaign(spec, args.out, resume=args.resume, scheduler=args.scheduler, threads=args.threads,
                              chunk_size=args.chunk_size, progress=not args.no_progress,

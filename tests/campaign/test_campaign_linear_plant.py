@@ -156,3 +156,35 @@ def test_cli_exits_2_with_one_line_on_a_missing_plant_file(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "Traceback" not in err and "[plant.file]" in err and "gone.toml" in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_resume_from_the_directory_reads_the_plant_file_beside_the_spec(tmp_path, monkeypatch, capsys):
+    """``campaign run --resume --out DIR`` (no SPEC) reads the stored campaign.toml with the folder
+    of the spec it was run from, so a relative ``[plant] file`` is found from any working directory."""
+    from forklift_ftc.cli import main
+
+    spec_dir = tmp_path / "specs"
+    spec_dir.mkdir()
+    shutil.copy(MOTOR, spec_dir / "motor.toml")
+    (spec_dir / "c.toml").write_text(textwrap.dedent("""
+        runs = 3
+        seed = 4
+        dt = 1e-3
+        horizon = 2.0
+        T_r = 1.5
+        controllers = ["ismc"]
+        [plant]
+        file = "motor.toml"
+        [faults]
+        onset = 0.5
+        [execution]
+        chunk_size = 1
+    """))
+    out = tmp_path / "out"
+    assert main(["campaign", "run", str(spec_dir / "c.toml"), "--out", str(out), "--max-chunks", "1",
+                 "--no-progress"]) == 0
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    assert main(["campaign", "run", "--resume", "--out", str(out), "--no-progress"]) == 0
+    assert "3/3 runs" in capsys.readouterr().out

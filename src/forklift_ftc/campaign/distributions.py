@@ -155,6 +155,7 @@ class _Ctx:
 
     def __init__(self, source: str):
         self.source = source
+        self.base_dir = None       # where the spec's relative paths are read from (None: its folder)
 
     def err(self, key: str, msg: str) -> ConfigError:
         return ConfigError(f"{self.source}: [{key}] {msg}")

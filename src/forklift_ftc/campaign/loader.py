@@ -59,8 +59,12 @@ SECTION_KEYS = {
 }
 
 
-def load_campaign_spec(path) -> CampaignSpec:
+def load_campaign_spec(path, *, base_dir=None) -> CampaignSpec:
     """Read and validate a campaign TOML file.
+
+    ``base_dir``: the folder the spec's relative paths (``[plant] file``, ``[calibration] file``)
+    are read from; default the spec file's own folder (a campaign directory's stored
+    ``campaign.toml`` is read with the folder of the spec it was run from, kept in its manifest).
 
     Raises
     ------
@@ -71,16 +75,28 @@ def load_campaign_spec(path) -> CampaignSpec:
     from ..io.config import read_text
 
     path = Path(path)
-    return campaign_from_toml(read_text(path, "campaign spec"), source=str(path))
+    return campaign_from_toml(read_text(path, "campaign spec"), source=str(path), base_dir=base_dir)
 
 
-def campaign_from_toml(text: str, *, source: str = "campaign") -> CampaignSpec:
-    """Parse TOML text into a validated :class:`CampaignSpec` (errors name ``source``)."""
+def campaign_from_toml(text: str, *, source: str = "campaign", base_dir=None) -> CampaignSpec:
+    """Parse TOML text into a validated :class:`CampaignSpec` (errors name ``source``; relative
+    paths as in :func:`load_campaign_spec`)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML: {exc}") from None
-    return campaign_from_dict(data, source=source)
+    return campaign_from_dict(data, source=source, base_dir=base_dir)
+
+
+def _path(ctx: _Ctx, file: str) -> Path:
+    """A path of the spec, relative ones read from ``ctx.base_dir`` or else the spec's folder
+    (the working directory for a spec that is no file)."""
+    p = Path(file)
+    if p.is_absolute():
+        return p
+    if ctx.base_dir is not None:
+        return Path(ctx.base_dir) / p
+    return Path(ctx.source).parent / p if ctx.source not in ("campaign", "") else p
 
 
 def _table(d: dict, key: str, ctx: _Ctx) -> dict:
@@ -178,9 +194,7 @@ def _plant_section(d: dict, ctx: _Ctx):
         f = pt["file"]
         if not isinstance(f, str) or not f:
             raise ctx.err("plant.file", f"must be the path of a plant file (a string), got {f!r}")
-        path = Path(f)
-        if ctx.source not in ("campaign", "") and not path.is_absolute():
-            path = Path(ctx.source).parent / path
+        path = _path(ctx, f)
         try:
             plant, monitored = load_plant_file(path)
         except ForkliftFTCError as exc:
@@ -196,11 +210,13 @@ def _plant_section(d: dict, ctx: _Ctx):
     return PlantSpec("linear", linear=table), table_plant(table), monitored
 
 
-def campaign_from_dict(d: dict, *, source: str = "campaign") -> CampaignSpec:
-    """Validate a parsed campaign dict (layout in the module docstring) into a :class:`CampaignSpec`."""
+def campaign_from_dict(d: dict, *, source: str = "campaign", base_dir=None) -> CampaignSpec:
+    """Validate a parsed campaign dict (layout in the module docstring) into a :class:`CampaignSpec`
+    (relative paths as in :func:`load_campaign_spec`)."""
     from ..design.controller import VARIANTS
 
     ctx = _Ctx(source)
+    ctx.base_dir = base_dir
     if not isinstance(d, dict):
         raise ConfigError(f"{source}: a campaign spec must be a table")
     unknown = sorted(set(d) - TOP_KEYS)
@@ -480,8 +496,8 @@ def _calibration(ct: dict, detection, ctx: _Ctx):
     if file is not None:
         if not isinstance(file, str) or not file:
             raise ctx.err("calibration.file", f"must be a path, got {file!r}")
-        if ctx.source not in ("campaign", "") and not Path(file).is_absolute():
-            file = str(Path(ctx.source).parent / file)
+        if ctx.source not in ("campaign", "") or ctx.base_dir is not None:
+            file = str(_path(ctx, file))
     elif "calibrated" in detection.diagnoser_list:
         try:
             conformal_rank(runs, alpha, mode=mode, delta=delta)

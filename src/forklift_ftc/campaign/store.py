@@ -150,6 +150,9 @@ class CampaignStore:
                     "diagnosers": list(spec.detection.diagnoser_list), "monitored": list(spec.monitored),
                     "roc_thresholds": [float(x) for x in spec.detection.roc_thresholds], "created": _now(),
                     "complete": False, "chunks": []}
+        if spec_text is not None and spec.source not in ("campaign", ""):
+            # the folder a resume from the stored campaign.toml reads its relative paths from
+            manifest["spec_dir"] = str(Path(spec.source).resolve().parent)
         store = cls(root, manifest)
         store._clean_debris()
         store._write_manifest()
