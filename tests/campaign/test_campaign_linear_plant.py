@@ -67,10 +67,13 @@ def test_the_plant_is_kept_in_the_spec_and_read_from_the_campaign_files_folder(t
     assert load_campaign_spec(tmp_path / "c.toml").spec_hash != spec.spec_hash
 
 
-def test_resume_refuses_the_campaign_of_a_changed_plant_file(tmp_path):
-    shutil.copy(MOTOR, tmp_path / "motor.toml")
-    text = textwrap.dedent("""
-        runs = 2
+def _spec_beside_its_plant(folder: Path, runs: int) -> Path:
+    """``folder/c.toml``: a small campaign on ``folder/motor.toml`` (a copy of the motor), one run
+    per chunk; returns the spec's path."""
+    folder.mkdir(exist_ok=True)
+    shutil.copy(MOTOR, folder / "motor.toml")
+    (folder / "c.toml").write_text(textwrap.dedent(f"""
+        runs = {runs}
         seed = 3
         dt = 1e-3
         horizon = 2.0
@@ -82,12 +85,16 @@ def test_resume_refuses_the_campaign_of_a_changed_plant_file(tmp_path):
         onset = 0.5
         [execution]
         chunk_size = 1
-    """)
-    (tmp_path / "c.toml").write_text(text)
-    run_campaign(load_campaign_spec(tmp_path / "c.toml"), tmp_path / "out")
+    """))
+    return folder / "c.toml"
+
+
+def test_resume_refuses_the_campaign_of_a_changed_plant_file(tmp_path):
+    spec_file = _spec_beside_its_plant(tmp_path, 2)
+    run_campaign(load_campaign_spec(spec_file), tmp_path / "out")
     (tmp_path / "motor.toml").write_text(MOTOR.read_text().replace("-10.0, 1.0", "-11.0, 1.0"))
     with pytest.raises(ParameterError, match="another spec.*plant"):
-        run_campaign(load_campaign_spec(tmp_path / "c.toml"), tmp_path / "out", resume=True)
+        run_campaign(load_campaign_spec(spec_file), tmp_path / "out", resume=True)
 
 
 def test_defaults_follow_the_plant():
@@ -163,25 +170,9 @@ def test_resume_from_the_directory_reads_the_plant_file_beside_the_spec(tmp_path
     of the spec it was run from, so a relative ``[plant] file`` is found from any working directory."""
     from forklift_ftc.cli import main
 
-    spec_dir = tmp_path / "specs"
-    spec_dir.mkdir()
-    shutil.copy(MOTOR, spec_dir / "motor.toml")
-    (spec_dir / "c.toml").write_text(textwrap.dedent("""
-        runs = 3
-        seed = 4
-        dt = 1e-3
-        horizon = 2.0
-        T_r = 1.5
-        controllers = ["ismc"]
-        [plant]
-        file = "motor.toml"
-        [faults]
-        onset = 0.5
-        [execution]
-        chunk_size = 1
-    """))
+    spec_file = _spec_beside_its_plant(tmp_path / "specs", 3)
     out = tmp_path / "out"
-    assert main(["campaign", "run", str(spec_dir / "c.toml"), "--out", str(out), "--max-chunks", "1",
+    assert main(["campaign", "run", str(spec_file), "--out", str(out), "--max-chunks", "1",
                  "--no-progress"]) == 0
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
