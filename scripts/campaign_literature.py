@@ -83,9 +83,10 @@ def main(argv=None) -> int:
 
             def fmt(r):
                 return f"{r['k']}/{r['n']} [{100 * r['lo']:.0f}, {100 * r['hi']:.0f}] %" if r and r.get("n") else "-"
-            delay = (st.get("detection_delay") or {}).get("median", float("nan"))
+            delay = (st.get("detection_delay") or {}).get("median")
+            delay = float("nan") if delay is None else float(delay)
             print(f"| {key} | {s} | {len(ok)}/{len(df)} | {fmt(st['far'])} | {fmt(st['mdr'])} | "
-                  f"{fmt(st.get('pd_detectable'))} | {delay if delay is None else float(delay):.3g} | "
+                  f"{fmt(st.get('pd_detectable'))} | {delay:.3g} | "
                   f"{time.perf_counter() - t0:.0f} |", flush=True)
     return 0
 

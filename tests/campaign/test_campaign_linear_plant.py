@@ -6,6 +6,7 @@ every bad key gives a one-line ConfigError naming it."""
 from __future__ import annotations
 
 import math
+import re
 import shutil
 import textwrap
 from pathlib import Path
@@ -179,3 +180,19 @@ def test_resume_from_the_directory_reads_the_plant_file_beside_the_spec(tmp_path
     monkeypatch.chdir(elsewhere)
     assert main(["campaign", "run", "--resume", "--out", str(out), "--no-progress"]) == 0
     assert "3/3 runs" in capsys.readouterr().out
+
+
+def test_a_calibration_refused_for_diverged_healthy_runs_says_how_many_and_why(tmp_path):
+    """A loop with slow (weak) gains that a model error on the unactuated row destabilises: the
+    healthy calibration runs diverge and the refusal counts them and names the cause."""
+    d = {"runs": 4, "seed": 1, "dt": 1e-2, "horizon": 60.0, "T_r": 40.0, "controllers": ["ismc"],
+         "plant": {"A": [[-1.0, 1.0], [0.0, -1.0]], "B": [[0.0], [1.0]], "C": [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]],
+                   "state_names": ["x1", "x2"], "sensor_names": ["y1", "y2", "y3"]},
+         "monitored": ["y1"], "faults": {"onset": 5.0}, "calibration": {"runs": 30, "alpha": 0.1},
+         "uncertainty": {"model": "ball", "dA_radius": 0.5, "dB_radius": 0.0, "fill": "surface", "dA_rows": ["x1"]},
+         "controller_design": {"reference_poles": [-0.05, -0.06], "error_poles": [-0.1, -0.12]}}
+    with pytest.raises(ConfigError, match=r"\[calibration\].* infinite") as exc:
+        run_campaign(campaign_from_dict(d, source="div.toml"), tmp_path / "out", progress=False)
+    msg = str(exc.value)
+    assert re.search(r"\b([1-9]\d*) of 30 healthy runs diverged \(e\.g\. run \d+ near t = ", msg)
+    assert "[uncertainty]" in msg and "[controller_design]" in msg and "\n" not in msg

@@ -103,7 +103,7 @@ def healthy_scores(spec: CampaignSpec, ids=None, *, draw_spec: CampaignSpec | No
     per_sim = _per_sim_bytes(shape.replace(log_dt=spec.dt * e))
     budget = max(1, int(spec.execution.max_log_mb * 1e6 // per_sim))
     S = None
-    scores, run_ids, cols, invalid = [], [], {c: [] for c in RANGE_COLUMNS}, []
+    scores, run_ids, cols, invalid, diverged = [], [], {c: [] for c in RANGE_COLUMNS}, [], []
     # the test runs' kernel structure (the scale a run-time entry): one compiled kernel for both
     kw = _engine_kw(spec.engine, spec if spec.needs_calibration else shape, "runs")
 
@@ -120,6 +120,7 @@ def healthy_scores(spec: CampaignSpec, ids=None, *, draw_spec: CampaignSpec | No
                 S = list(r.observer.monitored)
             if r.status != "ok":
                 sc = np.full(len(S), math.inf)
+                diverged.append((p.draw.run_id, float(r.t[-1]) if r.t.size else 0.0))
             else:
                 sc = run_score(r.f_hat, r.J, dt=spec.dt, T_d=spec.detection.T_d, record_every=e,
                                invalid=np.isnan(r.y[:, S]))
@@ -147,7 +148,8 @@ def healthy_scores(spec: CampaignSpec, ids=None, *, draw_spec: CampaignSpec | No
     flush(batch)
     q = len(spec.monitored)
     return {"scores": np.array(scores, dtype=float).reshape(len(scores), q), "run_id": np.array(run_ids, dtype=int),
-            "columns": {c: np.array(v, dtype=float) for c, v in cols.items()}, "invalid": invalid}
+            "columns": {c: np.array(v, dtype=float) for c, v in cols.items()}, "invalid": invalid,
+            "diverged": diverged}
 
 
 def calibrate_campaign(spec: CampaignSpec, *, threads: int | None = None, progress: bool = False,
@@ -182,11 +184,16 @@ def calibrate_campaign(spec: CampaignSpec, *, threads: int | None = None, progre
     if out["invalid"] and not out["scores"].size:
         i, why = out["invalid"][0]
         raise ConfigError(f"{spec.source}: [calibration] no calibration draw can run (e.g. run {i}: {why})")
+    notes = []
     if out["invalid"]:
         i, why = out["invalid"][0]
-        msg = f"{len(out['invalid'])} of {c.runs} calibration draws cannot run (e.g. run {i}: {why})"
-    else:
-        msg = ""
+        notes.append(f"{len(out['invalid'])} of {c.runs} calibration draws cannot run (e.g. run {i}: {why})")
+    if out["diverged"]:
+        i, t_end = out["diverged"][0]
+        notes.append(f"{len(out['diverged'])} of {c.runs} healthy runs diverged (e.g. run {i} near t = {t_end:.3f} s: "
+                     "the loop is not stable for every model error the [uncertainty] set draws; a smaller set, or "
+                     "controller gains that tolerate it in [controller_design])")
+    msg = "; ".join(notes)
     try:
         cal = calibrate_threshold(out["scores"], alpha=c.alpha, mode=c.mode, delta=c.delta, sensors=spec.monitored,
                                   shape="adaptive", unit="run", unit_s=spec.horizon, ranges=out["columns"],
