@@ -223,12 +223,16 @@ def designs_for(spec: CampaignSpec, plant_key, J: float, variant: str, diagnoser
             opts.setdefault("parity", False)
         return design_observer(plant, spec.monitored, dt=spec.dt, J=J, T_d=det.T_d, **opts)
     obs = _cached(_OBSERVERS, okey, build_o)
-    ckey = (plant_key, spec.monitored, spec.T_r, variant, spec.dt, _opts_key(spec.controller_design))
+    # the controller is designed for the stated model error (its gains where the default's do not
+    # tolerate it, theory §5.10): the set of the adaptive threshold, whatever the diagnoser
+    stated = spec.uncertainty.model != "none" or len(family_points(spec)) > 1
+    ckey = (plant_key, spec.monitored, spec.T_r, variant, spec.dt, _opts_key(spec.controller_design),
+            _set_key(spec) if stated else None)
 
     def build_c():
         opts = dict(monitored=spec.monitored, T_r=spec.T_r, variant=variant, dt=spec.dt)
         opts.update(spec.controller_design)
-        return design_controller(plant, **opts)
+        return design_controller(plant, uncertainty=uncertainty_set(spec, plant_key) if stated else None, **opts)
     ctrl = _cached(_CONTROLLERS, ckey, build_c)
     if ctrl.state_source == "estimate" and spec.discretisation == "zoh":
         # a controller fed by the estimate: its observer-controller loop (theory §5.8) checked with

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -133,7 +135,7 @@ def _place(name: str, A, B, poles, sc=None, notes=None) -> np.ndarray:
 
 def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, variant: str = "ismc",
                       options: ControllerOptions | dict | None = None, observer=None, dt: float | None = None,
-                      **overrides) -> ControllerDesign:
+                      uncertainty=None, **overrides) -> ControllerDesign:
     """Design the integral SMC of theory §5 by pole placement and run the faulty-loop check.
 
     Parameters
@@ -183,6 +185,16 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
         The sample time [s] the controller runs at.  Where the poles come from the rule of theory
         §5.7 it caps their speed (``omega_c = min(omega_p, 0.04 / (3 dt))``: the fastest error pole
         at most 0.04 of the sample rate, the observer's cap of §4.7); the report says so.
+    uncertainty : UncertaintySet, optional
+        The model error the loop must tolerate (:class:`~forklift_ftc.design.thresholds.UncertaintySet`:
+        the ball of ``||dA||``, ``||dB||`` on its rows, and its sampled plants).  The report gets
+        ``robust_stability`` (:func:`robust_stability_gain`: gamma < 1 guarantees
+        ``A + dA - (B + dB) K_tot`` Hurwitz over the whole set).  Where the gains come from the
+        default poles (theory §5.7) and gamma >= 1, LQR gains (theory §5.10: ``Q`` the identity on
+        the balanced plant, ``R = r I`` for r in :data:`ROBUST_LQR_R`, for K0 and K) are tried
+        and the fastest with gamma < 1 is taken (the least gamma where none reaches 1); the
+        report's ``defaults["gains"]`` says which and why.  None (the default): no model error
+        is stated and nothing changes.
     **overrides
         Single options by name (``reference_poles=...``, ``check_faulty_loops=False``).
 
@@ -196,6 +208,15 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
 
         if not isinstance(observer, ObserverDesign):
             raise ArgumentTypeError(f"observer must be an ObserverDesign, got {type(observer).__name__}")
+    if uncertainty is not None:
+        return _robust_design(plant, o, monitored=monitored, T_r=T_r, variant=variant, dt=dt, observer=observer,
+                              uncertainty=uncertainty)
+    return _default_design(plant, o, monitored=monitored, T_r=T_r, variant=variant, dt=dt, observer=observer)
+
+
+def _default_design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, observer) -> ControllerDesign:
+    """:func:`design_controller` for given options, without a stated model error: the design,
+    its estimate fallback (theory §5.8, §5.9) and, with ``observer``, its loop check."""
     def estimate(why):
         return _design(plant, o.replace(state_source="estimate"), monitored=monitored, T_r=T_r, variant=variant,
                        dt=dt, fallback=why)
@@ -238,6 +259,109 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
             except DesignError:          # the estimate's design or loop refused: the corrected measurement stays
                 pass
     return ctrl if observer is None else with_observer_loop(ctrl, observer)
+
+
+#: LQR input weights ``R = r I`` tried where the default gains do not tolerate a stated model error
+#: (:func:`design_controller` ``uncertainty``, theory §5.10); ``Q`` is the identity on the balanced plant
+ROBUST_LQR_R = (1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
+
+
+def robust_stability_gain(plant: LinearPlant, K_tot, uncertainty) -> float:
+    """Small-gain bound of the loop ``A + dA - (B + dB) K_tot`` over an uncertainty set.
+
+    With ``dA = P_A D`` (``P_A`` the set's rows of ``dA``, ``||D|| <= dA_radius``) and
+    ``dB = P_B G`` (``||G|| <= dB_radius``), the loop is ``A_cl + P_A D - P_B G K_tot`` with
+    ``A_cl = A - B K_tot``, i.e. ``A_cl`` closed through ``Delta = diag(D / r_A, G / r_B)``
+    (``||Delta|| <= 1``) from ``z = (r_A x, r_B K_tot x)`` to ``w = (P_A, -P_B)``.  The returned
+    ``gamma = || diag(r_A I, r_B K_tot) (sI - A_cl)^-1 [P_A, P_B] ||_inf`` (continuous time; the
+    peak over frequency, :func:`~forklift_ftc.design.robust.hinf_norm`): ``gamma < 1`` guarantees
+    every loop of the set Hurwitz (small gain, complex full-block perturbations: sufficient, not
+    necessary).  With sampled plants (``uncertainty.plants``) the bound is the largest over
+    them, each with the ball around it; ``inf`` where some loop of the set is not Hurwitz itself.
+    0 where the set is empty (no ball, no plants).
+
+    Parameters
+    ----------
+    plant : LinearPlant, the nominal plant (A (n, n), B (n, m))
+    K_tot : array_like (m, n), the state-feedback gain of the loop [input unit / state unit]
+    uncertainty : UncertaintySet
+    """
+    from .robust import hinf_norm
+
+    A, B = plant.A, plant.B
+    n, m = B.shape
+    K = np.asarray(K_tot, dtype=float).reshape(m, n)
+    rA, rB = float(uncertainty.dA_radius), float(uncertainty.dB_radius)
+    PA = np.eye(n)[:, uncertainty.rows(plant, "A")] if rA > 0 else np.zeros((n, 0))
+    PB = np.eye(n)[:, uncertainty.rows(plant, "B")] if rB > 0 else np.zeros((n, 0))
+    Bw = np.hstack([PA, PB])
+    Cz = np.vstack([rA * np.eye(n)] * (rA > 0) + [rB * K] * (rB > 0)) if Bw.shape[1] else np.zeros((0, n))
+    errors = uncertainty.plant_errors() or [(np.zeros((n, n)), np.zeros((n, m)))]
+    worst = 0.0
+    for dA, dB in errors:
+        Acl = A + dA - (B + dB) @ K
+        if not np.all(np.linalg.eigvals(Acl).real < 0):
+            return math.inf
+        if Bw.shape[1]:
+            worst = max(worst, hinf_norm(Acl, Bw, Cz, np.zeros((Cz.shape[0], Bw.shape[1])))[0])
+    return float(worst)
+
+
+def _robust_design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, observer, uncertainty):
+    """:func:`design_controller` with a stated model error (its ``uncertainty`` text)."""
+    from .defaults import balance, needs_balancing
+
+    base = _default_design(plant, o, monitored=monitored, T_r=T_r, variant=variant, dt=dt, observer=None)
+    g0 = robust_stability_gain(plant, base.K_tot, uncertainty)
+    d0 = base.report.quantities.get("defaults", {})
+    derived = str(d0.get("source", "")).startswith("derived") and \
+        all(getattr(o, k) is None for k in ("K0", "K", "reference_lqr", "error_lqr", "reference_poles", "error_poles"))
+    chosen, gamma, why = base, g0, None
+    if g0 >= 1.0 and derived:
+        sc_all = balance(plant.A, plant.B, plant.C)
+        sc = sc_all if needs_balancing(sc_all) else np.ones(plant.n_states)
+        Q = np.diag(sc ** 2)                  # the identity on the balanced plant x_b = diag(sc) x
+        tried = []
+        for r in ROBUST_LQR_R:
+            R = r * np.eye(plant.n_inputs)
+            try:
+                c = _default_design(plant, o.replace(reference_lqr=(Q, R), error_lqr=(Q, R)), monitored=monitored,
+                                    T_r=T_r, variant=variant, dt=dt, observer=None)
+            except DesignError as exc:
+                tried.append(f"R = {r:g} I: refused ({exc.condition or 'design'})")
+                continue
+            g = robust_stability_gain(plant, c.K_tot, uncertainty)
+            decay = -float(np.max(np.linalg.eigvals(plant.A - plant.B @ c.K_tot).real))
+            tried.append((r, g, decay, c))
+        ok = [t for t in tried if not isinstance(t, str) and t[1] < 1.0]
+        runs = [t for t in tried if not isinstance(t, str)]
+        notes = "; ".join(t if isinstance(t, str) else f"R = {t[0]:g} I: gamma {t[1]:.3g}, decay {t[2]:.3g} 1/s"
+                          for t in tried)
+        if ok:
+            r, gamma, decay, chosen = max(ok, key=lambda t: t[2])
+            why = (f"LQR gains (Q = I on the balanced plant, R = {r:g} I; theory §5.10): the default poles' gains give "
+                   f"gamma = {g0:.3g} >= 1 for the stated model error, these {gamma:.3g} < 1 with decay {decay:.3g} 1/s, "
+                   f"the fastest that tolerates it ({notes})")
+        elif runs and min(t[1] for t in runs) < g0:
+            r, gamma, decay, chosen = min(runs, key=lambda t: t[1])
+            why = (f"LQR gains (Q = I on the balanced plant, R = {r:g} I; theory §5.10): no gain tried tolerates the "
+                   f"stated model error (gamma >= 1); the default poles' gamma = {g0:.3g}, these the least, "
+                   f"{gamma:.3g} ({notes})")
+        else:
+            why = (f"the default poles' gains (gamma = {g0:.3g} >= 1 for the stated model error): no LQR gain tried "
+                   f"does better ({notes})")
+    q = dict(chosen.report.quantities)
+    q["robust_stability"] = {"gamma": gamma, "tolerated": bool(gamma < 1.0),
+                             "dA_radius": float(uncertainty.dA_radius), "dB_radius": float(uncertainty.dB_radius),
+                             "sampled_plants": len(uncertainty.plants)}
+    if why is not None:
+        q["defaults"] = {**q.get("defaults", {}), "gains": why}
+    check = Check("loop tolerates the stated model error", bool(gamma < 1.0), gamma, "gamma < 1", "§5.10",
+                  "" if gamma < 1.0 else "some model error of the set may destabilise the loop (small-gain bound "
+                                         "gamma >= 1; sufficient, not necessary): state a smaller set or give gains")
+    report = DesignReport(title=chosen.report.title, checks=tuple(chosen.report.checks) + (check,), quantities=q)
+    chosen = dataclasses.replace(chosen, report=report)
+    return chosen if observer is None else with_observer_loop(chosen, observer)
 
 
 #: what a corrected sensor may read after T_r (ControllerOptions.corrected_sensor)
