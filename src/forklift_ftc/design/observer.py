@@ -194,23 +194,45 @@ def design_observer(plant: LinearPlant, monitored, *, dt: float, options: Observ
         raise ArgumentTypeError(f"plant must be a LinearPlant, got {type(plant).__name__}")
     unc = _uncertainty_option(o.uncertainty)
     sampled = unc is not None and bool(unc.plants)
-    if o.gain_synthesis == "auto":                 # the min-max gain where the set holds sampled plants
-        robust = sampled and isinstance(o.method, str) and o.method.upper() == "A"
-        o = dataclasses.replace(o, gain_synthesis="robust" if robust else "place")
+    auto = o.gain_synthesis == "auto"
+    method_a = isinstance(o.method, str) and o.method.upper() == "A"
+    if auto:                                       # the min-max gain where the set holds sampled plants
+        o = dataclasses.replace(o, gain_synthesis="robust" if sampled and method_a else "place")
     if not (o.parity is True or o.parity is False or o.parity == "auto"):
         raise ParameterError(f"observer option parity must be 'auto', True or False, got {o.parity!r}")
     if Lo is not None:
         Lo = as_matrix("Lo", Lo, shape=(plant.n_states, None))
     sc = balance(plant.A, plant.B, plant.C)
-    if needs_balancing(sc):                        # a given Lo in the balanced states diag(sc) x
-        d = _unbalance(_design_with_defaults(_scaled_plant(plant, sc), monitored, dt, o,
-                                             None if Lo is None else Lo * sc[:, None]), plant, sc)
-    else:
-        d = _design_with_defaults(plant, monitored, dt, o, Lo)
-    if unc is not None:
-        from .thresholds import design_threshold, with_threshold
 
-        d = with_threshold(d, design_threshold(d, unc, n_sigma=o.n_sigma))
+    def build(o):
+        if needs_balancing(sc):                    # a given Lo in the balanced states diag(sc) x
+            d = _unbalance(_design_with_defaults(_scaled_plant(plant, sc), monitored, dt, o,
+                                                 None if Lo is None else Lo * sc[:, None]), plant, sc)
+        else:
+            d = _design_with_defaults(plant, monitored, dt, o, Lo)
+        if unc is not None:
+            from .thresholds import design_threshold, with_threshold
+
+            d = with_threshold(d, design_threshold(d, unc, n_sigma=o.n_sigma))
+        return d
+    try:
+        d = build(o)
+    except DesignError as exc:
+        # "auto": where the pole-placed gain's error bound does not hold for the stated model error,
+        # the robust gain of §4.9 (the least H-infinity gain from that error to the reconstruction)
+        if not (auto and method_a and Lo is None and o.gain_synthesis == "place"
+                and exc.condition == "state bound loop stable"):
+            raise
+        try:
+            d = build(dataclasses.replace(o, gain_synthesis="robust"))
+        except DesignError as exc2:
+            raise DesignError(f"{exc}; the robust gain of theory §4.9 too: {' '.join(str(exc2).split())}",
+                              condition=exc.condition, details=exc.details) from None
+        q = dict(d.report.quantities)
+        q["defaults"] = {**q.get("defaults", {}), "gain_synthesis": (
+            f"robust (theory §4.9): the pole-placed gain's bound of the estimation error is unstable for the "
+            f"stated model error ({' '.join(str(exc).split())})")}
+        d = dataclasses.replace(d, report=DesignReport(title=d.report.title, checks=d.report.checks, quantities=q))
     if o.parity is True or (o.parity == "auto" and sampled):
         from .parity import design_parity
 

@@ -1,6 +1,8 @@
-"""Controller gains for a stated model error (theory §5.10): the small-gain bound is exact where it
-can be computed by hand, its verdict holds on the set's draws, the default gains are replaced
-only where they do not tolerate the set and the poles are defaults, and a preset's gains never."""
+"""Designs for a stated model error.  The controller's gains (theory §5.10): the small-gain bound
+is exact where it can be computed by hand, its verdict holds on the set's draws, the default gains
+are replaced only where they do not tolerate the set and the poles are defaults, and a preset's
+gains never.  The observer's gain (theory §4.9): the robust gain where the placed gain's error
+bound fails for the set."""
 
 from __future__ import annotations
 
@@ -78,3 +80,26 @@ def test_a_preset_plant_keeps_its_gains_and_gets_the_verdict():
     rob = ff.design_controller(plant, monitored=["gamma", "p", "delta"], T_r=8.0, dt=1e-4, uncertainty=u)
     assert np.array_equal(rob.K0, base.K0) and np.array_equal(rob.K, base.K)
     assert "robust_stability" in rob.report.quantities and "gains" not in rob.report.quantities["defaults"]
+
+
+def test_the_observer_takes_the_robust_gain_where_the_placed_gains_bound_fails():
+    """The DC motor with its speed monitored (the current alone observes the speed weakly): for a
+    0.5 % ball the pole-placed gain's error bound is unstable (the adaptive threshold refuses it);
+    gain_synthesis "auto" then takes the robust gain of §4.9, whose bound holds, and says so; an
+    explicit "place" keeps the refusal, and where the robust gain fails too both are named."""
+    from forklift_ftc.errors import DesignError
+    from forklift_ftc.models.literature import ctms_dc_motor, ctms_pitch
+
+    plant = ctms_dc_motor()
+    u = UncertaintySet(dA_radius=0.005 * np.linalg.norm(plant.A, 2), dB_radius=0.005 * np.linalg.norm(plant.B, 2))
+    with pytest.raises(DesignError, match="bound of .* is unstable") as exc:
+        ff.design_observer(plant, ["omega"], dt=1e-3, uncertainty=u, gain_synthesis="place")
+    assert exc.value.condition == "state bound loop stable"
+    obs = ff.design_observer(plant, ["omega"], dt=1e-3, uncertainty=u)
+    assert obs.report.quantities["defaults"]["gain_synthesis"].startswith("robust")
+    assert "gain_synthesis" in obs.report.quantities                  # the robust gain's own entry
+    assert all(c.passed for c in obs.report.checks if c.name == "state bound loop stable")
+    pitch = ctms_pitch()
+    up = UncertaintySet(dA_radius=0.005 * np.linalg.norm(pitch.A, 2))
+    with pytest.raises(DesignError, match=r"unstable .*; the robust gain of theory §4\.9 too: .*unstable"):
+        ff.design_observer(pitch, ["alpha"], dt=1e-3, uncertainty=up)
