@@ -142,7 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--alpha", type=_positive_float, default=None,
                    help="decay rate of Algorithm B (with --compare; default 2)")
     d.add_argument("--dA-radius", type=_nonneg_float, default=None,
-                   help="bound of ||dA||_2: also design the adaptive threshold (theory §4.8) and print its report")
+                   help="bound of ||dA||_2: design for that model error -- the adaptive threshold (theory §4.8, its "
+                        "report printed), the observer's robust gain where the placed gain's bound fails (§4.9), the "
+                        "default controller's gains (§5.10)")
     d.add_argument("--dB-radius", type=_nonneg_float, default=None,
                    help="bound of ||dB||_2 (with --dA-radius; default 0)")
     d.add_argument("--noise-sd", type=_nonneg_float, default=None,
@@ -466,8 +468,8 @@ def _cmd_design(args) -> int:
     extra = {} if args.gain_synthesis is None else {"gain_synthesis": args.gain_synthesis}
     if args.robust_input_weight is not None:
         extra["robust_input_weight"] = args.robust_input_weight
-    if extra and unc is not None:
-        extra["uncertainty"] = unc                   # the model error's rows for the robust gain (§4.9)
+    if unc is not None:        # designed for the stated model error: the threshold, the robust gain where the
+        extra["uncertainty"] = unc                   # placed gain's bound fails (§4.8, §4.9), the controller (§5.10)
     if scn is not None:                              # the scenario's designs, the command line's options over its own
         obs, ctrl = designs_for_scenario(scn.replace(monitored=mon), observer_options=extra, calibrate=False)
     else:
@@ -479,7 +481,7 @@ def _cmd_design(args) -> int:
         from .errors import DesignError
 
         def default_controller(**kw):                # x_c = x_hat: the observer-controller loop checked (§5.8)
-            return controller_for_loop(plant, observer=obs, monitored=mon, dt=dt, **kw)
+            return controller_for_loop(plant, observer=obs, monitored=mon, dt=dt, uncertainty=unc, **kw)
         try:          # the default design (the faulty-loop search where pole placement fails, theory §5.9)
             reports.append(default_controller().report)
         except DesignError:                          # report the failing checks instead of stopping

@@ -103,3 +103,16 @@ def test_the_observer_takes_the_robust_gain_where_the_placed_gains_bound_fails()
     up = UncertaintySet(dA_radius=0.005 * np.linalg.norm(pitch.A, 2))
     with pytest.raises(DesignError, match=r"unstable .*; the robust gain of theory §4\.9 too: .*unstable"):
         ff.design_observer(pitch, ["alpha"], dt=1e-3, uncertainty=up)
+
+
+def test_cli_design_with_a_stated_model_error_designs_the_controller_for_it():
+    import json
+
+    from tests.helpers import run_cli
+
+    code, out, err = run_cli(["design", "--literature", "mass-chain", "--monitored", "q1", "--dt", "1e-2",
+                              "--dA-radius", "0.0177", "--dB-radius", "0.005", "--json"])
+    assert code == 0, err
+    ctrl = next(r for r in json.loads(out) if "robust_stability" in r["quantities"])
+    assert ctrl["quantities"]["robust_stability"]["tolerated"] is True
+    assert any(c["name"] == "loop tolerates the stated model error" and c["passed"] for c in ctrl["checks"])
