@@ -29,7 +29,7 @@ from anyplant_sweep import CASES  # noqa: E402
 from forklift_ftc import check_existence  # noqa: E402
 from forklift_ftc.campaign import campaign_from_dict, load_results, run_campaign  # noqa: E402
 from forklift_ftc.campaign.designs import linear_table  # noqa: E402
-from forklift_ftc.campaign.stats import detection_stats  # noqa: E402
+from forklift_ftc.campaign.stats import detection_stats, rate  # noqa: E402
 from forklift_ftc.errors import ForkliftFTCError  # noqa: E402
 from forklift_ftc.models import literature as lit  # noqa: E402
 
@@ -81,8 +81,8 @@ def main(argv=None) -> int:
             ok = df[df["status"] == "ok"]
             st = detection_stats(ok)
 
-            def fmt(r):
-                return f"{r['k']}/{r['n']} [{100 * r['lo']:.0f}, {100 * r['hi']:.0f}] %" if r and r.get("n") else "-"
+            def fmt(r):                       # the report's own form: p [lo, hi] (k/n)
+                return str(rate(r["k"], r["n"])) if r and r.get("n") else "-"
             delay = (st.get("detection_delay") or {}).get("median")
             delay = float("nan") if delay is None else float(delay)
             print(f"| {key} | {s} | {len(ok)}/{len(df)} | {fmt(st['far'])} | {fmt(st['mdr'])} | "
