@@ -6,6 +6,7 @@ every bad key gives a one-line ConfigError naming it."""
 from __future__ import annotations
 
 import math
+import os
 import re
 import shutil
 import textwrap
@@ -196,3 +197,24 @@ def test_a_calibration_refused_for_diverged_healthy_runs_says_how_many_and_why(t
     msg = str(exc.value)
     assert re.search(r"\b([1-9]\d*) of 30 healthy runs diverged \(e\.g\. run \d+ near t = ", msg)
     assert "[uncertainty]" in msg and "[controller_design]" in msg and "\n" not in msg
+
+
+def test_a_relative_calibration_file_reads_the_same_from_the_spec_and_from_a_resumed_directory(tmp_path, monkeypatch):
+    """The calibration file of a spec run from its folder and of the campaign directory's stored
+    copy read with that folder name the same file: the same spec hash, so the resume is taken."""
+    from forklift_ftc.campaign.store import CampaignStore
+
+    folder = tmp_path / "specs"
+    spec_file = _spec_beside_its_plant(folder, 2)
+    text = spec_file.read_text().replace('[plant]', '[uncertainty]\nmodel = "ball"\n[calibration]\nfile = "cal.json"\n'
+                                                   '[plant]', 1)
+    spec_file.write_text(text)
+    monkeypatch.chdir(tmp_path)
+    a = load_campaign_spec(Path("specs") / "c.toml")             # a relative spec path, as typed
+    out = tmp_path / "out"
+    CampaignStore.open(out, a, spec_text=text)
+    base = CampaignStore.read(out).manifest["spec_dir"]
+    b = load_campaign_spec(out / "campaign.toml", base_dir=base)
+    assert a.calibration.file == b.calibration.file
+    assert os.path.realpath(a.calibration.file) == os.path.realpath(folder / "cal.json")
+    assert a.spec_hash == b.spec_hash

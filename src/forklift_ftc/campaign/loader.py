@@ -9,6 +9,7 @@ Every error is a :class:`~forklift_ftc.errors.ConfigError` naming the file and t
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from pathlib import Path
 
@@ -497,7 +498,9 @@ def _calibration(ct: dict, detection, ctx: _Ctx):
         if not isinstance(file, str) or not file:
             raise ctx.err("calibration.file", f"must be a path, got {file!r}")
         if ctx.source not in ("campaign", "") or ctx.base_dir is not None:
-            file = str(_path(ctx, file))
+            # absolute: the same string (and spec hash) whether the spec is read from its folder or a
+            # campaign directory's copy is resumed from elsewhere
+            file = os.path.abspath(_path(ctx, file))
     elif "calibrated" in detection.diagnoser_list:
         try:
             conformal_rank(runs, alpha, mode=mode, delta=delta)
