@@ -218,3 +218,19 @@ def test_a_relative_calibration_file_reads_the_same_from_the_spec_and_from_a_res
     assert a.calibration.file == b.calibration.file
     assert os.path.realpath(a.calibration.file) == os.path.realpath(folder / "cal.json")
     assert a.spec_hash == b.spec_hash
+
+
+def test_the_manifest_and_the_report_say_what_the_designs_were_made_with(tmp_path):
+    from forklift_ftc.campaign import write_report
+    from forklift_ftc.campaign.store import CampaignStore
+
+    d = {**FIXED, "uncertainty": {"model": "ball", "dA_radius": 0.05, "dB_radius": 0.01},
+         "detection": {"threshold": "adaptive", "J": 0.02, "T_d": 0.02}}
+    run_campaign(campaign_from_dict(d), tmp_path / "out", progress=False)
+    notes = CampaignStore.read(tmp_path / "out").manifest["designs"]["ismc (adaptive)"]
+    assert notes["observer gain"].startswith(("pole placement", "robust"))
+    assert notes["controller gains"].startswith(("derived from the plant", "LQR"))
+    assert re.match(r"small-gain bound gamma = [0-9.e+-]+: (tolerated|not guaranteed)",
+                    notes["controller for the stated model error"])
+    html = write_report(tmp_path / "out").read_text()
+    assert "<h2>Designs</h2>" in html and "small-gain bound gamma" in html

@@ -241,6 +241,8 @@ def campaign_summary(root) -> tuple[dict, object, dict]:
     summary["compute_s"] = float(np.nansum(elapsed)) if elapsed else None
     summary["name"] = store.manifest.get("name")
     summary["spec_hash"] = store.manifest.get("spec_hash")
+    if store.manifest.get("designs"):               # what the nominal designs were made with (absent: from before)
+        summary["designs"] = store.manifest["designs"]
     return summary, df, store.manifest
 
 
@@ -327,6 +329,11 @@ def write_report(root, html_path=None) -> Path:
             parts.append("<p class=note>Every test draw lies inside the calibrated ranges ("
                          + ", ".join(f"{html.escape(k)} [{_f(a)}, {_f(b)}]" for k, (a, b) in cal.get("ranges", {}).items())
                          + ").</p>")
+    if summary.get("designs"):
+        rows = [[html.escape(role), html.escape(k), html.escape(str(v))]
+                for role, notes in summary["designs"].items() for k, v in notes.items()]
+        parts.append("<h2>Designs</h2><p class=note>The nominal observer and controllers, as designed for this "
+                     "spec (theory §4.9, §5.7, §5.10).</p>" + _table(["controller (diagnoser)", "what", "how"], rows))
     by = summary.get("by_diagnoser") or {}
     if len(by) > 1:
         names = {"calibrated": "observer, adaptive J scaled by the calibration on healthy runs (§4.14)",

@@ -255,11 +255,38 @@ class _KalmanAsObserver:
 # campaign
 # =============================================================================================
 
-def preflight(spec: CampaignSpec) -> None:
+def design_notes(obs, ctrl) -> dict:
+    """What a campaign's nominal observer and controller were designed with, in words: the
+    observer's gain (placed or robust, and why), the controller's gains (the preset's, the plant's
+    default poles, LQR for the stated model error, or given) and the small-gain verdict over the
+    stated model error (theory §4.9, §5.10)."""
+    out = {}
+    if obs is not None:
+        od = obs.report.quantities.get("defaults", {}) or {}
+        rob = "gain_synthesis" in obs.report.quantities
+        out["observer gain"] = od.get("gain_synthesis") or ("robust (theory §4.9)" if rob else
+                                                            "pole placement (theory §4.7)")
+    if ctrl is not None:
+        q = ctrl.report.quantities
+        cd = q.get("defaults", {}) or {}
+        out["controller gains"] = cd.get("gains") or str(cd.get("source", "given"))
+        rs = q.get("robust_stability")
+        if rs is not None:
+            out["controller for the stated model error"] = (
+                f"small-gain bound gamma = {rs['gamma']:.3g}: " +
+                ("tolerated (gamma < 1)" if rs["tolerated"] else
+                 "not guaranteed (gamma >= 1; some draws may make the loop unstable)"))
+    return out
+
+
+def preflight(spec: CampaignSpec) -> dict:
     """Design the nominal observer/controllers once, so a design that cannot work fails at once
-    (as a ConfigError naming [observer] / [controller_design]) instead of in every run."""
+    (as a ConfigError naming [observer] / [controller_design]) instead of in every run.  Returns
+    :func:`design_notes` per compared (controller, diagnoser) (empty for a family designed at each
+    draw's point)."""
+    notes = {}
     if spec.plant.model == "family" and spec.plant.design == "operating-point":
-        return
+        return notes
     if spec.needs_calibration and spec.calibrated is None:
         from .calibrate import shape_spec
 
@@ -268,7 +295,9 @@ def preflight(spec: CampaignSpec) -> None:
     dkey, _ = plant_keys(spec, draw)
     for v, dg in [("noftc", None)] + [(v, dg) for v in spec.controllers for dg in spec.detection.observer_diagnosers]:
         try:
-            designs_for(spec, dkey, draw.J, v, dg)
+            o, c = designs_for(spec, dkey, draw.J, v, dg)
+            if v != "noftc" or dg is not None:
+                notes[f"{v} ({dg or spec.detection.observer_diagnosers[0]})"] = design_notes(o, c)
         except ForkliftFTCError as exc:
             msg = " ".join(str(exc).split())
             key = "controller_design" if "controller" in type(exc).__name__.lower() or \
@@ -288,6 +317,7 @@ def preflight(spec: CampaignSpec) -> None:
         except ForkliftFTCError as exc:
             raise ConfigError(f"{spec.source}: [detection] {name}: the nominal design fails: "
                               f"{' '.join(str(exc).split())}") from None
+    return notes
 
 
 def _chunk_task(spec: CampaignSpec, start: int, stop: int, threads):
@@ -343,7 +373,10 @@ def run_campaign(spec: CampaignSpec, out, *, resume: bool = False, scheduler=Non
         if max_chunks is not None:
             ranges = ranges[:max(0, int(max_chunks))]
         if ranges:
-            preflight(spec)
+            notes = preflight(spec)
+            if "designs" not in store.manifest:         # what the nominal designs were made with
+                store.manifest["designs"] = notes
+                store._write_manifest()
         if ranges and spec.needs_calibration:
             spec = _calibrated(spec, store, threads, progress, stream)
         bar = Progress(spec.runs, done=store.runs_done(), enabled=progress, stream=stream,
