@@ -116,3 +116,35 @@ def test_cli_design_with_a_stated_model_error_designs_the_controller_for_it():
     ctrl = next(r for r in json.loads(out) if "robust_stability" in r["quantities"])
     assert ctrl["quantities"]["robust_stability"]["tolerated"] is True
     assert any(c["name"] == "loop tolerates the stated model error" and c["passed"] for c in ctrl["checks"])
+
+
+def test_the_loop_gain_of_an_estimate_fed_controller_includes_the_observer():
+    """The pendulum with x_dot monitored feeds back the estimate: its whole loop's bound exceeds
+    the state feedback's (the observer error enters), the design with the observer given chooses
+    gains whose whole-loop bound is below 1, and draws of the ball leave that loop
+    (``loop_matrix`` with the error in the truth's rows) stable."""
+    from forklift_ftc.design.controller import loop_stability_gain
+    from forklift_ftc.design.loop import loop_matrix
+    from forklift_ftc.models.literature import ctms_pendulum
+
+    plant = ctms_pendulum()
+    u = UncertaintySet(dA_radius=0.005 * np.linalg.norm(plant.A, 2), dB_radius=0.005 * np.linalg.norm(plant.B, 2))
+    obs = ff.design_observer(plant, ["x_dot"], dt=1e-3, uncertainty=u)
+    base = ff.design_controller(plant, monitored=["x_dot"], T_r=2.0, dt=1e-3)
+    assert base.state_source == "estimate"
+    g_loop = loop_stability_gain(plant, obs, base, u)
+    assert g_loop > robust_stability_gain(plant, base.K_tot, u) and g_loop >= 1.0
+    rob = ff.design_controller(plant, monitored=["x_dot"], T_r=2.0, dt=1e-3, uncertainty=u, observer=obs)
+    rs = rob.report.quantities["robust_stability"]
+    assert rob.state_source == "estimate" and rs["loop"].startswith("observer-controller") and rs["gamma"] < 1.0
+    assert rs["gamma"] == pytest.approx(loop_stability_gain(plant, obs, rob, u), rel=1e-12)
+    n, m = plant.B.shape
+    F0 = loop_matrix(plant, obs, rob, dt=0.0)
+    h0 = n + plant.n_sensors
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        dA, dB = _ball(rng, (n, n), u.dA_radius), _ball(rng, (n, m), u.dB_radius)
+        F = F0.copy()
+        F[:n, :n] += dA
+        F[:n, h0:h0 + n] -= dB @ rob.K_tot
+        assert np.linalg.eigvals(F).real.max() < 0

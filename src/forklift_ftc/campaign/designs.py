@@ -228,12 +228,17 @@ def designs_for(spec: CampaignSpec, plant_key, J: float, variant: str, diagnoser
     stated = spec.uncertainty.model != "none" or len(family_points(spec)) > 1
     ckey = (plant_key, spec.monitored, spec.T_r, variant, spec.dt, _opts_key(spec.controller_design),
             _set_key(spec) if stated else None)
+    opts = dict(monitored=spec.monitored, T_r=spec.T_r, variant=variant, dt=spec.dt)
+    opts.update(spec.controller_design)
 
     def build_c():
-        opts = dict(monitored=spec.monitored, T_r=spec.T_r, variant=variant, dt=spec.dt)
-        opts.update(spec.controller_design)
         return design_controller(plant, uncertainty=uncertainty_set(spec, plant_key) if stated else None, **opts)
     ctrl = _cached(_CONTROLLERS, ckey, build_c)
+    if stated and ctrl.state_source == "estimate" and spec.discretisation == "zoh":
+        # fed by the estimate: the gains chosen for the whole loop with this observer (theory §5.10),
+        # whose observer-controller loop is then checked (theory §5.8)
+        return obs, _cached(_CONTROLLERS, ("loop", ckey, okey), lambda: design_controller(
+            plant, uncertainty=uncertainty_set(spec, plant_key), observer=obs, **opts))
     if ctrl.state_source == "estimate" and spec.discretisation == "zoh":
         # a controller fed by the estimate: its observer-controller loop (theory §5.8) checked with
         # this observer, as the scenario recipe does (controller_for_loop); the runs reuse the check

@@ -189,7 +189,8 @@ def design_controller(plant: LinearPlant, *, monitored, T_r: float = 8.0, varian
         The model error the loop must tolerate (:class:`~forklift_ftc.design.thresholds.UncertaintySet`:
         the ball of ``||dA||``, ``||dB||`` on its rows, and its sampled plants).  The report gets
         ``robust_stability`` (:func:`robust_stability_gain`: gamma < 1 guarantees
-        ``A + dA - (B + dB) K_tot`` Hurwitz over the whole set).  Where the gains come from the
+        ``A + dA - (B + dB) K_tot`` Hurwitz over the whole set; with ``observer`` given and the
+        estimate fed back, :func:`loop_stability_gain` of the whole loop).  Where the gains come from the
         default poles (theory §5.7) and gamma >= 1, LQR gains (theory §5.10: ``Q`` the identity on
         the balanced plant, ``R = r I`` for r in :data:`ROBUST_LQR_R`, for K0 and K) are tried
         and the fastest with gamma < 1 is taken (the least gamma where none reaches 1); the
@@ -307,12 +308,61 @@ def robust_stability_gain(plant: LinearPlant, K_tot, uncertainty) -> float:
     return float(worst)
 
 
+def loop_stability_gain(plant: LinearPlant, observer, controller, uncertainty) -> float:
+    """:func:`robust_stability_gain` of the whole observer-controller loop of a controller fed by
+    the estimate (theory §5.8): the continuous loop matrix ``F`` of
+    :func:`~forklift_ftc.design.loop.loop_matrix` (state ``w = [x; z; x_hat]``, switching terms
+    left out), the model error entering the truth's rows only (``x' = (A + dA) x + (B + dB) u``,
+    ``u = -K_tot x_hat``; the observer keeps the nominal model):
+    ``gamma = || diag(r_A [I 0 0], r_B [0 0 -K_tot E]) (sI - F)^-1 [P_A, P_B; 0] ||_inf``,
+    the largest over the set's sampled plants (each added to the truth's rows), ``inf`` where one
+    of those loops is not Hurwitz.  For a controller fed by the measurement it is
+    :func:`robust_stability_gain` of ``K_tot``."""
+    from .loop import loop_matrix
+    from .robust import hinf_norm
+
+    if controller.state_source != "estimate":
+        return robust_stability_gain(plant, controller.K_tot, uncertainty)
+    n, m = plant.B.shape
+    F0 = loop_matrix(plant, observer, controller, dt=0.0)
+    N = F0.shape[0]
+    h0 = n + plant.n_sensors                         # where x_hat's plant block starts
+    K = controller.K_tot
+    U = np.zeros((m, N))
+    U[:, h0:h0 + n] = -K                             # u = -K_tot x_hat
+    X = np.zeros((n, N))
+    X[:, :n] = np.eye(n)
+    rA, rB = float(uncertainty.dA_radius), float(uncertainty.dB_radius)
+    cols, rows = [], []
+    if rA > 0:
+        cols.append(np.eye(N, n) @ np.eye(n)[:, uncertainty.rows(plant, "A")])
+        rows.append(rA * X)
+    if rB > 0:
+        cols.append(np.eye(N, n) @ np.eye(n)[:, uncertainty.rows(plant, "B")])
+        rows.append(rB * U)
+    errors = uncertainty.plant_errors() or [(np.zeros((n, n)), np.zeros((n, m)))]
+    worst = 0.0
+    for dA, dB in errors:
+        F = F0.copy()
+        F[:n] += dA @ X + dB @ U
+        if not np.all(np.linalg.eigvals(F).real < 0):
+            return math.inf
+        if cols:
+            Bw, Cz = np.hstack(cols), np.vstack(rows)
+            worst = max(worst, hinf_norm(F, Bw, Cz, np.zeros((Cz.shape[0], Bw.shape[1])))[0])
+    return float(worst)
+
+
 def _robust_design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, observer, uncertainty):
     """:func:`design_controller` with a stated model error (its ``uncertainty`` text)."""
     from .defaults import balance, needs_balancing
 
+    def gain(c):                 # the whole loop where it runs on the estimate and the observer is known
+        if observer is not None and c.state_source == "estimate":
+            return loop_stability_gain(plant, observer, c, uncertainty)
+        return robust_stability_gain(plant, c.K_tot, uncertainty)
     base = _default_design(plant, o, monitored=monitored, T_r=T_r, variant=variant, dt=dt, observer=None)
-    g0 = robust_stability_gain(plant, base.K_tot, uncertainty)
+    g0 = gain(base)
     d0 = base.report.quantities.get("defaults", {})
     derived = str(d0.get("source", "")).startswith("derived") and \
         all(getattr(o, k) is None for k in ("K0", "K", "reference_lqr", "error_lqr", "reference_poles", "error_poles"))
@@ -330,7 +380,7 @@ def _robust_design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, 
             except DesignError as exc:
                 tried.append(f"R = {r:g} I: refused ({exc.condition or 'design'})")
                 continue
-            g = robust_stability_gain(plant, c.K_tot, uncertainty)
+            g = gain(c)
             decay = -float(np.max(np.linalg.eigvals(plant.A - plant.B @ c.K_tot).real))
             tried.append((r, g, decay, c))
         ok = [t for t in tried if not isinstance(t, str) and t[1] < 1.0]
@@ -352,6 +402,8 @@ def _robust_design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, 
                    f"does better ({notes})")
     q = dict(chosen.report.quantities)
     q["robust_stability"] = {"gamma": gamma, "tolerated": bool(gamma < 1.0),
+                             "loop": ("observer-controller loop (theory §5.8)" if observer is not None and
+                                      chosen.state_source == "estimate" else "state feedback"),
                              "dA_radius": float(uncertainty.dA_radius), "dB_radius": float(uncertainty.dB_radius),
                              "sampled_plants": len(uncertainty.plants)}
     if why is not None:
