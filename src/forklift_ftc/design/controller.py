@@ -287,24 +287,35 @@ def robust_stability_gain(plant: LinearPlant, K_tot, uncertainty) -> float:
     K_tot : array_like (m, n), the state-feedback gain of the loop [input unit / state unit]
     uncertainty : UncertaintySet
     """
+    K = np.asarray(K_tot, dtype=float).reshape(plant.n_inputs, plant.n_states)
+    return _small_gain(plant.A - plant.B @ K, np.eye(plant.n_states), -K, plant, uncertainty)
+
+
+def _small_gain(F0, X, U, plant: LinearPlant, uncertainty) -> float:
+    """The bound of :func:`robust_stability_gain` for a loop ``w' = F0 w`` whose first n rows are
+    the truth's, ``x = X w``, ``u = U w``: the model error enters there as ``dA X + dB U``."""
     from .robust import hinf_norm
 
-    A, B = plant.A, plant.B
-    n, m = B.shape
-    K = np.asarray(K_tot, dtype=float).reshape(m, n)
+    n, m = plant.B.shape
+    N = F0.shape[0]
     rA, rB = float(uncertainty.dA_radius), float(uncertainty.dB_radius)
-    PA = np.eye(n)[:, uncertainty.rows(plant, "A")] if rA > 0 else np.zeros((n, 0))
-    PB = np.eye(n)[:, uncertainty.rows(plant, "B")] if rB > 0 else np.zeros((n, 0))
-    Bw = np.hstack([PA, PB])
-    Cz = np.vstack([rA * np.eye(n)] * (rA > 0) + [rB * K] * (rB > 0)) if Bw.shape[1] else np.zeros((0, n))
+    cols, rows = [], []
+    if rA > 0:
+        cols.append(np.eye(N, n)[:, uncertainty.rows(plant, "A")])
+        rows.append(rA * X)
+    if rB > 0:
+        cols.append(np.eye(N, n)[:, uncertainty.rows(plant, "B")])
+        rows.append(rB * U)
     errors = uncertainty.plant_errors() or [(np.zeros((n, n)), np.zeros((n, m)))]
     worst = 0.0
     for dA, dB in errors:
-        Acl = A + dA - (B + dB) @ K
-        if not np.all(np.linalg.eigvals(Acl).real < 0):
+        F = np.array(F0, dtype=float)
+        F[:n] += dA @ X + dB @ U
+        if not np.all(np.linalg.eigvals(F).real < 0):
             return math.inf
-        if Bw.shape[1]:
-            worst = max(worst, hinf_norm(Acl, Bw, Cz, np.zeros((Cz.shape[0], Bw.shape[1])))[0])
+        if cols:
+            Bw, Cz = np.hstack(cols), np.vstack(rows)
+            worst = max(worst, hinf_norm(F, Bw, Cz, np.zeros((Cz.shape[0], Bw.shape[1])))[0])
     return float(worst)
 
 
@@ -319,38 +330,16 @@ def loop_stability_gain(plant: LinearPlant, observer, controller, uncertainty) -
     of those loops is not Hurwitz.  For a controller fed by the measurement it is
     :func:`robust_stability_gain` of ``K_tot``."""
     from .loop import loop_matrix
-    from .robust import hinf_norm
 
     if controller.state_source != "estimate":
         return robust_stability_gain(plant, controller.K_tot, uncertainty)
-    n, m = plant.B.shape
+    n = plant.n_states
     F0 = loop_matrix(plant, observer, controller, dt=0.0)
-    N = F0.shape[0]
     h0 = n + plant.n_sensors                         # where x_hat's plant block starts
-    K = controller.K_tot
-    U = np.zeros((m, N))
-    U[:, h0:h0 + n] = -K                             # u = -K_tot x_hat
-    X = np.zeros((n, N))
-    X[:, :n] = np.eye(n)
-    rA, rB = float(uncertainty.dA_radius), float(uncertainty.dB_radius)
-    cols, rows = [], []
-    if rA > 0:
-        cols.append(np.eye(N, n) @ np.eye(n)[:, uncertainty.rows(plant, "A")])
-        rows.append(rA * X)
-    if rB > 0:
-        cols.append(np.eye(N, n) @ np.eye(n)[:, uncertainty.rows(plant, "B")])
-        rows.append(rB * U)
-    errors = uncertainty.plant_errors() or [(np.zeros((n, n)), np.zeros((n, m)))]
-    worst = 0.0
-    for dA, dB in errors:
-        F = F0.copy()
-        F[:n] += dA @ X + dB @ U
-        if not np.all(np.linalg.eigvals(F).real < 0):
-            return math.inf
-        if cols:
-            Bw, Cz = np.hstack(cols), np.vstack(rows)
-            worst = max(worst, hinf_norm(F, Bw, Cz, np.zeros((Cz.shape[0], Bw.shape[1])))[0])
-    return float(worst)
+    U = np.zeros((plant.n_inputs, F0.shape[0]))
+    U[:, h0:h0 + n] = -controller.K_tot              # u = -K_tot x_hat
+    X = np.eye(n, F0.shape[0])                       # x: the truth's block
+    return _small_gain(F0, X, U, plant, uncertainty)
 
 
 def _robust_design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, observer, uncertainty):
