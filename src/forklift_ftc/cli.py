@@ -844,6 +844,10 @@ def _cmd_campaign(args) -> int:
     done, total = store.runs_done(), store.n_runs
     print(f"campaign {spec.name}: {done}/{total} runs in {args.out}" +
           ("" if done == total else " (incomplete: rerun with --resume)"))
+    for role, notes in (store.manifest.get("designs") or {}).items():     # the designs' verdicts (theory §5.10)
+        verdict = notes.get("controller for the stated model error", "")
+        if verdict and "not guaranteed" in verdict:
+            print(f"note: {role}: {verdict}")
     if args.report and done == total:
         return _campaign_report(args.out, None, False)
     return 0

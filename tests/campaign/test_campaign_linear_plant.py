@@ -234,3 +234,36 @@ def test_the_manifest_and_the_report_say_what_the_designs_were_made_with(tmp_pat
                     notes["controller for the stated model error"])
     html = write_report(tmp_path / "out").read_text()
     assert "<h2>Designs</h2>" in html and "small-gain bound gamma" in html
+
+
+def test_the_cli_notes_a_controller_the_stated_model_error_is_not_guaranteed_for(tmp_path, capsys):
+    """The B747 with heading, beta monitored, and a ball of 2 % of ||A||: no gain tried brings the
+    small-gain bound below 1; the campaign runs and says so in one line."""
+    import json
+
+    from forklift_ftc.cli import main
+    from forklift_ftc.models.literature import b747_lateral_heading
+
+    t = linear_table(b747_lateral_heading())
+    text = textwrap.dedent("""
+        runs = 2
+        seed = 1
+        dt = 1e-2
+        horizon = 12.0
+        T_r = 10.0
+        controllers = ["ismc"]
+        monitored = ["beta"]
+        [uncertainty]
+        model = "ball"
+        dA_radius = 0.0635
+        dB_radius = 0.01
+        [detection]
+        threshold = "adaptive"
+        [faults]
+        onset = 5.0
+        [plant]
+    """) + "\n".join(f"{k} = {json.dumps(v)}" for k, v in t.items()) + "\n"
+    (tmp_path / "c.toml").write_text(text)
+    assert main(["campaign", "run", str(tmp_path / "c.toml"), "--out", str(tmp_path / "out"), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"note: ismc \(adaptive\): small-gain bound gamma = [0-9.]+: not guaranteed", out)
