@@ -155,6 +155,7 @@ def test_bad_plant_keys_name_the_key(plant, extra, key, pattern):
     with pytest.raises(ConfigError, match=key) as exc:
         campaign_from_dict({"runs": 2, "seed": 0, "plant": plant, **extra}, source="spec.toml")
     assert pattern in str(exc.value) and "\n" not in str(exc.value)
+    assert str(exc.value).startswith("spec.toml: [") and "[plant] [plant]" not in str(exc.value)
 
 
 def test_cli_exits_2_with_one_line_on_a_missing_plant_file(tmp_path, capsys):

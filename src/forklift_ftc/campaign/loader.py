@@ -206,7 +206,7 @@ def _plant_section(d: dict, ctx: _Ctx):
         try:
             plant = plant_from_dict({k: pt[k] for k in mats}, source=ctx.source)
         except ForkliftFTCError as exc:
-            raise ctx.err("plant", " ".join(str(exc).split()).removeprefix(f"{ctx.source}: ")) from None
+            raise ConfigError(" ".join(str(exc).split())) from None        # names the file and [plant]
     table = linear_table(plant)
     return PlantSpec("linear", linear=table), table_plant(table), monitored
 
