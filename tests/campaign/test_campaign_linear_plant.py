@@ -235,6 +235,11 @@ def test_the_manifest_and_the_report_say_what_the_designs_were_made_with(tmp_pat
                     notes["controller for the stated model error"])
     html = write_report(tmp_path / "out").read_text()
     assert "<h2>Designs</h2>" in html and "small-gain bound gamma" in html
+    # the calibrated default: its notes under its own name (the design is the adaptive shape it scales)
+    d = {**d, "detection": {"J": 0.02, "T_d": 0.02}, "calibration": {"runs": 30, "alpha": 0.1}}
+    run_campaign(campaign_from_dict(d), tmp_path / "cal", progress=False)
+    assert list(CampaignStore.read(tmp_path / "cal").manifest["designs"]) == \
+        ["ismc (calibrated: the adaptive threshold it scales)"]
 
 
 def test_the_cli_notes_a_controller_the_stated_model_error_is_not_guaranteed_for(tmp_path, capsys):

@@ -287,17 +287,22 @@ def preflight(spec: CampaignSpec) -> dict:
     notes = {}
     if spec.plant.model == "family" and spec.plant.design == "operating-point":
         return notes
+    shaped = {}
     if spec.needs_calibration and spec.calibrated is None:
         from .calibrate import shape_spec
 
+        given = spec.detection.diagnoser_list
         spec = shape_spec(spec)                  # the design the calibration scales
+        if "adaptive" not in given:              # its notes under the name the spec gives it
+            shaped = {"adaptive": "calibrated: the adaptive threshold it scales"}
     draw = draw_run(spec, 0)
     dkey, _ = plant_keys(spec, draw)
     for v, dg in [("noftc", None)] + [(v, dg) for v in spec.controllers for dg in spec.detection.observer_diagnosers]:
         try:
             o, c = designs_for(spec, dkey, draw.J, v, dg)
             if v != "noftc" or dg is not None:
-                notes[f"{v} ({dg or spec.detection.observer_diagnosers[0]})"] = design_notes(o, c)
+                name = dg or spec.detection.observer_diagnosers[0]
+                notes[f"{v} ({shaped.get(name, name)})"] = design_notes(o, c)
         except ForkliftFTCError as exc:
             msg = " ".join(str(exc).split())
             key = "controller_design" if "controller" in type(exc).__name__.lower() or \
