@@ -85,11 +85,17 @@ def model_plant(model: str, aligning_sign: int = 1):
     return _plant(("paper", model == "paper-phys"))
 
 
+def plant_of(ps):
+    """The plant of a :class:`~.spec.PlantSpec`: :func:`model_plant` of a forklift model, or the
+    linear plant of its table (cached)."""
+    if ps.model == "linear":
+        return table_plant(ps.linear)
+    return model_plant(ps.model, ps.aligning_sign)
+
+
 def spec_plant(spec: CampaignSpec):
-    """The plant of a spec's ``[plant]``: :func:`model_plant` of a forklift model, or the linear plant."""
-    if spec.plant.model == "linear":
-        return table_plant(spec.plant.linear)
-    return model_plant(spec.plant.model, spec.plant.aligning_sign)
+    """:func:`plant_of` a spec's ``[plant]``."""
+    return plant_of(spec.plant)
 
 
 def plant_keys(spec: CampaignSpec, draw: RunDraw) -> tuple:

@@ -153,9 +153,9 @@ def _fmt(x) -> str:
 class _Ctx:
     """Error context: the source (file) of the spec."""
 
-    def __init__(self, source: str):
+    def __init__(self, source: str, base_dir=None):
         self.source = source
-        self.base_dir = None       # where the spec's relative paths are read from (None: its folder)
+        self.base_dir = base_dir   # where the spec's relative paths are read from (None: its folder)
 
     def err(self, key: str, msg: str) -> ConfigError:
         return ConfigError(f"{self.source}: [{key}] {msg}")

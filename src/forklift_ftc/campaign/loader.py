@@ -149,7 +149,7 @@ def _plant_section(d: dict, ctx: _Ctx):
     so the runs, the designs and the hash read the plant, not the file.
     """
     from ..io.config import PLANT_KEYS, load_plant_file, plant_from_dict
-    from .designs import linear_table, model_plant, table_plant
+    from .designs import linear_table, plant_of
 
     pt = _table(d, "plant", ctx)
     given = sorted(set(pt) & set(LINEAR_PLANT_KEYS))
@@ -183,7 +183,7 @@ def _plant_section(d: dict, ctx: _Ctx):
                 raise ctx.err(f"plant.{bad[0]}", f"applies only to model = 'family' (speed and load need the "
                                                  f"forklift family), got model = {model!r}")
             ps = PlantSpec(model)
-        return ps, model_plant(ps.model, ps.aligning_sign), None
+        return ps, plant_of(ps), None
     bad = sorted(set(pt) - set(LINEAR_PLANT_KEYS) - {"model"})
     if bad:
         raise ctx.err(f"plant.{bad[0]}", "applies only to the forklift family (model = 'family'), got a linear plant")
@@ -207,8 +207,8 @@ def _plant_section(d: dict, ctx: _Ctx):
             plant = plant_from_dict({k: pt[k] for k in mats}, source=ctx.source)
         except ForkliftFTCError as exc:
             raise ConfigError(" ".join(str(exc).split())) from None        # names the file and [plant]
-    table = linear_table(plant)
-    return PlantSpec("linear", linear=table), table_plant(table), monitored
+    ps = PlantSpec("linear", linear=linear_table(plant))
+    return ps, plant_of(ps), monitored
 
 
 def campaign_from_dict(d: dict, *, source: str = "campaign", base_dir=None) -> CampaignSpec:
@@ -216,8 +216,7 @@ def campaign_from_dict(d: dict, *, source: str = "campaign", base_dir=None) -> C
     (relative paths as in :func:`load_campaign_spec`)."""
     from ..design.controller import VARIANTS
 
-    ctx = _Ctx(source)
-    ctx.base_dir = base_dir
+    ctx = _Ctx(source, base_dir)
     if not isinstance(d, dict):
         raise ConfigError(f"{source}: a campaign spec must be a table")
     unknown = sorted(set(d) - TOP_KEYS)

@@ -360,22 +360,19 @@ def _robust_design(plant, o: ControllerOptions, *, monitored, T_r, variant, dt, 
         sc_all = balance(plant.A, plant.B, plant.C)
         sc = sc_all if needs_balancing(sc_all) else np.ones(plant.n_states)
         Q = np.diag(sc ** 2)                  # the identity on the balanced plant x_b = diag(sc) x
-        tried = []
+        runs, notes = [], []                  # (r, gamma, decay, design) of each design made; what was tried
         for r in ROBUST_LQR_R:
             R = r * np.eye(plant.n_inputs)
             try:
                 c = _default_design(plant, o.replace(reference_lqr=(Q, R), error_lqr=(Q, R)), monitored=monitored,
                                     T_r=T_r, variant=variant, dt=dt, observer=None)
             except DesignError as exc:
-                tried.append(f"R = {r:g} I: refused ({exc.condition or 'design'})")
+                notes.append(f"R = {r:g} I: refused ({exc.condition or 'design'})")
                 continue
-            g = gain(c)
-            decay = -float(np.max(np.linalg.eigvals(plant.A - plant.B @ c.K_tot).real))
-            tried.append((r, g, decay, c))
-        ok = [t for t in tried if not isinstance(t, str) and t[1] < 1.0]
-        runs = [t for t in tried if not isinstance(t, str)]
-        notes = "; ".join(t if isinstance(t, str) else f"R = {t[0]:g} I: gamma {t[1]:.3g}, decay {t[2]:.3g} 1/s"
-                          for t in tried)
+            runs.append((r, gain(c), -float(np.max(np.linalg.eigvals(plant.A - plant.B @ c.K_tot).real)), c))
+            notes.append(f"R = {r:g} I: gamma {runs[-1][1]:.3g}, decay {runs[-1][2]:.3g} 1/s")
+        ok = [t for t in runs if t[1] < 1.0]
+        notes = "; ".join(notes)
         if ok:
             r, gamma, decay, chosen = max(ok, key=lambda t: t[2])
             why = (f"LQR gains (Q = I on the balanced plant, R = {r:g} I; theory §5.10): the default poles' gains give "
