@@ -375,8 +375,9 @@ def design_for_log(plant, monitored, *, dt: float, observer_options=None, y=None
         rep["warnings"].append("input-robust gain: " + "; ".join(tried))
     if obs is None:
         obs = design_observer(plant, monitored, dt=dt, **opts.to_dict())
-        if not held:
-            rep["gain"] = f"the options' gain (gain_synthesis = {opts.gain_synthesis!r})"
+        if not held:                         # "auto" may have taken the robust gain (theory §4.9): its reason
+            auto = (obs.report.quantities.get("defaults") or {}).get("gain_synthesis")
+            rep["gain"] = f"the options' gain (gain_synthesis = {opts.gain_synthesis!r}" + (f": {auto})" if auto else ")")
     # the sensors' noise
     if noise_sd is not None:
         sd = sd_given
