@@ -52,18 +52,22 @@ STATE_SOURCES = ("auto", "measurement", "estimate")
 
 
 def loop_matrix(plant, observer, controller, *, M=None, dt: float | None = None, discretisation: str = "zoh",
-                state_source: str | None = None) -> np.ndarray:
+                state_source: str | None = None, truth=None) -> np.ndarray:
     """The linear loop matrix of the module text, for the sensor gains ``M`` (p x p, default I).
 
     Parameters
     ----------
-    plant : LinearPlant          the nominal plant (the loop's truth)
+    plant : LinearPlant          the nominal plant (the observer's model; the loop's truth too
+                                 unless ``truth`` is given)
     observer : ObserverDesign
     controller : ControllerDesign (supplies K_tot, C^-1 and its state source)
     M : array_like (p, p), optional   sensor gains before T_r (diagonal: ``M_ii = g``)
     dt : float, optional              sample time [s]; default the observer's; 0: continuous time
     discretisation : {"zoh", "euler"}  the truth's and the observer model's discretisation (§6)
     state_source : {"measurement", "estimate"}, optional   default the controller's
+    truth : LinearPlant, optional     the plant the loop runs (its A, B in the plant rows ``x``;
+                                      same C): a truth other than the observer's model, e.g.
+                                      the plant at another operating point (theory §6.2)
 
     Returns
     -------
@@ -78,12 +82,18 @@ def loop_matrix(plant, observer, controller, *, M=None, dt: float | None = None,
         raise ParameterError(f"dt must be >= 0 (0: continuous time), got {dt!r}")
     M = np.eye(p) if M is None else np.asarray(M, dtype=float)
     A, B, C = plant.A, plant.B, plant.C
+    if truth is not None and (truth.A.shape != A.shape or truth.B.shape != B.shape
+                              or not np.array_equal(truth.C, C)):
+        raise ParameterError(f"truth must have the plant's A {A.shape}, B {B.shape} and C; got A {truth.A.shape}, "
+                             f"B {truth.B.shape}")
     a_f = observer.aug.a_f
     if dt > 0.0:
         check_discretisation(discretisation)
         Ae, Be = increment_form(A, B, dt, discretisation=discretisation)
+        At, Bt = (Ae, Be) if truth is None else increment_form(truth.A, truth.B, dt, discretisation=discretisation)
     else:
         Ae, Be = A, B
+        At, Bt = (A, B) if truth is None else (truth.A, truth.B)
     Ab = np.array(observer.aug.Ab, dtype=float)
     Ab[:n, :n] = Ae
     Bb = np.zeros((n + p, B.shape[1]))
@@ -94,17 +104,17 @@ def loop_matrix(plant, observer, controller, *, M=None, dt: float | None = None,
     N = 2 * (n + p)
     F = np.zeros((N, N))
     ix, iz, ih = slice(0, n), slice(n, n + p), slice(n + p, N)
-    F[ix, ix] = Ae
+    F[ix, ix] = At
     F[iz, ix] = a_f * M @ C
     F[iz, iz] = -a_f * np.eye(p)
     F[ih, iz] = L
     F[ih, ih] = Ab - L @ Cb
     if src == "estimate":                                   # u = -K_tot E xh
-        F[ix, n + p:n + p + n] -= Be @ K
+        F[ix, n + p:n + p + n] -= Bt @ K
         F[ih, n + p:n + p + n] -= Bb @ K
     else:                                                   # u = -K_tot C^-1 M C x
         G = K @ controller.Cinv @ M @ C
-        F[ix, ix] -= Be @ G
+        F[ix, ix] -= Bt @ G
         F[ih, ix] -= Bb @ G
     return np.eye(N) + dt * F if dt > 0.0 else F
 
