@@ -10,6 +10,7 @@ The generic core (section of docs/theory.md in brackets):
 - ``check_existence``    every existence condition with verdict, numbers, reason and remedy [§4.2]
 - ``Scenario``, ``Step``, ``Theta``   simulation cases [§2, §6]
 - ``simulate``, ``SimResult``, ``SimState``, ``simulate_batch``   compiled simulation [§6]
+- ``simulate_envelope``, ``OperatingProfile``        runs across an operating envelope [§6.2]
 - ``evaluate``, ``Metrics``, ``MetricWindows``, ``run_case``     metrics against the fault-free baseline [§6]
 - ``RealtimeFTC``        allocation-free observer/controller stepper, one sample at a time
 - ``diagnose``           run a designed observer over a recorded log (y, u)
@@ -34,7 +35,8 @@ from .errors import (ConfigError, DesignError, DimensionError, ForkliftFTCError,
 from .metrics import Metrics, MetricWindows, evaluate
 from .models import LinearPlant, Uncertainty
 from .realtime import RealtimeFTC
-from .sim import Diagnosis, Scenario, SimResult, SimState, Step, Theta, diagnose, run_bank, simulate, simulate_batch
+from .sim import (Diagnosis, OperatingProfile, Scenario, SimResult, SimState, Step, Theta, diagnose, run_bank, simulate,
+                  simulate_batch, simulate_envelope)
 from . import forklift, paper  # noqa: E402  (built on the core above)
 
 __version__ = "0.1.0"
@@ -62,4 +64,5 @@ __all__ = ["faults", "LinearPlant", "Uncertainty", "design_observer", "design_co
            "evaluate", "Metrics", "MetricWindows", "run_case", "CaseResult", "ForkliftFTCError", "DesignError",
            "DimensionError", "ParameterError", "NonFiniteError", "UnknownNameError", "ConfigError",
            "simulate_batch", "RealtimeFTC", "diagnose", "Diagnosis", "check_existence", "check_per_sensor_module",
-           "design_bank", "ObserverBank", "run_bank", "forklift", "paper", "campaign"]
+           "design_bank", "ObserverBank", "run_bank", "OperatingProfile", "simulate_envelope", "forklift", "paper",
+           "campaign"]

@@ -4,7 +4,7 @@ Commands: ``reproduce`` (the paper's experiment), ``simulate`` (a TOML scenario)
 (print the design reports), ``check`` (existence checks with verdicts), ``diagnose`` (run the
 observer over a recorded log), ``monitor`` (the diagnoser live on a CAN bus), ``isolate``
 (observer-bank isolation study), ``schedule`` (fixed vs gain-scheduled design on the forklift
-family), ``calibrate`` (the detection threshold calibrated on healthy logs or a campaign).  Bad input gives a one-line error and exit code 2.
+family), ``envelope`` (the forklift across a speed/load profile within one run), ``calibrate`` (the detection threshold calibrated on healthy logs or a campaign).  Bad input gives a one-line error and exit code 2.
 """
 
 from __future__ import annotations
@@ -255,6 +255,19 @@ def build_parser() -> argparse.ArgumentParser:
     h.add_argument("--load", type=float, default=3500.0, help="cargo load [kg] (default 3500)")
     h.add_argument("--dt", type=_positive_float, default=1e-4, help="Euler step [s] (default 1e-4)")
     h.add_argument("--json", action="store_true", help="print the comparison as JSON")
+
+    e = sub.add_parser("envelope", help="the forklift across a speed/load profile within one run: fixed vs "
+                                         "scheduled designs, and the schedule's certificate (theory §6.2)")
+    e.add_argument("--scenario", default="S1", metavar="S1..S8", help="paper scenario: faults, reference, horizon "
+                   "(default S1)")
+    e.add_argument("--speed", default="0:1.5,10:4", metavar="T:V,...",
+                   help="speed profile [s:m/s], linear between knots (default 0:1.5,10:4)")
+    e.add_argument("--load", default="0:0,12:3500", metavar="T:KG,...",
+                   help="cargo profile [s:kg] (default 0:0,12:3500)")
+    e.add_argument("--period", type=_positive_float, default=0.01, help="scheduling period [s] (default 0.01)")
+    e.add_argument("--fixed-at", metavar="V,KG", help="operating point of the fixed designs (default the profile's start)")
+    e.add_argument("--dt", type=_positive_float, default=1e-3, help="step [s] (default 1e-3)")
+    e.add_argument("--json", action="store_true", help="print the study as JSON")
 
     _add_calibrate_parser(sub)
     _add_campaign_parser(sub)
@@ -750,6 +763,24 @@ def _cmd_schedule(args) -> int:
     return 0
 
 
+def _cmd_envelope(args) -> int:
+    from .forklift.envelope import envelope_study
+    from .paper.scenarios import paper_scenario
+    from .sim.envelope import OperatingProfile
+
+    profile = OperatingProfile.parse({"v": args.speed, "load_kg": args.load})
+    fixed = None
+    if args.fixed_at is not None:
+        try:
+            v, kg = (float(x) for x in args.fixed_at.split(","))
+        except ValueError:
+            raise ParameterError(f"--fixed-at must be 'V,KG' (m/s, kg), got {args.fixed_at!r}") from None
+        fixed = {"v": v, "load_kg": kg}
+    study = envelope_study(paper_scenario(args.scenario, dt=args.dt), profile, fixed_point=fixed, period=args.period)
+    print(json.dumps(study.to_dict(), indent=2) if args.json else study.table())
+    return 0
+
+
 def _cmd_calibrate(args) -> int:
     """calibrate: forklift_ftc.io.field.calibrate_logs (--logs) or
     forklift_ftc.campaign.calibrate.calibrate_campaign (--campaign); prints the statement, writes --out."""
@@ -893,7 +924,8 @@ def _campaign_report(root, html_path, as_json: bool) -> int:
     return 0
 
 
-COMMANDS = {"codegen": _cmd_codegen, "reproduce": _cmd_reproduce, "isolate": _cmd_isolate, "schedule": _cmd_schedule, "simulate": _cmd_simulate, "design": _cmd_design, "check": _cmd_check,
+COMMANDS = {"codegen": _cmd_codegen, "reproduce": _cmd_reproduce, "isolate": _cmd_isolate, "schedule": _cmd_schedule,
+            "envelope": _cmd_envelope, "simulate": _cmd_simulate, "design": _cmd_design, "check": _cmd_check,
             "diagnose": _cmd_diagnose, "monitor": _cmd_monitor, "campaign": _cmd_campaign, "calibrate": _cmd_calibrate}
 
 

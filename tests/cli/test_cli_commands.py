@@ -141,6 +141,33 @@ def test_cli_schedule_comparison(capsys):
     assert "load" in capsys.readouterr().err
 
 
+@pytest.mark.slow
+def test_cli_envelope_scheduled_against_fixed(capsys):
+    """`envelope`: across a speed/load ramp the scheduled designs flag only S1's faulty sensor and
+    nothing in the healthy run; the fixed designs of the start point raise false alarms."""
+    assert main(["envelope", "--speed", "0:2,4:3", "--load", "0:0,4:1000", "--period", "0.1", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    sch, fix = doc["scheduled"], doc["fixed"]
+    assert sch["status"] == "ok" and sch["healthy_flags"] == []
+    assert [k for k, t in sch["flag_times"].items() if t is not None] == ["gamma"]
+    assert fix["healthy_flags"]
+    assert doc["max_rates"] == {"v": 0.25, "load_kg": 250.0}
+    names = [c["name"] for c in doc["certificate"]["checks"]]
+    assert "loop on the truth stable at every check point" in names
+    assert doc["certificate"]["quantities"]["grid"]["v"] == [2.0, 2.25, 2.5, 2.75, 3.0]
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--speed", "0:2,x:3"], "profile 'v'"),
+    (["--load", "1:0,2:500"], "start at 0"),
+    (["--fixed-at", "2"], "--fixed-at must be 'V,KG'"),
+])
+def test_cli_envelope_bad_input_is_one_line(argv, match, capsys):
+    assert main(["envelope", *argv]) == 2
+    err = capsys.readouterr().err
+    assert match in err and "Traceback" not in err and err.count("\n") == 1
+
+
 @pytest.mark.skipif(__import__("shutil").which("cc") is None, reason="no C compiler on this machine")
 def test_cli_codegen_plant_file_builds_observer_only_c(tmp_path, capsys):
     """`codegen --plant`: the default observer as a C project that compiles with -Werror, no heap;

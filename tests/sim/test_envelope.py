@@ -122,7 +122,23 @@ def test_segments_follow_the_profile_and_the_designs_follow_them(ramp_runs):
     assert mid.point == pytest.approx({"v": 2.5, "load_kg": 500.0})
     assert all(s.design_point == s.point for s in env.segments)
     assert {s.method for s in env.segments} <= {"grid", "bilinear", "nearest"}
-    assert all(s.method == "nearest" for s in env.fallbacks)
+    assert env.fallbacks and all(s.method == "nearest" for s in env.fallbacks)
+
+
+def test_fallback_point_designs_at_the_point_where_interpolation_fails(schedule):
+    """fallback='point': every design's model is the truth there, the report says why."""
+    own = schedule.with_fallback("point")
+    assert own.observers is schedule.observers                   # the grid designs are shared
+    grid = {"v": (2.0, 2.25, 2.5, 2.75, 3.0), "load_kg": (0.0, 250.0, 500.0, 750.0, 1000.0)}
+    near, mine = envelope_certificate(schedule, grid), envelope_certificate(own, grid)
+    assert near.quantities["off_model"] and not mine.quantities["off_model"]
+    assert mine.checks[1].passed and not near.checks[1].passed
+    v, load = near.quantities["off_model"][0]
+    pt = own.at(v, load)
+    assert pt.method == "point" and pt.fell_back and "designed at the point itself" in pt.note
+    np.testing.assert_array_equal(pt.plant.A, own.plant_at(v, load).A)
+    with pytest.raises(ParameterError, match="fallback must be one of"):
+        schedule.with_fallback("grid")
 
 
 def test_a_fixed_design_on_the_moving_truck_raises_false_alarms_the_schedule_does_not(ramp_runs):
@@ -179,7 +195,7 @@ def test_certificate_checks_every_point_and_reports_certified_rates(certificate)
     q = certificate.quantities
     assert q["points"] == 9
     names = [c.name for c in certificate.checks]
-    assert names[:3] == ["designs meet their contract at every check point", "the schedule does not fall back",
+    assert names[:3] == ["designs meet their contract at every check point", "designs' model is the truth at every check point",
                          "loop on the truth stable at every check point"]
     assert set(q["certified_rates"]) == {"v", "load_kg"}
     assert all(r > 0 for r in q["certified_rates"].values())

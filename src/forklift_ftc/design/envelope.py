@@ -5,7 +5,8 @@ and ``at(**point)``, the protocol of :mod:`forklift_ftc.sim.envelope`) on a latt
 points ``p`` spanning the envelope, and for the rates the operating point may change at:
 
 1. **frozen points**: at every check point the designs meet their own contract (every check of
-   the observer's and the controller's reports passes), and the schedule did not fall back;
+   the observer's and the controller's reports passes), and their model is the truth there
+   (``at(p).plant`` is ``plant_at(p)``: not so where a schedule fell back to another point's design);
 2. **the loop on the truth**: at every check point the linear observer-controller loop
    (:func:`~forklift_ftc.design.loop.loop_matrix`, the switching terms left out) with the truth
    ``plant_at(p)`` and the designs ``at(p)`` is stable, in continuous time (max Re eig < 0) and
@@ -110,8 +111,9 @@ def envelope_certificate(family, grid: dict, *, rates: dict | None = None) -> De
     Returns
     -------
     DesignReport
-        Checks 1-3; quantities: ``points`` (the number of check points), ``failures`` (point ->
-        failed check names), ``fallbacks`` (points whose design fell back), ``loop_max_re``,
+        Checks 1-3; quantities: ``points`` (the number of check points), ``failures`` (failed
+        check name -> number of points; the first points are in the check's detail), ``fallbacks`` (points whose design fell back: a note), ``off_model``
+        (points whose designs' model is not the truth there), ``loop_max_re``,
         ``loop_radius``, ``certified_rates`` (per channel), ``rate_ratio`` (the worst kappa)
         and ``worst_rate_point``.
 
@@ -149,7 +151,7 @@ def envelope_certificate(family, grid: dict, *, rates: dict | None = None) -> De
             cache[key] = family.at(**point)
         return cache[key]
 
-    failures, fallbacks = {}, []
+    failures, fallbacks, off_model = {}, [], []
     loop_re, loop_rad = -np.inf, 0.0
     worst_loop = None
     dPs, Qs = {}, {}
@@ -162,10 +164,12 @@ def envelope_certificate(family, grid: dict, *, rates: dict | None = None) -> De
         bad = [c.name for r in reps for c in r.checks if not c.passed]
         if bad:
             failures[key] = bad
+        truth = family.plant_at(**pt)
         if getattr(d, "note", ""):
             fallbacks.append(key)
+        if not (np.array_equal(d.plant.A, truth.A) and np.array_equal(d.plant.B, truth.B)):
+            off_model.append(key)
         if d.controller is not None:
-            truth = family.plant_at(**pt)
             na = d.plant.n_states + d.plant.n_sensors
             Fc = loop_matrix(d.plant, d.observer, d.controller, dt=0.0, truth=truth)
             Fd = loop_matrix(d.plant, d.observer, d.controller, truth=truth)
@@ -198,9 +202,10 @@ def envelope_certificate(family, grid: dict, *, rates: dict | None = None) -> De
               f"{len(failures)} of {len(points)} points fail", "every check of every design passes", "§6.2",
               "" if not failures else "failing points (p -> checks): " + "; ".join(
                   f"{k}: {', '.join(v)}" for k, v in list(failures.items())[:5])),
-        Check("the schedule does not fall back", not fallbacks, f"{len(fallbacks)} of {len(points)} points",
-              "every point designed at the point itself", "§6.2",
-              "" if not fallbacks else f"fell back at {fallbacks[:5]}: those points run another point's design"),
+        Check("designs' model is the truth at every check point", not off_model,
+              f"{len(off_model)} of {len(points)} points", "at(p).plant = plant_at(p)", "§6.2",
+              "" if not off_model else f"at {off_model[:5]} the designs are another point's (the schedule fell "
+              "back to the nearest grid design; fallback='point' designs at the point itself)"),
         Check("loop on the truth stable at every check point", loop_re < 0.0 and loop_rad < 1.0,
               {"max_re": loop_re, "radius": loop_rad}, "max Re eig < 0 and spectral radius < 1", "§5.8, §6.2",
               "" if loop_re < 0.0 and loop_rad < 1.0 else f"the worst loop is at {worst_loop}"),
@@ -222,8 +227,10 @@ def envelope_certificate(family, grid: dict, *, rates: dict | None = None) -> De
                         checks=tuple(checks),
                         quantities={"points": len(points), "channels": names,
                                     "grid": {k: list(v) for k, v in axes.items()},
-                                    "failures": {str(k): v for k, v in failures.items()},
+                                    "failures": {name: sum(name in v for v in failures.values())
+                                                 for name in sorted({c for v in failures.values() for c in v})},
                                     "fallbacks": [list(k) for k in fallbacks],
+                                    "off_model": [list(k) for k in off_model],
                                     "loop_max_re": loop_re, "loop_radius": loop_rad,
                                     "certified_rates": {k: float(v) for k, v in cert_rate.items()},
                                     "rates": rates, "rate_ratio": worst,

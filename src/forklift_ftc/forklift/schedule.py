@@ -26,8 +26,14 @@ operating point ``(v, load_kg)``:
       ``A_s = A - B K0``, ``N0`` (unit DC gain to delta on the point's model), ``B_s`` and
       re-runs every check of theory §5 (A_s and A_s - B K Hurwitz, faulty loops).
 
-    If any check fails, :meth:`~ScheduledDesign.at` falls back to the nearest grid design and
-    says so in :attr:`ScheduledPoint.note` (and in the report's failed check).  The same happens
+    If any check fails, :meth:`~ScheduledDesign.at` falls back and says so in
+    :attr:`ScheduledPoint.note` (and in the report's failed check): with the schedule's
+    ``fallback="nearest"`` (default) to the nearest grid design; with ``fallback="point"`` to the
+    designs made at the point itself (``design_observer`` and ``design_controller`` on the point's
+    plant with the schedule's options, as at a grid point: method ``"point"``), and to the nearest
+    grid design only where those fail too.  "point" keeps the designs' model the truth's
+    everywhere (what a run across the envelope wants, :mod:`forklift_ftc.sim.envelope`);
+    "nearest" keeps every design one of a finite table (what an ECU's lookup table holds).  The same happens
     for grid observers that are not Algorithm A designs (no ``Lo`` to interpolate).  At a grid point
     the grid design is returned unchanged (``method == "grid"``).
 
@@ -55,7 +61,7 @@ from ..models.plant import LinearPlant
 from .family import family_plant, forklift_params
 
 __all__ = ["design_schedule", "ScheduledDesign", "ScheduledPoint", "observer_from_gain",
-           "DEFAULT_SCHEDULE_SPEEDS", "DEFAULT_SCHEDULE_LOADS", "SCHEDULE_METHODS"]
+           "DEFAULT_SCHEDULE_SPEEDS", "DEFAULT_SCHEDULE_LOADS", "SCHEDULE_METHODS", "SCHEDULE_FALLBACKS"]
 
 #: Default grid of the schedule: speeds [m/s] (step 0.5) and loads [kg] (step 875).  A coarser
 #: grid (e.g. speeds 1, 2, 3, 4) makes bilinear K0 interpolation fail more often for the light
@@ -63,6 +69,8 @@ __all__ = ["design_schedule", "ScheduledDesign", "ScheduledPoint", "observer_fro
 DEFAULT_SCHEDULE_SPEEDS = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0)
 DEFAULT_SCHEDULE_LOADS = (0.0, 875.0, 1750.0, 2625.0, 3500.0)
 SCHEDULE_METHODS = ("bilinear", "nearest")
+#: what :meth:`ScheduledDesign.at` does where the bilinear designs fail a check
+SCHEDULE_FALLBACKS = ("nearest", "point")
 #: controller options that choose the gains (dropped when the gains are interpolated)
 _GAIN_OPTIONS = ("reference_poles", "error_poles", "K0", "K")
 
@@ -78,7 +86,7 @@ class ScheduledPoint:
     plant : LinearPlant        nominal model of the designs (what ``Scenario.plant`` must be)
     observer : ObserverDesign
     controller : ControllerDesign
-    method : str               what was used: "grid", "bilinear" or "nearest"
+    method : str               what was used: "grid", "bilinear", "point" or "nearest"
     requested : str            what was asked: "bilinear" or "nearest"
     corners : tuple of ((float, float), float)
         Grid points ``(v_i, load_j)`` and their bilinear weights (sum 1); one entry for "grid" /
@@ -100,8 +108,9 @@ class ScheduledPoint:
 
     @property
     def fell_back(self) -> bool:
-        """True when bilinear interpolation was asked for but a check failed (nearest used)."""
-        return self.requested == "bilinear" and self.method == "nearest"
+        """True when bilinear interpolation was asked for but a check failed (the point's own
+        designs or the nearest grid design used)."""
+        return self.requested == "bilinear" and self.method in ("nearest", "point")
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,6 +129,7 @@ class ScheduledDesign:
     plants : tuple of tuple of LinearPlant, [i][j] = (speeds[i], loads[j])
     observers : tuple of tuple of ObserverDesign, same indexing
     controllers : tuple of tuple of ControllerDesign, same indexing
+    fallback : {"nearest", "point"}          where bilinear designs fail (module text)
     """
 
     speeds: tuple
@@ -133,6 +143,13 @@ class ScheduledDesign:
     plants: tuple
     observers: tuple
     controllers: tuple
+    fallback: str = "nearest"
+
+    def with_fallback(self, fallback: str) -> "ScheduledDesign":
+        """This schedule with another ``fallback`` (module text); the grid designs are shared."""
+        if fallback not in SCHEDULE_FALLBACKS:
+            raise ParameterError(f"fallback must be one of {SCHEDULE_FALLBACKS}, got {fallback!r}")
+        return dataclasses.replace(self, fallback=fallback)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -234,6 +251,10 @@ class ScheduledDesign:
                               requested="bilinear", corners=tuple(weights), note="", report=rep)
 
     def _fallback(self, v, load_kg, weights, near, fail) -> ScheduledPoint:
+        if self.fallback == "point":
+            own = self._designed_at(v, load_kg, weights, fail)
+            if own is not None:
+                return own
         base = self.grid_point(*near)
         note = (f"bilinear interpolation failed at v = {v:g} m/s, load = {load_kg:g} kg ({fail}); fell back "
                 f"to the nearest grid design (v = {self.speeds[near[0]]:g} m/s, "
@@ -245,6 +266,24 @@ class ScheduledDesign:
                            quantities={"corners": weights, "nearest": (self.speeds[near[0]], self.loads[near[1]])})
         return _replace(base, v=v, load_kg=load_kg, method="nearest", requested="bilinear", note=note,
                         report=rep)
+
+    def _designed_at(self, v, load_kg, weights, fail) -> ScheduledPoint | None:
+        """The designs made at ``(v, load_kg)`` itself (as at a grid point), or None where they fail."""
+        plant = self.plant_at(v, load_kg)
+        try:
+            obs = design_observer(plant, self.monitored, dt=self.dt, **self.observer_options)
+            ctrl = design_controller(plant, monitored=self.monitored, **self.controller_options)
+        except DesignError:
+            return None
+        note = (f"bilinear interpolation failed at v = {v:g} m/s, load = {load_kg:g} kg ({fail}); designed at "
+                "the point itself")
+        fb = Check("bilinear interpolation meets the design contract", False, fail, "every check passes",
+                   "§4.3, §5", note)
+        rep = DesignReport(title=f"designs at v = {v:g} m/s, load = {load_kg:g} kg (fallback)",
+                           checks=(fb,) + tuple(obs.report.checks) + tuple(ctrl.report.checks),
+                           quantities={"corners": weights})
+        return ScheduledPoint(v=v, load_kg=load_kg, plant=plant, observer=obs, controller=ctrl, method="point",
+                              requested="bilinear", corners=tuple(weights), note=note, report=rep)
 
     def failed_checks(self) -> list[tuple[float, float, str]]:
         """``(v, load_kg, check name)`` of every grid check that did not pass.
@@ -364,7 +403,8 @@ def _options(name: str, opts, names, reserved) -> dict:
 
 def design_schedule(speeds=DEFAULT_SCHEDULE_SPEEDS, loads=DEFAULT_SCHEDULE_LOADS, *, monitored, dt: float,
                     observer_options: dict | None = None, controller_options: dict | None = None,
-                    aligning_sign: float = 1.0, family_options: dict | None = None) -> ScheduledDesign:
+                    aligning_sign: float = 1.0, family_options: dict | None = None,
+                    fallback: str = "nearest") -> ScheduledDesign:
     """Design the observer and the controller at every grid point of the forklift family.
 
     Parameters
@@ -388,6 +428,9 @@ def design_schedule(speeds=DEFAULT_SCHEDULE_SPEEDS, loads=DEFAULT_SCHEDULE_LOADS
         Aligning-torque sign of the steering row (theory §1.3).
     family_options : dict, optional
         Keyword options of ``forklift_params`` (load geometry, tyre exponent, ...).
+    fallback : {"nearest", "point"}
+        Where :meth:`ScheduledDesign.at`'s bilinear designs fail a check: the nearest grid design
+        (default), or the designs made at the point itself (module text).
 
     Returns
     -------
@@ -400,6 +443,8 @@ def design_schedule(speeds=DEFAULT_SCHEDULE_SPEEDS, loads=DEFAULT_SCHEDULE_LOADS
     ParameterError
         Invalid grid, options or operating point (e.g. a speed above the critical speed).
     """
+    if fallback not in SCHEDULE_FALLBACKS:
+        raise ParameterError(f"fallback must be one of {SCHEDULE_FALLBACKS}, got {fallback!r}")
     vs = _grid("speeds", speeds, "m/s")
     ls = _grid("loads", loads, "kg")
     dt = as_float("dt", dt, low=0.0, low_open=True)
@@ -430,5 +475,6 @@ def design_schedule(speeds=DEFAULT_SCHEDULE_SPEEDS, loads=DEFAULT_SCHEDULE_LOADS
         controllers.append(tuple(crow))
     return ScheduledDesign(speeds=vs, loads=ls, monitored=monitored, dt=dt, aligning_sign=float(aligning_sign),
                            family_options=fopts, observer_options=oopts, controller_options=copts,
-                           plants=tuple(plants), observers=tuple(observers), controllers=tuple(controllers))
+                           plants=tuple(plants), observers=tuple(observers), controllers=tuple(controllers),
+                           fallback=fallback)
 
