@@ -37,10 +37,11 @@ operating point ``(v, load_kg)``:
     for grid observers that are not Algorithm A designs (no ``Lo`` to interpolate).  At a grid point
     the grid design is returned unchanged (``method == "grid"``).
 
-"At run time" here means at the start of a run: for a run at constant ``(v, load_kg)`` the
-scheduled design is picked once, before the simulation starts, and stays fixed for the whole
-run.  Time-varying scheduling within a run (speed or load changing during the run) is not
-implemented: the compiled kernel (``runtime/kernel.py``) holds one set of gains per run.
+For a run at constant ``(v, load_kg)`` the scheduled design is picked once, before the
+simulation starts, and stays fixed for the whole run.  A run whose speed or load changes follows
+an operating profile with :func:`~forklift_ftc.sim.envelope.simulate_envelope` (theory §6.2): the
+schedule is its family (``plant_at`` for the truth, ``at`` for the designs), sampled once per
+scheduling period, every state carried from one period to the next.
 """
 
 from __future__ import annotations
