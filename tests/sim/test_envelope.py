@@ -254,3 +254,25 @@ def test_certificate_refuses_bad_input(schedule):
         envelope_certificate(schedule, {"v": (2.0, 3.0), "load_kg": (0.0,)}, rates={"v": -1.0})
     with pytest.raises(ArgumentTypeError, match="plant_at"):
         envelope_certificate(object(), {"v": (2.0,)})
+
+
+def test_envelope_study_runs_both_modes_with_baselines_and_the_certificate(schedule):
+    import json
+
+    from forklift_ftc.forklift.envelope import check_grid, envelope_study
+    from forklift_ftc.paper.scenarios import paper_scenario
+
+    prof = OperatingProfile.parse({"v": "0:2,4:3", "load_kg": "0:0,4:1000"})
+    study = envelope_study(paper_scenario("S1", dt=DT), prof, schedule=schedule.with_fallback("point"), period=0.1)
+    assert study.scheduled.status == "ok" and study.scheduled.healthy_flags == ()
+    assert study.fixed.healthy_flags                              # the start point's designs on the moving truck
+    assert study.fixed_point == {"v": 2.0, "load_kg": 0.0}
+    assert all(s.method != "fixed" for s in study.scheduled.baseline.segments)
+    assert study.scheduled.baseline.result.controller.variant == "noftc"
+    assert study.certificate.quantities["grid"] == {k: list(v) for k, v in check_grid(schedule, prof).items()}
+    doc = json.loads(json.dumps(study.to_dict()))
+    assert doc["scheduled"]["flag_times"]["gamma"] == pytest.approx(study.scheduled.run.result.flag_times[0])
+    with pytest.raises(ParameterError, match="controller_options apply to the default schedule"):
+        envelope_study(paper_scenario("S1", dt=DT), prof, schedule=schedule, controller_options={})
+    with pytest.raises(ParameterError, match="channels"):
+        envelope_study(paper_scenario("S1", dt=DT), OperatingProfile.parse({"v": "2"}), schedule=schedule)

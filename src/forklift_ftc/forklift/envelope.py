@@ -97,7 +97,7 @@ class EnvelopeStudy:
                  f"(max rates: " + ", ".join(f"{k} {v:.3g}/s" for k, v in self.profile.max_rates().items())
                  + f"), scheduling period {self.period * 1e3:g} ms; fixed designs at "
                  + ", ".join(f"{k} = {v:g}" for k, v in self.fixed_point.items())]
-        head = f"{'designs':<10}{'status':<20}{'flags (faulty run)':<34}{'false alarms (healthy)':<24}{'RMS error':>12}"
+        head = f"{'designs':<10}{'status':<20}{'flags (faulty run)':<36}{'false alarms (healthy)':<24}{'RMS error':>12}"
         lines += [head, "-" * len(head)]
         for r in (self.scheduled, self.fixed):
             res = r.run.result
@@ -105,7 +105,7 @@ class EnvelopeStudy:
                               if np.isfinite(t)) or "none"
             rmss = [w["rms_error"] for w in r.metrics.windows] if r.metrics is not None else []
             st = r.status if r.status == "ok" else f"diverged @{res.t[-1]:.2f}s"
-            lines.append(f"{r.designs:<10}{st:<20}{flags:<34}{', '.join(r.healthy_flags) or 'none':<24}"
+            lines.append(f"{r.designs:<10}{st:<20}{flags:<36}{', '.join(r.healthy_flags) or 'none':<24}"
                          f"{' / '.join(f'{x:.3g}' for x in rmss) or '-':>12}")
         lines += ["", self.certificate.to_text()]
         return "\n".join(lines)
