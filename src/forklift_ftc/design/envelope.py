@@ -46,10 +46,44 @@ from ..errors import ArgumentTypeError, ParameterError
 from .loop import loop_eigenvalues, loop_matrix
 from .report import Check, DesignReport
 
-__all__ = ["envelope_certificate", "rate_ratio"]
+__all__ = ["envelope_certificate", "rate_ratio", "check_family", "memoised", "FamilyMemo"]
 
 #: relative step of the central differences of P(p) (of each channel's range)
 DIFF_STEP = 1e-3
+
+
+def check_family(family) -> None:
+    """ArgumentTypeError unless ``family`` has the protocol's ``plant_at`` and ``at`` (module text)."""
+    for attr in ("plant_at", "at"):
+        if not callable(getattr(family, attr, None)):
+            raise ArgumentTypeError(f"family must have methods plant_at(**point) and at(**point) (e.g. a "
+                                    f"forklift ScheduledDesign); {type(family).__name__} has no {attr}()")
+
+
+class FamilyMemo:
+    """A family whose ``at`` and ``plant_at`` are computed once per operating point (the runs of
+    a study and the certificate share one)."""
+
+    def __init__(self, family):
+        check_family(family)
+        self.family, self._at, self._plant = family, {}, {}
+
+    def at(self, **point):
+        key = tuple(sorted(point.items()))
+        if key not in self._at:
+            self._at[key] = self.family.at(**point)
+        return self._at[key]
+
+    def plant_at(self, **point):
+        key = tuple(sorted(point.items()))
+        if key not in self._plant:
+            self._plant[key] = self.family.plant_at(**point)
+        return self._plant[key]
+
+
+def memoised(family) -> FamilyMemo:
+    """``family`` as a :class:`FamilyMemo` (itself where it is one)."""
+    return family if isinstance(family, FamilyMemo) else FamilyMemo(family)
 
 
 def _grid(name, values) -> tuple:
@@ -124,10 +158,7 @@ def envelope_certificate(family, grid: dict, *, rates: dict | None = None) -> De
     ArgumentTypeError
         A family without ``plant_at`` and ``at``.
     """
-    for attr in ("plant_at", "at"):
-        if not callable(getattr(family, attr, None)):
-            raise ArgumentTypeError(f"family must have methods plant_at(**point) and at(**point); "
-                                    f"{type(family).__name__} has no {attr}()")
+    family = memoised(family)
     if not isinstance(grid, dict) or not grid:
         raise ArgumentTypeError(f"grid must be a non-empty dict of channel -> check values, got {type(grid).__name__}")
     axes = {k: _grid(k, v) for k, v in grid.items()}
@@ -143,13 +174,6 @@ def envelope_certificate(family, grid: dict, *, rates: dict | None = None) -> De
         rates = {k: float(r) for k, r in rates.items()}
     names = list(axes)
     span = {k: (axes[k][-1] - axes[k][0]) for k in names}
-    cache: dict = {}
-
-    def at(point):
-        key = tuple(point[k] for k in names)
-        if key not in cache:
-            cache[key] = family.at(**point)
-        return cache[key]
 
     failures, fallbacks, off_model = {}, [], []
     loop_re, loop_rad = -np.inf, 0.0
@@ -158,7 +182,7 @@ def envelope_certificate(family, grid: dict, *, rates: dict | None = None) -> De
     cert_rate = {k: np.inf for k in names}
     points = [dict(zip(names, vals)) for vals in itertools.product(*(axes[k] for k in names))]
     for pt in points:
-        d = at(pt)
+        d = family.at(**pt)
         key = tuple(pt[k] for k in names)
         reps = [d.observer.report] + ([d.controller.report] if d.controller is not None else [])
         bad = [c.name for r in reps for c in r.checks if not c.passed]
@@ -188,8 +212,8 @@ def envelope_certificate(family, grid: dict, *, rates: dict | None = None) -> De
                 continue
             h = DIFF_STEP * span[k]
             lo, hi = max(pt[k] - h, axes[k][0]), min(pt[k] + h, axes[k][-1])
-            Plo = _lyapunov_pair(at({**pt, k: lo}).observer)[0]
-            Phi = _lyapunov_pair(at({**pt, k: hi}).observer)[0]
+            Plo = _lyapunov_pair(family.at(**{**pt, k: lo}).observer)[0]
+            Phi = _lyapunov_pair(family.at(**{**pt, k: hi}).observer)[0]
             dP = (Phi - Plo) / (hi - lo)
             dPs[key][k] = dP
             if S is not None:

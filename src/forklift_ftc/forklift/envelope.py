@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..design.envelope import envelope_certificate
+from ..design.envelope import envelope_certificate, memoised
 from ..design.report import DesignReport
 from ..errors import ArgumentTypeError, ParameterError
 from ..metrics import Metrics, evaluate
@@ -123,25 +123,6 @@ def check_grid(schedule: ScheduledDesign, profile: OperatingProfile) -> dict:
     return out
 
 
-class _Memo:
-    """The family protocol of a schedule, each point's designs and truth made once for all runs."""
-
-    def __init__(self, schedule):
-        self.schedule, self._at, self._plant = schedule, {}, {}
-
-    def at(self, **point):
-        key = tuple(sorted(point.items()))
-        if key not in self._at:
-            self._at[key] = self.schedule.at(**point)
-        return self._at[key]
-
-    def plant_at(self, **point):
-        key = tuple(sorted(point.items()))
-        if key not in self._plant:
-            self._plant[key] = self.schedule.plant_at(**point)
-        return self._plant[key]
-
-
 def _run(scenario, schedule, profile, period, mode, fixed_point) -> EnvelopeRun:
     kw = dict(family=schedule, profile=profile, period=period, designs=mode,
               fixed_point=fixed_point if mode == "fixed" else None)
@@ -201,10 +182,10 @@ def envelope_study(scenario: Scenario, profile: OperatingProfile, *, schedule: S
     elif controller_options is not None:
         raise ParameterError("controller_options apply to the default schedule; a schedule was given")
     fixed_point = dict(fixed_point) if fixed_point is not None else profile.at(0.0)
-    family = _Memo(schedule)
+    family = memoised(schedule)            # the four runs and the certificate share each point's designs
     sched = _run(scenario, family, profile, period, "scheduled", None)
     fixed = _run(scenario, family, profile, period, "fixed", fixed_point)
-    cert = envelope_certificate(schedule, grid if grid is not None else check_grid(schedule, profile),
+    cert = envelope_certificate(family, grid if grid is not None else check_grid(schedule, profile),
                                 rates=profile.max_rates())
     return EnvelopeStudy(scenario=scenario.name, profile=profile, period=sched.run.period, fixed_point=fixed_point,
                          scheduled=sched, fixed=fixed, certificate=cert)

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validate import as_float, as_int
+from ..design.envelope import memoised
 from ..errors import ArgumentTypeError, ParameterError
 from ..models.plant import LinearPlant, Uncertainty
 from .scenario import Scenario
@@ -204,17 +205,6 @@ class EnvelopeResult:
         return tuple(s for s in self.segments if s.note)
 
 
-def _point_key(point: dict) -> tuple:
-    return tuple(sorted(point.items()))
-
-
-def _check_family(family) -> None:
-    for attr in ("plant_at", "at"):
-        if not callable(getattr(family, attr, None)):
-            raise ArgumentTypeError(f"family must have methods plant_at(**point) and at(**point) (e.g. a "
-                                    f"forklift ScheduledDesign); {type(family).__name__} has no {attr}()")
-
-
 def simulate_envelope(scenario: Scenario, *, family, profile: OperatingProfile, period: float = 0.01,
                       designs: str = "scheduled", fixed_point: dict | None = None,
                       log_every: int = 1) -> EnvelopeResult:
@@ -258,7 +248,7 @@ def simulate_envelope(scenario: Scenario, *, family, profile: OperatingProfile, 
         raise ArgumentTypeError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     if not isinstance(profile, OperatingProfile):
         raise ArgumentTypeError(f"profile must be an OperatingProfile, got {type(profile).__name__}")
-    _check_family(family)
+    family = memoised(family)            # each point's designs and truth made once
     if designs not in DESIGN_MODES:
         raise ParameterError(f"designs must be one of {DESIGN_MODES}, got {designs!r}")
     if fixed_point is not None and designs != "fixed":
@@ -277,20 +267,15 @@ def simulate_envelope(scenario: Scenario, *, family, profile: OperatingProfile, 
                                  f"got {fixed_point!r}")
         fixed_point = {k: as_float(f"fixed_point[{k!r}]", v) for k, v in fixed_point.items()}
     unc = scenario.uncertainty
-    cache: dict = {}
 
     def designs_at(point):
-        key = _point_key(point)
-        if key not in cache:
-            d = family.at(**point)
-            obs, ctrl = d.observer, d.controller
-            if ctrl is not None and scenario.controller is not None and ctrl.variant != scenario.controller:
-                ctrl = ctrl.with_variant(scenario.controller)
-            cache[key] = (d.plant, obs, ctrl, str(getattr(d, "method", designs)), str(getattr(d, "note", "")))
-        return cache[key]
+        d = family.at(**point)
+        ctrl = d.controller
+        if ctrl is not None and scenario.controller is not None and ctrl.variant != scenario.controller:
+            ctrl = ctrl.with_variant(scenario.controller)
+        return d.plant, d.observer, ctrl, str(getattr(d, "method", designs)), str(getattr(d, "note", ""))
 
     fixed = designs_at(fixed_point if fixed_point is not None else profile.at(0.0)) if designs == "fixed" else None
-    truths: dict = {}
     state: SimState | None = None
     parts, segments = [], []
     first = None
@@ -302,14 +287,10 @@ def simulate_envelope(scenario: Scenario, *, family, profile: OperatingProfile, 
         X, obs, ctrl, method, note = fixed if fixed is not None else designs_at(point)
         if designs == "fixed":
             method = "fixed"
-        key = _point_key(point)
-        if key not in truths:
-            Y = family.plant_at(**point)
-            if not isinstance(Y, LinearPlant) or Y.A.shape != X.A.shape or Y.B.shape != X.B.shape:
-                raise ParameterError(f"family.plant_at({point}) must give a LinearPlant with the designs' A "
-                                     f"{X.A.shape} and B {X.B.shape}")
-            truths[key] = Y
-        Y = truths[key]
+        Y = family.plant_at(**point)
+        if not isinstance(Y, LinearPlant) or Y.A.shape != X.A.shape or Y.B.shape != X.B.shape:
+            raise ParameterError(f"family.plant_at({point}) must give a LinearPlant with the designs' A "
+                                 f"{X.A.shape} and B {X.B.shape}")
         dA = Y.A - X.A + (unc.dA if unc is not None else 0.0)
         dB = Y.B - X.B + (unc.dB if unc is not None else 0.0)
         if X.A.shape != scenario.plant.A.shape or X.C.shape != scenario.plant.C.shape:
