@@ -6,7 +6,8 @@ monitored sensor that passes the existence check, with the campaign defaults for
 Each campaign: N runs (a quarter fault-free), faults of every additive type (bias, stuck, drift) and
 gain losses on the monitored sensor, sized as the any-plant sweep's bias for that plant
 (``scripts/anyplant_sweep.py`` CASES: dt, reference, bias, fault start, T_r, horizon), ISMC, the
-reference on input 0.  ``--ball R``: a model-error ball of radius R ||A|| (dA) and R ||B|| (dB),
+reference on input 0; with ``--sized``, all of these left to the campaign's plant-sized defaults
+(:mod:`forklift_ftc.campaign.sizing`), the fault types only given.  ``--ball R``: a model-error ball of radius R ||A|| (dA) and R ||B|| (dB),
 with the default calibrated threshold; otherwise no model error and the adaptive threshold.
 Prints one row per campaign: runs that ran, false alarms, missed detections, Pd of the
 detectable faults (Wilson 95 % intervals) and the median delay.
@@ -34,7 +35,7 @@ from forklift_ftc.errors import ForkliftFTCError  # noqa: E402
 from forklift_ftc.models import literature as lit  # noqa: E402
 
 
-def spec_for(key, plant, sensor, runs, ball, noise):
+def spec_for(key, plant, sensor, runs, ball, noise, sized=False):
     dt, ref, bias, t_f, T_r, horizon = CASES[key]
     d = {"name": f"{key}-{sensor}", "runs": runs, "seed": 11, "fault_free_share": 0.25, "dt": dt,
          "horizon": horizon, "T_r": T_r, "log_dt": dt, "controllers": ["ismc"], "monitored": [sensor],
@@ -46,6 +47,10 @@ def spec_for(key, plant, sensor, runs, ball, noise):
                     "magnitude": {"bias": {"dist": "uniform", "low": bias / 2, "high": 2 * bias},
                                   "stuck": {"dist": "uniform", "low": 0.0, "high": 2 * bias},
                                   "drift": {"dist": "uniform", "low": bias / (T_r - t_f), "high": 4 * bias / (T_r - t_f)}}}}
+    if sized:                                 # the library's plant-sized defaults instead of CASES
+        d = {k: v for k, v in d.items() if k not in ("dt", "horizon", "T_r", "log_dt", "reference", "detection")}
+        d["faults"] = {"type": d["faults"]["type"]}
+        bias = 2.5 * campaign_from_dict(d, source=f"{key}-{sensor}").detection.J.value   # 0.05 y_s
     if ball:
         d["uncertainty"] = {"model": "ball", "dA_radius": ball * float(np.linalg.norm(plant.A, 2)),
                             "dB_radius": ball * float(np.linalg.norm(plant.B, 2))}
@@ -61,6 +66,9 @@ def main(argv=None) -> int:
     ap.add_argument("--ball", type=float, default=0.0, help="model-error radius relative to ||A||, ||B||")
     ap.add_argument("--noise", type=float, default=0.0, help="sensor noise sd relative to the plant's bias")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--sized", action="store_true",
+                    help="leave dt, the times, the reference, J and the magnitudes to the campaign's plant-sized "
+                         "defaults (campaign.sizing) instead of the sweep's CASES")
     args = ap.parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="campaign-literature-"))
     print("| plant | sensor | ran | false alarms | missed | Pd, detectable | median delay [s] | s |")
@@ -72,7 +80,7 @@ def main(argv=None) -> int:
                 continue
             t0 = time.perf_counter()
             try:
-                spec = spec_for(key, plant, s, args.runs, args.ball, args.noise)
+                spec = spec_for(key, plant, s, args.runs, args.ball, args.noise, args.sized)
                 run_campaign(spec, out / spec.name, progress=False)
             except ForkliftFTCError as exc:
                 print(f"| {key} | {s} | refused: {' '.join(str(exc).split())[:300]} | | | | | |")

@@ -119,6 +119,33 @@ def _reference(plant, ctrl, s: int) -> np.ndarray:
     return r / float(np.abs(G @ r).max())
 
 
+def loop_time_constant(observer, controller, *, dt: float) -> float:
+    """The designed loop's time constant ``tau = 1 / sigma`` [s] (module text, step 3).
+
+    ``sigma`` [1/s] is the slowest decay rate of the observer's error system (its achieved poles)
+    and of the nominal loop ``A - B K_tot`` (continuous), or, where the error gain was designed for
+    the ZOH plant (theory §5.8), the sampled loop's ``-log(radius) / dt``.  The times of
+    :func:`check_case` and the plant-sized campaign defaults
+    (:func:`forklift_ftc.campaign.sizing.size_linear_campaign`) follow it.
+
+    Parameters
+    ----------
+    observer : ObserverDesign
+    controller : ControllerDesign     designed for the observer's plant
+    dt : float                        the sample time [s]
+    """
+    plant = observer.plant
+    sig_obs = -float(np.real(observer.report.quantities["achieved_poles"]).max())
+    sampled = controller.report.quantities["defaults"].get("sampled_design", {})
+    if "radius" in sampled:                          # the error gain designed for the ZOH plant (§5.8)
+        sig_loop = -math.log(sampled["radius"]) / dt
+    else:
+        sig_loop = -float(np.linalg.eigvals(plant.A - plant.B @ controller.K_tot).real.max())
+        if not sig_loop > 0:                         # rounding of a large K_tot: the design's own form
+            sig_loop = -float(np.linalg.eigvals(controller.As - plant.B @ controller.K).real.max())
+    return 1.0 / min(sig_obs, sig_loop)
+
+
 #: the fault kinds :func:`check_case` injects
 FAULTS = ("bias", "gain", "drift")
 #: a gain fault's case: the least monitored output at t_f, relative to the outputs' peak, that is
@@ -168,15 +195,7 @@ def check_case(plant, sensor, *, dt: float, bias: float = 0.1, fault: str = "bia
         return CaseVerdict(**head, verdict="refused (structural)" if structural else "FAIL",
                            why=f"design refused [{exc.condition}]: {text}",
                            figures={"wall_s": time.perf_counter() - t0})
-    sig_obs = -float(np.real(obs.report.quantities["achieved_poles"]).max())
-    sampled = ctrl.report.quantities["defaults"].get("sampled_design", {})
-    if "radius" in sampled:                          # the error gain designed for the ZOH plant (§5.8)
-        sig_loop = -math.log(sampled["radius"]) / dt
-    else:
-        sig_loop = -float(np.linalg.eigvals(plant.A - plant.B @ ctrl.K_tot).real.max())
-        if not sig_loop > 0:                         # rounding of a large K_tot: the design's own form
-            sig_loop = -float(np.linalg.eigvals(ctrl.As - plant.B @ ctrl.K).real.max())
-    tau = 1.0 / min(sig_obs, sig_loop)
+    tau = loop_time_constant(obs, ctrl, dt=dt)
     t_f, T_r = 8.0 * tau, 20.0 * tau
     # the adaptive injection gain settles at the law's own rate, at most eta lam per second (theory
     # §4.4; not sized to the plant): the run covers ten times its range at that rate (it slows as

@@ -865,6 +865,12 @@ def _cmd_campaign(args) -> int:
         if v is not None and v < (0 if name == "max_chunks" else 1):
             raise ParameterError(f"--{name.replace('_', '-')} must be >= {0 if name == 'max_chunks' else 1}, got {v}")
     spec = load_campaign_spec(spec_path, base_dir=base_dir)
+    if spec.sized:
+        from .campaign.sizing import describe_sized
+
+        print(f"campaign {spec.name}: left out of the spec and sized to the plant: {describe_sized(spec.sized)}")
+        for note in spec.sizing_notes:
+            print(f"note: {note}")
     try:
         store = run_campaign(spec, args.out, resume=args.resume, scheduler=args.scheduler, threads=args.threads,
                              chunk_size=args.chunk_size, progress=not args.no_progress,

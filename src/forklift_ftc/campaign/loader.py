@@ -8,12 +8,13 @@ Every error is a :class:`~forklift_ftc.errors.ConfigError` naming the file and t
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import tomllib
 from pathlib import Path
 
-from ..errors import ConfigError, ForkliftFTCError
+from ..errors import ConfigError, ForkliftFTCError, ParameterError
 from .distributions import Fixed, _Ctx, _fmt, _num, parse_distribution
 from .spec import (
     CAMPAIGN_FAULT_TYPES,
@@ -213,15 +214,105 @@ def _plant_section(d: dict, ctx: _Ctx):
 
 def campaign_from_dict(d: dict, *, source: str = "campaign", base_dir=None) -> CampaignSpec:
     """Validate a parsed campaign dict (layout in the module docstring) into a :class:`CampaignSpec`
-    (relative paths as in :func:`load_campaign_spec`)."""
-    from ..design.controller import VARIANTS
+    (relative paths as in :func:`load_campaign_spec`).
 
+    On a linear plant the keys of :data:`~forklift_ftc.campaign.sizing.SIZED_KEYS` the dict leaves
+    out are sized to the plant (:func:`~forklift_ftc.campaign.sizing.size_linear_campaign`) and
+    listed in :attr:`CampaignSpec.sized`."""
     ctx = _Ctx(source, base_dir)
     if not isinstance(d, dict):
         raise ConfigError(f"{source}: a campaign spec must be a table")
     unknown = sorted(set(d) - TOP_KEYS)
     if unknown:
         raise ConfigError(f"{source}: unknown key(s) {unknown}; known: {sorted(TOP_KEYS)}")
+    sized = _linear_sizing(d, ctx)
+    if sized is None:
+        return _campaign_from_dict(d, ctx)
+    d2, values, notes = sized
+    spec = _campaign_from_dict(d2, ctx)
+    return dataclasses.replace(spec, sized=values, sizing_notes=notes)
+
+
+def _linear_sizing(d: dict, ctx: _Ctx):
+    """``(d with the plant-sized defaults filled in, {key: value}, notes)`` for a linear plant that
+    leaves a key of ``SIZED_KEYS`` out; None otherwise, or where the keys the sizing reads are
+    malformed (the validation of the spec itself then says what is wrong)."""
+    import copy
+
+    from .sizing import SIZED_KEYS, size_linear_campaign
+
+    def has(key):
+        tab, _, name = key.rpartition(".")
+        t = d
+        for part in tab.split(".") if tab else ():
+            t = t.get(part, {}) if isinstance(t, dict) else {}
+        return isinstance(t, dict) and name in t
+
+    missing = [k for k in SIZED_KEYS if not (has(k) or (k == "dt" and "sample_time" in d))]
+    pt = d.get("plant", {})
+    if not missing or not isinstance(pt, dict) or pt.get("model", "linear" if set(pt) & set(LINEAR_PLANT_KEYS)
+                                                              else "paper") != "linear":
+        return None
+    try:
+        _, plant, file_monitored = _plant_section(d, ctx)
+        sensors = tuple(plant.sensor_names)
+        monitored = _names(d["monitored"], "monitored", ctx, sensors) if "monitored" in d else file_monitored
+        if not monitored:
+            return None
+        given = {}
+        dt_key = "sample_time" if "sample_time" in d else "dt"
+        if dt_key in d:
+            given["dt"] = _number(d, dt_key, None, ctx, dt_key, low=0.0, low_open=True)
+        for k in ("horizon", "T_r", "log_dt"):
+            if k in d:
+                given[k] = _number(d, k, None, ctx, k, low=0.0, allow_inf=k == "T_r")
+        rt = _table(d, "reference", ctx)
+        for k in ("start", "end"):
+            if k in rt:
+                given[f"reference.{k}"] = _number(rt, k, None, ctx, f"reference.{k}", allow_inf=k == "end")
+        if "value" in rt:
+            given["reference.value"] = parse_distribution(rt["value"], ctx=ctx, key="reference.value")
+        ch = rt.get("input", 0)
+        inputs = tuple(plant.input_names)
+        ch = inputs.index(ch) if isinstance(ch, str) and ch in inputs else ch
+        if isinstance(ch, bool) or not isinstance(ch, int) or not 0 <= ch < len(inputs):
+            return None
+        ft = _table(d, "faults", ctx)
+        if "onset" in ft:
+            given["faults.onset"] = parse_distribution(ft["onset"], ctx=ctx, key="faults.onset", low=0.0)
+        drawn = parse_distribution(ft.get("type", {"dist": "choice", "values": ["gain", "stuck", "bias", "drift"]}),
+                                   ctx=ctx, key="faults.type", kind="str", allowed=CAMPAIGN_FAULT_TYPES).outcomes()
+        for k in SIZED_KEYS:
+            kind = k.rpartition(".")[2] if k.startswith("faults.magnitude.") else None
+            if (has(k) or (kind is not None and kind not in drawn)) and k not in given:
+                given[k] = True                      # given (or a type not drawn): not sized
+        obs = d.get("observer", {})
+        cdes = d.get("controller_design", {})
+        if not isinstance(obs, dict) or not isinstance(cdes, dict):
+            return None
+        sizing = size_linear_campaign(plant, monitored, given=given, channel=ch,
+                                      observer_options=_observer_options(obs, ctx),
+                                      controller_options=_controller_options(cdes, ctx))
+    except ConfigError:
+        raise
+    except ForkliftFTCError as exc:
+        keys = ", ".join(k for k in missing if k not in given)
+        raise ConfigError(f"{ctx.source}: the defaults of {keys} are sized to a linear plant, and here they cannot "
+                          f"be: {' '.join(str(exc).split())}") from None
+    d2 = copy.deepcopy(d)
+    for k, v in sizing.values.items():
+        tab, _, name = k.rpartition(".")
+        t = d2
+        for part in tab.split(".") if tab else ():
+            t = t.setdefault(part, {})
+        t[name] = v
+    return d2, dict(sizing.values), sizing.notes
+
+
+def _campaign_from_dict(d: dict, ctx: _Ctx) -> CampaignSpec:
+    from ..design.controller import VARIANTS
+
+    source = ctx.source
     for k in ("runs", "seed"):
         if k not in d:
             raise ctx.err(k, "is required")

@@ -357,6 +357,11 @@ class CampaignSpec:
     #: :func:`~forklift_ftc.campaign.calibrate.with_campaign_calibration`, derived from the spec
     #: (not part of :meth:`to_dict` or the hash)
     calibrated: object = None
+    #: the keys the spec left out that were sized to its linear plant, with their values as TOML
+    #: values (:mod:`forklift_ftc.campaign.sizing`; empty for the forklift models)
+    sized: dict = field(default_factory=dict)
+    #: what the sizing had to change (e.g. times shrunk to the most samples of a run)
+    sizing_notes: tuple = ()
 
     @property
     def needs_calibration(self) -> bool:
@@ -397,7 +402,7 @@ class CampaignSpec:
     def results_dict(self) -> dict:
         """The part of :meth:`to_dict` that determines the results (hashed into ``spec_hash``)."""
         d = self.to_dict()
-        for k in ("execution", "report", "name", "description"):
+        for k in ("execution", "report", "name", "description", "sized", "sizing_notes"):
             d.pop(k)
         return d
 
