@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -118,3 +119,33 @@ def test_a_campaign_left_to_the_defaults_detects_on_a_plant_of_another_time_and_
     pd = st["pd_detectable"]
     assert pd["n"] >= 6 and pd["k"] == pd["n"]
     assert math.isfinite(st["detection_delay"]["median"]) and st["detection_delay"]["median"] < spec.T_r
+
+
+PLANT_FILE = """
+name = "dc-motor"
+A = [[-10.0, 1.0], [-0.02, -2.0]]
+B = [[0.0], [2.0]]
+C = [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]
+sensor_names = ["speed", "current", "sum"]
+monitored = ["speed"]
+"""
+
+
+@pytest.mark.slow
+def test_the_cli_prints_what_it_sized_and_a_bad_reference_is_exit_2(tmp_path, capsys):
+    from forklift_ftc.cli import main
+
+    (tmp_path / "motor.toml").write_text(PLANT_FILE)
+    spec = tmp_path / "c.toml"
+    spec.write_text('runs = 4\nseed = 1\ncontrollers = ["ismc"]\n[plant]\nfile = "motor.toml"\n'
+                    '[faults]\ntype = "bias"\n')
+    assert main(["campaign", "run", str(spec), "--out", str(tmp_path / "out"), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    line = next(x for x in out.splitlines() if "sized to the plant" in x)
+    assert "dt = 0.0002" in line and "detection.J = " in line and "faults.magnitude.bias = U(" in line
+    assert "faults.magnitude.stuck" not in line                 # a type the campaign does not draw
+    assert json.loads((tmp_path / "out" / "campaign.json").read_text())["sized"]["dt"] == 0.0002
+    spec.write_text(spec.read_text() + "[reference]\nvalue = 0.0\n")
+    assert main(["campaign", "run", str(spec), "--out", str(tmp_path / "out2"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "moves no sensor" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
