@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -121,21 +122,14 @@ def test_a_campaign_left_to_the_defaults_detects_on_a_plant_of_another_time_and_
     assert math.isfinite(st["detection_delay"]["median"]) and st["detection_delay"]["median"] < spec.T_r
 
 
-PLANT_FILE = """
-name = "dc-motor"
-A = [[-10.0, 1.0], [-0.02, -2.0]]
-B = [[0.0], [2.0]]
-C = [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]
-sensor_names = ["speed", "current", "sum"]
-monitored = ["speed"]
-"""
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 @pytest.mark.slow
 def test_the_cli_prints_what_it_sized_and_a_bad_reference_is_exit_2(tmp_path, capsys):
     from forklift_ftc.cli import main
 
-    (tmp_path / "motor.toml").write_text(PLANT_FILE)
+    (tmp_path / "motor.toml").write_text((EXAMPLES / "dc_motor_plant.toml").read_text())
     spec = tmp_path / "c.toml"
     spec.write_text('runs = 4\nseed = 1\ncontrollers = ["ismc"]\n[plant]\nfile = "motor.toml"\n'
                     '[faults]\ntype = "bias"\n')
