@@ -233,6 +233,20 @@ def campaign_from_dict(d: dict, *, source: str = "campaign", base_dir=None) -> C
     return dataclasses.replace(spec, sized=values, sizing_notes=notes)
 
 
+#: ``[faults] type`` where the spec leaves it out
+DEFAULT_FAULT_TYPES = {"dist": "choice", "values": ["gain", "stuck", "bias", "drift"]}
+
+
+def _slot(d: dict, key: str, *, create: bool = False):
+    """``(table, name)`` of a dotted key (``"faults.magnitude.bias"``) in ``d``; the tables on the
+    way are made where ``create``, else ``(None, name)`` where one is missing or not a table."""
+    tab, _, name = key.rpartition(".")
+    t = d
+    for part in tab.split(".") if tab else ():
+        t = t.setdefault(part, {}) if create else t.get(part) if isinstance(t, dict) else None
+    return (t if isinstance(t, dict) else None), name
+
+
 def _linear_sizing(d: dict, ctx: _Ctx):
     """``(d with the plant-sized defaults filled in, {key: value}, notes)`` for a linear plant that
     leaves a key of ``SIZED_KEYS`` out; None otherwise, or where the keys the sizing reads are
@@ -242,11 +256,8 @@ def _linear_sizing(d: dict, ctx: _Ctx):
     from .sizing import SIZED_KEYS, size_linear_campaign
 
     def has(key):
-        tab, _, name = key.rpartition(".")
-        t = d
-        for part in tab.split(".") if tab else ():
-            t = t.get(part, {}) if isinstance(t, dict) else {}
-        return isinstance(t, dict) and name in t
+        t, name = _slot(d, key)
+        return t is not None and name in t
 
     missing = [k for k in SIZED_KEYS if not (has(k) or (k == "dt" and "sample_time" in d))]
     pt = d.get("plant", {})
@@ -280,7 +291,7 @@ def _linear_sizing(d: dict, ctx: _Ctx):
         ft = _table(d, "faults", ctx)
         if "onset" in ft:
             given["faults.onset"] = parse_distribution(ft["onset"], ctx=ctx, key="faults.onset", low=0.0)
-        drawn = parse_distribution(ft.get("type", {"dist": "choice", "values": ["gain", "stuck", "bias", "drift"]}),
+        drawn = parse_distribution(ft.get("type", DEFAULT_FAULT_TYPES),
                                    ctx=ctx, key="faults.type", kind="str", allowed=CAMPAIGN_FAULT_TYPES).outcomes()
         for k in SIZED_KEYS:
             kind = k.rpartition(".")[2] if k.startswith("faults.magnitude.") else None
@@ -301,10 +312,7 @@ def _linear_sizing(d: dict, ctx: _Ctx):
                           f"be: {' '.join(str(exc).split())}") from None
     d2 = copy.deepcopy(d)
     for k, v in sizing.values.items():
-        tab, _, name = k.rpartition(".")
-        t = d2
-        for part in tab.split(".") if tab else ():
-            t = t.setdefault(part, {})
+        t, name = _slot(d2, k, create=True)
         t[name] = v
     return d2, dict(sizing.values), sizing.notes
 
@@ -490,7 +498,7 @@ def _campaign_from_dict(d: dict, ctx: _Ctx) -> CampaignSpec:
 
     # faults -------------------------------------------------------------------------------
     ft = _table(d, "faults", ctx)
-    ftype = parse_distribution(ft.get("type", {"dist": "choice", "values": ["gain", "stuck", "bias", "drift"]}),
+    ftype = parse_distribution(ft.get("type", DEFAULT_FAULT_TYPES),
                                ctx=ctx, key="faults.type", kind="str", allowed=CAMPAIGN_FAULT_TYPES)
     fsensor = ft.get("sensor", {"dist": "choice", "values": list(monitored)})
     named = fsensor.get("values", [fsensor.get("value")]) if isinstance(fsensor, dict) else [fsensor]

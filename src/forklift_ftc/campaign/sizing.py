@@ -68,7 +68,8 @@ class Sizing:
     Attributes
     ----------
     values : dict     key of :data:`SIZED_KEYS` -> value (a number, or a distribution table)
-    tau : float       the designed loop's time constant [s]
+    tau : float       the designed loop's time constant [s] (shrunk with the times where they
+                      exceed MAX_STEPS samples; see notes)
     y_s : float       the signal scale [sensor unit]: the monitored sensors' fault-free peak
     omega_p : float   max |eig(A)| [rad/s]
     notes : tuple of str
@@ -135,7 +136,8 @@ def size_linear_campaign(plant, monitored, *, given: dict, channel: int = 0, obs
         The values the spec gives, by the key names of :data:`SIZED_KEYS` (``dt``, ``T_r``,
         ``horizon`` [s]; ``reference.value`` a distribution, ``reference.start``/``end`` [s]); the
         derived ones take them into account (the times follow a given ``dt``, the sizes a given
-        reference).
+        reference).  A key whose value the sizing does not read (``detection.J``, a magnitude, or
+        one of a fault type the campaign does not draw) may map to ``True``: it is then not sized.
     channel : int                 the reference's input index
     observer_options, controller_options : dict, optional   the spec's ``[observer]`` and
                                   ``[controller_design]`` tables (the designs that set ``tau``)
