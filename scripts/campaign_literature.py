@@ -7,7 +7,7 @@ Each campaign: N runs (a quarter fault-free), faults of every additive type (bia
 gain losses on the monitored sensor, sized as the any-plant sweep's bias for that plant
 (``scripts/anyplant_sweep.py`` CASES: dt, reference, bias, fault start, T_r, horizon), ISMC, the
 reference on input 0; with ``--sized``, all of these left to the campaign's plant-sized defaults
-(:mod:`forklift_ftc.campaign.sizing`), the fault types only given.  ``--ball R``: a model-error ball of radius R ||A|| (dA) and R ||B|| (dB),
+(:mod:`forklift_ftc.sizing`), the fault types only given.  ``--ball R``: a model-error ball of radius R ||A|| (dA) and R ||B|| (dB),
 with the default calibrated threshold; otherwise no model error and the adaptive threshold.
 Prints one row per campaign: runs that ran, false alarms, missed detections, Pd of the
 detectable faults (Wilson 95 % intervals) and the median delay.
@@ -68,7 +68,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--sized", action="store_true",
                     help="leave dt, the times, the reference, J and the magnitudes to the campaign's plant-sized "
-                         "defaults (campaign.sizing) instead of the sweep's CASES")
+                         "defaults (forklift_ftc.sizing) instead of the sweep's CASES")
     args = ap.parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="campaign-literature-"))
     print("| plant | sensor | ran | false alarms | missed | Pd, detectable | median delay [s] | s |")

@@ -126,7 +126,7 @@ def loop_time_constant(observer, controller, *, dt: float) -> float:
     and of the nominal loop ``A - B K_tot`` (continuous), or, where the error gain was designed for
     the ZOH plant (theory §5.8), the sampled loop's ``-log(radius) / dt``.  The times of
     :func:`check_case` and the plant-sized campaign defaults
-    (:func:`forklift_ftc.campaign.sizing.size_linear_campaign`) follow it.
+    (:func:`forklift_ftc.sizing.size_to_plant`) follow it.
 
     Parameters
     ----------

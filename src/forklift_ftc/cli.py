@@ -399,6 +399,10 @@ def _cmd_simulate(args) -> int:
     from .io.results import write_case_outputs, write_metrics_json
 
     scn = load_config(args.config)
+    if scn.sized:
+        from .sizing import describe_sized
+
+        print(f"scenario {scn.name}: left out of the file and sized to the plant: {describe_sized(dict(scn.sized))}")
     if args.log_every is not None and args.log_every < 1:
         raise ParameterError(f"--log-every must be >= 1, got {args.log_every}")
     every = args.log_every if args.log_every is not None else max(1, int(round(1e-3 / scn.dt)))
@@ -866,7 +870,7 @@ def _cmd_campaign(args) -> int:
             raise ParameterError(f"--{name.replace('_', '-')} must be >= {0 if name == 'max_chunks' else 1}, got {v}")
     spec = load_campaign_spec(spec_path, base_dir=base_dir)
     if spec.sized:
-        from .campaign.sizing import describe_sized
+        from .sizing import describe_sized
 
         print(f"campaign {spec.name}: left out of the spec and sized to the plant: {describe_sized(spec.sized)}")
         for note in spec.sizing_notes:

@@ -1,4 +1,4 @@
-"""Campaign defaults sized to a linear plant (forklift_ftc.campaign.sizing, docs/campaigns.md)."""
+"""Campaign defaults sized to a linear plant (forklift_ftc.sizing, docs/campaigns.md)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 
 from forklift_ftc.campaign import campaign_from_dict, load_results, run_campaign
 from forklift_ftc.campaign.designs import linear_table
-from forklift_ftc.campaign.sizing import SIZED_KEYS, describe_sized, nice, nice_floor_step
+from forklift_ftc.sizing import SIZED_KEYS, describe_sized, nice, nice_floor_step
 from forklift_ftc.campaign.stats import detection_stats
 from forklift_ftc.errors import ConfigError
 from forklift_ftc.models import literature as lit
@@ -98,7 +98,7 @@ def test_the_forklift_keeps_its_defaults():
 
 
 def test_a_reference_that_moves_no_sensor_is_a_one_line_error():
-    with pytest.raises(ConfigError, match=r"sized to a linear plant.*moves no sensor.*\[faults.magnitude\]") as e:
+    with pytest.raises(ConfigError, match=r"sized to a linear plant.*moves no sensor.*give them in the spec") as e:
         _spec(lit.ctms_dc_motor(), **{"reference.value": 0.0})
     assert "\n" not in str(e.value) and "detection.J" in str(e.value)
 

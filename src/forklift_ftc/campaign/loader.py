@@ -216,8 +216,8 @@ def campaign_from_dict(d: dict, *, source: str = "campaign", base_dir=None) -> C
     """Validate a parsed campaign dict (layout in the module docstring) into a :class:`CampaignSpec`
     (relative paths as in :func:`load_campaign_spec`).
 
-    On a linear plant the keys of :data:`~forklift_ftc.campaign.sizing.SIZED_KEYS` the dict leaves
-    out are sized to the plant (:func:`~forklift_ftc.campaign.sizing.size_linear_campaign`) and
+    On a linear plant the keys of :data:`~forklift_ftc.sizing.SIZED_KEYS` the dict leaves
+    out are sized to the plant (:func:`~forklift_ftc.sizing.size_to_plant`) and
     listed in :attr:`CampaignSpec.sized`."""
     ctx = _Ctx(source, base_dir)
     if not isinstance(d, dict):
@@ -253,7 +253,7 @@ def _linear_sizing(d: dict, ctx: _Ctx):
     malformed (the validation of the spec itself then says what is wrong)."""
     import copy
 
-    from .sizing import SIZED_KEYS, size_linear_campaign
+    from ..sizing import SIZED_KEYS, size_to_plant
 
     def has(key):
         t, name = _slot(d, key)
@@ -301,15 +301,15 @@ def _linear_sizing(d: dict, ctx: _Ctx):
         cdes = d.get("controller_design", {})
         if not isinstance(obs, dict) or not isinstance(cdes, dict):
             return None
-        sizing = size_linear_campaign(plant, monitored, given=given, channel=ch,
-                                      observer_options=_observer_options(obs, ctx),
-                                      controller_options=_controller_options(cdes, ctx))
+        sizing = size_to_plant(plant, monitored, given=given, channel=ch,
+                               observer_options=_observer_options(obs, ctx),
+                               controller_options=_controller_options(cdes, ctx))
     except ConfigError:
         raise
     except ForkliftFTCError as exc:
         keys = ", ".join(k for k in missing if k not in given)
         raise ConfigError(f"{ctx.source}: the defaults of {keys} are sized to a linear plant, and here they cannot "
-                          f"be: {' '.join(str(exc).split())}") from None
+                          f"be: {' '.join(str(exc).split())}; give them in the spec") from None
     d2 = copy.deepcopy(d)
     for k, v in sizing.values.items():
         t, name = _slot(d2, k, create=True)

@@ -429,10 +429,10 @@ def write_report(root, html_path=None) -> Path:
                  "Wilson score intervals; medians: binomial order-statistic intervals.</p>")
     sized = _read_spec_json(root / "campaign.json").get("sized") or {}
     if isinstance(sized, dict) and sized:
-        from .sizing import describe_sized
+        from ..sizing import describe_sized
 
         parts.append("<h2>Defaults sized to the plant</h2><p class=note>Left out of the spec and derived from the "
-                     "plant and its default designs (forklift_ftc.campaign.sizing): "
+                     "plant and its default designs (forklift_ftc.sizing): "
                      + html.escape(describe_sized(sized)) + "</p>")
     toml_path = root / "campaign.toml"
     spec_text = toml_path.read_text(encoding="utf-8") if toml_path.exists() else json.dumps(spec, indent=1)

@@ -358,7 +358,7 @@ class CampaignSpec:
     #: (not part of :meth:`to_dict` or the hash)
     calibrated: object = None
     #: the keys the spec left out that were sized to its linear plant, with their values as TOML
-    #: values (:mod:`forklift_ftc.campaign.sizing`; empty for the forklift models)
+    #: values (:mod:`forklift_ftc.sizing`; empty for the forklift models)
     sized: dict = field(default_factory=dict)
     #: what the sizing had to change (e.g. times shrunk to the most samples of a run)
     sizing_notes: tuple = ()

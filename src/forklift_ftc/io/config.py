@@ -42,6 +42,13 @@ Layout (every key optional except where noted; see ``examples/*.toml``)::
                              # for plant = "forklift"
     [plant]                  # A, B, C, H (nested lists), state_names, input_names, sensor_names, name
 
+The defaults above are the forklift's.  A file on a ``[plant]`` table with a closed loop gets the
+``dt``, ``horizon``, ``T_r`` and ``[[reference]]`` it leaves out sized to its plant and default
+designs instead (:mod:`forklift_ftc.sizing`: the sample time from the plant's fastest mode, the times
+from the designed loop's time constant, the horizon past the file's latest fault or reference time,
+a reference step from 0 s scaled so that the monitored sensors peak at 1); ``Scenario.sized`` and
+``forklift-ftc simulate`` say what was sized.
+
 Files are UTF-8 (:func:`read_text`).  Every malformed value is a :class:`ConfigError` naming the
 file and the key, e.g. ``case.toml: [faults] must be an array of tables ([[faults]] sections), got
 a number (3)``.  A fault that starts after the horizon is accepted (it never acts); so is the
@@ -258,6 +265,39 @@ def plant_from_dict(d: dict, *, source: str = "config") -> LinearPlant:
         raise _err(source, "plant", str(exc)) from None
 
 
+def _sized_times(d: dict, plant, monitored, faults, steps, observer_options: dict, controller_options: dict) -> dict:
+    """``{"dt", "horizon", "T_r", "reference": value}``: those a scenario file on a ``[plant]`` table
+    leaves out, sized to the plant and its default designs (:func:`forklift_ftc.sizing.size_to_plant`;
+    the horizon reaches past the file's latest fault or reference time; ``reference``, a step on
+    input 0 from 0 s, only where the file has no ``[[reference]]``).  A refusal names the keys."""
+    from ..errors import ForkliftFTCError
+    from ..sizing import SIZED_KEYS, size_to_plant
+
+    given = {k: True for k in SIZED_KEYS}
+    for k in ("dt", "horizon", "T_r"):
+        given.pop(k)
+        if k in d:
+            given[k] = as_float(k, d[k], low=0.0, low_open=k != "T_r", allow_inf=k == "T_r")
+    if "reference" not in d:
+        for k in ("reference.value", "reference.start", "reference.end"):
+            given.pop(k)
+    events = [t for f in faults for t in (f.start, f.end)]
+    if "reference" in d:
+        events += [t for s in steps for t in (s.start, s.end)]
+    latest = max([t for t in events if math.isfinite(t)], default=0.0)
+    try:
+        v = size_to_plant(plant, monitored, given=given, observer_options=observer_options,
+                          controller_options=controller_options, latest_event=latest).values
+    except ForkliftFTCError as exc:
+        missing = [k for k in ("dt", "horizon", "T_r", "reference") if k not in d]
+        raise ConfigError(f"the defaults of {', '.join(missing)} are sized to a [plant] table, and here they cannot "
+                          f"be: {' '.join(str(exc).split())}; give them in the file") from None
+    out = {k: v[k] for k in ("dt", "horizon", "T_r") if k in v}
+    if "reference.value" in v:
+        out["reference"] = v["reference.value"]
+    return out
+
+
 def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
     """Build a :class:`Scenario` from a parsed config dict (layout in the module docstring)."""
     if not isinstance(d, dict):
@@ -371,10 +411,16 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
         key = "controller_design"
         cd = dict(d.get("controller_design", {}))
         _check_option_values(ControllerOptions, cd)
+        sized = {}
+        if entry is None and ctrl is not None and monitored and not {"dt", "horizon", "T_r", "reference"} <= set(d):
+            key = "plant"           # times (and a reference) sized to this plant (forklift_ftc.sizing)
+            sized = _sized_times(d, plant, monitored, faults, steps, obs, cd)
+            if "reference" in sized:
+                steps = (Step(start=0.0, end=math.inf, value=sized["reference"], channel=0),)
         key = "horizon"
-        horizon = as_float("horizon", d.get("horizon", 20.0), low=0.0, low_open=True)
+        horizon = as_float("horizon", d.get("horizon", sized.get("horizon", 20.0)), low=0.0, low_open=True)
         key = "dt"
-        dt = as_float("dt", d.get("dt", 1e-4), low=0.0, low_open=True)
+        dt = as_float("dt", d.get("dt", sized.get("dt", 1e-4)), low=0.0, low_open=True)
         key = "discretisation"
         disc = d.get("discretisation", "zoh")
         if disc not in ("zoh", "euler"):
@@ -382,7 +428,7 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
         key = "recovery_end"
         rec_end = None if d.get("recovery_end") is None else as_float("recovery_end", d["recovery_end"], low=0.0)
         key = "T_r"
-        T_r = as_float("T_r", d.get("T_r", 8.0), low=0.0, allow_inf=True)
+        T_r = as_float("T_r", d.get("T_r", sized.get("T_r", 8.0)), low=0.0, allow_inf=True)
         if "T_r" in d:         # the default 8 s is left alone with a shorter horizon (a quick look)
             check_switch_time(T_r, horizon, ctrl)
         key = "detection"
@@ -393,7 +439,7 @@ def scenario_from_dict(d: dict, *, source: str = "config") -> Scenario:
                         reference=steps, controller=ctrl, T_r=T_r, observer_options=obs,
                         controller_options=cd, name=d.get("name", Path(source).stem),
                         description=d.get("description", ""), recovery_end=rec_end, discretisation=disc,
-                        calibration=calibration)
+                        calibration=calibration, sized=tuple(sized.items()))
     except ConfigError as exc:
         if str(exc).startswith(source):
             raise

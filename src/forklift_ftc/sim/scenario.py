@@ -145,6 +145,10 @@ class Scenario:
         A detection threshold calibrated on healthy data (theory §4.14): the observer designed
         from the options decides with it (:func:`forklift_ftc.design.calibration.with_calibration`;
         ``[detection] calibration`` of a scenario file).  None: the design's own threshold.
+    sized : tuple of (str, value)
+        What a scenario file on a ``[plant]`` table left out and had sized to its plant
+        (``dt``, ``horizon``, ``T_r``, ``reference``: :mod:`forklift_ftc.sizing`); a record for the
+        user, not read by the run.
     """
 
     plant: LinearPlant
@@ -164,6 +168,7 @@ class Scenario:
     recovery_end: float | None = None
     discretisation: str = "zoh"
     calibration: object = None
+    sized: tuple = ()
 
     def __post_init__(self):
         if not isinstance(self.plant, LinearPlant):

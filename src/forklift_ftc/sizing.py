@@ -1,11 +1,12 @@
-"""Campaign defaults sized to a linear plant (``docs/campaigns.md``, "Defaults sized to the plant").
+"""Run and campaign defaults sized to a linear plant (``docs/campaigns.md``, "Defaults sized to the
+plant"; scenario files: :mod:`forklift_ftc.io.config`).
 
 The forklift's campaign defaults (a 20 s run at ``dt`` = 1e-4 s, FTC from 8 s, faults from 3-6 s, a
 bias of 0.02-0.12 rad, ``J`` = 0.02, a reference of 0.1 rad) are sized to the forklift.  On a
 user's plant they would be wrong by orders of magnitude in both time and size: a quadruple tank
 settles in minutes, a pressure loop reads thousands of pascals.  Wherever a campaign on a linear
-plant leaves one of these keys out, :func:`size_linear_campaign` derives it from the plant and its
-default designs, by one rule:
+plant (or a scenario file on one, for its times and reference) leaves one of these keys out,
+:func:`size_to_plant` derives it from the plant and its default designs, by one rule:
 
 * ``dt`` (time): ``0.04 / (15 omega_p)`` rounded down to 1, 2 or 5 times a power of ten, with
   ``omega_p = max |eig(A)|`` (theory §4.7): the fastest observer eigenvalue of the default rule
@@ -15,7 +16,8 @@ default designs, by one rule:
   slowest decay of the observer error and of the nominal loop, designed at that ``dt``), as in the
   any-plant checks: ``T_r = 20 tau``, fault onsets uniform in ``[T_r / 5, 2 T_r / 5]`` (``4 tau`` to
   ``8 tau``), ``horizon = max(45 tau, T_r + 25 tau)``, ``log_dt`` the multiple of ``dt`` nearest
-  ``tau / 50``, the reference from 0 s to the horizon.  At most :data:`MAX_STEPS` samples per run:
+  ``tau / 50``, the reference from 0 s to the horizon; the horizon also reaches ``25 tau`` past the
+  latest event a scenario gives (a fault's start or end, a reference step).  At most :data:`MAX_STEPS` samples per run:
   beyond that the times shrink together, and :attr:`Sizing.notes` says so;
 * sizes follow the signals: the reference value is scaled so that the monitored sensors' fault-free
   peak is 1 sensor unit (one fault-free run without FTC with reference 1 on the reference input
@@ -40,11 +42,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ForkliftFTCError, ParameterError
+from .errors import ForkliftFTCError, ParameterError
 
 #: most samples of one run with the derived times (as :func:`forklift_ftc.anyplant.check_case`)
 MAX_STEPS = 400_000
-#: the keys a campaign on a linear plant may leave to :func:`size_linear_campaign`
+#: the keys a campaign on a linear plant may leave to :func:`size_to_plant`
 SIZED_KEYS = ("dt", "horizon", "T_r", "log_dt", "reference.value", "reference.start", "reference.end",
               "faults.onset", "detection.J", "faults.magnitude.stuck", "faults.magnitude.bias",
               "faults.magnitude.drift", "faults.magnitude.noise", "faults.magnitude.saturation")
@@ -124,8 +126,8 @@ def describe_sized(values: dict) -> str:
 _CACHE: dict = {}
 
 
-def size_linear_campaign(plant, monitored, *, given: dict, channel: int = 0, observer_options: dict | None = None,
-                         controller_options: dict | None = None) -> Sizing:
+def size_to_plant(plant, monitored, *, given: dict, channel: int = 0, observer_options: dict | None = None,
+                  controller_options: dict | None = None, latest_event: float = 0.0) -> Sizing:
     """The plant-sized defaults of the keys a campaign leaves out (module text).
 
     Parameters
@@ -141,6 +143,7 @@ def size_linear_campaign(plant, monitored, *, given: dict, channel: int = 0, obs
     channel : int                 the reference's input index
     observer_options, controller_options : dict, optional   the spec's ``[observer]`` and
                                   ``[controller_design]`` tables (the designs that set ``tau``)
+    latest_event : float          the latest finite time [s] the run must cover (0: none)
 
     Returns
     -------
@@ -151,14 +154,14 @@ def size_linear_campaign(plant, monitored, *, given: dict, channel: int = 0, obs
     ------
     ParameterError
         Where the default designs are refused, or the fault-free loop with the reference moves no
-        sensor or diverges: the message names the keys to give instead.
+        sensor or diverges (the caller names the keys to give instead).
     """
-    from ..anyplant import loop_time_constant
-    from ..design.controller import design_controller
-    from ..design.defaults import plant_frequency
-    from ..design.observer import design_observer
-    from ..sim.scenario import Scenario, Step
-    from ..sim.simulate import simulate
+    from .anyplant import loop_time_constant
+    from .design.controller import design_controller
+    from .design.defaults import plant_frequency
+    from .design.observer import design_observer
+    from .sim.scenario import Scenario, Step
+    from .sim.simulate import simulate
 
     monitored = tuple(monitored)
     obs_o, ctl_o = dict(observer_options or {}), dict(controller_options or {})
@@ -166,7 +169,7 @@ def size_linear_campaign(plant, monitored, *, given: dict, channel: int = 0, obs
     key = json.dumps([plant.A.tolist(), plant.B.tolist(), plant.C.tolist(),
                       None if plant.H is None else np.asarray(plant.H).tolist(), monitored, channel,
                       {k: (v.to_dict() if hasattr(v, "to_dict") else v) for k, v in given.items()},
-                      obs_o, ctl_o], sort_keys=True, default=repr)
+                      obs_o, ctl_o, latest_event], sort_keys=True, default=repr)
     if key in _CACHE:
         return _CACHE[key]
     omega_p = plant_frequency(plant.A)[0]
@@ -179,9 +182,8 @@ def size_linear_campaign(plant, monitored, *, given: dict, channel: int = 0, obs
         obs = design_observer(plant, monitored, dt=dt, **{k: v for k, v in obs_o.items() if k != "uncertainty"})
         ctrl = design_controller(plant, monitored=monitored, T_r=1.0, dt=dt, **ctl_o)
     except ForkliftFTCError as exc:
-        raise ParameterError(f"the default designs at dt = {dt:g} s are refused, so the campaign's times and sizes "
-                             f"cannot follow them ({' '.join(str(exc).split())}); give dt, horizon, T_r, "
-                             "[faults] onset, [reference] value, [detection] J and [faults.magnitude]") from None
+        raise ParameterError(f"the default designs at dt = {dt:g} s are refused, so the times and sizes cannot "
+                             f"follow them ({' '.join(str(exc).split())})") from None
     tau = loop_time_constant(obs, ctrl, dt=dt)
     T_r_given, hz_given = given.get("T_r"), given.get("horizon")
     span = max(45.0 * tau, (T_r_given if T_r_given is not None and math.isfinite(T_r_given) else 20.0 * tau) + 25 * tau)
@@ -191,7 +193,7 @@ def size_linear_campaign(plant, monitored, *, given: dict, channel: int = 0, obs
         tau *= MAX_STEPS * dt / span
         span = MAX_STEPS * dt
     if hz_given is None:
-        out["horizon"] = _on_grid(span, dt)
+        out["horizon"] = _on_grid(max(span, latest_event + 25.0 * tau), dt)
     horizon = out.get("horizon", hz_given)
     if T_r_given is None:
         out["T_r"] = min(_on_grid(20.0 * tau, dt), horizon)
@@ -207,7 +209,8 @@ def size_linear_campaign(plant, monitored, *, given: dict, channel: int = 0, obs
         out["faults.onset"] = {"dist": "uniform", "low": _on_grid(t_sw / 5.0, dt), "high": _on_grid(2.0 * t_sw / 5.0, dt)}
         t_on = out["faults.onset"]["high"]
     else:
-        t_on = float(given["faults.onset"].support()[1])
+        g = given["faults.onset"]
+        t_on = float(g.support()[1]) if hasattr(g, "support") else t_sw      # True: not read
     r0 = out.get("reference.start", given.get("reference.start"))
     r1 = out.get("reference.end", given.get("reference.end"))
 
@@ -217,28 +220,29 @@ def size_linear_campaign(plant, monitored, *, given: dict, channel: int = 0, obs
         res = simulate(scn, observer=obs, controller=ctrl.with_variant("noftc"), log_every=max(1, round(tau / (50 * dt))))
         if res.status != "ok":
             raise ParameterError(f"the fault-free loop without FTC with a reference of {value:g} on input "
-                                 f"{plant.input_names[channel]!r} {res.status}; give [reference] value, "
-                                 "[detection] J and [faults.magnitude] in sensor units")
+                                 f"{plant.input_names[channel]!r} {res.status}")
         y = np.abs(np.asarray(res.y))
         mon = [plant.sensor_index(s) for s in monitored]
         p_all, p_mon = float(y.max()), float(y[:, mon].max())
         return p_mon if p_mon >= 1e-3 * p_all else p_all
 
-    if ref_dist is None:
+    size_keys = ["reference.value", "detection.J", "faults.magnitude.drift",
+                 *(f"faults.magnitude.{t}" for t in RELATIVE_MAGNITUDES)]
+    if all(k in given for k in size_keys):          # times only: no signal scale needed
+        y_s = math.nan
+    elif ref_dist is None:
         p1 = peak(1.0)
         if not (math.isfinite(p1) and p1 > 0):
             raise ParameterError(f"a reference on input {plant.input_names[channel]!r} moves no sensor in the "
-                                 "fault-free loop: give [reference] input, or [reference] value, [detection] J and "
-                                 "[faults.magnitude] in sensor units")
+                                 "fault-free loop")
         out["reference.value"] = nice(1.0 / p1)
         y_s = peak(out["reference.value"])
     else:
         v = _largest(ref_dist)
         y_s = peak(v) if v > 0 else 0.0
         if not (math.isfinite(y_s) and y_s > 0):
-            raise ParameterError(f"the given [reference] value (largest {v:g}) moves no sensor in the fault-free "
-                                 "loop, so there is no signal scale: give [detection] J and [faults.magnitude] in "
-                                 "sensor units")
+            raise ParameterError(f"the given reference (largest {v:g}) moves no sensor in the fault-free loop, so "
+                                 "there is no signal scale")
     for t, (dist, lo, hi) in RELATIVE_MAGNITUDES.items():
         k = f"faults.magnitude.{t}"
         if k not in given:
