@@ -20,8 +20,8 @@ plant (or a scenario file on one, for its times and reference) leaves one of the
   latest event a scenario gives (a fault's start or end, a reference step).  At most :data:`MAX_STEPS` samples per run:
   beyond that the times shrink together, and :attr:`Sizing.notes` says so;
 * sizes follow the signals: the reference value is scaled so that the monitored sensors' fault-free
-  peak is 1 sensor unit (one fault-free run without FTC with reference 1 on the reference input
-  measures it; where the monitored sensors move less than 1e-3 of the largest output, the outputs'
+  peak is 1 sensor unit (one fault-free run without FTC over ``20 tau`` with reference 1 on the reference input
+  measures it, or 1e-4, 1e-8 where that one leaves the runs' state limit; where the monitored sensors move less than 1e-3 of the largest output, the outputs'
   peak is used).  With a given reference the peak ``y_s`` of that run at the reference's largest
   value is measured instead.  The forklift's magnitudes then apply in units of ``y_s``: stuck
   values ``U(0, 0.1) y_s``, biases ``U(0.02, 0.12) y_s``, noise faults' sd ``logU(0.002, 0.02) y_s``,
@@ -215,7 +215,8 @@ def size_to_plant(plant, monitored, *, given: dict, channel: int = 0, observer_o
     r1 = out.get("reference.end", given.get("reference.end"))
 
     def peak(value):
-        scn = Scenario(plant=plant, monitored=monitored, dt=dt, horizon=horizon, theta=None, T_r=math.inf,
+        span_p = min(horizon, r0 + 20.0 * tau)       # the step's transient (decayed to e^-20 by then)
+        scn = Scenario(plant=plant, monitored=monitored, dt=dt, horizon=span_p, theta=None, T_r=math.inf,
                        reference=(Step(r0, r1, float(value), channel=channel),), controller="noftc")
         res = simulate(scn, observer=obs, controller=ctrl.with_variant("noftc"), log_every=max(1, round(tau / (50 * dt))))
         if res.status != "ok":
@@ -231,7 +232,13 @@ def size_to_plant(plant, monitored, *, given: dict, channel: int = 0, observer_o
     if all(k in given for k in size_keys):          # times only: no signal scale needed
         y_s = math.nan
     elif ref_dist is None:
-        p1 = peak(1.0)
+        for v in (1.0, 1e-4, 1e-8):                 # a unit reference beyond the runs' state limit: smaller
+            try:
+                p1 = peak(v) / v
+                break
+            except ParameterError:
+                if v == 1e-8:
+                    raise
         if not (math.isfinite(p1) and p1 > 0):
             raise ParameterError(f"a reference on input {plant.input_names[channel]!r} moves no sensor in the "
                                  "fault-free loop")

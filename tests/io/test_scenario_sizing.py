@@ -61,3 +61,16 @@ def test_a_plant_whose_defaults_cannot_be_sized_is_a_one_line_error():
         _tank(observer={"poles": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]})     # unstable poles: refused
     assert "\n" not in str(e.value)
     assert math.isfinite(_tank().T_r)
+
+
+@pytest.mark.slow
+def test_a_unit_reference_beyond_the_state_limit_is_scaled_down_before_measuring():
+    """random-21-1 (seeded generator): a reference of 1 on its tracked state drives the others past
+    the runs' divergence limit; the sizing measures with a smaller one and keeps the loop in range."""
+    from forklift_ftc.models.random_plants import random_plants
+
+    plant = random_plants(21, 2)[1].plant
+    scn = scenario_from_dict({"plant": linear_table(plant), "monitored": ["y1"]}, source="random.toml")
+    assert 0 < scn.reference[0].value < 1e-2
+    res = ff.simulate(scn.replace(horizon=scn.T_r, faults=(ff.faults.Bias("y1", 0.1, start=scn.T_r / 2.5),)))
+    assert res.status == "ok" and scn.T_r / 2.5 < res.flag_times[0] < scn.T_r
